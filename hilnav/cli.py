@@ -1,0 +1,73 @@
+"""The ``hilnav`` command. With no subcommand it runs the service; the subcommands are tools.
+
+Each subcommand lives in its own module under ``hilnav.cmd`` with ``HELP``, ``add_arguments(parser)``
+and ``run(args) -> int``; they are imported only when chosen, so ``hilnav --help`` stays fast and a
+tool's optional dependency (matplotlib, pyulog, allantools) is needed only by that tool.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from hilnav.configload import EX_CONFIG, ConfigError
+
+# name -> module under hilnav.cmd; "run" is the service and also what no subcommand means.
+SUBCOMMANDS: dict[str, str] = {
+    "run": "run",
+    "gains": "gains",
+    "bench": "bench",
+    "montecarlo": "montecarlo",
+    "replay": "replay",
+    "probe": "probe",
+    "monitor": "monitor",
+    "calibrate": "calibrate",
+}
+
+
+def _module(name: str):  # type: ignore[no-untyped-def]
+    return importlib.import_module(f"hilnav.cmd.{SUBCOMMANDS[name]}")
+
+
+def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="hilnav",
+        description="Adaptive INS/GPS/baro vertical-channel navigation service (MAVLink 2 out). "
+        "Without a subcommand it runs the service (see 'hilnav run --help').",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    wanted = next((a for a in argv if not a.startswith("-")), None)
+    for name in SUBCOMMANDS:
+        if wanted is not None and name != wanted and wanted in SUBCOMMANDS:
+            sub.add_parser(name, help="(see hilnav %s --help)" % name, add_help=False)
+            continue
+        mod = _module(name)
+        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
+        mod.add_arguments(p)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    first = next((a for a in args_list if not a.startswith("-")), None)
+    if first not in SUBCOMMANDS and not any(a in ("-h", "--help") for a in args_list[:1]):
+        # no subcommand: the service, with its own options (hilnav --sim, hilnav --config ...)
+        args_list = ["run", *args_list]
+    parser = build_parser(args_list)
+    args = parser.parse_args(args_list)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(_module(args.command).run(args) or 0)
+    except ConfigError as exc:
+        print(f"hilnav: configuration error: {exc}", file=sys.stderr)
+        return EX_CONFIG
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

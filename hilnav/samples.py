@@ -1,0 +1,113 @@
+"""The data that flows through hilnav: sensor samples in, navigation solutions out.
+
+Every field carries its unit in its name. ``t_s`` is the *sample* time in seconds on a monotonic
+clock (the sensor's own clock where it has one, e.g. the MPU-6050 FIFO cadence; the receive time
+otherwise); it is never the time a sample was published or processed. The estimator takes time only
+from these fields, so replay and simulation run faster than real time with the same code.
+
+Frames: the body frame is FRD (x forward, y right, z down); the navigation frame is NED. An
+accelerometer measures specific force, so a level vehicle at rest reads ``az_mps2 = -g``.
+Unknown values are ``nan`` rather than ``None`` so that every field is a plain float.
+
+This module imports nothing of hilnav's own (ARCHITECTURE.md, dependency direction).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+NAN = math.nan
+
+
+@dataclass(frozen=True, slots=True)
+class ImuSample:
+    """One accelerometer + gyro sample, body frame FRD."""
+
+    t_s: float
+    ax_mps2: float
+    ay_mps2: float
+    az_mps2: float
+    gx_radps: float
+    gy_radps: float
+    gz_radps: float
+    temp_c: float = NAN
+    device_id: str = "imu0"
+
+
+@dataclass(frozen=True, slots=True)
+class BaroSample:
+    """One compensated barometer reading.
+
+    ``alt_m`` is the pressure altitude of ``pressure_pa`` in the ISA troposphere (datum 101325 Pa),
+    before any alignment to GPS: the estimator learns that datum.
+    """
+
+    t_s: float
+    pressure_pa: float
+    temp_c: float
+    alt_m: float
+    device_id: str = "baro0"
+
+
+# GpsFix.fix_type values, as in MAVLink GPS_FIX_TYPE
+FIX_NONE = 0
+FIX_2D = 2
+FIX_3D = 3
+
+
+@dataclass(frozen=True, slots=True)
+class GpsFix:
+    """One receiver epoch. Vertical velocity only where the receiver gives it (UBX NAV-PVT velD)."""
+
+    t_s: float
+    fix_type: int
+    lat_deg: float = NAN
+    lon_deg: float = NAN
+    alt_msl_m: float = NAN
+    vn_mps: float = NAN
+    ve_mps: float = NAN
+    vz_down_mps: float = NAN
+    num_sv: int = 0
+    hdop: float = NAN
+    vdop: float = NAN
+    alt_std_m: float = NAN
+    vz_std_mps: float = NAN
+    device_id: str = "gps0"
+
+    @property
+    def valid(self) -> bool:
+        """A 3-D fix with a finite altitude: the only kind the vertical channel can use."""
+        return self.fix_type >= FIX_3D and math.isfinite(self.alt_msl_m)
+
+
+# NavSolution.phase values
+PHASE_ALIGN = "align"
+PHASE_NAV = "nav"
+
+
+@dataclass(frozen=True, slots=True)
+class NavSolution:
+    """The fused vertical solution at the time of an IMU sample (SPEC eq. 16)."""
+
+    t_s: float
+    alt_m: float
+    vz_down_mps: float
+    alt_std_m: float
+    vz_std_mps: float
+    mode: str
+    phase: str
+    gps_valid: bool
+    accel_bias_mps2: float = 0.0
+    baro_bias_m: float = 0.0
+    baro_alt_m: float = NAN
+    lat_deg: float = NAN
+    lon_deg: float = NAN
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+    # normalized innovation (|nu| / sqrt(S)) of the last vertical-position update; >1 is outside 1 sigma
+    alt_innov_ratio: float = 0.0
+    # loop gains in force at this instant (C1 1/s, C2 1/s^2, C3 1/s^3), effective after the adaptive law
+    c1: float = 0.0
+    c2: float = 0.0
+    c3: float = 0.0
