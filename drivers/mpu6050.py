@@ -1,0 +1,422 @@
+"""MPU-6050 IMU over I2C, read through its FIFO so that sample times come from the sensor's clock.
+
+Register facts from InvenSense RM-MPU-6000A-00 rev 4.2 (RM) and the product specification (PS),
+sequences cross-read with ArduPilot ``AP_InertialSensor_Invensense.cpp`` and Linux
+``inv_mpu6050`` (reference/drivers.md §1).
+
+The chip samples accel, temperature and gyro at ``gyro_rate / (1 + SMPLRT_DIV)`` and appends one
+14-byte packet per sample to a 1024-byte FIFO. :meth:`MPU6050.read` drains whole packets in one burst,
+so the Python scheduler only decides *when* samples are collected, never *when* they were taken.
+
+Frames: the chip axes (mounted flat, component side up) are x forward, y left, z up, and read +1 g on
+z at rest. ``orientation`` maps them to the body frame FRD of :class:`~hilnav.samples.ImuSample`,
+whose accelerometer reads specific force (-g on z at rest).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import struct
+import time
+from collections.abc import Callable, Sequence
+
+from drivers.i2c import DeviceError, I2CDevice, SMBusLike, be_u16
+from hilnav.samples import ImuSample
+
+# --- registers (RM section 3, register map) --------------------------------------------------------
+REG_SMPLRT_DIV = 0x19
+REG_CONFIG = 0x1A
+REG_GYRO_CONFIG = 0x1B
+REG_ACCEL_CONFIG = 0x1C
+REG_FIFO_EN = 0x23
+REG_INT_PIN_CFG = 0x37
+REG_INT_ENABLE = 0x38
+REG_INT_STATUS = 0x3A
+REG_ACCEL_XOUT_H = 0x3B
+REG_TEMP_OUT_H = 0x41
+REG_USER_CTRL = 0x6A
+REG_PWR_MGMT_1 = 0x6B
+REG_FIFO_COUNTH = 0x72
+REG_FIFO_R_W = 0x74
+REG_WHO_AM_I = 0x75
+
+WHO_AM_I_MPU6050 = 0x68
+#: other InvenSense parts that answer at the same addresses (ArduPilot's table), for a useful message
+KNOWN_WHO_AM_I: dict[int, str] = {
+    0x68: "MPU-6050/MPU-6000",
+    0x70: "MPU-6500",
+    0x71: "MPU-9250",
+    0x73: "MPU-9255",
+    0x98: "ICM-20689",
+    0x12: "ICM-20602",
+    0x11: "ICM-20608",
+    0xAF: "ICM-20608-G",
+    0xEA: "ICM-20948",
+}
+
+PWR_DEVICE_RESET = 0x80
+PWR_SLEEP = 0x40
+PWR_CLKSEL_PLL_ZGYRO = 0x03  # RM 4.28: a gyro PLL is recommended over the internal 8 MHz oscillator
+USER_FIFO_EN = 0x40
+USER_I2C_MST_EN = 0x20
+USER_FIFO_RESET = 0x04
+FIFO_EN_TEMP_GYRO_ACCEL = 0xF8  # TEMP, XG, YG, ZG, ACCEL (RM 4.7)
+INT_FIFO_OFLOW = 0x10
+INT_DATA_RDY = 0x01
+
+FIFO_SIZE_B = 1024
+PACKET_B = 14  # accel xyz, temp, gyro xyz: int16 big-endian each, in register order (RM 4.7)
+_PACKET = struct.Struct(">7h")
+
+# datasheet delays (ArduPilot start-up; Linux inv_mpu_core.c)
+RESET_WAIT_S = 0.100
+I2C_MST_OFF_WAIT_S = 0.010
+CLOCK_WAIT_S = 0.005
+#: gyro start-up 30 ms typ (PS 6.1), Linux waits 60 ms; accel 20 ms
+SENSOR_STARTUP_S = 0.060
+
+G0_MPS2 = 9.80665
+
+#: AFS_SEL -> (range in g, LSB per g) (RM 4.17)
+ACCEL_RANGES: dict[int, tuple[int, float]] = {
+    2: (0, 16384.0),
+    4: (1, 8192.0),
+    8: (2, 4096.0),
+    16: (3, 2048.0),
+}
+#: FS_SEL -> (range in °/s, LSB per °/s) (RM 4.19)
+GYRO_RANGES: dict[int, tuple[int, float]] = {
+    250: (0, 131.0),
+    500: (1, 65.5),
+    1000: (2, 32.8),
+    2000: (3, 16.4),
+}
+
+#: chip axes (x fwd, y left, z up) -> body FRD, rows are body axes
+ORIENTATIONS: dict[str, tuple[tuple[int, int, int], ...]] = {
+    # component side up: FRD = (x, -y, -z)
+    "flat_up": ((1, 0, 0), (0, -1, 0), (0, 0, -1)),
+    # component side down, x still forward (rolled 180° about x): FRD = (x, y, z)
+    "flat_down": ((1, 0, 0), (0, 1, 0), (0, 0, 1)),
+}
+
+
+def temperature_c(raw: int) -> float:
+    """Die temperature from TEMP_OUT (RM 4.18: raw/340 + 36.53)."""
+    return raw / 340.0 + 36.53
+
+
+def gyro_rate_hz(dlpf_cfg: int) -> float:
+    """The gyro output rate the sample-rate divider divides (RM 4.2: 8 kHz with DLPF off)."""
+    return 8000.0 if dlpf_cfg in (0, 7) else 1000.0
+
+
+def resolve_orientation(orientation: str | Sequence[Sequence[int]]) -> tuple[tuple[int, int, int], ...]:
+    """A named preset or a 3x3 signed permutation (a proper rotation), checked."""
+    if isinstance(orientation, str):
+        try:
+            return ORIENTATIONS[orientation]
+        except KeyError:
+            raise ValueError(
+                f"MPU6050: unknown orientation {orientation!r}; use one of {sorted(ORIENTATIONS)} "
+                "or a 3x3 signed permutation matrix (chip axes -> body FRD)"
+            ) from None
+    rows = tuple(tuple(int(v) for v in row) for row in orientation)
+    ok = len(rows) == 3 and all(len(r) == 3 for r in rows)
+    ok = ok and all(v in (-1, 0, 1) for r in rows for v in r)
+    ok = ok and all(sum(abs(v) for v in r) == 1 for r in rows)
+    ok = ok and all(sum(abs(rows[i][j]) for i in range(3)) == 1 for j in range(3))
+    if not ok:
+        raise ValueError(f"MPU6050: orientation {orientation!r} is not a 3x3 signed permutation matrix")
+    m = rows
+    det = (
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    )
+    if det != 1:
+        raise ValueError(
+            f"MPU6050: orientation {orientation!r} is a reflection (determinant -1); both frames are "
+            "right-handed, so the matrix must be a rotation"
+        )
+    return rows  # type: ignore[return-value]
+
+
+class CadenceClock:
+    """Sample times t_k = t_{k-1} + period, kept on the host clock by a slow phase-locked loop.
+
+    Each FIFO packet is one sensor tick, so consecutive samples are exactly one (sensor) period
+    apart; Python's scheduling jitter must not enter them. After each read the newest sample's time
+    is compared with the host clock: ``e = now - t_newest - period/2`` (a packet is on average half a
+    period old when it is read). A second-order loop with time constant ``tau_s`` corrects the phase
+    (gain 2·dt/τ) and the period (gain dt/τ², clamped to ±``max_drift``, the oscillator tolerance
+    we accept). Jitter of the read time is thereby averaged over ~τ seconds, while the sensor's clock
+    drift (PS: ±1 % for the internal oscillator, less with the gyro PLL) is tracked without a
+    standing error. ``reset(now)`` re-anchors at once (after start-up or a FIFO reset).
+    """
+
+    def __init__(self, rate_hz: float, tau_s: float = 5.0, max_drift: float = 0.05) -> None:
+        if rate_hz <= 0 or tau_s <= 0:
+            raise ValueError("CadenceClock: rate_hz and tau_s must be positive")
+        self.nominal_period_s = 1.0 / rate_hz
+        self.tau_s = tau_s
+        self.max_drift = max_drift
+        self.drift = 0.0  # fractional period correction
+        self.t_last_s = 0.0
+        self._last_update_s: float | None = None
+
+    @property
+    def period_s(self) -> float:
+        return self.nominal_period_s * (1.0 + self.drift)
+
+    def reset(self, now: float) -> None:
+        """The FIFO has just been (re)started at ``now``: its first packet comes one period later."""
+        self.t_last_s = now
+        self._last_update_s = now
+
+    def stamp(self, n: int) -> list[float]:
+        """Times of the next ``n`` packets."""
+        p = self.period_s
+        times = [self.t_last_s + (k + 1) * p for k in range(n)]
+        if n:
+            self.t_last_s = times[-1]
+        return times
+
+    def correct(self, now: float) -> float:
+        """Phase/period correction after a read at ``now``; returns the phase error used (s)."""
+        dt = now - (self._last_update_s if self._last_update_s is not None else now)
+        self._last_update_s = now
+        err = now - self.t_last_s - 0.5 * self.period_s
+        if dt <= 0.0:
+            return err
+        k_phase = min(1.0, 2.0 * dt / self.tau_s)
+        k_freq = dt / (self.tau_s * self.tau_s)
+        self.t_last_s += k_phase * err
+        self.drift = max(-self.max_drift, min(self.max_drift, self.drift + k_freq * err))
+        return err
+
+
+class MPU6050:
+    """MPU-6050 on an I2C bus. The constructor probes (WHO_AM_I), resets, configures, starts the FIFO.
+
+    ``sample_rate_hz`` must be reachable as gyro_rate/(1+n), n = 0..255 (gyro_rate 1 kHz, or 8 kHz
+    with ``dlpf_cfg`` 0). ``read()`` returns the samples taken since the previous call.
+
+    Counters: ``fifo_overflows`` (FIFO resets after an overflow), ``samples_lost`` (estimated from
+    elapsed time at an overflow), ``fifo_misaligned`` (resets because the packet stream lost its
+    alignment), ``reinits`` (a silent device reset found by :meth:`check_config`), ``bus_errors``,
+    ``samples``.
+    """
+
+    def __init__(
+        self,
+        bus: SMBusLike,
+        address: int = 0x68,
+        *,
+        sample_rate_hz: float = 200.0,
+        dlpf_cfg: int = 3,
+        accel_range_g: int = 8,
+        gyro_range_dps: int = 1000,
+        orientation: str | Sequence[Sequence[int]] = "flat_up",
+        device_id: str = "imu0",
+        bus_name: str | None = None,
+        retries: int = 3,
+        config_check_interval_s: float = 1.0,
+        cadence_tau_s: float = 5.0,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        if not (isinstance(dlpf_cfg, int) and 0 <= dlpf_cfg <= 6):
+            raise ValueError(f"MPU6050: dlpf_cfg must be 0..6 (7 is reserved, RM 4.3), got {dlpf_cfg!r}")
+        if accel_range_g not in ACCEL_RANGES:
+            raise ValueError(
+                f"MPU6050: accel_range_g={accel_range_g!r}; choose one of {sorted(ACCEL_RANGES)}"
+            )
+        if gyro_range_dps not in GYRO_RANGES:
+            raise ValueError(
+                f"MPU6050: gyro_range_dps={gyro_range_dps!r}; choose one of {sorted(GYRO_RANGES)}"
+            )
+        base_hz = gyro_rate_hz(dlpf_cfg)
+        if not sample_rate_hz > 0:
+            raise ValueError(f"MPU6050: sample_rate_hz must be positive, got {sample_rate_hz!r}")
+        div = round(base_hz / sample_rate_hz) - 1
+        if not 0 <= div <= 255 or abs(base_hz / (1 + div) - sample_rate_hz) > 1e-6 * sample_rate_hz:
+            near = sorted({base_hz / (1 + n) for n in (max(0, min(255, div)), max(0, min(255, div + 1)))})
+            raise ValueError(
+                f"MPU6050: sample_rate_hz={sample_rate_hz!r} is not reachable with dlpf_cfg={dlpf_cfg} "
+                f"({base_hz:.0f} Hz gyro rate / (1 + n), n = 0..255); nearest: "
+                + ", ".join(f"{r:g}" for r in near)
+            )
+        self.dev = I2CDevice(bus, address, "MPU-6050", bus_name, retries)
+        self.sample_rate_hz = base_hz / (1 + div)
+        self.dlpf_cfg = dlpf_cfg
+        self.accel_range_g = accel_range_g
+        self.gyro_range_dps = gyro_range_dps
+        self.orientation = resolve_orientation(orientation)
+        self.device_id = device_id
+        self.config_check_interval_s = config_check_interval_s
+        self._clock = clock
+        self._sleep = sleep
+        afs, accel_lsb_per_g = ACCEL_RANGES[accel_range_g]
+        fs, gyro_lsb_per_dps = GYRO_RANGES[gyro_range_dps]
+        self._accel_scale = G0_MPS2 / accel_lsb_per_g
+        self._gyro_scale = math.radians(1.0) / gyro_lsb_per_dps
+        #: register -> value the chip must hold while running (check_config reads them back)
+        self.expected_registers: dict[int, int] = {
+            REG_PWR_MGMT_1: PWR_CLKSEL_PLL_ZGYRO,
+            REG_SMPLRT_DIV: div,
+            REG_CONFIG: dlpf_cfg,
+            REG_GYRO_CONFIG: fs << 3,
+            REG_ACCEL_CONFIG: afs << 3,
+            REG_FIFO_EN: FIFO_EN_TEMP_GYRO_ACCEL,
+            REG_USER_CTRL: USER_FIFO_EN,
+        }
+        self.cadence = CadenceClock(self.sample_rate_hz, tau_s=cadence_tau_s)
+        self.fifo_overflows = 0
+        self.samples_lost = 0
+        self.fifo_misaligned = 0
+        self.reinits = 0
+        self.samples = 0
+        self.who_am_i = self.probe()
+        self._initialise()
+
+    # --- set-up ----------------------------------------------------------------------------------
+    @property
+    def bus_errors(self) -> int:
+        return self.dev.bus_errors
+
+    @property
+    def address(self) -> int:
+        return self.dev.address
+
+    def probe(self) -> int:
+        """Read WHO_AM_I; raise a DeviceError that says what answered and what to check."""
+        value = self.dev.read_u8(REG_WHO_AM_I)
+        if value != WHO_AM_I_MPU6050:
+            other = KNOWN_WHO_AM_I.get(value)
+            what = f"an {other}" if other else "an unknown device"
+            raise self.dev.error(
+                f"WHO_AM_I reads 0x{value:02x}, expected 0x68: {what} answers at this address. "
+                "Check the part number, that no other chip shares the address, and the wiring"
+            )
+        return value
+
+    def _initialise(self) -> None:
+        """Reset and configure, as ArduPilot/Linux do, with the datasheet delays (reference §1)."""
+        d = self.dev
+        for _attempt in range(5):
+            d.write_u8(REG_USER_CTRL, 0)  # I2C master and FIFO off before the reset
+            self._sleep(I2C_MST_OFF_WAIT_S)
+            d.write_u8(REG_PWR_MGMT_1, PWR_DEVICE_RESET)
+            self._sleep(RESET_WAIT_S)
+            # DEVICE_RESET self-clears when done (RM 4.28); SLEEP is set after it
+            d.write_u8(REG_PWR_MGMT_1, PWR_CLKSEL_PLL_ZGYRO)  # wakes it and selects the PLL
+            self._sleep(CLOCK_WAIT_S)
+            if d.read_u8(REG_PWR_MGMT_1) == PWR_CLKSEL_PLL_ZGYRO:
+                break
+        else:
+            raise d.error("does not leave sleep / select the gyro PLL after 5 resets (PWR_MGMT_1 read-back)")
+        exp = self.expected_registers
+        for reg in (REG_SMPLRT_DIV, REG_CONFIG, REG_GYRO_CONFIG, REG_ACCEL_CONFIG):
+            d.write_u8(reg, exp[reg])
+        d.write_u8(REG_INT_PIN_CFG, 0)
+        d.write_u8(REG_INT_ENABLE, INT_FIFO_OFLOW | INT_DATA_RDY)
+        self._sleep(SENSOR_STARTUP_S)
+        self._restart_fifo()
+        self._next_check_s = self._clock() + self.config_check_interval_s
+
+    def _restart_fifo(self) -> None:
+        """FIFO off, reset (acts only while disabled, RM 4.29), on; then re-anchor the sample times."""
+        d = self.dev
+        d.write_u8(REG_FIFO_EN, 0)
+        d.write_u8(REG_USER_CTRL, USER_FIFO_RESET)
+        d.write_u8(REG_USER_CTRL, USER_FIFO_EN)
+        d.read_u8(REG_INT_STATUS)  # clear a stale FIFO_OFLOW
+        d.write_u8(REG_FIFO_EN, FIFO_EN_TEMP_GYRO_ACCEL)
+        self.cadence.reset(self._clock())
+
+    def check_config(self) -> bool:
+        """Read back the configuration; re-initialise a chip that has reset itself. True if it was intact."""
+        bad = {
+            reg: val
+            for reg, exp in self.expected_registers.items()
+            if (val := self.dev.read_u8(reg)) != exp
+        }
+        self._next_check_s = self._clock() + self.config_check_interval_s
+        if not bad:
+            return True
+        self.reinits += 1
+        self._initialise()
+        return False
+
+    # --- data ------------------------------------------------------------------------------------
+    def _to_sample(self, t_s: float, raw: tuple[int, ...]) -> ImuSample:
+        ax, ay, az, temp, gx, gy, gz = raw
+        m = self.orientation
+        a = (ax * self._accel_scale, ay * self._accel_scale, az * self._accel_scale)
+        g = (gx * self._gyro_scale, gy * self._gyro_scale, gz * self._gyro_scale)
+        # the accelerometer reads +1 g up at rest: the reaction to gravity, i.e. specific force
+        ab = [m[i][0] * a[0] + m[i][1] * a[1] + m[i][2] * a[2] for i in range(3)]
+        gb = [m[i][0] * g[0] + m[i][1] * g[1] + m[i][2] * g[2] for i in range(3)]
+        return ImuSample(
+            t_s=t_s,
+            ax_mps2=ab[0],
+            ay_mps2=ab[1],
+            az_mps2=ab[2],
+            gx_radps=gb[0],
+            gy_radps=gb[1],
+            gz_radps=gb[2],
+            temp_c=temperature_c(temp),
+            device_id=self.device_id,
+        )
+
+    def _overflow(self, now: float) -> None:
+        # lost = every sample since the last one delivered (the FIFO content is dropped as well: after
+        # an overflow 1024 mod 14 != 0 leaves it misaligned, so it is reset, not resynchronised)
+        missed = round((now - self.cadence.t_last_s) / self.cadence.period_s)
+        self.samples_lost += max(1, missed)
+        self.fifo_overflows += 1
+        self._restart_fifo()
+
+    def read(self) -> list[ImuSample]:
+        """All samples the FIFO holds, oldest first, in SI units and body FRD. Never blocks on the sensor."""
+        now = self._clock()
+        if now >= self._next_check_s and not self.check_config():
+            return []
+        status = self.dev.read_u8(REG_INT_STATUS)
+        count = be_u16(self.dev.read_block(REG_FIFO_COUNTH, 2))  # COUNTH read latches both (RM 4.30)
+        if status & INT_FIFO_OFLOW or count >= FIFO_SIZE_B - PACKET_B:
+            self._overflow(now)
+            return []
+        n = count // PACKET_B
+        if n == 0:
+            return []
+        data = self.dev.read_block(REG_FIFO_R_W, n * PACKET_B)
+        raws = [_PACKET.unpack_from(data, k * PACKET_B) for k in range(n)]
+        if not self._aligned(raws):
+            self.fifo_misaligned += 1
+            self._restart_fifo()
+            return []
+        times = self.cadence.stamp(n)
+        self.cadence.correct(self._clock())
+        self.samples += n
+        return [self._to_sample(t, raw) for t, raw in zip(times, raws)]
+
+    @staticmethod
+    def _aligned(raws: Sequence[tuple[int, ...]]) -> bool:
+        """ArduPilot's alignment test: the temperature word of consecutive packets barely changes.
+
+        A byte-shifted stream puts accelerometer or gyro bytes into the temperature slot; 400 LSB
+        (1.2 °C) between two samples is far more than a die changes in one sample period.
+        """
+        temps = [r[3] for r in raws]
+        return all(abs(b - a) < 400 for a, b in itertools.pairwise(temps))
+
+    def read_snapshot(self) -> ImuSample:
+        """One sample from the output registers (one 14-byte burst), time = now; for probing only."""
+        data = self.dev.read_block(REG_ACCEL_XOUT_H, PACKET_B)
+        return self._to_sample(self._clock(), _PACKET.unpack(data))
+
+
+__all__ = ["MPU6050", "CadenceClock", "DeviceError", "resolve_orientation", "temperature_c"]
