@@ -1,0 +1,166 @@
+"""The batched Monte Carlo run: every row × every run in one VerticalChannel batch (the service's equations).
+
+Batch element ``r * runs + i`` is row r in run i; all rows of run i receive the very same sensor samples
+(common random numbers, SPEC §7), so the comparison between rows is paired. The truth is one exact
+trajectory (:meth:`Profile.truth`) shared by all runs; the IMU gives, per sample, the mean specific
+force over its interval (what a delta-velocity IMU reports), so the INS velocity would be exact with
+perfect sensors and gravity, and every error in the table comes from the sensor errors and the filter.
+
+Schedule of one IMU step k (t = k / imu_hz, k = 1 .. K): propagate; at a baro instant the damping
+loop's update (SPEC §6 steps 2-4) with ``gps_valid`` = outside the outage windows; at a GPS instant
+outside the outages the EKF update (step 5); at a statistics instant the errors are recorded.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from hilnav.nav.gravity import GravityModel
+from hilnav.nav.vertical import VerticalChannel
+from hilnav.study.errors import RunDraws
+from hilnav.study.scenario import Scenario
+from hilnav.study.table import summarize
+
+#: IMU steps per block of pre-drawn samples: bounds memory at (rows·runs × block) floats
+BLOCK_STEPS = 1000
+
+
+@dataclass(frozen=True)
+class StudyResult:
+    """The recorded errors of a study. Arrays are (rows, runs, times) unless stated."""
+
+    scenario: Scenario
+    names: tuple[str, ...]
+    t_s: np.ndarray  # (times,) the statistics instants
+    alt_true_m: np.ndarray  # (times,)
+    vz_true_mps: np.ndarray  # (times,)
+    err_alt_m: np.ndarray  # estimate - truth
+    err_vz_mps: np.ndarray  # estimate - truth, up-positive
+    alt_std_m: np.ndarray  # the filter's own 1σ
+    vz_std_mps: np.ndarray
+    baro_t_s: np.ndarray  # (baro samples,) for Fig. 3
+    baro_err_run0_m: np.ndarray  # (baro samples,) dh_B of run 0
+    counters: dict[str, dict[str, int]] = field(default_factory=dict)
+    wall_s: float = 0.0
+
+    def summary(self) -> dict[str, Any]:
+        """Per-row max / min / rms and paired improvements (hilnav.study.table.summarize)."""
+        sc = self.scenario
+        return summarize(self.names, self.t_s, self.err_alt_m, self.err_vz_mps, sc.outages, sc.settle_s,
+                         sc.reference_row, sc.confidence)
+
+    def rms_over_runs(self) -> tuple[np.ndarray, np.ndarray]:
+        """rms over runs at each instant (Figs. 5-7): altitude and velocity, (rows, times)."""
+        return (np.sqrt(np.mean(self.err_alt_m**2, axis=1)), np.sqrt(np.mean(self.err_vz_mps**2, axis=1)))
+
+    def nees(self) -> dict[str, dict[str, float]]:
+        """Mean normalized squared error per row after settling (1.0 for an honest 1σ; SPEC §6 [A])."""
+        mask = self.t_s >= self.scenario.settle_s
+        out = {}
+        for r, name in enumerate(self.names):
+            out[name] = {
+                "altitude": float(np.mean((self.err_alt_m[r][:, mask] / self.alt_std_m[r][:, mask]) ** 2)),
+                "velocity": float(np.mean((self.err_vz_mps[r][:, mask] / self.vz_std_mps[r][:, mask]) ** 2)),
+            }
+        return out
+
+
+def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -> StudyResult:
+    """Run every row of ``scen`` over ``scen.runs`` runs in one batch; ``progress(fraction)`` per block."""
+    started = time.perf_counter()
+    rates = scen.rates
+    dt_s = 1.0 / rates.imu_hz
+    n_steps = int(round(scen.profile.duration_s * rates.imu_hz))
+    baro_div, gps_div, stats_div = (rates.decimation(n) for n in ("baro_hz", "gps_hz", "stats_hz"))
+    baro_dt_s = baro_div * dt_s
+    runs = scen.runs
+    n_rows = len(scen.rows)
+
+    # the shared truth at every IMU instant, and the IMU's interval-mean specific force (gravity included)
+    t_imu = np.arange(n_steps + 1) * dt_s
+    alt_true, vz_true, _ = scen.profile.truth(t_imu)
+    grav = GravityModel.at(scen.profile.lat_deg)
+    f_up_true = np.empty(n_steps + 1)
+    f_up_true[0] = np.nan
+    f_up_true[1:] = np.diff(vz_true) / dt_s + grav.g(alt_true[1:])
+    gps_ok = scen.gps_valid(t_imu)
+
+    draws = RunDraws(scen.errors, scen.seed, runs, baro_dt_s)
+    configs = [row.nav for row in scen.rows for _ in range(runs)]
+    vc = VerticalChannel.batch(
+        configs,
+        np.tile(alt_true[0] + draws.init_alt_err_m, n_rows),
+        np.tile(vz_true[0] + draws.init_vz_err_mps, n_rows),
+        lat_deg=scen.profile.lat_deg,
+    )
+
+    rec_steps = np.arange(stats_div, n_steps + 1, stats_div)
+    n_rec = rec_steps.size
+    shape = (n_rows, runs, n_rec)
+    err_alt = np.empty(shape)
+    err_vz = np.empty(shape)
+    std_alt = np.empty(shape)
+    std_vz = np.empty(shape)
+    baro_steps = np.arange(baro_div, n_steps + 1, baro_div)
+    baro_err_run0 = np.empty(baro_steps.size)
+    use_gps_vel = rates.gps_velocity
+
+    rec = 0
+    n_baro = 0
+    for k0 in range(0, n_steps, BLOCK_STEPS):
+        ks = np.arange(k0 + 1, min(k0 + BLOCK_STEPS, n_steps) + 1)
+        # (steps, rows·runs): row-major per step so that each step's slice is contiguous
+        accel = f_up_true[ks][:, None] + np.tile(draws.accel_error(ks.size).T, (1, n_rows))
+        kb = ks[ks % baro_div == 0]
+        baro_err = draws.baro_error(alt_true[kb])
+        baro_err_run0[n_baro:n_baro + kb.size] = baro_err[0]
+        n_baro += kb.size
+        baro = {int(k): np.tile(alt_true[k] + baro_err[:, j], n_rows) for j, k in enumerate(kb)}
+        kg = ks[ks % gps_div == 0]
+        gps_alt_err = draws.gps_alt_error(kg.size)
+        gps_vel_err = draws.gps_vel_error(kg.size)  # drawn even when unused, so the draws stay aligned
+        gps = {
+            int(k): (np.tile(alt_true[k] + gps_alt_err[:, j], n_rows),
+                     np.tile(vz_true[k] + gps_vel_err[:, j], n_rows) if use_gps_vel else None)
+            for j, k in enumerate(kg) if gps_ok[k]
+        }
+        for j, k in enumerate(ks.tolist()):
+            vc.propagate(accel[j], dt_s)
+            if k in baro:
+                vc.baro_update(baro[k], baro_dt_s, bool(gps_ok[k]))
+            fix = gps.get(k)
+            if fix is not None:
+                vc.gps_update(fix[0], fix[1])
+            if k % stats_div == 0:
+                err_alt[:, :, rec] = (vc.alt_m - alt_true[k]).reshape(n_rows, runs)
+                err_vz[:, :, rec] = (vc.vz_up_mps - vz_true[k]).reshape(n_rows, runs)
+                std_alt[:, :, rec] = np.reshape(vc.alt_std_m, (n_rows, runs))
+                std_vz[:, :, rec] = np.reshape(vc.vz_std_mps, (n_rows, runs))
+                rec += 1
+        if progress is not None:
+            progress(ks[-1] / n_steps)
+
+    counters = {
+        row.name: {key: int(np.sum(np.asarray(v)[r * runs:(r + 1) * runs])) for key, v in vc.counts.items()}
+        for r, row in enumerate(scen.rows)
+    }
+    return StudyResult(
+        scenario=scen,
+        names=tuple(row.name for row in scen.rows),
+        t_s=t_imu[rec_steps],
+        alt_true_m=alt_true[rec_steps],
+        vz_true_mps=vz_true[rec_steps],
+        err_alt_m=err_alt,
+        err_vz_mps=err_vz,
+        alt_std_m=std_alt,
+        vz_std_mps=std_vz,
+        baro_t_s=t_imu[baro_steps],
+        baro_err_run0_m=baro_err_run0,
+        counters=counters,
+        wall_s=time.perf_counter() - started,
+    )

@@ -1,0 +1,316 @@
+"""The Monte Carlo scenario of SPEC §7: truth profile, sensor rates, outage windows and the rows to compare.
+
+Everything is a frozen dataclass whose defaults reproduce SPEC §7, loaded from a TOML scenario file with
+:func:`hilnav.configload.from_mapping` (so a bad key or value is refused with the key and the file named).
+The TOML layout::
+
+    runs = 100
+    seed = 1
+    outages = [[150.0, 210.0], [420.0, 480.0]]
+    [profile]          # Profile
+    [rates]            # Rates
+    [errors]           # hilnav.study.errors.SensorErrors (the truth's error models, Table 1)
+    [nav]              # NavConfig fields shared by every row (the filter's own settings)
+    [[rows]]           # one compared configuration: a name and any NavConfig fields over [nav]
+    name = "sinh"
+    mode = "sinh"
+
+Without ``[[rows]]`` the rows are the four modes constant, tanh, sinh and kalman over ``[nav]``. The
+filter's noise model (``[nav]``) and the truth's (``[errors]``) are set apart on purpose, so that a
+mismatched filter can be studied; both default to Table 1.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from hilnav.configload import ConfigError, dumps_toml, from_mapping, read_toml, to_mapping
+from hilnav.nav.config import NavConfig
+from hilnav.study.errors import SensorErrors
+
+#: SPEC §7 profile: vertical-acceleration pulses (start s, length s, m/s²), a Fig. 3 analogue
+SPEC_PULSES: tuple[tuple[float, float, float], ...] = (
+    (60.0, 4.0, 1.5),
+    (100.0, 4.0, -1.5),
+    (160.0, 4.0, -2.5),
+    (190.0, 4.0, 2.5),
+    (250.0, 3.0, 3.0),
+    (262.0, 3.0, -3.0),
+    (330.0, 4.0, -1.5),
+    (370.0, 4.0, 1.5),
+    (430.0, 2.0, 4.0),
+    (436.0, 2.0, -4.0),
+    (480.0, 4.0, 3.0),
+    (500.0, 4.0, -3.0),
+)
+
+#: SPEC §7 GPS outage windows (start s, end s), each covering a manoeuvre
+SPEC_OUTAGES: tuple[tuple[float, float], ...] = ((150.0, 210.0), (420.0, 480.0))
+
+#: the rows compared by default (SPEC §6 table of modes); issue 8 adds rows through [[rows]]
+DEFAULT_MODES: tuple[str, ...] = ("constant", "tanh", "sinh", "kalman")
+DEFAULT_REFERENCE = "constant"
+
+
+@dataclass(frozen=True, slots=True)
+class Profile:
+    """A one-dimensional truth: acceleration pulses smoothed by a centred moving average (SPEC §7)."""
+
+    duration_s: float = 600.0
+    alt0_m: float = 500.0
+    vz_up0_mps: float = 0.0
+    lat_deg: float = 45.0
+    #: width of the centred moving average applied to the pulses (1 s in SPEC §7); it makes the
+    #: acceleration continuous, so the truth below is exact at any instant
+    smooth_s: float = 1.0
+    pulses: tuple[tuple[float, float, float], ...] = SPEC_PULSES
+
+    def __post_init__(self) -> None:
+        if not self.duration_s > 0:
+            raise ValueError(f"profile.duration_s must be > 0 s, got {self.duration_s}")
+        if not self.smooth_s > 0:
+            raise ValueError(f"profile.smooth_s must be > 0 s (a moving-average width), got {self.smooth_s}")
+        if not -90.0 <= self.lat_deg <= 90.0:
+            raise ValueError(f"profile.lat_deg must be within [-90, 90], got {self.lat_deg}")
+        for i, (start_s, length_s, _accel) in enumerate(self.pulses):
+            if length_s <= 0 or start_s < 0:
+                raise ValueError(
+                    f"profile.pulses[{i}] = {self.pulses[i]}: need start >= 0 s and length > 0 s "
+                    "(each pulse is [start_s, length_s, accel_mps2])"
+                )
+
+    def _ramp_sum(self, t_s: np.ndarray, power: int) -> np.ndarray:
+        """Σ over pulses of the smoothed pulse integrated ``power - 1`` times, from -infinity.
+
+        A box pulse of height A on [s, e] averaged over a centred window W is
+        A/W·[r(t-s+W/2) - r(t-s-W/2) - r(t-e+W/2) + r(t-e-W/2)] with r(x) = max(x, 0); integrating it
+        n times replaces r by max(x, 0)^(n+1)/(n+1)!, which gives velocity and altitude in closed form.
+        """
+        w = self.smooth_s
+        out = np.zeros_like(t_s, dtype=float)
+        fact = math.factorial(power)
+        for start_s, length_s, accel in self.pulses:
+            end_s = start_s + length_s
+            for corner, sign in ((start_s - w / 2, 1.0), (start_s + w / 2, -1.0),
+                                 (end_s - w / 2, -1.0), (end_s + w / 2, 1.0)):
+                out += sign * accel / w * np.maximum(t_s - corner, 0.0) ** power / fact
+        return out
+
+    def truth(self, t_s: np.ndarray | Sequence[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Exact (alt_m, vz_up_mps, accel_up_mps2) of the truth at times ``t_s`` (s from the start).
+
+        The kinematic acceleration excludes gravity. Shapes follow ``t_s``.
+        """
+        t = np.asarray(t_s, dtype=float)
+        zero = np.zeros(1)
+        a = self._ramp_sum(t, 1)
+        v_off = float(self._ramp_sum(zero, 2)[0])
+        h_off = float(self._ramp_sum(zero, 3)[0])
+        v = self.vz_up0_mps + self._ramp_sum(t, 2) - v_off
+        h = self.alt0_m + self.vz_up0_mps * t + self._ramp_sum(t, 3) - h_off - v_off * t
+        return h, v, a
+
+
+@dataclass(frozen=True, slots=True)
+class Rates:
+    """Sensor and statistics rates (SPEC §7 [A]: IMU 100 Hz, baro 10 Hz, GPS 10 Hz, statistics 10 Hz)."""
+
+    imu_hz: float = 100.0
+    baro_hz: float = 10.0
+    gps_hz: float = 10.0
+    #: errors are sampled at this rate, after the updates of that instant (SPEC §7)
+    stats_hz: float = 10.0
+    #: feed the GPS vertical velocity to the filter (Table 1 gives its noise); false = altitude only
+    gps_velocity: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.imu_hz > 0:
+            raise ValueError(f"rates.imu_hz must be > 0 Hz, got {self.imu_hz}")
+        for name in ("baro_hz", "gps_hz", "stats_hz"):
+            self.decimation(name)
+
+    def decimation(self, name: str) -> int:
+        """IMU steps between two events of rate ``name``; the rate must divide the IMU rate."""
+        rate = float(getattr(self, name))
+        if not rate > 0:
+            raise ValueError(f"rates.{name} must be > 0 Hz, got {rate}")
+        ratio = self.imu_hz / rate
+        n = round(ratio)
+        if n < 1 or abs(ratio - n) > 1e-9 * ratio:
+            raise ValueError(
+                f"rates.{name} = {rate} Hz must divide rates.imu_hz = {self.imu_hz} Hz "
+                "(every update happens at an IMU step)"
+            )
+        return n
+
+
+@dataclass(frozen=True, slots=True)
+class Row:
+    """One compared configuration (a row of the table): a name and the estimator's configuration."""
+
+    name: str
+    nav: NavConfig
+
+
+def _default_rows() -> tuple[Row, ...]:
+    return tuple(Row(m, NavConfig(mode=m)) for m in DEFAULT_MODES)
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    """The whole study: SPEC §7 by default."""
+
+    runs: int = 100
+    seed: int = 1
+    #: statistics start after this settling time (SPEC §7 [A])
+    settle_s: float = 20.0
+    outages: tuple[tuple[float, float], ...] = SPEC_OUTAGES
+    #: the paired improvements are taken against this row
+    reference_row: str = DEFAULT_REFERENCE
+    #: two-sided confidence level of the paired-improvement intervals
+    confidence: float = 0.95
+    profile: Profile = field(default_factory=Profile)
+    rates: Rates = field(default_factory=Rates)
+    errors: SensorErrors = field(default_factory=SensorErrors)
+    #: the [nav] table: NavConfig fields shared by every row
+    nav: NavConfig = field(default_factory=NavConfig)
+    rows: tuple[Row, ...] = field(default_factory=_default_rows)
+
+    def __post_init__(self) -> None:
+        if self.runs < 2:
+            raise ValueError(f"runs must be >= 2 (a confidence interval needs two runs), got {self.runs}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
+        if not 0 <= self.settle_s < self.profile.duration_s:
+            raise ValueError(
+                f"settle_s = {self.settle_s} must be within [0, profile.duration_s = {self.profile.duration_s})"
+            )
+        if not 0 < self.confidence < 1:
+            raise ValueError(f"confidence must be within (0, 1), got {self.confidence}")
+        prev_end = -math.inf
+        for i, (start_s, end_s) in enumerate(self.outages):
+            if not (0 <= start_s < end_s <= self.profile.duration_s):
+                raise ValueError(
+                    f"outages[{i}] = [{start_s}, {end_s}]: need 0 <= start < end <= profile.duration_s "
+                    f"= {self.profile.duration_s}"
+                )
+            if start_s < prev_end:
+                raise ValueError(f"outages[{i}] = [{start_s}, {end_s}] overlaps or precedes outages[{i - 1}]")
+            prev_end = end_s
+        if not self.rows:
+            raise ValueError("rows is empty: give at least one [[rows]] table")
+        names = [r.name for r in self.rows]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"rows: duplicate names {dup}; every row needs its own name")
+        if self.reference_row not in names:
+            raise ValueError(f"reference_row = {self.reference_row!r} is not a row; rows are {names}")
+
+    def gps_valid(self, t_s: np.ndarray) -> np.ndarray:
+        """True where GPS fixes are fed (outside every outage window [start, end))."""
+        t = np.asarray(t_s, dtype=float)
+        valid = np.ones(t.shape, dtype=bool)
+        for start_s, end_s in self.outages:
+            valid &= ~((t >= start_s) & (t < end_s))
+        return valid
+
+    def row(self, name: str) -> Row:
+        for r in self.rows:
+            if r.name == name:
+                return r
+        raise KeyError(f"no row {name!r}; rows are {[r.name for r in self.rows]}")
+
+
+_SCALAR_TOP = ("runs", "seed", "settle_s", "outages", "reference_row", "confidence")
+
+
+def scenario_from_mapping(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
+    """Build a :class:`Scenario` from a TOML-shaped mapping (see the module docstring)."""
+    data = dict(data)
+    nav_map = data.pop("nav", {})
+    rows_raw = data.pop("rows", None)
+    if not isinstance(nav_map, Mapping):
+        raise ConfigError("nav", source, f"expected a table of NavConfig fields, got {nav_map!r}")
+    base_nav = from_mapping(NavConfig, nav_map, source, prefix="nav")
+    if rows_raw is None:
+        rows = tuple(
+            Row(m, from_mapping(NavConfig, {**nav_map, "mode": m}, source, prefix="nav")) for m in DEFAULT_MODES
+        )
+    else:
+        if not isinstance(rows_raw, list | tuple):
+            raise ConfigError("rows", source, "expected an array of tables ([[rows]] with name = ...)")
+        built = []
+        for i, raw in enumerate(rows_raw):
+            key = f"rows[{i}]"
+            if not isinstance(raw, Mapping):
+                raise ConfigError(key, source, f"expected a table with a name and NavConfig fields, got {raw!r}")
+            raw = dict(raw)
+            name = raw.pop("name", None)
+            if not isinstance(name, str) or not name:
+                raise ConfigError(f"{key}.name", source, "every row needs a name = \"...\" (a non-empty string)")
+            built.append(Row(name, from_mapping(NavConfig, {**nav_map, **raw}, source, prefix=key)))
+        rows = tuple(built)
+    # reference_row is checked against the rows built here, not against the default rows
+    ref = data.pop("reference_row", DEFAULT_REFERENCE)
+    if not isinstance(ref, str):
+        raise ConfigError("reference_row", source, f"expected the name of a row, got {ref!r}")
+    scen = from_mapping(Scenario, data, source)
+    try:
+        return dataclasses.replace(scen, nav=base_nav, rows=rows, reference_row=ref)
+    except ValueError as exc:
+        raise ConfigError("rows", source, str(exc)) from None
+
+
+def load_scenario(path: str) -> Scenario:
+    """Read a TOML scenario file; any problem is a ConfigError naming the key and the file."""
+    return scenario_from_mapping(read_toml(path), str(path))
+
+
+def scenario_to_mapping(scen: Scenario) -> dict[str, Any]:
+    """The scenario as TOML-able values; :func:`scenario_from_mapping` of it gives it back.
+
+    Rows are written as their mode and the NavConfig fields in which they differ from [nav].
+    """
+    base = to_mapping(scen.nav)
+    out: dict[str, Any] = {k: to_mapping(getattr(scen, k)) for k in _SCALAR_TOP}
+    out["profile"] = to_mapping(scen.profile)
+    out["rates"] = to_mapping(scen.rates)
+    out["errors"] = to_mapping(scen.errors)
+    out["nav"] = base
+    rows = []
+    for r in scen.rows:
+        nav = to_mapping(r.nav)
+        diff = {k: v for k, v in nav.items() if base.get(k) != v and k != "mode"}
+        rows.append({"name": r.name, "mode": nav["mode"], **diff})
+    out["rows"] = rows
+    return out
+
+
+def scenario_toml(scen: Scenario) -> str:
+    """The scenario as a TOML file (rows as an array of tables)."""
+    m = scenario_to_mapping(scen)
+    rows = m.pop("rows")
+    text = dumps_toml(m)
+    for r in rows:
+        text += "\n[[rows]]\n" + dumps_toml(r)
+    return text
+
+
+def with_outage_length(scen: Scenario, length_s: float) -> Scenario:
+    """The scenario with each outage window starting where it did and lasting ``length_s``.
+
+    Used by the outage sweep; a window that would pass the end of the run or overlap the next is refused.
+    """
+    if not scen.outages:
+        raise ValueError("the outage sweep needs at least one outage window (their starts are kept)")
+    windows = tuple((start_s, start_s + length_s) for start_s, _ in scen.outages)
+    try:
+        return dataclasses.replace(scen, outages=windows)
+    except ValueError as exc:
+        raise ValueError(f"outage length {length_s} s does not fit this scenario: {exc}") from None

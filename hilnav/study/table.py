@@ -1,0 +1,186 @@
+"""The study's figures: Table 2-like max / min / rms per row, and paired improvements with confidence intervals.
+
+Errors are estimate minus truth, altitude in m and vertical velocity *up* in m/s (the paper tabulates the
+down velocity, whose error is the negative: its max is our -min). max / min are extremes over all runs
+and sampled times, rms is over all of them (SPEC §7). The improvement of a row over the reference row
+is paired: per run, the reference's rms minus the row's rms (the same draws went into both), and its
+mean with a Student-t interval over runs, mean ± t·sd/sqrt(N). Positive = the row is better.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from hilnav.errstats import error_stats
+
+QUANTITIES: tuple[tuple[str, str], ...] = (("altitude_m", "altitude (m)"), ("velocity_mps", "velocity up (m/s)"))
+WINDOWS: tuple[str, ...] = ("whole", "outage")
+
+
+def _t_abs_cdf(t: float, dof: int) -> float:
+    """P(|T| < t) for Student's t with integer ``dof`` (Abramowitz & Stegun 26.7.3 / 26.7.4, exact)."""
+    theta = math.atan(t / math.sqrt(dof))
+    c2 = math.cos(theta) ** 2
+    s = math.sin(theta)
+    if dof % 2 == 1:
+        total, term = 0.0, math.cos(theta)
+        if dof > 1:
+            total = term
+            for k in range(3, dof - 1, 2):
+                term *= c2 * (k - 1) / k
+                total += term
+        return 2.0 / math.pi * (theta + s * total)
+    total, term = 1.0, 1.0
+    for k in range(2, dof - 1, 2):
+        term *= c2 * (k - 1) / k
+        total += term
+    return s * total
+
+
+def t_quantile(p: float, dof: int) -> float:
+    """The ``p`` quantile (0.5 < p < 1) of Student's t with integer ``dof`` >= 1, by bisection of the CDF."""
+    if not 0.5 < p < 1.0:
+        raise ValueError(f"t_quantile needs 0.5 < p < 1, got {p}")
+    if dof < 1:
+        raise ValueError(f"t_quantile needs dof >= 1, got {dof}")
+    target = 2.0 * p - 1.0
+    lo, hi = 0.0, 1.0
+    while _t_abs_cdf(hi, dof) < target:
+        hi *= 2.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if _t_abs_cdf(mid, dof) < target:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-13 * max(1.0, hi):
+            break
+    return 0.5 * (lo + hi)
+
+
+def mean_ci(x: Sequence[float] | np.ndarray, level: float) -> tuple[float, float, float]:
+    """(mean, low, high): the two-sided Student-t confidence interval of the mean of ``x`` at ``level``."""
+    a = np.asarray(x, dtype=float)
+    n = a.size
+    if n < 2:
+        raise ValueError(f"a confidence interval needs at least 2 values, got {n}")
+    m = float(a.mean())
+    half = t_quantile(0.5 + level / 2.0, n - 1) * float(a.std(ddof=1)) / math.sqrt(n)
+    return m, m - half, m + half
+
+
+def window_mask(t_s: np.ndarray, windows: Sequence[tuple[float, float]] | None, settle_s: float) -> np.ndarray:
+    """Sampled times after ``settle_s`` and, if ``windows`` is given, inside one of them ([start, end))."""
+    t = np.asarray(t_s, dtype=float)
+    mask = t >= settle_s
+    if windows is not None:
+        inside = np.zeros(t.shape, dtype=bool)
+        for start_s, end_s in windows:
+            inside |= (t >= start_s) & (t < end_s)
+        mask &= inside
+    return mask
+
+
+def per_run_rms(err: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """rms over the masked times of each run: err (N, n), mask (n,) -> (N,)."""
+    e = np.asarray(err, dtype=float)[:, mask]
+    return np.sqrt(np.mean(e * e, axis=1))
+
+
+def paired_improvement(ref_rms: np.ndarray, row_rms: np.ndarray, level: float) -> dict[str, float]:
+    """Per-run rms of the reference minus the row's: mean, CI, and the same relative to the reference's mean.
+
+    ``runs_better`` counts the runs in which the row's rms is below the reference's.
+    """
+    d = np.asarray(ref_rms, dtype=float) - np.asarray(row_rms, dtype=float)
+    m, lo, hi = mean_ci(d, level)
+    ref_mean = float(np.mean(ref_rms))
+    scale = 100.0 / ref_mean if ref_mean > 0 else math.nan
+    return {
+        "mean": m,
+        "ci_low": lo,
+        "ci_high": hi,
+        "pct": m * scale,
+        "pct_ci_low": lo * scale,
+        "pct_ci_high": hi * scale,
+        "runs_better": int(np.sum(d > 0)),
+    }
+
+
+def summarize(
+    names: Sequence[str],
+    t_s: np.ndarray,
+    err_alt_m: np.ndarray,
+    err_vz_mps: np.ndarray,
+    outages: Sequence[tuple[float, float]],
+    settle_s: float,
+    reference: str,
+    level: float,
+) -> dict[str, Any]:
+    """The table as a mapping: {name: {window: {quantity: {max, min, rms}}, "improvement": ...}}.
+
+    ``err_*`` are shaped (rows, runs, times) in the order of ``names``; ``t_s`` (times,). The outage
+    window is omitted (None) when there is no outage sample after the settling time.
+    """
+    if reference not in names:
+        raise ValueError(f"reference row {reference!r} is not among the rows {list(names)}")
+    masks = {"whole": window_mask(t_s, None, settle_s), "outage": window_mask(t_s, outages, settle_s)}
+    errs = {"altitude_m": np.asarray(err_alt_m), "velocity_mps": np.asarray(err_vz_mps)}
+    ref = list(names).index(reference)
+    out: dict[str, Any] = {}
+    for r, name in enumerate(names):
+        entry: dict[str, Any] = {}
+        improvement: dict[str, Any] = {}
+        for w in WINDOWS:
+            mask = masks[w]
+            if not mask.any():
+                entry[w] = None
+                improvement[w] = None
+                continue
+            entry[w] = {q: error_stats(errs[q][r][:, mask]) for q, _ in QUANTITIES}
+            improvement[w] = {
+                q: paired_improvement(per_run_rms(errs[q][ref], mask), per_run_rms(errs[q][r], mask), level)
+                for q, _ in QUANTITIES
+            }
+        entry["improvement"] = improvement
+        out[name] = entry
+    return out
+
+
+def _fmt(x: float, width: int = 7) -> str:
+    return f"{x:{width}.3f}" if math.isfinite(x) else f"{'-':>{width}}"
+
+
+def format_table(modes: dict[str, Any], reference: str, level: float) -> str:
+    """The table as text, Table 2 style, one block per window."""
+    lines: list[str] = []
+    for w in WINDOWS:
+        lines.append(f"{w}:")
+        head = f"  {'row':<14}"
+        for _, label in QUANTITIES:
+            head += f" | {label:^26}"
+        head += f" | rms improvement over {reference} ({level:.0%} CI)"
+        lines.append(head)
+        sub = f"  {'':<14}" + (" | " + f"{'max':>8}{'min':>9}{'rms':>9}") * len(QUANTITIES) + " |"
+        lines.append(sub)
+        for name, entry in modes.items():
+            stats = entry[w]
+            if stats is None:
+                lines.append(f"  {name:<14} | (no samples in this window)")
+                continue
+            line = f"  {name:<14}"
+            for q, _ in QUANTITIES:
+                s = stats[q]
+                line += f" | {_fmt(s['max'], 8)}{_fmt(s['min'], 9)}{_fmt(s['rms'], 9)}"
+            imps = []
+            for q, _ in QUANTITIES:
+                imp = entry["improvement"][w][q]
+                imps.append(f"{imp['pct']:+6.1f}% [{imp['pct_ci_low']:+.1f}, {imp['pct_ci_high']:+.1f}]")
+            line += " | alt " + imps[0] + "  vel " + imps[1]
+            lines.append(line)
+        lines.append("")
+    return "\n".join(lines).rstrip() + "\n"
