@@ -1,0 +1,574 @@
+"""hilnav's recording format: every raw sample the service fuses and every solution it streams.
+
+A recording is a directory of files ``NNNNNN.hrec`` (six decimal digits, in write order). A new
+:class:`Recorder` never touches an existing file: it numbers its first file after the highest one
+already present, so a directory may hold several runs ("sessions", told apart by the header).
+:func:`read_recording` reads a directory (or one file) back, in file order.
+
+File layout (all integers little-endian)
+----------------------------------------
+Header, 32 bytes::
+
+    magic        8 bytes  89 48 4E 52 0D 0A 1A 0A   ("\\x89HNR\\r\\n\\x1a\\n": a 7-bit or newline-
+                                                     converting copy shows at once, as in PNG)
+    version      u16      1
+    header_len   u16      32
+    session_id   u64      wall-clock start of the run in microseconds (the same in all its files)
+    file_index   u32      0, 1, 2 ... within the session (rotation)
+    reserved     u32      0
+    header_crc   u32      CRC-32 (zlib) of the 28 bytes above
+
+then records, each::
+
+    sync    u8    0xA5 (a reader that meets damage looks for the next sync byte)
+    type    u8    see below
+    length  u16   payload length in bytes
+    payload       ``length`` bytes
+    crc     u32   CRC-32 (zlib) of type, length and payload
+
+Record types and payloads (``struct`` codes; ``d`` float64, ``h`` int16, ``H`` uint16, ``?`` bool;
+a string field is a ``H`` index into the file's string table)::
+
+    0x01 STRING  H index, then UTF-8 text    declares a string (device id, mode, phase) before use
+    0x02 META    UTF-8 JSON object            free-form run information (config, versions)
+    0x03 END     Q records in this file       written at rotation and close: the file is complete
+    0x10 IMU     ImuSample   t_s ax ay az gx gy gz temp_c (8d), device_id (H)
+    0x11 BARO    BaroSample  t_s pressure_pa temp_c alt_m (4d), device_id (H)
+    0x12 GPS     GpsFix      t_s (d) fix_type (h) lat lon alt_msl vn ve vz_down (6d) num_sv (H)
+                             hdop vdop alt_std vz_std (4d) device_id (H)
+    0x20 NAV     NavSolution t_s alt vz_down alt_std vz_std (5d) mode phase (2H) gps_valid (?)
+                             accel_bias baro_bias baro_alt lat lon roll pitch alt_innov_ratio
+                             c1 c2 c3 (11d)
+
+The field order is that of the dataclasses in :mod:`hilnav.samples`; a field added there without
+a new format version fails ``tests/replay/test_record.py``. Values are float64, so a recording is
+lossless and a replay of it reproduces the service's output bit for bit. The string table is per
+file, so every file can be read alone.
+
+Durability
+----------
+:meth:`Recorder.write` appends to a buffer in the process; the buffer goes to the operating system
+(one ``os.write``) every ``flush_interval_s`` (1 s by default), when it exceeds ``buffer_bytes``, at
+rotation and at close. Data handed to the OS survives the death of the process (SIGKILL, a crash):
+the kernel writes it out anyway, so after a kill everything up to the last flush reads back. It does
+not survive a power cut until the kernel has written it to the medium; that needs ``os.fsync``,
+which on an SD card can block for tens of milliseconds and wears the card, so it runs only every
+``fsync_interval_s`` (10 s by default; ``None`` = only at rotation and close). A write cut short
+leaves a torn last record: its CRC (or its length) fails, the reader counts it in ``torn_tails`` and
+stops reading that file. A damaged record in the middle is counted in ``crc_errors`` and the reader
+resynchronises on the next valid record. A file without an END record (the writer was killed) is
+counted in ``unclosed_files``; it is still read.
+
+Rotation: when the next record would make the current file exceed ``max_file_bytes``, the file is
+closed (END, flush, fsync) and the next one opened, with the META record and strings repeated.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import operator
+import os
+import re
+import struct
+import time
+import zlib
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
+
+log = logging.getLogger(__name__)
+
+MAGIC = b"\x89HNR\r\n\x1a\n"
+VERSION = 1
+SYNC = 0xA5
+FILE_SUFFIX = ".hrec"
+_FILE_RE = re.compile(r"^(\d{6})\.hrec$")
+
+T_STRING = 0x01
+T_META = 0x02
+T_END = 0x03
+T_IMU = 0x10
+T_BARO = 0x11
+T_GPS = 0x12
+T_NAV = 0x20
+
+_HEADER_BODY = struct.Struct("<8sHHQII")  # 28 bytes, then the CRC
+_HEADER = struct.Struct("<8sHHQIII")  # 32 bytes
+HEADER_LEN = _HEADER.size
+_REC_HEAD = struct.Struct("<BBH")  # sync, type, length
+_CRC = struct.Struct("<I")
+_U16 = struct.Struct("<H")
+_U64 = struct.Struct("<Q")
+REC_OVERHEAD = _REC_HEAD.size + _CRC.size  # 8 bytes per record
+_END_LEN = REC_OVERHEAD + _U64.size
+
+Item = ImuSample | BaroSample | GpsFix | NavSolution
+
+# (type code, class, struct codes in dataclass field order; "s" = string via the table)
+_LAYOUTS: tuple[tuple[int, type, str], ...] = (
+    (T_IMU, ImuSample, "dddddddds"),
+    (T_BARO, BaroSample, "dddds"),
+    (T_GPS, GpsFix, "dhddddddHdddds"),
+    (T_NAV, NavSolution, "dddddss?ddddddddddd"),
+)
+
+
+class RecordingError(ValueError):
+    """A recording that cannot be read at all (not a recording, an unknown format version)."""
+
+
+@dataclass(frozen=True)
+class _Layout:
+    code: int
+    cls: type
+    names: tuple[str, ...]
+    st: struct.Struct
+    string_pos: tuple[int, ...]
+    getter: Callable[[Any], tuple[Any, ...]]
+
+
+def _build_layouts() -> dict[int, _Layout]:
+    out: dict[int, _Layout] = {}
+    for code, cls, codes in _LAYOUTS:
+        names = tuple(f.name for f in fields(cls))
+        if len(names) != len(codes):  # pragma: no cover - caught by the test of the layouts
+            raise RuntimeError(f"record layout of {cls.__name__} has {len(codes)} fields, class {len(names)}")
+        st = struct.Struct("<" + codes.replace("s", "H"))
+        pos = tuple(i for i, c in enumerate(codes) if c == "s")
+        out[code] = _Layout(code, cls, names, st, pos, operator.attrgetter(*names))
+    return out
+
+
+LAYOUTS: dict[int, _Layout] = _build_layouts()
+_BY_CLASS: dict[type, _Layout] = {lay.cls: lay for lay in LAYOUTS.values()}
+
+
+def _frame(rtype: int, payload: bytes) -> bytes:
+    head = _REC_HEAD.pack(SYNC, rtype, len(payload))
+    return head + payload + _CRC.pack(zlib.crc32(head[1:] + payload))
+
+
+def recording_files(path: str | Path) -> list[Path]:
+    """The ``.hrec`` files of a recording directory in write order (or ``[path]`` for one file)."""
+    p = Path(path)
+    if p.is_file():
+        return [p]
+    if not p.is_dir():
+        raise RecordingError(f"{p}: no such recording (expected a directory of {FILE_SUFFIX} files)")
+    return sorted(q for q in p.iterdir() if _FILE_RE.match(q.name))
+
+
+# --------------------------------------------------------------------------------------------- writer
+
+
+class Recorder:
+    """Append-only writer of a recording directory (format in this module's docstring).
+
+    ``write(item)`` takes ImuSample, BaroSample, GpsFix and NavSolution. It never raises for an I/O
+    fault: a failed flush drops the buffered records, counts them in ``dropped`` and keeps
+    ``last_error``; the next flush tries again. Owned by one thread or task (not thread-safe).
+    ``clock`` decides when to flush (inject a virtual clock in tests).
+    """
+
+    def __init__(
+        self,
+        directory: str | Path,
+        max_file_bytes: int = 64 * 1024 * 1024,
+        flush_interval_s: float = 1.0,
+        fsync_interval_s: float | None = 10.0,
+        buffer_bytes: int = 256 * 1024,
+        meta: Mapping[str, Any] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if max_file_bytes < 4096:
+            raise ValueError(f"max_file_bytes must be >= 4096, got {max_file_bytes}")
+        if not flush_interval_s > 0:
+            raise ValueError(f"flush_interval_s must be > 0, got {flush_interval_s}")
+        if fsync_interval_s is not None and not fsync_interval_s > 0:
+            raise ValueError(f"fsync_interval_s must be > 0 or None (never), got {fsync_interval_s}")
+        self.directory = Path(directory)
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OSError(f"cannot create recording directory {self.directory}: {exc.strerror}") from None
+        self.max_file_bytes = int(max_file_bytes)
+        self.flush_interval_s = float(flush_interval_s)
+        self.fsync_interval_s = fsync_interval_s
+        self.buffer_bytes = int(buffer_bytes)
+        self._meta_payload = json.dumps(dict(meta), sort_keys=True).encode() if meta else b""
+        self._clock = clock
+        self.session_id = int(time.time() * 1e6)
+        self.records = 0
+        self.bytes = 0
+        self.files = 0
+        self.dropped = 0
+        self.flushes = 0
+        self.fsyncs = 0
+        self.write_errors = 0
+        self.last_error = ""
+        self.path: Path | None = None
+        self._fd: int | None = None
+        self._buf = bytearray()
+        self._buf_records = 0
+        self._file_bytes = 0
+        self._file_records = 0
+        self._file_index = 0
+        self._strings: dict[str, int] = {}
+        self._closed = False
+        existing = [int(m.group(1)) for q in self.directory.iterdir() if (m := _FILE_RE.match(q.name))]
+        self._next_number = max(existing, default=-1) + 1
+        now = self._clock()
+        self._last_flush = now
+        self._last_fsync = now
+        self._open_next()
+
+    # -- public ---------------------------------------------------------------------------------
+
+    @property
+    def counters(self) -> dict[str, int]:
+        return {
+            "records": self.records,
+            "bytes": self.bytes,
+            "files": self.files,
+            "dropped": self.dropped,
+            "flushes": self.flushes,
+            "fsyncs": self.fsyncs,
+            "write_errors": self.write_errors,
+        }
+
+    def write(self, item: Item) -> None:
+        """Append one sample or solution; flushes to the OS when ``flush_interval_s`` has passed."""
+        if self._closed:
+            self.dropped += 1
+            return
+        lay = _BY_CLASS.get(type(item))
+        if lay is None:
+            raise TypeError(f"Recorder.write takes a sample or a NavSolution, not {item!r}")
+        values = lay.getter(item)
+        need = lay.st.size + REC_OVERHEAD
+        for i in lay.string_pos:
+            if values[i] not in self._strings:
+                need += REC_OVERHEAD + 2 + len(str(values[i]).encode())
+        if self._file_records and self._file_bytes + need + _END_LEN > self.max_file_bytes:
+            self._rotate()
+        if lay.string_pos:
+            row = list(values)
+            for i in lay.string_pos:
+                row[i] = self._string_index(row[i])
+            values = tuple(row)
+        try:
+            payload = lay.st.pack(*values)
+        except struct.error as exc:
+            self.dropped += 1
+            self._note_error(f"cannot encode {type(item).__name__}: {exc}")
+            return
+        self._append(lay.code, payload, count=True)
+        now = self._clock()
+        if now - self._last_flush >= self.flush_interval_s or len(self._buf) >= self.buffer_bytes:
+            self.flush(now)
+
+    def flush(self, now: float | None = None) -> None:
+        """Hand the buffer to the OS now (and fsync if ``fsync_interval_s`` has passed)."""
+        now = self._clock() if now is None else now
+        self._last_flush = now
+        if self._buf and self._fd is not None:
+            data = bytes(self._buf)
+            try:
+                view = memoryview(data)
+                while view:
+                    n = os.write(self._fd, view)
+                    view = view[n:]
+                self.bytes += len(data)
+                self.flushes += 1
+            except OSError as exc:
+                self.dropped += self._buf_records
+                self.records -= self._buf_records
+                self._note_error(f"write to {self.path} failed: {exc.strerror}")
+            self._buf.clear()
+            self._buf_records = 0
+        if self.fsync_interval_s is not None and now - self._last_fsync >= self.fsync_interval_s:
+            self._fsync(now)
+
+    def close(self) -> None:
+        """Write the END record, flush, fsync and close. Further writes are counted as dropped."""
+        if self._closed:
+            return
+        self._finish_file()
+        self._closed = True
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- internals --------------------------------------------------------------------------------
+
+    def _note_error(self, message: str) -> None:
+        if not self.last_error:
+            log.error("recorder: %s (further errors are counted, not logged)", message)
+        self.write_errors += 1
+        self.last_error = message
+
+    def _fsync(self, now: float) -> None:
+        self._last_fsync = now
+        if self._fd is None:
+            return
+        try:
+            os.fsync(self._fd)
+            self.fsyncs += 1
+        except OSError as exc:
+            self._note_error(f"fsync of {self.path} failed: {exc.strerror}")
+
+    def _string_index(self, text: str) -> int:
+        idx = self._strings.get(text)
+        if idx is None:
+            idx = len(self._strings)
+            self._strings[text] = idx
+            self._append(T_STRING, _U16.pack(idx) + text.encode(), count=False)
+        return idx
+
+    def _append(self, rtype: int, payload: bytes, count: bool) -> None:
+        rec = _frame(rtype, payload)
+        self._buf += rec
+        self._file_bytes += len(rec)
+        if count:
+            self.records += 1
+            self._buf_records += 1
+            self._file_records += 1
+
+    def _rotate(self) -> None:
+        self._finish_file()
+        self._file_index += 1
+        self._open_next()
+
+    def _finish_file(self) -> None:
+        if self._fd is None:
+            return
+        self._buf += _frame(T_END, _U64.pack(self._file_records))
+        now = self._clock()
+        self.flush(now)
+        self._fsync(now)
+        try:
+            os.close(self._fd)
+        except OSError as exc:
+            self._note_error(f"close of {self.path} failed: {exc.strerror}")
+        self._fd = None
+
+    def _open_next(self) -> None:
+        while True:
+            path = self.directory / f"{self._next_number:06d}{FILE_SUFFIX}"
+            self._next_number += 1
+            try:
+                # O_EXCL: never append to (or truncate) a file of another run
+                fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_APPEND, 0o644)
+                break
+            except FileExistsError:
+                continue
+            except OSError as exc:
+                self._fd = None
+                self._note_error(f"cannot create {path}: {exc.strerror}")
+                return
+        self._fd = fd
+        self.path = path
+        self.files += 1
+        self._strings = {}
+        self._file_records = 0
+        body = _HEADER_BODY.pack(MAGIC, VERSION, HEADER_LEN, self.session_id, self._file_index, 0)
+        self._buf += body + _CRC.pack(zlib.crc32(body))
+        self._file_bytes = HEADER_LEN
+        if self._meta_payload:
+            self._append(T_META, self._meta_payload, count=False)
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    """The ``[record]`` table of the service's config (``--record DIR`` overrides ``dir``)."""
+
+    dir: str = ""  # empty: do not record
+    max_file_bytes: int = 64 * 1024 * 1024  # rotate to a new file beyond this
+    flush_interval_s: float = 1.0  # hand the buffer to the OS this often (survives a process kill)
+    fsync_interval_s: float = 10.0  # force it to the medium this often (survives a power cut); 0 = never
+
+    def __post_init__(self) -> None:
+        if self.max_file_bytes < 4096:
+            raise ValueError(f"max_file_bytes must be >= 4096, got {self.max_file_bytes}")
+        if not self.flush_interval_s > 0:
+            raise ValueError(f"flush_interval_s must be > 0, got {self.flush_interval_s}")
+        if self.fsync_interval_s < 0:
+            raise ValueError(f"fsync_interval_s must be >= 0 (0 = never), got {self.fsync_interval_s}")
+
+    def recorder(
+        self, meta: Mapping[str, Any] | None = None, clock: Callable[[], float] = time.monotonic
+    ) -> Recorder:
+        if not self.dir:
+            raise ValueError("record.dir is empty: set it (or pass --record DIR) to record")
+        return Recorder(
+            self.dir,
+            max_file_bytes=self.max_file_bytes,
+            flush_interval_s=self.flush_interval_s,
+            fsync_interval_s=self.fsync_interval_s or None,
+            meta=meta,
+            clock=clock,
+        )
+
+
+# --------------------------------------------------------------------------------------------- reader
+
+
+class RecordingReader:
+    """Iterates the items of a recording in write order; counts what it had to skip.
+
+    ``counters``: ``records`` (items yielded), ``files``, ``sessions``, ``torn_tails`` (an
+    incomplete or damaged last record, skipped), ``crc_errors`` (damaged records followed by valid
+    ones, skipped), ``skipped_bytes``, ``unclosed_files`` (no END record: the writer was killed),
+    ``bad_headers`` (files that are not recordings, skipped), ``unknown_types``, ``unknown_strings``.
+    ``meta`` holds the META records (one dict per file that has one).
+    """
+
+    def __init__(self, path: str | Path, types: tuple[type, ...] | None = None) -> None:
+        self.path = Path(path)
+        # record types to decode; the others are checked (CRC) and skipped without building objects
+        wanted = tuple(LAYOUTS.values()) if types is None else tuple(_BY_CLASS[t] for t in types)
+        self._layouts = {lay.code: lay for lay in wanted}
+        self.files = recording_files(self.path)
+        if not self.files:
+            raise RecordingError(f"{self.path}: no {FILE_SUFFIX} files in this directory")
+        self.counters: dict[str, int] = dict.fromkeys(
+            (
+                "records", "files", "sessions", "torn_tails", "crc_errors", "skipped_bytes",
+                "unclosed_files", "bad_headers", "unknown_types", "unknown_strings",
+            ),
+            0,
+        )
+        self.meta: list[dict[str, Any]] = []
+        self._sessions: set[int] = set()
+
+    def __iter__(self) -> Iterator[Item]:
+        for path in self.files:
+            yield from self._read_file(path)
+
+    def _read_file(self, path: Path) -> Iterator[Item]:
+        c = self.counters
+        data = path.read_bytes()
+        if len(data) < HEADER_LEN or data[:8] != MAGIC:
+            c["bad_headers"] += 1
+            log.warning("%s: not a hilnav recording (bad magic), skipped", path)
+            return
+        _magic, version, header_len, session, _index, _res, crc = _HEADER.unpack_from(data, 0)
+        if zlib.crc32(data[:28]) != crc:
+            c["bad_headers"] += 1
+            log.warning("%s: recording header damaged (CRC), skipped", path)
+            return
+        if version != VERSION:
+            raise RecordingError(f"{path}: recording format version {version}; this hilnav reads {VERSION}")
+        c["files"] += 1
+        if session not in self._sessions:
+            self._sessions.add(session)
+            c["sessions"] = len(self._sessions)
+        strings: dict[int, str] = {}
+        layouts = self._layouts
+        head_unpack = _REC_HEAD.unpack_from
+        crc_unpack = _CRC.unpack_from
+        crc32 = zlib.crc32
+        view = memoryview(data)
+        n = len(data)
+        off = header_len
+        closed = False
+        while off < n:
+            ok = False
+            if data[off] == SYNC and off + 4 <= n:
+                _s, rtype, length = head_unpack(data, off)
+                end = off + 4 + length
+                if end + 4 <= n and crc32(view[off + 1 : end]) == crc_unpack(data, end)[0]:
+                    ok = True
+            if not ok:
+                nxt = self._resync(data, off + 1)
+                if nxt < 0:
+                    c["torn_tails"] += 1
+                    c["skipped_bytes"] += n - off
+                    break
+                c["crc_errors"] += 1
+                c["skipped_bytes"] += nxt - off
+                off = nxt
+                continue
+            start = off + 4
+            off = end + 4
+            lay = layouts.get(rtype)
+            if lay is not None:
+                values = lay.st.unpack_from(data, start)
+                if lay.string_pos:
+                    row = list(values)
+                    for i in lay.string_pos:
+                        s = strings.get(row[i])
+                        if s is None:
+                            c["unknown_strings"] += 1
+                            s = f"?{row[i]}"
+                        row[i] = s
+                    values = tuple(row)
+                c["records"] += 1
+                yield lay.cls(*values)
+            elif rtype in LAYOUTS:
+                pass  # a type the caller did not ask for
+            elif rtype == T_STRING:
+                strings[_U16.unpack_from(data, start)[0]] = bytes(view[start + 2 : end]).decode(
+                    "utf-8", "replace"
+                )
+            elif rtype == T_META:
+                try:
+                    self.meta.append(json.loads(bytes(view[start:end])))
+                except ValueError:
+                    c["crc_errors"] += 1
+            elif rtype == T_END:
+                closed = True
+            else:
+                c["unknown_types"] += 1
+        if not closed:
+            c["unclosed_files"] += 1
+
+    @staticmethod
+    def _resync(data: bytes, start: int) -> int:
+        """Offset of the next valid record at or after ``start``, or -1."""
+        n = len(data)
+        pos = data.find(SYNC, start)
+        while pos >= 0 and pos + REC_OVERHEAD <= n:
+            _s, _t, length = _REC_HEAD.unpack_from(data, pos)
+            end = pos + 4 + length
+            if end + 4 <= n and zlib.crc32(data[pos + 1 : end]) == _CRC.unpack_from(data, end)[0]:
+                return pos
+            pos = data.find(SYNC, pos + 1)
+        return -1
+
+
+def read_recording(path: str | Path, types: tuple[type, ...] | None = None) -> RecordingReader:
+    """A reader of the recording at ``path`` (a directory or one ``.hrec`` file); iterate it once.
+
+    ``types`` limits the items yielded (e.g. ``(ImuSample, BaroSample, GpsFix)`` for a replay that
+    does not need the recorded solutions); the others are still checked, so the counters are whole.
+    """
+    return RecordingReader(path, types)
+
+
+def is_recording_file(head: bytes) -> bool:
+    """Whether the first bytes of a file are a hilnav recording header."""
+    return head[:8] == MAGIC
+
+
+__all__ = [
+    "HEADER_LEN",
+    "LAYOUTS",
+    "MAGIC",
+    "VERSION",
+    "Item",
+    "RecordConfig",
+    "Recorder",
+    "RecordingError",
+    "RecordingReader",
+    "is_recording_file",
+    "read_recording",
+    "recording_files",
+]
