@@ -1,0 +1,69 @@
+"""Tilt: the direction of local down in the body frame, propagated with the gyros and corrected by the
+accelerometer (a complementary filter), so that a tilted, manoeuvring vehicle gets the right
+f_D = (C_b^n f_b)_D = d · f_b (SPEC §2), with d the body-frame components of the NED down axis.
+
+Only the third row of C_b^n is needed for the vertical channel, so the state is the unit vector d
+(heading is neither needed nor observable here). Propagation: the down axis is fixed in the
+navigation frame (Earth rate and transport rate, < 1e-4 rad/s, are below the gyro noise of an
+MPU-6050), so in the body frame it turns as d' = d × ω. Correction: at rest or in unaccelerated
+flight f_b = -g d, so d is pulled towards -f_b/|f_b| with time constant ``tau_s``, but only while
+| |f_b| - g | is small; sustained horizontal accelerations (a coordinated turn) tilt the reference,
+which is why the time constant is long and the gate tight.
+"""
+
+from __future__ import annotations
+
+import math
+
+
+class Tilt:
+    __slots__ = ("_k", "_gate", "_g", "dx", "dy", "dz", "corrections", "gated")
+
+    def __init__(self, tau_s: float, gate_mps2: float, g_mps2: float = 9.80665) -> None:
+        self._k = 1.0 / tau_s
+        self._gate = gate_mps2
+        self._g = g_mps2
+        self.dx, self.dy, self.dz = 0.0, 0.0, 1.0
+        self.corrections = 0
+        self.gated = 0
+
+    def level(self, fx: float, fy: float, fz: float) -> None:
+        """Static alignment: d = -f/|f| from the mean specific force."""
+        n = math.sqrt(fx * fx + fy * fy + fz * fz)
+        if n < 1e-6:
+            raise ValueError("cannot level with a zero specific force")
+        self.dx, self.dy, self.dz = -fx / n, -fy / n, -fz / n
+
+    def step(self, fx: float, fy: float, fz: float, wx: float, wy: float, wz: float, dt: float) -> float:
+        """Advance by one IMU sample; returns f_D = d · f (the down specific force, m/s²)."""
+        dx, dy, dz = self.dx, self.dy, self.dz
+        # d' = d × ω
+        ex = dx + (dy * wz - dz * wy) * dt
+        ey = dy + (dz * wx - dx * wz) * dt
+        ez = dz + (dx * wy - dy * wx) * dt
+        fn2 = fx * fx + fy * fy + fz * fz
+        g = self._g
+        if abs(fn2 - g * g) < 2.0 * g * self._gate:
+            # pull towards -f/|f| by k·dt (first order in the small angle)
+            a = self._k * dt
+            inv = 1.0 / math.sqrt(fn2)
+            ex += a * (-fx * inv - ex)
+            ey += a * (-fy * inv - ey)
+            ez += a * (-fz * inv - ez)
+            self.corrections += 1
+        else:
+            self.gated += 1
+        inv = 1.0 / math.sqrt(ex * ex + ey * ey + ez * ez)
+        ex *= inv
+        ey *= inv
+        ez *= inv
+        self.dx, self.dy, self.dz = ex, ey, ez
+        return ex * fx + ey * fy + ez * fz
+
+    @property
+    def roll_rad(self) -> float:
+        return math.atan2(self.dy, self.dz)
+
+    @property
+    def pitch_rad(self) -> float:
+        return math.asin(max(-1.0, min(1.0, -self.dx)))

@@ -1,0 +1,310 @@
+"""The Estimator: samples in, NavSolutions out. Pure: no I/O, no clock, no logging per sample.
+
+Regimes (the paper's): *initialisation* — static alignment while the vehicle is still (level from the
+mean specific force, gyro bias from the mean rate, baro datum against GPS) — then *navigation*:
+tilt from the gyros corrected by the accelerometer, f_D into the vertical channel, the damping loop on
+each baro sample, the EKF update on each valid GPS fix (K = 0, i.e. no update, while GPS is invalid).
+
+Samples must come in time order per sensor; an IMU sample that is older than or as old as the previous
+one is dropped and counted (replayed logs have duplicates). Baro and GPS samples are fused at their
+own time against the INS altitude of that instant, from a short history (SPEC §6 [A]).
+"""
+
+from __future__ import annotations
+
+import math
+
+from hilnav.nav.attitude import Tilt
+from hilnav.nav.config import NavConfig
+from hilnav.nav.vertical import VerticalChannel
+from hilnav.samples import PHASE_ALIGN, PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
+
+_HIST = 512  # INS history ring (≥ 0.5 s at 1 kHz)
+
+
+class Estimator:
+    """One vertical-channel navigation filter for the service and replay."""
+
+    def __init__(self, cfg: NavConfig | None = None) -> None:
+        self.cfg = cfg or NavConfig()
+        self.counters: dict[str, int] = dict.fromkeys(
+            (
+                "imu", "baro", "gps", "imu_dt_bad", "imu_gaps", "baro_bad", "gps_nofix", "gps_bad",
+                "align_restarts", "align_forced", "datum_late",
+            ),
+            0,
+        )
+        self.phase = PHASE_ALIGN
+        self.vc: VerticalChannel | None = None
+        self.tilt = Tilt(self.cfg.tilt_tau_s, self.cfg.tilt_gate_mps2)
+        self.gyro_bias = (0.0, 0.0, 0.0)
+        self.datum_m = 0.0  # GPS altitude minus baro pressure altitude
+        self.datum_known = False
+        self.lat_deg = self.cfg.lat_deg
+        self.lon_deg = math.nan
+        self._lat_used = self.cfg.lat_deg
+        self._t_imu: float | None = None
+        self._t_baro: float | None = None
+        self._t_gps_valid = -math.inf
+        self._baro_alt_m = math.nan
+        self._hist_t = [0.0] * _HIST
+        self._hist_h = [0.0] * _HIST
+        self._hist_v = [0.0] * _HIST
+        self._hist_i = 0
+        self._hist_n = 0
+        self._a_first_t = math.nan
+        self._reset_align()
+
+    # ------------------------------------------------------------------ public
+    def step(self, sample: ImuSample | BaroSample | GpsFix) -> NavSolution | None:
+        """Consume one sample; a NavSolution after each IMU sample once navigating, else None."""
+        if self.update(sample):
+            return self.solution()
+        return None
+
+    def update(self, sample: ImuSample | BaroSample | GpsFix) -> bool:
+        """Consume one sample without building a solution; True when a new solution is available."""
+        kind = type(sample)
+        if kind is ImuSample:
+            return self._imu(sample)  # type: ignore[arg-type]
+        if kind is BaroSample:
+            self._baro(sample)  # type: ignore[arg-type]
+        elif kind is GpsFix:
+            self._gps(sample)  # type: ignore[arg-type]
+        else:
+            raise TypeError(f"Estimator.step takes ImuSample, BaroSample or GpsFix, not {kind.__name__}")
+        return False
+
+    @property
+    def gps_valid(self) -> bool:
+        t = self._t_imu
+        return t is not None and (t - self._t_gps_valid) <= self.cfg.gps_timeout_s
+
+    def solution(self) -> NavSolution:
+        vc = self.vc
+        if vc is None or self._t_imu is None:
+            raise RuntimeError("no solution before the alignment has finished")
+        tilt = self.tilt
+        return NavSolution(
+            t_s=self._t_imu,
+            alt_m=vc.h,
+            vz_down_mps=-vc.v,
+            alt_std_m=math.sqrt(vc.P[0]),
+            vz_std_mps=math.sqrt(vc.P[4]),
+            mode=self.cfg.mode,
+            phase=self.phase,
+            gps_valid=self.gps_valid,
+            accel_bias_mps2=vc.ab,
+            baro_bias_m=vc.bb,
+            baro_alt_m=self._baro_alt_m + self.datum_m,
+            lat_deg=self.lat_deg,
+            lon_deg=self.lon_deg,
+            roll_rad=tilt.roll_rad,
+            pitch_rad=tilt.pitch_rad,
+            alt_innov_ratio=vc.baro_ratio if not self.gps_valid else vc.gps_ratio,
+            c1=vc.c1_eff,
+            c2=vc.c2_eff,
+            c3=vc.c3_eff,
+        )
+
+    def all_counters(self) -> dict[str, int]:
+        """The estimator's counters and the vertical channel's (gate rejections, resets)."""
+        out = dict(self.counters)
+        if self.vc is not None:
+            out.update({k: int(v) for k, v in self.vc.counts.items()})
+        out["tilt_gated"] = self.tilt.gated
+        return out
+
+    def reconfigure(self, cfg: NavConfig) -> None:
+        """Take new gains/mode live (a ground station's PARAM_SET). NavConfig validates stability, so
+        an unstable set never gets here: constructing it raised ValueError naming the condition."""
+        self.cfg = cfg
+        if self.vc is not None:
+            old = self.vc
+            new = VerticalChannel.single(cfg, old.h, old.v, self._lat_used)
+            new.ab, new.bb, new.P, new.t_s, new.t_cov_s = old.ab, old.bb, list(old.P), old.t_s, old.t_cov_s
+            new.transport_up_mps2 = old.transport_up_mps2
+            new._last_baro_ok_s, new._last_gps_ok_s = old._last_baro_ok_s, old._last_gps_ok_s
+            new.counts = old.counts
+            self.vc = new
+
+    # ------------------------------------------------------------------ alignment
+    def _reset_align(self) -> None:
+        self._a_n = 0
+        self._a_t0 = math.nan
+        self._a_f = [0.0, 0.0, 0.0]
+        self._a_w = [0.0, 0.0, 0.0]
+        self._a_fmin = math.inf
+        self._a_fmax = -math.inf
+        self._a_wmax = 0.0
+        self._a_gps_sum = 0.0
+        self._a_gps_n = 0
+        self._a_baro_sum = 0.0
+        self._a_baro_n = 0
+
+    def _align_imu(self, s: ImuSample) -> None:
+        if self._a_n == 0:
+            self._a_t0 = s.t_s
+            if math.isnan(self._a_first_t):
+                self._a_first_t = s.t_s
+        fx, fy, fz = s.ax_mps2, s.ay_mps2, s.az_mps2
+        f = self._a_f
+        w = self._a_w
+        f[0] += fx
+        f[1] += fy
+        f[2] += fz
+        w[0] += s.gx_radps
+        w[1] += s.gy_radps
+        w[2] += s.gz_radps
+        fn = math.sqrt(fx * fx + fy * fy + fz * fz)
+        self._a_fmin = min(self._a_fmin, fn)
+        self._a_fmax = max(self._a_fmax, fn)
+        self._a_wmax = max(self._a_wmax, math.sqrt(s.gx_radps**2 + s.gy_radps**2 + s.gz_radps**2))
+        self._a_n += 1
+        cfg = self.cfg
+        if s.t_s - self._a_t0 < cfg.align_s:
+            return
+        # The still test compares the spread of |f| (not its value: the accelerometer scale is unknown)
+        still = (self._a_fmax - self._a_fmin) < 2.0 * cfg.still_accel_mps2 and self._a_wmax < cfg.still_gyro_radps
+        forced = not still and (s.t_s - self._a_first_t) >= cfg.align_timeout_s
+        if not still and not forced:
+            self.counters["align_restarts"] += 1
+            self._reset_align()
+            return
+        if forced:
+            self.counters["align_forced"] += 1
+        n = self._a_n
+        self.tilt.level(f[0] / n, f[1] / n, f[2] / n)
+        if still:  # a moving vehicle's mean rate is not a bias
+            self.gyro_bias = (w[0] / n, w[1] / n, w[2] / n)
+        self._start_navigation(s.t_s)
+
+    def _start_navigation(self, t_s: float) -> None:
+        baro = self._a_baro_sum / self._a_baro_n if self._a_baro_n else math.nan
+        gps = self._a_gps_sum / self._a_gps_n if self._a_gps_n else math.nan
+        if math.isfinite(gps) and math.isfinite(baro):
+            self.datum_m = gps - baro
+            self.datum_known = True
+            h0 = gps
+        elif math.isfinite(gps):
+            h0 = gps
+        elif math.isfinite(baro):
+            h0 = baro  # datum 0 until the first fix (then shifted, counted as datum_late)
+        else:
+            h0 = 0.0
+        self._lat_used = self.lat_deg
+        self.vc = VerticalChannel.single(self.cfg, h0, 0.0, self.lat_deg)
+        self.vc.t_s = t_s
+        self.vc.t_cov_s = t_s
+        self.vc._last_baro_ok_s = t_s
+        self.vc._last_gps_ok_s = t_s
+        self.phase = PHASE_NAV
+
+    # ------------------------------------------------------------------ per sensor
+    def _imu(self, s: ImuSample) -> bool:
+        self.counters["imu"] += 1
+        t_prev = self._t_imu
+        t = s.t_s
+        if t_prev is not None and not t > t_prev:  # duplicate or out of order (also catches NaN)
+            self.counters["imu_dt_bad"] += 1
+            return False
+        self._t_imu = t
+        vc = self.vc
+        if vc is None:
+            self._align_imu(s)
+            if self.vc is not None:
+                self._remember(t, self.vc.h, self.vc.v)
+                return True
+            return False
+        dt = t - t_prev  # type: ignore[operator]
+        if dt > self.cfg.max_imu_gap_s:
+            self.counters["imu_gaps"] += 1  # integrated as a hold of this sample: counted, not hidden
+        b = self.gyro_bias
+        f_d = self.tilt.step(
+            s.ax_mps2, s.ay_mps2, s.az_mps2, s.gx_radps - b[0], s.gy_radps - b[1], s.gz_radps - b[2], dt
+        )
+        vc.propagate(-f_d, dt)
+        self._remember(t, vc.h, vc.v)
+        return True
+
+    def _remember(self, t: float, h: float, v: float) -> None:
+        i = self._hist_i
+        self._hist_t[i] = t
+        self._hist_h[i] = h
+        self._hist_v[i] = v
+        self._hist_i = (i + 1) % _HIST
+        if self._hist_n < _HIST:
+            self._hist_n += 1
+
+    def _at(self, t: float) -> tuple[float, float] | tuple[None, None]:
+        """INS altitude and velocity at time t, interpolated from the history; None if t is newer
+        than the newest IMU sample (then the current state is the best there is)."""
+        n = self._hist_n
+        if n == 0:
+            return None, None
+        ht, hh, hv = self._hist_t, self._hist_h, self._hist_v
+        j = (self._hist_i - 1) % _HIST
+        if t >= ht[j]:
+            return None, None
+        for _ in range(n - 1):
+            k = (j - 1) % _HIST
+            if ht[k] <= t:
+                w = (t - ht[k]) / (ht[j] - ht[k])
+                return hh[k] + w * (hh[j] - hh[k]), hv[k] + w * (hv[j] - hv[k])
+            j = k
+        return hh[j], hv[j]  # older than the history: the oldest we have
+
+    def _baro(self, s: BaroSample) -> None:
+        self.counters["baro"] += 1
+        alt = s.alt_m
+        if not math.isfinite(alt):
+            self.counters["baro_bad"] += 1
+            return
+        self._baro_alt_m = alt
+        vc = self.vc
+        if vc is None:
+            self._a_baro_sum += alt
+            self._a_baro_n += 1
+            self._t_baro = s.t_s
+            return
+        t_prev = self._t_baro
+        if t_prev is not None and not s.t_s > t_prev:
+            self.counters["baro_bad"] += 1
+            return
+        self._t_baro = s.t_s
+        dt = s.t_s - t_prev if t_prev is not None else 0.0
+        h_at, _ = self._at(s.t_s)
+        vc.baro_update(alt + self.datum_m, dt, self.gps_valid, h_at)
+
+    def _gps(self, f: GpsFix) -> None:
+        self.counters["gps"] += 1
+        if not f.valid:
+            self.counters["gps_nofix"] += 1
+            return
+        if math.isfinite(f.lat_deg) and math.isfinite(f.lon_deg):
+            self.lat_deg, self.lon_deg = f.lat_deg, f.lon_deg
+        vc = self.vc
+        if vc is None:
+            self._a_gps_sum += f.alt_msl_m
+            self._a_gps_n += 1
+            self._t_gps_valid = f.t_s
+            return
+        if abs(self.lat_deg - self._lat_used) > 0.1:
+            self._lat_used = self.lat_deg
+            vc.set_latitude(self.lat_deg)
+        vc.set_horizontal_velocity(f.vn_mps, f.ve_mps)
+        if not self.datum_known and math.isfinite(self._baro_alt_m):
+            # no fix during alignment: the baro datum is learnt at the first one
+            self.datum_m = f.alt_msl_m - self._baro_alt_m
+            self.datum_known = True
+            vc.shift_altitude(self.datum_m)
+            for i in range(_HIST):
+                self._hist_h[i] += self.datum_m
+            self.counters["datum_late"] += 1
+        cfg = self.cfg
+        alt_sig = f.alt_std_m if cfg.use_receiver_accuracy and math.isfinite(f.alt_std_m) else None
+        vz_up = -f.vz_down_mps if math.isfinite(f.vz_down_mps) else None
+        vz_sig = f.vz_std_mps if cfg.use_receiver_accuracy and math.isfinite(f.vz_std_mps) else None
+        h_at, v_at = self._at(f.t_s)
+        vc.gps_update(f.alt_msl_m, vz_up, alt_sig, vz_sig, h_at, v_at)
+        self._t_gps_valid = max(self._t_gps_valid, f.t_s)

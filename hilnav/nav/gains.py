@@ -1,0 +1,120 @@
+"""The third-order damping loop's coefficients (SPEC §4, paper eqs. 3-5) and the adaptive laws' design
+rule (SPEC §5).
+
+Characteristic equation (eq. 4): s³ + C1 s² + (C2 - c0) s + C3 = 0. Units: C1 1/s, C2 1/s², C3 1/s³.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hilnav.nav.gravity import C0_PER_S2
+from hilnav.nav.laws import law_value
+
+
+class UnstableGains(ValueError):
+    """A gain set that fails a Routh–Hurwitz condition; the message names the condition."""
+
+
+@dataclass(frozen=True, slots=True)
+class Gains:
+    c1: float
+    c2: float
+    c3: float
+
+    def as_dict(self) -> dict[str, float]:
+        return {"c1": self.c1, "c2": self.c2, "c3": self.c3}
+
+
+def gains_from_poles(p1: complex, p2: complex, p3: complex, c0: float = C0_PER_S2) -> Gains:
+    """Coefficients that place the closed-loop poles at p1, p2, p3 (left half plane; a complex pair
+    must be conjugate). Expanding (s-p1)(s-p2)(s-p3) against eq. 4 gives eq. 5:
+    C1 = -(p1+p2+p3), C2 = p1p2 + p1p3 + p2p3 + c0, C3 = -p1p2p3."""
+    s1 = p1 + p2 + p3
+    s2 = p1 * p2 + p1 * p3 + p2 * p3
+    s3 = p1 * p2 * p3
+    for v in (s1, s2, s3):
+        if abs(complex(v).imag) > 1e-12 * max(1.0, abs(v)):
+            raise ValueError("complex poles must come as a conjugate pair")
+    return Gains(float(-complex(s1).real), float(complex(s2).real) + c0, float(-complex(s3).real))
+
+
+def gains_from_time_constants(t1_s: float, t2_s: float, t3_s: float, c0: float = C0_PER_S2) -> Gains:
+    """Real poles at -1/t1, -1/t2, -1/t3 (eq. 5)."""
+    if min(t1_s, t2_s, t3_s) <= 0:
+        raise ValueError("time constants must be positive seconds")
+    return gains_from_poles(-1.0 / t1_s, -1.0 / t2_s, -1.0 / t3_s, c0)
+
+
+def gains_from_tau(tau_s: float, c0: float = C0_PER_S2) -> Gains:
+    """Triple pole at -1/tau: C1 = 3/tau, C2 = 3/tau² + c0, C3 = 1/tau³ (SPEC §4)."""
+    return gains_from_time_constants(tau_s, tau_s, tau_s, c0)
+
+
+def poles(g: Gains, c0: float = C0_PER_S2) -> np.ndarray:
+    """Closed-loop poles (1/s), sorted by real part (slowest last)."""
+    r = np.roots([1.0, g.c1, g.c2 - c0, g.c3])
+    return np.array(sorted(r, key=lambda z: (-z.real, z.imag)))[::-1]
+
+
+def routh_hurwitz(g: Gains, c0: float = C0_PER_S2) -> list[tuple[str, bool]]:
+    """The four Routh–Hurwitz conditions of s³ + C1 s² + (C2-c0) s + C3 (SPEC §4; the paper states
+    only the first two)."""
+    return [
+        ("C1 > 0", g.c1 > 0),
+        ("C3 > 0", g.c3 > 0),
+        (f"C2 > c0 (= {c0:.4g} 1/s²)", g.c2 > c0),
+        ("C1 (C2 - c0) > C3", g.c1 * (g.c2 - c0) > g.c3),
+    ]
+
+
+def check_stability(g: Gains, c0: float = C0_PER_S2, what: str = "gain set") -> None:
+    """Raise :class:`UnstableGains` naming every failed condition."""
+    for name, value in (("C1", g.c1), ("C2", g.c2), ("C3", g.c3)):
+        if not math.isfinite(value):
+            raise UnstableGains(f"{what}: {name} = {value!r} is not a finite number")
+    failed = [name for name, ok in routh_hurwitz(g, c0) if not ok]
+    if failed:
+        raise UnstableGains(
+            f"{what} C1={g.c1:.6g}, C2={g.c2:.6g}, C3={g.c3:.6g} is unstable: "
+            + "; ".join(f"Routh–Hurwitz condition {f} fails" for f in failed)
+        )
+
+
+def damping(g: Gains, c0: float = C0_PER_S2) -> dict[str, float]:
+    """Natural frequency and damping ratio of the complex pair (or of the slowest real pole), and the
+    time constant of the real pole. For three real poles the pair quantities describe the two slowest."""
+    p = poles(g, c0)
+    cplx = [z for z in p if abs(z.imag) > 1e-15]
+    real = [z.real for z in p if abs(z.imag) <= 1e-15]
+    out: dict[str, float] = {}
+    if cplx:
+        z = cplx[0]
+        wn = abs(z)
+        out["natural_frequency_radps"] = float(wn)
+        out["damping_ratio"] = float(-z.real / wn) if wn > 0 else float("nan")
+        out["period_s"] = float(2 * math.pi / abs(z.imag))
+    if real:
+        out["real_pole_time_constants_s"] = [float(-1.0 / r) if r != 0 else float("inf") for r in real]  # type: ignore[assignment]
+    return out
+
+
+def kf_gains(g: Gains, law: str, dmax_m: float, b_per_m: float = 1.0, sinh_clamp_x: float = 4.0) -> Gains:
+    """SPEC §5 [H] design rule: CiKF = Ci · b·Dmax / f(b·Dmax) for i = 1, 2 and C3KF = C3, so that the
+    adaptive law equals the constant loop at |Dh| = Dmax."""
+    if dmax_m <= 0 or b_per_m <= 0:
+        raise ValueError("Dmax and b must be positive")
+    x = b_per_m * dmax_m
+    ratio = x / law_value(law, x, sinh_clamp_x)
+    return Gains(g.c1 * ratio, g.c2 * ratio, g.c3)
+
+
+# The paper's gain sets (SPEC §4 table); the experiment's C2 is read as 0.8e-3 (errata).
+PAPER_SIM = Gains(0.03, 3.124e-4, 1.2e-6)
+PAPER_SIM_TANH_KF = Gains(0.06, 6.2e-4, 1.2e-6)
+PAPER_SIM_SINH_KF = Gains(0.017, 2e-4, 1.2e-6)
+PAPER_EXP = Gains(0.04, 0.8e-3, 1.25e-6)
+PAPER_EXP_KF = Gains(0.035, 3.2e-4, 1.25e-6)

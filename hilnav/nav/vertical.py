@@ -1,0 +1,425 @@
+"""The vertical channel: INS mechanization, the third-order damping loop with adaptive coefficients,
+and the control-signal EKF (SPEC §2, §4, §5, §6). One implementation for one filter (floats, the
+service) and for a batch of N filters (numpy arrays of shape (N,), the Monte Carlo study): the
+equations below are written entry by entry, so the same lines run on either.
+
+State (up-positive), kept in *reset form* (SPEC §6: resetting the INS by the estimate each step and
+zeroing the error state is equivalent to eq. 16 and keeps h bounded):
+
+    h    altitude estimate (m)                 v    vertical velocity estimate (m/s, up)
+    ab   vertical accelerometer error estimate (m/s², the compensator state â of Fig. 1)
+    bb   barometer bias estimate (m; only the ``kalman`` mode estimates it, the others keep 0)
+
+Error state of the covariance P (4×4, 10 unique entries p00..p33):
+
+    e = [eh, ev, ea, eb] = [h - h_true, v - v_true, (accel error) - ab, (baro bias) - bb]
+    eh' = ev,  ev' = c0 eh + ea + w_a,  ea' = -beta_a ea + w_ab,  eb' = -eb / tau_B + w_B
+
+The baro difference Dh = h - (h_B - bb) = eh - eb - v_B, i.e. H_baro = [1, 0, 0, -1]. Every correction,
+the loop's and the Kalman filter's, is ``x -= K·nu`` with the covariance updated in Joseph form for
+that gain (valid for any K), so the streamed 1σ is that of the closed loop (SPEC §6 [A]).
+
+Discretisation choices [A] (documented in the README):
+* the loop's control input u·Δt (SPEC §5/§6 step 3-4) for one baro interval T is applied when the baro
+  sample arrives, with Dh held over the interval: K_loop = [C1·m, C2·m, C3, 0]·T, m = f(b·Dh)/(b·Dh)
+  the adaptive law's multiplier. This equals the per-IMU-step form to O(C1·T) (0.3 % at the paper's
+  gains and 10 Hz) and makes the loop's correction and its covariance the same update;
+* the covariance is propagated over the interval since the previous update with the paper's
+  Φ = I + FΔt + F²Δt²/2 and Q to third order in Δt, so the IMU step itself costs a few flops.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from hilnav.nav.config import NavConfig
+from hilnav.nav.gravity import GravityModel
+from hilnav.nav.laws import multiplier_array, multiplier_scalar
+
+
+class _ScalarOps:
+    """The few array operations the equations use, for plain floats."""
+
+    @staticmethod
+    def where(c: Any, a: Any, b: Any) -> Any:
+        return a if c else b
+
+    sqrt = staticmethod(math.sqrt)
+    exp = staticmethod(math.exp)
+
+    @staticmethod
+    def count(mask: Any) -> int:
+        return 1 if mask else 0
+
+
+class _ArrayOps:
+    where = staticmethod(np.where)
+    sqrt = staticmethod(np.sqrt)
+    exp = staticmethod(np.exp)
+
+    @staticmethod
+    def count(mask: Any) -> Any:
+        return np.asarray(mask, dtype=np.int64)
+
+
+def _params(cfg: NavConfig) -> dict[str, Any]:
+    """The per-filter numbers the equations need, derived once from a NavConfig."""
+    g = cfg.gains
+    kf = cfg.kf_gains
+    tau_a_inv = 0.0  # accel error as random walk + random constant (Table 1: a constant bias)
+    return {
+        "c1": g.c1, "c2": g.c2, "c3": g.c3,
+        "c1kf": kf.c1, "c2kf": kf.c2,
+        "is_tanh": cfg.mode == "tanh", "is_sinh": cfg.mode == "sinh", "is_kalman": cfg.mode == "kalman",
+        "b": cfg.b_per_m, "xc": cfg.sinh_clamp_x, "min_ratio": cfg.adaptive_min_ratio,
+        # accelerometer white noise PSD from the per-sample sigma at its rate: q = sigma² / rate
+        "qa": cfg.accel_noise_mps2**2 / cfg.accel_rate_hz,
+        "qab": cfg.accel_bias_rw_mps2_sqrt_s**2,
+        "beta_a": tau_a_inv,
+        "beta_b": 1.0 / cfg.baro_bias_tau_s,
+        "sig_b2": cfg.baro_bias_sigma_m**2,
+        "r_baro": cfg.baro_noise_m**2,
+        "r_gps_h": cfg.gps_alt_noise_m**2,
+        "r_gps_v": max(cfg.gps_vel_noise_mps, cfg.gps_vel_noise_floor_mps) ** 2,
+        "gate_baro": cfg.baro_gate_m,
+        "gate_gps": cfg.gps_gate_sigma,
+        "gate_reset": cfg.gate_reset_s,
+        "t_baro_max": cfg.max_baro_interval_s,
+        "p0": (cfg.init_alt_sigma_m**2, cfg.init_vz_sigma_mps**2, cfg.accel_bias_sigma_mps2**2,
+               cfg.baro_bias_sigma_m**2),
+    }
+
+
+# parameters that may differ between the filters of one batch (modes and gain sets)
+_PER_ELEMENT = ("c1", "c2", "c3", "c1kf", "c2kf", "is_tanh", "is_sinh", "is_kalman", "b", "xc", "min_ratio")
+
+
+class VerticalChannel:
+    """N vertical-channel filters (N = 1 with floats for the service, or a numpy batch)."""
+
+    def __init__(self, params: dict[str, Any], alt0_m: Any, vz_up0_mps: Any, lat_deg: float, batch: bool) -> None:
+        self.batch = batch
+        self.xp: Any = _ArrayOps if batch else _ScalarOps
+        self.p = params
+        self.grav = GravityModel.at(lat_deg)
+        self.c0 = self.grav.c0_per_s2
+        zero = np.zeros_like(alt0_m, dtype=float) if batch else 0.0
+        self.t_s = 0.0
+        self.h = alt0_m * 1.0
+        self.v = vz_up0_mps * 1.0
+        self.ab = zero * 1.0
+        self.bb = zero * 1.0
+        p0 = params["p0"]
+        self.P: list[Any] = [zero + p0[0], zero, zero, zero, zero + p0[1], zero, zero, zero + p0[2], zero,
+                             zero + p0[3]]
+        self.t_cov_s = 0.0
+        self.transport_up_mps2: Any = 0.0
+        self._last_baro_ok_s: Any = zero * 1.0
+        self._last_gps_ok_s: Any = zero * 1.0
+        # diagnostics of the last updates
+        self.baro_innov_m: Any = zero * 1.0
+        self.baro_ratio: Any = zero * 1.0
+        self.gps_ratio: Any = zero * 1.0
+        self.c1_eff: Any = zero + params["c1"]
+        self.c2_eff: Any = zero + params["c2"]
+        self.c3_eff: Any = zero + params["c3"]
+        self.counts: dict[str, Any] = {
+            "baro_updates": zero * 0, "baro_rejected": zero * 0, "gps_updates": zero * 0,
+            "gps_rejected": zero * 0, "gate_resets": zero * 0,
+        }
+        if batch:
+            for k in self.counts:
+                self.counts[k] = np.zeros(np.shape(alt0_m), dtype=np.int64)
+        else:
+            self.counts = dict.fromkeys(self.counts, 0)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def single(cls, cfg: NavConfig, alt0_m: float = 0.0, vz_up0_mps: float = 0.0,
+               lat_deg: float | None = None) -> VerticalChannel:
+        return cls(_params(cfg), float(alt0_m), float(vz_up0_mps),
+                   cfg.lat_deg if lat_deg is None else lat_deg, batch=False)
+
+    @classmethod
+    def batch(cls, configs: Sequence[NavConfig], alt0_m: Any, vz_up0_mps: Any,
+              lat_deg: float = 45.0) -> VerticalChannel:
+        """One filter per config; alt0/vz0 of shape (N,) with N = len(configs)."""
+        per = [_params(c) for c in configs]
+        n = len(per)
+        alt0 = np.asarray(alt0_m, dtype=float)
+        if alt0.shape != (n,):
+            raise ValueError(f"alt0_m must have shape ({n},), got {alt0.shape}")
+        params: dict[str, Any] = {}
+        for key in per[0]:
+            if key == "p0":
+                params[key] = tuple(np.array([q["p0"][i] for q in per]) for i in range(4))
+            elif key in _PER_ELEMENT:
+                params[key] = np.array([q[key] for q in per])
+            else:  # the same for the whole batch (noise model, gates): a float, cheaper and simpler
+                values = {q[key] for q in per}
+                if len(values) != 1:
+                    raise ValueError(f"all configs of a batch must share {key}; got {sorted(values)}")
+                params[key] = values.pop()
+        return cls(params, alt0, np.asarray(vz_up0_mps, dtype=float) + np.zeros(n), lat_deg, batch=True)
+
+    # ------------------------------------------------------------------ INS step
+    def propagate(self, a_up_mps2: Any, dt_s: float) -> None:
+        """One IMU step of the free INS (SPEC §2, up-positive): v' = a_up - g(h) - ab + transport.
+        ``a_up_mps2`` is the measured upward specific force (-f_D), gravity not removed."""
+        v = self.v
+        h = self.h
+        acc = a_up_mps2 - self.grav.g(h) - self.ab + self.transport_up_mps2
+        v_new = v + acc * dt_s
+        self.h = h + 0.5 * (v + v_new) * dt_s
+        self.v = v_new
+        self.t_s += dt_s
+
+    def set_horizontal_velocity(self, vn_mps: float, ve_mps: float) -> None:
+        """Horizontal velocity for the Coriolis/centripetal terms (from the GPS; held in outages)."""
+        if math.isfinite(vn_mps) and math.isfinite(ve_mps):
+            self.transport_up_mps2 = self.grav.transport_up_mps2(vn_mps, ve_mps, 0.0)
+
+    def set_latitude(self, lat_deg: float) -> None:
+        self.grav = GravityModel.at(lat_deg)
+        self.c0 = self.grav.c0_per_s2
+
+    # ------------------------------------------------------------------ covariance
+    def _propagate_cov(self) -> None:
+        """P over the interval since the last update: P = Φ P Φᵀ + Q, Φ = I + FΔ + F²Δ²/2 (eq. 9)."""
+        d = self.t_s - self.t_cov_s
+        if d <= 0.0:
+            return
+        self.t_cov_s = self.t_s
+        pr = self.p
+        c0 = self.c0
+        ba = pr["beta_a"]
+        bb = pr["beta_b"]
+        p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = self.P
+        d2 = d * d
+        a00 = 1.0 + 0.5 * c0 * d2
+        a01 = d
+        a02 = 0.5 * d2
+        a10 = c0 * d
+        a12 = d - 0.5 * ba * d2
+        a22 = 1.0 - ba * d + 0.5 * ba * ba * d2
+        a33 = self.xp.exp(-bb * d)
+        # M = Φ P (rows 0 and 1; rows 2 and 3 of Φ are diagonal)
+        m00 = a00 * p00 + a01 * p01 + a02 * p02
+        m01 = a00 * p01 + a01 * p11 + a02 * p12
+        m02 = a00 * p02 + a01 * p12 + a02 * p22
+        m03 = a00 * p03 + a01 * p13 + a02 * p23
+        m10 = a10 * p00 + a00 * p01 + a12 * p02
+        m11 = a10 * p01 + a00 * p11 + a12 * p12
+        m12 = a10 * p02 + a00 * p12 + a12 * p22
+        m13 = a10 * p03 + a00 * p13 + a12 * p23
+        qa = pr["qa"]
+        qab = pr["qab"]
+        d3 = d2 * d
+        self.P = [
+            m00 * a00 + m01 * a01 + m02 * a02 + qa * d3 / 3.0,
+            m00 * a10 + m01 * a00 + m02 * a12 + 0.5 * qa * d2,
+            m02 * a22,
+            m03 * a33,
+            m10 * a10 + m11 * a00 + m12 * a12 + qa * d + qab * d3 / 3.0,
+            m12 * a22 + 0.5 * qab * d2,
+            m13 * a33,
+            p22 * a22 * a22 + qab * d,
+            p23 * a22 * a33,
+            p33 * a33 * a33 + pr["sig_b2"] * (1.0 - a33 * a33),
+        ]
+
+    def _joseph(self, k0: Any, k1: Any, k2: Any, k3: Any, c: tuple[Any, Any, Any, Any], s: Any) -> None:
+        """P⁺ = (I-KH) P (I-KH)ᵀ + K R Kᵀ for a scalar measurement with PHᵀ = c and S = HPHᵀ + R,
+        expanded as P - K cᵀ - c Kᵀ + S K Kᵀ: symmetric by construction and valid for any gain K
+        (the loop's fixed gains, a Schmidt-zeroed row, or the Kalman gain)."""
+        c0, c1, c2, c3 = c
+        p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = self.P
+        self.P = [
+            p00 - 2.0 * k0 * c0 + s * k0 * k0,
+            p01 - k0 * c1 - c0 * k1 + s * k0 * k1,
+            p02 - k0 * c2 - c0 * k2 + s * k0 * k2,
+            p03 - k0 * c3 - c0 * k3 + s * k0 * k3,
+            p11 - 2.0 * k1 * c1 + s * k1 * k1,
+            p12 - k1 * c2 - c1 * k2 + s * k1 * k2,
+            p13 - k1 * c3 - c1 * k3 + s * k1 * k3,
+            p22 - 2.0 * k2 * c2 + s * k2 * k2,
+            p23 - k2 * c3 - c2 * k3 + s * k2 * k3,
+            p33 - 2.0 * k3 * c3 + s * k3 * k3,
+        ]
+
+    def _correct(self, k0: Any, k1: Any, k2: Any, k3: Any, nu: Any) -> None:
+        """x -= K·nu on the error state, i.e. on the reset-form estimates (ea = err - ab, eb = B - bb)."""
+        self.h = self.h - k0 * nu
+        self.v = self.v - k1 * nu
+        self.ab = self.ab + k2 * nu
+        self.bb = self.bb + k3 * nu
+
+    # ------------------------------------------------------------------ baro: the damping loop
+    def baro_update(self, baro_alt_m: Any, dt_since_last_s: float, gps_valid: bool,
+                    h_at_sample_m: Any = None) -> None:
+        """One baro sample: Dh (SPEC §6 step 2), the loop's control input with the gain set of the
+        SPEC §6 table (step 3), or, in the ``kalman`` mode, the Kalman update of h, v, ab and bb.
+
+        ``h_at_sample_m`` is the INS altitude at the baro sample's own time (SPEC §6 [A]); by default
+        the current one (the study calls this at the sample time).
+        """
+        xp = self.xp
+        pr = self.p
+        self._propagate_cov()
+        T = min(max(dt_since_last_s, 0.0), pr["t_baro_max"])
+        h = self.h if h_at_sample_m is None else h_at_sample_m
+        nu = h - (baro_alt_m - self.bb)  # Dh
+        p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = self.P
+        r = pr["r_baro"]
+        c = (p00 - p03, p01 - p13, p02 - p23, p03 - p33)  # P Hᵀ, H = [1, 0, 0, -1]
+        s = c[0] - c[3] + r
+        self.baro_innov_m = nu
+        self.baro_ratio = abs(nu) / xp.sqrt(s)
+
+        # gate (SPEC §9) and re-acquisition after a long rejection
+        ok = abs(nu) <= pr["gate_baro"]
+        stale = (self.t_s - self._last_baro_ok_s) > pr["gate_reset"]
+        reset = (~ok & stale) if self.batch else (not ok and stale)
+        if self.batch or reset:
+            self._reset_to(reset, baro_alt_m - self.bb, r, nu)
+            if self.batch:
+                nu = xp.where(reset, 0.0, nu)
+        use = ok | reset if self.batch else (ok or reset)
+        self._last_baro_ok_s = xp.where(use, self.t_s, self._last_baro_ok_s)
+        self.counts["baro_updates"] += xp.count(use)
+        self.counts["baro_rejected"] += xp.count(~ok if self.batch else not ok)
+        if not self.batch and not use:
+            return
+
+        # the loop's gains in force (SPEC §6 table): linear C while GPS is valid or in constant mode,
+        # C_KF · f(x)/x in outages for tanh/sinh; C3 stays linear [A]
+        if gps_valid:
+            k1c, k2c = pr["c1"], pr["c2"]
+        else:
+            x = pr["b"] * nu
+            if self.batch:
+                mult = multiplier_array(pr["is_tanh"], pr["is_sinh"], x, pr["xc"])
+            else:
+                law = "tanh" if pr["is_tanh"] else "sinh" if pr["is_sinh"] else "constant"
+                mult = multiplier_scalar(law, x, pr["xc"])
+            if self.batch:
+                mult = np.maximum(mult, pr["min_ratio"])
+            else:
+                mult = max(mult, pr["min_ratio"])
+            k1c = pr["c1kf"] * mult
+            k2c = pr["c2kf"] * mult
+        k3c = pr["c3"]
+        if self.batch:
+            kal = pr["is_kalman"] & use
+            loop = ~pr["is_kalman"] & use
+            k0 = xp.where(kal, c[0] / s, xp.where(loop, k1c * T, 0.0))
+            k1 = xp.where(kal, c[1] / s, xp.where(loop, k2c * T, 0.0))
+            k2 = xp.where(kal, c[2] / s, xp.where(loop, k3c * T, 0.0))
+            k3 = xp.where(kal, c[3] / s, 0.0)
+        elif pr["is_kalman"]:
+            k0, k1, k2, k3 = c[0] / s, c[1] / s, c[2] / s, c[3] / s
+        else:
+            k0, k1, k2, k3 = k1c * T, k2c * T, k3c * T, 0.0
+        if T > 0:
+            self.c1_eff, self.c2_eff, self.c3_eff = k0 / T, k1 / T, k2 / T
+        self._joseph(k0, k1, k2, k3, c, s)
+        self._correct(k0, k1, k2, k3, nu)
+
+    def _reset_to(self, mask: Any, alt_m: Any, r: float, nu: Any) -> None:
+        """Gate re-acquisition: put h on the measurement and its variance back to the measurement's."""
+        xp = self.xp
+        self.h = xp.where(mask, alt_m, self.h)
+        p = self.P
+        self.P = [xp.where(mask, r, p[0]), xp.where(mask, 0.0, p[1]), xp.where(mask, 0.0, p[2]),
+                  xp.where(mask, 0.0, p[3]), *p[4:]]
+        self.counts["gate_resets"] += xp.count(mask)
+
+    # ------------------------------------------------------------------ GPS: the EKF update
+    def gps_update(self, alt_m: Any, vz_up_mps: Any = None, alt_sigma_m: Any = None,
+                   vz_sigma_mps: Any = None, h_at_sample_m: Any = None, v_at_sample_mps: Any = None) -> None:
+        """A valid GPS epoch (SPEC §6 step 5): z = [h - h_GPS, v - v_GPS] as two sequential scalar
+        updates (the velocity only when the receiver gives it), Joseph form. The baro-bias row of K
+        is zeroed except in the ``kalman`` mode (the other modes do not estimate it: Schmidt update)."""
+        xp = self.xp
+        pr = self.p
+        self._propagate_cov()
+        kal = pr["is_kalman"]
+        # altitude
+        r = pr["r_gps_h"] if alt_sigma_m is None else alt_sigma_m * alt_sigma_m
+        h = self.h if h_at_sample_m is None else h_at_sample_m
+        nu = h - alt_m
+        p00, p01, p02, p03 = self.P[0], self.P[1], self.P[2], self.P[3]
+        s = p00 + r
+        ratio = abs(nu) / xp.sqrt(s)
+        self.gps_ratio = ratio
+        ok = ratio <= pr["gate_gps"]
+        stale = (self.t_s - self._last_gps_ok_s) > pr["gate_reset"]
+        reset = (~ok & stale) if self.batch else (not ok and stale)
+        if self.batch or reset:
+            self._reset_to(reset, alt_m, r, nu)
+            if self.batch:
+                nu = xp.where(reset, 0.0, nu)
+        use = ok | reset if self.batch else (ok or reset)
+        self._last_gps_ok_s = xp.where(use, self.t_s, self._last_gps_ok_s)
+        self.counts["gps_updates"] += xp.count(use)
+        self.counts["gps_rejected"] += xp.count(~ok if self.batch else not ok)
+        if self.batch or use:
+            p00, p01, p02, p03 = self.P[0], self.P[1], self.P[2], self.P[3]
+            s = p00 + r
+            g = xp.where(use, 1.0 / s, 0.0) if self.batch else 1.0 / s
+            k3 = xp.where(kal, p03 * g, 0.0) if self.batch else (p03 * g if kal else 0.0)
+            self._joseph(p00 * g, p01 * g, p02 * g, k3, (p00, p01, p02, p03), s)
+            self._correct(p00 * g, p01 * g, p02 * g, k3, nu)
+        # vertical velocity
+        if vz_up_mps is None:
+            return
+        rv = pr["r_gps_v"]
+        if vz_sigma_mps is not None:  # the receiver's own accuracy, never below the floor
+            rv = xp.where(vz_sigma_mps * vz_sigma_mps > rv, vz_sigma_mps * vz_sigma_mps, rv)
+        v = self.v if v_at_sample_mps is None else v_at_sample_mps
+        nu_v = v - vz_up_mps
+        p01, p11, p12, p13 = self.P[1], self.P[4], self.P[5], self.P[6]
+        s = p11 + rv
+        g = 1.0 / s
+        k3 = xp.where(kal, p13 * g, 0.0) if self.batch else (p13 * g if kal else 0.0)
+        self._joseph(p01 * g, p11 * g, p12 * g, k3, (p01, p11, p12, p13), s)
+        self._correct(p01 * g, p11 * g, p12 * g, k3, nu_v)
+
+    # ------------------------------------------------------------------ outputs
+    @property
+    def alt_m(self) -> Any:
+        return self.h
+
+    @property
+    def vz_up_mps(self) -> Any:
+        return self.v
+
+    @property
+    def accel_bias_mps2(self) -> Any:
+        return self.ab
+
+    @property
+    def baro_bias_m(self) -> Any:
+        return self.bb
+
+    @property
+    def alt_std_m(self) -> Any:
+        return self.xp.sqrt(self.P[0])
+
+    @property
+    def vz_std_mps(self) -> Any:
+        return self.xp.sqrt(self.P[4])
+
+    def covariance(self) -> np.ndarray:
+        """P as a full matrix: (4, 4) for one filter, (N, 4, 4) for a batch."""
+        p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = (np.asarray(x, dtype=float) for x in self.P)
+        m = np.array([[p00, p01, p02, p03], [p01, p11, p12, p13], [p02, p12, p22, p23], [p03, p13, p23, p33]])
+        return np.moveaxis(m, (0, 1), (-2, -1)) if m.ndim == 3 else m
+
+    def shift_altitude(self, delta_m: Any) -> None:
+        """Move the altitude estimate (a datum change), without touching the covariance."""
+        self.h = self.h + delta_m
