@@ -11,6 +11,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from hilnav.configload import EX_CONFIG, ConfigError
 
@@ -27,7 +28,7 @@ SUBCOMMANDS: dict[str, str] = {
 }
 
 
-def _module(name: str):  # type: ignore[no-untyped-def]
+def _module(name: str) -> Any:
     return importlib.import_module(f"hilnav.cmd.{SUBCOMMANDS[name]}")
 
 
@@ -41,7 +42,7 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     wanted = next((a for a in argv if not a.startswith("-")), None)
     for name in SUBCOMMANDS:
         if wanted is not None and name != wanted and wanted in SUBCOMMANDS:
-            sub.add_parser(name, help="(see hilnav %s --help)" % name, add_help=False)
+            sub.add_parser(name, help=f"(see hilnav {name} --help)", add_help=False)
             continue
         mod = _module(name)
         p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)

@@ -17,7 +17,7 @@ import math
 
 
 class Tilt:
-    __slots__ = ("_k", "_gate", "_g", "dx", "dy", "dz", "corrections", "gated")
+    __slots__ = ("_g", "_gate", "_k", "corrections", "dx", "dy", "dz", "gated")
 
     def __init__(self, tau_s: float, gate_mps2: float, g_mps2: float = 9.80665) -> None:
         self._k = 1.0 / tau_s

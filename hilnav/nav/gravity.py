@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 # WGS-84 (SPEC §1)
 A_M = 6378137.0  # semi-major axis
@@ -55,7 +56,7 @@ class GravityModel:
         k1 = (2.0 / A_M) * (1.0 + F + M_RATIO - 2.0 * F * s2)
         return cls(lat, g0, k1, 3.0 / A_M**2)
 
-    def g(self, alt_m):  # type: ignore[no-untyped-def]
+    def g(self, alt_m: Any) -> Any:
         return self.g0_mps2 * (1.0 - self.k1_per_m * alt_m + self.k2_per_m2 * alt_m * alt_m)
 
     @property

@@ -102,17 +102,17 @@ class VerticalChannel:
     """N vertical-channel filters (N = 1 with floats for the service, or a numpy batch)."""
 
     def __init__(self, params: dict[str, Any], alt0_m: Any, vz_up0_mps: Any, lat_deg: float, batch: bool) -> None:
-        self.batch = batch
+        self.is_batch = batch
         self.xp: Any = _ArrayOps if batch else _ScalarOps
         self.p = params
         self.grav = GravityModel.at(lat_deg)
         self.c0 = self.grav.c0_per_s2
         zero = np.zeros_like(alt0_m, dtype=float) if batch else 0.0
         self.t_s = 0.0
-        self.h = alt0_m * 1.0
-        self.v = vz_up0_mps * 1.0
-        self.ab = zero * 1.0
-        self.bb = zero * 1.0
+        self.h: Any = alt0_m * 1.0
+        self.v: Any = vz_up0_mps * 1.0
+        self.ab: Any = zero * 1.0
+        self.bb: Any = zero * 1.0
         p0 = params["p0"]
         self.P: list[Any] = [zero + p0[0], zero, zero, zero, zero + p0[1], zero, zero, zero + p0[2], zero,
                              zero + p0[3]]
@@ -273,7 +273,7 @@ class VerticalChannel:
         T = min(max(dt_since_last_s, 0.0), pr["t_baro_max"])
         h = self.h if h_at_sample_m is None else h_at_sample_m
         nu = h - (baro_alt_m - self.bb)  # Dh
-        p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = self.P
+        p00, p01, p02, p03, _, _, p13, _, p23, p33 = self.P
         r = pr["r_baro"]
         c = (p00 - p03, p01 - p13, p02 - p23, p03 - p33)  # P Hᵀ, H = [1, 0, 0, -1]
         s = c[0] - c[3] + r
@@ -283,16 +283,16 @@ class VerticalChannel:
         # gate (SPEC §9) and re-acquisition after a long rejection
         ok = abs(nu) <= pr["gate_baro"]
         stale = (self.t_s - self._last_baro_ok_s) > pr["gate_reset"]
-        reset = (~ok & stale) if self.batch else (not ok and stale)
-        if self.batch or reset:
+        reset = (~ok & stale) if self.is_batch else (not ok and stale)
+        if self.is_batch or reset:
             self._reset_to(reset, baro_alt_m - self.bb, r, nu)
-            if self.batch:
+            if self.is_batch:
                 nu = xp.where(reset, 0.0, nu)
-        use = ok | reset if self.batch else (ok or reset)
+        use = ok | reset if self.is_batch else (ok or reset)
         self._last_baro_ok_s = xp.where(use, self.t_s, self._last_baro_ok_s)
         self.counts["baro_updates"] += xp.count(use)
-        self.counts["baro_rejected"] += xp.count(~ok if self.batch else not ok)
-        if not self.batch and not use:
+        self.counts["baro_rejected"] += xp.count(~ok if self.is_batch else not ok)
+        if not self.is_batch and not use:
             return
 
         # the loop's gains in force (SPEC §6 table): linear C while GPS is valid or in constant mode,
@@ -301,19 +301,19 @@ class VerticalChannel:
             k1c, k2c = pr["c1"], pr["c2"]
         else:
             x = pr["b"] * nu
-            if self.batch:
+            if self.is_batch:
                 mult = multiplier_array(pr["is_tanh"], pr["is_sinh"], x, pr["xc"])
             else:
                 law = "tanh" if pr["is_tanh"] else "sinh" if pr["is_sinh"] else "constant"
                 mult = multiplier_scalar(law, x, pr["xc"])
-            if self.batch:
+            if self.is_batch:
                 mult = np.maximum(mult, pr["min_ratio"])
             else:
                 mult = max(mult, pr["min_ratio"])
             k1c = pr["c1kf"] * mult
             k2c = pr["c2kf"] * mult
         k3c = pr["c3"]
-        if self.batch:
+        if self.is_batch:
             kal = pr["is_kalman"] & use
             loop = ~pr["is_kalman"] & use
             k0 = xp.where(kal, c[0] / s, xp.where(loop, k1c * T, 0.0))
@@ -358,20 +358,20 @@ class VerticalChannel:
         self.gps_ratio = ratio
         ok = ratio <= pr["gate_gps"]
         stale = (self.t_s - self._last_gps_ok_s) > pr["gate_reset"]
-        reset = (~ok & stale) if self.batch else (not ok and stale)
-        if self.batch or reset:
+        reset = (~ok & stale) if self.is_batch else (not ok and stale)
+        if self.is_batch or reset:
             self._reset_to(reset, alt_m, r, nu)
-            if self.batch:
+            if self.is_batch:
                 nu = xp.where(reset, 0.0, nu)
-        use = ok | reset if self.batch else (ok or reset)
+        use = ok | reset if self.is_batch else (ok or reset)
         self._last_gps_ok_s = xp.where(use, self.t_s, self._last_gps_ok_s)
         self.counts["gps_updates"] += xp.count(use)
-        self.counts["gps_rejected"] += xp.count(~ok if self.batch else not ok)
-        if self.batch or use:
+        self.counts["gps_rejected"] += xp.count(~ok if self.is_batch else not ok)
+        if self.is_batch or use:
             p00, p01, p02, p03 = self.P[0], self.P[1], self.P[2], self.P[3]
             s = p00 + r
-            g = xp.where(use, 1.0 / s, 0.0) if self.batch else 1.0 / s
-            k3 = xp.where(kal, p03 * g, 0.0) if self.batch else (p03 * g if kal else 0.0)
+            g = xp.where(use, 1.0 / s, 0.0) if self.is_batch else 1.0 / s
+            k3 = xp.where(kal, p03 * g, 0.0) if self.is_batch else (p03 * g if kal else 0.0)
             self._joseph(p00 * g, p01 * g, p02 * g, k3, (p00, p01, p02, p03), s)
             self._correct(p00 * g, p01 * g, p02 * g, k3, nu)
         # vertical velocity
@@ -385,7 +385,7 @@ class VerticalChannel:
         p01, p11, p12, p13 = self.P[1], self.P[4], self.P[5], self.P[6]
         s = p11 + rv
         g = 1.0 / s
-        k3 = xp.where(kal, p13 * g, 0.0) if self.batch else (p13 * g if kal else 0.0)
+        k3 = xp.where(kal, p13 * g, 0.0) if self.is_batch else (p13 * g if kal else 0.0)
         self._joseph(p01 * g, p11 * g, p12 * g, k3, (p01, p11, p12, p13), s)
         self._correct(p01 * g, p11 * g, p12 * g, k3, nu_v)
 
