@@ -1,0 +1,541 @@
+"""GPS receiver on a serial port: NMEA 0183 and u-blox UBX NAV-PVT, merged into one GpsFix per epoch.
+
+The port is opened with pyserial in non-blocking mode (``timeout=0``), so the same object serves a
+blocking caller (:meth:`GpsReceiver.read_fix`) and an asyncio reader (``loop.add_reader(rx.fileno(),
+...)`` calling :meth:`GpsReceiver.read_available`).
+
+Epochs: a receiver outputs one burst of sentences per fix. GGA and RMC carry the UTC time of the fix;
+VTG and GSA do not and belong to the burst they arrive in. A burst is complete when it holds every
+sentence type the previous burst held (learned, so a receiver configured for GGA+RMC is not kept
+waiting for a GSA), or at the latest when the next burst begins. Its ``t_s`` is the receive time of
+its first sentence on the injected clock: the receiver's own output latency is not observable here.
+
+A UBX NAV-PVT message is a complete epoch by itself; with ``protocol="auto"`` it takes precedence over
+NMEA for :data:`UBX_PRECEDENCE_S` after it was seen (the receiver would otherwise report each epoch
+twice), because only NAV-PVT carries a vertical velocity and accuracies.
+
+The serial line is an edge where faults are expected: garbage bytes, bad checksums and malformed
+sentences are counted and skipped; a vanished device is closed, counted and reopened with back-off
+on later calls. Only the constructor raises (:class:`GpsError`), when the port cannot be opened.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import select
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import serial
+
+from drivers import mtk, ubx
+from drivers.nmea import MAX_SENTENCE_LEN, Gga, Gsa, NmeaError, PmtkAck, Rmc, Sentence, Vtg, decode
+from hilnav.samples import FIX_2D, FIX_3D, FIX_NONE, GpsFix
+
+log = logging.getLogger(__name__)
+
+Protocol = Literal["auto", "nmea", "ubx"]
+UBX_PRECEDENCE_S = 2.0
+REOPEN_BACKOFF_MIN_S = 0.5
+REOPEN_BACKOFF_MAX_S = 8.0
+#: bytes read per call before handing control back (64 kB is > 5 s of 115200 Bd)
+READ_CHUNK_B = 4096
+READ_MAX_B = 65536
+_LINE_MAX_B = MAX_SENTENCE_LEN + 2  # with CR LF
+
+
+class GpsError(RuntimeError):
+    """The GPS port cannot be used; the message says what to check."""
+
+
+# --- byte stream -> frames -----------------------------------------------------------------------
+class StreamFramer:
+    """Splits a serial byte stream into NMEA lines and checksum-verified UBX frames.
+
+    Bytes that start neither (other than CR/LF between sentences) are counted in ``bytes_garbage``.
+    An NMEA line is cut where a new ``$`` or a UBX sync begins before its line end, so a truncated
+    sentence costs only itself. ``ubx_checksum_errors`` counts UBX frames whose Fletcher sum fails.
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self.bytes_garbage = 0
+        self.ubx_checksum_errors = 0
+
+    def feed(self, data: bytes) -> list[tuple[str, Any]]:
+        """Returns ("nmea", line_bytes) and ("ubx", (cls, id, payload)) items in stream order."""
+        buf = self._buf
+        buf.extend(data)
+        out: list[tuple[str, Any]] = []
+        i = 0
+        n = len(buf)
+        while i < n:
+            b = buf[i]
+            if b == 0x24:  # '$'
+                end = i + 1
+                limit = min(n, i + _LINE_MAX_B)
+                while end < limit and buf[end] not in (0x0A, 0x24, 0xB5):
+                    end += 1
+                if end < n and buf[end] == 0x0A:
+                    out.append(("nmea", bytes(buf[i : end + 1])))
+                    i = end + 1
+                elif end < n and buf[end] in (0x24, 0xB5):
+                    out.append(("nmea", bytes(buf[i:end])))  # truncated: the decoder rejects it
+                    i = end
+                elif end - i >= _LINE_MAX_B:
+                    out.append(("nmea", bytes(buf[i:end])))  # oversize: rejected as malformed
+                    i = end
+                else:
+                    break  # incomplete line: wait for more bytes
+            elif b == 0xB5:
+                if n - i < 2:
+                    break
+                if buf[i + 1] != 0x62:
+                    self.bytes_garbage += 1
+                    i += 1
+                    continue
+                if n - i < 6:
+                    break
+                length = buf[i + 4] | (buf[i + 5] << 8)
+                if length > ubx.MAX_PAYLOAD:
+                    self.bytes_garbage += 1  # a false sync inside garbage
+                    i += 1
+                    continue
+                total = 8 + length
+                if n - i < total:
+                    break
+                body = bytes(buf[i + 2 : i + 6 + length])
+                if ubx.fletcher8(body) != (buf[i + 6 + length], buf[i + 7 + length]):
+                    self.ubx_checksum_errors += 1
+                    i += 2  # resynchronise after the false or corrupt sync
+                    continue
+                out.append(("ubx", (body[0], body[1], body[4:])))
+                i += total
+            else:
+                if b not in (0x0D, 0x0A):
+                    self.bytes_garbage += 1
+                i += 1
+        del buf[:i]
+        return out
+
+
+# --- NMEA epoch assembly -------------------------------------------------------------------------
+_TIMED = (Gga, Rmc)
+_UNTIMED = (Vtg, Gsa)
+
+
+@dataclass
+class _Epoch:
+    key: float
+    t_rx: float
+    parts: dict[str, Sentence] = field(default_factory=dict)
+    emitted: bool = False
+
+
+def _epoch_fix(ep: _Epoch, device_id: str) -> GpsFix | None:
+    gga = ep.parts.get("GGA")
+    if not isinstance(gga, Gga):
+        return None
+    gsa = ep.parts.get("GSA")
+    vtg = ep.parts.get("VTG")
+    rmc = ep.parts.get("RMC")
+    if gga.quality == 0:
+        fix_type = FIX_NONE
+    elif isinstance(gsa, Gsa):
+        fix_type = {1: FIX_NONE, 2: FIX_2D, 3: FIX_3D}[gsa.fix_dim]
+    else:
+        fix_type = FIX_3D if math.isfinite(gga.alt_msl_m) else FIX_2D
+    speed, course = math.nan, math.nan
+    if isinstance(vtg, Vtg):
+        speed, course = vtg.speed_mps, vtg.course_deg
+    if (not math.isfinite(speed)) and isinstance(rmc, Rmc):
+        speed, course = rmc.speed_mps, rmc.course_deg
+    if math.isfinite(speed) and not math.isfinite(course) and speed == 0.0:
+        course = 0.0  # receivers leave the course empty at standstill
+    vn = speed * math.cos(math.radians(course))
+    ve = speed * math.sin(math.radians(course))
+    hdop = gga.hdop
+    if not math.isfinite(hdop) and isinstance(gsa, Gsa):
+        hdop = gsa.hdop
+    return GpsFix(
+        t_s=ep.t_rx,
+        fix_type=fix_type,
+        lat_deg=gga.lat_deg,
+        lon_deg=gga.lon_deg,
+        alt_msl_m=gga.alt_msl_m,
+        vn_mps=vn,
+        ve_mps=ve,
+        num_sv=gga.num_sv,
+        hdop=hdop,
+        vdop=gsa.vdop if isinstance(gsa, Gsa) else math.nan,
+        device_id=device_id,
+    )
+
+
+class EpochAssembler:
+    """Merges the GGA/RMC/VTG/GSA of one UTC epoch into one GpsFix (see the module docstring)."""
+
+    def __init__(self, device_id: str = "gps0") -> None:
+        self.device_id = device_id
+        self._pending: _Epoch | None = None
+        self._expected: frozenset[str] = frozenset({"GGA"})
+
+    def add(self, sentence: Sentence, t_rx: float) -> list[GpsFix]:
+        out: list[GpsFix] = []
+        if isinstance(sentence, _TIMED):
+            kind = "GGA" if isinstance(sentence, Gga) else "RMC"
+            key = sentence.utc_time_s if math.isfinite(sentence.utc_time_s) else -1.0
+            p = self._pending
+            if p is None or p.key != key or kind in p.parts:
+                out.extend(self._finish())
+                self._pending = _Epoch(key=key, t_rx=t_rx)
+        elif isinstance(sentence, _UNTIMED):
+            kind = "VTG" if isinstance(sentence, Vtg) else "GSA"
+            if self._pending is None or kind in self._pending.parts:
+                return out  # no epoch to attach it to: its time is unknown
+        else:
+            return out
+        p = self._pending
+        assert p is not None
+        p.parts[kind] = sentence
+        if not p.emitted and "GGA" in p.parts and self._expected <= p.parts.keys():
+            fix = _epoch_fix(p, self.device_id)
+            p.emitted = True
+            if fix is not None:
+                out.append(fix)
+        return out
+
+    def _finish(self) -> list[GpsFix]:
+        p = self._pending
+        self._pending = None
+        if p is None:
+            return []
+        if "GGA" in p.parts:
+            self._expected = frozenset(p.parts)
+        if p.emitted:
+            return []
+        fix = _epoch_fix(p, self.device_id)
+        return [fix] if fix is not None else []
+
+    def flush(self) -> list[GpsFix]:
+        """Emit a pending epoch now (end of a stream)."""
+        return self._finish()
+
+
+def nav_pvt_fix(pvt: ubx.NavPvt, t_s: float, device_id: str = "gps0") -> GpsFix:
+    """A NAV-PVT as a GpsFix; velD is positive down, as vz_down_mps."""
+    if not pvt.gnss_fix_ok or pvt.fix_type not in (2, 3, 4):
+        fix_type = FIX_NONE
+    else:
+        fix_type = FIX_2D if pvt.fix_type == 2 else FIX_3D
+    return GpsFix(
+        t_s=t_s,
+        fix_type=fix_type,
+        lat_deg=pvt.lat_deg,
+        lon_deg=pvt.lon_deg,
+        alt_msl_m=pvt.alt_msl_m,
+        vn_mps=pvt.vn_mps,
+        ve_mps=pvt.ve_mps,
+        vz_down_mps=pvt.vd_mps,
+        num_sv=pvt.num_sv,
+        alt_std_m=pvt.v_acc_m,
+        vz_std_mps=pvt.s_acc_mps,
+        device_id=device_id,
+    )
+
+
+# --- the receiver --------------------------------------------------------------------------------
+class GpsReceiver:
+    """A GPS receiver on ``port``. Raises :class:`GpsError` if the port cannot be opened.
+
+    Counters: ``sentences_ok``, ``checksum_errors`` (NMEA missing/wrong checksum and UBX Fletcher
+    failures), ``malformed``, ``bytes_garbage``, ``ubx_ok``, ``fixes``, ``port_errors`` (the device
+    vanished or failed), ``reopens`` (successful reopens; the file descriptor has changed).
+    ``setup_problems`` lists what the MTK set-up could not confirm.
+    """
+
+    def __init__(
+        self,
+        port: str,
+        baudrate: int = 9600,
+        protocol: Protocol = "auto",
+        *,
+        mtk_setup: bool = False,
+        target_baud: int | None = None,
+        rate_hz: float | None = None,
+        ack_timeout_s: float = 1.0,
+        device_id: str = "gps0",
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        if protocol not in ("auto", "nmea", "ubx"):
+            raise ValueError(f"GpsReceiver: protocol={protocol!r}; choose 'auto', 'nmea' or 'ubx'")
+        if not mtk_setup and (target_baud is not None or rate_hz is not None):
+            raise ValueError("GpsReceiver: target_baud and rate_hz are sent as PMTK commands; set mtk_setup=True")
+        if mtk_setup:  # validate before touching the port
+            if target_baud is not None:
+                mtk.set_baud(target_baud)
+            if rate_hz is not None:
+                mtk.set_rate(rate_hz)
+        self.port = port
+        self.baudrate = baudrate
+        self.protocol: Protocol = protocol
+        self.device_id = device_id
+        self.ack_timeout_s = ack_timeout_s
+        self._clock = clock
+        self._sleep = sleep
+        self._framer = StreamFramer()
+        self._epochs = EpochAssembler(device_id)
+        self._queue: deque[GpsFix] = deque()
+        self._acks: dict[int, int] = {}
+        self._last_ubx_s = -math.inf
+        self.sentences_ok = 0
+        self._nmea_checksum_errors = 0
+        self.malformed = 0
+        self.ubx_ok = 0
+        self.fixes = 0
+        self.port_errors = 0
+        self.reopens = 0
+        self.setup_problems: list[str] = []
+        self._backoff_s = REOPEN_BACKOFF_MIN_S
+        self._reopen_at_s = 0.0
+        try:
+            self._ser: serial.Serial | None = self._open(baudrate)
+        except (OSError, serial.SerialException) as exc:
+            raise GpsError(
+                f"cannot open GPS port {port}: {exc}; check the device path and that the user is in "
+                "the dialout group"
+            ) from None
+        if protocol == "ubx":
+            self._write(ubx.cfg_msg_rate(ubx.CLS_NAV, ubx.ID_NAV_PVT, 1))
+        if mtk_setup:
+            self._mtk_setup(target_baud, rate_hz)
+
+    # --- counters ---------------------------------------------------------------------------------
+    @property
+    def bytes_garbage(self) -> int:
+        return self._framer.bytes_garbage
+
+    @property
+    def checksum_errors(self) -> int:
+        return self._nmea_checksum_errors + self._framer.ubx_checksum_errors
+
+    def counters(self) -> dict[str, int]:
+        """All counters by name, for health reports."""
+        return {
+            "sentences_ok": self.sentences_ok,
+            "checksum_errors": self.checksum_errors,
+            "malformed": self.malformed,
+            "bytes_garbage": self.bytes_garbage,
+            "ubx_ok": self.ubx_ok,
+            "fixes": self.fixes,
+            "port_errors": self.port_errors,
+            "reopens": self.reopens,
+        }
+
+    # --- port -------------------------------------------------------------------------------------
+    def _open(self, baudrate: int) -> serial.Serial:
+        return serial.Serial(port=self.port, baudrate=baudrate, timeout=0, write_timeout=1.0)
+
+    @property
+    def is_open(self) -> bool:
+        return self._ser is not None
+
+    def fileno(self) -> int:
+        """The port's file descriptor for a selector, or -1 while the port is closed (after a fault)."""
+        return self._ser.fileno() if self._ser is not None else -1
+
+    def close(self) -> None:
+        if self._ser is not None:
+            with contextlib.suppress(OSError, serial.SerialException):
+                self._ser.close()
+            self._ser = None
+
+    def __enter__(self) -> GpsReceiver:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _lost(self, exc: BaseException) -> None:
+        if self.port_errors == 0 or self._backoff_s == REOPEN_BACKOFF_MIN_S:
+            log.warning("GPS port %s failed (%s); reopening with back-off", self.port, exc)
+        self.port_errors += 1
+        self.close()
+        self._reopen_at_s = self._clock() + self._backoff_s
+
+    def _maybe_reopen(self) -> None:
+        if self._clock() < self._reopen_at_s:
+            return
+        try:
+            self._ser = self._open(self.baudrate)
+        except (OSError, serial.SerialException):
+            self._backoff_s = min(REOPEN_BACKOFF_MAX_S, 2.0 * self._backoff_s)
+            self._reopen_at_s = self._clock() + self._backoff_s
+            return
+        self.reopens += 1
+        self._backoff_s = REOPEN_BACKOFF_MIN_S
+        log.info("GPS port %s reopened", self.port)
+
+    def _write(self, data: bytes | str) -> bool:
+        raw = data.encode("ascii") + b"\r\n" if isinstance(data, str) else data
+        if self._ser is None:
+            return False
+        try:
+            self._ser.write(raw)
+            self._ser.flush()
+        except (OSError, serial.SerialException) as exc:
+            self._lost(exc)
+            return False
+        return True
+
+    def _read_bytes(self) -> bytes:
+        if self._ser is None:
+            self._maybe_reopen()
+            if self._ser is None:
+                return b""
+        chunks: list[bytes] = []
+        total = 0
+        try:
+            while total < READ_MAX_B:
+                data = self._ser.read(READ_CHUNK_B)
+                if not data:
+                    break
+                chunks.append(data)
+                total += len(data)
+        except (OSError, serial.SerialException) as exc:
+            self._lost(exc)
+        return b"".join(chunks)
+
+    # --- decoding ---------------------------------------------------------------------------------
+    def _handle(self, data: bytes, t_rx: float) -> list[GpsFix]:
+        fixes: list[GpsFix] = []
+        for kind, item in self._framer.feed(data):
+            if kind == "ubx":
+                fixes.extend(self._handle_ubx(item, t_rx))
+                continue
+            try:
+                sentence = decode(item)
+            except NmeaError as exc:
+                if exc.kind == "checksum":
+                    self._nmea_checksum_errors += 1
+                else:
+                    self.malformed += 1
+                continue
+            self.sentences_ok += 1
+            if isinstance(sentence, PmtkAck):
+                self._acks[sentence.command] = sentence.flag
+                continue
+            epoch_fixes = self._epochs.add(sentence, t_rx)
+            if self.protocol == "ubx" or (
+                self.protocol == "auto" and t_rx - self._last_ubx_s < UBX_PRECEDENCE_S
+            ):
+                continue
+            fixes.extend(epoch_fixes)
+        self.fixes += len(fixes)
+        return fixes
+
+    def _handle_ubx(self, item: tuple[int, int, bytes], t_rx: float) -> list[GpsFix]:
+        cls, msg_id, payload = item
+        self.ubx_ok += 1
+        if (cls, msg_id) != (ubx.CLS_NAV, ubx.ID_NAV_PVT):
+            return []
+        try:
+            pvt = ubx.decode_nav_pvt(payload)
+        except ValueError:
+            self.malformed += 1
+            return []
+        self._last_ubx_s = t_rx
+        if self.protocol == "nmea":
+            return []
+        return [nav_pvt_fix(pvt, t_rx, self.device_id)]
+
+    def read_available(self) -> list[GpsFix]:
+        """Every fix completed by the bytes now in the OS buffer (and any queued). Never blocks, never raises."""
+        fixes = list(self._queue)
+        self._queue.clear()
+        data = self._read_bytes()
+        if data:
+            fixes.extend(self._handle(data, self._clock()))
+        return fixes
+
+    def _wait_readable(self, timeout_s: float) -> None:
+        if self._ser is None:
+            self._sleep(min(timeout_s, 0.05))
+            return
+        try:
+            select.select([self._ser.fileno()], [], [], max(0.0, min(timeout_s, 0.05)))
+        except (OSError, ValueError) as exc:
+            self._lost(exc)
+
+    def _pump_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        """Read and decode (queueing fixes) until ``done()`` or the timeout; on the injected clock and
+        at most as long in real time, so a virtual clock that nobody advances cannot hang us."""
+        deadline = self._clock() + timeout_s
+        real_deadline = time.monotonic() + timeout_s
+        while True:
+            if done():
+                return True
+            self._queue.extend(self.read_available())
+            if done():
+                return True
+            now, real_now = self._clock(), time.monotonic()
+            if now >= deadline or real_now >= real_deadline:
+                return False
+            self._wait_readable(min(deadline - now, real_deadline - real_now))
+
+    def read_fix(self, timeout_s: float) -> GpsFix | None:
+        """The next fix, waiting at most ``timeout_s``; None if none came."""
+        self._pump_until(lambda: bool(self._queue), timeout_s)
+        return self._queue.popleft() if self._queue else None
+
+    # --- MTK set-up ---------------------------------------------------------------------------------
+    def send_pmtk(self, sentence: str, command: int, timeout_s: float | None = None) -> str | None:
+        """Send a PMTK sentence and wait for ``$PMTK001,<command>,3``; None if acknowledged, else the problem."""
+        self._acks.pop(command, None)
+        if not self._write(sentence):
+            return f"{sentence}: could not write to {self.port}"
+        ok = self._pump_until(lambda: command in self._acks, self.ack_timeout_s if timeout_s is None else timeout_s)
+        if not ok:
+            return f"{sentence}: no PMTK001 acknowledgement within {self.ack_timeout_s:g} s (not an MTK receiver?)"
+        flag = self._acks[command]
+        if flag != 3:
+            return f"{sentence}: receiver answered PMTK001,{command},{flag} ({mtk.ACK_FLAGS.get(flag, 'unknown')})"
+        return None
+
+    def _mtk_setup(self, target_baud: int | None, rate_hz: float | None) -> None:
+        problems: list[str] = []
+        if target_baud is not None and target_baud != self.baudrate:
+            # PMTK251 is not acknowledged: the receiver switches at once; confirm with a valid sentence
+            self._write(mtk.set_baud(target_baud))
+            self._sleep(0.05)  # let the command leave the UART before the line speed changes
+            self.close()
+            self.baudrate = target_baud
+            try:
+                self._ser = self._open(target_baud)
+            except (OSError, serial.SerialException) as exc:
+                self._lost(exc)
+            before = self.sentences_ok
+            if not self._pump_until(lambda: self.sentences_ok > before, max(self.ack_timeout_s, 1.5)):
+                problems.append(
+                    f"no valid sentence at {target_baud} Bd after {mtk.set_baud(target_baud)}: the receiver "
+                    "may still be at the old rate (power-cycle it, or set the old rate as gps baud)"
+                )
+        for sentence, cmd in (
+            (mtk.set_output(), mtk.CMD_SET_OUTPUT),
+            *(((mtk.set_rate(rate_hz), mtk.CMD_SET_RATE),) if rate_hz is not None else ()),
+        ):
+            problem = self.send_pmtk(sentence, cmd)
+            if problem:
+                problems.append(problem)
+        for p in problems:
+            log.warning("GPS set-up on %s: %s", self.port, p)
+        self.setup_problems = problems
+
+
+__all__ = ["EpochAssembler", "GpsError", "GpsReceiver", "StreamFramer", "nav_pvt_fix"]
