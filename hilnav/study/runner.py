@@ -22,7 +22,7 @@ import numpy as np
 
 from hilnav.nav.gravity import GravityModel
 from hilnav.nav.vertical import VerticalChannel
-from hilnav.study.errors import RunDraws
+from hilnav.study.draws import RunDraws
 from hilnav.study.scenario import Scenario
 from hilnav.study.table import summarize
 
@@ -75,9 +75,10 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
     started = time.perf_counter()
     rates = scen.rates
     dt_s = 1.0 / rates.imu_hz
-    n_steps = int(round(scen.profile.duration_s * rates.imu_hz))
+    n_steps = round(scen.profile.duration_s * rates.imu_hz)
     baro_div, gps_div, stats_div = (rates.decimation(n) for n in ("baro_hz", "gps_hz", "stats_hz"))
     baro_dt_s = baro_div * dt_s
+    gps_dt_s = gps_div * dt_s
     runs = scen.runs
     n_rows = len(scen.rows)
 
@@ -90,7 +91,7 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
     f_up_true[1:] = np.diff(vz_true) / dt_s + grav.g(alt_true[1:])
     gps_ok = scen.gps_valid(t_imu)
 
-    draws = RunDraws(scen.errors, scen.seed, runs, baro_dt_s)
+    draws = RunDraws(scen.errors, scen.seed, runs)
     configs = [row.nav for row in scen.rows for _ in range(runs)]
     vc = VerticalChannel.batch(
         configs,
@@ -115,18 +116,16 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
     for k0 in range(0, n_steps, BLOCK_STEPS):
         ks = np.arange(k0 + 1, min(k0 + BLOCK_STEPS, n_steps) + 1)
         # (steps, rows·runs): row-major per step so that each step's slice is contiguous
-        accel = f_up_true[ks][:, None] + np.tile(draws.accel_error(ks.size).T, (1, n_rows))
+        accel = np.tile(draws.accel(f_up_true[ks], dt_s).T, (1, n_rows))
         kb = ks[ks % baro_div == 0]
-        baro_err = draws.baro_error(alt_true[kb])
-        baro_err_run0[n_baro:n_baro + kb.size] = baro_err[0]
+        baro_alt = draws.baro(alt_true[kb], baro_dt_s)
+        baro_err_run0[n_baro:n_baro + kb.size] = baro_alt[0] - alt_true[kb]
         n_baro += kb.size
-        baro = {int(k): np.tile(alt_true[k] + baro_err[:, j], n_rows) for j, k in enumerate(kb)}
+        baro = {int(k): np.tile(baro_alt[:, j], n_rows) for j, k in enumerate(kb)}
         kg = ks[ks % gps_div == 0]
-        gps_alt_err = draws.gps_alt_error(kg.size)
-        gps_vel_err = draws.gps_vel_error(kg.size)  # drawn even when unused, so the draws stay aligned
+        gps_alt, gps_vz = draws.gps(alt_true[kg], vz_true[kg], gps_dt_s)
         gps = {
-            int(k): (np.tile(alt_true[k] + gps_alt_err[:, j], n_rows),
-                     np.tile(vz_true[k] + gps_vel_err[:, j], n_rows) if use_gps_vel else None)
+            int(k): (np.tile(gps_alt[:, j], n_rows), np.tile(gps_vz[:, j], n_rows) if use_gps_vel else None)
             for j, k in enumerate(kg) if gps_ok[k]
         }
         for j, k in enumerate(ks.tolist()):

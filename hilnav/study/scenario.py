@@ -9,7 +9,10 @@ The TOML layout::
     outages = [[150.0, 210.0], [420.0, 480.0]]
     [profile]          # Profile
     [rates]            # Rates
-    [errors]           # hilnav.study.errors.SensorErrors (the truth's error models, Table 1)
+    [errors]           # hilnav.study.draws.SensorErrors: the truth's errors (Table 1), init_*_sigma
+    [errors.imu]       # sim.errmodels.ImuErrors (only the accelerometer fields matter in 1-D)
+    [errors.baro]      # sim.errmodels.BaroErrors (SPEC §3)
+    [errors.gps]       # sim.errmodels.GpsErrors
     [nav]              # NavConfig fields shared by every row (the filter's own settings)
     [[rows]]           # one compared configuration: a name and any NavConfig fields over [nav]
     name = "sinh"
@@ -32,7 +35,7 @@ import numpy as np
 
 from hilnav.configload import ConfigError, dumps_toml, from_mapping, read_toml, to_mapping
 from hilnav.nav.config import NavConfig
-from hilnav.study.errors import SensorErrors
+from hilnav.study.draws import SensorErrors
 
 #: SPEC §7 profile: vertical-acceleration pulses (start s, length s, m/s²), a Fig. 3 analogue
 SPEC_PULSES: tuple[tuple[float, float, float], ...] = (
@@ -159,7 +162,7 @@ class Row:
 
 
 def _default_rows() -> tuple[Row, ...]:
-    return tuple(Row(m, NavConfig(mode=m)) for m in DEFAULT_MODES)
+    return tuple(Row(m, NavConfig().with_(mode=m)) for m in DEFAULT_MODES)
 
 
 @dataclass(frozen=True, slots=True)
@@ -189,7 +192,8 @@ class Scenario:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
         if not 0 <= self.settle_s < self.profile.duration_s:
             raise ValueError(
-                f"settle_s = {self.settle_s} must be within [0, profile.duration_s = {self.profile.duration_s})"
+                f"settle_s = {self.settle_s} must be within "
+                f"[0, profile.duration_s = {self.profile.duration_s})"
             )
         if not 0 < self.confidence < 1:
             raise ValueError(f"confidence must be within (0, 1), got {self.confidence}")
@@ -240,7 +244,8 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "<scenario>") -
     base_nav = from_mapping(NavConfig, nav_map, source, prefix="nav")
     if rows_raw is None:
         rows = tuple(
-            Row(m, from_mapping(NavConfig, {**nav_map, "mode": m}, source, prefix="nav")) for m in DEFAULT_MODES
+            Row(m, from_mapping(NavConfig, {**nav_map, "mode": m}, source, prefix="nav"))
+            for m in DEFAULT_MODES
         )
     else:
         if not isinstance(rows_raw, list | tuple):
@@ -249,11 +254,11 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "<scenario>") -
         for i, raw in enumerate(rows_raw):
             key = f"rows[{i}]"
             if not isinstance(raw, Mapping):
-                raise ConfigError(key, source, f"expected a table with a name and NavConfig fields, got {raw!r}")
+                raise ConfigError(key, source, f"expected a table (a name and NavConfig fields), got {raw!r}")
             raw = dict(raw)
             name = raw.pop("name", None)
             if not isinstance(name, str) or not name:
-                raise ConfigError(f"{key}.name", source, "every row needs a name = \"...\" (a non-empty string)")
+                raise ConfigError(f"{key}.name", source, 'every row needs name = "..." (a non-empty string)')
             built.append(Row(name, from_mapping(NavConfig, {**nav_map, **raw}, source, prefix=key)))
         rows = tuple(built)
     # reference_row is checked against the rows built here, not against the default rows

@@ -1,4 +1,4 @@
-"""The study's figures: Table 2-like max / min / rms per row, and paired improvements with confidence intervals.
+"""The study's figures: Table 2-like max / min / rms per row, paired improvements with confidence intervals.
 
 Errors are estimate minus truth, altitude in m and vertical velocity *up* in m/s (the paper tabulates the
 down velocity, whose error is the negative: its max is our -min). max / min are extremes over all runs
@@ -17,7 +17,10 @@ import numpy as np
 
 from hilnav.errstats import error_stats
 
-QUANTITIES: tuple[tuple[str, str], ...] = (("altitude_m", "altitude (m)"), ("velocity_mps", "velocity up (m/s)"))
+QUANTITIES: tuple[tuple[str, str], ...] = (
+    ("altitude_m", "altitude (m)"),
+    ("velocity_mps", "velocity up (m/s)"),
+)
 WINDOWS: tuple[str, ...] = ("whole", "outage")
 
 
@@ -73,7 +76,9 @@ def mean_ci(x: Sequence[float] | np.ndarray, level: float) -> tuple[float, float
     return m, m - half, m + half
 
 
-def window_mask(t_s: np.ndarray, windows: Sequence[tuple[float, float]] | None, settle_s: float) -> np.ndarray:
+def window_mask(
+    t_s: np.ndarray, windows: Sequence[tuple[float, float]] | None, settle_s: float
+) -> np.ndarray:
     """Sampled times after ``settle_s`` and, if ``windows`` is given, inside one of them ([start, end))."""
     t = np.asarray(t_s, dtype=float)
     mask = t >= settle_s

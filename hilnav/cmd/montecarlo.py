@@ -1,0 +1,201 @@
+"""``hilnav montecarlo``: the paper's simulation study (SPEC §7), reproducible from a seed.
+
+The scenario comes from a TOML file (``--scenario``; the layout is in hilnav.study.scenario) or the
+SPEC §7 defaults; the options below change single keys on top of it, and ``--set KEY=VALUE`` changes any
+key (``--set errors.baro_noise_m=2``, ``--set nav.dmax_m=3``, ``--set rates.gps_velocity=false``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import tomllib
+from pathlib import Path
+from typing import Any, TextIO
+
+from hilnav.configload import ConfigError, read_toml
+
+HELP = "run the Monte Carlo study of the paper (SPEC §7): Table 2, figures, outage sweep"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", metavar="TOML", help="scenario file (default: SPEC §7)")
+    parser.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
+                        help="override one scenario key (dotted, value in TOML syntax); repeatable")
+    parser.add_argument("--runs", type=int, help="number of Monte Carlo runs (default 100)")
+    parser.add_argument("--seed", type=int, help="seed of the random draws (default 1)")
+    parser.add_argument("--duration-s", type=float, help="length of the profile (default 600 s)")
+    parser.add_argument("--outages", metavar="A:B,C:D",
+                        help="GPS outage windows in s, e.g. 150:210,420:480, or 'none'")
+    parser.add_argument("--rows", metavar="NAMES", help="compare only these rows, e.g. constant,sinh")
+    parser.add_argument("--dmax-m", type=float, help="Dmax of the adaptive laws' design rule (nav.dmax_m)")
+    parser.add_argument("--sweep-outage", metavar="START:STOP:STEP",
+                        help="instead of the table: outage length sweep, e.g. 10:120:10 (s)")
+    parser.add_argument("--json", metavar="PATH", help="write the figures as JSON ('-' = stdout)")
+    parser.add_argument("--plot", metavar="DIR", help="write the figures as PNG into DIR (needs matplotlib)")
+    parser.add_argument("--dump-scenario", action="store_true",
+                        help="print the effective scenario as TOML and exit")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar even on a terminal")
+
+
+def _parse_value(text: str) -> Any:
+    """A TOML value (number, bool, array, quoted string); anything else is taken as a bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _set_key(data: dict[str, Any], dotted: str, value: Any, source: str) -> None:
+    keys = dotted.split(".")
+    node = data
+    for k in keys[:-1]:
+        child = node.setdefault(k, {})
+        if not isinstance(child, dict):
+            raise ConfigError(dotted, source, f"'{k}' is a value, not a table")
+        node = child
+    node[keys[-1]] = value
+
+
+def _parse_outages(text: str) -> list[list[float]]:
+    if text.strip().lower() in ("none", ""):
+        return []
+    windows = []
+    for part in text.split(","):
+        try:
+            a, b = (float(x) for x in part.split(":"))
+        except ValueError:
+            raise ConfigError("outages", "--outages",
+                              f"window {part!r}: expected START:END in seconds, e.g. 150:210") from None
+        windows.append([a, b])
+    return windows
+
+
+def build_scenario(args: argparse.Namespace) -> Any:
+    """The effective scenario: file (or defaults), then the options, then --set."""
+    from hilnav.study.scenario import scenario_from_mapping
+
+    data: dict[str, Any] = read_toml(args.scenario) if args.scenario else {}
+    source = f"{args.scenario or 'SPEC §7 defaults'} with command-line options"
+    if args.runs is not None:
+        data["runs"] = args.runs
+    if args.seed is not None:
+        data["seed"] = args.seed
+    if args.duration_s is not None:
+        _set_key(data, "profile.duration_s", args.duration_s, source)
+    if args.outages is not None:
+        data["outages"] = _parse_outages(args.outages)
+    if args.dmax_m is not None:
+        _set_key(data, "nav.dmax_m", args.dmax_m, source)
+    for item in args.overrides:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(item, "--set", "expected KEY=VALUE, e.g. --set errors.baro_noise_m=2")
+        _set_key(data, key.strip(), _parse_value(value.strip()), source)
+    scen = scenario_from_mapping(data, source)
+    if args.rows:
+        import dataclasses
+
+        wanted = [n.strip() for n in args.rows.split(",") if n.strip()]
+        known = [r.name for r in scen.rows]
+        missing = [n for n in wanted if n not in known]
+        if missing:
+            raise ConfigError("rows", "--rows", f"no row named {missing}; rows are {known}")
+        try:
+            scen = dataclasses.replace(scen, rows=tuple(scen.row(n) for n in wanted))
+        except ValueError as exc:
+            raise ConfigError("rows", "--rows", f"{exc} (keep the reference row or set reference_row)") from None
+    return scen
+
+
+class ProgressBar:
+    """A one-line bar on a terminal's stderr; nothing at all when stderr is not a tty (CI logs)."""
+
+    def __init__(self, stream: TextIO, enabled: bool, label: str) -> None:
+        self.stream = stream
+        self.enabled = enabled and stream.isatty()
+        self.label = label
+        self.started = time.monotonic()
+
+    def __call__(self, fraction: float) -> None:
+        if not self.enabled:
+            return
+        width = 30
+        filled = round(width * min(max(fraction, 0.0), 1.0))
+        elapsed = time.monotonic() - self.started
+        self.stream.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] "
+                          f"{fraction:4.0%} {elapsed:5.1f} s")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _write_json(path: str, text: str) -> None:
+    if path == "-":
+        sys.stdout.write(text)
+    else:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(text, encoding="utf-8")
+
+
+def run(args: argparse.Namespace) -> int:
+    from hilnav.study import report
+    from hilnav.study.scenario import scenario_toml, with_outage_length
+
+    scen = build_scenario(args)
+    if args.dump_scenario:
+        sys.stdout.write(scenario_toml(scen))
+        return 0
+    if args.plot:
+        from hilnav.study.plots import matplotlib_missing
+
+        problem = matplotlib_missing()
+        if problem:
+            print(f"hilnav montecarlo: {problem}", file=sys.stderr)
+            return 2
+    out = sys.stderr if args.json == "-" else sys.stdout  # keep stdout pure JSON for --json -
+    bar = ProgressBar(sys.stderr, not args.no_progress, "montecarlo")
+    started = time.perf_counter()
+    if args.sweep_outage:
+        try:
+            lengths = report.parse_range(args.sweep_outage)
+            for length_s in lengths:  # refuse a length that does not fit before any work
+                with_outage_length(scen, length_s)
+        except ValueError as exc:
+            raise ConfigError("--sweep-outage", "command line", str(exc)) from None
+        points = report.run_sweep(scen, lengths, bar)
+        bar.close()
+        out.write(report.format_sweep(points, scen.reference_row))
+        if args.json:
+            _write_json(args.json, report.dumps_report(report.build_sweep_report(scen, points)))
+        if args.plot:
+            from hilnav.study.plots import save_sweep_figure
+
+            out.write(f"wrote {save_sweep_figure(points, args.plot, scen.runs)}\n")
+    else:
+        from hilnav.study.runner import run_study
+        from hilnav.study.table import format_table
+
+        res = run_study(scen, bar)
+        bar.close()
+        rep = report.build_report(res)
+        out.write(f"{scen.runs} runs x {len(scen.rows)} rows, seed {scen.seed}, "
+                  f"{scen.profile.duration_s:g} s, outages {list(scen.outages)}, "
+                  f"statistics after {scen.settle_s:g} s\n")
+        out.write(format_table(rep["modes"], scen.reference_row, scen.confidence))
+        rejected = {n: c for n, c in res.counters.items() if c.get("baro_rejected") or c.get("gps_rejected")}
+        if rejected:
+            out.write(f"rejected samples: {rejected}\n")
+        if args.json:
+            _write_json(args.json, report.dumps_report(rep))
+        if args.plot:
+            from hilnav.study.plots import save_figures
+
+            for p in save_figures(res, args.plot):
+                out.write(f"wrote {p}\n")
+    print(f"montecarlo: {time.perf_counter() - started:.1f} s wall", file=sys.stderr)
+    return 0

@@ -1,0 +1,135 @@
+"""The study's machine-readable report and the outage-length sweep.
+
+The report holds only what the seed and the scenario determine (no wall time, no date), so the same
+seed gives the same JSON bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from hilnav.study.runner import StudyResult, run_study
+from hilnav.study.scenario import Scenario, scenario_to_mapping, with_outage_length
+from hilnav.study.table import QUANTITIES
+
+#: the paper's Table 2 (SPEC §7) as (max, min, rms); its velocity is the *down* velocity
+PAPER_TABLE2: dict[str, dict[str, tuple[float, float, float]]] = {
+    "constant": {"altitude_m": (4.49, -3.7, 1.11), "velocity_down_mps": (3.09, -2.37, 0.66)},
+    "tanh": {"altitude_m": (3.28, -3.1, 0.91), "velocity_down_mps": (3.11, -2.9, 0.43)},
+    "sinh": {"altitude_m": (2.75, -2.5, 0.78), "velocity_down_mps": (2.8, -1.8, 0.31)},
+}
+
+
+def _clean(obj: Any) -> Any:
+    """NaN/inf -> None (JSON has no NaN), tuples -> lists, recursively."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+def build_report(result: StudyResult) -> dict[str, Any]:
+    """{"runs", "seed", "modes": {row: {"whole"|"outage": {quantity: {max, min, rms}}, "improvement"}}, ...}."""
+    sc = result.scenario
+    return _clean({
+        "runs": sc.runs,
+        "seed": sc.seed,
+        "reference_row": sc.reference_row,
+        "confidence": sc.confidence,
+        "error_convention": "estimate minus truth; velocity up-positive (the paper's down-velocity error "
+                            "is its negative)",
+        "modes": result.summary(),
+        "nees": result.nees(),
+        "counters": result.counters,
+        "paper_table2": {k: {q: dict(zip(("max", "min", "rms"), v)) for q, v in m.items()}
+                         for k, m in PAPER_TABLE2.items()},
+        "scenario": scenario_to_mapping(sc),
+    })
+
+
+def dumps_report(report: dict[str, Any]) -> str:
+    """The report as JSON text (stable key order, newline at the end)."""
+    return json.dumps(report, indent=2, allow_nan=False) + "\n"
+
+
+def parse_range(text: str) -> list[float]:
+    """'START:STOP:STEP' (inclusive of STOP) or 'A,B,C' -> a list of outage lengths in s."""
+    try:
+        if ":" in text:
+            parts = [float(p) for p in text.split(":")]
+            if len(parts) != 3:
+                raise ValueError
+            start, stop, step = parts
+            if step <= 0 or stop < start or start <= 0:
+                raise ValueError
+            n = math.floor((stop - start) / step + 1e-9) + 1
+            return [start + i * step for i in range(n)]
+        values = [float(p) for p in text.split(",") if p.strip()]
+        if not values or any(v <= 0 for v in values):
+            raise ValueError
+        return values
+    except ValueError:
+        raise ValueError(
+            f"outage lengths {text!r}: expected START:STOP:STEP (e.g. 10:120:10, seconds, STEP > 0) "
+            "or a comma list of positive seconds"
+        ) from None
+
+
+def run_sweep(
+    scen: Scenario,
+    lengths_s: Sequence[float],
+    progress: Callable[[float], None] | None = None,
+) -> list[dict[str, Any]]:
+    """The study once per outage length (each window keeps its start and lasts that long).
+
+    Every point uses the same seed, so the runs see the same draws at every length: the sweep is paired
+    across lengths as well as across rows. Returns one entry per length with the per-row summary.
+    """
+    scens = [with_outage_length(scen, L) for L in lengths_s]  # refuse a bad length before any work
+    points = []
+    for i, (length_s, sc) in enumerate(zip(lengths_s, scens)):
+        def part(frac: float, i: int = i) -> None:
+            if progress is not None:
+                progress((i + frac) / len(scens))
+
+        res = run_study(sc, part)
+        points.append({"outage_s": length_s, "outages": [list(w) for w in sc.outages], "modes": res.summary()})
+    return points
+
+
+def build_sweep_report(scen: Scenario, points: list[dict[str, Any]]) -> dict[str, Any]:
+    return _clean({
+        "runs": scen.runs,
+        "seed": scen.seed,
+        "reference_row": scen.reference_row,
+        "confidence": scen.confidence,
+        "sweep": points,
+        "scenario": scenario_to_mapping(scen),
+    })
+
+
+def format_sweep(points: list[dict[str, Any]], reference: str) -> str:
+    """Outage rms per row versus outage length, with the paired improvement over the reference."""
+    names = list(points[0]["modes"])
+    lines = []
+    for q, label in QUANTITIES:
+        lines.append(f"outage rms, {label}; in brackets the improvement over {reference}")
+        lines.append(f"  {'outage (s)':>10} " + "".join(f"{n:>22}" for n in names))
+        for p in points:
+            cells = []
+            for n in names:
+                o = p["modes"][n]["outage"]
+                if o is None:
+                    cells.append(f"{'-':>22}")
+                    continue
+                imp = p["modes"][n]["improvement"]["outage"][q]["pct"]
+                cells.append(f"{o[q]['rms']:>12.3f} ({imp:+6.1f}%)")
+            lines.append(f"  {p['outage_s']:>10.0f} " + "".join(cells))
+        lines.append("")
+    return "\n".join(lines).rstrip() + "\n"
