@@ -1,0 +1,147 @@
+"""The ``[mavlink]`` table: identity, links, signing and stream rates of the MAVLink 2 component.
+
+Loaded with :func:`hilnav.configload.from_mapping`; every default below is the documentation of its
+key. Identity rules and rate advice: shared/reference/mavlink.md §0-§1.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import re
+from dataclasses import dataclass, field
+from typing import Literal
+
+#: MAV_COMP_ID_ONBOARD_COMPUTER, the component id of a companion computer beside an autopilot
+COMP_ID_ONBOARD = 191
+#: MAV_COMP_ID_AUTOPILOT1: a ground station only makes a vehicle of component 1 (QGC, mavlink.md §1)
+COMP_ID_BENCH = 1
+
+#: a stream cannot go out faster than the daemon ticks the component (50-100 Hz, ARCHITECTURE.md)
+MAX_STREAM_HZ = 100.0
+#: heartbeat bounds: peers drop a component after 4-5 missed beats (mavlink.md §1), so it cannot be off
+MIN_HEARTBEAT_HZ = 0.2
+MAX_HEARTBEAT_HZ = 10.0
+
+_UDP_RE = re.compile(r"^(udpout|udpin|udpbcast):([^:\s]+):(\d{1,5})$")
+_SERIAL_RE = re.compile(r"^(/dev/[^,\s]+|COM\d+)(?:,(\d+))?$")
+
+
+@dataclass(frozen=True)
+class StreamRates:
+    """Rate in Hz of each stream; 0 = off. All are also parameters (``SR_*_HZ``) and can be changed live
+    with MAV_CMD_SET_MESSAGE_INTERVAL."""
+
+    heartbeat: float = 1.0
+    sys_status: float = 1.0
+    altitude: float = 20.0
+    local_position_ned: float = 20.0
+    odometry: float = 0.0
+    estimator_status: float = 2.0
+    named_value_float: float = 2.0
+    # 0 here means "auto": 5 Hz in the bench identity (they drive a ground station's HUD), off otherwise
+    global_position_int: float = 0.0
+    vfr_hud: float = 0.0
+    scaled_pressure: float = 0.0
+    highres_imu: float = 0.0
+    gps_raw_int: float = 0.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            check_rate_hz(f.name, getattr(self, f.name))
+
+
+def check_rate_hz(stream: str, hz: float) -> None:
+    """Raise ValueError unless ``hz`` is a usable rate for ``stream`` (one rule for config, params and
+    MAV_CMD_SET_MESSAGE_INTERVAL)."""
+    if not hz == hz:  # NaN compares unequal to itself
+        raise ValueError(f"rate of stream '{stream}' is NaN; give a number of Hz (0 = off)")
+    if stream == "heartbeat":
+        if not MIN_HEARTBEAT_HZ <= hz <= MAX_HEARTBEAT_HZ:
+            raise ValueError(
+                f"heartbeat rate {hz} Hz is outside {MIN_HEARTBEAT_HZ}..{MAX_HEARTBEAT_HZ} Hz; "
+                "ground stations drop a component whose heartbeat stops"
+            )
+        return
+    if not 0.0 <= hz <= MAX_STREAM_HZ:
+        raise ValueError(f"rate of stream '{stream}' is {hz} Hz; give 0 (off) to {MAX_STREAM_HZ} Hz")
+
+
+def parse_link_url(url: str) -> tuple[str, str, int]:
+    """Split a link URL into (kind, host-or-device, port-or-baud); ValueError names what is accepted.
+
+    kinds: ``udpout:HOST:PORT`` (send at once), ``udpin:ADDR:PORT`` (answer peers heard),
+    ``udpbcast:ADDR:PORT`` and ``serial`` (``/dev/ttyAMA0,921600``; baud 115200 when omitted).
+    """
+    m = _UDP_RE.match(url)
+    if m:
+        port = int(m.group(3))
+        if not 1 <= port <= 65535:
+            raise ValueError(f"link '{url}': UDP port {port} is outside 1..65535")
+        return m.group(1), m.group(2), port
+    m = _SERIAL_RE.match(url)
+    if m:
+        baud = int(m.group(2)) if m.group(2) else 115200
+        if baud <= 0:
+            raise ValueError(f"link '{url}': baud rate must be positive")
+        return "serial", m.group(1), baud
+    raise ValueError(
+        f"link '{url}' is not understood; use udpout:HOST:PORT, udpin:ADDR:PORT, udpbcast:ADDR:PORT "
+        "or a serial device such as /dev/ttyAMA0,921600"
+    )
+
+
+@dataclass(frozen=True)
+class MavlinkConfig:
+    """Identity, links and signing of the component (reference/mavlink.md §0).
+
+    ``identity = "onboard"``: the vehicle's system id, component 191, MAV_TYPE_ONBOARD_CONTROLLER — the
+    right thing beside an autopilot. ``identity = "bench"``: component 1, MAV_TYPE_GENERIC, so that a
+    ground station shows a vehicle on a desk with no autopilot; never use it beside an autopilot.
+    """
+
+    system_id: int = 1
+    identity: Literal["onboard", "bench"] = "onboard"
+    # 0 = derived from the identity (191 onboard, 1 bench)
+    component_id: int = 0
+    outputs: list[str] = field(default_factory=lambda: ["udpout:127.0.0.1:14550"])
+    # 32-byte MAVLink 2 signing key as 64 hex digits, or a passphrase whose SHA-256 is the key (as MAVProxy)
+    signing_key_hex: str = ""
+    signing_passphrase: str = ""
+    rates: StreamRates = field(default_factory=StreamRates)
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.system_id <= 254:
+            raise ValueError(
+                f"system_id {self.system_id} is outside 1..254 (255 is a ground station's); "
+                "use the autopilot's system id"
+            )
+        if self.identity not in ("onboard", "bench"):
+            raise ValueError(f"identity {self.identity!r}: use 'onboard' or 'bench'")
+        if self.component_id == 0:
+            derived = COMP_ID_BENCH if self.identity == "bench" else COMP_ID_ONBOARD
+            object.__setattr__(self, "component_id", derived)
+        if not 1 <= self.component_id <= 255:
+            raise ValueError(f"component_id {self.component_id} is outside 1..255 (0 is not a valid source)")
+        if not self.outputs:
+            raise ValueError("outputs is empty; give at least one link, e.g. ['udpout:127.0.0.1:14550']")
+        for url in self.outputs:
+            parse_link_url(url)
+        if len(set(self.outputs)) != len(self.outputs):
+            raise ValueError("outputs lists the same link twice")
+        if self.signing_key_hex and self.signing_passphrase:
+            raise ValueError("give signing_key_hex or signing_passphrase, not both")
+        if self.signing_key_hex and not re.fullmatch(r"[0-9a-fA-F]{64}", self.signing_key_hex):
+            raise ValueError("signing_key_hex must be exactly 64 hex digits (a 32-byte key)")
+        if self.signing_passphrase and not self.signing_passphrase.isascii():
+            raise ValueError("signing_passphrase must be ASCII (MAVProxy hashes its ASCII bytes)")
+
+    @property
+    def signing_key(self) -> bytes | None:
+        """The 32-byte signing key, or None when signing is off."""
+        if self.signing_key_hex:
+            return bytes.fromhex(self.signing_key_hex)
+        if self.signing_passphrase:
+            # MAVProxy's `signing setup PASSPHRASE` key: SHA-256 of the ASCII passphrase
+            return hashlib.sha256(self.signing_passphrase.encode("ascii")).digest()
+        return None

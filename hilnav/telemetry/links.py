@@ -1,0 +1,283 @@
+"""MAVLink links: UDP and serial transports that never block, and a Link that reopens with back-off.
+
+The estimator's event loop drives everything: a send that finds no room is dropped and counted, a
+read returns what is already there, a serial device that disappears is closed and reopened later
+(1 s, doubling to 30 s). Link URLs are parsed by :func:`hilnav.telemetry.config.parse_link_url`.
+
+UDP: ``udpout`` sends to HOST:PORT from an ephemeral port and hears replies there; ``udpin`` binds
+ADDR:PORT and sends to the peers it has heard in the last 30 s (it cannot send before it hears one,
+mavlink.md §6.5); ``udpbcast`` sends to a broadcast address. Serial opens through pymavlink's
+``mavserial`` (which owns the pyserial import) and writes with a zero write timeout.
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+import math
+import socket
+from collections.abc import Callable
+from typing import Any, Protocol
+
+from hilnav.telemetry.config import parse_link_url
+from hilnav.telemetry.mav import mavutil
+from hilnav.telemetry.signing import SigningMAVLink
+
+log = logging.getLogger("hilnav.telemetry")
+
+#: bounded work per poll, so a flood on one link cannot starve the estimator
+MAX_DATAGRAMS_PER_POLL = 64
+MAX_SERIAL_READ_BYTES = 4096
+UDP_MAX_DATAGRAM = 65535
+#: udpin: a peer not heard for this long no longer gets our stream
+UDPIN_PEER_TIMEOUT_S = 30.0
+UDPIN_MAX_PEERS = 8
+#: serial: drop whole messages when this much is still waiting in the driver (bounded latency on slow radios)
+SERIAL_TX_BACKLOG_BYTES = 2048
+RETRY_FIRST_S = 1.0
+RETRY_MAX_S = 30.0
+
+
+class Transport(Protocol):
+    def read(self, now_s: float) -> bytes:
+        """Bytes already received (b"" if none). Raises OSError when the link is gone."""
+        ...
+
+    def write(self, buf: bytes) -> bool:
+        """Send a whole packet or nothing; False = dropped (no room, no peer). Raises OSError when gone."""
+        ...
+
+    def fileno(self) -> int: ...
+
+    def close(self) -> None: ...
+
+
+class UdpTransport:
+    """udpout / udpin / udpbcast on a non-blocking datagram socket."""
+
+    def __init__(self, kind: str, host: str, port: int) -> None:
+        self.kind = kind
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._sock.setblocking(False)
+            self._dest: tuple[str, int] | None = None
+            if kind == "udpin":
+                self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                self._sock.bind((host, port))
+            else:
+                if kind == "udpbcast":
+                    self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
+                # resolved once, here: a name lookup must not happen on the send path
+                self._dest = (socket.gethostbyname(host), port)
+        except OSError:
+            self._sock.close()
+            raise
+        self._peers: dict[tuple[str, int], float] = {}
+        self._now_s = 0.0
+
+    @property
+    def peers(self) -> list[tuple[str, int]]:
+        return list(self._peers)
+
+    def fileno(self) -> int:
+        return self._sock.fileno()
+
+    def read(self, now_s: float) -> bytes:
+        self._now_s = now_s
+        chunks: list[bytes] = []
+        for _ in range(MAX_DATAGRAMS_PER_POLL):
+            try:
+                data, addr = self._sock.recvfrom(UDP_MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:  # ICMP port-unreachable for an earlier send: nobody listening yet
+                continue
+            if self.kind == "udpin":
+                self._peers.pop(addr, None)
+                self._peers[addr] = now_s
+                while len(self._peers) > UDPIN_MAX_PEERS:
+                    self._peers.pop(next(iter(self._peers)))
+            chunks.append(data)
+        if self.kind == "udpin":
+            for addr in [a for a, t in self._peers.items() if now_s - t > UDPIN_PEER_TIMEOUT_S]:
+                del self._peers[addr]
+        return b"".join(chunks)
+
+    def write(self, buf: bytes) -> bool:
+        targets = list(self._peers) if self.kind == "udpin" else [self._dest] if self._dest else []
+        sent = False
+        for addr in targets:
+            try:
+                self._sock.sendto(buf, addr)
+                sent = True
+            except (BlockingIOError, InterruptedError):
+                continue  # socket buffer full: this packet is dropped
+            except OSError as exc:
+                # a transient network error (unreachable, refused) on a datagram socket is not fatal
+                if exc.errno in (errno.ENETUNREACH, errno.EHOSTUNREACH, errno.ECONNREFUSED, errno.ENOBUFS):
+                    continue
+                raise
+        return sent
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class SerialTransport:
+    """A serial port opened through pymavlink's mavserial, used with zero read and write timeouts."""
+
+    def __init__(self, device: str, baud: int) -> None:
+        conn = mavutil().mavserial(device, baud=baud)
+        self._conn = conn
+        self._port: Any = conn.port
+        try:
+            self._port.write_timeout = 0  # pyserial: a zero write timeout returns at once with what fitted
+        except Exception:
+            conn.close()
+            raise
+
+    def fileno(self) -> int:
+        return int(self._port.fileno())
+
+    def read(self, now_s: float) -> bytes:
+        try:
+            return bytes(self._port.read(MAX_SERIAL_READ_BYTES))
+        except Exception as exc:  # pyserial raises SerialException (an OSError subclass) or OSError
+            raise OSError(f"serial read failed: {exc}") from exc
+
+    def write(self, buf: bytes) -> bool:
+        try:
+            if self._port.out_waiting > SERIAL_TX_BACKLOG_BYTES:
+                return False
+            n = self._port.write(buf)
+        except Exception as exc:
+            raise OSError(f"serial write failed: {exc}") from exc
+        return n == len(buf)
+
+    def close(self) -> None:
+        try:
+            self._conn.close()
+        except Exception as exc:  # closing a port that is already gone
+            log.debug("closing serial port: %s", exc)
+
+
+def open_transport(url: str) -> Transport:
+    """Open the transport of a link URL (OSError / ValueError when it cannot be opened now)."""
+    kind, where, number = parse_link_url(url)
+    if kind == "serial":
+        return SerialTransport(where, number)
+    return UdpTransport(kind, where, number)
+
+
+class Link:
+    """One link: its transport, its own MAVLink state (sequence, signing) and its reopen schedule.
+
+    ``counters`` is the component's dict; this class adds to sent, dropped and link_errors.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        mav_factory: Callable[[Link], SigningMAVLink],
+        counters: dict[str, int],
+        opener: Callable[[str], Transport] = open_transport,
+    ) -> None:
+        parse_link_url(url)  # a bad URL is a configuration error, raised here
+        self.url = url
+        self.counters = counters
+        self._opener = opener
+        self.transport: Transport | None = None
+        self.mav = mav_factory(self)
+        self.retry_at_s = -math.inf
+        self._backoff_s = RETRY_FIRST_S
+        self.last_error = ""
+        self._pending_params: dict[int, None] = {}
+        self._now_s = 0.0
+
+    @property
+    def up(self) -> bool:
+        return self.transport is not None
+
+    def ensure_open(self, now_s: float) -> bool:
+        """Open the link if it is down and its retry time has come; report the first failure only."""
+        if self.transport is not None:
+            return True
+        if now_s < self.retry_at_s:
+            return False
+        try:
+            self.transport = self._opener(self.url)
+        except (OSError, ValueError) as exc:
+            if str(exc) != self.last_error:
+                log.warning("MAVLink link %s cannot open (%s); will retry", self.url, exc)
+            self.last_error = str(exc)
+            self.counters["link_errors"] += 1
+            self.retry_at_s = now_s + self._backoff_s
+            self._backoff_s = min(self._backoff_s * 2.0, RETRY_MAX_S)
+            return False
+        if self.last_error:
+            log.info("MAVLink link %s open again", self.url)
+        self.last_error = ""
+        self._backoff_s = RETRY_FIRST_S
+        return True
+
+    def fail(self, now_s: float, exc: BaseException) -> None:
+        """Close a link that failed and schedule its reopening."""
+        log.warning("MAVLink link %s failed (%s); closing, will reopen", self.url, exc)
+        self.last_error = str(exc)
+        self.counters["link_errors"] += 1
+        if self.transport is not None:
+            self.transport.close()
+        self.transport = None
+        self.retry_at_s = now_s + self._backoff_s
+        self._backoff_s = min(self._backoff_s * 2.0, RETRY_MAX_S)
+
+    def fileno(self) -> int | None:
+        return self.transport.fileno() if self.transport is not None else None
+
+    # pymavlink's MAVLink.send() packs, then calls file.write(buf): this is that file
+    def write(self, buf: bytes) -> None:
+        if self.transport is None:
+            self.counters["dropped"] += 1
+            return
+        try:
+            ok = self.transport.write(bytes(buf))
+        except OSError as exc:
+            self.counters["dropped"] += 1
+            self.fail(self._now_s, exc)
+            return
+        self.counters["sent" if ok else "dropped"] += 1
+
+    def send(self, msg: Any, now_s: float) -> None:
+        """Pack and send one message (sequence number and signature are this link's)."""
+        self._now_s = now_s
+        if self.transport is None:
+            self.counters["dropped"] += 1
+            return
+        self.mav.send(msg)
+
+    def read(self, now_s: float) -> bytes:
+        if self.transport is None:
+            return b""
+        try:
+            return self.transport.read(now_s)
+        except OSError as exc:
+            self.fail(now_s, exc)
+            return b""
+
+    # parameter values waiting to go out on this link (PARAM_REQUEST_LIST is paced, see component)
+    def queue_params(self, indices: list[int]) -> None:
+        for i in indices:
+            self._pending_params[i] = None
+
+    def take_params(self, limit: int) -> list[int]:
+        out: list[int] = []
+        while self._pending_params and len(out) < limit:
+            i = next(iter(self._pending_params))
+            del self._pending_params[i]
+            out.append(i)
+        return out
+
+    def close(self) -> None:
+        if self.transport is not None:
+            self.transport.close()
+        self.transport = None
