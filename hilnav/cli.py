@@ -68,6 +68,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EX_CONFIG
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # `hilnav gains ... | head`
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -57,7 +57,9 @@ def gains_from_tau(tau_s: float, c0: float = C0_PER_S2) -> Gains:
 def poles(g: Gains, c0: float = C0_PER_S2) -> np.ndarray:
     """Closed-loop poles (1/s), sorted by real part (slowest last)."""
     r = np.roots([1.0, g.c1, g.c2 - c0, g.c3])
-    return np.array(sorted(r, key=lambda z: (-z.real, z.imag)))[::-1]
+    # a repeated real root comes back with round-off imaginary parts of order sqrt(eps)·|z|
+    r = np.where(np.abs(r.imag) < 1e-5 * np.abs(r), r.real + 0j, r)
+    return np.array(sorted(r, key=lambda z: (z.real, z.imag)))
 
 
 def routh_hurwitz(g: Gains, c0: float = C0_PER_S2) -> list[tuple[str, bool]]:
@@ -88,8 +90,8 @@ def damping(g: Gains, c0: float = C0_PER_S2) -> dict[str, float]:
     """Natural frequency and damping ratio of the complex pair (or of the slowest real pole), and the
     time constant of the real pole. For three real poles the pair quantities describe the two slowest."""
     p = poles(g, c0)
-    cplx = [z for z in p if abs(z.imag) > 1e-15]
-    real = [z.real for z in p if abs(z.imag) <= 1e-15]
+    cplx = [z for z in p if z.imag > 0]
+    real = [z.real for z in p if z.imag == 0]
     out: dict[str, float] = {}
     if cplx:
         z = cplx[0]

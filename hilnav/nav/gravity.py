@@ -19,8 +19,10 @@ M_RATIO = 0.00344978650684  # m = omega^2 a^2 b / GM
 GAMMA_E_MPS2 = 9.7803253359  # normal gravity at the equator
 K_SOMIGLIANA = 0.00193185265241
 
-#: the free vertical channel's destabilising coefficient c0 = 2 g / R0 (SPEC §1, eq. 4)
-C0_PER_S2 = 2.0 * GAMMA_E_MPS2 / A_M
+G_STANDARD_MPS2 = 9.80665
+#: the free vertical channel's destabilising coefficient c0 = 2 g / R0 ≈ 3.075e-6 1/s² (SPEC §1, eq. 4),
+#: with standard gravity as the SPEC does; the filter uses the local value (GravityModel.c0_per_s2)
+C0_PER_S2 = 2.0 * G_STANDARD_MPS2 / A_M
 
 
 def normal_gravity_mps2(lat_rad: float, alt_m: float = 0.0) -> float:

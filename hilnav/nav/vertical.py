@@ -286,8 +286,7 @@ class VerticalChannel:
         reset = (~ok & stale) if self.is_batch else (not ok and stale)
         if self.is_batch or reset:
             self._reset_to(reset, baro_alt_m - self.bb, r, nu)
-            if self.is_batch:
-                nu = xp.where(reset, 0.0, nu)
+            nu = xp.where(reset, 0.0, nu)  # h now sits on the measurement
         use = ok | reset if self.is_batch else (ok or reset)
         self._last_baro_ok_s = xp.where(use, self.t_s, self._last_baro_ok_s)
         self.counts["baro_updates"] += xp.count(use)
@@ -361,8 +360,7 @@ class VerticalChannel:
         reset = (~ok & stale) if self.is_batch else (not ok and stale)
         if self.is_batch or reset:
             self._reset_to(reset, alt_m, r, nu)
-            if self.is_batch:
-                nu = xp.where(reset, 0.0, nu)
+            nu = xp.where(reset, 0.0, nu)
         use = ok | reset if self.is_batch else (ok or reset)
         self._last_gps_ok_s = xp.where(use, self.t_s, self._last_gps_ok_s)
         self.counts["gps_updates"] += xp.count(use)

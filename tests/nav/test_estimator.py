@@ -1,0 +1,124 @@
+"""The Estimator: alignment, tilt, sample timing, GPS validity."""
+
+import math
+
+import numpy as np
+import pytest
+
+from hilnav.nav import Estimator, NavConfig
+from hilnav.nav.gravity import normal_gravity_mps2
+from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
+
+LAT = 45.0
+
+
+def _fly(est, seconds, *, roll_deg=0.0, roll_rate_start=None, climb=None, baro_offset=-30.0, gps=True,
+         gps_gap=None, gyro_bias=(0.0, 0.0, 0.0), rng=None, imu_hz=200, t0=0.0, h0=100.0):
+    """A vehicle that stays still, then (optionally) rolls to ``roll_deg`` at 20°/s and climbs/dives
+    with the acceleration pulses of ``climb`` [(start, length, a_up)], noise from ``rng``."""
+    rng = rng or np.random.default_rng(0)
+    h, v, roll = h0, 0.0, 0.0
+    sols = []
+    truth = []
+    dt = 1.0 / imu_hz
+    for k in range(int(seconds * imu_hz)):
+        t = t0 + k * dt
+        a_up = sum(a for (s, n, a) in (climb or []) if s <= t < s + n)
+        v += a_up * dt
+        h += v * dt
+        wx = 0.0
+        if roll_rate_start is not None and roll_rate_start <= t and roll < math.radians(roll_deg):
+            wx = math.radians(20.0)
+            roll = min(math.radians(roll_deg), roll + wx * dt)
+        f_d = -a_up - normal_gravity_mps2(math.radians(LAT), h)
+        fy, fz = math.sin(roll) * f_d, math.cos(roll) * f_d
+        n = rng.normal(0, 0.02, 3)
+        s = est.step(ImuSample(t, n[0], fy + n[1], fz + n[2], wx + gyro_bias[0], gyro_bias[1], gyro_bias[2]))
+        if k % 4 == 0:
+            est.step(BaroSample(t, 0.0, 20.0, h + baro_offset + rng.normal(0, 0.3)))
+        in_gap = gps_gap is not None and gps_gap[0] <= t < gps_gap[1]
+        if gps and k % 20 == 0 and not in_gap:
+            est.step(GpsFix(t, 3, LAT, 10.0, h + rng.normal(0, 0.05), 0.0, 0.0, -v))
+        if s is not None:
+            sols.append(s)
+            truth.append((h, v))
+    return sols, np.array(truth)
+
+
+def test_alignment_datum_and_gyro_bias():
+    est = Estimator(NavConfig(mode="sinh", align_s=10.0))
+    sols, _ = _fly(est, 12.0, gyro_bias=(0.01, -0.02, 0.005))
+    assert est.phase == "nav"
+    assert est.datum_m == pytest.approx(30.0, abs=0.2)
+    assert est.gyro_bias == pytest.approx((0.01, -0.02, 0.005), abs=2e-3)
+    assert isinstance(sols[0], NavSolution)
+    assert sols[0].t_s == pytest.approx(10.0, abs=0.01)
+    assert sols[-1].alt_m == pytest.approx(100.0, abs=0.3)
+
+
+def test_moving_vehicle_restarts_alignment():
+    est = Estimator(NavConfig(align_s=5.0, align_timeout_s=1000.0))
+    _fly(est, 20.0, climb=[(2.0, 1.0, 2.0), (3.0, 1.0, -2.0), (7.0, 1.0, 2.0), (8.0, 1.0, -2.0)])
+    assert est.counters["align_restarts"] >= 1
+    assert est.phase == "nav"
+
+
+def test_tilted_manoeuvring_vehicle_gets_the_right_down_specific_force():
+    climb = [(30.0, 4.0, 1.5), (40.0, 4.0, -1.5), (60.0, 4.0, -2.5), (70.0, 4.0, 2.5)]
+    est = Estimator(NavConfig(mode="sinh"))
+    sols, truth = _fly(est, 90.0, roll_deg=30.0, roll_rate_start=20.0, climb=climb, gps_gap=(25.0, 90.0))
+    err = np.array([s.alt_m for s in sols]) - truth[:, 0]
+    verr = np.array([-s.vz_down_mps for s in sols]) - truth[:, 1]
+    assert sols[-1].roll_rad == pytest.approx(math.radians(30.0), abs=0.01)
+    assert np.max(np.abs(verr)) < 0.15
+    assert np.max(np.abs(err)) < 1.0
+    # the same flight with the accelerometer z axis taken as f_D (no attitude) is far off
+    cos_err = normal_gravity_mps2(math.radians(LAT), 100.0) * (1 - math.cos(math.radians(30)))
+    assert cos_err > 1.0  # 1.3 m/s² of fake vertical acceleration: tens of metres in a minute
+
+
+def test_gps_outage_means_no_gps_update_and_validity_follows_timeout():
+    est = Estimator(NavConfig(mode="sinh", gps_timeout_s=0.5))
+    _fly(est, 15.0)
+    assert est.gps_valid
+    n_updates = est.vc.counts["gps_updates"]
+    # fixes without a 3-D fix are counted and never fused (K = 0)
+    t = 15.0
+    for k in range(200):
+        est.step(ImuSample(t + k * 0.005, 0.0, 0.0, -normal_gravity_mps2(math.radians(LAT), 100.0), 0, 0, 0))
+        if k % 10 == 0:
+            est.step(GpsFix(t + k * 0.005, 0, LAT, 10.0, 500.0))
+    assert est.vc.counts["gps_updates"] == n_updates
+    assert est.counters["gps_nofix"] == 20
+    assert not est.gps_valid
+    assert est.solution().alt_m == pytest.approx(100.0, abs=0.5)
+
+
+def test_duplicate_and_out_of_order_imu_samples_are_dropped_and_counted():
+    est = Estimator(NavConfig(align_s=1.0))
+    g = -normal_gravity_mps2(math.radians(LAT), 0.0)
+    for t in (0.0, 0.01, 0.02, 0.02, 0.015, 0.03):
+        est.step(ImuSample(t, 0.0, 0.0, g, 0.0, 0.0, 0.0))
+    assert est.counters["imu_dt_bad"] == 2
+    with pytest.raises(TypeError, match="ImuSample"):
+        est.step("not a sample")  # type: ignore[arg-type]
+
+
+def test_datum_learnt_at_first_fix_when_alignment_had_none():
+    est = Estimator(NavConfig(mode="kalman", align_s=2.0))
+    _fly(est, 5.0, gps=False)
+    assert est.phase == "nav" and not est.datum_known
+    sols, truth = _fly(est, 10.0, t0=5.0)
+    assert est.datum_known and est.counters["datum_late"] == 1
+    assert sols[-1].alt_m == pytest.approx(truth[-1, 0], abs=0.3)
+
+
+def test_reconfigure_keeps_state_and_refuses_unstable_gains():
+    est = Estimator(NavConfig(mode="sinh"))
+    _fly(est, 12.0)
+    h = est.solution().alt_m
+    est.reconfigure(est.cfg.with_(mode="tanh", c1=0.04))
+    assert est.solution().alt_m == h
+    assert est.vc.p["c1"] == 0.04
+    with pytest.raises(ValueError, match="unstable"):
+        est.reconfigure(est.cfg.with_(c2=1e-7))
