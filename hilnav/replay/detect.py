@@ -1,0 +1,120 @@
+"""Recognise a log by its content (not only its extension) and import it as :class:`LogData`.
+
+- a directory of ``.hrec`` files, or a file starting with the recording magic: hilnav's own recording
+- ``ULog`` + 0x01 0x12 0x35: a PX4 ULog (ULog file format, header magic)
+- 0xA3 0x95: an ArduPilot DataFlash binary log (HEAD_BYTE1/2 of every message)
+- ``FMT,``: an ArduPilot DataFlash text log (as MAVExplorer writes them)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from hilnav.replay.logdata import LogData, Reference, count_irregularities, median_rate_hz
+from hilnav.replay.record import FILE_SUFFIX, MAGIC, read_recording, recording_files
+from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
+
+ULOG_MAGIC = b"ULog\x01\x12\x35"
+DATAFLASH_MAGIC = bytes((0xA3, 0x95))
+_EXPECTED_SUFFIX = {"dataflash": (".bin", ".log"), "ulog": (".ulg",), "hilnav": (FILE_SUFFIX, "")}
+
+
+class LogFormatError(ValueError):
+    """A path that is not a log hilnav can replay; the message names it and the expected kinds."""
+
+
+def detect_format(path: str | Path) -> str:
+    """``"hilnav"``, ``"ulog"`` or ``"dataflash"``; LogFormatError naming the file otherwise."""
+    p = Path(path)
+    if p.is_dir():
+        if recording_files(p):
+            return "hilnav"
+        raise LogFormatError(f"{p}: a directory without {FILE_SUFFIX} files is not a hilnav recording")
+    try:
+        with p.open("rb") as fh:
+            head = fh.read(16)
+    except FileNotFoundError:
+        raise LogFormatError(f"{p}: no such file; pass a .bin, .ulg or a recording directory") from None
+    except OSError as exc:
+        raise LogFormatError(f"{p}: cannot read: {exc.strerror}") from None
+    if head.startswith(MAGIC):
+        return "hilnav"
+    if head.startswith(ULOG_MAGIC):
+        return "ulog"
+    if head.startswith(DATAFLASH_MAGIC):
+        return "dataflash"
+    if head.lstrip().startswith(b"FMT,"):
+        return "dataflash"
+    raise LogFormatError(
+        f"{p}: not a log hilnav can replay (first bytes {head[:8].hex(' ')}); expected a hilnav "
+        "recording (directory or .hrec), an ArduPilot DataFlash .bin/.log or a PX4 .ulg"
+    )
+
+
+def read_hilnav(path: str | Path) -> LogData:
+    """A hilnav recording as LogData: samples in recorded (= fused) order, recorded solutions as reference.
+
+    The samples are not re-sorted or filtered: the service fused them in this order, and a replay
+    with the same settings must reproduce its output exactly. Irregularities are counted only.
+    """
+    reader = read_recording(path)
+    samples: list[ImuSample | BaroSample | GpsFix] = []
+    nav_t: list[float] = []
+    nav_h: list[float] = []
+    nav_v: list[float] = []
+    for item in reader:
+        if type(item) is NavSolution:
+            if item.phase == PHASE_NAV:
+                nav_t.append(item.t_s)
+                nav_h.append(item.alt_m)
+                nav_v.append(item.vz_down_mps)
+        else:
+            samples.append(item)  # type: ignore[arg-type]
+    counters = {f"recording_{k}": v for k, v in reader.counters.items()}
+    notes: list[str] = []
+    if reader.counters["sessions"] > 1:
+        notes.append(f"{reader.counters['sessions']} service runs in one directory: replayed one after the other")
+    rates: dict[str, float] = {}
+    for name, cls in (("imu", ImuSample), ("baro", BaroSample), ("gps", GpsFix)):
+        times = [s.t_s for s in samples if type(s) is cls]
+        count_irregularities(name, times, counters)
+        counters[f"{name}_samples"] = len(times)
+        rates[name] = median_rate_hz(times)
+    reference = None
+    if nav_t:
+        order = np.argsort(np.asarray(nav_t), kind="stable")
+        reference = Reference(
+            "hilnav (recorded)",
+            np.asarray(nav_t)[order],
+            np.asarray(nav_h)[order],
+            np.asarray(nav_v)[order],
+        )
+    if reader.meta:
+        notes.append(f"recording meta: {reader.meta[0]}")
+    return LogData(str(path), "hilnav", samples, reference, counters, rates, notes)
+
+
+def load_log(path: str | Path, imu_instance: int = 0, baro_instance: int = 0, gps_instance: int = 0) -> LogData:
+    """Import any supported log; a note says so when the extension disagrees with the content."""
+    fmt = detect_format(path)
+    if fmt == "hilnav":
+        data = read_hilnav(path)
+    elif fmt == "ulog":
+        from hilnav.replay.ulog import read_ulog
+
+        data = read_ulog(path, imu_instance, baro_instance, gps_instance)
+    else:
+        from hilnav.replay.dataflash import read_dataflash
+
+        data = read_dataflash(path, imu_instance, baro_instance, gps_instance)
+    suffix = Path(path).suffix.lower()
+    if not Path(path).is_dir() and suffix not in _EXPECTED_SUFFIX[fmt]:
+        data.notes.append(f"the content is {fmt}, whatever the extension {suffix or '(none)'} says")
+    if not data.samples:
+        raise LogFormatError(f"{path}: the log holds no IMU, baro or GPS samples")
+    return data
+
+
+__all__ = ["LogFormatError", "detect_format", "load_log", "read_hilnav"]

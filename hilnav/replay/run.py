@@ -1,0 +1,259 @@
+"""The replay engine: a log's samples into the service's Estimator, once per mode, as fast as it goes.
+
+GPS outages are made as the paper made them (SPEC §8): the fixes inside each window are simply not
+fed, so the estimator runs with K = 0 and the adaptive law there, and the removed fixes are the
+reference of the error statistics. Window times are seconds from the log start (the first sample),
+or from the first valid GPS fix with ``outage_origin="gps"``; ``t_from_s``/``t_to_s`` cut the log,
+always in seconds from the log start.
+
+Statistics (max / min / rms as the paper's Tables 2 and 3, via :func:`hilnav.errstats.error_stats`),
+per mode: against the removed GPS fixes over all windows and per window (altitude: estimate − GPS;
+vertical velocity: estimate − GPS, down-positive, where the receiver gives it); against the valid
+fixes that were fed (tracking with GPS); against the autopilot's own estimate in the windows and over
+the run after the first valid fix (before it the estimate has no AMSL datum; the tracking figures
+start 10 s after the estimate first used GPS); and, for comparison, the autopilot's own error in the windows.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from hilnav.errstats import error_stats
+from hilnav.nav import Estimator, NavConfig
+from hilnav.nav.config import MODES
+from hilnav.replay.logdata import LogData, Sample
+from hilnav.samples import PHASE_NAV, BaroSample, GpsFix
+
+
+@dataclass(frozen=True)
+class ReplaySettings:
+    nav: NavConfig = field(default_factory=NavConfig)
+    modes: tuple[str, ...] = ()  # empty: the config's mode
+    outages: tuple[tuple[float, float], ...] = ()
+    outage_origin: Literal["log", "gps"] = "log"
+    t_from_s: float | None = None
+    t_to_s: float | None = None
+
+    def __post_init__(self) -> None:
+        for m in self.modes:
+            if m not in MODES:
+                raise ValueError(f"unknown mode {m!r}: choose from {', '.join(MODES)} or all")
+        for a, b in self.outages:
+            if not (math.isfinite(a) and math.isfinite(b) and b > a):
+                raise ValueError(f"outage {a}:{b}: END must be greater than START (seconds)")
+        if self.outage_origin not in ("log", "gps"):
+            raise ValueError(f"outage_origin must be 'log' or 'gps', got {self.outage_origin!r}")
+        if self.t_from_s is not None and self.t_to_s is not None and self.t_to_s <= self.t_from_s:
+            raise ValueError(f"--to ({self.t_to_s}) must be after --from ({self.t_from_s})")
+
+    @property
+    def mode_list(self) -> tuple[str, ...]:
+        return self.modes or (self.nav.mode,)
+
+
+@dataclass
+class ModeResult:
+    """One mode's output at every IMU step after alignment (arrays of equal length)."""
+
+    mode: str
+    t_s: np.ndarray
+    alt_m: np.ndarray
+    vz_down_mps: np.ndarray
+    alt_std_m: np.ndarray
+    vz_std_mps: np.ndarray
+    gps_valid: np.ndarray
+    baro_alt_m: np.ndarray
+    counters: dict[str, int]
+    wall_s: float
+
+    def at(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Estimate (alt, vz down) interpolated at ``t_s``; NaN outside the navigation span."""
+        if self.t_s.size == 0:
+            nan = np.full(np.shape(t_s), np.nan)
+            return nan, nan.copy()
+        alt = np.interp(t_s, self.t_s, self.alt_m, left=np.nan, right=np.nan)
+        vz = np.interp(t_s, self.t_s, self.vz_down_mps, left=np.nan, right=np.nan)
+        return alt, vz
+
+
+@dataclass
+class ReplayResult:
+    log: LogData
+    settings: ReplaySettings
+    t0_s: float  # the log start (absolute sample time)
+    windows_s: list[tuple[float, float]]  # outage windows in absolute sample time
+    modes: dict[str, ModeResult]
+    gps_fed: list[GpsFix]
+    gps_removed: list[GpsFix]
+    baro: list[BaroSample]
+    samples_fed: int
+    duration_s: float
+    wall_s: float = 0.0
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def x_real_time(self) -> float:
+        return self.duration_s / self.wall_s if self.wall_s > 0 else math.inf
+
+
+def cut(samples: Sequence[Sample], t0_s: float, t_from_s: float | None, t_to_s: float | None) -> list[Sample]:
+    """The samples with ``t_from_s <= t - t0_s < t_to_s`` (either bound optional)."""
+    lo = -math.inf if t_from_s is None else t0_s + t_from_s
+    hi = math.inf if t_to_s is None else t0_s + t_to_s
+    return [s for s in samples if lo <= s.t_s < hi]
+
+
+def _in_windows(t: float, windows: Sequence[tuple[float, float]]) -> bool:
+    return any(a <= t < b for a, b in windows)
+
+
+def run_mode(samples: Sequence[Sample], cfg: NavConfig) -> ModeResult:
+    """Feed the samples to a fresh Estimator; collect every navigation solution."""
+    est = Estimator(cfg)
+    t: list[float] = []
+    h: list[float] = []
+    v: list[float] = []
+    hs: list[float] = []
+    vs: list[float] = []
+    ok: list[bool] = []
+    hb: list[float] = []
+    step = est.step
+    start = time.perf_counter()
+    for s in samples:
+        sol = step(s)
+        if sol is not None and sol.phase == PHASE_NAV:
+            t.append(sol.t_s)
+            h.append(sol.alt_m)
+            v.append(sol.vz_down_mps)
+            hs.append(sol.alt_std_m)
+            vs.append(sol.vz_std_mps)
+            ok.append(sol.gps_valid)
+            hb.append(sol.baro_alt_m)
+    wall = time.perf_counter() - start
+    return ModeResult(
+        cfg.mode, np.array(t), np.array(h), np.array(v), np.array(hs), np.array(vs),
+        np.array(ok, dtype=bool), np.array(hb), est.all_counters(), wall,
+    )
+
+
+def replay(log: LogData, settings: ReplaySettings) -> ReplayResult:
+    """Run every selected mode over the (cut) log with the outage windows removed; compute stats."""
+    start = time.perf_counter()
+    t0 = log.t0_s
+    samples = cut(log.samples, t0, settings.t_from_s, settings.t_to_s)
+    if not samples:
+        raise ValueError(
+            f"{log.path}: no samples between --from {settings.t_from_s} and --to {settings.t_to_s} "
+            f"(the log spans 0 to {log.t_end_s - t0:.1f} s from its start)"
+        )
+    if settings.outage_origin == "gps":
+        first = log.first_fix_t_s
+        if first is None:
+            raise ValueError(f"{log.path}: no valid GPS fix, so outage times cannot count from the first fix")
+        origin = first
+    else:
+        origin = t0
+    windows = [(origin + a, origin + b) for a, b in settings.outages]
+    fed: list[Sample] = []
+    gps_fed: list[GpsFix] = []
+    gps_removed: list[GpsFix] = []
+    baro: list[BaroSample] = []
+    for s in samples:
+        kind = type(s)
+        if kind is GpsFix:
+            if windows and _in_windows(s.t_s, windows):
+                gps_removed.append(s)  # type: ignore[arg-type]
+                continue
+            gps_fed.append(s)  # type: ignore[arg-type]
+        elif kind is BaroSample:
+            baro.append(s)  # type: ignore[arg-type]
+        fed.append(s)
+    modes = {m: run_mode(fed, settings.nav.with_(mode=m)) for m in settings.mode_list}
+    result = ReplayResult(
+        log, settings, t0, windows, modes, gps_fed, gps_removed, baro, len(fed),
+        samples[-1].t_s - samples[0].t_s,
+    )
+    result.stats = statistics(result)
+    result.wall_s = time.perf_counter() - start
+    return result
+
+
+def _fix_arrays(fixes: Sequence[GpsFix]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    valid = [f for f in fixes if f.valid]
+    return (
+        np.array([f.t_s for f in valid], dtype=float),
+        np.array([f.alt_msl_m for f in valid], dtype=float),
+        np.array([f.vz_down_mps for f in valid], dtype=float),
+    )
+
+
+def _err(est_alt: np.ndarray, est_vz: np.ndarray, ref_alt: np.ndarray, ref_vz: np.ndarray) -> dict[str, Any]:
+    ea = est_alt - ref_alt
+    ev = est_vz - ref_vz
+    return {
+        "alt_m": error_stats(ea),
+        "vz_mps": error_stats(ev),
+        "n": int(np.sum(np.isfinite(ea))),
+    }
+
+
+def statistics(res: ReplayResult) -> dict[str, Any]:
+    """Error statistics of every mode (and of the autopilot) as described in the module docstring."""
+    gt, ga, gv = _fix_arrays(res.gps_removed)
+    ft, fa, fv = _fix_arrays(res.gps_fed)
+    ref = res.log.reference
+    first_fix = next((f.t_s for f in res.gps_fed + res.gps_removed if f.valid), math.inf)
+    settle_s = 10.0
+    out: dict[str, Any] = {"modes": {}, "autopilot": None}
+    for name, mr in res.modes.items():
+        ea, ev = mr.at(gt)
+        windows = []
+        for a, b in res.windows_s:
+            sel = (gt >= a) & (gt < b)
+            windows.append({"start_s": a - res.t0_s, "end_s": b - res.t0_s, **_err(ea[sel], ev[sel], ga[sel], gv[sel])})
+        # tracking with GPS: fixes from settle_s after the estimate first used GPS (its datum is set)
+        first_ok = mr.t_s[mr.gps_valid][0] if np.any(mr.gps_valid) else math.inf
+        tr = ft >= first_ok + settle_s
+        fa_est, fv_est = mr.at(ft[tr])
+        entry: dict[str, Any] = {
+            "outage": _err(ea, ev, ga, gv),
+            "windows": windows,
+            "gps_valid": _err(fa_est, fv_est, fa[tr], fv[tr]),
+            "counters": mr.counters,
+            "wall_s": mr.wall_s,
+        }
+        if ref is not None:
+            ra, rv = ref.at(mr.t_s)
+            inw = np.zeros(mr.t_s.size, dtype=bool)
+            for a, b in res.windows_s:
+                inw |= (mr.t_s >= a) & (mr.t_s < b)
+            after = mr.t_s >= first_fix
+            entry["vs_autopilot"] = {
+                "outage": _err(mr.alt_m[inw], mr.vz_down_mps[inw], ra[inw], rv[inw]),
+                "whole": _err(mr.alt_m[after], mr.vz_down_mps[after], ra[after], rv[after]),
+            }
+        out["modes"][name] = entry
+    if ref is not None:
+        ra, rv = ref.at(gt)
+        windows = []
+        for a, b in res.windows_s:
+            sel = (gt >= a) & (gt < b)
+            windows.append({"start_s": a - res.t0_s, "end_s": b - res.t0_s, **_err(ra[sel], rv[sel], ga[sel], gv[sel])})
+        tr = ft >= first_fix + settle_s
+        fra, frv = ref.at(ft[tr])
+        out["autopilot"] = {
+            "name": ref.name,
+            "outage": _err(ra, rv, ga, gv),
+            "windows": windows,
+            "gps_valid": _err(fra, frv, fa[tr], fv[tr]),
+        }
+    return out
+
+
+__all__ = ["ModeResult", "ReplayResult", "ReplaySettings", "cut", "replay", "run_mode", "statistics"]
