@@ -93,13 +93,14 @@ def describe(rep: dict[str, Any]) -> str:
         )
     if d.get("real_pole_time_constants_s"):
         lines.append("real pole time constants: " + ", ".join(f"{t:.1f} s" for t in d["real_pole_time_constants_s"]))
-    lines.append("Routh–Hurwitz: " + ", ".join(f"{k} {'ok' if v else 'FAILS'}" for k, v in rep["routh_hurwitz"].items()))
+    checks = rep["routh_hurwitz"].items()
+    lines.append("Routh–Hurwitz: " + ", ".join(f"{k} {'ok' if v else 'FAILS'}" for k, v in checks))
     lines.append("verdict: " + ("stable" if rep["stable"] else "UNSTABLE — the service refuses these gains"))
     for law, kf in rep["kf_sets"].items():
         k = kf["gains"]
         lines.append(
-            f"{law} KF set (Dmax {rep['dmax_m']:g} m): C1KF = {k['c1']:.4g}, C2KF = {k['c2']:.4g}, C3KF = {k['c3']:.4g};"
-            f" poles " + ";  ".join(_pole_text(complex(re, im)) for re, im in kf["poles_per_s"])
+            f"{law} KF set (Dmax {rep['dmax_m']:g} m): C1KF = {k['c1']:.4g}, C2KF = {k['c2']:.4g}, "
+            f"C3KF = {k['c3']:.4g}; poles " + ";  ".join(_pole_text(complex(re, im)) for re, im in kf["poles_per_s"])
             + ("" if kf["stable"] else "  (UNSTABLE)")
         )
     return "\n".join(lines)

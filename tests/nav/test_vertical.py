@@ -21,7 +21,7 @@ def test_free_channel_diverges_at_the_schuler_like_rate_and_damped_does_not():
     dt, h_true = 0.1, 100.0
     c0 = free.grav.c0_per_s2
     t_end = 1200.0
-    for k in range(int(t_end / dt)):
+    for _k in range(int(t_end / dt)):
         a = _still_accel(free, h_true)
         free.propagate(a, dt)
         damped.propagate(a, dt)
@@ -58,7 +58,7 @@ def test_adaptive_laws_linearise_to_the_constant_loop_with_the_kf_set():
     ):
         vc = VerticalChannel.single(cfg, alt0_m=10.001)  # 1 mm error: f(x) ≈ x
         out = []
-        for k in range(3000):
+        for _k in range(3000):
             vc.propagate(_still_accel(vc, 10.0), 0.1)
             vc.baro_update(10.0, 0.1, gps_valid=False)
             out.append(vc.h - 10.0)
