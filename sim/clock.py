@@ -1,0 +1,89 @@
+"""Clocks for the simulators: a virtual one for tests, a scaled real one for ``hilnav --sim --speed N``.
+
+Constructors (the contract other packages build against)::
+
+    VirtualClock(t0=0.0)      # now() -> float; sleep(dt) and advance(dt) move time on, never block
+    ScaledClock(speed=1.0)    # now() = speed x real monotonic seconds since construction;
+                              # sleep(dt) really sleeps dt / speed
+
+Every simulated device takes a ``clock`` object and only ever calls ``clock.now()`` on it, so any
+object with a ``now() -> float`` method (seconds, monotonic) will do (:class:`Clock`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Protocol
+
+
+class Clock(Protocol):
+    """What a simulated device needs of a clock: monotonic seconds."""
+
+    def now(self) -> float: ...
+
+
+def _check_dt(dt: float, what: str) -> float:
+    dt = float(dt)
+    if not math.isfinite(dt) or dt < 0.0:
+        raise ValueError(f"{what}: dt must be a finite number of seconds >= 0, got {dt!r}")
+    return dt
+
+
+class VirtualClock:
+    """A clock that moves only when told to; ``sleep`` advances it instead of blocking.
+
+    Code under test that sleeps (a driver waiting for an MS5611 conversion, a scheduler waiting for
+    the next IMU tick) therefore runs as fast as the CPU allows and the same way every time.
+    """
+
+    def __init__(self, t0: float = 0.0) -> None:
+        t0 = float(t0)
+        if not math.isfinite(t0):
+            raise ValueError(f"VirtualClock: t0 must be finite, got {t0!r}")
+        self._t_s = t0
+
+    def now(self) -> float:
+        return self._t_s
+
+    # the name time.monotonic has, for code that takes a ``monotonic`` callable
+    monotonic = now
+
+    def advance(self, dt: float) -> float:
+        """Move time on by ``dt`` seconds; returns the new time."""
+        self._t_s += _check_dt(dt, "VirtualClock.advance")
+        return self._t_s
+
+    def sleep(self, dt: float) -> None:
+        """Like time.sleep, but instant: the clock advances by ``dt``."""
+        self._t_s += _check_dt(dt, "VirtualClock.sleep")
+
+    def __repr__(self) -> str:
+        return f"VirtualClock(t={self._t_s:.6f})"
+
+
+class ScaledClock:
+    """Real time, sped up: ``now()`` runs ``speed`` times faster than the wall's monotonic clock.
+
+    Used by ``hilnav --sim --speed N`` so the whole service runs N times faster than real time
+    against the simulators. ``now()`` starts at 0 at construction.
+    """
+
+    def __init__(self, speed: float = 1.0) -> None:
+        speed = float(speed)
+        if not math.isfinite(speed) or speed <= 0.0:
+            raise ValueError(f"ScaledClock: speed must be a finite number > 0, got {speed!r}")
+        self.speed = speed
+        self._start = time.monotonic()
+
+    def now(self) -> float:
+        return self.speed * (time.monotonic() - self._start)
+
+    monotonic = now
+
+    def sleep(self, dt: float) -> None:
+        """Sleep ``dt`` simulated seconds, i.e. ``dt / speed`` real seconds."""
+        time.sleep(_check_dt(dt, "ScaledClock.sleep") / self.speed)
+
+    def __repr__(self) -> str:
+        return f"ScaledClock(speed={self.speed:g}, t={self.now():.3f})"

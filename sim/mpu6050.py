@@ -1,0 +1,374 @@
+"""A register-level MPU-6050 behind the simulated I2C bus (RM-MPU-6000A rev 4.2; drivers.md 1, 4).
+
+Constructor (the contract other packages build against)::
+
+    SimMPU6050(world, clock, *, address=0x68, rng, errors=ImuErrors(), faults=MpuFaults(),
+               die_temp_c=35.0)
+    bus.attach(mpu.address, mpu)
+
+``world`` is anything with ``imu_truth(t_s_array) -> (specific_force_frd (n,3), rate_frd (n,3))``
+(a :class:`sim.world.TruthWorld`). The chip is mounted flat, component side up, x forward: chip
+axes are (x, -y, -z) of body FRD, so a level vehicle at rest reads +1 g on chip z.
+
+What is modelled:
+- Register file with reset values (all 0x00 except PWR_MGMT_1 = 0x40, WHO_AM_I = 0x68 at either
+  address). The first byte of a write sets the register pointer; reads and writes auto-increment,
+  except at FIFO_R_W (0x74) where a burst keeps popping the FIFO.
+- PWR_MGMT_1: DEVICE_RESET restores every register and self-clears; SLEEP (the reset state) or
+  CLKSEL = 7 stops sampling and freezes the output registers.
+- Sample clock: gyro rate 8 kHz if DLPF_CFG is 0 or 7, else 1 kHz, divided by 1 + SMPLRT_DIV; the
+  accelerometer is sampled at 1 kHz (repeated above it). The DLPF is modelled as its group delay
+  (RM 4.3 table): the output at t is the truth at t - delay. Writing SMPLRT_DIV, CONFIG or
+  waking the chip restarts the sample clock at the time of the write.
+- Outputs quantised at the ACCEL_CONFIG / GYRO_CONFIG full scale, rounded, saturated to int16
+  (never wrapped); temperature raw = (T - 36.53) * 340 (RM 4.18).
+- INT_STATUS: DATA_RDY_INT on each new sample, FIFO_OFLOW_INT on overflow; cleared when read,
+  or by any read when INT_PIN_CFG.INT_RD_CLEAR is set.
+- FIFO (1024 B): while USER_CTRL.FIFO_EN, each sample appends the fields enabled in FIFO_EN in
+  register order (accel xyz, temp, gyro xyz); beyond 1024 B the oldest bytes are dropped (packets
+  misalign, since 1024 is not a multiple of 12 or 14); reading FIFO_COUNTH latches the count that
+  FIFO_COUNTL then returns; an empty FIFO returns the last byte read. USER_CTRL.FIFO_RESET empties
+  it only if the same write leaves USER_CTRL.FIFO_EN clear (RM 4.29), and self-clears.
+  SIG_COND_RESET clears the output registers.
+- The chip is computed lazily: each bus transaction first produces every sample whose instant
+  has passed on the clock (a long stall only computes the samples that can still be in the FIFO).
+
+Not modelled: self-test, cycle mode, the auxiliary I2C master, DLPF amplitude response.
+
+``injected`` counts faults (keys in :class:`sim.faults.MpuFaults`); ``stats`` counts events
+(``samples``, ``fifo_overflow``, ``fifo_reset``, ``fifo_reset_ignored``, ``device_reset``,
+``write_ignored``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+
+import numpy as np
+
+from sim.clock import Clock
+from sim.errmodels import ImuErrorModel, ImuErrors
+from sim.faults import MpuFaults, new_counter, periodic_events
+from sim.world import ImuTruthSource
+
+# register addresses (RM section 3)
+SMPLRT_DIV = 0x19
+CONFIG = 0x1A
+GYRO_CONFIG = 0x1B
+ACCEL_CONFIG = 0x1C
+FIFO_EN = 0x23
+INT_PIN_CFG = 0x37
+INT_ENABLE = 0x38
+INT_STATUS = 0x3A
+ACCEL_XOUT_H = 0x3B
+GYRO_ZOUT_L = 0x48
+SIGNAL_PATH_RESET = 0x68
+USER_CTRL = 0x6A
+PWR_MGMT_1 = 0x6B
+FIFO_COUNTH = 0x72
+FIFO_COUNTL = 0x73
+FIFO_R_W = 0x74
+WHO_AM_I = 0x75
+
+WHO_AM_I_VALUE = 0x68
+FIFO_SIZE_B = 1024
+G_STD_MPS2 = 9.80665
+
+# bits
+INT_DATA_RDY = 0x01
+INT_FIFO_OFLOW = 0x10
+INT_RD_CLEAR = 0x10
+UC_FIFO_EN = 0x40
+UC_FIFO_RESET = 0x04
+UC_I2C_MST_RESET = 0x02
+UC_SIG_COND_RESET = 0x01
+PWR_DEVICE_RESET = 0x80
+PWR_SLEEP = 0x40
+
+ACCEL_LSB_PER_G = (16384.0, 8192.0, 4096.0, 2048.0)  # RM 4.17
+GYRO_LSB_PER_DPS = (131.0, 65.5, 32.8, 16.4)  # RM 4.19
+# DLPF_CFG -> delay in seconds (RM 4.3): accelerometer, gyroscope
+ACCEL_DELAY_S = (0.0, 2.0e-3, 3.0e-3, 4.9e-3, 8.5e-3, 13.8e-3, 19.0e-3, 0.0)
+GYRO_DELAY_S = (0.98e-3, 1.9e-3, 2.8e-3, 4.8e-3, 8.3e-3, 13.4e-3, 18.6e-3, 0.98e-3)
+
+_READ_ONLY = {INT_STATUS, FIFO_COUNTH, FIFO_COUNTL, WHO_AM_I, *range(ACCEL_XOUT_H, 0x61)}
+# FIFO_EN bit for each of the 7 output words, in register order (accel x y z, temp, gyro x y z)
+_FIFO_BITS = (0x08, 0x08, 0x08, 0x80, 0x40, 0x20, 0x10)
+_CHIP_FROM_FRD = np.array([1.0, -1.0, -1.0])
+
+
+def reset_registers() -> bytearray:
+    regs = bytearray(128)
+    regs[PWR_MGMT_1] = PWR_SLEEP
+    regs[WHO_AM_I] = WHO_AM_I_VALUE
+    return regs
+
+
+class SimMPU6050:
+    """The MPU-6050 as an I2C slave: ``write(bytes)`` / ``read(n)`` per transaction."""
+
+    def __init__(
+        self,
+        world: ImuTruthSource,
+        clock: Clock,
+        *,
+        address: int = 0x68,
+        rng: np.random.Generator,
+        errors: ImuErrors | None = None,
+        faults: MpuFaults | None = None,
+        die_temp_c: float = 35.0,
+    ) -> None:
+        if address not in (0x68, 0x69):
+            raise ValueError(f"an MPU-6050 answers at 0x68 (AD0 low) or 0x69 (AD0 high), not {address:#04x}")
+        if not hasattr(world, "imu_truth"):
+            raise TypeError("SimMPU6050 needs a truth source with imu_truth(t_s) (e.g. sim.world.TruthWorld)")
+        self.world = world
+        self.clock = clock
+        self.address = address
+        self.rng = rng
+        self.errors = errors or ImuErrors()
+        self.faults = faults or MpuFaults()
+        self.die_temp_c = float(die_temp_c)
+        self.error_model = ImuErrorModel(self.errors, rng)
+        self.injected: Counter[str] = new_counter()
+        self.stats: Counter[str] = new_counter()
+        self.regs = reset_registers()
+        self.fifo = bytearray()
+        self._ptr = 0
+        self._last_fifo_byte = 0
+        self._count_latch: int | None = None
+        self._next_sample_t: float | None = None  # None while the sample clock is stopped
+        self._t_updated = clock.now()
+        self._pending_resets = sorted(self.faults.silent_reset_at_s)
+        self.last_sample_t_s = math.nan
+        self.last_raw = np.zeros(7, dtype=np.int16)  # accel xyz, temp, gyro xyz as in the registers
+
+    # --- derived configuration --------------------------------------------------------------------
+    @property
+    def running(self) -> bool:
+        pwr = self.regs[PWR_MGMT_1]
+        return not (pwr & PWR_SLEEP) and (pwr & 0x07) != 7
+
+    @property
+    def dlpf_cfg(self) -> int:
+        return self.regs[CONFIG] & 0x07
+
+    @property
+    def sample_rate_hz(self) -> float:
+        gyro_rate = 8000.0 if self.dlpf_cfg in (0, 7) else 1000.0
+        return gyro_rate / (1 + self.regs[SMPLRT_DIV])
+
+    @property
+    def accel_lsb_per_g(self) -> float:
+        return ACCEL_LSB_PER_G[(self.regs[ACCEL_CONFIG] >> 3) & 3]
+
+    @property
+    def gyro_lsb_per_dps(self) -> float:
+        return GYRO_LSB_PER_DPS[(self.regs[GYRO_CONFIG] >> 3) & 3]
+
+    @property
+    def fifo_packet_mask(self) -> list[bool]:
+        en = self.regs[FIFO_EN]
+        return [bool(en & b) for b in _FIFO_BITS]
+
+    @property
+    def fifo_packet_bytes(self) -> int:
+        return 2 * sum(self.fifo_packet_mask)
+
+    @property
+    def fifo_enabled(self) -> bool:
+        return bool(self.regs[USER_CTRL] & UC_FIFO_EN) and self.fifo_packet_bytes > 0
+
+    # --- time -----------------------------------------------------------------------------------
+    def _restart_sample_clock(self, t: float) -> None:
+        self._next_sample_t = t + 1.0 / self.sample_rate_hz if self.running else None
+
+    def _update(self) -> None:
+        """Bring the chip up to the clock: faults due, then every sample instant that has passed."""
+        now = self.clock.now()
+        t0 = self._t_updated
+        events: list[tuple[float, str]] = []
+        while self._pending_resets and self._pending_resets[0] <= now:
+            t_ev = self._pending_resets.pop(0)
+            if t_ev > t0:
+                events.append((t_ev, "silent_reset"))
+        for every, kind in ((self.faults.silent_reset_every_s, "silent_reset"),
+                            (self.faults.fifo_flood_every_s, "fifo_flood")):
+            n = periodic_events(t0, now, every)
+            first = math.floor(t0 / every) + 1 if n else 0
+            events.extend(((first + i) * every, kind) for i in range(n))
+        for t_ev, kind in sorted(events):
+            self._produce_until(t_ev)
+            if kind == "silent_reset":
+                self._device_reset()
+                self.injected["silent_reset"] += 1
+            elif self._flood_fifo():
+                self.injected["fifo_flood"] += 1
+        self._produce_until(now)
+        self._t_updated = now
+
+    def _produce_until(self, t: float) -> None:
+        if self._next_sample_t is None or t < self._next_sample_t:
+            return
+        period = 1.0 / self.sample_rate_hz
+        n = math.floor((t - self._next_sample_t) / period + 1e-9) + 1
+        # only the samples that can still be in the FIFO (or, without it, the newest) are computed
+        keep = min(n, FIFO_SIZE_B // self.fifo_packet_bytes + 2) if self.fifo_enabled else 1
+        first = n - keep
+        t_k = self._next_sample_t + period * np.arange(first, n)
+        self._next_sample_t += n * period
+        self.stats["samples"] += n
+        raw = self._sample(t_k, period * (1 + first) if first else period)
+        self.last_raw = raw[-1]
+        self.last_sample_t_s = float(t_k[-1])
+        self.regs[ACCEL_XOUT_H : GYRO_ZOUT_L + 1] = raw[-1].astype(">i2").tobytes()
+        self.regs[INT_STATUS] |= INT_DATA_RDY
+        if self.fifo_enabled:
+            mask = np.array(self.fifo_packet_mask)
+            data = raw[:, mask].astype(">i2").tobytes()
+            if first:
+                # everything older was pushed out by the samples not computed; the append below
+                # (keep * packet > 1024 B) overflows and flags it once
+                self.fifo.clear()
+            self._fifo_append(data)
+
+    def _sample(self, t_k: np.ndarray, dt_first: float) -> np.ndarray:
+        """Raw register words (n, 7) for the sample instants t_k."""
+        cfg = self.dlpf_cfg
+        t_acc = t_k - ACCEL_DELAY_S[cfg]
+        if cfg in (0, 7):  # gyro at 8 kHz, accelerometer held at its 1 kHz samples
+            t_acc = np.floor(t_acc * 1000.0) / 1000.0
+        f_frd, _ = self.world.imu_truth(t_acc)
+        _, w_frd = self.world.imu_truth(t_k - GYRO_DELAY_S[cfg])
+        f_chip = np.asarray(f_frd) * _CHIP_FROM_FRD
+        w_chip = np.asarray(w_frd) * _CHIP_FROM_FRD
+        period = 1.0 / self.sample_rate_hz
+        # the first computed sample may stand for several skipped ones: let the bias walk over them
+        a_first, g_first = self.error_model.apply(f_chip[:1], w_chip[:1], dt_first)
+        if len(t_k) > 1:
+            a_rest, g_rest = self.error_model.apply(f_chip[1:], w_chip[1:], period)
+            a_meas, g_meas = np.vstack([a_first, a_rest]), np.vstack([g_first, g_rest])
+        else:
+            a_meas, g_meas = a_first, g_first
+        n = len(t_k)
+        words = np.empty((n, 7))
+        words[:, 0:3] = a_meas / G_STD_MPS2 * self.accel_lsb_per_g
+        words[:, 3] = (self.die_temp_c - 36.53) * 340.0
+        words[:, 4:7] = np.degrees(g_meas) * self.gyro_lsb_per_dps
+        raw = np.clip(np.rint(words), -32768, 32767)
+        if self.faults.spike_rate > 0.0:
+            hit = self.rng.random(n) < self.faults.spike_rate
+            for i in np.flatnonzero(hit):
+                axis = int(self.rng.choice([0, 1, 2, 4, 5, 6]))
+                raw[i, axis] = 32767 if self.rng.random() < 0.5 else -32768
+                self.injected["spike"] += 1
+        return raw.astype(np.int16)
+
+    # --- FIFO -----------------------------------------------------------------------------------
+    def _fifo_append(self, data: bytes) -> None:
+        self.fifo += data
+        if len(self.fifo) > FIFO_SIZE_B:
+            # RM p.44: "the oldest data will be lost"
+            del self.fifo[: len(self.fifo) - FIFO_SIZE_B]
+            self._fifo_overflowed()
+
+    def _fifo_overflowed(self) -> None:
+        self.regs[INT_STATUS] |= INT_FIFO_OFLOW
+        self.stats["fifo_overflow"] += 1
+
+    def _flood_fifo(self) -> bool:
+        """Fill the FIFO past its end with copies of the newest packet, as a stalled reader would."""
+        if not (self.fifo_enabled and self.running):
+            return False
+        packet = self.last_raw[np.array(self.fifo_packet_mask)].astype(">i2").tobytes()
+        copies = (FIFO_SIZE_B - len(self.fifo)) // len(packet) + 2
+        self._fifo_append(packet * copies)
+        return True
+
+    # --- resets ---------------------------------------------------------------------------------
+    def _device_reset(self) -> None:
+        self.regs = reset_registers()
+        self.fifo.clear()
+        self._count_latch = None
+        self._next_sample_t = None
+        self._ptr = 0
+        self.stats["device_reset"] += 1
+
+    # --- the I2C slave --------------------------------------------------------------------------
+    def write(self, data: bytes) -> None:
+        self._update()
+        if not data:
+            return
+        self._ptr = data[0] & 0x7F
+        for v in data[1:]:
+            self._write_reg(self._ptr, v)
+            if self._ptr != FIFO_R_W:
+                self._ptr = (self._ptr + 1) & 0x7F
+
+    def read(self, n: int) -> bytes:
+        self._update()
+        out = bytearray()
+        for _ in range(n):
+            out.append(self._read_reg(self._ptr))
+            if self._ptr != FIFO_R_W:
+                self._ptr = (self._ptr + 1) & 0x7F
+        if self.regs[INT_PIN_CFG] & INT_RD_CLEAR:
+            self.regs[INT_STATUS] = 0
+        return bytes(out)
+
+    def _read_reg(self, r: int) -> int:
+        if r == INT_STATUS:
+            v = self.regs[INT_STATUS]
+            self.regs[INT_STATUS] = 0
+            return v
+        if r == FIFO_COUNTH:
+            self._count_latch = len(self.fifo)  # RM p.43: reading COUNTH latches both bytes
+            return self._count_latch >> 8
+        if r == FIFO_COUNTL:
+            count = self._count_latch if self._count_latch is not None else len(self.fifo)
+            self._count_latch = None
+            return count & 0xFF
+        if r == FIFO_R_W:
+            if self.fifo:
+                self._last_fifo_byte = self.fifo.pop(0)
+            return self._last_fifo_byte  # RM p.44: an empty FIFO repeats the last byte read
+        return self.regs[r]
+
+    def _write_reg(self, r: int, v: int) -> None:
+        if r in _READ_ONLY or r == FIFO_R_W:
+            self.stats["write_ignored"] += 1
+            return
+        now = self.clock.now()
+        if r == PWR_MGMT_1:
+            if v & PWR_DEVICE_RESET:
+                self._device_reset()
+                return
+            was_running = self.running
+            self.regs[r] = v
+            if self.running and not was_running:
+                self._restart_sample_clock(now)
+            elif not self.running:
+                self._next_sample_t = None
+            return
+        if r == USER_CTRL:
+            if v & UC_FIFO_RESET:
+                if v & UC_FIFO_EN:
+                    self.stats["fifo_reset_ignored"] += 1  # RM 4.29: only acts while FIFO_EN = 0
+                else:
+                    self.fifo.clear()
+                    self._count_latch = None
+                    self.stats["fifo_reset"] += 1
+            if v & UC_SIG_COND_RESET:
+                self.regs[ACCEL_XOUT_H : GYRO_ZOUT_L + 1] = bytes(GYRO_ZOUT_L + 1 - ACCEL_XOUT_H)
+            self.regs[r] = v & ~(UC_FIFO_RESET | UC_I2C_MST_RESET | UC_SIG_COND_RESET)
+            return
+        if r == SIGNAL_PATH_RESET:
+            self.regs[r] = 0  # self-clearing; the output registers are kept (RM 4.26)
+            return
+        self.regs[r] = v
+        if r in (SMPLRT_DIV, CONFIG) and self.running:
+            self._restart_sample_clock(now)
+
+    def __repr__(self) -> str:
+        return f"SimMPU6050({self.address:#04x}, running={self.running}, fifo={len(self.fifo)} B)"
