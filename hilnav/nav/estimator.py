@@ -29,7 +29,7 @@ class Estimator:
         self.cfg = cfg or NavConfig()
         self.counters: dict[str, int] = dict.fromkeys(
             (
-                "imu", "baro", "gps", "imu_dt_bad", "imu_gaps", "baro_bad", "gps_nofix", "gps_bad",
+                "baro", "gps", "imu_dt_bad", "imu_gaps", "baro_bad", "gps_nofix", "gps_bad",
                 "align_restarts", "align_forced", "datum_late",
             ),
             0,
@@ -52,6 +52,7 @@ class Estimator:
         self._hist_v = [0.0] * _HIST
         self._hist_i = 0
         self._hist_n = 0
+        self._n_imu = 0
         self._a_first_t = math.nan
         self._reset_align()
 
@@ -110,6 +111,7 @@ class Estimator:
     def all_counters(self) -> dict[str, int]:
         """The estimator's counters and the vertical channel's (gate rejections, resets)."""
         out = dict(self.counters)
+        out["imu"] = self._n_imu
         if self.vc is not None:
             out.update({k: int(v) for k, v in self.vc.counts.items()})
         out["tilt_gated"] = self.tilt.gated
@@ -202,7 +204,8 @@ class Estimator:
 
     # ------------------------------------------------------------------ per sensor
     def _imu(self, s: ImuSample) -> bool:
-        self.counters["imu"] += 1
+        # the per-sample hot path (hilnav bench): plain attribute counters, the history write inlined
+        self._n_imu += 1
         t_prev = self._t_imu
         t = s.t_s
         if t_prev is not None and not t > t_prev:  # duplicate or out of order (also catches NaN)
@@ -224,7 +227,13 @@ class Estimator:
             s.ax_mps2, s.ay_mps2, s.az_mps2, s.gx_radps - b[0], s.gy_radps - b[1], s.gz_radps - b[2], dt
         )
         vc.propagate(-f_d, dt)
-        self._remember(t, vc.h, vc.v)
+        i = self._hist_i
+        self._hist_t[i] = t
+        self._hist_h[i] = vc.h
+        self._hist_v[i] = vc.v
+        self._hist_i = i + 1 if i + 1 < _HIST else 0
+        if self._hist_n < _HIST:
+            self._hist_n += 1
         return True
 
     def _remember(self, t: float, h: float, v: float) -> None:

@@ -75,6 +75,7 @@ def _params(cfg: NavConfig) -> dict[str, Any]:
         "c1": g.c1, "c2": g.c2, "c3": g.c3,
         "c1kf": kf.c1, "c2kf": kf.c2,
         "is_tanh": cfg.mode == "tanh", "is_sinh": cfg.mode == "sinh", "is_kalman": cfg.mode == "kalman",
+        "law": cfg.law,
         "b": cfg.b_per_m, "xc": cfg.sinh_clamp_x, "min_ratio": cfg.adaptive_min_ratio,
         # accelerometer white noise PSD from the per-sample sigma at its rate: q = sigma² / rate
         "qa": cfg.accel_noise_mps2**2 / cfg.accel_rate_hz,
@@ -95,7 +96,7 @@ def _params(cfg: NavConfig) -> dict[str, Any]:
 
 
 # parameters that may differ between the filters of one batch (modes and gain sets)
-_PER_ELEMENT = ("c1", "c2", "c3", "c1kf", "c2kf", "is_tanh", "is_sinh", "is_kalman", "b", "xc", "min_ratio")
+_PER_ELEMENT = ("c1", "c2", "c3", "c1kf", "c2kf", "is_tanh", "is_sinh", "is_kalman", "b", "xc", "min_ratio", "law")
 
 
 class VerticalChannel:
@@ -105,8 +106,7 @@ class VerticalChannel:
         self.is_batch = batch
         self.xp: Any = _ArrayOps if batch else _ScalarOps
         self.p = params
-        self.grav = GravityModel.at(lat_deg)
-        self.c0 = self.grav.c0_per_s2
+        self.set_latitude(lat_deg)
         zero = np.zeros_like(alt0_m, dtype=float) if batch else 0.0
         self.t_s = 0.0
         self.h: Any = alt0_m * 1.0
@@ -120,6 +120,7 @@ class VerticalChannel:
         self.transport_up_mps2: Any = 0.0
         self._last_baro_ok_s: Any = zero * 1.0
         self._last_gps_ok_s: Any = zero * 1.0
+        self._was_reset: Any = False
         # diagnostics of the last updates
         self.baro_innov_m: Any = zero * 1.0
         self.baro_ratio: Any = zero * 1.0
@@ -172,7 +173,8 @@ class VerticalChannel:
         ``a_up_mps2`` is the measured upward specific force (-f_D), gravity not removed."""
         v = self.v
         h = self.h
-        acc = a_up_mps2 - self.grav.g(h) - self.ab + self.transport_up_mps2
+        # g(h) of GravityModel, inlined: this is the per-IMU-sample hot path
+        acc = a_up_mps2 - self._g0 * (1.0 - self._k1 * h + self._k2 * h * h) - self.ab + self.transport_up_mps2
         v_new = v + acc * dt_s
         self.h = h + 0.5 * (v + v_new) * dt_s
         self.v = v_new
@@ -186,6 +188,7 @@ class VerticalChannel:
     def set_latitude(self, lat_deg: float) -> None:
         self.grav = GravityModel.at(lat_deg)
         self.c0 = self.grav.c0_per_s2
+        self._g0, self._k1, self._k2 = self.grav.g0_mps2, self.grav.k1_per_m, self.grav.k2_per_m2
 
     # ------------------------------------------------------------------ covariance
     def _propagate_cov(self) -> None:
@@ -281,18 +284,13 @@ class VerticalChannel:
         self.baro_ratio = abs(nu) / xp.sqrt(s)
 
         # gate (SPEC §9) and re-acquisition after a long rejection
-        ok = abs(nu) <= pr["gate_baro"]
-        stale = (self.t_s - self._last_baro_ok_s) > pr["gate_reset"]
-        reset = (~ok & stale) if self.is_batch else (not ok and stale)
-        if self.is_batch or reset:
-            self._reset_to(reset, baro_alt_m - self.bb, r, nu)
-            nu = xp.where(reset, 0.0, nu)  # h now sits on the measurement
-        use = ok | reset if self.is_batch else (ok or reset)
-        self._last_baro_ok_s = xp.where(use, self.t_s, self._last_baro_ok_s)
-        self.counts["baro_updates"] += xp.count(use)
-        self.counts["baro_rejected"] += xp.count(~ok if self.is_batch else not ok)
-        if not self.is_batch and not use:
+        use = self._gate("baro", abs(nu) <= pr["gate_baro"], baro_alt_m - self.bb, r, nu)
+        if use is False:
             return
+        if use is not True:  # a batch: zero the innovation where h was reset onto the measurement
+            nu = xp.where(self._was_reset, 0.0, nu)
+        elif self._was_reset:
+            nu = 0.0
 
         # the loop's gains in force (SPEC §6 table): linear C while GPS is valid or in constant mode,
         # C_KF · f(x)/x in outages for tanh/sinh; C3 stays linear [A]
@@ -301,18 +299,13 @@ class VerticalChannel:
         else:
             x = pr["b"] * nu
             if self.is_batch:
-                mult = multiplier_array(pr["is_tanh"], pr["is_sinh"], x, pr["xc"])
+                mult = np.maximum(multiplier_array(pr["is_tanh"], pr["is_sinh"], x, pr["xc"]), pr["min_ratio"])
             else:
-                law = "tanh" if pr["is_tanh"] else "sinh" if pr["is_sinh"] else "constant"
-                mult = multiplier_scalar(law, x, pr["xc"])
-            if self.is_batch:
-                mult = np.maximum(mult, pr["min_ratio"])
-            else:
-                mult = max(mult, pr["min_ratio"])
+                mult = max(multiplier_scalar(pr["law"], x, pr["xc"]), pr["min_ratio"])
             k1c = pr["c1kf"] * mult
             k2c = pr["c2kf"] * mult
         k3c = pr["c3"]
-        if self.is_batch:
+        if use is not True:
             kal = pr["is_kalman"] & use
             loop = ~pr["is_kalman"] & use
             k0 = xp.where(kal, c[0] / s, xp.where(loop, k1c * T, 0.0))
@@ -327,6 +320,36 @@ class VerticalChannel:
             self.c1_eff, self.c2_eff, self.c3_eff = k0 / T, k1 / T, k2 / T
         self._joseph(k0, k1, k2, k3, c, s)
         self._correct(k0, k1, k2, k3, nu)
+
+    def _gate(self, which: str, ok: Any, alt_m: Any, r: float, nu: Any) -> Any:
+        """Accept ``ok`` measurements; one rejected for longer than gate_reset_s re-acquires (SPEC §9):
+        h is put on the measurement (``self._was_reset``). Returns the mask of measurements to fuse
+        (True/False for one filter)."""
+        last = self._last_baro_ok_s if which == "baro" else self._last_gps_ok_s
+        stale = (self.t_s - last) > self.p["gate_reset"]
+        if self.is_batch:
+            reset = ~ok & stale
+            self._reset_to(reset, alt_m, r, nu)
+            use = ok | reset
+            last = np.where(use, self.t_s, last)
+            self.counts[f"{which}_rejected"] += ~ok
+            self.counts[f"{which}_updates"] += use
+        else:
+            reset = not ok and stale
+            if reset:
+                self._reset_to(True, alt_m, r, nu)
+            use = ok or reset
+            if use:
+                last = self.t_s
+                self.counts[f"{which}_updates"] += 1
+            if not ok:
+                self.counts[f"{which}_rejected"] += 1
+        self._was_reset = reset
+        if which == "baro":
+            self._last_baro_ok_s = last
+        else:
+            self._last_gps_ok_s = last
+        return use
 
     def _reset_to(self, mask: Any, alt_m: Any, r: float, nu: Any) -> None:
         """Gate re-acquisition: put h on the measurement and its variance back to the measurement's."""
@@ -355,20 +378,15 @@ class VerticalChannel:
         s = p00 + r
         ratio = abs(nu) / xp.sqrt(s)
         self.gps_ratio = ratio
-        ok = ratio <= pr["gate_gps"]
-        stale = (self.t_s - self._last_gps_ok_s) > pr["gate_reset"]
-        reset = (~ok & stale) if self.is_batch else (not ok and stale)
-        if self.is_batch or reset:
-            self._reset_to(reset, alt_m, r, nu)
-            nu = xp.where(reset, 0.0, nu)
-        use = ok | reset if self.is_batch else (ok or reset)
-        self._last_gps_ok_s = xp.where(use, self.t_s, self._last_gps_ok_s)
-        self.counts["gps_updates"] += xp.count(use)
-        self.counts["gps_rejected"] += xp.count(~ok if self.is_batch else not ok)
-        if self.is_batch or use:
+        use = self._gate("gps", ratio <= pr["gate_gps"], alt_m, r, nu)
+        if use is not True and use is not False:
+            nu = xp.where(self._was_reset, 0.0, nu)
+        elif self._was_reset:
+            nu = 0.0
+        if use is not False:
             p00, p01, p02, p03 = self.P[0], self.P[1], self.P[2], self.P[3]
             s = p00 + r
-            g = xp.where(use, 1.0 / s, 0.0) if self.is_batch else 1.0 / s
+            g = 1.0 / s if use is True else xp.where(use, 1.0 / s, 0.0)
             k3 = xp.where(kal, p03 * g, 0.0) if self.is_batch else (p03 * g if kal else 0.0)
             self._joseph(p00 * g, p01 * g, p02 * g, k3, (p00, p01, p02, p03), s)
             self._correct(p00 * g, p01 * g, p02 * g, k3, nu)

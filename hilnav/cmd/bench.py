@@ -1,0 +1,200 @@
+"""``hilnav bench``: the project's speed figures (benchmarks are not tests).
+
+* ``nav``: the estimator's cost per IMU sample — attitude + vertical channel + the baro and GPS updates
+  amortised over the IMU samples — at the service's default rates (IMU 200 Hz, baro 50 Hz, GPS 10 Hz),
+  median over blocks of 1000 IMU samples (at least 100k samples), for each mode; and, in the same run,
+  the same three-state vertical filter written with FilterPy's ``KalmanFilter`` (the yardstick a Python
+  user would reach for; needs the ``bench`` extra).
+* ``study``: 100 runs of the default Monte Carlo scenario, all modes (hilnav.study.bench).
+* ``replay``: replay speed of hilnav's own recording and of the shared flight logs (hilnav.replay.bench).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import time
+from typing import Any
+
+import numpy as np
+
+from hilnav.nav import MODES, Estimator, NavConfig
+from hilnav.nav.gravity import normal_gravity_mps2
+from hilnav.samples import BaroSample, GpsFix, ImuSample
+
+HELP = "measure the estimator's cost per IMU sample, the Monte Carlo study's and replay's speed"
+
+BLOCK = 1000
+
+
+def make_samples(seconds: float, imu_hz: float = 200.0, baro_hz: float = 50.0, gps_hz: float = 10.0,
+                 seed: int = 1) -> list[ImuSample | BaroSample | GpsFix]:
+    """A still-then-manoeuvring flight as a time-ordered sample list (built before timing starts)."""
+    rng = np.random.default_rng(seed)
+    n = int(seconds * imu_hz)
+    t = np.arange(n) / imu_hz
+    a_up = 1.5 * np.sin(2 * np.pi * t / 40.0) * (t > 15)
+    v = np.cumsum(a_up) / imu_hz
+    h = 100.0 + np.cumsum(v) / imu_hz
+    g = normal_gravity_mps2(math.radians(45.0), 100.0)
+    roll = np.radians(15.0) * np.sin(2 * np.pi * t / 25.0) * (t > 15)
+    roll_rate = np.gradient(roll, t)
+    f_d = -a_up - g
+    noise = rng.normal(0.0, 0.03, (n, 6))
+    out: list[ImuSample | BaroSample | GpsFix] = []
+    b_every = round(imu_hz / baro_hz)
+    g_every = round(imu_hz / gps_hz)
+    for k in range(n):
+        out.append(ImuSample(float(t[k]), noise[k, 0], math.sin(roll[k]) * f_d[k] + noise[k, 1],
+                             math.cos(roll[k]) * f_d[k] + noise[k, 2], roll_rate[k] + noise[k, 3] * 0.01,
+                             noise[k, 4] * 0.01, noise[k, 5] * 0.01))
+        if k % b_every == 0:
+            out.append(BaroSample(float(t[k]), 100000.0, 20.0, float(h[k]) + rng.normal(0, 0.5)))
+        if k % g_every == 0 and not 200.0 <= t[k] < 260.0:
+            out.append(GpsFix(float(t[k]), 3, 45.0, 10.0, float(h[k]) + rng.normal(0, 0.3), 0.0, 0.0, float(-v[k])))
+    return out
+
+
+def _blocks(samples: list[Any], start: int) -> list[tuple[int, int, int]]:
+    """(first index, last index, IMU count) of consecutive blocks of BLOCK IMU samples."""
+    blocks = []
+    i0, n_imu = start, 0
+    for i in range(start, len(samples)):
+        if type(samples[i]) is ImuSample:
+            n_imu += 1
+            if n_imu == BLOCK:
+                blocks.append((i0, i + 1, n_imu))
+                i0, n_imu = i + 1, 0
+    return blocks
+
+
+def bench_estimator(mode: str, samples: list[Any], build_solution: bool) -> float:
+    """Median µs per IMU sample over blocks, after the alignment."""
+    est = Estimator(NavConfig(mode=mode))  # type: ignore[arg-type]
+    i = 0
+    while est.phase != "nav":
+        est.update(samples[i])
+        i += 1
+    fn = est.step if build_solution else est.update
+    per: list[float] = []
+    clock = time.perf_counter_ns
+    for a, b, n in _blocks(samples, i):
+        t0 = clock()
+        for k in range(a, b):
+            fn(samples[k])
+        per.append((clock() - t0) / 1000.0 / n)
+    return statistics.median(per)
+
+
+def bench_filterpy(samples: list[Any]) -> float | None:
+    """The same 3-state vertical filter [h, v, accel bias] with FilterPy: predict with the measured
+    up acceleration as control input each IMU sample, update with baro and GPS altitude."""
+    try:
+        from filterpy.kalman import KalmanFilter
+    except ImportError:
+        return None
+    from hilnav.nav.attitude import Tilt
+
+    kf = KalmanFilter(dim_x=3, dim_z=1, dim_u=1)
+    kf.x = np.array([[100.0], [0.0], [0.0]])
+    kf.P = np.diag([1.0, 0.01, 1e-6])
+    kf.H = np.array([[1.0, 0.0, 0.0]])
+    kf.R = np.array([[0.25]])
+    dt = 1.0 / 200.0
+    kf.F = np.array([[1.0, dt, -0.5 * dt * dt], [0.0, 1.0, -dt], [0.0, 0.0, 1.0]])
+    kf.B = np.array([[0.5 * dt * dt], [dt], [0.0]])
+    kf.Q = np.diag([1e-9, 2.5e-5 * dt, 1e-10 * dt])
+    tilt = Tilt(10.0, 0.5)
+    g = normal_gravity_mps2(math.radians(45.0), 100.0)
+    u = np.zeros((1, 1))
+    r_baro = np.array([[0.25]])
+    r_gps = np.array([[0.09]])
+    t_prev = samples[0].t_s
+
+    def one(s: Any) -> None:
+        nonlocal t_prev
+        kind = type(s)
+        if kind is ImuSample:
+            d = s.t_s - t_prev
+            t_prev = s.t_s
+            f_d = tilt.step(s.ax_mps2, s.ay_mps2, s.az_mps2, s.gx_radps, s.gy_radps, s.gz_radps, d)
+            u[0, 0] = -f_d - g
+            kf.predict(u=u)
+        elif kind is BaroSample:
+            kf.update(np.array([[s.alt_m]]), R=r_baro)
+        elif s.valid:
+            kf.update(np.array([[s.alt_msl_m]]), R=r_gps)
+
+    per: list[float] = []
+    clock = time.perf_counter_ns
+    for a, b, n in _blocks(samples, 0):
+        t0 = clock()
+        for k in range(a, b):
+            one(samples[k])
+        per.append((clock() - t0) / 1000.0 / n)
+    return statistics.median(per)
+
+
+def run_nav(seconds: float = 600.0) -> dict[str, Any]:
+    samples = make_samples(seconds)
+    n_imu = sum(1 for s in samples if type(s) is ImuSample)
+    res: dict[str, Any] = {"imu_samples": n_imu, "rates_hz": {"imu": 200, "baro": 50, "gps": 10},
+                           "block_imu_samples": BLOCK, "modes": {}}
+    for mode in MODES:
+        res["modes"][mode] = {
+            "update_us_per_imu_sample": round(bench_estimator(mode, samples, False), 3),
+            "step_with_solution_us_per_imu_sample": round(bench_estimator(mode, samples, True), 3),
+        }
+    fp = bench_filterpy(samples)
+    res["filterpy_us_per_imu_sample"] = None if fp is None else round(fp, 3)
+    if fp is not None:
+        res["speedup_vs_filterpy"] = {
+            m: round(fp / v["step_with_solution_us_per_imu_sample"], 2) for m, v in res["modes"].items()
+        }
+    return res
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--what", default="nav,study,replay",
+                   help="comma-separated: nav, study, replay (default all)")
+    p.add_argument("--seconds", type=float, default=600.0,
+                   help="simulated seconds for the nav benchmark (600 s at 200 Hz = 120k IMU samples)")
+    p.add_argument("--json", metavar="PATH", help="also write the figures to PATH")
+
+
+def run(args: argparse.Namespace) -> int:
+    what = {w.strip() for w in args.what.split(",") if w.strip()}
+    unknown = what - {"nav", "study", "replay"}
+    if unknown:
+        print(f"hilnav bench: unknown --what {', '.join(sorted(unknown))}; choose from nav, study, replay")
+        return 2
+    out: dict[str, Any] = {}
+    if "nav" in what:
+        out["nav"] = r = run_nav(args.seconds)
+        print(f"estimator, {r['imu_samples']} IMU samples at 200 Hz (baro 50 Hz, GPS 10 Hz), "
+              f"median µs per IMU sample over blocks of {BLOCK}:")
+        for mode, v in r["modes"].items():
+            print(f"  {mode:9s} update {v['update_us_per_imu_sample']:6.2f}   "
+                  f"with NavSolution {v['step_with_solution_us_per_imu_sample']:6.2f}")
+        fp = r["filterpy_us_per_imu_sample"]
+        if fp is None:
+            print("  FilterPy yardstick: not installed (pip install 'hilnav[bench]')")
+        else:
+            print(f"  FilterPy KalmanFilter yardstick {fp:6.2f}  → hilnav is "
+                  + ", ".join(f"{m} {s}×" for m, s in r["speedup_vs_filterpy"].items()) + " faster")
+    if "study" in what:
+        from hilnav.study.bench import run as study_bench
+
+        out["study"] = study_bench()
+        print("Monte Carlo study:", json.dumps(out["study"]))
+    if "replay" in what:
+        from hilnav.replay.bench import run as replay_bench
+
+        out["replay"] = replay_bench()
+        print("replay:", json.dumps(out["replay"]))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=2)
+    return 0
