@@ -1,0 +1,134 @@
+"""``hilnav replay LOG``: run the service's estimator over a recorded flight, as fast as it goes.
+
+LOG is a hilnav recording (a directory, or one ``.hrec`` file), an ArduPilot DataFlash log
+(``.bin``/``.log``) or a PX4 ULog (``.ulg``), recognised by content. ``--outage START:END`` removes
+GPS in a window (seconds from the log start, or from the first valid fix with ``--outage-origin
+gps``), as the paper did; ``--from``/``--to`` cut the log (seconds from its start), e.g. before a
+crash. ``--config FILE`` reads the estimator settings from the ``[nav]`` table of a service config.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+from hilnav.configload import from_mapping, read_toml
+from hilnav.nav import NavConfig
+from hilnav.nav.config import MODES
+
+HELP = "replay a flight log (hilnav recording, ArduPilot .bin, PX4 .ulg) through the estimator"
+
+
+def _window(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"outage {text!r}: expected START:END in seconds, e.g. 120:150") from None
+    if not (math.isfinite(a) and math.isfinite(b) and b > a):
+        raise argparse.ArgumentTypeError(f"outage {text!r}: END must be greater than START")
+    return a, b
+
+
+def _mode(text: str) -> str:
+    if text != "all" and text not in MODES:
+        raise argparse.ArgumentTypeError(f"mode {text!r}: choose from {', '.join(MODES)} or all")
+    return text
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("log", nargs="?", metavar="LOG", help="recording directory, .hrec, .bin, .log or .ulg")
+    parser.add_argument("--config", metavar="FILE", help="service config whose [nav] table sets the estimator")
+    parser.add_argument("--mode", action="append", type=_mode, default=[], metavar="MODE",
+                        help=f"estimator mode ({', '.join(MODES)} or all); repeatable; default: the config's")
+    parser.add_argument("--outage", action="append", type=_window, default=[], metavar="START:END",
+                        help="remove GPS in this window (s); repeatable")
+    parser.add_argument("--outage-origin", choices=("log", "gps"), default="log",
+                        help="outage times count from the log start (default) or the first valid GPS fix")
+    parser.add_argument("--from", dest="t_from", type=float, metavar="S", help="start S seconds into the log")
+    parser.add_argument("--to", dest="t_to", type=float, metavar="S", help="stop S seconds into the log")
+    parser.add_argument("--csv", metavar="PATH", help="time series: estimates, 1 sigma, GPS, baro, autopilot")
+    parser.add_argument("--json", metavar="PATH", help="error statistics per mode and outage window ('-' = stdout)")
+    parser.add_argument("--plot", metavar="PATH", help="PNG of altitude and vertical velocity (needs matplotlib)")
+    parser.add_argument("--imu-instance", type=int, default=0, metavar="N", help="IMU instance in the log (0)")
+    parser.add_argument("--baro-instance", type=int, default=0, metavar="N", help="baro instance in the log (0)")
+    parser.add_argument("--gps-instance", type=int, default=0, metavar="N", help="GPS instance in the log (0)")
+    parser.add_argument("--bench", action="store_true",
+                        help="measure replay speed (own recording, shared logs) and print it as JSON")
+
+
+def load_nav_config(path: str | None) -> NavConfig:
+    """The [nav] table of a service config (defaults for absent keys); defaults without a file."""
+    if path is None:
+        return NavConfig()
+    data = read_toml(path)
+    nav = data.get("nav", {})
+    if "nav" not in data:
+        print(f"hilnav replay: {path} has no [nav] table: estimator defaults", file=sys.stderr)
+    return from_mapping(NavConfig, nav, path, prefix="nav")
+
+
+def _fmt(stats: dict[str, Any]) -> str:
+    def one(d: dict[str, float | None]) -> str:
+        vals = [d.get(k) for k in ("max", "min", "rms")]
+        return " / ".join("   -  " if v is None else f"{v:6.2f}" for v in vals)
+
+    return f"{one(stats['alt_m'])}   {one(stats['vz_mps'])}   n={stats['n']}"
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.bench:
+        from hilnav.replay.bench import run as bench_run
+
+        print(json.dumps(bench_run(), indent=2))
+        return 0
+    if not args.log:
+        print("hilnav replay: give a LOG to replay (or --bench)", file=sys.stderr)
+        return 2
+    from hilnav.replay.detect import load_log
+    from hilnav.replay.output import report, write_csv, write_json, write_plot
+    from hilnav.replay.run import ReplaySettings, replay
+
+    nav = load_nav_config(args.config)
+    modes = tuple(MODES) if "all" in args.mode else tuple(dict.fromkeys(args.mode))
+    try:
+        settings = ReplaySettings(
+            nav=nav, modes=modes, outages=tuple(args.outage), outage_origin=args.outage_origin,
+            t_from_s=args.t_from, t_to_s=args.t_to,
+        )
+        log = load_log(args.log, args.imu_instance, args.baro_instance, args.gps_instance)
+        res = replay(log, settings)
+    except (ValueError, ImportError, OSError) as exc:
+        print(f"hilnav replay: {exc}", file=sys.stderr)
+        return 2
+    rep = report(res)
+    out = sys.stderr if args.json == "-" else sys.stdout
+    print(f"{log.path}: {log.format}, {res.duration_s:.1f} s, {res.samples_fed} samples, "
+          f"{len(res.gps_removed)} GPS fixes removed; {res.wall_s:.2f} s ({res.x_real_time:.0f}x real time)",
+          file=out)
+    for note in log.notes:
+        print(f"  note: {note}", file=out)
+    irregular = {k: v for k, v in log.counters.items() if v and not k.endswith("_samples")}
+    if irregular:
+        print(f"  counted: {irregular}", file=out)
+    if res.windows_s:
+        print("  outage error vs removed GPS   alt m: max / min / rms      vz m/s: max / min / rms", file=out)
+        for name, entry in rep["modes"].items():
+            print(f"  {name:<10s} {_fmt(entry['outage'])}", file=out)
+        if rep["autopilot"] is not None:
+            print(f"  {'autopilot':<10s} {_fmt(rep['autopilot']['outage'])}", file=out)
+    try:
+        if args.csv:
+            write_csv(res, args.csv)
+        if args.json == "-":
+            print(json.dumps(rep, indent=2))
+        elif args.json:
+            write_json(res, args.json)
+        if args.plot:
+            write_plot(res, args.plot)
+    except (OSError, ImportError) as exc:
+        print(f"hilnav replay: cannot write output: {exc}", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,162 @@
+"""Replay speed: ``hilnav replay --bench`` and :func:`run` for ``hilnav bench``.
+
+Figures (times real time, wall clock of this machine):
+
+- ``hilnav_recording``: a 200 Hz IMU / 20 Hz baro / 10 Hz GPS run of ``duration_s`` with the
+  service's solutions, recorded with :class:`Recorder`; ``read_x`` is reading it back, ``replay_x``
+  reading + the estimator in one mode (the service's), ``replay_all_modes_x`` all four modes.
+- ``dataflash`` / ``ulog``: the shared logs when present (``/work/shared/data`` or ``$HILNAV_DATA``),
+  import (parsing) + one mode, and import alone.
+
+:func:`synthetic_samples` is the short simulated run of the round-trip test as well.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hilnav.nav import Estimator, NavConfig
+from hilnav.nav.config import MODES
+from hilnav.nav.gravity import normal_gravity_mps2
+from hilnav.replay.detect import load_log
+from hilnav.replay.logdata import Sample, merge
+from hilnav.replay.record import Recorder
+from hilnav.replay.run import ReplaySettings, replay
+from hilnav.samples import FIX_3D, BaroSample, GpsFix, ImuSample
+
+SHARED_DATA = Path(os.environ.get("HILNAV_DATA", "/work/shared/data"))
+# ISA troposphere (drivers.md §2): p = P0 (1 - h / 44330.77)^(1 / 0.190263)
+_P0_PA = 101325.0
+_ISA_H_M = 44330.77
+_ISA_EXP = 0.190263
+
+
+def synthetic_samples(
+    duration_s: float = 60.0,
+    imu_hz: float = 200.0,
+    baro_hz: float = 20.0,
+    gps_hz: float = 10.0,
+    seed: int = 1,
+    alt0_m: float = 500.0,
+    lat_deg: float = 45.0,
+) -> list[Sample]:
+    """A still start (alignment) then a climb and a descent, with seeded sensor noise.
+
+    Vertical profile: 15 s still, +1 m/s² for 2 s, 10 s at 2 m/s up, -1 m/s² for 2 s, hover,
+    then the same downwards; level attitude. IMU noise 0.05 m/s² / 1e-3 rad/s, baro 0.3 m, GPS
+    0.3 m / 0.05 m/s (with vertical velocity, as UBX NAV-PVT gives it).
+    """
+    rng = np.random.default_rng(seed)
+    n = round(duration_s * imu_hz)
+    dt = 1.0 / imu_hz
+    t = np.arange(n) * dt
+    a_up = np.zeros(n)
+    for start, length, acc in ((15.0, 2.0, 1.0), (27.0, 2.0, -1.0), (35.0, 2.0, -1.0), (47.0, 2.0, 1.0)):
+        a_up[(t >= start) & (t < start + length)] = acc
+    v_up = np.concatenate(([0.0], np.cumsum(a_up[:-1]) * dt))
+    h = alt0_m + np.concatenate(([0.0], np.cumsum(v_up[:-1]) * dt))
+    lat = math.radians(lat_deg)
+    g = np.array([normal_gravity_mps2(lat, float(x)) for x in h[:: max(1, int(imu_hz))]])
+    g = np.repeat(g, max(1, int(imu_hz)))[:n]
+    acc = rng.normal(0.0, 0.05, (n, 3))
+    acc[:, 2] += -(g + a_up)  # FRD, level: f_D = a_D - g = -(a_up + g)
+    gyr = rng.normal(0.0, 1e-3, (n, 3))
+    imu = [
+        ImuSample(float(t[i]), *map(float, acc[i]), *map(float, gyr[i]), 30.0)
+        for i in range(n)
+    ]
+    baro: list[Sample] = []
+    step = round(imu_hz / baro_hz)
+    for i in range(0, n, step):
+        alt = float(h[i] + rng.normal(0.0, 0.3))
+        p = _P0_PA * (1.0 - alt / _ISA_H_M) ** (1.0 / _ISA_EXP)
+        baro.append(BaroSample(float(t[i]) + 0.001, p, 25.0, alt))
+    gps: list[Sample] = []
+    step = round(imu_hz / gps_hz)
+    # the baro's datum is ISA and the GPS's AMSL: offset them as on a real vehicle (learned in flight)
+    for i in range(0, n, step):
+        gps.append(
+            GpsFix(
+                float(t[i]) + 0.002, FIX_3D, lat_deg, 10.0, float(h[i] + 35.0 + rng.normal(0.0, 0.3)),
+                0.0, 0.0, float(-v_up[i] + rng.normal(0.0, 0.05)), 12, 0.8, 1.2, 0.3, 0.05,
+            )
+        )
+    return merge(imu, baro, gps)
+
+
+def record_run(directory: str | Path, samples: list[Sample], cfg: NavConfig, **recorder_kw: Any) -> int:
+    """Feed samples to an Estimator as the service does and record samples and solutions.
+
+    Returns the number of solutions. The recorder's clock is the sample time (a virtual clock).
+    """
+    clock_t = [samples[0].t_s if samples else 0.0]
+    est = Estimator(cfg)
+    n = 0
+    with Recorder(directory, clock=lambda: clock_t[0], meta={"nav_mode": cfg.mode}, **recorder_kw) as rec:
+        for s in samples:
+            clock_t[0] = s.t_s
+            rec.write(s)
+            sol = est.step(s)
+            if sol is not None:
+                rec.write(sol)
+                n += 1
+    return n
+
+
+def _time(fn: Any) -> tuple[float, Any]:
+    start = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - start, out
+
+
+def run(duration_s: float = 300.0, data_dir: str | Path | None = None) -> dict[str, Any]:
+    """The speed figures described in the module docstring, as a dict."""
+    out: dict[str, Any] = {}
+    cfg = NavConfig()
+    samples = synthetic_samples(duration_s=duration_s)
+    with tempfile.TemporaryDirectory(prefix="hilnav-bench-") as tmp:
+        record_run(tmp, samples, cfg)
+        size = sum(p.stat().st_size for p in Path(tmp).iterdir())
+        read_s, log = _time(lambda: load_log(tmp))
+        one_s, _ = _time(lambda: replay(load_log(tmp), ReplaySettings(nav=cfg)))
+        all_s, _ = _time(lambda: replay(load_log(tmp), ReplaySettings(nav=cfg, modes=tuple(MODES))))
+        out["hilnav_recording"] = {
+            "duration_s": duration_s,
+            "imu_hz": 200.0,
+            "bytes": size,
+            "samples": len(log.samples),
+            "read_s": read_s,
+            "read_x": duration_s / read_s,
+            "replay_s": one_s,
+            "replay_x": duration_s / one_s,
+            "replay_all_modes_x": duration_s / all_s,
+            "target_x": 1000.0,
+        }
+    base = Path(data_dir) if data_dir is not None else SHARED_DATA
+    for key, name, to_s in (("dataflash", "log171.bin", 215.0), ("ulog", "sample_px4_events.ulg", None)):
+        path = base / name
+        if not path.exists():
+            out[key] = None
+            continue
+        parse_s, log = _time(lambda p=path: load_log(p))
+        total_s, res = _time(lambda p=path, t=to_s: replay(load_log(p), ReplaySettings(nav=cfg, t_to_s=t)))
+        out[key] = {
+            "file": str(path),
+            "duration_s": res.duration_s,
+            "parse_s": parse_s,
+            "parse_x": res.duration_s / parse_s,
+            "replay_s": total_s,
+            "replay_x": res.duration_s / total_s,
+            "target_x": 50.0,
+        }
+    return out
+
+
+__all__ = ["record_run", "run", "synthetic_samples"]
