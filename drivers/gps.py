@@ -183,7 +183,8 @@ class EpochAssembler:
     def __init__(self, device_id: str = "gps0") -> None:
         self.device_id = device_id
         self._pending: _Epoch | None = None
-        self._expected: frozenset[str] = frozenset({"GGA"})
+        # the sentence types of the last complete epoch; None until one epoch has been seen whole
+        self._expected: frozenset[str] | None = None
 
     def add(self, sentence: Sentence, t_rx: float) -> list[GpsFix]:
         out: list[GpsFix] = []
@@ -203,7 +204,7 @@ class EpochAssembler:
         p = self._pending
         assert p is not None
         p.parts[kind] = sentence
-        if not p.emitted and "GGA" in p.parts and self._expected <= p.parts.keys():
+        if not p.emitted and "GGA" in p.parts and self._expected is not None and self._expected <= p.parts.keys():
             fix = _epoch_fix(p, self.device_id)
             p.emitted = True
             if fix is not None:
