@@ -182,7 +182,7 @@ class Scenario:
     rates: Rates = field(default_factory=Rates)
     errors: SensorErrors = field(default_factory=SensorErrors)
     #: the [nav] table: NavConfig fields shared by every row
-    nav: NavConfig = field(default_factory=NavConfig)
+    nav: NavConfig = field(default_factory=lambda: NavConfig().with_(mode="constant"))
     rows: tuple[Row, ...] = field(default_factory=_default_rows)
 
     def __post_init__(self) -> None:
@@ -241,7 +241,9 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "<scenario>") -
     rows_raw = data.pop("rows", None)
     if not isinstance(nav_map, Mapping):
         raise ConfigError("nav", source, f"expected a table of NavConfig fields, got {nav_map!r}")
-    base_nav = from_mapping(NavConfig, nav_map, source, prefix="nav")
+    # [nav] alone is validated as a constant-gain config: a Dmax that suits only some rows' laws is
+    # refused in those rows, not in the shared table
+    base_nav = from_mapping(NavConfig, {"mode": "constant", **nav_map}, source, prefix="nav")
     if rows_raw is None:
         rows = tuple(
             Row(m, from_mapping(NavConfig, {**nav_map, "mode": m}, source, prefix="nav"))
