@@ -1,0 +1,612 @@
+"""A GPS receiver on a pseudo-terminal: NMEA 0183 and/or UBX NAV-PVT, obeying PMTK commands.
+
+Constructor (the contract other packages build against)::
+
+    SimGps(world, clock, *, rng, rate_hz=10.0, protocol="nmea", errors=GpsErrors(),
+           faults=GpsFaults(), link_path=None, baud=9600, check_host_baud=True, talker="GP",
+           utc0=datetime(2026, 6, 1, 12, 0, 0, tzinfo=UTC), geoid_sep_m=47.0)
+    gps.port_path      # the path a driver opens, exactly as it would open /dev/ttyAMA0
+    gps.pump() -> int  # call often: emits every epoch due at clock.now(), answers commands
+    gps.close()
+    gps.start_thread() / gps.stop_thread()   # pump from a thread (hilnav --sim with a ScaledClock)
+
+``world`` is anything with ``state(t_s) -> TruthState`` (a :class:`sim.world.TruthWorld`).
+``protocol``: "nmea" (GGA, GSA, RMC, VTG by default; GLL on request), "ubx" (NAV-PVT, 92-byte
+payload, drivers.md section 3 offsets, with velD and vAcc) or "both".
+
+The pty is made with ``os.openpty()`` and put in raw mode at once (``tty.setraw``): no CRLF
+translation, no echo. With ``link_path`` the pty is published as a symlink there, so the device
+path survives a disconnect fault: the pty is closed and the link removed, then a new pty appears
+behind the same link.
+
+The link's speed is modelled in the simulator's logic, since a pty has none (drivers.md 4):
+- The receiver talks at ``baud`` (MTK power-on default 9600). 8N1 carries baud/10 characters per
+  second, so an epoch may carry baud / 10 / rate_hz characters; messages that do not fit are not
+  sent and are counted (``stats["baud_dropped"]``): at 9600 Bd and 10 Hz only the GGA fits.
+- With ``check_host_baud`` the speed the host set on its end (termios ospeed of the pty, which
+  pyserial sets from ``baudrate``) must equal the receiver's: otherwise the host receives noise
+  instead of sentences and its commands are lost, as on a real UART.
+
+PMTK commands understood (checksum verified, answered ``$PMTK001,<cmd>,<flag>`` with flag 3 =
+done, 2 = failed, 1 = unsupported, 0 = invalid): PMTK220 (fix interval, 100..10000 ms), PMTK251
+(baud; the receiver switches at once and, like MTK firmware, sends no ACK), PMTK314 (sentence
+rates for GLL, RMC, VTG, GGA, GSA, GSV...; -1 restores the default; types other than those five
+are accepted but not emitted), PMTK605 (answered with PMTK705), PMTK000. A UBX NAV-PVT poll
+(``B5 62 01 07 00 00 08 19``) is answered with the latest epoch when UBX is enabled.
+
+``injected`` counts faults (keys in :class:`sim.faults.GpsFaults`); ``stats`` counts ``epochs``,
+``messages``, ``bytes_written``, ``bytes_dropped`` (host not reading, pty full),
+``baud_dropped``, ``baud_mismatch_bytes``, ``commands``, ``cmd_bad_checksum``, ``cmd_lost``.
+``last_epoch`` holds the truth and the reported values of the newest epoch, for tests.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import struct
+import termios
+import threading
+import time
+import tty
+from collections import Counter
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
+from typing import Literal
+
+import numpy as np
+
+from sim.clock import Clock
+from sim.errmodels import GpsErrorModel, GpsErrors
+from sim.faults import GpsFaults, in_windows, new_counter
+from sim.world import TruthSource, earth_radii_m
+
+KNOTS_PER_MPS = 3600.0 / 1852.0
+GPS_EPOCH = datetime(1980, 1, 6, tzinfo=UTC)
+GPS_LEAP_S = 18  # GPS - UTC since 2017
+BAUDS = (4800, 9600, 14400, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
+PMTK314_NAMES = ("GLL", "RMC", "VTG", "GGA", "GSA", "GSV")
+DEFAULT_RATES = {"GGA": 1, "GSA": 1, "RMC": 1, "VTG": 1, "GLL": 0}
+EMIT_ORDER = ("GGA", "GLL", "GSA", "RMC", "VTG")
+NAV_PVT_POLL = b"\xb5\x62\x01\x07\x00\x00\x08\x19"
+FIRMWARE_REPLY = "PMTK705,AXN_2.31_3339_SIM,0000,HILNAV-SIM,1.0"
+
+
+def nmea_checksum(body: str) -> int:
+    """XOR of the characters between '$' and '*'."""
+    c = 0
+    for ch in body.encode("ascii"):
+        c ^= ch
+    return c
+
+
+def nmea_sentence(body: str) -> bytes:
+    """``$body*HH\\r\\n`` with the checksum in upper-case hex."""
+    return f"${body}*{nmea_checksum(body):02X}\r\n".encode("ascii")
+
+
+def ubx_frame(cls: int, msg_id: int, payload: bytes) -> bytes:
+    """B5 62 class id length payload CK_A CK_B (8-bit Fletcher over class..payload)."""
+    body = struct.pack("<BBH", cls, msg_id, len(payload)) + payload
+    ck_a = ck_b = 0
+    for b in body:
+        ck_a = (ck_a + b) & 0xFF
+        ck_b = (ck_b + ck_a) & 0xFF
+    return b"\xb5\x62" + body + bytes([ck_a, ck_b])
+
+
+def _latlon(value_deg: float, deg_digits: int, hemis: str) -> tuple[str, str]:
+    minutes = round(abs(value_deg) * 60.0, 5)
+    deg = int(minutes // 60)
+    return f"{deg:0{deg_digits}d}{minutes - deg * 60:08.5f}", hemis[0] if value_deg >= 0 else hemis[1]
+
+
+def _termios_baud(fd: int) -> int | None:
+    speed = termios.tcgetattr(fd)[5]
+    for b in BAUDS:
+        if getattr(termios, f"B{b}", None) == speed:
+            return b
+    return None
+
+
+@dataclass(frozen=True)
+class Epoch:
+    """One receiver solution: truth and what was reported (NaN where nothing was)."""
+
+    t_s: float
+    fix: bool
+    true_alt_msl_m: float
+    true_vz_down_mps: float
+    alt_msl_m: float
+    vz_down_mps: float
+    lat_deg: float
+    lon_deg: float
+    vn_mps: float
+    ve_mps: float
+
+
+class SimGps:
+    """A GPS receiver behind a pty. Not thread-safe by itself: use start_thread or pump from one place."""
+
+    def __init__(
+        self,
+        world: TruthSource,
+        clock: Clock,
+        *,
+        rng: np.random.Generator,
+        rate_hz: float = 10.0,
+        protocol: Literal["nmea", "ubx", "both"] = "nmea",
+        errors: GpsErrors | None = None,
+        faults: GpsFaults | None = None,
+        link_path: str | os.PathLike[str] | None = None,
+        baud: int = 9600,
+        check_host_baud: bool = True,
+        talker: str = "GP",
+        utc0: datetime = datetime(2026, 6, 1, 12, 0, 0, tzinfo=UTC),
+        geoid_sep_m: float = 47.0,
+        num_sv: int = 10,
+        hdop: float = 0.9,
+        vdop: float = 1.2,
+    ) -> None:
+        if protocol not in ("nmea", "ubx", "both"):
+            raise ValueError(f"protocol must be 'nmea', 'ubx' or 'both', got {protocol!r}")
+        if not 0.1 <= rate_hz <= 10.0:
+            raise ValueError(f"rate_hz must be within 0.1..10 (an MTK receiver's range), got {rate_hz!r}")
+        if baud not in BAUDS:
+            raise ValueError(f"baud must be one of {BAUDS}, got {baud!r}")
+        if len(talker) != 2:
+            raise ValueError(f"talker must be two letters (GP, GN, ...), got {talker!r}")
+        self.faults = faults or GpsFaults()
+        if self.faults.disconnect_windows and link_path is None:
+            raise ValueError("GpsFaults.disconnect_windows needs link_path: the path that survives a reconnect")
+        self.world = world
+        self.clock = clock
+        self.rng = rng
+        # faults draw from their own stream so that switching a fault on leaves the sensor errors alone
+        self.fault_rng = np.random.default_rng(int(rng.integers(0, 2**63)))
+        self.errors = errors or GpsErrors()
+        self.error_model = GpsErrorModel(self.errors, rng)
+        self.protocol = protocol
+        self.period_s = 1.0 / rate_hz
+        self.baud = baud
+        self.check_host_baud = check_host_baud
+        self.talker = talker
+        self.utc0 = utc0
+        self.geoid_sep_m = geoid_sep_m
+        self.num_sv = num_sv
+        self.hdop = hdop
+        self.vdop = vdop
+        self.rates = dict(DEFAULT_RATES)
+        self.injected: Counter[str] = new_counter()
+        self.stats: Counter[str] = new_counter()
+        self.commands: list[str] = []  # every PMTK command understood, as received (without $ and *hh)
+        self.last_epoch: Epoch | None = None
+        self._last_pvt: bytes | None = None
+        self._epoch_index = 0
+        self._t_prev_epoch: float | None = None
+        self._jump_sign = 1.0
+        self._jump_event = -1
+        self._inbuf = bytearray()
+        self._link_path = os.fspath(link_path) if link_path is not None else None
+        self._master: int | None = None
+        self._slave: int | None = None
+        self._tty_name = ""
+        self._disconnected = False
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        now = clock.now()
+        self._next_epoch_t = math.ceil(now / self.period_s - 1e-9) * self.period_s
+        self._open_pty()
+
+    # --- the pty --------------------------------------------------------------------------------
+    def _open_pty(self) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)  # drivers.md 4: a cooked pty rewrites CRLF and echoes
+        attrs = termios.tcgetattr(slave)
+        speed = getattr(termios, f"B{self.baud}")
+        attrs[4] = attrs[5] = speed  # a host that opens the path without setting a speed matches
+        termios.tcsetattr(slave, termios.TCSANOW, attrs)
+        os.set_blocking(master, False)
+        self._master, self._slave = master, slave
+        self._tty_name = os.ttyname(slave)
+        if self._link_path is not None:
+            tmp = f"{self._link_path}.tmp{os.getpid()}"
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+            os.symlink(self._tty_name, tmp)
+            os.replace(tmp, self._link_path)
+
+    def _close_pty(self) -> None:
+        for fd in (self._master, self._slave):
+            if fd is not None:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        self._master = self._slave = None
+        if self._link_path is not None and os.path.islink(self._link_path):
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self._link_path)
+
+    @property
+    def port_path(self) -> str:
+        """The device path to open: the published link if there is one, else /dev/pts/N."""
+        return self._link_path if self._link_path is not None else self._tty_name
+
+    @property
+    def tty_name(self) -> str:
+        """The pty behind the port right now (changes after a disconnect)."""
+        return self._tty_name
+
+    def host_baud(self) -> int | None:
+        """The speed the host has set on its end of the pty (None while disconnected or unknown)."""
+        return _termios_baud(self._slave) if self._slave is not None else None
+
+    def _baud_matches(self) -> bool:
+        return not self.check_host_baud or self.host_baud() == self.baud
+
+    # --- the main step --------------------------------------------------------------------------
+    def pump(self) -> int:
+        """Bring the receiver up to ``clock.now()``: link faults, commands, due epochs. Returns epochs."""
+        with self._lock:
+            now = self.clock.now()
+            gone = in_windows(now, self.faults.disconnect_windows)
+            if gone and not self._disconnected:
+                self._close_pty()
+                self._disconnected = True
+                self.injected["disconnect"] += 1
+            elif not gone and self._disconnected:
+                self._open_pty()
+                self._disconnected = False
+                self._inbuf.clear()
+            if not self._disconnected:
+                self._read_commands()
+            n = 0
+            while self._next_epoch_t <= now + 1e-9:
+                self._epoch(self._next_epoch_t)
+                self._next_epoch_t += self.period_s
+                n += 1
+            return n
+
+    # --- commands from the host -----------------------------------------------------------------
+    def _read_commands(self) -> None:
+        assert self._master is not None
+        while True:
+            try:
+                chunk = os.read(self._master, 4096)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # EIO: nobody has the slave open; nothing to read
+                break
+            if not chunk:
+                break
+            if not self._baud_matches():
+                self.stats["cmd_lost"] += 1  # at the wrong speed the receiver sees noise
+                continue
+            self._inbuf += chunk
+        self._parse_input()
+
+    def _parse_input(self) -> None:
+        buf = self._inbuf
+        while buf:
+            if buf.startswith(NAV_PVT_POLL):
+                del buf[: len(NAV_PVT_POLL)]
+                if self.protocol != "nmea" and self._last_pvt is not None:
+                    self._write([self._last_pvt])
+                continue
+            start = buf.find(b"$")
+            ubx = buf.find(b"\xb5\x62")
+            if ubx != -1 and (start == -1 or ubx < start):
+                if len(buf) - ubx < len(NAV_PVT_POLL):
+                    del buf[:ubx]
+                    return
+                del buf[: ubx + 2]  # not a frame we understand: skip its sync
+                continue
+            if start == -1:
+                buf.clear()
+                return
+            end = buf.find(b"\n", start)
+            if end == -1:
+                del buf[:start]
+                return
+            line = bytes(buf[start:end]).strip().decode("ascii", "replace")
+            del buf[: end + 1]
+            self._command(line)
+
+    def _command(self, line: str) -> None:
+        if "*" not in line:
+            self.stats["cmd_bad_checksum"] += 1
+            return
+        body, _, hh = line[1:].partition("*")
+        try:
+            ok = int(hh[:2], 16) == nmea_checksum(body)
+        except ValueError:
+            ok = False
+        if not ok:
+            self.stats["cmd_bad_checksum"] += 1
+            return
+        self.stats["commands"] += 1
+        fields = body.split(",")
+        head = fields[0]
+        if not head.startswith("PMTK") or len(head) != 7:
+            return  # not addressed to an MTK receiver
+        self.commands.append(body)
+        cmd, args = head[4:], fields[1:]
+        if cmd == "251":
+            self._set_baud(args)
+            return
+        if cmd == "605":
+            self._write([nmea_sentence(FIRMWARE_REPLY)])
+            return
+        if cmd == "000":
+            flag = 3
+        elif cmd == "220":
+            flag = self._set_interval(args)
+        elif cmd == "314":
+            flag = self._set_rates(args)
+        else:
+            flag = 1
+        self._write([nmea_sentence(f"PMTK001,{cmd},{flag}")])
+
+    def _set_interval(self, args: list[str]) -> int:
+        try:
+            ms = int(args[0])
+        except (IndexError, ValueError):
+            return 0
+        if not 100 <= ms <= 10000:
+            return 2
+        self.period_s = ms / 1000.0
+        now = self.clock.now()
+        self._next_epoch_t = (math.floor(now / self.period_s + 1e-9) + 1) * self.period_s
+        return 3
+
+    def _set_rates(self, args: list[str]) -> int:
+        try:
+            values = [int(a) for a in args]
+        except ValueError:
+            return 0
+        if values == [-1]:
+            self.rates = dict(DEFAULT_RATES)
+            return 3
+        if len(values) < len(PMTK314_NAMES) or any(not 0 <= v <= 5 for v in values):
+            return 0
+        self.rates = {name: values[i] for i, name in enumerate(PMTK314_NAMES) if name in DEFAULT_RATES}
+        return 3
+
+    def _set_baud(self, args: list[str]) -> None:
+        try:
+            baud = int(args[0])
+        except (IndexError, ValueError):
+            return
+        if baud == 0:
+            baud = 9600  # PMTK251,0: back to the default speed
+        if baud in BAUDS:
+            self.baud = baud
+
+    # --- epochs ---------------------------------------------------------------------------------
+    def _epoch(self, t_e: float) -> None:
+        f = self.faults
+        rng = self.fault_rng
+        self.stats["epochs"] += 1
+        self._epoch_index += 1
+        truth = self.world.state(t_e)
+        dt = 0.0 if self._t_prev_epoch is None else t_e - self._t_prev_epoch
+        self._t_prev_epoch = t_e
+        # the error models advance every epoch, fix or not, so faults do not shift the noise
+        alt = float(self.error_model.alt.apply(np.array(truth.alt_msl_m), dt))
+        vz = float(self.error_model.vz.apply(np.array(truth.vel_ned_mps[2]), dt))
+        dn, de = self.error_model.horiz.apply(np.zeros(2), dt)
+        vn, ve = self.error_model.vel_ne.apply(truth.vel_ned_mps[:2], dt)
+        if f.jump_every_s > 0.0 and t_e >= f.jump_every_s and (t_e % f.jump_every_s) < f.jump_len_s:
+            event = int(t_e // f.jump_every_s)
+            if event != self._jump_event:
+                self._jump_event = event
+                self._jump_sign = 1.0 if rng.random() < 0.5 else -1.0
+            alt += self._jump_sign * f.jump_m
+            dn += f.jump_m
+            self.injected["jump"] += 1
+        rm, rn = earth_radii_m(math.radians(truth.lat_deg))
+        lat = truth.lat_deg + math.degrees(dn / (float(rm) + truth.alt_msl_m))
+        lon = truth.lon_deg + math.degrees(de / ((float(rn) + truth.alt_msl_m) * math.cos(math.radians(lat))))
+        fix = not in_windows(t_e, f.no_fix_windows)
+        if not fix:
+            self.injected["no_fix"] += 1
+        nan = math.nan
+        self.last_epoch = Epoch(
+            t_e, fix, truth.alt_msl_m, truth.vz_down_mps,
+            alt if fix else nan, vz if fix else nan, lat if fix else nan, lon if fix else nan,
+            float(vn) if fix else nan, float(ve) if fix else nan,
+        )
+        messages: list[bytes] = []
+        if self.protocol in ("nmea", "both"):
+            messages += self._nmea_epoch(t_e, fix, lat, lon, alt, float(vn), float(ve))
+        if self.protocol in ("ubx", "both"):
+            pvt = self._nav_pvt(t_e, fix, lat, lon, alt, float(vn), float(ve), vz)
+            self._last_pvt = pvt
+            messages.append(pvt)
+        if in_windows(t_e, f.silent_windows):
+            self.injected["silent"] += 1
+            return
+        if self._disconnected:
+            return
+        messages = self._corrupt(messages)
+        if f.garbage_rate > 0.0 and rng.random() < f.garbage_rate:
+            messages.insert(0, rng.integers(0, 256, f.garbage_len, dtype=np.uint8).tobytes())
+            self.injected["garbage"] += 1
+        self._write(messages, budget=True)
+
+    def _utc(self, t_s: float) -> datetime:
+        return self.utc0 + timedelta(seconds=t_s)
+
+    def _nmea_epoch(
+        self, t_e: float, fix: bool, lat: float, lon: float, alt: float, vn: float, ve: float
+    ) -> list[bytes]:
+        utc = self._utc(t_e)
+        hms = f"{utc:%H%M%S}.{utc.microsecond // 10000:02d}"
+        date = f"{utc:%d%m%y}"
+        tk = self.talker
+        sog = math.hypot(vn, ve)
+        cog = math.degrees(math.atan2(ve, vn)) % 360.0
+        lat_s, ns = _latlon(lat, 2, "NS") if fix else ("", "")
+        lon_s, ew = _latlon(lon, 3, "EW") if fix else ("", "")
+        alt_s = f"{alt:.1f}"
+        if fix and self.faults.nan_rate > 0.0 and self.fault_rng.random() < self.faults.nan_rate:
+            alt_s = "nan"
+            self.injected["nan"] += 1
+        bodies: dict[str, str] = {}
+        if fix:
+            bodies["GGA"] = (f"{tk}GGA,{hms},{lat_s},{ns},{lon_s},{ew},1,{self.num_sv:02d},{self.hdop:.1f},"
+                             f"{alt_s},M,{self.geoid_sep_m:.1f},M,,")
+            bodies["GLL"] = f"{tk}GLL,{lat_s},{ns},{lon_s},{ew},{hms},A,A"
+            prns = [f"{p:02d}" for p in range(1, min(self.num_sv, 12) + 1)]
+            prns += [""] * (12 - len(prns))
+            pdop = math.hypot(self.hdop, self.vdop)
+            bodies["GSA"] = f"{tk}GSA,A,3,{','.join(prns)},{pdop:.1f},{self.hdop:.1f},{self.vdop:.1f}"
+            bodies["RMC"] = f"{tk}RMC,{hms},A,{lat_s},{ns},{lon_s},{ew},{sog * KNOTS_PER_MPS:.2f},{cog:.2f},{date},,,A"
+            bodies["VTG"] = f"{tk}VTG,{cog:.2f},T,,M,{sog * KNOTS_PER_MPS:.2f},N,{sog * 3.6:.2f},K,A"
+        else:
+            bodies["GGA"] = f"{tk}GGA,{hms},,,,,0,00,99.99,,,,,,"
+            bodies["GLL"] = f"{tk}GLL,,,,,{hms},V,N"
+            bodies["GSA"] = f"{tk}GSA,A,1,,,,,,,,,,,,,99.99,99.99,99.99"
+            bodies["RMC"] = f"{tk}RMC,{hms},V,,,,,,,{date},,,N"
+            bodies["VTG"] = f"{tk}VTG,,T,,M,,N,,K,N"
+        out = []
+        for name in EMIT_ORDER:
+            every = self.rates.get(name, 0)
+            if every and (self._epoch_index - 1) % every == 0:
+                out.append(nmea_sentence(bodies[name]))
+        return out
+
+    def _nav_pvt(
+        self, t_e: float, fix: bool, lat: float, lon: float, alt: float, vn: float, ve: float, vz: float
+    ) -> bytes:
+        utc = self._utc(t_e)
+        gps_s = (utc - GPS_EPOCH).total_seconds() + GPS_LEAP_S
+        itow_ms = round(gps_s * 1000.0) % (604800 * 1000)
+        e = self.errors
+        v_acc_mm = round(1000.0 * math.hypot(e.alt_noise_m, e.alt_bias_m)) if fix else 0xFFFFFFFF
+        h_acc_mm = round(1000.0 * math.hypot(e.horiz_noise_m, e.horiz_bias_m)) if fix else 0xFFFFFFFF
+        s_acc = max(1, round(1000.0 * math.hypot(e.vel_noise_mps, e.vel_bias_mps))) if fix else 0xFFFFFFFF
+        if not fix:
+            lat = lon = alt = vn = ve = vz = 0.0
+        g_speed = math.hypot(vn, ve)
+        head = math.degrees(math.atan2(ve, vn)) % 360.0
+        payload = struct.pack(
+            "<IHBBBBBBIiBBBBiiiiIIiiiiiIIHH4xihH",
+            itow_ms, utc.year, utc.month, utc.day, utc.hour, utc.minute, utc.second,
+            0x07,  # valid: date, time, fully resolved
+            50,  # tAcc ns
+            utc.microsecond * 1000,  # nano: the fraction of the second above
+            3 if fix else 0,
+            0x01 if fix else 0x00,  # flags: gnssFixOK
+            0,
+            self.num_sv if fix else 0,
+            round(lon * 1e7), round(lat * 1e7),
+            round((alt + self.geoid_sep_m) * 1000.0) if fix else 0, round(alt * 1000.0),
+            h_acc_mm, v_acc_mm,
+            round(vn * 1000.0), round(ve * 1000.0), round(vz * 1000.0), round(g_speed * 1000.0),
+            round(head * 1e5), s_acc, 1800000 if fix else 18000000,
+            round(100.0 * math.hypot(self.hdop, self.vdop)) if fix else 9999, 0,
+            0, 0, 0,
+        )
+        return ubx_frame(0x01, 0x07, payload)
+
+    # --- faults on the way out ------------------------------------------------------------------
+    def _corrupt(self, messages: list[bytes]) -> list[bytes]:
+        f = self.faults
+        rng = self.fault_rng
+        out: list[bytes] = []
+        i = 0
+        while i < len(messages):
+            m = messages[i]
+            nmea = m.startswith(b"$")
+            if nmea and i + 1 < len(messages) and messages[i + 1].startswith(b"$") and f.merge_rate > 0.0 \
+                    and rng.random() < f.merge_rate:
+                # the first sentence loses its tail and the next one follows under one checksum
+                a = m[1 : m.index(b"*")]
+                b = messages[i + 1][1 : messages[i + 1].index(b"*")]
+                cut = int(rng.integers(1, len(a)))
+                m = nmea_sentence((a[:cut] + b"$" + b).decode("ascii"))
+                self.injected["merge"] += 1
+                i += 1
+            if f.bad_checksum_rate > 0.0 and rng.random() < f.bad_checksum_rate:
+                m = _bad_checksum(m)
+                self.injected["bad_checksum"] += 1
+            if f.truncate_rate > 0.0 and rng.random() < f.truncate_rate:
+                m = m[: int(rng.integers(1, len(m) - 2))]
+                self.injected["truncate"] += 1
+            out.append(m)
+            i += 1
+        return out
+
+    def _write(self, messages: list[bytes], budget: bool = False) -> None:
+        if self._master is None:
+            return
+        allowance = self.baud / 10.0 * self.period_s if budget else math.inf
+        data = bytearray()
+        for m in messages:
+            if len(data) + len(m) > allowance:
+                self.stats["baud_dropped"] += 1
+                continue
+            data += m
+            self.stats["messages"] += 1
+        if not data:
+            return
+        if not self._baud_matches():
+            # the host samples the line at another speed: it sees noise, not our bytes
+            data = bytearray(self.fault_rng.integers(0, 256, len(data), dtype=np.uint8).tobytes())
+            self.stats["baud_mismatch_bytes"] += len(data)
+        try:
+            n = os.write(self._master, bytes(data))
+        except (BlockingIOError, InterruptedError):
+            n = 0
+        except OSError:
+            n = 0
+        self.stats["bytes_written"] += n
+        self.stats["bytes_dropped"] += len(data) - n
+
+    # --- lifetime -------------------------------------------------------------------------------
+    def start_thread(self, poll_real_s: float = 0.005) -> None:
+        """Pump from a daemon thread every ``poll_real_s`` wall seconds (for a ScaledClock)."""
+        if self._thread is not None:
+            return
+        self._stop.clear()
+
+        def loop() -> None:
+            while not self._stop.is_set():
+                self.pump()
+                time.sleep(poll_real_s)
+
+        self._thread = threading.Thread(target=loop, name="sim-gps", daemon=True)
+        self._thread.start()
+
+    def stop_thread(self) -> None:
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join()
+            self._thread = None
+
+    def close(self) -> None:
+        self.stop_thread()
+        with self._lock:
+            self._close_pty()
+
+    def __enter__(self) -> SimGps:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        with contextlib.suppress(Exception):
+            self._close_pty()
+
+
+def _bad_checksum(m: bytes) -> bytes:
+    if m.startswith(b"$") and b"*" in m:
+        k = m.index(b"*")
+        good = int(m[k + 1 : k + 3], 16)
+        return m[: k + 1] + f"{good ^ 0x5A:02X}".encode() + m[k + 3 :]
+    if m.startswith(b"\xb5\x62") and len(m) >= 2:
+        return m[:-2] + bytes([m[-2] ^ 0xFF, m[-1]])
+    return m
