@@ -58,8 +58,8 @@ def synthetic_samples(
     dt = 1.0 / imu_hz
     t = np.arange(n) * dt
     a_up = np.zeros(n)
-    for start, length, acc in ((15.0, 2.0, 1.0), (27.0, 2.0, -1.0), (35.0, 2.0, -1.0), (47.0, 2.0, 1.0)):
-        a_up[(t >= start) & (t < start + length)] = acc
+    for start, length, pulse in ((15.0, 2.0, 1.0), (27.0, 2.0, -1.0), (35.0, 2.0, -1.0), (47.0, 2.0, 1.0)):
+        a_up[(t >= start) & (t < start + length)] = pulse
     v_up = np.concatenate(([0.0], np.cumsum(a_up[:-1]) * dt))
     h = alt0_m + np.concatenate(([0.0], np.cumsum(v_up[:-1]) * dt))
     lat = math.radians(lat_deg)
@@ -68,10 +68,8 @@ def synthetic_samples(
     acc = rng.normal(0.0, 0.05, (n, 3))
     acc[:, 2] += -(g + a_up)  # FRD, level: f_D = a_D - g = -(a_up + g)
     gyr = rng.normal(0.0, 1e-3, (n, 3))
-    imu = [
-        ImuSample(float(t[i]), *map(float, acc[i]), *map(float, gyr[i]), 30.0)
-        for i in range(n)
-    ]
+    rows = np.column_stack([t, acc, gyr]).tolist()
+    imu = [ImuSample(r[0], r[1], r[2], r[3], r[4], r[5], r[6], 30.0) for r in rows]
     baro: list[Sample] = []
     step = round(imu_hz / baro_hz)
     for i in range(0, n, step):

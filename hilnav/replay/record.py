@@ -41,7 +41,7 @@ a string field is a ``H`` index into the file's string table)::
                              c1 c2 c3 (11d)
 
 The field order is that of the dataclasses in :mod:`hilnav.samples`; a field added there without
-a new format version fails ``tests/replay/test_record.py``. Values are float64, so a recording is
+a new format version fails ``tests/replay/test_replay_record.py``. Values are float64, so a recording is
 lossless and a replay of it reproduces the service's output bit for bit. The string table is per
 file, so every file can be read alone.
 
@@ -275,21 +275,7 @@ class Recorder:
         """Hand the buffer to the OS now (and fsync if ``fsync_interval_s`` has passed)."""
         now = self._clock() if now is None else now
         self._last_flush = now
-        if self._buf and self._fd is not None:
-            data = bytes(self._buf)
-            try:
-                view = memoryview(data)
-                while view:
-                    n = os.write(self._fd, view)
-                    view = view[n:]
-                self.bytes += len(data)
-                self.flushes += 1
-            except OSError as exc:
-                self.dropped += self._buf_records
-                self.records -= self._buf_records
-                self._note_error(f"write to {self.path} failed: {exc.strerror}")
-            self._buf.clear()
-            self._buf_records = 0
+        self._write_out()
         if self.fsync_interval_s is not None and now - self._last_fsync >= self.fsync_interval_s:
             self._fsync(now)
 
@@ -307,6 +293,26 @@ class Recorder:
         self.close()
 
     # -- internals --------------------------------------------------------------------------------
+
+    def _write_out(self) -> None:
+        if not self._buf or self._fd is None:
+            return
+        data = bytes(self._buf)
+        self._buf.clear()
+        try:
+            view = memoryview(data)
+            while view:
+                n = os.write(self._fd, view)
+                view = view[n:]
+            self.bytes += len(data)
+            self.flushes += 1
+        except OSError as exc:
+            self.dropped += self._buf_records
+            self.records -= self._buf_records
+            # string declarations may have been lost with the records: declare them again
+            self._strings.clear()
+            self._note_error(f"write to {self.path} failed: {exc.strerror}")
+        self._buf_records = 0
 
     def _note_error(self, message: str) -> None:
         if not self.last_error:
@@ -383,6 +389,8 @@ class Recorder:
         self._file_bytes = HEADER_LEN
         if self._meta_payload:
             self._append(T_META, self._meta_payload, count=False)
+        # the header goes out at once: a later failed flush must not leave a file without one
+        self._write_out()
 
 
 @dataclass(frozen=True)
