@@ -1,0 +1,212 @@
+"""The importers on the shared flight logs: units and sign conventions checked against the logs' own
+relations (velocity against the derivative of altitude, baro against GPS), and a replay of each."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hilnav.replay import dataflash, ulog
+from hilnav.replay.detect import load_log
+from hilnav.replay.logdata import LogData
+from hilnav.replay.run import ReplaySettings, replay
+from hilnav.samples import BaroSample, GpsFix, ImuSample
+
+DATA = Path("/work/shared/data")
+DF = DATA / "log171.bin"
+UL = DATA / "sample_px4_events.ulg"
+DF_CUT_S = 215.0  # log171 crashes at ~220 s (data README)
+
+
+def _need(path: Path) -> None:
+    if not path.exists():
+        pytest.skip(f"{path} not present")
+
+
+@pytest.fixture(scope="module")
+def df_log() -> LogData:
+    _need(DF)
+    return load_log(DF)
+
+
+@pytest.fixture(scope="module")
+def ul_log() -> LogData:
+    _need(UL)
+    return load_log(UL)
+
+
+def _smooth(x: np.ndarray, n: int) -> np.ndarray:
+    return np.convolve(x, np.ones(n) / n, mode="same")
+
+
+def _velocity_vs_altitude_rate(
+    t: np.ndarray, alt: np.ndarray, vz_down: np.ndarray, rate_hz: float
+) -> tuple[float, float]:
+    """Correlation and slope of -d(alt)/dt against vz_down, both smoothed over ~1 s."""
+    n = max(1, round(rate_hz))
+    rate = _smooth(-np.gradient(alt, t), n)[n:-n]
+    v = _smooth(vz_down, n)[n:-n]
+    ok = np.isfinite(rate) & np.isfinite(v)
+    return float(np.corrcoef(rate[ok], v[ok])[0, 1]), float(np.polyfit(v[ok], rate[ok], 1)[0])
+
+
+def _streams(log: LogData) -> tuple[list[ImuSample], list[BaroSample], list[GpsFix]]:
+    imu = [s for s in log.samples if type(s) is ImuSample]
+    baro = [s for s in log.samples if type(s) is BaroSample]
+    gps = [s for s in log.samples if type(s) is GpsFix]
+    return imu, baro, gps  # type: ignore[return-value]
+
+
+@pytest.mark.parametrize("which", ["df", "ul"])
+def test_time_order_rates_and_imu_frame(which: str, request: pytest.FixtureRequest) -> None:
+    log: LogData = request.getfixturevalue(f"{which}_log")
+    t = np.array([s.t_s for s in log.samples])
+    assert np.all(np.diff(t) >= 0)
+    imu, _, _ = _streams(log)
+    assert np.all(np.diff([s.t_s for s in imu]) > 0)  # duplicates dropped
+    expected = {"df": (50.0, 10.0, 5.0), "ul": (250.0, 20.0, 19.2)}[which]
+    for key, want in zip(("imu", "baro", "gps"), expected):
+        assert log.rates_hz[key] == pytest.approx(want, rel=0.05), key
+    # FRD with z down: a vehicle at rest on the ground reads f_z = -g, small x and y
+    first = [s for s in imu if s.t_s < imu[0].t_s + 5.0]
+    az = np.mean([s.az_mps2 for s in first])
+    assert -10.3 < az < -9.2
+    assert abs(np.mean([s.ax_mps2 for s in first])) < 1.5 and abs(np.mean([s.ay_mps2 for s in first])) < 1.5
+    assert np.median([abs(s.gz_radps) for s in first]) < 0.05  # rad/s, not deg/s
+
+
+@pytest.mark.parametrize("which", ["df", "ul"])
+def test_gps_vertical_velocity_is_down_positive_and_in_mps(which: str, request: pytest.FixtureRequest) -> None:
+    log: LogData = request.getfixturevalue(f"{which}_log")
+    _, _, gps = _streams(log)
+    valid = [g for g in gps if g.valid]
+    assert len(valid) > 100
+    t = np.array([g.t_s for g in valid])
+    corr, slope = _velocity_vs_altitude_rate(
+        t, np.array([g.alt_msl_m for g in valid]), np.array([g.vz_down_mps for g in valid]), log.rates_hz["gps"]
+    )
+    assert corr > 0.9 and 0.85 < slope < 1.15
+
+
+@pytest.mark.parametrize("which", ["df", "ul"])
+def test_autopilot_estimate_is_amsl_and_down_positive(which: str, request: pytest.FixtureRequest) -> None:
+    log: LogData = request.getfixturevalue(f"{which}_log")
+    ref = log.reference
+    assert ref is not None
+    assert ref.name == {"df": "EKF1", "ul": "vehicle_local_position"}[which]
+    rate = 1.0 / float(np.median(np.diff(ref.t_s)))
+    corr, slope = _velocity_vs_altitude_rate(ref.t_s, ref.alt_m, ref.vz_down_mps, rate)
+    assert corr > 0.5 and slope > 0.3  # a flipped sign would give a negative correlation
+    _, _, gps = _streams(log)
+    valid = [g for g in gps if g.valid]
+    # in flight (after the first 10 s of fixes) the estimate follows the GPS altitude AMSL
+    valid = [g for g in valid if g.t_s > valid[0].t_s + 10.0 and g.t_s < log.t0_s + DF_CUT_S]
+    ra, _ = ref.at(np.array([g.t_s for g in valid]))
+    err = ra - np.array([g.alt_msl_m for g in valid])
+    err = err[np.isfinite(err)]
+    limit = {"df": 2.0, "ul": 0.5}[which]
+    assert abs(np.median(err)) < limit / 2 and np.sqrt(np.mean(err**2)) < limit
+
+
+def test_dataflash_baro_is_relative_to_start_up_and_tracks_gps(df_log: LogData) -> None:
+    _, baro, gps = _streams(df_log)
+    assert abs(baro[0].alt_m) < 2.0  # BARO.Alt: relative to the start-up altitude, as logged
+    assert 90000 < baro[0].pressure_pa < 100000  # Pa (Canberra, ~590 m AMSL)
+    valid = [g for g in gps if g.valid]
+    t = np.array([g.t_s for g in valid])
+    b = np.interp(t, [s.t_s for s in baro], [s.alt_m for s in baro])
+    a = np.array([g.alt_msl_m for g in valid])
+    assert np.corrcoef(a, b)[0, 1] > 0.95
+    assert 580 < float(np.median(a - b)) < 600  # the datum the estimator has to learn
+    assert any("EKF origin" in n for n in df_log.notes)
+
+
+def test_ulog_baro_is_standard_atmosphere_and_tracks_gps(ul_log: LogData) -> None:
+    _, baro, gps = _streams(ul_log)
+    valid = [g for g in gps if g.valid]
+    t = np.array([g.t_s for g in valid])
+    b = np.interp(t, [s.t_s for s in baro], [s.alt_m for s in baro])
+    a = np.array([g.alt_msl_m for g in valid])
+    assert np.corrcoef(a, b)[0, 1] > 0.95
+    # baro_alt_meter is the ISA altitude of baro_pressure_pa (drivers.md §2)
+    s = baro[len(baro) // 2]
+    isa = 44330.77 * (1.0 - (s.pressure_pa / 101325.0) ** 0.190263)
+    assert s.alt_m == pytest.approx(isa, abs=1.0)
+
+
+def test_ulog_old_gps_schema_units() -> None:
+    """Old PX4 vehicle_gps_position: alt in mm, lat/lon in 1e-7 deg, no timestamp_sample."""
+    n = 3
+    g = {
+        "timestamp": np.array([1_000_000, 1_200_000, 1_400_000], dtype=np.uint64),
+        "lat": np.array([473977418] * n, dtype=np.int32),
+        "lon": np.array([85455938] * n, dtype=np.int32),
+        "alt": np.array([488123, 488223, 488323], dtype=np.int32),
+        "vel_d_m_s": np.array([-0.5, -0.5, -0.5], dtype=np.float32),
+        "fix_type": np.array([3, 3, 1], dtype=np.uint8),
+        "eph": np.ones(n, dtype=np.float32),
+        "epv": np.full(n, 1.5, dtype=np.float32),
+        "satellites_used": np.full(n, 10, dtype=np.uint8),
+    }
+    fixes = ulog._gps(g, {}, 0)
+    assert fixes[0].alt_msl_m == pytest.approx(488.123)
+    assert fixes[0].lat_deg == pytest.approx(47.3977418) and fixes[0].lon_deg == pytest.approx(8.5455938)
+    assert fixes[1].t_s == pytest.approx(1.2) and fixes[1].vz_down_mps == pytest.approx(-0.5)
+    assert fixes[0].alt_std_m == pytest.approx(1.5)
+    assert not fixes[2].valid and math.isnan(fixes[2].vz_down_mps)
+
+
+class _Msg:
+    def __init__(self, mtype: str, **fields: float) -> None:
+        self._type = mtype
+        self.__dict__.update(fields)
+
+    def get_type(self) -> str:
+        return self._type
+
+    def get_fieldnames(self) -> list[str]:
+        return [k for k in self.__dict__ if not k.startswith("_")]
+
+
+def test_dataflash_both_schemas_time_and_instances() -> None:
+    old_gps = _Msg("GPS", TimeMS=603931800, T=94490, Status=3)
+    assert dataflash._time_s(old_gps, set(old_gps.get_fieldnames()), gps_old=True) == pytest.approx(94.49)
+    new_gps = _Msg("GPS", TimeUS=94_490_123, GMS=603931800, Status=3, I=0)
+    assert dataflash._time_s(new_gps, set(new_gps.get_fieldnames()), gps_old=True) == pytest.approx(94.490123)
+    new_imu = _Msg("IMU", TimeUS=1, I=1)
+    f = set(new_imu.get_fieldnames())
+    assert dataflash._selected(new_imu, "IMU", f, "IMU", "IMU2", 1)
+    assert not dataflash._selected(new_imu, "IMU", f, "IMU", "IMU", 0)
+    old_imu2 = _Msg("IMU2", TimeMS=1)
+    assert dataflash._selected(old_imu2, "IMU2", set(old_imu2.get_fieldnames()), "IMU", "IMU2", 1)
+
+
+def test_dataflash_cut_before_the_crash(df_log: LogData) -> None:
+    res = replay(df_log, ReplaySettings(t_to_s=DF_CUT_S))
+    assert res.duration_s <= DF_CUT_S
+    assert res.modes["sinh"].t_s[-1] < df_log.t0_s + DF_CUT_S
+
+
+@pytest.mark.parametrize(
+    ("which", "windows", "cut", "limit_m"),
+    [("df", ((120.0, 150.0), (170.0, 185.0)), DF_CUT_S, 6.0), ("ul", ((15.0, 25.0),), None, 1.0)],
+)
+def test_replay_with_outages_all_modes(
+    which: str, windows: tuple[tuple[float, float], ...], cut: float | None, limit_m: float,
+    request: pytest.FixtureRequest,
+) -> None:
+    log: LogData = request.getfixturevalue(f"{which}_log")
+    res = replay(log, ReplaySettings(modes=("constant", "tanh", "sinh", "kalman"), outages=windows, t_to_s=cut))
+    assert res.gps_removed
+    for mode, entry in res.stats["modes"].items():
+        out = entry["outage"]
+        assert out["n"] > 0, mode
+        assert math.isfinite(out["alt_m"]["rms"]) and out["alt_m"]["rms"] < limit_m, mode
+        assert out["vz_mps"]["rms"] < 1.5, mode
+        assert "vs_autopilot" in entry
+    ap = res.stats["autopilot"]["outage"]
+    assert ap["n"] == res.stats["modes"]["sinh"]["outage"]["n"]
+    assert ap["alt_m"]["rms"] < limit_m
