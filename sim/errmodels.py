@@ -21,7 +21,8 @@ Array convention: a model is built for a ``shape`` (one sensor axis: ``()``; a t
 batch of Monte Carlo runs: ``(n_runs,)``). ``apply(truth, dt_s)`` accepts either one sample
 (``truth.shape == shape``) or a series with time first (``truth.shape == (n,) + shape``), samples
 ``dt_s`` apart, and returns the measurement of the same shape. The model keeps its state (bias,
-Gauss-Markov state) between calls, so feeding a series in pieces equals feeding it at once.
+Gauss-Markov state) between calls, so a series fed in pieces has the same statistics as one fed
+at once (the draws are taken in a different order, so not the same numbers).
 Biases and scale factors are drawn once, at construction, from the ``rng`` given; every later draw
 comes from the same generator.
 """

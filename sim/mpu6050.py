@@ -239,10 +239,11 @@ class SimMPU6050:
         t_acc = t_k - ACCEL_DELAY_S[cfg]
         if cfg in (0, 7):  # gyro at 8 kHz, accelerometer held at its 1 kHz samples
             t_acc = np.floor(t_acc * 1000.0) / 1000.0
-        f_frd, _ = self.world.imu_truth(t_acc)
-        _, w_frd = self.world.imu_truth(t_k - GYRO_DELAY_S[cfg])
-        f_chip = np.asarray(f_frd) * _CHIP_FROM_FRD
-        w_chip = np.asarray(w_frd) * _CHIP_FROM_FRD
+        n = len(t_k)
+        # one vectorised call for both delays: the truth model's cost is mostly per call
+        f_frd, w_frd = self.world.imu_truth(np.concatenate([t_acc, t_k - GYRO_DELAY_S[cfg]]))
+        f_chip = np.asarray(f_frd)[:n] * _CHIP_FROM_FRD
+        w_chip = np.asarray(w_frd)[n:] * _CHIP_FROM_FRD
         period = 1.0 / self.sample_rate_hz
         # the first computed sample may stand for several skipped ones: let the bias walk over them
         a_first, g_first = self.error_model.apply(f_chip[:1], w_chip[:1], dt_first)
@@ -251,7 +252,6 @@ class SimMPU6050:
             a_meas, g_meas = np.vstack([a_first, a_rest]), np.vstack([g_first, g_rest])
         else:
             a_meas, g_meas = a_first, g_first
-        n = len(t_k)
         words = np.empty((n, 7))
         words[:, 0:3] = a_meas / G_STD_MPS2 * self.accel_lsb_per_g
         words[:, 3] = (self.die_temp_c - 36.53) * 340.0
