@@ -1,0 +1,152 @@
+"""The service's configuration: one TOML file (default /etc/hilnav/hilnav.toml), every key defaulted.
+
+Tables: ``[nav]`` (hilnav.nav.config.NavConfig), ``[mavlink]`` (hilnav.telemetry.config.MavlinkConfig),
+``[devices]``, ``[record]``, ``[service]``, ``[sim]`` (with ``[sim.faults.*]`` and ``[sim.errors.*]``).
+An unknown key, a wrong type or a value out of range is a :class:`ConfigError` naming the key, the file
+and the expected value; the command exits with status 78 (EX_CONFIG).
+
+This module wires packages together (it imports nav, telemetry and sim settings), like daemon and cli.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from hilnav.configload import ConfigError, dumps_toml, from_mapping, read_toml, to_mapping
+from hilnav.nav.config import NavConfig
+from hilnav.telemetry.config import MavlinkConfig
+from sim.errmodels import BaroErrors, GpsErrors, ImuErrors
+from sim.faults import BaroFaults, GpsFaults, I2cFaults, MpuFaults
+
+DEFAULT_PATH = "/etc/hilnav/hilnav.toml"
+
+
+@dataclass(frozen=True)
+class DevicesConfig:
+    i2c_bus: int = 1  # /dev/i2c-N
+    mpu_address: int = 0x68
+    mpu_rate_hz: float = 200.0
+    mpu_dlpf_cfg: int = 3  # 44 Hz accel / 42 Hz gyro bandwidth (RM 4.3): below Nyquist of 200 Hz
+    mpu_accel_range_g: int = 8
+    mpu_gyro_range_dps: int = 1000
+    mpu_orientation: str = "flat_up"
+    baro_address: int = 0x77
+    baro_osr: int = 4096
+    baro_d1_per_d2: int = 4
+    baro_check_crc: bool = True
+    gps_port: str = "/dev/ttyAMA0"
+    gps_baud: int = 9600
+    gps_protocol: Literal["auto", "nmea", "ubx"] = "auto"
+    gps_mtk_setup: bool = False
+    gps_target_baud: int = 0  # 0: keep gps_baud
+    gps_rate_hz: float = 0.0  # 0: leave the receiver's rate
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.i2c_bus <= 255:
+            raise ValueError(f"i2c_bus must be 0..255, got {self.i2c_bus}")
+        for name in ("mpu_address", "baro_address"):
+            if not 0x03 <= getattr(self, name) <= 0x77:
+                raise ValueError(f"{name} must be a 7-bit I2C address (0x03..0x77), got {getattr(self, name)}")
+        if self.mpu_address not in (0x68, 0x69):
+            raise ValueError(f"mpu_address must be 0x68 (AD0 low) or 0x69 (AD0 high), got {self.mpu_address:#x}")
+        if self.baro_address not in (0x76, 0x77):
+            raise ValueError(f"baro_address must be 0x76 or 0x77 (CSB pin), got {self.baro_address:#x}")
+        if self.baro_osr not in (256, 512, 1024, 2048, 4096):
+            raise ValueError(f"baro_osr must be one of 256, 512, 1024, 2048, 4096, got {self.baro_osr}")
+        if not 4 <= self.mpu_rate_hz <= 1000:
+            raise ValueError(f"mpu_rate_hz must be within 4..1000 Hz, got {self.mpu_rate_hz}")
+        if self.gps_baud <= 0 or self.gps_target_baud < 0:
+            raise ValueError("gps_baud must be > 0 and gps_target_baud >= 0")
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    dir: str = ""  # empty: no recording (``--record DIR`` sets it)
+    max_file_mb: float = 64.0
+    flush_interval_s: float = 1.0
+    fsync_interval_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.max_file_mb <= 0 or self.flush_interval_s <= 0 or self.fsync_interval_s < 0:
+            raise ValueError("max_file_mb and flush_interval_s must be > 0, fsync_interval_s >= 0")
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    sensor_timeout_s: float = 0.5  # a sensor with no fresh sample for this long is lost
+    stale_samples: int = 50  # this many identical consecutive samples: the sensor is stuck
+    i2c_period_s: float = 0.004  # the I2C worker's schedule (FIFO drained at this period)
+    bus_error_storm: int = 20  # consecutive bus errors that make the worker reopen the bus
+    log_level: Literal["debug", "info", "warning", "error"] = "info"
+
+    def __post_init__(self) -> None:
+        if self.sensor_timeout_s <= 0 or self.i2c_period_s <= 0 or self.stale_samples < 2:
+            raise ValueError("sensor_timeout_s and i2c_period_s must be > 0, stale_samples >= 2")
+
+
+@dataclass(frozen=True)
+class SimFaults:
+    i2c: I2cFaults = field(default_factory=I2cFaults)
+    mpu: MpuFaults = field(default_factory=MpuFaults)
+    baro: BaroFaults = field(default_factory=BaroFaults)
+    gps: GpsFaults = field(default_factory=GpsFaults)
+
+
+@dataclass(frozen=True)
+class SimErrors:
+    imu: ImuErrors = field(default_factory=ImuErrors)
+    baro: BaroErrors = field(default_factory=BaroErrors)
+    gps: GpsErrors = field(default_factory=GpsErrors)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    seed: int = 1
+    profile: str = "default3d"
+    speed: float = 1.0
+    gps_protocol: Literal["nmea", "ubx", "both"] = "nmea"
+    gps_rate_hz: float = 10.0
+    lat_deg: float = 44.8
+    lon_deg: float = 20.45
+    alt0_m: float = 500.0
+    faults: SimFaults = field(default_factory=SimFaults)
+    errors: SimErrors = field(default_factory=SimErrors)
+
+    def __post_init__(self) -> None:
+        if not 0 < self.speed <= 1000:
+            raise ValueError(f"speed must be within (0, 1000], got {self.speed}")
+
+
+@dataclass(frozen=True)
+class HilnavConfig:
+    nav: NavConfig = field(default_factory=NavConfig)
+    mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
+    devices: DevicesConfig = field(default_factory=DevicesConfig)
+    record: RecordConfig = field(default_factory=RecordConfig)
+    service: ServiceConfig = field(default_factory=ServiceConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+
+
+def load(path: str | Path | None, *, required: bool = True) -> HilnavConfig:
+    """The config in ``path``; all defaults when ``path`` is None, or when it is absent and not
+    ``required`` (``hilnav --sim`` needs no file)."""
+    if path is None:
+        return HilnavConfig()
+    p = Path(path)
+    if not p.exists() and not required:
+        return HilnavConfig()
+    return from_mapping(HilnavConfig, read_toml(p), str(p))
+
+
+def from_dict(data: dict[str, Any], source: str = "<config>") -> HilnavConfig:
+    return from_mapping(HilnavConfig, data, source)
+
+
+def dump(cfg: HilnavConfig) -> str:
+    """The whole config as TOML (every key with its value): ``hilnav run --print-config``."""
+    return dumps_toml(to_mapping(cfg))
+
+
+__all__ = ["DEFAULT_PATH", "ConfigError", "HilnavConfig", "dump", "from_dict", "load"]

@@ -1,0 +1,690 @@
+"""The composition root: config -> sources -> estimator -> sinks, under asyncio (ARCHITECTURE.md).
+
+Shape:
+* one worker **thread per I2C bus** runs the sensor schedule — drain the MPU-6050 FIFO, poll the MS5611
+  conversion state machine, re-check the IMU's configuration — because smbus2 blocks and must never
+  block the event loop; it hands sample batches to the loop with ``call_soon_threadsafe``;
+* the **GPS reader** is an ``add_reader`` callback on the serial port's file descriptor (non-blocking
+  reads; the port is re-registered when the driver reopens it);
+* one **fusion task** owns the :class:`~hilnav.nav.Estimator`; it publishes NavSolutions to the sinks;
+* **sinks** — the MAVLink component and the recorder — take solutions through bounded queues that drop
+  the oldest and count what they drop; the MAVLink component is ticked by its own task;
+* a **health** task (1 Hz) turns freshness, stuck values and driver error counts into sensor health,
+  HEARTBEAT/SYS_STATUS, the estimator regime and log lines; the fusion task pets systemd's watchdog.
+
+``Service(cfg, sim=True)`` builds the same graph on the simulators: a simulated I2C bus carrying the
+register-level MPU-6050 and MS5611 models, the GPS model on a pseudo-terminal, all driven by the 3-D
+truth world on a clock that runs ``speed`` times real time. The drivers cannot tell the difference.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+import logging
+import math
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from hilnav.config import HilnavConfig
+from hilnav.nav import Estimator, NavConfig
+from hilnav.samples import PHASE_NAV, BaroSample, ImuSample, NavSolution
+from hilnav.sdnotify import Notifier
+from hilnav.telemetry.component import MavlinkComponent
+from hilnav.telemetry.health import Health, SensorHealth
+from hilnav.telemetry.params import Param
+
+log = logging.getLogger("hilnav")
+
+EX_UNAVAILABLE = 69  # sysexits.h: a device the service needs is absent or wrong
+EX_SOFTWARE = 70
+
+
+class StartupError(RuntimeError):
+    """A device or port that cannot be used at start-up; the message says what, where, what to check."""
+
+
+class RealClock:
+    """The service clock on a vehicle: monotonic seconds (sample times come from it)."""
+
+    speed = 1.0
+
+    @staticmethod
+    def now() -> float:
+        return time.monotonic()
+
+    @staticmethod
+    def sleep(dt: float) -> None:
+        if dt > 0:
+            time.sleep(dt)
+
+
+@dataclass
+class SensorState:
+    """Freshness and 'changing' of one sensor (ArduPilot's healthy = fresh and changing)."""
+
+    name: str
+    present: bool = False
+    last_t: float = -math.inf
+    last_value: Any = None
+    same_count: int = 0
+    samples: int = 0
+    errors: int = 0
+    lost_events: int = 0
+    healthy: bool = False
+
+    def seen(self, t_now: float, value: Any) -> None:
+        self.samples += 1
+        self.last_t = t_now
+        if value == self.last_value:
+            self.same_count += 1
+        else:
+            self.same_count = 0
+            self.last_value = value
+
+
+class BoundedSink:
+    """A queue in front of a sink that keeps the newest ``maxlen`` items and counts what it drops."""
+
+    def __init__(self, name: str, maxlen: int, consume: Callable[[Any], None]) -> None:
+        self.name = name
+        self.queue: collections.deque[Any] = collections.deque(maxlen=maxlen)
+        self.consume = consume
+        self.dropped = 0
+        self.errors = 0
+        self.event = asyncio.Event()
+
+    def put(self, item: Any) -> None:
+        if len(self.queue) == self.queue.maxlen:
+            self.dropped += 1
+        self.queue.append(item)
+        self.event.set()
+
+    async def run(self) -> None:
+        while True:
+            await self.event.wait()
+            self.event.clear()
+            self.drain()
+
+    def drain(self) -> None:
+        while self.queue:
+            item = self.queue.popleft()
+            try:
+                self.consume(item)
+            except Exception:  # a sink failure is counted and logged once per kind, never fatal
+                self.errors += 1
+                if self.errors in (1, 10, 100, 1000):
+                    log.exception("sink %s failed (%d failures so far)", self.name, self.errors)
+
+
+@dataclass
+class ServiceStats:
+    started_monotonic: float = field(default_factory=time.monotonic)
+    samples_in: int = 0
+    solutions: int = 0
+    solutions_withheld: int = 0
+    i2c_loops: int = 0
+    i2c_errors: int = 0
+    bus_reopens: int = 0
+    reinit_failures: int = 0
+    gps_reader_registrations: int = 0
+    latency_ms: collections.deque[float] = field(default_factory=lambda: collections.deque(maxlen=20000))
+
+
+class Service:
+    """The navigation service. ``await Service(cfg, sim=...).run()`` returns the exit status."""
+
+    def __init__(self, cfg: HilnavConfig, *, sim: bool = False, duration_s: float | None = None,
+                 config_source: str = "<defaults>") -> None:
+        self.cfg = cfg
+        self.sim = sim
+        self.duration_s = duration_s
+        self.config_source = config_source
+        self.clock: Any = RealClock()
+        self.stats = ServiceStats()
+        self.notifier = Notifier()
+        self.estimator = Estimator(cfg.nav)
+        self.sensors = {n: SensorState(n) for n in ("imu", "baro", "gps")}
+        self._stop = asyncio.Event()
+        self._thread_stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._ready_sent = False
+        self._last_pet = -math.inf
+        self._gps_fd: int | None = None
+        self._nav_withheld_reason = ""
+        self._last_health: Health | None = None
+        self._phase_logged = ""
+        self.exit_status = 0
+        # filled by _build_*
+        self.bus: Any = None
+        self.mpu: Any = None
+        self.baro: Any = None
+        self.gps: Any = None
+        self.sim_world: Any = None
+        self.sim_gps: Any = None
+        self.sim_devices: dict[str, Any] = {}
+        self.component: MavlinkComponent | None = None
+        self.recorder: Any = None
+        self.sinks: list[BoundedSink] = []
+
+    # ------------------------------------------------------------------ building
+    def _build_sim(self) -> None:
+        from sim.clock import ScaledClock
+        from sim.gps import SimGps
+        from sim.i2c import SimBus
+        from sim.mpu6050 import SimMPU6050
+        from sim.ms5611 import SimMS5611
+        from sim.truthcache import TabulatedImuTruth
+        from sim.world import TruthWorld
+
+        s = self.cfg.sim
+        self.clock = ScaledClock(s.speed)
+        rng = np.random.default_rng(s.seed)
+        seeds = rng.integers(0, 2**63 - 1, size=5)
+        self.sim_world = TruthWorld(profile=s.profile, seed=int(seeds[0]), lat_deg=s.lat_deg, lon_deg=s.lon_deg,
+                                    alt0_m=s.alt0_m)
+        bus = SimBus(self.clock, self.cfg.devices.i2c_bus, rng=np.random.default_rng(seeds[1]))
+        d = self.cfg.devices
+        mpu = SimMPU6050(TabulatedImuTruth(self.sim_world), self.clock, address=d.mpu_address,
+                         rng=np.random.default_rng(seeds[2]), errors=s.errors.imu, faults=s.faults.mpu)
+        baro = SimMS5611(self.sim_world, self.clock, address=d.baro_address, rng=np.random.default_rng(seeds[3]),
+                         errors=s.errors.baro, faults=s.faults.baro)
+        bus.attach(d.mpu_address, mpu, faults=s.faults.i2c)
+        bus.attach(d.baro_address, baro, faults=s.faults.i2c)
+        self.sim_devices = {"mpu": mpu, "baro": baro, "bus": bus}
+        self.sim_gps = SimGps(self.sim_world, self.clock, rng=np.random.default_rng(seeds[4]),
+                              rate_hz=s.gps_rate_hz, protocol=s.gps_protocol, errors=s.errors.gps,
+                              faults=s.faults.gps, baud=self._gps_baud())
+        self.bus = bus
+
+    def _gps_baud(self) -> int:
+        # In simulation the receiver is set up at 115200 Bd unless the config asks for something else: at
+        # the MTK default of 9600 Bd only the GGA fits in a 10 Hz epoch (drivers.md §3).
+        d = self.cfg.devices
+        if self.sim and d.gps_baud == 9600 and not d.gps_mtk_setup:
+            return 115200
+        return d.gps_baud
+
+    def _open_real_bus(self) -> Any:
+        from drivers.bus import open_bus
+
+        return open_bus(self.cfg.devices.i2c_bus)
+
+    def _build_drivers(self) -> None:
+        from drivers.gps import GpsError, GpsReceiver
+        from drivers.i2c import DeviceError
+        from drivers.mpu6050 import MPU6050
+        from drivers.ms5611 import MS5611
+
+        d = self.cfg.devices
+        clk = self.clock
+        bus_name = f"/dev/i2c-{d.i2c_bus}" + (" (simulated)" if self.sim else "")
+        try:
+            if self.bus is None:
+                self.bus = self._open_real_bus()
+            self.mpu = MPU6050(self.bus, d.mpu_address, sample_rate_hz=d.mpu_rate_hz, dlpf_cfg=d.mpu_dlpf_cfg,
+                               accel_range_g=d.mpu_accel_range_g, gyro_range_dps=d.mpu_gyro_range_dps,
+                               orientation=d.mpu_orientation, bus_name=bus_name, clock=clk.now, sleep=clk.sleep)
+            self.sensors["imu"].present = True
+            self.baro = MS5611(self.bus, d.baro_address, osr=d.baro_osr, check_crc=d.baro_check_crc,
+                               d1_per_d2=d.baro_d1_per_d2, bus_name=bus_name, clock=clk.now, sleep=clk.sleep)
+            self.sensors["baro"].present = True
+            self.baro.start()
+        except DeviceError as exc:
+            raise StartupError(str(exc)) from None
+        except OSError as exc:
+            raise StartupError(f"cannot open I2C bus {bus_name}: {exc}. Check that I2C is enabled "
+                               "(raspi-config → Interface Options → I2C) and the user is in the i2c group.") from None
+        port = self.sim_gps.port_path if self.sim else d.gps_port
+        try:
+            self.gps = GpsReceiver(port, baudrate=self._gps_baud(), protocol=d.gps_protocol,
+                                   mtk_setup=d.gps_mtk_setup, target_baud=d.gps_target_baud or None,
+                                   rate_hz=d.gps_rate_hz or None, clock=clk.now, sleep=clk.sleep)
+            self.sensors["gps"].present = True
+        except GpsError as exc:
+            raise StartupError(str(exc)) from None
+
+    def _build_sinks(self, loop: asyncio.AbstractEventLoop) -> None:
+        mcfg = self.cfg.mavlink
+        self.component = MavlinkComponent(mcfg, self._params(), self.clock.now)
+        self.component.open()
+        self.sinks.append(BoundedSink("mavlink", 64, self._publish_mavlink))
+        if self.cfg.record.dir:
+            from hilnav.replay.record import Recorder
+
+            r = self.cfg.record
+            self.recorder = Recorder(r.dir, max_file_bytes=int(r.max_file_mb * 1e6),
+                                     flush_interval_s=r.flush_interval_s, fsync_interval_s=r.fsync_interval_s)
+            self.sinks.append(BoundedSink("recorder", 100000, self.recorder.write))
+
+    # ------------------------------------------------------------------ parameters (live tuning)
+    def _params(self) -> list[Param]:
+        """The estimator's tunables as MAVLink parameters; a value that makes the loop unstable is refused
+        (NavConfig validates Routh–Hurwitz), and PARAM_VALUE then echoes what is really held."""
+        modes = ("constant", "tanh", "sinh", "kalman")
+
+        def getter(name: str) -> Callable[[], float]:
+            return lambda: float(getattr(self.estimator.cfg, name))
+
+        def setter(name: str) -> Callable[[float], None]:
+            def set_(value: float) -> None:
+                if not math.isfinite(value):
+                    raise ValueError(f"{name} must be a finite number")
+                self._reconfigure(**{name: float(value)})
+
+            return set_
+
+        def set_mode(value: float) -> None:
+            i = round(value)
+            if not 0 <= i < len(modes) or abs(value - i) > 1e-6:
+                raise ValueError("NAV_MODE must be 0 constant, 1 tanh, 2 sinh or 3 kalman")
+            self._reconfigure(mode=modes[i])
+
+        table = [
+            ("NAV_C1", "c1", "GPS-valid gain C1 (1/s)"),
+            ("NAV_C2", "c2", "GPS-valid gain C2 (1/s^2, includes c0)"),
+            ("NAV_C3", "c3", "GPS-valid gain C3 (1/s^3)"),
+            ("NAV_C1KF", "c1_kf", "outage gain C1KF (1/s); 0 = Dmax rule"),
+            ("NAV_C2KF", "c2_kf", "outage gain C2KF (1/s^2); 0 = Dmax rule"),
+            ("NAV_DMAX", "dmax_m", "maximum expected altitude difference (m) of the Dmax rule"),
+            ("NAV_BARO_GATE", "baro_gate_m", "baro innovation gate (m)"),
+            ("NAV_GPS_GATE", "gps_gate_sigma", "GPS altitude gate (sigma)"),
+        ]
+        params = [Param(pid, getter(field_), setter(field_), doc) for pid, field_, doc in table]
+        params.append(Param("NAV_MODE", lambda: float(modes.index(self.estimator.cfg.mode)), set_mode,
+                            "0 constant, 1 tanh, 2 sinh, 3 kalman"))
+        return params
+
+    def _reconfigure(self, **changes: Any) -> None:
+        new = replace(self.estimator.cfg, **changes)  # NavConfig.__post_init__ refuses unstable gains
+        self.estimator.reconfigure(new)
+        log.info("estimator reconfigured by a ground station: %s", ", ".join(f"{k}={v}" for k, v in changes.items()))
+
+    # ------------------------------------------------------------------ the I2C worker thread
+    def _i2c_worker(self, loop: asyncio.AbstractEventLoop) -> None:
+        from drivers.i2c import DeviceError
+
+        period = self.cfg.service.i2c_period_s
+        storm = self.cfg.service.bus_error_storm
+        consecutive = 0
+        mpu_failed = baro_failed = False
+        while not self._thread_stop.is_set():
+            out: list[ImuSample | BaroSample] = []
+            errors = 0
+            if self.mpu is not None and not mpu_failed:
+                try:
+                    out.extend(self.mpu.read())
+                except DeviceError:
+                    errors += 1
+            if self.baro is not None and not baro_failed:
+                try:
+                    b = self.baro.poll(self.clock.now())
+                    if b is not None:
+                        out.append(b)
+                except DeviceError:
+                    errors += 1
+            self.stats.i2c_loops += 1
+            if errors:
+                self.stats.i2c_errors += errors
+                consecutive += errors
+                if consecutive >= storm:
+                    consecutive = 0
+                    mpu_failed, baro_failed = self._recover_bus()
+            else:
+                consecutive = 0
+                if mpu_failed or baro_failed:
+                    mpu_failed, baro_failed = self._recover_bus()
+            if out:
+                loop.call_soon_threadsafe(self._ingest, out)
+            # sleep one period of the service clock (real seconds / speed in simulation)
+            self._thread_stop.wait(period / self.clock.speed if self.sim else period)
+
+    def _recover_bus(self) -> tuple[bool, bool]:
+        """After an error storm: reopen the bus (on a board) and re-initialise the chips. Returns which
+        devices are still failing; they are retried on the next storm or the next quiet loop."""
+        from drivers.i2c import DeviceError
+        from drivers.mpu6050 import MPU6050
+        from drivers.ms5611 import MS5611
+
+        self.stats.bus_reopens += 1
+        log.warning("I2C error storm on /dev/i2c-%d: reopening the bus and re-initialising the sensors",
+                    self.cfg.devices.i2c_bus)
+        if not self.sim:
+            with contextlib.suppress(Exception):
+                self.bus.close()
+            try:
+                self.bus = self._open_real_bus()
+            except OSError:
+                self.stats.reinit_failures += 1
+                return True, True
+        d = self.cfg.devices
+        clk = self.clock
+        mpu_failed = baro_failed = False
+        try:
+            old = self.mpu
+            self.mpu = MPU6050(self.bus, d.mpu_address, sample_rate_hz=d.mpu_rate_hz, dlpf_cfg=d.mpu_dlpf_cfg,
+                               accel_range_g=d.mpu_accel_range_g, gyro_range_dps=d.mpu_gyro_range_dps,
+                               orientation=d.mpu_orientation, clock=clk.now, sleep=clk.sleep)
+            self._carry_counts(old, self.mpu)
+        except DeviceError:
+            mpu_failed = True
+            self.stats.reinit_failures += 1
+        try:
+            old = self.baro
+            self.baro = MS5611(self.bus, d.baro_address, osr=d.baro_osr, check_crc=d.baro_check_crc,
+                               d1_per_d2=d.baro_d1_per_d2, clock=clk.now, sleep=clk.sleep)
+            self._carry_counts(old, self.baro)
+            self.baro.start()
+        except DeviceError:
+            baro_failed = True
+            self.stats.reinit_failures += 1
+        return mpu_failed, baro_failed
+
+    @staticmethod
+    def _carry_counts(old: Any, new: Any) -> None:
+        """Keep a driver's lifetime counters across a re-initialisation (nothing is lost from the report)."""
+        if old is None:
+            return
+        for name in ("fifo_overflows", "samples_lost", "fifo_misaligned", "reinits", "failed_conversions"):
+            if hasattr(old, name) and hasattr(new, name):
+                setattr(new, name, getattr(new, name) + getattr(old, name))
+        new._hilnav_prev_bus_errors = getattr(old, "_hilnav_prev_bus_errors", 0) + old.bus_errors
+
+    # ------------------------------------------------------------------ GPS reader
+    def _register_gps(self, loop: asyncio.AbstractEventLoop) -> None:
+        fd = self.gps.fileno() if self.gps.is_open else None
+        if fd == self._gps_fd:
+            return
+        if self._gps_fd is not None:
+            with contextlib.suppress(Exception):
+                loop.remove_reader(self._gps_fd)
+        self._gps_fd = None
+        if fd is not None and fd >= 0:
+            loop.add_reader(fd, self._on_gps_readable)
+            self._gps_fd = fd
+            self.stats.gps_reader_registrations += 1
+
+    def _on_gps_readable(self) -> None:
+        fixes = self.gps.read_available()
+        if fixes:
+            self._ingest(fixes)
+        if self._loop is not None and (not self.gps.is_open or self.gps.fileno() != self._gps_fd):
+            self._register_gps(self._loop)
+
+    # ------------------------------------------------------------------ fusion
+    def _ingest(self, samples: list[Any]) -> None:
+        """The fusion step: every sample into the estimator and the recorder, then the newest solution
+        to the sinks. Runs on the event loop only, so the estimator has exactly one owner."""
+        est = self.estimator
+        now = self.clock.now()
+        new_solution = False
+        rec = self.recorder is not None
+        sinks = self.sinks
+        for s in samples:
+            kind = type(s)
+            if kind is ImuSample:
+                self.sensors["imu"].seen(now, (s.ax_mps2, s.ay_mps2, s.az_mps2, s.gx_radps))
+            elif kind is BaroSample:
+                self.sensors["baro"].seen(now, s.pressure_pa)
+            else:
+                if s.valid:
+                    self.sensors["gps"].seen(now, (s.alt_msl_m, s.t_s))
+            if rec:
+                sinks[1].put(s)
+            if self.component is not None and kind is not ImuSample:
+                self.component.publish_raw(s)
+            if est.update(s):
+                new_solution = True
+        self.stats.samples_in += len(samples)
+        if new_solution:
+            if self._nav_withheld_reason:
+                self.stats.solutions_withheld += 1
+            else:
+                sol = est.solution()
+                self.stats.solutions += 1
+                for sink in sinks:
+                    sink.put(sol)
+                sinks[0].drain()  # the MAVLink sink is latest-wins and cheap: no queueing delay
+                self._send_due(now, sol)
+        self._pet_watchdog(now)
+
+    def _send_due(self, now: float, sol: NavSolution) -> None:
+        if self.component is None:
+            return
+        before = self.component.counters.get("sent", 0)
+        self.component.tick(now)
+        if self.component.counters.get("sent", 0) > before:
+            self.stats.latency_ms.append((self.clock.now() - sol.t_s) * 1000.0)
+
+    def _publish_mavlink(self, item: Any) -> None:
+        if type(item) is NavSolution and self.component is not None:
+            self.component.publish(item)
+
+    def _pet_watchdog(self, now: float) -> None:
+        iv = self.notifier.watchdog_interval_s
+        if iv is not None and time.monotonic() - self._last_pet >= iv:
+            self._last_pet = time.monotonic()
+            self.notifier.notify("WATCHDOG=1")
+
+    # ------------------------------------------------------------------ health
+    def _driver_errors(self, name: str) -> int:
+        if name == "imu" and self.mpu is not None:
+            m = self.mpu
+            return m.bus_errors + getattr(m, "_hilnav_prev_bus_errors", 0) + m.fifo_overflows + m.reinits
+        if name == "baro" and self.baro is not None:
+            b = self.baro
+            return b.bus_errors + getattr(b, "_hilnav_prev_bus_errors", 0) + b.failed_conversions
+        if name == "gps" and self.gps is not None:
+            c = self.gps.counters()
+            return c["checksum_errors"] + c["malformed"] + c["port_errors"]
+        return 0
+
+    def update_health(self) -> Health:
+        now = self.clock.now()
+        timeout = self.cfg.service.sensor_timeout_s
+        gps_timeout = max(timeout, 3.0 / max(self.cfg.sim.gps_rate_hz if self.sim else 1.0, 1.0))
+        out: dict[str, SensorHealth] = {}
+        for name, st in self.sensors.items():
+            fresh = (now - st.last_t) <= (gps_timeout if name == "gps" else timeout)
+            changing = st.same_count < self.cfg.service.stale_samples
+            healthy = st.present and fresh and changing
+            if st.healthy and not healthy and st.samples:
+                st.lost_events += 1
+                log.warning("%s lost: %s", name.upper(), "no fresh samples" if not fresh else "values stuck")
+            elif healthy and not st.healthy and st.samples and st.lost_events:
+                log.info("%s back", name.upper())
+            st.healthy = healthy
+            st.errors = self._driver_errors(name)
+            out[name] = SensorHealth(present=st.present, enabled=st.present, healthy=healthy, error_count=st.errors)
+        navigating = self.estimator.phase == PHASE_NAV
+        reason = ""
+        if self.sensors["imu"].present and not out["imu"].healthy and navigating:
+            reason = "IMU lost: no navigation solution is published until it returns"
+        if reason != self._nav_withheld_reason:
+            (log.error if reason else log.info)(reason or "IMU back: navigation solution published again")
+            self._nav_withheld_reason = reason
+        h = Health(imu=out["imu"], baro=out["baro"], gps=out["gps"], navigating=navigating and not reason,
+                   booting=not navigating, nav_lost_reason=reason)
+        if self.component is not None:
+            self.component.set_health(h)
+        if navigating and not self._ready_sent:
+            self._ready_sent = True
+            e = self.estimator
+            log.info("aligned: navigating in %s mode (baro datum %+.2f m%s); GPS %s", e.cfg.mode, e.datum_m,
+                     "" if e.datum_known else ", to be learnt at the first fix", "valid" if e.gps_valid else "invalid")
+            self.notifier.notify("READY=1", f"STATUS=navigating ({e.cfg.mode})")
+        self._last_health = h
+        return h
+
+    def counters(self) -> dict[str, Any]:
+        """Everything counted, by source (logged at exit, and by the status line)."""
+        out: dict[str, Any] = {"service": {k: v for k, v in vars(self.stats).items() if k != "latency_ms"},
+                               "estimator": self.estimator.all_counters()}
+        if self.mpu is not None:
+            out["mpu6050"] = {k: getattr(self.mpu, k) for k in ("samples", "fifo_overflows", "samples_lost",
+                                                                "fifo_misaligned", "reinits", "bus_errors")}
+        if self.baro is not None:
+            out["ms5611"] = {k: getattr(self.baro, k) for k in ("samples", "failed_conversions", "bus_errors")}
+        if self.gps is not None:
+            out["gps"] = self.gps.counters()
+        if self.component is not None:
+            out["mavlink"] = dict(self.component.counters)
+        if self.recorder is not None:
+            out["recorder"] = dict(getattr(self.recorder, "counters", {}))
+        out["sinks_dropped"] = {s.name: s.dropped for s in self.sinks}
+        out["sensors_lost_events"] = {n: s.lost_events for n, s in self.sensors.items()}
+        return out
+
+    def status_line(self) -> str:
+        e = self.estimator
+        if e.phase != PHASE_NAV or e.vc is None:
+            return f"aligning ({e.counters['align_restarts']} restarts)"
+        s = e.solution()
+        h = self._last_health
+        sens = " ".join(f"{n}:{'ok' if getattr(h, n).healthy else 'LOST'}" for n in ("imu", "baro", "gps")) if h else ""
+        return (f"alt {s.alt_m:8.2f} m ±{s.alt_std_m:.2f}  vz_down {s.vz_down_mps:+6.2f} m/s ±{s.vz_std_mps:.2f}  "
+                f"GPS {'valid' if s.gps_valid else 'INVALID'}  {sens}")
+
+    # ------------------------------------------------------------------ tasks
+    async def _health_task(self) -> None:
+        next_status = 0.0
+        while True:
+            self.update_health()
+            now = self.clock.now()
+            if now >= next_status:
+                log.info("%s", self.status_line())
+                next_status = now + 10.0
+            if self.gps is not None and self._loop is not None:
+                self._register_gps(self._loop)
+                if self._gps_fd is None:  # port gone: let the driver retry its reopen
+                    fixes = self.gps.read_available()
+                    if fixes:
+                        self._ingest(fixes)
+            await self._sleep(1.0)
+
+    async def _mavlink_task(self) -> None:
+        while True:
+            if self.component is not None:
+                self.component.tick(self.clock.now())
+            await asyncio.sleep(0.01)
+
+    async def _sim_gps_task(self) -> None:
+        while True:
+            self.sim_gps.pump()
+            await asyncio.sleep(0.005)
+
+    async def _sleep(self, service_s: float) -> None:
+        await asyncio.sleep(service_s / self.clock.speed if self.sim else service_s)
+
+    async def _duration_task(self) -> None:
+        assert self.duration_s is not None
+        t_end = self.clock.now() + self.duration_s
+        while self.clock.now() < t_end:
+            await asyncio.sleep(min(0.05, max(0.001, (t_end - self.clock.now()) / self.clock.speed)))
+        log.info("--duration %g s reached", self.duration_s)
+        self._stop.set()
+
+    # ------------------------------------------------------------------ run
+    async def run(self) -> int:
+        loop = asyncio.get_running_loop()
+        self._loop = loop
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, self._on_signal, sig)
+        try:
+            if self.sim:
+                self._build_sim()
+            self._build_drivers()
+        except StartupError as exc:
+            log.error("%s", exc)
+            self._close_devices()
+            return EX_UNAVAILABLE
+        self._build_sinks(loop)
+        outputs = ", ".join(self.cfg.mavlink.outputs)
+        log.info("hilnav %s: %s; MAVLink %s (sysid %d, compid %d, %s); config %s",
+                 "simulation" if self.sim else "service",
+                 f"{self.clock.speed:g}× real time" if self.sim else "real sensors", outputs,
+                 self.cfg.mavlink.system_id, self.component.component_id if self.component else 0,
+                 self.cfg.mavlink.identity, self.config_source)
+        log.info("initialisation: hold still for the %g s static alignment", self.cfg.nav.align_s)
+        self._register_gps(loop)
+        self._thread = threading.Thread(target=self._i2c_worker, args=(loop,), name="hilnav-i2c", daemon=True)
+        self._thread.start()
+        tasks = [asyncio.create_task(c) for c in (self._health_task(), self._mavlink_task())]
+        tasks += [asyncio.create_task(s.run()) for s in self.sinks]
+        if self.sim:
+            tasks.append(asyncio.create_task(self._sim_gps_task()))
+        if self.duration_s is not None:
+            tasks.append(asyncio.create_task(self._duration_task()))
+        try:
+            await self._stop.wait()
+        finally:
+            await self._shutdown(tasks)
+        return self.exit_status
+
+    def _on_signal(self, sig: int) -> None:
+        log.info("%s: stopping", signal.Signals(sig).name)
+        self._stop.set()
+
+    async def _shutdown(self, tasks: list[asyncio.Task[Any]]) -> None:
+        self.notifier.notify("STOPPING=1")
+        for t in tasks:
+            t.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+        self._thread_stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        if self._loop is not None and self._gps_fd is not None:
+            with contextlib.suppress(Exception):
+                self._loop.remove_reader(self._gps_fd)
+        for s in self.sinks:
+            s.drain()
+        if self.recorder is not None:
+            self.recorder.close()
+        if self.component is not None:
+            self.component.close()
+        self._close_devices()
+        self.notifier.close()
+        lat = sorted(self.stats.latency_ms)
+        if lat:
+            log.info("latency sample→MAVLink: median %.2f ms, p99 %.2f ms (%d)", lat[len(lat) // 2],
+                     lat[int(0.99 * (len(lat) - 1))], len(lat))
+        log.info("counters: %s", self.counters())
+
+    def _close_devices(self) -> None:
+        if self.gps is not None:
+            with contextlib.suppress(Exception):
+                self.gps.close()
+        if self.sim_gps is not None:
+            with contextlib.suppress(Exception):
+                self.sim_gps.close()
+        if self.bus is not None and not self.sim:
+            with contextlib.suppress(Exception):
+                self.bus.close()
+
+
+def setup_logging(level: str = "info") -> None:
+    """Log lines to stderr; under systemd (JOURNAL_STREAM set) without our own timestamp, since the
+    journal adds one."""
+    import os
+
+    fmt = "%(levelname)s %(message)s" if os.environ.get("JOURNAL_STREAM") else "%(asctime)s %(levelname)s %(message)s"
+    logging.basicConfig(level=getattr(logging, level.upper()), format=fmt, stream=sys.stderr, force=True)
+
+
+def run_service(cfg: HilnavConfig, *, sim: bool, duration_s: float | None, config_source: str) -> int:
+    setup_logging(cfg.service.log_level)
+    svc = Service(cfg, sim=sim, duration_s=duration_s, config_source=config_source)
+    return asyncio.run(svc.run())
+
+
+__all__ = ["EX_UNAVAILABLE", "NavConfig", "Service", "run_service"]

@@ -1,0 +1,71 @@
+"""A tabulated view of a truth world's IMU truth, for running the simulators in real time.
+
+:meth:`sim.world.TruthWorld.imu_truth` is exact and vectorised, but each call costs milliseconds of
+fixed overhead, and the register-level MPU-6050 asks for a handful of instants at every FIFO access.
+:class:`TabulatedImuTruth` evaluates the world once per ``chunk_s`` on a ``grid_s`` grid and
+interpolates linearly in between: on the smooth trajectories of sim.world (accelerations smoothed
+over ≥ 1 s) the interpolation error at a 1 ms grid is below 1e-6 m/s², far under any sensor's
+noise and quantisation (a 16 g range LSB is 4.8e-3 m/s²). Everything else is passed through.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+
+class TabulatedImuTruth:
+    """Wraps a world; ``imu_truth(t)`` from a table, other attributes from the world itself."""
+
+    def __init__(self, world: Any, grid_s: float = 0.001, chunk_s: float = 1.0) -> None:
+        if grid_s <= 0 or chunk_s < 10 * grid_s:
+            raise ValueError("grid_s must be > 0 and chunk_s at least 10 grid steps")
+        self._world = world
+        self._grid_s = grid_s
+        self._per_chunk = round(chunk_s / grid_s)
+        self._chunks: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.chunks_computed = 0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._world, name)
+
+    def _chunk(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        c = self._chunks.get(k)
+        if c is None:
+            n = self._per_chunk
+            t = (k * n + np.arange(n + 1)) * self._grid_s  # one point of overlap with the next chunk
+            f, w = self._world.imu_truth(t)
+            c = (np.asarray(f, dtype=float), np.asarray(w, dtype=float))
+            self._chunks[k] = c
+            self.chunks_computed += 1
+            for old in [j for j in self._chunks if j < k - 1]:  # keep memory flat: only recent chunks
+                del self._chunks[old]
+        return c
+
+    def imu_truth(self, t_s: Any) -> tuple[np.ndarray, np.ndarray]:
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        f_out = np.empty((t.size, 3))
+        w_out = np.empty((t.size, 3))
+        x = t / self._grid_s
+        idx = np.floor(x).astype(np.int64)
+        frac = (x - idx)[:, None]
+        chunk = np.floor_divide(idx, self._per_chunk)
+        for k in np.unique(chunk):
+            sel = chunk == k
+            f, w = self._chunk(int(k))
+            i = idx[sel] - int(k) * self._per_chunk
+            fr = frac[sel]
+            f_out[sel] = f[i] + fr * (f[i + 1] - f[i])
+            w_out[sel] = w[i] + fr * (w[i + 1] - w[i])
+        return f_out, w_out
+
+
+def max_interpolation_error(world: Any, t0_s: float, t1_s: float, grid_s: float = 0.001) -> float:
+    """Largest |tabulated - exact| specific force over random instants in [t0, t1] (for tests)."""
+    tab = TabulatedImuTruth(world, grid_s)
+    t = np.linspace(t0_s, t1_s, 997) + grid_s * 0.37
+    f_tab, _ = tab.imu_truth(t)
+    f_ex, _ = world.imu_truth(t)
+    return float(np.max(np.abs(f_tab - np.asarray(f_ex)))) if math.isfinite(t0_s) else math.nan
