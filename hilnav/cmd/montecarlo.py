@@ -16,7 +16,7 @@ from typing import Any, TextIO
 
 from hilnav.configload import ConfigError, read_toml
 
-HELP = "run the Monte Carlo study of the paper (SPEC §7): Table 2, figures, outage sweep"
+HELP = "run the Monte Carlo study of the paper (SPEC §7): Table 2, figures, sweeps"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,8 +30,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="GPS outage windows in s, e.g. 150:210,420:480, or 'none'")
     parser.add_argument("--rows", metavar="NAMES", help="compare only these rows, e.g. constant,sinh")
     parser.add_argument("--dmax-m", type=float, help="Dmax of the adaptive laws' design rule (nav.dmax_m)")
-    parser.add_argument("--sweep-outage", metavar="START:STOP:STEP",
-                        help="instead of the table: outage length sweep, e.g. 10:120:10 (s)")
+    sweep = parser.add_mutually_exclusive_group()
+    sweep.add_argument("--sweep-outage", metavar="START:STOP:STEP",
+                       help="instead of the table: outage length sweep, e.g. 10:120:10 (s; each "
+                            "window keeps its start)")
+    sweep.add_argument("--sweep", metavar="KEY=START:STOP:STEP",
+                       help="instead of the table: sweep any scenario key, e.g. nav.dmax_m=1:2:0.25")
     parser.add_argument("--json", metavar="PATH", help="write the figures as JSON ('-' = stdout)")
     parser.add_argument("--plot", metavar="DIR", help="write the figures as PNG into DIR (needs matplotlib)")
     parser.add_argument("--dump-scenario", action="store_true",
@@ -72,10 +76,8 @@ def _parse_outages(text: str) -> list[list[float]]:
     return windows
 
 
-def build_scenario(args: argparse.Namespace) -> Any:
-    """The effective scenario: file (or defaults), then the options, then --set."""
-    from hilnav.study.scenario import scenario_from_mapping
-
+def _mapping(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
+    """The scenario as a mapping: file (or defaults), then the options, then --set; and its source."""
     data: dict[str, Any] = read_toml(args.scenario) if args.scenario else {}
     source = f"{args.scenario or 'SPEC §7 defaults'} with command-line options"
     if args.runs is not None:
@@ -93,20 +95,49 @@ def build_scenario(args: argparse.Namespace) -> Any:
         if not sep or not key.strip():
             raise ConfigError(item, "--set", "expected KEY=VALUE, e.g. --set errors.baro_noise_m=2")
         _set_key(data, key.strip(), _parse_value(value.strip()), source)
-    scen = scenario_from_mapping(data, source)
-    if args.rows:
-        import dataclasses
+    return data, source
 
-        wanted = [n.strip() for n in args.rows.split(",") if n.strip()]
-        known = [r.name for r in scen.rows]
-        missing = [n for n in wanted if n not in known]
-        if missing:
-            raise ConfigError("rows", "--rows", f"no row named {missing}; rows are {known}")
+
+def _scenario(args: argparse.Namespace, data: dict[str, Any], source: str) -> Any:
+    from hilnav.study.scenario import scenario_from_mapping
+
+    wanted = [n.strip() for n in args.rows.split(",") if n.strip()] if args.rows else None
+    return scenario_from_mapping(data, source, only_rows=wanted)
+
+
+def build_scenario(args: argparse.Namespace) -> Any:
+    """The effective scenario: file (or defaults), then the options, then --set."""
+    return _scenario(args, *_mapping(args))
+
+
+def _sweep_points(args: argparse.Namespace, scen: Any) -> tuple[str, list[tuple[float, Any]]]:
+    """(key, [(value, scenario)]) of --sweep-outage or --sweep; every point is built (and so
+    validated) before any work."""
+    import copy
+
+    from hilnav.study import report
+
+    if args.sweep_outage:
         try:
-            scen = dataclasses.replace(scen, rows=tuple(scen.row(n) for n in wanted))
+            return report.OUTAGE_KEY, report.outage_sweep(scen, report.parse_range(args.sweep_outage))
         except ValueError as exc:
-            raise ConfigError("rows", "--rows", f"{exc} (keep the reference row or set reference_row)") from None
-    return scen
+            raise ConfigError("--sweep-outage", "command line", str(exc)) from None
+    key, sep, spec = args.sweep.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError(args.sweep, "--sweep", "expected KEY=START:STOP:STEP, e.g. nav.dmax_m=1:2:0.25")
+    try:
+        values = report.parse_range(spec)
+    except ValueError as exc:
+        raise ConfigError(key, "--sweep", str(exc)) from None
+    data, source = _mapping(args)
+    points = []
+    for v in values:
+        point = copy.deepcopy(data)
+        # an integral value stays an integer, so that integer keys (runs, seed) can be swept too
+        _set_key(point, key, int(v) if float(v).is_integer() else v, source)
+        points.append((v, _scenario(args, point, f"{source}, --sweep {key}={v:g}")))
+    return key, points
 
 
 class ProgressBar:
@@ -144,7 +175,7 @@ def _write_json(path: str, text: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hilnav.study import report
-    from hilnav.study.scenario import scenario_toml, with_outage_length
+    from hilnav.study.scenario import scenario_toml
 
     scen = build_scenario(args)
     if args.dump_scenario:
@@ -160,22 +191,17 @@ def run(args: argparse.Namespace) -> int:
     out = sys.stderr if args.json == "-" else sys.stdout  # keep stdout pure JSON for --json -
     bar = ProgressBar(sys.stderr, not args.no_progress, "montecarlo")
     started = time.perf_counter()
-    if args.sweep_outage:
-        try:
-            lengths = report.parse_range(args.sweep_outage)
-            for length_s in lengths:  # refuse a length that does not fit before any work
-                with_outage_length(scen, length_s)
-        except ValueError as exc:
-            raise ConfigError("--sweep-outage", "command line", str(exc)) from None
-        points = report.run_sweep(scen, lengths, bar)
+    if args.sweep_outage or args.sweep:
+        key, todo = _sweep_points(args, scen)
+        points = report.run_sweep(todo, bar)
         bar.close()
-        out.write(report.format_sweep(points, scen.reference_row))
+        out.write(report.format_sweep(points, key, scen.reference_row))
         if args.json:
-            _write_json(args.json, report.dumps_report(report.build_sweep_report(scen, points)))
+            _write_json(args.json, report.dumps_report(report.build_sweep_report(scen, key, points)))
         if args.plot:
             from hilnav.study.plots import save_sweep_figure
 
-            out.write(f"wrote {save_sweep_figure(points, args.plot, scen.runs)}\n")
+            out.write(f"wrote {save_sweep_figure(points, key, args.plot, scen.runs)}\n")
     else:
         from hilnav.study.runner import run_study
         from hilnav.study.table import format_table

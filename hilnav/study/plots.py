@@ -111,13 +111,13 @@ def save_figures(res: StudyResult, outdir: str | Path) -> list[Path]:
     return written
 
 
-def save_sweep_figure(points: list[dict[str, Any]], outdir: str | Path, runs: int) -> Path:
-    """Outage rms of every row versus the outage length (the sweep)."""
+def save_sweep_figure(points: list[dict[str, Any]], key: str, outdir: str | Path, runs: int) -> Path:
+    """Outage rms of every row versus the swept value."""
     plt = _pyplot()
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     names = list(points[0]["modes"])
-    lengths = [p["outage_s"] for p in points]
+    lengths = [p["value"] for p in points]
     fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
     for ax, (q, label) in zip(axes, QUANTITIES):
         for name in names:
@@ -128,8 +128,8 @@ def save_sweep_figure(points: list[dict[str, Any]], outdir: str | Path, runs: in
         ax.set_yscale("log")
         ax.grid(True, which="both", alpha=0.3)
     axes[0].legend(fontsize="small")
-    axes[0].set_title(f"error during GPS outages versus outage length ({runs} runs)")
-    axes[-1].set_xlabel("length of each outage window (s)")
+    axes[0].set_title(f"error during GPS outages versus {key} ({runs} runs)")
+    axes[-1].set_xlabel("length of each outage window (s)" if key == "outage_length_s" else key)
     fig.tight_layout()
     path = out / "sweep.png"
     fig.savefig(path, dpi=110)

@@ -59,7 +59,7 @@ def dumps_report(report: dict[str, Any]) -> str:
 
 
 def parse_range(text: str) -> list[float]:
-    """'START:STOP:STEP' (inclusive of STOP) or 'A,B,C' -> a list of outage lengths in s."""
+    """'START:STOP:STEP' (inclusive of STOP) or 'A,B,C' -> a list of positive values."""
     try:
         if ":" in text:
             parts = [float(p) for p in text.split(":")]
@@ -76,51 +76,62 @@ def parse_range(text: str) -> list[float]:
         return values
     except ValueError:
         raise ValueError(
-            f"outage lengths {text!r}: expected START:STOP:STEP (e.g. 10:120:10, seconds, STEP > 0) "
-            "or a comma list of positive seconds"
+            f"{text!r}: expected START:STOP:STEP (e.g. 10:120:10, STEP > 0, START > 0) "
+            "or a comma list of positive values"
         ) from None
 
 
+#: the key of the outage-length sweep (the other sweeps name a scenario key)
+OUTAGE_KEY = "outage_length_s"
+
+
+def outage_sweep(scen: Scenario, lengths_s: Sequence[float]) -> list[tuple[float, Scenario]]:
+    """One scenario per outage length, each window keeping its start; a length that does not fit is
+    refused (ValueError) before any work."""
+    return [(length_s, with_outage_length(scen, length_s)) for length_s in lengths_s]
+
+
 def run_sweep(
-    scen: Scenario,
-    lengths_s: Sequence[float],
+    points: Sequence[tuple[float, Scenario]],
     progress: Callable[[float], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """The study once per outage length (each window keeps its start and lasts that long).
+    """The study once per (value, scenario) point; one entry per point with the per-row summary.
 
-    Every point uses the same seed, so the runs see the same draws at every length: the sweep is paired
-    across lengths as well as across rows. Returns one entry per length with the per-row summary.
+    Every point has the scenario's seed, so the runs see the same draws at every point (the error
+    models do not depend on the swept key unless it is an error model's): the sweep is paired across
+    points as well as across rows.
     """
-    scens = [with_outage_length(scen, L) for L in lengths_s]  # refuse a bad length before any work
-    points = []
-    for i, (length_s, sc) in enumerate(zip(lengths_s, scens)):
+    out = []
+    for i, (value, sc) in enumerate(points):
         def part(frac: float, i: int = i) -> None:
             if progress is not None:
-                progress((i + frac) / len(scens))
+                progress((i + frac) / len(points))
 
         res = run_study(sc, part)
-        points.append({"outage_s": length_s, "outages": [list(w) for w in sc.outages], "modes": res.summary()})
-    return points
+        out.append({"value": value, "outages": [list(w) for w in sc.outages], "modes": res.summary()})
+    return out
 
 
-def build_sweep_report(scen: Scenario, points: list[dict[str, Any]]) -> dict[str, Any]:
+def build_sweep_report(scen: Scenario, key: str, points: list[dict[str, Any]]) -> dict[str, Any]:
+    """{"runs", "seed", "sweep": {"key", "points": [{"value", "outages", "modes"}]}, "scenario"}."""
     return _clean({
         "runs": scen.runs,
         "seed": scen.seed,
         "reference_row": scen.reference_row,
         "confidence": scen.confidence,
-        "sweep": points,
+        "sweep": {"key": key, "points": points},
         "scenario": scenario_to_mapping(scen),
     })
 
 
-def format_sweep(points: list[dict[str, Any]], reference: str) -> str:
-    """Outage rms per row versus outage length, with the paired improvement over the reference."""
+def format_sweep(points: list[dict[str, Any]], key: str, reference: str) -> str:
+    """Outage rms per row versus the swept value, with the paired improvement over the reference."""
     names = list(points[0]["modes"])
     lines = []
+    width = max(10, len(key))
     for q, label in QUANTITIES:
         lines.append(f"outage rms, {label}; in brackets the improvement over {reference}")
-        lines.append(f"  {'outage (s)':>10} " + "".join(f"{n:>22}" for n in names))
+        lines.append(f"  {key:>{width}} " + "".join(f"{n:>22}" for n in names))
         for p in points:
             cells = []
             for n in names:
@@ -130,6 +141,6 @@ def format_sweep(points: list[dict[str, Any]], reference: str) -> str:
                     continue
                 imp = p["modes"][n]["improvement"]["outage"][q]["pct"]
                 cells.append(f"{o[q]['rms']:>12.3f} ({imp:+6.1f}%)")
-            lines.append(f"  {p['outage_s']:>10.0f} " + "".join(cells))
+            lines.append(f"  {p['value']:>{width}g} " + "".join(cells))
         lines.append("")
     return "\n".join(lines).rstrip() + "\n"

@@ -234,8 +234,14 @@ class Scenario:
 _SCALAR_TOP = ("runs", "seed", "settle_s", "outages", "reference_row", "confidence")
 
 
-def scenario_from_mapping(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
-    """Build a :class:`Scenario` from a TOML-shaped mapping (see the module docstring)."""
+def scenario_from_mapping(
+    data: Mapping[str, Any], source: str = "<scenario>", only_rows: Sequence[str] | None = None
+) -> Scenario:
+    """Build a :class:`Scenario` from a TOML-shaped mapping (see the module docstring).
+
+    ``only_rows`` keeps just the named rows, in that order, before their configs are built (so a
+    setting that suits only the kept rows' laws is not refused because of a dropped row).
+    """
     data = dict(data)
     nav_map = data.pop("nav", {})
     rows_raw = data.pop("rows", None)
@@ -244,25 +250,31 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "<scenario>") -
     # [nav] alone is validated as a constant-gain config: a Dmax that suits only some rows' laws is
     # refused in those rows, not in the shared table
     base_nav = from_mapping(NavConfig, {"mode": "constant", **nav_map}, source, prefix="nav")
+    # (key for messages, name, NavConfig fields over [nav])
+    specs: list[tuple[str, str, dict[str, Any]]] = []
     if rows_raw is None:
-        rows = tuple(
-            Row(m, from_mapping(NavConfig, {**nav_map, "mode": m}, source, prefix="nav"))
-            for m in DEFAULT_MODES
-        )
+        specs = [(f"nav (row {m})", m, {"mode": m}) for m in DEFAULT_MODES]
     else:
         if not isinstance(rows_raw, list | tuple):
             raise ConfigError("rows", source, "expected an array of tables ([[rows]] with name = ...)")
-        built = []
         for i, raw in enumerate(rows_raw):
             key = f"rows[{i}]"
             if not isinstance(raw, Mapping):
                 raise ConfigError(key, source, f"expected a table (a name and NavConfig fields), got {raw!r}")
-            raw = dict(raw)
-            name = raw.pop("name", None)
+            fields = dict(raw)
+            name = fields.pop("name", None)
             if not isinstance(name, str) or not name:
                 raise ConfigError(f"{key}.name", source, 'every row needs name = "..." (a non-empty string)')
-            built.append(Row(name, from_mapping(NavConfig, {**nav_map, **raw}, source, prefix=key)))
-        rows = tuple(built)
+            specs.append((key, name, fields))
+    if only_rows is not None:
+        known = [name for _, name, _ in specs]
+        missing = [n for n in only_rows if n not in known]
+        if missing:
+            raise ConfigError("rows", source, f"no row named {missing}; rows are {known}")
+        specs = [next(s for s in specs if s[1] == n) for n in only_rows]
+    rows = tuple(
+        Row(name, from_mapping(NavConfig, {**nav_map, **fields}, source, prefix=key)) for key, name, fields in specs
+    )
     # reference_row is checked against the rows built here, not against the default rows
     ref = data.pop("reference_row", DEFAULT_REFERENCE)
     if not isinstance(ref, str):

@@ -67,6 +67,8 @@ def test_json_to_stdout_stays_pure(capsys):
         (["--outages", "30-45"], "expected START:END"),
         (["--sweep-outage", "10:50:10"], "does not fit"),
         (["--sweep-outage", "10:5"], "START:STOP:STEP"),
+        (["--sweep", "nav.dmax_m"], "expected KEY=START:STOP:STEP"),
+        (["--sweep", "nav.dmax_n=1:2:1"], "nav.dmax_n"),
         (["--dmax-m", "3"], "Routh–Hurwitz"),
     ],
 )
@@ -91,9 +93,26 @@ def test_sweep(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "outage rms, altitude (m)" in text
     rep = json.loads(out.read_text())
-    assert [p["outage_s"] for p in rep["sweep"]] == [5.0, 10.0]
-    assert rep["sweep"][1]["outages"] == [[30.0, 40.0]]
+    assert rep["sweep"]["key"] == "outage_length_s"
+    assert [p["value"] for p in rep["sweep"]["points"]] == [5.0, 10.0]
+    assert rep["sweep"]["points"][1]["outages"] == [[30.0, 40.0]]
     assert (tmp_path / "sweep.png").stat().st_size > 1000
+
+
+def test_sweep_any_key(tmp_path, capsys):
+    out = tmp_path / "sweep.json"
+    assert main([*SMALL, "--rows", "constant,sinh", "--sweep", "nav.dmax_m=1:2:1", "--json", str(out)]) == 0
+    assert "nav.dmax_m" in capsys.readouterr().out
+    points = json.loads(out.read_text())["sweep"]["points"]
+    assert [p["value"] for p in points] == [1.0, 2.0]
+    # the constant row does not use Dmax and sees the same draws at every point: identical figures
+    assert points[0]["modes"]["constant"] == points[1]["modes"]["constant"]
+    assert points[0]["modes"]["sinh"] != points[1]["modes"]["sinh"]
+
+
+def test_rows_are_chosen_before_their_configs_are_checked(capsys):
+    # Dmax = 3 m makes the sinh outage set unstable (C1KF (C2KF - c0) < C3), but no sinh row is asked for
+    assert main([*SMALL, "--rows", "constant,tanh", "--dmax-m", "3"]) == 0
 
 
 def test_figures_are_written(tmp_path, capsys):
