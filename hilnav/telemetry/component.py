@@ -246,12 +246,15 @@ class MavlinkComponent:
         for link in self.links:
             if not link.ensure_open(now):
                 continue
-            data = link.read(now)
-            if not data:
-                continue
-            msgs = self._guarded(None, link.mav.parse_buffer, data) or []
-            for msg in msgs:
-                self._guarded(None, self._handle, link, msg, now)
+            datagram = link.datagram
+            for chunk in link.read(now):
+                msgs = self._guarded(None, link.mav.parse_buffer, chunk) or []
+                for msg in msgs:
+                    self._guarded(None, self._handle, link, msg, now)
+                if datagram and link.mav.reset_parser():
+                    # a datagram carries whole packets: what is left is a truncated one, not the start
+                    # of the next datagram's packet (it would swallow a good packet that follows)
+                    self.counters["malformed"] += 1
 
     def filenos(self) -> list[int]:
         """File descriptors of the open links, for ``loop.add_reader(fd, component.poll)``."""
@@ -410,8 +413,8 @@ class MavlinkComponent:
             mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
             mavlink.MAV_CMD_GET_MESSAGE_INTERVAL,
             mavlink.MAV_CMD_REQUEST_MESSAGE,
-        ) and not (math.isfinite(p1) and 0 <= p1 < 2**24 and p1 == int(p1)):
-            return denied
+        ) and not (math.isfinite(p1) and 0 <= p1 <= 0xFFFF and p1 == int(p1)):
+            return denied  # MESSAGE_INTERVAL.message_id is uint16; every stream here has an id below 2**16
         if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             stream = STREAM_BY_MSG_ID.get(int(p1))
             if stream is None or not math.isfinite(p2):

@@ -39,8 +39,11 @@ RETRY_MAX_S = 30.0
 
 
 class Transport(Protocol):
-    def read(self, now_s: float) -> bytes:
-        """Bytes already received (b"" if none). Raises OSError when the link is gone."""
+    #: True when read() returns whole datagrams (UDP): a packet never continues into the next chunk
+    datagram: bool
+
+    def read(self, now_s: float) -> list[bytes]:
+        """Chunks already received ([] if none). Raises OSError when the link is gone."""
         ...
 
     def write(self, buf: bytes) -> bool:
@@ -54,6 +57,8 @@ class Transport(Protocol):
 
 class UdpTransport:
     """udpout / udpin / udpbcast on a non-blocking datagram socket."""
+
+    datagram = True
 
     def __init__(self, kind: str, host: str, port: int) -> None:
         self.kind = kind
@@ -73,7 +78,6 @@ class UdpTransport:
             self._sock.close()
             raise
         self._peers: dict[tuple[str, int], float] = {}
-        self._now_s = 0.0
 
     @property
     def peers(self) -> list[tuple[str, int]]:
@@ -82,8 +86,7 @@ class UdpTransport:
     def fileno(self) -> int:
         return self._sock.fileno()
 
-    def read(self, now_s: float) -> bytes:
-        self._now_s = now_s
+    def read(self, now_s: float) -> list[bytes]:
         chunks: list[bytes] = []
         for _ in range(MAX_DATAGRAMS_PER_POLL):
             try:
@@ -101,7 +104,7 @@ class UdpTransport:
         if self.kind == "udpin":
             for addr in [a for a, t in self._peers.items() if now_s - t > UDPIN_PEER_TIMEOUT_S]:
                 del self._peers[addr]
-        return b"".join(chunks)
+        return chunks
 
     def write(self, buf: bytes) -> bool:
         targets = list(self._peers) if self.kind == "udpin" else [self._dest] if self._dest else []
@@ -126,6 +129,8 @@ class UdpTransport:
 class SerialTransport:
     """A serial port opened through pymavlink's mavserial, used with zero read and write timeouts."""
 
+    datagram = False
+
     def __init__(self, device: str, baud: int) -> None:
         conn = mavutil().mavserial(device, baud=baud)
         self._conn = conn
@@ -139,11 +144,12 @@ class SerialTransport:
     def fileno(self) -> int:
         return int(self._port.fileno())
 
-    def read(self, now_s: float) -> bytes:
+    def read(self, now_s: float) -> list[bytes]:
         try:
-            return bytes(self._port.read(MAX_SERIAL_READ_BYTES))
+            data = bytes(self._port.read(MAX_SERIAL_READ_BYTES))
         except Exception as exc:  # pyserial raises SerialException (an OSError subclass) or OSError
             raise OSError(f"serial read failed: {exc}") from exc
+        return [data] if data else []
 
     def write(self, buf: bytes) -> bool:
         try:
@@ -255,14 +261,18 @@ class Link:
             return
         self.mav.send(msg)
 
-    def read(self, now_s: float) -> bytes:
+    @property
+    def datagram(self) -> bool:
+        return bool(self.transport is not None and self.transport.datagram)
+
+    def read(self, now_s: float) -> list[bytes]:
         if self.transport is None:
-            return b""
+            return []
         try:
             return self.transport.read(now_s)
         except OSError as exc:
             self.fail(now_s, exc)
-            return b""
+            return []
 
     # parameter values waiting to go out on this link (PARAM_REQUEST_LIST is paced, see component)
     def queue_params(self, indices: list[int]) -> None:

@@ -77,6 +77,14 @@ class SigningMAVLink(mavlink.MAVLink):
         if self.signing.secret_key is not None:
             self.signing.timestamp = max(self.signing.timestamp, signing_timestamp(wall_s))
 
+    def reset_parser(self) -> bool:
+        """Forget a partly received packet; True if there was one (pymavlink has no public reset)."""
+        pending = self.buf_len() > 0
+        self.buf = bytearray()
+        self.buf_index = 0
+        self.expected_length = mavlink.HEADER_LEN_V1 + 2
+        return pending
+
     def decode(self, msgbuf: bytearray) -> object:
         self._last_sig_bad = False
         return super().decode(msgbuf)

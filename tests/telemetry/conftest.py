@@ -19,16 +19,17 @@ from hilnav.telemetry.signing import signing_timestamp
 class MemoryTransport:
     """A link whose far end is the test: ``inbox`` is what the component will read, ``outbox`` what it sent."""
 
-    def __init__(self) -> None:
+    def __init__(self, datagram: bool = False) -> None:
+        self.datagram = datagram  # False: a byte stream, like a serial port
         self.inbox: list[bytes] = []
         self.outbox: list[bytes] = []
         self.closed = False
         self.accept = True
 
-    def read(self, now_s: float) -> bytes:
-        data = b"".join(self.inbox)
+    def read(self, now_s: float) -> list[bytes]:
+        data = list(self.inbox) if self.datagram else [b"".join(self.inbox)]
         self.inbox.clear()
-        return data
+        return [d for d in data if d]
 
     def write(self, buf: bytes) -> bool:
         if self.accept:
@@ -96,9 +97,15 @@ def solution(t_s: float = 10.0, **kw: Any) -> NavSolution:
 class Rig:
     """A component on one in-memory link with a virtual clock, and a ground station talking to it."""
 
-    def __init__(self, config: MavlinkConfig, params: list[Param] | None = None, gcs: Gcs | None = None) -> None:
+    def __init__(
+        self,
+        config: MavlinkConfig,
+        params: list[Param] | None = None,
+        gcs: Gcs | None = None,
+        datagram: bool = False,
+    ) -> None:
         self.now_s = 0.0
-        self.transport = MemoryTransport()
+        self.transport = MemoryTransport(datagram)
         self.comp = MavlinkComponent(
             config, params or [], clock=lambda: self.now_s, opener=lambda url: self.transport
         )

@@ -357,3 +357,15 @@ def test_peer_heartbeats_are_recorded(rig: Any) -> None:
     r.send(m.MAVLink_heartbeat_message(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
     r.tick()
     assert r.comp.peers[(255, 190)][0] == m.MAV_TYPE_GCS
+
+
+def test_corrupted_and_truncated_packets_are_counted(rig: Any, gcs_cls: Any) -> None:
+    r = rig(cfg(), datagram=True)
+    good = bytearray(gcs_cls().pack(m.MAVLink_param_request_list_message(SYS, COMP)))
+    bad = bytearray(good)
+    bad[12] ^= 0x40  # a payload bit: the CRC no longer matches
+    r.transport.inbox += [bytes(bad), bytes(good[:9]), bytes(good)]
+    out = r.tick()
+    assert r.comp.counters["bad_crc"] == 1
+    assert r.comp.counters["malformed"] == 1  # the truncated datagram, dropped with its datagram
+    assert len([x for x in out if x.get_type() == "PARAM_VALUE"]) == r.comp.params.count  # the good one
