@@ -38,11 +38,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from hilnav.calib.model import NoiseModel
+from hilnav.calib.model import NoiseModel, load_noise
 from hilnav.nav.config import NavConfig
 from hilnav.nav.gains import (
     PAPER_SIM,
@@ -122,10 +123,11 @@ def steady_state_kalman(phi: np.ndarray, q: np.ndarray, h: np.ndarray, r: np.nda
     w = q.copy()
     eye = np.eye(n)
     for k in range(1, max_doublings + 1):
-        inv = np.linalg.inv(eye + g @ w)
-        a_next = a @ inv @ a
-        g_next = g + a @ inv @ g @ a.T
-        w_next = w + a.T @ w @ inv @ a
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging mode is reported below
+            inv = np.linalg.inv(eye + g @ w)
+            a_next = a @ inv @ a
+            g_next = g + a @ inv @ g @ a.T
+            w_next = w + a.T @ w @ inv @ a
         g_next = 0.5 * (g_next + g_next.T)
         w_next = 0.5 * (w_next + w_next.T)
         if not np.all(np.isfinite(w_next)):
@@ -333,6 +335,13 @@ def design_gains(noise: NoiseModel, dmax_m: float = 2.0, baro_rate_hz: float = D
     )
 
 
+def design_from_file(path: str | Path, dmax_m: float = 2.0, baro_rate_hz: float = DEFAULT_BARO_RATE_HZ,
+                     bias_horizon_s: float = DEFAULT_BIAS_HORIZON_S) -> GainDesign:
+    """:func:`design_gains` of the noise model in a TOML file's ``[nav]`` table (``hilnav calibrate``
+    output or a service config); a missing file or bad key is a ConfigError naming it."""
+    return design_gains(load_noise(path), dmax_m, baro_rate_hz, bias_horizon_s)
+
+
 # ---------------------------------------------------------------------------------------- use and output
 def nav_gain_table(design: GainDesign, law: str) -> dict[str, Any]:
     """The ``[nav]`` gain keys that make the service run the paper's structure with these gains."""
@@ -448,6 +457,7 @@ __all__ = [
     "LoopPerformance",
     "as_json",
     "describe",
+    "design_from_file",
     "design_gains",
     "designed_nav",
     "discretize",

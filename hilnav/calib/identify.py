@@ -206,7 +206,9 @@ def timing_of(t_s: np.ndarray, what: str) -> Timing:
     if np.any(dt <= 0):
         raise ValueError(f"{what}: sample times must increase strictly (found {int(np.sum(dt <= 0))} that do not)")
     med = float(np.median(dt))
-    return Timing(int(t.size), 1.0 / med, float(t[-1] - t[0]), int(np.sum(dt > GAP_FACTOR * med)))
+    # 9 significant digits: the rate of a clean 100 Hz stream is 100, not 100.00000000009 (float times)
+    rate_hz = float(f"{1.0 / med:.9g}")
+    return Timing(int(t.size), rate_hz, float(t[-1] - t[0]), int(np.sum(dt > GAP_FACTOR * med)))
 
 
 def _axis(name: str, x: np.ndarray, rate_hz: float, units: str, confidence: float) -> AxisReport:

@@ -100,12 +100,12 @@ def load_noise(path: str | Path) -> NoiseModel:
     nav = data.get("nav")
     if not isinstance(nav, Mapping):
         raise ConfigError("nav", str(path), "no [nav] table with the noise keys; write one with 'hilnav calibrate'")
-    present = [k for k in NOISE_KEYS if k in nav]
-    if not present:
+    model = NoiseModel.from_mapping(nav, str(path))  # a typo is refused here, by name
+    if not any(k in nav for k in NOISE_KEYS):
         raise ConfigError(
             "nav", str(path), "the [nav] table has none of the noise keys " + ", ".join(NOISE_KEYS)
         )
-    return NoiseModel.from_mapping(nav, str(path))
+    return model
 
 
 __all__ = ["NOISE_KEYS", "NoiseModel", "load_noise"]
