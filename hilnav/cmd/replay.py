@@ -13,6 +13,7 @@ import argparse
 import json
 import math
 import sys
+import time
 from typing import Any
 
 from hilnav.configload import from_mapping, read_toml
@@ -52,6 +53,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--csv", metavar="PATH", help="time series: estimates, 1 sigma, GPS, baro, autopilot")
     parser.add_argument("--json", metavar="PATH", help="error statistics per mode and outage window ('-' = stdout)")
     parser.add_argument("--plot", metavar="PATH", help="PNG of altitude and vertical velocity (needs matplotlib)")
+    parser.add_argument("--output-hz", type=float, default=0.0, metavar="HZ",
+                        help="keep solutions at this rate for the outputs and statistics (default: every "
+                        "IMU step); the estimator still takes every sample")
     parser.add_argument("--imu-instance", type=int, default=0, metavar="N", help="IMU instance in the log (0)")
     parser.add_argument("--baro-instance", type=int, default=0, metavar="N", help="baro instance in the log (0)")
     parser.add_argument("--gps-instance", type=int, default=0, metavar="N", help="GPS instance in the log (0)")
@@ -96,17 +100,21 @@ def run(args: argparse.Namespace) -> int:
     try:
         settings = ReplaySettings(
             nav=nav, modes=modes, outages=tuple(args.outage), outage_origin=args.outage_origin,
-            t_from_s=args.t_from, t_to_s=args.t_to,
+            t_from_s=args.t_from, t_to_s=args.t_to, output_hz=args.output_hz,
         )
+        start = time.perf_counter()
         log = load_log(args.log, args.imu_instance, args.baro_instance, args.gps_instance)
+        load_s = time.perf_counter() - start
         res = replay(log, settings)
+        res.load_s = load_s
     except (ValueError, ImportError, OSError) as exc:
         print(f"hilnav replay: {exc}", file=sys.stderr)
         return 2
     rep = report(res)
     out = sys.stderr if args.json == "-" else sys.stdout
     print(f"{log.path}: {log.format}, {res.duration_s:.1f} s, {res.samples_fed} samples, "
-          f"{len(res.gps_removed)} GPS fixes removed; {res.wall_s:.2f} s ({res.x_real_time:.0f}x real time)",
+          f"{len(res.gps_removed)} GPS fixes removed; read {res.load_s:.2f} s + replay {res.wall_s:.2f} s "
+          f"({res.x_real_time:.0f}x real time)",
           file=out)
     for note in log.notes:
         print(f"  note: {note}", file=out)

@@ -1,10 +1,11 @@
 """Replay speed: ``hilnav replay --bench`` and :func:`run` for ``hilnav bench``.
 
-Figures (times real time, wall clock of this machine):
+Figures (times real time, best of three runs on the wall clock of this machine):
 
 - ``hilnav_recording``: a 200 Hz IMU / 20 Hz baro / 10 Hz GPS run of ``duration_s`` with the
   service's solutions, recorded with :class:`Recorder`; ``read_x`` is reading it back, ``replay_x``
-  reading + the estimator in one mode (the service's), ``replay_all_modes_x`` all four modes.
+  reading + the estimator in one mode (the service's), ``replay_all_modes_x`` all four modes,
+  ``replay_output_20hz_x`` one mode keeping solutions at 20 Hz (``--output-hz 20``).
 - ``dataflash`` / ``ulog``: the shared logs when present (``/work/shared/data`` or ``$HILNAV_DATA``),
   import (parsing) + one mode, and import alone.
 
@@ -108,10 +109,15 @@ def record_run(directory: str | Path, samples: list[Sample], cfg: NavConfig, **r
     return n
 
 
-def _time(fn: Any) -> tuple[float, Any]:
-    start = time.perf_counter()
-    out = fn()
-    return time.perf_counter() - start, out
+def _time(fn: Any, repeat: int = 3) -> tuple[float, Any]:
+    """Best wall time of ``repeat`` calls (the machine is shared: the minimum is the least noisy)."""
+    best = math.inf
+    out = None
+    for _ in range(repeat):
+        start = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - start)
+    return best, out
 
 
 def run(duration_s: float = 300.0, data_dir: str | Path | None = None) -> dict[str, Any]:
@@ -125,6 +131,7 @@ def run(duration_s: float = 300.0, data_dir: str | Path | None = None) -> dict[s
         read_s, log = _time(lambda: load_log(tmp))
         one_s, _ = _time(lambda: replay(load_log(tmp), ReplaySettings(nav=cfg)))
         all_s, _ = _time(lambda: replay(load_log(tmp), ReplaySettings(nav=cfg, modes=tuple(MODES))))
+        dec_s, _ = _time(lambda: replay(load_log(tmp), ReplaySettings(nav=cfg, output_hz=20.0)))
         out["hilnav_recording"] = {
             "duration_s": duration_s,
             "imu_hz": 200.0,
@@ -135,6 +142,7 @@ def run(duration_s: float = 300.0, data_dir: str | Path | None = None) -> dict[s
             "replay_s": one_s,
             "replay_x": duration_s / one_s,
             "replay_all_modes_x": duration_s / all_s,
+            "replay_output_20hz_x": duration_s / dec_s,
             "target_x": 1000.0,
         }
     base = Path(data_dir) if data_dir is not None else SHARED_DATA

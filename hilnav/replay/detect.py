@@ -59,19 +59,12 @@ def read_hilnav(path: str | Path) -> LogData:
     The samples are not re-sorted or filtered: the service fused them in this order, and a replay
     with the same settings must reproduce its output exactly. Irregularities are counted only.
     """
-    reader = read_recording(path)
-    samples: list[ImuSample | BaroSample | GpsFix] = []
-    nav_t: list[float] = []
-    nav_h: list[float] = []
-    nav_v: list[float] = []
-    for item in reader:
-        if type(item) is NavSolution:
-            if item.phase == PHASE_NAV:
-                nav_t.append(item.t_s)
-                nav_h.append(item.alt_m)
-                nav_v.append(item.vz_down_mps)
-        else:
-            samples.append(item)  # type: ignore[arg-type]
+    reader = read_recording(path, types=(ImuSample, BaroSample, GpsFix), columns=(NavSolution,))
+    samples: list[ImuSample | BaroSample | GpsFix] = list(reader)  # type: ignore[arg-type]
+    nav = np.array([p == PHASE_NAV for p in reader.column(NavSolution, "phase")], dtype=bool)
+    nav_t = np.array(reader.column(NavSolution, "t_s"), dtype=float)[nav]
+    nav_h = np.array(reader.column(NavSolution, "alt_m"), dtype=float)[nav]
+    nav_v = np.array(reader.column(NavSolution, "vz_down_mps"), dtype=float)[nav]
     counters = {f"recording_{k}": v for k, v in reader.counters.items()}
     notes: list[str] = []
     if reader.counters["sessions"] > 1:
@@ -83,14 +76,9 @@ def read_hilnav(path: str | Path) -> LogData:
         counters[f"{name}_samples"] = len(times)
         rates[name] = median_rate_hz(times)
     reference = None
-    if nav_t:
-        order = np.argsort(np.asarray(nav_t), kind="stable")
-        reference = Reference(
-            "hilnav (recorded)",
-            np.asarray(nav_t)[order],
-            np.asarray(nav_h)[order],
-            np.asarray(nav_v)[order],
-        )
+    if nav_t.size:
+        order = np.argsort(nav_t, kind="stable")
+        reference = Reference("hilnav (recorded)", nav_t[order], nav_h[order], nav_v[order])
     if reader.meta:
         notes.append(f"recording meta: {reader.meta[0]}")
     return LogData(str(path), "hilnav", samples, reference, counters, rates, notes)

@@ -127,7 +127,7 @@ def report(res: ReplayResult) -> dict[str, Any]:
             },
             "modes": res.stats["modes"],
             "autopilot": res.stats["autopilot"],
-            "speed": {"wall_s": res.wall_s, "x_real_time": res.x_real_time},
+            "speed": {"load_s": res.load_s, "replay_s": res.wall_s, "x_real_time": res.x_real_time},
         }
     )
 

@@ -438,11 +438,19 @@ class RecordingReader:
     ``meta`` holds the META records (one dict per file that has one).
     """
 
-    def __init__(self, path: str | Path, types: tuple[type, ...] | None = None) -> None:
+    def __init__(
+        self, path: str | Path, types: tuple[type, ...] | None = None, columns: tuple[type, ...] = ()
+    ) -> None:
         self.path = Path(path)
         # record types to decode; the others are checked (CRC) and skipped without building objects
         wanted = tuple(LAYOUTS.values()) if types is None else tuple(_BY_CLASS[t] for t in types)
-        self._layouts = {lay.code: lay for lay in wanted}
+        #: field tuples of the ``columns`` types, collected instead of yielded (no objects built)
+        self.rows: dict[type, list[tuple[Any, ...]]] = {t: [] for t in columns}
+        self._layouts: dict[int, tuple[_Layout, list[tuple[Any, ...]] | None]] = {
+            lay.code: (lay, self.rows.get(lay.cls)) for lay in wanted
+        }
+        for t in columns:
+            self._layouts[_BY_CLASS[t].code] = (_BY_CLASS[t], self.rows[t])
         self.files = recording_files(self.path)
         if not self.files:
             raise RecordingError(f"{self.path}: no {FILE_SUFFIX} files in this directory")
@@ -459,6 +467,11 @@ class RecordingReader:
     def __iter__(self) -> Iterator[Item]:
         for path in self.files:
             yield from self._read_file(path)
+
+    def column(self, cls: type, name: str) -> list[Any]:
+        """One field of the collected ``columns`` rows of ``cls`` (after iterating)."""
+        i = [f.name for f in fields(cls)].index(name)
+        return [r[i] for r in self.rows[cls]]
 
     def _read_file(self, path: Path) -> Iterator[Item]:
         c = self.counters
@@ -506,8 +519,9 @@ class RecordingReader:
                 continue
             start = off + 4
             off = end + 4
-            lay = layouts.get(rtype)
-            if lay is not None:
+            entry = layouts.get(rtype)
+            if entry is not None:
+                lay, sink = entry
                 values = lay.st.unpack_from(data, start)
                 if lay.string_pos:
                     row = list(values)
@@ -519,7 +533,10 @@ class RecordingReader:
                         row[i] = s
                     values = tuple(row)
                 c["records"] += 1
-                yield lay.cls(*values)
+                if sink is None:
+                    yield lay.cls(*values)
+                else:
+                    sink.append(values)
             elif rtype in LAYOUTS:
                 pass  # a type the caller did not ask for
             elif rtype == T_STRING:
@@ -552,13 +569,17 @@ class RecordingReader:
         return -1
 
 
-def read_recording(path: str | Path, types: tuple[type, ...] | None = None) -> RecordingReader:
+def read_recording(
+    path: str | Path, types: tuple[type, ...] | None = None, columns: tuple[type, ...] = ()
+) -> RecordingReader:
     """A reader of the recording at ``path`` (a directory or one ``.hrec`` file); iterate it once.
 
     ``types`` limits the items yielded (e.g. ``(ImuSample, BaroSample, GpsFix)`` for a replay that
     does not need the recorded solutions); the others are still checked, so the counters are whole.
+    ``columns`` types are decoded into ``reader.rows`` (field tuples) instead of objects: cheaper
+    when only a few fields are needed (``reader.column(NavSolution, "alt_m")``).
     """
-    return RecordingReader(path, types)
+    return RecordingReader(path, types, columns)
 
 
 def is_recording_file(head: bytes) -> bool:

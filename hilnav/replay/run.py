@@ -39,8 +39,13 @@ class ReplaySettings:
     outage_origin: Literal["log", "gps"] = "log"
     t_from_s: float | None = None
     t_to_s: float | None = None
+    # solutions kept for the outputs and statistics; 0 = every IMU step (the estimator always runs
+    # on every sample: this only skips building NavSolutions, the larger part of a replay's time)
+    output_hz: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.output_hz) and self.output_hz >= 0):
+            raise ValueError(f"output_hz must be >= 0 (0 = every IMU step), got {self.output_hz}")
         for m in self.modes:
             if m not in MODES:
                 raise ValueError(f"unknown mode {m!r}: choose from {', '.join(MODES)} or all")
@@ -94,12 +99,15 @@ class ReplayResult:
     baro: list[BaroSample]
     samples_fed: int
     duration_s: float
-    wall_s: float = 0.0
+    wall_s: float = 0.0  # the replay (all modes and the statistics)
+    load_s: float = 0.0  # importing the log, when the caller measured it
     stats: dict[str, Any] = field(default_factory=dict)
 
     @property
     def x_real_time(self) -> float:
-        return self.duration_s / self.wall_s if self.wall_s > 0 else math.inf
+        """Log duration over wall time, import included when ``load_s`` is set."""
+        wall = self.wall_s + self.load_s
+        return self.duration_s / wall if wall > 0 else math.inf
 
 
 def cut(samples: Sequence[Sample], t0_s: float, t_from_s: float | None, t_to_s: float | None) -> list[Sample]:
@@ -113,8 +121,12 @@ def _in_windows(t: float, windows: Sequence[tuple[float, float]]) -> bool:
     return any(a <= t < b for a, b in windows)
 
 
-def run_mode(samples: Sequence[Sample], cfg: NavConfig) -> ModeResult:
-    """Feed the samples to a fresh Estimator; collect every navigation solution."""
+def run_mode(samples: Sequence[Sample], cfg: NavConfig, output_interval_s: float = 0.0) -> ModeResult:
+    """Feed the samples to a fresh Estimator; collect its navigation solutions.
+
+    With ``output_interval_s`` > 0 a solution is built at the first IMU step at least that long
+    after the previous one kept; the estimator itself still takes every sample.
+    """
     est = Estimator(cfg)
     t: list[float] = []
     h: list[float] = []
@@ -123,18 +135,23 @@ def run_mode(samples: Sequence[Sample], cfg: NavConfig) -> ModeResult:
     vs: list[float] = []
     ok: list[bool] = []
     hb: list[float] = []
-    step = est.step
+    update = est.update
+    solution = est.solution
+    next_out = -math.inf
     start = time.perf_counter()
     for s in samples:
-        sol = step(s)
-        if sol is not None and sol.phase == PHASE_NAV:
-            t.append(sol.t_s)
-            h.append(sol.alt_m)
-            v.append(sol.vz_down_mps)
-            hs.append(sol.alt_std_m)
-            vs.append(sol.vz_std_mps)
-            ok.append(sol.gps_valid)
-            hb.append(sol.baro_alt_m)
+        if update(s) and s.t_s >= next_out:
+            sol = solution()
+            if sol.phase == PHASE_NAV:
+                t.append(sol.t_s)
+                h.append(sol.alt_m)
+                v.append(sol.vz_down_mps)
+                hs.append(sol.alt_std_m)
+                vs.append(sol.vz_std_mps)
+                ok.append(sol.gps_valid)
+                hb.append(sol.baro_alt_m)
+                if output_interval_s > 0:
+                    next_out = s.t_s + output_interval_s
     wall = time.perf_counter() - start
     return ModeResult(
         cfg.mode, np.array(t), np.array(h), np.array(v), np.array(hs), np.array(vs),
@@ -174,7 +191,8 @@ def replay(log: LogData, settings: ReplaySettings) -> ReplayResult:
         elif kind is BaroSample:
             baro.append(s)  # type: ignore[arg-type]
         fed.append(s)
-    modes = {m: run_mode(fed, settings.nav.with_(mode=m)) for m in settings.mode_list}
+    interval = 1.0 / settings.output_hz if settings.output_hz > 0 else 0.0
+    modes = {m: run_mode(fed, settings.nav.with_(mode=m), interval) for m in settings.mode_list}
     result = ReplayResult(
         log, settings, t0, windows, modes, gps_fed, gps_removed, baro, len(fed),
         samples[-1].t_s - samples[0].t_s,
