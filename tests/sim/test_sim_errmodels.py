@@ -113,7 +113,7 @@ def test_same_seed_same_draws() -> None:
 
 
 def test_bad_settings_are_refused() -> None:
-    with pytest.raises(ValueError, match="BaroErrors.bias_tau_s"):
+    with pytest.raises(ValueError, match=r"BaroErrors\.bias_tau_s"):
         BaroErrors(bias_tau_s=0.0)
-    with pytest.raises(ValueError, match="ImuErrors.accel_noise_mps2"):
+    with pytest.raises(ValueError, match=r"ImuErrors\.accel_noise_mps2"):
         ImuErrors(accel_noise_mps2=-1.0)

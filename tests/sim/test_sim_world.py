@@ -41,7 +41,7 @@ def test_vertical_profile_is_spec_section_7() -> None:
     rect = np.zeros_like(t)
     for start, length, value in SPEC_PULSES:
         rect[(t >= start) & (t < start + length)] += value
-    k = int(round(1.0 / dt))
+    k = round(1.0 / dt)
     smooth = np.convolve(rect, np.ones(k) / k)[: len(t)]  # trailing 1 s window
     v = np.cumsum(smooth) * dt
     h = 500.0 + np.cumsum(v) * dt
@@ -99,8 +99,9 @@ def test_state_is_self_consistent(t: float) -> None:
     h = 1e-4
     s0, s1, sm = w.state(t), w.state(t + h), w.state(t - h)
     # velocity is the derivative of position, acceleration of velocity
-    rm, rn = 6378137.0 * (1 - 0.00669437999014) / (1 - 0.00669437999014 * math.sin(math.radians(s0.lat_deg)) ** 2) ** 1.5, \
-        6378137.0 / math.sqrt(1 - 0.00669437999014 * math.sin(math.radians(s0.lat_deg)) ** 2)
+    e2_s2 = 0.00669437999014 * math.sin(math.radians(s0.lat_deg)) ** 2
+    rm = 6378137.0 * (1 - 0.00669437999014) / (1 - e2_s2) ** 1.5
+    rn = 6378137.0 / math.sqrt(1 - e2_s2)
     vn = math.radians(s1.lat_deg - sm.lat_deg) / (2 * h) * (rm + s0.alt_msl_m)
     ve = math.radians(s1.lon_deg - sm.lon_deg) / (2 * h) * (rn + s0.alt_msl_m) * math.cos(math.radians(s0.lat_deg))
     vd = -(s1.alt_msl_m - sm.alt_msl_m) / (2 * h)
