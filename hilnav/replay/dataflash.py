@@ -25,7 +25,13 @@ from __future__ import annotations
 
 import contextlib
 import io
+import itertools
 import math
+import os
+import re
+import sys
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -64,6 +70,29 @@ def _fields(m: Any) -> set[str]:
     return set(m.get_fieldnames())
 
 
+@contextlib.contextmanager
+def _captured_fd2(sink: io.StringIO) -> Iterator[None]:
+    """Collect what is written to file descriptor 2 (pymavlink's C indexer complains there)."""
+    fd2 = 2  # C's stderr, whatever Python's sys.stderr is at the moment
+    try:
+        os.fstat(fd2)
+    except OSError:  # no stderr at all (a daemon started without one)
+        yield
+        return
+    with tempfile.TemporaryFile() as tmp:
+        sys.stderr.flush()
+        saved = os.dup(fd2)
+        os.dup2(tmp.fileno(), fd2)
+        try:
+            yield
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, fd2)
+            os.close(saved)
+            tmp.seek(0)
+            sink.write(tmp.read().decode("utf-8", "replace"))
+
+
 def open_reader(path: str | Path) -> Any:
     """A pymavlink DataFlash reader for a binary or a text log (recognised by content)."""
     from pymavlink import DFReader
@@ -92,7 +121,11 @@ def read_dataflash(
     ekf: dict[str, list[tuple[float, float, float]]] = {t: [] for t in EKF_TYPES}
     origin_alt: float | None = None
     wanted = {"IMU", imu_type, "BARO", baro_type, "GPS", gps_type, "ORGN", *EKF_TYPES}
-    with contextlib.redirect_stderr(warnings), contextlib.redirect_stdout(warnings):
+    with (
+        _captured_fd2(warnings),
+        contextlib.redirect_stderr(warnings),
+        contextlib.redirect_stdout(warnings),
+    ):
         reader = open_reader(path)
         fieldcache: dict[str, set[str]] = {}
         while True:
@@ -150,11 +183,7 @@ def read_dataflash(
                     origin_alt = float(m.Alt)
             except (AttributeError, TypeError, ValueError, OverflowError):
                 counters["dataflash_bad_records"] = counters.get("dataflash_bad_records", 0) + 1
-    complaints = [ln for ln in warnings.getvalue().splitlines() if ln.strip()]
-    if complaints:
-        counters["dataflash_reader_warnings"] = len(complaints)
-        more = f" (+{len(complaints) - 1} more)" if len(complaints) > 1 else ""
-        notes.append(f"pymavlink: {complaints[0]}{more}")
+    _summarise_complaints(warnings.getvalue(), counters, notes)
     if not imu:
         raise ValueError(
             f"{path}: no {imu_type} messages (instance {imu_instance}): no raw IMU data to replay; "
@@ -170,6 +199,39 @@ def read_dataflash(
     }
     reference = _ekf_reference(ekf, origin_alt, gps_t, notes, counters)  # type: ignore[arg-type]
     return LogData(str(path), "dataflash", merge(imu_t, baro_t, gps_t), reference, counters, rates, notes)
+
+
+_BAD_AT = re.compile(r"bad header .* at (\d+)")
+_SKIPPED = re.compile(r"Skipped (\d+) bad bytes")
+
+
+def _summarise_complaints(text: str, counters: dict[str, int], notes: list[str]) -> None:
+    """pymavlink's complaints as counts: damaged regions and bytes (its indexer names every bad byte)."""
+    offsets: list[int] = []
+    skipped = 0
+    other: list[str] = []
+    for line in text.splitlines():
+        if not line.strip():
+            continue
+        if m := _BAD_AT.search(line):
+            offsets.append(int(m.group(1)))
+        elif m := _SKIPPED.search(line):
+            skipped += int(m.group(1))
+        else:
+            other.append(line.strip())
+    if offsets:
+        offsets.sort()
+        regions = 1 + sum(1 for a, b in itertools.pairwise(offsets) if b - a > 1)
+        counters["dataflash_damaged_regions"] = regions
+        counters["dataflash_damaged_bytes"] = len(offsets)
+        notes.append(f"pymavlink: {regions} damaged regions ({len(offsets)} bytes) skipped, first at {offsets[0]}")
+    elif skipped:
+        counters["dataflash_damaged_regions"] = 1
+        counters["dataflash_damaged_bytes"] = skipped
+    if other:
+        counters["dataflash_reader_warnings"] = len(other)
+        more = f" (+{len(other) - 1} more)" if len(other) > 1 else ""
+        notes.append(f"pymavlink: {other[0]}{more}")
 
 
 def _ekf_reference(

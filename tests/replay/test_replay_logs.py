@@ -210,3 +210,31 @@ def test_replay_with_outages_all_modes(
     ap = res.stats["autopilot"]["outage"]
     assert ap["n"] == res.stats["modes"]["sinh"]["outage"]["n"]
     assert ap["alt_m"]["rms"] < limit_m
+
+
+def test_damaged_dataflash_is_read_around_and_counted(tmp_path: Path) -> None:
+    _need(DF)
+    data = bytearray(DF.read_bytes()[:1_200_000])
+    rng = np.random.default_rng(7)
+    for off in (300_000, 600_000, 900_000):
+        data[off : off + 300] = rng.integers(0, 256, 300, dtype=np.uint8).tobytes()
+    bad = tmp_path / "damaged.bin"
+    bad.write_bytes(bytes(data))
+    log = load_log(bad)
+    assert log.counters["dataflash_damaged_regions"] == 3
+    assert 600 < log.counters["dataflash_damaged_bytes"] <= 900
+    imu, _, _ = _streams(log)
+    assert len(imu) > 4000  # everything else of the 1.2 MB is there
+    res = replay(log, ReplaySettings(outages=((60.0, 70.0),)))
+    assert res.stats["modes"]["sinh"]["outage"]["n"] > 0
+
+
+def test_truncated_ulog_reads_what_is_there(tmp_path: Path) -> None:
+    _need(UL)
+    data = UL.read_bytes()
+    cut = tmp_path / "cut.ulg"
+    cut.write_bytes(data[: int(len(data) * 0.6)] + b"\x00\x13\xff")
+    log = load_log(cut)
+    full = load_log(UL)
+    assert 0.3 < len(log.samples) / len(full.samples) < 0.8
+    assert [repr(s) for s in log.samples[:100]] == [repr(s) for s in full.samples[:100]]
