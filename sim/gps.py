@@ -196,8 +196,9 @@ class SimGps:
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
-        now = clock.now()
-        self._next_epoch_t = math.ceil(now / self.period_s - 1e-9) * self.period_s
+        # epochs fall on whole multiples of the fix interval, counted in integers so that long runs do
+        # not drift off them (a receiver aligns its fixes to GPS time the same way)
+        self._next_k = math.ceil(clock.now() / self.period_s - 1e-9)
         self._open_pty()
 
     # --- the pty --------------------------------------------------------------------------------
@@ -262,9 +263,9 @@ class SimGps:
             if not self._disconnected:
                 self._read_commands()
             n = 0
-            while self._next_epoch_t <= now + 1e-9:
-                self._epoch(self._next_epoch_t)
-                self._next_epoch_t += self.period_s
+            while (t_e := round(self._next_k * self.period_s, 9)) <= now + 1e-9:
+                self._epoch(t_e)
+                self._next_k += 1
                 n += 1
             return n
 
@@ -357,7 +358,7 @@ class SimGps:
             return 2
         self.period_s = ms / 1000.0
         now = self.clock.now()
-        self._next_epoch_t = (math.floor(now / self.period_s + 1e-9) + 1) * self.period_s
+        self._next_k = math.floor(now / self.period_s + 1e-9) + 1
         return 3
 
     def _set_rates(self, args: list[str]) -> int:
@@ -397,6 +398,12 @@ class SimGps:
         vz = float(self.error_model.vz.apply(np.array(truth.vel_ned_mps[2]), dt))
         dn, de = self.error_model.horiz.apply(np.zeros(2), dt)
         vn, ve = self.error_model.vel_ne.apply(truth.vel_ned_mps[:2], dt)
+        # only what reaches the line counts as injected: a silent epoch carries no other fault
+        if in_windows(t_e, f.silent_windows) or self._disconnected:
+            if not self._disconnected:
+                self.injected["silent"] += 1
+            return
+        fix = not in_windows(t_e, f.no_fix_windows)
         if f.jump_every_s > 0.0 and t_e >= f.jump_every_s and (t_e % f.jump_every_s) < f.jump_len_s:
             event = int(t_e // f.jump_every_s)
             if event != self._jump_event:
@@ -404,11 +411,11 @@ class SimGps:
                 self._jump_sign = 1.0 if rng.random() < 0.5 else -1.0
             alt += self._jump_sign * f.jump_m
             dn += f.jump_m
-            self.injected["jump"] += 1
+            if fix:
+                self.injected["jump"] += 1
         rm, rn = earth_radii_m(math.radians(truth.lat_deg))
         lat = truth.lat_deg + math.degrees(dn / (float(rm) + truth.alt_msl_m))
         lon = truth.lon_deg + math.degrees(de / ((float(rn) + truth.alt_msl_m) * math.cos(math.radians(lat))))
-        fix = not in_windows(t_e, f.no_fix_windows)
         if not fix:
             self.injected["no_fix"] += 1
         nan = math.nan
@@ -424,11 +431,6 @@ class SimGps:
             pvt = self._nav_pvt(t_e, fix, lat, lon, alt, float(vn), float(ve), vz)
             self._last_pvt = pvt
             messages.append(pvt)
-        if in_windows(t_e, f.silent_windows):
-            self.injected["silent"] += 1
-            return
-        if self._disconnected:
-            return
         messages = self._corrupt(messages)
         if f.garbage_rate > 0.0 and rng.random() < f.garbage_rate:
             messages.insert(0, rng.integers(0, 256, f.garbage_len, dtype=np.uint8).tobytes())

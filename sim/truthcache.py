@@ -52,6 +52,11 @@ class TabulatedImuTruth:
         idx = np.floor(x).astype(np.int64)
         frac = (x - idx)[:, None]
         chunk = np.floor_divide(idx, self._per_chunk)
+        k0 = int(chunk[0])
+        if int(chunk[-1]) == k0 and (t.size < 3 or bool(np.all(chunk == k0))):  # the usual case: one chunk
+            f, w = self._chunk(k0)
+            i = idx - k0 * self._per_chunk
+            return f[i] + frac * (f[i + 1] - f[i]), w[i] + frac * (w[i + 1] - w[i])
         for k in np.unique(chunk):
             sel = chunk == k
             f, w = self._chunk(int(k))
@@ -69,3 +74,50 @@ def max_interpolation_error(world: Any, t0_s: float, t1_s: float, grid_s: float 
     f_tab, _ = tab.imu_truth(t)
     f_ex, _ = world.imu_truth(t)
     return float(np.max(np.abs(f_tab - np.asarray(f_ex)))) if math.isfinite(t0_s) else math.nan
+
+
+class PositionVelocity:
+    """The part of a TruthState a GPS receiver model needs (lat, lon, alt, NED velocity)."""
+
+    __slots__ = ("alt_msl_m", "lat_deg", "lon_deg", "t_s", "vel_ned_mps")
+
+    def __init__(self, t_s: float, lat_deg: float, lon_deg: float, alt_msl_m: float, vel_ned_mps: np.ndarray) -> None:
+        self.t_s = t_s
+        self.lat_deg = lat_deg
+        self.lon_deg = lon_deg
+        self.alt_msl_m = alt_msl_m
+        self.vel_ned_mps = vel_ned_mps
+
+    @property
+    def vz_down_mps(self) -> float:
+        return float(self.vel_ned_mps[2])
+
+
+class BatchedEpochTruth:
+    """``state(t)`` for a receiver that asks at regular epochs: on a miss, the world's vectorised
+    kinematics is evaluated for the next ``batch`` epochs at once (exact values, no interpolation)."""
+
+    def __init__(self, world: Any, epoch_s: float = 0.1, batch: int = 100) -> None:
+        self._world = world
+        self._epoch_s = epoch_s
+        self._batch = batch
+        self._cache: dict[int, PositionVelocity] = {}
+        self.batches_computed = 0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._world, name)
+
+    def state(self, t_s: float) -> PositionVelocity:
+        key = round(t_s * 1e6)
+        s = self._cache.get(key)
+        if s is not None:
+            return s
+        t = t_s + self._epoch_s * np.arange(self._batch)
+        k = self._world.kinematics(t)
+        self._cache = {}
+        for i, ti in enumerate(t):
+            self._cache[round(ti * 1e6)] = PositionVelocity(
+                float(ti), math.degrees(float(k["lat_rad"][i])), math.degrees(float(k["lon_rad"][i])),
+                float(k["alt_msl_m"][i]), np.array(k["vel_ned_mps"][i]))
+        self.batches_computed += 1
+        return self._cache[key]
