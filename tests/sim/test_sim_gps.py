@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import termios
@@ -72,10 +73,8 @@ def make() -> Iterator:  # type: ignore[type-arg]
 
     yield factory
     for gps, host in made:
-        try:
+        with contextlib.suppress(OSError):
             host.close()
-        except OSError:
-            pass
         gps.close()
 
 
