@@ -141,3 +141,14 @@ def test_outage_sweep_keeps_the_starts_and_refuses_what_does_not_fit():
         with_outage_length(s, 300.0)
     with pytest.raises(ValueError, match="at least one outage window"):
         with_outage_length(dataclasses.replace(s, outages=()), 30.0)
+
+
+def test_the_example_scenario_loads():
+    from pathlib import Path
+
+    import hilnav.study
+
+    path = Path(hilnav.study.__file__).parent / "examples" / "gain_shapes.toml"
+    s = load_scenario(str(path))
+    assert [r.name for r in s.rows] == ["constant", "tanh", "sinh", "sinh-dmax1", "const-0.04", "const-0.05"]
+    assert s.row("sinh-dmax1").nav.dmax_m == 1.0 and s.row("const-0.05").nav.c1 == 0.0512
