@@ -1,6 +1,6 @@
 """Replay speed: ``hilnav replay --bench`` and :func:`run` for ``hilnav bench``.
 
-Figures (times real time, best of three runs on the wall clock of this machine):
+Figures (times real time: log duration over the best of three runs' CPU time on this machine):
 
 - ``hilnav_recording``: a 200 Hz IMU / 20 Hz baro / 10 Hz GPS run of ``duration_s`` with the
   service's solutions, recorded with :class:`Recorder`; ``read_x`` is reading it back, ``replay_x``
@@ -110,13 +110,17 @@ def record_run(directory: str | Path, samples: list[Sample], cfg: NavConfig, **r
 
 
 def _time(fn: Any, repeat: int = 3) -> tuple[float, Any]:
-    """Best wall time of ``repeat`` calls (the machine is shared: the minimum is the least noisy)."""
+    """Best CPU time of this process over ``repeat`` calls.
+
+    CPU rather than wall time: on a shared machine the wall clock also counts the other processes'
+    turns; a replay is single-threaded and never waits for I/O beyond reading one file.
+    """
     best = math.inf
     out = None
     for _ in range(repeat):
-        start = time.perf_counter()
+        start = time.process_time()
         out = fn()
-        best = min(best, time.perf_counter() - start)
+        best = min(best, time.process_time() - start)
     return best, out
 
 

@@ -451,6 +451,15 @@ class RecordingReader:
         }
         for t in columns:
             self._layouts[_BY_CLASS[t].code] = (_BY_CLASS[t], self.rows[t])
+        # the decoded record types get one struct for sync, type, length, payload and CRC; the
+        # samples' only string (device_id) is the last field, which has a quicker path still
+        self._fast: dict[
+            int, tuple[struct.Struct, int, type, list[tuple[Any, ...]] | None, tuple[int, ...] | None]
+        ] = {}
+        for code, (lay, sink) in self._layouts.items():
+            full = struct.Struct("<BBH" + lay.st.format.lstrip("<") + "I")
+            last_only = lay.string_pos == (len(lay.names) - 1,)
+            self._fast[code] = (full, full.size, lay.cls, sink, None if last_only else lay.string_pos)
         self.files = recording_files(self.path)
         if not self.files:
             raise RecordingError(f"{self.path}: no {FILE_SUFFIX} files in this directory")
@@ -500,58 +509,99 @@ class RecordingReader:
         n = len(data)
         off = header_len
         closed = False
-        while off < n:
-            ok = False
-            if data[off] == SYNC and off + 4 <= n:
-                _s, rtype, length = head_unpack(data, off)
-                end = off + 4 + length
-                if end + 4 <= n and crc32(view[off + 1 : end]) == crc_unpack(data, end)[0]:
-                    ok = True
-            if not ok:
-                nxt = self._resync(data, off + 1)
-                if nxt < 0:
-                    c["torn_tails"] += 1
-                    c["skipped_bytes"] += n - off
-                    break
-                c["crc_errors"] += 1
-                c["skipped_bytes"] += nxt - off
-                off = nxt
-                continue
-            start = off + 4
-            off = end + 4
-            entry = layouts.get(rtype)
-            if entry is not None:
-                lay, sink = entry
-                values = lay.st.unpack_from(data, start)
-                if lay.string_pos:
-                    row = list(values)
-                    for i in lay.string_pos:
-                        s = strings.get(row[i])
-                        if s is None:
-                            c["unknown_strings"] += 1
-                            s = f"?{row[i]}"
-                        row[i] = s
-                    values = tuple(row)
-                c["records"] += 1
-                if sink is None:
-                    yield lay.cls(*values)
-                else:
-                    sink.append(values)
-            elif rtype in LAYOUTS:
-                pass  # a type the caller did not ask for
-            elif rtype == T_STRING:
-                strings[_U16.unpack_from(data, start)[0]] = bytes(view[start + 2 : end]).decode(
-                    "utf-8", "replace"
-                )
-            elif rtype == T_META:
-                try:
-                    self.meta.append(json.loads(bytes(view[start:end])))
-                except ValueError:
+        fast = self._fast
+        nrec = 0
+        try:
+            while off < n:
+                if data[off] == SYNC:
+                    # fast path for the fixed-size sample records (the hot loop of a replay): header,
+                    # payload and CRC in one unpack, the device id resolved in the call
+                    f = fast.get(data[off + 1])
+                    if f is not None:
+                        full, size, cls, sink, spos = f
+                        end = off + size
+                        if end <= n:
+                            vals = full.unpack_from(data, off)
+                            if vals[2] == size - REC_OVERHEAD and crc32(view[off + 1 : end - 4]) == vals[-1]:
+                                if spos is None:  # one string, the last field
+                                    dev = strings.get(vals[-2])
+                                    if dev is not None:
+                                        off = end
+                                        nrec += 1
+                                        if sink is None:
+                                            yield cls(*vals[3:-2], dev)
+                                        else:
+                                            sink.append((*vals[3:-2], dev))
+                                        continue
+                                else:
+                                    row = list(vals[3:-1])
+                                    try:
+                                        for i in spos:
+                                            row[i] = strings[row[i]]
+                                    except KeyError:
+                                        pass  # an undeclared string: the general path counts it
+                                    else:
+                                        off = end
+                                        nrec += 1
+                                        if sink is None:
+                                            yield cls(*row)
+                                        else:
+                                            sink.append(tuple(row))
+                                        continue
+                # the general path: every record type, damage and resynchronisation
+                ok = False
+                if data[off] == SYNC and off + 4 <= n:
+                    _s, rtype, length = head_unpack(data, off)
+                    end = off + 4 + length
+                    if end + 4 <= n and crc32(view[off + 1 : end]) == crc_unpack(data, end)[0]:
+                        ok = True
+                if not ok:
+                    nxt = self._resync(data, off + 1)
+                    if nxt < 0:
+                        c["torn_tails"] += 1
+                        c["skipped_bytes"] += n - off
+                        break
                     c["crc_errors"] += 1
-            elif rtype == T_END:
-                closed = True
-            else:
-                c["unknown_types"] += 1
+                    c["skipped_bytes"] += nxt - off
+                    off = nxt
+                    continue
+                start = off + 4
+                off = end + 4
+                entry = layouts.get(rtype)
+                if entry is not None:
+                    lay, sink = entry
+                    values = lay.st.unpack_from(data, start)
+                    if lay.string_pos:
+                        row = list(values)
+                        for i in lay.string_pos:
+                            text = strings.get(row[i])
+                            if text is None:
+                                c["unknown_strings"] += 1
+                                text = f"?{row[i]}"
+                            row[i] = text
+                        values = tuple(row)
+                    nrec += 1
+                    if sink is None:
+                        yield lay.cls(*values)
+                    else:
+                        sink.append(values)
+                elif rtype in LAYOUTS:
+                    pass  # a type the caller did not ask for
+                elif rtype == T_STRING:
+                    strings[_U16.unpack_from(data, start)[0]] = bytes(view[start + 2 : end]).decode(
+                        "utf-8", "replace"
+                    )
+                elif rtype == T_META:
+                    try:
+                        self.meta.append(json.loads(bytes(view[start:end])))
+                    except ValueError:
+                        c["crc_errors"] += 1
+                elif rtype == T_END:
+                    closed = True
+                else:
+                    c["unknown_types"] += 1
+        finally:
+            c["records"] += nrec
         if not closed:
             c["unclosed_files"] += 1
 
