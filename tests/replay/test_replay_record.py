@@ -13,6 +13,8 @@ import typing
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from hilnav.configload import ConfigError, from_mapping
 from hilnav.replay import record
@@ -297,3 +299,54 @@ def test_record_config_from_toml_table(tmp_path: Path) -> None:
         from_mapping(RecordConfig, {"dirs": "x"}, "x.toml", "record")
     with pytest.raises(ValueError, match=r"record\.dir is empty"):
         RecordConfig().recorder()
+
+
+_FUZZ_ITEMS = _items(40)
+
+
+def _matches(got: object, want: object) -> bool:
+    """Equal field by field; a string whose declaration was lost ("?N", counted) matches any."""
+    if type(got) is not type(want):
+        return False
+    for f in dataclasses.fields(got):  # type: ignore[arg-type]
+        a, b = getattr(got, f.name), getattr(want, f.name)
+        if isinstance(a, str) and a.startswith("?"):
+            continue
+        if repr(a) != repr(b):
+            return False
+    return True
+
+
+def _fuzz_file(tmp: Path) -> bytes:
+    with Recorder(tmp) as rec:
+        for it in _FUZZ_ITEMS:
+            rec.write(it)  # type: ignore[arg-type]
+    assert rec.path is not None
+    return rec.path.read_bytes()
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    cut=st.integers(min_value=HEADER_LEN, max_value=10_000),
+    flips=st.lists(st.tuples(st.integers(min_value=HEADER_LEN, max_value=10_000), st.integers(1, 255)),
+                   max_size=5),
+)
+def test_damage_never_raises_and_yields_only_real_items(tmp_path: Path, cut: int, flips: list[tuple[int, int]]) -> None:
+    """Any truncation and byte damage: no exception, and what comes back is a subsequence of
+    what was written (a CRC-32 per record makes a false record practically impossible)."""
+    d = tmp_path / f"f{cut}-{len(flips)}-{abs(hash(tuple(flips)))}"
+    data = bytearray(_fuzz_file(d))
+    data = data[: min(cut, len(data))]
+    for pos, mask in flips:
+        if pos < len(data):
+            data[pos] ^= mask
+    path = recording_files(d)[0]
+    path.write_bytes(bytes(data))
+    reader = read_recording(d)
+    back = list(reader)
+    written = _FUZZ_ITEMS
+    it = iter(written)
+    assert all(any(_matches(b, w) for w in it) for b in back)  # in order, each one of the written items
+    damaged = reader.counters["torn_tails"] + reader.counters["crc_errors"] + reader.counters["unknown_strings"]
+    if len(back) < len(written):
+        assert damaged > 0 or reader.counters["unclosed_files"] == 1
