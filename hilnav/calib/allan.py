@@ -223,14 +223,32 @@ def rate_random_walk_readout(curve: AllanCurve, units: str, tol: float = 0.2) ->
 
 
 # ---------------------------------------------------------------------------------------- white + GM
-def gm_allan_variance(taus_s: np.ndarray, sigma: float, tau_c_s: float) -> np.ndarray:
-    """Allan variance of a first-order Gauss–Markov process of stationary σ and correlation time τ_c."""
-    x = np.asarray(taus_s, dtype=float) / tau_c_s
+def gm_allan_variance(taus_s: np.ndarray, sigma: float, tau_c_s: float, dt_s: float = 0.0) -> np.ndarray:
+    """Allan variance of a first-order Gauss–Markov process of stationary σ and correlation time τ_c.
+
+    ``dt_s`` > 0: the process sampled every dt_s (SPEC §3's discrete form, autocovariance σ² p^|j|,
+    p = e^(-dt/τ_c)), averaged over m = τ/dt samples, exactly:
+    AVAR = σ²/m² [m + 2p(m(1-p) - (1-p^m))/(1-p)² - p(1-p^m)²/(1-p)²].
+    ``dt_s`` = 0: the continuous limit σ² (τ_c/τ)² (2τ/τ_c - 3 + 4e^(-τ/τ_c) - e^(-2τ/τ_c)). The two
+    differ at τ of a few samples (at τ = dt the discrete one is 3/2 of the continuous one).
+    """
+    tau = np.asarray(taus_s, dtype=float)
+    if dt_s > 0:
+        m = np.maximum(np.round(tau / dt_s), 1.0)
+        one_minus_p = -math.expm1(-dt_s / tau_c_s)
+        p = 1.0 - one_minus_p
+        one_minus_pm = -np.expm1(-m * dt_s / tau_c_s)
+        # with expm1 for 1-p and 1-p^m the cancellation costs ~ eps/(τ/τ_c)² relative: 1e-6 at τ = 1e-5 τ_c,
+        # where the term is negligible anyway
+        diff = m * one_minus_p - one_minus_pm
+        var = (m + 2.0 * p * diff / one_minus_p**2 - p * one_minus_pm**2 / one_minus_p**2) / (m * m)
+        return np.asarray(sigma**2 * var)
+    x = tau / tau_c_s
     small = x < 1e-4
     xs = np.where(small, 1.0, x)
     g = (2.0 * xs - 3.0 + 4.0 * np.exp(-xs) - np.exp(-2.0 * xs)) / (xs * xs)
-    # series for small x: g ≈ x - 7x²/6 (keeps the cancellation out)
-    g = np.where(small, x - 7.0 * x * x / 6.0, g)
+    # series for small x (the closed form cancels there): g = 2x/3 - x²/2 + O(x³)
+    g = np.where(small, 2.0 * x / 3.0 - x * x / 2.0, g)
     return np.asarray(sigma**2 * g)
 
 
@@ -290,7 +308,8 @@ class TermFit:
             "white": self.white_sigma**2 / (tau * rate_hz),
             "flicker": np.full_like(tau, (BIAS_INSTABILITY_FACTOR * self.bias_instability) ** 2),
             "rrw": self.rrw**2 * tau / 3.0,
-            "gm": gm_allan_variance(tau, self.gm_sigma, self.gm_tau_s) if self.gm_sigma > 0 else 0.0 * tau,
+            "gm": (gm_allan_variance(tau, self.gm_sigma, self.gm_tau_s, 1.0 / rate_hz) if self.gm_sigma > 0
+                   else 0.0 * tau),
         }
         if term is not None:
             return np.asarray(parts[term])
@@ -308,7 +327,7 @@ def _basis(term: str, taus: np.ndarray, rate_hz: float, tau_c: float) -> np.ndar
     if term == "rrw":
         return taus / 3.0
     if term == "gm":
-        return gm_allan_variance(taus, 1.0, tau_c)
+        return gm_allan_variance(taus, 1.0, tau_c, 1.0 / rate_hz)
     raise ValueError(f"unknown noise term {term!r}; expected one of {', '.join(TERMS)}")
 
 

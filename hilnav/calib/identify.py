@@ -208,7 +208,8 @@ def timing_of(t_s: np.ndarray, what: str) -> Timing:
     med = float(np.median(dt))
     # 9 significant digits: the rate of a clean 100 Hz stream is 100, not 100.00000000009 (float times)
     rate_hz = float(f"{1.0 / med:.9g}")
-    return Timing(int(t.size), rate_hz, float(t[-1] - t[0]), int(np.sum(dt > GAP_FACTOR * med)))
+    # the span the samples cover: n sample periods (a 1-minute capture at 10 Hz is 600 samples, 60 s)
+    return Timing(int(t.size), rate_hz, float(t[-1] - t[0]) + med, int(np.sum(dt > GAP_FACTOR * med)))
 
 
 def _axis(name: str, x: np.ndarray, rate_hz: float, units: str, confidence: float) -> AxisReport:
@@ -330,7 +331,10 @@ def identify_static(samples: Iterable[object], base: NoiseModel | None = None,
                     bootstrap_runs: int = 30) -> NoiseReport:
     """Identify the noise model from a static recording (a sequence of ImuSample / BaroSample / GpsFix;
     other items, e.g. NavSolutions of a recording, are ignored). ``base`` supplies the keys that
-    cannot be measured (NavConfig defaults when None); ``rng`` seeds the baro bootstrap."""
+    cannot be measured (NavConfig defaults when None); ``rng`` seeds the bootstraps.
+
+    A stream too short (or otherwise unusable) is noted and its keys kept; ValueError only when no
+    stream at all can be identified, with every stream's reason."""
     base = base if base is not None else NoiseModel()
     cols, _other = _arrays(samples)
     if not any(cols.values()):
@@ -340,10 +344,18 @@ def identify_static(samples: Iterable[object], base: NoiseModel | None = None,
         )
     values: dict[str, float] = {}
     notes: list[str] = []
+    failures: list[str] = []
     imu = baro = gps = None
     if cols["imu"]:
         a = _finite_rows(cols["imu"], 7)
-        imu = identify_imu(a[:, 0], a[:, 1:4], a[:, 4:7], rng, confidence, bootstrap_runs)
+        try:
+            imu = identify_imu(a[:, 0], a[:, 1:4], a[:, 4:7], rng, confidence, bootstrap_runs)
+        except ValueError as exc:
+            failures.append(str(exc))
+            notes.append(f"{exc}: accelerometer keys kept")
+    else:
+        notes.append("no IMU samples: accelerometer keys kept")
+    if imu is not None:
         notes += _gap_note(imu.timing, "IMU")
         v = imu.vertical
         vf = imu.vertical_fit
@@ -361,11 +373,16 @@ def identify_static(samples: Iterable[object], base: NoiseModel | None = None,
             f"kept; the in-run bias instability is {v.bias_instability.value:.3g} m/s²"
             + ("" if v.bias_instability.resolved else " (upper bound)")
         )
-    else:
-        notes.append("no IMU samples: accelerometer keys kept")
     if cols["baro"]:
         b = _finite_rows(cols["baro"], 2)
-        baro = identify_baro(b[:, 0], b[:, 1], rng, confidence, bootstrap_runs)
+        try:
+            baro = identify_baro(b[:, 0], b[:, 1], rng, confidence, bootstrap_runs)
+        except ValueError as exc:
+            failures.append(str(exc))
+            notes.append(f"{exc}: baro keys kept")
+    else:
+        notes.append("no baro samples: baro keys kept")
+    if baro is not None:
         notes += _gap_note(baro.timing, "baro")
         e = baro.estimate
         values["baro_noise_m"] = e.white_sigma.value
@@ -377,20 +394,25 @@ def identify_static(samples: Iterable[object], base: NoiseModel | None = None,
                 "baro Gauss–Markov bias not resolved by the Allan curve (record longer than several "
                 "correlation times): baro_bias_sigma_m and baro_bias_tau_s kept"
             )
-    else:
-        notes.append("no baro samples: baro keys kept")
     if cols["gps"]:
         g = _finite_rows(cols["gps"], 2)
         vz = g[:, 2] if np.all(np.isfinite(g[:, 2])) else None
-        gps = identify_gps(g[:, 0], g[:, 1], vz, confidence)
+        try:
+            gps = identify_gps(g[:, 0], g[:, 1], vz, confidence)
+        except ValueError as exc:
+            failures.append(str(exc))
+            notes.append(f"{exc}: GPS keys kept")
+    else:
+        notes.append("no valid GPS fixes: GPS keys kept")
+    if gps is not None:
         notes += _gap_note(gps.timing, "GPS")
         values["gps_alt_noise_m"] = gps.alt_noise_m.value
         if gps.vz_noise_mps is not None:
             values["gps_vel_noise_mps"] = gps.vz_noise_mps.value
         else:
             notes.append("the receiver gives no vertical velocity (NMEA): gps_vel_noise_mps kept")
-    else:
-        notes.append("no valid GPS fixes: GPS keys kept")
+    if imu is None and baro is None and gps is None:
+        raise ValueError("nothing could be identified: " + "; ".join(failures))
     noise = dataclasses.replace(base, **values)
     identified = tuple(k for k in NOISE_KEYS if k in values)
     kept = tuple(k for k in NOISE_KEYS if k not in values)
