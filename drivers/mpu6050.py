@@ -144,36 +144,63 @@ def resolve_orientation(orientation: str | Sequence[Sequence[int]]) -> tuple[tup
 
 
 class CadenceClock:
-    """Sample times t_k = t_{k-1} + period, kept on the host clock by a slow phase-locked loop.
+    """Sample times t_k = t_{k-1} + period: the sensor's cadence, kept on the host clock without its jitter.
 
-    Each FIFO packet is one sensor tick, so consecutive samples are exactly one (sensor) period
-    apart; Python's scheduling jitter must not enter them. After each read the newest sample's time
-    is compared with the host clock: ``e = now - t_newest - period/2`` (a packet is on average half a
-    period old when it is read). A second-order loop with time constant ``tau_s`` corrects the phase
-    (gain 2·dt/τ) and the period (gain dt/τ², clamped to ±``max_drift``, the oscillator tolerance
-    we accept). Jitter of the read time is thereby averaged over ~τ seconds, while the sensor's clock
-    drift (PS: ±1 % for the internal oscillator, less with the gyro PLL) is tracked without a
-    standing error. ``reset(now)`` re-anchors at once (after start-up or a FIFO reset).
+    Each FIFO packet is one sensor tick, so consecutive samples are one sensor period apart and
+    Python's scheduling jitter must not enter them. What the host clock can tell is an upper
+    bound: the packets counted by a FIFO_COUNT read existed when that transfer ended, so with
+    ``t_read`` the clock read right after it, ``t_read - t_newest >= 0`` (the packet's age).
+    However late the thread runs, jitter only makes this margin larger, never smaller; so the
+    *minimum* margin over a window (``window_s``), reached by the read that came soonest after a
+    packet, measures the error of our time base (the "minimum delay" filter of clock
+    synchronisation). Once per window a critically damped second-order loop (double pole at
+    z = 0.5 per window) turns that minimum into a fractional period correction: an integral part
+    that tracks the sensor's oscillator drift (PS: ±1 % internal oscillator, less with the gyro
+    PLL; clamped to ``max_drift``) and a proportional part that slews the phase error out over the
+    next window, so corrections never appear as steps between samples.
+
+    One correction is immediate: a negative margin means a packet already read would lie in the
+    future, so the time base is provably late and is stepped back at once (at start-up, or with a
+    sensor faster than nominal); the step still counts as error for the drift estimate.
+    ``reset(now)`` re-anchors after the FIFO is (re)started.
     """
 
-    def __init__(self, rate_hz: float, tau_s: float = 5.0, max_drift: float = 0.05) -> None:
-        if rate_hz <= 0 or tau_s <= 0:
-            raise ValueError("CadenceClock: rate_hz and tau_s must be positive")
+    PHASE_GAIN = 1.0
+    FREQ_GAIN = 0.25
+
+    def __init__(self, rate_hz: float, window_s: float = 1.0, max_drift: float = 0.05) -> None:
+        if rate_hz <= 0 or window_s <= 0:
+            raise ValueError("CadenceClock: rate_hz and window_s must be positive")
         self.nominal_period_s = 1.0 / rate_hz
-        self.tau_s = tau_s
+        self.window_s = window_s
         self.max_drift = max_drift
-        self.drift = 0.0  # fractional period correction
+        self.drift = 0.0  # fractional period error of the sensor's oscillator (integral part)
+        self.slew = 0.0  # fractional period change that removes the last phase error over a window
         self.t_last_s = 0.0
-        self._last_update_s: float | None = None
+        self._window_start_s: float | None = None
+        self._margin_s = math.inf  # min over the window of t_read - t_newest
+        self._stepped_s = 0.0  # causality steps taken in the window (phase error as well)
+        self._acquiring = True
+        #: the time-base error measured in the last completed window (s), for diagnostics
+        self.last_error_s = 0.0
 
     @property
     def period_s(self) -> float:
-        return self.nominal_period_s * (1.0 + self.drift)
+        return self.nominal_period_s * (1.0 + self.drift + self.slew)
 
     def reset(self, now: float) -> None:
-        """The FIFO has just been (re)started at ``now``: its first packet comes one period later."""
+        """The FIFO has just been (re)started at ``now``: its first packet comes within a period."""
         self.t_last_s = now
-        self._last_update_s = now
+        self.slew = 0.0
+        # the first window after a (re)start measures the unknown phase of the chip's sample clock
+        # (up to one period): a phase error, not oscillator drift, so it does not feed the integral
+        self._acquiring = True
+        self._start_window(now)
+
+    def _start_window(self, now: float) -> None:
+        self._window_start_s = now
+        self._margin_s = math.inf
+        self._stepped_s = 0.0
 
     def stamp(self, n: int) -> list[float]:
         """Times of the next ``n`` packets."""
@@ -183,18 +210,28 @@ class CadenceClock:
             self.t_last_s = times[-1]
         return times
 
-    def correct(self, now: float) -> float:
-        """Phase/period correction after a read at ``now``; returns the phase error used (s)."""
-        dt = now - (self._last_update_s if self._last_update_s is not None else now)
-        self._last_update_s = now
-        err = now - self.t_last_s - 0.5 * self.period_s
-        if dt <= 0.0:
-            return err
-        k_phase = min(1.0, 2.0 * dt / self.tau_s)
-        k_freq = dt / (self.tau_s * self.tau_s)
-        self.t_last_s += k_phase * err
-        self.drift = max(-self.max_drift, min(self.max_drift, self.drift + k_freq * err))
-        return err
+    def correct(self, t_read: float) -> None:
+        """Feed the host time right after a FIFO_COUNT read whose packets end at ``t_last_s``."""
+        margin = t_read - self.t_last_s
+        if margin < 0.0:  # causality: the packet existed by t_read
+            self.t_last_s = t_read
+            self._stepped_s += margin
+            self._margin_s -= margin  # margins seen earlier in the window, on the stepped time base
+            margin = 0.0
+        self._margin_s = min(self._margin_s, margin)
+        if self._window_start_s is None:
+            self._window_start_s = t_read
+        w = t_read - self._window_start_s
+        if w < self.window_s:
+            return
+        phase = self._margin_s
+        self.last_error_s = phase + self._stepped_s
+        clamp = self.max_drift
+        if not self._acquiring:
+            self.drift = max(-clamp, min(clamp, self.drift + self.FREQ_GAIN * self.last_error_s / w))
+        self._acquiring = False
+        self.slew = max(-clamp, min(clamp, self.PHASE_GAIN * phase / w))
+        self._start_window(t_read)
 
 
 class MPU6050:
@@ -223,7 +260,7 @@ class MPU6050:
         bus_name: str | None = None,
         retries: int = 3,
         config_check_interval_s: float = 1.0,
-        cadence_tau_s: float = 5.0,
+        cadence_window_s: float = 1.0,
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
@@ -272,7 +309,7 @@ class MPU6050:
             REG_FIFO_EN: FIFO_EN_TEMP_GYRO_ACCEL,
             REG_USER_CTRL: USER_FIFO_EN,
         }
-        self.cadence = CadenceClock(self.sample_rate_hz, tau_s=cadence_tau_s)
+        self.cadence = CadenceClock(self.sample_rate_hz, window_s=cadence_window_s)
         self.fifo_overflows = 0
         self.samples_lost = 0
         self.fifo_misaligned = 0
@@ -386,6 +423,9 @@ class MPU6050:
             return []
         status = self.dev.read_u8(REG_INT_STATUS)
         count = be_u16(self.dev.read_block(REG_FIFO_COUNTH, 2))  # COUNTH read latches both (RM 4.30)
+        # the packets counted existed when that short transfer ended: the clock right after it is the
+        # tight bound CadenceClock needs (not the time after the long data transfer)
+        t_count = self._clock()
         if status & INT_FIFO_OFLOW or count >= FIFO_SIZE_B - PACKET_B:
             self._overflow(now)
             return []
@@ -399,7 +439,7 @@ class MPU6050:
             self._restart_fifo()
             return []
         times = self.cadence.stamp(n)
-        self.cadence.correct(self._clock())
+        self.cadence.correct(t_count)
         self.samples += n
         return [self._to_sample(t, raw) for t, raw in zip(times, raws)]
 

@@ -12,13 +12,14 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from conftest import ManualClock
 from pyubx2 import GET, SET, UBXMessage, UBXReader
 
 from drivers import mtk
 from drivers.gps import EpochAssembler, GpsError, GpsReceiver
 from drivers.nmea import decode, frame
 from hilnav.samples import FIX_2D, FIX_3D, FIX_NONE
+
+from .fakes import ManualClock
 
 
 class Pty:

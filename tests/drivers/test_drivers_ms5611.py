@@ -7,7 +7,6 @@ import itertools
 import math
 
 import pytest
-from conftest import DS_PROM, AbsentBus, ManualClock, ScriptedMS5611Bus
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -20,6 +19,8 @@ from drivers.ms5611 import (
     pressure_altitude_m,
     prom_crc4,
 )
+
+from .fakes import DS_PROM, AbsentBus, ManualClock, ScriptedMS5611Bus
 
 DS_C = (40127, 36924, 23317, 23282, 33464, 28312)
 DS_D1, DS_D2 = 9085466, 8569150

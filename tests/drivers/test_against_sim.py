@@ -1,0 +1,369 @@
+"""The unmodified drivers against the register-level simulators of sim/ on a virtual clock.
+
+Start-up, every configuration (rates, DLPF, ranges, OSR), FIFO overflow recovery, silent resets,
+bus faults and the MS5611 conversion timing. The GPS driver against sim.gps is at the end (skipped
+while that simulator does not exist).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from drivers.i2c import DeviceError, DeviceNotFound
+from drivers.mpu6050 import (
+    ACCEL_RANGES,
+    GYRO_RANGES,
+    MPU6050,
+    REG_PWR_MGMT_1,
+    REG_WHO_AM_I,
+)
+from drivers.ms5611 import MS5611, OSR_TABLE, pressure_altitude_m
+from sim.clock import VirtualClock
+from sim.errmodels import BaroErrors, ImuErrors
+from sim.faults import BaroFaults, I2cFaults, MpuFaults
+from sim.i2c import SimBus
+from sim.mpu6050 import SimMPU6050
+from sim.ms5611 import SimMS5611
+from sim.world import TruthWorld, isa_pressure_pa
+
+QUIET_IMU = ImuErrors(
+    accel_noise_mps2=0.0, accel_bias_mps2=0.0, gyro_noise_radps=0.0, gyro_bias_radps=0.0
+)
+QUIET_BARO = BaroErrors(noise_m=0.0, bias_m=0.0)
+
+
+@dataclass
+class Rig:
+    clock: VirtualClock
+    world: TruthWorld
+    bus: SimBus
+    mpu: SimMPU6050 | None = None
+    baro: SimMS5611 | None = None
+
+
+def rig(
+    profile: str = "static",
+    mpu_faults: MpuFaults | None = None,
+    baro_faults: BaroFaults | None = None,
+    i2c_faults: I2cFaults | None = None,
+    imu_errors: ImuErrors = QUIET_IMU,
+    seed: int = 7,
+) -> Rig:
+    clock = VirtualClock(0.0)
+    world = TruthWorld(profile=profile, seed=0)
+    rng = np.random.default_rng(seed)
+    bus = SimBus(clock, rng=np.random.default_rng(seed + 1))
+    mpu = SimMPU6050(world, clock, rng=rng, errors=imu_errors, faults=mpu_faults)
+    baro = SimMS5611(world, clock, rng=rng, errors=QUIET_BARO, faults=baro_faults)
+    bus.attach(0x68, mpu, faults=i2c_faults)
+    bus.attach(0x77, baro, faults=i2c_faults)
+    return Rig(clock, world, bus, mpu, baro)
+
+
+def make_imu(r: Rig, **kw: object) -> MPU6050:
+    return MPU6050(r.bus, clock=r.clock.now, sleep=r.clock.sleep, bus_name="/dev/i2c-1", **kw)  # type: ignore[arg-type]
+
+
+def make_baro(r: Rig, **kw: object) -> MS5611:
+    return MS5611(r.bus, clock=r.clock.now, sleep=r.clock.sleep, bus_name="/dev/i2c-1", **kw)  # type: ignore[arg-type]
+
+
+def run_imu(r: Rig, imu: MPU6050, seconds: float, read_every_s: float = 0.02, jitter_s: float = 1e-3) -> list:  # type: ignore[type-arg]
+    """Read every ``read_every_s`` for ``seconds`` of virtual time, each read up to ``jitter_s`` late
+    (seeded): a worker thread is never exactly periodic, and exactly periodic reads would be a
+    degenerate case for any time-base estimate (a packet landing on the read instant every time)."""
+    rng = np.random.default_rng(11)
+    out = []
+    t_end = r.clock.now() + seconds
+    t_next = r.clock.now()
+    while True:
+        t_next += read_every_s
+        if t_next > t_end + 1e-9:
+            break
+        late = float(rng.uniform(0.0, jitter_s))
+        r.clock.advance(max(0.0, min(t_next + late, t_end) - r.clock.now()))
+        out.extend(imu.read())
+    r.clock.advance(max(0.0, t_end - r.clock.now()))
+    out.extend(imu.read())
+    return out
+
+
+# --- MPU-6050 -------------------------------------------------------------------------------------
+def test_mpu_startup_sequence_and_registers() -> None:
+    r = rig()
+    imu = make_imu(r)
+    assert imu.who_am_i == 0x68
+    # reset (100 ms) + I2C master off (10 ms) + clock (5 ms) + sensor start-up (60 ms) on the virtual clock
+    assert r.clock.now() >= 0.175 - 1e-9
+    for reg, value in imu.expected_registers.items():
+        assert r.bus.read_byte_data(0x68, reg) == value, hex(reg)
+    assert r.bus.read_byte_data(0x68, REG_PWR_MGMT_1) & 0x07 == 3  # gyro-Z PLL
+    assert r.mpu is not None and r.mpu.stats["device_reset"] >= 1
+
+
+def test_mpu_static_samples_match_truth_in_body_frd() -> None:
+    r = rig()
+    imu = make_imu(r, sample_rate_hz=100.0)
+    samples = run_imu(r, imu, 1.0)
+    assert 99 <= len(samples) <= 101
+    f_b, w_b = r.world.imu_truth(np.array([s.t_s for s in samples]))
+    lsb_a = 9.80665 / ACCEL_RANGES[8][1]
+    a = np.array([[s.ax_mps2, s.ay_mps2, s.az_mps2] for s in samples])
+    np.testing.assert_allclose(a, f_b, atol=lsb_a)
+    assert np.all(a[:, 2] < -9.5)  # FRD specific force: -g on z when level at rest
+    g = np.array([[s.gx_radps, s.gy_radps, s.gz_radps] for s in samples])
+    np.testing.assert_allclose(g, w_b, atol=math.radians(1 / 32.8))
+    assert all(abs(s.temp_c - 35.0) < 0.01 for s in samples)
+
+
+@pytest.mark.parametrize(
+    ("rate_hz", "dlpf"), [(1000.0, 1), (500.0, 2), (200.0, 3), (100.0, 4), (50.0, 5), (10.0, 6), (8000.0, 0), (4.0, 6)]
+)
+def test_mpu_sample_rates_and_dlpf(rate_hz: float, dlpf: int) -> None:
+    r = rig()
+    imu = make_imu(r, sample_rate_hz=rate_hz, dlpf_cfg=dlpf)
+    read_every = 0.02 if rate_hz <= 1000 else 0.0025  # well inside the 73-packet FIFO
+    # acquisition: the phase of the chip's sample clock is learnt over the first few 1 s windows
+    # (the initial uncertainty is up to one period, so it matters most at low rates)
+    warm_s = 5.0 if rate_hz <= 1000 else 1.0
+    warm = run_imu(r, imu, warm_s, read_every_s=read_every)
+    assert abs(len(warm) - warm_s * rate_hz) <= 1
+    seconds = max(0.5, 6.0 / rate_hz)
+    samples = run_imu(r, imu, seconds, read_every_s=read_every)
+    assert abs(len(samples) - seconds * rate_hz) <= 1
+    dts = np.diff([s.t_s for s in warm[-1:] + samples])
+    rel = np.abs(dts * rate_hz - 1.0)
+    # the spacing is the sensor's period; a rare causality step (CadenceClock) stays a few percent
+    assert np.mean(rel < 1e-3) >= 0.95 and rel.max() < 0.05
+    assert imu.fifo_overflows == 0 and imu.fifo_misaligned == 0
+    assert r.bus.read_byte_data(0x68, 0x1A) == dlpf
+
+
+@pytest.mark.parametrize("accel_g", sorted(ACCEL_RANGES))
+@pytest.mark.parametrize("gyro_dps", sorted(GYRO_RANGES))
+def test_mpu_full_scale_ranges(accel_g: int, gyro_dps: int) -> None:
+    r = rig(profile="default3d")
+    imu = make_imu(r, accel_range_g=accel_g, gyro_range_dps=gyro_dps, sample_rate_hz=100.0)
+    r.clock.advance(60.0)  # into the manoeuvres of the default profile (turns, climbs)
+    imu.read()  # overflowed while nobody read: reset, counted
+    assert imu.fifo_overflows == 1
+    samples = run_imu(r, imu, 0.5)
+    f_b, w_b = r.world.imu_truth(np.array([s.t_s for s in samples]))
+    a = np.array([[s.ax_mps2, s.ay_mps2, s.az_mps2] for s in samples])
+    g = np.array([[s.gx_radps, s.gy_radps, s.gz_radps] for s in samples])
+    # DLPF 3 delays the output by 4.9/4.8 ms; the signals move slowly enough for these bounds
+    full_scale = accel_g * 9.80665
+    lsb_a = 9.80665 / ACCEL_RANGES[accel_g][1]
+    np.testing.assert_allclose(a, np.clip(f_b, -full_scale, full_scale), atol=0.05 + lsb_a)
+    np.testing.assert_allclose(g, w_b, atol=2e-3 + math.radians(1 / GYRO_RANGES[gyro_dps][1]))
+
+
+def test_mpu_timestamps_follow_the_sensor_clock_not_the_read_jitter() -> None:
+    r = rig()
+    imu = make_imu(r, sample_rate_hz=200.0)
+    jitter = np.random.default_rng(3)
+    samples = []
+    worst_settled = 0.0
+    for _ in range(500):  # 10 s of reads at 50 Hz with up to 15 ms scheduling jitter
+        r.clock.advance(0.02 + float(jitter.uniform(-0.005, 0.010)))
+        samples.extend(imu.read())
+        assert r.mpu is not None
+        if samples:
+            # the newest sample's time is within one period of the chip's real sample instant,
+            # and once the loop has settled (a few 1 s windows) within a small part of a period
+            err = abs(samples[-1].t_s - r.mpu.last_sample_t_s)
+            assert err < 1.0 / 200.0 + 1e-9
+            if r.clock.now() > 5.0:
+                worst_settled = max(worst_settled, err)
+    print("settled timestamp error", worst_settled)
+    assert worst_settled < 1e-3
+    dts = np.diff([s.t_s for s in samples])
+    assert dts.std() < 1e-5 and abs(dts.mean() - 0.005) < 1e-6
+    assert imu.samples == len(samples) and imu.samples_lost == 0
+
+
+@pytest.mark.parametrize(("orientation", "az_sign"), [("flat_up", -1), ("flat_down", 1)])
+def test_mpu_orientation_presets(orientation: str, az_sign: int) -> None:
+    r = rig()
+    imu = make_imu(r, orientation=orientation)
+    s = run_imu(r, imu, 0.1)[-1]
+    assert az_sign * s.az_mps2 > 9.5
+
+
+def test_mpu_orientation_matrix_and_reflection_refused() -> None:
+    r = rig()
+    # chip x backwards, y right, z down... expressed as rows: body = M @ chip
+    imu = make_imu(r, orientation=((-1, 0, 0), (0, 1, 0), (0, 0, -1)))
+    s = run_imu(r, imu, 0.1)[-1]
+    f_b, _ = r.world.imu_truth(np.array([s.t_s]))
+    assert s.ax_mps2 == pytest.approx(-f_b[0, 0], abs=0.01) and s.ay_mps2 == pytest.approx(-f_b[0, 1], abs=0.01)
+    with pytest.raises(ValueError, match="reflection"):
+        make_imu(rig(), orientation=((1, 0, 0), (0, 1, 0), (0, 0, -1)))
+    with pytest.raises(ValueError, match="signed permutation"):
+        make_imu(rig(), orientation=((1, 1, 0), (0, 1, 0), (0, 0, 1)))
+    with pytest.raises(ValueError, match="unknown orientation"):
+        make_imu(rig(), orientation="sideways")
+
+
+def test_mpu_fifo_overflow_is_detected_and_recovered() -> None:
+    r = rig()
+    imu = make_imu(r, sample_rate_hz=1000.0, dlpf_cfg=1)
+    run_imu(r, imu, 0.1, read_every_s=0.01)
+    r.clock.advance(0.5)  # a stall of 500 ms: the 73-packet FIFO overflows
+    assert imu.read() == []
+    assert imu.fifo_overflows == 1
+    assert 480 <= imu.samples_lost <= 520
+    after = run_imu(r, imu, 0.2, read_every_s=0.01)
+    assert abs(len(after) - 200) <= 1 and imu.fifo_misaligned == 0
+    assert np.all(np.array([s.az_mps2 for s in after]) < -9.5)  # aligned packets again
+
+
+def test_mpu_fifo_flood_fault_is_recovered() -> None:
+    r = rig(mpu_faults=MpuFaults(fifo_flood_every_s=1.0))
+    imu = make_imu(r)
+    samples = run_imu(r, imu, 3.0)
+    assert r.mpu is not None and r.mpu.injected["fifo_flood"] >= 2
+    assert imu.fifo_overflows + imu.fifo_misaligned >= r.mpu.injected["fifo_flood"]
+    assert np.all(np.array([s.az_mps2 for s in samples]) < -9.5)  # no misaligned packet got through
+
+
+def test_mpu_silent_reset_is_found_by_the_config_check() -> None:
+    r = rig(mpu_faults=MpuFaults(silent_reset_at_s=(1.0,)))
+    imu = make_imu(r, config_check_interval_s=0.5)
+    samples = run_imu(r, imu, 3.0)
+    assert imu.reinits == 1
+    t = np.array([s.t_s for s in samples])
+    assert t[-1] > 2.9  # samples resumed after the re-initialisation
+    gaps = np.diff(t)
+    assert gaps.max() < 0.7  # at most the check interval (+ start-up) without samples
+
+
+def test_mpu_check_config_passes_on_a_healthy_chip() -> None:
+    r = rig()
+    imu = make_imu(r)
+    assert imu.check_config() is True and imu.reinits == 0
+
+
+def test_mpu_transient_bus_errors_are_retried_and_counted() -> None:
+    r = rig(i2c_faults=I2cFaults(error_rate=0.05))
+    imu = make_imu(r, retries=4)
+    samples = run_imu(r, imu, 2.0)
+    assert imu.bus_errors > 0
+    assert abs(len(samples) - 400) <= 2
+
+
+def test_mpu_persistent_bus_error_raises_device_error_naming_bus_and_address() -> None:
+    r = rig()
+    imu = make_imu(r)
+    r.bus.attach(0x69, SimMPU6050(r.world, r.clock, address=0x69, rng=np.random.default_rng(1)),
+                 faults=I2cFaults(error_rate=1.0))  # fmt: skip
+    with pytest.raises(DeviceError, match=r"MPU-6050 at 0x69 on /dev/i2c-1: bus error"):
+        MPU6050(r.bus, 0x69, clock=r.clock.now, sleep=r.clock.sleep, bus_name="/dev/i2c-1")
+    assert imu.read() is not None
+
+
+def test_mpu_absent_is_not_found_with_advice() -> None:
+    r = rig()
+    with pytest.raises(DeviceNotFound, match=r"MPU-6050 at 0x69 on /dev/i2c-1: not found \(I2C NACK\)"):
+        MPU6050(r.bus, 0x69, clock=r.clock.now, sleep=r.clock.sleep, bus_name="/dev/i2c-1")
+
+
+def test_mpu_wrong_chip_named() -> None:
+    class Mpu9250Bus:
+        def read_byte_data(self, addr: int, reg: int, force: object = None) -> int:
+            assert reg == REG_WHO_AM_I
+            return 0x71
+
+    with pytest.raises(DeviceError, match=r"WHO_AM_I reads 0x71, expected 0x68: an MPU-9250"):
+        MPU6050(Mpu9250Bus())  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"sample_rate_hz": 400.0}, r"not reachable .* nearest: 333.333, 500"),
+        ({"dlpf_cfg": 7}, "reserved"),
+        ({"accel_range_g": 3}, "accel_range_g"),
+        ({"gyro_range_dps": 300}, "gyro_range_dps"),
+    ],
+)
+def test_mpu_bad_configuration_refused(kw: dict[str, object], match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        make_imu(rig(), **kw)
+
+
+# --- MS5611 ---------------------------------------------------------------------------------------
+def test_baro_prom_and_crc_from_the_simulator() -> None:
+    r = rig()
+    baro = make_baro(r)
+    assert baro.prom.coeffs == (40127, 36924, 23317, 23282, 33464, 28312)
+    assert baro.prom.crc_computed == baro.prom.crc_stored == 3
+
+
+def test_baro_bad_prom_crc_refused_unless_skipped() -> None:
+    r = rig(baro_faults=BaroFaults(prom_crc_bad=True))
+    with pytest.raises(DeviceError, match="MS5611 at 0x77 on /dev/i2c-1: PROM CRC-4 mismatch"):
+        make_baro(r)
+    assert make_baro(r, check_crc=False).prom.crc_stored != make_baro(r, check_crc=False).prom.crc_computed
+
+
+@pytest.mark.parametrize("osr", sorted(OSR_TABLE))
+def test_baro_blocking_read_each_osr(osr: int) -> None:
+    r = rig()
+    baro = make_baro(r, osr=osr)
+    for _ in range(5):
+        s = baro.read()
+        true_p = float(isa_pressure_pa(r.world.altitude_m(s.t_s)))
+        assert s.pressure_pa == pytest.approx(true_p, abs=2.0)
+        assert s.alt_m == pytest.approx(pressure_altitude_m(s.pressure_pa))
+        assert s.alt_m == pytest.approx(r.world.altitude_m(s.t_s), abs=0.2)
+    assert r.baro is not None
+    assert r.baro.stats["early_read"] == 0 and r.baro.stats["read_without_conversion"] == 0
+    assert r.baro.stats["convert_during_conversion"] == 0 and baro.failed_conversions == 0
+
+
+@pytest.mark.parametrize("osr", [256, 1024, 4096])
+def test_baro_poll_schedule_on_the_worker_cadence(osr: int) -> None:
+    r = rig(profile="vertical1d")
+    baro = make_baro(r, osr=osr)
+    baro.start()
+    samples = []
+    t_end = r.clock.now() + 2.0
+    while r.clock.now() < t_end:
+        r.clock.advance(0.001)  # the worker thread's 1 kHz tick
+        s = baro.poll(r.clock.now())
+        if s is not None:
+            samples.append(s)
+    assert r.baro is not None
+    assert r.baro.stats["early_read"] == 0 and r.baro.stats["convert_during_conversion"] == 0
+    # each conversion ends on the first 1 ms tick after its maximum conversion time
+    cycle_s = (baro.d1_per_d2 + 1) * math.ceil(baro.conversion_time_s / 0.001 - 1e-9) * 0.001
+    expected = 2.0 * baro.d1_per_d2 / cycle_s
+    assert abs(len(samples) - expected) <= baro.d1_per_d2 + 1
+    err = [s.alt_m - r.world.altitude_m(s.t_s) for s in samples]
+    assert max(abs(e) for e in err) < 0.3  # t_s (mid-conversion) is the instant the value belongs to
+
+
+def test_baro_adc_faults_are_discarded_and_counted() -> None:
+    r = rig(baro_faults=BaroFaults(adc_zero_rate=0.1, adc_saturate_rate=0.05))
+    baro = make_baro(r, osr=1024)
+    baro.start()
+    samples = []
+    for _ in range(3000):
+        r.clock.advance(0.001)
+        if (s := baro.poll()) is not None:
+            samples.append(s)
+    assert r.baro is not None
+    injected = r.baro.injected["adc_zero"] + r.baro.injected["adc_saturate"]
+    assert injected > 20 and baro.failed_conversions == injected
+    assert all(abs(s.alt_m - r.world.altitude_m(s.t_s)) < 0.3 for s in samples)
+
+
+def test_baro_absent_not_found() -> None:
+    r = rig()
+    with pytest.raises(DeviceNotFound, match=r"MS5611 at 0x76 on /dev/i2c-1: not found"):
+        MS5611(r.bus, 0x76, clock=r.clock.now, sleep=r.clock.sleep, bus_name="/dev/i2c-1")
