@@ -171,3 +171,23 @@ class GpsFaults:
 def new_counter() -> Counter[str]:
     """The one kind of fault counter every simulator exposes as ``.injected``."""
     return Counter()
+
+
+def injected_summary(**sources: object) -> dict[str, int]:
+    """Every fault injected so far, flat: ``{"mpu.silent_reset": 2, "bus.0x68.eio": 7, ...}``.
+
+    Pass the simulators by name (``injected_summary(bus=bus, mpu=mpu, baro=baro, gps=gps)``): a bus
+    reports per address (``injected_all``), a device its ``injected`` counter. Zero counts are left out.
+    """
+    out: dict[str, int] = {}
+    for name, src in sources.items():
+        per_address = getattr(src, "injected_all", None)
+        if callable(per_address):
+            for address, counter in per_address().items():
+                out.update({f"{name}.{address:#04x}.{k}": v for k, v in counter.items() if v})
+            continue
+        counter = getattr(src, "injected", None)
+        if not isinstance(counter, Counter):
+            raise TypeError(f"injected_summary: {name} has no 'injected' counter (not a simulator?)")
+        out.update({f"{name}.{k}": v for k, v in counter.items() if v})
+    return out

@@ -154,6 +154,10 @@ class SimBus:
         slot = self._slots.get(address)
         return slot.device if slot else None
 
+    def injected_all(self) -> dict[int, Counter[str]]:
+        """The bus faults injected so far, per attached address."""
+        return {a: s.injected for a, s in sorted(self._slots.items())}
+
     def injected_for(self, address: int) -> Counter[str]:
         """The bus faults injected on transactions to ``address`` so far."""
         slot = self._slots.get(address)

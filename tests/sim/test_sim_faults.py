@@ -50,3 +50,28 @@ def test_event_timing() -> None:
     assert periodic_events(0.0, 35.0, 10.0) == 3
     assert periodic_events(10.0, 20.0, 10.0) == 1  # (t0, t1]
     assert periodic_events(0.0, 100.0, 0.0) == 0
+
+
+def test_injected_summary_flattens_every_counter() -> None:
+    import numpy as np
+
+    from sim.clock import VirtualClock
+    from sim.faults import injected_summary
+    from sim.i2c import SimBus
+    from sim.mpu6050 import SimMPU6050
+    from sim.world import TruthWorld
+
+    clock = VirtualClock()
+    bus = SimBus(clock)
+    mpu = SimMPU6050(TruthWorld("static"), clock, rng=np.random.default_rng(0),
+                     faults=MpuFaults(silent_reset_at_s=(1.0,)))
+    bus.attach(0x68, mpu, faults=I2cFaults(absent_windows=((0.5, 0.2),)))
+    bus.read_byte_data(0x68, 0x75)
+    clock.advance(0.6)
+    with pytest.raises(OSError):
+        bus.read_byte_data(0x68, 0x75)
+    clock.advance(0.6)
+    bus.read_byte_data(0x68, 0x75)
+    assert injected_summary(bus=bus, mpu=mpu) == {"bus.0x68.absent": 1, "mpu.silent_reset": 1}
+    with pytest.raises(TypeError, match="clock"):
+        injected_summary(clock=clock)
