@@ -59,25 +59,29 @@ def dumps_report(report: dict[str, Any]) -> str:
 
 
 def parse_range(text: str) -> list[float]:
-    """'START:STOP:STEP' (inclusive of STOP) or 'A,B,C' -> a list of positive values."""
+    """'START:STOP:STEP' (inclusive of STOP) or 'A,B,C' -> a list of values.
+
+    Whether a value suits its key is for the scenario to say (an outage of 0 s does not fit, a
+    negative noise is refused), with the key named.
+    """
     try:
         if ":" in text:
             parts = [float(p) for p in text.split(":")]
             if len(parts) != 3:
                 raise ValueError
             start, stop, step = parts
-            if step <= 0 or stop < start or start <= 0:
+            if not (step > 0 and stop >= start and all(math.isfinite(x) for x in parts)):
                 raise ValueError
             n = math.floor((stop - start) / step + 1e-9) + 1
             return [start + i * step for i in range(n)]
         values = [float(p) for p in text.split(",") if p.strip()]
-        if not values or any(v <= 0 for v in values):
+        if not values or not all(math.isfinite(v) for v in values):
             raise ValueError
         return values
     except ValueError:
         raise ValueError(
-            f"{text!r}: expected START:STOP:STEP (e.g. 10:120:10, STEP > 0, START > 0) "
-            "or a comma list of positive values"
+            f"{text!r}: expected START:STOP:STEP (e.g. 10:120:10, STEP > 0, STOP >= START) "
+            "or a comma list of numbers"
         ) from None
 
 

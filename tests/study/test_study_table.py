@@ -85,3 +85,14 @@ def test_unknown_reference_is_refused():
     t, err = _case()
     with pytest.raises(ValueError, match="reference row 'x' is not among the rows"):
         summarize(["c", "a"], t, err, err, [], 10.0, "x", 0.95)
+
+
+def test_parse_range():
+    from hilnav.study.report import parse_range
+
+    assert parse_range("10:40:10") == [10.0, 20.0, 30.0, 40.0]
+    assert parse_range("0:0.5:0.25") == [0.0, 0.25, 0.5]
+    assert parse_range("1.5, 3") == [1.5, 3.0]
+    for bad in ("10:5:1", "1:2:0", "1:2", "a,b", ""):
+        with pytest.raises(ValueError, match="START:STOP:STEP"):
+            parse_range(bad)
