@@ -118,7 +118,10 @@ def run(args: argparse.Namespace) -> int:
           file=out)
     for note in log.notes:
         print(f"  note: {note}", file=out)
-    irregular = {k: v for k, v in log.counters.items() if v and not k.endswith("_samples")}
+    bookkeeping = ("recording_records", "recording_files", "recording_sessions")
+    irregular = {
+        k: v for k, v in log.counters.items() if v and not k.endswith("_samples") and k not in bookkeeping
+    }
     if irregular:
         print(f"  counted: {irregular}", file=out)
     if res.windows_s:
@@ -126,7 +129,8 @@ def run(args: argparse.Namespace) -> int:
         for name, entry in rep["modes"].items():
             print(f"  {name:<10s} {_fmt(entry['outage'])}", file=out)
         if rep["autopilot"] is not None:
-            print(f"  {'autopilot':<10s} {_fmt(rep['autopilot']['outage'])}", file=out)
+            print(f"  {'reference':<10s} {_fmt(rep['autopilot']['outage'])}   ({rep['autopilot']['name']})",
+                  file=out)
     try:
         if args.csv:
             write_csv(res, args.csv)

@@ -513,7 +513,7 @@ class RecordingReader:
         nrec = 0
         try:
             while off < n:
-                if data[off] == SYNC:
+                if data[off] == SYNC and off + REC_OVERHEAD <= n:
                     # fast path for the fixed-size sample records (the hot loop of a replay): header,
                     # payload and CRC in one unpack, the device id resolved in the call
                     f = fast.get(data[off + 1])
