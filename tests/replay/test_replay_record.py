@@ -325,7 +325,8 @@ def _fuzz_file(tmp: Path) -> bytes:
     return rec.path.read_bytes()
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=60, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     cut=st.integers(min_value=HEADER_LEN, max_value=10_000),
     flips=st.lists(st.tuples(st.integers(min_value=HEADER_LEN, max_value=10_000), st.integers(1, 255)),
