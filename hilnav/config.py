@@ -77,7 +77,9 @@ class RecordConfig:
 class ServiceConfig:
     sensor_timeout_s: float = 0.5  # a sensor with no fresh sample for this long is lost
     stale_samples: int = 50  # this many identical consecutive samples: the sensor is stuck
-    i2c_period_s: float = 0.004  # the I2C worker's schedule (FIFO drained at this period)
+    # the I2C worker's schedule: the FIFO is drained and the baro polled at this period. The solution is
+    # computed from the newest sample of each burst, so its latency is set by the IMU rate, not by this.
+    i2c_period_s: float = 0.010
     bus_error_storm: int = 20  # consecutive bus errors that make the worker reopen the bus
     log_level: Literal["debug", "info", "warning", "error"] = "info"
 

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from hilnav.config import HilnavConfig
+from hilnav.config import HilnavConfig, SimConfig
 from hilnav.nav import Estimator, NavConfig
 from hilnav.samples import PHASE_NAV, BaroSample, ImuSample, NavSolution
 from hilnav.sdnotify import Notifier
@@ -183,15 +183,11 @@ class Service:
         from sim.i2c import SimBus
         from sim.mpu6050 import SimMPU6050
         from sim.ms5611 import SimMS5611
-        from sim.truthcache import TabulatedImuTruth
-        from sim.world import TruthWorld
+        from sim.truthcache import BatchedEpochTruth, TabulatedImuTruth
 
         s = self.cfg.sim
         self.clock = ScaledClock(s.speed)
-        rng = np.random.default_rng(s.seed)
-        seeds = rng.integers(0, 2**63 - 1, size=5)
-        self.sim_world = TruthWorld(profile=s.profile, seed=int(seeds[0]), lat_deg=s.lat_deg, lon_deg=s.lon_deg,
-                                    alt0_m=s.alt0_m)
+        self.sim_world, seeds = make_sim_world(s)
         bus = SimBus(self.clock, self.cfg.devices.i2c_bus, rng=np.random.default_rng(seeds[1]))
         d = self.cfg.devices
         mpu = SimMPU6050(TabulatedImuTruth(self.sim_world), self.clock, address=d.mpu_address,
@@ -201,7 +197,7 @@ class Service:
         bus.attach(d.mpu_address, mpu, faults=s.faults.i2c)
         bus.attach(d.baro_address, baro, faults=s.faults.i2c)
         self.sim_devices = {"mpu": mpu, "baro": baro, "bus": bus}
-        self.sim_gps = SimGps(self.sim_world, self.clock, rng=np.random.default_rng(seeds[4]),
+        self.sim_gps = SimGps(BatchedEpochTruth(self.sim_world, 1.0 / s.gps_rate_hz), self.clock, rng=np.random.default_rng(seeds[4]),
                               rate_hz=s.gps_rate_hz, protocol=s.gps_protocol, errors=s.errors.gps,
                               faults=s.faults.gps, baud=self._gps_baud())
         self.bus = bus
@@ -345,8 +341,9 @@ class Service:
                     mpu_failed, baro_failed = self._recover_bus()
             if out:
                 loop.call_soon_threadsafe(self._ingest, out)
-            # sleep one period of the service clock (real seconds / speed in simulation)
-            self._thread_stop.wait(period / self.clock.speed if self.sim else period)
+            # one period of the service clock; in a fast simulation at least 2 ms of real time, so that
+            # the per-loop bus overhead does not grow with the speed (the FIFO simply holds more samples)
+            self._thread_stop.wait(max(period / self.clock.speed, 0.002) if self.sim else period)
 
     def _recover_bus(self) -> tuple[bool, bool]:
         """After an error storm: reopen the bus (on a board) and re-initialise the chips. Returns which
@@ -577,11 +574,6 @@ class Service:
                 self.component.tick(self.clock.now())
             await asyncio.sleep(0.01)
 
-    async def _sim_gps_task(self) -> None:
-        while True:
-            self.sim_gps.pump()
-            await asyncio.sleep(0.005)
-
     async def _sleep(self, service_s: float) -> None:
         await asyncio.sleep(service_s / self.clock.speed if self.sim else service_s)
 
@@ -597,6 +589,9 @@ class Service:
     async def run(self) -> int:
         loop = asyncio.get_running_loop()
         self._loop = loop
+        # The I2C worker must get the GIL promptly after its bus transfers, or the FIFO (73 packets, 365 ms
+        # at 200 Hz) overflows while the event loop holds the interpreter; 5 ms is CPython's default.
+        sys.setswitchinterval(0.001)
         for sig in (signal.SIGTERM, signal.SIGINT):
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.add_signal_handler(sig, self._on_signal, sig)
@@ -621,8 +616,8 @@ class Service:
         self._thread.start()
         tasks = [asyncio.create_task(c) for c in (self._health_task(), self._mavlink_task())]
         tasks += [asyncio.create_task(s.run()) for s in self.sinks]
-        if self.sim:
-            tasks.append(asyncio.create_task(self._sim_gps_task()))
+        if self.sim:  # the GPS model writes its pseudo-terminal from a thread of its own, like a receiver
+            self.sim_gps.start_thread(poll_real_s=0.002)
         if self.duration_s is not None:
             tasks.append(asyncio.create_task(self._duration_task()))
         try:
@@ -670,6 +665,16 @@ class Service:
         if self.bus is not None and not self.sim:
             with contextlib.suppress(Exception):
                 self.bus.close()
+
+
+def make_sim_world(s: SimConfig) -> tuple[Any, np.ndarray]:
+    """The truth world of ``hilnav --sim`` and the seeds of each simulated device, from the sim seed
+    (tests rebuild the same world to compare the streamed solution with the truth)."""
+    from sim.world import TruthWorld
+
+    seeds = np.random.default_rng(s.seed).integers(0, 2**63 - 1, size=5)
+    world = TruthWorld(profile=s.profile, seed=int(seeds[0]), lat_deg=s.lat_deg, lon_deg=s.lon_deg, alt0_m=s.alt0_m)
+    return world, seeds
 
 
 def setup_logging(level: str = "info") -> None:

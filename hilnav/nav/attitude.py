@@ -8,7 +8,8 @@ navigation frame (Earth rate and transport rate, < 1e-4 rad/s, are below the gyr
 MPU-6050), so in the body frame it turns as d' = d × ω. Correction: at rest or in unaccelerated
 flight f_b = -g d, so d is pulled towards -f_b/|f_b| with time constant ``tau_s``, but only while
 | |f_b| - g | is small; sustained horizontal accelerations (a coordinated turn) tilt the reference,
-which is why the time constant is long and the gate tight.
+which is why the time constant is long, the gate tight, the correction off while turning, and the
+Estimator switches it off while GPS velocity shows a horizontal acceleration.
 """
 
 from __future__ import annotations
@@ -17,11 +18,12 @@ import math
 
 
 class Tilt:
-    __slots__ = ("_g", "_gate", "_k", "corrections", "dx", "dy", "dz", "gated")
+    __slots__ = ("_g", "_gate", "_k", "_turn2", "corrections", "dx", "dy", "dz", "gated")
 
-    def __init__(self, tau_s: float, gate_mps2: float, g_mps2: float = 9.80665) -> None:
+    def __init__(self, tau_s: float, gate_mps2: float, g_mps2: float = 9.80665, turn_gate_radps: float = 0.05) -> None:
         self._k = 1.0 / tau_s
         self._gate = gate_mps2
+        self._turn2 = turn_gate_radps * turn_gate_radps
         self._g = g_mps2
         self.dx, self.dy, self.dz = 0.0, 0.0, 1.0
         self.corrections = 0
@@ -34,8 +36,13 @@ class Tilt:
             raise ValueError("cannot level with a zero specific force")
         self.dx, self.dy, self.dz = -fx / n, -fy / n, -fz / n
 
-    def step(self, fx: float, fy: float, fz: float, wx: float, wy: float, wz: float, dt: float) -> float:
-        """Advance by one IMU sample; returns f_D = d · f (the down specific force, m/s²)."""
+    def step(self, fx: float, fy: float, fz: float, wx: float, wy: float, wz: float, dt: float,
+             aid: bool = True) -> float:
+        """Advance by one IMU sample; returns f_D = d · f (the down specific force, m/s²).
+
+        ``aid`` False suppresses the accelerometer correction (the caller knows the vehicle is
+        accelerating horizontally, e.g. from GPS velocity); it is also suppressed while turning
+        faster than ``turn_gate_radps`` (a coordinated turn tilts the specific force)."""
         dx, dy, dz = self.dx, self.dy, self.dz
         # d' = d × ω
         ex = dx + (dy * wz - dz * wy) * dt
@@ -43,7 +50,7 @@ class Tilt:
         ez = dz + (dx * wy - dy * wx) * dt
         fn2 = fx * fx + fy * fy + fz * fz
         g = self._g
-        if abs(fn2 - g * g) < 2.0 * g * self._gate:
+        if aid and abs(fn2 - g * g) < 2.0 * g * self._gate and wx * wx + wy * wy + wz * wz < self._turn2:
             # pull towards -f/|f| by k·dt (first order in the small angle)
             a = self._k * dt
             inv = 1.0 / math.sqrt(fn2)

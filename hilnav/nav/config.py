@@ -66,6 +66,8 @@ class NavConfig:
     # --- attitude (tilt) reference ---
     tilt_tau_s: float = 10.0  # time constant of the accelerometer tilt correction
     tilt_gate_mps2: float = 0.5  # use the accelerometer for tilt only when | |f| - g | < this
+    tilt_accel_gate_mps2: float = 0.2  # ... and while GPS shows less horizontal acceleration than this
+    tilt_turn_gate_radps: float = 0.05  # ... and while turning slower than this
     lat_deg: float = 45.0  # latitude for gravity until the first GPS fix
     history_s: float = 0.5  # INS altitude history kept to form Dh at each sample's own time
 
@@ -76,7 +78,7 @@ class NavConfig:
             "tau_s", "dmax_m", "b_per_m", "sinh_clamp_x", "accel_rate_hz", "baro_noise_m",
             "baro_bias_tau_s", "gps_alt_noise_m", "gps_vel_noise_floor_mps", "baro_gate_m",
             "gps_gate_sigma", "gps_timeout_s", "max_imu_gap_s", "max_baro_interval_s", "align_s",
-            "tilt_tau_s", "history_s", "init_alt_sigma_m", "init_vz_sigma_mps",
+            "tilt_tau_s", "tilt_accel_gate_mps2", "tilt_turn_gate_radps", "history_s", "init_alt_sigma_m", "init_vz_sigma_mps",
         )
         for name in positive:
             if not getattr(self, name) > 0:

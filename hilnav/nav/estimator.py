@@ -12,6 +12,7 @@ own time against the INS altitude of that instant, from a short history (SPEC §
 
 from __future__ import annotations
 
+import collections
 import math
 
 from hilnav.nav.attitude import Tilt
@@ -30,13 +31,13 @@ class Estimator:
         self.counters: dict[str, int] = dict.fromkeys(
             (
                 "baro", "gps", "imu_dt_bad", "imu_gaps", "baro_bad", "gps_nofix", "gps_bad",
-                "align_restarts", "align_forced", "datum_late",
+                "align_restarts", "align_forced", "datum_late", "tilt_held",
             ),
             0,
         )
         self.phase = PHASE_ALIGN
         self.vc: VerticalChannel | None = None
-        self.tilt = Tilt(self.cfg.tilt_tau_s, self.cfg.tilt_gate_mps2)
+        self.tilt = Tilt(self.cfg.tilt_tau_s, self.cfg.tilt_gate_mps2, turn_gate_radps=self.cfg.tilt_turn_gate_radps)
         self.gyro_bias = (0.0, 0.0, 0.0)
         self.datum_m = 0.0  # GPS altitude minus baro pressure altitude
         self.datum_known = False
@@ -53,6 +54,8 @@ class Estimator:
         self._hist_i = 0
         self._hist_n = 0
         self._n_imu = 0
+        self._vel_hist: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=64)
+        self._tilt_hold_until = -math.inf
         self._a_first_t = math.nan
         self._reset_align()
 
@@ -224,7 +227,8 @@ class Estimator:
             self.counters["imu_gaps"] += 1  # integrated as a hold of this sample: counted, not hidden
         b = self.gyro_bias
         f_d = self.tilt.step(
-            s.ax_mps2, s.ay_mps2, s.az_mps2, s.gx_radps - b[0], s.gy_radps - b[1], s.gz_radps - b[2], dt
+            s.ax_mps2, s.ay_mps2, s.az_mps2, s.gx_radps - b[0], s.gy_radps - b[1], s.gz_radps - b[2], dt,
+            t >= self._tilt_hold_until,
         )
         vc.propagate(-f_d, dt)
         i = self._hist_i
@@ -285,6 +289,23 @@ class Estimator:
         h_at, _ = self._at(s.t_s)
         vc.baro_update(alt + self.datum_m, dt, self.gps_valid, h_at)
 
+    def _horizontal_accel_gate(self, f: GpsFix) -> None:
+        """Hold off the accelerometer tilt correction while GPS velocity shows a horizontal acceleration
+        (the accelerometer then does not point along gravity). Velocities about 1 s apart keep the
+        receiver's velocity noise (≈0.05 m/s) well below the gate."""
+        if not (math.isfinite(f.vn_mps) and math.isfinite(f.ve_mps)):
+            return
+        hist = self._vel_hist
+        hist.append((f.t_s, f.vn_mps, f.ve_mps))
+        while len(hist) > 2 and f.t_s - hist[1][0] >= 1.0:
+            hist.popleft()
+        t0, vn0, ve0 = hist[0]
+        if f.t_s - t0 >= 0.5:
+            a_h = math.hypot(f.vn_mps - vn0, f.ve_mps - ve0) / (f.t_s - t0)
+            if a_h > self.cfg.tilt_accel_gate_mps2:
+                self._tilt_hold_until = f.t_s + 2.0
+                self.counters["tilt_held"] += 1
+
     def _gps(self, f: GpsFix) -> None:
         self.counters["gps"] += 1
         if not f.valid:
@@ -302,6 +323,7 @@ class Estimator:
             self._lat_used = self.lat_deg
             vc.set_latitude(self.lat_deg)
         vc.set_horizontal_velocity(f.vn_mps, f.ve_mps)
+        self._horizontal_accel_gate(f)
         if not self.datum_known and math.isfinite(self._baro_alt_m):
             # no fix during alignment: the baro datum is learnt at the first one
             self.datum_m = f.alt_msl_m - self._baro_alt_m

@@ -1,0 +1,59 @@
+"""Helpers for system tests that run `hilnav` as a user would: a subprocess and a MAVLink peer."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@contextmanager
+def hilnav_process(*args: str, env: dict[str, str] | None = None) -> Iterator[subprocess.Popen[str]]:
+    e = dict(os.environ)
+    e.update(env or {})
+    e["PYTHONUNBUFFERED"] = "1"
+    p = subprocess.Popen([sys.executable, "-m", "hilnav", *args], stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True, env=e)
+    try:
+        yield p
+    finally:
+        if p.poll() is None:
+            p.kill()
+        p.wait(timeout=10)
+
+
+def gcs(port: int):  # type: ignore[no-untyped-def]
+    """A ground station listening on 127.0.0.1:port (the service's udpout target)."""
+    from pymavlink import mavutil
+
+    return mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190,
+                                      dialect="common")
+
+
+def collect(conn, seconds: float, types: set[str] | None = None) -> list:  # type: ignore[no-untyped-def]
+    out = []
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        m = conn.recv_match(blocking=True, timeout=0.2)
+        if m is not None and (types is None or m.get_type() in types):
+            out.append(m)
+    return out
+
+
+@pytest.fixture
+def udp_port() -> int:
+    return free_udp_port()

@@ -1,0 +1,152 @@
+"""End to end: `hilnav --sim` streaming to a pymavlink ground station in the test.
+
+The service runs as a user runs it (a subprocess, the real drivers on the simulated bus and the GPS
+pseudo-terminal); the test rebuilds the same truth world from the same seed and checks identity,
+rates, units and that the streamed altitude and vertical velocity follow the truth within their 1σ.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from hilnav.config import SimConfig
+from hilnav.daemon import make_sim_world
+
+from .conftest import collect, gcs, hilnav_process
+
+SPEED = 20.0
+
+
+def _wait_heartbeat(conn, timeout_s: float = 20.0):  # type: ignore[no-untyped-def]
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+        if m is not None:
+            return m
+    raise AssertionError("no HEARTBEAT from hilnav --sim")
+
+
+@pytest.mark.slow
+def test_sim_streams_identity_rates_and_follows_truth(udp_port):
+    sim_s = 150.0  # simulated seconds: 40 s static start, then climbs, dives and turns
+    args = ["--sim", "--speed", str(SPEED), "--duration", str(sim_s), "--mavlink", f"udpout:127.0.0.1:{udp_port}",
+            "--set", "mavlink.rates.odometry=10", "--set", "sim.faults.gps.no_fix_windows=[[100.0, 120.0]]"]
+    conn = gcs(udp_port)
+    with hilnav_process(*args) as p:
+        hb = _wait_heartbeat(conn)
+        msgs = collect(conn, sim_s / SPEED + 2.0)
+        out, _ = p.communicate(timeout=30)
+    assert p.returncode == 0, out[-3000:]
+    assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 191
+    beats = [m for m in msgs if m.get_type() == "HEARTBEAT"]
+    assert all(m.type == 18 and m.autopilot == 8 for m in beats)  # ONBOARD_CONTROLLER, AUTOPILOT_INVALID
+    assert {m.system_status for m in beats} >= {4}  # ACTIVE once navigating
+    assert all(m.get_srcComponent() == 191 for m in msgs)
+    alts = [m for m in msgs if m.get_type() == "ALTITUDE"]
+    odo = [m for m in msgs if m.get_type() == "ODOMETRY"]
+    assert alts and odo, out[-3000:]
+    # rates in the service's (simulated) time: ALTITUDE 20 Hz, heartbeat 1 Hz
+    t_alt = np.array([m.time_usec for m in alts]) / 1e6
+    span = t_alt[-1] - t_alt[0]
+    assert len(alts) / span == pytest.approx(20.0, rel=0.15)
+    assert len(beats) / span == pytest.approx(1.0, rel=0.25)
+    # follows the truth within 1σ (statistically: ≥ 68 % inside 1σ + quantisation, ≥ 95 % inside 3σ)
+    world, _ = make_sim_world(SimConfig())
+    t = np.array([m.time_usec for m in odo]) / 1e6
+    truth_alt = np.array([world.altitude_m(x) for x in t])
+    truth_vz = np.array([world.state(x).vz_down_mps for x in t[::5]])
+    home = alts[0].altitude_amsl + alts[0].altitude_local * 0  # ODOMETRY z is relative to home (first fix)
+    alt_est = np.array([m.altitude_amsl for m in alts])
+    truth_alt_a = np.array([world.altitude_m(x) for x in t_alt])
+    err = alt_est - truth_alt_a
+    sig_z = np.array([math.sqrt(m.pose_covariance[11]) for m in odo])
+    sig_vz = np.array([math.sqrt(m.velocity_covariance[11]) for m in odo])
+    # σ from the ODOMETRY nearest in time to each ALTITUDE
+    idx = np.clip(np.searchsorted(t, t_alt), 0, len(t) - 1)
+    s = sig_z[idx] + 0.02  # + baro/GPS quantisation
+    assert np.mean(np.abs(err) < s) > 0.6, (np.abs(err).max(), s.mean())
+    assert np.mean(np.abs(err) < 3 * s) > 0.95
+    verr = np.array([m.vz for m in odo[::5]]) - truth_vz
+    assert np.mean(np.abs(verr) < 3 * (sig_vz[::5] + 0.02)) > 0.9, np.abs(verr).max()
+    # units and signs: ODOMETRY z is down-positive relative to home
+    z_alt = np.array([m.z for m in odo])
+    assert np.allclose(-(z_alt), truth_alt - home, atol=2.0)
+    # the GPS outage (100-120 s): the 1σ grows inside it and shrinks after (K = 0, then updates again)
+    inside = (t > 110) & (t < 120)
+    before = (t > 80) & (t < 100)
+    assert sig_z[inside].mean() > 2 * sig_z[before].mean()
+
+
+def test_parameters_round_trip_refusal_and_unknown_command(udp_port):
+    from pymavlink import mavutil
+
+    conn = gcs(udp_port)
+    with hilnav_process("--sim", "--speed", "5", "--duration", "60", "--mavlink", f"udpout:127.0.0.1:{udp_port}"):
+        _wait_heartbeat(conn)
+        conn.target_system, conn.target_component = 1, 191
+        conn.mav.param_request_list_send(1, 191)
+        values = {}
+        t_end = time.monotonic() + 5
+        while time.monotonic() < t_end:
+            m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
+            if m is not None:
+                values[m.param_id] = m
+                if len(values) == m.param_count:
+                    break
+        assert {"NAV_C1", "NAV_C2", "NAV_C3", "NAV_MODE", "NAV_DMAX"} <= set(values)
+        assert all(v.param_type == mavutil.mavlink.MAV_PARAM_TYPE_REAL32 for v in values.values())
+        c2 = values["NAV_C2"].param_value
+
+        def set_and_echo(pid: str, value: float) -> float:
+            conn.mav.param_set_send(1, 191, pid.encode(), value, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+            t_end = time.monotonic() + 5
+            while time.monotonic() < t_end:
+                m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
+                if m is not None and m.param_id == pid:
+                    return float(m.param_value)
+            raise AssertionError(f"no PARAM_VALUE echo for {pid}")
+
+        assert set_and_echo("NAV_C2", 1e-7) == pytest.approx(c2, rel=1e-6)  # unstable: refused, held value echoed
+        assert set_and_echo("NAV_DMAX", 1.5) == pytest.approx(1.5)
+        assert set_and_echo("NAV_MODE", 1.0) == pytest.approx(1.0)  # tanh
+        conn.mav.command_long_send(1, 191, 31999, 0, 0, 0, 0, 0, 0, 0, 0)
+        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
+        assert ack is not None and ack.command == 31999
+        assert ack.result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
+
+
+def test_sigterm_stops_cleanly_within_a_second(udp_port):
+    conn = gcs(udp_port)
+    with hilnav_process("--sim", "--speed", "5", "--mavlink", f"udpout:127.0.0.1:{udp_port}") as p:
+        _wait_heartbeat(conn)
+        t0 = time.monotonic()
+        p.send_signal(signal.SIGTERM)
+        out, _ = p.communicate(timeout=10)
+        elapsed = time.monotonic() - t0
+    assert p.returncode == 0, out[-2000:]
+    assert elapsed < 1.0, elapsed
+    assert "SIGTERM: stopping" in out
+    assert "counters:" in out
+
+
+def test_wrong_config_key_exits_78_naming_key_and_file(tmp_path):
+    cfg = tmp_path / "hilnav.toml"
+    cfg.write_text("[nav]\nmdoe = 'tanh'\n")
+    with hilnav_process("--config", str(cfg)) as p:
+        out, _ = p.communicate(timeout=30)
+    assert p.returncode == 78
+    assert "nav.mdoe" in out and str(cfg) in out and "unknown key" in out
+
+
+def test_missing_devices_exit_nonzero_with_actionable_message(tmp_path):
+    cfg = tmp_path / "hilnav.toml"
+    cfg.write_text("[devices]\ni2c_bus = 250\n")
+    with hilnav_process("--config", str(cfg)) as p:
+        out, _ = p.communicate(timeout=30)
+    assert p.returncode == 69, out
+    assert "/dev/i2c-250" in out and "enable I2C" in out
