@@ -197,7 +197,8 @@ class Service:
         bus.attach(d.mpu_address, mpu, faults=s.faults.i2c)
         bus.attach(d.baro_address, baro, faults=s.faults.i2c)
         self.sim_devices = {"mpu": mpu, "baro": baro, "bus": bus}
-        self.sim_gps = SimGps(BatchedEpochTruth(self.sim_world, 1.0 / s.gps_rate_hz), self.clock, rng=np.random.default_rng(seeds[4]),
+        gps_truth: Any = BatchedEpochTruth(self.sim_world, 1.0 / s.gps_rate_hz)  # duck-typed TruthSource
+        self.sim_gps = SimGps(gps_truth, self.clock, rng=np.random.default_rng(seeds[4]),
                               rate_hz=s.gps_rate_hz, protocol=s.gps_protocol, errors=s.errors.gps,
                               faults=s.faults.gps, baud=self._gps_baud())
         self.bus = bus

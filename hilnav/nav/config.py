@@ -78,7 +78,8 @@ class NavConfig:
             "tau_s", "dmax_m", "b_per_m", "sinh_clamp_x", "accel_rate_hz", "baro_noise_m",
             "baro_bias_tau_s", "gps_alt_noise_m", "gps_vel_noise_floor_mps", "baro_gate_m",
             "gps_gate_sigma", "gps_timeout_s", "max_imu_gap_s", "max_baro_interval_s", "align_s",
-            "tilt_tau_s", "tilt_accel_gate_mps2", "tilt_turn_gate_radps", "history_s", "init_alt_sigma_m", "init_vz_sigma_mps",
+            "tilt_tau_s", "tilt_accel_gate_mps2", "tilt_turn_gate_radps", "history_s", "init_alt_sigma_m",
+            "init_vz_sigma_mps",
         )
         for name in positive:
             if not getattr(self, name) > 0:
