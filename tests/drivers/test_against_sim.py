@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from drivers.gps import GpsReceiver
 from drivers.i2c import DeviceError, DeviceNotFound
 from drivers.mpu6050 import (
     ACCEL_RANGES,
@@ -22,9 +24,10 @@ from drivers.mpu6050 import (
     REG_WHO_AM_I,
 )
 from drivers.ms5611 import MS5611, OSR_TABLE, pressure_altitude_m
-from sim.clock import VirtualClock
-from sim.errmodels import BaroErrors, ImuErrors
-from sim.faults import BaroFaults, I2cFaults, MpuFaults
+from sim.clock import ScaledClock, VirtualClock
+from sim.errmodels import BaroErrors, GpsErrors, ImuErrors
+from sim.faults import BaroFaults, GpsFaults, I2cFaults, MpuFaults
+from sim.gps import SimGps
 from sim.i2c import SimBus
 from sim.mpu6050 import SimMPU6050
 from sim.ms5611 import SimMS5611
@@ -367,3 +370,115 @@ def test_baro_absent_not_found() -> None:
     r = rig()
     with pytest.raises(DeviceNotFound, match=r"MS5611 at 0x76 on /dev/i2c-1: not found"):
         MS5611(r.bus, 0x76, clock=r.clock.now, sleep=r.clock.sleep, bus_name="/dev/i2c-1")
+
+
+# --- GPS ------------------------------------------------------------------------------------------
+QUIET_GPS = GpsErrors(alt_noise_m=0.0, alt_bias_m=0.0, vel_noise_mps=0.0, vel_bias_mps=0.0, horiz_noise_m=0.0,
+                      horiz_bias_m=0.0)  # fmt: skip
+
+
+def gps_rig(
+    protocol: str = "nmea", baud: int = 115200, t0: float = 0.0, **kw: object
+) -> tuple[VirtualClock, TruthWorld, SimGps]:
+    clock = VirtualClock(t0)
+    world = TruthWorld(profile="default3d", seed=0)
+    gps = SimGps(world, clock, rng=np.random.default_rng(5), protocol=protocol, baud=baud,  # type: ignore[arg-type]
+                 errors=QUIET_GPS, **kw)  # type: ignore[arg-type]  # fmt: skip
+    return clock, world, gps
+
+
+def run_gps(clock: VirtualClock, gps: SimGps, rx: GpsReceiver, seconds: float, step_s: float = 0.05) -> list:  # type: ignore[type-arg]
+    fixes = []
+    for _ in range(round(seconds / step_s)):
+        clock.advance(step_s)
+        gps.pump()
+        fixes.extend(rx.read_available())
+    return fixes
+
+
+def test_gps_nmea_epochs_against_the_simulator() -> None:
+    clock, _world, gps = gps_rig(t0=60.0)  # into the manoeuvres of the default profile
+    with gps, GpsReceiver(gps.port_path, baudrate=115200, clock=clock.now) as rx:
+        fixes = run_gps(clock, gps, rx, 3.0)
+        assert len(fixes) == gps.stats["epochs"] == 31  # 10 Hz, epochs at 60.0 .. 63.0
+        assert rx.checksum_errors == rx.malformed == rx.bytes_garbage == 0
+        last = fixes[-1]
+        e = gps.last_epoch
+        assert e is not None and last.fix_type == 3 and last.valid
+        assert last.alt_msl_m == pytest.approx(e.alt_msl_m, abs=0.051)  # GGA: 0.1 m
+        assert (last.vn_mps, last.ve_mps) == pytest.approx((e.vn_mps, e.ve_mps), abs=0.06)  # 0.1 kn, 0.1 deg
+        assert last.lat_deg == pytest.approx(e.lat_deg, abs=1e-6) and last.lon_deg == pytest.approx(e.lon_deg, abs=1e-6)
+        assert (last.num_sv, last.hdop, last.vdop) == (10, 0.9, 1.2)
+        assert math.isnan(last.vz_down_mps)
+        assert abs(last.t_s - e.t_s) <= 0.05 + 1e-9  # received in the read after the epoch
+
+
+@pytest.mark.parametrize("protocol", ["ubx", "both"])
+def test_gps_ubx_nav_pvt_against_the_simulator(protocol: str) -> None:
+    clock, _world, gps = gps_rig(protocol=protocol)
+    with gps, GpsReceiver(gps.port_path, baudrate=115200, protocol="auto", clock=clock.now) as rx:
+        fixes = run_gps(clock, gps, rx, 2.0)
+        assert len(fixes) == gps.stats["epochs"] == 21  # one fix per epoch even when NMEA comes as well
+        e = gps.last_epoch
+        last = fixes[-1]
+        assert e is not None and last.vz_down_mps == pytest.approx(e.vz_down_mps, abs=1e-3)
+        assert last.alt_msl_m == pytest.approx(e.alt_msl_m, abs=1e-3)
+        assert math.isfinite(last.alt_std_m) and math.isfinite(last.vz_std_mps)
+
+
+def test_gps_line_faults_are_counted_and_never_produce_a_bad_fix() -> None:
+    faults = GpsFaults(garbage_rate=0.2, bad_checksum_rate=0.05, truncate_rate=0.05, merge_rate=0.05, nan_rate=0.1)
+    clock, world, gps = gps_rig(faults=faults)
+    with gps, GpsReceiver(gps.port_path, baudrate=115200, clock=clock.now) as rx:
+        fixes = run_gps(clock, gps, rx, 20.0)
+        inj = gps.injected
+        assert inj["garbage"] > 10 and inj["bad_checksum"] > 10 and inj["truncate"] > 10 and inj["merge"] > 5
+        assert rx.bytes_garbage > 0 and rx.checksum_errors >= inj["bad_checksum"] and rx.malformed >= inj["nan"]
+        assert len(fixes) > 100
+        for f in fixes:
+            truth_alt = world.altitude_m(round(f.t_s * 10) / 10 - 0.1)
+            later_alt = world.altitude_m(round(f.t_s * 10) / 10)
+            assert min(abs(f.alt_msl_m - truth_alt), abs(f.alt_msl_m - later_alt)) < 0.5
+
+
+def test_gps_disconnect_and_reconnect_against_the_simulator(tmp_path: Path) -> None:
+    clock = VirtualClock(0.0)
+    world = TruthWorld(profile="static", seed=0)
+    gps = SimGps(world, clock, rng=np.random.default_rng(5), baud=115200, errors=QUIET_GPS,
+                 link_path=tmp_path / "ttyGPS", faults=GpsFaults(disconnect_windows=((2.0, 1.0),)))  # fmt: skip
+    with gps, GpsReceiver(gps.port_path, baudrate=115200, clock=clock.now) as rx:
+        before = run_gps(clock, gps, rx, 2.0)
+        during = run_gps(clock, gps, rx, 1.0)
+        after = run_gps(clock, gps, rx, 4.0)
+        assert len(before) >= 18 and len(during) <= 1
+        assert rx.port_errors >= 1 and rx.reopens >= 1
+        assert len(after) >= 25  # back within the reopen back-off
+
+
+def test_gps_wrong_baud_is_garbage_not_fixes() -> None:
+    clock, _world, gps = gps_rig(baud=9600)
+    with gps, GpsReceiver(gps.port_path, baudrate=115200, clock=clock.now) as rx:
+        fixes = run_gps(clock, gps, rx, 2.0)
+        assert fixes == [] and rx.sentences_ok == 0
+        assert rx.bytes_garbage + rx.malformed + rx.checksum_errors > 0
+
+
+def test_gps_mtk_setup_against_the_simulator() -> None:
+    """9600 Bd power-on default -> PMTK251 115200, reopen, PMTK314, PMTK220 10 Hz; the simulator
+    checks the host's line speed, so a driver that forgot to reopen at the new rate would see noise."""
+    clock = ScaledClock(speed=1.0)
+    world = TruthWorld(profile="static", seed=0)
+    gps = SimGps(world, clock, rng=np.random.default_rng(5), rate_hz=1.0, baud=9600, errors=QUIET_GPS)
+    gps.start_thread(poll_real_s=0.002)
+    try:
+        rx = GpsReceiver(gps.port_path, baudrate=9600, mtk_setup=True, target_baud=115200, rate_hz=10.0,
+                         ack_timeout_s=1.0, clock=clock.now)  # fmt: skip
+        with rx:
+            assert rx.setup_problems == []
+            assert gps.baud == 115200 and gps.period_s == pytest.approx(0.1)
+            assert [c.split(",")[0] for c in gps.commands] == ["PMTK251", "PMTK314", "PMTK220"]
+            fix = rx.read_fix(1.0)
+            fix = rx.read_fix(1.0)
+            assert fix is not None and fix.valid and math.isfinite(fix.vdop)  # GGA + GSA merged
+    finally:
+        gps.close()
