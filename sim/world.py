@@ -110,22 +110,35 @@ def _cube6(x: float) -> float:
     return x * x * x / 6.0 if x > 0.0 else 0.0
 
 
-def smoothed_pulses(t_s: ArrayLike, pulses: tuple[Pulse, ...], smoothing_s: float, order: int) -> FloatArray:
-    """Sum of rectangular pulses through a trailing moving average of ``smoothing_s``.
+def smoothed_pulses_orders(
+    t_s: ArrayLike, pulses: tuple[Pulse, ...], smoothing_s: float, orders: tuple[int, ...]
+) -> list[FloatArray]:
+    """Sum of rectangular pulses through a trailing moving average of ``smoothing_s``, per order.
 
     order 0 is the smoothed signal (a trapezoid per pulse), 1 and 2 its first and second time
-    integrals from t = -inf, -1 its time derivative (piecewise constant).
+    integrals from t = -inf, -1 its time derivative (piecewise constant). All pulses and all orders
+    are evaluated together, on arrays of shape ``t.shape + (n_pulses,)``.
     """
     if smoothing_s <= 0.0:
         raise ValueError(f"smoothing_s must be > 0, got {smoothing_s!r}")
     t = np.asarray(t_s, dtype=float)
-    out = np.zeros(t.shape)
-    n = order + 1
+    if not pulses:
+        return [np.zeros(t.shape) for _ in orders]
+    p = np.asarray(pulses, dtype=float)
     w = smoothing_s
-    for start, length, value in pulses:
-        x = t - start
-        out += (value / w) * (_ramp(x, n) - _ramp(x - w, n) - _ramp(x - length, n) + _ramp(x - length - w, n))
+    x0 = t[..., None] - p[:, 0]
+    shifts = np.stack([x0, x0 - w, x0 - p[:, 1], x0 - p[:, 1] - w])
+    gain = p[:, 2] / w
+    out = []
+    for order in orders:
+        r = _ramp(shifts, order + 1)
+        out.append(((r[0] - r[1] - r[2] + r[3]) * gain).sum(axis=-1))
     return out
+
+
+def smoothed_pulses(t_s: ArrayLike, pulses: tuple[Pulse, ...], smoothing_s: float, order: int) -> FloatArray:
+    """One order of :func:`smoothed_pulses_orders`."""
+    return smoothed_pulses_orders(t_s, pulses, smoothing_s, (order,))[0]
 
 
 def vertical_profile(
@@ -135,10 +148,8 @@ def vertical_profile(
     smoothing_s: float = 1.0,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """SPEC section 7 truth: (alt_m, v_up_mps, a_up_mps2) at the times ``t_s`` (any shape)."""
-    a = smoothed_pulses(t_s, pulses, smoothing_s, 0)
-    v = smoothed_pulses(t_s, pulses, smoothing_s, 1)
-    h = alt0_m + smoothed_pulses(t_s, pulses, smoothing_s, 2)
-    return h, v, a
+    a, v, h = smoothed_pulses_orders(t_s, pulses, smoothing_s, (0, 1, 2))
+    return alt0_m + h, v, a
 
 
 @dataclass(frozen=True)
@@ -338,8 +349,9 @@ class TruthWorld:
         p = self.profile
         w = p.smoothing_s
         alt, v_up, a_up = vertical_profile(t, p.vertical_pulses, self.alt0_m, w)
-        spd, spd_dot = self._speed(t, 1), self._speed(t, 0)
-        yaw, yaw_rate, yaw_acc = self._yaw(t, 1), self._yaw(t, 0), self._yaw(t, -1)
+        spd, spd_dot = smoothed_pulses_orders(t, p.speed_pulses, w, (1, 0))
+        yaw, yaw_rate, yaw_acc = (np.radians(x) for x in smoothed_pulses_orders(t, p.turn_pulses, w, (1, 0, -1)))
+        yaw = yaw + self.heading0_rad
         cy, sy = np.cos(yaw), np.sin(yaw)
         vel = np.stack([spd * cy, spd * sy, -v_up], axis=-1)
         acc = np.stack([spd_dot * cy - spd * yaw_rate * sy, spd_dot * sy + spd * yaw_rate * cy, -a_up], axis=-1)
