@@ -53,7 +53,8 @@ rotation and at close. Data handed to the OS survives the death of the process (
 the kernel writes it out anyway, so after a kill everything up to the last flush reads back. It does
 not survive a power cut until the kernel has written it to the medium; that needs ``os.fsync``,
 which on an SD card can block for tens of milliseconds and wears the card, so it runs only every
-``fsync_interval_s`` (10 s by default; ``None`` = only at rotation and close). A write cut short
+``fsync_interval_s`` (10 s by default; ``0`` or ``None`` = only at rotation and close). The
+service's ``[record]`` table (hilnav.config) carries these settings. A write cut short
 leaves a torn last record: its CRC (or its length) fails, the reader counts it in ``torn_tails`` and
 stops reading that file. A damaged record in the middle is counted in ``crc_errors`` and the reader
 resynchronises on the next valid record. A file without an END record (the writer was killed) is
@@ -188,8 +189,8 @@ class Recorder:
             raise ValueError(f"max_file_bytes must be >= 4096, got {max_file_bytes}")
         if not flush_interval_s > 0:
             raise ValueError(f"flush_interval_s must be > 0, got {flush_interval_s}")
-        if fsync_interval_s is not None and not fsync_interval_s > 0:
-            raise ValueError(f"fsync_interval_s must be > 0 or None (never), got {fsync_interval_s}")
+        if fsync_interval_s is not None and not fsync_interval_s >= 0:
+            raise ValueError(f"fsync_interval_s must be >= 0 (0 or None: never), got {fsync_interval_s}")
         self.directory = Path(directory)
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
@@ -197,7 +198,8 @@ class Recorder:
             raise OSError(f"cannot create recording directory {self.directory}: {exc.strerror}") from None
         self.max_file_bytes = int(max_file_bytes)
         self.flush_interval_s = float(flush_interval_s)
-        self.fsync_interval_s = fsync_interval_s
+        # 0 and None both mean: fsync only at rotation and close (a TOML config has no None)
+        self.fsync_interval_s = fsync_interval_s or None
         self.buffer_bytes = int(buffer_bytes)
         self._meta_payload = json.dumps(dict(meta), sort_keys=True).encode() if meta else b""
         self._clock = clock
@@ -391,38 +393,6 @@ class Recorder:
             self._append(T_META, self._meta_payload, count=False)
         # the header goes out at once: a later failed flush must not leave a file without one
         self._write_out()
-
-
-@dataclass(frozen=True)
-class RecordConfig:
-    """The ``[record]`` table of the service's config (``--record DIR`` overrides ``dir``)."""
-
-    dir: str = ""  # empty: do not record
-    max_file_bytes: int = 64 * 1024 * 1024  # rotate to a new file beyond this
-    flush_interval_s: float = 1.0  # hand the buffer to the OS this often (survives a process kill)
-    fsync_interval_s: float = 10.0  # force it to the medium this often (survives a power cut); 0 = never
-
-    def __post_init__(self) -> None:
-        if self.max_file_bytes < 4096:
-            raise ValueError(f"max_file_bytes must be >= 4096, got {self.max_file_bytes}")
-        if not self.flush_interval_s > 0:
-            raise ValueError(f"flush_interval_s must be > 0, got {self.flush_interval_s}")
-        if self.fsync_interval_s < 0:
-            raise ValueError(f"fsync_interval_s must be >= 0 (0 = never), got {self.fsync_interval_s}")
-
-    def recorder(
-        self, meta: Mapping[str, Any] | None = None, clock: Callable[[], float] = time.monotonic
-    ) -> Recorder:
-        if not self.dir:
-            raise ValueError("record.dir is empty: set it (or pass --record DIR) to record")
-        return Recorder(
-            self.dir,
-            max_file_bytes=self.max_file_bytes,
-            flush_interval_s=self.flush_interval_s,
-            fsync_interval_s=self.fsync_interval_s or None,
-            meta=meta,
-            clock=clock,
-        )
 
 
 # --------------------------------------------------------------------------------------------- reader
@@ -643,7 +613,6 @@ __all__ = [
     "MAGIC",
     "VERSION",
     "Item",
-    "RecordConfig",
     "Recorder",
     "RecordingError",
     "RecordingReader",

@@ -16,12 +16,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hilnav.configload import ConfigError, from_mapping
 from hilnav.replay import record
 from hilnav.replay.record import (
     HEADER_LEN,
     LAYOUTS,
-    RecordConfig,
     Recorder,
     RecordingError,
     read_recording,
@@ -287,18 +285,19 @@ def test_write_errors_are_counted_not_raised(tmp_path: Path, monkeypatch: pytest
     assert reader.counters["bad_headers"] == reader.counters["unknown_strings"] == 0
 
 
-def test_record_config_from_toml_table(tmp_path: Path) -> None:
-    cfg = from_mapping(RecordConfig, {"dir": str(tmp_path), "max_file_bytes": 100000}, "x.toml", "record")
-    rec = cfg.recorder()
-    assert rec.max_file_bytes == 100000 and rec.fsync_interval_s == 10.0
+def test_fsync_zero_means_never_as_in_the_service_config(tmp_path: Path) -> None:
+    clock = Clock()
+    rec = Recorder(tmp_path, fsync_interval_s=0, clock=clock)
+    for it in _items(5):
+        clock.t += 100.0
+        rec.write(it)  # type: ignore[arg-type]
+    assert rec.fsyncs == 0
     rec.close()
-    assert from_mapping(RecordConfig, {"dir": "d", "fsync_interval_s": 0}, "x.toml").recorder is not None
-    with pytest.raises(ConfigError, match="max_file_bytes"):
-        from_mapping(RecordConfig, {"max_file_bytes": 10}, "x.toml", "record")
-    with pytest.raises(ConfigError, match=r"record\.dirs"):
-        from_mapping(RecordConfig, {"dirs": "x"}, "x.toml", "record")
-    with pytest.raises(ValueError, match=r"record\.dir is empty"):
-        RecordConfig().recorder()
+    assert rec.fsyncs == 1
+    with pytest.raises(ValueError, match="fsync_interval_s"):
+        Recorder(tmp_path, fsync_interval_s=-1.0)
+    with pytest.raises(ValueError, match="max_file_bytes"):
+        Recorder(tmp_path, max_file_bytes=100)
 
 
 _FUZZ_ITEMS = _items(40)
