@@ -378,3 +378,35 @@ def test_a_host_that_does_not_read_loses_bytes_counted(make) -> None:  # type: i
     run(gps, clock, 60.0, 1.0)
     assert gps.stats["bytes_dropped"] > 0
     assert gps.stats["bytes_written"] + gps.stats["bytes_dropped"] > 60 * 10 * 200
+
+
+def test_no_fix_in_nav_pvt(make) -> None:  # type: ignore[no-untyped-def]
+    gps, host, clock = make(protocol="ubx", faults=GpsFaults(no_fix_windows=((100.0, 1.0),)))
+    run(gps, clock, 0.2, 0.1)
+    msgs = [m for _, m in UBXReader(io.BytesIO(host.read_all()), protfilter=2)]
+    assert len(msgs) == 2 and all(m.fixType == 0 and m.gnssFixOk == 0 for m in msgs)
+    assert gps.injected["no_fix"] == 2
+
+
+def test_pumps_itself_in_real_time_with_a_scaled_clock() -> None:
+    import time
+
+    from sim.clock import ScaledClock
+
+    clock = ScaledClock(20.0)  # 10 Hz epochs at 20x: 200 per wall second
+    with SimGps(WORLD, clock, rng=np.random.default_rng(2), baud=115200) as gps:
+        host = Host(gps.port_path)
+        try:
+            gps.start_thread(poll_real_s=0.002)
+            got = bytearray()
+            t_end = time.monotonic() + 0.3
+            while time.monotonic() < t_end:
+                got += host.read_all()
+                time.sleep(0.01)
+            gps.stop_thread()
+            got += host.read_all()
+        finally:
+            host.close()
+    ggas = [ln for ln in lines(bytes(got)) if ln.startswith(b"$GPGGA")]
+    assert 30 <= len(ggas) <= 90  # ~60 in 0.3 s of wall time, with slack for a loaded machine
+    assert all(NMEAReader.parse(ln).quality == 1 for ln in ggas)
