@@ -1,0 +1,103 @@
+"""The systemd unit, the example config and the config loader's errors."""
+
+from __future__ import annotations
+
+import configparser
+import shutil
+import subprocess
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from hilnav import config as hconfig
+from hilnav.configload import EX_CONFIG, ConfigError, from_mapping
+from hilnav.nav import NavConfig
+
+ROOT = Path(__file__).resolve().parents[2]
+UNIT = ROOT / "systemd" / "hilnav.service"
+
+
+def _unit() -> configparser.ConfigParser:
+    cp = configparser.ConfigParser(strict=False, interpolation=None, delimiters=("=",))
+    cp.optionxform = str  # type: ignore[assignment,method-assign]
+    cp.read(UNIT)
+    return cp
+
+
+def test_unit_keys():
+    u = _unit()
+    s = u["Service"]
+    assert s["Type"] == "notify"
+    assert s["Restart"] == "on-failure"
+    assert s["WatchdogSec"].endswith("s") and float(s["WatchdogSec"][:-1]) > 0
+    assert s["User"] == "hilnav"
+    assert set(s["SupplementaryGroups"].split()) >= {"i2c", "dialout"}
+    assert "--config /etc/hilnav/hilnav.toml" in s["ExecStart"]
+    for key in ("NoNewPrivileges", "ProtectSystem", "PrivateTmp", "ProtectHome", "DevicePolicy"):
+        assert key in s, key
+    assert s["RestartPreventExitStatus"] == str(EX_CONFIG)
+    text = UNIT.read_text()
+    assert "DeviceAllow=/dev/i2c-1 rw" in text and "DeviceAllow=/dev/ttyAMA0 rw" in text
+    assert u["Install"]["WantedBy"] == "multi-user.target"
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed")
+def test_unit_verifies(tmp_path):
+    hilnav_bin = shutil.which("hilnav") or "/bin/true"
+    unit = tmp_path / "hilnav.service"
+    unit.write_text(UNIT.read_text().replace("/opt/hilnav/venv/bin/hilnav", hilnav_bin))
+    r = subprocess.run(["systemd-analyze", "verify", str(unit)], capture_output=True, text=True, timeout=60)
+    noise = [ln for ln in (r.stdout + r.stderr).splitlines()
+             if str(unit) in ln or "Unknown" in ln or "Invalid" in ln or "rror" in ln]
+    assert r.returncode == 0 and not noise, r.stdout + r.stderr
+
+
+def test_example_config_loads_and_every_key_is_real():
+    path = ROOT / "systemd" / "hilnav.toml"
+    cfg = hconfig.load(path)
+    assert cfg.devices.gps_mtk_setup is True
+    assert cfg.mavlink.identity == "onboard"
+    assert cfg.nav.mode == "sinh"
+
+
+def test_defaults_round_trip_through_toml():
+    text = hconfig.dump(hconfig.HilnavConfig())
+    assert hconfig.from_dict(tomllib.loads(text)) == hconfig.HilnavConfig()
+
+
+@pytest.mark.parametrize(
+    ("data", "key", "words"),
+    [
+        ({"nav": {"mdoe": "tanh"}}, "nav.mdoe", "unknown key"),
+        ({"nav": {"c1": "fast"}}, "nav.c1", "expected a number"),
+        ({"nav": {"mode": "fast"}}, "nav.mode", "one of"),
+        ({"devices": {"i2c_bus": 1.5}}, "devices.i2c_bus", "expected an integer"),
+        ({"devices": {"mpu_address": 0x70}}, "devices", "0x68"),
+        ({"nav": {"c2": 1e-7}}, "nav", "C2 > c0"),
+        ({"mavlink": {"outputs": "udpout:x"}}, "mavlink.outputs", "list"),
+        ({"sim": {"faults": {"gps": {"garbage_rate": True}}}}, "sim.faults.gps.garbage_rate", "number"),
+        ({"record": {"max_file_mb": -1.0}}, "record", "max_file_mb"),
+    ],
+)
+def test_bad_config_names_key_file_and_expectation(data, key, words):
+    with pytest.raises(ConfigError) as ei:
+        hconfig.from_dict(data, "/etc/hilnav/hilnav.toml")
+    msg = str(ei.value)
+    assert ei.value.key == key, msg
+    assert "/etc/hilnav/hilnav.toml" in msg and words in msg
+
+
+def test_missing_file_and_bad_toml(tmp_path):
+    with pytest.raises(ConfigError, match="file not found"):
+        hconfig.load(tmp_path / "absent.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[nav\nmode=1")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        hconfig.load(bad)
+    assert hconfig.load(tmp_path / "absent.toml", required=False) == hconfig.HilnavConfig()
+
+
+def test_nan_and_inf_are_refused():
+    with pytest.raises(ConfigError, match="finite"):
+        from_mapping(NavConfig, {"c1": float("nan")}, "x.toml")
