@@ -404,9 +404,13 @@ def test_pumps_itself_in_real_time_with_a_scaled_clock() -> None:
                 got += host.read_all()
                 time.sleep(0.01)
             gps.stop_thread()
+            t_stop = clock.now()
             got += host.read_all()
         finally:
             host.close()
+        epochs = gps.stats["epochs"]
     ggas = [ln for ln in lines(bytes(got)) if ln.startswith(b"$GPGGA")]
-    assert 30 <= len(ggas) <= 90  # ~60 in 0.3 s of wall time, with slack for a loaded machine
+    # every epoch due on the scaled clock was sent (~60 in 0.3 s of wall time), each a fix
+    assert len(ggas) == epochs >= 20
+    assert abs(epochs - t_stop * 10.0) <= 2.0
     assert all(NMEAReader.parse(ln).quality == 1 for ln in ggas)
