@@ -48,8 +48,9 @@ from hilnav.samples import BaroSample, GpsFix, ImuSample
 MIN_IMU_S = 30.0
 MIN_BARO_S = 60.0
 MIN_GPS_FIXES = 20
-#: sample intervals longer than this many times the median are counted as gaps
-GAP_FACTOR = 1.5
+#: sample intervals longer than this many times the median are counted as gaps (2.5: the MS5611's
+#: interleaved temperature conversion makes every few baro intervals twice as long by design)
+GAP_FACTOR = 2.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -198,7 +199,11 @@ def _curve_json(c: AllanCurve) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------------------------- sampling
 def timing_of(t_s: np.ndarray, what: str) -> Timing:
-    """Rate from the median interval; intervals beyond GAP_FACTOR × median are counted as gaps."""
+    """The mean rate over the intervals that are not gaps (beyond GAP_FACTOR × the median interval).
+
+    The Allan deviation treats the samples as equally spaced at that rate: a device with a regular
+    pattern of intervals (the MS5611's temperature interleave) keeps its own mean rate.
+    """
     t = np.asarray(t_s, dtype=float)
     if t.size < 2:
         raise ValueError(f"{what}: need at least two samples, got {t.size}")
@@ -206,10 +211,12 @@ def timing_of(t_s: np.ndarray, what: str) -> Timing:
     if np.any(dt <= 0):
         raise ValueError(f"{what}: sample times must increase strictly (found {int(np.sum(dt <= 0))} that do not)")
     med = float(np.median(dt))
+    gap = dt > GAP_FACTOR * med
+    mean_dt = float(np.mean(dt[~gap]))
     # 9 significant digits: the rate of a clean 100 Hz stream is 100, not 100.00000000009 (float times)
-    rate_hz = float(f"{1.0 / med:.9g}")
+    rate_hz = float(f"{1.0 / mean_dt:.9g}")
     # the span the samples cover: n sample periods (a 1-minute capture at 10 Hz is 600 samples, 60 s)
-    return Timing(int(t.size), rate_hz, float(t[-1] - t[0]) + med, int(np.sum(dt > GAP_FACTOR * med)))
+    return Timing(int(t.size), rate_hz, float(t[-1] - t[0]) + mean_dt, int(np.sum(gap)))
 
 
 def _axis(name: str, x: np.ndarray, rate_hz: float, units: str, confidence: float) -> AxisReport:
@@ -320,10 +327,23 @@ def _arrays(samples: Iterable[object]) -> tuple[dict[str, list[list[float]]], in
     return cols, other
 
 
-def _finite_rows(rows: list[list[float]], required: int) -> np.ndarray:
-    """The rows whose first ``required`` columns are finite (a NaN sample is dropped, not fatal)."""
+def _clean_rows(rows: list[list[float]], required: int, what: str, notes: list[str]) -> np.ndarray:
+    """The rows whose first ``required`` columns are finite and whose time (column 0) increases
+    strictly; what is dropped is counted in a note, never fatal (an NMEA receiver gives GGA and RMC
+    of one epoch as two fixes of the same time)."""
     a = np.asarray(rows, dtype=float)
-    return a[np.all(np.isfinite(a[:, :required]), axis=1)]
+    finite = np.all(np.isfinite(a[:, :required]), axis=1)
+    a_f = a[finite]
+    t = a_f[:, 0]
+    increasing = np.ones(t.size, dtype=bool)
+    if t.size > 1:
+        increasing[1:] = t[1:] > np.maximum.accumulate(t)[:-1]
+    out = a_f[increasing]
+    bad_values, bad_times = int(np.sum(~finite)), int(np.sum(~increasing))
+    if bad_values or bad_times:
+        notes.append(f"{what}: dropped {bad_values} samples with non-finite values and {bad_times} with a "
+                     "repeated or out-of-order time")
+    return out
 
 
 def identify_static(samples: Iterable[object], base: NoiseModel | None = None,
@@ -347,7 +367,7 @@ def identify_static(samples: Iterable[object], base: NoiseModel | None = None,
     failures: list[str] = []
     imu = baro = gps = None
     if cols["imu"]:
-        a = _finite_rows(cols["imu"], 7)
+        a = _clean_rows(cols["imu"], 7, "IMU", notes)
         try:
             imu = identify_imu(a[:, 0], a[:, 1:4], a[:, 4:7], rng, confidence, bootstrap_runs)
         except ValueError as exc:
@@ -374,7 +394,7 @@ def identify_static(samples: Iterable[object], base: NoiseModel | None = None,
             + ("" if v.bias_instability.resolved else " (upper bound)")
         )
     if cols["baro"]:
-        b = _finite_rows(cols["baro"], 2)
+        b = _clean_rows(cols["baro"], 2, "baro", notes)
         try:
             baro = identify_baro(b[:, 0], b[:, 1], rng, confidence, bootstrap_runs)
         except ValueError as exc:
@@ -395,7 +415,7 @@ def identify_static(samples: Iterable[object], base: NoiseModel | None = None,
                 "correlation times): baro_bias_sigma_m and baro_bias_tau_s kept"
             )
     if cols["gps"]:
-        g = _finite_rows(cols["gps"], 2)
+        g = _clean_rows(cols["gps"], 2, "GPS", notes)
         vz = g[:, 2] if np.all(np.isfinite(g[:, 2])) else None
         try:
             gps = identify_gps(g[:, 0], g[:, 1], vz, confidence)

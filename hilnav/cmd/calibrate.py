@@ -1,10 +1,14 @@
 """``hilnav calibrate``: identify the sensors' noise model from a static recording (issue 8).
 
 Sources: the service's own recording (``--recording DIR``, written by the service's recorder while
-the vehicle stands still), or a capture from the simulator's error models (``--sim``, the ground truth
-of the tests). Output: a human-readable summary (or ``--json``), the ``[nav]`` noise section for the
-service's config (``--out FILE.toml``; ``--with-gains`` adds the gains designed from it), and the
-Allan deviation figure (``--plot FILE.png``).
+the vehicle stands still); a capture on the spot (``--live``: the service runs for ``--minutes`` with
+the real drivers, or with ``--sim-devices`` the register-level device simulators on the static truth,
+recording into a directory that is then read back); or a capture from the simulator's error models
+alone (``--sim``, fast, the ground truth of the tests).
+
+Output: a human-readable summary (or ``--json``), the ``[nav]`` noise section for the service's config
+(``--out FILE.toml``; ``--with-gains`` adds the gains designed from it), and the Allan deviation figure
+(``--plot FILE.png``).
 """
 
 from __future__ import annotations
@@ -35,8 +39,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      help="a recording of the service (directory or .hrec file) taken while standing still")
     src.add_argument("--sim", action="store_true",
                      help="capture a static recording from the simulator's sensor error models")
+    src.add_argument("--live", action="store_true",
+                     help="run the service for --minutes and record (real drivers: keep the vehicle still)")
     p.add_argument("--minutes", type=float, default=10.0, metavar="MIN",
-                   help="length of the --sim capture (default 10 min; the baro bias needs ~1 h or more)")
+                   help="length of the --sim or --live capture (default 10 min; the baro bias needs ~1 h or more)")
+    p.add_argument("--config", metavar="TOML", help="with --live: the service config (devices, [nav] ...)")
+    p.add_argument("--sim-devices", action="store_true",
+                   help="with --live: the register-level device simulators on the static truth, not the hardware")
+    p.add_argument("--speed", type=float, default=5.0,
+                   help="with --live --sim-devices: simulated time per real second (default 5)")
+    p.add_argument("--keep", metavar="DIR", help="with --live: record into DIR and keep it (default: a temporary one)")
     p.add_argument("--sim-errors", metavar="TOML",
                    help="the simulator's error settings: [imu] (sim.errmodels.ImuErrors), [baro] (BaroErrors), "
                    "[gps] (GpsErrors); Table 1 by default")
@@ -56,6 +68,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--confidence", type=float, default=0.95, help="confidence level of the intervals (0.95)")
     p.add_argument("--json", action="store_true", help="print the report as JSON instead of the summary")
     p.add_argument("--plot", metavar="PNG", help="draw the Allan deviation curves with the fitted slopes")
+
+
+def read_recording_samples(path: str | Path) -> Any:
+    """The sensor samples of a service recording (hilnav.replay.record), in recorded order."""
+    from hilnav.replay.record import read_recording
+
+    return read_recording(path, (ImuSample, BaroSample, GpsFix))
 
 
 def sim_errors_from_file(path: str | None) -> tuple[Any, Any, Any]:
@@ -113,6 +132,30 @@ def capture_sim_static(minutes: float, seed: int = 0, errors: tuple[Any, Any, An
     return [it[2] for it in items]
 
 
+def capture_live(minutes: float, config_path: str | None, sim_devices: bool, speed: float,
+                 record_dir: str | Path) -> Path:
+    """Run the service for ``minutes`` of service time with its recorder on ``record_dir`` and return the
+    directory. With ``sim_devices`` the service runs on its register-level simulators with the "static"
+    truth profile at ``speed`` × real time (the drivers cannot tell); otherwise on the real devices of
+    the config, and the vehicle must stand still."""
+    import dataclasses
+
+    from hilnav.config import load
+    from hilnav.daemon import run_service
+
+    if not (math.isfinite(minutes) and minutes > 0):
+        raise ValueError(f"--minutes must be a positive number, got {minutes!r}")
+    cfg = load(config_path)
+    cfg = dataclasses.replace(cfg, record=dataclasses.replace(cfg.record, dir=str(record_dir)))
+    if sim_devices:
+        cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, profile="static", speed=speed))
+    rc = run_service(cfg, sim=sim_devices, duration_s=60.0 * minutes,
+                     config_source=config_path or "<defaults> (hilnav calibrate --live)")
+    if rc != 0:
+        raise RuntimeError(f"the service stopped with status {rc} before the capture was complete (see its log)")
+    return Path(record_dir)
+
+
 def _base_noise(path: str | None) -> Any:
     from hilnav.calib.model import NoiseModel, load_noise
 
@@ -134,18 +177,37 @@ def run(args: argparse.Namespace) -> int:
         print("hilnav calibrate: --bootstrap needs at least 3 runs", file=sys.stderr)
         return 2
     base = _base_noise(args.base)
-    if args.sim:
-        samples: Any = capture_sim_static(args.minutes, args.seed, sim_errors_from_file(args.sim_errors))
+    tmp: Any = None
+    if args.live:
+        import tempfile
+
+        if args.keep:
+            record_dir = Path(args.keep)
+        else:
+            tmp = tempfile.TemporaryDirectory(prefix="hilnav-calibrate-")
+            record_dir = Path(tmp.name)
+        try:
+            capture_live(args.minutes, args.config, args.sim_devices, args.speed, record_dir)
+        except (RuntimeError, ValueError) as exc:
+            print(f"hilnav calibrate: {exc}", file=sys.stderr)
+            return 1
+        samples_live: Any = list(read_recording_samples(record_dir))
+        if tmp is not None:
+            tmp.cleanup()
+        where = "simulated devices" if args.sim_devices else "the real devices"
+        source = f"live capture, {args.minutes:g} min on {where}" + (f", kept in {record_dir}" if args.keep else "")
+    if args.live:
+        samples: Any = samples_live
+    elif args.sim:
+        samples = capture_sim_static(args.minutes, args.seed, sim_errors_from_file(args.sim_errors))
         source = f"simulator, {args.minutes:g} min static, seed {args.seed}"
     else:
-        from hilnav.replay.record import read_recording
-
         path = Path(args.recording)
         if not path.exists():
-            print(f"hilnav calibrate: recording {path} not found; record one with the service standing still",
-                  file=sys.stderr)
+            print(f"hilnav calibrate: recording {path} not found; record one with the service standing still "
+                  "(hilnav run --record DIR) or capture one with --live", file=sys.stderr)
             return 2
-        samples = read_recording(path, (ImuSample, BaroSample, GpsFix))
+        samples = read_recording_samples(path)
         source = f"recording {path}"
     rng = np.random.default_rng(args.seed)
     try:

@@ -188,10 +188,17 @@ def test_identify_static_tolerates_gaps_nan_and_foreign_items() -> None:
     imu = [s for s in samples if isinstance(s, ImuSample)]
     holed = [s for i, s in enumerate(imu) if not 3000 <= i < 3500]  # a 5 s gap
     holed[10] = ImuSample(holed[10].t_s, math.nan, 0.0, -9.8, 0.0, 0.0, 0.0)
-    rep = identify_static([*holed, "not a sample"], rng=np.random.default_rng(0), bootstrap_runs=3)
-    assert rep.imu is not None and rep.imu.timing.gaps == 2  # the hole and the dropped NaN sample
-    assert rep.imu.timing.n_samples == len(holed) - 1
-    assert rep.baro is None and rep.gps is None and "baro_noise_m" in rep.kept
+    holed.insert(20, holed[19])  # a repeated sample time
+    gps = [s for s in samples if not isinstance(s, ImuSample)]
+    gps = [x for s in gps for x in (s, s)]  # NMEA: GGA and RMC of one epoch, the same time
+    rep = identify_static([*holed, *gps, "not a sample"], rng=np.random.default_rng(0), bootstrap_runs=3)
+    assert rep.imu is not None and rep.imu.timing.gaps == 1  # the hole (the dropped NaN is one interval)
+    assert rep.imu.timing.n_samples == len(holed) - 2
+    assert rep.imu.timing.rate_hz == pytest.approx(100.0, rel=2e-4)  # one doubled interval (the NaN)
+    assert rep.gps is not None and rep.gps.timing.n_samples == len(gps) // 2
+    assert rep.baro is None and "baro_noise_m" in rep.kept
+    assert any("IMU: dropped 1 samples with non-finite values and 1 with a repeated" in n for n in rep.notes)
+    assert any(f"GPS: dropped 0 samples with non-finite values and {len(gps) // 2}" in n for n in rep.notes)
 
 
 def test_identification_errors_say_what_to_do() -> None:
