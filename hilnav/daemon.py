@@ -424,11 +424,17 @@ class Service:
         to the sinks. Runs on the event loop only, so the estimator has exactly one owner."""
         est = self.estimator
         now = self.clock.now()
-        new_solution = False
+        pending = False  # an IMU step whose solution has not been taken yet
+        sol: NavSolution | None = None
         rec = self.recorder is not None
         sinks = self.sinks
         for s in samples:
             kind = type(s)
+            if pending and kind is not ImuSample:
+                # the solution of an IMU step is the state right after it, before a later baro or GPS
+                # update: exactly what a replay of the recording computes at that step
+                sol = est.solution()
+                pending = False
             if kind is ImuSample:
                 self.sensors["imu"].seen(now, (s.ax_mps2, s.ay_mps2, s.az_mps2, s.gx_radps))
             elif kind is BaroSample:
@@ -441,13 +447,14 @@ class Service:
             if self.component is not None and kind is not ImuSample:
                 self.component.publish_raw(s)
             if est.update(s):
-                new_solution = True
+                pending = True
         self.stats.samples_in += len(samples)
-        if new_solution:
+        if pending:
+            sol = est.solution()
+        if sol is not None:
             if self._nav_withheld_reason:
                 self.stats.solutions_withheld += 1
             else:
-                sol = est.solution()
                 self.stats.solutions += 1
                 for sink in sinks:
                     sink.put(sol)
