@@ -131,6 +131,11 @@ def run(args: argparse.Namespace) -> int:
         if rep["autopilot"] is not None:
             print(f"  {'reference':<10s} {_fmt(rep['autopilot']['outage'])}   ({rep['autopilot']['name']})",
                   file=out)
+    for name, entry in rep["modes"].items():
+        rr = entry.get("reproduces_recording")
+        if rr:
+            print(f"  {name}: {rr['identical']} of {rr['solutions']} recorded solutions reproduced exactly"
+                  f" (max |alt diff| {rr['max_abs_alt_diff_m']} m)", file=out)
     try:
         if args.csv:
             write_csv(res, args.csv)

@@ -90,22 +90,39 @@ def synthetic_samples(
     return merge(imu, baro, gps)
 
 
-def record_run(directory: str | Path, samples: list[Sample], cfg: NavConfig, **recorder_kw: Any) -> int:
+def record_run(
+    directory: str | Path, samples: list[Sample], cfg: NavConfig, batch_s: float = 0.1, **recorder_kw: Any
+) -> int:
     """Feed samples to an Estimator as the service does and record samples and solutions.
 
-    Returns the number of solutions. The recorder's clock is the sample time (a virtual clock).
+    Like the service, samples come in batches (``batch_s`` of sample time, as one I2C loop hands
+    them over) and the newest solution is taken and recorded after each batch that produced one;
+    ``batch_s = 0`` takes one after every IMU sample. The recorder's clock is the sample time (a
+    virtual clock). Returns the number of solutions recorded.
     """
     clock_t = [samples[0].t_s if samples else 0.0]
     est = Estimator(cfg)
     n = 0
+    batch_end = -math.inf
+    fresh = False
     with Recorder(directory, clock=lambda: clock_t[0], meta={"nav_mode": cfg.mode}, **recorder_kw) as rec:
         for s in samples:
+            if s.t_s >= batch_end and fresh:
+                rec.write(est.solution())
+                n += 1
+                fresh = False
+            if s.t_s >= batch_end:
+                batch_end = s.t_s + batch_s
             clock_t[0] = s.t_s
             rec.write(s)
-            sol = est.step(s)
-            if sol is not None:
-                rec.write(sol)
+            fresh = est.update(s) or fresh
+            if batch_s <= 0 and fresh:
+                rec.write(est.solution())
                 n += 1
+                fresh = False
+        if fresh:
+            rec.write(est.solution())
+            n += 1
     return n
 
 

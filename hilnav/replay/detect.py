@@ -59,12 +59,20 @@ def read_hilnav(path: str | Path) -> LogData:
     The samples are not re-sorted or filtered: the service fused them in this order, and a replay
     with the same settings must reproduce its output exactly. Irregularities are counted only.
     """
-    reader = read_recording(path, types=(ImuSample, BaroSample, GpsFix), columns=(NavSolution,))
-    samples: list[ImuSample | BaroSample | GpsFix] = list(reader)  # type: ignore[arg-type]
-    nav = np.array([p == PHASE_NAV for p in reader.column(NavSolution, "phase")], dtype=bool)
-    nav_t = np.array(reader.column(NavSolution, "t_s"), dtype=float)[nav]
-    nav_h = np.array(reader.column(NavSolution, "alt_m"), dtype=float)[nav]
-    nav_v = np.array(reader.column(NavSolution, "vz_down_mps"), dtype=float)[nav]
+    reader = read_recording(path)
+    samples: list[ImuSample | BaroSample | GpsFix] = []
+    recorded: list[NavSolution] = []
+    after: list[int] = []
+    for item in reader:
+        if type(item) is NavSolution:
+            recorded.append(item)
+            after.append(len(samples) - 1)
+        else:
+            samples.append(item)  # type: ignore[arg-type]
+    nav = [s for s in recorded if s.phase == PHASE_NAV]
+    nav_t = np.array([s.t_s for s in nav], dtype=float)
+    nav_h = np.array([s.alt_m for s in nav], dtype=float)
+    nav_v = np.array([s.vz_down_mps for s in nav], dtype=float)
     counters = {f"recording_{k}": v for k, v in reader.counters.items()}
     notes: list[str] = []
     if reader.counters["sessions"] > 1:
@@ -81,7 +89,7 @@ def read_hilnav(path: str | Path) -> LogData:
         reference = Reference("hilnav (recorded)", nav_t[order], nav_h[order], nav_v[order])
     if reader.meta:
         notes.append(f"recording meta: {reader.meta[0]}")
-    return LogData(str(path), "hilnav", samples, reference, counters, rates, notes)
+    return LogData(str(path), "hilnav", samples, reference, counters, rates, notes, recorded, after)
 
 
 def load_log(path: str | Path, imu_instance: int = 0, baro_instance: int = 0, gps_instance: int = 0) -> LogData:

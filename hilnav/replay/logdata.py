@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hilnav.samples import BaroSample, GpsFix, ImuSample
+from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
 
 Sample = ImuSample | BaroSample | GpsFix
 
@@ -68,6 +68,10 @@ class LogData:
     counters: dict[str, int] = field(default_factory=dict)
     rates_hz: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    # hilnav recordings: the service's solutions as recorded, and after which sample (index into
+    # ``samples``) each was taken, so that a replay can check it reproduces them exactly
+    recorded: list[NavSolution] = field(default_factory=list)
+    recorded_after: list[int] = field(default_factory=list)
 
     @property
     def t0_s(self) -> float:

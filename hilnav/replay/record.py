@@ -408,28 +408,18 @@ class RecordingReader:
     ``meta`` holds the META records (one dict per file that has one).
     """
 
-    def __init__(
-        self, path: str | Path, types: tuple[type, ...] | None = None, columns: tuple[type, ...] = ()
-    ) -> None:
+    def __init__(self, path: str | Path, types: tuple[type, ...] | None = None) -> None:
         self.path = Path(path)
         # record types to decode; the others are checked (CRC) and skipped without building objects
         wanted = tuple(LAYOUTS.values()) if types is None else tuple(_BY_CLASS[t] for t in types)
-        #: field tuples of the ``columns`` types, collected instead of yielded (no objects built)
-        self.rows: dict[type, list[tuple[Any, ...]]] = {t: [] for t in columns}
-        self._layouts: dict[int, tuple[_Layout, list[tuple[Any, ...]] | None]] = {
-            lay.code: (lay, self.rows.get(lay.cls)) for lay in wanted
-        }
-        for t in columns:
-            self._layouts[_BY_CLASS[t].code] = (_BY_CLASS[t], self.rows[t])
+        self._layouts: dict[int, _Layout] = {lay.code: lay for lay in wanted}
         # the decoded record types get one struct for sync, type, length, payload and CRC; the
         # samples' only string (device_id) is the last field, which has a quicker path still
-        self._fast: dict[
-            int, tuple[struct.Struct, int, type, list[tuple[Any, ...]] | None, tuple[int, ...] | None]
-        ] = {}
-        for code, (lay, sink) in self._layouts.items():
+        self._fast: dict[int, tuple[struct.Struct, int, type, tuple[int, ...] | None]] = {}
+        for code, lay in self._layouts.items():
             full = struct.Struct("<BBH" + lay.st.format.lstrip("<") + "I")
             last_only = lay.string_pos == (len(lay.names) - 1,)
-            self._fast[code] = (full, full.size, lay.cls, sink, None if last_only else lay.string_pos)
+            self._fast[code] = (full, full.size, lay.cls, None if last_only else lay.string_pos)
         self.files = recording_files(self.path)
         if not self.files:
             raise RecordingError(f"{self.path}: no {FILE_SUFFIX} files in this directory")
@@ -446,11 +436,6 @@ class RecordingReader:
     def __iter__(self) -> Iterator[Item]:
         for path in self.files:
             yield from self._read_file(path)
-
-    def column(self, cls: type, name: str) -> list[Any]:
-        """One field of the collected ``columns`` rows of ``cls`` (after iterating)."""
-        i = [f.name for f in fields(cls)].index(name)
-        return [r[i] for r in self.rows[cls]]
 
     def _read_file(self, path: Path) -> Iterator[Item]:
         c = self.counters
@@ -488,7 +473,7 @@ class RecordingReader:
                     # payload and CRC in one unpack, the device id resolved in the call
                     f = fast.get(data[off + 1])
                     if f is not None:
-                        full, size, cls, sink, spos = f
+                        full, size, cls, spos = f
                         end = off + size
                         if end <= n:
                             vals = full.unpack_from(data, off)
@@ -498,10 +483,7 @@ class RecordingReader:
                                     if dev is not None:
                                         off = end
                                         nrec += 1
-                                        if sink is None:
-                                            yield cls(*vals[3:-2], dev)
-                                        else:
-                                            sink.append((*vals[3:-2], dev))
+                                        yield cls(*vals[3:-2], dev)
                                         continue
                                 else:
                                     row = list(vals[3:-1])
@@ -513,10 +495,7 @@ class RecordingReader:
                                     else:
                                         off = end
                                         nrec += 1
-                                        if sink is None:
-                                            yield cls(*row)
-                                        else:
-                                            sink.append(tuple(row))
+                                        yield cls(*row)
                                         continue
                 # the general path: every record type, damage and resynchronisation
                 ok = False
@@ -537,9 +516,8 @@ class RecordingReader:
                     continue
                 start = off + 4
                 off = end + 4
-                entry = layouts.get(rtype)
-                if entry is not None:
-                    lay, sink = entry
+                lay = layouts.get(rtype)
+                if lay is not None:
                     values = lay.st.unpack_from(data, start)
                     if lay.string_pos:
                         row = list(values)
@@ -551,10 +529,7 @@ class RecordingReader:
                             row[i] = text
                         values = tuple(row)
                     nrec += 1
-                    if sink is None:
-                        yield lay.cls(*values)
-                    else:
-                        sink.append(values)
+                    yield lay.cls(*values)
                 elif rtype in LAYOUTS:
                     pass  # a type the caller did not ask for
                 elif rtype == T_STRING:
@@ -589,17 +564,13 @@ class RecordingReader:
         return -1
 
 
-def read_recording(
-    path: str | Path, types: tuple[type, ...] | None = None, columns: tuple[type, ...] = ()
-) -> RecordingReader:
+def read_recording(path: str | Path, types: tuple[type, ...] | None = None) -> RecordingReader:
     """A reader of the recording at ``path`` (a directory or one ``.hrec`` file); iterate it once.
 
     ``types`` limits the items yielded (e.g. ``(ImuSample, BaroSample, GpsFix)`` for a replay that
     does not need the recorded solutions); the others are still checked, so the counters are whole.
-    ``columns`` types are decoded into ``reader.rows`` (field tuples) instead of objects: cheaper
-    when only a few fields are needed (``reader.column(NavSolution, "alt_m")``).
     """
-    return RecordingReader(path, types, columns)
+    return RecordingReader(path, types)
 
 
 def is_recording_file(head: bytes) -> bool:

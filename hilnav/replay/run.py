@@ -7,11 +7,19 @@ or from the first valid GPS fix with ``outage_origin="gps"``; ``t_from_s``/``t_t
 always in seconds from the log start.
 
 Statistics (max / min / rms as the paper's Tables 2 and 3, via :func:`hilnav.errstats.error_stats`),
-per mode: against the removed GPS fixes over all windows and per window (altitude: estimate − GPS;
-vertical velocity: estimate − GPS, down-positive, where the receiver gives it); against the valid
-fixes that were fed (tracking with GPS); against the autopilot's own estimate in the windows and over
-the run after the first valid fix (before it the estimate has no AMSL datum; the tracking figures
-start 10 s after the estimate first used GPS); and, for comparison, the autopilot's own error in the windows.
+per mode:
+
+- ``outage`` and ``windows``: against the removed GPS fixes, over all windows and per window
+  (altitude: estimate − GPS; vertical velocity: estimate − GPS, down-positive, where the receiver
+  gives it);
+- ``gps_valid``: against the fixes that were fed (tracking with GPS), from 10 s after the estimate
+  first used GPS (before that it has no AMSL datum);
+- ``vs_autopilot``: against the autopilot's own estimate, in the windows and over the run after
+  the first valid fix;
+- ``reproduces_recording`` (a hilnav recording replayed whole, in its recorded mode): how many of
+  the service's recorded solutions came out identical;
+
+and ``autopilot``: the autopilot's own error against the removed fixes, for comparison.
 """
 
 from __future__ import annotations
@@ -28,7 +36,7 @@ from hilnav.errstats import error_stats
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
 from hilnav.replay.logdata import LogData, Sample
-from hilnav.samples import PHASE_NAV, BaroSample, GpsFix
+from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, NavSolution
 
 
 @dataclass(frozen=True)
@@ -76,6 +84,8 @@ class ModeResult:
     baro_alt_m: np.ndarray
     counters: dict[str, int]
     wall_s: float
+    # the solutions right after the checkpoints (hilnav recordings: where the service took its own)
+    at_checkpoints: list[NavSolution | None] = field(default_factory=list)
 
     def at(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Estimate (alt, vz down) interpolated at ``t_s``; NaN outside the navigation span."""
@@ -121,11 +131,18 @@ def _in_windows(t: float, windows: Sequence[tuple[float, float]]) -> bool:
     return any(a <= t < b for a, b in windows)
 
 
-def run_mode(samples: Sequence[Sample], cfg: NavConfig, output_interval_s: float = 0.0) -> ModeResult:
+def run_mode(
+    samples: Sequence[Sample],
+    cfg: NavConfig,
+    output_interval_s: float = 0.0,
+    checkpoints: Sequence[int] = (),
+) -> ModeResult:
     """Feed the samples to a fresh Estimator; collect its navigation solutions.
 
     With ``output_interval_s`` > 0 a solution is built at the first IMU step at least that long
-    after the previous one kept; the estimator itself still takes every sample.
+    after the previous one kept; the estimator itself still takes every sample. ``checkpoints``
+    (indices into ``samples``, ascending) also take the solution right after those samples, where
+    the service took the solutions it recorded.
     """
     est = Estimator(cfg)
     t: list[float] = []
@@ -135,11 +152,14 @@ def run_mode(samples: Sequence[Sample], cfg: NavConfig, output_interval_s: float
     vs: list[float] = []
     ok: list[bool] = []
     hb: list[float] = []
+    at: list[NavSolution | None] = []
     update = est.update
     solution = est.solution
     next_out = -math.inf
+    marks = iter(checkpoints)
+    mark = next(marks, -1)
     start = time.perf_counter()
-    for s in samples:
+    for i, s in enumerate(samples):
         if update(s) and s.t_s >= next_out:
             sol = solution()
             if sol.phase == PHASE_NAV:
@@ -152,11 +172,31 @@ def run_mode(samples: Sequence[Sample], cfg: NavConfig, output_interval_s: float
                 hb.append(sol.baro_alt_m)
                 if output_interval_s > 0:
                     next_out = s.t_s + output_interval_s
+        while i == mark:
+            try:
+                at.append(solution())
+            except RuntimeError:  # still aligning: the service had no solution to record either
+                at.append(None)
+            mark = next(marks, -1)
     wall = time.perf_counter() - start
     return ModeResult(
         cfg.mode, np.array(t), np.array(h), np.array(v), np.array(hs), np.array(vs),
-        np.array(ok, dtype=bool), np.array(hb), est.all_counters(), wall,
+        np.array(ok, dtype=bool), np.array(hb), est.all_counters(), wall, at,
     )
+
+
+def reproduction(recorded: Sequence[NavSolution], replayed: Sequence[NavSolution | None]) -> dict[str, Any]:
+    """How exactly a replay reproduced the service's recorded solutions (same settings, same order)."""
+    pairs = [(a, b) for a, b in zip(recorded, replayed) if b is not None]
+    fields_ = ("t_s", "alt_m", "vz_down_mps", "alt_std_m", "vz_std_mps")
+    identical = sum(1 for a, b in pairs if all(getattr(a, f) == getattr(b, f) for f in fields_))
+    diff = [abs(a.alt_m - b.alt_m) for a, b in pairs]
+    return {
+        "solutions": len(recorded),
+        "compared": len(pairs),
+        "identical": identical,
+        "max_abs_alt_diff_m": max(diff) if diff else math.nan,
+    }
 
 
 def replay(log: LogData, settings: ReplaySettings) -> ReplayResult:
@@ -192,7 +232,10 @@ def replay(log: LogData, settings: ReplaySettings) -> ReplayResult:
             baro.append(s)  # type: ignore[arg-type]
         fed.append(s)
     interval = 1.0 / settings.output_hz if settings.output_hz > 0 else 0.0
-    modes = {m: run_mode(fed, settings.nav.with_(mode=m), interval) for m in settings.mode_list}
+    # the recorded solutions can be reproduced only from the very same sample stream
+    unchanged = len(fed) == len(log.samples)
+    checkpoints = log.recorded_after if unchanged else []
+    modes = {m: run_mode(fed, settings.nav.with_(mode=m), interval, checkpoints) for m in settings.mode_list}
     result = ReplayResult(
         log, settings, t0, windows, modes, gps_fed, gps_removed, baro, len(fed),
         samples[-1].t_s - samples[0].t_s,
@@ -246,6 +289,8 @@ def statistics(res: ReplayResult) -> dict[str, Any]:
             "counters": mr.counters,
             "wall_s": mr.wall_s,
         }
+        if mr.at_checkpoints and res.log.recorded and res.log.recorded[0].mode == name:
+            entry["reproduces_recording"] = reproduction(res.log.recorded, mr.at_checkpoints)
         if ref is not None:
             ra, rv = ref.at(mr.t_s)
             inw = np.zeros(mr.t_s.size, dtype=bool)
@@ -274,4 +319,6 @@ def statistics(res: ReplayResult) -> dict[str, Any]:
     return out
 
 
-__all__ = ["ModeResult", "ReplayResult", "ReplaySettings", "cut", "replay", "run_mode", "statistics"]
+__all__ = [
+    "ModeResult", "ReplayResult", "ReplaySettings", "cut", "replay", "reproduction", "run_mode", "statistics",
+]

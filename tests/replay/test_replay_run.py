@@ -25,15 +25,42 @@ DURATION_S = 60.0
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """As the service records: a solution after each 0.1 s batch of samples."""
     d = tmp_path_factory.mktemp("rec")
     record_run(d, synthetic_samples(duration_s=DURATION_S, imu_hz=100.0, seed=3), NavConfig(),
                max_file_bytes=200_000)
     return d
 
 
-def test_round_trip_is_bit_exact(recorded: Path) -> None:
+@pytest.fixture(scope="module")
+def recorded_every_step(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("rec_every")
+    record_run(d, synthetic_samples(duration_s=DURATION_S, imu_hz=100.0, seed=3), NavConfig(), batch_s=0.0,
+               max_file_bytes=200_000)
+    return d
+
+
+def test_round_trip_reproduces_the_services_solutions_exactly(recorded: Path) -> None:
+    live = [x for x in read_recording(recorded) if isinstance(x, NavSolution)]
+    assert 450 < len(live) < 600  # ~10 Hz after the alignment
+    log = load_log(recorded)
+    assert log.counters["recording_files"] > 1  # across a rotation
+    res = replay(log, ReplaySettings(nav=NavConfig()))
+    rr = res.stats["modes"]["sinh"]["reproduces_recording"]
+    assert rr == {"solutions": len(live), "compared": len(live), "identical": len(live), "max_abs_alt_diff_m": 0.0}
+    # other settings do not reproduce it, and say so
+    other = replay(log, ReplaySettings(nav=NavConfig(baro_noise_m=0.5)))
+    rr = other.stats["modes"]["sinh"]["reproduces_recording"]
+    assert rr["identical"] < len(live) and rr["max_abs_alt_diff_m"] > 0
+    # an outage changes the stream: no reproduction claim is made
+    cut = replay(log, ReplaySettings(outages=((20.0, 30.0),)))
+    assert "reproduces_recording" not in cut.stats["modes"]["sinh"]
+
+
+def test_round_trip_is_bit_exact_at_every_step(recorded_every_step: Path) -> None:
+    recorded = recorded_every_step
     live = [x for x in read_recording(recorded) if isinstance(x, NavSolution) and x.phase == PHASE_NAV]
-    assert len(live) > 3000
+    assert len(live) > 4000
     log = load_log(recorded)
     assert log.format == "hilnav" and log.counters["recording_files"] > 1
     res = replay(log, ReplaySettings(nav=NavConfig()))
