@@ -40,13 +40,16 @@ def _address(text: str) -> int:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--i2c-bus", type=int, default=1, metavar="N", help="I2C bus number, /dev/i2c-N (default 1)")
-    p.add_argument("--mpu-address", type=_address, default=0x68, metavar="ADDR",
+    p.add_argument("--config", metavar="PATH", default=None,
+                   help="the service config whose [devices] are probed (default /etc/hilnav/hilnav.toml if it "
+                   "exists); the options below override it")
+    p.add_argument("--i2c-bus", type=int, default=None, metavar="N", help="I2C bus number, /dev/i2c-N (default 1)")
+    p.add_argument("--mpu-address", type=_address, default=None, metavar="ADDR",
                    help="MPU-6050 address: 0x68 (AD0 low, default) or 0x69 (AD0 high)")
-    p.add_argument("--baro-address", type=_address, default=0x77, metavar="ADDR",
+    p.add_argument("--baro-address", type=_address, default=None, metavar="ADDR",
                    help="MS5611 address: 0x77 (CSB low, default) or 0x76 (CSB high)")
-    p.add_argument("--gps-port", default="/dev/ttyAMA0", metavar="DEV", help="GPS serial port (default /dev/ttyAMA0)")
-    p.add_argument("--gps-baud", type=int, default=9600, metavar="BAUD", help="GPS baud rate (default 9600)")
+    p.add_argument("--gps-port", default=None, metavar="DEV", help="GPS serial port (default /dev/ttyAMA0)")
+    p.add_argument("--gps-baud", type=int, default=None, metavar="BAUD", help="GPS baud rate (default 9600)")
     p.add_argument("--seconds", type=float, default=3.0, metavar="S",
                    help="how long to listen to the GPS receiver (default 3 s)")
     p.add_argument("--no-baro-crc", action="store_true",
@@ -58,6 +61,50 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --sim: the simulated receiver's baud rate (default: --gps-baud)")
 
 
+@dataclass(frozen=True)
+class Target:
+    """What to probe: the config's [devices] with the command-line overrides applied."""
+
+    i2c_bus: int
+    mpu_address: int
+    baro_address: int
+    gps_port: str
+    gps_baud: int
+    check_crc: bool
+    mpu_rate_hz: float
+    mpu_dlpf_cfg: int
+    mpu_accel_range_g: int
+    mpu_gyro_range_dps: int
+    mpu_orientation: str
+
+
+def resolve_target(args: argparse.Namespace) -> Target:
+    """Explicit options over the config file over the built-in defaults (hilnav.config.DevicesConfig)."""
+    from hilnav import config as hconfig
+
+    path = args.config
+    if path is None and not args.sim and Path(hconfig.DEFAULT_PATH).exists():
+        path = hconfig.DEFAULT_PATH
+    d = hconfig.load(path).devices  # a bad file is a ConfigError: the cli exits with EX_CONFIG
+
+    def pick(name: str, value: Any) -> Any:
+        return getattr(d, name) if value is None else value
+
+    return Target(
+        i2c_bus=pick("i2c_bus", args.i2c_bus),
+        mpu_address=pick("mpu_address", args.mpu_address),
+        baro_address=pick("baro_address", args.baro_address),
+        gps_port=pick("gps_port", args.gps_port),
+        gps_baud=pick("gps_baud", args.gps_baud),
+        check_crc=d.baro_check_crc and not args.no_baro_crc,
+        mpu_rate_hz=d.mpu_rate_hz,
+        mpu_dlpf_cfg=d.mpu_dlpf_cfg,
+        mpu_accel_range_g=d.mpu_accel_range_g,
+        mpu_gyro_range_dps=d.mpu_gyro_range_dps,
+        mpu_orientation=d.mpu_orientation,
+    )
+
+
 @dataclass
 class Finding:
     device: str
@@ -66,20 +113,21 @@ class Finding:
 
 
 # --- the three probes ------------------------------------------------------------------------------
-def probe_mpu(bus: Any, address: int, bus_name: str, clock: Callable[[], float],
+def probe_mpu(bus: Any, t: Target, bus_name: str, clock: Callable[[], float],
               sleep: Callable[[float], None]) -> Finding:
     from drivers.i2c import DeviceError, DeviceNotFound
     from drivers.mpu6050 import MPU6050
 
-    where = f"MPU-6050 at 0x{address:02x} on {bus_name}"
-    bus_no = bus_name.rsplit("-", 1)[-1].split()[0]
+    where = f"MPU-6050 at 0x{t.mpu_address:02x} on {bus_name}"
     try:
-        imu = MPU6050(bus, address, sample_rate_hz=100.0, bus_name=bus_name, clock=clock, sleep=sleep)
-        sleep(0.1)  # ten samples into the FIFO
+        imu = MPU6050(bus, t.mpu_address, sample_rate_hz=t.mpu_rate_hz, dlpf_cfg=t.mpu_dlpf_cfg,
+                      accel_range_g=t.mpu_accel_range_g, gyro_range_dps=t.mpu_gyro_range_dps,
+                      orientation=t.mpu_orientation, bus_name=bus_name, clock=clock, sleep=sleep)
+        sleep(0.1)  # a tenth of a second of samples into the FIFO (it holds 73 packets)
         samples = imu.read()
     except DeviceNotFound:
         return Finding("mpu", False, f"{where}: not found (I2C NACK). Check wiring, the AD0 pin "
-                       f"(0x68 low / 0x69 high) and `i2cdetect -y {bus_no}`.")
+                       f"(0x68 low / 0x69 high) and `i2cdetect -y {t.i2c_bus}`.")
     except DeviceError as exc:
         return Finding("mpu", False, f"{exc}.")
     if not samples:
@@ -105,19 +153,19 @@ def probe_mpu(bus: Any, address: int, bus_name: str, clock: Callable[[], float],
     return Finding("mpu", True, text)
 
 
-def probe_baro(bus: Any, address: int, bus_name: str, check_crc: bool, clock: Callable[[], float],
+def probe_baro(bus: Any, t: Target, bus_name: str, clock: Callable[[], float],
                sleep: Callable[[float], None]) -> Finding:
     from drivers.i2c import DeviceError, DeviceNotFound
     from drivers.ms5611 import MS5611
 
-    where = f"MS5611 at 0x{address:02x} on {bus_name}"
-    bus_no = bus_name.rsplit("-", 1)[-1].split()[0]
+    where = f"MS5611 at 0x{t.baro_address:02x} on {bus_name}"
     try:
-        baro = MS5611(bus, address, osr=4096, check_crc=check_crc, bus_name=bus_name, clock=clock, sleep=sleep)
+        baro = MS5611(bus, t.baro_address, osr=4096, check_crc=t.check_crc, bus_name=bus_name, clock=clock,
+                      sleep=sleep)
         sample = baro.read()
     except DeviceNotFound:
         return Finding("baro", False, f"{where}: not found (I2C NACK). Check wiring, the CSB pin "
-                       f"(0x77 low / 0x76 high), that PS is high (I2C mode) and `i2cdetect -y {bus_no}`.")
+                       f"(0x77 low / 0x76 high), that PS is high (I2C mode) and `i2cdetect -y {t.i2c_bus}`.")
     except DeviceError as exc:
         return Finding("baro", False, f"{exc}.")
     prom = baro.prom
@@ -179,7 +227,7 @@ def probe_gps(port: str, baud: int, seconds: float, clock: Callable[[], float],
 
 # --- wiring -----------------------------------------------------------------------------------------
 @contextlib.contextmanager
-def _sim_devices(args: argparse.Namespace) -> Iterator[tuple[Any, str, str, Callable[[], float],
+def _sim_devices(args: argparse.Namespace, t: Target) -> Iterator[tuple[Any, str, str, Callable[[], float],
                                                                Callable[[float], None]]]:
     """The simulated bus and GPS port: (bus, bus_name, gps_port, clock, sleep)."""
     import numpy as np
@@ -193,38 +241,38 @@ def _sim_devices(args: argparse.Namespace) -> Iterator[tuple[Any, str, str, Call
 
     clock = ScaledClock(speed=1.0)  # the GPS simulator runs in its own thread, in real time
     world = TruthWorld(profile="static", seed=0)
-    bus = SimBus(clock, args.i2c_bus, rng=np.random.default_rng(1))
-    if "mpu" not in args.sim_missing and args.mpu_address in (0x68, 0x69):
-        bus.attach(args.mpu_address, SimMPU6050(world, clock, address=args.mpu_address, rng=np.random.default_rng(2)))
-    if "baro" not in args.sim_missing and args.baro_address in (0x76, 0x77):
-        bus.attach(args.baro_address, SimMS5611(world, clock, address=args.baro_address, rng=np.random.default_rng(3)))
+    bus = SimBus(clock, t.i2c_bus, rng=np.random.default_rng(1))
+    if "mpu" not in args.sim_missing and t.mpu_address in (0x68, 0x69):
+        bus.attach(t.mpu_address, SimMPU6050(world, clock, address=t.mpu_address, rng=np.random.default_rng(2)))
+    if "baro" not in args.sim_missing and t.baro_address in (0x76, 0x77):
+        bus.attach(t.baro_address, SimMS5611(world, clock, address=t.baro_address, rng=np.random.default_rng(3)))
     gps = None
     with tempfile.TemporaryDirectory(prefix="hilnav-probe-") as tmp:
         port = str(Path(tmp) / "ttyGPS-absent")
         try:
             if "gps" not in args.sim_missing:
-                receiver_baud = args.sim_receiver_baud or args.gps_baud
+                receiver_baud = args.sim_receiver_baud or t.gps_baud
                 gps = SimGps(world, clock, rng=np.random.default_rng(4), rate_hz=10.0, baud=receiver_baud)
                 gps.start_thread()
                 port = gps.port_path
-            yield bus, f"/dev/i2c-{args.i2c_bus} (simulated)", port, clock.now, clock.sleep
+            yield bus, f"/dev/i2c-{t.i2c_bus} (simulated)", port, clock.now, clock.sleep
         finally:
             if gps is not None:
                 gps.close()
 
 
 @contextlib.contextmanager
-def _real_devices(args: argparse.Namespace) -> Iterator[tuple[Any, str, str, Callable[[], float],
+def _real_devices(t: Target) -> Iterator[tuple[Any, str, str, Callable[[], float],
                                                                 Callable[[float], None]]]:
     from drivers.bus import bus_path, open_bus
 
     bus: Any
     try:
-        bus = open_bus(args.i2c_bus)
+        bus = open_bus(t.i2c_bus)
     except OSError as exc:
         bus = exc  # reported per device below
     try:
-        yield bus, bus_path(args.i2c_bus), args.gps_port, time.monotonic, time.sleep
+        yield bus, bus_path(t.i2c_bus), t.gps_port, time.monotonic, time.sleep
     finally:
         if not isinstance(bus, OSError):
             with contextlib.suppress(OSError):
@@ -234,16 +282,17 @@ def _real_devices(args: argparse.Namespace) -> Iterator[tuple[Any, str, str, Cal
 def probe_all(args: argparse.Namespace) -> list[Finding]:
     if args.seconds <= 0:
         raise SystemExit("hilnav probe: --seconds must be positive")
-    devices = _sim_devices(args) if args.sim else _real_devices(args)
+    t = resolve_target(args)
+    devices = _sim_devices(args, t) if args.sim else _real_devices(t)
     findings: list[Finding] = []
     with devices as (bus, bus_name, gps_port, clock, sleep):
         if isinstance(bus, OSError):
-            for dev, name, addr in (("mpu", "MPU-6050", args.mpu_address), ("baro", "MS5611", args.baro_address)):
+            for dev, name, addr in (("mpu", "MPU-6050", t.mpu_address), ("baro", "MS5611", t.baro_address)):
                 findings.append(Finding(dev, False, f"{name} at 0x{addr:02x} on {bus_name}: not checked: {bus}"))
         else:
-            findings.append(probe_mpu(bus, args.mpu_address, bus_name, clock, sleep))
-            findings.append(probe_baro(bus, args.baro_address, bus_name, not args.no_baro_crc, clock, sleep))
-        findings.append(probe_gps(gps_port, args.gps_baud, args.seconds, clock, sleep))
+            findings.append(probe_mpu(bus, t, bus_name, clock, sleep))
+            findings.append(probe_baro(bus, t, bus_name, clock, sleep))
+        findings.append(probe_gps(gps_port, t.gps_baud, args.seconds, clock, sleep))
     return findings
 
 

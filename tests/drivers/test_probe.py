@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from hilnav.cli import main
+from hilnav.configload import EX_CONFIG
 
 
 def _probe(capsys: pytest.CaptureFixture[str], *extra: str) -> tuple[int, list[str]]:
@@ -43,3 +46,21 @@ def test_probe_gps_wrong_baud_and_absent(capsys: pytest.CaptureFixture[str]) -> 
 def test_probe_bad_address_argument() -> None:
     with pytest.raises(SystemExit):
         main(["probe", "--sim", "--mpu-address", "0x99"])
+
+
+def test_probe_reads_the_devices_of_a_config(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    cfg = tmp_path / "hilnav.toml"
+    cfg.write_text("[devices]\ni2c_bus = 2\nmpu_address = 0x69\nbaro_address = 0x76\ngps_baud = 115200\n")
+    rc, lines = _probe(capsys, "--config", str(cfg))
+    assert rc == 0
+    assert "MPU-6050 at 0x69 on /dev/i2c-2" in lines[0] and "MS5611 at 0x76 on /dev/i2c-2" in lines[1]
+    assert "at 115200 Bd" in lines[2]
+    rc, lines = _probe(capsys, "--config", str(cfg), "--gps-baud", "9600")  # an option overrides the file
+    assert rc == 0 and "at 9600 Bd" in lines[2]
+
+
+def test_probe_bad_config_is_a_config_error(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    cfg = tmp_path / "hilnav.toml"
+    cfg.write_text("[devices]\nmpu_adress = 0x69\n")
+    assert main(["probe", "--sim", "--config", str(cfg)]) == EX_CONFIG
+    assert "mpu_adress" in capsys.readouterr().err
