@@ -151,6 +151,11 @@ def _slope_region(curve: AllanCurve, target: float, tol: float, start: int) -> l
     return idx
 
 
+#: a read-out taken from a single point (bias instability, rate random walk) needs this many degrees of
+#: freedom: with fewer, the last points of a curve wander by ±50 % and fake a floor or a rise
+MIN_EDF_READOUT = 10.0
+
+
 def _reliable(curve: AllanCurve, min_edf: float = 3.0) -> np.ndarray:
     return np.asarray(curve.edf >= min_edf)
 
@@ -191,12 +196,13 @@ def white_noise_readout(curve: AllanCurve, units: str, min_tau_s: float | None =
 
 def bias_instability_readout(curve: AllanCurve, units: str, tol: float = 0.2) -> Readout:
     """B = min σ / 0.664 where the curve flattens; unresolved (an upper bound) if it never does."""
-    ok = np.nonzero(_reliable(curve))[0]
+    ok = np.nonzero(_reliable(curve, MIN_EDF_READOUT))[0]
     if ok.size == 0:
         ok = np.arange(curve.taus_s.size)
     i = int(ok[np.argmin(curve.adev[ok])])
     value = float(curve.adev[i] / BIAS_INSTABILITY_FACTOR)
-    flat = abs(float(curve.slopes[i])) <= tol and 0 < i < curve.taus_s.size - 1
+    # a minimum at either end of the reliable points is no floor: the curve may still fall (or rise)
+    flat = abs(float(curve.slopes[i])) <= tol and int(ok[0]) < i < int(ok[-1])
     if not flat:
         hi = float(curve.adev_hi[i] / BIAS_INSTABILITY_FACTOR)
         return Readout("bias_instability", hi, 0.0, hi, float(curve.taus_s[i]), False, units)
@@ -207,7 +213,7 @@ def bias_instability_readout(curve: AllanCurve, units: str, tol: float = 0.2) ->
 def rate_random_walk_readout(curve: AllanCurve, units: str, tol: float = 0.2) -> Readout:
     """K of the +1/2 line at long τ, read at τ = 3 s (where σ = K); unresolved (an upper bound:
     the lowest K√(τ/3) line that touches the curve) if the curve never rises."""
-    ok = _reliable(curve)
+    ok = _reliable(curve, MIN_EDF_READOUT)
     idx = [i for i in range(curve.taus_s.size) if ok[i]]
     if not idx:
         idx = list(range(curve.taus_s.size))
@@ -234,7 +240,7 @@ def gm_allan_variance(taus_s: np.ndarray, sigma: float, tau_c_s: float, dt_s: fl
     """
     tau = np.asarray(taus_s, dtype=float)
     if dt_s > 0:
-        m = np.maximum(np.round(tau / dt_s), 1.0)
+        m = np.maximum(tau / dt_s, 1.0)  # exact at whole m; smooth between (for drawing the fit)
         one_minus_p = -math.expm1(-dt_s / tau_c_s)
         p = 1.0 - one_minus_p
         one_minus_pm = -np.expm1(-m * dt_s / tau_c_s)

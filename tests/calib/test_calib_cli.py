@@ -96,3 +96,20 @@ def test_study_row_with_noise_designed_gains() -> None:
     rms = {n: s[n]["outage"]["altitude_m"]["rms"] for n in res.names}
     assert rms["constant-designed"] <= 1.10 * rms["kalman"], rms
     assert rms["constant-designed"] < 0.5 * rms["constant"], rms
+
+
+@pytest.mark.slow
+def test_calibrate_live_on_the_register_level_simulators(tmp_path, capsys) -> None:
+    """--live runs the service itself (drivers on the simulated I2C bus and pty, static truth) and
+    identifies from what its recorder wrote: the configured accelerometer noise comes back."""
+    cfg = tmp_path / "hilnav.toml"
+    cfg.write_text("[sim.errors.imu]\naccel_noise_mps2 = 0.1\n", encoding="utf-8")
+    keep = tmp_path / "rec"
+    rc = main(["calibrate", "--live", "--sim-devices", "--config", str(cfg), "--minutes", "0.6", "--speed", "8",
+               "--bootstrap", "3", "--keep", str(keep), "--json"])
+    assert rc == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["source"].startswith("live capture")
+    assert data["noise"]["accel_noise_mps2"] == pytest.approx(0.1, rel=0.1)
+    assert "accel_noise_mps2" in data["identified"]
+    assert any(keep.iterdir())
