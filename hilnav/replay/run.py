@@ -122,6 +122,8 @@ class ReplayResult:
 
 def cut(samples: Sequence[Sample], t0_s: float, t_from_s: float | None, t_to_s: float | None) -> list[Sample]:
     """The samples with ``t_from_s <= t - t0_s < t_to_s`` (either bound optional)."""
+    if t_from_s is None and t_to_s is None:
+        return list(samples)
     lo = -math.inf if t_from_s is None else t0_s + t_from_s
     hi = math.inf if t_to_s is None else t0_s + t_to_s
     return [s for s in samples if lo <= s.t_s < hi]
