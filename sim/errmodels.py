@@ -149,7 +149,7 @@ class AxisErrorModel:
         n = x.shape[0]
         if self.bias_walk_per_rts > 0.0:
             steps = self.rng.normal(0.0, self.bias_walk_per_rts * math.sqrt(max(dt_s, 0.0)), x.shape)
-            if not self._started:
+            if not self._started and n > 0:
                 steps[0] = 0.0  # the first sample sees the initial bias
             bias = self.bias + np.cumsum(steps, axis=0)
             self.bias = bias[-1].copy()

@@ -245,13 +245,13 @@ class SimMPU6050:
         f_chip = np.asarray(f_frd)[:n] * _CHIP_FROM_FRD
         w_chip = np.asarray(w_frd)[n:] * _CHIP_FROM_FRD
         period = 1.0 / self.sample_rate_hz
-        # the first computed sample may stand for several skipped ones: let the bias walk over them
-        a_first, g_first = self.error_model.apply(f_chip[:1], w_chip[:1], dt_first)
-        if len(t_k) > 1:
+        if dt_first == period:
+            a_meas, g_meas = self.error_model.apply(f_chip, w_chip, period)
+        else:
+            # the first computed sample stands for several skipped ones: let the bias walk over them
+            a_first, g_first = self.error_model.apply(f_chip[:1], w_chip[:1], dt_first)
             a_rest, g_rest = self.error_model.apply(f_chip[1:], w_chip[1:], period)
             a_meas, g_meas = np.vstack([a_first, a_rest]), np.vstack([g_first, g_rest])
-        else:
-            a_meas, g_meas = a_first, g_first
         words = np.empty((n, 7))
         words[:, 0:3] = a_meas / G_STD_MPS2 * self.accel_lsb_per_g
         words[:, 3] = (self.die_temp_c - 36.53) * 340.0
