@@ -495,6 +495,45 @@ def bootstrap_terms(curve: AllanCurve, fit: TermFit, rng: np.random.Generator, r
                         iv["gm_tau_s"], runs)
 
 
+@dataclass(frozen=True)
+class AutocorrelationFit:
+    """Gauss–Markov σ and τ_c from the sample autocovariance (lags ≥ 1, where white noise is absent)."""
+
+    sigma: float
+    tau_s: float
+    max_lag_s: float
+
+
+def autocorrelation_gm(x: Sequence[float] | np.ndarray, rate_hz: float,
+                       max_lag_s: float | None = None) -> AutocorrelationFit:
+    """Fit R(k) = σ² e^(-k/(f τ_c)) - c to the sample autocovariance at lags 1 … max_lag (default a
+    tenth of the record). White noise only enters lag 0, so it drops out; the constant c absorbs the
+    bias of removing the sample mean (about 2σ²τ_c/T for a record of length T). Linear in (σ², c) for
+    each τ_c, which is searched on a log grid. The cross-check of the Allan fit (the paper identified
+    its sensors "from Allan variance and the autocorrelation function")."""
+    data = np.asarray(x, dtype=float).ravel()
+    n = data.size
+    if n < 64:
+        raise ValueError(f"autocorrelation needs at least 64 samples, got {n}")
+    d = data - float(np.mean(data))
+    nfft = 1 << math.ceil(math.log2(2 * n))
+    spec = np.fft.rfft(d, nfft)
+    acov = np.fft.irfft(spec * np.conj(spec), nfft)[:n] / np.arange(n, 0, -1)  # unbiased lag sums
+    max_lag = int(min(n // 4, max(4, round((max_lag_s if max_lag_s else n / rate_hz / 10.0) * rate_hz))))
+    k = np.arange(1, max_lag + 1, dtype=float)
+    r = acov[1 : max_lag + 1]
+    w = (n - k) / n  # fewer products at long lags
+    best = (math.inf, 0.0, 1.0)
+    for tau in np.logspace(math.log10(2.0 / rate_hz), math.log10(10.0 * max_lag / rate_hz), 200):
+        basis = np.stack([np.exp(-k / (rate_hz * tau)), -np.ones_like(k)], axis=1)
+        coef = _nnls_small(basis, r, w)
+        resid = r - basis @ coef
+        cost = float(np.sum(w * resid * resid))
+        if cost < best[0]:
+            best = (cost, float(coef[0]), float(tau))
+    return AutocorrelationFit(math.sqrt(max(best[1], 0.0)), best[2], max_lag / rate_hz)
+
+
 def white_sigma_from_curve(curve: AllanCurve) -> Interval:
     """σ per sample of a white-noise series from its first Allan point (for white noise AVAR(τ₀) = σ²)."""
     return Interval(float(curve.adev[0]), float(curve.adev_lo[0]), float(curve.adev_hi[0]))

@@ -29,10 +29,12 @@ import numpy as np
 from hilnav.calib.allan import (
     DEFAULT_CONFIDENCE,
     AllanCurve,
+    AutocorrelationFit,
     Interval,
     Readout,
     TermEstimate,
     allan_deviation,
+    autocorrelation_gm,
     bias_instability_readout,
     bootstrap_terms,
     fit_terms,
@@ -103,6 +105,8 @@ class BaroReport:
     timing: Timing
     curve: AllanCurve
     estimate: TermEstimate
+    #: the cross-check: Gauss–Markov σ and τ_c from the autocorrelation function
+    autocorrelation: AutocorrelationFit
 
 
 @dataclass(frozen=True, eq=False)
@@ -167,6 +171,9 @@ class NoiseReport:
                 "bias_sigma_m": e.gm_sigma.as_dict(),
                 "bias_tau_s": e.gm_tau_s.as_dict(),
                 "bias_resolved": _gm_resolved(e),
+                "autocorrelation": {"bias_sigma_m": self.baro.autocorrelation.sigma,
+                                    "bias_tau_s": self.baro.autocorrelation.tau_s,
+                                    "max_lag_s": self.baro.autocorrelation.max_lag_s},
                 "bootstrap_runs": e.bootstrap_runs,
                 "curve": _curve_json(self.baro.curve),
             }
@@ -285,7 +292,7 @@ def identify_baro(t_s: np.ndarray, alt_m: np.ndarray, rng: np.random.Generator |
     fit = fit_terms(curve, ("white", "gm"))
     est = bootstrap_terms(curve, fit, rng if rng is not None else np.random.default_rng(0),
                           bootstrap_runs, confidence)
-    return BaroReport(timing, curve, est)
+    return BaroReport(timing, curve, est, autocorrelation_gm(x, timing.rate_hz))
 
 
 def identify_gps(t_s: np.ndarray, alt_m: np.ndarray, vz_down_mps: np.ndarray | None = None,
@@ -479,6 +486,9 @@ def _summary(rep: NoiseReport) -> str:
         state = "" if _gm_resolved(e) else " (not resolved)"
         lines.append(f"  Gauss–Markov bias σ {_ci(e.gm_sigma)} m, τ {_ci(e.gm_tau_s, fmt='.4g')} s{state} "
                      f"({e.bootstrap_runs} bootstrap runs)")
+        ac = rep.baro.autocorrelation
+        lines.append(f"  cross-check, autocorrelation (lags to {ac.max_lag_s:.0f} s): bias σ {ac.sigma:.4g} m, "
+                     f"τ {ac.tau_s:.4g} s")
     if rep.gps is not None:
         g = rep.gps
         t = g.timing

@@ -130,6 +130,10 @@ def test_baro_identification_recovers_the_simulator() -> None:
     assert inside(errors.noise_m, e.white_sigma), e.white_sigma
     assert inside(errors.bias_m, e.gm_sigma), e.gm_sigma
     assert inside(errors.bias_tau_s, e.gm_tau_s), e.gm_tau_s
+    # the autocorrelation cross-check agrees (no interval: a loose bound)
+    ac = rep.autocorrelation
+    assert ac.sigma == pytest.approx(errors.bias_m, rel=0.3)
+    assert errors.bias_tau_s / 2.5 < ac.tau_s < 2.5 * errors.bias_tau_s
 
 
 def test_table1_baro_bias_is_resolved_from_a_long_recording() -> None:
