@@ -303,6 +303,7 @@ class GpsReceiver:
         self.port_errors = 0
         self.reopens = 0
         self.setup_problems: list[str] = []
+        self._decoder_bug_logged = False
         self._backoff_s = REOPEN_BACKOFF_MIN_S
         self._reopen_at_s = 0.0
         try:
@@ -427,6 +428,12 @@ class GpsReceiver:
                     self._nmea_checksum_errors += 1
                 else:
                     self.malformed += 1
+                continue
+            except Exception:  # a decoder bug must not end the reader: count the line, say so once
+                self.malformed += 1
+                if not self._decoder_bug_logged:
+                    log.exception("GPS: unexpected error decoding %r (counted as malformed)", item)
+                    self._decoder_bug_logged = True
                 continue
             self.sentences_ok += 1
             if isinstance(sentence, PmtkAck):

@@ -315,8 +315,6 @@ def parse(line: str | bytes) -> Sentence | None:
         return decode(line)
     except NmeaError:
         return None
-    except Exception:  # a decoder bug must not stop a reader loop; the line counts as bad
-        return None
 
 
 __all__ = [

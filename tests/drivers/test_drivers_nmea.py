@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 from pathlib import Path
 
@@ -108,9 +109,25 @@ def test_parse_never_raises(junk: object) -> None:
 
 @settings(max_examples=400, deadline=None)
 @given(st.binary(max_size=140))
-def test_parse_never_raises_on_random_bytes(data: bytes) -> None:
-    parse(data)
-    parse(b"$GPGGA," + data)
+def test_decode_raises_only_nmea_error_on_random_bytes(data: bytes) -> None:
+    for line in (data, b"$GPGGA," + data, b"$GPRMC," + data):
+        with contextlib.suppress(NmeaError):
+            decode(line)
+        parse(line)
+
+
+_FIELD = st.text(alphabet="0123456789.,-NSEWAVMTKnan", max_size=12)
+
+
+@settings(max_examples=600, deadline=None)
+@given(kind=st.sampled_from(["GPGGA", "GNRMC", "GPVTG", "GNGSA", "PMTK001"]), fields=st.lists(_FIELD, max_size=20))
+def test_decode_of_well_framed_random_fields_raises_only_nmea_error(kind: str, fields: list[str]) -> None:
+    """Random field contents under a valid checksum reach every field decoder."""
+    line = frame(",".join([kind, *fields]))
+    try:
+        decode(line)
+    except NmeaError as exc:
+        assert exc.kind == "malformed" or len(line) > 120
 
 
 def _oracle(line: str) -> object:
