@@ -16,9 +16,13 @@ Rates are probabilities per opportunity (per transaction, per sample, per senten
 each field says). ``*_every_s`` events happen at t = k * every_s for k = 1, 2, ... on the device's
 clock; windows are ``(start_s, length_s)`` pairs on the same clock.
 
+``SPEC_GPS_OUTAGES`` are SPEC section 7's outage windows (150-210 s, 420-480 s), ready for
+``GpsFaults(no_fix_windows=SPEC_GPS_OUTAGES)``.
+
 Every simulator keeps ``injected``, a ``collections.Counter`` of the faults it actually injected
 (keys listed in each device's docstring), so a test or the soak run can compare "injected" with
-what the drivers and the estimator "detected".
+what the drivers and the estimator "detected"; ``injected_summary(bus=..., mpu=..., baro=..., gps=...)``
+flattens them all into one dict.
 """
 
 from __future__ import annotations
@@ -29,6 +33,9 @@ from dataclasses import dataclass, fields
 from typing import Literal
 
 Window = tuple[float, float]
+
+#: SPEC section 7: GPS outages 150-210 s and 420-480 s, each covering a manoeuvre
+SPEC_GPS_OUTAGES: tuple[Window, ...] = ((150.0, 60.0), (420.0, 60.0))
 
 
 def _validate(obj: object) -> None:

@@ -208,7 +208,11 @@ class AltitudeSource(Protocol):
 
 
 class TruthSource(Protocol):
-    """What the simulated GPS needs: the whole state at one instant."""
+    """What the simulated GPS needs: a state at one instant.
+
+    SimGps reads only ``t_s``, ``lat_deg``, ``lon_deg``, ``alt_msl_m``, ``vel_ned_mps`` and
+    ``vz_down_mps`` of it, so a lighter object with those (sim.truthcache) will do.
+    """
 
     def state(self, t_s: float) -> TruthState: ...
 
