@@ -240,3 +240,83 @@ def test_truncated_ulog_reads_what_is_there(tmp_path: Path) -> None:
     full = load_log(UL)
     assert 0.3 < len(log.samples) / len(full.samples) < 0.8
     assert [repr(s) for s in log.samples[:100]] == [repr(s) for s in full.samples[:100]]
+
+
+def _text_dataflash(path: Path, with_origin: bool) -> None:
+    """A small text DataFlash log in the new schema (TimeUS, instance fields, EKF3 with two cores)."""
+    lines = [
+        "FMT, 128, 89, FMT, BBnNZ, Type,Length,Name,Format,Columns",
+        "FMT, 129, 47, IMU, QBfffffff, TimeUS,I,GyrX,GyrY,GyrZ,AccX,AccY,AccZ,Temp",
+        "FMT, 130, 40, BARO, QBffff, TimeUS,I,Alt,Press,Temp,CRt",
+        "FMT, 131, 56, GPS, QBBIHBffffffff, TimeUS,I,Status,GMS,GWk,NSats,HDop,Lat,Lng,Alt,Spd,GCrs,VZ,Yaw",
+        "FMT, 132, 30, XKF1, QBffffff, TimeUS,C,VN,VE,VD,PN,PE,PD",
+        "FMT, 133, 30, ORGN, QBfff, TimeUS,Type,Lat,Lng,Alt",
+    ]
+    if with_origin:
+        lines.append("ORGN, 900000, 0, -35.36, 149.16, 580.5")
+    for i in range(300):
+        t = 1_000_000 + i * 20_000
+        climb = 0.02 * i  # 1 m/s up
+        for inst, az in ((0, -9.80), (1, -9.70)):
+            lines.append(f"IMU, {t + inst}, {inst}, 0.001, -0.002, 0.0, 0.1, 0.2, {az}, 30.0")
+        if i % 5 == 0:
+            lines.append(f"BARO, {t + 100}, 0, {climb:.3f}, 95000.0, 25.0, 0.0")
+            lines.append(f"XKF1, {t + 150}, 0, 0, 0, -1.0, 0, 0, {-climb:.3f}")
+            lines.append(f"XKF1, {t + 150}, 1, 0, 0, -1.0, 0, 0, {-climb - 50:.3f}")  # core 1: ignored
+        if i % 10 == 0:
+            lines.append(
+                f"GPS, {t + 200}, 0, 3, 1000, 2000, 10, 0.9, -35.36, 149.16, {581.0 + climb:.3f}, 0, 0, -1.0, 0"
+            )
+    lines.append("IMU, 1200000, 0, 0.001, -0.002, 0.0, 0.1, 0.2, -9.8, 30.0")  # out of order and duplicate
+    path.write_text("\n".join(lines) + "\n")
+
+
+@pytest.mark.parametrize("with_origin", [True, False])
+def test_dataflash_text_new_schema_origin_and_cores(tmp_path: Path, with_origin: bool) -> None:
+    path = tmp_path / "flight.log"
+    _text_dataflash(path, with_origin)
+    log = load_log(path)
+    assert log.format == "dataflash"
+    imu, _, gps = _streams(log)
+    assert len(imu) == 300 and all(s.az_mps2 == pytest.approx(-9.80) for s in imu)  # instance 0 only
+    assert log.counters["imu_duplicates"] == 1 and log.counters["imu_out_of_order"] == 1
+    assert gps[0].t_s == pytest.approx(1.0002) and gps[0].vz_down_mps == pytest.approx(-1.0)
+    second = load_log(path, imu_instance=1)
+    assert all(s.az_mps2 == pytest.approx(-9.70) for s in _streams(second)[0])
+    ref = log.reference
+    assert ref is not None and ref.name == "XKF1"
+    assert ref.t_s.size == 60  # core 0 only
+    # AMSL = origin - PD: ORGN says 580.5; without it the origin is GPS Alt + PD at the first fixes (581.0)
+    origin = 580.5 if with_origin else 581.0
+    assert ref.alt_m[0] == pytest.approx(origin, abs=1e-3)
+    assert ref.alt_m[-1] - ref.alt_m[0] == pytest.approx(0.02 * 295, abs=1e-3)  # climbing, up-positive
+    assert any(("ORGN message" in n) for n in log.notes)
+
+
+class _Topic:
+    def __init__(self, name: str, data: dict[str, np.ndarray]) -> None:
+        self.name, self.multi_id, self.data = name, 0, data
+
+
+class _FakeULog:
+    def __init__(self, *topics: _Topic) -> None:
+        self.data_list = list(topics)
+
+
+def test_ulog_reference_local_position_and_global_fallback() -> None:
+    ts = np.array([1_000_000, 1_100_000, 1_200_000], dtype=np.uint64)
+    lp = {
+        "timestamp": ts, "z": np.array([0.0, -1.0, -2.0], dtype=np.float32),
+        "vz": np.array([-10.0, -10.0, -10.0], dtype=np.float32), "ref_alt": np.array([488.0] * 3, dtype=np.float32),
+        "z_global": np.array([0, 1, 1], dtype=np.uint8), "z_valid": np.ones(3, dtype=np.uint8),
+        "v_z_valid": np.ones(3, dtype=np.uint8),
+    }
+    notes: list[str] = []
+    ref = ulog._reference(_FakeULog(_Topic("vehicle_local_position", lp)), {}, notes)
+    assert ref is not None and ref.name == "vehicle_local_position"
+    assert list(ref.alt_m) == [489.0, 490.0]  # ref_alt - z, only where z_global
+    assert list(ref.vz_down_mps) == [-10.0, -10.0]
+    gp = {"timestamp": ts, "alt": np.array([500.0, 501.0, 502.0])}
+    ref = ulog._reference(_FakeULog(_Topic("vehicle_global_position", gp)), {}, notes)
+    assert ref is not None and ref.name == "vehicle_global_position" and list(ref.alt_m) == [500.0, 501.0, 502.0]
+    assert ulog._reference(_FakeULog(), {}, notes) is None and "no vehicle_local_position" in notes[-1]
