@@ -139,6 +139,11 @@ class NoiseReport:
             "# measured: " + (", ".join(self.identified) or "nothing"),
             "# kept from the base model (not measurable here): " + (", ".join(self.kept) or "none"),
         ]
+        rates = [f"{name} {rep.timing.rate_hz:.6g} Hz" for name, rep in
+                 (("IMU", self.imu), ("baro", self.baro), ("GPS", self.gps)) if rep is not None]
+        if rates:
+            head.append("# measured rates: " + ", ".join(rates) + " (baro_noise_m is per sample at the baro rate:"
+                        " design the gains at that rate)")
         return "\n".join(head) + "\n" + dumps_toml({"nav": self.noise.nav_table()})
 
     def summary(self) -> str:

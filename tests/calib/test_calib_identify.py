@@ -213,3 +213,21 @@ def test_identification_errors_say_what_to_do() -> None:
         identify_static(short)
     with pytest.raises(ValueError, match="increase strictly"):
         identify_baro(np.array([0.0, 1.0, 1.0, 2.0]), np.zeros(4))
+
+
+def test_calib_package_keeps_the_dependency_direction() -> None:
+    """hilnav.calib is a library: it may use hilnav.nav, but never the drivers, the simulators or the
+    daemon (only hilnav/cmd wires those in, ARCHITECTURE.md)."""
+    import ast
+    from pathlib import Path
+
+    import hilnav.calib
+
+    for path in Path(hilnav.calib.__file__).parent.glob("*.py"):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            for name in names:
+                assert name.split(".")[0] not in ("drivers", "sim", "smbus2", "serial"), (path.name, name)
+                assert not name.startswith(("hilnav.daemon", "hilnav.cmd")), (path.name, name)
