@@ -242,8 +242,8 @@ class MPU6050:
 
     Counters: ``fifo_overflows`` (FIFO resets after an overflow), ``samples_lost`` (estimated from
     elapsed time at an overflow), ``fifo_misaligned`` (resets because the packet stream lost its
-    alignment), ``reinits`` (a silent device reset found by :meth:`check_config`), ``bus_errors``,
-    ``samples``.
+    alignment: a count that stays between packets, or a temperature word that jumps), ``reinits``
+    (a silent device reset found by :meth:`check_config`), ``bus_errors``, ``samples``.
     """
 
     def __init__(
@@ -372,6 +372,8 @@ class MPU6050:
         d.read_u8(REG_INT_STATUS)  # clear a stale FIFO_OFLOW
         d.write_u8(REG_FIFO_EN, FIFO_EN_TEMP_GYRO_ACCEL)
         self.cadence.reset(self._clock())
+        self._last_temp: tuple[float, int] | None = None  # (time, raw) of the newest packet read
+        self._odd_counts = 0  # consecutive reads whose FIFO count was not a whole number of packets
 
     def check_config(self) -> bool:
         """Read back the configuration; re-initialise a chip that has reset itself. True if it was intact."""
@@ -429,28 +431,43 @@ class MPU6050:
         if status & INT_FIFO_OFLOW or count >= FIFO_SIZE_B - PACKET_B:
             self._overflow(now)
             return []
+        if count % PACKET_B:
+            # the chip writes a packet in microseconds, so a count between packets is either a read
+            # that hit the write (wait for the next read) or, seen twice running, a shifted stream
+            self._odd_counts += 1
+            if self._odd_counts >= 2:
+                self.fifo_misaligned += 1
+                self.samples_lost += -(-count // PACKET_B)  # the content is discarded with the reset
+                self._restart_fifo()
+            return []
+        self._odd_counts = 0
         n = count // PACKET_B
         if n == 0:
             return []
         data = self.dev.read_block(REG_FIFO_R_W, n * PACKET_B)
         raws = [_PACKET.unpack_from(data, k * PACKET_B) for k in range(n)]
-        if not self._aligned(raws):
+        if not self._aligned(raws, t_count):
             self.fifo_misaligned += 1
+            self.samples_lost += n
             self._restart_fifo()
             return []
+        self._last_temp = (t_count, raws[-1][3])
         times = self.cadence.stamp(n)
         self.cadence.correct(t_count)
         self.samples += n
         return [self._to_sample(t, raw) for t, raw in zip(times, raws)]
 
-    @staticmethod
-    def _aligned(raws: Sequence[tuple[int, ...]]) -> bool:
+    def _aligned(self, raws: Sequence[tuple[int, ...]], now: float) -> bool:
         """ArduPilot's alignment test: the temperature word of consecutive packets barely changes.
 
         A byte-shifted stream puts accelerometer or gyro bytes into the temperature slot; 400 LSB
-        (1.2 °C) between two samples is far more than a die changes in one sample period.
+        (1.2 °C) between two samples is far more than a die changes in one sample period. The last
+        packet of the previous read takes part (if it is recent), so that a stream read one packet
+        at a time is checked as well.
         """
         temps = [r[3] for r in raws]
+        if self._last_temp is not None and now - self._last_temp[0] < 1.0:
+            temps.insert(0, self._last_temp[1])
         return all(abs(b - a) < 400 for a, b in itertools.pairwise(temps))
 
     def read_snapshot(self) -> ImuSample:

@@ -225,6 +225,21 @@ def test_mpu_fifo_overflow_is_detected_and_recovered() -> None:
     assert np.all(np.array([s.az_mps2 for s in after]) < -9.5)  # aligned packets again
 
 
+@pytest.mark.parametrize("rate_hz", [50.0, 200.0])
+def test_mpu_misaligned_fifo_is_detected_and_reset(rate_hz: float) -> None:
+    r = rig()
+    imu = make_imu(r, sample_rate_hz=rate_hz)
+    run_imu(r, imu, 0.5)
+    r.clock.advance(0.05)
+    assert len(r.bus.read_i2c_block_data(0x68, 0x74, 3)) == 3  # someone pops 3 bytes: the stream is shifted
+    after = run_imu(r, imu, 0.5)
+    assert imu.fifo_misaligned == 1
+    assert np.all(np.array([s.az_mps2 for s in after]) < -9.5)  # no shifted packet got through
+    # the FIFO content at the reset (and the packet the 3 bytes came from) is lost, and counted
+    assert imu.samples_lost >= 0.05 * rate_hz
+    assert abs(len(after) + imu.samples_lost - 0.55 * rate_hz) <= 2
+
+
 def test_mpu_fifo_flood_fault_is_recovered() -> None:
     r = rig(mpu_faults=MpuFaults(fifo_flood_every_s=1.0))
     imu = make_imu(r)
