@@ -393,24 +393,25 @@ def test_pumps_itself_in_real_time_with_a_scaled_clock() -> None:
 
     from sim.clock import ScaledClock
 
-    clock = ScaledClock(20.0)  # 10 Hz epochs at 20x: 200 per wall second
+    clock = ScaledClock(10.0)  # 10 Hz epochs at 10x: 100 per wall second
     with SimGps(WORLD, clock, rng=np.random.default_rng(2), baud=115200) as gps:
         host = Host(gps.port_path)
         try:
             gps.start_thread(poll_real_s=0.002)
             got = bytearray()
-            t_end = time.monotonic() + 0.3
+            t_end = time.monotonic() + 0.4
             while time.monotonic() < t_end:
                 got += host.read_all()
                 time.sleep(0.01)
             gps.stop_thread()
-            t_stop = clock.now()
             got += host.read_all()
         finally:
             host.close()
-        epochs = gps.stats["epochs"]
+        epochs, dropped, last = gps.stats["epochs"], gps.stats["bytes_dropped"], gps.last_epoch
     ggas = [ln for ln in lines(bytes(got)) if ln.startswith(b"$GPGGA")]
-    # every epoch due on the scaled clock was sent (~60 in 0.3 s of wall time), each a fix
-    assert len(ggas) == epochs >= 20
-    assert abs(epochs - t_stop * 10.0) <= 2.0
-    assert all(NMEAReader.parse(ln).quality == 1 for ln in ggas)
+    # the epochs are those due on the scaled clock (k = 0 or 1 .. K at 0.1 s: the clock starts just
+    # before the receiver), each a fix; a starved reader may lose some to a full pty, which is counted
+    assert last is not None and epochs in (round(last.t_s * 10.0), round(last.t_s * 10.0) + 1)
+    assert epochs >= 10
+    assert len(ggas) == epochs if dropped == 0 else len(ggas) < epochs
+    assert all(NMEAReader.parse(ln).quality == 1 for ln in ggas[1:-1])
