@@ -69,6 +69,7 @@ closed (END, flush, fsync) and the next one opened, with the META record and str
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import operator
@@ -230,6 +231,8 @@ class Recorder:
         self._last_flush = now
         self._last_fsync = now
         self._open_next()
+        if self._fd is None:
+            raise OSError(f"cannot record to {self.directory}: {self.last_error}")
 
     # -- public ---------------------------------------------------------------------------------
 
@@ -280,6 +283,10 @@ class Recorder:
         """Hand the buffer to the OS now (and fsync if ``fsync_interval_s`` has passed)."""
         now = self._clock() if now is None else now
         self._last_flush = now
+        if self._fd is None and not self._closed:
+            # the file could not be created (directory gone, disk full): drop, and try again
+            self._drop_buffer()
+            self._open_next()
         self._write_out()
         if self.fsync_interval_s is not None and now - self._last_fsync >= self.fsync_interval_s:
             self._fsync(now)
@@ -299,8 +306,19 @@ class Recorder:
 
     # -- internals --------------------------------------------------------------------------------
 
+    def _drop_buffer(self) -> None:
+        self.dropped += self._buf_records
+        self.records -= self._buf_records
+        self._buf.clear()
+        self._buf_records = 0
+        # string declarations may have been lost with the records: declare them again
+        self._strings.clear()
+
     def _write_out(self) -> None:
-        if not self._buf or self._fd is None:
+        if self._fd is None:
+            self._drop_buffer()
+            return
+        if not self._buf:
             return
         data = bytes(self._buf)
         self._buf.clear()
@@ -312,10 +330,8 @@ class Recorder:
             self.bytes += len(data)
             self.flushes += 1
         except OSError as exc:
-            self.dropped += self._buf_records
-            self.records -= self._buf_records
-            # string declarations may have been lost with the records: declare them again
-            self._strings.clear()
+            self._buf += data  # for _drop_buffer's count; cleared there
+            self._drop_buffer()
             self._note_error(f"write to {self.path} failed: {exc.strerror}")
         self._buf_records = 0
 
@@ -373,29 +389,41 @@ class Recorder:
     def _open_next(self) -> None:
         while True:
             path = self.directory / f"{self._next_number:06d}{FILE_SUFFIX}"
-            self._next_number += 1
             try:
                 # O_EXCL: never append to (or truncate) a file of another run
                 fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_APPEND, 0o644)
                 break
             except FileExistsError:
-                continue
+                self._next_number += 1
             except OSError as exc:
                 self._fd = None
                 self._note_error(f"cannot create {path}: {exc.strerror}")
                 return
+        body = _HEADER_BODY.pack(MAGIC, VERSION, HEADER_LEN, self.session_id, self._file_index, 0)
+        head = body + _CRC.pack(zlib.crc32(body))
+        if self._meta_payload:
+            head += _frame(T_META, self._meta_payload)
+        try:
+            # the header goes out at once and alone: records must never land in a file without one
+            view = memoryview(head)
+            while view:
+                view = view[os.write(fd, view) :]
+        except OSError as exc:
+            os.close(fd)
+            with contextlib.suppress(OSError):
+                os.unlink(path)  # a torn header: nothing of value, and the number is reused
+            self._fd = None
+            self._note_error(f"cannot write the header of {path}: {exc.strerror}")
+            return
+        self._next_number += 1
         self._fd = fd
         self.path = path
         self.files += 1
+        self.bytes += len(head)
+        self.flushes += 1
         self._strings = {}
         self._file_records = 0
-        body = _HEADER_BODY.pack(MAGIC, VERSION, HEADER_LEN, self.session_id, self._file_index, 0)
-        self._buf += body + _CRC.pack(zlib.crc32(body))
-        self._file_bytes = HEADER_LEN
-        if self._meta_payload:
-            self._append(T_META, self._meta_payload, count=False)
-        # the header goes out at once: a later failed flush must not leave a file without one
-        self._write_out()
+        self._file_bytes = len(head)
 
 
 # --------------------------------------------------------------------------------------------- reader

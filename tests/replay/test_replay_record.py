@@ -350,3 +350,43 @@ def test_damage_never_raises_and_yields_only_real_items(tmp_path: Path, cut: int
     damaged = reader.counters["torn_tails"] + reader.counters["crc_errors"] + reader.counters["unknown_strings"]
     if len(back) < len(written):
         assert damaged > 0 or reader.counters["unclosed_files"] == 1
+
+
+def test_a_file_that_cannot_be_created_drops_and_retries(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    clock = Clock()
+    rec = Recorder(tmp_path, max_file_bytes=5000, flush_interval_s=1.0, fsync_interval_s=None, clock=clock)
+    items = _items(200)
+    real_open = os.open
+    fail = {"on": True}
+
+    def no_space(path: object, flags: int, mode: int = 0o777) -> int:
+        if fail["on"]:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_open(path, flags, mode)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(record.os, "open", no_space)
+    written = 0
+    for it in items:
+        clock.t += 0.1
+        rec.write(it)  # type: ignore[arg-type]
+        written += 1
+        if rec.files == 1 and rec.dropped:
+            break
+    assert rec.dropped > 0 and "cannot create" in rec.last_error
+    assert len(rec._buf) < 20_000  # never grows without bound while there is no file
+    fail["on"] = False
+    for it in items[written:]:
+        clock.t += 0.1
+        rec.write(it)  # type: ignore[arg-type]
+    rec.close()
+    reader = read_recording(tmp_path)
+    back = list(reader)
+    assert rec.files >= 2 and reader.counters["bad_headers"] == reader.counters["unknown_strings"] == 0
+    assert len(back) == rec.records and rec.records + rec.dropped == len(items)
+
+
+def test_an_unwritable_directory_is_refused_at_once(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(OSError, match="cannot create recording directory"):
+        Recorder(blocker / "rec")
