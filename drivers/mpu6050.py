@@ -330,6 +330,11 @@ class MPU6050:
     def probe(self) -> int:
         """Read WHO_AM_I; raise a DeviceError that says what answered and what to check."""
         value = self.dev.read_u8(REG_WHO_AM_I)
+        if value in (0x00, 0xFF):
+            raise self.dev.error(
+                f"WHO_AM_I reads 0x{value:02x}: something acknowledges the address but returns no data "
+                "(SDA stuck, missing pull-ups, or a chip in reset); check the wiring and the supply"
+            )
         if value != WHO_AM_I_MPU6050:
             other = KNOWN_WHO_AM_I.get(value)
             what = f"an {other}" if other else "an unknown device"

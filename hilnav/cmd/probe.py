@@ -54,6 +54,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="how long to listen to the GPS receiver (default 3 s)")
     p.add_argument("--no-baro-crc", action="store_true",
                    help="accept an MS5611 PROM whose CRC-4 does not match (some Navio2 parts)")
+    p.add_argument("--skip", action="append", default=[], choices=("mpu", "baro", "gps"),
+                   help="do not probe this device (repeatable), e.g. a board without GPS")
     p.add_argument("--sim", action="store_true", help="probe the simulated devices instead of the hardware")
     p.add_argument("--sim-missing", action="append", default=[], choices=("mpu", "baro", "gps"),
                    help="with --sim: leave this device out (repeatable), to see the messages")
@@ -286,13 +288,17 @@ def probe_all(args: argparse.Namespace) -> list[Finding]:
     devices = _sim_devices(args, t) if args.sim else _real_devices(t)
     findings: list[Finding] = []
     with devices as (bus, bus_name, gps_port, clock, sleep):
-        if isinstance(bus, OSError):
-            for dev, name, addr in (("mpu", "MPU-6050", t.mpu_address), ("baro", "MS5611", t.baro_address)):
+        for dev, name, addr in (("mpu", "MPU-6050", t.mpu_address), ("baro", "MS5611", t.baro_address)):
+            if dev in args.skip:
+                continue
+            if isinstance(bus, OSError):
                 findings.append(Finding(dev, False, f"{name} at 0x{addr:02x} on {bus_name}: not checked: {bus}"))
-        else:
-            findings.append(probe_mpu(bus, t, bus_name, clock, sleep))
-            findings.append(probe_baro(bus, t, bus_name, clock, sleep))
-        findings.append(probe_gps(gps_port, t.gps_baud, args.seconds, clock, sleep))
+            elif dev == "mpu":
+                findings.append(probe_mpu(bus, t, bus_name, clock, sleep))
+            else:
+                findings.append(probe_baro(bus, t, bus_name, clock, sleep))
+        if "gps" not in args.skip:
+            findings.append(probe_gps(gps_port, t.gps_baud, args.seconds, clock, sleep))
     return findings
 
 

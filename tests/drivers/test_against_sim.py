@@ -290,14 +290,18 @@ def test_mpu_absent_is_not_found_with_advice() -> None:
         MPU6050(r.bus, 0x69, clock=r.clock.now, sleep=r.clock.sleep, bus_name="/dev/i2c-1")
 
 
-def test_mpu_wrong_chip_named() -> None:
-    class Mpu9250Bus:
+@pytest.mark.parametrize(
+    ("who", "match"),
+    [(0x71, r"WHO_AM_I reads 0x71, expected 0x68: an MPU-9250"), (0x00, "returns no data"), (0xFF, "SDA stuck")],
+)
+def test_mpu_wrong_chip_named(who: int, match: str) -> None:
+    class OtherChipBus:
         def read_byte_data(self, addr: int, reg: int, force: object = None) -> int:
             assert reg == REG_WHO_AM_I
-            return 0x71
+            return who
 
-    with pytest.raises(DeviceError, match=r"WHO_AM_I reads 0x71, expected 0x68: an MPU-9250"):
-        MPU6050(Mpu9250Bus())  # type: ignore[arg-type]
+    with pytest.raises(DeviceError, match=match):
+        MPU6050(OtherChipBus())  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize(

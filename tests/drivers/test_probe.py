@@ -64,3 +64,8 @@ def test_probe_bad_config_is_a_config_error(capsys: pytest.CaptureFixture[str], 
     cfg.write_text("[devices]\nmpu_adress = 0x69\n")
     assert main(["probe", "--sim", "--config", str(cfg)]) == EX_CONFIG
     assert "mpu_adress" in capsys.readouterr().err
+
+
+def test_probe_skip(capsys: pytest.CaptureFixture[str]) -> None:
+    rc, lines = _probe(capsys, "--skip", "gps", "--skip", "baro")
+    assert rc == 0 and len(lines) == 1 and "MPU-6050" in lines[0]
