@@ -110,6 +110,9 @@ def _cube6(x: float) -> float:
     return x * x * x / 6.0 if x > 0.0 else 0.0
 
 
+_CHUNK = 16384
+
+
 def smoothed_pulses_orders(
     t_s: ArrayLike, pulses: tuple[Pulse, ...], smoothing_s: float, orders: tuple[int, ...]
 ) -> list[FloatArray]:
@@ -124,6 +127,12 @@ def smoothed_pulses_orders(
     t = np.asarray(t_s, dtype=float)
     if not pulses:
         return [np.zeros(t.shape) for _ in orders]
+    if t.size > _CHUNK:
+        # bound the (4, chunk, n_pulses) work arrays: long series go through in pieces
+        flat = t.ravel()
+        parts = [smoothed_pulses_orders(flat[i : i + _CHUNK], pulses, smoothing_s, orders)
+                 for i in range(0, flat.size, _CHUNK)]
+        return [np.concatenate([part[j] for part in parts]).reshape(t.shape) for j in range(len(orders))]
     p = np.asarray(pulses, dtype=float)
     w = smoothing_s
     x0 = t[..., None] - p[:, 0]

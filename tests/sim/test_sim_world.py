@@ -42,7 +42,8 @@ def test_vertical_profile_is_spec_section_7() -> None:
     for start, length, value in SPEC_PULSES:
         rect[(t >= start) & (t < start + length)] += value
     k = round(1.0 / dt)
-    smooth = np.convolve(rect, np.ones(k) / k)[: len(t)]  # trailing 1 s window
+    c = np.concatenate([np.zeros(k), np.cumsum(rect)])
+    smooth = (c[k:] - c[:-k]) / k  # trailing 1 s moving average
     v = np.cumsum(smooth) * dt
     h = 500.0 + np.cumsum(v) * dt
     h_c, v_c, a_c = vertical_profile(t)
