@@ -37,7 +37,8 @@ are accepted but not emitted), PMTK605 (answered with PMTK705), PMTK000. A UBX N
 ``injected`` counts faults (keys in :class:`sim.faults.GpsFaults`); ``stats`` counts ``epochs``,
 ``messages``, ``bytes_written``, ``bytes_dropped`` (host not reading, pty full),
 ``baud_dropped``, ``baud_mismatch_bytes``, ``commands``, ``cmd_bad_checksum``, ``cmd_lost``.
-``last_epoch`` holds the truth and the reported values of the newest epoch, for tests.
+``last_epoch`` holds the truth and the reported values of the newest epoch put on the line (silent
+and disconnected epochs are not), for tests. ``injected`` counts only faults that reached the line.
 """
 
 from __future__ import annotations

@@ -35,7 +35,9 @@ What is modelled:
 
 Not modelled: self-test, cycle mode, the auxiliary I2C master, DLPF amplitude response.
 
-``injected`` counts faults (keys in :class:`sim.faults.MpuFaults`); ``stats`` counts events
+``injected`` counts faults (keys in :class:`sim.faults.MpuFaults`) as the chip produced them: a
+spike in a sample that a FIFO overflow later pushes out was injected but can never be detected, so
+compare spikes only where the reader lost no samples. ``stats`` counts events
 (``samples``, ``fifo_overflow``, ``fifo_reset``, ``fifo_reset_ignored``, ``device_reset``,
 ``write_ignored``).
 """
