@@ -25,6 +25,7 @@ SUBCOMMANDS: dict[str, str] = {
     "probe": "probe",
     "monitor": "monitor",
     "calibrate": "calibrate",
+    "soak": "soak",
 }
 
 

@@ -47,6 +47,13 @@ log = logging.getLogger("hilnav")
 EX_UNAVAILABLE = 69  # sysexits.h: a device the service needs is absent or wrong
 EX_SOFTWARE = 70
 
+# an IMU that delivers nothing for this long has its configuration read back at once (a silent reset
+# stops the sample clock); 10 sample periods at 200 Hz, well inside the 0.5 s sensor timeout
+IMU_QUIET_S = 0.05
+# a chip that fails its re-initialisation is retried after this back-off, doubled up to the maximum
+REINIT_BACKOFF_MIN_S = 0.25
+REINIT_BACKOFF_MAX_S = 2.0
+
 
 class StartupError(RuntimeError):
     """A device or port that cannot be used at start-up; the message says what, where, what to check."""
@@ -89,6 +96,37 @@ class SensorState:
         else:
             self.same_count = 0
             self.last_value = value
+
+
+@dataclass
+class DeviceRecovery:
+    """One I2C chip's fault state in the worker: its last error, and the back-off of a failed re-init."""
+
+    name: str
+    failed: bool = False
+    retry_at_s: float = 0.0
+    backoff_s: float = REINIT_BACKOFF_MIN_S
+    attempts: int = 0
+    errors: int = 0
+    last_error: str = ""
+
+    def note_error(self, exc: BaseException) -> None:
+        self.errors += 1
+        self.last_error = str(exc)
+
+    def failed_now(self, now_s: float, problem: str) -> None:
+        if not self.failed:
+            log.error("%s does not answer; retrying with back-off: %s", self.name.upper(), problem)
+        self.failed = True
+        self.attempts += 1
+        self.last_error = problem
+        self.retry_at_s = now_s + self.backoff_s
+        self.backoff_s = min(REINIT_BACKOFF_MAX_S, 2.0 * self.backoff_s)
+
+    def recovered(self) -> None:
+        self.failed = False
+        self.attempts = 0
+        self.backoff_s = REINIT_BACKOFF_MIN_S
 
 
 class BoundedSink:
@@ -134,7 +172,11 @@ class ServiceStats:
     i2c_loops: int = 0
     i2c_errors: int = 0
     bus_reopens: int = 0
+    reinits: int = 0  # chips re-initialised by the worker after a storm or a failure
     reinit_failures: int = 0
+    imu_quiet_checks: int = 0  # configuration read back because the IMU went quiet
+    imu_gaps: int = 0  # breaks in the IMU sample times ...
+    imu_samples_missing: int = 0  # ... and the samples they lost
     gps_reader_registrations: int = 0
     latency_ms: collections.deque[float] = field(default_factory=lambda: collections.deque(maxlen=20000))
 
@@ -143,8 +185,14 @@ class Service:
     """The navigation service. ``await Service(cfg, sim=...).run()`` returns the exit status."""
 
     def __init__(self, cfg: HilnavConfig, *, sim: bool = False, duration_s: float | None = None,
-                 config_source: str = "<defaults>") -> None:
+                 config_source: str = "<defaults>", device_i2c_faults: dict[str, Any] | None = None,
+                 sim_profile: Any = None) -> None:
         self.cfg = cfg
+        self.sim_profile = sim_profile  # with sim: a sim.world.Profile in place of [sim] profile
+        # with sim: bus faults of one simulated device ("mpu" or "baro", sim.faults.I2cFaults) in place of
+        # [sim.faults.i2c], which applies to both (a test or the soak run loses one sensor at a time)
+        self.device_i2c_faults = dict(device_i2c_faults or {})
+        self._sim_tmp: Any = None
         self.sim = sim
         self.duration_s = duration_s
         self.config_source = config_source
@@ -164,6 +212,13 @@ class Service:
         self._last_health: Health | None = None
         self._phase_logged = ""
         self.exit_status = 0
+        # the I2C worker's fault state (owned by the worker thread)
+        self._recovery = {n: DeviceRecovery(n) for n in ("imu", "baro")}
+        self._consecutive_errors = 0
+        self._imu_data_s = 0.0
+        self._imu_quick_check_s = 0.0
+        self._imu_last_t_s: float | None = None
+        self._next_health_s = 0.0
         # filled by _build_*
         self.bus: Any = None
         self.mpu: Any = None
@@ -177,7 +232,10 @@ class Service:
         self.sinks: list[BoundedSink] = []
 
     # ------------------------------------------------------------------ building
-    def _build_sim(self) -> None:
+    def _build_sim(self, clock: Any = None) -> None:
+        """The simulated devices on ``clock`` (default: a ScaledClock at the configured speed)."""
+        import tempfile
+
         from sim.clock import ScaledClock
         from sim.gps import SimGps
         from sim.i2c import SimBus
@@ -186,21 +244,26 @@ class Service:
         from sim.truthcache import BatchedEpochTruth, TabulatedImuTruth
 
         s = self.cfg.sim
-        self.clock = ScaledClock(s.speed)
-        self.sim_world, seeds = make_sim_world(s)
+        self.clock = clock if clock is not None else ScaledClock(s.speed)
+        self.sim_world, seeds = make_sim_world(s, self.sim_profile)
         bus = SimBus(self.clock, self.cfg.devices.i2c_bus, rng=np.random.default_rng(seeds[1]))
         d = self.cfg.devices
         mpu = SimMPU6050(TabulatedImuTruth(self.sim_world), self.clock, address=d.mpu_address,
                          rng=np.random.default_rng(seeds[2]), errors=s.errors.imu, faults=s.faults.mpu)
         baro = SimMS5611(self.sim_world, self.clock, address=d.baro_address, rng=np.random.default_rng(seeds[3]),
                          errors=s.errors.baro, faults=s.faults.baro)
-        bus.attach(d.mpu_address, mpu, faults=s.faults.i2c)
-        bus.attach(d.baro_address, baro, faults=s.faults.i2c)
+        per_device = self.device_i2c_faults
+        bus.attach(d.mpu_address, mpu, faults=per_device.get("mpu", s.faults.i2c))
+        bus.attach(d.baro_address, baro, faults=per_device.get("baro", s.faults.i2c))
         self.sim_devices = {"mpu": mpu, "baro": baro, "bus": bus}
         gps_truth: Any = BatchedEpochTruth(self.sim_world, 1.0 / s.gps_rate_hz)  # duck-typed TruthSource
+        # the receiver is published behind a link that survives its disconnect fault (a new pty appears
+        # at the same path, as a USB receiver comes back as the same /dev/serial/by-id name)
+        self._sim_tmp = tempfile.TemporaryDirectory(prefix="hilnav-sim-")
         self.sim_gps = SimGps(gps_truth, self.clock, rng=np.random.default_rng(seeds[4]),
                               rate_hz=s.gps_rate_hz, protocol=s.gps_protocol, errors=s.errors.gps,
-                              faults=s.faults.gps, baud=self._gps_baud())
+                              faults=s.faults.gps, baud=self._gps_baud(),
+                              link_path=f"{self._sim_tmp.name}/ttyGPS")
         self.bus = bus
 
     def _gps_baud(self) -> int:
@@ -224,7 +287,7 @@ class Service:
 
         d = self.cfg.devices
         clk = self.clock
-        bus_name = f"/dev/i2c-{d.i2c_bus}" + (" (simulated)" if self.sim else "")
+        bus_name = self._bus_name()
         try:
             if self.bus is None:
                 self.bus = self._open_real_bus()
@@ -232,6 +295,7 @@ class Service:
                                accel_range_g=d.mpu_accel_range_g, gyro_range_dps=d.mpu_gyro_range_dps,
                                orientation=d.mpu_orientation, bus_name=bus_name, clock=clk.now, sleep=clk.sleep)
             self.sensors["imu"].present = True
+            self._imu_data_s = clk.now()
             self.baro = MS5611(self.bus, d.baro_address, osr=d.baro_osr, check_crc=d.baro_check_crc,
                                d1_per_d2=d.baro_d1_per_d2, bus_name=bus_name, clock=clk.now, sleep=clk.sleep)
             self.sensors["baro"].present = True
@@ -250,7 +314,7 @@ class Service:
         except GpsError as exc:
             raise StartupError(str(exc)) from None
 
-    def _build_sinks(self, loop: asyncio.AbstractEventLoop) -> None:
+    def _build_sinks(self) -> None:
         mcfg = self.cfg.mavlink
         self.component = MavlinkComponent(mcfg, self._params(), self.clock.now)
         self.component.open()
@@ -308,84 +372,141 @@ class Service:
 
     # ------------------------------------------------------------------ the I2C worker thread
     def _i2c_worker(self, loop: asyncio.AbstractEventLoop) -> None:
-        from drivers.i2c import DeviceError
-
         period = self.cfg.service.i2c_period_s
-        storm = self.cfg.service.bus_error_storm
-        consecutive = 0
-        mpu_failed = baro_failed = False
         while not self._thread_stop.is_set():
-            out: list[ImuSample | BaroSample] = []
-            errors = 0
-            if self.mpu is not None and not mpu_failed:
-                try:
-                    out.extend(self.mpu.read())
-                except DeviceError:
-                    errors += 1
-            if self.baro is not None and not baro_failed:
-                try:
-                    b = self.baro.poll(self.clock.now())
-                    if b is not None:
-                        out.append(b)
-                except DeviceError:
-                    errors += 1
-            self.stats.i2c_loops += 1
-            if errors:
-                self.stats.i2c_errors += errors
-                consecutive += errors
-                if consecutive >= storm:
-                    consecutive = 0
-                    mpu_failed, baro_failed = self._recover_bus()
-            else:
-                consecutive = 0
-                if mpu_failed or baro_failed:
-                    mpu_failed, baro_failed = self._recover_bus()
+            out = self._i2c_cycle()
             if out:
                 loop.call_soon_threadsafe(self._ingest, out)
             # one period of the service clock; in a fast simulation at least 2 ms of real time, so that
             # the per-loop bus overhead does not grow with the speed (the FIFO simply holds more samples)
             self._thread_stop.wait(max(period / self.clock.speed, 0.002) if self.sim else period)
 
-    def _recover_bus(self) -> tuple[bool, bool]:
-        """After an error storm: reopen the bus (on a board) and re-initialise the chips. Returns which
-        devices are still failing; they are retried on the next storm or the next quiet loop."""
-        from drivers.i2c import DeviceError
-        from drivers.mpu6050 import MPU6050
-        from drivers.ms5611 import MS5611
+    def _i2c_cycle(self) -> list[ImuSample | BaroSample]:
+        """One pass of the sensor schedule: drain the FIFO, poll the baro, count and recover from faults.
 
+        A bus error that outlives the drivers' retries costs this pass only: the FIFO keeps the IMU
+        samples for the next one (73 packets, 365 ms at 200 Hz) and the MS5611 conversion is simply
+        read later. ``bus_error_storm`` consecutive failures reopen the bus and re-initialise both
+        chips; a chip that still does not answer is retried with back-off, alone, so the other one keeps
+        working meanwhile. Never raises: the worker thread must outlive any fault.
+        """
+        from drivers.i2c import DeviceError
+
+        now = self.clock.now()
+        out: list[ImuSample | BaroSample] = []
+        errors = 0
+        imu = self._recovery["imu"]
+        if self.mpu is not None and not imu.failed:
+            try:
+                batch = self.mpu.read()
+                if batch:
+                    self._account_imu(batch)
+                    out.extend(batch)
+                    self._imu_data_s = now
+                elif now - self._imu_data_s >= IMU_QUIET_S and now >= self._imu_quick_check_s:
+                    # a chip that reset itself has stopped sampling (SLEEP set, FIFO off): look at its
+                    # configuration now rather than at the driver's next 1 s check, and re-initialise it
+                    self._imu_quick_check_s = now + IMU_QUIET_S
+                    self.stats.imu_quiet_checks += 1
+                    self.mpu.check_config()
+            except DeviceError as exc:
+                errors += 1
+                imu.note_error(exc)
+        baro = self._recovery["baro"]
+        if self.baro is not None and not baro.failed:
+            try:
+                b = self.baro.poll(now)
+                if b is not None:
+                    out.append(b)
+            except DeviceError as exc:
+                errors += 1
+                baro.note_error(exc)
+        self.stats.i2c_loops += 1
+        if errors:
+            self.stats.i2c_errors += errors
+            self._consecutive_errors += errors
+            if self._consecutive_errors >= self.cfg.service.bus_error_storm:
+                self._consecutive_errors = 0
+                self._recover_bus()
+        else:
+            self._consecutive_errors = 0
+        for name in ("imu", "baro"):
+            r = self._recovery[name]
+            if r.failed and self.clock.now() >= r.retry_at_s:
+                self._reinit(name)
+        return out
+
+    def _account_imu(self, batch: list[ImuSample]) -> None:
+        """Count the IMU samples that never arrived, from the gaps in the sample times (an overflow, a
+        silent reset, a lost chip): what the estimator bridged is reported, not hidden."""
+        period = 1.0 / self.mpu.sample_rate_hz
+        last = self._imu_last_t_s
+        if last is not None:
+            missed = round((batch[0].t_s - last) / period) - 1
+            if missed > 0:
+                self.stats.imu_samples_missing += missed
+                self.stats.imu_gaps += 1
+        self._imu_last_t_s = batch[-1].t_s
+
+    def _recover_bus(self) -> None:
+        """After an error storm: reopen the bus (on a board) and re-initialise both chips. A chip that
+        fails is retried with back-off by :meth:`_i2c_cycle`."""
         self.stats.bus_reopens += 1
-        log.warning("I2C error storm on /dev/i2c-%d: reopening the bus and re-initialising the sensors",
-                    self.cfg.devices.i2c_bus)
+        if self.stats.bus_reopens in (1, 10, 100, 1000) or self.stats.bus_reopens % 10000 == 0:
+            log.warning("I2C error storm on /dev/i2c-%d: reopening the bus and re-initialising the sensors "
+                        "(%d times so far)", self.cfg.devices.i2c_bus, self.stats.bus_reopens)
         if not self.sim:
             with contextlib.suppress(Exception):
                 self.bus.close()
             try:
                 self.bus = self._open_real_bus()
-            except OSError:
+            except OSError as exc:
                 self.stats.reinit_failures += 1
-                return True, True
+                for r in self._recovery.values():
+                    r.failed_now(self.clock.now(), f"bus reopen failed: {exc}")
+                return
+        self._reinit("imu")
+        self._reinit("baro")
+
+    def _reinit(self, name: str) -> bool:
+        """A fresh driver for the IMU or the baro (probe, reset, configure); lifetime counters carried."""
+        from drivers.i2c import DeviceError
+        from drivers.mpu6050 import MPU6050
+        from drivers.ms5611 import MS5611
+
         d = self.cfg.devices
         clk = self.clock
-        mpu_failed = baro_failed = False
+        r = self._recovery[name]
         try:
-            old = self.mpu
-            self.mpu = MPU6050(self.bus, d.mpu_address, sample_rate_hz=d.mpu_rate_hz, dlpf_cfg=d.mpu_dlpf_cfg,
-                               accel_range_g=d.mpu_accel_range_g, gyro_range_dps=d.mpu_gyro_range_dps,
-                               orientation=d.mpu_orientation, clock=clk.now, sleep=clk.sleep)
-            self._carry_counts(old, self.mpu)
-        except DeviceError:
-            mpu_failed = True
+            if name == "imu":
+                old_mpu = self.mpu
+                new_mpu = MPU6050(self.bus, d.mpu_address, sample_rate_hz=d.mpu_rate_hz, dlpf_cfg=d.mpu_dlpf_cfg,
+                                  accel_range_g=d.mpu_accel_range_g, gyro_range_dps=d.mpu_gyro_range_dps,
+                                  orientation=d.mpu_orientation, bus_name=self._bus_name(),
+                                  clock=clk.now, sleep=clk.sleep)
+                self._carry_counts(old_mpu, new_mpu)
+                self.mpu = new_mpu
+                self._imu_data_s = clk.now()
+            else:
+                old_baro = self.baro
+                new_baro = MS5611(self.bus, d.baro_address, osr=d.baro_osr, check_crc=d.baro_check_crc,
+                                  d1_per_d2=d.baro_d1_per_d2, bus_name=self._bus_name(),
+                                  clock=clk.now, sleep=clk.sleep)
+                new_baro.start()
+                self._carry_counts(old_baro, new_baro)
+                self.baro = new_baro
+        except DeviceError as exc:
             self.stats.reinit_failures += 1
-        try:
-            old = self.baro
-            self.baro = MS5611(self.bus, d.baro_address, osr=d.baro_osr, check_crc=d.baro_check_crc,
-                               d1_per_d2=d.baro_d1_per_d2, clock=clk.now, sleep=clk.sleep)
-            self._carry_counts(old, self.baro)
-            self.baro.start()
-        except DeviceError:
-            baro_failed = True
-            self.stats.reinit_failures += 1
-        return mpu_failed, baro_failed
+            r.failed_now(clk.now(), str(exc))
+            return False
+        if r.failed:
+            log.info("%s answers again: re-initialised after %d failed attempts", name.upper(), r.attempts)
+        r.recovered()
+        self.stats.reinits += 1
+        return True
+
+    def _bus_name(self) -> str:
+        return f"/dev/i2c-{self.cfg.devices.i2c_bus}" + (" (simulated)" if self.sim else "")
 
     @staticmethod
     def _carry_counts(old: Any, new: Any) -> None:
@@ -530,6 +651,15 @@ class Service:
         self._last_health = h
         return h
 
+    def injected(self) -> dict[str, int]:
+        """With --sim: every fault the simulators injected so far, flat (sim.faults.injected_summary)."""
+        if not self.sim_devices:
+            return {}
+        from sim.faults import injected_summary
+
+        d = self.sim_devices
+        return injected_summary(bus=d["bus"], mpu=d["mpu"], baro=d["baro"], gps=self.sim_gps)
+
     def counters(self) -> dict[str, Any]:
         """Everything counted, by source (logged at exit, and by the status line)."""
         out: dict[str, Any] = {"service": {k: v for k, v in vars(self.stats).items() if k != "latency_ms"},
@@ -611,7 +741,7 @@ class Service:
             log.error("%s", exc)
             self._close_devices()
             return EX_UNAVAILABLE
-        self._build_sinks(loop)
+        self._build_sinks()
         outputs = ", ".join(self.cfg.mavlink.outputs)
         log.info("hilnav %s: %s; MAVLink %s (sysid %d, compid %d, %s); config %s",
                  "simulation" if self.sim else "service",
@@ -633,6 +763,58 @@ class Service:
         finally:
             await self._shutdown(tasks)
         return self.exit_status
+
+    # ------------------------------------------------------------------ virtual-clock harness
+    def open_virtual(self, clock: Any) -> None:
+        """Build the simulated service on ``clock`` (a :class:`sim.clock.VirtualClock`) without an event
+        loop or threads. :meth:`advance_virtual` then runs the same worker cycle, fusion step, GPS read and
+        health update as :meth:`run`, interleaved in one thread, deterministically and as fast as the CPU
+        allows (tests, ``hilnav soak``). Raises :class:`StartupError` like :meth:`run` reports it."""
+        self.sim = True
+        try:
+            self._build_sim(clock)
+            self._build_drivers()
+        except StartupError:
+            self._close_devices()
+            raise
+        self._build_sinks()
+        self._next_health_s = clock.now()
+
+    def advance_virtual(self, duration_s: float) -> None:
+        """Run the virtual service for ``duration_s`` of its clock, one I2C period per step."""
+        clock = self.clock
+        period = self.cfg.service.i2c_period_s
+        t_end = clock.now() + duration_s
+        while clock.now() < t_end - 1e-9:
+            clock.advance(period)
+            self._virtual_step()
+
+    def _virtual_step(self) -> None:
+        out = self._i2c_cycle()
+        if out:
+            self._ingest(out)
+        self.sim_gps.pump()
+        fixes = self.gps.read_available()  # reopens the port with back-off after a disconnect
+        if fixes:
+            self._ingest(fixes)
+        now = self.clock.now()
+        if now >= self._next_health_s:
+            self.update_health()
+            self._next_health_s = now + 1.0
+        for s in self.sinks:
+            s.drain()
+        if self.component is not None:
+            self.component.tick(now)
+
+    def close_virtual(self) -> None:
+        """Flush and close what :meth:`open_virtual` opened."""
+        for s in self.sinks:
+            s.drain()
+        if self.recorder is not None:
+            self.recorder.close()
+        if self.component is not None:
+            self.component.close()
+        self._close_devices()
 
     def _on_signal(self, sig: int) -> None:
         log.info("%s: stopping", signal.Signals(sig).name)
@@ -670,18 +852,24 @@ class Service:
         if self.sim_gps is not None:
             with contextlib.suppress(Exception):
                 self.sim_gps.close()
+        if self._sim_tmp is not None:
+            with contextlib.suppress(Exception):
+                self._sim_tmp.cleanup()
+            self._sim_tmp = None
         if self.bus is not None and not self.sim:
             with contextlib.suppress(Exception):
                 self.bus.close()
 
 
-def make_sim_world(s: SimConfig) -> tuple[Any, np.ndarray]:
+def make_sim_world(s: SimConfig, profile: Any = None) -> tuple[Any, np.ndarray]:
     """The truth world of ``hilnav --sim`` and the seeds of each simulated device, from the sim seed
-    (tests rebuild the same world to compare the streamed solution with the truth)."""
+    (tests rebuild the same world to compare the streamed solution with the truth). ``profile`` (a
+    sim.world.Profile) replaces the named ``s.profile`` (the soak run's hours-long trajectory)."""
     from sim.world import TruthWorld
 
     seeds = np.random.default_rng(s.seed).integers(0, 2**63 - 1, size=5)
-    world = TruthWorld(profile=s.profile, seed=int(seeds[0]), lat_deg=s.lat_deg, lon_deg=s.lon_deg, alt0_m=s.alt0_m)
+    world = TruthWorld(profile=profile if profile is not None else s.profile, seed=int(seeds[0]),
+                       lat_deg=s.lat_deg, lon_deg=s.lon_deg, alt0_m=s.alt0_m)
     return world, seeds
 
 
