@@ -391,7 +391,11 @@ class MPU6050:
         if not bad:
             return True
         self.reinits += 1
+        # every sample from the last one delivered to the FIFO restart is gone (a reset chip sleeps
+        # with its FIFO off, and the start-up takes its datasheet time)
+        t_last, period = self.cadence.t_last_s, self.cadence.period_s
         self._initialise()
+        self.samples_lost += max(0, round((self.cadence.t_last_s - t_last) / period))
         return False
 
     # --- data ------------------------------------------------------------------------------------

@@ -255,6 +255,8 @@ def test_mpu_silent_reset_is_found_by_the_config_check() -> None:
     samples = run_imu(r, imu, 3.0)
     assert imu.reinits == 1
     t = np.array([s.t_s for s in samples])
+    # what was not delivered is counted: 3 s of 200 Hz = delivered + lost
+    assert abs(len(samples) + imu.samples_lost - 3.0 * 200) <= 2
     assert t[-1] > 2.9  # samples resumed after the re-initialisation
     gaps = np.diff(t)
     assert gaps.max() < 0.7  # at most the check interval (+ start-up) without samples
