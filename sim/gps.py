@@ -432,11 +432,12 @@ class SimGps:
             pvt = self._nav_pvt(t_e, fix, lat, lon, alt, float(vn), float(ve), vz)
             self._last_pvt = pvt
             messages.append(pvt)
-        messages = self._corrupt(messages)
+        # the link's capacity first, so that a fault is only counted on a message that is sent
+        messages = self._corrupt(self._fit_baud(messages))
         if f.garbage_rate > 0.0 and rng.random() < f.garbage_rate:
             messages.insert(0, rng.integers(0, 256, f.garbage_len, dtype=np.uint8).tobytes())
             self.injected["garbage"] += 1
-        self._write(messages, budget=True)
+        self._write(messages)
 
     def _utc(self, t_s: float) -> datetime:
         return self.utc0 + timedelta(seconds=t_s)
@@ -542,15 +543,24 @@ class SimGps:
             i += 1
         return out
 
-    def _write(self, messages: list[bytes], budget: bool = False) -> None:
-        if self._master is None:
-            return
-        allowance = self.baud / 10.0 * self.period_s if budget else math.inf
-        data = bytearray()
+    def _fit_baud(self, messages: list[bytes]) -> list[bytes]:
+        """The messages of one epoch that 8N1 at the receiver's baud can carry in one fix interval."""
+        allowance = self.baud / 10.0 * self.period_s
+        out: list[bytes] = []
+        used = 0
         for m in messages:
-            if len(data) + len(m) > allowance:
+            if used + len(m) > allowance:
                 self.stats["baud_dropped"] += 1
                 continue
+            out.append(m)
+            used += len(m)
+        return out
+
+    def _write(self, messages: list[bytes]) -> None:
+        if self._master is None:
+            return
+        data = bytearray()
+        for m in messages:
             data += m
             self.stats["messages"] += 1
         if not data:
