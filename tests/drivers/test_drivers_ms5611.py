@@ -86,7 +86,7 @@ def _float_reference(c: tuple[int, ...], d1: int, d2: int) -> tuple[float, float
     return temp, (d1 * sens / 2**21 - off) / 2**15
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(d1=st.integers(6_000_000, 10_000_000), d2=st.integers(6_800_000, 10_400_000))
 def test_integer_compensation_matches_float_formulas_within_rounding(d1: int, d2: int) -> None:
     """Over the DS operating range (-40..85 °C) the floor-shift rounding is the only difference from the

@@ -107,7 +107,7 @@ def test_parse_never_raises(junk: object) -> None:
     assert parse(junk) is None  # type: ignore[arg-type]
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=400, deadline=None, derandomize=True)
 @given(st.binary(max_size=140))
 def test_decode_raises_only_nmea_error_on_random_bytes(data: bytes) -> None:
     for line in (data, b"$GPGGA," + data, b"$GPRMC," + data):
@@ -119,7 +119,7 @@ def test_decode_raises_only_nmea_error_on_random_bytes(data: bytes) -> None:
 _FIELD = st.text(alphabet="0123456789.,-NSEWAVMTKnan", max_size=12)
 
 
-@settings(max_examples=600, deadline=None)
+@settings(max_examples=600, deadline=None, derandomize=True)
 @given(kind=st.sampled_from(["GPGGA", "GNRMC", "GPVTG", "GNGSA", "PMTK001"]), fields=st.lists(_FIELD, max_size=20))
 def test_decode_of_well_framed_random_fields_raises_only_nmea_error(kind: str, fields: list[str]) -> None:
     """Random field contents under a valid checksum reach every field decoder."""

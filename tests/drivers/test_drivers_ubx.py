@@ -50,7 +50,7 @@ def test_nav_pvt_decodes_as_pyubx2() -> None:
     assert p.fix_type == 3 and p.gnss_fix_ok and p.num_sv == 12 and p.pdop == pytest.approx(1.5)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(
     vel=st.tuples(*[st.integers(-50_000, 50_000)] * 3),
     hmsl=st.integers(-400_000, 9_000_000),
@@ -119,7 +119,7 @@ def test_framer_oversize_line_is_handed_on_for_rejection() -> None:
     assert items and all(len(i) <= 122 for _, i in items)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(st.binary(max_size=600), st.integers(1, 50))
 def test_framer_never_raises_and_recovers_after_garbage(junk: bytes, chunk: int) -> None:
     f = StreamFramer()
