@@ -97,6 +97,7 @@ COUNTER_NAMES = (
     "commands_denied",  # known command with unusable parameters
     "legacy_stream_requests",  # REQUEST_DATA_STREAM, ignored: rates are parameters here
     "link_errors",  # a link that failed to open or failed in use
+    "identity_conflicts",  # bench identity hearing a real autopilot with the same system id and component 1
     "internal_errors",  # an exception in our own handling (a bug); counted, logged once, survived
 )
 
@@ -365,6 +366,16 @@ class MavlinkComponent:
     def _on_heartbeat(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
         if src in self.peers or len(self.peers) < 64:
             self.peers[src] = (int(msg.type), now_s)
+        if self.bench and src == (self.system_id, 1) and int(msg.autopilot) != mavlink.MAV_AUTOPILOT_INVALID:
+            # another vehicle-looking component 1 on our system id: the bench identity is beside an
+            # autopilot, which it must never be (ground stations would see one vehicle flicker)
+            self.counters["identity_conflicts"] += 1
+            if self.counters["identity_conflicts"] == 1:
+                log.error(
+                    "MAVLink: an autopilot (system %d, component 1) is on the link while hilnav runs with "
+                    "identity 'bench'; set [mavlink] identity = \"onboard\"",
+                    self.system_id,
+                )
 
     def _on_param_request_list(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
         if self._for_us(msg.target_system, msg.target_component):

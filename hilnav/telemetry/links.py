@@ -74,6 +74,8 @@ class UdpTransport:
                     self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
                 # resolved once, here: a name lookup must not happen on the send path
                 self._dest = (socket.gethostbyname(host), port)
+                # bound now, not at the first send, so replies can be read (and polled) from the start
+                self._sock.bind(("0.0.0.0", 0))
         except OSError:
             self._sock.close()
             raise
@@ -212,7 +214,7 @@ class Link:
             return False
         try:
             self.transport = self._opener(self.url)
-        except (OSError, ValueError) as exc:
+        except Exception as exc:  # OSError, SerialException, a bad baud (ValueError): never fatal here
             if str(exc) != self.last_error:
                 log.warning("MAVLink link %s cannot open (%s); will retry", self.url, exc)
             self.last_error = str(exc)

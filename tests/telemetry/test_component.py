@@ -369,3 +369,15 @@ def test_corrupted_and_truncated_packets_are_counted(rig: Any, gcs_cls: Any) -> 
     assert r.comp.counters["bad_crc"] == 1
     assert r.comp.counters["malformed"] == 1  # the truncated datagram, dropped with its datagram
     assert len([x for x in out if x.get_type() == "PARAM_VALUE"]) == r.comp.params.count  # the good one
+
+
+def test_bench_identity_beside_an_autopilot_is_reported(rig: Any, gcs_cls: Any) -> None:
+    r = rig(cfg(identity="bench"))
+    autopilot = gcs_cls(SYS, 1)
+    r.transport.inbox.append(autopilot.pack(m.MAVLink_heartbeat_message(2, m.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4, 3)))
+    r.tick()
+    assert r.comp.counters["identity_conflicts"] == 1
+    onboard = rig(cfg())
+    onboard.transport.inbox.append(autopilot.pack(m.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3)))
+    onboard.tick()
+    assert onboard.comp.counters["identity_conflicts"] == 0  # beside an autopilot is where onboard belongs

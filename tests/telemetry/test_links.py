@@ -75,7 +75,7 @@ def test_udpout_streams_and_answers_replies(ground: socket.socket, gcs_cls: Any)
 
 def comp_addr(comp: MavlinkComponent) -> tuple[str, int]:
     transport: Any = comp.links[0].transport
-    return transport._sock.getsockname()  # type: ignore[no-any-return]
+    return ("127.0.0.1", transport._sock.getsockname()[1])
 
 
 def free_port() -> int:
@@ -172,3 +172,33 @@ def test_serial_link_on_a_pty_survives_the_device_going_away(gcs_cls: Any) -> No
         if master >= 0:
             os.close(master)
         comp.close()
+
+
+def test_asyncio_reader_drives_poll(ground: socket.socket, gcs_cls: Any) -> None:
+    import asyncio
+
+    port = ground.getsockname()[1]
+    comp = MavlinkComponent(MavlinkConfig(outputs=[f"udpout:127.0.0.1:{port}"]), [], time.monotonic)
+    comp.open()
+    gcs = gcs_cls()
+
+    async def scenario() -> list[Any]:
+        loop = asyncio.get_running_loop()
+        for fd in comp.filenos():
+            loop.add_reader(fd, comp.poll)
+        ground.sendto(gcs.pack(m.MAVLink_param_request_read_message(1, 191, b"SR_NVF_HZ", -1)), comp_addr(comp))
+        got: list[Any] = []
+        for _ in range(100):  # the reply goes out from poll(), no tick needed
+            await asyncio.sleep(0.002)
+            got += gcs.parse(recv_all(ground, 0.01))
+            if got:
+                break
+        for fd in comp.filenos():
+            loop.remove_reader(fd)
+        return got
+
+    try:
+        got = asyncio.run(scenario())
+    finally:
+        comp.close()
+    assert [(x.get_type(), x.param_id, x.param_value) for x in got] == [("PARAM_VALUE", "SR_NVF_HZ", 2.0)]
