@@ -380,6 +380,15 @@ class MPU6050:
         self._last_temp: tuple[float, int] | None = None  # (time, raw) of the newest packet read
         self._odd_counts = 0  # consecutive reads whose FIFO count was not a whole number of packets
 
+    def start(self) -> None:
+        """Empty the FIFO and re-anchor the sample times: call it right before the reading loop begins.
+
+        The constructor already starts the FIFO, but at 200 Hz it holds only 365 ms of packets; when
+        more set-up follows (other sensors, the GPS, the estimator) the first read would find it
+        overflowed. Nothing is counted as lost here: no one was waiting for those samples.
+        """
+        self._restart_fifo()
+
     def check_config(self) -> bool:
         """Read back the configuration; re-initialise a chip that has reset itself. True if it was intact."""
         bad = {

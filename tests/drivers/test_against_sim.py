@@ -262,6 +262,15 @@ def test_mpu_silent_reset_is_found_by_the_config_check() -> None:
     assert gaps.max() < 0.7  # at most the check interval (+ start-up) without samples
 
 
+def test_mpu_start_discards_what_piled_up_during_set_up() -> None:
+    r = rig()
+    imu = make_imu(r)
+    r.clock.advance(2.0)  # other set-up: the FIFO overflowed meanwhile
+    imu.start()
+    samples = run_imu(r, imu, 1.0)
+    assert imu.fifo_overflows == 0 and imu.samples_lost == 0 and abs(len(samples) - 200) <= 1
+
+
 def test_mpu_check_config_passes_on_a_healthy_chip() -> None:
     r = rig()
     imu = make_imu(r)
