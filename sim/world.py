@@ -320,6 +320,16 @@ class TruthWorld:
         self._grid_v = np.stack([vn, ve], axis=-1)
         self._grid_p = np.zeros_like(self._grid_v)
         self._grid_p[1:] = np.cumsum(0.5 * (self._grid_v[1:] + self._grid_v[:-1]) * dt, axis=0)
+        self._v_end_ne = self._grid_v[-1].copy()
+        # all pulses of the three kinds in one table, for one vectorised pass per call (kinematics)
+        kinds = (profile.vertical_pulses, profile.speed_pulses, profile.turn_pulses)
+        rows = [(start, length, value, k) for k, kind in enumerate(kinds) for start, length, value in kind]
+        table = np.array([r[:3] for r in rows], dtype=float).reshape(-1, 3)
+        self._pulse_start = table[:, 0]
+        self._pulse_len = table[:, 1]
+        self._pulse_mix = np.zeros((len(rows), 3))  # pulse -> kind, weighted by value / smoothing
+        for i, r in enumerate(rows):
+            self._pulse_mix[i, r[3]] = r[2] / profile.smoothing_s
 
     @property
     def duration_s(self) -> float:
@@ -353,21 +363,43 @@ class TruthWorld:
         h11 = s**3 - s**2
         pos = h00 * p0 + h10 * v0 + h01 * p1 + h11 * v1
         beyond = (t > g[-1])[..., None]
-        vn, ve = self._horizontal_velocity(np.asarray(g[-1]))
-        return np.where(beyond, pos + (t - g[-1])[..., None] * np.array([vn, ve]), pos)
+        return np.where(beyond, pos + (t - g[-1])[..., None] * self._v_end_ne, pos)
+
+    def _all_pulses(self, t: FloatArray) -> FloatArray:
+        """(4, n, 3): orders -1, 0, 1, 2 (index order + 1) of the vertical, speed and turn pulses."""
+        out = np.zeros((4, t.shape[0], 3))
+        if self._pulse_start.size == 0:
+            return out
+        w = self.profile.smoothing_s
+        x0 = t[:, None] - self._pulse_start
+        x = np.stack([x0, x0 - w, x0 - self._pulse_len, x0 - self._pulse_len - w])
+        m = np.maximum(x, 0.0)
+        r2 = m * m * 0.5
+        sign = np.array([1.0, -1.0, -1.0, 1.0])[:, None, None]
+        for k, r in enumerate(((x >= 0.0).astype(float), m, r2, r2 * m / 3.0)):
+            out[k] = (r * sign).sum(axis=0) @ self._pulse_mix
+        return out
 
     def kinematics(self, t_s: ArrayLike) -> dict[str, FloatArray]:
         """Everything at the times ``t_s`` (shape (n,)), vectorised. Keys as in TruthState."""
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        if t.size > _CHUNK:
+            parts = [self.kinematics(t[i : i + _CHUNK]) for i in range(0, t.size, _CHUNK)]
+            return {k: np.concatenate([part[k] for part in parts]) for k in parts[0]}
         p = self.profile
-        w = p.smoothing_s
-        alt, v_up, a_up = vertical_profile(t, p.vertical_pulses, self.alt0_m, w)
-        spd, spd_dot = smoothed_pulses_orders(t, p.speed_pulses, w, (1, 0))
-        yaw, yaw_rate, yaw_acc = (np.radians(x) for x in smoothed_pulses_orders(t, p.turn_pulses, w, (1, 0, -1)))
-        yaw = yaw + self.heading0_rad
+        pulses = self._all_pulses(t)
+        a_up, v_up, alt = pulses[1, :, 0], pulses[2, :, 0], self.alt0_m + pulses[3, :, 0]
+        spd_dot, spd = pulses[1, :, 1], pulses[2, :, 1]
+        yaw_acc, yaw_rate = np.radians(pulses[0, :, 2]), np.radians(pulses[1, :, 2])
+        yaw = self.heading0_rad + np.radians(pulses[2, :, 2])
         cy, sy = np.cos(yaw), np.sin(yaw)
-        vel = np.stack([spd * cy, spd * sy, -v_up], axis=-1)
-        acc = np.stack([spd_dot * cy - spd * yaw_rate * sy, spd_dot * sy + spd * yaw_rate * cy, -a_up], axis=-1)
+        n = t.shape[0]
+        vel = np.empty((n, 3))
+        vel[:, 0], vel[:, 1], vel[:, 2] = spd * cy, spd * sy, -v_up
+        acc = np.empty((n, 3))
+        acc[:, 0] = spd_dot * cy - spd * yaw_rate * sy
+        acc[:, 1] = spd_dot * sy + spd * yaw_rate * cy
+        acc[:, 2] = -a_up
         ne = self._horizontal_position(t)
         lat = self.lat0_rad + ne[:, 0] / self._rm0
         lon = self.lon0_rad + ne[:, 1] / (self._rn0 * math.cos(self.lat0_rad))
@@ -389,18 +421,23 @@ class TruthWorld:
 
         # strapdown relations (Titterton & Weston 3.70): f_n = a_n + (2 w_ie + w_en) x v_n - g_n
         rm, rn = earth_radii_m(lat)
-        w_ie = np.stack([EARTH_RATE_RADPS * np.cos(lat), np.zeros(t.shape), -EARTH_RATE_RADPS * np.sin(lat)], -1)
-        w_en = np.stack([vel[:, 1] / (rn + alt), -vel[:, 0] / (rm + alt), -vel[:, 1] * np.tan(lat) / (rn + alt)], -1)
-        g_n = np.stack([np.zeros(t.shape), np.zeros(t.shape), g], axis=-1)
-        f_n = acc + np.cross(2.0 * w_ie + w_en, vel) - g_n
+        w_in = np.empty((n, 3))  # w_ie + w_en
+        w_in[:, 0] = EARTH_RATE_RADPS * np.cos(lat) + vel[:, 1] / (rn + alt)
+        w_in[:, 1] = -vel[:, 0] / (rm + alt)
+        w_in[:, 2] = -EARTH_RATE_RADPS * np.sin(lat) - vel[:, 1] * np.tan(lat) / (rn + alt)
+        w_cor = w_in.copy()  # 2 w_ie + w_en
+        w_cor[:, 0] += EARTH_RATE_RADPS * np.cos(lat)
+        w_cor[:, 2] -= EARTH_RATE_RADPS * np.sin(lat)
+        f_n = acc.copy()
+        f_n[:, 0] += w_cor[:, 1] * vel[:, 2] - w_cor[:, 2] * vel[:, 1]
+        f_n[:, 1] += w_cor[:, 2] * vel[:, 0] - w_cor[:, 0] * vel[:, 2]
+        f_n[:, 2] += w_cor[:, 0] * vel[:, 1] - w_cor[:, 1] * vel[:, 0] - g
         f_b = np.einsum("nji,nj->ni", c_nb, f_n)  # C_n^b = (C_b^n)^T
         cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
-        w_nb = np.stack([
-            roll_rate - yaw_rate * sp,
-            pitch_rate * cr + yaw_rate * sr * cp,
-            -pitch_rate * sr + yaw_rate * cr * cp,
-        ], axis=-1)
-        omega_b = w_nb + np.einsum("nji,nj->ni", c_nb, w_ie + w_en)
+        omega_b = np.einsum("nji,nj->ni", c_nb, w_in)
+        omega_b[:, 0] += roll_rate - yaw_rate * sp
+        omega_b[:, 1] += pitch_rate * cr + yaw_rate * sr * cp
+        omega_b[:, 2] += -pitch_rate * sr + yaw_rate * cr * cp
         return {
             "t_s": t, "lat_rad": lat, "lon_rad": lon, "alt_msl_m": alt, "vel_ned_mps": vel,
             "acc_ned_mps2": acc, "roll_rad": roll, "pitch_rad": pitch, "yaw_rad": yaw,
