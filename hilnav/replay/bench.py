@@ -30,7 +30,7 @@ from hilnav.replay.detect import load_log
 from hilnav.replay.logdata import Sample, merge
 from hilnav.replay.record import Recorder
 from hilnav.replay.run import ReplaySettings, replay
-from hilnav.samples import FIX_3D, BaroSample, GpsFix, ImuSample
+from hilnav.samples import FIX_3D, BaroSample, GpsFix, ImuSample, NavSolution
 
 SHARED_DATA = Path(os.environ.get("HILNAV_DATA", "/work/shared/data"))
 # ISA troposphere (drivers.md §2): p = P0 (1 - h / 44330.77)^(1 / 0.190263)
@@ -96,32 +96,43 @@ def record_run(
     """Feed samples to an Estimator as the service does and record samples and solutions.
 
     Like the service, samples come in batches (``batch_s`` of sample time, as one I2C loop hands
-    them over) and the newest solution is taken and recorded after each batch that produced one;
-    ``batch_s = 0`` takes one after every IMU sample. The recorder's clock is the sample time (a
-    virtual clock). Returns the number of solutions recorded.
+    them over); after each batch the newest solution is recorded, taken right after its IMU step
+    (before a later baro or GPS sample of the batch is fused). ``batch_s = 0`` records one after
+    every IMU sample. The recorder's clock is the sample time (a virtual clock). Returns the
+    number of solutions recorded.
     """
     clock_t = [samples[0].t_s if samples else 0.0]
     est = Estimator(cfg)
     n = 0
     batch_end = -math.inf
-    fresh = False
+    pending = False  # an IMU step whose solution has not been taken yet
+    sol: NavSolution | None = None
     with Recorder(directory, clock=lambda: clock_t[0], meta={"nav_mode": cfg.mode}, **recorder_kw) as rec:
         for s in samples:
-            if s.t_s >= batch_end and fresh:
-                rec.write(est.solution())
-                n += 1
-                fresh = False
             if s.t_s >= batch_end:
+                if pending:
+                    sol = est.solution()
+                    pending = False
+                if sol is not None:
+                    rec.write(sol)
+                    n += 1
+                    sol = None
                 batch_end = s.t_s + batch_s
             clock_t[0] = s.t_s
             rec.write(s)
-            fresh = est.update(s) or fresh
-            if batch_s <= 0 and fresh:
-                rec.write(est.solution())
-                n += 1
-                fresh = False
-        if fresh:
-            rec.write(est.solution())
+            if pending and type(s) is not ImuSample:
+                sol = est.solution()
+                pending = False
+            if est.update(s):
+                pending = True
+                if batch_s <= 0:
+                    rec.write(est.solution())
+                    n += 1
+                    pending = False
+        if pending:
+            sol = est.solution()
+        if sol is not None:
+            rec.write(sol)
             n += 1
     return n
 

@@ -62,11 +62,9 @@ def read_hilnav(path: str | Path) -> LogData:
     reader = read_recording(path)
     samples: list[ImuSample | BaroSample | GpsFix] = []
     recorded: list[NavSolution] = []
-    after: list[int] = []
     for item in reader:
         if type(item) is NavSolution:
             recorded.append(item)
-            after.append(len(samples) - 1)
         else:
             samples.append(item)  # type: ignore[arg-type]
     nav = [s for s in recorded if s.phase == PHASE_NAV]
@@ -89,7 +87,7 @@ def read_hilnav(path: str | Path) -> LogData:
         reference = Reference("hilnav (recorded)", nav_t[order], nav_h[order], nav_v[order])
     if reader.meta:
         notes.append(f"recording meta: {reader.meta[0]}")
-    return LogData(str(path), "hilnav", samples, reference, counters, rates, notes, recorded, after)
+    return LogData(str(path), "hilnav", samples, reference, counters, rates, notes, recorded)
 
 
 def load_log(path: str | Path, imu_instance: int = 0, baro_instance: int = 0, gps_instance: int = 0) -> LogData:

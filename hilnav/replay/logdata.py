@@ -68,10 +68,9 @@ class LogData:
     counters: dict[str, int] = field(default_factory=dict)
     rates_hz: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
-    # hilnav recordings: the service's solutions as recorded, and after which sample (index into
-    # ``samples``) each was taken, so that a replay can check it reproduces them exactly
+    # hilnav recordings: the service's solutions as recorded (each is the state right after the IMU
+    # sample of its t_s), so that a replay can check that it reproduces them exactly
     recorded: list[NavSolution] = field(default_factory=list)
-    recorded_after: list[int] = field(default_factory=list)
 
     @property
     def t0_s(self) -> float:

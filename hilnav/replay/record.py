@@ -42,9 +42,10 @@ a string field is a ``H`` index into the file's string table)::
 
 The field order is that of the dataclasses in :mod:`hilnav.samples`; a field added there without
 a new format version fails ``tests/replay/test_replay_record.py``. Values are float64, so a
-recording is lossless. The service writes the samples in the order it fuses them and each solution
-right after the sample after which it took it, so a replay with the same settings reproduces every
-recorded solution bit for bit (``hilnav replay`` checks and reports it). The string table is per
+recording is lossless. The service writes the samples in the order it fuses them, and each
+solution it records is the state right after the IMU sample of its ``t_s``, so a replay with the
+same settings reproduces every recorded solution bit for bit (``hilnav replay`` checks and
+reports it). The string table is per
 file, so every file can be read alone. Size: 74 bytes per IMU record, 42 per baro, 102 per GPS, 141
 per solution: about 18 kB/s (65 MB/h) for a 200 Hz IMU, 20 Hz baro, 10 Hz GPS and solutions.
 

@@ -24,6 +24,7 @@ and ``autopilot``: the autopilot's own error against the removed fixes, for comp
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Sequence
@@ -36,7 +37,7 @@ from hilnav.errstats import error_stats
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
 from hilnav.replay.logdata import LogData, Sample
-from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, NavSolution
+from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
 
 
 @dataclass(frozen=True)
@@ -84,7 +85,7 @@ class ModeResult:
     baro_alt_m: np.ndarray
     counters: dict[str, int]
     wall_s: float
-    # the solutions right after the checkpoints (hilnav recordings: where the service took its own)
+    # the solutions at the checkpoint times (hilnav recordings: the times of the service's own)
     at_checkpoints: list[NavSolution | None] = field(default_factory=list)
 
     def at(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -137,14 +138,14 @@ def run_mode(
     samples: Sequence[Sample],
     cfg: NavConfig,
     output_interval_s: float = 0.0,
-    checkpoints: Sequence[int] = (),
+    checkpoints_s: Sequence[float] = (),
 ) -> ModeResult:
     """Feed the samples to a fresh Estimator; collect its navigation solutions.
 
     With ``output_interval_s`` > 0 a solution is built at the first IMU step at least that long
-    after the previous one kept; the estimator itself still takes every sample. ``checkpoints``
-    (indices into ``samples``, ascending) also take the solution right after those samples, where
-    the service took the solutions it recorded.
+    after the previous one kept; the estimator itself still takes every sample. ``checkpoints_s``
+    (ascending sample times) also take the solution right after the IMU step of each of those times,
+    as the service takes the solutions it records; a time with no such step gives None.
     """
     est = Estimator(cfg)
     t: list[float] = []
@@ -158,11 +159,12 @@ def run_mode(
     update = est.update
     solution = est.solution
     next_out = -math.inf
-    marks = iter(checkpoints)
-    mark = next(marks, -1)
+    marks = iter(checkpoints_s)
+    mark = next(marks, math.inf)
     start = time.perf_counter()
-    for i, s in enumerate(samples):
-        if update(s) and s.t_s >= next_out:
+    for s in samples:
+        fresh = update(s)
+        if fresh and s.t_s >= next_out:
             sol = solution()
             if sol.phase == PHASE_NAV:
                 t.append(sol.t_s)
@@ -174,12 +176,18 @@ def run_mode(
                 hb.append(sol.baro_alt_m)
                 if output_interval_s > 0:
                     next_out = s.t_s + output_interval_s
-        while i == mark:
-            try:
-                at.append(solution())
-            except RuntimeError:  # still aligning: the service had no solution to record either
+        # only IMU steps make solutions (a GPS fix may carry a later time than the IMU samples
+        # that follow it in the stream: its time says nothing about the checkpoints)
+        if mark <= s.t_s and type(s) is ImuSample:
+            while mark < s.t_s:  # the service had a solution the replay did not: a difference
                 at.append(None)
-            mark = next(marks, -1)
+                mark = next(marks, math.inf)
+            while fresh and mark == s.t_s:
+                at.append(solution())
+                mark = next(marks, math.inf)
+    while mark < math.inf:
+        at.append(None)
+        mark = next(marks, math.inf)
     wall = time.perf_counter() - start
     return ModeResult(
         cfg.mode, np.array(t), np.array(h), np.array(v), np.array(hs), np.array(vs),
@@ -236,8 +244,10 @@ def replay(log: LogData, settings: ReplaySettings) -> ReplayResult:
     interval = 1.0 / settings.output_hz if settings.output_hz > 0 else 0.0
     # the recorded solutions can be reproduced only from the very same sample stream
     unchanged = len(fed) == len(log.samples)
-    checkpoints = log.recorded_after if unchanged else []
-    modes = {m: run_mode(fed, settings.nav.with_(mode=m), interval, checkpoints) for m in settings.mode_list}
+    marks = [r.t_s for r in log.recorded] if unchanged else []
+    if any(b < a for a, b in itertools.pairwise(marks)):
+        marks = []  # not in time order (a directory with several runs): no claim either way
+    modes = {m: run_mode(fed, settings.nav.with_(mode=m), interval, marks) for m in settings.mode_list}
     result = ReplayResult(
         log, settings, t0, windows, modes, gps_fed, gps_removed, baro, len(fed),
         samples[-1].t_s - samples[0].t_s,

@@ -209,3 +209,16 @@ def test_the_engine_runs_the_service_estimator_unchanged(recorded: Path) -> None
     sols = [s for s in (est.step(x) for x in log.samples) if s is not None and s.phase == PHASE_NAV]
     res = replay(log, ReplaySettings(nav=cfg))
     assert np.array_equal(res.modes["kalman"].alt_m, [s.alt_m for s in sols])
+
+
+def test_reproduction_when_fixes_are_stamped_after_the_imu_samples_that_follow(tmp_path: Path) -> None:
+    """A GPS fix stamped at reception can come before IMU samples older than itself in the stream."""
+    out: list[ImuSample | BaroSample | GpsFix] = []
+    for s in synthetic_samples(duration_s=30.0, imu_hz=100.0, seed=5):
+        if isinstance(s, GpsFix):
+            out.insert(len(out) - 3, s)
+        else:
+            out.append(s)
+    n = record_run(tmp_path, out, NavConfig(), batch_s=0.05)
+    rr = replay(load_log(tmp_path), ReplaySettings()).stats["modes"]["sinh"]["reproduces_recording"]
+    assert rr["solutions"] == n > 300 and rr["identical"] == n
