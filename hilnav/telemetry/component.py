@@ -97,7 +97,7 @@ COUNTER_NAMES = (
     "commands_denied",  # known command with unusable parameters
     "legacy_stream_requests",  # REQUEST_DATA_STREAM, ignored: rates are parameters here
     "link_errors",  # a link that failed to open or failed in use
-    "identity_conflicts",  # bench identity hearing a real autopilot with the same system id and component 1
+    "identity_conflicts",  # another component's heartbeat carries our system and component id
     "internal_errors",  # an exception in our own handling (a bug); counted, logged once, survived
 )
 
@@ -358,7 +358,10 @@ class MavlinkComponent:
             return
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if src == (self.system_id, self.component_id):
-            return  # our own packet echoed back (broadcast links)
+            # our own packet echoed back (broadcast links) - or another component using our ids
+            if kind == "HEARTBEAT":
+                self._check_identity(msg)
+            return
         handler = self._HANDLERS.get(kind)
         if handler is not None:
             handler(self, link, msg, now_s, src)
@@ -366,16 +369,24 @@ class MavlinkComponent:
     def _on_heartbeat(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
         if src in self.peers or len(self.peers) < 64:
             self.peers[src] = (int(msg.type), now_s)
-        if self.bench and src == (self.system_id, 1) and int(msg.autopilot) != mavlink.MAV_AUTOPILOT_INVALID:
-            # another vehicle-looking component 1 on our system id: the bench identity is beside an
-            # autopilot, which it must never be (ground stations would see one vehicle flicker)
-            self.counters["identity_conflicts"] += 1
-            if self.counters["identity_conflicts"] == 1:
-                log.error(
-                    "MAVLink: an autopilot (system %d, component 1) is on the link while hilnav runs with "
-                    "identity 'bench'; set [mavlink] identity = \"onboard\"",
-                    self.system_id,
-                )
+
+    def _check_identity(self, msg: Any) -> None:
+        """A heartbeat with our ids that is not ours: someone else (in bench identity: an autopilot,
+        which the bench vehicle must never stand beside) uses them; ground stations see one flickering
+        vehicle and sequence errors (mavlink.md §6.3)."""
+        own = encode.heartbeat(self.config.identity, 0)
+        if (int(msg.type), int(msg.autopilot)) == (own.type, own.autopilot):
+            return
+        self.counters["identity_conflicts"] += 1
+        if self.counters["identity_conflicts"] == 1:
+            hint = 'set [mavlink] identity = "onboard"' if self.bench else "give [mavlink] a free component_id"
+            log.error(
+                "MAVLink: another component beats as system %d component %d (type %d); %s",
+                self.system_id,
+                self.component_id,
+                int(msg.type),
+                hint,
+            )
 
     def _on_param_request_list(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
         if self._for_us(msg.target_system, msg.target_component):

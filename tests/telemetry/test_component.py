@@ -377,6 +377,10 @@ def test_bench_identity_beside_an_autopilot_is_reported(rig: Any, gcs_cls: Any) 
     r.transport.inbox.append(autopilot.pack(m.MAVLink_heartbeat_message(2, m.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4, 3)))
     r.tick()
     assert r.comp.counters["identity_conflicts"] == 1
+    own_echo = gcs_cls(SYS, 1)
+    r.transport.inbox.append(own_echo.pack(m.MAVLink_heartbeat_message(0, 0, 0, 0, 4, 3)))
+    r.tick()
+    assert r.comp.counters["identity_conflicts"] == 1  # our own beat looped back is not a conflict
     onboard = rig(cfg())
     onboard.transport.inbox.append(autopilot.pack(m.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3)))
     onboard.tick()
