@@ -71,6 +71,7 @@ PMTK314_NAMES = ("GLL", "RMC", "VTG", "GGA", "GSA", "GSV")
 DEFAULT_RATES = {"GGA": 1, "GSA": 1, "RMC": 1, "VTG": 1, "GLL": 0}
 EMIT_ORDER = ("GGA", "GLL", "GSA", "RMC", "VTG")
 NAV_PVT_POLL = b"\xb5\x62\x01\x07\x00\x00\x08\x19"
+MAX_COMMAND_B = 256  # longer than any PMTK command (NMEA allows 82 characters)
 FIRMWARE_REPLY = "PMTK705,AXN_2.31_3339_SIM,0000,HILNAV-SIM,1.0"
 
 
@@ -309,6 +310,9 @@ class SimGps:
                 return
             end = buf.find(b"\n", start)
             if end == -1:
+                if len(buf) - start > MAX_COMMAND_B:  # no command is this long: noise, skip its '$'
+                    del buf[: start + 1]
+                    continue
                 del buf[:start]
                 return
             line = bytes(buf[start:end]).strip().decode("ascii", "replace")

@@ -415,3 +415,14 @@ def test_pumps_itself_in_real_time_with_a_scaled_clock() -> None:
     assert epochs >= 10
     assert len(ggas) == epochs if dropped == 0 else len(ggas) < epochs
     assert all(NMEAReader.parse(ln).quality == 1 for ln in ggas[1:-1])
+
+
+def test_an_unterminated_command_does_not_grow_without_bound(make) -> None:  # type: ignore[no-untyped-def]
+    gps, host, _ = make()
+    for _ in range(20):
+        host.send(b"$" + b"x" * 500)  # never a line end
+        gps.pump()
+    assert len(gps._inbuf) <= 256 + 1
+    host.send(b"\r\n" + nmea_sentence("PMTK220,200"))
+    gps.pump()
+    assert gps.period_s == 0.2
