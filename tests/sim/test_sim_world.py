@@ -128,3 +128,16 @@ def test_state_is_self_consistent(t: float) -> None:
 def test_unknown_profile_is_refused() -> None:
     with pytest.raises(ValueError, match="default3d"):
         TruthWorld("loop-the-loop")
+
+
+def test_a_profile_loads_from_toml_values() -> None:
+    from hilnav.configload import from_mapping
+    from sim.world import Profile
+
+    prof = from_mapping(Profile, {"duration_s": 120, "vertical_pulses": [[35, 4, 1.0], [60, 4, -1.0]],
+                                  "speed_pulses": [], "turn_pulses": []}, "sim.toml", "sim.profile")
+    w = TruthWorld(prof, seed=0)
+    assert prof.static_s == 35.0
+    assert w.state(100.0).alt_msl_m == pytest.approx(500.0 + 4.0 * 25.0)  # 4 m/s for 25 s
+    with pytest.raises(ValueError, match="duration_s"):
+        Profile(duration_s=0.0)
