@@ -52,7 +52,7 @@ EX_SOFTWARE = 70
 IMU_QUIET_S = 0.05
 # a chip that fails its re-initialisation is retried after this back-off, doubled up to the maximum
 REINIT_BACKOFF_MIN_S = 0.25
-REINIT_BACKOFF_MAX_S = 2.0
+REINIT_BACKOFF_MAX_S = 1.0
 
 
 class StartupError(RuntimeError):
@@ -108,10 +108,12 @@ class DeviceRecovery:
     backoff_s: float = REINIT_BACKOFF_MIN_S
     attempts: int = 0
     errors: int = 0
+    consecutive: int = 0  # failed passes since its last good one
     last_error: str = ""
 
     def note_error(self, exc: BaseException) -> None:
         self.errors += 1
+        self.consecutive += 1
         self.last_error = str(exc)
 
     def failed_now(self, now_s: float, problem: str) -> None:
@@ -126,6 +128,7 @@ class DeviceRecovery:
     def recovered(self) -> None:
         self.failed = False
         self.attempts = 0
+        self.consecutive = 0
         self.backoff_s = REINIT_BACKOFF_MIN_S
 
 
@@ -409,6 +412,7 @@ class Service:
                     self._imu_quick_check_s = now + IMU_QUIET_S
                     self.stats.imu_quiet_checks += 1
                     self.mpu.check_config()
+                imu.consecutive = 0
             except DeviceError as exc:
                 errors += 1
                 imu.note_error(exc)
@@ -418,6 +422,7 @@ class Service:
                 b = self.baro.poll(now)
                 if b is not None:
                     out.append(b)
+                baro.consecutive = 0
             except DeviceError as exc:
                 errors += 1
                 baro.note_error(exc)
@@ -449,8 +454,10 @@ class Service:
         self._imu_last_t_s = batch[-1].t_s
 
     def _recover_bus(self) -> None:
-        """After an error storm: reopen the bus (on a board) and re-initialise both chips. A chip that
-        fails is retried with back-off by :meth:`_i2c_cycle`."""
+        """After an error storm: reopen the bus (on a board) and re-initialise the chips that took part in
+        it. A chip that kept answering is left running (a reopened /dev/i2c-N does not reset it; the IMU's
+        configuration is read back all the same). A chip that fails is retried with back-off by
+        :meth:`_i2c_cycle`."""
         self.stats.bus_reopens += 1
         if self.stats.bus_reopens in (1, 10, 100, 1000) or self.stats.bus_reopens % 10000 == 0:
             log.warning("I2C error storm on /dev/i2c-%d: reopening the bus and re-initialising the sensors "
@@ -465,8 +472,17 @@ class Service:
                 for r in self._recovery.values():
                     r.failed_now(self.clock.now(), f"bus reopen failed: {exc}")
                 return
-        self._reinit("imu")
-        self._reinit("baro")
+        from drivers.i2c import DeviceError
+
+        for name in ("imu", "baro"):
+            r = self._recovery[name]
+            if r.consecutive > 0:
+                self._reinit(name)
+            elif name == "imu" and self.mpu is not None:
+                try:
+                    self.mpu.check_config()
+                except DeviceError as exc:
+                    r.note_error(exc)
 
     def _reinit(self, name: str) -> bool:
         """A fresh driver for the IMU or the baro (probe, reset, configure); lifetime counters carried."""
@@ -513,7 +529,7 @@ class Service:
         """Keep a driver's lifetime counters across a re-initialisation (nothing is lost from the report)."""
         if old is None:
             return
-        for name in ("fifo_overflows", "samples_lost", "fifo_misaligned", "reinits", "failed_conversions"):
+        for name in ("samples", "fifo_overflows", "samples_lost", "fifo_misaligned", "reinits", "failed_conversions"):
             if hasattr(old, name) and hasattr(new, name):
                 setattr(new, name, getattr(new, name) + getattr(old, name))
         new._hilnav_prev_bus_errors = getattr(old, "_hilnav_prev_bus_errors", 0) + old.bus_errors
