@@ -10,7 +10,7 @@ This module wires packages together (it imports nav, telemetry and sim settings)
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -139,11 +139,23 @@ def load(path: str | Path | None, *, required: bool = True) -> HilnavConfig:
     p = Path(path)
     if not p.exists() and not required:
         return HilnavConfig()
-    return from_mapping(HilnavConfig, read_toml(p), str(p))
+    return from_dict(read_toml(p), str(p))
 
 
 def from_dict(data: dict[str, Any], source: str = "<config>") -> HilnavConfig:
-    return from_mapping(HilnavConfig, data, source)
+    return _resolved(from_mapping(HilnavConfig, data, source), source)
+
+
+def _resolved(cfg: HilnavConfig, source: str) -> HilnavConfig:
+    """Design the gains of ``[nav] gain_source = "noise"`` (an unstable design is a ConfigError)."""
+    if cfg.nav.gain_source != "noise":
+        return cfg
+    from hilnav.calib.design import resolve_gains
+
+    try:
+        return replace(cfg, nav=resolve_gains(cfg.nav))
+    except ValueError as exc:
+        raise ConfigError("nav.gain_source", source, f"the gains designed from the noise model: {exc}") from None
 
 
 def dump(cfg: HilnavConfig) -> str:

@@ -364,6 +364,14 @@ def designed_nav(cfg: NavConfig, baro_rate_hz: float = DEFAULT_BARO_RATE_HZ,
     return cfg.with_(**nav_gain_table(design, cfg.law))
 
 
+def resolve_gains(cfg: NavConfig, baro_rate_hz: float | None = None) -> NavConfig:
+    """``cfg`` ready to run: with ``gain_source = "noise"`` its gains designed from its own noise keys
+    (at ``baro_rate_hz``, default ``cfg.baro_rate_hz``) and validated; any other config unchanged."""
+    if cfg.gain_source != "noise":
+        return cfg
+    return designed_nav(cfg, cfg.baro_rate_hz if baro_rate_hz is None else baro_rate_hz)
+
+
 def _fmt_pole(p: complex) -> str:
     if abs(p.imag) < 1e-15:
         return f"{p.real:.5g}"

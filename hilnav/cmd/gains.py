@@ -44,6 +44,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dmax", type=float, default=2.0, metavar="M",
                    help="maximum expected altitude difference for the KF sets (default 2 m, SPEC §5)")
     p.add_argument("--b", type=float, default=1.0, help="law argument scale b (1/m), default 1")
+    p.add_argument("--baro-rate", type=float, default=None, metavar="HZ",
+                   help="with --from-noise: the baro rate the per-sample baro noise refers to (default: the "
+                   "file's [nav] baro_rate_hz, else 10 Hz)")
     p.add_argument("--json", action="store_true", help="machine-readable output")
 
 
@@ -111,8 +114,18 @@ def run(args: argparse.Namespace) -> int:
     if args.from_noise:
         from hilnav.calib.design import as_json, design_from_file
         from hilnav.calib.design import describe as describe_design
+        from hilnav.configload import from_mapping, read_toml
+        from hilnav.nav.config import NavConfig
 
-        design = design_from_file(args.from_noise, dmax_m=args.dmax)
+        if args.baro_rate is not None:
+            rate = args.baro_rate
+        else:  # the rate the file's per-sample baro noise refers to (hilnav calibrate writes it)
+            nav = read_toml(args.from_noise).get("nav", {})
+            rate = from_mapping(NavConfig, nav, args.from_noise, prefix="nav").baro_rate_hz if nav else 10.0
+        if not rate > 0:
+            print("hilnav gains: --baro-rate must be a positive rate in Hz", file=sys.stderr)
+            return 2
+        design = design_from_file(args.from_noise, dmax_m=args.dmax, baro_rate_hz=rate)
         if args.json:
             print(json.dumps(as_json(design), indent=2))
         else:

@@ -22,8 +22,10 @@ class NavConfig:
     # --- the estimator mode (SPEC §6 table; "kalman" is hilnav's baro-bias-estimating reference) ---
     mode: Mode = "sinh"
     # --- gains while GPS is valid (paper's simulation set, SPEC §4) ---
-    # gain_source "manual": c1..c3 below; "tau": triple pole at tau_s (eq. 5)
-    gain_source: Literal["manual", "tau"] = "manual"
+    # gain_source "manual": c1..c3 below; "tau": triple pole at tau_s (eq. 5); "noise": the steady-state
+    # Kalman gains of the noise model below, designed where the config is assembled (hilnav.calib.design
+    # .resolve_gains: the service's config loader, the study, replay) with the Dmax rule for the outage set
+    gain_source: Literal["manual", "tau", "noise"] = "manual"
     tau_s: float = 100.0
     c1: float = 0.03
     c2: float = 3.124e-4
@@ -45,6 +47,7 @@ class NavConfig:
     baro_noise_m: float = 1.0  # white noise, 1 sigma per sample
     baro_bias_sigma_m: float = 0.05  # Gauss-Markov bias sigma (SPEC §3)
     baro_bias_tau_s: float = 300.0  # Gauss-Markov correlation time (SPEC §3 [A])
+    baro_rate_hz: float = 10.0  # the rate baro_noise_m refers to (per sample): used by the noise design
     gps_alt_noise_m: float = 0.05  # used when the fix carries no accuracy (NMEA)
     gps_vel_noise_mps: float = 1e-3
     gps_vel_noise_floor_mps: float = 0.05  # SPEC §7 [A]: floor under the GPS velocity variance
@@ -75,7 +78,7 @@ class NavConfig:
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {', '.join(MODES)}, got {self.mode!r}")
         positive = (
-            "tau_s", "dmax_m", "b_per_m", "sinh_clamp_x", "accel_rate_hz", "baro_noise_m",
+            "tau_s", "dmax_m", "b_per_m", "sinh_clamp_x", "accel_rate_hz", "baro_noise_m", "baro_rate_hz",
             "baro_bias_tau_s", "gps_alt_noise_m", "gps_vel_noise_floor_mps", "baro_gate_m",
             "gps_gate_sigma", "gps_timeout_s", "max_imu_gap_s", "max_baro_interval_s", "align_s",
             "tilt_tau_s", "tilt_accel_gate_mps2", "tilt_turn_gate_radps", "history_s", "init_alt_sigma_m",
@@ -93,6 +96,8 @@ class NavConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if not -90.0 <= self.lat_deg <= 90.0:
             raise ValueError(f"lat_deg must be within [-90, 90], got {self.lat_deg!r}")
+        if self.gain_source == "noise":
+            return  # validated once designed (resolve_gains returns a "manual" config)
         check_stability(self.gains, what="nav gains (GPS valid)")
         if self.mode in ("tanh", "sinh"):
             check_stability(self.kf_gains, what=f"nav outage gains ({self.mode} KF set)")
@@ -102,6 +107,9 @@ class NavConfig:
         """The GPS-valid set C1, C2, C3."""
         if self.gain_source == "tau":
             return gains_from_tau(self.tau_s)
+        if self.gain_source == "noise":
+            raise ValueError("gain_source = 'noise' is designed from the noise keys where the config is "
+                             "assembled (hilnav.calib.design.resolve_gains); this config was not resolved")
         return Gains(self.c1, self.c2, self.c3)
 
     @property

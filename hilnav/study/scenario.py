@@ -56,8 +56,10 @@ SPEC_PULSES: tuple[tuple[float, float, float], ...] = (
 #: SPEC §7 GPS outage windows (start s, end s), each covering a manoeuvre
 SPEC_OUTAGES: tuple[tuple[float, float], ...] = ((150.0, 210.0), (420.0, 480.0))
 
-#: the rows compared by default (SPEC §6 table of modes); issue 8 adds rows through [[rows]]
+#: the rows compared by default (SPEC §6 table of modes)
 DEFAULT_MODES: tuple[str, ...] = ("constant", "tanh", "sinh", "kalman")
+#: beside them by default: the paper's constant loop with gains designed from the noise model (issue 8)
+DESIGNED_ROW = ("constant-designed", {"mode": "constant", "gain_source": "noise"})
 DEFAULT_REFERENCE = "constant"
 
 
@@ -162,7 +164,17 @@ class Row:
 
 
 def _default_rows() -> tuple[Row, ...]:
-    return tuple(Row(m, NavConfig().with_(mode=m)) for m in DEFAULT_MODES)
+    rows = [Row(m, NavConfig().with_(mode=m)) for m in DEFAULT_MODES]
+    rows.append(Row(DESIGNED_ROW[0], _resolve(NavConfig().with_(**DESIGNED_ROW[1]), Rates().baro_hz)))
+    return tuple(rows)
+
+
+def _resolve(cfg: NavConfig, baro_hz: float) -> NavConfig:
+    """A row's config ready to run: gains designed from its noise keys at the scenario's baro rate when it
+    asks for gain_source = "noise" (hilnav.calib), unchanged otherwise."""
+    from hilnav.calib.design import resolve_gains
+
+    return resolve_gains(cfg, baro_hz)
 
 
 @dataclass(frozen=True, slots=True)
@@ -254,6 +266,7 @@ def scenario_from_mapping(
     specs: list[tuple[str, str, dict[str, Any]]] = []
     if rows_raw is None:
         specs = [(f"nav (row {m})", m, {"mode": m}) for m in DEFAULT_MODES]
+        specs.append((f"nav (row {DESIGNED_ROW[0]})", DESIGNED_ROW[0], dict(DESIGNED_ROW[1])))
     else:
         if not isinstance(rows_raw, list | tuple):
             raise ConfigError("rows", source, "expected an array of tables ([[rows]] with name = ...)")
@@ -272,16 +285,21 @@ def scenario_from_mapping(
         if missing:
             raise ConfigError("rows", source, f"no row named {missing}; rows are {known}")
         specs = [next(s for s in specs if s[1] == n) for n in only_rows]
-    rows = tuple(
-        Row(name, from_mapping(NavConfig, {**nav_map, **fields}, source, prefix=key)) for key, name, fields in specs
-    )
+    baro_hz = from_mapping(Rates, data.get("rates", {}), source, prefix="rates").baro_hz
+    rows = []
+    for key, name, fields in specs:
+        cfg = from_mapping(NavConfig, {**nav_map, **fields}, source, prefix=key)
+        try:
+            rows.append(Row(name, _resolve(cfg, baro_hz)))
+        except ValueError as exc:
+            raise ConfigError(f"{key}.gain_source", source, f"the gains designed from the noise model: {exc}") from None
     # reference_row is checked against the rows built here, not against the default rows
     ref = data.pop("reference_row", DEFAULT_REFERENCE)
     if not isinstance(ref, str):
         raise ConfigError("reference_row", source, f"expected the name of a row, got {ref!r}")
     scen = from_mapping(Scenario, data, source)
     try:
-        return dataclasses.replace(scen, nav=base_nav, rows=rows, reference_row=ref)
+        return dataclasses.replace(scen, nav=base_nav, rows=tuple(rows), reference_row=ref)
     except ValueError as exc:
         raise ConfigError("rows", source, str(exc)) from None
 

@@ -25,7 +25,7 @@ def test_json_has_the_documented_shape_and_is_reproducible(tmp_path, capsys):
     assert a.read_bytes() == b.read_bytes()
     rep = json.loads(a.read_text())
     assert rep["runs"] == 3 and rep["seed"] == 5
-    assert set(rep["modes"]) == {"constant", "tanh", "sinh", "kalman"}
+    assert set(rep["modes"]) == {"constant", "tanh", "sinh", "kalman", "constant-designed"}
     for mode in rep["modes"].values():
         for window in ("whole", "outage"):
             for q in ("altitude_m", "velocity_mps"):
@@ -146,6 +146,6 @@ def test_progress_bar_only_on_a_terminal():
 
 def test_bench_reports_its_figures():
     fig = bench.run(runs=2, duration_s=20.0)
-    assert fig["batch_elements"] == 8 and fig["imu_steps"] == 2000
+    assert fig["batch_elements"] == 10 and fig["imu_steps"] == 2000  # 5 default rows x 2 runs
     assert fig["wall_s"] > 0 and fig["element_steps_per_s"] > 0
-    assert set(fig["outage_alt_rms_m"]) == {"constant", "tanh", "sinh", "kalman"}
+    assert set(fig["outage_alt_rms_m"]) == {"constant", "tanh", "sinh", "kalman", "constant-designed"}

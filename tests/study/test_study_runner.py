@@ -33,8 +33,8 @@ def four_modes():
 
 def test_shapes_and_schedule(four_modes):
     res = four_modes
-    assert res.names == ("constant", "tanh", "sinh", "kalman")
-    assert res.err_alt_m.shape == (4, 4, 1200)  # 10 Hz over 120 s
+    assert res.names == ("constant", "tanh", "sinh", "kalman", "constant-designed")
+    assert res.err_alt_m.shape == (5, 4, 1200)  # 5 rows, 4 runs, 10 Hz over 120 s
     assert res.t_s[0] == pytest.approx(0.1) and res.t_s[-1] == pytest.approx(120.0)
     assert res.baro_err_run0_m.shape == (1200,)
     # 30 s of the 120 s without GPS: 10 Hz fixes in 90 s, baro always
