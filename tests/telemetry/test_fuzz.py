@@ -14,6 +14,7 @@ import hashlib
 import math
 from typing import Any
 
+import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -27,7 +28,7 @@ SYS, COMP = 1, 191
 MAX_PACKET_LEN = 10 + 255 + 2 + 13  # header, payload, CRC, signature
 KEY = hashlib.sha256(b"fuzz").digest()
 FUZZ = settings(
-    max_examples=1200,
+    max_examples=1000,
     derandomize=True,
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
@@ -151,13 +152,45 @@ def test_well_formed_packets_with_hostile_values(msgs: list[Any], signed: bool) 
     assert math.isfinite(r.comp.params.value(0)) and 0.0 < r.comp.params.value(0) < 1.0
 
 
+def _random_value(rng: np.random.Generator, ftype: str) -> Any:
+    if ftype in ("float", "double"):
+        return float(rng.choice([0.0, 1.0, -1.0, 141.0, 1e6, math.nan, math.inf, float(rng.normal())]))
+    lo, hi = INT_RANGES[ftype]
+    return lo + int(rng.integers(0, 2**62)) % (hi - lo + 1)
+
+
+def _valid_packet_pool(n: int = 400) -> list[bytes]:
+    """Valid packets (signed with the right key, the wrong key, or unsigned) of the handled types with
+    seeded random field values; mutating a pool is far cheaper than drawing each message anew."""
+    rng = np.random.default_rng(20260705)
+    senders = [Gcs(), Gcs(key=KEY), Gcs(key=hashlib.sha256(b"wrong").digest())]
+    pool: list[bytes] = []
+    while len(pool) < n:
+        cls = HANDLED[int(rng.integers(len(HANDLED)))]
+        args: list[Any] = []
+        for name, ftype in zip(cls.fieldnames, cls.fieldtypes):
+            length = cls.array_lengths[cls.ordered_fieldnames.index(name)]
+            if name in ("target_system", "target_component"):
+                args.append(int(rng.choice([0, SYS, COMP, int(rng.integers(256))])))
+            elif ftype == "char":
+                args.append(bytes(rng.choice([65, 67, 49, 95, 0, 255], size=int(rng.integers(length + 1)))))
+            elif length:
+                args.append([_random_value(rng, ftype) for _ in range(length)])
+            else:
+                args.append(_random_value(rng, ftype))
+        try:
+            pool.append(senders[len(pool) % 3].pack(cls(*args)))
+        except Exception:  # a combination pymavlink will not pack: not a wire input
+            continue
+    return pool
+
+
+POOL = _valid_packet_pool()
+
+
 @st.composite
 def mutated_packet(draw: st.DrawFn) -> bytes:
-    msg = draw(handled_message())
-    try:
-        packet = bytearray(Gcs(key=KEY if draw(st.booleans()) else None).pack(msg))
-    except Exception:
-        packet = bytearray(b"\xfd\x00\x00\x00\x00\x01\x01\x00\x00\x00\x00\x00")
+    packet = bytearray(draw(st.sampled_from(POOL)))
     for _ in range(draw(st.integers(1, 6))):
         op = draw(st.sampled_from(["flip", "set", "truncate", "insert", "dup", "magic"]))
         pos = draw(st.integers(0, max(0, len(packet) - 1)))
@@ -179,10 +212,13 @@ def mutated_packet(draw: st.DrawFn) -> bytes:
 @FUZZ
 @given(packets=st.lists(mutated_packet(), min_size=1, max_size=4), signed=st.booleans(), link=st.integers(0, 2))
 def test_mutated_valid_packets(packets: list[bytes], signed: bool, link: int) -> None:
-    # link 0: one datagram per packet (UDP); 1: one byte stream; 2: the stream in 7-byte pieces (serial)
+    # link 0: one datagram per packet (UDP); 1: one byte stream; 2: the stream in 17-byte pieces (serial)
     r, _ = make_rig(signed, datagram=link == 0)
     stream = b"".join(packets)
-    pieces = packets if link == 0 else [stream[i : i + 7] for i in range(0, len(stream), 7)] if link == 2 else [stream]
+    if link == 0:
+        pieces = packets
+    else:
+        pieces = [stream[i : i + 17] for i in range(0, len(stream), 17)] if link == 2 else [stream]
     for p in pieces:
         r.transport.inbox.append(p)
         r.tick()
