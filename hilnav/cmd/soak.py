@@ -71,8 +71,9 @@ def _windows(hours: float, first_s: float, every_s: float, length_s: float) -> l
             if first_s + k * every_s < end_s]
 
 
-def fault_plan(hours: float) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
-    """``--faults all``: the ``[sim.faults]`` tables and the per-device bus faults of a run of ``hours``.
+def fault_plan(hours: float) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``--faults all``: the ``[sim.faults]`` tables (TOML-shaped) and the per-device bus faults
+    (``{"mpu": I2cFaults, "baro": I2cFaults}``) of a run of ``hours``.
 
     Rates are high enough that every kind happens many times an hour, low enough that the sensors are
     mostly healthy. Losses are staggered so that one sensor at a time is gone: the IMU for 3 s, the
@@ -95,7 +96,10 @@ def fault_plan(hours: float) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]
         "mpu": {**bus, "absent_windows": _windows(hours, 600.0, 1800.0, 3.0)},
         "baro": {**bus, "absent_windows": _windows(hours, 1200.0, 1800.0, 8.0)},
     }
-    return faults, per_device
+    from hilnav.configload import from_mapping
+    from sim.faults import I2cFaults
+
+    return faults, {name: from_mapping(I2cFaults, m, f"soak fault plan ({name})") for name, m in per_device.items()}
 
 
 def soak_profile(hours: float) -> Any:
@@ -248,15 +252,12 @@ class Soak:
         self.max_rss_growth_mb = max_rss_growth_mb
         self.gcs = HostileGcs(np.random.default_rng(cfg.sim.seed + 7)) if hostile_gcs else None
         from hilnav.configload import from_mapping, to_mapping
-        from sim.faults import I2cFaults
 
         mapping = to_mapping(cfg)
         per_device: dict[str, Any] = {}
         if faults == "all":
-            sim_faults, per_device_map = fault_plan(hours)
+            sim_faults, per_device = fault_plan(hours)
             mapping["sim"]["faults"].update({k: {**mapping["sim"]["faults"][k], **v} for k, v in sim_faults.items()})
-            per_device = {name: from_mapping(I2cFaults, m, f"soak fault plan ({name})")
-                          for name, m in per_device_map.items()}
         if self.gcs is not None:
             mapping["mavlink"]["outputs"] = [f"udpout:127.0.0.1:{self.gcs.port}"]
         self.cfg = from_mapping(hconfig.HilnavConfig, mapping, "soak")
@@ -346,7 +347,8 @@ class Soak:
     def _progress(self, svc: Any, now: float, real_s: float, res: SoakResult) -> None:
         c = svc.counters()
         inj = sum(svc.injected().values())
-        self._print(f"[soak] {now / 3600:6.2f} h simulated in {real_s:7.1f} s ({now / max(real_s, 1e-9):5.1f}x)  "
+        self._print(f"[soak] t={now:.0f} s ({now / 3600:.2f} h) simulated in {real_s:.1f} s "
+                    f"({now / max(real_s, 1e-9):.1f}x)  "
                     f"faults injected {inj}  i2c_errors {c['service']['i2c_errors']}  "
                     f"gps_rejected {c['estimator'].get('gps_rejected', 0)}  worst |dh| {res.worst_alt_err_m:.2f} m  "
                     f"RSS {rss_mb():.1f} MB")

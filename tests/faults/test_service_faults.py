@@ -250,12 +250,9 @@ def test_serial_device_unplugged_and_back_is_reopened() -> None:
 
 def test_the_estimate_stays_finite_and_bounded_under_everything_at_once() -> None:
     from hilnav.cmd.soak import fault_plan
-    from sim.faults import I2cFaults as F
 
     faults, per_device = fault_plan(0.1)
-    with virtual_service({"sim": {"faults": faults}}, mpu_bus=F(**{k: tuple(map(tuple, v)) if k.endswith("windows")
-                                                                 else v for k, v in per_device["mpu"].items()}),
-                         baro_bus=F(error_rate=0.002, nack_rate=0.001)) as svc:
+    with virtual_service({"sim": {"faults": faults}}, mpu_bus=per_device["mpu"], baro_bus=per_device["baro"]) as svc:
         for _ in range(30):
             svc.advance_virtual(1.0)
             if svc.estimator.phase == PHASE_NAV:
