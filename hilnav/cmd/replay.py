@@ -16,7 +16,7 @@ import sys
 import time
 from typing import Any
 
-from hilnav.configload import from_mapping, read_toml
+from hilnav.configload import ConfigError, from_mapping, read_toml
 from hilnav.nav import NavConfig
 from hilnav.nav.config import MODES
 
@@ -71,7 +71,13 @@ def load_nav_config(path: str | None) -> NavConfig:
     nav = data.get("nav", {})
     if "nav" not in data:
         print(f"hilnav replay: {path} has no [nav] table: estimator defaults", file=sys.stderr)
-    return from_mapping(NavConfig, nav, path, prefix="nav")
+    cfg = from_mapping(NavConfig, nav, path, prefix="nav")
+    from hilnav.calib.design import resolve_gains
+
+    try:
+        return resolve_gains(cfg)  # gain_source = "noise": designed from the file's noise keys
+    except ValueError as exc:
+        raise ConfigError("nav.gain_source", path, f"the gains designed from the noise model: {exc}") from None
 
 
 def _fmt(stats: dict[str, Any]) -> str:

@@ -180,11 +180,12 @@ class Estimator:
             self.counters["align_forced"] += 1
         n = self._a_n
         self.tilt.level(f[0] / n, f[1] / n, f[2] / n)
+        f_up = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) / n
         if still:  # a moving vehicle's mean rate is not a bias
             self.gyro_bias = (w[0] / n, w[1] / n, w[2] / n)
-        self._start_navigation(s.t_s)
+        self._start_navigation(s.t_s, f_up if still else None)
 
-    def _start_navigation(self, t_s: float) -> None:
+    def _start_navigation(self, t_s: float, f_up_still_mps2: float | None) -> None:
         baro = self._a_baro_sum / self._a_baro_n if self._a_baro_n else math.nan
         gps = self._a_gps_sum / self._a_gps_n if self._a_gps_n else math.nan
         if math.isfinite(gps) and math.isfinite(baro):
@@ -199,6 +200,11 @@ class Estimator:
             h0 = 0.0
         self._lat_used = self.lat_deg
         self.vc = VerticalChannel.single(self.cfg, h0, 0.0, self.lat_deg)
+        if f_up_still_mps2 is not None:
+            # at rest the up specific force must equal g: what it lacks or exceeds is the vertical
+            # accelerometer error (bias and scale along gravity), observable only now; it starts the
+            # compensator state â, which the loop and the EKF then track (real IMUs are off by 0.1-0.3 m/s²)
+            self.vc.ab = f_up_still_mps2 - float(self.vc.grav.g(h0))
         self.vc.t_s = t_s
         self.vc.t_cov_s = t_s
         self.vc._last_baro_ok_s = t_s
@@ -223,14 +229,20 @@ class Estimator:
                 return True
             return False
         dt = t - t_prev  # type: ignore[operator]
-        if dt > self.cfg.max_imu_gap_s:
-            self.counters["imu_gaps"] += 1  # integrated as a hold of this sample: counted, not hidden
         b = self.gyro_bias
-        f_d = self.tilt.step(
-            s.ax_mps2, s.ay_mps2, s.az_mps2, s.gx_radps - b[0], s.gy_radps - b[1], s.gz_radps - b[2], dt,
-            t >= self._tilt_hold_until,
-        )
-        vc.propagate(-f_d, dt)
+        if dt > self.cfg.max_imu_gap_s:
+            # samples lost: what happened in the gap is unknown, and holding this one sample over it would
+            # integrate its vibration into metres per second. Coast instead: no acceleration over the gap
+            # (the covariance grows with the accelerometer noise over dt), attitude from this sample on.
+            self.counters["imu_gaps"] += 1
+            self.tilt.step(s.ax_mps2, s.ay_mps2, s.az_mps2, 0.0, 0.0, 0.0, 0.0, False)
+            vc.propagate(float(vc.grav.g(vc.h)) + vc.ab - vc.transport_up_mps2, dt)
+        else:
+            f_d = self.tilt.step(
+                s.ax_mps2, s.ay_mps2, s.az_mps2, s.gx_radps - b[0], s.gy_radps - b[1], s.gz_radps - b[2], dt,
+                t >= self._tilt_hold_until,
+            )
+            vc.propagate(-f_d, dt)
         i = self._hist_i
         self._hist_t[i] = t
         self._hist_h[i] = vc.h
