@@ -421,8 +421,10 @@ class MavlinkComponent:
         result = self._command(command, float(msg.param1), float(msg.param2), replies)
         if result is None:
             self.counters["unknown_commands"] += 1
-            if msg.target_component == 0:
-                return  # a broadcast command we do not know is someone else's: do not answer for them
+            if msg.target_component == 0 and not self.bench:
+                # a broadcast command we do not know is the autopilot's: do not answer for it. The bench
+                # vehicle has no autopilot beside it, so it answers (MAVProxy polls GET_HOME_POSITION so)
+                return
             result = mavlink.MAV_RESULT_UNSUPPORTED
         elif result != mavlink.MAV_RESULT_ACCEPTED:
             self.counters["commands_denied"] += 1

@@ -202,6 +202,9 @@ def test_unknown_command_unsupported_only_when_addressed(rig: Any, pick: Any) ->
     r.send(command(1, m.MAV_CMD_GET_MESSAGE_INTERVAL, 141))  # addressed to another component
     assert pick(r.tick(), "COMMAND_ACK") == []
     assert r.comp.counters["unknown_commands"] == 2
+    bench = rig(cfg(identity="bench"))
+    bench.send(command(0, m.MAV_CMD_GET_HOME_POSITION))  # no autopilot here: the bench vehicle answers
+    assert pick(bench.tick(), "COMMAND_ACK")[0].result == m.MAV_RESULT_UNSUPPORTED
     r.send(m.MAVLink_command_int_message(SYS, COMP, 0, 511, 0, 0, 141, 100_000, 0, 0, 0, 0, 0))
     assert pick(r.tick(), "COMMAND_ACK")[0].result == m.MAV_RESULT_ACCEPTED  # COMMAND_INT too
     assert r.comp.rate_hz("altitude") == pytest.approx(10.0)
