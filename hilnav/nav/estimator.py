@@ -111,6 +111,16 @@ class Estimator:
             c3=vc.c3_eff,
         )
 
+    def state(self) -> tuple[float, float, float, float, float, bool, float]:
+        """The core of :meth:`solution` as a plain tuple, for callers that take every step (replay):
+        (t_s, alt_m, vz_down_mps, alt_std_m, vz_std_mps, gps_valid, baro_alt_m)."""
+        vc = self.vc
+        if vc is None or self._t_imu is None:
+            raise RuntimeError("no solution before the alignment has finished")
+        t = self._t_imu
+        return (t, vc.h, -vc.v, math.sqrt(vc.P[0]), math.sqrt(vc.P[4]),
+                (t - self._t_gps_valid) <= self.cfg.gps_timeout_s, self._baro_alt_m + self.datum_m)
+
     def all_counters(self) -> dict[str, int]:
         """The estimator's counters and the vertical channel's (gate rejections, resets)."""
         out = dict(self.counters)

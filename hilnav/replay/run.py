@@ -37,7 +37,7 @@ from hilnav.errstats import error_stats
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
 from hilnav.replay.logdata import LogData, Sample
-from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
+from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
 
 
 @dataclass(frozen=True)
@@ -158,6 +158,7 @@ def run_mode(
     at: list[NavSolution | None] = []
     update = est.update
     solution = est.solution
+    state = est.state  # the solution's numbers without building a NavSolution every step
     next_out = -math.inf
     marks = iter(checkpoints_s)
     mark = next(marks, math.inf)
@@ -165,17 +166,16 @@ def run_mode(
     for s in samples:
         fresh = update(s)
         if fresh and s.t_s >= next_out:
-            sol = solution()
-            if sol.phase == PHASE_NAV:
-                t.append(sol.t_s)
-                h.append(sol.alt_m)
-                v.append(sol.vz_down_mps)
-                hs.append(sol.alt_std_m)
-                vs.append(sol.vz_std_mps)
-                ok.append(sol.gps_valid)
-                hb.append(sol.baro_alt_m)
-                if output_interval_s > 0:
-                    next_out = s.t_s + output_interval_s
+            ts, alt, vz, alt_sd, vz_sd, gps_ok, baro = state()
+            t.append(ts)
+            h.append(alt)
+            v.append(vz)
+            hs.append(alt_sd)
+            vs.append(vz_sd)
+            ok.append(gps_ok)
+            hb.append(baro)
+            if output_interval_s > 0:
+                next_out = s.t_s + output_interval_s
         # only IMU steps make solutions (a GPS fix may carry a later time than the IMU samples
         # that follow it in the stream: its time says nothing about the checkpoints)
         if mark <= s.t_s and type(s) is ImuSample:

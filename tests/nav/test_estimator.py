@@ -122,3 +122,33 @@ def test_reconfigure_keeps_state_and_refuses_unstable_gains():
     assert est.vc.p["c1"] == 0.04
     with pytest.raises(ValueError, match="unstable"):
         est.reconfigure(est.cfg.with_(c2=1e-7))
+
+
+def test_static_alignment_takes_the_vertical_accelerometer_error():
+    # an IMU that reads 2 % short along gravity (log171's reads 9.59 m/s² at rest): without the alignment
+    # taking it, the INS would run away at 0.2 m/s² until the slow loop absorbs it
+    est = Estimator(NavConfig(mode="sinh", align_s=10.0))
+    g = normal_gravity_mps2(math.radians(LAT), 100.0)
+    scale = 0.98
+    for k in range(200 * 60):
+        t = k / 200
+        est.step(ImuSample(t, 0.0, 0.0, -g * scale, 0.0, 0.0, 0.0))
+        if k % 4 == 0:
+            est.step(BaroSample(t, 0.0, 20.0, 70.0))
+    assert est.vc.ab == pytest.approx(-0.02 * g, rel=1e-3)
+    sol = est.solution()
+    assert abs(sol.vz_down_mps) < 1e-3
+    assert sol.alt_m == pytest.approx(70.0, abs=0.01)
+
+
+def test_imu_gap_is_coasted_not_integrated():
+    est = Estimator(NavConfig(mode="sinh", align_s=2.0))
+    g = normal_gravity_mps2(math.radians(LAT), 100.0)
+    for k in range(600):
+        est.step(ImuSample(k / 200, 0.0, 0.0, -g, 0.0, 0.0, 0.0))
+    v0 = est.solution().vz_down_mps
+    # 2.5 s of lost samples, then a sample caught in a 3 g vibration peak
+    est.step(ImuSample(3.0 + 2.5, 0.0, 0.0, -3 * g, 0.0, 0.0, 0.0))
+    assert est.counters["imu_gaps"] == 1
+    assert abs(est.solution().vz_down_mps - v0) < 1e-6
+    assert est.solution().alt_std_m > 0
