@@ -163,21 +163,22 @@ def _fmt(x: float, width: int = 7) -> str:
 def format_table(modes: dict[str, Any], reference: str, level: float) -> str:
     """The table as text, Table 2 style, one block per window."""
     lines: list[str] = []
+    nw = max([14, *(len(n) for n in modes)])
     for w in WINDOWS:
         lines.append(f"{w}:")
-        head = f"  {'row':<14}"
+        head = f"  {'row':<{nw}}"
         for _, label in QUANTITIES:
             head += f" | {label:^26}"
         head += f" | rms improvement over {reference} ({level:.0%} CI)"
         lines.append(head)
-        sub = f"  {'':<14}" + (" | " + f"{'max':>8}{'min':>9}{'rms':>9}") * len(QUANTITIES) + " |"
+        sub = f"  {'':<{nw}}" + (" | " + f"{'max':>8}{'min':>9}{'rms':>9}") * len(QUANTITIES) + " |"
         lines.append(sub)
         for name, entry in modes.items():
             stats = entry[w]
             if stats is None:
-                lines.append(f"  {name:<14} | (no samples in this window)")
+                lines.append(f"  {name:<{nw}} | (no samples in this window)")
                 continue
-            line = f"  {name:<14}"
+            line = f"  {name:<{nw}}"
             for q, _ in QUANTITIES:
                 s = stats[q]
                 line += f" | {_fmt(s['max'], 8)}{_fmt(s['min'], 9)}{_fmt(s['rms'], 9)}"
