@@ -50,6 +50,8 @@ EX_SOFTWARE = 70
 # an IMU that delivers nothing for this long has its configuration read back at once (a silent reset
 # stops the sample clock); 10 sample periods at 200 Hz, well inside the 0.5 s sensor timeout
 IMU_QUIET_S = 0.05
+IMU_GAP_REASON = ("IMU samples missing (bridged blind): no navigation solution is published until GPS/baro "
+                  "agree with the estimate again")
 # a chip that fails its re-initialisation is retried after this back-off, doubled up to the maximum
 REINIT_BACKOFF_MIN_S = 0.25
 REINIT_BACKOFF_MAX_S = 1.0
@@ -177,6 +179,7 @@ class ServiceStats:
     bus_reopens: int = 0
     reinits: int = 0  # chips re-initialised by the worker after a storm or a failure
     reinit_failures: int = 0
+    withheld_after_imu_loss: int = 0  # health periods the IMU was back but the aiding disagreed
     imu_quiet_checks: int = 0  # configuration read back because the IMU went quiet
     imu_gaps: int = 0  # breaks in the IMU sample times ...
     imu_samples_missing: int = 0  # ... and the samples they lost
@@ -222,6 +225,11 @@ class Service:
         self._imu_quick_check_s = 0.0
         self._imu_last_t_s: float | None = None
         self._next_health_s = 0.0
+        self._imu_recovering = False  # the IMU came back; the solution waits for the aiding to agree
+        self._gate_counts: dict[str, int] = {}
+        self._gate_snap_t = -math.inf
+        self._consistent = False
+        self._imu_gap_pending = False
         # filled by _build_*
         self.bus: Any = None
         self.mpu: Any = None
@@ -447,10 +455,13 @@ class Service:
         period = 1.0 / self.mpu.sample_rate_hz
         last = self._imu_last_t_s
         if last is not None:
-            missed = round((batch[0].t_s - last) / period) - 1
+            gap_s = batch[0].t_s - last
+            missed = round(gap_s / period) - 1
             if missed > 0:
                 self.stats.imu_samples_missing += missed
                 self.stats.imu_gaps += 1
+                if gap_s > self.cfg.nav.max_imu_gap_s:
+                    self._imu_gap_pending = True  # read by _ingest before it fuses this batch
         self._imu_last_t_s = batch[-1].t_s
 
     def _recover_bus(self) -> None:
@@ -561,6 +572,9 @@ class Service:
         to the sinks. Runs on the event loop only, so the estimator has exactly one owner."""
         est = self.estimator
         now = self.clock.now()
+        if self._imu_gap_pending:
+            self._imu_gap_pending = False
+            self._hold_until_consistent(now)
         pending = False  # an IMU step whose solution has not been taken yet
         sol: NavSolution | None = None
         rec = self.recorder is not None
@@ -649,8 +663,18 @@ class Service:
             out[name] = SensorHealth(present=st.present, enabled=st.present, healthy=healthy, error_count=st.errors)
         navigating = self.estimator.phase == PHASE_NAV
         reason = ""
+        consistent = self._aiding_consistent()
         if self.sensors["imu"].present and not out["imu"].healthy and navigating:
             reason = "IMU lost: no navigation solution is published until it returns"
+            self._imu_recovering = True
+        elif self._imu_recovering and navigating:
+            # the estimator bridged the outage blind: publish again only once GPS (or the baro, without
+            # GPS) agrees with it, i.e. a health period of measurements passed the innovation gates
+            if consistent:
+                self._imu_recovering = False
+            else:
+                self.stats.withheld_after_imu_loss += 1
+                reason = IMU_GAP_REASON
         if reason != self._nav_withheld_reason:
             (log.error if reason else log.info)(reason or "IMU back: navigation solution published again")
             self._nav_withheld_reason = reason
@@ -676,15 +700,53 @@ class Service:
         d = self.sim_devices
         return injected_summary(bus=d["bus"], mpu=d["mpu"], baro=d["baro"], gps=self.sim_gps)
 
+    def _hold_until_consistent(self, now: float) -> None:
+        """An IMU gap the estimator bridged blind (longer than nav.max_imu_gap_s): in motion its velocity
+        can be off by metres per second. Withhold the solution from now until a whole health period of
+        GPS (or baro) measurements has passed the gates (judged by :meth:`update_health`)."""
+        if self.estimator.phase != PHASE_NAV:
+            return
+        self._imu_recovering = True
+        self._consistent = False
+        c = self.estimator.all_counters()
+        self._gate_counts = {k: c.get(k, 0) for k in self._gate_counts or c}
+        self._gate_snap_t = now
+        if not self._nav_withheld_reason:
+            self._nav_withheld_reason = IMU_GAP_REASON
+            log.warning("%s", IMU_GAP_REASON)
+
+    def _aiding_consistent(self) -> bool:
+        """Over the last health period (>= 0.9 s; a sooner call returns the previous verdict): the aiding
+        measurements were fused and none was gated out or forced in by a gate reset; GPS when it is valid,
+        else the baro."""
+        t = self.clock.now()
+        if t - self._gate_snap_t < 0.9:
+            return self._consistent
+        c = self.estimator.all_counters()
+        keys = ("gps_updates", "gps_rejected", "baro_updates", "baro_rejected", "gate_resets")
+        now = {k: c.get(k, 0) for k in keys}
+        d = {k: now[k] - self._gate_counts.get(k, 0) for k in keys}
+        self._gate_counts = now
+        self._gate_snap_t = t
+        if d["gate_resets"]:
+            self._consistent = False
+        elif self.estimator.gps_valid:
+            self._consistent = d["gps_updates"] > 0 and d["gps_rejected"] == 0
+        else:
+            self._consistent = d["baro_updates"] > 0 and d["baro_rejected"] == 0
+        return self._consistent
+
     def counters(self) -> dict[str, Any]:
         """Everything counted, by source (logged at exit, and by the status line)."""
         out: dict[str, Any] = {"service": {k: v for k, v in vars(self.stats).items() if k != "latency_ms"},
                                "estimator": self.estimator.all_counters()}
-        if self.mpu is not None:
+        if self.mpu is not None:  # lifetime counts: carried across re-initialisations (_carry_counts)
             out["mpu6050"] = {k: getattr(self.mpu, k) for k in ("samples", "fifo_overflows", "samples_lost",
-                                                                "fifo_misaligned", "reinits", "bus_errors")}
+                                                                "fifo_misaligned", "reinits")}
+            out["mpu6050"]["bus_errors"] = self.mpu.bus_errors + getattr(self.mpu, "_hilnav_prev_bus_errors", 0)
         if self.baro is not None:
-            out["ms5611"] = {k: getattr(self.baro, k) for k in ("samples", "failed_conversions", "bus_errors")}
+            out["ms5611"] = {k: getattr(self.baro, k) for k in ("samples", "failed_conversions")}
+            out["ms5611"]["bus_errors"] = self.baro.bus_errors + getattr(self.baro, "_hilnav_prev_bus_errors", 0)
         if self.gps is not None:
             out["gps"] = self.gps.counters()
         if self.component is not None:

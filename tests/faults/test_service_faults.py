@@ -129,6 +129,33 @@ def test_imu_lost_withholds_the_solution_says_so_and_recovers() -> None:
         assert abs(alt_error_m(svc)) < 1.0
 
 
+def test_imu_lost_in_flight_no_wrong_solution_is_published_afterwards() -> None:
+    # lost for 3 s at 100 s, in a climbing turn: the estimator bridges the gap blind, and the service
+    # publishes again only while the GPS agrees with it
+    with virtual_service(mpu_bus=I2cFaults(absent_windows=((100.0, 3.0),))) as svc:
+        svc.advance_virtual(100.0)
+        for _ in range(30):
+            published = svc.stats.solutions
+            svc.advance_virtual(1.0)
+            h = svc.update_health()
+            if svc.stats.solutions > published:
+                assert abs(alt_error_m(svc)) < 1.0
+            else:
+                assert h.nav_lost_reason and h.system_status == MAV_STATE_CRITICAL
+        assert svc.stats.withheld_after_imu_loss > 0
+
+
+@pytest.mark.xfail(strict=True, reason="hilnav.nav integrates an IMU gap longer than max_imu_gap_s as a hold of "
+                   "the first sample after it and keeps its covariance small, so after an outage in motion the "
+                   "gates reject every GPS/baro measurement and the estimate does not come back (reported)")
+def test_imu_lost_in_flight_the_estimate_comes_back() -> None:
+    with virtual_service(mpu_bus=I2cFaults(absent_windows=((100.0, 3.0),))) as svc:
+        svc.advance_virtual(130.0)
+        svc.update_health()
+        assert svc.update_health().nav_lost_reason == ""
+        assert abs(alt_error_m(svc)) < 1.0
+
+
 def test_baro_lost_navigates_on_gps_alone_and_recovers() -> None:
     with virtual_service(baro_bus=I2cFaults(absent_windows=((20.0, 10.0),))) as svc:
         svc.advance_virtual(22.0)
