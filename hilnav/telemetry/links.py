@@ -7,7 +7,7 @@ read returns what is already there, a serial device that disappears is closed an
 UDP: ``udpout`` sends to HOST:PORT from an ephemeral port and hears replies there; ``udpin`` binds
 ADDR:PORT and sends to the peers it has heard in the last 30 s (it cannot send before it hears one,
 mavlink.md §6.5); ``udpbcast`` sends to a broadcast address. Serial opens through pymavlink's
-``mavserial`` (which owns the pyserial import) and writes with a zero write timeout.
+``mavserial`` (which owns the pyserial import) and writes without ever waiting (SerialTransport).
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from __future__ import annotations
 import errno
 import logging
 import math
+import os
 import socket
 from collections.abc import Callable
 from typing import Any, Protocol
@@ -129,7 +130,14 @@ class UdpTransport:
 
 
 class SerialTransport:
-    """A serial port opened through pymavlink's mavserial, used with zero read and write timeouts."""
+    """A serial port opened through pymavlink's mavserial (pyserial, non-blocking fd), written with
+    ``os.write`` on that fd.
+
+    Why not pyserial's ``write``: with ``write_timeout=0`` it retries EAGAIN in a busy loop until the
+    whole buffer is gone, so a port whose far end stops reading would freeze the event loop. Here a
+    packet either goes into the kernel's buffer or is dropped whole; the tail of a partial write is
+    kept and flushed first, so the wire never carries a torn frame.
+    """
 
     datagram = False
 
@@ -137,30 +145,48 @@ class SerialTransport:
         conn = mavutil().mavserial(device, baud=baud)
         self._conn = conn
         self._port: Any = conn.port
-        try:
-            self._port.write_timeout = 0  # pyserial: a zero write timeout returns at once with what fitted
-        except Exception:
-            conn.close()
-            raise
+        self._fd = int(self._port.fileno())
+        self._tail = b""  # unsent end of a partially written packet
 
     def fileno(self) -> int:
-        return int(self._port.fileno())
+        return self._fd
 
     def read(self, now_s: float) -> list[bytes]:
+        self._flush()
         try:
             data = bytes(self._port.read(MAX_SERIAL_READ_BYTES))
         except Exception as exc:  # pyserial raises SerialException (an OSError subclass) or OSError
             raise OSError(f"serial read failed: {exc}") from exc
         return [data] if data else []
 
-    def write(self, buf: bytes) -> bool:
+    def _flush(self) -> bool:
+        """Write what is left of a partial packet; True when nothing is left."""
+        if self._tail:
+            self._tail = self._tail[self._os_write(self._tail) :]
+        return not self._tail
+
+    def _os_write(self, buf: bytes) -> int:
         try:
-            if self._port.out_waiting > SERIAL_TX_BACKLOG_BYTES:
-                return False
-            n = self._port.write(buf)
-        except Exception as exc:
+            return os.write(self._fd, buf)
+        except (BlockingIOError, InterruptedError):
+            return 0
+        except OSError as exc:
             raise OSError(f"serial write failed: {exc}") from exc
-        return n == len(buf)
+
+    def _backlog_bytes(self) -> int:
+        try:
+            return int(self._port.out_waiting)
+        except Exception:  # not every tty driver reports its output queue; then the kernel buffer bounds it
+            return 0
+
+    def write(self, buf: bytes) -> bool:
+        if not self._flush() or self._backlog_bytes() > SERIAL_TX_BACKLOG_BYTES:
+            return False
+        n = self._os_write(buf)
+        if n == 0:
+            return False
+        self._tail = bytes(buf[n:])
+        return True
 
     def close(self) -> None:
         try:

@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 
 from hilnav.telemetry.component import MavlinkComponent
-from hilnav.telemetry.config import MavlinkConfig
+from hilnav.telemetry.config import MavlinkConfig, StreamRates
 from hilnav.telemetry.links import RETRY_MAX_S, open_transport
 from hilnav.telemetry.mav import mavlink as m
 
@@ -202,3 +202,38 @@ def test_asyncio_reader_drives_poll(ground: socket.socket, gcs_cls: Any) -> None
     finally:
         comp.close()
     assert [(x.get_type(), x.param_id, x.param_value) for x in got] == [("PARAM_VALUE", "SR_NVF_HZ", 2.0)]
+
+
+def test_serial_link_nobody_reads_drops_instead_of_blocking(sol: Any) -> None:
+    master, slave = os.openpty()
+    name = os.ttyname(slave)
+    os.close(slave)
+    rates = StreamRates(altitude=100, local_position_ned=100, odometry=100, named_value_float=100)
+    comp = MavlinkComponent(MavlinkConfig(outputs=[f"{name},9600"], rates=rates), [], Clock())
+    comp.open()
+    try:
+        worst = 0.0
+        for i in range(300):  # ~1.4 MB/s of streams into a port whose far end never reads
+            t = i * 0.01
+            comp.publish(sol(t_s=t))
+            t0 = time.perf_counter()
+            comp.tick(t)
+            worst = max(worst, time.perf_counter() - t0)
+        assert comp.counters["dropped"] > 0 and comp.counters["sent"] > 0
+        assert comp.links[0].up  # a full buffer is not a dead link
+        assert worst < 0.25  # never waits for the wire
+    finally:
+        os.close(master)
+        comp.close()
+
+
+def test_full_transport_counts_drops(rig: Any, sol: Any) -> None:
+    r = rig(MavlinkConfig())
+    r.transport.accept = False
+    r.comp.publish(sol())
+    r.tick()
+    assert r.comp.counters["sent"] == 0 and r.comp.counters["dropped"] > 0
+    r.transport.accept = True
+    r.comp.publish(sol(t_s=11.0))
+    r.tick(0.1)
+    assert r.comp.counters["sent"] > 0
