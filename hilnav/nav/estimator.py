@@ -44,6 +44,7 @@ class Estimator:
         self.lat_deg = self.cfg.lat_deg
         self.lon_deg = math.nan
         self._lat_used = self.cfg.lat_deg
+        self._max_gap_s = self.cfg.max_imu_gap_s
         self._t_imu: float | None = None
         self._t_baro: float | None = None
         self._t_gps_valid = -math.inf
@@ -134,6 +135,7 @@ class Estimator:
         """Take new gains/mode live (a ground station's PARAM_SET). NavConfig validates stability, so
         an unstable set never gets here: constructing it raised ValueError naming the condition."""
         self.cfg = cfg
+        self._max_gap_s = cfg.max_imu_gap_s
         if self.vc is not None:
             old = self.vc
             new = VerticalChannel.single(cfg, old.h, old.v, self._lat_used)
@@ -234,25 +236,24 @@ class Estimator:
         vc = self.vc
         if vc is None:
             self._align_imu(s)
-            if self.vc is not None:
-                self._remember(t, self.vc.h, self.vc.v)
-                return True
-            return False
-        dt = t - t_prev  # type: ignore[operator]
-        b = self.gyro_bias
-        if dt > self.cfg.max_imu_gap_s:
+            vc = self.vc
+            if vc is None:
+                return False
+        elif t - t_prev > self._max_gap_s:  # type: ignore[operator]
             # samples lost: what happened in the gap is unknown, and holding this one sample over it would
             # integrate its vibration into metres per second. Coast instead: no acceleration over the gap
             # (the covariance grows with the accelerometer noise over dt), attitude from this sample on.
             self.counters["imu_gaps"] += 1
             self.tilt.step(s.ax_mps2, s.ay_mps2, s.az_mps2, 0.0, 0.0, 0.0, 0.0, False)
-            vc.propagate(float(vc.grav.g(vc.h)) + vc.ab - vc.transport_up_mps2, dt)
+            vc.propagate(float(vc.grav.g(vc.h)) + vc.ab - vc.transport_up_mps2, t - t_prev)  # type: ignore[operator]
         else:
-            f_d = self.tilt.step(
+            dt = t - t_prev  # type: ignore[operator]
+            b = self.gyro_bias
+            vc.propagate(-self.tilt.step(
                 s.ax_mps2, s.ay_mps2, s.az_mps2, s.gx_radps - b[0], s.gy_radps - b[1], s.gz_radps - b[2], dt,
                 t >= self._tilt_hold_until,
-            )
-            vc.propagate(-f_d, dt)
+            ), dt)
+        # the INS history, for fusing baro and GPS at their own sample times
         i = self._hist_i
         self._hist_t[i] = t
         self._hist_h[i] = vc.h
@@ -261,15 +262,6 @@ class Estimator:
         if self._hist_n < _HIST:
             self._hist_n += 1
         return True
-
-    def _remember(self, t: float, h: float, v: float) -> None:
-        i = self._hist_i
-        self._hist_t[i] = t
-        self._hist_h[i] = h
-        self._hist_v[i] = v
-        self._hist_i = (i + 1) % _HIST
-        if self._hist_n < _HIST:
-            self._hist_n += 1
 
     def _at(self, t: float) -> tuple[float, float] | tuple[None, None]:
         """INS altitude and velocity at time t, interpolated from the history; None if t is newer

@@ -95,6 +95,9 @@ def _params(cfg: NavConfig) -> dict[str, Any]:
     }
 
 
+_UPDATES = {"baro": "baro_updates", "gps": "gps_updates"}
+_REJECTED = {"baro": "baro_rejected", "gps": "gps_rejected"}
+
 # parameters that may differ between the filters of one batch (modes and gain sets)
 _PER_ELEMENT = ("c1", "c2", "c3", "c1kf", "c2kf", "is_tanh", "is_sinh", "is_kalman", "b", "xc", "min_ratio", "law")
 
@@ -332,8 +335,8 @@ class VerticalChannel:
             self._reset_to(reset, alt_m, r, nu)
             use = ok | reset
             last = np.where(use, self.t_s, last)
-            self.counts[f"{which}_rejected"] += ~ok
-            self.counts[f"{which}_updates"] += use
+            self.counts[_REJECTED[which]] += ~ok
+            self.counts[_UPDATES[which]] += use
         else:
             reset = not ok and stale
             if reset:
@@ -341,9 +344,9 @@ class VerticalChannel:
             use = ok or reset
             if use:
                 last = self.t_s
-                self.counts[f"{which}_updates"] += 1
+                self.counts[_UPDATES[which]] += 1
             if not ok:
-                self.counts[f"{which}_rejected"] += 1
+                self.counts[_REJECTED[which]] += 1
         self._was_reset = reset
         if which == "baro":
             self._last_baro_ok_s = last
