@@ -183,6 +183,7 @@ class ServiceStats:
     imu_quiet_checks: int = 0  # configuration read back because the IMU went quiet
     imu_gaps: int = 0  # breaks in the IMU sample times ...
     imu_samples_missing: int = 0  # ... and the samples they lost
+    imu_saturated: int = 0  # samples with an axis at full scale, dropped
     gps_reader_registrations: int = 0
     latency_ms: collections.deque[float] = field(default_factory=lambda: collections.deque(maxlen=20000))
 
@@ -412,7 +413,7 @@ class Service:
                 batch = self.mpu.read()
                 if batch:
                     self._account_imu(batch)
-                    out.extend(batch)
+                    out.extend(self._unsaturated(batch))
                     self._imu_data_s = now
                 elif now - self._imu_data_s >= IMU_QUIET_S and now >= self._imu_quick_check_s:
                     # a chip that reset itself has stopped sampling (SLEEP set, FIFO off): look at its
@@ -463,6 +464,22 @@ class Service:
                 if gap_s > self.cfg.nav.max_imu_gap_s:
                     self._imu_gap_pending = True  # read by _ingest before it fuses this batch
         self._imu_last_t_s = batch[-1].t_s
+
+    def _unsaturated(self, batch: list[ImuSample]) -> list[ImuSample]:
+        """The samples of ``batch`` with no axis at full scale. A clipped reading (a shock, an electrical
+        spike: RM 4.17/4.19 registers are int16) says only "at least this much": it is dropped and
+        counted, and the estimator integrates the neighbouring sample across the 5 ms instead."""
+        from drivers.mpu6050 import G0_MPS2
+
+        m = self.mpu
+        a_max = 0.998 * m.accel_range_g * G0_MPS2
+        w_max = 0.998 * math.radians(m.gyro_range_dps)
+        out = [s for s in batch
+               if abs(s.ax_mps2) < a_max and abs(s.ay_mps2) < a_max and abs(s.az_mps2) < a_max
+               and abs(s.gx_radps) < w_max and abs(s.gy_radps) < w_max and abs(s.gz_radps) < w_max]
+        if len(out) != len(batch):
+            self.stats.imu_saturated += len(batch) - len(out)
+        return out
 
     def _recover_bus(self) -> None:
         """After an error storm: reopen the bus (on a board) and re-initialise the chips that took part in

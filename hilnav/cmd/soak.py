@@ -47,7 +47,7 @@ DETECTED_BY: dict[str, tuple[str, ...]] = {
     "absent": ("service.reinit_failures", "sensors_lost_events.imu", "sensors_lost_events.baro"),
     "mpu.silent_reset": ("mpu6050.reinits",),
     "mpu.fifo_flood": ("mpu6050.fifo_overflows", "mpu6050.fifo_misaligned"),
-    "mpu.spike": ("estimator.imu",),  # a saturated axis is a legal reading: it is integrated, not detected
+    "mpu.spike": ("service.imu_saturated",),
     "baro.adc_zero": ("ms5611.failed_conversions",),
     "baro.adc_saturate": ("ms5611.failed_conversions",),
     "baro.spike": ("estimator.baro_rejected",),
@@ -217,7 +217,8 @@ def _flat(counters: dict[str, Any], prefix: str = "") -> dict[str, int]:
 def _detected(flat: dict[str, int]) -> dict[str, int]:
     """The fault counters of the service (non-zero ones), flat."""
     names = {k for keys in DETECTED_BY.values() for k in keys if k != "startup"}
-    names |= {"service.i2c_errors", "service.reinits", "service.imu_gaps", "service.imu_samples_missing",
+    names |= {"service.i2c_errors", "service.reinits", "service.withheld_after_imu_loss", "service.imu_saturated",
+              "service.imu_gaps", "service.imu_samples_missing",
               "service.solutions_withheld", "estimator.gate_resets", "estimator.baro_bad", "estimator.imu_gaps",
               "gps.reopens", "mpu6050.samples_lost", "mavlink.malformed", "mavlink.bad_crc",
               "mavlink.param_set_rejected", "mavlink.unknown_messages", "sensors_lost_events.gps",

@@ -287,3 +287,15 @@ def test_the_estimate_stays_finite_and_bounded_under_everything_at_once() -> Non
                 assert math.isfinite(sol.alt_m) and math.isfinite(sol.vz_down_mps)
                 assert abs(alt_error_m(svc)) < 2.0
         assert sum(svc.injected().values()) > 50
+
+
+def test_saturated_imu_readings_are_dropped_and_counted() -> None:
+    with virtual_service({"sim": {"faults": {"mpu": {"spike_rate": 0.01}}}}) as svc:
+        svc.advance_virtual(30.0)
+        spikes = svc.injected()["mpu.spike"]
+        assert spikes > 20
+        # a spike in a sample the FIFO read drops is not seen; every one seen is dropped
+        assert 0.9 * spikes <= svc.stats.imu_saturated <= spikes
+        assert svc.estimator.all_counters()["imu"] == svc.counters()["mpu6050"]["samples"] - svc.stats.imu_saturated
+        assert abs(alt_error_m(svc)) < 0.3
+        _all_healthy(svc)
