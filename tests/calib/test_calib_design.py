@@ -27,7 +27,7 @@ from hilnav.calib.design import (
 from hilnav.calib.model import NOISE_KEYS, NoiseModel, load_noise
 from hilnav.configload import ConfigError, dumps_toml, from_mapping, read_toml
 from hilnav.nav.config import NavConfig
-from hilnav.nav.gains import PAPER_SIM, Gains, check_stability, kf_gains
+from hilnav.nav.gains import PAPER_SIM, Gains, check_stability, kf_gains, routh_hurwitz
 from hilnav.nav.gravity import C0_PER_S2
 
 
@@ -201,7 +201,7 @@ def test_designed_gains_minimise_the_outage_variance() -> None:
             assert other > best * 1.0005, (i, factor, other, best)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 @given(
     accel=st.floats(1e-3, 1.0), rate=st.sampled_from([50.0, 100.0, 200.0, 1000.0]),
     rw=st.floats(1e-7, 1e-2), baro=st.floats(0.05, 5.0), bsig=st.floats(0.0, 2.0),
@@ -214,8 +214,17 @@ def test_designed_loop_is_always_stable(accel, rate, rw, baro, bsig, btau, baro_
     assert d.stable, describe(d)
     assert np.all(d.poles.real < 0)
     assert np.all(np.abs(np.exp(d.filter_poles / baro_rate)) < 1.0)
+    # The outage sets follow the paper's Dmax rule, which scales C1 and C2 but keeps C3: for sinh (gains
+    # shrink) that can break C1 (C2 - c0) > C3 — a real property of the rule (SPEC §5). The verdict must
+    # then be reported, and a service config asking for that law refused by name.
     for law in ("tanh", "sinh"):
-        assert all(ok for _, ok in d.kf_stability[law])
+        kf = d.kf[law]
+        assert [ok for _, ok in d.kf_stability[law]] == [ok for _, ok in routh_hurwitz(kf)]
+        if not all(ok for _, ok in d.kf_stability[law]):
+            with pytest.raises(ValueError, match="Routh"):
+                designed_nav(NavConfig(mode=law, accel_noise_mps2=accel, accel_rate_hz=rate,  # type: ignore[arg-type]
+                                       accel_bias_rw_mps2_sqrt_s=rw, baro_noise_m=baro, baro_bias_sigma_m=bsig,
+                                       baro_bias_tau_s=btau), baro_rate)
 
 
 def test_random_constant_bias_gets_a_floor_and_zero_bias_model_is_refused() -> None:
