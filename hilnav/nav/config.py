@@ -57,7 +57,8 @@ class NavConfig:
     gps_gate_sigma: float = 6.0  # reject a GPS altitude whose normalized innovation exceeds this
     gate_reset_s: float = 5.0  # a gate rejecting longer than this re-acquires (SPEC §9)
     gps_timeout_s: float = 0.5  # GPS is invalid when the last valid fix is older than this
-    max_imu_gap_s: float = 0.2  # longer IMU gaps are counted and not integrated
+    max_imu_gap_s: float = 0.2  # longer IMU gaps are counted and coasted, not integrated
+    gap_accel_sigma_mps2: float = 2.0  # unknown vertical acceleration assumed over such a gap (1 sigma)
     max_baro_interval_s: float = 0.5  # cap on the loop's correction interval after a baro gap
     # --- initialisation regime (static alignment, baro datum) ---
     align_s: float = 10.0
@@ -88,7 +89,7 @@ class NavConfig:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         nonneg = (
-            "c1_kf", "c2_kf", "adaptive_min_ratio", "accel_noise_mps2", "accel_bias_sigma_mps2",
+            "c1_kf", "c2_kf", "adaptive_min_ratio", "gap_accel_sigma_mps2", "accel_noise_mps2", "accel_bias_sigma_mps2",
             "accel_bias_rw_mps2_sqrt_s", "baro_bias_sigma_m", "gps_vel_noise_mps", "gate_reset_s",
         )
         for name in nonneg:

@@ -242,10 +242,10 @@ class Estimator:
         elif t - t_prev > self._max_gap_s:  # type: ignore[operator]
             # samples lost: what happened in the gap is unknown, and holding this one sample over it would
             # integrate its vibration into metres per second. Coast instead: no acceleration over the gap
-            # (the covariance grows with the accelerometer noise over dt), attitude from this sample on.
+            # (the covariance takes an unknown acceleration over the gap), attitude from this sample on.
             self.counters["imu_gaps"] += 1
             self.tilt.step(s.ax_mps2, s.ay_mps2, s.az_mps2, 0.0, 0.0, 0.0, 0.0, False)
-            vc.propagate(float(vc.grav.g(vc.h)) + vc.ab - vc.transport_up_mps2, t - t_prev)  # type: ignore[operator]
+            vc.coast(t - t_prev, self.cfg.gap_accel_sigma_mps2)  # type: ignore[operator]
         else:
             dt = t - t_prev  # type: ignore[operator]
             b = self.gyro_bias

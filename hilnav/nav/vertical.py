@@ -355,12 +355,17 @@ class VerticalChannel:
         return use
 
     def _reset_to(self, mask: Any, alt_m: Any, r: float, nu: Any) -> None:
-        """Gate re-acquisition: put h on the measurement and its variance back to the measurement's."""
+        """Gate re-acquisition: a gate that rejected for gate_reset_s means the filter has lost the truth
+        (its covariance claims an accuracy it does not have), so it re-initialises: h on the measurement
+        with the measurement's variance, velocity and accelerometer-error uncertainty back to their
+        initial values (so that the next updates can correct them too), the baro-bias row kept."""
         xp = self.xp
         self.h = xp.where(mask, alt_m, self.h)
         p = self.P
+        p0 = self.p["p0"]
         self.P = [xp.where(mask, r, p[0]), xp.where(mask, 0.0, p[1]), xp.where(mask, 0.0, p[2]),
-                  xp.where(mask, 0.0, p[3]), *p[4:]]
+                  xp.where(mask, 0.0, p[3]), xp.where(mask, p[4] + p0[1], p[4]), xp.where(mask, 0.0, p[5]),
+                  xp.where(mask, 0.0, p[6]), xp.where(mask, p[7] + p0[2], p[7]), xp.where(mask, 0.0, p[8]), p[9]]
         self.counts["gate_resets"] += xp.count(mask)
 
     # ------------------------------------------------------------------ GPS: the EKF update
@@ -438,6 +443,21 @@ class VerticalChannel:
         p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = (np.asarray(x, dtype=float) for x in self.P)
         m = np.array([[p00, p01, p02, p03], [p01, p11, p12, p13], [p02, p12, p22, p23], [p03, p13, p23, p33]])
         return np.moveaxis(m, (0, 1), (-2, -1)) if m.ndim == 3 else m
+
+    def coast(self, dt_s: float, accel_sigma_mps2: float) -> None:
+        """Bridge an interval with no IMU data: no acceleration is integrated (the state keeps its
+        velocity), and the covariance takes an unknown acceleration of ``accel_sigma_mps2`` held over the
+        gap (velocity σ grows by σa·dt, altitude σ by σa·dt²/2), so that the first baro and GPS samples
+        after it are weighed, not gated out as outliers."""
+        self.propagate(self._g0 * (1.0 - self._k1 * self.h + self._k2 * self.h * self.h) + self.ab
+                       - self.transport_up_mps2, dt_s)
+        self._propagate_cov()
+        q = accel_sigma_mps2 * accel_sigma_mps2
+        d2 = dt_s * dt_s
+        p = self.P
+        p[0] = p[0] + q * d2 * d2 / 4.0
+        p[1] = p[1] + q * d2 * dt_s / 2.0
+        p[4] = p[4] + q * d2
 
     def shift_altitude(self, delta_m: Any) -> None:
         """Move the altitude estimate (a datum change), without touching the covariance."""

@@ -151,4 +151,6 @@ def test_imu_gap_is_coasted_not_integrated():
     est.step(ImuSample(3.0 + 2.5, 0.0, 0.0, -3 * g, 0.0, 0.0, 0.0))
     assert est.counters["imu_gaps"] == 1
     assert abs(est.solution().vz_down_mps - v0) < 1e-6
-    assert est.solution().alt_std_m > 0
+    # the covariance takes an unknown acceleration over the gap (2 m/s² 1σ by default): 5 m/s after 2.5 s
+    assert est.solution().vz_std_mps == pytest.approx(5.0, rel=0.01)
+    assert est.solution().alt_std_m == pytest.approx(2.0 * 2.5**2 / 2, rel=0.05)
