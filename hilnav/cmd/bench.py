@@ -143,22 +143,67 @@ def run_nav(seconds: float = 600.0) -> dict[str, Any]:
     res: dict[str, Any] = {"imu_samples": n_imu, "rates_hz": {"imu": 200, "baro": 50, "gps": 10},
                            "block_imu_samples": BLOCK, "modes": {}}
     for mode in MODES:
+        upd = bench_estimator(mode, samples, False)
+        step = bench_estimator(mode, samples, True)
         res["modes"][mode] = {
-            "update_us_per_imu_sample": round(bench_estimator(mode, samples, False), 3),
-            "step_with_solution_us_per_imu_sample": round(bench_estimator(mode, samples, True), 3),
+            "update_us_per_imu_sample": round(upd, 3),
+            "step_with_solution_us_per_imu_sample": round(step, 3),
+            # the service builds a NavSolution at its output rate (≤ 50 Hz), not at every IMU sample
+            "update_plus_solution_at_50hz_us": round(upd + (step - upd) * 50.0 / 200.0, 3),
         }
     fp = bench_filterpy(samples)
     res["filterpy_us_per_imu_sample"] = None if fp is None else round(fp, 3)
-    if fp is not None:
-        res["speedup_vs_filterpy"] = {
-            m: round(fp / v["step_with_solution_us_per_imu_sample"], 2) for m, v in res["modes"].items()
-        }
+    if fp is not None:  # like for like: the filter's work per sample, no output object on either side
+        res["speedup_vs_filterpy"] = {m: round(fp / v["update_us_per_imu_sample"], 2) for m, v in res["modes"].items()}
+    res["targets"] = {"update_us_per_imu_sample": 5.0, "speedup_vs_filterpy": 1.2}
     return res
+
+
+def _proc_cpu_s(pid: int) -> float:
+    """utime + stime of a process (all its threads), from /proc."""
+    import os
+
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def run_service(seconds: float = 60.0, warmup_s: float = 15.0) -> dict[str, Any]:
+    """``hilnav --sim`` at real time and default rates (IMU 200 Hz, baro ≈50 Hz, GPS 10 Hz, ALTITUDE
+    20 Hz): CPU of the whole process, simulators included, over ``seconds`` after ``warmup_s`` (start-up
+    imports and alignment excluded), and the service's own sample-time → MAVLink-datagram latency."""
+    import re
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "hilnav", "--sim", "--duration", str(warmup_s + seconds + 1.0),
+           "--mavlink", "udpout:127.0.0.1:14599"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        time.sleep(warmup_s)
+        c0, w0 = _proc_cpu_s(p.pid), time.monotonic()
+        time.sleep(seconds)
+        c1, w1 = _proc_cpu_s(p.pid), time.monotonic()
+        out, _ = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    m = re.search(r"latency sample→MAVLink: median ([\d.]+) ms, p99 ([\d.]+) ms \((\d+)\)", out)
+    return {
+        "seconds": seconds,
+        "cpu_percent_of_one_core": round(100.0 * (c1 - c0) / (w1 - w0), 2),
+        "latency_median_ms": float(m.group(1)) if m else None,
+        "latency_p99_ms": float(m.group(2)) if m else None,
+        "latency_samples": int(m.group(3)) if m else 0,
+        "targets": {"cpu_percent_of_one_core": 5.0, "latency_p99_ms": 5.0},
+    }
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--what", default="nav,study,replay",
-                   help="comma-separated: nav, study, replay (default all)")
+                   help="comma-separated: nav, study, replay, service (default nav,study,replay; service "
+                   "runs hilnav --sim for --service-seconds at real time)")
+    p.add_argument("--service-seconds", type=float, default=60.0, help="length of the service measurement")
     p.add_argument("--seconds", type=float, default=600.0,
                    help="simulated seconds for the nav benchmark (600 s at 200 Hz = 120k IMU samples)")
     p.add_argument("--json", metavar="PATH", help="also write the figures to PATH")
@@ -166,9 +211,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     what = {w.strip() for w in args.what.split(",") if w.strip()}
-    unknown = what - {"nav", "study", "replay"}
+    unknown = what - {"nav", "study", "replay", "service"}
     if unknown:
-        print(f"hilnav bench: unknown --what {', '.join(sorted(unknown))}; choose from nav, study, replay")
+        print(f"hilnav bench: unknown --what {', '.join(sorted(unknown))}; choose from nav, study, replay, service")
         return 2
     out: dict[str, Any] = {}
     if "nav" in what:
@@ -177,7 +222,8 @@ def run(args: argparse.Namespace) -> int:
               f"median µs per IMU sample over blocks of {BLOCK}:")
         for mode, v in r["modes"].items():
             print(f"  {mode:9s} update {v['update_us_per_imu_sample']:6.2f}   "
-                  f"with NavSolution {v['step_with_solution_us_per_imu_sample']:6.2f}")
+                  f"+ NavSolution at 50 Hz {v['update_plus_solution_at_50hz_us']:6.2f}   "
+                  f"NavSolution every sample {v['step_with_solution_us_per_imu_sample']:6.2f}")
         fp = r["filterpy_us_per_imu_sample"]
         if fp is None:
             print("  FilterPy yardstick: not installed (pip install 'hilnav[bench]')")
@@ -194,6 +240,10 @@ def run(args: argparse.Namespace) -> int:
 
         out["replay"] = replay_bench()
         print("replay:", json.dumps(out["replay"]))
+    if "service" in what:
+        out["service"] = r = run_service(args.service_seconds)
+        print(f"service (hilnav --sim, real time, {r['seconds']:g} s): {r['cpu_percent_of_one_core']} % of one core; "
+              f"latency sample→datagram median {r['latency_median_ms']} ms, p99 {r['latency_p99_ms']} ms")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=2)
