@@ -6,7 +6,7 @@ Figures (times real time: log duration over the best of three runs' CPU time on 
   service's solutions, recorded with :class:`Recorder`; ``read_x`` is reading it back, ``replay_x``
   reading + the estimator in one mode (the service's), ``replay_all_modes_x`` all four modes,
   ``replay_output_20hz_x`` one mode keeping solutions at 20 Hz (``--output-hz 20``).
-- ``dataflash`` / ``ulog``: the shared logs when present (``/work/shared/data`` or ``$HILNAV_DATA``),
+- ``dataflash`` / ``ulog``: the shared logs when present (``$HILNAV_DATA``, else ``../shared/data`` beside the checkout),
   import (parsing) + one mode, and import alone.
 
 :func:`synthetic_samples` is the short simulated run of the round-trip test as well.
@@ -32,7 +32,8 @@ from hilnav.replay.record import Recorder
 from hilnav.replay.run import ReplaySettings, replay
 from hilnav.samples import FIX_3D, BaroSample, GpsFix, ImuSample, NavSolution
 
-SHARED_DATA = Path(os.environ.get("HILNAV_DATA", "/work/shared/data"))
+# the shared flight logs: $HILNAV_DATA, else ../shared/data beside a source checkout
+SHARED_DATA = Path(os.environ.get("HILNAV_DATA", str(Path(__file__).resolve().parents[3] / "shared" / "data")))
 # ISA troposphere (drivers.md §2): p = P0 (1 - h / 44330.77)^(1 / 0.190263)
 _P0_PA = 101325.0
 _ISA_H_M = 44330.77

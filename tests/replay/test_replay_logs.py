@@ -4,6 +4,7 @@ relations (velocity against the derivative of altitude, baro against GPS), and a
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,8 @@ from hilnav.replay.logdata import LogData
 from hilnav.replay.run import ReplaySettings, replay
 from hilnav.samples import BaroSample, GpsFix, ImuSample
 
-DATA = Path("/work/shared/data")
+# the shared flight logs sit beside the clone (../shared/data), or where HILNAV_DATA says
+DATA = Path(os.environ.get("HILNAV_DATA", str(Path(__file__).resolve().parents[3] / "shared" / "data")))
 DF = DATA / "log171.bin"
 UL = DATA / "sample_px4_events.ulg"
 DF_CUT_S = 215.0  # log171 crashes at ~220 s (data README)
