@@ -6,7 +6,7 @@ Figures (times real time: log duration over the best of three runs' CPU time on 
   service's solutions, recorded with :class:`Recorder`; ``read_x`` is reading it back, ``replay_x``
   reading + the estimator in one mode (the service's), ``replay_all_modes_x`` all four modes,
   ``replay_output_20hz_x`` one mode keeping solutions at 20 Hz (``--output-hz 20``).
-- ``dataflash`` / ``ulog``: the shared logs when present (``$HILNAV_DATA``, else ``../shared/data`` beside the checkout),
+- ``dataflash`` / ``ulog``: the shared logs when present (``$HILNAV_DATA``, else ``../shared/data``),
   import (parsing) + one mode, and import alone.
 
 :func:`synthetic_samples` is the short simulated run of the round-trip test as well.
