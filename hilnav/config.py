@@ -60,7 +60,8 @@ class DevicesConfig:
         if self.gps_baud <= 0 or self.gps_target_baud < 0:
             raise ValueError("gps_baud must be > 0 and gps_target_baud >= 0")
         if (self.gps_target_baud or self.gps_rate_hz) and not self.gps_mtk_setup:
-            raise ValueError("gps_target_baud and gps_rate_hz configure an MTK receiver: they need gps_mtk_setup = true")
+            raise ValueError("gps_target_baud and gps_rate_hz configure an MTK receiver: "
+                             "they need gps_mtk_setup = true")
         if self.gps_rate_hz and not 1.0 <= self.gps_rate_hz <= 10.0:
             raise ValueError(f"gps_rate_hz must be within 1..10 Hz (PMTK220), got {self.gps_rate_hz}")
 
