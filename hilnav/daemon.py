@@ -50,6 +50,11 @@ EX_SOFTWARE = 70
 # an IMU that delivers nothing for this long has its configuration read back at once (a silent reset
 # stops the sample clock); 10 sample periods at 200 Hz, well inside the 0.5 s sensor timeout
 IMU_QUIET_S = 0.05
+# the aiding is judged over at least this long after an IMU gap (5 GPS fixes at 10 Hz, 10 baro samples)
+HOLD_JUDGE_S = 0.5
+# ... and for this long after it agreed again: an estimator that bridged a gap in motion can carry a
+# velocity or tilt error that shows only seconds later, as the measurements drift out of its gates
+PROBATION_S = 60.0
 IMU_GAP_REASON = ("IMU samples missing (bridged blind): no navigation solution is published until GPS/baro "
                   "agree with the estimate again")
 # a chip that fails its re-initialisation is retried after this back-off, doubled up to the maximum
@@ -231,6 +236,7 @@ class Service:
         self._gate_snap_t = -math.inf
         self._consistent = False
         self._imu_gap_pending = False
+        self._probation_until_s = -math.inf
         # filled by _build_*
         self.bus: Any = None
         self.mpu: Any = None
@@ -592,6 +598,17 @@ class Service:
         if self._imu_gap_pending:
             self._imu_gap_pending = False
             self._hold_until_consistent(now)
+        elif now < self._probation_until_s and now - self._gate_snap_t >= HOLD_JUDGE_S:
+            # after an IMU gap the IMU delivers again (this is its data): judge the aiding without waiting
+            # for the health tick, to publish again as soon as it agrees and to stop as soon as it does not
+            agree = self._aiding_consistent()
+            if self._nav_withheld_reason is IMU_GAP_REASON and agree:
+                self._imu_recovering = False
+                self._nav_withheld_reason = ""
+                self._probation_until_s = now + PROBATION_S
+                log.info("IMU gap: the estimate agrees with GPS/baro again; navigation solution published again")
+            elif not agree and not self._nav_withheld_reason:
+                self._hold_until_consistent(now)
         pending = False  # an IMU step whose solution has not been taken yet
         sol: NavSolution | None = None
         rec = self.recorder is not None
@@ -689,6 +706,7 @@ class Service:
             # GPS) agrees with it, i.e. a health period of measurements passed the innovation gates
             if consistent:
                 self._imu_recovering = False
+                self._probation_until_s = now + PROBATION_S
             else:
                 self.stats.withheld_after_imu_loss += 1
                 reason = IMU_GAP_REASON
@@ -725,6 +743,7 @@ class Service:
             return
         self._imu_recovering = True
         self._consistent = False
+        self._probation_until_s = math.inf  # judged until it agrees, then for PROBATION_S more
         c = self.estimator.all_counters()
         self._gate_counts = {k: c.get(k, 0) for k in self._gate_counts or c}
         self._gate_snap_t = now
@@ -733,11 +752,11 @@ class Service:
             log.warning("%s", IMU_GAP_REASON)
 
     def _aiding_consistent(self) -> bool:
-        """Over the last health period (>= 0.9 s; a sooner call returns the previous verdict): the aiding
-        measurements were fused and none was gated out or forced in by a gate reset; GPS when it is valid,
-        else the baro."""
+        """Since the previous verdict (>= HOLD_JUDGE_S ago; a sooner call returns it again): the aiding
+        measurements were fused, at most a third of them gated out and none forced in by a gate reset;
+        GPS when it is valid, else the baro."""
         t = self.clock.now()
-        if t - self._gate_snap_t < 0.9:
+        if t - self._gate_snap_t < HOLD_JUDGE_S:
             return self._consistent
         c = self.estimator.all_counters()
         keys = ("gps_updates", "gps_rejected", "baro_updates", "baro_rejected", "gate_resets")
@@ -745,12 +764,14 @@ class Service:
         d = {k: now[k] - self._gate_counts.get(k, 0) for k in keys}
         self._gate_counts = now
         self._gate_snap_t = t
+        # most of them accepted, not all: a late-stamped fix or a spike is gated in normal operation too;
+        # an estimate that has really left the measurements has them all rejected until a gate reset
         if d["gate_resets"]:
             self._consistent = False
         elif self.estimator.gps_valid:
-            self._consistent = d["gps_updates"] > 0 and d["gps_rejected"] == 0
+            self._consistent = d["gps_updates"] > 0 and 2 * d["gps_rejected"] <= d["gps_updates"]
         else:
-            self._consistent = d["baro_updates"] > 0 and d["baro_rejected"] == 0
+            self._consistent = d["baro_updates"] > 0 and 2 * d["baro_rejected"] <= d["baro_updates"]
         return self._consistent
 
     def counters(self) -> dict[str, Any]:
