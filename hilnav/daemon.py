@@ -456,6 +456,16 @@ class Service:
                 self._reinit(name)
         return out
 
+    def _start_imu(self) -> None:
+        """Empty the FIFO right before the reading loop (what piled up during the set-up is nobody's loss)."""
+        from drivers.i2c import DeviceError
+
+        try:
+            self.mpu.start()
+        except DeviceError as exc:  # the worker's first pass meets the same fault and deals with it
+            self._recovery["imu"].note_error(exc)
+        self._imu_data_s = self.clock.now()
+
     def _account_imu(self, batch: list[ImuSample]) -> None:
         """Count the IMU samples that never arrived, from the gaps in the sample times (an overflow, a
         silent reset, a lost chip): what the estimator bridged is reported, not hidden."""
@@ -866,6 +876,7 @@ class Service:
                  self.cfg.mavlink.identity, self.config_source)
         log.info("initialisation: hold still for the %g s static alignment", self.cfg.nav.align_s)
         self._register_gps(loop)
+        self._start_imu()
         self._thread = threading.Thread(target=self._i2c_worker, args=(loop,), name="hilnav-i2c", daemon=True)
         self._thread.start()
         tasks = [asyncio.create_task(c) for c in (self._health_task(), self._mavlink_task())]
@@ -894,6 +905,7 @@ class Service:
             self._close_devices()
             raise
         self._build_sinks()
+        self._start_imu()
         self._next_health_s = clock.now()
 
     def advance_virtual(self, duration_s: float) -> None:
