@@ -43,17 +43,21 @@ def make_samples(seconds: float, imu_hz: float = 200.0, baro_hz: float = 50.0, g
     roll_rate = np.gradient(roll, t)
     f_d = -a_up - g
     noise = rng.normal(0.0, 0.03, (n, 6))
+    fy = np.sin(roll) * f_d + noise[:, 1]
+    fz = np.cos(roll) * f_d + noise[:, 2]
+    # plain Python floats, as the drivers and importers deliver them (numpy scalars are ~10x slower)
+    cols = [c.tolist() for c in (t, noise[:, 0], fy, fz, roll_rate + noise[:, 3] * 0.01, noise[:, 4] * 0.01,
+                                 noise[:, 5] * 0.01, h, v)]
+    tt, ax, ay, az, gx, gy, gz, hh, vv = cols
     out: list[ImuSample | BaroSample | GpsFix] = []
     b_every = round(imu_hz / baro_hz)
     g_every = round(imu_hz / gps_hz)
     for k in range(n):
-        out.append(ImuSample(float(t[k]), noise[k, 0], math.sin(roll[k]) * f_d[k] + noise[k, 1],
-                             math.cos(roll[k]) * f_d[k] + noise[k, 2], roll_rate[k] + noise[k, 3] * 0.01,
-                             noise[k, 4] * 0.01, noise[k, 5] * 0.01))
+        out.append(ImuSample(tt[k], ax[k], ay[k], az[k], gx[k], gy[k], gz[k]))
         if k % b_every == 0:
-            out.append(BaroSample(float(t[k]), 100000.0, 20.0, float(h[k]) + rng.normal(0, 0.5)))
-        if k % g_every == 0 and not 200.0 <= t[k] < 260.0:
-            out.append(GpsFix(float(t[k]), 3, 45.0, 10.0, float(h[k]) + rng.normal(0, 0.3), 0.0, 0.0, float(-v[k])))
+            out.append(BaroSample(tt[k], 100000.0, 20.0, hh[k] + float(rng.normal(0, 0.5))))
+        if k % g_every == 0 and not 200.0 <= tt[k] < 260.0:
+            out.append(GpsFix(tt[k], 3, 45.0, 10.0, hh[k] + float(rng.normal(0, 0.3)), 0.0, 0.0, -vv[k]))
     return out
 
 
