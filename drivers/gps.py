@@ -458,6 +458,11 @@ class GpsReceiver:
         except ValueError:
             self.malformed += 1
             return []
+        if not (-90.0 <= pvt.lat_deg <= 90.0 and -180.0 <= pvt.lon_deg <= 180.0):
+            # the checksum holds but the position is off the Earth (a receiver or link fault the Fletcher
+            # sum cannot see): refused like an NMEA position out of range (nmea._latlon)
+            self.malformed += 1
+            return []
         self._last_ubx_s = t_rx
         if self.protocol == "nmea":
             return []
