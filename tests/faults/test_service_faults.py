@@ -299,3 +299,22 @@ def test_saturated_imu_readings_are_dropped_and_counted() -> None:
         assert svc.estimator.all_counters()["imu"] == svc.counters()["mpu6050"]["samples"] - svc.stats.imu_saturated
         assert abs(alt_error_m(svc)) < 0.3
         _all_healthy(svc)
+
+
+def test_on_a_board_an_error_storm_reopens_the_bus_device() -> None:
+    bus_faults = I2cFaults(burst_every_s=20.0, burst_len_s=0.6)
+    with virtual_service(mpu_bus=bus_faults, baro_bus=bus_faults) as svc:
+        sim_bus = svc.bus
+        opened: list[int] = []
+
+        def reopen() -> object:  # what drivers.bus.open_bus does on a board: a new /dev/i2c-1 handle
+            opened.append(1)
+            sim_bus.open(1)
+            return sim_bus
+
+        svc._open_real_bus = reopen  # type: ignore[method-assign]
+        svc.sim = False  # the worker takes the board's path: close the bus handle and open it again
+        svc.advance_virtual(25.0)
+        svc.sim = True
+        assert opened and svc.stats.bus_reopens == len(opened)
+        _all_healthy(svc)
