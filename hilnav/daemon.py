@@ -44,6 +44,9 @@ from hilnav.telemetry.params import Param
 
 log = logging.getLogger("hilnav")
 
+#: how long after an IMU sample instant the I2C pass reads the FIFO (the sample is there by then)
+I2C_PHASE_MARGIN_S = 0.0004
+
 EX_UNAVAILABLE = 69  # sysexits.h: a device the service needs is absent or wrong
 EX_SOFTWARE = 70
 
@@ -236,6 +239,11 @@ class Service:
         self._gate_snap_t = -math.inf
         self._consistent = False
         self._imu_gap_pending = False
+        rates = cfg.mavlink.rates
+        fastest = max(rates.altitude, rates.local_position_ned, rates.odometry, rates.global_position_int,
+                      rates.vfr_hud, 20.0)
+        self._out_period_s = 1.0 / fastest  # solutions inside a long burst are taken at this spacing
+        self._out_next_t_s = -math.inf
         self._probation_until_s = -math.inf
         # filled by _build_*
         self.bus: Any = None
@@ -390,14 +398,29 @@ class Service:
 
     # ------------------------------------------------------------------ the I2C worker thread
     def _i2c_worker(self, loop: asyncio.AbstractEventLoop) -> None:
-        period = self.cfg.service.i2c_period_s
         while not self._thread_stop.is_set():
             out = self._i2c_cycle()
             if out:
                 loop.call_soon_threadsafe(self._ingest, out)
-            # one period of the service clock; in a fast simulation at least 2 ms of real time, so that
-            # the per-loop bus overhead does not grow with the speed (the FIFO simply holds more samples)
-            self._thread_stop.wait(max(period / self.clock.speed, 0.002) if self.sim else period)
+            wait_s = self._next_i2c_wait_s()
+            # in a fast simulation at least 2 ms of real time, so that the per-loop bus overhead does not
+            # grow with the speed (the FIFO simply holds more samples)
+            self._thread_stop.wait(max(wait_s / self.clock.speed, 0.002) if self.sim else wait_s)
+
+    def _next_i2c_wait_s(self) -> float:
+        """Service seconds until the next pass: about ``i2c_period_s``, phase-locked to the IMU so that
+        the pass runs just after a sample has landed in the FIFO (the driver's cadence clock knows when
+        that is). The solution is taken at the newest sample of each burst, so this, not the period,
+        sets the latency from sample time to MAVLink datagram."""
+        period = self.cfg.service.i2c_period_s
+        cad = getattr(self.mpu, "cadence", None)
+        now = self.clock.now()
+        if cad is None or not cad.t_last_s > 0.0 or self._recovery["imu"].failed:
+            return period
+        per = cad.period_s
+        k = math.ceil((now + period - cad.t_last_s) / per)
+        target = cad.t_last_s + k * per + I2C_PHASE_MARGIN_S
+        return min(max(target - now, 0.25 * period), 2.0 * period)
 
     def _i2c_cycle(self) -> list[ImuSample | BaroSample]:
         """One pass of the sensor schedule: drain the FIFO, poll the baro, count and recover from faults.
@@ -643,19 +666,31 @@ class Service:
                 self.component.publish_raw(s)
             if est.update(s):
                 pending = True
+                if s.t_s >= self._out_next_t_s and s is not samples[-1]:
+                    # an output instant inside a long burst (a fast simulation reads ~100 ms of samples at
+                    # once): publish it now, so the streams keep their rate in service time
+                    self._emit(est.solution(), now)
+                    pending = False
+                    sol = None
         self.stats.samples_in += len(samples)
         if pending:
             sol = est.solution()
         if sol is not None:
-            if self._nav_withheld_reason:
-                self.stats.solutions_withheld += 1
-            else:
-                self.stats.solutions += 1
-                for sink in sinks:
-                    sink.put(sol)
-                sinks[0].drain()  # the MAVLink sink is latest-wins and cheap: no queueing delay
-                self._send_due(now, sol)
+            self._emit(sol, now)
         self._pet_watchdog(now)
+
+    def _emit(self, sol: NavSolution, now: float) -> None:
+        """One solution to the sinks (or withheld, and counted), and the streams that are due."""
+        self._out_next_t_s = sol.t_s + self._out_period_s
+        if self._nav_withheld_reason:
+            self.stats.solutions_withheld += 1
+            return
+        self.stats.solutions += 1
+        sinks = self.sinks
+        for sink in sinks:
+            sink.put(sol)
+        sinks[0].drain()  # the MAVLink sink is latest-wins and cheap: no queueing delay
+        self._send_due(now, sol)
 
     def _send_due(self, now: float, sol: NavSolution) -> None:
         if self.component is None:
@@ -882,7 +917,8 @@ class Service:
         tasks = [asyncio.create_task(c) for c in (self._health_task(), self._mavlink_task())]
         tasks += [asyncio.create_task(s.run()) for s in self.sinks]
         if self.sim:  # the GPS model writes its pseudo-terminal from a thread of its own, like a receiver
-            self.sim_gps.start_thread(poll_real_s=0.002)
+            # 10 ms of service time between pumps (a receiver writes its epoch as one burst), at least 2 ms real
+            self.sim_gps.start_thread(poll_real_s=max(0.01 / self.clock.speed, 0.002))
         if self.duration_s is not None:
             tasks.append(asyncio.create_task(self._duration_task()))
         try:

@@ -226,9 +226,13 @@ class MavlinkComponent:
         self.poll(now_s)
         for link in self.links:
             link.mav.bump_timestamp(self._wall_clock())
+        sol_t = self._sol.t_s if self._sol is not None else None
         for s in STREAMS:
             hz = self._rate_hz[s.name]
-            if hz <= 0.0 or now_s < self._next_due_s[s.name]:
+            # the position streams are paced in the solutions' own (sample) time: "20 Hz" means solutions
+            # 50 ms apart, also when the service runs faster than real time and its ticks are coarse
+            t = sol_t if sol_t is not None and s.name in _POSITION_STREAMS else now_s
+            if hz <= 0.0 or t < self._next_due_s[s.name]:
                 continue
             msgs = self._guarded([], self._build, s.name, True)
             if not msgs:
@@ -236,7 +240,7 @@ class MavlinkComponent:
             self._broadcast(msgs, now_s)
             period = 1.0 / hz
             nxt = self._next_due_s[s.name] + period
-            self._next_due_s[s.name] = nxt if nxt > now_s else now_s + period
+            self._next_due_s[s.name] = nxt if nxt > t else t + period
         for link in self.links:
             for index in link.take_params(PARAMS_PER_TICK):
                 self._send(link, [self._param_value(index)], now_s)
