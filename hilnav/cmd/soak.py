@@ -71,30 +71,33 @@ def _windows(hours: float, first_s: float, every_s: float, length_s: float) -> l
             if first_s + k * every_s < end_s]
 
 
-def fault_plan(hours: float) -> tuple[dict[str, Any], dict[str, Any]]:
+def fault_plan(hours: float, period_s: float = 1800.0) -> tuple[dict[str, Any], dict[str, Any]]:
     """``--faults all``: the ``[sim.faults]`` tables (TOML-shaped) and the per-device bus faults
     (``{"mpu": I2cFaults, "baro": I2cFaults}``) of a run of ``hours``.
 
     Rates are high enough that every kind happens many times an hour, low enough that the sensors are
     mostly healthy. Losses are staggered so that one sensor at a time is gone: the IMU for 3 s, the
-    baro for 8 s, the GPS silent for 15 s, without a fix for 20 s and unplugged for 6 s, every 30 min.
+    baro for 8 s, the GPS silent for 15 s, without a fix for 20 s and unplugged for 6 s, every
+    ``period_s`` (30 min; the CI test compresses the plan to a few minutes). The periodic events
+    (bursts, resets, floods, jumps) are spread over the period in the same proportions.
     """
+    k = period_s / 1800.0
     gps = {
         "garbage_rate": 0.01, "bad_checksum_rate": 0.005, "truncate_rate": 0.005, "merge_rate": 0.002,
-        "nan_rate": 0.002, "jump_every_s": 487.0, "jump_len_s": 2.0, "jump_m": 30.0,
-        "no_fix_windows": _windows(hours, 900.0, 1800.0, 20.0),
-        "silent_windows": _windows(hours, 1500.0, 1800.0, 15.0),
-        "disconnect_windows": _windows(hours, 300.0, 1800.0, 6.0),
+        "nan_rate": 0.002, "jump_every_s": 487.0 * k, "jump_len_s": 2.0, "jump_m": 30.0,
+        "no_fix_windows": _windows(hours, 900.0 * k, period_s, 20.0),
+        "silent_windows": _windows(hours, 1500.0 * k, period_s, 15.0),
+        "disconnect_windows": _windows(hours, 300.0 * k, period_s, 6.0),
     }
     faults = {
         "gps": gps,
-        "mpu": {"silent_reset_every_s": 701.0, "fifo_flood_every_s": 953.0, "spike_rate": 1e-5},
+        "mpu": {"silent_reset_every_s": 701.0 * k, "fifo_flood_every_s": 953.0 * k, "spike_rate": 1e-5},
         "baro": {"adc_zero_rate": 1e-3, "adc_saturate_rate": 5e-4, "spike_rate": 2e-3, "spike_m": 20.0},
     }
-    bus = {"error_rate": 2e-3, "nack_rate": 1e-3, "burst_every_s": 397.0, "burst_len_s": 0.3}
+    bus = {"error_rate": 2e-3, "nack_rate": 1e-3, "burst_every_s": 397.0 * k, "burst_len_s": 0.3}
     per_device = {
-        "mpu": {**bus, "absent_windows": _windows(hours, 600.0, 1800.0, 3.0)},
-        "baro": {**bus, "absent_windows": _windows(hours, 1200.0, 1800.0, 8.0)},
+        "mpu": {**bus, "absent_windows": _windows(hours, 600.0 * k, period_s, 3.0)},
+        "baro": {**bus, "absent_windows": _windows(hours, 1200.0 * k, period_s, 8.0)},
     }
     from hilnav.configload import from_mapping
     from sim.faults import I2cFaults
@@ -242,6 +245,7 @@ class Soak:
     """One soak run; :meth:`run` returns a :class:`SoakResult`. Checks are bounds, see :meth:`_judge`."""
 
     def __init__(self, cfg: hconfig.HilnavConfig, hours: float, *, faults: str = "all", speed: float = 0.0,
+                 fault_period_s: float = 1800.0,
                  hostile_gcs: bool = True, report_every_s: float = 600.0, out: Any = sys.stdout,
                  max_alt_err_m: float = 15.0, max_vz_err_mps: float = 3.0, max_rss_growth_mb: float = 30.0) -> None:
         self.hours = hours
@@ -257,7 +261,7 @@ class Soak:
         mapping = to_mapping(cfg)
         per_device: dict[str, Any] = {}
         if faults == "all":
-            sim_faults, per_device = fault_plan(hours)
+            sim_faults, per_device = fault_plan(hours, fault_period_s)
             mapping["sim"]["faults"].update({k: {**mapping["sim"]["faults"][k], **v} for k, v in sim_faults.items()})
         if self.gcs is not None:
             mapping["mavlink"]["outputs"] = [f"udpout:127.0.0.1:{self.gcs.port}"]

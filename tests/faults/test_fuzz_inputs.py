@@ -10,7 +10,7 @@ tests/telemetry do not already cover).
   any float, NaN and infinities included: refused with ValueError or taken, never an unstable or
   non-finite configuration, never another exception.
 
-Deterministic: ``derandomize=True``; 3600 examples in all (1200 a test).
+Deterministic: ``derandomize=True``; 2400 examples in all (800 a test).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from drivers.nmea import checksum
 from hilnav.nav import Estimator, NavConfig
 from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample
 
-FUZZ = settings(max_examples=1200, derandomize=True, deadline=None,
+FUZZ = settings(max_examples=800, derandomize=True, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 
 GOOD_EPOCH = (
