@@ -22,6 +22,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import gc
 import logging
 import math
 import signal
@@ -270,7 +271,10 @@ class Service:
         from sim.truthcache import BatchedEpochTruth, TabulatedImuTruth
 
         s = self.cfg.sim
-        self.clock = clock if clock is not None else ScaledClock(s.speed)
+        # a host stall longer than 30 ms, or than 0.1 s of simulated time, pauses the simulated world
+        # (sim.clock.ScaledClock); at real time the FIFO (365 ms) rides such stalls out by itself
+        max_step = min(0.03, 0.1 / s.speed) if s.speed > 1.0 else None
+        self.clock = clock if clock is not None else ScaledClock(s.speed, max_step_s=max_step)
         self.sim_world, seeds = make_sim_world(s, self.sim_profile)
         bus = SimBus(self.clock, self.cfg.devices.i2c_bus, rng=np.random.default_rng(seeds[1]))
         d = self.cfg.devices
@@ -726,6 +730,10 @@ class Service:
     def update_health(self) -> Health:
         now = self.clock.now()
         timeout = self.cfg.service.sensor_timeout_s
+        if self.sim and self.clock.speed > 1.0:
+            # faster than real time, the host's scheduling jitter (tens of ms of real time) is multiplied by
+            # the speed: allow for 50 ms of it, or a busy host would read as a lost sensor
+            timeout += 0.05 * self.clock.speed
         gps_timeout = max(timeout, 3.0 / max(self.cfg.sim.gps_rate_hz if self.sim else 1.0, 1.0))
         out: dict[str, SensorHealth] = {}
         for name, st in self.sensors.items():
@@ -912,13 +920,18 @@ class Service:
         log.info("initialisation: hold still for the %g s static alignment", self.cfg.nav.align_s)
         self._register_gps(loop)
         self._start_imu()
+        # Everything built so far lives as long as the service: take it out of the garbage collector's
+        # view, so that a full collection (which stops every thread) stays short and the I2C worker is
+        # never held up longer than the FIFO can hold (365 ms at 200 Hz; much less in a fast simulation)
+        gc.collect()
+        gc.freeze()
         self._thread = threading.Thread(target=self._i2c_worker, args=(loop,), name="hilnav-i2c", daemon=True)
         self._thread.start()
         tasks = [asyncio.create_task(c) for c in (self._health_task(), self._mavlink_task())]
         tasks += [asyncio.create_task(s.run()) for s in self.sinks]
         if self.sim:  # the GPS model writes its pseudo-terminal from a thread of its own, like a receiver
-            # 10 ms of service time between pumps (a receiver writes its epoch as one burst), at least 2 ms real
-            self.sim_gps.start_thread(poll_real_s=max(0.01 / self.clock.speed, 0.002))
+            # 10 ms of service time between pumps (a receiver writes its epoch as one burst), at least 5 ms real
+            self.sim_gps.start_thread(poll_real_s=max(0.01 / self.clock.speed, 0.005))
         if self.duration_s is not None:
             tasks.append(asyncio.create_task(self._duration_task()))
         try:

@@ -13,6 +13,7 @@ object with a ``now() -> float`` method (seconds, monotonic) will do (:class:`Cl
 from __future__ import annotations
 
 import math
+import threading
 import time
 from typing import Protocol
 
@@ -67,17 +68,40 @@ class ScaledClock:
 
     Used by ``hilnav --sim --speed N`` so the whole service runs N times faster than real time
     against the simulators. ``now()`` starts at 0 at construction.
+
+    ``max_step_s`` (real seconds, optional): when the host stalls the whole process for longer than this
+    between two readings of the clock (a virtual machine descheduled for 50-100 ms is common), the
+    simulated world pauses for the excess instead of running ahead of the simulators. A simulation
+    at 20x would otherwise turn a 100 ms stall of the host into 2 s of a FIFO nobody read — a fault of
+    the host, not of the system under test. ``None`` (the default) keeps the clock strictly scaled.
     """
 
-    def __init__(self, speed: float = 1.0) -> None:
+    def __init__(self, speed: float = 1.0, max_step_s: float | None = None) -> None:
         speed = float(speed)
         if not math.isfinite(speed) or speed <= 0.0:
             raise ValueError(f"ScaledClock: speed must be a finite number > 0, got {speed!r}")
+        if max_step_s is not None and not max_step_s > 0.0:
+            raise ValueError(f"ScaledClock: max_step_s must be > 0 or None, got {max_step_s!r}")
         self.speed = speed
+        self.max_step_s = max_step_s
         self._start = time.monotonic()
+        self._last_real = self._start
+        self._sim = 0.0
+        self.paused_s = 0.0  # real seconds of host stalls that the simulated world sat out
+        self._lock = threading.Lock()
 
     def now(self) -> float:
-        return self.speed * (time.monotonic() - self._start)
+        if self.max_step_s is None:
+            return self.speed * (time.monotonic() - self._start)
+        with self._lock:  # read from several threads: one shared, monotonic simulated time
+            real = time.monotonic()
+            step = real - self._last_real
+            self._last_real = real
+            if step > self.max_step_s:
+                self.paused_s += step - self.max_step_s
+                step = self.max_step_s
+            self._sim += self.speed * step
+            return self._sim
 
     monotonic = now
 

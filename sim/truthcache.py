@@ -2,10 +2,11 @@
 
 :meth:`sim.world.TruthWorld.imu_truth` is exact and vectorised, but each call costs milliseconds of
 fixed overhead, and the register-level MPU-6050 asks for a handful of instants at every FIFO access.
-:class:`TabulatedImuTruth` evaluates the world once per ``chunk_s`` on a ``grid_s`` grid and
-interpolates linearly in between: on the smooth trajectories of sim.world (accelerations smoothed
-over ≥ 1 s) the interpolation error at a 1 ms grid is below 1e-6 m/s², far under any sensor's
-noise and quantisation (a 16 g range LSB is 4.8e-3 m/s²). Everything else is passed through.
+:class:`TabulatedImuTruth` evaluates the world once per ``chunk_s`` on a ``grid_s`` grid (short
+chunks: each is computed in one go, on the I2C worker's pass) and interpolates linearly in between: on
+the smooth trajectories of sim.world (accelerations smoothed over >= 1 s) the interpolation error at a
+1 ms grid is below 1e-6 m/s², far under any sensor's noise and quantisation (a 16 g range LSB is
+4.8e-3 m/s²). Everything else is passed through.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 class TabulatedImuTruth:
     """Wraps a world; ``imu_truth(t)`` from a table, other attributes from the world itself."""
 
-    def __init__(self, world: Any, grid_s: float = 0.001, chunk_s: float = 1.0) -> None:
+    def __init__(self, world: Any, grid_s: float = 0.001, chunk_s: float = 0.25) -> None:
         if grid_s <= 0 or chunk_s < 10 * grid_s:
             raise ValueError("grid_s must be > 0 and chunk_s at least 10 grid steps")
         self._world = world
