@@ -730,10 +730,11 @@ class Service:
     def update_health(self) -> Health:
         now = self.clock.now()
         timeout = self.cfg.service.sensor_timeout_s
-        if self.sim and self.clock.speed > 1.0:
+        speed = getattr(self.clock, "speed", 1.0)  # a virtual clock (tests) has no host to wait for
+        if self.sim and speed > 1.0:
             # faster than real time, the host's scheduling jitter (tens of ms of real time) is multiplied by
             # the speed: allow for 50 ms of it, or a busy host would read as a lost sensor
-            timeout += 0.05 * self.clock.speed
+            timeout += 0.05 * speed
         gps_timeout = max(timeout, 3.0 / max(self.cfg.sim.gps_rate_hz if self.sim else 1.0, 1.0))
         out: dict[str, SensorHealth] = {}
         for name, st in self.sensors.items():

@@ -65,6 +65,8 @@ def build_config(args: argparse.Namespace) -> tuple[hconfig.HilnavConfig, str]:
                               "or run `hilnav --sim`")
         data = read_toml(path)
         source = path
+    if args.set:  # an error in a --set value must say so, not blame the file
+        source = f"{source} with --set" if path is not None else "--set"
     for item in args.set:
         if "=" not in item:
             raise ConfigError(item, "--set", "expected KEY=VALUE, e.g. nav.mode=tanh")

@@ -145,9 +145,11 @@ def test_imu_lost_in_flight_no_wrong_solution_is_published_afterwards() -> None:
         assert svc.stats.withheld_after_imu_loss > 0
 
 
-@pytest.mark.xfail(strict=True, reason="hilnav.nav integrates an IMU gap longer than max_imu_gap_s as a hold of "
-                   "the first sample after it and keeps its covariance small, so after an outage in motion the "
-                   "gates reject every GPS/baro measurement and the estimate does not come back (reported)")
+@pytest.mark.xfail(strict=True, reason="after a 3 s IMU outage in a climbing turn the tilt is off by ~12 deg "
+                   "(the attitude changed in the gap) and the accelerometer cannot re-level it while the vehicle "
+                   "turns and accelerates, so f_D stays biased for tens of seconds; the estimator coasts the gap "
+                   "and its gate resets re-initialise velocity, but without a horizontal channel it has no tilt "
+                   "observability in turns. The service withholds the solution meanwhile (previous test)")
 def test_imu_lost_in_flight_the_estimate_comes_back() -> None:
     with virtual_service(mpu_bus=I2cFaults(absent_windows=((100.0, 3.0),))) as svc:
         svc.advance_virtual(130.0)
