@@ -986,6 +986,9 @@ class Service:
 
     def close_virtual(self) -> None:
         """Flush and close what :meth:`open_virtual` opened."""
+        self._close_sinks_and_devices()
+
+    def _close_sinks_and_devices(self) -> None:
         for s in self.sinks:
             s.drain()
         if self.recorder is not None:
@@ -1009,13 +1012,7 @@ class Service:
         if self._loop is not None and self._gps_fd is not None:
             with contextlib.suppress(Exception):
                 self._loop.remove_reader(self._gps_fd)
-        for s in self.sinks:
-            s.drain()
-        if self.recorder is not None:
-            self.recorder.close()
-        if self.component is not None:
-            self.component.close()
-        self._close_devices()
+        self._close_sinks_and_devices()
         self.notifier.close()
         lat = sorted(self.stats.latency_ms)
         if lat:

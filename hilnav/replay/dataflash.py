@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from hilnav.replay.logdata import LogData, Reference, median_rate_hz, merge, tidy
+from hilnav.replay.logdata import LogData, Reference, merge, tidy_streams
 from hilnav.samples import BaroSample, GpsFix, ImuSample
 
 EKF_TYPES = ("XKF1", "NKF1", "EKF1")
@@ -189,14 +189,7 @@ def read_dataflash(
             f"{path}: no {imu_type} messages (instance {imu_instance}): no raw IMU data to replay; "
             "check the log's LOG_BITMASK or choose another IMU instance"
         )
-    imu_t = tidy("imu", imu, counters)
-    baro_t = tidy("baro", baro, counters)
-    gps_t = tidy("gps", gps, counters)
-    rates = {
-        "imu": median_rate_hz([s.t_s for s in imu_t]),
-        "baro": median_rate_hz([s.t_s for s in baro_t]),
-        "gps": median_rate_hz([s.t_s for s in gps_t]),
-    }
+    imu_t, baro_t, gps_t, rates = tidy_streams(imu, baro, gps, counters)
     reference = _ekf_reference(ekf, origin_alt, gps_t, notes, counters)  # type: ignore[arg-type]
     return LogData(str(path), "dataflash", merge(imu_t, baro_t, gps_t), reference, counters, rates, notes)
 

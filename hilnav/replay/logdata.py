@@ -189,3 +189,12 @@ __all__ = [
     "merge",
     "tidy",
 ]
+
+
+def tidy_streams(imu: Iterable[Sample], baro: Iterable[Sample], gps: Iterable[Sample],
+                 counters: dict[str, int]) -> tuple[list[Sample], list[Sample], list[Sample], dict[str, float]]:
+    """:func:`tidy` of the three streams of an importer, and their median rates (Hz)."""
+    out = [tidy(name, stream, counters) for name, stream in (("imu", imu), ("baro", baro), ("gps", gps))]
+    rates = {name: median_rate_hz([s.t_s for s in stream]) for name, stream in zip(("imu", "baro", "gps"), out)}
+    return out[0], out[1], out[2], rates
+

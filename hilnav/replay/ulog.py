@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from hilnav.replay.logdata import LogData, Reference, median_rate_hz, merge, tidy
+from hilnav.replay.logdata import LogData, Reference, merge, tidy_streams
 from hilnav.samples import BaroSample, GpsFix, ImuSample
 
 TOPICS = [
@@ -103,14 +103,7 @@ def read_ulog(path: str | Path, imu_instance: int = 0, baro_instance: int = 0, g
     gps = _gps(g, counters, gps_instance) if g is not None else []
     notes.append(f"GPS from {gname}" if g is not None else "no GPS topic: replay without GPS")
 
-    imu_t = tidy("imu", imu, counters)
-    baro_t = tidy("baro", baro, counters)
-    gps_t = tidy("gps", gps, counters)
-    rates = {
-        "imu": median_rate_hz([s.t_s for s in imu_t]),
-        "baro": median_rate_hz([s.t_s for s in baro_t]),
-        "gps": median_rate_hz([s.t_s for s in gps_t]),
-    }
+    imu_t, baro_t, gps_t, rates = tidy_streams(imu, baro, gps, counters)
     reference = _reference(ulog, counters, notes)
     return LogData(str(path), "ulog", merge(imu_t, baro_t, gps_t), reference, counters, rates, notes)
 
