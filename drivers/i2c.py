@@ -176,3 +176,18 @@ class I2CDevice:
 def be_u16(data: Sequence[int] | bytes, offset: int = 0) -> int:
     """Big-endian unsigned 16 bits (the MS5611 PROM word, the MPU FIFO count)."""
     return (data[offset] << 8) | data[offset + 1]
+
+
+class BusDevice:
+    """What every chip driver exposes of its :class:`I2CDevice` (``self.dev``)."""
+
+    dev: I2CDevice
+
+    @property
+    def bus_errors(self) -> int:
+        return self.dev.bus_errors
+
+    @property
+    def address(self) -> int:
+        return self.dev.address
+

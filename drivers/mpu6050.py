@@ -21,7 +21,7 @@ import struct
 import time
 from collections.abc import Callable, Sequence
 
-from drivers.i2c import DeviceError, I2CDevice, SMBusLike, be_u16
+from drivers.i2c import BusDevice, DeviceError, I2CDevice, SMBusLike, be_u16
 from hilnav.samples import ImuSample
 
 # --- registers (RM section 3, register map) --------------------------------------------------------
@@ -234,7 +234,7 @@ class CadenceClock:
         self._start_window(t_read)
 
 
-class MPU6050:
+class MPU6050(BusDevice):
     """MPU-6050 on an I2C bus. The constructor probes (WHO_AM_I), resets, configures, starts the FIFO.
 
     ``sample_rate_hz`` must be reachable as gyro_rate/(1+n), n = 0..255 (gyro_rate 1 kHz, or 8 kHz
@@ -319,14 +319,6 @@ class MPU6050:
         self._initialise()
 
     # --- set-up ----------------------------------------------------------------------------------
-    @property
-    def bus_errors(self) -> int:
-        return self.dev.bus_errors
-
-    @property
-    def address(self) -> int:
-        return self.dev.address
-
     def probe(self) -> int:
         """Read WHO_AM_I; raise a DeviceError that says what answered and what to check."""
         value = self.dev.read_u8(REG_WHO_AM_I)

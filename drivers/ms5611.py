@@ -22,7 +22,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from drivers.i2c import DeviceError, I2CDevice, SMBusLike, be_u16
+from drivers.i2c import BusDevice, DeviceError, I2CDevice, SMBusLike, be_u16
 from hilnav.samples import BaroSample
 
 CMD_RESET = 0x1E
@@ -157,7 +157,7 @@ _D1 = "D1"
 _D2 = "D2"
 
 
-class MS5611:
+class MS5611(BusDevice):
     """MS5611 on an I2C bus. The constructor resets the chip and reads and checks its PROM.
 
     Counters: ``failed_conversions`` (ADC 0 / 0xFFFFFF, conversion repeated), ``bus_errors``
@@ -205,14 +205,6 @@ class MS5611:
         self.prom = self._read_prom(check_crc)
 
     # --- set-up ----------------------------------------------------------------------------------
-    @property
-    def bus_errors(self) -> int:
-        return self.dev.bus_errors
-
-    @property
-    def address(self) -> int:
-        return self.dev.address
-
     def reset(self) -> None:
         """RESET command, then the PROM reload time. A NACK here is "not found"."""
         self.dev.command(CMD_RESET)

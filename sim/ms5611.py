@@ -88,10 +88,10 @@ def make_prom(c: Sequence[int], factory: int = 0, w7_reserved: int = 0x010) -> t
     return tuple(words)
 
 
-def compensate(prom: Sequence[int], d1: int, d2: int) -> tuple[int, int]:
-    """(pressure in Pa, temperature in 0.01 degC) from D1/D2, datasheet first and second order.
+def _terms(prom: Sequence[int], d2: int) -> tuple[int, int, int]:
+    """(TEMP, OFF, SENS) of D2, datasheet first and second order: what compensation and its inverse share.
 
-    Integer arithmetic with Python's ``>>`` (floor, like Linux ms5611_core.c); D1*SENS exceeds 2**53.
+    Integer arithmetic with Python's ``>>`` (floor, like Linux ms5611_core.c).
     """
     c1, c2, c3, c4, c5, c6 = prom[1:7]
     dt = d2 - (c5 << 8)
@@ -108,6 +108,15 @@ def compensate(prom: Sequence[int], d1: int, d2: int) -> tuple[int, int]:
         temp -= t2
         off -= off2
         sens -= sens2
+    return temp, off, sens
+
+
+def compensate(prom: Sequence[int], d1: int, d2: int) -> tuple[int, int]:
+    """(pressure in Pa, temperature in 0.01 degC) from D1/D2, datasheet first and second order.
+
+    Integer arithmetic with Python's ``>>`` (floor, like Linux ms5611_core.c); D1*SENS exceeds 2**53.
+    """
+    temp, off, sens = _terms(prom, d2)
     p = (((d1 * sens) >> 21) - off) >> 15
     return p, temp
 
@@ -130,20 +139,8 @@ def raw_from_physical(prom: Sequence[int], pressure_pa: float, temp_c: float) ->
     d2 = lo
     if d2 > 0 and abs(compensate(prom, 0, d2 - 1)[1] - target_t) < abs(compensate(prom, 0, d2)[1] - target_t):
         d2 -= 1
-    # OFF and SENS of this D2, second order included: recover them from two evaluations
-    c1, c2, c3, c4, c5, c6 = prom[1:7]
-    dt = d2 - (c5 << 8)
-    temp = 2000 + ((dt * c6) >> 23)
-    off = (c2 << 16) + ((c4 * dt) >> 7)
-    sens = (c1 << 15) + ((c3 * dt) >> 8)
-    if temp < 2000:
-        off2 = (5 * (temp - 2000) ** 2) >> 1
-        sens2 = (5 * (temp - 2000) ** 2) >> 2
-        if temp < -1500:
-            off2 += 7 * (temp + 1500) ** 2
-            sens2 += (11 * (temp + 1500) ** 2) >> 1
-        off -= off2
-        sens -= sens2
+    # OFF and SENS of this D2, second order included
+    _, off, sens = _terms(prom, d2)
     if sens <= 0:
         raise ValueError(f"PROM coefficients give SENS <= 0 at {temp_c} degC; not a usable MS5611 PROM")
     # P = (D1*SENS/2^21 - OFF)/2^15, floored; aim half a count up so the floor lands on round(P)
