@@ -14,7 +14,9 @@ Sentence types that are framed correctly but not decoded here come back as :clas
 
 from __future__ import annotations
 
+import functools
 import math
+import operator
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -110,6 +112,8 @@ Sentence = Gga | Rmc | Vtg | Gsa | PmtkAck | OtherSentence
 
 def checksum(body: str) -> int:
     """XOR of the characters between ``$`` and ``*``."""
+    if body.isascii():
+        return functools.reduce(operator.xor, body.encode("ascii"), 0)
     c = 0
     for ch in body:
         c ^= ord(ch)
@@ -137,7 +141,7 @@ def split_frame(line: str | bytes) -> tuple[str, list[str]]:
         raise NmeaError("malformed", "sentence does not start with '$'")
     if len(text) > MAX_SENTENCE_LEN:
         raise NmeaError("malformed", f"sentence of {len(text)} characters exceeds {MAX_SENTENCE_LEN}")
-    if any(not (32 <= ord(ch) < 127) for ch in text):
+    if not (text.isascii() and text.isprintable()):  # ASCII 32..126 only
         raise NmeaError("malformed", "control or non-ASCII character in sentence")
     star = text.rfind("*")
     if star < 0:

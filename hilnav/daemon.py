@@ -47,6 +47,8 @@ log = logging.getLogger("hilnav")
 
 #: how long after an IMU sample instant the I2C pass reads the FIFO (the sample is there by then)
 I2C_PHASE_MARGIN_S = 0.0004
+# the longest the I2C worker holds samples back from the fusion step between output instants (see _hold)
+HANDOFF_MAX_S = 0.1
 
 EX_UNAVAILABLE = 69  # sysexits.h: a device the service needs is absent or wrong
 EX_SOFTWARE = 70
@@ -224,6 +226,9 @@ class Service:
         self._ready_sent = False
         self._last_pet = -math.inf
         self._gps_fd: int | None = None
+        self._link_fds: set[int] = set()
+        self._readers: dict[int, Callable[[], None]] = {}  # fd -> the callback the loop runs for it
+        self._mav_wake: asyncio.Event | None = None
         self._nav_withheld_reason = ""
         self._last_health: Health | None = None
         self._phase_logged = ""
@@ -240,6 +245,11 @@ class Service:
         self._gate_snap_t = -math.inf
         self._consistent = False
         self._imu_gap_pending = False
+        # samples the I2C worker has read and the fusion step has not taken yet (see _hold)
+        self._held: list[Any] = []
+        self._held_lock = threading.Lock()
+        self._held_since_s = 0.0
+        self._handoff_queued = False
         rates = cfg.mavlink.rates
         fastest = max(rates.altitude, rates.local_position_ned, rates.odometry, rates.global_position_int,
                       rates.vfr_hud, 20.0)
@@ -402,14 +412,50 @@ class Service:
 
     # ------------------------------------------------------------------ the I2C worker thread
     def _i2c_worker(self, loop: asyncio.AbstractEventLoop) -> None:
+        sim_gps = self.sim_gps if self.sim else None
         while not self._thread_stop.is_set():
             out = self._i2c_cycle()
-            if out:
-                loop.call_soon_threadsafe(self._ingest, out)
+            if sim_gps is not None:
+                # the simulated receiver writes its due epochs to its pty on this thread's wake-ups (at
+                # most one I2C period late, 15 ms): a thread of its own would add ten wake-ups a
+                # second, and the event loop often takes the epoch and the I2C samples in one wake-up
+                sim_gps.pump()
+            if out and self._hold(out):
+                loop.call_soon_threadsafe(self._ingest_held)
             wait_s = self._next_i2c_wait_s()
             # in a fast simulation at least 2 ms of real time, so that the per-loop bus overhead does not
             # grow with the speed (the FIFO simply holds more samples)
             self._thread_stop.wait(max(wait_s / self.clock.speed, 0.002) if self.sim else wait_s)
+
+    def _hold(self, out: list[ImuSample | BaroSample]) -> bool:
+        """Add a pass's samples to those waiting for the fusion step; True when the event loop should take
+        them now. That is when they reach the next output instant (so the latency from sample to
+        datagram is the worker's, not this batching's), when the oldest has waited ``HANDOFF_MAX_S``,
+        or when the worker saw an IMU gap. Otherwise they wait: each wake-up of the event loop costs
+        far more CPU on a small board or a virtual machine than fusing a few more samples at once."""
+        with self._held_lock:
+            first = not self._held
+            self._held.extend(out)
+            if first:
+                self._held_since_s = self.clock.now()
+            if self._handoff_queued:
+                return False
+            t_newest = max(s.t_s for s in out)
+            go = (t_newest >= self._out_next_t_s or self._imu_gap_pending
+                  or self.clock.now() - self._held_since_s >= HANDOFF_MAX_S)
+            self._handoff_queued = go
+            return go
+
+    def _take_held(self) -> list[Any]:
+        with self._held_lock:
+            held, self._held = self._held, []
+            self._handoff_queued = False
+            return held
+
+    def _ingest_held(self) -> None:
+        held = self._take_held()
+        if held:
+            self._ingest(held)
 
     def _next_i2c_wait_s(self) -> float:
         """Service seconds until the next pass: about ``i2c_period_s``, phase-locked to the IMU so that
@@ -606,23 +652,52 @@ class Service:
         new._hilnav_prev_bus_errors = getattr(old, "_hilnav_prev_bus_errors", 0) + old.bus_errors
 
     # ------------------------------------------------------------------ GPS reader
+    def _watch(self, fd: int, callback: Callable[[], None]) -> None:
+        assert self._loop is not None
+        self._loop.add_reader(fd, callback)
+        self._readers[fd] = callback
+
+    def _unwatch(self, fd: int, callback: Callable[[], None]) -> None:
+        """Stop watching ``fd`` for ``callback`` only: a closed descriptor's number may already belong to
+        another port (a GPS reopened while a MAVLink link was down), whose reader must stay."""
+        if self._loop is not None and self._readers.get(fd) is callback:
+            del self._readers[fd]
+            with contextlib.suppress(Exception):
+                self._loop.remove_reader(fd)
+
     def _register_gps(self, loop: asyncio.AbstractEventLoop) -> None:
         fd = self.gps.fileno() if self.gps.is_open else None
         if fd == self._gps_fd:
             return
         if self._gps_fd is not None:
-            with contextlib.suppress(Exception):
-                loop.remove_reader(self._gps_fd)
+            self._unwatch(self._gps_fd, self._on_gps_readable)
         self._gps_fd = None
         if fd is not None and fd >= 0:
-            loop.add_reader(fd, self._on_gps_readable)
+            self._watch(fd, self._on_gps_readable)
             self._gps_fd = fd
             self.stats.gps_reader_registrations += 1
 
+    def _register_links(self) -> None:
+        """Readers on the MAVLink links (a ground station talks back); a reopened link has a new fd."""
+        if self.component is None or self._loop is None:
+            return
+        fds = set(self.component.filenos())
+        for fd in self._link_fds - fds:
+            self._unwatch(fd, self._on_link_readable)
+        for fd in fds - self._link_fds:
+            self._watch(fd, self._on_link_readable)
+        self._link_fds = fds
+
+    def _on_link_readable(self) -> None:
+        assert self.component is not None
+        self.component.poll(self.clock.now())
+        if self._mav_wake is not None:  # a PARAM_REQUEST_LIST queues values: the MAVLink task sends them
+            self._mav_wake.set()
+
     def _on_gps_readable(self) -> None:
         fixes = self.gps.read_available()
-        if fixes:
-            self._ingest(fixes)
+        if fixes:  # after the IMU and baro samples the worker holds: the estimator sees them in order
+            self._ingest([*self._take_held(), *fixes])
         if self._loop is not None and (not self.gps.is_open or self.gps.fileno() != self._gps_fd):
             self._register_gps(self._loop)
 
@@ -650,6 +725,7 @@ class Service:
         sol: NavSolution | None = None
         rec = self.recorder is not None
         sinks = self.sinks
+        t_end_s = max(s.t_s for s in samples)
         for s in samples:
             kind = type(s)
             if pending and kind is not ImuSample:
@@ -670,9 +746,11 @@ class Service:
                 self.component.publish_raw(s)
             if est.update(s):
                 pending = True
-                if s.t_s >= self._out_next_t_s and s is not samples[-1]:
-                    # an output instant inside a long burst (a fast simulation reads ~100 ms of samples at
-                    # once): publish it now, so the streams keep their rate in service time
+                if s.t_s >= self._out_next_t_s and t_end_s >= s.t_s + self._out_period_s:
+                    # an output instant inside a long burst that reaches the next one too (a fast
+                    # simulation reads ~100 ms of samples at once): publish it now, so the streams keep
+                    # their rate in service time. The last instant of a burst is published at its end,
+                    # from the newest sample: that is the latency the ground station sees.
                     self._emit(est.solution(), now)
                     pending = False
                     sol = None
@@ -873,14 +951,33 @@ class Service:
                 if self._gps_fd is None:  # port gone: let the driver retry its reopen
                     fixes = self.gps.read_available()
                     if fixes:
-                        self._ingest(fixes)
+                        self._ingest([*self._take_held(), *fixes])
             await self._sleep(1.0)
 
     async def _mavlink_task(self) -> None:
+        """Ticks the component when the clock says something is due (heartbeat, status streams, queued
+        parameters, a link to reopen) or a link delivered input, and sleeps in between: the position
+        streams go out from the fusion step, at each published solution. A thread that polls at
+        100 Hz costs 1-3 % of a core on a virtual machine in wake-ups alone."""
+        loop = asyncio.get_running_loop()
+        self._mav_wake = wake = asyncio.Event()
+        comp = self.component
         while True:
-            if self.component is not None:
-                self.component.tick(self.clock.now())
-            await asyncio.sleep(0.01)
+            now = self.clock.now()
+            if comp is not None:
+                comp.tick(now)
+                self._register_links()
+                delay_s = min(comp.next_due_s(now) - now, 1.0)
+            else:
+                delay_s = 1.0
+            # at least 1 ms of service time, so that a stream due now but not sendable cannot spin
+            delay_s = max(delay_s, 0.001) / self.clock.speed if self.sim else max(delay_s, 0.001)
+            wake.clear()
+            timer = loop.call_later(delay_s, wake.set)
+            try:
+                await wake.wait()
+            finally:
+                timer.cancel()
 
     async def _sleep(self, service_s: float) -> None:
         await asyncio.sleep(service_s / self.clock.speed if self.sim else service_s)
@@ -888,8 +985,9 @@ class Service:
     async def _duration_task(self) -> None:
         assert self.duration_s is not None
         t_end = self.clock.now() + self.duration_s
-        while self.clock.now() < t_end:
-            await asyncio.sleep(min(0.05, max(0.001, (t_end - self.clock.now()) / self.clock.speed)))
+        while (left_s := t_end - self.clock.now()) > 0.0:
+            # a scaled clock may pause through host stalls: sleep for what is left, then look again
+            await asyncio.sleep(max(0.001, left_s / self.clock.speed))
         log.info("--duration %g s reached", self.duration_s)
         self._stop.set()
 
@@ -930,9 +1028,6 @@ class Service:
         self._thread.start()
         tasks = [asyncio.create_task(c) for c in (self._health_task(), self._mavlink_task())]
         tasks += [asyncio.create_task(s.run()) for s in self.sinks]
-        if self.sim:  # the GPS model writes its pseudo-terminal from a thread of its own, like a receiver
-            # 10 ms of service time between pumps (a receiver writes its epoch as one burst), at least 5 ms real
-            self.sim_gps.start_thread(poll_real_s=max(0.01 / self.clock.speed, 0.005))
         if self.duration_s is not None:
             tasks.append(asyncio.create_task(self._duration_task()))
         try:
@@ -1009,9 +1104,9 @@ class Service:
         self._thread_stop.set()
         if self._thread is not None:
             self._thread.join(timeout=1.0)
-        if self._loop is not None and self._gps_fd is not None:
-            with contextlib.suppress(Exception):
-                self._loop.remove_reader(self._gps_fd)
+        self._ingest_held()  # what the worker read last goes into the recording too
+        for fd, callback in list(self._readers.items()):
+            self._unwatch(fd, callback)
         self._close_sinks_and_devices()
         self.notifier.close()
         lat = sorted(self.stats.latency_ms)

@@ -203,10 +203,12 @@ class BaroErrorModel:
         self._started = False
 
     def apply(self, alt_true_m: ArrayLike, dt_s: float) -> FloatArray:
-        h, single = _series(alt_true_m, self.shape, "BaroErrorModel.apply")
         e = self.errors
         p = math.exp(-max(dt_s, 0.0) / e.bias_tau_s)
         drive = e.bias_m * math.sqrt(1.0 - p * p)
+        if type(alt_true_m) is float and not self.shape:
+            return self._apply_one(alt_true_m, p, drive)
+        h, single = _series(alt_true_m, self.shape, "BaroErrorModel.apply")
         n = h.shape[0]
         kicks = self.rng.normal(0.0, 1.0, h.shape) if drive > 0.0 else np.zeros(h.shape)
         bias = np.empty(h.shape)
@@ -221,6 +223,20 @@ class BaroErrorModel:
         if e.noise_m > 0.0:
             out = out + self.rng.normal(0.0, e.noise_m, h.shape)
         return out[0] if single else out
+
+    def _apply_one(self, h: float, p: float, drive: float) -> FloatArray:
+        """:meth:`apply` for one altitude in plain floats (the simulated chip converts one at a time):
+        the same draws from the generator in the same order, so the same values."""
+        kick = self.rng.normal(0.0, 1.0) if drive > 0.0 else 0.0
+        b = float(self.bias_m)
+        if self._started:
+            b = p * b + drive * kick
+        self._started = True
+        self.bias_m = np.array(b, dtype=float)
+        out = h + b + float(self.scale) * h
+        if self.errors.noise_m > 0.0:
+            out += self.rng.normal(0.0, self.errors.noise_m)
+        return np.float64(out)  # type: ignore[return-value]
 
 
 class GpsErrorModel:

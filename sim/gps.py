@@ -8,7 +8,7 @@ Constructor (the contract other packages build against)::
     gps.port_path      # the path a driver opens, exactly as it would open /dev/ttyAMA0
     gps.pump() -> int  # call often: emits every epoch due at clock.now(), answers commands
     gps.close()
-    gps.start_thread() / gps.stop_thread()   # pump from a thread (hilnav --sim with a ScaledClock)
+    gps.start_thread() / gps.stop_thread()   # pump from a thread, woken at epochs and commands
 
 ``world`` is anything with ``state(t_s) -> TruthState`` (a :class:`sim.world.TruthWorld`).
 ``protocol``: "nmea" (GGA, GSA, RMC, VTG by default; GLL on request), "ubx" (NAV-PVT, 92-byte
@@ -46,10 +46,10 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import select
 import struct
 import termios
 import threading
-import time
 import tty
 from collections import Counter
 from dataclasses import dataclass
@@ -583,16 +583,41 @@ class SimGps:
         self.stats["bytes_dropped"] += len(data) - n
 
     # --- lifetime -------------------------------------------------------------------------------
-    def start_thread(self, poll_real_s: float = 0.005) -> None:
-        """Pump from a daemon thread every ``poll_real_s`` wall seconds (for a ScaledClock)."""
+    def next_event_s(self) -> float:
+        """Clock time of the next thing :meth:`pump` has to do by itself: the next epoch, or the next edge
+        of a disconnect window (commands from the host are answered whenever they arrive)."""
+        with self._lock:
+            now = self.clock.now()
+            t = round(self._next_k * self.period_s, 9)
+            for start, length in self.faults.disconnect_windows:
+                for edge in (start, start + length):
+                    if now < edge < t:
+                        t = edge
+            return t
+
+    def start_thread(self, max_wait_real_s: float = 0.1) -> None:
+        """Pump from a daemon thread (for a real-time or scaled clock). The thread sleeps until the next
+        epoch (:meth:`next_event_s`) or until the host writes to the port, whichever comes first, and at
+        most ``max_wait_real_s`` (so that :meth:`stop_thread` returns promptly): a receiver is quiet
+        between epochs, and every wake-up of a thread costs CPU (50-100 µs each on a virtual machine)."""
         if self._thread is not None:
             return
         self._stop.clear()
+        speed = float(getattr(self.clock, "speed", 1.0))
 
         def loop() -> None:
             while not self._stop.is_set():
                 self.pump()
-                time.sleep(poll_real_s)
+                wait_s = (self.next_event_s() - self.clock.now()) / speed
+                wait_s = min(max(wait_s, 0.0), max_wait_real_s)
+                fd = self._master  # the pty is opened and closed by pump(), on this thread only
+                if fd is None:
+                    self._stop.wait(wait_s)
+                    continue
+                # readable = the host wrote a command (the model holds the slave end open itself, so
+                # the master never reports a hang-up); answered at once, as a receiver would
+                with contextlib.suppress(OSError, ValueError):
+                    select.select([fd], [], [], wait_s)
 
         self._thread = threading.Thread(target=loop, name="sim-gps", daemon=True)
         self._thread.start()

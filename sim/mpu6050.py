@@ -75,6 +75,8 @@ WHO_AM_I = 0x75
 
 WHO_AM_I_VALUE = 0x68
 FIFO_SIZE_B = 1024
+#: sample instants the model computes per call when the reader keeps up (160 ms at 200 Hz)
+AHEAD_SAMPLES = 32
 G_STD_MPS2 = 9.80665
 
 # bits
@@ -98,6 +100,21 @@ _READ_ONLY = {INT_STATUS, FIFO_COUNTH, FIFO_COUNTL, WHO_AM_I, *range(ACCEL_XOUT_
 # FIFO_EN bit for each of the 7 output words, in register order (accel x y z, temp, gyro x y z)
 _FIFO_BITS = (0x08, 0x08, 0x08, 0x80, 0x40, 0x20, 0x10)
 _CHIP_FROM_FRD = np.array([1.0, -1.0, -1.0])
+
+
+class _Ahead:
+    """Sample instants computed ahead: raw words (n, 7), which carry a spike, and the same serialised as
+    the output registers (14 bytes each) and as FIFO packets for ``mask`` (the FIFO_EN selection)."""
+
+    __slots__ = ("n", "packet_bytes", "packets", "raw", "spiked", "spikes_before", "words")
+
+    def __init__(self, raw: np.ndarray, spiked: np.ndarray, mask: list[bool]) -> None:
+        self.raw, self.spiked, self.n = raw, spiked, len(raw)
+        big_endian = raw.astype(">i2")  # RM 4.17-4.19: high byte first
+        self.words = big_endian.tobytes()
+        self.packets = big_endian[:, np.array(mask, dtype=bool)].tobytes()
+        self.packet_bytes = 2 * sum(mask)
+        self.spikes_before = [0, *np.cumsum(spiked).tolist()]
 
 
 def reset_registers() -> bytearray:
@@ -143,7 +160,11 @@ class SimMPU6050:
         self._next_sample_t: float | None = None  # None while the sample clock is stopped
         self._t_updated = clock.now()
         self._pending_resets = sorted(self.faults.silent_reset_at_s)
+        self._event_faults = bool(self._pending_resets or self.faults.silent_reset_every_s > 0.0
+                                  or self.faults.fifo_flood_every_s > 0.0)
         self.last_sample_t_s = math.nan
+        self._ahead: _Ahead | None = None  # the instants from _next_sample_t on, computed ahead
+        self._ahead_i = 0
         self.last_raw = np.zeros(7, dtype=np.int16)  # accel xyz, temp, gyro xyz as in the registers
 
     # --- derived configuration --------------------------------------------------------------------
@@ -184,12 +205,17 @@ class SimMPU6050:
 
     # --- time -----------------------------------------------------------------------------------
     def _restart_sample_clock(self, t: float) -> None:
+        self._ahead = None
         self._next_sample_t = t + 1.0 / self.sample_rate_hz if self.running else None
 
     def _update(self) -> None:
         """Bring the chip up to the clock: faults due, then every sample instant that has passed."""
         now = self.clock.now()
         t0 = self._t_updated
+        if not self._event_faults:  # the common case: no fault events to interleave
+            self._produce_until(now)
+            self._t_updated = now
+            return
         events: list[tuple[float, str]] = []
         while self._pending_resets and self._pending_resets[0] <= now:
             t_ev = self._pending_resets.pop(0)
@@ -218,25 +244,56 @@ class SimMPU6050:
         # only the samples that can still be in the FIFO (or, without it, the newest) are computed
         keep = min(n, FIFO_SIZE_B // self.fifo_packet_bytes + 2) if self.fifo_enabled else 1
         first = n - keep
-        t_k = self._next_sample_t + period * np.arange(first, n)
+        if first:
+            # the reader is so late that older samples are pushed out anyway: compute the survivors only
+            self._ahead = None
+            t_k = self._next_sample_t + period * np.arange(first, n)
+            raw, spiked = self._sample(t_k, period * (1 + first))
+            self._output(_Ahead(raw, spiked, self.fifo_packet_mask), 0, keep, clear_fifo=True)
+        else:
+            ahead = self._ahead
+            if ahead is None or self._ahead_i + n > ahead.n:
+                ahead = self._compute_ahead(n, period)
+            self._output(ahead, self._ahead_i, n, clear_fifo=False)
+            self._ahead_i += n
+        self.last_sample_t_s = self._next_sample_t + period * (n - 1)
         self._next_sample_t += n * period
         self.stats["samples"] += n
-        raw = self._sample(t_k, period * (1 + first) if first else period)
-        self.last_raw = raw[-1]
-        self.last_sample_t_s = float(t_k[-1])
-        self.regs[ACCEL_XOUT_H : GYRO_ZOUT_L + 1] = raw[-1].astype(">i2").tobytes()
+
+    def _compute_ahead(self, n: int, period: float) -> _Ahead:
+        """The sensor model for the next :data:`AHEAD_SAMPLES` (at least ``n``) sample instants from
+        ``_next_sample_t`` in one vectorised call, serialised as the chip would output them. Its cost is
+        mostly per call, so the samples are computed ahead and released as their instants pass. The
+        chip's state changes only through a register write or a reset, and both drop what is ahead."""
+        assert self._next_sample_t is not None  # only called while the chip samples
+        old, i = self._ahead, self._ahead_i
+        have = old.raw[i:] if old is not None else np.empty((0, 7), dtype=np.int16)
+        have_spiked = old.spiked[i:] if old is not None else np.empty(0, dtype=bool)
+        m = max(n - len(have), AHEAD_SAMPLES)
+        t_k = self._next_sample_t + period * np.arange(len(have), len(have) + m)
+        raw, spiked = self._sample(t_k, period)
+        self._ahead = _Ahead(np.concatenate([have, raw]), np.concatenate([have_spiked, spiked]),
+                             self.fifo_packet_mask)
+        self._ahead_i = 0
+        return self._ahead
+
+    def _output(self, ahead: _Ahead, i: int, n: int, *, clear_fifo: bool) -> None:
+        """Samples ``i .. i+n-1`` of ``ahead`` reach the output registers and the FIFO."""
+        j = i + n
+        self.injected["spike"] += ahead.spikes_before[j] - ahead.spikes_before[i]  # counted when output
+        self.last_raw = ahead.raw[j - 1]
+        self.regs[ACCEL_XOUT_H : GYRO_ZOUT_L + 1] = ahead.words[(j - 1) * 14 : j * 14]
         self.regs[INT_STATUS] |= INT_DATA_RDY
         if self.fifo_enabled:
-            mask = np.array(self.fifo_packet_mask)
-            data = raw[:, mask].astype(">i2").tobytes()
-            if first:
+            if clear_fifo:
                 # everything older was pushed out by the samples not computed; the append below
                 # (keep * packet > 1024 B) overflows and flags it once
                 self.fifo.clear()
-            self._fifo_append(data)
+            size = ahead.packet_bytes
+            self._fifo_append(ahead.packets[i * size : j * size])
 
-    def _sample(self, t_k: np.ndarray, dt_first: float) -> np.ndarray:
-        """Raw register words (n, 7) for the sample instants t_k."""
+    def _sample(self, t_k: np.ndarray, dt_first: float) -> tuple[np.ndarray, np.ndarray]:
+        """Raw register words (n, 7) for the sample instants t_k, and which of them carry a spike."""
         cfg = self.dlpf_cfg
         t_acc = t_k - ACCEL_DELAY_S[cfg]
         if cfg in (0, 7):  # gyro at 8 kHz, accelerometer held at its 1 kHz samples
@@ -259,13 +316,13 @@ class SimMPU6050:
         words[:, 3] = (self.die_temp_c - 36.53) * 340.0
         words[:, 4:7] = np.degrees(g_meas) * self.gyro_lsb_per_dps
         raw = np.clip(np.rint(words), -32768, 32767)
+        hit = np.zeros(n, dtype=bool)
         if self.faults.spike_rate > 0.0:
             hit = self.rng.random(n) < self.faults.spike_rate
             for i in np.flatnonzero(hit):
                 axis = int(self.rng.choice([0, 1, 2, 4, 5, 6]))
                 raw[i, axis] = 32767 if self.rng.random() < 0.5 else -32768
-                self.injected["spike"] += 1
-        return raw.astype(np.int16)
+        return raw.astype(np.int16), hit
 
     # --- FIFO -----------------------------------------------------------------------------------
     def _fifo_append(self, data: bytes) -> None:
@@ -290,6 +347,7 @@ class SimMPU6050:
 
     # --- resets ---------------------------------------------------------------------------------
     def _device_reset(self) -> None:
+        self._ahead = None
         self.regs = reset_registers()
         self.fifo.clear()
         self._count_latch = None
@@ -310,14 +368,29 @@ class SimMPU6050:
 
     def read(self, n: int) -> bytes:
         self._update()
-        out = bytearray()
-        for _ in range(n):
-            out.append(self._read_reg(self._ptr))
-            if self._ptr != FIFO_R_W:
-                self._ptr = (self._ptr + 1) & 0x7F
+        if self._ptr == FIFO_R_W and n > 1:
+            out = self._read_fifo(n)
+        else:
+            out = bytearray()
+            for _ in range(n):
+                out.append(self._read_reg(self._ptr))
+                if self._ptr != FIFO_R_W:
+                    self._ptr = (self._ptr + 1) & 0x7F
         if self.regs[INT_PIN_CFG] & INT_RD_CLEAR:
             self.regs[INT_STATUS] = 0
         return bytes(out)
+
+    def _read_fifo(self, n: int) -> bytearray:
+        """A burst read of FIFO_R_W: the register address does not advance (drivers.md §1), each byte is the
+        FIFO's oldest, and an emptied FIFO repeats the last byte read (RM p.44)."""
+        take = min(n, len(self.fifo))
+        out = self.fifo[:take]
+        del self.fifo[:take]
+        if take:
+            self._last_fifo_byte = out[-1]
+        if take < n:
+            out += bytes([self._last_fifo_byte]) * (n - take)
+        return out
 
     def _read_reg(self, r: int) -> int:
         if r == INT_STATUS:
@@ -341,6 +414,7 @@ class SimMPU6050:
         if r in _READ_ONLY or r == FIFO_R_W:
             self.stats["write_ignored"] += 1
             return
+        self._ahead = None  # rate, filter, ranges, FIFO contents, power: the samples ahead may be stale
         now = self.clock.now()
         if r == PWR_MGMT_1:
             if v & PWR_DEVICE_RESET:

@@ -37,6 +37,8 @@ inverse ``raw_from_physical(prom, pressure_pa, temp_c)``.
 
 from __future__ import annotations
 
+import functools
+import math
 from collections import Counter
 from collections.abc import Sequence
 
@@ -121,6 +123,21 @@ def compensate(prom: Sequence[int], d1: int, d2: int) -> tuple[int, int]:
     return p, temp
 
 
+@functools.lru_cache(maxsize=1024)
+def _smallest_d2(prom: tuple[int, ...], temp_min: int) -> int:
+    """The smallest D2 whose compensated TEMP is >= ``temp_min`` (0.01 degC): a bisection over the
+    24-bit ADC range, since TEMP rises with D2 (the second-order term included). Cached: a die's
+    temperature stays within a few hundred of these values, and each search costs 24 compensations."""
+    lo, hi = 0, ADC_MAX
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if compensate(prom, 0, mid)[1] >= temp_min:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
 def raw_from_physical(prom: Sequence[int], pressure_pa: float, temp_c: float) -> tuple[int, int]:
     """The (D1, D2) a chip with this PROM would convert at this pressure and die temperature.
 
@@ -129,14 +146,10 @@ def raw_from_physical(prom: Sequence[int], pressure_pa: float, temp_c: float) ->
     that D2's OFF and SENS.
     """
     target_t = temp_c * 100.0
-    lo, hi = 0, ADC_MAX
-    while lo < hi:  # smallest D2 with TEMP >= target
-        mid = (lo + hi) // 2
-        if compensate(prom, 0, mid)[1] >= target_t:
-            hi = mid
-        else:
-            lo = mid + 1
-    d2 = lo
+    if not math.isfinite(target_t):
+        raise ValueError(f"die temperature must be finite, got {temp_c!r} degC")
+    # TEMP is an integer: TEMP >= target_t  <=>  TEMP >= ceil(target_t)
+    d2 = _smallest_d2(tuple(prom), math.ceil(target_t))
     if d2 > 0 and abs(compensate(prom, 0, d2 - 1)[1] - target_t) < abs(compensate(prom, 0, d2)[1] - target_t):
         d2 -= 1
     # OFF and SENS of this D2, second order included
@@ -198,16 +211,16 @@ class SimMS5611:
     # --- physics ----------------------------------------------------------------------------
     def _physical(self, t_s: float, for_pressure: bool) -> tuple[float, float]:
         h_true = self.world.altitude_m(t_s)
-        temp_c = float(isa_temperature_c(h_true)) + self.temp_offset_c
+        temp_c = isa_temperature_c(h_true) + self.temp_offset_c
         if not for_pressure:
             return float("nan"), temp_c
         dt = 0.0 if self._t_last_d1 is None else t_s - self._t_last_d1
         self._t_last_d1 = t_s
-        h_meas = float(self.error_model.apply(np.array(h_true), dt))
+        h_meas = float(self.error_model.apply(h_true, dt))
         if self.faults.spike_rate > 0.0 and self.rng.random() < self.faults.spike_rate:
             h_meas += self.faults.spike_m * (1.0 if self.rng.random() < 0.5 else -1.0)
             self.injected["spike"] += 1
-        return float(isa_pressure_pa(h_meas)), temp_c
+        return isa_pressure_pa(h_meas), temp_c
 
     def _convert(self, kind: str, t_mid: float) -> int:
         p_pa, temp_c = self._physical(t_mid, kind == "D1")

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -83,9 +83,14 @@ def earth_radii_m(lat_rad: ArrayLike) -> tuple[FloatArray, FloatArray]:
     return WGS84_A_M * (1.0 - WGS84_E2) / d**1.5, WGS84_A_M / np.sqrt(d)
 
 
-def isa_pressure_pa(alt_m: ArrayLike) -> FloatArray:
-    """Static pressure of the ISA troposphere at pressure altitude ``alt_m``."""
-    h = np.asarray(alt_m, dtype=float)
+@overload
+def isa_pressure_pa(alt_m: float) -> float: ...
+@overload
+def isa_pressure_pa(alt_m: ArrayLike) -> FloatArray: ...
+def isa_pressure_pa(alt_m: ArrayLike) -> FloatArray | float:
+    """Static pressure of the ISA troposphere at pressure altitude ``alt_m`` (a float stays a float: the
+    baro model asks for one value per conversion, and numpy costs microseconds per scalar call)."""
+    h = alt_m if type(alt_m) is float else np.asarray(alt_m, dtype=float)
     return ISA_P0_PA * (1.0 - ISA_LAPSE_KPM * h / ISA_T0_K) ** (1.0 / ISA_EXPONENT)
 
 
@@ -95,8 +100,14 @@ def isa_altitude_m(pressure_pa: ArrayLike) -> FloatArray:
     return (ISA_T0_K / ISA_LAPSE_KPM) * (1.0 - (p / ISA_P0_PA) ** ISA_EXPONENT)
 
 
-def isa_temperature_c(alt_m: ArrayLike) -> FloatArray:
-    return ISA_T0_K - ISA_LAPSE_KPM * np.asarray(alt_m, dtype=float) - 273.15
+@overload
+def isa_temperature_c(alt_m: float) -> float: ...
+@overload
+def isa_temperature_c(alt_m: ArrayLike) -> FloatArray: ...
+def isa_temperature_c(alt_m: ArrayLike) -> FloatArray | float:
+    """ISA air temperature at ``alt_m`` (a float stays a float, as in :func:`isa_pressure_pa`)."""
+    h = alt_m if type(alt_m) is float else np.asarray(alt_m, dtype=float)
+    return ISA_T0_K - ISA_LAPSE_KPM * h - 273.15
 
 
 def _ramp(x: FloatArray, n: int) -> FloatArray:

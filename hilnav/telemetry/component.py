@@ -132,6 +132,7 @@ class MavlinkComponent:
             self._default_hz[s.name] = hz
         self._rate_hz = dict(self._default_hz)
         self._next_due_s: dict[str, float] = dict.fromkeys(self._rate_hz, -math.inf)
+        self._quiet_until_s: dict[str, float] = dict.fromkeys(self._rate_hz, -math.inf)
 
         self._sol: NavSolution | None = None
         self._sol_seq = 0
@@ -235,8 +236,9 @@ class MavlinkComponent:
             if hz <= 0.0 or t < self._next_due_s[s.name]:
                 continue
             msgs = self._guarded([], self._build, s.name, True)
-            if not msgs:
-                continue  # nothing new: goes out as soon as something is
+            if not msgs:  # nothing new: goes out as soon as something is, at a tick
+                self._quiet_until_s[s.name] = now_s + 1.0 / hz
+                continue
             self._broadcast(msgs, now_s)
             period = 1.0 / hz
             nxt = self._next_due_s[s.name] + period
@@ -244,6 +246,25 @@ class MavlinkComponent:
         for link in self.links:
             for index in link.take_params(PARAMS_PER_TICK):
                 self._send(link, [self._param_value(index)], now_s)
+
+    def next_due_s(self, now_s: float) -> float:
+        """When :meth:`tick` next has something to do by the clock alone: a time-paced stream due, a queued
+        PARAM_VALUE, a link to reopen. Position streams are left out: they follow the solutions, and
+        the daemon ticks at each one it publishes. A stream that was due with nothing new to send
+        looks again one period later (or at any earlier tick). Lets the daemon sleep between ticks
+        instead of polling."""
+        t = math.inf
+        for link in self.links:
+            if link.has_pending_params():
+                return now_s
+            if not link.up:
+                t = min(t, link.retry_at_s)
+        for name, hz in self._rate_hz.items():
+            if hz <= 0.0 or name in _POSITION_STREAMS:
+                continue
+            due = self._next_due_s[name]
+            t = min(t, due if due > now_s else max(now_s, self._quiet_until_s[name]))
+        return t
 
     def poll(self, now_s: float | None = None) -> None:
         """Read and answer everything the links hold now (bounded); reopen links whose time has come."""
@@ -276,7 +297,7 @@ class MavlinkComponent:
             raise ValueError(f"no stream {stream!r}")
         check_rate_hz(stream, hz)
         self._rate_hz[stream] = float(hz)
-        self._next_due_s[stream] = -math.inf
+        self._next_due_s[stream] = self._quiet_until_s[stream] = -math.inf
 
     # --- building messages ---------------------------------------------------------------------------
 

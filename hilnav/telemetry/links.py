@@ -307,6 +307,9 @@ class Link:
         for i in indices:
             self._pending_params[i] = None
 
+    def has_pending_params(self) -> bool:
+        return bool(self._pending_params)
+
     def take_params(self, limit: int) -> list[int]:
         out: list[int] = []
         while self._pending_params and len(out) < limit:

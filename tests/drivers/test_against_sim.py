@@ -499,7 +499,7 @@ def test_gps_mtk_setup_against_the_simulator() -> None:
     clock = ScaledClock(speed=1.0)
     world = TruthWorld(profile="static", seed=0)
     gps = SimGps(world, clock, rng=np.random.default_rng(5), rate_hz=1.0, baud=9600, errors=QUIET_GPS)
-    gps.start_thread(poll_real_s=0.002)
+    gps.start_thread()
     try:
         rx = GpsReceiver(gps.port_path, baudrate=9600, mtk_setup=True, target_baud=115200, rate_hz=10.0,
                          ack_timeout_s=1.0, clock=clock.now)  # fmt: skip

@@ -117,3 +117,17 @@ def test_bad_settings_are_refused() -> None:
         BaroErrors(bias_tau_s=0.0)
     with pytest.raises(ValueError, match=r"ImuErrors\.accel_noise_mps2"):
         ImuErrors(accel_noise_mps2=-1.0)
+
+
+def test_baro_model_one_float_at_a_time_equals_the_array_path() -> None:
+    """The simulated MS5611 converts one altitude at a time as a plain float: that path must draw the
+    same numbers as a one-element array, so a seeded simulation is the same either way."""
+    errors = BaroErrors(bias_m=2.0, bias_tau_s=30.0, noise_m=0.4, scale_std=0.01)
+    scalar = BaroErrorModel(errors, np.random.default_rng(11))
+    array = BaroErrorModel(errors, np.random.default_rng(11))
+    for k, dt in enumerate([0.0, 0.02, 0.02, 0.5, 0.0, 0.02]):
+        h = 100.0 + 3.0 * k
+        a = scalar.apply(h, dt)
+        b = array.apply(np.array(h), dt)
+        assert float(a) == float(b)
+        assert float(scalar.bias_m) == float(array.bias_m)

@@ -397,7 +397,7 @@ def test_pumps_itself_in_real_time_with_a_scaled_clock() -> None:
     with SimGps(WORLD, clock, rng=np.random.default_rng(2), baud=115200) as gps:
         host = Host(gps.port_path)
         try:
-            gps.start_thread(poll_real_s=0.002)
+            gps.start_thread()
             got = bytearray()
             t_end = time.monotonic() + 0.4
             while time.monotonic() < t_end:
@@ -415,6 +415,46 @@ def test_pumps_itself_in_real_time_with_a_scaled_clock() -> None:
     assert epochs >= 10
     assert len(ggas) == epochs if dropped == 0 else len(ggas) < epochs
     assert all(NMEAReader.parse(ln).quality == 1 for ln in ggas[1:-1])
+
+
+def test_the_thread_sleeps_between_epochs_and_answers_a_command_at_once() -> None:
+    """The pumping thread wakes for epochs and host commands only: a 1 Hz receiver on a real-time clock
+    pumps a handful of times a second, yet a PMTK command between epochs is acknowledged within
+    milliseconds, not at the next epoch."""
+    import time
+
+    from sim.clock import ScaledClock
+
+    with SimGps(WORLD, ScaledClock(1.0), rng=np.random.default_rng(3), rate_hz=1.0, baud=115200) as gps:
+        pumps = 0
+        pump = gps.pump
+
+        def counted() -> int:
+            nonlocal pumps
+            pumps += 1
+            return pump()
+
+        gps.pump = counted  # type: ignore[method-assign]
+        host = Host(gps.port_path)
+        try:
+            gps.start_thread(max_wait_real_s=2.0)  # only an epoch or the host wakes it
+            time.sleep(0.25)  # past the first epoch (t = 0)
+            host.read_all()
+            t0 = time.monotonic()
+            host.send(nmea_sentence("PMTK000"))
+            got = b""
+            while b"PMTK001" not in got and time.monotonic() - t0 < 0.5:
+                got += host.read_all()
+                time.sleep(0.001)
+            ack_s = time.monotonic() - t0
+            time.sleep(0.25)
+            gps.stop_thread()
+        finally:
+            host.close()
+    assert nmea_sentence("PMTK001,000,3") in got
+    assert ack_s < 0.4  # long before the next epoch at t = 1 s
+    # ~0.5 s of a 1 Hz receiver with one command: the first epoch, the command, not a poll every few ms
+    assert pumps <= 5
 
 
 def test_an_unterminated_command_does_not_grow_without_bound(make) -> None:  # type: ignore[no-untyped-def]
