@@ -112,6 +112,11 @@ def gyro_rate_hz(dlpf_cfg: int) -> float:
     return 8000.0 if dlpf_cfg in (0, 7) else 1000.0
 
 
+def _scaled_rows(m: Sequence[Sequence[int]], scale: float) -> tuple[tuple[float, float, float], ...]:
+    """The orientation matrix times an LSB scale: body = rows · raw in one step."""
+    return tuple((r[0] * scale, r[1] * scale, r[2] * scale) for r in m)
+
+
 def resolve_orientation(orientation: str | Sequence[Sequence[int]]) -> tuple[tuple[int, int, int], ...]:
     """A named preset or a 3x3 signed permutation (a proper rotation), checked."""
     if isinstance(orientation, str):
@@ -299,6 +304,8 @@ class MPU6050(BusDevice):
         fs, gyro_lsb_per_dps = GYRO_RANGES[gyro_range_dps]
         self._accel_scale = G0_MPS2 / accel_lsb_per_g
         self._gyro_scale = math.radians(1.0) / gyro_lsb_per_dps
+        self._accel_rows = _scaled_rows(self.orientation, self._accel_scale)
+        self._gyro_rows = _scaled_rows(self.orientation, self._gyro_scale)
         #: register -> value the chip must hold while running (check_config reads them back)
         self.expected_registers: dict[int, int] = {
             REG_PWR_MGMT_1: PWR_CLKSEL_PLL_ZGYRO,
@@ -402,22 +409,20 @@ class MPU6050(BusDevice):
     # --- data ------------------------------------------------------------------------------------
     def _to_sample(self, t_s: float, raw: tuple[int, ...]) -> ImuSample:
         ax, ay, az, temp, gx, gy, gz = raw
-        m = self.orientation
-        a = (ax * self._accel_scale, ay * self._accel_scale, az * self._accel_scale)
-        g = (gx * self._gyro_scale, gy * self._gyro_scale, gz * self._gyro_scale)
-        # the accelerometer reads +1 g up at rest: the reaction to gravity, i.e. specific force
-        ab = [m[i][0] * a[0] + m[i][1] * a[1] + m[i][2] * a[2] for i in range(3)]
-        gb = [m[i][0] * g[0] + m[i][1] * g[1] + m[i][2] * g[2] for i in range(3)]
+        # the accelerometer reads +1 g up at rest: the reaction to gravity, i.e. specific force. The
+        # orientation rows with the LSB scale folded in (_scaled_rows), written out: 200 times a second
+        (a0, a1, a2), (a3, a4, a5), (a6, a7, a8) = self._accel_rows
+        (g0, g1, g2), (g3, g4, g5), (g6, g7, g8) = self._gyro_rows
         return ImuSample(
-            t_s=t_s,
-            ax_mps2=ab[0],
-            ay_mps2=ab[1],
-            az_mps2=ab[2],
-            gx_radps=gb[0],
-            gy_radps=gb[1],
-            gz_radps=gb[2],
-            temp_c=temperature_c(temp),
-            device_id=self.device_id,
+            t_s,
+            a0 * ax + a1 * ay + a2 * az,
+            a3 * ax + a4 * ay + a5 * az,
+            a6 * ax + a7 * ay + a8 * az,
+            g0 * gx + g1 * gy + g2 * gz,
+            g3 * gx + g4 * gy + g5 * gz,
+            g6 * gx + g7 * gy + g8 * gz,
+            temperature_c(temp),
+            self.device_id,
         )
 
     def _overflow(self, now: float) -> None:

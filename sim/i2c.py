@@ -29,6 +29,7 @@ the device. ``injected_for(address)`` counts the injected faults (keys in ``I2cF
 
 from __future__ import annotations
 
+import ctypes
 import errno
 import os
 from collections import Counter
@@ -76,6 +77,9 @@ class _Buf:
 
     def raw(self) -> bytes:
         return bytes(self._data)
+
+    def fill(self, data: bytes) -> None:
+        self._data[: len(data)] = data
 
 
 class Msg:
@@ -254,10 +258,12 @@ class SimBus:
             dev = self._device(m.addr)
             if m.flags & I2C_M_RD:
                 data = dev.read(m.len)
-                for i, v in enumerate(data):
-                    m.buf[i] = bytes([v])
+                if isinstance(m.buf, _Buf):
+                    m.buf.fill(data)
+                else:  # smbus2's ctypes buffer: one copy, as i2c-dev's copy_to_user
+                    ctypes.memmove(m.buf, data, len(data))
             else:
-                dev.write(bytes(list(m)))
+                dev.write(bytes(m))
             self.bytes_moved += m.len + 1
 
     # --- lifetime ---------------------------------------------------------------------------
