@@ -49,6 +49,9 @@ log = logging.getLogger("hilnav")
 I2C_PHASE_MARGIN_S = 0.0004
 # the longest the I2C worker holds samples back from the fusion step between output instants (see _hold)
 HANDOFF_MAX_S = 0.1
+# a fast simulation's world runs at most this far (simulated seconds) ahead of the I2C worker: half the
+# MPU-6050 FIFO at 200 Hz (73 packets, 365 ms), so a worker held up by the host never sees it overflow
+SIM_MAX_LEAD_S = 0.18
 
 EX_UNAVAILABLE = 69  # sysexits.h: a device the service needs is absent or wrong
 EX_SOFTWARE = 70
@@ -283,8 +286,11 @@ class Service:
         s = self.cfg.sim
         # a host stall longer than 30 ms, or than 0.1 s of simulated time, pauses the simulated world
         # (sim.clock.ScaledClock); at real time the FIFO (365 ms) rides such stalls out by itself
+        # and so does any hold-up of the I2C worker alone beyond SIM_MAX_LEAD_S (ScaledClock.checkpoint)
         max_step = min(0.03, 0.1 / s.speed) if s.speed > 1.0 else None
-        self.clock = clock if clock is not None else ScaledClock(s.speed, max_step_s=max_step)
+        max_lead = SIM_MAX_LEAD_S if s.speed > 1.0 else None
+        self.clock = clock if clock is not None else ScaledClock(s.speed, max_step_s=max_step,
+                                                                 max_lead_s=max_lead)
         self.sim_world, seeds = make_sim_world(s, self.sim_profile)
         bus = SimBus(self.clock, self.cfg.devices.i2c_bus, rng=np.random.default_rng(seeds[1]))
         d = self.cfg.devices
@@ -413,7 +419,10 @@ class Service:
     # ------------------------------------------------------------------ the I2C worker thread
     def _i2c_worker(self, loop: asyncio.AbstractEventLoop) -> None:
         sim_gps = self.sim_gps if self.sim else None
+        checkpoint = getattr(self.clock, "checkpoint", None) if self.sim else None
         while not self._thread_stop.is_set():
+            if checkpoint is not None:
+                checkpoint()
             out = self._i2c_cycle()
             if sim_gps is not None:
                 # the simulated receiver writes its due epochs to its pty on this thread's wake-ups (at
@@ -426,6 +435,8 @@ class Service:
             # in a fast simulation at least 2 ms of real time, so that the per-loop bus overhead does not
             # grow with the speed (the FIFO simply holds more samples)
             self._thread_stop.wait(max(wait_s / self.clock.speed, 0.002) if self.sim else wait_s)
+        if checkpoint is not None:
+            checkpoint(False)  # nobody keeps up with the world any more: let it run
 
     def _hold(self, out: list[ImuSample | BaroSample]) -> bool:
         """Add a pass's samples to those waiting for the fusion step; True when the event loop should take

@@ -74,20 +74,28 @@ class ScaledClock:
     simulated world pauses for the excess instead of running ahead of the simulators. A simulation
     at 20x would otherwise turn a 100 ms stall of the host into 2 s of a FIFO nobody read — a fault of
     the host, not of the system under test. ``None`` (the default) keeps the clock strictly scaled.
+
+    ``max_lead_s`` (simulated seconds, optional, with ``max_step_s``): how far the world may run ahead of
+    the last :meth:`checkpoint`, for a stall of one thread while the others keep reading the clock.
     """
 
-    def __init__(self, speed: float = 1.0, max_step_s: float | None = None) -> None:
+    def __init__(self, speed: float = 1.0, max_step_s: float | None = None,
+                 max_lead_s: float | None = None) -> None:
         speed = float(speed)
         if not math.isfinite(speed) or speed <= 0.0:
             raise ValueError(f"ScaledClock: speed must be a finite number > 0, got {speed!r}")
         if max_step_s is not None and not max_step_s > 0.0:
             raise ValueError(f"ScaledClock: max_step_s must be > 0 or None, got {max_step_s!r}")
+        if max_lead_s is not None and (max_step_s is None or not max_lead_s > 0.0):
+            raise ValueError(f"ScaledClock: max_lead_s must be > 0 and needs max_step_s, got {max_lead_s!r}")
         self.speed = speed
         self.max_step_s = max_step_s
         self._start = time.monotonic()
         self._last_real = self._start
         self._sim = 0.0
         self.paused_s = 0.0  # real seconds of host stalls that the simulated world sat out
+        self.max_lead_s = max_lead_s
+        self._lead_limit = math.inf
         self._lock = threading.Lock()
 
     def now(self) -> float:
@@ -100,10 +108,26 @@ class ScaledClock:
             if step > self.max_step_s:
                 self.paused_s += step - self.max_step_s
                 step = self.max_step_s
-            self._sim += self.speed * step
-            return self._sim
+            sim = self._sim + self.speed * step
+            if sim > self._lead_limit:  # the reader has not kept up: the world waits for it
+                self.paused_s += (sim - self._lead_limit) / self.speed
+                sim = self._lead_limit
+            self._sim = sim
+            return sim
 
     monotonic = now
+
+    def checkpoint(self, active: bool = True) -> None:
+        """With ``max_lead_s``: the simulated world may run at most ``max_lead_s`` beyond the clock's
+        reading at this call. The thread that must keep up with the world (the I2C worker, whose FIFO
+        holds a few hundred milliseconds) calls it each pass; when the host or the interpreter holds
+        that thread up for longer, the other threads see time stand still until it runs again. A
+        fast simulation then tests the service, not the host's scheduling. ``active=False`` lifts the
+        limit (the worker stops)."""
+        if self.max_lead_s is None:
+            return
+        with self._lock:
+            self._lead_limit = self._sim + self.max_lead_s if active else math.inf
 
     def sleep(self, dt: float) -> None:
         """Sleep ``dt`` simulated seconds, i.e. ``dt / speed`` real seconds."""

@@ -19,12 +19,11 @@ from hilnav.daemon import make_sim_world
 
 from .conftest import collect, gcs, hilnav_process
 
-# 5x, not the 20x first planned: the register-level simulators of a 200 Hz IMU take ~60 % of a core at
-# 20x (the GIL makes the process one core), and this build machine stalls a whole process for 40-110 ms
-# about once a second (measured with a bare Event.wait(2 ms) loop), which at 20x is more than the FIFO
-# holds. At 5x, with the simulated clock pausing through such stalls (sim.clock.ScaledClock
-# max_step_s), the test measures the service, not the host. README, Benchmarks.
-SPEED = 5.0
+# 20x, as a user runs a quick check. This build machine stalls single threads for 40-200 ms now and then;
+# at 20x that is more than the MPU-6050 FIFO holds (365 ms of simulated time), so a fast simulation's
+# world never runs more than sim.clock.ScaledClock's max_lead_s ahead of the I2C worker
+# (hilnav.daemon.SIM_MAX_LEAD_S): the test measures the service, not the host.
+SPEED = 20.0
 
 
 def _wait_heartbeat(conn, timeout_s: float = 20.0):  # type: ignore[no-untyped-def]
@@ -40,7 +39,7 @@ def _wait_heartbeat(conn, timeout_s: float = 20.0):  # type: ignore[no-untyped-d
 def test_sim_streams_identity_rates_and_follows_truth(udp_port):
     sim_s = 150.0  # simulated seconds: 40 s static start, then climbs, dives and turns
     args = ["--sim", "--speed", str(SPEED), "--duration", str(sim_s), "--mavlink", f"udpout:127.0.0.1:{udp_port}",
-            "--set", "mavlink.rates.odometry=10", "--set", "sim.faults.gps.no_fix_windows=[[100.0, 120.0]]"]
+            "--set", "mavlink.rates.odometry=10", "--set", "sim.faults.gps.no_fix_windows=[[100.0, 20.0]]"]
     conn = gcs(udp_port)
     with hilnav_process(*args) as p:
         hb = _wait_heartbeat(conn)
@@ -90,17 +89,21 @@ def test_sim_streams_identity_rates_and_follows_truth(udp_port):
     up = -z_alt
     assert np.median(np.abs(up - (truth_alt - home))) < 0.5  # units (m) and sign (down-positive z)
     assert np.polyfit(truth_alt - home, up, 1)[0] == pytest.approx(1.0, abs=0.05)
-    # the GPS outage (100-120 s): the 1σ grows inside it and shrinks after (K = 0, then updates again)
+    # the GPS outage (100-120 s; windows are [start, length]): the 1σ grows inside it and shrinks after
+    # (K = 0, then updates again)
     inside = (t > 110) & (t < 120)
     before = (t > 80) & (t < 100)
+    after = (t > 130) & (t < 150)
     assert sig_z[inside].mean() > 2 * sig_z[before].mean()
+    assert sig_z[after].mean() < 0.5 * sig_z[inside].mean()
 
 
 def test_parameters_round_trip_refusal_and_unknown_command(udp_port):
     from pymavlink import mavutil
 
     conn = gcs(udp_port)
-    with hilnav_process("--sim", "--speed", "5", "--duration", "60", "--mavlink", f"udpout:127.0.0.1:{udp_port}"):
+    args = ["--sim", "--speed", str(SPEED), "--duration", "60", "--mavlink", f"udpout:127.0.0.1:{udp_port}"]
+    with hilnav_process(*args):
         _wait_heartbeat(conn)
         conn.target_system, conn.target_component = 1, 191
         conn.mav.param_request_list_send(1, 191)
@@ -136,7 +139,7 @@ def test_parameters_round_trip_refusal_and_unknown_command(udp_port):
 
 def test_sigterm_stops_cleanly_within_a_second(udp_port):
     conn = gcs(udp_port)
-    with hilnav_process("--sim", "--speed", "5", "--mavlink", f"udpout:127.0.0.1:{udp_port}") as p:
+    with hilnav_process("--sim", "--speed", str(SPEED), "--mavlink", f"udpout:127.0.0.1:{udp_port}") as p:
         _wait_heartbeat(conn)
         t0 = time.monotonic()
         p.send_signal(signal.SIGTERM)
