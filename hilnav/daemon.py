@@ -71,6 +71,15 @@ REINIT_BACKOFF_MIN_S = 0.25
 REINIT_BACKOFF_MAX_S = 1.0
 
 
+def _name_os_thread(name: str) -> None:
+    """Give the calling thread its name in the kernel too (``top -H``, ``ps -L``, /proc/PID/task/*/comm):
+    Python's thread names stay inside the interpreter. prctl(PR_SET_NAME), 15 bytes; Linux only."""
+    import ctypes
+
+    with contextlib.suppress(Exception):
+        ctypes.CDLL(None, use_errno=True).prctl(15, name.encode()[:15], 0, 0, 0)
+
+
 class StartupError(RuntimeError):
     """A device or port that cannot be used at start-up; the message says what, where, what to check."""
 
@@ -418,6 +427,7 @@ class Service:
 
     # ------------------------------------------------------------------ the I2C worker thread
     def _i2c_worker(self, loop: asyncio.AbstractEventLoop) -> None:
+        _name_os_thread("hilnav-i2c")
         sim_gps = self.sim_gps if self.sim else None
         checkpoint = getattr(self.clock, "checkpoint", None) if self.sim else None
         while not self._thread_stop.is_set():

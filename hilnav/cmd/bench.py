@@ -163,42 +163,102 @@ def run_nav(seconds: float = 600.0) -> dict[str, Any]:
     return res
 
 
-def _proc_cpu_s(pid: int) -> float:
-    """utime + stime of a process (all its threads), from /proc."""
+def _threads(pid: int) -> dict[str, tuple[float, int]]:
+    """Each thread of a process: name -> (utime + stime in s, voluntary context switches = wake-ups)."""
     import os
 
-    with open(f"/proc/{pid}/stat") as fh:
-        fields = fh.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    out: dict[str, tuple[float, int]] = {}
+    tick = os.sysconf("SC_CLK_TCK")
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        base = f"/proc/{pid}/task/{tid}"
+        try:
+            with open(f"{base}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+            with open(f"{base}/status") as fh:
+                vcs = next(int(ln.split()[1]) for ln in fh if ln.startswith("voluntary_ctxt_switches"))
+            with open(f"{base}/comm") as fh:
+                name = "main" if tid == str(pid) else fh.read().strip()
+        except (OSError, StopIteration):
+            continue  # a thread that ended meanwhile
+        out[name] = ((int(fields[11]) + int(fields[12])) / tick, vcs)
+    return out
+
+
+def _percentile(xs: list[float], q: float) -> float:
+    xs = sorted(xs)
+    return xs[min(len(xs) - 1, int(q * (len(xs) - 1)))] if xs else math.nan
+
+
+def virtual_cpu_percent(seconds: float = 60.0) -> float:
+    """The same service and simulators on a virtual clock, back to back with no sleeping (the virtual
+    harness the fault tests use): CPU per second of service time, in % of one core. What the code
+    costs with warm caches; the difference to the real-time figure is the cost of waking up."""
+    from hilnav import config as hconfig
+    from hilnav.daemon import Service
+    from sim.clock import VirtualClock
+
+    cfg = hconfig.from_dict({"mavlink": {"outputs": ["udpout:127.0.0.1:14599"]}}, "hilnav bench")
+    svc = Service(cfg, sim=True)
+    svc.open_virtual(VirtualClock())
+    try:
+        svc.advance_virtual(20.0)  # the alignment and the first fixes
+        c0 = time.process_time()
+        svc.advance_virtual(seconds)
+        return round(100.0 * (time.process_time() - c0) / seconds, 2)
+    finally:
+        svc.close_virtual()
 
 
 def run_service(seconds: float = 60.0, warmup_s: float = 15.0) -> dict[str, Any]:
     """``hilnav --sim`` at real time and default rates (IMU 200 Hz, baro ≈50 Hz, GPS 10 Hz, ALTITUDE
     20 Hz): CPU of the whole process, simulators included, over ``seconds`` after ``warmup_s`` (start-up
-    imports and alignment excluded), and the service's own sample-time → MAVLink-datagram latency."""
+    imports and alignment excluded), per thread with its wake-ups per second; the service's own
+    sample-time → MAVLink-datagram latency; and, over the same seconds, how late a bare 15 ms sleep in
+    this process wakes up (the host's own scheduling floor under the latency figure)."""
     import re
     import subprocess
     import sys
+    import threading
 
     cmd = [sys.executable, "-m", "hilnav", "--sim", "--duration", str(warmup_s + seconds + 1.0),
            "--mavlink", "udpout:127.0.0.1:14599"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    late_ms: list[float] = []
+    stop = threading.Event()
+
+    def probe() -> None:
+        while not stop.is_set():
+            t0 = time.monotonic()
+            time.sleep(0.015)
+            late_ms.append((time.monotonic() - t0 - 0.015) * 1000.0)
+
     try:
         time.sleep(warmup_s)
-        c0, w0 = _proc_cpu_s(p.pid), time.monotonic()
+        a, w0 = _threads(p.pid), time.monotonic()
+        prober = threading.Thread(target=probe, daemon=True)
+        prober.start()
         time.sleep(seconds)
-        c1, w1 = _proc_cpu_s(p.pid), time.monotonic()
+        b, w1 = _threads(p.pid), time.monotonic()
+        stop.set()
         out, _ = p.communicate(timeout=60)
     finally:
         if p.poll() is None:
             p.kill()
+    wall = w1 - w0
+    threads = {name: {"cpu_percent": round(100.0 * (b[name][0] - a[name][0]) / wall, 2),
+                      "wakeups_per_s": round((b[name][1] - a[name][1]) / wall, 1)}
+               for name in b if name in a}
     m = re.search(r"latency sample→MAVLink: median ([\d.]+) ms, p99 ([\d.]+) ms \((\d+)\)", out)
     return {
         "seconds": seconds,
-        "cpu_percent_of_one_core": round(100.0 * (c1 - c0) / (w1 - w0), 2),
+        "cpu_percent_of_one_core": round(sum(t["cpu_percent"] for t in threads.values()), 2),
+        "threads": threads,
+        "virtual_clock_cpu_percent": virtual_cpu_percent(),
         "latency_median_ms": float(m.group(1)) if m else None,
         "latency_p99_ms": float(m.group(2)) if m else None,
         "latency_samples": int(m.group(3)) if m else 0,
+        "host_sleep_15ms_late_p99_ms": round(_percentile(late_ms, 0.99), 2),
+        "host_sleep_15ms_late_max_ms": round(max(late_ms, default=math.nan), 2),
         "targets": {"cpu_percent_of_one_core": 5.0, "latency_p99_ms": 5.0},
     }
 
@@ -246,8 +306,13 @@ def run(args: argparse.Namespace) -> int:
         print("replay:", json.dumps(out["replay"]))
     if "service" in what:
         out["service"] = r = run_service(args.service_seconds)
-        print(f"service (hilnav --sim, real time, {r['seconds']:g} s): {r['cpu_percent_of_one_core']} % of one core; "
-              f"latency sample→datagram median {r['latency_median_ms']} ms, p99 {r['latency_p99_ms']} ms")
+        print(f"service (hilnav --sim, real time, {r['seconds']:g} s): {r['cpu_percent_of_one_core']} % of one core "
+              f"(target 5 %): " + ", ".join(f"{n} {t['cpu_percent']} % ({t['wakeups_per_s']:g} wake-ups/s)"
+                                            for n, t in r["threads"].items()))
+        print(f"  the same work on a virtual clock, back to back: {r['virtual_clock_cpu_percent']} % of one core")
+        print(f"  latency sample→datagram median {r['latency_median_ms']} ms, p99 {r['latency_p99_ms']} ms "
+              f"(target 5 ms); a bare 15 ms sleep here wakes late by p99 {r['host_sleep_15ms_late_p99_ms']} ms, "
+              f"max {r['host_sleep_15ms_late_max_ms']} ms")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=2)
