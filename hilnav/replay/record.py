@@ -153,6 +153,34 @@ LAYOUTS: dict[int, _Layout] = _build_layouts()
 _BY_CLASS: dict[type, _Layout] = {lay.cls: lay for lay in LAYOUTS.values()}
 
 
+def _builder(cls: type) -> Callable[..., Any]:
+    """A constructor of ``cls`` (a frozen ``slots=True`` dataclass) from all its fields, positionally,
+    about three times quicker than ``cls(...)``; the reader's hot path builds one object per record.
+
+    A frozen dataclass's ``__init__`` stores each field through ``object.__setattr__`` (its own
+    ``__setattr__`` raises), ~0.1 µs a field. The builder is a plain class with the same slots, so its
+    ``__init__`` stores them directly, then moves the instance to ``cls``: CPython allows assigning
+    ``__class__`` between classes of the same layout (same base, same ``__slots__``, no ``__dict__``).
+    The result is an ordinary, immutable ``cls`` instance (``type(x) is cls``, equal, hashable, pickled
+    as any other); no default, conversion or ``__post_init__`` is applied, so ``cls`` must have none
+    that matters (the samples have none).
+    """
+    names = tuple(f.name for f in fields(cls))
+    slots = getattr(cls, "__slots__", None)
+    if tuple(slots or ()) != names or "__post_init__" in vars(cls) or cls.__dictoffset__:
+        raise TypeError(f"{cls.__name__}: a builder needs a slots dataclass without __post_init__")
+    args = ", ".join(names)
+    body = "".join(f"    self.{n} = {n}\n" for n in names)
+    namespace: dict[str, Any] = {"_cls": cls}
+    # generated source, as dataclasses generate __init__: one plain store per field, no loop
+    exec(f"def __init__(self, {args}):\n{body}    self.__class__ = _cls\n", namespace)
+    return type(f"_{cls.__name__}Builder", (), {"__slots__": slots, "__init__": namespace["__init__"]})
+
+
+# one builder per record type (the general path keeps the class itself: the reference)
+_BUILDERS: dict[int, Callable[..., Any]] = {code: _builder(lay.cls) for code, lay in LAYOUTS.items()}
+
+
 def _frame(rtype: int, payload: bytes) -> bytes:
     head = _REC_HEAD.pack(SYNC, rtype, len(payload))
     return head + payload + _CRC.pack(zlib.crc32(head[1:] + payload))
@@ -445,13 +473,15 @@ class RecordingReader:
         # record types to decode; the others are checked (CRC) and skipped without building objects
         wanted = tuple(LAYOUTS.values()) if types is None else tuple(_BY_CLASS[t] for t in types)
         self._layouts: dict[int, _Layout] = {lay.code: lay for lay in wanted}
-        # the decoded record types get one struct for sync, type, length, payload and CRC; the
-        # samples' only string (device_id) is the last field, which has a quicker path still
-        self._fast: dict[int, tuple[struct.Struct, int, type, tuple[int, ...] | None]] = {}
+        # the decoded record types get one struct for sync, type, length, payload and CRC, and a
+        # builder (see _builder); the samples' only string (device_id) is the last field, which has
+        # a quicker path still. An empty ``_fast`` reads every record by the general path, the
+        # reference the tests compare the fast one with.
+        self._fast: dict[int, tuple[struct.Struct, int, Callable[..., Any], tuple[int, ...] | None]] = {}
         for code, lay in self._layouts.items():
             full = struct.Struct("<BBH" + lay.st.format.lstrip("<") + "I")
             last_only = lay.string_pos == (len(lay.names) - 1,)
-            self._fast[code] = (full, full.size, lay.cls, None if last_only else lay.string_pos)
+            self._fast[code] = (full, full.size, _BUILDERS[code], None if last_only else lay.string_pos)
         self.files = recording_files(self.path)
         if not self.files:
             raise RecordingError(f"{self.path}: no {FILE_SUFFIX} files in this directory")
@@ -467,20 +497,22 @@ class RecordingReader:
 
     def __iter__(self) -> Iterator[Item]:
         for path in self.files:
+            # a whole file at a time: appending to a list is cheaper than a generator's turn per item
             yield from self._read_file(path)
 
-    def _read_file(self, path: Path) -> Iterator[Item]:
+    def _read_file(self, path: Path) -> list[Item]:
         c = self.counters
+        out: list[Item] = []
         data = path.read_bytes()
         if len(data) < HEADER_LEN or data[:8] != MAGIC:
             c["bad_headers"] += 1
             log.warning("%s: not a hilnav recording (bad magic), skipped", path)
-            return
+            return out
         _magic, version, header_len, session, _index, _res, crc = _HEADER.unpack_from(data, 0)
         if zlib.crc32(data[:28]) != crc:
             c["bad_headers"] += 1
             log.warning("%s: recording header damaged (CRC), skipped", path)
-            return
+            return out
         if version != VERSION:
             raise RecordingError(f"{path}: recording format version {version}; this hilnav reads {VERSION}")
         c["files"] += 1
@@ -492,95 +524,91 @@ class RecordingReader:
         head_unpack = _REC_HEAD.unpack_from
         crc_unpack = _CRC.unpack_from
         crc32 = zlib.crc32
+        append = out.append
         view = memoryview(data)
         n = len(data)
+        last = n - REC_OVERHEAD  # the last offset a record can start at
         off = header_len
         closed = False
         fast = self._fast
-        nrec = 0
-        try:
-            while off < n:
-                if data[off] == SYNC and off + REC_OVERHEAD <= n:
-                    # fast path for the fixed-size sample records (the hot loop of a replay): header,
-                    # payload and CRC in one unpack, the device id resolved in the call
-                    f = fast.get(data[off + 1])
-                    if f is not None:
-                        full, size, cls, spos = f
-                        end = off + size
-                        if end <= n:
-                            vals = full.unpack_from(data, off)
-                            if vals[2] == size - REC_OVERHEAD and crc32(view[off + 1 : end - 4]) == vals[-1]:
-                                if spos is None:  # one string, the last field
-                                    dev = strings.get(vals[-2])
-                                    if dev is not None:
-                                        off = end
-                                        nrec += 1
-                                        yield cls(*vals[3:-2], dev)
-                                        continue
+        while off < n:
+            if off <= last and data[off] == SYNC:
+                # fast path for the fixed-size sample records (the hot loop of a replay): header,
+                # payload and CRC in one unpack, the device id resolved in the call. A bytes slice
+                # is a quicker argument for crc32 than a memoryview slice.
+                f = fast.get(data[off + 1])
+                if f is not None:
+                    full, size, build, spos = f
+                    end = off + size
+                    if end <= n:
+                        vals = full.unpack_from(data, off)
+                        if vals[2] == size - REC_OVERHEAD and crc32(data[off + 1 : end - 4]) == vals[-1]:
+                            if spos is None:  # one string, the last field
+                                dev = strings.get(vals[-2])
+                                if dev is not None:
+                                    off = end
+                                    append(build(*vals[3:-2], dev))
+                                    continue
+                            else:
+                                row = list(vals[3:-1])
+                                try:
+                                    for i in spos:
+                                        row[i] = strings[row[i]]
+                                except KeyError:
+                                    pass  # an undeclared string: the general path counts it
                                 else:
-                                    row = list(vals[3:-1])
-                                    try:
-                                        for i in spos:
-                                            row[i] = strings[row[i]]
-                                    except KeyError:
-                                        pass  # an undeclared string: the general path counts it
-                                    else:
-                                        off = end
-                                        nrec += 1
-                                        yield cls(*row)
-                                        continue
-                # the general path: every record type, damage and resynchronisation
-                ok = False
-                if data[off] == SYNC and off + 4 <= n:
-                    _s, rtype, length = head_unpack(data, off)
-                    end = off + 4 + length
-                    if end + 4 <= n and crc32(view[off + 1 : end]) == crc_unpack(data, end)[0]:
-                        ok = True
-                if not ok:
-                    nxt = self._resync(data, off + 1)
-                    if nxt < 0:
-                        c["torn_tails"] += 1
-                        c["skipped_bytes"] += n - off
-                        break
+                                    off = end
+                                    append(build(*row))
+                                    continue
+            # the general path: every record type, damage and resynchronisation
+            ok = False
+            if data[off] == SYNC and off + 4 <= n:
+                _s, rtype, length = head_unpack(data, off)
+                end = off + 4 + length
+                if end + 4 <= n and crc32(view[off + 1 : end]) == crc_unpack(data, end)[0]:
+                    ok = True
+            if not ok:
+                nxt = self._resync(data, off + 1)
+                if nxt < 0:
+                    c["torn_tails"] += 1
+                    c["skipped_bytes"] += n - off
+                    break
+                c["crc_errors"] += 1
+                c["skipped_bytes"] += nxt - off
+                off = nxt
+                continue
+            start = off + 4
+            off = end + 4
+            lay = layouts.get(rtype)
+            if lay is not None:
+                values = lay.st.unpack_from(data, start)
+                if lay.string_pos:
+                    row = list(values)
+                    for i in lay.string_pos:
+                        text = strings.get(row[i])
+                        if text is None:
+                            c["unknown_strings"] += 1
+                            text = f"?{row[i]}"
+                        row[i] = text
+                    values = tuple(row)
+                append(lay.cls(*values))
+            elif rtype in LAYOUTS:
+                pass  # a type the caller did not ask for
+            elif rtype == T_STRING:
+                strings[_U16.unpack_from(data, start)[0]] = bytes(view[start + 2 : end]).decode("utf-8", "replace")
+            elif rtype == T_META:
+                try:
+                    self.meta.append(json.loads(bytes(view[start:end])))
+                except ValueError:
                     c["crc_errors"] += 1
-                    c["skipped_bytes"] += nxt - off
-                    off = nxt
-                    continue
-                start = off + 4
-                off = end + 4
-                lay = layouts.get(rtype)
-                if lay is not None:
-                    values = lay.st.unpack_from(data, start)
-                    if lay.string_pos:
-                        row = list(values)
-                        for i in lay.string_pos:
-                            text = strings.get(row[i])
-                            if text is None:
-                                c["unknown_strings"] += 1
-                                text = f"?{row[i]}"
-                            row[i] = text
-                        values = tuple(row)
-                    nrec += 1
-                    yield lay.cls(*values)
-                elif rtype in LAYOUTS:
-                    pass  # a type the caller did not ask for
-                elif rtype == T_STRING:
-                    strings[_U16.unpack_from(data, start)[0]] = bytes(view[start + 2 : end]).decode(
-                        "utf-8", "replace"
-                    )
-                elif rtype == T_META:
-                    try:
-                        self.meta.append(json.loads(bytes(view[start:end])))
-                    except ValueError:
-                        c["crc_errors"] += 1
-                elif rtype == T_END:
-                    closed = True
-                else:
-                    c["unknown_types"] += 1
-        finally:
-            c["records"] += nrec
+            elif rtype == T_END:
+                closed = True
+            else:
+                c["unknown_types"] += 1
+        c["records"] += len(out)
         if not closed:
             c["unclosed_files"] += 1
+        return out
 
     @staticmethod
     def _resync(data: bytes, start: int) -> int:

@@ -110,6 +110,44 @@ def test_types_filter_skips_solutions_but_checks_them(tmp_path: Path) -> None:
     assert _same(back, [x for x in items if not isinstance(x, NavSolution)])
 
 
+def _reference_reader(path: Path) -> record.RecordingReader:
+    """A reader with its fast path off: every record goes through the general path and the
+    dataclass's own constructor, the reference the fast path must match exactly."""
+    reader = read_recording(path)
+    reader._fast.clear()
+    return reader
+
+
+def test_fast_path_builds_exactly_what_the_general_path_builds(tmp_path: Path) -> None:
+    items = _items(300)
+    with Recorder(tmp_path, max_file_bytes=20_000) as rec:
+        for it in items:
+            rec.write(it)  # type: ignore[arg-type]
+    fast, ref = read_recording(tmp_path), _reference_reader(tmp_path)
+    got, want = list(fast), list(ref)
+    assert [type(x) for x in got] == [type(x) for x in want] == [type(x) for x in items]
+    assert _same(got, want) and _same(got, items)
+    assert fast.counters == ref.counters and fast.meta == ref.meta
+
+
+def test_builder_gives_the_frozen_class_itself() -> None:
+    imu = ImuSample(1.5, 0.1, -0.2, -9.81, 1e-3, -2e-3, 3e-3, 30.0, "imu7")
+    built = record._builder(ImuSample)(*dataclasses.astuple(imu))
+    assert type(built) is ImuSample and built == imu and hash(built) == hash(imu) and repr(built) == repr(imu)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        built.t_s = 2.0  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        built.extra = 1  # type: ignore[attr-defined]
+    assert dataclasses.replace(built, t_s=2.0).t_s == 2.0
+
+    @dataclasses.dataclass(frozen=True)
+    class NoSlots:
+        x: float
+
+    with pytest.raises(TypeError, match="slots dataclass"):
+        record._builder(NoSlots)
+
+
 def test_flush_follows_the_clock_not_every_write(tmp_path: Path) -> None:
     clock = Clock()
     rec = Recorder(tmp_path, flush_interval_s=1.0, fsync_interval_s=None, clock=clock)
@@ -344,6 +382,8 @@ def test_damage_never_raises_and_yields_only_real_items(tmp_path: Path, cut: int
     path.write_bytes(bytes(data))
     reader = read_recording(d)
     back = list(reader)
+    ref = _reference_reader(d)
+    assert _same(back, list(ref)) and reader.counters == ref.counters  # the fast path changes nothing
     written = _FUZZ_ITEMS
     it = iter(written)
     assert all(any(_matches(b, w) for w in it) for b in back)  # in order, each one of the written items
