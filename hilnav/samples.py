@@ -15,7 +15,9 @@ This module imports nothing of hilnav's own (ARCHITECTURE.md, dependency directi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+from typing import Any
 
 NAN = math.nan
 
@@ -111,3 +113,27 @@ class NavSolution:
     c1: float = 0.0
     c2: float = 0.0
     c3: float = 0.0
+
+
+def builder(cls: type) -> Callable[..., Any]:
+    """A constructor of ``cls`` (one of the frozen ``slots=True`` dataclasses above) that takes every
+    field, positionally or by name, and runs about three times quicker than ``cls(...)``: for the
+    hot paths that build one object per record (the recording reader) or per output (the estimator).
+
+    A frozen dataclass's ``__init__`` stores each field through ``object.__setattr__`` (its own
+    ``__setattr__`` raises), ~0.1 µs a field. The builder is a plain class with the same slots, so its
+    ``__init__`` stores them directly, then moves the instance to ``cls``: CPython allows assigning
+    ``__class__`` between classes of the same layout (same base, same ``__slots__``, no ``__dict__``).
+    The result is an ordinary, immutable ``cls`` instance (``type(x) is cls``, equal, hashable, pickled
+    as any other). There are no defaults and no ``__post_init__``: every field must be given.
+    """
+    names = tuple(f.name for f in fields(cls))
+    slots = getattr(cls, "__slots__", None)
+    if tuple(slots or ()) != names or "__post_init__" in vars(cls) or cls.__dictoffset__:
+        raise TypeError(f"{cls.__name__}: a builder needs a slots dataclass without __post_init__")
+    args = ", ".join(names)
+    body = "".join(f"    self.{n} = {n}\n" for n in names)
+    namespace: dict[str, Any] = {"_cls": cls}
+    # generated source, as dataclasses generate __init__: one plain store per field, no loop
+    exec(f"def __init__(self, {args}):\n{body}    self.__class__ = _cls\n", namespace)
+    return type(f"_{cls.__name__}Builder", (), {"__slots__": slots, "__init__": namespace["__init__"]})

@@ -84,7 +84,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
+from hilnav.replay.gcpause import gc_paused
+from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution, builder
 
 log = logging.getLogger(__name__)
 
@@ -153,32 +154,8 @@ LAYOUTS: dict[int, _Layout] = _build_layouts()
 _BY_CLASS: dict[type, _Layout] = {lay.cls: lay for lay in LAYOUTS.values()}
 
 
-def _builder(cls: type) -> Callable[..., Any]:
-    """A constructor of ``cls`` (a frozen ``slots=True`` dataclass) from all its fields, positionally,
-    about three times quicker than ``cls(...)``; the reader's hot path builds one object per record.
-
-    A frozen dataclass's ``__init__`` stores each field through ``object.__setattr__`` (its own
-    ``__setattr__`` raises), ~0.1 µs a field. The builder is a plain class with the same slots, so its
-    ``__init__`` stores them directly, then moves the instance to ``cls``: CPython allows assigning
-    ``__class__`` between classes of the same layout (same base, same ``__slots__``, no ``__dict__``).
-    The result is an ordinary, immutable ``cls`` instance (``type(x) is cls``, equal, hashable, pickled
-    as any other); no default, conversion or ``__post_init__`` is applied, so ``cls`` must have none
-    that matters (the samples have none).
-    """
-    names = tuple(f.name for f in fields(cls))
-    slots = getattr(cls, "__slots__", None)
-    if tuple(slots or ()) != names or "__post_init__" in vars(cls) or cls.__dictoffset__:
-        raise TypeError(f"{cls.__name__}: a builder needs a slots dataclass without __post_init__")
-    args = ", ".join(names)
-    body = "".join(f"    self.{n} = {n}\n" for n in names)
-    namespace: dict[str, Any] = {"_cls": cls}
-    # generated source, as dataclasses generate __init__: one plain store per field, no loop
-    exec(f"def __init__(self, {args}):\n{body}    self.__class__ = _cls\n", namespace)
-    return type(f"_{cls.__name__}Builder", (), {"__slots__": slots, "__init__": namespace["__init__"]})
-
-
 # one builder per record type (the general path keeps the class itself: the reference)
-_BUILDERS: dict[int, Callable[..., Any]] = {code: _builder(lay.cls) for code, lay in LAYOUTS.items()}
+_BUILDERS: dict[int, Callable[..., Any]] = {code: builder(lay.cls) for code, lay in LAYOUTS.items()}
 
 
 def _frame(rtype: int, payload: bytes) -> bytes:
@@ -498,7 +475,9 @@ class RecordingReader:
     def __iter__(self) -> Iterator[Item]:
         for path in self.files:
             # a whole file at a time: appending to a list is cheaper than a generator's turn per item
-            yield from self._read_file(path)
+            with gc_paused():  # one object per record, none in a cycle (hilnav.replay.gcpause)
+                items = self._read_file(path)
+            yield from items
 
     def _read_file(self, path: Path) -> list[Item]:
         c = self.counters

@@ -25,7 +25,7 @@ from hilnav.replay.record import (
     read_recording,
     recording_files,
 )
-from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
+from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution, builder
 
 NAN = math.nan
 
@@ -132,7 +132,7 @@ def test_fast_path_builds_exactly_what_the_general_path_builds(tmp_path: Path) -
 
 def test_builder_gives_the_frozen_class_itself() -> None:
     imu = ImuSample(1.5, 0.1, -0.2, -9.81, 1e-3, -2e-3, 3e-3, 30.0, "imu7")
-    built = record._builder(ImuSample)(*dataclasses.astuple(imu))
+    built = builder(ImuSample)(*dataclasses.astuple(imu))
     assert type(built) is ImuSample and built == imu and hash(built) == hash(imu) and repr(built) == repr(imu)
     with pytest.raises(dataclasses.FrozenInstanceError):
         built.t_s = 2.0  # type: ignore[misc]
@@ -145,7 +145,7 @@ def test_builder_gives_the_frozen_class_itself() -> None:
         x: float
 
     with pytest.raises(TypeError, match="slots dataclass"):
-        record._builder(NoSlots)
+        builder(NoSlots)
 
 
 def test_flush_follows_the_clock_not_every_write(tmp_path: Path) -> None:
