@@ -15,16 +15,18 @@ Estimator switches it off while GPS velocity shows a horizontal acceleration.
 from __future__ import annotations
 
 import math
+from math import sqrt  # a module global: one lookup less per call on the hot path
 
 
 class Tilt:
-    __slots__ = ("_g", "_gate", "_k", "_turn2", "corrections", "dx", "dy", "dz", "gated")
+    __slots__ = ("_g2", "_gate_f2", "_k", "_turn2", "corrections", "dx", "dy", "dz", "gated")
 
     def __init__(self, tau_s: float, gate_mps2: float, g_mps2: float = 9.80665, turn_gate_radps: float = 0.05) -> None:
         self._k = 1.0 / tau_s
-        self._gate = gate_mps2
         self._turn2 = turn_gate_radps * turn_gate_radps
-        self._g = g_mps2
+        # the accelerometer gate | |f|² - g² | < 2 g gate, its two constants computed once
+        self._g2 = g_mps2 * g_mps2
+        self._gate_f2 = 2.0 * g_mps2 * gate_mps2
         self.dx, self.dy, self.dz = 0.0, 0.0, 1.0
         self.corrections = 0
         self.gated = 0
@@ -49,18 +51,17 @@ class Tilt:
         ey = dy + (dz * wx - dx * wz) * dt
         ez = dz + (dx * wy - dy * wx) * dt
         fn2 = fx * fx + fy * fy + fz * fz
-        g = self._g
-        if aid and abs(fn2 - g * g) < 2.0 * g * self._gate and wx * wx + wy * wy + wz * wz < self._turn2:
+        if aid and abs(fn2 - self._g2) < self._gate_f2 and wx * wx + wy * wy + wz * wz < self._turn2:
             # pull towards -f/|f| by k·dt (first order in the small angle)
             a = self._k * dt
-            inv = 1.0 / math.sqrt(fn2)
+            inv = 1.0 / sqrt(fn2)
             ex += a * (-fx * inv - ex)
             ey += a * (-fy * inv - ey)
             ez += a * (-fz * inv - ez)
             self.corrections += 1
         else:
             self.gated += 1
-        inv = 1.0 / math.sqrt(ex * ex + ey * ey + ez * ez)
+        inv = 1.0 / sqrt(ex * ex + ey * ey + ez * ez)
         ex *= inv
         ey *= inv
         ez *= inv

@@ -13,14 +13,19 @@ own time against the INS altitude of that instant, from a short history (SPEC §
 from __future__ import annotations
 
 import collections
+import itertools
 import math
+from collections.abc import Sequence
+
+import numpy as np
 
 from hilnav.nav.attitude import Tilt
 from hilnav.nav.config import NavConfig
 from hilnav.nav.vertical import VerticalChannel
-from hilnav.samples import PHASE_ALIGN, PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
+from hilnav.samples import PHASE_ALIGN, PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution, builder
 
 _HIST = 512  # INS history ring (≥ 0.5 s at 1 kHz)
+_new_solution = builder(NavSolution)  # NavSolution(...) without the frozen __init__'s cost
 
 
 class Estimator:
@@ -68,17 +73,55 @@ class Estimator:
         return None
 
     def update(self, sample: ImuSample | BaroSample | GpsFix) -> bool:
-        """Consume one sample without building a solution; True when a new solution is available."""
-        kind = type(sample)
-        if kind is ImuSample:
-            return self._imu(sample)  # type: ignore[arg-type]
-        if kind is BaroSample:
-            self._baro(sample)  # type: ignore[arg-type]
-        elif kind is GpsFix:
-            self._gps(sample)  # type: ignore[arg-type]
+        """Consume one sample without building a solution; True when a new solution is available
+        (only ever after an IMU sample)."""
+        if type(sample) is not ImuSample:
+            kind = type(sample)
+            if kind is BaroSample:
+                self._baro(sample)  # type: ignore[arg-type]
+            elif kind is GpsFix:
+                self._gps(sample)  # type: ignore[arg-type]
+            else:
+                raise TypeError(f"Estimator.step takes ImuSample, BaroSample or GpsFix, not {kind.__name__}")
+            return False
+        # the IMU step, inline: the per-sample hot path (hilnav bench); plain attribute counters
+        s = sample
+        self._n_imu += 1
+        t_prev = self._t_imu
+        t = s.t_s
+        if t_prev is not None and not t > t_prev:  # duplicate or out of order (also catches NaN)
+            self.counters["imu_dt_bad"] += 1
+            return False
+        self._t_imu = t
+        vc = self.vc
+        if vc is None:
+            self._align_imu(s)
+            vc = self.vc
+            if vc is None:
+                return False
+        elif t - t_prev > self._max_gap_s:  # type: ignore[operator]
+            # samples lost: what happened in the gap is unknown, and holding this one sample over it would
+            # integrate its vibration into metres per second. Coast instead: no acceleration over the gap
+            # (the covariance takes an unknown acceleration over the gap), attitude from this sample on.
+            self.counters["imu_gaps"] += 1
+            self.tilt.step(s.ax_mps2, s.ay_mps2, s.az_mps2, 0.0, 0.0, 0.0, 0.0, False)
+            vc.coast(t - t_prev, self.cfg.gap_accel_sigma_mps2)  # type: ignore[operator]
         else:
-            raise TypeError(f"Estimator.step takes ImuSample, BaroSample or GpsFix, not {kind.__name__}")
-        return False
+            dt = t - t_prev  # type: ignore[operator]
+            bx, by, bz = self.gyro_bias
+            vc.propagate(-self.tilt.step(
+                s.ax_mps2, s.ay_mps2, s.az_mps2, s.gx_radps - bx, s.gy_radps - by, s.gz_radps - bz, dt,
+                t >= self._tilt_hold_until,
+            ), dt)
+        # the INS history, for fusing baro and GPS at their own sample times
+        i = self._hist_i
+        self._hist_t[i] = t
+        self._hist_h[i] = vc.h
+        self._hist_v[i] = vc.v
+        self._hist_i = i + 1 if i + 1 < _HIST else 0
+        if self._hist_n < _HIST:
+            self._hist_n += 1
+        return True
 
     @property
     def gps_valid(self) -> bool:
@@ -90,7 +133,7 @@ class Estimator:
         if vc is None or self._t_imu is None:
             raise RuntimeError("no solution before the alignment has finished")
         tilt = self.tilt
-        return NavSolution(
+        return _new_solution(
             t_s=self._t_imu,
             alt_m=vc.h,
             vz_down_mps=-vc.v,
@@ -112,15 +155,26 @@ class Estimator:
             c3=vc.c3_eff,
         )
 
-    def state(self) -> tuple[float, float, float, float, float, bool, float]:
-        """The core of :meth:`solution` as a plain tuple, for callers that take every step (replay):
-        (t_s, alt_m, vz_down_mps, alt_std_m, vz_std_mps, gps_valid, baro_alt_m)."""
+    def raw_state(self) -> tuple[float, float, float, float, float, float, float, float]:
+        """What the core of :meth:`solution` is computed from, as a plain tuple, for callers that keep
+        every step (replay): (t_s, h, v_up, P00, P11, t of the last valid fix, baro_alt_m, datum_m).
+        :meth:`state_columns` turns a run of them into the solution's numbers at once; here nothing is
+        computed, which is what makes it cheap. Call it only after :meth:`update` returned True."""
         vc = self.vc
-        if vc is None or self._t_imu is None:
-            raise RuntimeError("no solution before the alignment has finished")
-        t = self._t_imu
-        return (t, vc.h, -vc.v, math.sqrt(vc.P[0]), math.sqrt(vc.P[4]),
-                (t - self._t_gps_valid) <= self.cfg.gps_timeout_s, self._baro_alt_m + self.datum_m)
+        p = vc.P  # type: ignore[union-attr]
+        return (self._t_imu, vc.h, vc.v, p[0], p[4], self._t_gps_valid,  # type: ignore[return-value,union-attr]
+                self._baro_alt_m, self.datum_m)
+
+    def state_columns(self, raw: Sequence[tuple[float, ...]]) -> tuple[np.ndarray, ...]:
+        """:meth:`raw_state` rows as columns (t_s, alt_m, vz_down_mps, alt_std_m, vz_std_mps, gps_valid,
+        baro_alt_m): bit for bit the numbers of :meth:`solution` at those steps (numpy's float64
+        negation, subtraction, addition and sqrt round as Python's floats do). The GPS timeout is the
+        current config's (replay never reconfigures)."""
+        n = len(raw)
+        a = np.fromiter(itertools.chain.from_iterable(raw), float, 8 * n).reshape(n, 8).T
+        t, h, v, p00, p11, t_gps, baro, datum = a
+        return (t.copy(), h.copy(), -v, np.sqrt(p00), np.sqrt(p11), (t - t_gps) <= self.cfg.gps_timeout_s,
+                baro + datum)
 
     def all_counters(self) -> dict[str, int]:
         """The estimator's counters and the vertical channel's (gate rejections, resets)."""
@@ -224,45 +278,6 @@ class Estimator:
         self.phase = PHASE_NAV
 
     # ------------------------------------------------------------------ per sensor
-    def _imu(self, s: ImuSample) -> bool:
-        # the per-sample hot path (hilnav bench): plain attribute counters, the history write inlined
-        self._n_imu += 1
-        t_prev = self._t_imu
-        t = s.t_s
-        if t_prev is not None and not t > t_prev:  # duplicate or out of order (also catches NaN)
-            self.counters["imu_dt_bad"] += 1
-            return False
-        self._t_imu = t
-        vc = self.vc
-        if vc is None:
-            self._align_imu(s)
-            vc = self.vc
-            if vc is None:
-                return False
-        elif t - t_prev > self._max_gap_s:  # type: ignore[operator]
-            # samples lost: what happened in the gap is unknown, and holding this one sample over it would
-            # integrate its vibration into metres per second. Coast instead: no acceleration over the gap
-            # (the covariance takes an unknown acceleration over the gap), attitude from this sample on.
-            self.counters["imu_gaps"] += 1
-            self.tilt.step(s.ax_mps2, s.ay_mps2, s.az_mps2, 0.0, 0.0, 0.0, 0.0, False)
-            vc.coast(t - t_prev, self.cfg.gap_accel_sigma_mps2)  # type: ignore[operator]
-        else:
-            dt = t - t_prev  # type: ignore[operator]
-            b = self.gyro_bias
-            vc.propagate(-self.tilt.step(
-                s.ax_mps2, s.ay_mps2, s.az_mps2, s.gx_radps - b[0], s.gy_radps - b[1], s.gz_radps - b[2], dt,
-                t >= self._tilt_hold_until,
-            ), dt)
-        # the INS history, for fusing baro and GPS at their own sample times
-        i = self._hist_i
-        self._hist_t[i] = t
-        self._hist_h[i] = vc.h
-        self._hist_v[i] = vc.v
-        self._hist_i = i + 1 if i + 1 < _HIST else 0
-        if self._hist_n < _HIST:
-            self._hist_n += 1
-        return True
-
     def _at(self, t: float) -> tuple[float, float] | tuple[None, None]:
         """INS altitude and velocity at time t, interpolated from the history; None if t is newer
         than the newest IMU sample (then the current state is the best there is)."""

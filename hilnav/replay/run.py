@@ -36,6 +36,7 @@ import numpy as np
 from hilnav.errstats import error_stats
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
+from hilnav.replay.gcpause import gc_paused
 from hilnav.replay.logdata import LogData, Sample
 from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
 
@@ -148,51 +149,44 @@ def run_mode(
     as the service takes the solutions it records; a time with no such step gives None.
     """
     est = Estimator(cfg)
-    t: list[float] = []
-    h: list[float] = []
-    v: list[float] = []
-    hs: list[float] = []
-    vs: list[float] = []
-    ok: list[bool] = []
-    hb: list[float] = []
+    # the raw state of each kept step, turned into the solution's numbers at the end (by numpy)
+    rows: list[tuple[float, ...]] = []
     at: list[NavSolution | None] = []
     update = est.update
     solution = est.solution
-    state = est.state  # the solution's numbers without building a NavSolution every step
+    state = est.raw_state  # the solution's numbers without building a NavSolution every step
+    keep = rows.append
     next_out = -math.inf
     marks = iter(checkpoints_s)
     mark = next(marks, math.inf)
     start = time.perf_counter()
-    for s in samples:
-        fresh = update(s)
-        if fresh and s.t_s >= next_out:
-            ts, alt, vz, alt_sd, vz_sd, gps_ok, baro = state()
-            t.append(ts)
-            h.append(alt)
-            v.append(vz)
-            hs.append(alt_sd)
-            vs.append(vz_sd)
-            ok.append(gps_ok)
-            hb.append(baro)
-            if output_interval_s > 0:
-                next_out = s.t_s + output_interval_s
-        # only IMU steps make solutions (a GPS fix may carry a later time than the IMU samples
-        # that follow it in the stream: its time says nothing about the checkpoints)
-        if mark <= s.t_s and type(s) is ImuSample:
-            while mark < s.t_s:  # the service had a solution the replay did not: a difference
-                at.append(None)
-                mark = next(marks, math.inf)
-            while fresh and mark == s.t_s:
-                at.append(solution())
-                mark = next(marks, math.inf)
-    while mark < math.inf:
-        at.append(None)
-        mark = next(marks, math.inf)
+    with gc_paused():  # a tuple per IMU step, none in a cycle (hilnav.replay.gcpause)
+        for s in samples:
+            # only IMU steps make solutions (a GPS fix may carry a later time than the IMU samples
+            # that follow it in the stream: its time says nothing about the checkpoints)
+            if update(s):  # True only after an IMU sample
+                t_s = s.t_s
+                if t_s >= next_out:
+                    keep(state())
+                    if output_interval_s > 0:
+                        next_out = t_s + output_interval_s
+                if mark <= t_s:
+                    while mark < t_s:  # the service had a solution the replay did not: a difference
+                        at.append(None)
+                        mark = next(marks, math.inf)
+                    while mark == t_s:
+                        at.append(solution())
+                        mark = next(marks, math.inf)
+            elif mark <= s.t_s and type(s) is ImuSample:  # an IMU sample without a solution
+                while mark < s.t_s:
+                    at.append(None)
+                    mark = next(marks, math.inf)
+        while mark < math.inf:
+            at.append(None)
+            mark = next(marks, math.inf)
     wall = time.perf_counter() - start
-    return ModeResult(
-        cfg.mode, np.array(t), np.array(h), np.array(v), np.array(hs), np.array(vs),
-        np.array(ok, dtype=bool), np.array(hb), est.all_counters(), wall, at,
-    )
+    t, h, v, hs, vs, ok, hb = est.state_columns(rows)
+    return ModeResult(cfg.mode, t, h, v, hs, vs, ok, hb, est.all_counters(), wall, at)
 
 
 def reproduction(recorded: Sequence[NavSolution], replayed: Sequence[NavSolution | None]) -> dict[str, Any]:

@@ -154,3 +154,30 @@ def test_imu_gap_is_coasted_not_integrated():
     # the covariance takes an unknown acceleration over the gap (2 m/s² 1σ by default): 5 m/s after 2.5 s
     assert est.solution().vz_std_mps == pytest.approx(5.0, rel=0.01)
     assert est.solution().alt_std_m == pytest.approx(2.0 * 2.5**2 / 2, rel=0.05)
+
+
+def test_state_columns_are_the_solutions_numbers_bit_for_bit():
+    """The replay keeps every step as raw_state() and converts at the end: the columns must be the
+    very floats solution() gives at each of those steps (GPS outage included: gps_valid flips)."""
+    est = Estimator(NavConfig(mode="tanh", align_s=5.0))
+    rng = np.random.default_rng(3)
+    raw, sols = [], []
+    t = 0.0
+    for k in range(200 * 40):
+        t = k / 200.0
+        g = -normal_gravity_mps2(math.radians(LAT), 100.0)
+        fresh = est.update(ImuSample(t, *rng.normal(0, 0.02, 2), g + rng.normal(0, 0.02), 0.0, 0.0, 0.0))
+        if k % 10 == 0:
+            est.update(BaroSample(t, 0.0, 20.0, 70.0 + rng.normal(0, 0.3)))
+        if k % 20 == 0 and not 15.0 <= t < 25.0:
+            est.update(GpsFix(t, 3, LAT, 10.0, 100.0 + rng.normal(0, 0.05), 0.0, 0.0, 0.0))
+        if fresh:
+            raw.append(est.raw_state())
+            sols.append(est.solution())
+    cols = est.state_columns(raw)
+    names = ("t_s", "alt_m", "vz_down_mps", "alt_std_m", "vz_std_mps", "gps_valid", "baro_alt_m")
+    for name, col in zip(names, cols):
+        want = np.array([getattr(s, name) for s in sols])
+        assert col.dtype == want.dtype and col.tobytes() == want.tobytes(), name
+    assert cols[5].any() and not cols[5].all()
+    assert all(c.shape == (0,) for c in Estimator().state_columns([]))
