@@ -13,7 +13,6 @@ own time against the INS altitude of that instant, from a short history (SPEC §
 from __future__ import annotations
 
 import collections
-import itertools
 import math
 from collections.abc import Sequence
 
@@ -165,14 +164,13 @@ class Estimator:
         return (self._t_imu, vc.h, vc.v, p[0], p[4], self._t_gps_valid,  # type: ignore[return-value,union-attr]
                 self._baro_alt_m, self.datum_m)
 
-    def state_columns(self, raw: Sequence[tuple[float, ...]]) -> tuple[np.ndarray, ...]:
-        """:meth:`raw_state` rows as columns (t_s, alt_m, vz_down_mps, alt_std_m, vz_std_mps, gps_valid,
-        baro_alt_m): bit for bit the numbers of :meth:`solution` at those steps (numpy's float64
-        negation, subtraction, addition and sqrt round as Python's floats do). The GPS timeout is the
-        current config's (replay never reconfigures)."""
-        n = len(raw)
-        a = np.fromiter(itertools.chain.from_iterable(raw), float, 8 * n).reshape(n, 8).T
-        t, h, v, p00, p11, t_gps, baro, datum = a
+    def state_columns(self, raw: Sequence[float]) -> tuple[np.ndarray, ...]:
+        """:meth:`raw_state` tuples, concatenated in one flat sequence (``list.extend``: no tuple is
+        kept, so the cyclic GC has nothing to look at), as the columns (t_s, alt_m, vz_down_mps,
+        alt_std_m, vz_std_mps, gps_valid, baro_alt_m): bit for bit the numbers of :meth:`solution` at
+        those steps (numpy's float64 negation, subtraction, addition and sqrt round as Python's floats
+        do). The GPS timeout is the current config's (replay never reconfigures)."""
+        t, h, v, p00, p11, t_gps, baro, datum = np.array(raw, dtype=float).reshape(-1, 8).T
         return (t.copy(), h.copy(), -v, np.sqrt(p00), np.sqrt(p11), (t - t_gps) <= self.cfg.gps_timeout_s,
                 baro + datum)
 

@@ -84,6 +84,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from hilnav.replay.gcpause import gc_paused
 from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution, builder
 
@@ -153,6 +155,29 @@ def _build_layouts() -> dict[int, _Layout]:
 LAYOUTS: dict[int, _Layout] = _build_layouts()
 _BY_CLASS: dict[type, _Layout] = {lay.cls: lay for lay in LAYOUTS.values()}
 
+
+_NP_CODES = {"d": "<f8", "h": "<i2", "H": "<u2", "?": "?"}
+
+
+def _record_dtype(lay: _Layout) -> np.dtype:
+    """The whole record (sync, type, length, payload, CRC) as a packed numpy structure."""
+    codes = lay.st.format.lstrip("<")
+    return np.dtype(
+        [("_sync", "u1"), ("_type", "u1"), ("_length", "<u2")]
+        + [(name, _NP_CODES[c]) for name, c in zip(lay.names, codes)]
+        + [("_crc", "<u4")]
+    )
+
+
+_DTYPES: dict[int, np.dtype] = {code: _record_dtype(lay) for code, lay in LAYOUTS.items()}
+# per record type code: the payload length of a sample type, _VARIABLE for the control records,
+# _UNKNOWN for anything else
+_VARIABLE = -1
+_UNKNOWN = -2
+_PAYLOAD_LEN = np.full(256, _UNKNOWN, dtype=np.int64)
+_PAYLOAD_LEN[[T_STRING, T_META, T_END]] = _VARIABLE
+for _code, _lay in LAYOUTS.items():
+    _PAYLOAD_LEN[_code] = _lay.st.size
 
 # one builder per record type (the general path keeps the class itself: the reference)
 _BUILDERS: dict[int, Callable[..., Any]] = {code: builder(lay.cls) for code, lay in LAYOUTS.items()}
@@ -450,15 +475,9 @@ class RecordingReader:
         # record types to decode; the others are checked (CRC) and skipped without building objects
         wanted = tuple(LAYOUTS.values()) if types is None else tuple(_BY_CLASS[t] for t in types)
         self._layouts: dict[int, _Layout] = {lay.code: lay for lay in wanted}
-        # the decoded record types get one struct for sync, type, length, payload and CRC, and a
-        # builder (see _builder); the samples' only string (device_id) is the last field, which has
-        # a quicker path still. An empty ``_fast`` reads every record by the general path, the
-        # reference the tests compare the fast one with.
-        self._fast: dict[int, tuple[struct.Struct, int, Callable[..., Any], tuple[int, ...] | None]] = {}
-        for code, lay in self._layouts.items():
-            full = struct.Struct("<BBH" + lay.st.format.lstrip("<") + "I")
-            last_only = lay.string_pos == (len(lay.names) - 1,)
-            self._fast[code] = (full, full.size, _BUILDERS[code], None if last_only else lay.string_pos)
+        # a file's clean records are read all at once (_read_clean); False reads every record by
+        # the general path, the reference the tests compare the quick one with
+        self._batch = True
         self.files = recording_files(self.path)
         if not self.files:
             raise RecordingError(f"{self.path}: no {FILE_SUFFIX} files in this directory")
@@ -481,7 +500,7 @@ class RecordingReader:
 
     def _read_file(self, path: Path) -> list[Item]:
         c = self.counters
-        out: list[Item] = []
+        out: list[Item] = []  # (items from the bad-header returns; the reading below sets its own)
         data = path.read_bytes()
         if len(data) < HEADER_LEN or data[:8] != MAGIC:
             c["bad_headers"] += 1
@@ -499,6 +518,14 @@ class RecordingReader:
             self._sessions.add(session)
             c["sessions"] = len(self._sessions)
         strings: dict[int, str] = {}
+        off = header_len
+        closed = False
+        if self._batch:
+            out, off, closed = self._read_clean(data, off, strings)
+        else:
+            out = []
+        # the general path, one record at a time, from the first record the quick one did not take:
+        # every record type, damage and resynchronisation
         layouts = self._layouts
         head_unpack = _REC_HEAD.unpack_from
         crc_unpack = _CRC.unpack_from
@@ -506,40 +533,7 @@ class RecordingReader:
         append = out.append
         view = memoryview(data)
         n = len(data)
-        last = n - REC_OVERHEAD  # the last offset a record can start at
-        off = header_len
-        closed = False
-        fast = self._fast
         while off < n:
-            if off <= last and data[off] == SYNC:
-                # fast path for the fixed-size sample records (the hot loop of a replay): header,
-                # payload and CRC in one unpack, the device id resolved in the call. A bytes slice
-                # is a quicker argument for crc32 than a memoryview slice.
-                f = fast.get(data[off + 1])
-                if f is not None:
-                    full, size, build, spos = f
-                    end = off + size
-                    if end <= n:
-                        vals = full.unpack_from(data, off)
-                        if vals[2] == size - REC_OVERHEAD and crc32(data[off + 1 : end - 4]) == vals[-1]:
-                            if spos is None:  # one string, the last field
-                                dev = strings.get(vals[-2])
-                                if dev is not None:
-                                    off = end
-                                    append(build(*vals[3:-2], dev))
-                                    continue
-                            else:
-                                row = list(vals[3:-1])
-                                try:
-                                    for i in spos:
-                                        row[i] = strings[row[i]]
-                                except KeyError:
-                                    pass  # an undeclared string: the general path counts it
-                                else:
-                                    off = end
-                                    append(build(*row))
-                                    continue
-            # the general path: every record type, damage and resynchronisation
             ok = False
             if data[off] == SYNC and off + 4 <= n:
                 _s, rtype, length = head_unpack(data, off)
@@ -588,6 +582,112 @@ class RecordingReader:
         if not closed:
             c["unclosed_files"] += 1
         return out
+
+    def _read_clean(self, data: bytes, off: int, strings: dict[int, str]) -> tuple[list[Item], int, bool]:
+        """The records from ``off`` on, all at once, up to the first one the general path must see:
+        damaged or torn (sync, CRC, a length that is not its type's), of an unknown type, a string
+        declared twice or used before its declaration, a META that is not JSON. Returns the items,
+        the offset of that first record (``len(data)`` if none) and whether an END record was met;
+        ``strings`` and ``self.meta`` get the declarations and META records read.
+
+        Only the framing walk and the CRCs go record by record in Python; the fields come out of
+        numpy as columns (a structured view of each record type at the records' offsets), the
+        objects from the builders, and the items are put back in file order by their positions.
+        """
+        n = len(data)
+        crc32 = zlib.crc32
+        offs: list[int] = []
+        crcs: list[int] = []
+        add_off, add_crc = offs.append, crcs.append
+        last = n - REC_OVERHEAD
+        while off <= last:
+            end = off + 4 + (data[off + 2] | data[off + 3] << 8)
+            if end + 4 > n:
+                break  # torn, or a damaged length: the general path tells which
+            add_off(off)
+            add_crc(crc32(data[off + 1 : end]))
+            off = end + 4
+        walk_end = off
+        if not offs:
+            return [], walk_end, False
+        buf = np.frombuffer(data, dtype=np.uint8)
+        o = np.array(offs, dtype=np.int64)
+        rtype = buf[o + 1]
+        length = buf[o + 2].astype(np.int64) | (buf[o + 3].astype(np.int64) << 8)
+        # every 4-byte little-endian word of the file, starting at each byte: the stored CRCs
+        words = np.ndarray((n - 3,), dtype="<u4", buffer=data, strides=(1,))
+        expect = _PAYLOAD_LEN[rtype]
+        bad = (buf[o] != SYNC) | (words[o + 4 + length] != np.array(crcs, dtype=np.uint32))
+        bad |= (expect == _UNKNOWN) | ((expect >= 0) & (expect != length))
+        k = int(np.argmax(bad)) if bad.any() else len(offs)
+
+        def control(limit: int) -> tuple[int, dict[int, tuple[int, str]], list[Any], bool]:
+            """STRING, META and END records before ``limit``, in order; the first one the general
+            path must see instead cuts the run there."""
+            declared: dict[int, tuple[int, str]] = {}  # index -> (record number, text)
+            metas: list[Any] = []
+            ended = False
+            for j in np.flatnonzero(expect[:limit] == _VARIABLE).tolist():
+                start = offs[j] + 4
+                stop = start + int(length[j])
+                kind = rtype[j]
+                if kind == T_STRING:
+                    if stop - start < 2:
+                        return j, declared, metas, ended
+                    idx = data[start] | data[start + 1] << 8
+                    if idx in declared or idx in strings:
+                        return j, declared, metas, ended
+                    declared[idx] = (j, data[start + 2 : stop].decode("utf-8", "replace"))
+                elif kind == T_META:
+                    try:
+                        metas.append(json.loads(data[start:stop]))
+                    except ValueError:
+                        return j, declared, metas, ended
+                else:
+                    ended = True
+            return limit, declared, metas, ended
+
+        k, declared, metas, ended = control(k)
+        # a string used before its declaration (or never declared): the general path counts it
+        known_at = np.full(65536, np.iinfo(np.int64).max, dtype=np.int64)
+        for idx, (j, _text) in declared.items():
+            known_at[idx] = j
+        for idx in strings:
+            known_at[idx] = -1
+        # each decoded type's records as a structured array (a view of the file with a stride of one
+        # byte, indexed by the records' offsets), with their positions in the file's record list
+        per_type: list[tuple[_Layout, np.ndarray, np.ndarray]] = []
+        for code, lay in self._layouts.items():
+            pos = np.flatnonzero(rtype[:k] == code)
+            if not pos.size:
+                continue
+            every_byte = np.ndarray((n - _DTYPES[code].itemsize + 1,), dtype=_DTYPES[code], buffer=data, strides=(1,))
+            rec = every_byte[o[pos]]
+            per_type.append((lay, pos, rec))
+            for i in lay.string_pos:
+                late = np.flatnonzero(known_at[rec[lay.names[i]]] >= pos)
+                if late.size:
+                    k = min(k, int(pos[late[0]]))
+        if k < len(offs):
+            k, declared, metas, ended = control(k)
+        strings.update({idx: text for idx, (_j, text) in declared.items()})
+        self.meta.extend(metas)
+        # the items, each type's built from its columns, put back in file order
+        slots = np.empty(k, dtype=object)
+        wanted = np.zeros(k, dtype=bool)
+        table = np.empty(65536, dtype=object)
+        for idx, text in strings.items():
+            table[idx] = text
+        for lay, pos, rec in per_type:
+            m = int(np.searchsorted(pos, k))  # the records before the cut
+            pos, rec = pos[:m], rec[:m]
+            cols = [rec[name].tolist() for name in lay.names]
+            for i in lay.string_pos:
+                cols[i] = table[rec[lay.names[i]]].tolist()
+            slots[pos] = np.fromiter(map(_BUILDERS[lay.code], *cols), dtype=object, count=m)
+            wanted[pos] = True
+        items: list[Item] = slots[wanted].tolist()
+        return items, (offs[k] if k < len(offs) else walk_end), ended
 
     @staticmethod
     def _resync(data: bytes, start: int) -> int:

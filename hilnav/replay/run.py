@@ -36,7 +36,6 @@ import numpy as np
 from hilnav.errstats import error_stats
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
-from hilnav.replay.gcpause import gc_paused
 from hilnav.replay.logdata import LogData, Sample
 from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
 
@@ -149,41 +148,40 @@ def run_mode(
     as the service takes the solutions it records; a time with no such step gives None.
     """
     est = Estimator(cfg)
-    # the raw state of each kept step, turned into the solution's numbers at the end (by numpy)
-    rows: list[tuple[float, ...]] = []
+    # the raw state of each kept step, flat, turned into the solution's numbers at the end (by numpy)
+    rows: list[float] = []
     at: list[NavSolution | None] = []
     update = est.update
     solution = est.solution
     state = est.raw_state  # the solution's numbers without building a NavSolution every step
-    keep = rows.append
+    keep = rows.extend
     next_out = -math.inf
     marks = iter(checkpoints_s)
     mark = next(marks, math.inf)
     start = time.perf_counter()
-    with gc_paused():  # a tuple per IMU step, none in a cycle (hilnav.replay.gcpause)
-        for s in samples:
-            # only IMU steps make solutions (a GPS fix may carry a later time than the IMU samples
-            # that follow it in the stream: its time says nothing about the checkpoints)
-            if update(s):  # True only after an IMU sample
-                t_s = s.t_s
-                if t_s >= next_out:
-                    keep(state())
-                    if output_interval_s > 0:
-                        next_out = t_s + output_interval_s
-                if mark <= t_s:
-                    while mark < t_s:  # the service had a solution the replay did not: a difference
-                        at.append(None)
-                        mark = next(marks, math.inf)
-                    while mark == t_s:
-                        at.append(solution())
-                        mark = next(marks, math.inf)
-            elif mark <= s.t_s and type(s) is ImuSample:  # an IMU sample without a solution
-                while mark < s.t_s:
+    for s in samples:
+        # only IMU steps make solutions (a GPS fix may carry a later time than the IMU samples
+        # that follow it in the stream: its time says nothing about the checkpoints)
+        if update(s):  # True only after an IMU sample
+            t_s = s.t_s
+            if t_s >= next_out:
+                keep(state())
+                if output_interval_s > 0:
+                    next_out = t_s + output_interval_s
+            if mark <= t_s:
+                while mark < t_s:  # the service had a solution the replay did not: a difference
                     at.append(None)
                     mark = next(marks, math.inf)
-        while mark < math.inf:
-            at.append(None)
-            mark = next(marks, math.inf)
+                while mark == t_s:
+                    at.append(solution())
+                    mark = next(marks, math.inf)
+        elif mark <= s.t_s and type(s) is ImuSample:  # an IMU sample without a solution
+            while mark < s.t_s:
+                at.append(None)
+                mark = next(marks, math.inf)
+    while mark < math.inf:
+        at.append(None)
+        mark = next(marks, math.inf)
     wall = time.perf_counter() - start
     t, h, v, hs, vs, ok, hb = est.state_columns(rows)
     return ModeResult(cfg.mode, t, h, v, hs, vs, ok, hb, est.all_counters(), wall, at)

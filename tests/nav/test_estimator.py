@@ -172,7 +172,7 @@ def test_state_columns_are_the_solutions_numbers_bit_for_bit():
         if k % 20 == 0 and not 15.0 <= t < 25.0:
             est.update(GpsFix(t, 3, LAT, 10.0, 100.0 + rng.normal(0, 0.05), 0.0, 0.0, 0.0))
         if fresh:
-            raw.append(est.raw_state())
+            raw.extend(est.raw_state())
             sols.append(est.solution())
     cols = est.state_columns(raw)
     names = ("t_s", "alt_m", "vz_down_mps", "alt_std_m", "vz_std_mps", "gps_valid", "baro_alt_m")

@@ -111,10 +111,10 @@ def test_types_filter_skips_solutions_but_checks_them(tmp_path: Path) -> None:
 
 
 def _reference_reader(path: Path) -> record.RecordingReader:
-    """A reader with its fast path off: every record goes through the general path and the
-    dataclass's own constructor, the reference the fast path must match exactly."""
+    """A reader with its quick path off: every record goes through the general path and the
+    dataclass's own constructor, the reference the quick path must match exactly."""
     reader = read_recording(path)
-    reader._fast.clear()
+    reader._batch = False
     return reader
 
 
@@ -321,6 +321,39 @@ def test_write_errors_are_counted_not_raised(tmp_path: Path, monkeypatch: pytest
     assert _same(list(reader), items[10:])
     assert rec.records == len(items) - 10
     assert reader.counters["bad_headers"] == reader.counters["unknown_strings"] == 0
+
+
+def test_strings_declared_again_after_a_dropped_buffer(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A failed flush drops the string declarations with the records: the file then declares the
+    same indices again for other strings. The quick path hands over at the second declaration and
+    the general path reads on with the new table: both give the items that reached the file."""
+    clock = Clock()
+    rec = Recorder(tmp_path, flush_interval_s=1.0, fsync_interval_s=None, clock=clock)
+    items = _items(60)
+    n_first = 40
+    for it in items[:n_first]:
+        rec.write(it)  # type: ignore[arg-type]
+    rec.flush()
+    real_write = os.write
+
+    def full(fd: int, data: bytes) -> int:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(record.os, "write", full)
+    rec.write(items[n_first])  # type: ignore[arg-type]  # dropped, and the string table with it
+    rec.flush()
+    monkeypatch.setattr(record.os, "write", real_write)
+    # GPS fixes first: "gps0" becomes string 0, which was "imu0"
+    rest = [x for x in items[n_first:] if isinstance(x, GpsFix)] + [x for x in items[n_first:] if not isinstance(x, GpsFix)]
+    for it in rest:
+        rec.write(it)  # type: ignore[arg-type]
+    rec.close()
+    reader, ref = read_recording(tmp_path), _reference_reader(tmp_path)
+    back = list(reader)
+    assert _same(back, items[:n_first] + rest) and _same(back, list(ref))
+    assert reader.counters == ref.counters and reader.counters["unknown_strings"] == 0
+    data = recording_files(tmp_path)[0].read_bytes()
+    assert data.count(b"\x00\x00gps0") == 1 and data.count(b"\x00\x00imu0") == 1  # index 0: imu0, then gps0
 
 
 def test_fsync_zero_means_never_as_in_the_service_config(tmp_path: Path) -> None:
