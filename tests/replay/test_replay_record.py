@@ -344,7 +344,7 @@ def test_strings_declared_again_after_a_dropped_buffer(tmp_path: Path, monkeypat
     rec.flush()
     monkeypatch.setattr(record.os, "write", real_write)
     # GPS fixes first: "gps0" becomes string 0, which was "imu0"
-    rest = [x for x in items[n_first:] if isinstance(x, GpsFix)] + [x for x in items[n_first:] if not isinstance(x, GpsFix)]
+    rest = sorted(items[n_first:], key=lambda x: not isinstance(x, GpsFix))  # stable
     for it in rest:
         rec.write(it)  # type: ignore[arg-type]
     rec.close()
