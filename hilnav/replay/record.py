@@ -169,6 +169,31 @@ def _record_dtype(lay: _Layout) -> np.dtype:
     )
 
 
+def _crcs_hold(data: bytes, offsets: np.ndarray, lengths: np.ndarray, end: int) -> bool:
+    """Whether every record at ``offsets`` (payload ``lengths``, the last one ending at ``end``) has
+    its CRC right, in two ``crc32`` calls instead of one per record.
+
+    CRC-32 is affine: after a message followed by its own CRC the register holds a constant, from
+    any starting state the result depends on that state and the length only. So the CRC of the whole
+    run, sync bytes and stored CRCs included, is the same for every run of valid records with those
+    lengths, for instance for records of zeros with their CRCs, built here with numpy. A damaged run
+    gives another value unless its errors, taken together, are a multiple of the CRC polynomial: the
+    strength of one CRC-32 over the run (a corrupted record passes its own CRC with the same odds).
+    """
+    start = int(offsets[0])
+    rel = offsets - start
+    zeros = np.zeros(end - start, dtype=np.uint8)
+    zeros[rel] = SYNC
+    sizes, which = np.unique(lengths, return_inverse=True)
+    # the CRC of a zero body (type, length, payload: 3 + length bytes) of each size in the run
+    body_crc = np.array([zlib.crc32(bytes(3 + int(size))) for size in sizes], dtype="<u4")[which]
+    crc_bytes = body_crc.view(np.uint8).reshape(-1, 4)  # little-endian, as stored
+    at = rel + 4 + lengths
+    for j in range(4):
+        zeros[at + j] = crc_bytes[:, j]
+    return zlib.crc32(memoryview(data)[start:end]) == zlib.crc32(zeros.tobytes())
+
+
 _DTYPES: dict[int, np.dtype] = {code: _record_dtype(lay) for code, lay in LAYOUTS.items()}
 # per record type code: the payload length of a sample type, _VARIABLE for the control records,
 # _UNKNOWN for anything else
@@ -597,15 +622,13 @@ class RecordingReader:
         n = len(data)
         crc32 = zlib.crc32
         offs: list[int] = []
-        crcs: list[int] = []
-        add_off, add_crc = offs.append, crcs.append
+        add_off = offs.append
         last = n - REC_OVERHEAD
         while off <= last:
             end = off + 4 + (data[off + 2] | data[off + 3] << 8)
             if end + 4 > n:
                 break  # torn, or a damaged length: the general path tells which
             add_off(off)
-            add_crc(crc32(data[off + 1 : end]))
             off = end + 4
         walk_end = off
         if not offs:
@@ -614,11 +637,14 @@ class RecordingReader:
         o = np.array(offs, dtype=np.int64)
         rtype = buf[o + 1]
         length = buf[o + 2].astype(np.int64) | (buf[o + 3].astype(np.int64) << 8)
-        # every 4-byte little-endian word of the file, starting at each byte: the stored CRCs
-        words = np.ndarray((n - 3,), dtype="<u4", buffer=data, strides=(1,))
         expect = _PAYLOAD_LEN[rtype]
-        bad = (buf[o] != SYNC) | (words[o + 4 + length] != np.array(crcs, dtype=np.uint32))
-        bad |= (expect == _UNKNOWN) | ((expect >= 0) & (expect != length))
+        bad = (buf[o] != SYNC) | (expect == _UNKNOWN) | ((expect >= 0) & (expect != length))
+        if not _crcs_hold(data, o, length, walk_end):
+            # at least one record is damaged: which, from the records' own CRCs
+            crcs = [crc32(data[a + 1 : a + 4 + b]) for a, b in zip(offs, length.tolist())]
+            # every 4-byte little-endian word of the file, starting at each byte: the stored CRCs
+            words = np.ndarray((n - 3,), dtype="<u4", buffer=data, strides=(1,))
+            bad |= words[o + 4 + length] != np.array(crcs, dtype=np.uint32)
         k = int(np.argmax(bad)) if bad.any() else len(offs)
 
         def control(limit: int) -> tuple[int, dict[int, tuple[int, str]], list[Any], bool]:

@@ -12,6 +12,7 @@ import sys
 import typing
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -463,3 +464,20 @@ def test_an_unwritable_directory_is_refused_at_once(tmp_path: Path) -> None:
     blocker.write_text("x")
     with pytest.raises(OSError, match="cannot create recording directory"):
         Recorder(blocker / "rec")
+
+
+def test_one_crc_over_a_run_of_records_holds_only_if_every_record_does(tmp_path: Path) -> None:
+    path = _write(tmp_path, _items(50))
+    data = path.read_bytes()
+    offs, lengths = [], []
+    off = HEADER_LEN
+    while off < len(data):
+        offs.append(off)
+        lengths.append(int.from_bytes(data[off + 2 : off + 4], "little"))
+        off += 8 + lengths[-1]
+    o, n = np.array(offs), np.array(lengths)
+    assert record._crcs_hold(data, o, n, len(data))
+    for victim in (offs[3] + 5, offs[len(offs) // 2], offs[-2] + 8 + lengths[-2] - 1, len(data) - 1):
+        damaged = bytearray(data)
+        damaged[victim] ^= 0x10  # a payload byte, a sync byte, a stored CRC byte, the last byte
+        assert not record._crcs_hold(bytes(damaged), o, n, len(data))
