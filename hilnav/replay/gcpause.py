@@ -1,10 +1,16 @@
-"""Pausing Python's cyclic garbage collector over a bounded loop that allocates much and cycles nothing.
+"""Pausing Python's cyclic garbage collector over a bounded loop that builds many objects in no cycle.
 
-Reading a recording builds one object per record and a replay a tuple per IMU step. None of them can
-be part of a reference cycle, yet every 700 allocations start a collection of the young objects and
-every hundred or so a full one, which walks every object alive: the whole log. That was about 10 % of
-a replay of hilnav's own recording (~0.1 ms per second of log). Reference counting still frees
-everything as before; only the search for cycles waits for the end of the loop.
+Reading a recording builds one sample object per record, and none of them can be part of a reference
+cycle. Left alone, the collector starts a collection of the young objects every 700 of them, then
+looks at them again in each older generation's collections: each look visits every slot of every
+sample (tens of milliseconds for a 5-minute log, ~10 % of a replay of hilnav's own recording).
+
+Inside :func:`gc_paused` the collector is off; on leaving, the objects made inside are moved straight
+to the oldest generation with ``gc.freeze()`` + ``gc.unfreeze()`` (documented: freeze moves every
+tracked object to the permanent generation, unfreeze puts them back into the oldest one), where only
+full collections look at them, and rarely. Reference counting frees everything as before, and a
+cycle among them would still be found by the next full collection. If the process has frozen
+objects of its own (``gc.freeze()`` before a fork), they are left frozen and nothing is moved.
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ from collections.abc import Iterator
 
 @contextlib.contextmanager
 def gc_paused() -> Iterator[None]:
-    """The cyclic collector off inside the block, back on after it (if it was on before)."""
+    """The cyclic collector off inside the block, back as it was after it (see the module)."""
     if not gc.isenabled():
         yield
         return
@@ -24,6 +30,9 @@ def gc_paused() -> Iterator[None]:
     try:
         yield
     finally:
+        if gc.get_freeze_count() == 0:
+            gc.freeze()
+            gc.unfreeze()
         gc.enable()
 
 
