@@ -170,7 +170,7 @@ class Estimator:
         alt_std_m, vz_std_mps, gps_valid, baro_alt_m): bit for bit the numbers of :meth:`solution` at
         those steps (numpy's float64 negation, subtraction, addition and sqrt round as Python's floats
         do). The GPS timeout is the current config's (replay never reconfigures)."""
-        t, h, v, p00, p11, t_gps, baro, datum = np.array(raw, dtype=float).reshape(-1, 8).T
+        t, h, v, p00, p11, t_gps, baro, datum = np.fromiter(raw, float, len(raw)).reshape(-1, 8).T
         return (t.copy(), h.copy(), -v, np.sqrt(p00), np.sqrt(p11), (t - t_gps) <= self.cfg.gps_timeout_s,
                 baro + datum)
 

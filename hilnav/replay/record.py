@@ -184,9 +184,11 @@ def _crcs_hold(data: bytes, offsets: np.ndarray, lengths: np.ndarray, end: int) 
     rel = offsets - start
     zeros = np.zeros(end - start, dtype=np.uint8)
     zeros[rel] = SYNC
-    sizes, which = np.unique(lengths, return_inverse=True)
     # the CRC of a zero body (type, length, payload: 3 + length bytes) of each size in the run
-    body_crc = np.array([zlib.crc32(bytes(3 + int(size))) for size in sizes], dtype="<u4")[which]
+    by_size = np.zeros(65536, dtype="<u4")
+    for size in np.flatnonzero(np.bincount(lengths, minlength=1)).tolist():
+        by_size[size] = zlib.crc32(bytes(3 + size))
+    body_crc = by_size[lengths]
     crc_bytes = body_crc.view(np.uint8).reshape(-1, 4)  # little-endian, as stored
     at = rel + 4 + lengths
     for j in range(4):

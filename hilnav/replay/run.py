@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import operator
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -190,8 +191,9 @@ def run_mode(
 def reproduction(recorded: Sequence[NavSolution], replayed: Sequence[NavSolution | None]) -> dict[str, Any]:
     """How exactly a replay reproduced the service's recorded solutions (same settings, same order)."""
     pairs = [(a, b) for a, b in zip(recorded, replayed) if b is not None]
-    fields_ = ("t_s", "alt_m", "vz_down_mps", "alt_std_m", "vz_std_mps")
-    identical = sum(1 for a, b in pairs if all(getattr(a, f) == getattr(b, f) for f in fields_))
+    key = operator.attrgetter("t_s", "alt_m", "vz_down_mps", "alt_std_m", "vz_std_mps")
+    # field by field with ==, so that a NaN is never identical (a tuple compare accepts the same object)
+    identical = sum(1 for a, b in pairs if all(map(operator.eq, key(a), key(b))))
     diff = [abs(a.alt_m - b.alt_m) for a, b in pairs]
     return {
         "solutions": len(recorded),
