@@ -49,6 +49,10 @@ class GravityModel:
     g0_mps2: float
     k1_per_m: float
     k2_per_m2: float
+    # radii_m(lat_rad) and cos(lat_rad), computed once for transport_up_mps2 (every GPS fix)
+    rm_m: float
+    rn_m: float
+    cos_lat: float
 
     @classmethod
     def at(cls, lat_deg: float) -> GravityModel:
@@ -56,7 +60,7 @@ class GravityModel:
         s2 = math.sin(lat) ** 2
         g0 = GAMMA_E_MPS2 * (1.0 + K_SOMIGLIANA * s2) / math.sqrt(1.0 - E2 * s2)
         k1 = (2.0 / A_M) * (1.0 + F + M_RATIO - 2.0 * F * s2)
-        return cls(lat, g0, k1, 3.0 / A_M**2)
+        return cls(lat, g0, k1, 3.0 / A_M**2, *radii_m(lat), math.cos(lat))
 
     def g(self, alt_m: Any) -> Any:
         return self.g0_mps2 * (1.0 - self.k1_per_m * alt_m + self.k2_per_m2 * alt_m * alt_m)
@@ -69,9 +73,8 @@ class GravityModel:
     def transport_up_mps2(self, vn_mps: float, ve_mps: float, alt_m: float) -> float:
         """The Coriolis and centripetal terms of the up acceleration (SPEC §2, sign for up-positive):
         V_U' = a_U - g + V_N²/(R_M+h) + V_E²/(R_N+h) + 2 Ω V_E cos φ."""
-        rm, rn = radii_m(self.lat_rad)
         return (
-            vn_mps * vn_mps / (rm + alt_m)
-            + ve_mps * ve_mps / (rn + alt_m)
-            + 2.0 * OMEGA_RADPS * ve_mps * math.cos(self.lat_rad)
+            vn_mps * vn_mps / (self.rm_m + alt_m)
+            + ve_mps * ve_mps / (self.rn_m + alt_m)
+            + 2.0 * OMEGA_RADPS * ve_mps * self.cos_lat
         )
