@@ -66,6 +66,17 @@ counted in ``unclosed_files``; it is still read.
 
 Rotation: when the next record would make the current file exceed ``max_file_bytes``, the file is
 closed (END, flush, fsync) and the next one opened, with the META record and strings repeated.
+
+Reading
+-------
+The reader takes a file whole. Its records up to the first one that needs a closer look (damaged,
+torn, of an unknown type, a string declared twice or used before its declaration) are read at once:
+a Python walk of the framing, one CRC-32 over the whole run compared with that of the same run of
+zero records (CRC-32 is affine; only if they differ are the records' own CRCs computed, to find the
+damaged one), each sample type's fields as numpy columns, the objects from
+:func:`hilnav.samples.builder`. From that record on, the general path reads one record at a time,
+resynchronising after damage. Both give the same items and counters (tested against each other on
+damaged files). The format is unchanged by this: it is how version 1 is read.
 """
 
 from __future__ import annotations
@@ -193,7 +204,7 @@ def _crcs_hold(data: bytes, offsets: np.ndarray, lengths: np.ndarray, end: int) 
     at = rel + 4 + lengths
     for j in range(4):
         zeros[at + j] = crc_bytes[:, j]
-    return zlib.crc32(memoryview(data)[start:end]) == zlib.crc32(zeros.tobytes())
+    return zlib.crc32(memoryview(data)[start:end]) == zlib.crc32(zeros.data)
 
 
 _DTYPES: dict[int, np.dtype] = {code: _record_dtype(lay) for code, lay in LAYOUTS.items()}
