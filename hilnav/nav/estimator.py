@@ -132,6 +132,7 @@ class Estimator:
         if vc is None or self._t_imu is None:
             raise RuntimeError("no solution before the alignment has finished")
         tilt = self.tilt
+        gps_valid = self.gps_valid
         return _new_solution(
             t_s=self._t_imu,
             alt_m=vc.h,
@@ -140,7 +141,7 @@ class Estimator:
             vz_std_mps=math.sqrt(vc.P[4]),
             mode=self.cfg.mode,
             phase=self.phase,
-            gps_valid=self.gps_valid,
+            gps_valid=gps_valid,
             accel_bias_mps2=vc.ab,
             baro_bias_m=vc.bb,
             baro_alt_m=self._baro_alt_m + self.datum_m,
@@ -148,7 +149,7 @@ class Estimator:
             lon_deg=self.lon_deg,
             roll_rad=tilt.roll_rad,
             pitch_rad=tilt.pitch_rad,
-            alt_innov_ratio=vc.baro_ratio if not self.gps_valid else vc.gps_ratio,
+            alt_innov_ratio=vc.baro_ratio if not gps_valid else vc.gps_ratio,
             c1=vc.c1_eff,
             c2=vc.c2_eff,
             c3=vc.c3_eff,
