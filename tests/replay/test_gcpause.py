@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import gc
+import subprocess
+import sys
 import weakref
 
 from hilnav.replay.gcpause import gc_paused
@@ -15,15 +17,30 @@ class _Thing:
         self.x = x
 
 
+_PROMOTION = """
+import gc
+from hilnav.replay.gcpause import gc_paused
+
+class Thing:
+    __slots__ = ("x",)
+    def __init__(self, x):
+        self.x = x
+
+assert gc.isenabled() and gc.get_freeze_count() == 0
+with gc_paused():
+    assert not gc.isenabled()
+    made = [Thing(i) for i in range(1000)]
+assert gc.isenabled() and gc.get_freeze_count() == 0
+oldest = {id(o) for o in gc.get_objects(generation=2)}
+assert all(id(t) in oldest for t in made)
+print("ok")
+"""
+
+
 def test_off_inside_restored_after_and_objects_promoted() -> None:
-    assert gc.isenabled()
-    with gc_paused():
-        assert not gc.isenabled()
-        made = [_Thing(i) for i in range(1000)]
-    assert gc.isenabled()
-    assert gc.get_freeze_count() == 0
-    oldest = {id(o) for o in gc.get_objects(generation=2)}
-    assert all(id(t) in oldest for t in made)
+    # in a fresh interpreter: this one may hold objects frozen by an in-process service test
+    out = subprocess.run([sys.executable, "-c", _PROMOTION], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
 
 
 def test_a_disabled_collector_stays_disabled() -> None:
@@ -37,7 +54,9 @@ def test_a_disabled_collector_stays_disabled() -> None:
 
 
 def test_objects_the_process_froze_stay_frozen() -> None:
-    gc.freeze()
+    ours = gc.get_freeze_count() == 0  # (an in-process service test may have frozen objects already)
+    if ours:
+        gc.freeze()
     try:
         frozen = gc.get_freeze_count()
         assert frozen > 0
@@ -46,7 +65,8 @@ def test_objects_the_process_froze_stay_frozen() -> None:
         assert gc.get_freeze_count() == frozen
         assert gc.is_tracked(made)
     finally:
-        gc.unfreeze()
+        if ours:
+            gc.unfreeze()
 
 
 class _Node:
