@@ -173,11 +173,14 @@ _NP_CODES = {"d": "<f8", "h": "<i2", "H": "<u2", "?": "?"}
 def _record_dtype(lay: _Layout) -> np.dtype:
     """The whole record (sync, type, length, payload, CRC) as a packed numpy structure."""
     codes = lay.st.format.lstrip("<")
-    return np.dtype(
+    dtype = np.dtype(
         [("_sync", "u1"), ("_type", "u1"), ("_length", "<u2")]
         + [(name, _NP_CODES[c]) for name, c in zip(lay.names, codes)]
         + [("_crc", "<u4")]
     )
+    if dtype.itemsize != REC_OVERHEAD + lay.st.size:  # pragma: no cover - a packed structure always fits
+        raise RuntimeError(f"numpy layout of {lay.cls.__name__}: {dtype.itemsize} bytes, record {lay.st.size}")
+    return dtype
 
 
 def _crcs_hold(data: bytes, offsets: np.ndarray, lengths: np.ndarray, end: int) -> bool:
