@@ -66,6 +66,17 @@ counted in ``unclosed_files``; it is still read.
 
 Rotation: when the next record would make the current file exceed ``max_file_bytes``, the file is
 closed (END, flush, fsync) and the next one opened, with the META record and strings repeated.
+
+Reading
+-------
+The reader takes a file whole. Its records up to the first one that needs a closer look (damaged,
+torn, of an unknown type, a string declared twice or used before its declaration) are read at once:
+a Python walk of the framing, one CRC-32 over the whole run compared with that of the same run of
+zero records (CRC-32 is affine; only if they differ are the records' own CRCs computed, to find the
+damaged one), each sample type's fields as numpy columns, the objects from
+:func:`hilnav.samples.builder`. From that record on, the general path reads one record at a time,
+resynchronising after damage. Both give the same items and counters (tested against each other on
+damaged files). The format is unchanged by this: it is how version 1 is read.
 """
 
 from __future__ import annotations
@@ -84,7 +95,10 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
+import numpy as np
+
+from hilnav.replay.gcpause import gc_paused
+from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution, builder
 
 log = logging.getLogger(__name__)
 
@@ -151,6 +165,63 @@ def _build_layouts() -> dict[int, _Layout]:
 
 LAYOUTS: dict[int, _Layout] = _build_layouts()
 _BY_CLASS: dict[type, _Layout] = {lay.cls: lay for lay in LAYOUTS.values()}
+
+
+_NP_CODES = {"d": "<f8", "h": "<i2", "H": "<u2", "?": "?"}
+
+
+def _record_dtype(lay: _Layout) -> np.dtype:
+    """The whole record (sync, type, length, payload, CRC) as a packed numpy structure."""
+    codes = lay.st.format.lstrip("<")
+    dtype = np.dtype(
+        [("_sync", "u1"), ("_type", "u1"), ("_length", "<u2")]
+        + [(name, _NP_CODES[c]) for name, c in zip(lay.names, codes)]
+        + [("_crc", "<u4")]
+    )
+    if dtype.itemsize != REC_OVERHEAD + lay.st.size:  # pragma: no cover - a packed structure always fits
+        raise RuntimeError(f"numpy layout of {lay.cls.__name__}: {dtype.itemsize} bytes, record {lay.st.size}")
+    return dtype
+
+
+def _crcs_hold(data: bytes, offsets: np.ndarray, lengths: np.ndarray, end: int) -> bool:
+    """Whether every record at ``offsets`` (payload ``lengths``, the last one ending at ``end``) has
+    its CRC right, in two ``crc32`` calls instead of one per record.
+
+    CRC-32 is affine: after a message followed by its own CRC the register holds a constant, from
+    any starting state the result depends on that state and the length only. So the CRC of the whole
+    run, sync bytes and stored CRCs included, is the same for every run of valid records with those
+    lengths, for instance for records of zeros with their CRCs, built here with numpy. A damaged run
+    gives another value unless its errors, taken together, are a multiple of the CRC polynomial: the
+    strength of one CRC-32 over the run (a corrupted record passes its own CRC with the same odds).
+    """
+    start = int(offsets[0])
+    rel = offsets - start
+    zeros = np.zeros(end - start, dtype=np.uint8)
+    zeros[rel] = SYNC
+    # the CRC of a zero body (type, length, payload: 3 + length bytes) of each size in the run
+    by_size = np.zeros(65536, dtype="<u4")
+    for size in np.flatnonzero(np.bincount(lengths, minlength=1)).tolist():
+        by_size[size] = zlib.crc32(bytes(3 + size))
+    body_crc = by_size[lengths]
+    crc_bytes = body_crc.view(np.uint8).reshape(-1, 4)  # little-endian, as stored
+    at = rel + 4 + lengths
+    for j in range(4):
+        zeros[at + j] = crc_bytes[:, j]
+    return zlib.crc32(memoryview(data)[start:end]) == zlib.crc32(zeros.data)
+
+
+_DTYPES: dict[int, np.dtype] = {code: _record_dtype(lay) for code, lay in LAYOUTS.items()}
+# per record type code: the payload length of a sample type, _VARIABLE for the control records,
+# _UNKNOWN for anything else
+_VARIABLE = -1
+_UNKNOWN = -2
+_PAYLOAD_LEN = np.full(256, _UNKNOWN, dtype=np.int64)
+_PAYLOAD_LEN[[T_STRING, T_META, T_END]] = _VARIABLE
+for _code, _lay in LAYOUTS.items():
+    _PAYLOAD_LEN[_code] = _lay.st.size
+
+# one builder per record type (the general path keeps the class itself: the reference)
+_BUILDERS: dict[int, Callable[..., Any]] = {code: builder(lay.cls) for code, lay in LAYOUTS.items()}
 
 
 def _frame(rtype: int, payload: bytes) -> bytes:
@@ -445,13 +516,9 @@ class RecordingReader:
         # record types to decode; the others are checked (CRC) and skipped without building objects
         wanted = tuple(LAYOUTS.values()) if types is None else tuple(_BY_CLASS[t] for t in types)
         self._layouts: dict[int, _Layout] = {lay.code: lay for lay in wanted}
-        # the decoded record types get one struct for sync, type, length, payload and CRC; the
-        # samples' only string (device_id) is the last field, which has a quicker path still
-        self._fast: dict[int, tuple[struct.Struct, int, type, tuple[int, ...] | None]] = {}
-        for code, lay in self._layouts.items():
-            full = struct.Struct("<BBH" + lay.st.format.lstrip("<") + "I")
-            last_only = lay.string_pos == (len(lay.names) - 1,)
-            self._fast[code] = (full, full.size, lay.cls, None if last_only else lay.string_pos)
+        # a file's clean records are read all at once (_read_clean); False reads every record by
+        # the general path, the reference the tests compare the quick one with
+        self._batch = True
         self.files = recording_files(self.path)
         if not self.files:
             raise RecordingError(f"{self.path}: no {FILE_SUFFIX} files in this directory")
@@ -467,20 +534,24 @@ class RecordingReader:
 
     def __iter__(self) -> Iterator[Item]:
         for path in self.files:
-            yield from self._read_file(path)
+            # a whole file at a time: appending to a list is cheaper than a generator's turn per item
+            with gc_paused():  # one object per record, none in a cycle (hilnav.replay.gcpause)
+                items = self._read_file(path)
+            yield from items
 
-    def _read_file(self, path: Path) -> Iterator[Item]:
+    def _read_file(self, path: Path) -> list[Item]:
         c = self.counters
+        out: list[Item] = []  # (items from the bad-header returns; the reading below sets its own)
         data = path.read_bytes()
         if len(data) < HEADER_LEN or data[:8] != MAGIC:
             c["bad_headers"] += 1
             log.warning("%s: not a hilnav recording (bad magic), skipped", path)
-            return
+            return out
         _magic, version, header_len, session, _index, _res, crc = _HEADER.unpack_from(data, 0)
         if zlib.crc32(data[:28]) != crc:
             c["bad_headers"] += 1
             log.warning("%s: recording header damaged (CRC), skipped", path)
-            return
+            return out
         if version != VERSION:
             raise RecordingError(f"{path}: recording format version {version}; this hilnav reads {VERSION}")
         c["files"] += 1
@@ -488,99 +559,177 @@ class RecordingReader:
             self._sessions.add(session)
             c["sessions"] = len(self._sessions)
         strings: dict[int, str] = {}
+        off = header_len
+        closed = False
+        if self._batch:
+            out, off, closed = self._read_clean(data, off, strings)
+        else:
+            out = []
+        # the general path, one record at a time, from the first record the quick one did not take:
+        # every record type, damage and resynchronisation
         layouts = self._layouts
         head_unpack = _REC_HEAD.unpack_from
         crc_unpack = _CRC.unpack_from
         crc32 = zlib.crc32
+        append = out.append
         view = memoryview(data)
         n = len(data)
-        off = header_len
-        closed = False
-        fast = self._fast
-        nrec = 0
-        try:
-            while off < n:
-                if data[off] == SYNC and off + REC_OVERHEAD <= n:
-                    # fast path for the fixed-size sample records (the hot loop of a replay): header,
-                    # payload and CRC in one unpack, the device id resolved in the call
-                    f = fast.get(data[off + 1])
-                    if f is not None:
-                        full, size, cls, spos = f
-                        end = off + size
-                        if end <= n:
-                            vals = full.unpack_from(data, off)
-                            if vals[2] == size - REC_OVERHEAD and crc32(view[off + 1 : end - 4]) == vals[-1]:
-                                if spos is None:  # one string, the last field
-                                    dev = strings.get(vals[-2])
-                                    if dev is not None:
-                                        off = end
-                                        nrec += 1
-                                        yield cls(*vals[3:-2], dev)
-                                        continue
-                                else:
-                                    row = list(vals[3:-1])
-                                    try:
-                                        for i in spos:
-                                            row[i] = strings[row[i]]
-                                    except KeyError:
-                                        pass  # an undeclared string: the general path counts it
-                                    else:
-                                        off = end
-                                        nrec += 1
-                                        yield cls(*row)
-                                        continue
-                # the general path: every record type, damage and resynchronisation
-                ok = False
-                if data[off] == SYNC and off + 4 <= n:
-                    _s, rtype, length = head_unpack(data, off)
-                    end = off + 4 + length
-                    if end + 4 <= n and crc32(view[off + 1 : end]) == crc_unpack(data, end)[0]:
-                        ok = True
-                if not ok:
-                    nxt = self._resync(data, off + 1)
-                    if nxt < 0:
-                        c["torn_tails"] += 1
-                        c["skipped_bytes"] += n - off
-                        break
+        while off < n:
+            ok = False
+            if data[off] == SYNC and off + 4 <= n:
+                _s, rtype, length = head_unpack(data, off)
+                end = off + 4 + length
+                if end + 4 <= n and crc32(view[off + 1 : end]) == crc_unpack(data, end)[0]:
+                    ok = True
+            if not ok:
+                nxt = self._resync(data, off + 1)
+                if nxt < 0:
+                    c["torn_tails"] += 1
+                    c["skipped_bytes"] += n - off
+                    break
+                c["crc_errors"] += 1
+                c["skipped_bytes"] += nxt - off
+                off = nxt
+                continue
+            start = off + 4
+            off = end + 4
+            lay = layouts.get(rtype)
+            if lay is not None:
+                values = lay.st.unpack_from(data, start)
+                if lay.string_pos:
+                    row = list(values)
+                    for i in lay.string_pos:
+                        text = strings.get(row[i])
+                        if text is None:
+                            c["unknown_strings"] += 1
+                            text = f"?{row[i]}"
+                        row[i] = text
+                    values = tuple(row)
+                append(lay.cls(*values))
+            elif rtype in LAYOUTS:
+                pass  # a type the caller did not ask for
+            elif rtype == T_STRING:
+                strings[_U16.unpack_from(data, start)[0]] = bytes(view[start + 2 : end]).decode("utf-8", "replace")
+            elif rtype == T_META:
+                try:
+                    self.meta.append(json.loads(bytes(view[start:end])))
+                except ValueError:
                     c["crc_errors"] += 1
-                    c["skipped_bytes"] += nxt - off
-                    off = nxt
-                    continue
-                start = off + 4
-                off = end + 4
-                lay = layouts.get(rtype)
-                if lay is not None:
-                    values = lay.st.unpack_from(data, start)
-                    if lay.string_pos:
-                        row = list(values)
-                        for i in lay.string_pos:
-                            text = strings.get(row[i])
-                            if text is None:
-                                c["unknown_strings"] += 1
-                                text = f"?{row[i]}"
-                            row[i] = text
-                        values = tuple(row)
-                    nrec += 1
-                    yield lay.cls(*values)
-                elif rtype in LAYOUTS:
-                    pass  # a type the caller did not ask for
-                elif rtype == T_STRING:
-                    strings[_U16.unpack_from(data, start)[0]] = bytes(view[start + 2 : end]).decode(
-                        "utf-8", "replace"
-                    )
-                elif rtype == T_META:
-                    try:
-                        self.meta.append(json.loads(bytes(view[start:end])))
-                    except ValueError:
-                        c["crc_errors"] += 1
-                elif rtype == T_END:
-                    closed = True
-                else:
-                    c["unknown_types"] += 1
-        finally:
-            c["records"] += nrec
+            elif rtype == T_END:
+                closed = True
+            else:
+                c["unknown_types"] += 1
+        c["records"] += len(out)
         if not closed:
             c["unclosed_files"] += 1
+        return out
+
+    def _read_clean(self, data: bytes, off: int, strings: dict[int, str]) -> tuple[list[Item], int, bool]:
+        """The records from ``off`` on, all at once, up to the first one the general path must see:
+        damaged or torn (sync, CRC, a length that is not its type's), of an unknown type, a string
+        declared twice or used before its declaration, a META that is not JSON. Returns the items,
+        the offset of that first record (``len(data)`` if none) and whether an END record was met;
+        ``strings`` and ``self.meta`` get the declarations and META records read.
+
+        Only the framing walk and the CRCs go record by record in Python; the fields come out of
+        numpy as columns (a structured view of each record type at the records' offsets), the
+        objects from the builders, and the items are put back in file order by their positions.
+        """
+        n = len(data)
+        crc32 = zlib.crc32
+        offs: list[int] = []
+        add_off = offs.append
+        last = n - REC_OVERHEAD
+        while off <= last:
+            end = off + 4 + (data[off + 2] | data[off + 3] << 8)
+            if end + 4 > n:
+                break  # torn, or a damaged length: the general path tells which
+            add_off(off)
+            off = end + 4
+        walk_end = off
+        if not offs:
+            return [], walk_end, False
+        buf = np.frombuffer(data, dtype=np.uint8)
+        o = np.array(offs, dtype=np.int64)
+        rtype = buf[o + 1]
+        length = buf[o + 2].astype(np.int64) | (buf[o + 3].astype(np.int64) << 8)
+        expect = _PAYLOAD_LEN[rtype]
+        bad = (buf[o] != SYNC) | (expect == _UNKNOWN) | ((expect >= 0) & (expect != length))
+        if not _crcs_hold(data, o, length, walk_end):
+            # at least one record is damaged: which, from the records' own CRCs
+            crcs = [crc32(data[a + 1 : a + 4 + b]) for a, b in zip(offs, length.tolist())]
+            # every 4-byte little-endian word of the file, starting at each byte: the stored CRCs
+            words = np.ndarray((n - 3,), dtype="<u4", buffer=data, strides=(1,))
+            bad |= words[o + 4 + length] != np.array(crcs, dtype=np.uint32)
+        k = int(np.argmax(bad)) if bad.any() else len(offs)
+
+        def control(limit: int) -> tuple[int, dict[int, tuple[int, str]], list[Any], bool]:
+            """STRING, META and END records before ``limit``, in order; the first one the general
+            path must see instead cuts the run there."""
+            declared: dict[int, tuple[int, str]] = {}  # index -> (record number, text)
+            metas: list[Any] = []
+            ended = False
+            for j in np.flatnonzero(expect[:limit] == _VARIABLE).tolist():
+                start = offs[j] + 4
+                stop = start + int(length[j])
+                kind = rtype[j]
+                if kind == T_STRING:
+                    if stop - start < 2:
+                        return j, declared, metas, ended
+                    idx = data[start] | data[start + 1] << 8
+                    if idx in declared or idx in strings:
+                        return j, declared, metas, ended
+                    declared[idx] = (j, data[start + 2 : stop].decode("utf-8", "replace"))
+                elif kind == T_META:
+                    try:
+                        metas.append(json.loads(data[start:stop]))
+                    except ValueError:
+                        return j, declared, metas, ended
+                else:
+                    ended = True
+            return limit, declared, metas, ended
+
+        k, declared, metas, ended = control(k)
+        # a string used before its declaration (or never declared): the general path counts it
+        known_at = np.full(65536, np.iinfo(np.int64).max, dtype=np.int64)
+        for idx, (j, _text) in declared.items():
+            known_at[idx] = j
+        for idx in strings:
+            known_at[idx] = -1
+        # each decoded type's records as a structured array (a view of the file with a stride of one
+        # byte, indexed by the records' offsets), with their positions in the file's record list
+        per_type: list[tuple[_Layout, np.ndarray, np.ndarray]] = []
+        for code, lay in self._layouts.items():
+            pos = np.flatnonzero(rtype[:k] == code)
+            if not pos.size:
+                continue
+            every_byte = np.ndarray((n - _DTYPES[code].itemsize + 1,), dtype=_DTYPES[code], buffer=data, strides=(1,))
+            rec = every_byte[o[pos]]
+            per_type.append((lay, pos, rec))
+            for i in lay.string_pos:
+                late = np.flatnonzero(known_at[rec[lay.names[i]]] >= pos)
+                if late.size:
+                    k = min(k, int(pos[late[0]]))
+        if k < len(offs):
+            k, declared, metas, ended = control(k)
+        strings.update({idx: text for idx, (_j, text) in declared.items()})
+        self.meta.extend(metas)
+        # the items, each type's built from its columns, put back in file order
+        slots = np.empty(k, dtype=object)
+        wanted = np.zeros(k, dtype=bool)
+        table = np.empty(65536, dtype=object)
+        for idx, text in strings.items():
+            table[idx] = text
+        for lay, pos, rec in per_type:
+            m = int(np.searchsorted(pos, k))  # the records before the cut
+            pos, rec = pos[:m], rec[:m]
+            cols = [rec[name].tolist() for name in lay.names]
+            for i in lay.string_pos:
+                cols[i] = table[rec[lay.names[i]]].tolist()
+            slots[pos] = np.fromiter(map(_BUILDERS[lay.code], *cols), dtype=object, count=m)
+            wanted[pos] = True
+        items: list[Item] = slots[wanted].tolist()
+        return items, (offs[k] if k < len(offs) else walk_end), ended
 
     @staticmethod
     def _resync(data: bytes, start: int) -> int:

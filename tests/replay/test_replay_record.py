@@ -12,6 +12,7 @@ import sys
 import typing
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -25,7 +26,7 @@ from hilnav.replay.record import (
     read_recording,
     recording_files,
 )
-from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
+from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution, builder
 
 NAN = math.nan
 
@@ -108,6 +109,44 @@ def test_types_filter_skips_solutions_but_checks_them(tmp_path: Path) -> None:
     reader = read_recording(tmp_path, types=(ImuSample, BaroSample, GpsFix))
     back = list(reader)
     assert _same(back, [x for x in items if not isinstance(x, NavSolution)])
+
+
+def _reference_reader(path: Path) -> record.RecordingReader:
+    """A reader with its quick path off: every record goes through the general path and the
+    dataclass's own constructor, the reference the quick path must match exactly."""
+    reader = read_recording(path)
+    reader._batch = False
+    return reader
+
+
+def test_fast_path_builds_exactly_what_the_general_path_builds(tmp_path: Path) -> None:
+    items = _items(300)
+    with Recorder(tmp_path, max_file_bytes=20_000) as rec:
+        for it in items:
+            rec.write(it)  # type: ignore[arg-type]
+    fast, ref = read_recording(tmp_path), _reference_reader(tmp_path)
+    got, want = list(fast), list(ref)
+    assert [type(x) for x in got] == [type(x) for x in want] == [type(x) for x in items]
+    assert _same(got, want) and _same(got, items)
+    assert fast.counters == ref.counters and fast.meta == ref.meta
+
+
+def test_builder_gives_the_frozen_class_itself() -> None:
+    imu = ImuSample(1.5, 0.1, -0.2, -9.81, 1e-3, -2e-3, 3e-3, 30.0, "imu7")
+    built = builder(ImuSample)(*dataclasses.astuple(imu))
+    assert type(built) is ImuSample and built == imu and hash(built) == hash(imu) and repr(built) == repr(imu)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        built.t_s = 2.0  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        built.extra = 1  # type: ignore[attr-defined]
+    assert dataclasses.replace(built, t_s=2.0).t_s == 2.0
+
+    @dataclasses.dataclass(frozen=True)
+    class NoSlots:
+        x: float
+
+    with pytest.raises(TypeError, match="slots dataclass"):
+        builder(NoSlots)
 
 
 def test_flush_follows_the_clock_not_every_write(tmp_path: Path) -> None:
@@ -285,6 +324,39 @@ def test_write_errors_are_counted_not_raised(tmp_path: Path, monkeypatch: pytest
     assert reader.counters["bad_headers"] == reader.counters["unknown_strings"] == 0
 
 
+def test_strings_declared_again_after_a_dropped_buffer(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A failed flush drops the string declarations with the records: the file then declares the
+    same indices again for other strings. The quick path hands over at the second declaration and
+    the general path reads on with the new table: both give the items that reached the file."""
+    clock = Clock()
+    rec = Recorder(tmp_path, flush_interval_s=1.0, fsync_interval_s=None, clock=clock)
+    items = _items(60)
+    n_first = 40
+    for it in items[:n_first]:
+        rec.write(it)  # type: ignore[arg-type]
+    rec.flush()
+    real_write = os.write
+
+    def full(fd: int, data: bytes) -> int:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(record.os, "write", full)
+    rec.write(items[n_first])  # type: ignore[arg-type]  # dropped, and the string table with it
+    rec.flush()
+    monkeypatch.setattr(record.os, "write", real_write)
+    # GPS fixes first: "gps0" becomes string 0, which was "imu0"
+    rest = sorted(items[n_first:], key=lambda x: not isinstance(x, GpsFix))  # stable
+    for it in rest:
+        rec.write(it)  # type: ignore[arg-type]
+    rec.close()
+    reader, ref = read_recording(tmp_path), _reference_reader(tmp_path)
+    back = list(reader)
+    assert _same(back, items[:n_first] + rest) and _same(back, list(ref))
+    assert reader.counters == ref.counters and reader.counters["unknown_strings"] == 0
+    data = recording_files(tmp_path)[0].read_bytes()
+    assert data.count(b"\x00\x00gps0") == 1 and data.count(b"\x00\x00imu0") == 1  # index 0: imu0, then gps0
+
+
 def test_fsync_zero_means_never_as_in_the_service_config(tmp_path: Path) -> None:
     clock = Clock()
     rec = Recorder(tmp_path, fsync_interval_s=0, clock=clock)
@@ -344,6 +416,8 @@ def test_damage_never_raises_and_yields_only_real_items(tmp_path: Path, cut: int
     path.write_bytes(bytes(data))
     reader = read_recording(d)
     back = list(reader)
+    ref = _reference_reader(d)
+    assert _same(back, list(ref)) and reader.counters == ref.counters  # the fast path changes nothing
     written = _FUZZ_ITEMS
     it = iter(written)
     assert all(any(_matches(b, w) for w in it) for b in back)  # in order, each one of the written items
@@ -390,3 +464,20 @@ def test_an_unwritable_directory_is_refused_at_once(tmp_path: Path) -> None:
     blocker.write_text("x")
     with pytest.raises(OSError, match="cannot create recording directory"):
         Recorder(blocker / "rec")
+
+
+def test_one_crc_over_a_run_of_records_holds_only_if_every_record_does(tmp_path: Path) -> None:
+    path = _write(tmp_path, _items(50))
+    data = path.read_bytes()
+    offs, lengths = [], []
+    off = HEADER_LEN
+    while off < len(data):
+        offs.append(off)
+        lengths.append(int.from_bytes(data[off + 2 : off + 4], "little"))
+        off += 8 + lengths[-1]
+    o, n = np.array(offs), np.array(lengths)
+    assert record._crcs_hold(data, o, n, len(data))
+    for victim in (offs[3] + 5, offs[len(offs) // 2], offs[-2] + 8 + lengths[-2] - 1, len(data) - 1):
+        damaged = bytearray(data)
+        damaged[victim] ^= 0x10  # a payload byte, a sync byte, a stored CRC byte, the last byte
+        assert not record._crcs_hold(bytes(damaged), o, n, len(data))
