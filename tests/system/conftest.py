@@ -44,13 +44,18 @@ def gcs(port: int):  # type: ignore[no-untyped-def]
                                       dialect="common")
 
 
-def collect(conn, seconds: float, types: set[str] | None = None) -> list:  # type: ignore[no-untyped-def]
+def collect(conn, seconds: float, types: set[str] | None = None, until_exit=None) -> list:  # type: ignore[no-untyped-def]
+    """Messages for ``seconds`` of wall time; with ``until_exit`` (a Popen), until that process has ended
+    and its last datagrams are read, or ``seconds`` at most. A fast simulation's clock pauses while the
+    host is busy, so its duration in wall time is not known in advance."""
     out = []
     t_end = time.monotonic() + seconds
     while time.monotonic() < t_end:
         m = conn.recv_match(blocking=True, timeout=0.2)
         if m is not None and (types is None or m.get_type() in types):
             out.append(m)
+        elif m is None and until_exit is not None and until_exit.poll() is not None:
+            break
     return out
 
 

@@ -43,7 +43,7 @@ def test_sim_streams_identity_rates_and_follows_truth(udp_port):
     conn = gcs(udp_port)
     with hilnav_process(*args) as p:
         hb = _wait_heartbeat(conn)
-        msgs = collect(conn, sim_s / SPEED + 2.0)
+        msgs = collect(conn, 10 * sim_s / SPEED + 30.0, until_exit=p)
         out, _ = p.communicate(timeout=30)
     assert p.returncode == 0, out[-3000:]
     assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 191
