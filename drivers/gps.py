@@ -7,8 +7,9 @@ blocking caller (:meth:`GpsReceiver.read_fix`) and an asyncio reader (``loop.add
 Epochs: a receiver outputs one burst of sentences per fix. GGA and RMC carry the UTC time of the fix;
 VTG and GSA do not and belong to the burst they arrive in. A burst is complete when it holds every
 sentence type the previous burst held (learned, so a receiver configured for GGA+RMC is not kept
-waiting for a GSA), or at the latest when the next burst begins. Its ``t_s`` is the receive time of
-its first sentence on the injected clock: the receiver's own output latency is not observable here.
+waiting for a GSA), or at the latest when the next burst begins. Its ``t_s`` is the instant the fix is
+valid for on the injected clock: the epoch's UTC mapped through :class:`ValidityClock` (the receive
+time of its first sentence, less the latency jitter, less the receiver's own ``latency_s``).
 
 A UBX NAV-PVT message is a complete epoch by itself; with ``protocol="auto"`` it takes precedence over
 NMEA for :data:`UBX_PRECEDENCE_S` after it was seen (the receiver would otherwise report each epoch
@@ -51,6 +52,77 @@ _LINE_MAX_B = MAX_SENTENCE_LEN + 2  # with CR LF
 
 class GpsError(RuntimeError):
     """The GPS port cannot be used; the message says what to check."""
+
+
+class ValidityClock:
+    """Maps a receiver's time of fix onto the host clock, so that a GpsFix carries the instant it is valid
+    for, not the instant its bytes arrived.
+
+    ``t_fix_s`` is what the receiver says: UTC seconds of the day (GGA, RMC) or GPS seconds of the week
+    (NAV-PVT ``iTOW``), unwrapped across midnight or the week's end (``wrap_s``). Receive time minus fix
+    time is the offset between the two clocks plus that epoch's output latency; its minimum over the
+    last :data:`WINDOW` epochs is the offset plus the smallest latency seen. So
+    ``t_valid = t_fix + min(t_rx - t_fix) - latency_s``: what varies from epoch to epoch (where the burst
+    sits on a slow link, when the reader woke up) is removed, and ``latency_s`` is the receiver's own
+    smallest output latency, which no host can observe (a datasheet or a bench figure; 0 by default).
+    An offset :data:`JUMP_S` below the window's (the receiver's clock was set forward, another receiver on
+    a reopened port) starts the window again; one above it is a late delivery and keeps its receive
+    time, unless :data:`LATE_EPOCHS` come in a row (the clock was set back). Without a fix time the
+    receive time is used.
+    """
+
+    WINDOW = 64  # epochs: 6.4 s at 10 Hz, so a host clock 100 ppm off drifts < 1 ms across it
+    JUMP_S = 1.0
+    LATE_EPOCHS = 10  # this many late epochs in a row are a new offset, not a late delivery
+
+    def __init__(self, wrap_s: float, latency_s: float = 0.0) -> None:
+        if not (math.isfinite(latency_s) and latency_s >= 0.0):
+            raise ValueError(f"GPS latency_s must be a finite number >= 0 s, got {latency_s!r}")
+        self.wrap_s = wrap_s
+        self.latency_s = latency_s
+        self._offsets: deque[float] = deque(maxlen=self.WINDOW)
+        self._base_s = 0.0  # whole wraps added to the receiver's time
+        self._last_fix_s = -math.inf
+        self._last_t_s = -math.inf
+        self._late = 0
+        self.resets = 0
+
+    def reset(self) -> None:
+        self._offsets.clear()
+        self._base_s = 0.0
+        self._last_fix_s = -math.inf
+
+    def map(self, t_fix_s: float, t_rx: float) -> float:
+        if not math.isfinite(t_fix_s):
+            return t_rx
+        fix = t_fix_s + self._base_s
+        if fix < self._last_fix_s - 0.5 * self.wrap_s:  # midnight / the end of the GPS week
+            self._base_s += self.wrap_s
+            fix += self.wrap_s
+        offset = t_rx - fix
+        if self._offsets:
+            best = min(self._offsets)
+            if offset < best - self.JUMP_S:  # sooner than the link allows: the receiver's clock moved on
+                self._offsets.clear()
+                self.resets += 1
+            elif offset > best + self.JUMP_S:
+                # late: the host held the reader up, or the receiver's clock was set back. The bytes'
+                # arrival is the best bound for one epoch; a run of them is a new offset
+                self._late += 1
+                if self._late < self.LATE_EPOCHS:
+                    self._last_fix_s = fix
+                    self._last_t_s = max(self._last_t_s, t_rx)
+                    return t_rx
+                self._offsets.clear()
+                self.resets += 1
+        self._late = 0
+        self._offsets.append(offset)
+        self._last_fix_s = fix
+        # never later than the bytes' arrival, never before the previous fix's instant
+        t = min(fix + min(self._offsets) - self.latency_s, t_rx)
+        t = max(t, min(self._last_t_s, t_rx))
+        self._last_t_s = t
+        return t
 
 
 # --- byte stream -> frames -----------------------------------------------------------------------
@@ -137,7 +209,7 @@ class _Epoch:
     emitted: bool = False
 
 
-def _epoch_fix(ep: _Epoch, device_id: str) -> GpsFix | None:
+def _epoch_fix(ep: _Epoch, device_id: str, t_s: float) -> GpsFix | None:
     gga = ep.parts.get("GGA")
     if not isinstance(gga, Gga):
         return None
@@ -163,7 +235,7 @@ def _epoch_fix(ep: _Epoch, device_id: str) -> GpsFix | None:
     if not math.isfinite(hdop) and isinstance(gsa, Gsa):
         hdop = gsa.hdop
     return GpsFix(
-        t_s=ep.t_rx,
+        t_s=t_s,
         fix_type=fix_type,
         lat_deg=gga.lat_deg,
         lon_deg=gga.lon_deg,
@@ -180,8 +252,9 @@ def _epoch_fix(ep: _Epoch, device_id: str) -> GpsFix | None:
 class EpochAssembler:
     """Merges the GGA/RMC/VTG/GSA of one UTC epoch into one GpsFix (see the module docstring)."""
 
-    def __init__(self, device_id: str = "gps0") -> None:
+    def __init__(self, device_id: str = "gps0", clock: ValidityClock | None = None) -> None:
         self.device_id = device_id
+        self.clock = clock  # None: a fix carries the receive time of its epoch's first sentence
         self._pending: _Epoch | None = None
         # the sentence types of the last complete epoch; None until one epoch has been seen whole
         self._expected: frozenset[str] | None = None
@@ -205,7 +278,7 @@ class EpochAssembler:
         assert p is not None
         p.parts[kind] = sentence
         if not p.emitted and "GGA" in p.parts and self._expected is not None and self._expected <= p.parts.keys():
-            fix = _epoch_fix(p, self.device_id)
+            fix = self._fix(p)
             p.emitted = True
             if fix is not None:
                 out.append(fix)
@@ -220,8 +293,12 @@ class EpochAssembler:
             self._expected = frozenset(p.parts)
         if p.emitted:
             return []
-        fix = _epoch_fix(p, self.device_id)
+        fix = self._fix(p)
         return [fix] if fix is not None else []
+
+    def _fix(self, p: _Epoch) -> GpsFix | None:
+        t_s = p.t_rx if self.clock is None or p.key < 0.0 else self.clock.map(p.key, p.t_rx)
+        return _epoch_fix(p, self.device_id, t_s)
 
     def flush(self) -> list[GpsFix]:
         """Emit a pending epoch now (end of a stream)."""
@@ -256,7 +333,8 @@ class GpsReceiver:
 
     Counters: ``sentences_ok``, ``checksum_errors`` (NMEA missing/wrong checksum and UBX Fletcher
     failures), ``malformed``, ``bytes_garbage``, ``ubx_ok``, ``fixes``, ``port_errors`` (the device
-    vanished or failed), ``reopens`` (successful reopens; the file descriptor has changed).
+    vanished or failed), ``reopens`` (successful reopens; the file descriptor has changed), ``time_jumps``
+    (the receiver's time jumped against the host clock).
     ``setup_problems`` lists what the MTK set-up could not confirm.
     """
 
@@ -271,6 +349,7 @@ class GpsReceiver:
         rate_hz: float | None = None,
         ack_timeout_s: float = 1.0,
         device_id: str = "gps0",
+        latency_s: float = 0.0,
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
@@ -291,7 +370,11 @@ class GpsReceiver:
         self._clock = clock
         self._sleep = sleep
         self._framer = StreamFramer()
-        self._epochs = EpochAssembler(device_id)
+        # time of validity from the receiver's own time: UTC of day in NMEA, GPS time of week in UBX
+        # (they differ by the leap seconds, so each has its own mapping)
+        self._nmea_clock = ValidityClock(86400.0, latency_s)
+        self._ubx_clock = ValidityClock(604800.0, latency_s)
+        self._epochs = EpochAssembler(device_id, self._nmea_clock)
         self._queue: deque[GpsFix] = deque()
         self._acks: dict[int, int] = {}
         self._last_ubx_s = -math.inf
@@ -338,6 +421,8 @@ class GpsReceiver:
             "fixes": self.fixes,
             "port_errors": self.port_errors,
             "reopens": self.reopens,
+            # the receiver's time jumped against the host clock (ValidityClock.JUMP_S)
+            "time_jumps": self._nmea_clock.resets + self._ubx_clock.resets,
         }
 
     # --- port -------------------------------------------------------------------------------------
@@ -381,6 +466,8 @@ class GpsReceiver:
             self._reopen_at_s = self._clock() + self._backoff_s
             return
         self.reopens += 1
+        self._nmea_clock.reset()  # the receiver may have been replaced or restarted meanwhile
+        self._ubx_clock.reset()
         self._backoff_s = REOPEN_BACKOFF_MIN_S
         log.info("GPS port %s reopened", self.port)
 
@@ -466,7 +553,7 @@ class GpsReceiver:
         self._last_ubx_s = t_rx
         if self.protocol == "nmea":
             return []
-        return [nav_pvt_fix(pvt, t_rx, self.device_id)]
+        return [nav_pvt_fix(pvt, self._ubx_clock.map(pvt.itow_ms / 1000.0, t_rx), self.device_id)]
 
     def read_available(self) -> list[GpsFix]:
         """Every fix completed by the bytes now in the OS buffer (and any queued). Never blocks, never raises."""

@@ -10,6 +10,7 @@ This module wires packages together (it imports nav, telemetry and sim settings)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -42,6 +43,10 @@ class DevicesConfig:
     gps_mtk_setup: bool = False
     gps_target_baud: int = 0  # 0: keep gps_baud
     gps_rate_hz: float = 0.0  # 0: leave the receiver's rate
+    # the receiver's own smallest output latency (fix instant to first byte), which the host cannot
+    # observe: fixes are stamped at their UTC on the host clock, less the jitter, less this
+    # (drivers.gps.ValidityClock). From the receiver's datasheet or a bench measurement; 0 = unknown.
+    gps_latency_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0 <= self.i2c_bus <= 255:
@@ -62,6 +67,8 @@ class DevicesConfig:
         if (self.gps_target_baud or self.gps_rate_hz) and not self.gps_mtk_setup:
             raise ValueError("gps_target_baud and gps_rate_hz configure an MTK receiver: "
                              "they need gps_mtk_setup = true")
+        if not (math.isfinite(self.gps_latency_s) and 0.0 <= self.gps_latency_s <= 1.0):
+            raise ValueError(f"gps_latency_s must be within 0..1 s, got {self.gps_latency_s}")
         if self.gps_rate_hz and not 1.0 <= self.gps_rate_hz <= 10.0:
             raise ValueError(f"gps_rate_hz must be within 1..10 Hz (PMTK220), got {self.gps_rate_hz}")
 

@@ -364,7 +364,8 @@ class Service:
         try:
             self.gps = GpsReceiver(port, baudrate=self._gps_baud(), protocol=d.gps_protocol,
                                    mtk_setup=d.gps_mtk_setup, target_baud=d.gps_target_baud or None,
-                                   rate_hz=d.gps_rate_hz or None, clock=clk.now, sleep=clk.sleep)
+                                   rate_hz=d.gps_rate_hz or None, latency_s=d.gps_latency_s,
+                                   clock=clk.now, sleep=clk.sleep)
             self.sensors["gps"].present = True
         except GpsError as exc:
             raise StartupError(str(exc)) from None

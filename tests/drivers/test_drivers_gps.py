@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 import os
 import select
@@ -80,14 +81,15 @@ def test_epochs_merge_into_one_fix_each(pty: Pty) -> None:
     clock.t_s = 10.1
     pty.write(epoch("120000.10", alt="546.0"))
     fix = rx.read_fix(1.0)
-    assert fix is not None and fix.t_s == 10.05  # received in the read at 10.05
+    assert fix is not None and fix.t_s == pytest.approx(10.05)  # received in the read at 10.05
     assert fix.fix_type == FIX_3D and fix.valid and fix.num_sv == 9
     assert fix.alt_msl_m == 545.4 and fix.hdop == 0.8 and fix.vdop == 1.2
     assert fix.vn_mps == pytest.approx(0.0, abs=1e-9) and fix.ve_mps == pytest.approx(10.0 * 1852 / 3600)
     assert math.isnan(fix.vz_down_mps)
     # from the second epoch on, a fix is complete as soon as its last sentence arrived
     fix2 = rx.read_fix(1.0)
-    assert fix2 is not None and fix2.alt_msl_m == 546.0 and fix2.t_s == 10.1
+    # its UTC is 0.10 s after the first's and it came with no more delay: valid at 10.10
+    assert fix2 is not None and fix2.alt_msl_m == 546.0 and fix2.t_s == pytest.approx(10.1)
     assert rx.sentences_ok == 8 and rx.fixes == 2
     rx.close()
 
@@ -250,3 +252,46 @@ def test_assembler_learns_a_smaller_sentence_set() -> None:
     assert [len(o) for o in out] == [0, 0, 1, 1]  # epoch 1 closes at epoch 2; epoch 2 when its RMC came
     assert out[3][0].alt_msl_m == 2.0 and out[3][0].vn_mps == 0.0  # empty course at standstill
     assert asm.flush() == []
+
+
+def test_validity_clock_removes_the_latency_jitter_and_the_configured_latency() -> None:
+    from drivers.gps import ValidityClock
+
+    # epochs at UTC 100.0, 100.1, ... received 5.0 s (host clock) + 0.1 k + a varying output latency
+    latencies = [0.08, 0.05, 0.02, 0.10, 0.06, 0.03, 0.11, 0.02, 0.07, 0.09]
+    vc = ValidityClock(86400.0)
+    shifted = ValidityClock(86400.0, latency_s=0.02)  # the receiver's own 20 ms, from its datasheet
+    out, out_shifted = [], []
+    for k, lat in enumerate(latencies):
+        t_rx = 5.0 + 0.1 * k + lat
+        out.append(vc.map(100.0 + 0.1 * k, t_rx))
+        out_shifted.append(shifted.map(100.0 + 0.1 * k, t_rx))
+        assert out[-1] <= t_rx  # never after the bytes arrived
+    assert out[0] == pytest.approx(5.08) and out[1] == pytest.approx(5.15)  # the best latency so far
+    # once a 20 ms epoch has been seen, every fix is valid 20 ms after its UTC on the host clock
+    for k in range(2, len(latencies)):
+        assert out[k] == pytest.approx(5.0 + 0.1 * k + 0.02, abs=1e-9)
+        assert out_shifted[k] == pytest.approx(5.0 + 0.1 * k, abs=1e-9)
+    assert all(b > a for a, b in itertools.pairwise(out))
+    with pytest.raises(ValueError, match="latency_s"):
+        ValidityClock(86400.0, latency_s=-0.01)
+
+
+def test_validity_clock_midnight_jumps_and_missing_time() -> None:
+    from drivers.gps import ValidityClock
+
+    vc = ValidityClock(86400.0)
+    assert vc.map(86399.9, 50.0) == pytest.approx(50.0)
+    assert vc.map(0.0, 50.1) == pytest.approx(50.1)  # midnight: UTC of day starts again at 0
+    assert vc.map(0.1, 50.25) == pytest.approx(50.2)
+    assert vc.map(math.nan, 50.3) == 50.3  # no fix time: the receive time
+    # the receiver's clock is set 30 s forward: the old offsets are no guide any more
+    assert vc.map(30.5, 50.4) == pytest.approx(50.4) and vc.resets == 1
+    assert vc.map(30.6, 50.5) == pytest.approx(50.5)
+    # one epoch read 2 s late (the host held the reader up): it keeps its receive time, nothing resets
+    assert vc.map(30.7, 52.6) == pytest.approx(52.6)
+    assert vc.map(30.8, 52.7) == pytest.approx(52.7)  # still held up: still its receive time
+    assert vc.map(32.9, 52.8) == pytest.approx(52.8) and vc.resets == 1  # on time again
+    # the receiver's clock is set 5 s back: late epochs at first, then a new offset
+    out = [vc.map(28.0 + 0.1 * k, 52.9 + 0.1 * k) for k in range(12)]
+    assert vc.resets == 2 and out[-1] == pytest.approx(52.9 + 1.1)
