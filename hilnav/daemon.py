@@ -265,8 +265,13 @@ class Service:
         rates = cfg.mavlink.rates
         fastest = max(rates.altitude, rates.local_position_ned, rates.odometry, rates.global_position_int,
                       rates.vfr_hud, 20.0)
-        self._out_period_s = 1.0 / fastest  # solutions inside a long burst are taken at this spacing
+        # the output instants: multiples of this period in sample time, the grid the MAVLink component
+        # paces its position streams on as well (MavlinkComponent.tick)
+        self._out_period_s = 1.0 / fastest
         self._out_next_t_s = -math.inf
+        # a fast simulation reads long bursts: its solutions are taken at the output instants themselves
+        # (exact stream rates in simulated time); at real time, at the newest sample (lowest latency)
+        self._fast_sim = bool(sim and cfg.sim.speed > 1.0)
         self._probation_until_s = -math.inf
         # filled by _build_*
         self.bus: Any = None
@@ -768,11 +773,12 @@ class Service:
                 self.component.publish_raw(s)
             if est.update(s):
                 pending = True
-                if s.t_s >= self._out_next_t_s and t_end_s >= s.t_s + self._out_period_s:
-                    # an output instant inside a long burst that reaches the next one too (a fast
-                    # simulation reads ~100 ms of samples at once): publish it now, so the streams keep
-                    # their rate in service time. The last instant of a burst is published at its end,
-                    # from the newest sample: that is the latency the ground station sees.
+                if s.t_s >= self._out_next_t_s and (self._fast_sim or t_end_s >= s.t_s + self._out_period_s):
+                    # an output instant inside a burst that reaches the next one too, or in a fast
+                    # simulation (which reads ~100 ms of samples at once): publish it now, so the streams
+                    # keep their rate in service time. At real time the last instant of a burst is
+                    # published at its end, from the newest sample: that is the latency the ground
+                    # station sees.
                     self._emit(est.solution(), now)
                     pending = False
                     sol = None
@@ -785,7 +791,8 @@ class Service:
 
     def _emit(self, sol: NavSolution, now: float) -> None:
         """One solution to the sinks (or withheld, and counted), and the streams that are due."""
-        self._out_next_t_s = sol.t_s + self._out_period_s
+        if sol.t_s >= self._out_next_t_s:  # the next instant of the grid, whatever this one's lag
+            self._out_next_t_s = (math.floor(sol.t_s / self._out_period_s) + 1) * self._out_period_s
         if self._nav_withheld_reason:
             self.stats.solutions_withheld += 1
             return

@@ -232,7 +232,8 @@ class MavlinkComponent:
             hz = self._rate_hz[s.name]
             # the position streams are paced in the solutions' own (sample) time: "20 Hz" means solutions
             # 50 ms apart, also when the service runs faster than real time and its ticks are coarse
-            t = sol_t if sol_t is not None and s.name in _POSITION_STREAMS else now_s
+            by_solution = sol_t is not None and s.name in _POSITION_STREAMS
+            t = sol_t if by_solution and sol_t is not None else now_s
             if hz <= 0.0 or t < self._next_due_s[s.name]:
                 continue
             msgs = self._guarded([], self._build, s.name, True)
@@ -241,8 +242,13 @@ class MavlinkComponent:
                 continue
             self._broadcast(msgs, now_s)
             period = 1.0 / hz
-            nxt = self._next_due_s[s.name] + period
-            self._next_due_s[s.name] = nxt if nxt > t else t + period
+            if by_solution:
+                # on the multiples of the period in sample time, the grid the daemon takes its
+                # solutions on: each output instant's solution meets a stream that is due
+                self._next_due_s[s.name] = (math.floor(t / period) + 1) * period
+            else:
+                nxt = self._next_due_s[s.name] + period
+                self._next_due_s[s.name] = nxt if nxt > t else t + period
         for link in self.links:
             for index in link.take_params(PARAMS_PER_TICK):
                 self._send(link, [self._param_value(index)], now_s)
