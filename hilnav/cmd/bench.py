@@ -224,13 +224,16 @@ def run_service(seconds: float = 60.0, warmup_s: float = 15.0) -> dict[str, Any]
            "--mavlink", "udpout:127.0.0.1:14599"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     late_ms: list[float] = []
+    probe_cpu_s: list[float] = []
     stop = threading.Event()
 
     def probe() -> None:
+        c0 = time.thread_time()
         while not stop.is_set():
             t0 = time.monotonic()
             time.sleep(0.015)
             late_ms.append((time.monotonic() - t0 - 0.015) * 1000.0)
+        probe_cpu_s.append(time.thread_time() - c0)
 
     try:
         time.sleep(warmup_s)
@@ -240,6 +243,7 @@ def run_service(seconds: float = 60.0, warmup_s: float = 15.0) -> dict[str, Any]
         time.sleep(seconds)
         b, w1 = _threads(p.pid), time.monotonic()
         stop.set()
+        prober.join()
         out, _ = p.communicate(timeout=60)
     finally:
         if p.poll() is None:
@@ -258,6 +262,8 @@ def run_service(seconds: float = 60.0, warmup_s: float = 15.0) -> dict[str, Any]
         "latency_p99_ms": float(m.group(2)) if m else None,
         "latency_samples": int(m.group(3)) if m else 0,
         "host_sleep_15ms_late_p99_ms": round(_percentile(late_ms, 0.99), 2),
+        # the same bare loop's own CPU: what ~65 wake-ups a second cost on this host, doing nothing else
+        "host_sleep_15ms_loop_cpu_percent": round(100.0 * sum(probe_cpu_s) / wall, 2),
         "host_sleep_15ms_late_max_ms": round(max(late_ms, default=math.nan), 2),
         "targets": {"cpu_percent_of_one_core": 5.0, "latency_p99_ms": 5.0},
     }
@@ -312,7 +318,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"  the same work on a virtual clock, back to back: {r['virtual_clock_cpu_percent']} % of one core")
         print(f"  latency sample→datagram median {r['latency_median_ms']} ms, p99 {r['latency_p99_ms']} ms "
               f"(target 5 ms); a bare 15 ms sleep here wakes late by p99 {r['host_sleep_15ms_late_p99_ms']} ms, "
-              f"max {r['host_sleep_15ms_late_max_ms']} ms")
+              f"max {r['host_sleep_15ms_late_max_ms']} ms; that loop alone costs "
+              f"{r['host_sleep_15ms_loop_cpu_percent']} % of a core")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=2)
