@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -20,7 +21,11 @@ def test_probe_good_board(capsys: pytest.CaptureFixture[str]) -> None:
     rc, lines = _probe(capsys, "--gps-baud", "115200")
     assert rc == 0 and len(lines) == 3 and all(line.startswith("ok ") for line in lines)
     mpu, baro, gps = lines
-    assert "MPU-6050 at 0x68 on /dev/i2c-1 (simulated): found, WHO_AM_I 0x68" in mpu and "1.00" in mpu
+    assert "MPU-6050 at 0x68 on /dev/i2c-1 (simulated): found, WHO_AM_I 0x68" in mpu
+    # the mean specific force of a board at rest: 1 g, within the noise of the samples read in real time
+    # (so "0.999 g" is as right as "1.000 g")
+    norm = re.search(r"= ([\d.]+) g", mpu)
+    assert norm is not None and abs(float(norm.group(1)) - 1.0) < 0.01, mpu
     assert "MS5611 at 0x77" in baro and "40127, 36924, 23317, 23282, 33464, 28312, CRC-4 ok" in baro
     assert "Pa" in baro and "pressure altitude 49" in baro  # the static world stands at 500 m
     assert "good sentences" in gps and "3D fix, 10 satellites" in gps and "0 bad checksums" in gps
