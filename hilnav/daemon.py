@@ -39,7 +39,7 @@ from hilnav.config import HilnavConfig, SimConfig
 from hilnav.nav import Estimator, NavConfig
 from hilnav.samples import PHASE_NAV, BaroSample, ImuSample, NavSolution
 from hilnav.sdnotify import Notifier
-from hilnav.telemetry.component import MavlinkComponent
+from hilnav.telemetry.component import MavlinkComponent, next_output_instant_s
 from hilnav.telemetry.health import Health, SensorHealth
 from hilnav.telemetry.params import Param
 
@@ -460,16 +460,15 @@ class Service:
         datagram is the worker's, not this batching's), when the oldest has waited ``HANDOFF_MAX_S``,
         or when the worker saw an IMU gap. Otherwise they wait: each wake-up of the event loop costs
         far more CPU on a small board or a virtual machine than fusing a few more samples at once."""
+        now = self.clock.now()
         with self._held_lock:
-            first = not self._held
+            if not self._held:
+                self._held_since_s = now
             self._held.extend(out)
-            if first:
-                self._held_since_s = self.clock.now()
             if self._handoff_queued:
                 return False
-            t_newest = max(s.t_s for s in out)
-            go = (t_newest >= self._out_next_t_s or self._imu_gap_pending
-                  or self.clock.now() - self._held_since_s >= HANDOFF_MAX_S)
+            go = (max(s.t_s for s in out) >= self._out_next_t_s or self._imu_gap_pending
+                  or now - self._held_since_s >= HANDOFF_MAX_S)
             self._handoff_queued = go
             return go
 
@@ -483,6 +482,10 @@ class Service:
         held = self._take_held()
         if held:
             self._ingest(held)
+
+    def _ingest_fixes(self, fixes: list[Any]) -> None:
+        """GPS fixes after the IMU and baro samples the worker holds: the estimator sees them in order."""
+        self._ingest([*self._take_held(), *fixes])
 
     def _next_i2c_wait_s(self) -> float:
         """Service seconds until the next pass: about ``i2c_period_s``, phase-locked to the IMU so that
@@ -723,8 +726,8 @@ class Service:
 
     def _on_gps_readable(self) -> None:
         fixes = self.gps.read_available()
-        if fixes:  # after the IMU and baro samples the worker holds: the estimator sees them in order
-            self._ingest([*self._take_held(), *fixes])
+        if fixes:
+            self._ingest_fixes(fixes)
         if self._loop is not None and (not self.gps.is_open or self.gps.fileno() != self._gps_fd):
             self._register_gps(self._loop)
 
@@ -792,7 +795,7 @@ class Service:
     def _emit(self, sol: NavSolution, now: float) -> None:
         """One solution to the sinks (or withheld, and counted), and the streams that are due."""
         if sol.t_s >= self._out_next_t_s:  # the next instant of the grid, whatever this one's lag
-            self._out_next_t_s = (math.floor(sol.t_s / self._out_period_s) + 1) * self._out_period_s
+            self._out_next_t_s = next_output_instant_s(sol.t_s, self._out_period_s)
         if self._nav_withheld_reason:
             self.stats.solutions_withheld += 1
             return
@@ -980,7 +983,7 @@ class Service:
                 if self._gps_fd is None:  # port gone: let the driver retry its reopen
                     fixes = self.gps.read_available()
                     if fixes:
-                        self._ingest([*self._take_held(), *fixes])
+                        self._ingest_fixes(fixes)
             await self._sleep(1.0)
 
     async def _mavlink_task(self) -> None:

@@ -204,8 +204,7 @@ class SimMPU6050:
         return bool(self.regs[USER_CTRL] & UC_FIFO_EN) and self.fifo_packet_bytes > 0
 
     # --- time -----------------------------------------------------------------------------------
-    def _restart_sample_clock(self, t: float) -> None:
-        self._ahead = None
+    def _restart_sample_clock(self, t: float) -> None:  # from _write_reg, which drops the samples ahead
         self._next_sample_t = t + 1.0 / self.sample_rate_hz if self.running else None
 
     def _update(self) -> None:
@@ -368,7 +367,7 @@ class SimMPU6050:
 
     def read(self, n: int) -> bytes:
         self._update()
-        if self._ptr == FIFO_R_W and n > 1:
+        if self._ptr == FIFO_R_W:
             out = self._read_fifo(n)
         else:
             out = bytearray()
@@ -404,10 +403,8 @@ class SimMPU6050:
             count = self._count_latch if self._count_latch is not None else len(self.fifo)
             self._count_latch = None
             return count & 0xFF
-        if r == FIFO_R_W:
-            if self.fifo:
-                self._last_fifo_byte = self.fifo.pop(0)
-            return self._last_fifo_byte  # RM p.44: an empty FIFO repeats the last byte read
+        if r == FIFO_R_W:  # a burst that started below 0x74 and ran into it
+            return self._read_fifo(1)[0]
         return self.regs[r]
 
     def _write_reg(self, r: int, v: int) -> None:

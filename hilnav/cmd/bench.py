@@ -184,11 +184,6 @@ def _threads(pid: int) -> dict[str, tuple[float, int]]:
     return out
 
 
-def _percentile(xs: list[float], q: float) -> float:
-    xs = sorted(xs)
-    return xs[min(len(xs) - 1, int(q * (len(xs) - 1)))] if xs else math.nan
-
-
 def virtual_cpu_percent(seconds: float = 60.0) -> float:
     """The same service and simulators on a virtual clock, back to back with no sleeping (the virtual
     harness the fault tests use): CPU per second of service time, in % of one core. What the code
@@ -261,7 +256,7 @@ def run_service(seconds: float = 60.0, warmup_s: float = 15.0) -> dict[str, Any]
         "latency_median_ms": float(m.group(1)) if m else None,
         "latency_p99_ms": float(m.group(2)) if m else None,
         "latency_samples": int(m.group(3)) if m else 0,
-        "host_sleep_15ms_late_p99_ms": round(_percentile(late_ms, 0.99), 2),
+        "host_sleep_15ms_late_p99_ms": round(float(np.percentile(late_ms, 99)), 2) if late_ms else None,
         # the same bare loop's own CPU: what ~65 wake-ups a second cost on this host, doing nothing else
         "host_sleep_15ms_loop_cpu_percent": round(100.0 * sum(probe_cpu_s) / wall, 2),
         "host_sleep_15ms_late_max_ms": round(max(late_ms, default=math.nan), 2),

@@ -102,6 +102,12 @@ COUNTER_NAMES = (
 )
 
 
+def next_output_instant_s(t_s: float, period_s: float) -> float:
+    """The first multiple of ``period_s`` after ``t_s``: the grid of sample time on which the daemon takes
+    its solutions and the position streams go out, so that each instant's solution meets a due stream."""
+    return (math.floor(t_s / period_s) + 1) * period_s
+
+
 class MavlinkComponent:
     """See the module docstring. ``clock`` is the monotonic clock the daemon ticks with (seconds);
     ``wall_clock`` (UNIX seconds) is used only for signing timestamps; ``opener`` opens a link URL
@@ -243,9 +249,7 @@ class MavlinkComponent:
             self._broadcast(msgs, now_s)
             period = 1.0 / hz
             if by_solution:
-                # on the multiples of the period in sample time, the grid the daemon takes its
-                # solutions on: each output instant's solution meets a stream that is due
-                self._next_due_s[s.name] = (math.floor(t / period) + 1) * period
+                self._next_due_s[s.name] = next_output_instant_s(t, period)
             else:
                 nxt = self._next_due_s[s.name] + period
                 self._next_due_s[s.name] = nxt if nxt > t else t + period
