@@ -12,8 +12,6 @@ import json
 import sys
 from pathlib import Path
 
-from hilnav.configload import ConfigError
-
 HELP = "regenerate the docs' tables and figures from the golden outputs (tests/golden)"
 
 
@@ -33,7 +31,8 @@ def run(args: argparse.Namespace) -> int:
 
     root = Path(args.root).resolve()
     if not (root / GOLDEN_DIR).is_dir():
-        raise ConfigError(f"--root {root}: no {GOLDEN_DIR} there; run `hilnav docs` from the repository root")
+        print(f"hilnav docs: --root {root}: no {GOLDEN_DIR} there; run it from the repository root", file=sys.stderr)
+        return 2
     data = Path(args.data) if args.data else root.parent / "shared" / "data"
     if args.check:
         stale = stale_docs(root, TABLES)
@@ -43,8 +42,9 @@ def run(args: argparse.Namespace) -> int:
     if args.refresh:
         unknown = set(args.only) - {g.name for g in GOLDENS}
         if unknown:
-            raise ConfigError(f"--only {', '.join(sorted(unknown))}: no such golden "
-                              f"(known: {', '.join(g.name for g in GOLDENS)})")
+            print(f"hilnav docs: --only {', '.join(sorted(unknown))}: no such golden "
+                  f"(known: {', '.join(g.name for g in GOLDENS)})", file=sys.stderr)
+            return 2
         for g in GOLDENS:
             if args.only and g.name not in args.only:
                 continue
