@@ -191,3 +191,8 @@ class BusDevice:
     def address(self) -> int:
         return self.dev.address
 
+    def rebind(self, bus: SMBusLike) -> None:
+        """Talk through ``bus`` from now on (a reopened /dev/i2c-N: the old handle is closed). The chip
+        keeps its state and the driver its counters; nothing is sent."""
+        self.dev.bus = bus
+

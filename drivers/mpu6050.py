@@ -240,7 +240,9 @@ class CadenceClock:
 
 
 class MPU6050(BusDevice):
-    """MPU-6050 on an I2C bus. The constructor probes (WHO_AM_I), resets, configures, starts the FIFO.
+    """MPU-6050 on an I2C bus. The constructor checks the settings and touches no bus (ArduPilot's
+    probe + backend shape): :meth:`start` probes (WHO_AM_I), resets, configures and starts the FIFO;
+    :meth:`reinitialise` does it again, on a new bus handle if given, keeping every counter.
 
     ``sample_rate_hz`` must be reachable as gyro_rate/(1+n), n = 0..255 (gyro_rate 1 kHz, or 8 kHz
     with ``dlpf_cfg`` 0). ``read()`` returns the samples taken since the previous call.
@@ -322,8 +324,25 @@ class MPU6050(BusDevice):
         self.fifo_misaligned = 0
         self.reinits = 0
         self.samples = 0
-        self.who_am_i = self.probe()
+        #: WHO_AM_I as read by the last :meth:`start`; 0 until then (reads refuse to run)
+        self.who_am_i = 0
+        self._next_check_s = math.inf
+        self._last_temp: tuple[float, int] | None = None  # (time, raw) of the newest packet read
+        self._odd_counts = 0  # consecutive reads whose FIFO count was not a whole number of packets
+
+    # --- lifecycle -------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Probe, reset, configure and start the FIFO (the datasheet sequence). Raises DeviceError."""
+        self.who_am_i = 0
+        who = self.probe()
         self._initialise()
+        self.who_am_i = who
+
+    def reinitialise(self, bus: SMBusLike | None = None) -> None:
+        """:meth:`start` again (on ``bus``, a reopened handle, if given): the counters run on."""
+        if bus is not None:
+            self.rebind(bus)
+        self.start()
 
     # --- set-up ----------------------------------------------------------------------------------
     def probe(self) -> int:
@@ -376,13 +395,13 @@ class MPU6050(BusDevice):
         d.read_u8(REG_INT_STATUS)  # clear a stale FIFO_OFLOW
         d.write_u8(REG_FIFO_EN, FIFO_EN_TEMP_GYRO_ACCEL)
         self.cadence.reset(self._clock())
-        self._last_temp: tuple[float, int] | None = None  # (time, raw) of the newest packet read
-        self._odd_counts = 0  # consecutive reads whose FIFO count was not a whole number of packets
+        self._last_temp = None
+        self._odd_counts = 0
 
-    def start(self) -> None:
+    def flush(self) -> None:
         """Empty the FIFO and re-anchor the sample times: call it right before the reading loop begins.
 
-        The constructor already starts the FIFO, but at 200 Hz it holds only 365 ms of packets; when
+        :meth:`start` already starts the FIFO, but at 200 Hz it holds only 365 ms of packets; when
         more set-up follows (other sensors, the GPS, the estimator) the first read would find it
         overflowed. Nothing is counted as lost here: no one was waiting for those samples.
         """
@@ -435,6 +454,8 @@ class MPU6050(BusDevice):
 
     def read(self) -> list[ImuSample]:
         """All samples the FIFO holds, oldest first, in SI units and body FRD. Never blocks on the sensor."""
+        if not self.who_am_i:
+            raise self.dev.error("read before start(): the chip is not configured")
         now = self._clock()
         if now >= self._next_check_s and not self.check_config():
             return []

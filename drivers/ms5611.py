@@ -158,7 +158,9 @@ _D2 = "D2"
 
 
 class MS5611(BusDevice):
-    """MS5611 on an I2C bus. The constructor resets the chip and reads and checks its PROM.
+    """MS5611 on an I2C bus. The constructor checks the settings and touches no bus: :meth:`start`
+    resets the chip and reads and checks its PROM; :meth:`reinitialise` does it again (on a new bus
+    handle if given) keeping every counter. :meth:`poll` begins the interleaved schedule by itself.
 
     Counters: ``failed_conversions`` (ADC 0 / 0xFFFFFF, conversion repeated), ``bus_errors``
     (transfer attempts that failed), ``samples`` (BaroSamples produced).
@@ -201,8 +203,27 @@ class MS5611(BusDevice):
         self._due_at = 0.0
         self._d1_since_d2 = 0
         self._d2_raw: int | None = None
+        self._check_crc = check_crc
+        self._prom: Prom | None = None
+
+    # --- lifecycle -------------------------------------------------------------------------------
+    def start(self) -> None:
+        """RESET, then read and check the PROM (raises DeviceError); the schedule starts at the next poll."""
+        self._prom = None
         self.reset()
-        self.prom = self._read_prom(check_crc)
+        self._prom = self._read_prom(self._check_crc)
+
+    def reinitialise(self, bus: SMBusLike | None = None) -> None:
+        """:meth:`start` again (on ``bus``, a reopened handle, if given): the counters run on."""
+        if bus is not None:
+            self.rebind(bus)
+        self.start()
+
+    @property
+    def prom(self) -> Prom:
+        if self._prom is None:
+            raise self.dev.error("used before start(): the PROM has not been read")
+        return self._prom
 
     # --- set-up ----------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -269,13 +290,15 @@ class MS5611(BusDevice):
     def read(self) -> BaroSample:
         """One full blocking cycle: D2 then D1; the sample time is the middle of the D1 conversion."""
         self._running = None
+        if self._prom is None:  # refuses a chip that was never started, before any conversion
+            raise self.dev.error("read before start(): the PROM has not been read")
         d2, _ = self._convert_blocking(_D2)
         self._d2_raw = d2
         d1, t_mid = self._convert_blocking(_D1)
         return self._sample(d1, d2, t_mid)
 
     # --- non-blocking schedule --------------------------------------------------------------------
-    def start(self) -> None:
+    def _begin_schedule(self) -> None:
         """Begin the interleaved schedule with a temperature conversion."""
         self._d1_since_d2 = 0
         self._d2_raw = None
@@ -294,7 +317,9 @@ class MS5611(BusDevice):
         """
         t = self._clock() if now is None else now
         if self._running is None:
-            self.start()
+            if self._prom is None:
+                raise self.dev.error("polled before start(): the PROM has not been read")
+            self._begin_schedule()
             return None
         if t < self._due_at:
             return None

@@ -67,7 +67,8 @@ class ScaledClock:
     """Real time, sped up: ``now()`` runs ``speed`` times faster than the wall's monotonic clock.
 
     Used by ``hilnav --sim --speed N`` so the whole service runs N times faster than real time
-    against the simulators. ``now()`` starts at 0 at construction.
+    against the simulators. ``now()`` starts at ``t0`` (default 0) at construction: a simulation started
+part-way through its profile (``hilnav --sim --sim-start S``).
 
     ``max_step_s`` (real seconds, optional): when the host stalls the whole process for longer than this
     between two readings of the clock (a virtual machine descheduled for 50-100 ms is common), the
@@ -80,8 +81,10 @@ class ScaledClock:
     """
 
     def __init__(self, speed: float = 1.0, max_step_s: float | None = None,
-                 max_lead_s: float | None = None) -> None:
+                 max_lead_s: float | None = None, t0: float = 0.0) -> None:
         speed = float(speed)
+        if not math.isfinite(t0) or t0 < 0.0:
+            raise ValueError(f"ScaledClock: t0 must be a finite number >= 0, got {t0!r}")
         if not math.isfinite(speed) or speed <= 0.0:
             raise ValueError(f"ScaledClock: speed must be a finite number > 0, got {speed!r}")
         if max_step_s is not None and not max_step_s > 0.0:
@@ -92,7 +95,8 @@ class ScaledClock:
         self.max_step_s = max_step_s
         self._start = time.monotonic()
         self._last_real = self._start
-        self._sim = 0.0
+        self._t0 = float(t0)
+        self._sim = self._t0
         self.paused_s = 0.0  # real seconds of host stalls that the simulated world sat out
         self.max_lead_s = max_lead_s
         self._lead_limit = math.inf
@@ -100,7 +104,7 @@ class ScaledClock:
 
     def now(self) -> float:
         if self.max_step_s is None:
-            return self.speed * (time.monotonic() - self._start)
+            return self._t0 + self.speed * (time.monotonic() - self._start)
         with self._lock:  # read from several threads: one shared, monotonic simulated time
             real = time.monotonic()
             step = real - self._last_real

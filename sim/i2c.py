@@ -22,9 +22,13 @@ write and ``read(n) -> bytes`` for a read (:class:`I2cDevice`). ``read_byte_data
 write of ``[r]`` followed by a read of 1 byte (repeated start), and so on.
 
 Errors are what Linux returns: an absent address -> ``OSError(121, 'Remote I/O error')`` (NACK);
-an injected bus error -> ``OSError(5, 'Input/output error')``. A failed transaction never reaches
-the device. ``injected_for(address)`` counts the injected faults (keys in ``I2cFaults``);
-``transactions`` and ``bytes_moved`` count the traffic (for bus-load estimates).
+an injected bus error -> ``OSError(5, 'Input/output error')``. A closed handle fails as smbus2's does:
+``close()`` sets its ``fd`` to None, and every transfer then reaches ``fcntl.ioctl(None, ...)``, which
+raises ``TypeError('argument must be an int, or have a fileno() method.')`` — not an OSError; the
+SMBus length checks (ValueError) still come first, as in smbus2. ``open(bus)`` makes it usable again;
+:meth:`SimBus.reopened` is a new handle on the same wires (what ``SMBus(n)`` gives after a close).
+A failed transaction never reaches the device. ``injected_for(address)`` counts the injected faults
+(keys in ``I2cFaults``); ``transactions`` and ``bytes_moved`` count the traffic (for bus-load estimates).
 """
 
 from __future__ import annotations
@@ -49,6 +53,8 @@ SMBUS_BLOCK_MAX = 32
 RDWR_MAX_MSGS = 42
 RDWR_MAX_LEN = 8192
 NACK_ERRNO = errno.EREMOTEIO  # 121 on Linux
+#: what fcntl.ioctl(None, ...) raises: the error of every transfer on a closed smbus2.SMBus
+CLOSED_HANDLE_ERROR = "argument must be an int, or have a fileno() method."
 
 
 class I2cDevice(Protocol):
@@ -134,7 +140,8 @@ class SimBus:
         # faults need random draws; a fixed seed keeps a bus made without one deterministic
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self._slots: dict[int, _Slot] = {}
-        self._closed = False
+        #: like smbus2's SMBus.fd: None once closed
+        self.fd: int | None = bus_number
         self.transactions = 0
         self.bytes_moved = 0
 
@@ -169,8 +176,9 @@ class SimBus:
 
     # --- the gate every transaction passes ------------------------------------------------------
     def _device(self, address: int) -> I2cDevice:
-        if self._closed:
-            raise _oserror(errno.EBADF)
+        if self.fd is None:
+            # smbus2 passes its fd to fcntl.ioctl; after close() that is None (SMBus.close, _set_address)
+            raise TypeError(CLOSED_HANDLE_ERROR)
         slot = self._slots.get(address)
         if slot is None:
             raise _oserror(NACK_ERRNO)
@@ -249,6 +257,8 @@ class SimBus:
 
     def i2c_rdwr(self, *i2c_msgs: Any) -> None:
         """Combined transfer: each message is one transaction segment, in order, repeated starts."""
+        if self.fd is None:
+            raise TypeError(CLOSED_HANDLE_ERROR)
         if len(i2c_msgs) > RDWR_MAX_MSGS:
             raise _oserror(errno.EINVAL)
         for m in i2c_msgs:
@@ -268,10 +278,19 @@ class SimBus:
 
     # --- lifetime ---------------------------------------------------------------------------
     def open(self, bus: int | str) -> None:
-        self._closed = False
+        if not isinstance(bus, (int, str)):
+            raise TypeError(f"Unexpected type(bus)={type(bus)}")  # smbus2's message
+        self.fd = self.bus_number
 
     def close(self) -> None:
-        self._closed = True
+        self.fd = None
+
+    def reopened(self) -> SimBus:
+        """A new handle on the same bus (what ``smbus2.SMBus(n)`` returns after this one was closed):
+        the same devices, faults and fault counters; its own traffic counters."""
+        other = SimBus(self.clock, self.bus_number, rng=self.rng)
+        other._slots = self._slots
+        return other
 
     def __enter__(self) -> SimBus:
         return self

@@ -4,9 +4,14 @@
   ``hilnav.samples`` and itself (no I/O, no clock, no asyncio);
 * ``drivers`` is the only code that imports smbus2 or pyserial, and imports only ``hilnav.samples`` of ours;
 * ``sim`` imports neither ``drivers`` nor ``hilnav.nav`` (an independent reading of the datasheets);
-* only the wiring modules — ``hilnav.daemon``, ``hilnav.cli``, ``hilnav.cmd.*``, ``hilnav.config`` — import
-  ``drivers``; the tools (``hilnav.study``, ``hilnav.replay``, ``hilnav.calib``) may use ``hilnav.nav`` and
-  ``sim``'s error models but never a device driver; ``hilnav.telemetry`` knows neither nav nor devices.
+* only the wiring modules — ``hilnav.daemon``, ``hilnav.cli``, ``hilnav.cmd.*``, ``hilnav.config`` — and the
+  service's device layer (``hilnav.service.devices``, ``hilnav.service.i2c_worker``) import ``drivers``; the
+  tools (``hilnav.study``, ``hilnav.replay``, ``hilnav.calib``) may use ``hilnav.nav`` and ``sim``'s error
+  models but never a device driver; ``hilnav.telemetry`` knows neither nav nor devices;
+* the service (``hilnav.service``, ``hilnav.daemon``) never imports ``sim``: everything simulated is in
+  ``hilnav.service.simrig``, which the composition root imports only for ``--sim``; inside the service
+  package each module imports only the modules below it (sources < devices < i2c_worker; publish_gate,
+  health, sinks < fusion < daemon), and nothing but the daemon imports the runtime or the rig.
 """
 
 from __future__ import annotations
@@ -52,7 +57,25 @@ def _imports(name: str, path: Path) -> set[str]:
 
 
 MODULES = _modules()
-WIRING = ("hilnav.daemon", "hilnav.cli", "hilnav.cmd", "hilnav.config", "hilnav.__main__")
+WIRING = ("hilnav.daemon", "hilnav.cli", "hilnav.cmd", "hilnav.config", "hilnav.__main__",
+          "hilnav.service.devices", "hilnav.service.i2c_worker")
+#: who may import whom inside hilnav.service (and the daemon on top): the cut of docs/architecture.md
+SERVICE_IMPORTS: dict[str, set[str]] = {
+    "hilnav.service": set(),
+    "hilnav.service.sources": set(),
+    "hilnav.service.publish_gate": set(),
+    "hilnav.service.params": set(),
+    "hilnav.service.sinks": set(),
+    "hilnav.service.runtime": set(),
+    "hilnav.service.health": set(),
+    "hilnav.service.devices": {"hilnav.service.sources"},
+    "hilnav.service.i2c_worker": {"hilnav.service.sources", "hilnav.service.devices"},
+    "hilnav.service.fusion": {"hilnav.service.health", "hilnav.service.publish_gate", "hilnav.service.sinks"},
+    "hilnav.service.simrig": set(),
+    "hilnav.daemon": {"hilnav.service.devices", "hilnav.service.fusion", "hilnav.service.health",
+                      "hilnav.service.i2c_worker", "hilnav.service.params", "hilnav.service.runtime",
+                      "hilnav.service.sinks", "hilnav.service.simrig"},
+}
 
 
 def _top(mod: str) -> str:
@@ -88,3 +111,44 @@ def test_dependency_direction(name):
         assert not any(_is(m, "drivers") for m in ours), f"{name} imports a driver: only wiring modules may"
     if _is(name, "hilnav.telemetry"):
         assert not any(_is(m, "hilnav.nav") or _top(m) in ("drivers", "sim") for m in ours), ours
+
+
+def test_every_service_module_is_in_the_import_table():
+    found = {m for m in MODULES if _is(m, "hilnav.service")}
+    assert found == set(SERVICE_IMPORTS) - {"hilnav.daemon"}, found ^ (set(SERVICE_IMPORTS) - {"hilnav.daemon"})
+
+
+@pytest.mark.parametrize("name", sorted(SERVICE_IMPORTS))
+def test_service_layering(name):
+    imports = _imports(name, MODULES[name])
+    inside = {m for m in imports if _is(m, "hilnav.service")}
+    assert inside <= SERVICE_IMPORTS[name], f"{name} imports {inside - SERVICE_IMPORTS[name]}"
+    if name != "hilnav.service.simrig":  # production code: nothing simulated
+        assert not any(_top(m) == "sim" for m in imports), f"{name} imports sim"
+    if name != "hilnav.service.simrig" and name != "hilnav.daemon":
+        assert not {"hilnav.service.simrig", "hilnav.service.runtime"} & inside or name == "hilnav.daemon"
+    pure = ("hilnav.service.publish_gate",)
+    if name in pure:  # the gate is a pure state machine: no clock, no I/O, no logging
+        assert not {_top(m) for m in imports} & {"time", "logging", "asyncio", "threading", "os", "socket"}
+
+
+def _class_lengths() -> list[tuple[str, int]]:
+    out = []
+    for name, path in MODULES.items():
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ClassDef):
+                out.append((f"{name}.{node.name}", node.end_lineno - node.lineno + 1))  # type: ignore[operator]
+    return out
+
+
+#: the estimator's numerical core may stay longer; MavlinkComponent is being split (issue 16); the GPS
+#: driver and the GPS / MPU-6050 simulators are over the limit too and not split yet (known debt, issue 15)
+LONG_CLASSES_ALLOWED = {"hilnav.nav.estimator.Estimator", "hilnav.nav.vertical.VerticalChannel",
+                        "hilnav.telemetry.component.MavlinkComponent", "drivers.gps.GpsReceiver",
+                        "sim.gps.SimGps", "sim.mpu6050.SimMPU6050"}
+
+
+def test_no_class_over_300_lines():
+    long = {n: k for n, k in _class_lengths() if k > 300 and n not in LONG_CLASSES_ALLOWED}
+    assert not long, long

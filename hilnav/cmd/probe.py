@@ -72,7 +72,9 @@ class Target:
     baro_address: int
     gps_port: str
     gps_baud: int
-    check_crc: bool
+    baro_check_crc: bool
+    baro_osr: int
+    baro_d1_per_d2: int
     mpu_rate_hz: float
     mpu_dlpf_cfg: int
     mpu_accel_range_g: int
@@ -98,7 +100,9 @@ def resolve_target(args: argparse.Namespace) -> Target:
         baro_address=pick("baro_address", args.baro_address),
         gps_port=pick("gps_port", args.gps_port),
         gps_baud=pick("gps_baud", args.gps_baud),
-        check_crc=d.baro_check_crc and not args.no_baro_crc,
+        baro_check_crc=d.baro_check_crc and not args.no_baro_crc,
+        baro_osr=4096,  # the finest resolution: the probe reads one blocking sample
+        baro_d1_per_d2=d.baro_d1_per_d2,
         mpu_rate_hz=d.mpu_rate_hz,
         mpu_dlpf_cfg=d.mpu_dlpf_cfg,
         mpu_accel_range_g=d.mpu_accel_range_g,
@@ -118,13 +122,12 @@ class Finding:
 def probe_mpu(bus: Any, t: Target, bus_name: str, clock: Callable[[], float],
               sleep: Callable[[float], None]) -> Finding:
     from drivers.i2c import DeviceError, DeviceNotFound
-    from drivers.mpu6050 import MPU6050
+    from hilnav.service.devices import make_imu
 
     where = f"MPU-6050 at 0x{t.mpu_address:02x} on {bus_name}"
+    imu = make_imu(bus, t, bus_name=bus_name, clock=clock, sleep=sleep)
     try:
-        imu = MPU6050(bus, t.mpu_address, sample_rate_hz=t.mpu_rate_hz, dlpf_cfg=t.mpu_dlpf_cfg,
-                      accel_range_g=t.mpu_accel_range_g, gyro_range_dps=t.mpu_gyro_range_dps,
-                      orientation=t.mpu_orientation, bus_name=bus_name, clock=clock, sleep=sleep)
+        imu.start()
         sleep(0.1)  # a tenth of a second of samples into the FIFO (it holds 73 packets)
         samples = imu.read()
     except DeviceNotFound:
@@ -158,12 +161,12 @@ def probe_mpu(bus: Any, t: Target, bus_name: str, clock: Callable[[], float],
 def probe_baro(bus: Any, t: Target, bus_name: str, clock: Callable[[], float],
                sleep: Callable[[float], None]) -> Finding:
     from drivers.i2c import DeviceError, DeviceNotFound
-    from drivers.ms5611 import MS5611
+    from hilnav.service.devices import make_baro
 
     where = f"MS5611 at 0x{t.baro_address:02x} on {bus_name}"
+    baro = make_baro(bus, t, bus_name=bus_name, clock=clock, sleep=sleep)
     try:
-        baro = MS5611(bus, t.baro_address, osr=4096, check_crc=t.check_crc, bus_name=bus_name, clock=clock,
-                      sleep=sleep)
+        baro.start()
         sample = baro.read()
     except DeviceNotFound:
         return Finding("baro", False, f"{where}: not found (I2C NACK). Check wiring, the CSB pin "

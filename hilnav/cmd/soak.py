@@ -295,7 +295,7 @@ class Soak:
                     self.gcs.step()
                 e = svc.estimator
                 if e.phase == PHASE_NAV and e.vc is not None:
-                    if svc._nav_withheld_reason:
+                    if svc.fusion.gate.reason:
                         res.nav_withheld_s += step_s
                     else:
                         sol = e.solution()

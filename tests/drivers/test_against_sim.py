@@ -68,11 +68,15 @@ def rig(
 
 
 def make_imu(r: Rig, **kw: object) -> MPU6050:
-    return MPU6050(r.bus, clock=r.clock.now, sleep=r.clock.sleep, bus_name="/dev/i2c-1", **kw)  # type: ignore[arg-type]
+    imu = MPU6050(r.bus, clock=r.clock.now, sleep=r.clock.sleep, bus_name="/dev/i2c-1", **kw)  # type: ignore[arg-type]
+    imu.start()
+    return imu
 
 
 def make_baro(r: Rig, **kw: object) -> MS5611:
-    return MS5611(r.bus, clock=r.clock.now, sleep=r.clock.sleep, bus_name="/dev/i2c-1", **kw)  # type: ignore[arg-type]
+    baro = MS5611(r.bus, clock=r.clock.now, sleep=r.clock.sleep, bus_name="/dev/i2c-1", **kw)  # type: ignore[arg-type]
+    baro.start()
+    return baro
 
 
 def run_imu(r: Rig, imu: MPU6050, seconds: float, read_every_s: float = 0.02, jitter_s: float = 1e-3) -> list:  # type: ignore[type-arg]
@@ -266,7 +270,7 @@ def test_mpu_start_discards_what_piled_up_during_set_up() -> None:
     r = rig()
     imu = make_imu(r)
     r.clock.advance(2.0)  # other set-up: the FIFO overflowed meanwhile
-    imu.start()
+    imu.flush()
     samples = run_imu(r, imu, 1.0)
     assert imu.fifo_overflows == 0 and imu.samples_lost == 0 and abs(len(samples) - 200) <= 1
 
@@ -291,14 +295,14 @@ def test_mpu_persistent_bus_error_raises_device_error_naming_bus_and_address() -
     r.bus.attach(0x69, SimMPU6050(r.world, r.clock, address=0x69, rng=np.random.default_rng(1)),
                  faults=I2cFaults(error_rate=1.0))  # fmt: skip
     with pytest.raises(DeviceError, match=r"MPU-6050 at 0x69 on /dev/i2c-1: bus error"):
-        MPU6050(r.bus, 0x69, clock=r.clock.now, sleep=r.clock.sleep, bus_name="/dev/i2c-1")
+        MPU6050(r.bus, 0x69, clock=r.clock.now, sleep=r.clock.sleep, bus_name="/dev/i2c-1").start()
     assert imu.read() is not None
 
 
 def test_mpu_absent_is_not_found_with_advice() -> None:
     r = rig()
     with pytest.raises(DeviceNotFound, match=r"MPU-6050 at 0x69 on /dev/i2c-1: not found \(I2C NACK\)"):
-        MPU6050(r.bus, 0x69, clock=r.clock.now, sleep=r.clock.sleep, bus_name="/dev/i2c-1")
+        MPU6050(r.bus, 0x69, clock=r.clock.now, sleep=r.clock.sleep, bus_name="/dev/i2c-1").start()
 
 
 @pytest.mark.parametrize(
@@ -312,7 +316,7 @@ def test_mpu_wrong_chip_named(who: int, match: str) -> None:
             return who
 
     with pytest.raises(DeviceError, match=match):
-        MPU6050(OtherChipBus())  # type: ignore[arg-type]
+        MPU6050(OtherChipBus()).start()  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize(
@@ -363,7 +367,6 @@ def test_baro_blocking_read_each_osr(osr: int) -> None:
 def test_baro_poll_schedule_on_the_worker_cadence(osr: int) -> None:
     r = rig(profile="vertical1d")
     baro = make_baro(r, osr=osr)
-    baro.start()
     samples = []
     t_end = r.clock.now() + 2.0
     while r.clock.now() < t_end:
@@ -384,7 +387,6 @@ def test_baro_poll_schedule_on_the_worker_cadence(osr: int) -> None:
 def test_baro_adc_faults_are_discarded_and_counted() -> None:
     r = rig(baro_faults=BaroFaults(adc_zero_rate=0.1, adc_saturate_rate=0.05))
     baro = make_baro(r, osr=1024)
-    baro.start()
     samples = []
     for _ in range(3000):
         r.clock.advance(0.001)
@@ -399,7 +401,7 @@ def test_baro_adc_faults_are_discarded_and_counted() -> None:
 def test_baro_absent_not_found() -> None:
     r = rig()
     with pytest.raises(DeviceNotFound, match=r"MS5611 at 0x76 on /dev/i2c-1: not found"):
-        MS5611(r.bus, 0x76, clock=r.clock.now, sleep=r.clock.sleep, bus_name="/dev/i2c-1")
+        MS5611(r.bus, 0x76, clock=r.clock.now, sleep=r.clock.sleep, bus_name="/dev/i2c-1").start()
 
 
 # --- GPS ------------------------------------------------------------------------------------------

@@ -111,14 +111,21 @@ def test_second_order_applies_below_20c_and_below_minus_15c() -> None:
     assert abs(temp - t_f) <= 1 and abs(p - p_f) <= 5
 
 
-def _sensor(clock: ManualClock, adc: list[int] | None = None, **kw: object) -> tuple[MS5611, ScriptedMS5611Bus]:
+def _sensor(clock: ManualClock, adc: list[int] | None = None, start: bool = True,
+            **kw: object) -> tuple[MS5611, ScriptedMS5611Bus]:
     bus = ScriptedMS5611Bus(clock, DS_PROM, adc)
     dev = MS5611(bus, clock=clock.now, sleep=clock.sleep, bus_name="/dev/i2c-1", **kw)  # type: ignore[arg-type]
+    if start:
+        dev.start()
     return dev, bus
 
 
-def test_constructor_resets_then_reads_prom(clock: ManualClock) -> None:
-    dev, bus = _sensor(clock)
+def test_constructor_touches_no_bus_and_start_resets_then_reads_prom(clock: ManualClock) -> None:
+    dev, bus = _sensor(clock, start=False)
+    assert bus.log == []
+    with pytest.raises(DeviceError, match="before start"):
+        dev.read()
+    dev.start()
     assert bus.log[0][1:] == ("cmd", 0x1E)
     assert [r for _, k, r in bus.log[1:]] == [0xA0 + 2 * k for k in range(8)]
     assert bus.log[1][0] - bus.log[0][0] >= 2.8e-3  # DS: PROM reload after reset
@@ -161,7 +168,6 @@ def test_zero_adc_is_a_failed_conversion_and_is_repeated(clock: ManualClock) -> 
 def test_poll_schedule_interleaves_one_d2_per_n_d1(clock: ManualClock) -> None:
     dev, bus = _sensor(clock, adc=[DS_D2] + [DS_D1] * 4 + [DS_D2] + [DS_D1] * 4, d1_per_d2=4)
     n_cmd0 = len([1 for _, k, _v in bus.log if k == "cmd"])
-    dev.start()
     samples = []
     while len(samples) < 8:
         assert dev.poll(clock.now()) is None  # nothing is due yet
@@ -179,7 +185,7 @@ def test_poll_schedule_interleaves_one_d2_per_n_d1(clock: ManualClock) -> None:
 
 def test_poll_repeats_a_failed_conversion(clock: ManualClock) -> None:
     dev, bus = _sensor(clock, adc=[DS_D2, 0, DS_D1])
-    dev.start()
+    assert dev.poll() is None  # begins the schedule with a D2 conversion
     out = []
     for _ in range(3):
         clock.t_s = dev.next_due_s
@@ -192,17 +198,18 @@ def test_poll_repeats_a_failed_conversion(clock: ManualClock) -> None:
 
 def test_absent_device_names_bus_and_address(clock: ManualClock) -> None:
     with pytest.raises(DeviceNotFound, match=r"MS5611 at 0x77 on /dev/i2c-1: not found \(I2C NACK\)"):
-        MS5611(AbsentBus(), clock=clock.now, sleep=clock.sleep, bus_name="/dev/i2c-1")
+        MS5611(AbsentBus(), clock=clock.now, sleep=clock.sleep, bus_name="/dev/i2c-1").start()
 
 
 def test_bad_prom_refused_with_a_clear_error(clock: ManualClock) -> None:
     bus = ScriptedMS5611Bus(clock, [*DS_PROM[:7], 0x0100])
     with pytest.raises(DeviceError, match="CRC-4 mismatch"):
-        MS5611(bus, clock=clock.now, sleep=clock.sleep)
+        MS5611(bus, clock=clock.now, sleep=clock.sleep).start()
     bus0 = ScriptedMS5611Bus(clock, [0] * 8)
     with pytest.raises(DeviceError, match="all zero"):
-        MS5611(bus0, check_crc=False, clock=clock.now, sleep=clock.sleep)
+        MS5611(bus0, check_crc=False, clock=clock.now, sleep=clock.sleep).start()
     dev = MS5611(ScriptedMS5611Bus(clock, [*DS_PROM[:7], 0x0100]), check_crc=False, clock=clock.now, sleep=clock.sleep)
+    dev.start()
     assert dev.prom.crc_stored != dev.prom.crc_computed
 
 
@@ -215,7 +222,7 @@ def test_transient_bus_errors_are_retried_and_counted(clock: ManualClock) -> Non
     # an ADC read is retried: one EIO costs one counted retry, the conversion result still arrives
     dev2, bus2 = _sensor(clock, adc=[DS_D2, DS_D1])
     bus2.fail_next = []
-    dev2.start()
+    assert dev2.poll() is None  # begins the schedule
     clock.t_s = dev2.next_due_s
     bus2.fail_next = [errno.EIO]
     assert dev2.poll() is None

@@ -188,7 +188,7 @@ def service_params() -> Any:
     from .conftest import build_cfg
 
     svc = Service(build_cfg())
-    return svc, ParamStore(svc._params())
+    return svc, ParamStore(svc.params())
 
 
 values = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1e3, 1e3),

@@ -76,7 +76,7 @@ def test_hostile_ground_station_is_refused_and_counted(running: tuple[Service, G
     svc, gcs = running
     rng = np.random.default_rng(5)
     cfg_before = svc.estimator.cfg
-    published = svc.stats.solutions
+    published = svc.fusion.stats.solutions
     for _ in range(20):
         gcs.raw(rng.bytes(int(rng.integers(1, 300))))  # garbage datagrams
     gcs.raw(b"\xfd\x09\x00\x00\x00\xff\xbe")  # a truncated MAVLink 2 header
@@ -94,7 +94,7 @@ def test_hostile_ground_station_is_refused_and_counted(running: tuple[Service, G
     held = gcs.param_values("NAV_C1")
     assert held and all(v == pytest.approx(cfg_before.c1, rel=1e-6) for v in held)
     # and the service kept navigating and publishing meanwhile
-    assert svc.stats.solutions > published
+    assert svc.fusion.stats.solutions > published
     assert abs(alt_error_m(svc)) < 0.5
     gcs.param_set("NAV_BARO_GATE", 12.0)  # a good value still works
     _exchange(svc, gcs, 0.5)

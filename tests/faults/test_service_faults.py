@@ -114,12 +114,13 @@ def test_imu_lost_withholds_the_solution_says_so_and_recovers() -> None:
         assert healthy & SENSOR_BITS_IMU == 0 and healthy & SENSOR_BITS_NAV == 0
         assert healthy & SENSOR_BITS_BARO and healthy & SENSOR_BITS_GPS
         assert "IMU lost" in h.nav_lost_reason and not h.navigating
-        published = svc.stats.solutions
+        published = svc.fusion.stats.solutions
         svc.advance_virtual(2.5)  # still inside the window: nothing it cannot stand behind goes out
-        assert svc.stats.solutions == published
-        assert svc._recovery["imu"].failed and svc.stats.reinit_failures >= 1
+        assert svc.fusion.stats.solutions == published
+        assert svc.i2c is not None and svc.i2c.imu is not None and svc.i2c.imu.failed
+        assert svc.counters()["service"]["reinit_failures"] >= 1
         svc.advance_virtual(7.5)  # back at 25 s; re-initialised within the back-off, solution again
-        assert svc.stats.solutions > published
+        assert svc.fusion.stats.solutions > published
         _all_healthy(svc)
         assert svc.update_health().nav_lost_reason == ""
         c = svc.counters()
@@ -135,14 +136,14 @@ def test_imu_lost_in_flight_no_wrong_solution_is_published_afterwards() -> None:
     with virtual_service(mpu_bus=I2cFaults(absent_windows=((100.0, 3.0),))) as svc:
         svc.advance_virtual(100.0)
         for _ in range(30):
-            published = svc.stats.solutions
+            published = svc.fusion.stats.solutions
             svc.advance_virtual(1.0)
             h = svc.update_health()
-            if svc.stats.solutions > published:
+            if svc.fusion.stats.solutions > published:
                 assert abs(alt_error_m(svc)) < 1.0
             else:
                 assert h.nav_lost_reason and h.system_status == MAV_STATE_CRITICAL
-        assert svc.stats.withheld_after_imu_loss > 0
+        assert svc.fusion.stats.withheld_after_imu_loss > 0
 
 
 @pytest.mark.xfail(strict=True, reason="after a 3 s IMU outage in a climbing turn the tilt is off by ~12 deg "
@@ -166,12 +167,13 @@ def test_baro_lost_navigates_on_gps_alone_and_recovers() -> None:
         assert status == MAV_STATE_CRITICAL
         assert healthy & SENSOR_BITS_BARO == 0
         assert healthy & SENSOR_BITS_NAV  # the solution is still published: GPS + IMU
-        published = svc.stats.solutions
+        published = svc.fusion.stats.solutions
         svc.advance_virtual(7.0)
         now = svc.estimator.all_counters()
         assert now["baro_updates"] == updates["baro_updates"]  # no baro in the filter ...
         assert now["gps_updates"] - updates["gps_updates"] >= 65  # ... the GPS carries it (10 Hz)
-        assert svc.stats.solutions - published == pytest.approx(7.0 * 100, rel=0.05)  # ALTITUDE rate
+        # one per output instant (the 20 Hz grid of the position streams), as on the board
+        assert svc.fusion.stats.solutions - published == pytest.approx(7.0 * 20, rel=0.05)
         assert svc.estimator.solution().gps_valid
         assert abs(alt_error_m(svc)) < 0.5
         svc.advance_virtual(4.0)
@@ -297,26 +299,47 @@ def test_saturated_imu_readings_are_dropped_and_counted() -> None:
         spikes = svc.injected()["mpu.spike"]
         assert spikes > 20
         # a spike in a sample the FIFO read drops is not seen; every one seen is dropped
-        assert 0.9 * spikes <= svc.stats.imu_saturated <= spikes
-        assert svc.estimator.all_counters()["imu"] == svc.counters()["mpu6050"]["samples"] - svc.stats.imu_saturated
+        assert 0.9 * spikes <= svc.i2c.stats.imu_saturated <= spikes
+        svc.fusion.take_held()  # the samples the hand-off still holds for the next output instant
+        assert svc.estimator.all_counters()["imu"] == svc.counters()["mpu6050"]["samples"] - svc.i2c.stats.imu_saturated
         assert abs(alt_error_m(svc)) < 0.3
         _all_healthy(svc)
 
 
-def test_on_a_board_an_error_storm_reopens_the_bus_device() -> None:
-    bus_faults = I2cFaults(burst_every_s=20.0, burst_len_s=0.6)
-    with virtual_service(mpu_bus=bus_faults, baro_bus=bus_faults) as svc:
-        sim_bus = svc.bus
-        opened: list[int] = []
-
-        def reopen() -> object:  # what drivers.bus.open_bus does on a board: a new /dev/i2c-1 handle
-            opened.append(1)
-            sim_bus.open(1)
-            return sim_bus
-
-        svc._open_real_bus = reopen  # type: ignore[method-assign]
-        svc.sim = False  # the worker takes the board's path: close the bus handle and open it again
+def test_an_error_storm_moves_every_driver_to_the_new_bus_handle() -> None:
+    # the board's path (the simulated bus hands out a new handle per open, and a closed one fails as
+    # smbus2's does: TypeError from ioctl(None, ...)): only the MPU-6050 storms; the MS5611 kept
+    # answering and must not be left on the closed handle
+    with virtual_service(mpu_bus=I2cFaults(burst_every_s=20.0, burst_len_s=0.6)) as svc:
         svc.advance_virtual(25.0)
-        svc.sim = True
-        assert opened and svc.stats.bus_reopens == len(opened)
+        rig, i2c = svc.rig, svc.i2c
+        assert i2c is not None
+        c = svc.counters()
+        assert c["service"]["bus_reopens"] >= 1
+        assert len(rig.handles) == 1 + c["service"]["bus_reopens"]
+        assert all(h.fd is None for h in rig.handles[:-1]) and rig.handles[-1].fd is not None
+        assert i2c.mpu.dev.bus is rig.handles[-1] and i2c.ms5611.dev.bus is rig.handles[-1]
+        assert c["service"]["chip_faults"] == 0 and c["service"]["worker_faults"] == 0
+        assert not c.get("barrier_faults")
+        baro = c["ms5611"]["samples"]
+        svc.advance_virtual(2.0)
+        assert svc.counters()["ms5611"]["samples"] > baro + 50  # the baro kept delivering
+        _all_healthy(svc)
+
+
+def test_a_driver_left_on_a_closed_handle_is_caught_counted_and_reinitialised() -> None:
+    # what killed the I2C thread before: a chip still holding the closed smbus2 handle raises TypeError,
+    # not OSError. The chip's barrier counts it, marks it failed and re-initialises it on the open handle
+    with virtual_service() as svc:
+        svc.advance_virtual(15.0)
+        i2c = svc.i2c
+        assert i2c is not None
+        stale = svc.rig.open_bus()
+        stale.close()
+        i2c.ms5611.rebind(stale)  # a supervisor bug that forgot one driver
+        svc.advance_virtual(3.0)
+        c = svc.counters()
+        assert c["service"]["chip_faults"] >= 1 and c["service"]["reinits"] >= 1
+        assert i2c.ms5611.dev.bus is i2c.bus.handle
+        assert c["service"]["worker_faults"] == 0
         _all_healthy(svc)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import errno
+from typing import Any
 
 import numpy as np
 import pytest
@@ -105,13 +106,51 @@ def test_attach_refuses_a_bad_or_taken_address() -> None:
         bus.attach(0x80, dev)
 
 
-def test_closed_bus_refuses_and_context_manager_closes() -> None:
+CALLS = [
+    ("write_quick", (0x50,)), ("read_byte", (0x50,)), ("write_byte", (0x50, 1)), ("read_byte_data", (0x50, 0)),
+    ("write_byte_data", (0x50, 0, 1)), ("read_word_data", (0x50, 0)), ("write_word_data", (0x50, 0, 1)),
+    ("read_i2c_block_data", (0x50, 0, 4)), ("read_i2c_block_data", (0x50, 0, 33)),
+    ("write_i2c_block_data", (0x50, 0, [1, 2])),
+]
+
+
+def _outcome(fn: Any, *args: Any) -> tuple[type, str]:
+    try:
+        fn(*args)
+    except Exception as exc:
+        return type(exc), str(exc)
+    return type(None), ""
+
+
+@pytest.mark.parametrize(("method", "args"), CALLS)
+def test_a_closed_bus_fails_exactly_as_a_closed_smbus2_handle(method: str, args: tuple[Any, ...]) -> None:
+    # smbus2.SMBus() with no bus number opens nothing: its fd is None, as after close(); every transfer
+    # then reaches fcntl.ioctl(None, ...) -> TypeError (not OSError), after the length checks
+    import smbus2
+
+    real = smbus2.SMBus()
     bus, _, _ = make_bus()
     with bus:
         bus.write_byte(0x50, 1)
-    with pytest.raises(OSError) as exc:
-        bus.write_byte(0x50, 1)
-    assert exc.value.errno == errno.EBADF
+    assert bus.fd is None
+    assert _outcome(getattr(bus, method), *args) == _outcome(getattr(real, method), *args)
+
+
+def test_closed_bus_rdwr_and_reopen() -> None:
+    import smbus2
+
+    bus, _, _ = make_bus()
+    bus.close()
+    msg = smbus2.i2c_msg.read(0x50, 2)
+    assert _outcome(bus.i2c_rdwr, msg) == _outcome(smbus2.SMBus().i2c_rdwr, msg)
+    bus.open(1)
+    bus.write_byte(0x50, 1)
+    other = bus.reopened()  # a new handle on the same wires
+    other.write_byte(0x50, 2)
+    bus.close()
+    other.write_byte(0x50, 3)  # closing one handle leaves the other open
+    with pytest.raises(TypeError):
+        bus.write_byte(0x50, 4)
 
 
 def test_random_errors_at_their_rate_and_counted() -> None:

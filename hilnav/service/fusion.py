@@ -1,0 +1,400 @@
+"""The fusion step, owned by the event loop: the estimator, the publish gate, the output grid and the
+named sinks.
+
+* samples arrive through :meth:`Fusion.offer` (from the I2C worker: held until an output instant,
+  then taken on the loop) and :meth:`Fusion.push` (on the loop: GPS fixes, HIL messages);
+* every sample goes into the estimator (behind a barrier: an exception or a non-finite solution is an
+  *estimator fault*, recovered in flight), the ``recorder`` sink and the MAVLink component's raw streams;
+* the solution of each output instant passes the :class:`~hilnav.service.publish_gate.PublishGate`,
+  then goes to the component; the recorder writes from its own thread (:class:`RecorderSink`);
+* the health report (1 Hz, and at once at every gate transition) goes to the component, and the
+  systemd watchdog is petted only from here, when a solution went out or the degraded state that
+  withholds it has been reported (:class:`~hilnav.service.health.Watchdog`).
+
+In-flight alignment: a service started while the vehicle moves (systemd restarted it in flight), or
+whose estimator failed, cannot wait for a 10 s static alignment. It starts an estimator that aligns
+over ``INFLIGHT_ALIGN_S`` without the still test (level from the mean specific force, a large initial
+1 sigma in altitude and vertical speed, the previous gyro bias kept), then hands it the configured
+settings once it navigates.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import math
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from hilnav.nav import Estimator, NavConfig
+from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
+from hilnav.service.health import HealthMonitor, Watchdog
+from hilnav.service.publish_gate import JUDGE_KEYS, GateState, PublishGate, Transition, aiding_agrees
+from hilnav.service.sinks import Sink
+from hilnav.telemetry.component import next_output_instant_s
+from hilnav.telemetry.health import Health
+
+log = logging.getLogger("hilnav")
+
+# the longest the I2C worker's samples wait for the fusion step between output instants (see offer)
+HANDOFF_MAX_S = 0.1
+#: the in-flight alignment's window: the mean specific force over it levels the tilt
+INFLIGHT_ALIGN_S = 0.5
+#: its initial 1 sigma: a vehicle that moves has an unknown vertical speed (the EKF learns it from GPS)
+#: and its altitude changes over the window
+INFLIGHT_ALT_SIGMA_M = 3.0
+INFLIGHT_VZ_SIGMA_MPS = 5.0
+
+
+@dataclass
+class FusionStats:
+    samples_in: int = 0
+    solutions: int = 0
+    solutions_withheld: int = 0
+    withheld_after_imu_loss: int = 0  # health periods the IMU was back but the aiding disagreed
+    estimator_faults: int = 0  # the estimator raised or went non-finite ...
+    inflight_alignments: int = 0  # ... and navigation was re-initialised in flight (or started moving)
+    component_errors: int = 0
+    latency_ms: collections.deque[float] = field(default_factory=lambda: collections.deque(maxlen=20000))
+
+    def as_dict(self) -> dict[str, int]:
+        return {k: v for k, v in vars(self).items() if k != "latency_ms"}
+
+
+def inflight_config(nav: NavConfig) -> NavConfig:
+    """``nav`` for an alignment in motion: no still test (align at once over INFLIGHT_ALIGN_S, counted as
+    forced), and an initial uncertainty that covers a moving vehicle."""
+    return replace(nav, align_s=INFLIGHT_ALIGN_S, align_timeout_s=INFLIGHT_ALIGN_S,
+                   init_alt_sigma_m=max(nav.init_alt_sigma_m, INFLIGHT_ALT_SIGMA_M),
+                   init_vz_sigma_mps=max(nav.init_vz_sigma_mps, INFLIGHT_VZ_SIGMA_MPS))
+
+
+class MotionCheck:
+    """The first INFLIGHT_ALIGN_S of IMU samples at start-up: is the vehicle moving? (the estimator's own
+    still test, which it makes only at the end of its 10 s window)."""
+
+    def __init__(self, nav: NavConfig) -> None:
+        self.nav = nav
+        self.t0 = math.nan
+        self.fmin, self.fmax, self.wmax = math.inf, -math.inf, 0.0
+        self.done = False
+
+    def moving(self, s: ImuSample) -> bool:
+        if math.isnan(self.t0):
+            self.t0 = s.t_s
+        fn = math.sqrt(s.ax_mps2 ** 2 + s.ay_mps2 ** 2 + s.az_mps2 ** 2)
+        self.fmin, self.fmax = min(self.fmin, fn), max(self.fmax, fn)
+        self.wmax = max(self.wmax, math.sqrt(s.gx_radps ** 2 + s.gy_radps ** 2 + s.gz_radps ** 2))
+        if s.t_s - self.t0 >= INFLIGHT_ALIGN_S:
+            self.done = True
+        return (self.fmax - self.fmin) >= 2.0 * self.nav.still_accel_mps2 or self.wmax >= self.nav.still_gyro_radps
+
+
+class Fusion:
+    """See the module docstring. ``call_soon`` hands a callable to the event loop from another thread."""
+
+    def __init__(self, nav: NavConfig, clock: Any, *, health: HealthMonitor, watchdog: Watchdog,
+                 component: Any, recorder: Sink | None, out_period_s: float, at_instants: bool,
+                 call_soon: Callable[[Callable[[], None]], None]) -> None:
+        self.nav = nav
+        self.clock = clock
+        self.health = health
+        self.watchdog = watchdog
+        self.component = component
+        self.recorder = recorder
+        self.sinks: dict[str, Sink] = {"recorder": recorder} if recorder is not None else {}
+        self.stats = FusionStats()
+        self.gate = PublishGate()
+        self.estimator = Estimator(nav)
+        self._motion: MotionCheck | None = MotionCheck(nav)
+        self._inflight = False  # the estimator aligns in flight; it gets ``nav`` once it navigates
+        self._call_soon = call_soon
+        # the output instants: multiples of this period in sample time, the grid the MAVLink component
+        # paces its position streams on as well (MavlinkComponent.tick)
+        self._out_period_s = out_period_s
+        self._out_next_t_s = -math.inf
+        # a fast simulation reads long bursts: its solutions are taken at the output instants themselves
+        # (exact stream rates in simulated time); at real time, at the newest sample (lowest latency)
+        self.at_instants = at_instants
+        self._held: list[Any] = []
+        self._held_lock = threading.Lock()
+        self._held_since_s = 0.0
+        self._handoff_queued = False
+        self._gap_pending = False
+        self._judge_counts: dict[str, int] = {}
+        self._sensors: dict[str, Any] | None = None
+        self._reported_reason: str | None = None
+        self.last_health: Health | None = None
+        self._published = False
+        self.on_aligned: Callable[[Estimator], None] | None = None
+
+    # --- the hand-off (Inlet) -------------------------------------------------------------------
+    def offer(self, samples: Sequence[Any], gap: bool = False) -> None:
+        """From the I2C worker: hold the samples; ask the loop to take them when they reach the next
+        output instant (so the latency from sample to datagram is the worker's, not this batching's),
+        when the oldest has waited HANDOFF_MAX_S, or after an IMU gap. Otherwise they wait: each wake-up
+        of the event loop costs far more CPU on a small board than fusing a few more samples at once."""
+        now = self.clock.now()
+        with self._held_lock:
+            if not self._held:
+                self._held_since_s = now
+            self._held.extend(samples)
+            self._gap_pending = self._gap_pending or gap
+            if self._handoff_queued:
+                return
+            go = (max(s.t_s for s in samples) >= self._out_next_t_s or self._gap_pending
+                  or now - self._held_since_s >= HANDOFF_MAX_S)
+            self._handoff_queued = go
+        if go:
+            self._call_soon(self.take_held)
+
+    def push(self, samples: Sequence[Any]) -> None:
+        """On the loop: fuse ``samples`` after whatever the worker holds (in time order for the estimator)."""
+        held, gap = self._take()
+        self.ingest([*held, *samples], gap)
+
+    def take_held(self) -> None:
+        held, gap = self._take()
+        if held:
+            self.ingest(held, gap)
+
+    def _take(self) -> tuple[list[Any], bool]:
+        with self._held_lock:
+            held, self._held = self._held, []
+            gap, self._gap_pending = self._gap_pending, False
+            self._handoff_queued = False
+            return held, gap
+
+    # --- the fusion step --------------------------------------------------------------------------
+    def ingest(self, samples: list[Any], gap: bool = False) -> None:
+        """Every sample into the estimator and the recorder, then the newest solution to the sinks."""
+        now = self.clock.now()
+        gate = self.gate
+        tr = gate.imu_gap(now) if gap else None
+        if tr is None and gate.verdict_due(now):
+            tr = gate.verdict(now, self._aiding_agrees())
+        if tr is not None:
+            self._transition(tr)
+        self._published = False
+        pending = False  # an IMU step whose solution has not been taken yet
+        sol: NavSolution | None = None
+        est = self.estimator
+        sensors = self.health.sensors
+        imu_st, baro_st, gps_st = sensors["imu"], sensors["baro"], sensors["gps"]
+        rec = self.recorder
+        comp = self.component
+        t_end_s = max(s.t_s for s in samples) if samples else -math.inf
+        for s in samples:
+            kind = type(s)
+            if pending and kind is not ImuSample:
+                # the solution of an IMU step is the state right after it, before a later baro or GPS
+                # update: exactly what a replay of the recording computes at that step
+                sol = self._solution(est, now)
+                est = self.estimator  # a new one if that solution was a fault
+                pending = False
+            if kind is ImuSample:
+                imu_st.seen(now, (s.ax_mps2, s.ay_mps2, s.az_mps2, s.gx_radps))
+                if self._motion is not None:
+                    self._check_motion(s, now)
+                    est = self.estimator
+            elif kind is BaroSample:
+                baro_st.seen(now, s.pressure_pa)
+            elif kind is GpsFix and s.valid:
+                gps_st.seen(now, (s.alt_msl_m, s.t_s))
+            if rec is not None:
+                rec.put(s)
+            if comp is not None and kind is not ImuSample:
+                comp.publish_raw(s)
+            try:
+                stepped = est.update(s)
+            except Exception as exc:  # the estimator's barrier: recovered in flight, never fatal
+                self._estimator_fault(now, f"{type(exc).__name__}: {exc}", exc)
+                est, pending, sol = self.estimator, False, None
+                continue
+            if stepped:
+                pending = True
+                if s.t_s >= self._out_next_t_s and (self.at_instants or t_end_s >= s.t_s + self._out_period_s):
+                    # an output instant inside a burst that reaches the next one too, or in a fast
+                    # simulation (which reads ~100 ms of samples at once): publish it now, so the streams
+                    # keep their rate in service time. At real time the last instant of a burst is
+                    # published at its end, from the newest sample: that is the latency the ground
+                    # station sees.
+                    if (inst := self._solution(est, now)) is not None:
+                        self._emit(inst, now)
+                    est = self.estimator
+                    pending = False
+                    sol = None
+        self.stats.samples_in += len(samples)
+        if pending:
+            sol = self._solution(est, now)
+        if sol is not None:
+            self._emit(sol, now)
+        if gate.state in (GateState.ALIGNING, GateState.ESTIMATOR_FAULT) and self.estimator.phase == PHASE_NAV:
+            self._aligned(now)
+        # the watchdog: solutions went out, or the state that withholds them is what HEARTBEAT says
+        if self._published or self._reported_reason == gate.reason or gate.state is GateState.ALIGNING:
+            self.watchdog.prove()
+
+    def _solution(self, est: Estimator, now: float) -> NavSolution | None:
+        try:
+            sol = est.solution()
+        except Exception as exc:
+            self._estimator_fault(now, f"{type(exc).__name__}: {exc}", exc)
+            return None
+        # x - x is 0.0 only for a finite x: one test for nan and inf
+        if sol.alt_m - sol.alt_m != 0.0 or sol.vz_down_mps - sol.vz_down_mps != 0.0 or \
+                sol.alt_std_m - sol.alt_std_m != 0.0:
+            self._estimator_fault(now, f"non-finite solution (alt {sol.alt_m}, vz {sol.vz_down_mps}, "
+                                       f"1σ {sol.alt_std_m})", None)
+            return None
+        return sol
+
+    def _emit(self, sol: NavSolution, now: float) -> None:
+        """One solution to the sinks (or withheld by the gate, and counted), and the streams that are due."""
+        if sol.t_s >= self._out_next_t_s:  # the next instant of the grid, whatever this one's lag
+            self._out_next_t_s = next_output_instant_s(sol.t_s, self._out_period_s)
+        if not self.gate.publishing:
+            self.stats.solutions_withheld += 1
+            return
+        self.stats.solutions += 1
+        self._published = True
+        if self.recorder is not None:
+            self.recorder.put(sol)
+        comp = self.component
+        if comp is None:
+            return
+        try:
+            comp.publish(sol)
+            before = comp.counters.get("sent", 0)
+            comp.tick(now)
+        except Exception:  # a telemetry fault is counted and logged, never fatal for the fusion step
+            self.stats.component_errors += 1
+            if self.stats.component_errors in (1, 10, 100, 1000):
+                log.exception("MAVLink component failed (%d so far)", self.stats.component_errors)
+            return
+        if comp.counters.get("sent", 0) > before:
+            self.stats.latency_ms.append((self.clock.now() - sol.t_s) * 1000.0)
+
+    # --- alignment, in flight and after a fault --------------------------------------------------
+    def _check_motion(self, s: ImuSample, now: float) -> None:
+        m = self._motion
+        assert m is not None
+        moving = m.moving(s) or self.estimator.counters["align_restarts"] > 0
+        if moving:
+            log.warning("moving at start-up: aligning in flight (%.1f s, large initial uncertainty) instead of "
+                        "the %g s static alignment", INFLIGHT_ALIGN_S, self.nav.align_s)
+            self._start_inflight(None)
+        if moving or (m.done and self.estimator.phase == PHASE_NAV):
+            self._motion = None
+        elif m.done:
+            self._motion = MotionCheck(self.nav)  # still so far: keep watching until the static alignment ends
+
+    def _start_inflight(self, previous: Estimator | None) -> None:
+        est = Estimator(inflight_config(self.nav))
+        if previous is not None and all(math.isfinite(b) for b in previous.gyro_bias):
+            est.gyro_bias = previous.gyro_bias  # learnt at the static alignment; still the best there is
+        self.estimator = est
+        self._inflight = True
+        self.stats.inflight_alignments += 1
+
+    def _estimator_fault(self, now: float, what: str, exc: BaseException | None) -> None:
+        self.stats.estimator_faults += 1
+        n = self.stats.estimator_faults
+        if n in (1, 10, 100, 1000) or n % 10000 == 0:
+            log.error("estimator fault (%d so far): %s; re-initialising navigation in flight", n, what,
+                      exc_info=exc)
+        self._motion = None
+        self._start_inflight(self.estimator)
+        if (tr := self.gate.estimator_failed(now)) is not None:
+            self._transition(tr)
+
+    def _aligned(self, now: float) -> None:
+        est = self.estimator
+        if self._inflight:
+            self._inflight = False
+            try:
+                est.reconfigure(self.nav)  # the configured settings from now on (the state carries over)
+            except Exception as exc:
+                self._estimator_fault(now, f"reconfigure: {exc}", exc)
+                return
+        if (tr := self.gate.aligned(now)) is not None:
+            self._transition(tr)
+        if self.on_aligned is not None:
+            self.on_aligned(est)
+
+    def reconfigure(self, **changes: Any) -> None:
+        """New settings from a ground station; NavConfig refuses unstable gains (ValueError)."""
+        new = replace(self.estimator.cfg, **changes)
+        self.estimator.reconfigure(new)
+        self.nav = replace(self.nav, **changes)
+        log.info("estimator reconfigured by a ground station: %s", ", ".join(f"{k}={v}" for k, v in changes.items()))
+
+    # --- the gate's verdicts and transitions ---------------------------------------------------
+    def _aiding_agrees(self) -> bool:
+        est = self.estimator
+        c = est.all_counters()
+        now = {k: c.get(k, 0) for k in JUDGE_KEYS}
+        d = {k: now[k] - self._judge_counts.get(k, 0) for k in JUDGE_KEYS}
+        self._judge_counts = now
+        return aiding_agrees(d, est.gps_valid)
+
+    def _transition(self, tr: Transition) -> None:
+        if self.gate.judging:  # a fresh verdict window from here
+            c = self.estimator.all_counters()
+            self._judge_counts = {k: c.get(k, 0) for k in JUDGE_KEYS}
+        if tr.reason and not self.gate.publishing:
+            log.error("%s", tr.reason)
+        elif tr.reason:
+            log.warning("%s", tr.reason)
+        elif tr.old is not GateState.ALIGNING:
+            log.info("navigation solution published again (%s after %s)", tr.new.value, tr.old.value)
+        self.report(tr.t_s)
+
+    # --- health -----------------------------------------------------------------------------------
+    def update_health(self) -> Health:
+        """Sensor health, the gate's IMU events, and the report to the component (1 Hz)."""
+        now = self.clock.now()
+        sensors = self._sensors = self.health.sensor_health(now)
+        gate = self.gate
+        imu_present = self.health.sensors["imu"].present
+        imu_ok = sensors["imu"].healthy
+        tr = gate.imu_lost(now) if imu_present and not imu_ok else gate.imu_back(now) if imu_ok else None
+        if tr is not None:
+            self._transition(tr)
+        if gate.state is GateState.GAP_HOLD:
+            self.stats.withheld_after_imu_loss += 1
+        return self.report(now)
+
+    def report(self, now: float) -> Health:
+        sensors = self._sensors if self._sensors is not None else self.health.sensor_health(now)
+        self._sensors = sensors
+        gate = self.gate
+        h = self.health.report(sensors, navigating=gate.publishing, booting=gate.state is GateState.ALIGNING,
+                               reason=gate.reason)
+        self._reported_reason = gate.reason
+        self.last_health = h
+        if self.component is not None:
+            try:
+                self.component.set_health(h)
+            except Exception:
+                self.stats.component_errors += 1
+                log.exception("MAVLink component refused the health report")
+        return h
+
+    def status_line(self) -> str:
+        return status_line(self.estimator, self.last_health, self.gate.state.value)
+
+
+def status_line(e: Estimator, h: Health | None, gate_state: str) -> str:
+    """The 10 s status log line."""
+    if e.phase != PHASE_NAV or e.vc is None:
+        return f"aligning ({e.counters['align_restarts']} restarts)"
+    s = e.solution()
+    sens = " ".join(f"{n}:{'ok' if getattr(h, n).healthy else 'LOST'}" for n in ("imu", "baro", "gps")) if h else ""
+    return (f"alt {s.alt_m:8.2f} m ±{s.alt_std_m:.2f}  vz_down {s.vz_down_mps:+6.2f} m/s ±{s.vz_std_mps:.2f}  "
+            f"GPS {'valid' if s.gps_valid else 'INVALID'}  {sens}  [{gate_state}]")
+
+
+__all__ = ["Fusion", "FusionStats", "inflight_config"]

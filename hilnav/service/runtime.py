@@ -1,0 +1,292 @@
+"""What runs the service: :class:`AsyncRuntime` (asyncio and threads, for ``hilnav``) and
+:class:`VirtualRuntime` (one thread on a virtual clock, deterministic, for tests and ``hilnav soak``).
+
+Both implement :class:`~hilnav.service.sources.Scheduler`: workers, file-descriptor readers and
+periodic callbacks. Every callback they run is behind a :class:`Barrier` — an exception is counted
+by name and logged (the first, the 10th, the 100th...), never fatal: nothing escapes a thread, a reader
+or a timer. :class:`AsyncRuntime` also owns the process state it changes and restores it on exit:
+``sys.setswitchinterval`` (1 ms while the I2C worker runs: it must get the GIL promptly after its bus
+transfers, or the FIFO overflows while the loop holds the interpreter; 5 ms is CPython's default) and
+``gc.freeze`` (the objects built at start-up live as long as the service: a full collection, which
+stops every thread, then stays short).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+import gc
+import logging
+import signal
+import sys
+import threading
+from collections.abc import Callable
+from typing import Any
+
+log = logging.getLogger("hilnav")
+
+SWITCH_INTERVAL_S = 0.001
+#: a worker of a clock faster than real time sleeps at least this long (real seconds), so that the
+#: per-pass overhead does not grow with the speed (the FIFO simply holds more samples)
+MIN_WORKER_SLEEP_S = 0.002
+
+
+def name_os_thread(name: str) -> None:
+    """Give the calling thread its name in the kernel too (``top -H``, ``ps -L``, /proc/PID/task/*/comm):
+    Python's thread names stay inside the interpreter. prctl(PR_SET_NAME), 15 bytes; Linux only."""
+    import ctypes
+
+    with contextlib.suppress(Exception):
+        ctypes.CDLL(None, use_errno=True).prctl(15, name.encode()[:15], 0, 0, 0)
+
+
+class Barrier:
+    """Counts and logs the exceptions of named callbacks; :meth:`wrap` returns the guarded callable."""
+
+    def __init__(self) -> None:
+        self.faults: collections.Counter[str] = collections.Counter()
+
+    def wrap(self, name: str, fn: Callable[..., Any], default: Any = None) -> Callable[..., Any]:
+        def guarded(*args: Any) -> Any:
+            try:
+                return fn(*args)
+            except Exception:
+                self.faults[name] += 1
+                n = self.faults[name]
+                if n in (1, 10, 100, 1000) or n % 10000 == 0:
+                    log.exception("%s failed (%d times so far); the service goes on", name, n)
+                return default
+
+        return guarded
+
+
+class _Worker:
+    def __init__(self, name: str, step: Callable[[], float], on_exit: Callable[[], None] | None,
+                 wake: threading.Event | None) -> None:
+        self.name = name
+        self.step = step
+        self.on_exit = on_exit
+        self.wake = wake if wake is not None else threading.Event()
+        self.thread: threading.Thread | None = None
+
+
+class AsyncRuntime:
+    """Workers are threads, readers ``loop.add_reader``, periodic callbacks asyncio tasks."""
+
+    def __init__(self, clock: Any) -> None:
+        self.clock = clock
+        self.barrier = Barrier()
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self._stop = threading.Event()
+        self._stopped = asyncio.Event()
+        self._workers: list[_Worker] = []
+        self._timers: list[tuple[str, float, Callable[[], None]]] = []
+        self._scheduled: list[tuple[str, Callable[[], float], asyncio.Event]] = []
+        self._readers: dict[int, Callable[[], None]] = {}
+        self._tasks: list[asyncio.Task[Any]] = []
+        self._saved_switch: float | None = None
+        self._froze = False
+
+    # --- Scheduler ----------------------------------------------------------------------------------
+    def start_worker(self, name: str, step: Callable[[], float], on_exit: Callable[[], None] | None = None,
+                     wake: threading.Event | None = None) -> None:
+        self._workers.append(_Worker(name, step, on_exit, wake))
+
+    def watch(self, fd: int, callback: Callable[[], None]) -> None:
+        assert self.loop is not None
+        self.loop.add_reader(fd, self.barrier.wrap(f"reader {getattr(callback, '__qualname__', callback)}", callback))
+        self._readers[fd] = callback
+
+    def unwatch(self, fd: int, callback: Callable[[], None]) -> None:
+        if self.loop is not None and self._readers.get(fd) is callback:
+            del self._readers[fd]
+            with contextlib.suppress(Exception):
+                self.loop.remove_reader(fd)
+
+    def every(self, name: str, period_s: float, fn: Callable[[], None]) -> None:
+        self._timers.append((name, period_s, self.barrier.wrap(name, fn)))
+
+    def schedule(self, name: str, fn: Callable[[], float]) -> Callable[[], None]:
+        """``fn`` on the loop, again after the service seconds it returns (at least 1 ms), or sooner when
+        the returned ``wake()`` is called (from the loop)."""
+        ev = asyncio.Event()
+        self._scheduled.append((name, self.barrier.wrap(name, fn, 1.0), ev))
+        return ev.set
+
+    def call_soon_threadsafe(self, fn: Callable[[], None]) -> None:
+        assert self.loop is not None
+        with contextlib.suppress(RuntimeError):  # a loop that is closing takes nothing more
+            self.loop.call_soon_threadsafe(self.barrier.wrap(getattr(fn, "__qualname__", "callback"), fn))
+
+    def stop(self) -> None:
+        self._stopped.set()
+
+    # --- running --------------------------------------------------------------------------------
+    def bind(self) -> None:
+        """Called inside the running loop, before the sources attach."""
+        self.loop = asyncio.get_running_loop()
+        self._stopped = asyncio.Event()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                self.loop.add_signal_handler(sig, self._on_signal, sig)
+
+    def _on_signal(self, sig: int) -> None:
+        log.info("%s: stopping", signal.Signals(sig).name)
+        self.stop()
+
+    async def run(self, duration_s: float | None) -> None:
+        """Start the workers and timers, wait for :meth:`stop` (or ``duration_s`` of service time), then
+        stop everything and restore the process state."""
+        self._saved_switch = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        gc.collect()
+        self._froze = gc.get_freeze_count() == 0  # unfreeze at exit only what this froze
+        gc.freeze()
+        try:
+            for w in self._workers:
+                w.thread = threading.Thread(target=self._work, args=(w,), name=w.name, daemon=True)
+                w.thread.start()
+            self._tasks = [asyncio.create_task(self._timer(*t)) for t in self._timers]
+            self._tasks += [asyncio.create_task(self._sched(*s)) for s in self._scheduled]
+            if duration_s is not None:
+                self._tasks.append(asyncio.create_task(self._duration(duration_s)))
+            await self._stopped.wait()
+        finally:
+            await self.shutdown()
+
+    async def shutdown(self) -> None:
+        for t in self._tasks:
+            t.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        self._tasks = []
+        self._stop.set()
+        for w in self._workers:
+            w.wake.set()
+        for w in self._workers:
+            if w.thread is not None:
+                w.thread.join(timeout=2.0)
+                if w.thread.is_alive():
+                    log.error("worker %s did not stop within 2 s", w.name)
+        for fd, cb in list(self._readers.items()):
+            self.unwatch(fd, cb)
+        self.restore()
+
+    def restore(self) -> None:
+        """Undo setswitchinterval and gc.freeze (idempotent)."""
+        if self._saved_switch is not None:
+            sys.setswitchinterval(self._saved_switch)
+            self._saved_switch = None
+        if self._froze:
+            gc.unfreeze()
+            self._froze = False
+
+    def _work(self, w: _Worker) -> None:
+        name_os_thread(w.name)
+        step = self.barrier.wrap(f"worker {w.name}", w.step, 0.01)
+        speed = self.clock.speed
+        try:
+            while not self._stop.is_set():
+                wait_s = step()
+                w.wake.wait(max(wait_s / speed, MIN_WORKER_SLEEP_S) if speed > 1.0 else wait_s)
+                w.wake.clear()
+        finally:
+            if w.on_exit is not None:
+                self.barrier.wrap(f"worker {w.name} exit", w.on_exit)()
+
+    async def _timer(self, name: str, period_s: float, fn: Callable[[], None]) -> None:
+        while True:
+            fn()
+            await asyncio.sleep(period_s / self.clock.speed)
+
+    async def _sched(self, name: str, fn: Callable[[], float], ev: asyncio.Event) -> None:
+        loop = asyncio.get_running_loop()
+        while True:
+            delay_s = max(fn(), 0.001) / self.clock.speed
+            ev.clear()
+            timer = loop.call_later(delay_s, ev.set)
+            try:
+                await ev.wait()
+            finally:
+                timer.cancel()
+
+    async def _duration(self, duration_s: float) -> None:
+        t_end = self.clock.now() + duration_s
+        while (left_s := t_end - self.clock.now()) > 0.0:
+            # a scaled clock may pause through host stalls: sleep for what is left, then look again
+            await asyncio.sleep(max(0.001, left_s / self.clock.speed))
+        log.info("--duration %g s reached", duration_s)
+        self.stop()
+
+
+class VirtualRuntime:
+    """Everything in one thread on a :class:`sim.clock.VirtualClock`: :meth:`advance` moves the clock
+    one ``period_s`` at a time and runs, in order, each worker's step once, what workers handed to the
+    loop, every reader (non-blocking reads), the periodic callbacks that are due and the scheduled ones."""
+
+    def __init__(self, clock: Any, period_s: float) -> None:
+        self.clock = clock
+        self.period_s = period_s
+        self.barrier = Barrier()
+        self._workers: list[_Worker] = []
+        self._readers: dict[int, Callable[[], None]] = {}
+        self._timers: list[list[Any]] = []  # [name, period, fn, due]
+        self._scheduled: list[Callable[[], float]] = []
+        self._soon: collections.deque[Callable[[], None]] = collections.deque()
+
+    def start_worker(self, name: str, step: Callable[[], float], on_exit: Callable[[], None] | None = None,
+                     wake: threading.Event | None = None) -> None:
+        w = _Worker(name, self.barrier.wrap(f"worker {name}", step, 0.01), on_exit, wake)
+        self._workers.append(w)
+
+    def watch(self, fd: int, callback: Callable[[], None]) -> None:
+        self._readers[fd] = callback
+
+    def unwatch(self, fd: int, callback: Callable[[], None]) -> None:
+        if self._readers.get(fd) is callback:
+            del self._readers[fd]
+
+    def every(self, name: str, period_s: float, fn: Callable[[], None]) -> None:
+        self._timers.append([name, period_s, self.barrier.wrap(name, fn), self.clock.now()])
+
+    def schedule(self, name: str, fn: Callable[[], float]) -> Callable[[], None]:
+        self._scheduled.append(self.barrier.wrap(name, fn, 1.0))
+        return lambda: None  # every step runs it anyway
+
+    def call_soon_threadsafe(self, fn: Callable[[], None]) -> None:
+        self._soon.append(fn)
+
+    def advance(self, duration_s: float) -> None:
+        t_end = self.clock.now() + duration_s
+        while self.clock.now() < t_end - 1e-9:
+            self.clock.advance(self.period_s)
+            self.step()
+
+    def step(self) -> None:
+        for w in self._workers:
+            w.step()
+        self.run_soon()
+        for cb in list(self._readers.values()):
+            self.barrier.wrap("reader", cb)()
+        now = self.clock.now()
+        for t in self._timers:
+            if now >= t[3]:
+                t[2]()
+                t[3] = now + t[1]
+        for fn in self._scheduled:
+            fn()
+
+    def run_soon(self) -> None:
+        while self._soon:
+            self.barrier.wrap("callback", self._soon.popleft())()
+
+    def shutdown(self) -> None:
+        for w in self._workers:
+            if w.on_exit is not None:
+                self.barrier.wrap(f"worker {w.name} exit", w.on_exit)()
+        self._workers = []
+        self.run_soon()
+        self._readers.clear()
+
+
+__all__ = ["AsyncRuntime", "Barrier", "VirtualRuntime", "name_os_thread"]

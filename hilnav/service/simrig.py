@@ -1,0 +1,130 @@
+"""Everything ``--sim`` adds, in one place, so that production code has no ``if sim``.
+
+The rig builds the 3-D truth world, the simulated I2C bus carrying the register-level MPU-6050 and
+MS5611 models, and the GPS model on a pseudo-terminal, all on one clock (a
+:class:`~sim.clock.ScaledClock` at ``[sim] speed``, or the virtual clock of a test). The composition
+root then builds the *same* sources as on a board from what the rig provides: a bus opener (each call
+a new handle on the same simulated wires, so that a bus reopen takes the board's path and a closed
+handle fails as smbus2's does), the port path, the devices config the receiver is opened with, and
+two hooks for the I2C worker's pass (keep the world in step with the worker; pump the receiver).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import tempfile
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from hilnav.config import DevicesConfig, HilnavConfig, SimConfig
+from sim.clock import ScaledClock
+from sim.faults import injected_summary
+from sim.gps import SimGps
+from sim.i2c import SimBus
+from sim.mpu6050 import SimMPU6050
+from sim.ms5611 import SimMS5611
+from sim.truthcache import BatchedEpochTruth, TabulatedImuTruth
+from sim.world import TruthWorld
+
+# a fast simulation's world runs at most this far (simulated seconds) ahead of the I2C worker: half the
+# MPU-6050 FIFO at 200 Hz (73 packets, 365 ms), so a worker held up by the host never sees it overflow
+SIM_MAX_LEAD_S = 0.18
+
+
+def make_sim_world(s: SimConfig, profile: Any = None) -> tuple[TruthWorld, np.ndarray]:
+    """The truth world of ``hilnav --sim`` and the seeds of each simulated device, from the sim seed
+    (tests rebuild the same world to compare the streamed solution with the truth). ``profile`` (a
+    sim.world.Profile) replaces the named ``s.profile`` (the soak run's hours-long trajectory)."""
+    seeds = np.random.default_rng(s.seed).integers(0, 2**63 - 1, size=5)
+    world = TruthWorld(profile=profile if profile is not None else s.profile, seed=int(seeds[0]),
+                       lat_deg=s.lat_deg, lon_deg=s.lon_deg, alt0_m=s.alt0_m)
+    return world, seeds
+
+
+class SimRig:
+    """The simulated devices of ``cfg.sim`` (see the module docstring)."""
+
+    def __init__(self, cfg: HilnavConfig, *, clock: Any = None, profile: Any = None,
+                 device_i2c_faults: dict[str, Any] | None = None, start_s: float = 0.0) -> None:
+        s = cfg.sim
+        self.cfg = cfg
+        if clock is None:
+            # a host stall longer than 30 ms, or than 0.1 s of simulated time, pauses the simulated world
+            # (sim.clock.ScaledClock); at real time the FIFO (365 ms) rides such stalls out by itself,
+            # and so does any hold-up of the I2C worker alone beyond SIM_MAX_LEAD_S (checkpoint)
+            fast = s.speed > 1.0
+            # ``start_s``: the world starts that far into its profile (a service restarted in flight)
+            clock = ScaledClock(s.speed, max_step_s=min(0.03, 0.1 / s.speed) if fast else None,
+                                max_lead_s=SIM_MAX_LEAD_S if fast else None, t0=start_s)
+        self.clock = clock
+        self.world, seeds = make_sim_world(s, profile)
+        d = cfg.devices
+        self.bus = SimBus(clock, d.i2c_bus, rng=np.random.default_rng(seeds[1]))
+        self.mpu = SimMPU6050(TabulatedImuTruth(self.world), clock, address=d.mpu_address,
+                              rng=np.random.default_rng(seeds[2]), errors=s.errors.imu, faults=s.faults.mpu)
+        self.baro = SimMS5611(self.world, clock, address=d.baro_address, rng=np.random.default_rng(seeds[3]),
+                              errors=s.errors.baro, faults=s.faults.baro)
+        # bus faults of one device ("mpu" or "baro") in place of [sim.faults.i2c], which applies to both
+        per_device = dict(device_i2c_faults or {})
+        self.bus.attach(d.mpu_address, self.mpu, faults=per_device.get("mpu", s.faults.i2c))
+        self.bus.attach(d.baro_address, self.baro, faults=per_device.get("baro", s.faults.i2c))
+        self.bus.close()  # the wires: every handle the service uses comes from open_bus
+        self.handles: list[SimBus] = []
+        # the receiver is published behind a link that survives its disconnect fault (a new pty appears
+        # at the same path, as a USB receiver comes back as the same /dev/serial/by-id name)
+        self._tmp: tempfile.TemporaryDirectory[str] | None = tempfile.TemporaryDirectory(prefix="hilnav-sim-")
+        gps_truth: Any = BatchedEpochTruth(self.world, 1.0 / s.gps_rate_hz)  # duck-typed TruthSource
+        self.gps = SimGps(gps_truth, clock, rng=np.random.default_rng(seeds[4]), rate_hz=s.gps_rate_hz,
+                          protocol=s.gps_protocol, errors=s.errors.gps, faults=s.faults.gps,
+                          baud=self._baud(d), link_path=f"{self._tmp.name}/ttyGPS")
+        self.gps_rate_hz = s.gps_rate_hz
+        self.bus_name = f"/dev/i2c-{d.i2c_bus} (simulated)"
+
+    def open_bus(self) -> SimBus:
+        """A new handle on the simulated bus, as ``drivers.bus.open_bus`` opens /dev/i2c-N again."""
+        h = self.bus.reopened()
+        self.handles.append(h)
+        return h
+
+    def devices(self, d: DevicesConfig) -> DevicesConfig:
+        """The devices config the service opens the simulated receiver with: its pty, and 115200 Bd
+        unless the config asks for something else (at the MTK default of 9600 Bd only the GGA fits in a
+        10 Hz epoch, drivers.md §3)."""
+        return replace(d, gps_port=self.gps.port_path, gps_baud=self._baud(d))
+
+    @staticmethod
+    def _baud(d: DevicesConfig) -> int:
+        return 115200 if d.gps_baud == 9600 and not d.gps_mtk_setup else d.gps_baud
+
+    def before_pass(self) -> None:
+        """A fast simulation's world never runs more than SIM_MAX_LEAD_S ahead of the I2C worker."""
+        cp = getattr(self.clock, "checkpoint", None)
+        if cp is not None:
+            cp()
+
+    def after_pass(self) -> None:
+        """The simulated receiver writes its due epochs to its pty on the I2C worker's wake-ups (at most
+        one I2C period late): a thread of its own would add ten wake-ups a second."""
+        self.gps.pump()
+
+    def worker_exit(self) -> None:
+        cp = getattr(self.clock, "checkpoint", None)
+        if cp is not None:
+            cp(False)  # nobody keeps up with the world any more: let it run
+
+    def injected(self) -> dict[str, int]:
+        """Every fault the simulators injected so far, flat (sim.faults.injected_summary)."""
+        return injected_summary(bus=self.bus, mpu=self.mpu, baro=self.baro, gps=self.gps)
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.gps.close()
+        if self._tmp is not None:
+            with contextlib.suppress(Exception):
+                self._tmp.cleanup()
+            self._tmp = None
+
+
+__all__ = ["SIM_MAX_LEAD_S", "SimRig", "make_sim_world"]

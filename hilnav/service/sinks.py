@@ -1,0 +1,93 @@
+"""Sinks of the fusion step, by name: what they take, and the recorder that writes from its own thread.
+
+A sink's ``put`` is called on the event loop and must not block it. The MAVLink component is called
+directly (a UDP ``sendto`` of a few dozen bytes); the recorder is not: its ``os.write`` and ``fsync``
+can block for tens of milliseconds on an SD card, so :class:`RecorderSink` queues items (bounded: the
+oldest are dropped and counted) and a worker of its own hands them to the
+:class:`~hilnav.replay.record.Recorder`. The worker wakes every ``flush_interval_s`` or when the queue
+passes a high-water mark — not per item: a wake-up per sample would cost more CPU than the writing.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+from collections.abc import Callable
+from typing import Any, Protocol
+
+log = logging.getLogger("hilnav")
+
+
+class Sink(Protocol):
+    name: str
+
+    def put(self, item: Any) -> None: ...
+
+
+class RecorderSink:
+    """A bounded queue in front of a recorder; :meth:`step` (the worker) writes what is queued."""
+
+    name = "recorder"
+
+    def __init__(self, write: Callable[[Any], None], close: Callable[[], None], *, maxlen: int = 100000,
+                 interval_s: float = 1.0) -> None:
+        if maxlen < 2 or not interval_s > 0:
+            raise ValueError("RecorderSink: maxlen must be >= 2 and interval_s > 0")
+        self._write = write
+        self._close = close
+        self.queue: collections.deque[Any] = collections.deque(maxlen=maxlen)
+        self.interval_s = interval_s
+        self._high_water = maxlen // 4
+        self.wake = threading.Event()
+        self.put_count = 0
+        self.written = 0
+        self.errors = 0
+        self.closed = False
+
+    @property
+    def dropped(self) -> int:
+        """Items the full queue pushed out before the worker took them (exact once the worker stopped)."""
+        return max(0, self.put_count - self.written - self.errors - len(self.queue))
+
+    def put(self, item: Any) -> None:
+        """On the event loop: O(1), never blocks (a full deque drops its oldest item itself)."""
+        self.queue.append(item)
+        self.put_count += 1
+        if len(self.queue) >= self._high_water and not self.wake.is_set():
+            self.wake.set()
+
+    def step(self) -> float:
+        """The worker: write what is queued; the service seconds until it looks again."""
+        self.wake.clear()
+        q = self.queue
+        write = self._write
+        while q:
+            try:
+                item = q.popleft()
+            except IndexError:  # pragma: no cover - only this thread takes
+                break
+            try:
+                write(item)
+                self.written += 1
+            except Exception:  # a full disk is counted and logged now and then, never fatal
+                self.errors += 1
+                if self.errors in (1, 10, 100, 1000) or self.errors % 100000 == 0:
+                    log.exception("recorder failed to write (%d failures so far)", self.errors)
+        return self.interval_s
+
+    def finish(self) -> None:
+        """On the worker, when it stops: write the rest and close the recording."""
+        self.step()
+        try:
+            self._close()
+        except Exception:
+            self.errors += 1
+            log.exception("recorder failed to close its file")
+        self.closed = True
+
+    def counters(self) -> dict[str, int]:
+        return {"queued": len(self.queue), "written": self.written, "dropped": self.dropped, "errors": self.errors}
+
+
+__all__ = ["RecorderSink", "Sink"]
