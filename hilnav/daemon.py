@@ -218,6 +218,7 @@ class Service:
         except StartupError:
             self._close()
             raise
+        self.watchdog.monotonic = self.clock.now  # no host time in a virtual run
         self._attach(VirtualRuntime(self.clock, self.cfg.service.i2c_period_s))
 
     def advance_virtual(self, duration_s: float) -> None:

@@ -15,14 +15,14 @@ import numpy as np
 import pytest
 
 from hilnav.config import SimConfig
-from hilnav.daemon import make_sim_world
+from hilnav.service.simrig import make_sim_world
 
 from .conftest import collect, gcs, hilnav_process
 
 # 20x, as a user runs a quick check. This build machine stalls single threads for 40-200 ms now and then;
 # at 20x that is more than the MPU-6050 FIFO holds (365 ms of simulated time), so a fast simulation's
 # world never runs more than sim.clock.ScaledClock's max_lead_s ahead of the I2C worker
-# (hilnav.daemon.SIM_MAX_LEAD_S): the test measures the service, not the host.
+# (hilnav.service.simrig.SIM_MAX_LEAD_S): the test measures the service, not the host.
 SPEED = 20.0
 
 
