@@ -21,6 +21,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="run on the simulated I2C bus, GPS pseudo-terminal and 3-D truth world")
     p.add_argument("--speed", type=float, default=None, metavar="N",
                    help="with --sim: run N times faster than real time (default 1)")
+    p.add_argument("--sim-start", type=float, default=0.0, metavar="S",
+                   help="with --sim: start S seconds into the simulated profile, e.g. in a climbing turn (a "
+                   "service restarted in flight: it aligns in motion instead of waiting for a static start)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after S seconds of the service's clock (simulated seconds with --sim)")
     p.add_argument("--mavlink", action="append", default=None, metavar="URL",
@@ -91,6 +94,11 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.duration is not None and not args.duration > 0:
         raise ConfigError("--duration", "command line", "must be a positive number of seconds")
+    if args.sim_start and not args.sim:
+        raise ConfigError("--sim-start", "command line", "only makes sense with --sim")
+    if not 0.0 <= args.sim_start <= 1e6:
+        raise ConfigError("--sim-start", "command line", "must be within 0..1e6 seconds")
     from hilnav.daemon import run_service
 
-    return run_service(cfg, sim=args.sim, duration_s=args.duration, config_source=source)
+    return run_service(cfg, sim=args.sim, duration_s=args.duration, config_source=source,
+                       sim_start_s=args.sim_start)
