@@ -595,6 +595,14 @@ class SimGps:
                         t = edge
             return t
 
+    def pump_once(self, max_wait_real_s: float) -> float:
+        """One turn of the pumping thread: :meth:`pump`, then the real seconds it may sleep (until the
+        next epoch or disconnect edge on the clock, at most ``max_wait_real_s``) unless the host writes."""
+        self.pump()
+        speed = float(getattr(self.clock, "speed", 1.0))
+        wait_s = (self.next_event_s() - self.clock.now()) / speed
+        return min(max(wait_s, 0.0), max_wait_real_s)
+
     def start_thread(self, max_wait_real_s: float = 0.1) -> None:
         """Pump from a daemon thread (for a real-time or scaled clock). The thread sleeps until the next
         epoch (:meth:`next_event_s`) or until the host writes to the port, whichever comes first, and at
@@ -603,13 +611,10 @@ class SimGps:
         if self._thread is not None:
             return
         self._stop.clear()
-        speed = float(getattr(self.clock, "speed", 1.0))
 
         def loop() -> None:
             while not self._stop.is_set():
-                self.pump()
-                wait_s = (self.next_event_s() - self.clock.now()) / speed
-                wait_s = min(max(wait_s, 0.0), max_wait_real_s)
+                wait_s = self.pump_once(max_wait_real_s)
                 fd = self._master  # the pty is opened and closed by pump(), on this thread only
                 if fd is None:
                     self._stop.wait(wait_s)

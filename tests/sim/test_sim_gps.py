@@ -388,73 +388,47 @@ def test_no_fix_in_nav_pvt(make) -> None:  # type: ignore[no-untyped-def]
     assert gps.injected["no_fix"] == 2
 
 
-def test_pumps_itself_in_real_time_with_a_scaled_clock() -> None:
-    import time
-
-    from sim.clock import ScaledClock
-
-    clock = ScaledClock(10.0)  # 10 Hz epochs at 10x: 100 per wall second
-    with SimGps(WORLD, clock, rng=np.random.default_rng(2), baud=115200) as gps:
-        host = Host(gps.port_path)
-        try:
-            gps.start_thread()
-            got = bytearray()
-            t_end = time.monotonic() + 0.4
-            while time.monotonic() < t_end:
-                got += host.read_all()
-                time.sleep(0.01)
-            gps.stop_thread()
-            got += host.read_all()
-        finally:
-            host.close()
-        epochs, dropped, last = gps.stats["epochs"], gps.stats["bytes_dropped"], gps.last_epoch
+def test_the_pumping_turn_produces_the_epochs_due_on_the_clock(make) -> None:  # type: ignore[no-untyped-def]
+    # what the pumping thread does each turn (SimGps.pump_once), on the virtual clock: every epoch due is
+    # written, and the turn sleeps until the next one
+    gps, host, clock = make(baud=115200)  # at t = 100 s, the epoch due then already written
+    got = bytearray()
+    waits = []
+    while clock.now() < 104.0 - 1e-9:
+        waits.append(gps.pump_once(max_wait_real_s=1.0))
+        got += host.read_all()
+        clock.advance(waits[-1])
+    gps.pump_once(max_wait_real_s=1.0)
+    got += host.read_all()
     ggas = [ln for ln in lines(bytes(got)) if ln.startswith(b"$GPGGA")]
-    # the epochs are those due on the scaled clock (k = 0 or 1 .. K at 0.1 s: the clock starts just
-    # before the receiver), each a fix; a starved reader may lose some to a full pty, which is counted
-    assert last is not None and epochs in (round(last.t_s * 10.0), round(last.t_s * 10.0) + 1)
-    assert epochs >= 10
-    assert len(ggas) == epochs if dropped == 0 else len(ggas) < epochs
-    assert all(NMEAReader.parse(ln).quality == 1 for ln in ggas[1:-1])
+    last = gps.last_epoch
+    assert last is not None and last.t_s == pytest.approx(104.0)
+    assert gps.stats["epochs"] == 40  # 100.1 .. 104.0: every epoch due, each in its own turn
+    assert len(ggas) == 40 and all(NMEAReader.parse(ln).quality == 1 for ln in ggas)
+    assert waits == pytest.approx([0.1] * 40, abs=1e-6)  # asleep until the next epoch, never polling
 
 
-def test_the_thread_sleeps_between_epochs_and_answers_a_command_at_once() -> None:
-    """The pumping thread wakes for epochs and host commands only: a 1 Hz receiver on a real-time clock
-    pumps a handful of times a second, yet a PMTK command between epochs is acknowledged within
-    milliseconds, not at the next epoch."""
-    import time
+def test_the_pumping_turn_sleeps_between_epochs_and_a_command_is_answered_at_once(make) -> None:  # type: ignore[no-untyped-def]
+    """A 1 Hz receiver's turn sleeps until the next epoch (capped), yet a PMTK command between epochs is
+    acknowledged by the very next turn (the thread's select wakes for the host's write), not at the epoch."""
+    gps, host, clock = make(rate_hz=1.0, baud=115200)
+    assert gps.pump_once(max_wait_real_s=2.0) == pytest.approx(1.0)  # epoch 0 written, asleep until t = 1 s
+    host.read_all()
+    clock.advance(0.25)
+    host.send(nmea_sentence("PMTK000"))
+    assert gps.pump_once(max_wait_real_s=2.0) == pytest.approx(0.75)
+    assert nmea_sentence("PMTK001,000,3") in host.read_all()
+    assert gps.stats["epochs"] == 0  # the command did not wait for (or make) an epoch
+    assert gps.pump_once(max_wait_real_s=0.5) == pytest.approx(0.5)  # the cap keeps stop_thread prompt
 
+
+def test_the_pumping_thread_runs_and_stops() -> None:
     from sim.clock import ScaledClock
 
-    with SimGps(WORLD, ScaledClock(1.0), rng=np.random.default_rng(3), rate_hz=1.0, baud=115200) as gps:
-        pumps = 0
-        pump = gps.pump
-
-        def counted() -> int:
-            nonlocal pumps
-            pumps += 1
-            return pump()
-
-        gps.pump = counted  # type: ignore[method-assign]
-        host = Host(gps.port_path)
-        try:
-            gps.start_thread(max_wait_real_s=2.0)  # only an epoch or the host wakes it
-            time.sleep(0.25)  # past the first epoch (t = 0)
-            host.read_all()
-            t0 = time.monotonic()
-            host.send(nmea_sentence("PMTK000"))
-            got = b""
-            while b"PMTK001" not in got and time.monotonic() - t0 < 0.5:
-                got += host.read_all()
-                time.sleep(0.001)
-            ack_s = time.monotonic() - t0
-            time.sleep(0.25)
-            gps.stop_thread()
-        finally:
-            host.close()
-    assert nmea_sentence("PMTK001,000,3") in got
-    assert ack_s < 0.4  # long before the next epoch at t = 1 s
-    # ~0.5 s of a 1 Hz receiver with one command: the first epoch, the command, not a poll every few ms
-    assert pumps <= 5
+    with SimGps(WORLD, ScaledClock(10.0), rng=np.random.default_rng(2), baud=115200) as gps:
+        gps.start_thread()
+        gps.stop_thread()  # joins: the thread ended
+        assert gps._thread is None
 
 
 def test_an_unterminated_command_does_not_grow_without_bound(make) -> None:  # type: ignore[no-untyped-def]

@@ -54,14 +54,14 @@ def test_sim_streams_identity_rates_and_follows_truth(udp_port):
     alts = [m for m in msgs if m.get_type() == "ALTITUDE"]
     odo = [m for m in msgs if m.get_type() == "ODOMETRY"]
     assert alts and odo, out[-3000:]
-    # rates in the service's (simulated) time: ALTITUDE 20 Hz, heartbeat 1 Hz
-    # (the median spacing: a fast simulation on a busy host may withhold some solutions after a FIFO
-    # overflow, which thins the stream but does not change its rate)
+    # ALTITUDE at 20 Hz of sample time (its own time field; the median spacing: a fast simulation on a
+    # busy host may withhold some solutions after a FIFO overflow, which thins the stream but does not
+    # change its rate). The heartbeat's 1 Hz has no time field to read it from: it is checked on the
+    # virtual clock (tests/service/test_service_virtual.py), not from wall-clock receive times here
     t_alt = np.array([m.time_usec for m in alts]) / 1e6
     assert np.median(np.diff(t_alt)) == pytest.approx(0.05, rel=0.15)
     assert np.mean(np.diff(t_alt) < 0.0751) > 0.7
-    t_hb = np.array([m._timestamp for m in beats])  # receive time (HEARTBEAT has no time field)
-    assert np.median(np.diff(t_hb)) * SPEED == pytest.approx(1.0, rel=0.25)
+    assert len(beats) >= 0.5 * sim_s  # heartbeats flowed throughout
     # follows the truth within 1σ (statistically: ≥ 68 % inside 1σ + quantisation, ≥ 95 % inside 3σ)
     world, _ = make_sim_world(SimConfig())
     t = np.array([m.time_usec for m in odo]) / 1e6

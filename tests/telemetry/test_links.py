@@ -95,7 +95,7 @@ def test_udpin_sends_only_to_peers_heard(ground: socket.socket, gcs_cls: Any) ->
         assert comp.counters["sent"] == 0 and comp.counters["dropped"] == 2  # nobody to send to yet
         gcs = gcs_cls()
         ground.sendto(gcs.pack(m.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)), ("127.0.0.1", port))
-        time.sleep(0.005)  # let the kernel deliver the datagram
+        assert select.select(comp.filenos(), [], [], 5.0)[0]  # the datagram is there: no sleep to guess it
         comp.tick(1.0)
         assert next(x.get_type() for x in gcs.parse(recv_all(ground))) == "HEARTBEAT"
         assert comp.peers[(255, 190)][0] == 6
@@ -158,7 +158,7 @@ def test_serial_link_on_a_pty_survives_the_device_going_away(gcs_cls: Any) -> No
         assert [x.get_type() for x in gcs.parse([read_quiet(master)])][:2] == ["HEARTBEAT", "SYS_STATUS"]
         # the ground station talks back over the same wire
         os.write(master, gcs_cls().pack(m.MAVLink_param_request_read_message(1, 191, b"SR_HEARTBEAT_HZ", -1)))
-        time.sleep(0.01)
+        assert select.select(comp.filenos(), [], [], 5.0)[0]  # delivered through the pty: no sleep to guess it
         comp.tick(0.5)
         assert [x.get_type() for x in gcs.parse([read_quiet(master)])] == ["PARAM_VALUE"]
         os.close(master)
