@@ -113,6 +113,13 @@ class NavSolution:
     c1: float = 0.0
     c2: float = 0.0
     c3: float = 0.0
+    # the estimator's own health (docs/estimator.md, "Faults"): input samples it refused (non-finite, out of
+    # physical range, time going backwards, duplicates) and internal numerical faults it repaired (a
+    # non-finite state, a covariance that was not positive definite, a non-positive innovation variance),
+    # both counted since start-up; ``degraded`` while a repair or a re-initialisation is recent
+    inputs_rejected: int = 0
+    repairs: int = 0
+    degraded: bool = False
 
 
 def builder(cls: type) -> Callable[..., Any]:

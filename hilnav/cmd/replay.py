@@ -75,9 +75,10 @@ def load_nav_config(path: str | None) -> NavConfig:
     from hilnav.calib.design import resolve_gains
 
     try:
-        return resolve_gains(cfg)  # gain_source = "noise": designed from the file's noise keys
+        resolve_gains(cfg)  # gain_source = "noise": designed from the file's noise keys (checked here)
     except ValueError as exc:
         raise ConfigError("nav.gain_source", path, f"the gains designed from the noise model: {exc}") from None
+    return cfg  # unresolved: replay designs the gains for each mode's own law (replay.run.mode_config)
 
 
 def _fmt(stats: dict[str, Any]) -> str:

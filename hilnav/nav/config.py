@@ -7,10 +7,11 @@ with the output of ``hilnav calibrate`` and the gains with ``hilnav gains --from
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import math
+from dataclasses import dataclass, fields, replace
 from typing import Literal
 
-from hilnav.nav.gains import Gains, check_stability, gains_from_tau, kf_gains
+from hilnav.nav.gains import Gains, check_loop, gains_from_tau, kf_gains
 from hilnav.nav.gravity import C0_PER_S2
 
 Mode = Literal["constant", "tanh", "sinh", "kalman"]
@@ -51,15 +52,22 @@ class NavConfig:
     gps_alt_noise_m: float = 0.05  # used when the fix carries no accuracy (NMEA)
     gps_vel_noise_mps: float = 1e-3
     gps_vel_noise_floor_mps: float = 0.05  # SPEC §7 [A]: floor under the GPS velocity variance
+    gps_alt_noise_floor_m: float = 0.05  # floor under the receiver's own altitude accuracy (a UBX vAcc of 0)
     use_receiver_accuracy: bool = True  # take alt/vel sigma from the fix (UBX vAcc/sAcc) when present
     # --- gates and timeouts ---
     baro_gate_m: float = 10.0  # SPEC §9: reject baro samples with |Dh| beyond this
     gps_gate_sigma: float = 6.0  # reject a GPS altitude whose normalized innovation exceeds this
-    gate_reset_s: float = 5.0  # a gate rejecting longer than this re-acquires (SPEC §9)
-    gps_timeout_s: float = 0.5  # GPS is invalid when the last valid fix is older than this
+    gate_reset_s: float = 5.0  # a run of rejections lasting this long from its first sample re-acquires (SPEC §9)
+    reacquire_samples: int = 5  # ... if it also holds at least this many samples
+    reacquire_tol_m: float = 10.0  # ... each within this of the previous one's innovation (GPS: or 6σ·√2)
+    # GPS is invalid when the last valid fix is older than the timeout: 2.5 periods of the receiver's
+    # measured rate (capped at 5 s), never below this floor (the Estimator measures the rate)
+    gps_timeout_s: float = 0.5
     max_imu_gap_s: float = 0.2  # longer IMU gaps are counted and coasted, not integrated
+    max_coast_s: float = 10.0  # a longer gap (or an IMU clock jump) re-initialises navigation from the aiding
     gap_accel_sigma_mps2: float = 2.0  # unknown vertical acceleration assumed over such a gap (1 sigma)
-    max_baro_interval_s: float = 0.5  # cap on the loop's correction interval after a baro gap
+    max_baro_interval_s: float = 0.5  # floor of the cap on the loop's correction interval (2.5 measured periods)
+    degraded_hold_s: float = 10.0  # NavSolution.degraded stays set this long after a repair or re-initialisation
     # --- initialisation regime (static alignment, baro datum) ---
     align_s: float = 10.0
     align_timeout_s: float = 60.0  # align anyway (counted) if the vehicle is never still this long
@@ -67,6 +75,13 @@ class NavConfig:
     still_gyro_radps: float = 0.05
     init_alt_sigma_m: float = 1.0
     init_vz_sigma_mps: float = 0.1
+    # in-flight alignment (a restart in the air): navigate this long after GPS and baro are both present
+    # while the vehicle is not still, tilt from the accelerometer average, with these large 1σ; 0 = off
+    inflight_align_s: float = 2.0
+    still_gps_speed_mps: float = 1.0  # the vehicle is not still when the GPS shows more speed than this
+    inflight_alt_sigma_m: float = 5.0
+    inflight_vz_sigma_mps: float = 2.0
+    inflight_accel_sigma_mps2: float = 0.5
     # --- attitude (tilt) reference ---
     tilt_tau_s: float = 10.0  # time constant of the accelerometer tilt correction
     tilt_gate_mps2: float = 0.5  # use the accelerometer for tilt only when | |f| - g | < this
@@ -78,30 +93,67 @@ class NavConfig:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        if self.gain_source not in ("manual", "tau", "noise"):
+            raise ValueError(f"gain_source must be manual, tau or noise, got {self.gain_source!r}")
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.type in ("float", "int") and not (isinstance(value, int | float) and math.isfinite(value)):
+                raise ValueError(f"{f.name} must be a finite number, got {value!r}")
         positive = (
             "tau_s", "dmax_m", "b_per_m", "sinh_clamp_x", "accel_rate_hz", "baro_noise_m", "baro_rate_hz",
-            "baro_bias_tau_s", "gps_alt_noise_m", "gps_vel_noise_floor_mps", "baro_gate_m",
+            "baro_bias_tau_s", "gps_alt_noise_m", "gps_vel_noise_floor_mps", "gps_alt_noise_floor_m", "baro_gate_m",
             "gps_gate_sigma", "gps_timeout_s", "max_imu_gap_s", "max_baro_interval_s", "align_s",
             "tilt_tau_s", "tilt_accel_gate_mps2", "tilt_turn_gate_radps", "history_s", "init_alt_sigma_m",
-            "init_vz_sigma_mps",
+            "init_vz_sigma_mps", "reacquire_samples", "reacquire_tol_m", "still_gps_speed_mps",
+            "inflight_alt_sigma_m", "inflight_vz_sigma_mps", "inflight_accel_sigma_mps2",
         )
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         nonneg = (
             "c1_kf", "c2_kf", "adaptive_min_ratio", "gap_accel_sigma_mps2", "accel_noise_mps2", "accel_bias_sigma_mps2",
-            "accel_bias_rw_mps2_sqrt_s", "baro_bias_sigma_m", "gps_vel_noise_mps", "gate_reset_s",
+            "accel_bias_rw_mps2_sqrt_s", "baro_bias_sigma_m", "gps_vel_noise_mps", "gate_reset_s", "degraded_hold_s",
+            "inflight_align_s",
         )
         for name in nonneg:
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if not -90.0 <= self.lat_deg <= 90.0:
             raise ValueError(f"lat_deg must be within [-90, 90], got {self.lat_deg!r}")
+        if self.adaptive_min_ratio > 1.0:
+            raise ValueError(f"adaptive_min_ratio must be within [0, 1], got {self.adaptive_min_ratio!r}")
+        if not self.max_imu_gap_s < self.max_coast_s <= 600.0:
+            raise ValueError(f"max_coast_s must be within (max_imu_gap_s = {self.max_imu_gap_s}, 600] s, "
+                             f"got {self.max_coast_s!r}")
+        if self.inflight_align_s > 5.0:
+            raise ValueError(f"inflight_align_s must be within [0, 5] s (0 = off), got {self.inflight_align_s!r}")
         if self.gain_source == "noise":
             return  # validated once designed (resolve_gains returns a "manual" config)
-        check_stability(self.gains, what="nav gains (GPS valid)")
-        if self.mode in ("tanh", "sinh"):
-            check_stability(self.kf_gains, what=f"nav outage gains ({self.mode} KF set)")
+        for what, g in self.gain_sets_in_force():
+            check_loop(g, self.baro_rate_hz, self.accel_rate_hz, what=what)
+
+    def gain_sets_in_force(self) -> list[tuple[str, Gains]]:
+        """Every (C1, C2, C3) the loop can run with (SPEC §6 table), named: the GPS-valid set, and for the
+        adaptive laws the outage (KF) set scaled by each multiplier f(x)/x it can take — tanh's from 1 down
+        to its floor ``adaptive_min_ratio``, sinh's from 1 up to cosh(sinh_clamp_x) (its linear
+        continuation's slope) — at both ends and at points between (the multiplier scales C1 and C2
+        together; C3 stays linear [A])."""
+        g = self.gains
+        sets = [("nav gains (GPS valid)", g)]
+        if self.law == "constant":
+            return sets
+        kf = self.kf_gains
+        lo, hi = (self.adaptive_min_ratio, 1.0) if self.law == "tanh" else (1.0, math.cosh(self.sinh_clamp_x))
+        for i in range(5):
+            m = lo + (hi - lo) * i / 4.0
+            if m == 1.0:
+                label = f"nav outage gains ({self.mode} KF set)"
+            elif i == 0 and self.law == "tanh":
+                label = f"nav outage gains ({self.mode} KF set floored at adaptive_min_ratio = {m:g})"
+            else:
+                label = f"nav outage gains ({self.mode} KF set x {m:.4g}, the law's multiplier)"
+            sets.append((label, Gains(kf.c1 * m, kf.c2 * m, kf.c3)))
+        return sets
 
     @property
     def gains(self) -> Gains:

@@ -86,6 +86,49 @@ def check_stability(g: Gains, c0: float = C0_PER_S2, what: str = "gain set") -> 
         )
 
 
+def discrete_loop_matrix(g: Gains, baro_interval_s: float, imu_interval_s: float, c0: float = C0_PER_S2) -> np.ndarray:
+    """The error transition of the loop over one baro interval *as it executes* (docs/estimator.md, "Gains
+    checked as they run"): n = round(T/dt) IMU steps of the INS (the trapezoidal step of
+    ``VerticalChannel.propagate``: eh += ev·dt + (c0·eh + ea)·dt²/2, ev += (c0·eh + ea)·dt), then the
+    loop's correction at the baro sample with K = [C1, C2, C3]·T on Dh = eh (SPEC §6 steps 2-4).
+    State [eh, ev, ea]; ea is the accelerometer error left after the compensator state â."""
+    dt = imu_interval_s
+    n = max(1, round(baro_interval_s / dt))
+    a = np.array([[1.0 + 0.5 * c0 * dt * dt, dt, 0.5 * dt * dt], [c0 * dt, 1.0, dt], [0.0, 0.0, 1.0]])
+    t = baro_interval_s
+    corr = np.eye(3) - np.outer([g.c1 * t, g.c2 * t, g.c3 * t], [1.0, 0.0, 0.0])
+    return corr @ np.linalg.matrix_power(a, n)
+
+
+def discrete_spectral_radius(g: Gains, baro_interval_s: float, imu_interval_s: float, c0: float = C0_PER_S2) -> float:
+    """Largest pole modulus of :func:`discrete_loop_matrix`: the loop converges iff it is below 1."""
+    return float(np.max(np.abs(np.linalg.eigvals(discrete_loop_matrix(g, baro_interval_s, imu_interval_s, c0)))))
+
+
+def check_loop(g: Gains, baro_rate_hz: float, imu_rate_hz: float, c0: float = C0_PER_S2,
+               what: str = "gain set") -> None:
+    """Raise :class:`UnstableGains` unless ``g`` is stable both as the continuous loop (the four
+    Routh–Hurwitz conditions, :func:`check_stability`) and as the discrete loop that actually runs: the
+    correction applied once per baro sample at ``baro_rate_hz`` over INS steps at ``imu_rate_hz``
+    (:func:`discrete_spectral_radius` < 1). A gain set can pass the first and fail the second
+    (C1 = 1000 1/s at a 10 Hz baro: C1·T = 100 overshoots every sample). The message names the failed
+    condition. This is the check :class:`hilnav.nav.NavConfig` applies to every gain set that can be in
+    force, so that a config (from a file, a ``PARAM_SET``, a study row) with one refuses with ValueError."""
+    check_stability(g, c0, what)
+    if not (math.isfinite(baro_rate_hz) and baro_rate_hz > 0 and math.isfinite(imu_rate_hz) and imu_rate_hz > 0):
+        raise ValueError(f"{what}: the baro and IMU rates must be positive numbers, "
+                         f"got {baro_rate_hz!r}, {imu_rate_hz!r}")
+    t = 1.0 / baro_rate_hz
+    dt = min(1.0 / imu_rate_hz, t)
+    rho = discrete_spectral_radius(g, t, dt, c0)
+    if not rho < 1.0:
+        raise UnstableGains(
+            f"{what} C1={g.c1:.6g}, C2={g.c2:.6g}, C3={g.c3:.6g} is unstable as the discrete loop runs: "
+            f"with a baro correction every {t:.4g} s and IMU steps of {dt:.4g} s its largest pole has modulus "
+            f"{rho:.6g} (the discrete stability condition |z| < 1 fails)"
+        )
+
+
 def damping(g: Gains, c0: float = C0_PER_S2) -> dict[str, float]:
     """Natural frequency and damping ratio of the complex pair (or of the slowest real pole), and the
     time constant of the real pole. For three real poles the pair quantities describe the two slowest."""

@@ -50,6 +50,7 @@ class _ScalarOps:
 
     sqrt = staticmethod(math.sqrt)
     exp = staticmethod(math.exp)
+    maximum = staticmethod(max)
 
     @staticmethod
     def count(mask: Any) -> int:
@@ -60,6 +61,7 @@ class _ArrayOps:
     where = staticmethod(np.where)
     sqrt = staticmethod(np.sqrt)
     exp = staticmethod(np.exp)
+    maximum = staticmethod(np.maximum)
 
     @staticmethod
     def count(mask: Any) -> Any:
@@ -85,18 +87,46 @@ def _params(cfg: NavConfig) -> dict[str, Any]:
         "sig_b2": cfg.baro_bias_sigma_m**2,
         "r_baro": cfg.baro_noise_m**2,
         "r_gps_h": cfg.gps_alt_noise_m**2,
+        "r_gps_h_floor": cfg.gps_alt_noise_floor_m**2,
         "r_gps_v": max(cfg.gps_vel_noise_mps, cfg.gps_vel_noise_floor_mps) ** 2,
         "gate_baro": cfg.baro_gate_m,
         "gate_gps": cfg.gps_gate_sigma,
         "gate_reset": cfg.gate_reset_s,
+        "reacq_n": cfg.reacquire_samples,
+        "reacq_tol": cfg.reacquire_tol_m,
         "t_baro_max": cfg.max_baro_interval_s,
         "p0": (cfg.init_alt_sigma_m**2, cfg.init_vz_sigma_mps**2, cfg.accel_bias_sigma_mps2**2,
                cfg.baro_bias_sigma_m**2),
     }
 
 
-_UPDATES = {"baro": "baro_updates", "gps": "gps_updates"}
-_REJECTED = {"baro": "baro_rejected", "gps": "gps_rejected"}
+_UPDATES = {"baro": "baro_updates", "gps": "gps_updates", "gps_v": "gps_vel_updates"}
+_REJECTED = {"baro": "baro_rejected", "gps": "gps_rejected", "gps_v": "gps_vel_rejected"}
+_GATES = tuple(_UPDATES)
+
+
+def var_at(p00: Any, p01: Any, p02: Any, p11: Any, p12: Any, p22: Any, d: Any, c0: Any, qa: Any, qab: Any,
+           beta_a: Any) -> tuple[Any, Any]:
+    """Altitude and velocity variances of P propagated over ``d`` seconds without an update: the (0, 0) and
+    (1, 1) entries of Φ P Φᵀ + Q of :meth:`VerticalChannel._propagate_cov` (eq. 9), which uses this very
+    function, so that the 1σ of every output instant is the covariance's own (``d`` = 0 gives P itself).
+    Works on floats and on numpy arrays alike: the replay computes a whole run's columns with it."""
+    d2 = d * d
+    a00 = 1.0 + 0.5 * c0 * d2
+    a02 = 0.5 * d2
+    a10 = c0 * d
+    a12 = d - 0.5 * beta_a * d2
+    m00 = a00 * p00 + d * p01 + a02 * p02
+    m01 = a00 * p01 + d * p11 + a02 * p12
+    m02 = a00 * p02 + d * p12 + a02 * p22
+    m10 = a10 * p00 + a00 * p01 + a12 * p02
+    m11 = a10 * p01 + a00 * p11 + a12 * p12
+    m12 = a10 * p02 + a00 * p12 + a12 * p22
+    d3 = d2 * d
+    # Q: white acceleration noise qa and the accelerometer error's random walk qab, integrated exactly
+    # for F without c0 (c0·d² < 1 % for d < 60 s): h gets qa d³/3 + qab d⁵/20, v qa d + qab d³/3
+    return (m00 * a00 + m01 * d + m02 * a02 + qa * d3 / 3.0 + qab * d3 * d2 / 20.0,
+            m10 * a10 + m11 * a00 + m12 * a12 + qa * d + qab * d3 / 3.0)
 
 # parameters that may differ between the filters of one batch (modes and gain sets)
 _PER_ELEMENT = ("c1", "c2", "c3", "c1kf", "c2kf", "is_tanh", "is_sinh", "is_kalman", "b", "xc", "min_ratio", "law")
@@ -121,8 +151,12 @@ class VerticalChannel:
                              zero + p0[3]]
         self.t_cov_s = 0.0
         self.transport_up_mps2: Any = 0.0
-        self._last_baro_ok_s: Any = zero * 1.0
-        self._last_gps_ok_s: Any = zero * 1.0
+        # the gates' runs of consecutive rejections (SPEC §9, docs/estimator.md "Gates"): per gate the
+        # number of rejected samples in the run, the time and measurement of its first sample, the last one's
+        self._run_n: dict[str, Any] = {k: zero * 0 for k in _GATES}
+        self._run_t0: dict[str, Any] = {k: zero * 1.0 for k in _GATES}
+        self._run_m0: dict[str, Any] = {k: zero * 1.0 for k in _GATES}
+        self._run_meas: dict[str, Any] = {k: zero * 1.0 for k in _GATES}
         self._was_reset: Any = False
         # diagnostics of the last updates
         self.baro_innov_m: Any = zero * 1.0
@@ -133,7 +167,8 @@ class VerticalChannel:
         self.c3_eff: Any = zero + params["c3"]
         self.counts: dict[str, Any] = {
             "baro_updates": zero * 0, "baro_rejected": zero * 0, "gps_updates": zero * 0,
-            "gps_rejected": zero * 0, "gate_resets": zero * 0,
+            "gps_rejected": zero * 0, "gps_vel_updates": zero * 0, "gps_vel_rejected": zero * 0,
+            "gate_resets": zero * 0, "vel_resets": zero * 0, "innov_var_floored": zero * 0,
         }
         if batch:
             for k in self.counts:
@@ -218,25 +253,32 @@ class VerticalChannel:
         m01 = a00 * p01 + a01 * p11 + a02 * p12
         m02 = a00 * p02 + a01 * p12 + a02 * p22
         m03 = a00 * p03 + a01 * p13 + a02 * p23
-        m10 = a10 * p00 + a00 * p01 + a12 * p02
-        m11 = a10 * p01 + a00 * p11 + a12 * p12
         m12 = a10 * p02 + a00 * p12 + a12 * p22
         m13 = a10 * p03 + a00 * p13 + a12 * p23
         qa = pr["qa"]
         qab = pr["qab"]
+        v00, v11 = var_at(p00, p01, p02, p11, p12, p22, d, c0, qa, qab, ba)
         d3 = d2 * d
         self.P = [
-            m00 * a00 + m01 * a01 + m02 * a02 + qa * d3 / 3.0,
-            m00 * a10 + m01 * a00 + m02 * a12 + 0.5 * qa * d2,
-            m02 * a22,
+            v00,
+            m00 * a10 + m01 * a00 + m02 * a12 + 0.5 * qa * d2 + qab * d2 * d2 / 8.0,
+            m02 * a22 + qab * d3 / 6.0,
             m03 * a33,
-            m10 * a10 + m11 * a00 + m12 * a12 + qa * d + qab * d3 / 3.0,
+            v11,
             m12 * a22 + 0.5 * qab * d2,
             m13 * a33,
             p22 * a22 * a22 + qab * d,
             p23 * a22 * a33,
             p33 * a33 * a33 + pr["sig_b2"] * (1.0 - a33 * a33),
         ]
+
+    def output_var(self) -> tuple[Any, Any]:
+        """(altitude variance, velocity variance) at the state's time ``t_s``: P propagated in closed form
+        from the last update (:func:`var_at`), so that unaided the 1σ grows as the error does."""
+        p00, p01, p02, _, p11, p12, _, p22, _, _ = self.P
+        pr = self.p
+        return var_at(p00, p01, p02, p11, p12, p22, self.t_s - self.t_cov_s, self.c0, pr["qa"], pr["qab"],
+                      pr["beta_a"])
 
     def _joseph(self, k0: Any, k1: Any, k2: Any, k3: Any, c: tuple[Any, Any, Any, Any], s: Any) -> None:
         """P⁺ = (I-KH) P (I-KH)ᵀ + K R Kᵀ for a scalar measurement with PHᵀ = c and S = HPHᵀ + R,
@@ -266,28 +308,32 @@ class VerticalChannel:
 
     # ------------------------------------------------------------------ baro: the damping loop
     def baro_update(self, baro_alt_m: Any, dt_since_last_s: float, gps_valid: bool,
-                    h_at_sample_m: Any = None) -> None:
+                    h_at_sample_m: Any = None, max_interval_s: float | None = None,
+                    resumed: bool = False) -> None:
         """One baro sample: Dh (SPEC §6 step 2), the loop's control input with the gain set of the
         SPEC §6 table (step 3), or, in the ``kalman`` mode, the Kalman update of h, v, ab and bb.
 
         ``h_at_sample_m`` is the INS altitude at the baro sample's own time (SPEC §6 [A]); by default
-        the current one (the study calls this at the sample time).
+        the current one (the study calls this at the sample time). ``max_interval_s`` caps the loop's
+        correction interval (default ``max_baro_interval_s``; the Estimator passes one that follows the
+        measured baro rate); ``resumed`` says the sample follows a gap in the baro (its gate starts a
+        fresh run of rejections).
         """
         xp = self.xp
         pr = self.p
         self._propagate_cov()
-        T = min(max(dt_since_last_s, 0.0), pr["t_baro_max"])
+        T = min(max(dt_since_last_s, 0.0), pr["t_baro_max"] if max_interval_s is None else max_interval_s)
         h = self.h if h_at_sample_m is None else h_at_sample_m
         nu = h - (baro_alt_m - self.bb)  # Dh
         p00, p01, p02, p03, _, _, p13, _, p23, p33 = self.P
         r = pr["r_baro"]
         c = (p00 - p03, p01 - p13, p02 - p23, p03 - p33)  # P Hᵀ, H = [1, 0, 0, -1]
-        s = c[0] - c[3] + r
+        s = self._floor_innov_var(c[0] - c[3], r)
         self.baro_innov_m = nu
         self.baro_ratio = abs(nu) / xp.sqrt(s)
 
-        # gate (SPEC §9) and re-acquisition after a long rejection
-        use = self._gate("baro", abs(nu) <= pr["gate_baro"], baro_alt_m - self.bb, r, nu)
+        # gate (SPEC §9) and re-acquisition after a persistent run of rejections
+        use = self._gate("baro", abs(nu) <= pr["gate_baro"], baro_alt_m - self.bb, r, pr["reacq_tol"], resumed)
         if use is False:
             return
         if use is not True:  # a batch: zero the innovation where h was reset onto the measurement
@@ -324,91 +370,160 @@ class VerticalChannel:
         self._joseph(k0, k1, k2, k3, c, s)
         self._correct(k0, k1, k2, k3, nu)
 
-    def _gate(self, which: str, ok: Any, alt_m: Any, r: float, nu: Any) -> Any:
-        """Accept ``ok`` measurements; one rejected for longer than gate_reset_s re-acquires (SPEC §9):
-        h is put on the measurement (``self._was_reset``). Returns the mask of measurements to fuse
-        (True/False for one filter)."""
-        last = self._last_baro_ok_s if which == "baro" else self._last_gps_ok_s
-        stale = (self.t_s - last) > self.p["gate_reset"]
+    def _floor_innov_var(self, hph: Any, r: Any) -> Any:
+        """S = HPHᵀ + R with HPHᵀ never below 0 (a covariance that lost positive definiteness to round-off
+        would give S < R, or S ≤ 0 and a square root of a negative number): counted where it was floored."""
         if self.is_batch:
-            reset = ~ok & stale
-            self._reset_to(reset, alt_m, r, nu)
-            use = ok | reset
-            last = np.where(use, self.t_s, last)
-            self.counts[_REJECTED[which]] += ~ok
+            bad = ~(hph >= 0.0)
+            self.counts["innov_var_floored"] += bad
+            return np.where(bad, r, hph + r)
+        if hph >= 0.0:
+            return hph + r
+        self.counts["innov_var_floored"] += 1
+        return r
+
+    def _gate(self, which: str, ok: Any, meas: Any, r: Any, tol: Any, resumed: Any = False,
+              active: Any = None) -> Any:
+        """Accept ``ok`` measurements. A rejected one starts or extends a *run* of consecutive rejections;
+        the run re-acquires (SPEC §9: the filter has lost the truth) only when it has lasted gate_reset_s
+        from its FIRST sample and holds at least reacquire_samples samples, each within ``tol`` of the
+        previous one (the sensor persists in a new value: not one outlier, and not a jumping sensor). A
+        sample that is inconsistent with the run, or follows a gap in that sensor (``resumed``), starts a
+        fresh run. Re-acquisition puts the state on the measurement (``self._was_reset``), the velocity on
+        the run's slope. Returns the mask of measurements to fuse (True/False for one filter)."""
+        t = self.t_s
+        pr = self.p
+        if self.is_batch:
+            # elements not ``active`` (their fix's altitude was rejected: no velocity to judge) keep their run
+            act = True if active is None else active
+            n_old = self._run_n[which]
+            rej = ~ok & act
+            fresh = rej & ((n_old == 0) | resumed | ~(np.abs(meas - self._run_meas[which]) <= tol))
+            t0 = np.where(fresh, t, self._run_t0[which])
+            m0 = np.where(fresh, meas, self._run_m0[which])
+            n = np.where(ok & act, 0, np.where(fresh, 1, np.where(rej, n_old + 1, n_old)))
+            reset = rej & (n >= pr["reacq_n"]) & ((t - t0) >= pr["gate_reset"])
+            self._run_n[which] = np.where(reset, 0, n)
+            self._run_t0[which] = t0
+            self._run_m0[which] = m0
+            self._run_meas[which] = np.where(rej, meas, self._run_meas[which])
+            span = np.maximum(t - t0, 1e-9)
+            self._reset_to(which, reset, meas, r, (meas - m0) / span, span)
+            use = (ok & act) | reset
+            self.counts[_REJECTED[which]] += rej
             self.counts[_UPDATES[which]] += use
         else:
-            reset = not ok and stale
-            if reset:
-                self._reset_to(True, alt_m, r, nu)
+            if ok:
+                self._run_n[which] = 0
+                reset = False
+            else:
+                run = int(self._run_n[which])
+                if run == 0 or resumed or not abs(meas - self._run_meas[which]) <= tol:
+                    self._run_t0[which] = t
+                    self._run_m0[which] = meas
+                    run = 0
+                run += 1
+                self._run_meas[which] = meas
+                span = t - self._run_t0[which]
+                reset = run >= pr["reacq_n"] and span >= pr["gate_reset"]
+                self._run_n[which] = 0 if reset else run
+                self.counts[_REJECTED[which]] += 1
+                if reset:
+                    self._reset_to(which, True, meas, r, (meas - self._run_m0[which]) / span, span)
             use = ok or reset
             if use:
-                last = self.t_s
                 self.counts[_UPDATES[which]] += 1
-            if not ok:
-                self.counts[_REJECTED[which]] += 1
         self._was_reset = reset
-        if which == "baro":
-            self._last_baro_ok_s = last
-        else:
-            self._last_gps_ok_s = last
         return use
 
-    def _reset_to(self, mask: Any, alt_m: Any, r: float, nu: Any) -> None:
-        """Gate re-acquisition: a gate that rejected for gate_reset_s means the filter has lost the truth
-        (its covariance claims an accuracy it does not have), so it re-initialises: h on the measurement
-        with the measurement's variance, velocity and accelerometer-error uncertainty back to their
-        initial values (so that the next updates can correct them too), the baro-bias row kept."""
+    def _reset_to(self, which: str, mask: Any, meas: Any, r: Any, slope: Any, span: Any) -> None:
+        """Gate re-acquisition: a gate that rejected a persistent value for gate_reset_s means the filter
+        has lost the truth (its covariance claims an accuracy it does not have), so it re-initialises.
+        Altitude (baro, GPS): h on the measurement with the measurement's variance; the velocity on the
+        run's slope (the measurement's own rate of climb over the run of ``span`` s), its variance the
+        larger of that slope's (2r/span²) and the square of how far the old velocity was off it; the
+        accelerometer-error uncertainty back up by its initial value (so that the next updates can
+        correct it too), the baro-bias row kept. Velocity (GPS): v on the measurement with its variance,
+        the other rows kept."""
         xp = self.xp
-        self.h = xp.where(mask, alt_m, self.h)
         p = self.P
+        if which == "gps_v":
+            self.v = xp.where(mask, meas, self.v)
+            self.P = [p[0], xp.where(mask, 0.0, p[1]), p[2], p[3], xp.where(mask, r, p[4]),
+                      xp.where(mask, 0.0, p[5]), xp.where(mask, 0.0, p[6]), p[7], p[8], p[9]]
+            self.counts["vel_resets"] += xp.count(mask)
+            return
         p0 = self.p["p0"]
+        dv = self.v - slope
+        var_v = xp.maximum(2.0 * r / (span * span), dv * dv) + p0[1]
+        self.h = xp.where(mask, meas, self.h)
+        self.v = xp.where(mask, slope, self.v)
         self.P = [xp.where(mask, r, p[0]), xp.where(mask, 0.0, p[1]), xp.where(mask, 0.0, p[2]),
-                  xp.where(mask, 0.0, p[3]), xp.where(mask, p[4] + p0[1], p[4]), xp.where(mask, 0.0, p[5]),
+                  xp.where(mask, 0.0, p[3]), xp.where(mask, var_v, p[4]), xp.where(mask, 0.0, p[5]),
                   xp.where(mask, 0.0, p[6]), xp.where(mask, p[7] + p0[2], p[7]), xp.where(mask, 0.0, p[8]), p[9]]
         self.counts["gate_resets"] += xp.count(mask)
 
     # ------------------------------------------------------------------ GPS: the EKF update
     def gps_update(self, alt_m: Any, vz_up_mps: Any = None, alt_sigma_m: Any = None,
-                   vz_sigma_mps: Any = None, h_at_sample_m: Any = None, v_at_sample_mps: Any = None) -> None:
+                   vz_sigma_mps: Any = None, h_at_sample_m: Any = None, v_at_sample_mps: Any = None,
+                   resumed: bool = False) -> None:
         """A valid GPS epoch (SPEC §6 step 5): z = [h - h_GPS, v - v_GPS] as two sequential scalar
-        updates (the velocity only when the receiver gives it), Joseph form. The baro-bias row of K
-        is zeroed except in the ``kalman`` mode (the other modes do not estimate it: Schmidt update)."""
+        updates, Joseph form: the velocity innovation is taken after the altitude's correction (the
+        velocity at the fix's time moved by the same correction), which makes the pair the joint update
+        of the fix (R diagonal). Both are gated (a fix whose altitude is rejected is not used for velocity
+        either); the velocity only when the receiver gives it. The baro-bias row of K is zeroed except in
+        the ``kalman`` mode (the other modes do not estimate it: Schmidt update). The receiver's
+        accuracies are floored at the config's noise floors (a UBX vAcc of 0 would make S = 0)."""
         xp = self.xp
         pr = self.p
         self._propagate_cov()
         kal = pr["is_kalman"]
         # altitude
-        r = pr["r_gps_h"] if alt_sigma_m is None else alt_sigma_m * alt_sigma_m
+        r = pr["r_gps_h"] if alt_sigma_m is None else xp.maximum(alt_sigma_m * alt_sigma_m, pr["r_gps_h_floor"])
         h = self.h if h_at_sample_m is None else h_at_sample_m
         nu = h - alt_m
-        p00, p01, p02, p03 = self.P[0], self.P[1], self.P[2], self.P[3]
-        s = p00 + r
+        s = self._floor_innov_var(self.P[0], r)
         ratio = abs(nu) / xp.sqrt(s)
         self.gps_ratio = ratio
-        use = self._gate("gps", ratio <= pr["gate_gps"], alt_m, r, nu)
+        tol = xp.maximum(pr["reacq_tol"], pr["gate_gps"] * xp.sqrt(2.0 * r))
+        use = self._gate("gps", ratio <= pr["gate_gps"], alt_m, r, tol, resumed)
         if use is not True and use is not False:
             nu = xp.where(self._was_reset, 0.0, nu)
         elif self._was_reset:
             nu = 0.0
+        k1_alt: Any = 0.0
         if use is not False:
             p00, p01, p02, p03 = self.P[0], self.P[1], self.P[2], self.P[3]
-            s = p00 + r
+            s = self._floor_innov_var(p00, r)
             g = 1.0 / s if use is True else xp.where(use, 1.0 / s, 0.0)
             k3 = xp.where(kal, p03 * g, 0.0) if self.is_batch else (p03 * g if kal else 0.0)
+            k1_alt = p01 * g
             self._joseph(p00 * g, p01 * g, p02 * g, k3, (p00, p01, p02, p03), s)
-            self._correct(p00 * g, p01 * g, p02 * g, k3, nu)
+            self._correct(p00 * g, k1_alt, p02 * g, k3, nu)
         # vertical velocity
-        if vz_up_mps is None:
+        if vz_up_mps is None or use is False:
             return
         rv = pr["r_gps_v"]
         if vz_sigma_mps is not None:  # the receiver's own accuracy, never below the floor
             rv = xp.where(vz_sigma_mps * vz_sigma_mps > rv, vz_sigma_mps * vz_sigma_mps, rv)
-        v = self.v if v_at_sample_mps is None else v_at_sample_mps
+        # the velocity at the fix's time, moved by the altitude update's correction of this very fix
+        v = self.v if v_at_sample_mps is None else v_at_sample_mps - k1_alt * nu
         nu_v = v - vz_up_mps
         p01, p11, p12, p13 = self.P[1], self.P[4], self.P[5], self.P[6]
-        s = p11 + rv
-        g = 1.0 / s
+        s = self._floor_innov_var(p11, rv)
+        ok_v = abs(nu_v) / xp.sqrt(s) <= pr["gate_gps"]
+        # consecutive fixes of a persisting velocity agree within 6σ·√2, or 1 m/s (a manoeuvre between fixes)
+        tol_v = xp.maximum(1.0, pr["gate_gps"] * xp.sqrt(2.0 * rv))
+        use_v = self._gate("gps_v", ok_v, vz_up_mps, rv, tol_v, resumed, None if use is True else use)
+        if use_v is False:
+            return
+        if use_v is not True:
+            nu_v = xp.where(self._was_reset, 0.0, nu_v)
+        elif self._was_reset:
+            nu_v = 0.0
+        p01, p11, p12, p13 = self.P[1], self.P[4], self.P[5], self.P[6]
+        s = self._floor_innov_var(p11, rv)
+        g = 1.0 / s if use_v is True else xp.where(use_v, 1.0 / s, 0.0)
         k3 = xp.where(kal, p13 * g, 0.0) if self.is_batch else (p13 * g if kal else 0.0)
         self._joseph(p01 * g, p11 * g, p12 * g, k3, (p01, p11, p12, p13), s)
         self._correct(p01 * g, p11 * g, p12 * g, k3, nu_v)
@@ -432,11 +547,13 @@ class VerticalChannel:
 
     @property
     def alt_std_m(self) -> Any:
-        return self.xp.sqrt(self.P[0])
+        """1σ of the altitude at ``t_s`` (P propagated to now, :meth:`output_var`)."""
+        return self.xp.sqrt(self.output_var()[0])
 
     @property
     def vz_std_mps(self) -> Any:
-        return self.xp.sqrt(self.P[4])
+        """1σ of the vertical velocity at ``t_s``."""
+        return self.xp.sqrt(self.output_var()[1])
 
     def covariance(self) -> np.ndarray:
         """P as a full matrix: (4, 4) for one filter, (N, 4, 4) for a batch."""
@@ -454,10 +571,11 @@ class VerticalChannel:
         self._propagate_cov()
         q = accel_sigma_mps2 * accel_sigma_mps2
         d2 = dt_s * dt_s
-        p = self.P
+        p = list(self.P)  # a new list: the Estimator's replay snapshots tell a changed P by identity
         p[0] = p[0] + q * d2 * d2 / 4.0
         p[1] = p[1] + q * d2 * dt_s / 2.0
         p[4] = p[4] + q * d2
+        self.P = p
 
     def shift_altitude(self, delta_m: Any) -> None:
         """Move the altitude estimate (a datum change), without touching the covariance."""

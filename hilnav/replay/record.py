@@ -11,7 +11,7 @@ Header, 32 bytes::
 
     magic        8 bytes  89 48 4E 52 0D 0A 1A 0A   ("\\x89HNR\\r\\n\\x1a\\n": a 7-bit or newline-
                                                      converting copy shows at once, as in PNG)
-    version      u16      1
+    version      u16      2
     header_len   u16      32
     session_id   u64      wall-clock start of the run in microseconds (the same in all its files)
     file_index   u32      0, 1, 2 ... within the session (rotation)
@@ -38,7 +38,7 @@ a string field is a ``H`` index into the file's string table)::
                              hdop vdop alt_std vz_std (4d) device_id (H)
     0x20 NAV     NavSolution t_s alt vz_down alt_std vz_std (5d) mode phase (2H) gps_valid (?)
                              accel_bias baro_bias baro_alt lat lon roll pitch alt_innov_ratio
-                             c1 c2 c3 (11d)
+                             c1 c2 c3 (11d) inputs_rejected repairs (2I) degraded (?)
 
 The field order is that of the dataclasses in :mod:`hilnav.samples`; a field added there without
 a new format version fails ``tests/replay/test_replay_record.py``. Values are float64, so a
@@ -46,7 +46,7 @@ recording is lossless. The service writes the samples in the order it fuses them
 solution it records is the state right after the IMU sample of its ``t_s``, so a replay with the
 same settings reproduces every recorded solution bit for bit (``hilnav replay`` checks and
 reports it). The string table is per
-file, so every file can be read alone. Size: 74 bytes per IMU record, 42 per baro, 102 per GPS, 141
+file, so every file can be read alone. Size: 74 bytes per IMU record, 42 per baro, 102 per GPS, 150
 per solution: about 18 kB/s (65 MB/h) for a 200 Hz IMU, 20 Hz baro, 10 Hz GPS and solutions.
 
 Durability
@@ -76,7 +76,7 @@ zero records (CRC-32 is affine; only if they differ are the records' own CRCs co
 damaged one), each sample type's fields as numpy columns, the objects from
 :func:`hilnav.samples.builder`. From that record on, the general path reads one record at a time,
 resynchronising after damage. Both give the same items and counters (tested against each other on
-damaged files). The format is unchanged by this: it is how version 1 is read.
+damaged files). The format is unchanged by this: it is how version 2 is read.
 """
 
 from __future__ import annotations
@@ -103,7 +103,7 @@ from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution, builder
 log = logging.getLogger(__name__)
 
 MAGIC = b"\x89HNR\r\n\x1a\n"
-VERSION = 1
+VERSION = 2  # 2: NavSolution's inputs_rejected, repairs, degraded
 SYNC = 0xA5
 FILE_SUFFIX = ".hrec"
 _FILE_RE = re.compile(r"^(\d{6})\.hrec$")
@@ -133,7 +133,7 @@ _LAYOUTS: tuple[tuple[int, type, str], ...] = (
     (T_IMU, ImuSample, "dddddddds"),
     (T_BARO, BaroSample, "dddds"),
     (T_GPS, GpsFix, "dhddddddHdddds"),
-    (T_NAV, NavSolution, "dddddss?ddddddddddd"),
+    (T_NAV, NavSolution, "dddddss?dddddddddddII?"),
 )
 
 
@@ -167,7 +167,7 @@ LAYOUTS: dict[int, _Layout] = _build_layouts()
 _BY_CLASS: dict[type, _Layout] = {lay.cls: lay for lay in LAYOUTS.values()}
 
 
-_NP_CODES = {"d": "<f8", "h": "<i2", "H": "<u2", "?": "?"}
+_NP_CODES = {"d": "<f8", "h": "<i2", "H": "<u2", "I": "<u4", "?": "?"}
 
 
 def _record_dtype(lay: _Layout) -> np.dtype:

@@ -135,6 +135,15 @@ def _in_windows(t: float, windows: Sequence[tuple[float, float]]) -> bool:
     return any(a <= t < b for a, b in windows)
 
 
+def mode_config(nav: NavConfig, mode: str) -> NavConfig:
+    """``nav`` in ``mode``, ready to run: with gains designed from the noise model (``gain_source =
+    "noise"``), designed for that mode's own law (the outage set of one law is not the other's: sinh's
+    set floored at tanh's ``adaptive_min_ratio`` is unstable). ValueError names a refused gain set."""
+    from hilnav.calib.design import resolve_gains
+
+    return resolve_gains(nav.with_(mode=mode))
+
+
 def run_mode(
     samples: Sequence[Sample],
     cfg: NavConfig,
@@ -241,7 +250,7 @@ def replay(log: LogData, settings: ReplaySettings) -> ReplayResult:
     marks = [r.t_s for r in log.recorded] if unchanged else []
     if any(b < a for a, b in itertools.pairwise(marks)):
         marks = []  # not in time order (a directory with several runs): no claim either way
-    modes = {m: run_mode(fed, settings.nav.with_(mode=m), interval, marks) for m in settings.mode_list}
+    modes = {m: run_mode(fed, mode_config(settings.nav, m), interval, marks) for m in settings.mode_list}
     result = ReplayResult(
         log, settings, t0, windows, modes, gps_fed, gps_removed, baro, len(fed),
         samples[-1].t_s - samples[0].t_s,
@@ -326,5 +335,6 @@ def statistics(res: ReplayResult) -> dict[str, Any]:
 
 
 __all__ = [
-    "ModeResult", "ReplayResult", "ReplaySettings", "cut", "replay", "reproduction", "run_mode", "statistics",
+    "ModeResult", "ReplayResult", "ReplaySettings", "cut", "mode_config", "replay", "reproduction", "run_mode",
+    "statistics",
 ]

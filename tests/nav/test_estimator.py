@@ -57,8 +57,9 @@ def test_alignment_datum_and_gyro_bias():
 
 
 def test_moving_vehicle_restarts_alignment():
+    # without GPS (with GPS and baro a moving vehicle aligns in flight: test_inflight_alignment...)
     est = Estimator(NavConfig(align_s=5.0, align_timeout_s=1000.0))
-    _fly(est, 20.0, climb=[(2.0, 1.0, 2.0), (3.0, 1.0, -2.0), (7.0, 1.0, 2.0), (8.0, 1.0, -2.0)])
+    _fly(est, 20.0, climb=[(2.0, 1.0, 2.0), (3.0, 1.0, -2.0), (7.0, 1.0, 2.0), (8.0, 1.0, -2.0)], gps=False)
     assert est.counters["align_restarts"] >= 1
     assert est.phase == "nav"
 

@@ -61,7 +61,7 @@ class Clock:
 
 
 def test_layouts_follow_the_dataclasses_field_by_field() -> None:
-    codes = {float: "d", int: "hH", bool: "?", str: "s"}
+    codes = {float: "d", int: "hHI", bool: "?", str: "s"}
     for code, cls, text in record._LAYOUTS:
         hints = typing.get_type_hints(cls)
         names = [f.name for f in dataclasses.fields(cls)]
@@ -277,15 +277,15 @@ def test_not_a_recording_and_other_versions(tmp_path: Path) -> None:
     reader = read_recording(tmp_path)
     assert _same(list(reader), items)
     assert reader.counters["bad_headers"] == 1
-    newer = tmp_path / "v2"
+    newer = tmp_path / "v3"
     path = _write(newer, items)
     data = bytearray(path.read_bytes())
-    data[8:10] = (2).to_bytes(2, "little")
+    data[8:10] = (3).to_bytes(2, "little")
     import zlib
 
     data[28:32] = zlib.crc32(bytes(data[:28])).to_bytes(4, "little")
     path.write_bytes(bytes(data))
-    with pytest.raises(RecordingError, match="version 2"):
+    with pytest.raises(RecordingError, match="version 3"):
         list(read_recording(newer))
     with pytest.raises(RecordingError, match="no such recording"):
         read_recording(tmp_path / "absent")
