@@ -11,11 +11,12 @@ named sinks.
   systemd watchdog is petted only from here, when a solution went out or the degraded state that
   withholds it has been reported (:class:`~hilnav.service.health.Watchdog`).
 
-In-flight alignment: a service started while the vehicle moves (systemd restarted it in flight), or
-whose estimator failed, cannot wait for a 10 s static alignment. It starts an estimator that aligns
-over ``INFLIGHT_ALIGN_S`` without the still test (level from the mean specific force, a large initial
-1 sigma in altitude and vertical speed, the previous gyro bias kept), then hands it the configured
-settings once it navigates.
+In-flight (re)alignment. A service started while the vehicle moves (systemd restarted it in flight)
+cannot wait for a 10 s static alignment: the estimator aligns in flight by itself when it is not still
+and has GPS and baro (``nav.inflight_align_s``, tilt from a short accelerometer average, a large 1σ).
+An estimator that fails under the service (an exception, a non-finite solution) is discarded: a new one
+is fed the last seconds of samples (RECENT_SAMPLES, kept for this) and so aligns in flight at once;
+the estimator's own re-initialisations (a runaway state it repaired) are reported the same way.
 """
 
 from __future__ import annotations
@@ -40,12 +41,9 @@ log = logging.getLogger("hilnav")
 
 # the longest the I2C worker's samples wait for the fusion step between output instants (see offer)
 HANDOFF_MAX_S = 0.1
-#: the in-flight alignment's window: the mean specific force over it levels the tilt
-INFLIGHT_ALIGN_S = 0.5
-#: its initial 1 sigma: a vehicle that moves has an unknown vertical speed (the EKF learns it from GPS)
-#: and its altitude changes over the window
-INFLIGHT_ALT_SIGMA_M = 3.0
-INFLIGHT_VZ_SIGMA_MPS = 5.0
+#: samples kept for a new estimator after a fault: about 4 s at 200 + 50 + 10 Hz (the in-flight
+#: alignment needs nav.inflight_align_s of them, 2 s by default)
+RECENT_SAMPLES = 1024
 
 
 @dataclass
@@ -54,42 +52,14 @@ class FusionStats:
     solutions: int = 0
     solutions_withheld: int = 0
     withheld_after_imu_loss: int = 0  # health periods the IMU was back but the aiding disagreed
-    estimator_faults: int = 0  # the estimator raised or went non-finite ...
-    inflight_alignments: int = 0  # ... and navigation was re-initialised in flight (or started moving)
+    estimator_faults: int = 0  # the estimator raised or went non-finite under the service ...
+    estimator_restarts: int = 0  # ... and a new one took over, fed the recent samples
+    estimator_reinits_reported: int = 0  # the estimator re-initialised itself (a repaired runaway state)
     component_errors: int = 0
     latency_ms: collections.deque[float] = field(default_factory=lambda: collections.deque(maxlen=20000))
 
     def as_dict(self) -> dict[str, int]:
         return {k: v for k, v in vars(self).items() if k != "latency_ms"}
-
-
-def inflight_config(nav: NavConfig) -> NavConfig:
-    """``nav`` for an alignment in motion: no still test (align at once over INFLIGHT_ALIGN_S, counted as
-    forced), and an initial uncertainty that covers a moving vehicle."""
-    return replace(nav, align_s=INFLIGHT_ALIGN_S, align_timeout_s=INFLIGHT_ALIGN_S,
-                   init_alt_sigma_m=max(nav.init_alt_sigma_m, INFLIGHT_ALT_SIGMA_M),
-                   init_vz_sigma_mps=max(nav.init_vz_sigma_mps, INFLIGHT_VZ_SIGMA_MPS))
-
-
-class MotionCheck:
-    """The first INFLIGHT_ALIGN_S of IMU samples at start-up: is the vehicle moving? (the estimator's own
-    still test, which it makes only at the end of its 10 s window)."""
-
-    def __init__(self, nav: NavConfig) -> None:
-        self.nav = nav
-        self.t0 = math.nan
-        self.fmin, self.fmax, self.wmax = math.inf, -math.inf, 0.0
-        self.done = False
-
-    def moving(self, s: ImuSample) -> bool:
-        if math.isnan(self.t0):
-            self.t0 = s.t_s
-        fn = math.sqrt(s.ax_mps2 ** 2 + s.ay_mps2 ** 2 + s.az_mps2 ** 2)
-        self.fmin, self.fmax = min(self.fmin, fn), max(self.fmax, fn)
-        self.wmax = max(self.wmax, math.sqrt(s.gx_radps ** 2 + s.gy_radps ** 2 + s.gz_radps ** 2))
-        if s.t_s - self.t0 >= INFLIGHT_ALIGN_S:
-            self.done = True
-        return (self.fmax - self.fmin) >= 2.0 * self.nav.still_accel_mps2 or self.wmax >= self.nav.still_gyro_radps
 
 
 class Fusion:
@@ -108,8 +78,8 @@ class Fusion:
         self.stats = FusionStats()
         self.gate = PublishGate()
         self.estimator = Estimator(nav)
-        self._motion: MotionCheck | None = MotionCheck(nav)
-        self._inflight = False  # the estimator aligns in flight; it gets ``nav`` once it navigates
+        self._recent: collections.deque[Any] = collections.deque(maxlen=RECENT_SAMPLES)
+        self._reinits_seen = 0  # the estimator's own re-initialisations reported so far
         self._call_soon = call_soon
         # the output instants: multiples of this period in sample time, the grid the MAVLink component
         # paces its position streams on as well (MavlinkComponent.tick)
@@ -185,6 +155,7 @@ class Fusion:
         imu_st, baro_st, gps_st = sensors["imu"], sensors["baro"], sensors["gps"]
         rec = self.recorder
         comp = self.component
+        recent = self._recent.append
         t_end_s = max(s.t_s for s in samples) if samples else -math.inf
         for s in samples:
             kind = type(s)
@@ -194,11 +165,9 @@ class Fusion:
                 sol = self._solution(est, now)
                 est = self.estimator  # a new one if that solution was a fault
                 pending = False
+            recent(s)
             if kind is ImuSample:
                 imu_st.seen(now, (s.ax_mps2, s.ay_mps2, s.az_mps2, s.gx_radps))
-                if self._motion is not None:
-                    self._check_motion(s, now)
-                    est = self.estimator
             elif kind is BaroSample:
                 baro_st.seen(now, s.pressure_pa)
             elif kind is GpsFix and s.valid:
@@ -231,7 +200,11 @@ class Fusion:
             sol = self._solution(est, now)
         if sol is not None:
             self._emit(sol, now)
-        if gate.state in (GateState.ALIGNING, GateState.ESTIMATOR_FAULT) and self.estimator.phase == PHASE_NAV:
+        est = self.estimator
+        if est.counters.get("reinits", 0) != self._reinits_seen:
+            self._reinits_seen = est.counters.get("reinits", 0)
+            self._estimator_reinitialised(now)
+        if gate.state in (GateState.ALIGNING, GateState.ESTIMATOR_FAULT) and est.phase == PHASE_NAV:
             self._aligned(now)
         # the watchdog: solutions went out, or the state that withholds them is what HEARTBEAT says
         if self._published or self._reported_reason == gate.reason or gate.state is GateState.ALIGNING:
@@ -278,47 +251,40 @@ class Fusion:
             self.stats.latency_ms.append((self.clock.now() - sol.t_s) * 1000.0)
 
     # --- alignment, in flight and after a fault --------------------------------------------------
-    def _check_motion(self, s: ImuSample, now: float) -> None:
-        m = self._motion
-        assert m is not None
-        moving = m.moving(s) or self.estimator.counters["align_restarts"] > 0
-        if moving:
-            log.warning("moving at start-up: aligning in flight (%.1f s, large initial uncertainty) instead of "
-                        "the %g s static alignment", INFLIGHT_ALIGN_S, self.nav.align_s)
-            self._start_inflight(None)
-        if moving or (m.done and self.estimator.phase == PHASE_NAV):
-            self._motion = None
-        elif m.done:
-            self._motion = MotionCheck(self.nav)  # still so far: keep watching until the static alignment ends
-
-    def _start_inflight(self, previous: Estimator | None) -> None:
-        est = Estimator(inflight_config(self.nav))
-        if previous is not None and all(math.isfinite(b) for b in previous.gyro_bias):
-            est.gyro_bias = previous.gyro_bias  # learnt at the static alignment; still the best there is
-        self.estimator = est
-        self._inflight = True
-        self.stats.inflight_alignments += 1
-
     def _estimator_fault(self, now: float, what: str, exc: BaseException | None) -> None:
+        """The estimator raised or produced a non-finite solution: withheld at once (ESTIMATOR_FAULT), and a
+        new estimator fed the recent samples, so that it aligns in flight now (RECOVERING) rather than in
+        a few seconds. The old one is discarded: its state is not to be trusted any more."""
         self.stats.estimator_faults += 1
         n = self.stats.estimator_faults
         if n in (1, 10, 100, 1000) or n % 10000 == 0:
             log.error("estimator fault (%d so far): %s; re-initialising navigation in flight", n, what,
                       exc_info=exc)
-        self._motion = None
-        self._start_inflight(self.estimator)
         if (tr := self.gate.estimator_failed(now)) is not None:
+            self._transition(tr)
+        old = self.estimator
+        est = Estimator(self.nav)
+        if all(math.isfinite(b) for b in old.gyro_bias):
+            est.gyro_bias = old.gyro_bias  # learnt at the static alignment; still the best there is
+        self.estimator = est
+        self.stats.estimator_restarts += 1
+        self._reinits_seen = 0
+        for s in list(self._recent):
+            try:
+                est.update(s)
+            except Exception:  # the new one fails on the same data: it starts from what comes next
+                self.estimator = Estimator(self.nav)
+                break
+
+    def _estimator_reinitialised(self, now: float) -> None:
+        """The estimator repaired a runaway state by re-initialising from the aiding (counted by it): a
+        published solution is reported degraded until GPS/baro agree with the new state."""
+        self.stats.estimator_reinits_reported += 1
+        if self.gate.publishing and (tr := self.gate.estimator_failed(now)) is not None:
             self._transition(tr)
 
     def _aligned(self, now: float) -> None:
         est = self.estimator
-        if self._inflight:
-            self._inflight = False
-            try:
-                est.reconfigure(self.nav)  # the configured settings from now on (the state carries over)
-            except Exception as exc:
-                self._estimator_fault(now, f"reconfigure: {exc}", exc)
-                return
         if (tr := self.gate.aligned(now)) is not None:
             self._transition(tr)
         if self.on_aligned is not None:
@@ -397,4 +363,4 @@ def status_line(e: Estimator, h: Health | None, gate_state: str) -> str:
             f"GPS {'valid' if s.gps_valid else 'INVALID'}  {sens}  [{gate_state}]")
 
 
-__all__ = ["Fusion", "FusionStats", "inflight_config"]
+__all__ = ["RECENT_SAMPLES", "Fusion", "FusionStats"]

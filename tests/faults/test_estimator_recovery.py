@@ -89,9 +89,11 @@ def test_an_estimator_fault_in_flight_is_withheld_reported_and_recovered() -> No
                 _, _, healthy = h.sensor_bitmaps()
                 assert h.system_status == MAV_STATE_CRITICAL and not healthy & SENSOR_BITS_NAV, st
         c = svc.counters()["service"]
-        assert c["estimator_faults"] == 1 and c["inflight_alignments"] == 1
+        assert c["estimator_faults"] == 1 and c["estimator_restarts"] == 1
         assert svc.estimator is not est
-        assert GateState.ESTIMATOR_FAULT in states and GateState.RECOVERING in states
+        # withheld from the fault on (ESTIMATOR_FAULT: the new estimator, fed the recent samples, navigates
+        # within the same fusion step), then published degraded (RECOVERING) until GPS/baro agree
+        assert svc.fusion.gate.counts["estimator_fault"] == 1 and GateState.RECOVERING in states
         assert first_back - last_out <= 1.0, (last_out, first_back)  # withheld for at most a second
         i_ok = next(i for i, s in enumerate(states) if s in (GateState.PROBATION, GateState.NAVIGATING)
                     and i > states.index(GateState.RECOVERING))
@@ -128,7 +130,7 @@ def test_started_in_flight_it_navigates_within_5_s_with_an_honest_sigma() -> Non
             if svc.fusion.gate.publishing:
                 sol = svc.estimator.solution()
                 errors.append((abs(alt_error_m(svc)), sol.alt_std_m))
-        assert svc.counters()["service"]["inflight_alignments"] == 1
+        assert svc.counters()["estimator"]["align_inflight"] == 1
         assert t_nav - t0 <= 5.0, t_nav - t0
         # the in-flight alignment's own 1 sigma covers its error (+ half the 0.1 m NMEA resolution) ...
         first = errors[:50]  # the first 5 s of solutions
