@@ -329,7 +329,9 @@ def nav_pvt_fix(pvt: ubx.NavPvt, t_s: float, device_id: str = "gps0") -> GpsFix:
 
 # --- the receiver --------------------------------------------------------------------------------
 class GpsReceiver:
-    """A GPS receiver on ``port``. Raises :class:`GpsError` if the port cannot be opened.
+    """A GPS receiver on ``port``. The constructor checks the settings and opens nothing; :meth:`start`
+    (or ``with``) opens the port and sets the receiver up, raising :class:`GpsError` if the port cannot
+    be opened.
 
     Counters: ``sentences_ok``, ``checksum_errors`` (NMEA missing/wrong checksum and UBX Fletcher
     failures), ``malformed``, ``bytes_garbage``, ``ubx_ok``, ``fixes``, ``port_errors`` (the device
@@ -389,17 +391,27 @@ class GpsReceiver:
         self._decoder_bug_logged = False
         self._backoff_s = REOPEN_BACKOFF_MIN_S
         self._reopen_at_s = 0.0
+        self._ser: serial.Serial | None = None
+        self._setup = (mtk_setup, target_baud, rate_hz)
+        self.started = False
+
+    def start(self) -> None:
+        """Open the port and set the receiver up (UBX: NAV-PVT every epoch; MTK: the PMTK set-up)."""
+        if self.started:
+            return
         try:
-            self._ser: serial.Serial | None = self._open(baudrate)
+            self._ser = self._open(self.baudrate)
         except (OSError, serial.SerialException) as exc:
             raise GpsError(
-                f"cannot open GPS port {port}: {exc}; check the device path and that the user is in "
+                f"cannot open GPS port {self.port}: {exc}; check the device path and that the user is in "
                 "the dialout group"
             ) from None
-        if protocol == "ubx":
+        self.started = True
+        if self.protocol == "ubx":
             self._write(ubx.cfg_msg_rate(ubx.CLS_NAV, ubx.ID_NAV_PVT, 1))
+        mtk_setup, target_baud, rate_hz = self._setup
         if mtk_setup:
-            self._mtk_setup(target_baud, rate_hz)
+            self.setup_problems = mtk_configure(self, target_baud, rate_hz)
 
     # --- counters ---------------------------------------------------------------------------------
     @property
@@ -444,6 +456,7 @@ class GpsReceiver:
             self._ser = None
 
     def __enter__(self) -> GpsReceiver:
+        self.start()
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -485,6 +498,8 @@ class GpsReceiver:
 
     def _read_bytes(self) -> bytes:
         if self._ser is None:
+            if not self.started:  # never opened: nothing to reopen
+                return b""
             self._maybe_reopen()
             if self._ser is None:
                 return b""
@@ -608,34 +623,38 @@ class GpsReceiver:
             return f"{sentence}: receiver answered PMTK001,{command},{flag} ({mtk.ACK_FLAGS.get(flag, 'unknown')})"
         return None
 
-    def _mtk_setup(self, target_baud: int | None, rate_hz: float | None) -> None:
-        problems: list[str] = []
-        if target_baud is not None and target_baud != self.baudrate:
-            # PMTK251 is not acknowledged: the receiver switches at once; confirm with a valid sentence
-            self._write(mtk.set_baud(target_baud))
-            self._sleep(0.05)  # let the command leave the UART before the line speed changes
-            self.close()
-            self.baudrate = target_baud
-            try:
-                self._ser = self._open(target_baud)
-            except (OSError, serial.SerialException) as exc:
-                self._lost(exc)
-            before = self.sentences_ok
-            if not self._pump_until(lambda: self.sentences_ok > before, max(self.ack_timeout_s, 1.5)):
-                problems.append(
-                    f"no valid sentence at {target_baud} Bd after {mtk.set_baud(target_baud)}: the receiver "
-                    "may still be at the old rate (power-cycle it, or set the old rate as gps baud)"
-                )
-        for sentence, cmd in (
-            (mtk.set_output(), mtk.CMD_SET_OUTPUT),
-            *(((mtk.set_rate(rate_hz), mtk.CMD_SET_RATE),) if rate_hz is not None else ()),
-        ):
-            problem = self.send_pmtk(sentence, cmd)
-            if problem:
-                problems.append(problem)
-        for p in problems:
-            log.warning("GPS set-up on %s: %s", self.port, p)
-        self.setup_problems = problems
+
+def mtk_configure(rx: GpsReceiver, target_baud: int | None, rate_hz: float | None) -> list[str]:
+    """The MTK set-up of a started receiver: the baud rate (PMTK251, confirmed by a valid sentence at the
+    new rate), the sentence selection (PMTK314) and the fix rate (PMTK220). Returns what it could not
+    confirm (each also logged)."""
+    problems: list[str] = []
+    if target_baud is not None and target_baud != rx.baudrate:
+        # PMTK251 is not acknowledged: the receiver switches at once; confirm with a valid sentence
+        rx._write(mtk.set_baud(target_baud))
+        rx._sleep(0.05)  # let the command leave the UART before the line speed changes
+        rx.close()
+        rx.baudrate = target_baud
+        try:
+            rx._ser = rx._open(target_baud)
+        except (OSError, serial.SerialException) as exc:
+            rx._lost(exc)
+        before = rx.sentences_ok
+        if not rx._pump_until(lambda: rx.sentences_ok > before, max(rx.ack_timeout_s, 1.5)):
+            problems.append(
+                f"no valid sentence at {target_baud} Bd after {mtk.set_baud(target_baud)}: the receiver "
+                "may still be at the old rate (power-cycle it, or set the old rate as gps baud)"
+            )
+    for sentence, cmd in (
+        (mtk.set_output(), mtk.CMD_SET_OUTPUT),
+        *(((mtk.set_rate(rate_hz), mtk.CMD_SET_RATE),) if rate_hz is not None else ()),
+    ):
+        problem = rx.send_pmtk(sentence, cmd)
+        if problem:
+            problems.append(problem)
+    for p in problems:
+        log.warning("GPS set-up on %s: %s", rx.port, p)
+    return problems
 
 
-__all__ = ["EpochAssembler", "GpsError", "GpsReceiver", "StreamFramer", "nav_pvt_fix"]
+__all__ = ["EpochAssembler", "GpsError", "GpsReceiver", "StreamFramer", "mtk_configure", "nav_pvt_fix"]

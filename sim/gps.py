@@ -128,82 +128,27 @@ class Epoch:
     ve_mps: float
 
 
-class SimGps:
-    """A GPS receiver behind a pty. Not thread-safe by itself: use start_thread or pump from one place."""
+class _ReceiverLine:
+    """The receiver's serial line: the pty (published behind ``link_path``), the host's line speed, and the
+    PMTK commands (and UBX polls) that come in on it. Part of :class:`SimGps`."""
 
-    def __init__(
-        self,
-        world: TruthSource,
-        clock: Clock,
-        *,
-        rng: np.random.Generator,
-        rate_hz: float = 10.0,
-        protocol: Literal["nmea", "ubx", "both"] = "nmea",
-        errors: GpsErrors | None = None,
-        faults: GpsFaults | None = None,
-        link_path: str | os.PathLike[str] | None = None,
-        baud: int = 9600,
-        check_host_baud: bool = True,
-        talker: str = "GP",
-        utc0: datetime = datetime(2026, 6, 1, 12, 0, 0, tzinfo=UTC),
-        geoid_sep_m: float = 47.0,
-        num_sv: int = 10,
-        hdop: float = 0.9,
-        vdop: float = 1.2,
-    ) -> None:
-        if protocol not in ("nmea", "ubx", "both"):
-            raise ValueError(f"protocol must be 'nmea', 'ubx' or 'both', got {protocol!r}")
-        if not 0.1 <= rate_hz <= 10.0:
-            raise ValueError(f"rate_hz must be within 0.1..10 (an MTK receiver's range), got {rate_hz!r}")
-        if baud not in BAUDS:
-            raise ValueError(f"baud must be one of {BAUDS}, got {baud!r}")
-        if len(talker) != 2:
-            raise ValueError(f"talker must be two letters (GP, GN, ...), got {talker!r}")
-        self.faults = faults or GpsFaults()
-        if self.faults.disconnect_windows and link_path is None:
-            raise ValueError("GpsFaults.disconnect_windows needs link_path: the path that survives a reconnect")
-        self.world = world
-        self.clock = clock
-        self.rng = rng
-        # faults draw from their own stream so that switching a fault on leaves the sensor errors alone
-        self.fault_rng = np.random.default_rng(int(rng.integers(0, 2**63)))
-        self.errors = errors or GpsErrors()
-        self.error_model = GpsErrorModel(self.errors, rng)
-        self.protocol = protocol
-        self.period_s = 1.0 / rate_hz
-        self.baud = baud
-        self.check_host_baud = check_host_baud
-        self.talker = talker
-        self.utc0 = utc0
-        self.geoid_sep_m = geoid_sep_m
-        self.num_sv = num_sv
-        self.hdop = hdop
-        self.vdop = vdop
-        self.rates = dict(DEFAULT_RATES)
-        self.injected: Counter[str] = new_counter()
-        self.stats: Counter[str] = new_counter()
-        self.commands: list[str] = []  # every PMTK command understood, as received (without $ and *hh)
-        self.last_epoch: Epoch | None = None
-        self._last_pvt: bytes | None = None
-        self._epoch_index = 0
-        self._t_prev_epoch: float | None = None
-        self._jump_sign = 1.0
-        self._jump_event = -1
-        self._inbuf = bytearray()
-        self._link_path = os.fspath(link_path) if link_path is not None else None
-        self._master: int | None = None
-        self._slave: int | None = None
-        self._tty_name = ""
-        self._disconnected = False
-        self._lock = threading.Lock()
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
-        # epochs fall on whole multiples of the fix interval, counted in integers so that long runs do
-        # not drift off them (a receiver aligns its fixes to GPS time the same way)
-        self._next_k = math.ceil(clock.now() / self.period_s - 1e-9)
-        self._open_pty()
+    baud: int
+    check_host_baud: bool
+    protocol: str
+    period_s: float
+    clock: Clock
+    rates: dict[str, int]
+    stats: Counter[str]
+    commands: list[str]
+    fault_rng: np.random.Generator
+    _master: int | None
+    _slave: int | None
+    _tty_name: str
+    _link_path: str | None
+    _inbuf: bytearray
+    _last_pvt: bytes | None
+    _next_k: int
 
-    # --- the pty --------------------------------------------------------------------------------
     def _open_pty(self) -> None:
         master, slave = os.openpty()
         tty.setraw(slave)  # drivers.md 4: a cooked pty rewrites CRLF and echoes
@@ -248,30 +193,6 @@ class SimGps:
     def _baud_matches(self) -> bool:
         return not self.check_host_baud or self.host_baud() == self.baud
 
-    # --- the main step --------------------------------------------------------------------------
-    def pump(self) -> int:
-        """Bring the receiver up to ``clock.now()``: link faults, commands, due epochs. Returns epochs."""
-        with self._lock:
-            now = self.clock.now()
-            gone = in_windows(now, self.faults.disconnect_windows)
-            if gone and not self._disconnected:
-                self._close_pty()
-                self._disconnected = True
-                self.injected["disconnect"] += 1
-            elif not gone and self._disconnected:
-                self._open_pty()
-                self._disconnected = False
-                self._inbuf.clear()
-            if not self._disconnected:
-                self._read_commands()
-            n = 0
-            while (t_e := round(self._next_k * self.period_s, 9)) <= now + 1e-9:
-                self._epoch(t_e)
-                self._next_k += 1
-                n += 1
-            return n
-
-    # --- commands from the host -----------------------------------------------------------------
     def _read_commands(self) -> None:
         assert self._master is not None
         while True:
@@ -389,59 +310,48 @@ class SimGps:
         if baud in BAUDS:
             self.baud = baud
 
-    # --- epochs ---------------------------------------------------------------------------------
-    def _epoch(self, t_e: float) -> None:
-        f = self.faults
-        rng = self.fault_rng
-        self.stats["epochs"] += 1
-        self._epoch_index += 1
-        truth = self.world.state(t_e)
-        dt = 0.0 if self._t_prev_epoch is None else t_e - self._t_prev_epoch
-        self._t_prev_epoch = t_e
-        # the error models advance every epoch, fix or not, so faults do not shift the noise
-        alt = float(self.error_model.alt.apply(np.array(truth.alt_msl_m), dt))
-        vz = float(self.error_model.vz.apply(np.array(truth.vel_ned_mps[2]), dt))
-        dn, de = self.error_model.horiz.apply(np.zeros(2), dt)
-        vn, ve = self.error_model.vel_ne.apply(truth.vel_ned_mps[:2], dt)
-        # only what reaches the line counts as injected: a silent epoch carries no other fault
-        if in_windows(t_e, f.silent_windows) or self._disconnected:
-            if not self._disconnected:
-                self.injected["silent"] += 1
+    def _write(self, messages: list[bytes]) -> None:
+        if self._master is None:
             return
-        fix = not in_windows(t_e, f.no_fix_windows)
-        if f.jump_every_s > 0.0 and t_e >= f.jump_every_s and (t_e % f.jump_every_s) < f.jump_len_s:
-            event = int(t_e // f.jump_every_s)
-            if event != self._jump_event:
-                self._jump_event = event
-                self._jump_sign = 1.0 if rng.random() < 0.5 else -1.0
-            alt += self._jump_sign * f.jump_m
-            dn += f.jump_m
-            if fix:
-                self.injected["jump"] += 1
-        rm, rn = earth_radii_m(math.radians(truth.lat_deg))
-        lat = truth.lat_deg + math.degrees(dn / (float(rm) + truth.alt_msl_m))
-        lon = truth.lon_deg + math.degrees(de / ((float(rn) + truth.alt_msl_m) * math.cos(math.radians(lat))))
-        if not fix:
-            self.injected["no_fix"] += 1
-        nan = math.nan
-        self.last_epoch = Epoch(
-            t_e, fix, truth.alt_msl_m, truth.vz_down_mps,
-            alt if fix else nan, vz if fix else nan, lat if fix else nan, lon if fix else nan,
-            float(vn) if fix else nan, float(ve) if fix else nan,
-        )
-        messages: list[bytes] = []
-        if self.protocol in ("nmea", "both"):
-            messages += self._nmea_epoch(t_e, fix, lat, lon, alt, float(vn), float(ve))
-        if self.protocol in ("ubx", "both"):
-            pvt = self._nav_pvt(t_e, fix, lat, lon, alt, float(vn), float(ve), vz)
-            self._last_pvt = pvt
-            messages.append(pvt)
-        # the link's capacity first, so that a fault is only counted on a message that is sent
-        messages = self._corrupt(self._fit_baud(messages))
-        if f.garbage_rate > 0.0 and rng.random() < f.garbage_rate:
-            messages.insert(0, rng.integers(0, 256, f.garbage_len, dtype=np.uint8).tobytes())
-            self.injected["garbage"] += 1
-        self._write(messages)
+        data = bytearray()
+        for m in messages:
+            data += m
+            self.stats["messages"] += 1
+        if not data:
+            return
+        if not self._baud_matches():
+            # the host samples the line at another speed: it sees noise, not our bytes
+            data = bytearray(self.fault_rng.integers(0, 256, len(data), dtype=np.uint8).tobytes())
+            self.stats["baud_mismatch_bytes"] += len(data)
+        try:
+            n = os.write(self._master, bytes(data))
+        except (BlockingIOError, InterruptedError):
+            n = 0
+        except OSError:
+            n = 0
+        self.stats["bytes_written"] += n
+        self.stats["bytes_dropped"] += len(data) - n
+
+
+class _EpochMessages:
+    """What one epoch puts on the line: NMEA sentences or UBX NAV-PVT, the faults on the way out, and what
+    the line's speed can carry. Part of :class:`SimGps`."""
+
+    utc0: datetime
+    talker: str
+    num_sv: int
+    hdop: float
+    vdop: float
+    geoid_sep_m: float
+    baud: int
+    period_s: float
+    rates: dict[str, int]
+    errors: GpsErrors
+    faults: GpsFaults
+    fault_rng: np.random.Generator
+    injected: Counter[str]
+    stats: Counter[str]
+    _epoch_index: int
 
     def _utc(self, t_s: float) -> datetime:
         return self.utc0 + timedelta(seconds=t_s)
@@ -519,7 +429,6 @@ class SimGps:
         )
         return ubx_frame(0x01, 0x07, payload)
 
-    # --- faults on the way out ------------------------------------------------------------------
     def _corrupt(self, messages: list[bytes]) -> list[bytes]:
         f = self.faults
         rng = self.fault_rng
@@ -560,27 +469,158 @@ class SimGps:
             used += len(m)
         return out
 
-    def _write(self, messages: list[bytes]) -> None:
-        if self._master is None:
-            return
-        data = bytearray()
-        for m in messages:
-            data += m
-            self.stats["messages"] += 1
-        if not data:
-            return
-        if not self._baud_matches():
-            # the host samples the line at another speed: it sees noise, not our bytes
-            data = bytearray(self.fault_rng.integers(0, 256, len(data), dtype=np.uint8).tobytes())
-            self.stats["baud_mismatch_bytes"] += len(data)
-        try:
-            n = os.write(self._master, bytes(data))
-        except (BlockingIOError, InterruptedError):
+
+class SimGps(_ReceiverLine, _EpochMessages):
+    """A GPS receiver behind a pty. Not thread-safe by itself: use start_thread or pump from one place."""
+
+    def __init__(
+        self,
+        world: TruthSource,
+        clock: Clock,
+        *,
+        rng: np.random.Generator,
+        rate_hz: float = 10.0,
+        protocol: Literal["nmea", "ubx", "both"] = "nmea",
+        errors: GpsErrors | None = None,
+        faults: GpsFaults | None = None,
+        link_path: str | os.PathLike[str] | None = None,
+        baud: int = 9600,
+        check_host_baud: bool = True,
+        talker: str = "GP",
+        utc0: datetime = datetime(2026, 6, 1, 12, 0, 0, tzinfo=UTC),
+        geoid_sep_m: float = 47.0,
+        num_sv: int = 10,
+        hdop: float = 0.9,
+        vdop: float = 1.2,
+    ) -> None:
+        if protocol not in ("nmea", "ubx", "both"):
+            raise ValueError(f"protocol must be 'nmea', 'ubx' or 'both', got {protocol!r}")
+        if not 0.1 <= rate_hz <= 10.0:
+            raise ValueError(f"rate_hz must be within 0.1..10 (an MTK receiver's range), got {rate_hz!r}")
+        if baud not in BAUDS:
+            raise ValueError(f"baud must be one of {BAUDS}, got {baud!r}")
+        if len(talker) != 2:
+            raise ValueError(f"talker must be two letters (GP, GN, ...), got {talker!r}")
+        self.faults = faults or GpsFaults()
+        if self.faults.disconnect_windows and link_path is None:
+            raise ValueError("GpsFaults.disconnect_windows needs link_path: the path that survives a reconnect")
+        self.world = world
+        self.clock = clock
+        self.rng = rng
+        # faults draw from their own stream so that switching a fault on leaves the sensor errors alone
+        self.fault_rng = np.random.default_rng(int(rng.integers(0, 2**63)))
+        self.errors = errors or GpsErrors()
+        self.error_model = GpsErrorModel(self.errors, rng)
+        self.protocol = protocol
+        self.period_s = 1.0 / rate_hz
+        self.baud = baud
+        self.check_host_baud = check_host_baud
+        self.talker = talker
+        self.utc0 = utc0
+        self.geoid_sep_m = geoid_sep_m
+        self.num_sv = num_sv
+        self.hdop = hdop
+        self.vdop = vdop
+        self.rates = dict(DEFAULT_RATES)
+        self.injected: Counter[str] = new_counter()
+        self.stats: Counter[str] = new_counter()
+        self.commands: list[str] = []  # every PMTK command understood, as received (without $ and *hh)
+        self.last_epoch: Epoch | None = None
+        self._last_pvt: bytes | None = None
+        self._epoch_index = 0
+        self._t_prev_epoch: float | None = None
+        self._jump_sign = 1.0
+        self._jump_event = -1
+        self._inbuf = bytearray()
+        self._link_path = os.fspath(link_path) if link_path is not None else None
+        self._master: int | None = None
+        self._slave: int | None = None
+        self._tty_name = ""
+        self._disconnected = False
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        # epochs fall on whole multiples of the fix interval, counted in integers so that long runs do
+        # not drift off them (a receiver aligns its fixes to GPS time the same way)
+        self._next_k = math.ceil(clock.now() / self.period_s - 1e-9)
+        self._open_pty()
+
+    # --- the main step --------------------------------------------------------------------------
+    def pump(self) -> int:
+        """Bring the receiver up to ``clock.now()``: link faults, commands, due epochs. Returns epochs."""
+        with self._lock:
+            now = self.clock.now()
+            gone = in_windows(now, self.faults.disconnect_windows)
+            if gone and not self._disconnected:
+                self._close_pty()
+                self._disconnected = True
+                self.injected["disconnect"] += 1
+            elif not gone and self._disconnected:
+                self._open_pty()
+                self._disconnected = False
+                self._inbuf.clear()
+            if not self._disconnected:
+                self._read_commands()
             n = 0
-        except OSError:
-            n = 0
-        self.stats["bytes_written"] += n
-        self.stats["bytes_dropped"] += len(data) - n
+            while (t_e := round(self._next_k * self.period_s, 9)) <= now + 1e-9:
+                self._epoch(t_e)
+                self._next_k += 1
+                n += 1
+            return n
+
+    # --- epochs ---------------------------------------------------------------------------------
+    def _epoch(self, t_e: float) -> None:
+        f = self.faults
+        rng = self.fault_rng
+        self.stats["epochs"] += 1
+        self._epoch_index += 1
+        truth = self.world.state(t_e)
+        dt = 0.0 if self._t_prev_epoch is None else t_e - self._t_prev_epoch
+        self._t_prev_epoch = t_e
+        # the error models advance every epoch, fix or not, so faults do not shift the noise
+        alt = float(self.error_model.alt.apply(np.array(truth.alt_msl_m), dt))
+        vz = float(self.error_model.vz.apply(np.array(truth.vel_ned_mps[2]), dt))
+        dn, de = self.error_model.horiz.apply(np.zeros(2), dt)
+        vn, ve = self.error_model.vel_ne.apply(truth.vel_ned_mps[:2], dt)
+        # only what reaches the line counts as injected: a silent epoch carries no other fault
+        if in_windows(t_e, f.silent_windows) or self._disconnected:
+            if not self._disconnected:
+                self.injected["silent"] += 1
+            return
+        fix = not in_windows(t_e, f.no_fix_windows)
+        if f.jump_every_s > 0.0 and t_e >= f.jump_every_s and (t_e % f.jump_every_s) < f.jump_len_s:
+            event = int(t_e // f.jump_every_s)
+            if event != self._jump_event:
+                self._jump_event = event
+                self._jump_sign = 1.0 if rng.random() < 0.5 else -1.0
+            alt += self._jump_sign * f.jump_m
+            dn += f.jump_m
+            if fix:
+                self.injected["jump"] += 1
+        rm, rn = earth_radii_m(math.radians(truth.lat_deg))
+        lat = truth.lat_deg + math.degrees(dn / (float(rm) + truth.alt_msl_m))
+        lon = truth.lon_deg + math.degrees(de / ((float(rn) + truth.alt_msl_m) * math.cos(math.radians(lat))))
+        if not fix:
+            self.injected["no_fix"] += 1
+        nan = math.nan
+        self.last_epoch = Epoch(
+            t_e, fix, truth.alt_msl_m, truth.vz_down_mps,
+            alt if fix else nan, vz if fix else nan, lat if fix else nan, lon if fix else nan,
+            float(vn) if fix else nan, float(ve) if fix else nan,
+        )
+        messages: list[bytes] = []
+        if self.protocol in ("nmea", "both"):
+            messages += self._nmea_epoch(t_e, fix, lat, lon, alt, float(vn), float(ve))
+        if self.protocol in ("ubx", "both"):
+            pvt = self._nav_pvt(t_e, fix, lat, lon, alt, float(vn), float(ve), vz)
+            self._last_pvt = pvt
+            messages.append(pvt)
+        # the link's capacity first, so that a fault is only counted on a message that is sent
+        messages = self._corrupt(self._fit_baud(messages))
+        if f.garbage_rate > 0.0 and rng.random() < f.garbage_rate:
+            messages.insert(0, rng.integers(0, 256, f.garbage_len, dtype=np.uint8).tobytes())
+            self.injected["garbage"] += 1
+        self._write(messages)
 
     # --- lifetime -------------------------------------------------------------------------------
     def next_event_s(self) -> float:

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from typing import Protocol
 
 import numpy as np
 
@@ -124,7 +125,134 @@ def reset_registers() -> bytearray:
     return regs
 
 
-class SimMPU6050:
+class _Chip(Protocol):
+    """What the register file needs of the chip model (the self-type of :class:`_RegisterFile`)."""
+
+    regs: bytearray
+    fifo: bytearray
+    clock: Clock
+    stats: Counter[str]
+    _ptr: int
+    _last_fifo_byte: int
+    _count_latch: int | None
+    _next_sample_t: float | None
+    _ahead: _Ahead | None
+
+    @property
+    def running(self) -> bool: ...
+
+    def _update(self) -> None: ...
+
+    def _device_reset(self) -> None: ...
+
+    def _restart_sample_clock(self, t: float) -> None: ...
+
+    def _read_fifo(self, n: int) -> bytearray: ...
+
+    def _read_reg(self, r: int) -> int: ...
+
+    def _write_reg(self, r: int, v: int) -> None: ...
+
+
+class _RegisterFile:
+    """The MPU-6050's I2C slave side: one ``write(bytes)`` / ``read(n)`` per transaction, the register
+    pointer, the register semantics (read-to-clear, the FIFO count latch, resets) and the FIFO port.
+    Part of :class:`SimMPU6050`."""
+
+    _count_latch: int | None
+    _next_sample_t: float | None
+    _ahead: _Ahead | None
+
+    def write(self: _Chip, data: bytes) -> None:
+        self._update()
+        if not data:
+            return
+        self._ptr = data[0] & 0x7F
+        for v in data[1:]:
+            self._write_reg(self._ptr, v)
+            if self._ptr != FIFO_R_W:
+                self._ptr = (self._ptr + 1) & 0x7F
+
+    def read(self: _Chip, n: int) -> bytes:
+        self._update()
+        if self._ptr == FIFO_R_W:
+            out = self._read_fifo(n)
+        else:
+            out = bytearray()
+            for _ in range(n):
+                out.append(self._read_reg(self._ptr))
+                if self._ptr != FIFO_R_W:
+                    self._ptr = (self._ptr + 1) & 0x7F
+        if self.regs[INT_PIN_CFG] & INT_RD_CLEAR:
+            self.regs[INT_STATUS] = 0
+        return bytes(out)
+
+    def _read_fifo(self: _Chip, n: int) -> bytearray:
+        """A burst read of FIFO_R_W: the register address does not advance (drivers.md §1), each byte is the
+        FIFO's oldest, and an emptied FIFO repeats the last byte read (RM p.44)."""
+        take = min(n, len(self.fifo))
+        out = self.fifo[:take]
+        del self.fifo[:take]
+        if take:
+            self._last_fifo_byte = out[-1]
+        if take < n:
+            out += bytes([self._last_fifo_byte]) * (n - take)
+        return out
+
+    def _read_reg(self: _Chip, r: int) -> int:
+        if r == INT_STATUS:
+            v = self.regs[INT_STATUS]
+            self.regs[INT_STATUS] = 0
+            return v
+        if r == FIFO_COUNTH:
+            latch = self._count_latch = len(self.fifo)  # RM p.43: reading COUNTH latches both bytes
+            return latch >> 8
+        if r == FIFO_COUNTL:
+            count = self._count_latch if self._count_latch is not None else len(self.fifo)
+            self._count_latch = None
+            return count & 0xFF
+        if r == FIFO_R_W:  # a burst that started below 0x74 and ran into it
+            return self._read_fifo(1)[0]
+        return self.regs[r]
+
+    def _write_reg(self: _Chip, r: int, v: int) -> None:
+        if r in _READ_ONLY or r == FIFO_R_W:
+            self.stats["write_ignored"] += 1
+            return
+        self._ahead = None  # rate, filter, ranges, FIFO contents, power: the samples ahead may be stale
+        now = self.clock.now()
+        if r == PWR_MGMT_1:
+            if v & PWR_DEVICE_RESET:
+                self._device_reset()
+                return
+            was_running = self.running
+            self.regs[r] = v
+            if self.running and not was_running:
+                self._restart_sample_clock(now)
+            elif not self.running:
+                self._next_sample_t = None
+            return
+        if r == USER_CTRL:
+            if v & UC_FIFO_RESET:
+                if v & UC_FIFO_EN:
+                    self.stats["fifo_reset_ignored"] += 1  # RM 4.29: only acts while FIFO_EN = 0
+                else:
+                    self.fifo.clear()
+                    self._count_latch = None
+                    self.stats["fifo_reset"] += 1
+            if v & UC_SIG_COND_RESET:
+                self.regs[ACCEL_XOUT_H : GYRO_ZOUT_L + 1] = bytes(GYRO_ZOUT_L + 1 - ACCEL_XOUT_H)
+            self.regs[r] = v & ~(UC_FIFO_RESET | UC_I2C_MST_RESET | UC_SIG_COND_RESET)
+            return
+        if r == SIGNAL_PATH_RESET:
+            self.regs[r] = 0  # self-clearing; the output registers are kept (RM 4.26)
+            return
+        self.regs[r] = v
+        if r in (SMPLRT_DIV, CONFIG) and self.running:
+            self._restart_sample_clock(now)
+
+
+class SimMPU6050(_RegisterFile):
     """The MPU-6050 as an I2C slave: ``write(bytes)`` / ``read(n)`` per transaction."""
 
     def __init__(
@@ -353,95 +481,6 @@ class SimMPU6050:
         self._next_sample_t = None
         self._ptr = 0
         self.stats["device_reset"] += 1
-
-    # --- the I2C slave --------------------------------------------------------------------------
-    def write(self, data: bytes) -> None:
-        self._update()
-        if not data:
-            return
-        self._ptr = data[0] & 0x7F
-        for v in data[1:]:
-            self._write_reg(self._ptr, v)
-            if self._ptr != FIFO_R_W:
-                self._ptr = (self._ptr + 1) & 0x7F
-
-    def read(self, n: int) -> bytes:
-        self._update()
-        if self._ptr == FIFO_R_W:
-            out = self._read_fifo(n)
-        else:
-            out = bytearray()
-            for _ in range(n):
-                out.append(self._read_reg(self._ptr))
-                if self._ptr != FIFO_R_W:
-                    self._ptr = (self._ptr + 1) & 0x7F
-        if self.regs[INT_PIN_CFG] & INT_RD_CLEAR:
-            self.regs[INT_STATUS] = 0
-        return bytes(out)
-
-    def _read_fifo(self, n: int) -> bytearray:
-        """A burst read of FIFO_R_W: the register address does not advance (drivers.md §1), each byte is the
-        FIFO's oldest, and an emptied FIFO repeats the last byte read (RM p.44)."""
-        take = min(n, len(self.fifo))
-        out = self.fifo[:take]
-        del self.fifo[:take]
-        if take:
-            self._last_fifo_byte = out[-1]
-        if take < n:
-            out += bytes([self._last_fifo_byte]) * (n - take)
-        return out
-
-    def _read_reg(self, r: int) -> int:
-        if r == INT_STATUS:
-            v = self.regs[INT_STATUS]
-            self.regs[INT_STATUS] = 0
-            return v
-        if r == FIFO_COUNTH:
-            self._count_latch = len(self.fifo)  # RM p.43: reading COUNTH latches both bytes
-            return self._count_latch >> 8
-        if r == FIFO_COUNTL:
-            count = self._count_latch if self._count_latch is not None else len(self.fifo)
-            self._count_latch = None
-            return count & 0xFF
-        if r == FIFO_R_W:  # a burst that started below 0x74 and ran into it
-            return self._read_fifo(1)[0]
-        return self.regs[r]
-
-    def _write_reg(self, r: int, v: int) -> None:
-        if r in _READ_ONLY or r == FIFO_R_W:
-            self.stats["write_ignored"] += 1
-            return
-        self._ahead = None  # rate, filter, ranges, FIFO contents, power: the samples ahead may be stale
-        now = self.clock.now()
-        if r == PWR_MGMT_1:
-            if v & PWR_DEVICE_RESET:
-                self._device_reset()
-                return
-            was_running = self.running
-            self.regs[r] = v
-            if self.running and not was_running:
-                self._restart_sample_clock(now)
-            elif not self.running:
-                self._next_sample_t = None
-            return
-        if r == USER_CTRL:
-            if v & UC_FIFO_RESET:
-                if v & UC_FIFO_EN:
-                    self.stats["fifo_reset_ignored"] += 1  # RM 4.29: only acts while FIFO_EN = 0
-                else:
-                    self.fifo.clear()
-                    self._count_latch = None
-                    self.stats["fifo_reset"] += 1
-            if v & UC_SIG_COND_RESET:
-                self.regs[ACCEL_XOUT_H : GYRO_ZOUT_L + 1] = bytes(GYRO_ZOUT_L + 1 - ACCEL_XOUT_H)
-            self.regs[r] = v & ~(UC_FIFO_RESET | UC_I2C_MST_RESET | UC_SIG_COND_RESET)
-            return
-        if r == SIGNAL_PATH_RESET:
-            self.regs[r] = 0  # self-clearing; the output registers are kept (RM 4.26)
-            return
-        self.regs[r] = v
-        if r in (SMPLRT_DIV, CONFIG) and self.running:
-            self._restart_sample_clock(now)
 
     def __repr__(self) -> str:
         return f"SimMPU6050({self.address:#04x}, running={self.running}, fifo={len(self.fifo)} B)"

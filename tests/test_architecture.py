@@ -142,11 +142,9 @@ def _class_lengths() -> list[tuple[str, int]]:
     return out
 
 
-#: the estimator's numerical core may stay longer; MavlinkComponent is being split (issue 16); the GPS
-#: driver and the GPS / MPU-6050 simulators are over the limit too and not split yet (known debt, issue 15)
+#: the estimator's numerical core may stay longer; MavlinkComponent is being split (issue 16)
 LONG_CLASSES_ALLOWED = {"hilnav.nav.estimator.Estimator", "hilnav.nav.vertical.VerticalChannel",
-                        "hilnav.telemetry.component.MavlinkComponent", "drivers.gps.GpsReceiver",
-                        "sim.gps.SimGps", "sim.mpu6050.SimMPU6050"}
+                        "hilnav.telemetry.component.MavlinkComponent"}
 
 
 def test_no_class_over_300_lines():

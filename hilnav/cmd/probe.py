@@ -191,8 +191,9 @@ def probe_gps(port: str, baud: int, seconds: float, clock: Callable[[], float],
     from hilnav.samples import FIX_2D, FIX_3D
 
     where = f"GPS on {port} at {baud} Bd"
+    rx = GpsReceiver(port, baudrate=baud, clock=clock, sleep=sleep)
     try:
-        rx = GpsReceiver(port, baudrate=baud, clock=clock, sleep=sleep)
+        rx.start()
     except GpsError as exc:
         return Finding("gps", False, f"{exc}.")
     fixes = []

@@ -91,13 +91,10 @@ def make_baro(bus: SMBusLike, d: BaroSettings, *, bus_name: str, clock: Callable
 
 
 def make_gps(d: DevicesConfig, *, clock: Callable[[], float], sleep: Callable[[float], None]) -> GpsReceiver:
-    """The receiver of ``[devices]`` on ``d.gps_port``; raises StartupError if the port cannot be opened."""
-    try:
-        return GpsReceiver(d.gps_port, baudrate=d.gps_baud, protocol=d.gps_protocol, mtk_setup=d.gps_mtk_setup,
-                           target_baud=d.gps_target_baud or None, rate_hz=d.gps_rate_hz or None,
-                           latency_s=d.gps_latency_s, clock=clock, sleep=sleep)
-    except GpsError as exc:
-        raise StartupError(str(exc)) from None
+    """The receiver of ``[devices]`` on ``d.gps_port`` (not started: :meth:`GpsReceiver.start` opens it)."""
+    return GpsReceiver(d.gps_port, baudrate=d.gps_baud, protocol=d.gps_protocol, mtk_setup=d.gps_mtk_setup,
+                       target_baud=d.gps_target_baud or None, rate_hz=d.gps_rate_hz or None,
+                       latency_s=d.gps_latency_s, clock=clock, sleep=sleep)
 
 
 class ChipSupervisor:
@@ -252,7 +249,12 @@ class GpsSource:
         self.registrations = 0
 
     def open(self) -> None:
+        """Open the port and set the receiver up; StartupError with the fix when the port cannot be opened."""
         self.receiver = self._make()
+        try:
+            self.receiver.start()
+        except GpsError as exc:
+            raise StartupError(str(exc)) from None
 
     def attach(self, sched: Scheduler, inlet: Inlet) -> None:
         self._sched, self._inlet = sched, inlet

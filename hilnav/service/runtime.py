@@ -18,6 +18,8 @@ import collections
 import contextlib
 import gc
 import logging
+import math
+import select
 import signal
 import sys
 import threading
@@ -222,7 +224,8 @@ class AsyncRuntime:
 class VirtualRuntime:
     """Everything in one thread on a :class:`sim.clock.VirtualClock`: :meth:`advance` moves the clock
     one ``period_s`` at a time and runs, in order, each worker's step once, what workers handed to the
-    loop, every reader (non-blocking reads), the periodic callbacks that are due and the scheduled ones."""
+    loop, the readers whose descriptor is readable, the periodic callbacks that are due and the
+    scheduled ones that are due (or woken), as :class:`AsyncRuntime` would."""
 
     def __init__(self, clock: Any, period_s: float) -> None:
         self.clock = clock
@@ -230,8 +233,9 @@ class VirtualRuntime:
         self.barrier = Barrier()
         self._workers: list[_Worker] = []
         self._readers: dict[int, Callable[[], None]] = {}
+        self._guarded: dict[int, Callable[[], None]] = {}
         self._timers: list[list[Any]] = []  # [name, period, fn, due]
-        self._scheduled: list[Callable[[], float]] = []
+        self._scheduled: list[list[Any]] = []  # [fn, due]
         self._soon: collections.deque[Callable[[], None]] = collections.deque()
 
     def start_worker(self, name: str, step: Callable[[], float], on_exit: Callable[[], None] | None = None,
@@ -241,17 +245,24 @@ class VirtualRuntime:
 
     def watch(self, fd: int, callback: Callable[[], None]) -> None:
         self._readers[fd] = callback
+        self._guarded[fd] = self.barrier.wrap(f"reader {getattr(callback, '__qualname__', callback)}", callback)
 
     def unwatch(self, fd: int, callback: Callable[[], None]) -> None:
         if self._readers.get(fd) is callback:
             del self._readers[fd]
+            del self._guarded[fd]
 
     def every(self, name: str, period_s: float, fn: Callable[[], None]) -> None:
         self._timers.append([name, period_s, self.barrier.wrap(name, fn), self.clock.now()])
 
     def schedule(self, name: str, fn: Callable[[], float]) -> Callable[[], None]:
-        self._scheduled.append(self.barrier.wrap(name, fn, 1.0))
-        return lambda: None  # every step runs it anyway
+        entry = [self.barrier.wrap(name, fn, 1.0), -math.inf]
+
+        def wake() -> None:
+            entry[1] = -math.inf
+
+        self._scheduled.append(entry)
+        return wake
 
     def call_soon_threadsafe(self, fn: Callable[[], None]) -> None:
         self._soon.append(fn)
@@ -266,15 +277,23 @@ class VirtualRuntime:
         for w in self._workers:
             w.step()
         self.run_soon()
-        for cb in list(self._readers.values()):
-            self.barrier.wrap("reader", cb)()
+        if self._readers:
+            try:
+                ready = select.select(list(self._readers), [], [], 0.0)[0]
+            except (OSError, ValueError):  # a descriptor closed under us: let each reader find out
+                ready = list(self._readers)
+            for fd in ready:
+                cb = self._guarded.get(fd)
+                if cb is not None:
+                    cb()
         now = self.clock.now()
         for t in self._timers:
             if now >= t[3]:
                 t[2]()
                 t[3] = now + t[1]
-        for fn in self._scheduled:
-            fn()
+        for entry in self._scheduled:
+            if now >= entry[1]:
+                entry[1] = now + max(entry[0](), 0.001)
 
     def run_soon(self) -> None:
         while self._soon:
@@ -287,6 +306,7 @@ class VirtualRuntime:
         self._workers = []
         self.run_soon()
         self._readers.clear()
+        self._guarded.clear()
 
 
 __all__ = ["AsyncRuntime", "Barrier", "VirtualRuntime", "name_os_thread"]

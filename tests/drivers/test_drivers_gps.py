@@ -60,7 +60,13 @@ def epoch(t: str, alt: str = "545.4", quality: str = "1", dim: str = "3") -> str
 
 def test_open_failure_is_actionable() -> None:
     with pytest.raises(GpsError, match=r"cannot open GPS port /nonexistent/ttyAMA0: .*dialout group"):
-        GpsReceiver("/nonexistent/ttyAMA0")
+        GpsReceiver("/nonexistent/ttyAMA0").start()
+
+
+def test_the_constructor_opens_nothing() -> None:
+    rx = GpsReceiver("/nonexistent/ttyAMA0")  # no error: nothing opened yet
+    assert not rx.is_open and rx.fileno() == -1
+    assert rx.read_available() == [] and rx.counters()["reopens"] == 0  # never started: no reopen attempts
 
 
 def test_arguments_checked_before_opening() -> None:
@@ -75,6 +81,7 @@ def test_arguments_checked_before_opening() -> None:
 def test_epochs_merge_into_one_fix_each(pty: Pty) -> None:
     clock = ManualClock(10.0)
     rx = GpsReceiver(pty.path, clock=clock.now)
+    rx.start()
     pty.write(epoch("120000.00"))
     clock.t_s = 10.05
     assert rx.read_fix(0.05) is None  # the first epoch's sentence set is not known yet
@@ -96,6 +103,7 @@ def test_epochs_merge_into_one_fix_each(pty: Pty) -> None:
 
 def test_fix_states(pty: Pty) -> None:
     rx = GpsReceiver(pty.path)
+    rx.start()
     pty.write(epoch("000001.00", quality="0", alt="", dim="1") + epoch("000002.00", dim="2") + epoch("000003.00"))
     fixes = []
     while (f := rx.read_fix(0.5)) is not None:
@@ -107,6 +115,7 @@ def test_fix_states(pty: Pty) -> None:
 
 def test_bad_input_is_counted_and_skipped(pty: Pty) -> None:
     rx = GpsReceiver(pty.path)
+    rx.start()
     good = frame("GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,")
     pty.write(b"\x00\x01\x02garbage\r\n")
     pty.write(good[:-2] + "00\r\n")  # wrong checksum
@@ -135,6 +144,7 @@ def _pvt(vel_d_mm_s: int) -> bytes:
 
 def test_ubx_nav_pvt_gives_vertical_velocity_and_takes_precedence(pty: Pty) -> None:
     rx = GpsReceiver(pty.path, protocol="auto")
+    rx.start()
     pty.write(_pvt(-1500) + epoch("120000.00").encode() + epoch("120000.10").encode())
     fix = rx.read_fix(1.0)
     assert fix is not None and fix.vz_down_mps == pytest.approx(-1.5) and fix.vz_std_mps == pytest.approx(0.05)
@@ -146,6 +156,7 @@ def test_ubx_nav_pvt_gives_vertical_velocity_and_takes_precedence(pty: Pty) -> N
 
 def test_protocol_nmea_ignores_ubx(pty: Pty) -> None:
     rx = GpsReceiver(pty.path, protocol="nmea")
+    rx.start()
     pty.write(_pvt(-1500) + epoch("120000.00").encode() + epoch("120000.10").encode())
     fix = rx.read_fix(1.0)
     assert fix is not None and math.isnan(fix.vz_down_mps)
@@ -154,6 +165,7 @@ def test_protocol_nmea_ignores_ubx(pty: Pty) -> None:
 
 def test_protocol_ubx_requests_nav_pvt(pty: Pty) -> None:
     rx = GpsReceiver(pty.path, protocol="ubx")
+    rx.start()
     select.select([pty.master], [], [], 1.0)
     sent = os.read(pty.master, 100)
     # CFG-MSG short form (class, id, rate on this port); pyubx2 verifies the checksum while parsing
@@ -169,6 +181,7 @@ def test_disconnect_is_counted_and_the_port_reopened(tmp_path: Path) -> None:
     link = tmp_path / "ttyGPS"
     link.symlink_to(first.path)
     rx = GpsReceiver(str(link), clock=clock.now)
+    rx.start()
     first.write(epoch("120000.00"))
     assert rx.read_fix(0.05) is None
     first.close()  # the device vanishes
@@ -221,6 +234,7 @@ def test_mtk_setup_sends_commands_and_checks_acks(pty: Pty) -> None:
     resp = MtkResponder(pty, {314: 3, 220: 3})
     resp.start()
     rx = GpsReceiver(pty.path, mtk_setup=True, rate_hz=10, ack_timeout_s=1.0)
+    rx.start()
     resp.stop.set()
     resp.join()
     assert resp.received == [mtk.set_output(), "$PMTK220,100*2F"]
@@ -232,6 +246,7 @@ def test_mtk_setup_reports_what_failed(pty: Pty) -> None:
     resp = MtkResponder(pty, {314: 1})  # 314 "unsupported", 220 never acknowledged
     resp.start()
     rx = GpsReceiver(pty.path, mtk_setup=True, rate_hz=5, ack_timeout_s=0.2)
+    rx.start()
     resp.stop.set()
     resp.join()
     assert len(rx.setup_problems) == 2

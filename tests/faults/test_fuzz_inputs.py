@@ -64,6 +64,7 @@ class Pty:
 def receiver() -> Iterator[tuple[Pty, GpsReceiver]]:
     pty = Pty()
     rx = GpsReceiver(pty.path, baudrate=115200, protocol="auto")
+    rx.start()
     yield pty, rx
     rx.close()
     pty.close()
