@@ -167,3 +167,36 @@ def test_missing_devices_exit_nonzero_with_actionable_message(tmp_path):
         out, _ = p.communicate(timeout=30)
     assert p.returncode == 69, out
     assert "/dev/i2c-250" in out and "enable I2C" in out
+
+
+def test_started_mid_profile_at_speed_it_navigates_within_5_s(udp_port):
+    # hilnav restarted in flight: the simulated world starts 100 s into its profile (a climbing turn) and
+    # the service must navigate within 5 s of simulated time, its 1σ covering the error, without the
+    # 10 s static alignment the vehicle cannot give it
+    start_s = 100.0
+    args = ["--sim", "--speed", "10", "--sim-start", str(start_s), "--duration", "25", "--mavlink",
+            f"udpout:127.0.0.1:{udp_port}", "--set", "mavlink.rates.odometry=20"]
+    conn = gcs(udp_port)
+    with hilnav_process(*args) as p:
+        msgs = collect(conn, 60.0, types={"ALTITUDE", "ODOMETRY"}, until_exit=p)
+        out, _ = p.communicate(timeout=30)
+    assert p.returncode == 0, out[-3000:]
+    assert "'align_inflight': 1" in out, out[-3000:]
+    odo = [m for m in msgs if m.get_type() == "ODOMETRY"]
+    alts = [m for m in msgs if m.get_type() == "ALTITUDE"]
+    assert odo and alts, out[-3000:]
+    t_first = min(m.time_usec for m in alts) / 1e6
+    assert t_first - start_s <= 5.0, t_first
+    world, _ = make_sim_world(SimConfig())
+    t_odo = np.array([m.time_usec for m in odo]) / 1e6
+    sig_odo = np.array([math.sqrt(m.pose_covariance[11]) for m in odo])
+    t = np.array([m.time_usec for m in alts]) / 1e6
+    err = np.array([m.altitude_amsl for m in alts]) - np.array([world.altitude_m(x) for x in t])
+    # σ from the ODOMETRY nearest in time to each ALTITUDE, + half the 0.1 m NMEA resolution
+    sig = sig_odo[np.clip(np.searchsorted(t_odo, t), 0, len(t_odo) - 1)] + 0.05
+    print("in-flight start: |err| max %.2f m; inside 1σ %.0f %%, 3σ %.0f %%; first 5 s inside 3σ %.0f %%" % (
+        np.abs(err).max(), 100 * np.mean(np.abs(err) < sig), 100 * np.mean(np.abs(err) < 3 * sig),
+        100 * np.mean(np.abs(err[t < t_first + 5.0]) < 3 * sig[t < t_first + 5.0])))
+    first = t < t_first + 5.0  # the in-flight alignment's own 1σ, from its start
+    assert np.all(np.abs(err[first]) < 3 * sig[first]), (np.abs(err[first]).max(), sig[first].min())
+    assert np.mean(np.abs(err) < 3 * sig) > 0.85, (np.abs(err).max(), sig.min())
