@@ -26,7 +26,7 @@ from drivers.i2c import DeviceError, SMBusLike
 from drivers.mpu6050 import MPU6050
 from drivers.ms5611 import MS5611
 from hilnav.config import DevicesConfig
-from hilnav.service.sources import Inlet, Scheduler
+from hilnav.service.sources import Inlet, Scheduler, worth_logging
 
 log = logging.getLogger("hilnav")
 
@@ -127,7 +127,7 @@ class ChipSupervisor:
         except Exception as exc:  # not a bus fault: a closed handle (TypeError) or a bug; never fatal
             self.faults += 1
             self.consecutive += 1
-            if self.faults in (1, 10, 100, 1000) or self.faults % 10000 == 0:
+            if worth_logging(self.faults):
                 log.exception("%s: unexpected %s in the I2C worker (%d so far); re-initialising the chip",
                               self.name.upper(), type(exc).__name__, self.faults)
             self.failed_now(f"{type(exc).__name__}: {exc}")
@@ -202,7 +202,7 @@ class BusSupervisor:
         (or had failed) are re-initialised, the others only rebound (a reopened /dev/i2c-N does not reset
         a chip; the IMU's configuration is read back all the same)."""
         self.reopens += 1
-        if self.reopens in (1, 10, 100, 1000) or self.reopens % 10000 == 0:
+        if worth_logging(self.reopens):
             log.warning("I2C error storm on %s: reopening the bus and re-initialising the sensors (%d times so far)",
                         self.bus_name, self.reopens)
         self.close()

@@ -34,6 +34,7 @@ from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
 from hilnav.service.health import HealthMonitor, Watchdog
 from hilnav.service.publish_gate import JUDGE_KEYS, GateState, PublishGate, Transition, aiding_agrees
 from hilnav.service.sinks import Sink
+from hilnav.service.sources import worth_logging
 from hilnav.telemetry.component import next_output_instant_s
 from hilnav.telemetry.health import Health
 
@@ -244,7 +245,7 @@ class Fusion:
             comp.tick(now)
         except Exception:  # a telemetry fault is counted and logged, never fatal for the fusion step
             self.stats.component_errors += 1
-            if self.stats.component_errors in (1, 10, 100, 1000):
+            if worth_logging(self.stats.component_errors):
                 log.exception("MAVLink component failed (%d so far)", self.stats.component_errors)
             return
         if comp.counters.get("sent", 0) > before:
@@ -257,7 +258,7 @@ class Fusion:
         a few seconds. The old one is discarded: its state is not to be trusted any more."""
         self.stats.estimator_faults += 1
         n = self.stats.estimator_faults
-        if n in (1, 10, 100, 1000) or n % 10000 == 0:
+        if worth_logging(n):
             log.error("estimator fault (%d so far): %s; re-initialising navigation in flight", n, what,
                       exc_info=exc)
         if (tr := self.gate.estimator_failed(now)) is not None:

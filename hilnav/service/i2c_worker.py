@@ -28,7 +28,7 @@ from drivers.ms5611 import MS5611
 from hilnav.config import HilnavConfig
 from hilnav.samples import BaroSample, ImuSample
 from hilnav.service.devices import BusSupervisor, ChipSupervisor, StartupError, make_baro, make_imu
-from hilnav.service.sources import Inlet, Scheduler
+from hilnav.service.sources import Inlet, Scheduler, worth_logging
 
 log = logging.getLogger("hilnav")
 
@@ -164,7 +164,7 @@ class I2cSource:
             return self.next_wait_s()
         except Exception:  # the chips have their own barriers: this is a bug in the pass itself
             self.stats.worker_faults += 1
-            if self.stats.worker_faults in (1, 10, 100, 1000):
+            if worth_logging(self.stats.worker_faults):
                 log.exception("I2C worker pass failed (%d so far); the worker goes on", self.stats.worker_faults)
             return self.cfg.service.i2c_period_s
 

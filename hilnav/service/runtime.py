@@ -26,6 +26,8 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
+from hilnav.service.sources import worth_logging
+
 log = logging.getLogger("hilnav")
 
 SWITCH_INTERVAL_S = 0.001
@@ -56,7 +58,7 @@ class Barrier:
             except Exception:
                 self.faults[name] += 1
                 n = self.faults[name]
-                if n in (1, 10, 100, 1000) or n % 10000 == 0:
+                if worth_logging(n):
                     log.exception("%s failed (%d times so far); the service goes on", name, n)
                 return default
 

@@ -16,6 +16,8 @@ import threading
 from collections.abc import Callable
 from typing import Any, Protocol
 
+from hilnav.service.sources import worth_logging
+
 log = logging.getLogger("hilnav")
 
 
@@ -72,7 +74,7 @@ class RecorderSink:
                 self.written += 1
             except Exception:  # a full disk is counted and logged now and then, never fatal
                 self.errors += 1
-                if self.errors in (1, 10, 100, 1000) or self.errors % 100000 == 0:
+                if worth_logging(self.errors):
                     log.exception("recorder failed to write (%d failures so far)", self.errors)
         return self.interval_s
 

@@ -73,4 +73,10 @@ class Source(Protocol):
         """Release the devices (after the scheduler stopped the workers)."""
 
 
-__all__ = ["Inlet", "Sample", "Scheduler", "Source"]
+def worth_logging(n: int) -> bool:
+    """For the n-th occurrence of a counted fault: log the 1st, 10th, 100th, 1000th and every 10000th,
+    so that a fault that repeats at 200 Hz is visible in the log without flooding it (the count is exact)."""
+    return n in (1, 10, 100, 1000) or (n > 0 and n % 10000 == 0)
+
+
+__all__ = ["Inlet", "Sample", "Scheduler", "Source", "worth_logging"]
