@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import ipaddress
+import os
 import re
 from dataclasses import dataclass, field
 from typing import Literal
@@ -23,6 +25,15 @@ MAX_STREAM_HZ = 100.0
 MIN_HEARTBEAT_HZ = 0.2
 MAX_HEARTBEAT_HZ = 10.0
 
+#: the rate of the autopilot streams (ODOMETRY, VISION_POSITION_ESTIMATE) of a profile when its rate is 0 (auto):
+#: ArduPilot's and PX4's external-navigation buffers are sized for 30 Hz vision systems
+PROFILE_NAV_HZ = 30.0
+PROFILES = ("gcs", "ardupilot", "px4")
+#: a key file written by `hilnav keygen`: 64 hex digits and a newline
+SIGNING_KEY_FILE_CHARS = 65
+#: systemd `LoadCredential=hilnav-signing-key:PATH` puts the key here: "credential:NAME" names it
+CREDENTIAL_PREFIX = "credential:"
+
 _UDP_RE = re.compile(r"^(udpout|udpin|udpbcast):([^:\s]+):(\d{1,5})$")
 _SERIAL_RE = re.compile(r"^(/dev/[^,\s]+|COM\d+)(?:,(\d+))?$")
 
@@ -36,8 +47,12 @@ class StreamRates:
     sys_status: float = 1.0
     altitude: float = 20.0
     local_position_ned: float = 20.0
+    # 0 = auto: 30 Hz with profile "ardupilot" (ardupilot_message "odometry") or "px4", off with "gcs"
     odometry: float = 0.0
     estimator_status: float = 2.0
+    # VISION_POSITION_ESTIMATE #102 (ArduPilot's older external-navigation message); 0 = auto: 30 Hz with
+    # profile = "ardupilot" and ardupilot_message = "vision_position_estimate", off otherwise
+    vision_position_estimate: float = 0.0
     named_value_float: float = 2.0
     # 0 here means "auto": 5 Hz in the bench identity (they drive a ground station's HUD), off otherwise
     global_position_int: float = 0.0
@@ -65,6 +80,47 @@ def check_rate_hz(stream: str, hz: float) -> None:
         return
     if not 0.0 <= hz <= MAX_STREAM_HZ:
         raise ValueError(f"rate of stream '{stream}' is {hz} Hz; give 0 (off) to {MAX_STREAM_HZ} Hz")
+
+
+def parse_host_port(text: str, what: str) -> tuple[str, int]:
+    """ "HOST:PORT" -> (address, port); ValueError naming ``what`` otherwise."""
+    host, _, port = text.rpartition(":")
+    try:
+        ipaddress.ip_address(host)
+        number = int(port)
+    except ValueError:
+        raise ValueError(f"{what} entry {text!r} is not ADDRESS:PORT such as '192.168.1.10:14550'") from None
+    if not 1 <= number <= 65535:
+        raise ValueError(f"{what} entry {text!r}: port {number} is outside 1..65535")
+    return host, number
+
+
+def key_file_path(spec: str) -> str:
+    """The path of ``signing_key_file``: a path, or "credential:NAME" under $CREDENTIALS_DIRECTORY."""
+    if spec.startswith(CREDENTIAL_PREFIX):
+        cred_dir = os.environ.get("CREDENTIALS_DIRECTORY")
+        if not cred_dir:
+            raise ValueError(f"signing_key_file {spec!r}: $CREDENTIALS_DIRECTORY is not set; run under systemd "
+                             "with LoadCredential= (systemd/hilnav.service) or give the key file's path")
+        return os.path.join(cred_dir, spec[len(CREDENTIAL_PREFIX):])
+    return spec
+
+
+def read_key_file(spec: str) -> bytes:
+    """The 32-byte key in a file written by `hilnav keygen`; refused when others may read it."""
+    path = key_file_path(spec)
+    try:
+        st = os.stat(path)
+        with open(path, encoding="ascii") as fh:
+            text = fh.read(SIGNING_KEY_FILE_CHARS + 1).strip()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"signing_key_file {path}: cannot read it ({exc}); create it with `hilnav keygen`") from None
+    if st.st_mode & 0o007:
+        raise ValueError(f"signing_key_file {path} is readable by others (mode {st.st_mode & 0o777:o}); "
+                         f"chmod 0600 {path} (or 0640 with the service's group)")
+    if not re.fullmatch(r"[0-9a-fA-F]{64}", text):
+        raise ValueError(f"signing_key_file {path} does not hold 64 hex digits; write it with `hilnav keygen`")
+    return bytes.fromhex(text)
 
 
 def parse_link_url(url: str) -> tuple[str, str, int]:
@@ -108,6 +164,22 @@ class MavlinkConfig:
     # 32-byte MAVLink 2 signing key as 64 hex digits, or a passphrase whose SHA-256 is the key (as MAVProxy)
     signing_key_hex: str = ""
     signing_passphrase: str = ""
+    # a key file written by `hilnav keygen` (64 hex digits), or "credential:NAME" for the file systemd's
+    # LoadCredential=NAME:PATH puts in $CREDENTIALS_DIRECTORY (readable by the service only)
+    signing_key_file: str = ""
+    # who consumes the height: "gcs" (ground stations: ALTITUDE, LOCAL_POSITION_NED), "ardupilot" or "px4"
+    # (ODOMETRY at 30 Hz in the form that autopilot's external-navigation input accepts; docs/service.md)
+    profile: Literal["gcs", "ardupilot", "px4"] = "gcs"
+    # with profile "ardupilot": "odometry" (ODOMETRY #331, VISO_TYPE = 1) or "vision_position_estimate" (#102)
+    ardupilot_message: Literal["odometry", "vision_position_estimate"] = "odometry"
+    # where the signing timestamp and ODOMETRY's reset_counter are kept across restarts; "" = $STATE_DIRECTORY
+    # when systemd sets it (StateDirectory=hilnav), else nothing is kept (a desk simulation)
+    state_dir: str = ""
+    # udpin links: senders (addresses or networks, e.g. "192.168.1.0/24") whose datagrams are read at all;
+    # empty = any sender. Others are dropped unread and counted (peer_refused)
+    allow_from: list[str] = field(default_factory=list)
+    # udpin links: ground stations ("HOST:PORT") that get the streams from the start and are never evicted
+    ground_stations: list[str] = field(default_factory=list)
     rates: StreamRates = field(default_factory=StreamRates)
 
     def __post_init__(self) -> None:
@@ -129,8 +201,24 @@ class MavlinkConfig:
             parse_link_url(url)
         if len(set(self.outputs)) != len(self.outputs):
             raise ValueError("outputs lists the same link twice")
-        if self.signing_key_hex and self.signing_passphrase:
-            raise ValueError("give signing_key_hex or signing_passphrase, not both")
+        given = [k for k in ("signing_key_hex", "signing_passphrase", "signing_key_file") if getattr(self, k)]
+        if len(given) > 1:
+            raise ValueError(f"give one of signing_key_hex, signing_passphrase, signing_key_file, not both "
+                             f"{' and '.join(given)}")
+        if self.profile not in PROFILES:
+            raise ValueError(f"profile {self.profile!r}: use one of {', '.join(PROFILES)}")
+        if self.ardupilot_message not in ("odometry", "vision_position_estimate"):
+            raise ValueError(
+                f"ardupilot_message {self.ardupilot_message!r}: use 'odometry' or 'vision_position_estimate'"
+            )
+        for net in self.allow_from:
+            try:
+                ipaddress.ip_network(net, strict=False)
+            except ValueError:
+                raise ValueError(f"allow_from entry {net!r} is not an IPv4 address or network such as "
+                                 "'192.168.1.10' or '192.168.1.0/24'") from None
+        for gs in self.ground_stations:
+            parse_host_port(gs, "ground_stations")
         if self.signing_key_hex and not re.fullmatch(r"[0-9a-fA-F]{64}", self.signing_key_hex):
             raise ValueError("signing_key_hex must be exactly 64 hex digits (a 32-byte key)")
         if self.signing_passphrase and not self.signing_passphrase.isascii():
@@ -138,7 +226,9 @@ class MavlinkConfig:
 
     @property
     def signing_key(self) -> bytes | None:
-        """The 32-byte signing key, or None when signing is off."""
+        """The 32-byte signing key, or None when signing is off (ValueError: a key file that cannot be used)."""
+        if self.signing_key_file:
+            return read_key_file(self.signing_key_file)
         if self.signing_key_hex:
             return bytes.fromhex(self.signing_key_hex)
         if self.signing_passphrase:

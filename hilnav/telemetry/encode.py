@@ -140,24 +140,66 @@ def local_position_ned(sol: NavSolution, home_alt_m: float) -> mavlink.MAVLink_l
     )
 
 
-def _covariance(z_variance: float) -> list[float]:
+#: ODOMETRY.quality: "-1 = odometry has failed, 0 = unknown/unset quality, 1 = worst quality, 100 = best"
+QUALITY_FAILED = -1
+#: the 1σ of the altitude at which quality is 100; it falls as 1/σ beyond (0.5 m: a baro-and-GPS fix)
+QUALITY_FULL_STD_M = 0.5
+#: an innovation outside 3σ (the last update's normalised innovation) halves the quality
+QUALITY_INNOV_RATIO = 3.0
+#: the horizontal variance sent with x = y = 0 where the autopilot takes one variance per axis (PX4):
+#: (1 km)², finite so that PX4 keeps the message's variances instead of its own noise parameter
+HORIZONTAL_VARIANCE_M2 = 1.0e6
+
+
+def quality(sol: NavSolution) -> int:
+    """ODOMETRY.quality from the filter's health: 100 at 1σ <= 0.5 m, falling as 1/σ (50 at 1 m, 10 at 5 m),
+    halved while the last vertical innovation lies outside 3σ; never 0 (which means "unknown")."""
+    std = sol.alt_std_m
+    if not math.isfinite(std) or std <= 0.0:
+        return QUALITY_FAILED
+    q = 100.0 * min(1.0, QUALITY_FULL_STD_M / std)
+    if sol.alt_innov_ratio > QUALITY_INNOV_RATIO:
+        q *= 0.5
+    return max(1, min(100, round(q)))
+
+
+def tilt_quaternion(roll_rad: float, pitch_rad: float) -> list[float]:
+    """The attitude quaternion (w, x, y, z; body FRD to local frame) of roll and pitch with yaw 0: the
+    Z-Y-X Euler rotation with ψ = 0. Non-finite angles give the null rotation (a level vehicle)."""
+    if not (math.isfinite(roll_rad) and math.isfinite(pitch_rad)):
+        return [1.0, 0.0, 0.0, 0.0]
+    cr, sr = math.cos(roll_rad / 2.0), math.sin(roll_rad / 2.0)
+    cp, sp = math.cos(pitch_rad / 2.0), math.sin(pitch_rad / 2.0)
+    return [cr * cp, sr * cp, cr * sp, -sr * sp]
+
+
+def _covariance(z_variance: float, horizontal_variance: float = math.inf) -> list[float]:
     # Unknown states get an infinite variance rather than NaN: NaN in entry 0 would declare the
     # whole matrix unknown (ODOMETRY definition) and hide the one variance this estimator has.
     cov = [0.0] * 21
     for i in COV_DIAGONAL:
         cov[i] = math.inf
+    cov[COV_DIAGONAL[0]] = cov[COV_DIAGONAL[1]] = horizontal_variance
     cov[COV_Z_INDEX] = z_variance
     return cov
 
 
-def odometry(sol: NavSolution, home_alt_m: float, reset_counter: int = 0) -> mavlink.MAVLink_odometry_message:
-    """ODOMETRY #331 with the vertical variances at pose_covariance[11] / velocity_covariance[11].
+def _autopilot_covariance(z_variance: float, horizontal_variance: float) -> list[float]:
+    """Pose covariance for an autopilot: x, y, z variances on the diagonal, the attitude's unknown (NaN
+    would void the matrix, infinity overflows float math): a large finite value, the rest 0."""
+    cov = [0.0] * 21
+    cov[COV_DIAGONAL[0]] = cov[COV_DIAGONAL[1]] = horizontal_variance
+    cov[COV_Z_INDEX] = z_variance
+    for i in COV_DIAGONAL[3:]:
+        cov[i] = HORIZONTAL_VARIANCE_M2
+    return cov
 
-    Frames: pose and velocity both MAV_FRAME_LOCAL_FRD (20), origin at home. The vertical axis of FRD
-    is the down axis of NED; heading is unknown here, hence FRD rather than NED, and the velocity is
-    in the same local frame because a body-frame velocity needs the horizontal velocity and yaw this
-    component does not have. PX4 takes it (EKF2_EV_CTRL bit 2, vertical position); ArduPilot's ExtNav
-    accepts only child frame BODY_FRD and will ignore it (mavlink.md §3).
+
+def odometry(sol: NavSolution, home_alt_m: float, reset_counter: int = 0) -> mavlink.MAVLink_odometry_message:
+    """ODOMETRY #331 for a ground station (profile "gcs"), vertical variances at covariance[11].
+
+    Frames: pose and velocity both MAV_FRAME_LOCAL_FRD (20), origin at home; x, y and the attitude
+    unknown (NaN), their variances infinite. No autopilot takes this form: use a profile for them.
     """
     return mavlink.MAVLink_odometry_message(
         time_usec(sol.t_s),
@@ -177,7 +219,68 @@ def odometry(sol: NavSolution, home_alt_m: float, reset_counter: int = 0) -> mav
         _covariance(sol.vz_std_mps**2),
         reset_counter % 256,
         mavlink.MAV_ESTIMATOR_TYPE_GPS_INS,
-        0,  # quality: unknown
+        quality(sol),
+    )
+
+
+def autopilot_odometry(
+    profile: str, sol: NavSolution, home_alt_m: float, reset_counter: int, failed: bool = False
+) -> mavlink.MAVLink_odometry_message:
+    """ODOMETRY #331 in the form an autopilot's external-navigation input accepts (docs/service.md).
+
+    Both: x = y = 0 (finite; the autopilot's EKF is told to use only the height), z = -(alt - home) down,
+    σz² at pose_covariance[11], the attitude quaternion of the tilt with yaw 0, velocity NaN (neither can
+    fuse a vertical velocity alone from ODOMETRY: both need all three components), quality from the
+    filter's health, -1 (failed) when ``failed`` (the solution is withheld), reset_counter per re-zero.
+
+    ``ardupilot`` (GCS_Common.cpp handle_odometry): frame_id LOCAL_FRD, child_frame_id BODY_FRD, one
+    error for all three axes (cube root of the sum of the squared diagonal), so x and y carry σz² too
+    and EK3_SRC1_POSXY must not be 6. ``px4`` (mavlink_receiver.cpp handle_message_odometry):
+    estimator_type VISION (GPS_INS is refused as unsupported), frame LOCAL_FRD, per-axis variances, so
+    x and y carry (1 km)² and EKF2_EV_CTRL = 2 fuses only the vertical position.
+    """
+    z_var = sol.alt_std_m**2
+    if profile == "ardupilot":
+        child, horizontal = mavlink.MAV_FRAME_BODY_FRD, z_var
+    elif profile == "px4":
+        child, horizontal = mavlink.MAV_FRAME_LOCAL_FRD, HORIZONTAL_VARIANCE_M2
+    else:
+        raise ValueError(f"no autopilot profile {profile!r}")
+    return mavlink.MAVLink_odometry_message(
+        time_usec(sol.t_s),
+        mavlink.MAV_FRAME_LOCAL_FRD,
+        child,
+        0.0,
+        0.0,
+        -(sol.alt_m - home_alt_m),
+        tilt_quaternion(sol.roll_rad, sol.pitch_rad),
+        NAN,
+        NAN,
+        NAN,
+        NAN,
+        NAN,
+        NAN,
+        _autopilot_covariance(z_var, horizontal),
+        [NAN] + [0.0] * 20,  # velocity unknown: NaN in entry 0 (ODOMETRY definition)
+        reset_counter % 256,
+        mavlink.MAV_ESTIMATOR_TYPE_VISION,
+        QUALITY_FAILED if failed else quality(sol),
+    )
+
+
+def vision_position_estimate(
+    sol: NavSolution, home_alt_m: float, reset_counter: int
+) -> mavlink.MAVLink_vision_position_estimate_message:
+    """VISION_POSITION_ESTIMATE #102 for ArduPilot (GCS_Common.cpp handle_vision_position_estimate):
+    x = y = 0, z down from home, roll and pitch of the tilt, yaw 0, the x/y/z variances σz² (ArduPilot
+    takes one error for all axes from them), reset_counter per re-zero. It has no quality field: while
+    the solution is withheld nothing is sent."""
+    z_var = sol.alt_std_m**2
+    roll = sol.roll_rad if math.isfinite(sol.roll_rad) else 0.0
+    pitch = sol.pitch_rad if math.isfinite(sol.pitch_rad) else 0.0
+    return mavlink.MAVLink_vision_position_estimate_message(
+        time_usec(sol.t_s), 0.0, 0.0, -(sol.alt_m - home_alt_m), roll, pitch, 0.0,
+        _autopilot_covariance(z_var, z_var), reset_counter % 256,
     )
 
 
@@ -292,6 +395,58 @@ def gps_raw_int(fix: GpsFix) -> mavlink.MAVLink_gps_raw_int_message:
         0,
         _int_field(fix.alt_std_m * 1000.0, 0, 2**32 - 1, 0),
         _int_field(fix.vz_std_mps * 1000.0, 0, 2**32 - 1, 0),
+        0,
+        0,
+    )
+
+
+# --- HIL out: the simulated sensors for a second hilnav or an autopilot in HITL mode ----------------------
+
+#: HIL_SENSOR.fields_updated bits (HIL_SENSOR_UPDATED_FLAGS)
+HIL_IMU_FIELDS = 0x1 | 0x2 | 0x4 | 0x8 | 0x10 | 0x20
+HIL_TEMPERATURE = 0x1000
+HIL_BARO_FIELDS = mavlink.HIL_SENSOR_UPDATED_ABS_PRESSURE | mavlink.HIL_SENSOR_UPDATED_PRESSURE_ALT | HIL_TEMPERATURE
+#: "Full reset of attitude/position/velocities/etc was performed in sim" (bit 31)
+HIL_SENSOR_RESET = 1 << 31
+
+
+def hil_sensor(imu: ImuSample) -> mavlink.MAVLink_hil_sensor_message:
+    """HIL_SENSOR #107 of an IMU sample: body-FRD specific force m/s² and rates rad/s at its time;
+    fields_updated = the six accel/gyro bits (and temperature when known)."""
+    temp_ok = math.isfinite(imu.temp_c)
+    return mavlink.MAVLink_hil_sensor_message(
+        time_usec(imu.t_s), imu.ax_mps2, imu.ay_mps2, imu.az_mps2, imu.gx_radps, imu.gy_radps, imu.gz_radps,
+        0.0, 0.0, 0.0, 0.0, 0.0, 0.0, imu.temp_c if temp_ok else 0.0,
+        HIL_IMU_FIELDS | (HIL_TEMPERATURE if temp_ok else 0), 0,
+    )
+
+
+def hil_sensor_baro(baro: BaroSample) -> mavlink.MAVLink_hil_sensor_message:
+    """HIL_SENSOR #107 of a baro sample: abs_pressure hPa, pressure_alt m, temperature °C at its time."""
+    return mavlink.MAVLink_hil_sensor_message(
+        time_usec(baro.t_s), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+        baro.pressure_pa / 100.0, 0.0, baro.alt_m, baro.temp_c, HIL_BARO_FIELDS, 0,
+    )
+
+
+def hil_gps(fix: GpsFix) -> mavlink.MAVLink_hil_gps_message:
+    """HIL_GPS #113: alt mm MSL, eph/epv = DOP x 100 (UINT16_MAX unknown), velocities cm/s (vd down),
+    at the fix's time."""
+    speed_mps = math.hypot(fix.vn_mps, fix.ve_mps)
+    return mavlink.MAVLink_hil_gps_message(
+        time_usec(fix.t_s),
+        max(0, min(255, int(fix.fix_type))),
+        _deg_e7(fix.lat_deg),
+        _deg_e7(fix.lon_deg),
+        _i32(fix.alt_msl_m * 1000.0),
+        _u16(fix.hdop * 100.0),
+        _u16(fix.vdop * 100.0),
+        _u16(speed_mps * 100.0),
+        _i16(fix.vn_mps * 100.0),
+        _i16(fix.ve_mps * 100.0),
+        _i16(fix.vz_down_mps * 100.0),
+        UINT16_MAX,
+        max(0, min(254, int(fix.num_sv))),
         0,
         0,
     )

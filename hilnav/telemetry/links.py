@@ -5,19 +5,28 @@ read returns what is already there, a serial device that disappears is closed an
 (1 s, doubling to 30 s). Link URLs are parsed by :func:`hilnav.telemetry.config.parse_link_url`.
 
 UDP: ``udpout`` sends to HOST:PORT from an ephemeral port and hears replies there; ``udpin`` binds
-ADDR:PORT and sends to the peers it has heard in the last 30 s (it cannot send before it hears one,
-mavlink.md §6.5); ``udpbcast`` sends to a broadcast address. Serial opens through pymavlink's
+ADDR:PORT and sends to its configured ground stations (``[mavlink] ground_stations``, never evicted)
+and to the peers it has *admitted* in the last 30 s: a sender becomes a peer only once the component
+has decoded a valid packet from it (signed, when signing is on; :meth:`UdpTransport.admit`), so
+garbage or a spoofed unsigned request cannot take a place or turn hilnav into a reflector. At most
+8 admitted peers, the least recently heard evicted first. ``allow_from`` drops datagrams of any other
+sender unread. ``udpbcast`` sends to a broadcast address.
+
+Work per poll is bounded in datagrams, bytes and (by the component) messages; a datagram larger than
+:data:`UDP_READ_BYTES` (15 maximum-size packets) is dropped whole and counted. Serial opens through pymavlink's
 ``mavserial`` (which owns the pyserial import) and writes without ever waiting (SerialTransport).
 """
 
 from __future__ import annotations
 
 import errno
+import ipaddress
 import logging
 import math
 import os
 import socket
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from hilnav.telemetry.config import parse_link_url
@@ -28,8 +37,10 @@ log = logging.getLogger("hilnav.telemetry")
 
 #: bounded work per poll, so a flood on one link cannot starve the estimator
 MAX_DATAGRAMS_PER_POLL = 64
+MAX_UDP_BYTES_PER_POLL = 16384
 MAX_SERIAL_READ_BYTES = 4096
-UDP_MAX_DATAGRAM = 65535
+#: a MAVLink 2 packet is at most 280 bytes; a sender packs a few into one datagram at most (15 here)
+UDP_READ_BYTES = 4200
 #: udpin: a peer not heard for this long no longer gets our stream
 UDPIN_PEER_TIMEOUT_S = 30.0
 UDPIN_MAX_PEERS = 8
@@ -56,13 +67,38 @@ class Transport(Protocol):
     def close(self) -> None: ...
 
 
+@dataclass
+class UdpPolicy:
+    """Who a udpin link reads and talks to (``[mavlink] allow_from`` / ``ground_stations``); ``counters``
+    (the component's) gets peer_refused, oversize_datagrams and peers_evicted."""
+
+    allow_from: Sequence[str] = ()
+    ground_stations: Sequence[tuple[str, int]] = ()
+    counters: dict[str, int] = field(default_factory=dict)
+
+    def allows(self, host: str) -> bool:
+        if not self.allow_from:
+            return True
+        try:
+            addr = ipaddress.ip_address(host)
+        except ValueError:
+            return False
+        return any(addr in ipaddress.ip_network(n, strict=False) for n in self.allow_from)
+
+    def count(self, name: str) -> None:
+        self.counters[name] = self.counters.get(name, 0) + 1
+
+
 class UdpTransport:
-    """udpout / udpin / udpbcast on a non-blocking datagram socket."""
+    """udpout / udpin / udpbcast on a non-blocking datagram socket. :attr:`sources` holds the sender of
+    each chunk the last :meth:`read` returned."""
 
     datagram = True
 
-    def __init__(self, kind: str, host: str, port: int) -> None:
+    def __init__(self, kind: str, host: str, port: int, policy: UdpPolicy | None = None) -> None:
         self.kind = kind
+        self.policy = policy or UdpPolicy()
+        self.sources: list[tuple[str, int]] = []
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self._sock.setblocking(False)
@@ -80,37 +116,55 @@ class UdpTransport:
         except OSError:
             self._sock.close()
             raise
-        self._peers: dict[tuple[str, int], float] = {}
+        self._pinned = [(socket.gethostbyname(h), p) for h, p in self.policy.ground_stations] if kind == "udpin" else []
+        self._peers: dict[tuple[str, int], float] = {}  # admitted peers -> last heard
 
     @property
     def peers(self) -> list[tuple[str, int]]:
-        return list(self._peers)
+        return [*self._pinned, *(a for a in self._peers if a not in self._pinned)]
 
     def fileno(self) -> int:
         return self._sock.fileno()
 
     def read(self, now_s: float) -> list[bytes]:
         chunks: list[bytes] = []
+        self.sources = []
+        total = 0
         for _ in range(MAX_DATAGRAMS_PER_POLL):
+            if total >= MAX_UDP_BYTES_PER_POLL:
+                break
             try:
-                data, addr = self._sock.recvfrom(UDP_MAX_DATAGRAM)
+                data, _anc, flags, addr = self._sock.recvmsg(UDP_READ_BYTES)
             except (BlockingIOError, InterruptedError):
                 break
             except ConnectionRefusedError:  # ICMP port-unreachable for an earlier send: nobody listening yet
                 continue
-            if self.kind == "udpin":
-                self._peers.pop(addr, None)
-                self._peers[addr] = now_s
-                while len(self._peers) > UDPIN_MAX_PEERS:
-                    self._peers.pop(next(iter(self._peers)))
+            total += len(data)
+            if flags & socket.MSG_TRUNC:
+                self.policy.count("oversize_datagrams")  # no MAVLink sender packs this much: a flood
+                continue
+            if self.kind == "udpin" and not self.policy.allows(addr[0]):
+                self.policy.count("peer_refused")
+                continue
             chunks.append(data)
+            self.sources.append(addr)
         if self.kind == "udpin":
-            for addr in [a for a, t in self._peers.items() if now_s - t > UDPIN_PEER_TIMEOUT_S]:
-                del self._peers[addr]
+            for a in [a for a, t in self._peers.items() if now_s - t > UDPIN_PEER_TIMEOUT_S]:
+                del self._peers[a]
         return chunks
 
+    def admit(self, addr: tuple[str, int], now_s: float) -> None:
+        """udpin: ``addr`` sent a valid (signed, when signing is on) packet: it gets the streams."""
+        if self.kind != "udpin" or addr in self._pinned:
+            return
+        self._peers.pop(addr, None)
+        self._peers[addr] = now_s
+        while len(self._peers) > UDPIN_MAX_PEERS:
+            self._peers.pop(next(iter(self._peers)))
+            self.policy.count("peers_evicted")
+
     def write(self, buf: bytes) -> bool:
-        targets = list(self._peers) if self.kind == "udpin" else [self._dest] if self._dest else []
+        targets = self.peers if self.kind == "udpin" else [self._dest] if self._dest else []
         sent = False
         for addr in targets:
             try:
@@ -195,12 +249,12 @@ class SerialTransport:
             log.debug("closing serial port: %s", exc)
 
 
-def open_transport(url: str) -> Transport:
+def open_transport(url: str, policy: UdpPolicy | None = None) -> Transport:
     """Open the transport of a link URL (OSError / ValueError when it cannot be opened now)."""
     kind, where, number = parse_link_url(url)
     if kind == "serial":
         return SerialTransport(where, number)
-    return UdpTransport(kind, where, number)
+    return UdpTransport(kind, where, number, policy)
 
 
 class Link:
@@ -293,14 +347,25 @@ class Link:
     def datagram(self) -> bool:
         return bool(self.transport is not None and self.transport.datagram)
 
-    def read(self, now_s: float) -> list[bytes]:
+    def read(self, now_s: float) -> list[tuple[bytes, Any]]:
+        """(chunk, sender) pairs; the sender is None where the transport does not know it (serial)."""
         if self.transport is None:
             return []
         try:
-            return self.transport.read(now_s)
+            chunks = self.transport.read(now_s)
         except OSError as exc:
             self.fail(now_s, exc)
             return []
+        sources = getattr(self.transport, "sources", None)
+        if not isinstance(sources, list) or len(sources) != len(chunks):
+            return [(c, None) for c in chunks]
+        return list(zip(chunks, sources, strict=True))
+
+    def admit(self, source: Any, now_s: float) -> None:
+        """The sender of a valid packet becomes a peer (udpin); a no-op elsewhere."""
+        admit = getattr(self.transport, "admit", None)
+        if source is not None and admit is not None:
+            admit(source, now_s)
 
     # parameter values waiting to go out on this link (PARAM_REQUEST_LIST is paced, see component)
     def queue_params(self, indices: list[int]) -> None:

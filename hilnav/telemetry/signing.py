@@ -1,13 +1,24 @@
-"""MAVLink 2 message signing for one link (reference/mavlink.md §1, "Signing").
+"""MAVLink 2 message signing (reference/mavlink.md §1, "Signing"): one state for all links.
 
-When a key is configured every outgoing packet is signed, and unsigned (or badly signed) PARAM_SET,
-commands and SETUP_SIGNING are dropped before they are decoded; other unsigned traffic (heartbeats,
-parameter reads) is still accepted, so a ground station without the key can watch but not change.
+When a key is configured every outgoing packet is signed, and every incoming packet must carry a good
+signature, except the unsigned allow-list :data:`UNSIGNED_ALLOWED` (RADIO_STATUS, which radios inject
+unsigned; the MAVLink signing specification allows exactly that). Everything else unsigned or badly
+signed is dropped before it is decoded and counted (``unsigned_rejected`` / ``bad_signature``): a
+ground station without the key sees the streams but cannot ask for anything, change anything, or get
+a reply (no reflector). HEARTBEAT is not on the list: ours do not depend on anyone else's, and an
+unsigned heartbeat would let anyone fake a peer or an identity conflict.
 
-Two pitfalls handled here:
+:class:`SigningState` is shared by every link, as in the reference C library and ArduPilot: one stream
+table (keyed by the sender's link id, system and component), so a packet recorded on one link and
+replayed on another is refused; one outgoing timestamp, which starts from the largest of the persisted
+value (plus the save interval: a crash may have used that much), the wall clock and GPS time, so that a
+board without a real-time clock never goes back; incoming packets older than the persisted value are
+refused (a recording made before the last run).
+
+Two pymavlink pitfalls handled here:
 - the outgoing timestamp only grows by one per packet, so after an idle spell it falls behind and a
-  peer rejects a "new stream" more than 60 s old: :func:`bump_timestamp` lifts it to the wall clock,
-  and the component calls it every tick;
+  peer rejects a "new stream" more than 60 s old: :meth:`SigningState.bump` lifts it to the wall clock
+  (and to GPS time), and the component calls it every tick;
 - pymavlink records a stream's timestamp *before* it checks the signature, so one forged packet with a
   timestamp far ahead locks the real sender out. :class:`SigningMAVLink` checks the signature first.
 """
@@ -26,16 +37,10 @@ SIGNING_EPOCH_UNIX_S = 1420070400.0
 #: a new stream may start at most one minute behind our own timestamp (MAVLINK_SIGNING_TIMESTAMP_LIMIT)
 NEW_STREAM_LIMIT = 60 * 100_000
 
-#: messages that change the vehicle: accepted only with a good signature when signing is on
-PROTECTED_MSG_IDS = frozenset(
-    {
-        mavlink.MAVLINK_MSG_ID_PARAM_SET,
-        mavlink.MAVLINK_MSG_ID_PARAM_EXT_SET,
-        mavlink.MAVLINK_MSG_ID_COMMAND_LONG,
-        mavlink.MAVLINK_MSG_ID_COMMAND_INT,
-        mavlink.MAVLINK_MSG_ID_SETUP_SIGNING,
-    }
-)
+#: the only messages accepted unsigned while signing is on (the specification's allow-list)
+UNSIGNED_ALLOWED = frozenset({mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
+#: the persisted timestamp is saved this often (telemetry.state); the start adds it, in 10 µs units
+PERSIST_MARGIN = 30 * 100_000
 
 
 def signing_timestamp(wall_s: float) -> int:
@@ -43,10 +48,43 @@ def signing_timestamp(wall_s: float) -> int:
     return max(0, int((wall_s - SIGNING_EPOCH_UNIX_S) * 100_000)) & 0xFFFF_FFFF_FFFF
 
 
+class SigningState:
+    """The signing state of all links: key, outgoing timestamp, stream table, and the refusal floor.
+
+    ``persisted`` is the timestamp kept from the last run (0 = none), ``wall_s`` the wall clock now.
+    """
+
+    def __init__(self, key: bytes, persisted: int, wall_s: float) -> None:
+        if len(key) != 32:
+            raise ValueError("a MAVLink 2 signing key is 32 bytes")
+        self.signing = mavlink.MAVLinkSigning()
+        self.signing.secret_key = key
+        self.signing.sign_outgoing = True
+        self.signing.allow_unsigned_callback = _allow_unsigned
+        self.floor = int(persisted)
+        start = self.floor + PERSIST_MARGIN if self.floor else 0
+        self.signing.timestamp = max(start, signing_timestamp(wall_s))
+
+    @property
+    def timestamp(self) -> int:
+        return int(self.signing.timestamp)
+
+    def bump(self, unix_s: float) -> None:
+        """Keep the outgoing timestamp at or above a clock (wall, or GPS time) (mavlink.md §6.6)."""
+        self.signing.timestamp = max(self.signing.timestamp, signing_timestamp(unix_s))
+
+
+def _allow_unsigned(mav: object, msg_id: int) -> bool:
+    return isinstance(mav, SigningMAVLink) and mav.allow_unsigned(msg_id)
+
+
 class SigningMAVLink(mavlink.MAVLink):
-    """pymavlink's MAVLink with a signature check that verifies before it trusts the timestamp.
+    """pymavlink's MAVLink on a shared :class:`SigningState` (None: signing off), with a signature check
+    that verifies before it trusts the timestamp. ``link_id`` goes into this link's signatures.
 
     ``on_bad_signature`` / ``on_unsigned_rejected`` are called once per dropped packet (counters).
+    :attr:`last_authentic` says whether the last decoded packet may admit its sender as a peer: a
+    good signature when signing is on, a valid packet otherwise.
     """
 
     def __init__(
@@ -56,26 +94,24 @@ class SigningMAVLink(mavlink.MAVLink):
         src_component: int,
         on_bad_signature: Callable[[], None] = lambda: None,
         on_unsigned_rejected: Callable[[], None] = lambda: None,
+        *,
+        shared: SigningState | None = None,
+        link_id: int = 0,
     ) -> None:
         super().__init__(file, src_system, src_component)
         self.robust_parsing = True  # bad bytes come back as BAD_DATA messages, never as exceptions
         self._on_bad_signature = on_bad_signature
         self._on_unsigned_rejected = on_unsigned_rejected
         self._last_sig_bad = False
+        self._link_id = link_id & 0xFF
+        self.shared = shared
+        self.last_authentic = False
+        if shared is not None:
+            self.signing = shared.signing  # one stream table and one outgoing timestamp for all links
 
-    def enable_signing(self, key: bytes, link_id: int, wall_s: float) -> None:
-        if len(key) != 32:
-            raise ValueError("a MAVLink 2 signing key is 32 bytes")
-        self.signing.secret_key = key
-        self.signing.link_id = link_id & 0xFF
-        self.signing.sign_outgoing = True
-        self.signing.timestamp = signing_timestamp(wall_s)
-        self.signing.allow_unsigned_callback = self._allow_unsigned
-
-    def bump_timestamp(self, wall_s: float) -> None:
-        """Keep the outgoing timestamp at or above the wall clock (mavlink.md §6.6)."""
-        if self.signing.secret_key is not None:
-            self.signing.timestamp = max(self.signing.timestamp, signing_timestamp(wall_s))
+    def send(self, mavmsg: mavlink.MAVLink_message, force_mavlink1: bool = False) -> None:
+        self.signing.link_id = self._link_id  # the shared state signs for whichever link sends
+        super().send(mavmsg, force_mavlink1)
 
     def reset_parser(self) -> bool:
         """Forget a partly received packet; True if there was one (pymavlink has no public reset)."""
@@ -87,14 +123,15 @@ class SigningMAVLink(mavlink.MAVLink):
 
     def decode(self, msgbuf: bytearray) -> object:
         self._last_sig_bad = False
+        self.last_authentic = self.shared is None
         return super().decode(msgbuf)
 
-    def _allow_unsigned(self, _mav: object, msg_id: int) -> bool:
-        if msg_id in PROTECTED_MSG_IDS:
-            if not self._last_sig_bad:  # a bad signature is already counted as such
-                self._on_unsigned_rejected()
-            return False
-        return True
+    def allow_unsigned(self, msg_id: int) -> bool:
+        if msg_id in UNSIGNED_ALLOWED:
+            return True
+        if not self._last_sig_bad:  # a bad signature is already counted as such
+            self._on_unsigned_rejected()
+        return False
 
     def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
         # trailer: link_id (1), timestamp (6, little-endian), signature (6) = first 6 bytes of
@@ -108,6 +145,7 @@ class SigningMAVLink(mavlink.MAVLink):
         if not ok:
             self._last_sig_bad = True
             self._on_bad_signature()
+        self.last_authentic = ok
         return ok
 
     def _accept_timestamp(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
@@ -116,6 +154,8 @@ class SigningMAVLink(mavlink.MAVLink):
         timestamp = lo | (hi << 32)
         stream = (link_id, src_system, src_component)
         last = self.signing.stream_timestamps.get(stream)
+        if self.shared is not None and timestamp < self.shared.floor:
+            return False  # older than what we had reached in the last run: a recording
         if last is not None:
             if timestamp <= last:  # replayed or reordered
                 return False

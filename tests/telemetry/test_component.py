@@ -238,7 +238,7 @@ def test_param_list_read_set_round_trip(rig: Any, pick: Any) -> None:
     r.send(m.MAVLink_param_request_list_message(SYS, COMP))
     values = pick(r.tick(), "PARAM_VALUE")
     count = r.comp.params.count
-    assert count == 13 and len(values) == count
+    assert count == 14 and len(values) == count
     assert {v.param_index for v in values} == set(range(count))
     assert all(v.param_count == count and v.param_type == m.MAV_PARAM_TYPE_REAL32 for v in values)
     by_id = {v.param_id: v.param_value for v in values}

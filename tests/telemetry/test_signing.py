@@ -10,7 +10,7 @@ import pytest
 
 from hilnav.telemetry.config import MavlinkConfig
 from hilnav.telemetry.mav import mavlink as m
-from hilnav.telemetry.signing import NEW_STREAM_LIMIT, SigningMAVLink, signing_timestamp
+from hilnav.telemetry.signing import NEW_STREAM_LIMIT, SigningState, signing_timestamp
 
 SYS, COMP = 3, 191
 KEY = hashlib.sha256(b"hilnav test key").digest()
@@ -42,10 +42,10 @@ def test_unsigned_param_set_and_command_ignored_and_counted(rig: Any, pick: Any)
     assert pick(out, "PARAM_VALUE") == [] and pick(out, "COMMAND_ACK") == []
     assert r.comp.rate_hz("altitude") == 20.0
     assert r.comp.counters["unsigned_rejected"] == 2
-    # an unsigned read is still answered: watching is allowed, changing is not
+    # an unsigned read is not answered either: only RADIO_STATUS is accepted unsigned (no reflector)
     r.send(m.MAVLink_param_request_read_message(SYS, COMP, b"SR_ALTITUDE_HZ", -1))
-    (pv,) = pick(r.tick(), "PARAM_VALUE")
-    assert pv.param_value == 20.0
+    assert pick(r.tick(), "PARAM_VALUE") == []
+    assert r.comp.counters["unsigned_rejected"] == 3
 
 
 def test_signed_param_set_accepted(rig: Any, gcs_cls: Any, pick: Any) -> None:
@@ -105,4 +105,4 @@ def test_stale_new_stream_rejected_and_own_timestamp_follows_wall_clock(rig: Any
 
 def test_signing_mavlink_rejects_short_keys() -> None:
     with pytest.raises(ValueError, match="32 bytes"):
-        SigningMAVLink(None, 1, 191).enable_signing(b"short", 0, time.time())
+        SigningState(b"short", 0, time.time())

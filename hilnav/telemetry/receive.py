@@ -1,0 +1,243 @@
+"""What the MAVLink component does with what it receives: parameters, commands, heartbeats, time sync.
+
+Everything a peer sends is untrusted: a bad packet, an unknown id or a refused value is counted and
+never raised. Replies (COMMAND_ACK, PARAM_VALUE, MESSAGE_INTERVAL, TIMESYNC, ...) are rate-limited per
+peer (:class:`ReplyLimiter`), so a flood of requests, or one request with a spoofed source, costs a
+bounded number of packets: the limited ones are dropped and counted in ``replies_limited``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, ClassVar
+
+from hilnav.telemetry import encode
+from hilnav.telemetry.links import Link
+from hilnav.telemetry.mav import mavlink
+from hilnav.telemetry.streams import STREAM_BY_MSG_ID
+
+if TYPE_CHECKING:
+    from hilnav.telemetry.component import MavlinkComponent
+
+log = logging.getLogger("hilnav.telemetry")
+
+#: replies per second and burst per peer: a parameter list (about 25 values) fits in one burst
+REPLY_RATE_HZ = 20.0
+REPLY_BURST = 60.0
+LIST_COST = 10
+#: peers whose buckets are kept (the least recently used goes first)
+REPLY_PEERS = 64
+
+
+class ReplyLimiter:
+    """A token bucket per peer key; :meth:`take` says whether ``n`` replies may go now."""
+
+    def __init__(self, rate_hz: float = REPLY_RATE_HZ, burst: float = REPLY_BURST) -> None:
+        self.rate_hz = rate_hz
+        self.burst = burst
+        self._buckets: dict[Any, tuple[float, float]] = {}  # key -> (tokens, at time)
+
+    def take(self, key: Any, now_s: float, n: int = 1) -> bool:
+        tokens, t = self._buckets.pop(key, (self.burst, now_s))
+        tokens = min(self.burst, tokens + max(0.0, now_s - t) * self.rate_hz)
+        ok = tokens >= n
+        self._buckets[key] = (tokens - n if ok else tokens, now_s)
+        while len(self._buckets) > REPLY_PEERS:
+            self._buckets.pop(next(iter(self._buckets)))
+        return ok
+
+
+class Receiver:
+    """The handlers of received messages, on behalf of ``comp`` (its params, schedule, links, counters)."""
+
+    def __init__(self, comp: MavlinkComponent) -> None:
+        self.comp = comp
+        self.limiter = ReplyLimiter()
+        self.peers: dict[tuple[int, int], tuple[int, float]] = {}  # (sysid, compid) -> (MAV_TYPE, last heard)
+        self.last_refusal = ""
+
+    def _for_us(self, target_system: int, target_component: int) -> bool:
+        c = self.comp
+        return target_system in (0, c.system_id) and target_component in (0, c.component_id)
+
+    def _reply(self, link: Link, src: tuple[int, int], msgs: list[Any], now_s: float) -> None:
+        if self.limiter.take((link.url, src), now_s, len(msgs)):
+            self.comp.send(link, msgs, now_s)
+        else:
+            self.comp.counters["replies_limited"] += len(msgs)
+
+    def handle(self, link: Link, msg: Any, now_s: float) -> bool:
+        """Handle one decoded message; True when it was a valid MAVLink packet (its sender may be a peer)."""
+        counters = self.comp.counters
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            reason = str(getattr(msg, "reason", ""))
+            if "CRC" in reason:
+                counters["bad_crc"] += 1
+            elif "signature" not in reason:  # rejected signatures are counted where they are checked
+                counters["malformed"] += 1
+            return False
+        counters["received"] += 1
+        if kind.startswith("UNKNOWN"):
+            counters["unknown_messages"] += 1
+            return False
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if src == (self.comp.system_id, self.comp.component_id):
+            # our own packet echoed back (broadcast links) - or another component using our ids
+            if kind == "HEARTBEAT":
+                self._check_identity(msg)
+            return False
+        handler = self._HANDLERS.get(kind)
+        if handler is not None:
+            handler(self, link, msg, now_s, src)
+        return True
+
+    def _on_heartbeat(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
+        if src in self.peers or len(self.peers) < 64:
+            self.peers[src] = (int(msg.type), now_s)
+
+    def _check_identity(self, msg: Any) -> None:
+        """A heartbeat with our ids that is not ours: someone else (in bench identity: an autopilot,
+        which the bench vehicle must never stand beside) uses them; ground stations see one flickering
+        vehicle and sequence errors (mavlink.md §6.3)."""
+        c = self.comp
+        own = encode.heartbeat(c.config.identity, 0)
+        if (int(msg.type), int(msg.autopilot)) == (own.type, own.autopilot):
+            return
+        c.counters["identity_conflicts"] += 1
+        if c.counters["identity_conflicts"] == 1:
+            hint = 'set [mavlink] identity = "onboard"' if c.bench else "give [mavlink] a free component_id"
+            log.error("MAVLink: another component beats as system %d component %d (type %d); %s",
+                      c.system_id, c.component_id, int(msg.type), hint)
+
+    def _on_param_request_list(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        n = self.comp.params.count
+        # a list costs LIST_COST of the peer's replies (two lists a second at most); the values go out
+        # paced, one list in flight per link (Link.queue_params merges requests)
+        if self.limiter.take((link.url, src), now_s, LIST_COST):
+            link.queue_params(list(range(n)))
+        else:
+            self.comp.counters["replies_limited"] += n
+
+    def _on_param_request_read(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        index = self.comp.params.request_read(str(msg.param_id), int(msg.param_index))
+        if index is None:
+            self.comp.counters["param_read_rejected"] += 1
+            return
+        self._reply(link, src, [self.comp.param_value(index)], now_s)
+
+    def _on_param_set(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        c = self.comp
+        outcome = c.params.set(str(msg.param_id), float(msg.param_value), int(msg.param_type))
+        if outcome.refused:
+            c.counters["param_set_rejected"] += 1
+            self.last_refusal = f"PARAM_SET {msg.param_id!r} = {msg.param_value!r} from {src}: {outcome.refused}"
+            log.info("%s", self.last_refusal)
+        if outcome.index is not None and self.limiter.take((link.url, src), now_s):
+            # broadcast the value really held, refused or not: ground stations resend until they see it
+            c.broadcast([c.param_value(outcome.index)], now_s)
+        elif outcome.index is not None:
+            c.counters["replies_limited"] += 1
+
+    def _on_command(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        c = self.comp
+        command = int(msg.command)
+        replies: list[Any] = []
+        result = self._command(command, float(msg.param1), float(msg.param2), replies)
+        if result is None:
+            c.counters["unknown_commands"] += 1
+            if msg.target_component == 0 and not c.bench:
+                # a broadcast command we do not know is the autopilot's: do not answer for it. The bench
+                # vehicle has no autopilot beside it, so it answers (MAVProxy polls GET_HOME_POSITION so)
+                return
+            result = mavlink.MAV_RESULT_UNSUPPORTED
+        elif result != mavlink.MAV_RESULT_ACCEPTED:
+            c.counters["commands_denied"] += 1
+        self._reply(link, src, [encode.command_ack(command, result, src[0], src[1]), *replies], now_s)
+
+    def _command(self, command: int, p1: float, p2: float, replies: list[Any]) -> int | None:
+        """Run one command; None = unknown. Replies to send after the ACK go into ``replies``."""
+        c = self.comp
+        denied = mavlink.MAV_RESULT_DENIED
+        if command in (
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+            mavlink.MAV_CMD_GET_MESSAGE_INTERVAL,
+            mavlink.MAV_CMD_REQUEST_MESSAGE,
+        ) and not (math.isfinite(p1) and 0 <= p1 <= 0xFFFF and p1 == int(p1)):
+            return denied  # MESSAGE_INTERVAL.message_id is uint16; every stream here has an id below 2**16
+        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            stream = STREAM_BY_MSG_ID.get(int(p1))
+            if stream is None or not math.isfinite(p2):
+                return denied
+            if p2 == 0:
+                hz = c.schedule.default_hz[stream.name]
+            elif p2 == -1:
+                hz = 0.0
+            elif p2 > 0:
+                hz = 1e6 / p2
+            else:
+                return denied
+            try:  # a rate outside check_rate_hz is refused, never ACKed and ignored
+                c.set_rate_hz(stream.name, hz)
+            except ValueError:
+                return denied
+            return mavlink.MAV_RESULT_ACCEPTED
+        if command == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
+            stream = STREAM_BY_MSG_ID.get(int(p1))
+            hz = c.rate_hz(stream.name) if stream is not None else 0.0
+            interval_us = round(1e6 / hz) if hz > 0 else -1
+            replies.append(encode.message_interval(int(p1), interval_us))
+            return mavlink.MAV_RESULT_ACCEPTED
+        if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            msg_id = int(p1)
+            if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+                replies.append(c.autopilot_version())
+                return mavlink.MAV_RESULT_ACCEPTED
+            stream = STREAM_BY_MSG_ID.get(msg_id)
+            if stream is None:
+                return denied
+            msgs = c.schedule.build(stream.name, False)
+            if not msgs:
+                return mavlink.MAV_RESULT_TEMPORARILY_REJECTED  # nothing to send yet (no solution)
+            replies.extend(msgs)
+            return mavlink.MAV_RESULT_ACCEPTED
+        if command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            replies.append(c.autopilot_version())
+            return mavlink.MAV_RESULT_ACCEPTED
+        return None
+
+    def _on_request_data_stream(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
+        if self._for_us(msg.target_system, msg.target_component):
+            self.comp.counters["legacy_stream_requests"] += 1
+
+    def _on_timesync(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
+        if int(msg.tc1) == 0:  # a request; tc1 != 0 is someone's answer
+            self._reply(link, src, [encode.timesync_reply(int(msg.ts1), int(now_s * 1e9))], now_s)
+
+    def _on_mission_request_list(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
+        # only the bench vehicle speaks for the vehicle's mission; beside an autopilot it is the autopilot's
+        if self.comp.bench and self._for_us(msg.target_system, msg.target_component):
+            mission_type = int(getattr(msg, "mission_type", 0))
+            self._reply(link, src, [encode.mission_count_empty(src[0], src[1], mission_type)], now_s)
+
+    _HANDLERS: ClassVar[dict[str, Callable[[Receiver, Link, Any, float, tuple[int, int]], None]]] = {
+        "HEARTBEAT": _on_heartbeat,
+        "PARAM_REQUEST_LIST": _on_param_request_list,
+        "PARAM_REQUEST_READ": _on_param_request_read,
+        "PARAM_SET": _on_param_set,
+        "COMMAND_LONG": _on_command,
+        "COMMAND_INT": _on_command,
+        "REQUEST_DATA_STREAM": _on_request_data_stream,
+        "TIMESYNC": _on_timesync,
+        "MISSION_REQUEST_LIST": _on_mission_request_list,
+    }
