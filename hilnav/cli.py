@@ -26,6 +26,7 @@ SUBCOMMANDS: dict[str, str] = {
     "monitor": "monitor",
     "calibrate": "calibrate",
     "soak": "soak",
+    "keygen": "keygen",
 }
 
 

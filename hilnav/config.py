@@ -171,8 +171,12 @@ def _resolved(cfg: HilnavConfig, source: str) -> HilnavConfig:
 
 
 def dump(cfg: HilnavConfig) -> str:
-    """The whole config as TOML (every key with its value): ``hilnav run --print-config``."""
-    return dumps_toml(to_mapping(cfg))
+    """The whole config as TOML (every key with its value, secrets redacted): ``hilnav run --print-config``."""
+    from hilnav.telemetry.config import redact_secrets
+
+    data = to_mapping(cfg)
+    data["mavlink"] = redact_secrets(data["mavlink"])
+    return dumps_toml(data)
 
 
 __all__ = ["DEFAULT_PATH", "ConfigError", "HilnavConfig", "dump", "from_dict", "load"]

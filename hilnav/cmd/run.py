@@ -10,6 +10,7 @@ from typing import Any
 
 from hilnav import config as hconfig
 from hilnav.configload import ConfigError, read_toml
+from hilnav.telemetry.config import parse_link_url
 
 HELP = "run the navigation service (the default when no subcommand is given)"
 
@@ -29,6 +30,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--identity", choices=("onboard", "bench"), default=None,
                    help="MAVLink identity: onboard (compid 191, beside an autopilot) or bench (compid 1, a "
                    "vehicle QGroundControl shows; never beside an autopilot)")
+    p.add_argument("--profile", choices=("gcs", "ardupilot", "px4"), default=None,
+                   help="who consumes the height: gcs (default), or ODOMETRY at 30 Hz in the form ArduPilot's or "
+                   "PX4's external-navigation input accepts (docs/service.md gives the autopilot's parameters)")
+    p.add_argument("--hil-in", metavar="URL", default=None,
+                   help="sensors from HIL_SENSOR / HIL_GPS received on URL (e.g. udpin:127.0.0.1:14560) instead of "
+                   "I2C and serial; needs no config file")
+    p.add_argument("--hil-out", metavar="URL", default=None,
+                   help="with --sim: send the simulated sensors as HIL_SENSOR / HIL_GPS to URL "
+                   "(e.g. udpout:127.0.0.1:14560), for a second hilnav (--hil-in) or an autopilot in HITL mode")
     p.add_argument("--record", metavar="DIR", default=None, help="record every sample and solution to DIR")
     p.add_argument("--mode", choices=("constant", "tanh", "sinh", "kalman"), default=None, help="estimator mode")
     p.add_argument("--seed", type=int, default=None, help="with --sim: the simulation's seed")
@@ -56,7 +66,7 @@ def _parse_value(key: str, text: str) -> Any:
 
 
 def build_config(args: argparse.Namespace) -> tuple[hconfig.HilnavConfig, str]:
-    path = args.config or (None if args.sim else hconfig.DEFAULT_PATH)
+    path = args.config or (None if args.sim or args.hil_in else hconfig.DEFAULT_PATH)
     data: dict[str, Any] = {}
     source = "<defaults>"
     if path is not None:
@@ -74,14 +84,30 @@ def build_config(args: argparse.Namespace) -> tuple[hconfig.HilnavConfig, str]:
         _deep_set(data, key.strip(), _parse_value(key, text.strip()))
     flags = {
         "sim.speed": args.speed, "sim.seed": args.seed, "nav.mode": args.mode, "record.dir": args.record,
-        "mavlink.identity": args.identity, "mavlink.outputs": args.mavlink,
+        "mavlink.identity": args.identity, "mavlink.outputs": args.mavlink, "mavlink.profile": args.profile,
     }
     for key, value in flags.items():
         if value is not None:
             _deep_set(data, key, value)
     if args.speed is not None and not args.sim:
         raise ConfigError("--speed", "command line", "only makes sense with --sim")
-    return hconfig.from_dict(data, source), source
+    if args.hil_out is not None and not args.sim:
+        raise ConfigError("--hil-out", "command line", "sends the simulated sensors: only with --sim")
+    if args.hil_in is not None and args.sim:
+        raise ConfigError("--hil-in", "command line", "replaces the sensors: not with --sim (which simulates them)")
+    for flag, url in (("--hil-in", args.hil_in), ("--hil-out", args.hil_out)):
+        if url is not None:
+            try:
+                parse_link_url(url)
+            except ValueError as exc:
+                raise ConfigError(flag, "command line", str(exc)) from None
+    cfg = hconfig.from_dict(data, source)
+    if cfg.mavlink.signing_key_file and not getattr(args, "print_config", False):
+        try:  # a key file that is missing, unreadable or readable by others stops the service here
+            _ = cfg.mavlink.signing_key
+        except ValueError as exc:
+            raise ConfigError("mavlink.signing_key_file", source, str(exc)) from None
+    return cfg, source
 
 
 def run(args: argparse.Namespace) -> int:
@@ -93,4 +119,5 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--duration", "command line", "must be a positive number of seconds")
     from hilnav.daemon import run_service
 
-    return run_service(cfg, sim=args.sim, duration_s=args.duration, config_source=source)
+    return run_service(cfg, sim=args.sim, duration_s=args.duration, config_source=source,
+                       hil_in=args.hil_in, hil_out=args.hil_out)

@@ -33,6 +33,15 @@ PROFILES = ("gcs", "ardupilot", "px4")
 SIGNING_KEY_FILE_CHARS = 65
 #: systemd `LoadCredential=hilnav-signing-key:PATH` puts the key here: "credential:NAME" names it
 CREDENTIAL_PREFIX = "credential:"
+#: what --print-config shows instead of a secret (and refuses when read back, so a redacted dump can
+#: never silently become a config with another key)
+REDACTED = "<redacted>"
+SECRET_KEYS = ("signing_key_hex", "signing_passphrase")
+
+
+def redact_secrets(mavlink_table: dict[str, object]) -> dict[str, object]:
+    """The ``[mavlink]`` table of a dump with its secrets replaced by :data:`REDACTED`."""
+    return {k: (REDACTED if k in SECRET_KEYS and v else v) for k, v in mavlink_table.items()}
 
 _UDP_RE = re.compile(r"^(udpout|udpin|udpbcast):([^:\s]+):(\d{1,5})$")
 _SERIAL_RE = re.compile(r"^(/dev/[^,\s]+|COM\d+)(?:,(\d+))?$")
@@ -201,6 +210,10 @@ class MavlinkConfig:
             parse_link_url(url)
         if len(set(self.outputs)) != len(self.outputs):
             raise ValueError("outputs lists the same link twice")
+        for k in SECRET_KEYS:
+            if getattr(self, k) == REDACTED:
+                raise ValueError(f"{k} reads {REDACTED!r} (a --print-config dump): put the secret back, or use "
+                                 "signing_key_file (hilnav keygen)")
         given = [k for k in ("signing_key_hex", "signing_passphrase", "signing_key_file") if getattr(self, k)]
         if len(given) > 1:
             raise ValueError(f"give one of signing_key_hex, signing_passphrase, signing_key_file, not both "

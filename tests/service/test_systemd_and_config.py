@@ -38,7 +38,14 @@ def test_unit_keys():
         assert key in s, key
     assert s["RestartPreventExitStatus"] == str(EX_CONFIG)
     text = UNIT.read_text()
-    assert "DeviceAllow=/dev/i2c-1 rw" in text and "DeviceAllow=/dev/ttyAMA0 rw" in text
+    # device classes, so that whichever bus and serial port the config names (ttyS0 in the example) is allowed
+    for cls in ("char-i2c", "char-ttyAMA", "char-ttyS", "char-ttyUSB", "char-ttyACM"):
+        assert f"DeviceAllow={cls} rw" in text, cls
+    for line in ("SystemCallFilter=@system-service", "ProtectProc=invisible", "ProcSubset=pid", "UMask=0027",
+                 "IPAddressDeny=any", "LoadCredential=hilnav-signing-key:/etc/hilnav/signing.key"):
+        assert line in text.splitlines(), line
+    # a burst of watchdog kills must not leave the unit failed: no start limit
+    assert u["Unit"]["StartLimitIntervalSec"] == "0"
     assert u["Install"]["WantedBy"] == "multi-user.target"
 
 
@@ -59,6 +66,33 @@ def test_example_config_loads_and_every_key_is_real():
     assert cfg.devices.gps_mtk_setup is True
     assert cfg.mavlink.identity == "onboard"
     assert cfg.nav.mode == "sinh"
+    # the board signs: the key comes from the unit's LoadCredential=
+    assert cfg.mavlink.signing_key_file == "credential:hilnav-signing-key"
+
+
+def test_unit_ip_allow_list_names_the_example_peers():
+    import re
+
+    cfg = hconfig.load(ROOT / "systemd" / "hilnav.toml")
+    allowed = next(ln for ln in UNIT.read_text().splitlines() if ln.startswith("IPAddressAllow=")).split("=", 1)[1]
+    for url in cfg.mavlink.outputs:
+        m = re.match(r"^udp\w+:([^:]+):", url)
+        if m:
+            assert m.group(1) in allowed.split(), (url, allowed)
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed")
+def test_unit_security_exposure_below_the_old_3_4(tmp_path):
+    import re
+
+    unit = tmp_path / "hilnav.service"
+    unit.write_text(UNIT.read_text().replace("/opt/hilnav/venv/bin/hilnav", "/bin/true"))
+    r = subprocess.run(["systemd-analyze", "security", "--offline=yes", "--no-pager", str(unit)],
+                       capture_output=True, text=True, timeout=60)
+    m = re.search(r"Overall exposure level for \S+: (\d+\.\d)", r.stdout + r.stderr)
+    if m is None:
+        pytest.skip(f"systemd-analyze security --offline unsupported here: {r.stderr.strip()[:200]}")
+    assert float(m.group(1)) < 3.4, r.stdout
 
 
 def test_defaults_round_trip_through_toml():
