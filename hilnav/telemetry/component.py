@@ -261,9 +261,9 @@ class MavlinkComponent:
                     self.counters["input_dropped"] += 1
                     break
                 first = False
-                authentic = mav.last_authentic
-                if self._guarded(False, self.receiver.handle, link, m, now) and authentic:
-                    link.admit(source, now)
+                if mav.last_authentic and self.receiver.admissible(m):
+                    link.admit(source, now)  # before the reply: it goes to the peer just admitted
+                self._guarded(None, self.receiver.handle, link, m, now)
                 handled += 1
                 m = mav.parse_char(b"")
             if datagram and mav.reset_parser():

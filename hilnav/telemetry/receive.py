@@ -68,8 +68,15 @@ class Receiver:
         else:
             self.comp.counters["replies_limited"] += len(msgs)
 
+    def admissible(self, msg: Any) -> bool:
+        """A valid MAVLink packet of another component: its sender may become a udpin peer."""
+        kind = msg.get_type()
+        if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
+            return False
+        return (msg.get_srcSystem(), msg.get_srcComponent()) != (self.comp.system_id, self.comp.component_id)
+
     def handle(self, link: Link, msg: Any, now_s: float) -> bool:
-        """Handle one decoded message; True when it was a valid MAVLink packet (its sender may be a peer)."""
+        """Handle one decoded message; True when it was a valid MAVLink packet of another component."""
         counters = self.comp.counters
         kind = msg.get_type()
         if kind == "BAD_DATA":

@@ -170,6 +170,9 @@ class StreamSchedule:
     def set_health(self, health: Health) -> None:
         if health.system_status != self.health.system_status:
             self._next_due_s["heartbeat"] = -math.inf
+        if bool(health.nav_lost_reason) != self.withheld:
+            # ODOMETRY changes pace (sample time <-> the clock): due at once in the new one
+            self._next_due_s["odometry"] = self._quiet_until_s["odometry"] = -math.inf
         self.health = health
 
     @property
