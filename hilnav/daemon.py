@@ -30,7 +30,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -216,8 +216,14 @@ class Service:
 
     def __init__(self, cfg: HilnavConfig, *, sim: bool = False, duration_s: float | None = None,
                  config_source: str = "<defaults>", device_i2c_faults: dict[str, Any] | None = None,
-                 sim_profile: Any = None) -> None:
+                 sim_profile: Any = None, hil_in: str | None = None, hil_out: str | None = None) -> None:
         self.cfg = cfg
+        # issue 16: sensors from HIL_SENSOR/HIL_GPS on a link (hil_in), the simulated ones out (hil_out)
+        self.hil_in_url = hil_in
+        self.hil_out_url = hil_out
+        self.hil_source: Any = None
+        self.hil_out: Any = None
+        self.hil_counters: dict[str, int] = {}
         self.sim_profile = sim_profile  # with sim: a sim.world.Profile in place of [sim] profile
         # with sim: bus faults of one simulated device ("mpu" or "baro", sim.faults.I2cFaults) in place of
         # [sim.faults.i2c], which applies to both (a test or the soak run loses one sensor at a time)
@@ -262,12 +268,12 @@ class Service:
         self._held_lock = threading.Lock()
         self._held_since_s = 0.0
         self._handoff_queued = False
-        rates = cfg.mavlink.rates
-        fastest = max(rates.altitude, rates.local_position_ned, rates.odometry, rates.global_position_int,
-                      rates.vfr_hud, 20.0)
         # the output instants: multiples of this period in sample time, the grid the MAVLink component
-        # paces its position streams on as well (MavlinkComponent.tick)
-        self._out_period_s = 1.0 / fastest
+        # paces its position streams on as well; it follows the rates (MAV_CMD_SET_MESSAGE_INTERVAL), see _emit
+        from hilnav.telemetry.streams import default_rates_hz, grid_hz
+        self._out_period_s = 1.0 / grid_hz([default_rates_hz(cfg.mavlink)[n] for n in
+                                            ("altitude", "local_position_ned", "odometry", "vision_position_estimate",
+                                             "global_position_int", "vfr_hud")])
         self._out_next_t_s = -math.inf
         # a fast simulation reads long bursts: its solutions are taken at the output instants themselves
         # (exact stream rates in simulated time); at real time, at the newest sample (lowest latency)
@@ -379,6 +385,12 @@ class Service:
         mcfg = self.cfg.mavlink
         self.component = MavlinkComponent(mcfg, self._params(), self.clock.now)
         self.component.open()
+        if self.hil_out_url is not None:
+            from hilnav.telemetry.hil import HilOut
+
+            # its own link id after the outputs': one signing state, distinct streams at the receiver
+            self.hil_out = HilOut(self.hil_out_url, self.component.mav_factory(len(mcfg.outputs)), self.hil_counters)
+            self.hil_out.open(self.clock.now())
         self.sinks.append(BoundedSink("mavlink", 64, self._publish_mavlink))
         if self.cfg.record.dir:
             from hilnav.replay.record import Recorder
@@ -390,44 +402,15 @@ class Service:
 
     # ------------------------------------------------------------------ parameters (live tuning)
     def _params(self) -> list[Param]:
-        """The estimator's tunables as MAVLink parameters; a value that makes the loop unstable is refused
-        (NavConfig validates Routh–Hurwitz), and PARAM_VALUE then echoes what is really held."""
-        modes = ("constant", "tanh", "sinh", "kalman")
+        """The estimator's tunables as MAVLink parameters (hilnav.telemetry.params.NAV_PARAMS, each with a hard
+        range); a value that makes the loop unstable is refused by NavConfig, and PARAM_VALUE then echoes
+        what is really held."""
+        from hilnav.telemetry.params import nav_params
 
-        def getter(name: str) -> Callable[[], float]:
-            return lambda: float(getattr(self.estimator.cfg, name))
-
-        def setter(name: str) -> Callable[[float], None]:
-            def set_(value: float) -> None:
-                if not math.isfinite(value):
-                    raise ValueError(f"{name} must be a finite number")
-                self._reconfigure(**{name: float(value)})
-
-            return set_
-
-        def set_mode(value: float) -> None:
-            i = round(value)
-            if not 0 <= i < len(modes) or abs(value - i) > 1e-6:
-                raise ValueError("NAV_MODE must be 0 constant, 1 tanh, 2 sinh or 3 kalman")
-            self._reconfigure(mode=modes[i])
-
-        table = [
-            ("NAV_C1", "c1", "GPS-valid gain C1 (1/s)"),
-            ("NAV_C2", "c2", "GPS-valid gain C2 (1/s^2, includes c0)"),
-            ("NAV_C3", "c3", "GPS-valid gain C3 (1/s^3)"),
-            ("NAV_C1KF", "c1_kf", "outage gain C1KF (1/s); 0 = Dmax rule"),
-            ("NAV_C2KF", "c2_kf", "outage gain C2KF (1/s^2); 0 = Dmax rule"),
-            ("NAV_DMAX", "dmax_m", "maximum expected altitude difference (m) of the Dmax rule"),
-            ("NAV_BARO_GATE", "baro_gate_m", "baro innovation gate (m)"),
-            ("NAV_GPS_GATE", "gps_gate_sigma", "GPS altitude gate (sigma)"),
-        ]
-        params = [Param(pid, getter(field_), setter(field_), doc) for pid, field_, doc in table]
-        params.append(Param("NAV_MODE", lambda: float(modes.index(self.estimator.cfg.mode)), set_mode,
-                            "0 constant, 1 tanh, 2 sinh, 3 kalman"))
-        return params
+        return nav_params(lambda: self.estimator.cfg, self._reconfigure)
 
     def _reconfigure(self, **changes: Any) -> None:
-        new = replace(self.estimator.cfg, **changes)  # NavConfig.__post_init__ refuses unstable gains
+        new = self.estimator.cfg.with_(**changes)  # NavConfig.__post_init__ refuses unstable gains
         self.estimator.reconfigure(new)
         log.info("estimator reconfigured by a ground station: %s", ", ".join(f"{k}={v}" for k, v in changes.items()))
 
@@ -772,6 +755,8 @@ class Service:
                     self.sensors["gps"].seen(now, (s.alt_msl_m, s.t_s))
             if rec:
                 sinks[1].put(s)
+            if self.hil_out is not None:
+                self.hil_out.put(s, now)
             if self.component is not None and kind is not ImuSample:
                 self.component.publish_raw(s)
             if est.update(s):
@@ -794,6 +779,8 @@ class Service:
 
     def _emit(self, sol: NavSolution, now: float) -> None:
         """One solution to the sinks (or withheld, and counted), and the streams that are due."""
+        if self.component is not None:
+            self._out_period_s = self.component.output_period_s()  # follows SET_MESSAGE_INTERVAL
         if sol.t_s >= self._out_next_t_s:  # the next instant of the grid, whatever this one's lag
             self._out_next_t_s = next_output_instant_s(sol.t_s, self._out_period_s)
         if self._nav_withheld_reason:
@@ -955,6 +942,8 @@ class Service:
             out["mavlink"] = dict(self.component.counters)
         if self.recorder is not None:
             out["recorder"] = dict(getattr(self.recorder, "counters", {}))
+        if self.hil_counters:
+            out["hil"] = dict(self.hil_counters)
         out["sinks_dropped"] = {s.name: s.dropped for s in self.sinks}
         out["sensors_lost_events"] = {n: s.lost_events for n, s in self.sensors.items()}
         return out
@@ -1033,6 +1022,8 @@ class Service:
         for sig in (signal.SIGTERM, signal.SIGINT):
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.add_signal_handler(sig, self._on_signal, sig)
+        if self.hil_in_url is not None:
+            return await self._run_hil_in(loop)
         try:
             if self.sim:
                 self._build_sim()
@@ -1067,6 +1058,58 @@ class Service:
         finally:
             await self._shutdown(tasks)
         return self.exit_status
+
+    # ------------------------------------------------------------------ HIL in (issue 16)
+    async def _run_hil_in(self, loop: asyncio.AbstractEventLoop) -> int:
+        """The service on sensors from HIL_SENSOR / HIL_GPS (hilnav.telemetry.hil.HilSource): no I2C worker,
+        no GPS port; the link's reader feeds the fusion step, everything else runs as usual."""
+        from drivers.ms5611 import pressure_altitude_m
+        from hilnav.telemetry.hil import HilSource
+
+        self._build_sinks()
+        assert self.component is not None
+        self.hil_source = HilSource(self.hil_in_url or "", self.component.mav_factory(len(self.cfg.mavlink.outputs)),
+                                    self.hil_counters, pressure_altitude_m)
+        if not self.hil_source.open(self.clock.now()):
+            log.error("HIL input %s cannot be opened: %s", self.hil_in_url, self.hil_source.link.last_error)
+            self._close_sinks_and_devices()
+            return EX_UNAVAILABLE
+        for st in self.sensors.values():
+            st.present = True
+        fd = self.hil_source.fileno()
+        if fd is not None:
+            self._watch(fd, self._on_hil_readable)
+        log.info("hilnav service: sensors from HIL_SENSOR/HIL_GPS on %s; MAVLink %s (sysid %d, compid %d)",
+                 self.hil_in_url, ", ".join(self.cfg.mavlink.outputs), self.cfg.mavlink.system_id,
+                 self.component.component_id)
+        tasks = [asyncio.create_task(c) for c in (self._health_task(), self._mavlink_task())]
+        tasks += [asyncio.create_task(s.run()) for s in self.sinks]
+        if self.duration_s is not None:
+            tasks.append(asyncio.create_task(self._duration_task()))
+        try:
+            await self._stop.wait()
+        finally:
+            await self._shutdown(tasks)
+            self.hil_source.close()
+        return self.exit_status
+
+    def _on_hil_readable(self) -> None:
+        from hilnav.telemetry.hil import HilReset
+
+        batch: list[Any] = []
+        for s in self.hil_source.read(self.clock.now()):
+            if isinstance(s, HilReset):  # the simulator restarted its world: so does the estimator
+                if batch:
+                    self._ingest(batch)
+                batch = []
+                self.estimator = Estimator(self.estimator.cfg)
+                if self.component is not None:
+                    self.component.rezero()
+                log.info("HIL reset at t = %.3f s: estimator restarted (re-aligning)", s.t_s)
+                continue
+            batch.append(s)
+        if batch:
+            self._ingest(batch)
 
     # ------------------------------------------------------------------ virtual-clock harness
     def open_virtual(self, clock: Any) -> None:
@@ -1122,6 +1165,8 @@ class Service:
             self.recorder.close()
         if self.component is not None:
             self.component.close()
+        if self.hil_out is not None:
+            self.hil_out.close()
         self._close_devices()
 
     def _on_signal(self, sig: int) -> None:
@@ -1184,9 +1229,10 @@ def setup_logging(level: str = "info") -> None:
     logging.basicConfig(level=getattr(logging, level.upper()), format=fmt, stream=sys.stderr, force=True)
 
 
-def run_service(cfg: HilnavConfig, *, sim: bool, duration_s: float | None, config_source: str) -> int:
+def run_service(cfg: HilnavConfig, *, sim: bool, duration_s: float | None, config_source: str,
+                hil_in: str | None = None, hil_out: str | None = None) -> int:
     setup_logging(cfg.service.log_level)
-    svc = Service(cfg, sim=sim, duration_s=duration_s, config_source=config_source)
+    svc = Service(cfg, sim=sim, duration_s=duration_s, config_source=config_source, hil_in=hil_in, hil_out=hil_out)
     return asyncio.run(svc.run())
 
 
