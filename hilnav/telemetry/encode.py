@@ -429,9 +429,14 @@ def hil_sensor_baro(baro: BaroSample) -> mavlink.MAVLink_hil_sensor_message:
     )
 
 
+#: HIL_GPS vn/ve/vd have no "unknown" value in the definition; hilnav sends INT16_MIN (-327.68 m/s, no
+#: vehicle's) for a velocity the receiver does not give (NMEA has no vertical velocity), and reads it so
+HIL_VEL_UNKNOWN = -(2**15)
+
+
 def hil_gps(fix: GpsFix) -> mavlink.MAVLink_hil_gps_message:
-    """HIL_GPS #113: alt mm MSL, eph/epv = DOP x 100 (UINT16_MAX unknown), velocities cm/s (vd down),
-    at the fix's time."""
+    """HIL_GPS #113: alt mm MSL, eph/epv = DOP x 100 (UINT16_MAX unknown), velocities cm/s (vd down;
+    :data:`HIL_VEL_UNKNOWN` when not known), at the fix's time."""
     speed_mps = math.hypot(fix.vn_mps, fix.ve_mps)
     return mavlink.MAVLink_hil_gps_message(
         time_usec(fix.t_s),
@@ -442,9 +447,9 @@ def hil_gps(fix: GpsFix) -> mavlink.MAVLink_hil_gps_message:
         _u16(fix.hdop * 100.0),
         _u16(fix.vdop * 100.0),
         _u16(speed_mps * 100.0),
-        _i16(fix.vn_mps * 100.0),
-        _i16(fix.ve_mps * 100.0),
-        _i16(fix.vz_down_mps * 100.0),
+        _i16(fix.vn_mps * 100.0, HIL_VEL_UNKNOWN),
+        _i16(fix.ve_mps * 100.0, HIL_VEL_UNKNOWN),
+        _i16(fix.vz_down_mps * 100.0, HIL_VEL_UNKNOWN),
         UINT16_MAX,
         max(0, min(254, int(fix.num_sv))),
         0,

@@ -6,7 +6,9 @@ with ``--sim --hil-out``, or PX4's / ArduPilot's SITL bridge) sends
 * HIL_SENSOR #107: body-FRD specific force (m/s²) and rates (rad/s), abs_pressure (hPa), temperature
   (°C); ``fields_updated`` says which fields are new: an IMU sample needs all six accel/gyro bits, a
   baro sample the abs_pressure bit; bit 31 (reset) means the simulation restarted its world;
-* HIL_GPS #113: alt (mm MSL), vn/ve/vd (cm/s, vd down), eph/epv (DOP x 100), fix_type;
+* HIL_GPS #113: alt (mm MSL), vn/ve/vd (cm/s, vd down; -32768 = not known, hilnav's convention: the
+  definition has no such value, and a receiver without vertical velocity must not read as 0 m/s),
+  eph/epv (DOP x 100), fix_type;
 
 and turns them into ImuSample / BaroSample / GpsFix stamped with ``time_usec`` (seconds): the estimator
 runs on the simulator's time, whatever the transport's delay. Decoding is pure (:func:`decode`); a
@@ -97,12 +99,15 @@ def _decode_gps(msg: Any, t_s: float) -> list[Sample | HilReset] | None:
     alt_m = int(msg.alt) / 1000.0 if fix_type >= FIX_3D else math.nan
     if fix_type >= FIX_3D and not -1000.0 <= alt_m <= 50000.0:
         return None
+    def vel(cm_s: int) -> float:
+        return math.nan if cm_s == encode.HIL_VEL_UNKNOWN else cm_s / 100.0
+
     fix = GpsFix(
         t_s, fix_type,
         lat_deg=int(msg.lat) / 1e7 if fix_type >= 2 else math.nan,
         lon_deg=int(msg.lon) / 1e7 if fix_type >= 2 else math.nan,
         alt_msl_m=alt_m,
-        vn_mps=int(msg.vn) / 100.0, ve_mps=int(msg.ve) / 100.0, vz_down_mps=int(msg.vd) / 100.0,
+        vn_mps=vel(int(msg.vn)), ve_mps=vel(int(msg.ve)), vz_down_mps=vel(int(msg.vd)),
         num_sv=int(msg.satellites_visible),
         hdop=eph / 100.0 if eph != UNKNOWN_DOP else math.nan,
         vdop=epv / 100.0 if epv != UNKNOWN_DOP else math.nan,

@@ -40,6 +40,9 @@ def test_imu_baro_gps_round_trip() -> None:
     (g,) = decode(wire(encode.hil_gps(fix)), isa_alt)
     assert isinstance(g, GpsFix) and g.valid and g.alt_msl_m == pytest.approx(512.345, abs=1e-3)
     assert g.vz_down_mps == pytest.approx(-2.25) and g.vdop == pytest.approx(1.4) and g.num_sv == 9
+    # NMEA gives no vertical velocity: it stays unknown through HIL, never 0 m/s
+    (g,) = decode(wire(encode.hil_gps(GpsFix(12.5, 3, 44.8, 20.45, 512.0, 1.5, -0.5))), isa_alt)
+    assert math.isnan(g.vz_down_mps) and g.vn_mps == pytest.approx(1.5)
 
 
 def test_fields_updated_and_reset_bit_are_honoured() -> None:
