@@ -131,6 +131,8 @@ def test_altitude_keeps_its_rate_under_a_flood_of_packed_commands():
     rx = np.array(alt_rx)
     base = rx[(rx >= t0 - 5.0) & (rx < t0)]
     during = rx[(rx >= t0) & (rx < t0 + 5.0)]
+    print(f"flood: ALTITUDE {len(base)} in the 5 s before, {len(during)} during; longest gap "
+          f"{np.diff(during).max():.3f} s")  # the figures, with pytest -s
     assert len(base) >= 85, (len(base), out[-2000:])  # 20 Hz before the flood
     assert len(during) >= 0.9 * len(base), (len(during), len(base))
     assert np.diff(during).max() < 0.25, np.diff(during).max()
@@ -162,6 +164,9 @@ def test_hil_out_feeds_hil_in_and_the_altitude_follows_the_truth():
     t_odo = np.array([m.time_usec for m in odo]) / 1e6
     sig = np.array([math.sqrt(m.pose_covariance[11]) for m in odo])
     s = sig[np.clip(np.searchsorted(t_odo, t_alt), 0, len(t_odo) - 1)] + 0.05  # + NMEA altitude resolution
+    print(f"hil chain: {len(alts)} ALTITUDE, {np.mean(np.abs(err) < s):.0%} inside 1σ, "
+          f"{np.mean(np.abs(err) < 3 * s):.0%} inside 3σ, max |err| {np.abs(err).max():.2f} m, "
+          f"mean 1σ {s.mean():.2f} m")
     # the same statistics as test_service_sim (a Gaussian: 68 % inside 1σ, 99.7 % inside 3σ)
     assert np.mean(np.abs(err) < s) > 0.45, (np.abs(err).max(), s.mean())
     assert np.mean(np.abs(err) < 3 * s) > 0.85
