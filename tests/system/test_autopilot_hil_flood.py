@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from hilnav.config import SimConfig
-from hilnav.daemon import make_sim_world
+from hilnav.service.simrig import make_sim_world
 from tests.telemetry.test_profiles import px4_ekf2_ev_height, px4_handle_message_odometry
 
 from .conftest import collect, free_udp_port, gcs, hilnav_process
