@@ -377,18 +377,18 @@ def highres_imu(imu: ImuSample) -> mavlink.MAVLink_highres_imu_message:
     )
 
 
+def _gps_fields(fix: GpsFix) -> tuple[int, ...]:
+    """The fields GPS_RAW_INT and HIL_GPS share, in their order: time_usec, fix_type, lat, lon (degE7),
+    alt (mm MSL), eph, epv (DOP x 100, UINT16_MAX unknown), vel (ground speed cm/s)."""
+    speed_mps = math.hypot(fix.vn_mps, fix.ve_mps)
+    return (time_usec(fix.t_s), max(0, min(255, int(fix.fix_type))), _deg_e7(fix.lat_deg), _deg_e7(fix.lon_deg),
+            _i32(fix.alt_msl_m * 1000.0), _u16(fix.hdop * 100.0), _u16(fix.vdop * 100.0), _u16(speed_mps * 100.0))
+
+
 def gps_raw_int(fix: GpsFix) -> mavlink.MAVLink_gps_raw_int_message:
     """GPS_RAW_INT #24: alt mm MSL, eph/epv = DOP x 100, vel cm/s ground speed, v_acc mm (0 = unknown)."""
-    speed_mps = math.hypot(fix.vn_mps, fix.ve_mps)
     return mavlink.MAVLink_gps_raw_int_message(
-        time_usec(fix.t_s),
-        max(0, min(255, int(fix.fix_type))),
-        _deg_e7(fix.lat_deg),
-        _deg_e7(fix.lon_deg),
-        _i32(fix.alt_msl_m * 1000.0),
-        _u16(fix.hdop * 100.0),
-        _u16(fix.vdop * 100.0),
-        _u16(speed_mps * 100.0),
+        *_gps_fields(fix),
         UINT16_MAX,  # cog unknown
         max(0, min(254, int(fix.num_sv))),
         0,
@@ -437,16 +437,8 @@ HIL_VEL_UNKNOWN = -(2**15)
 def hil_gps(fix: GpsFix) -> mavlink.MAVLink_hil_gps_message:
     """HIL_GPS #113: alt mm MSL, eph/epv = DOP x 100 (UINT16_MAX unknown), velocities cm/s (vd down;
     :data:`HIL_VEL_UNKNOWN` when not known), at the fix's time."""
-    speed_mps = math.hypot(fix.vn_mps, fix.ve_mps)
     return mavlink.MAVLink_hil_gps_message(
-        time_usec(fix.t_s),
-        max(0, min(255, int(fix.fix_type))),
-        _deg_e7(fix.lat_deg),
-        _deg_e7(fix.lon_deg),
-        _i32(fix.alt_msl_m * 1000.0),
-        _u16(fix.hdop * 100.0),
-        _u16(fix.vdop * 100.0),
-        _u16(speed_mps * 100.0),
+        *_gps_fields(fix),
         _i16(fix.vn_mps * 100.0, HIL_VEL_UNKNOWN),
         _i16(fix.ve_mps * 100.0, HIL_VEL_UNKNOWN),
         _i16(fix.vz_down_mps * 100.0, HIL_VEL_UNKNOWN),
