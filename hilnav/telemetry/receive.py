@@ -27,6 +27,10 @@ log = logging.getLogger("hilnav.telemetry")
 REPLY_RATE_HZ = 20.0
 REPLY_BURST = 60.0
 LIST_COST = 10
+#: replies per second and burst of one link, whatever the peers: a flood with a new source id in every
+#: packet (each a fresh bucket) is still bounded
+LINK_REPLY_RATE_HZ = 100.0
+LINK_REPLY_BURST = 200.0
 #: peers whose buckets are kept (the least recently used goes first)
 REPLY_PEERS = 64
 
@@ -55,6 +59,7 @@ class Receiver:
     def __init__(self, comp: MavlinkComponent) -> None:
         self.comp = comp
         self.limiter = ReplyLimiter()
+        self.link_limiter = ReplyLimiter(LINK_REPLY_RATE_HZ, LINK_REPLY_BURST)
         self.peers: dict[tuple[int, int], tuple[int, float]] = {}  # (sysid, compid) -> (MAV_TYPE, last heard)
         self.last_refusal = ""
 
@@ -62,11 +67,16 @@ class Receiver:
         c = self.comp
         return target_system in (0, c.system_id) and target_component in (0, c.component_id)
 
+    def _allowed(self, link: Link, src: tuple[int, int], now_s: float, n: int) -> bool:
+        """``n`` replies to ``src`` on ``link`` within both the peer's and the link's budget (else counted)."""
+        if self.limiter.take((link.url, src), now_s, n) and self.link_limiter.take(link.url, now_s, n):
+            return True
+        self.comp.counters["replies_limited"] += n
+        return False
+
     def _reply(self, link: Link, src: tuple[int, int], msgs: list[Any], now_s: float) -> None:
-        if self.limiter.take((link.url, src), now_s, len(msgs)):
+        if self._allowed(link, src, now_s, len(msgs)):
             self.comp.send(link, msgs, now_s)
-        else:
-            self.comp.counters["replies_limited"] += len(msgs)
 
     def admissible(self, msg: Any) -> bool:
         """A valid MAVLink packet of another component: its sender may become a udpin peer."""
@@ -125,10 +135,8 @@ class Receiver:
         n = self.comp.params.count
         # a list costs LIST_COST of the peer's replies (two lists a second at most); the values go out
         # paced, one list in flight per link (Link.queue_params merges requests)
-        if self.limiter.take((link.url, src), now_s, LIST_COST):
+        if self._allowed(link, src, now_s, LIST_COST):
             link.queue_params(list(range(n)))
-        else:
-            self.comp.counters["replies_limited"] += n
 
     def _on_param_request_read(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
         if not self._for_us(msg.target_system, msg.target_component):
@@ -148,11 +156,9 @@ class Receiver:
             c.counters["param_set_rejected"] += 1
             self.last_refusal = f"PARAM_SET {msg.param_id!r} = {msg.param_value!r} from {src}: {outcome.refused}"
             log.info("%s", self.last_refusal)
-        if outcome.index is not None and self.limiter.take((link.url, src), now_s):
+        if outcome.index is not None and self._allowed(link, src, now_s, 1):
             # broadcast the value really held, refused or not: ground stations resend until they see it
             c.broadcast([c.param_value(outcome.index)], now_s)
-        elif outcome.index is not None:
-            c.counters["replies_limited"] += 1
 
     def _on_command(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
         if not self._for_us(msg.target_system, msg.target_component):

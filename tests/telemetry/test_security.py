@@ -230,3 +230,16 @@ def test_udpin_peer_needs_a_signed_packet(gcs_cls: Any) -> None:
     t.inbox += [Gcs().pack(hb), b"\x00garbage", gcs_cls(key=KEY).pack(hb)]
     comp.tick(0.01)
     assert t.admitted == [("192.0.2.1", 1002)]
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="chown needs root")
+def test_keygen_owner_for_the_service_user(tmp_path: Any, capsys: Any) -> None:
+    import pwd
+
+    user = pwd.getpwuid(65534).pw_name  # nobody: a user that exists everywhere
+    path = tmp_path / "k"
+    assert keygen.run(argparse.Namespace(output=str(path), owner=user, group=False, force=False)) == 0
+    st = os.stat(path)
+    assert st.st_uid == 65534 and st.st_mode & 0o777 == 0o600
+    with pytest.raises(ConfigError, match="no such user"):
+        keygen.run(argparse.Namespace(output=str(tmp_path / "k2"), owner="no-such-user-x", group=False, force=False))

@@ -135,3 +135,19 @@ def test_oversize_datagram_and_a_packed_flood_are_bounded(sockets: Any, gcs_cls:
         assert comp.counters["replies_limited"] == MAX_MESSAGES_PER_POLL - REPLY_BURST
     finally:
         comp.close()
+
+
+def test_a_new_source_id_per_packet_does_not_escape_the_reply_limit(rig: Any) -> None:
+    """Each spoofed (sysid, compid) gets a bucket of its own, but the link's budget bounds them all."""
+    from hilnav.telemetry.receive import LINK_REPLY_BURST
+    from tests.telemetry.conftest import Gcs
+
+    r = rig(MavlinkConfig(system_id=1))
+    acks = 0
+    for i in range(400):
+        g = Gcs(system_id=1 + i % 250, component_id=1 + i // 250)
+        r.transport.inbox.append(g.pack(m.MAVLink_command_long_message(1, 191, 31000, 0, 0, 0, 0, 0, 0, 0, 0)))
+        if len(r.transport.inbox) == 50:
+            acks += len([x for x in r.tick(0.001) if x.get_type() == "COMMAND_ACK"])
+    acks += len([x for x in r.tick(0.001) if x.get_type() == "COMMAND_ACK"])
+    assert acks <= LINK_REPLY_BURST + 1 and r.comp.counters["replies_limited"] >= 400 - acks - 64
