@@ -17,11 +17,12 @@ twice), because only NAV-PVT carries a vertical velocity and accuracies.
 
 The serial line is an edge where faults are expected: garbage bytes, bad checksums and malformed
 sentences are counted and skipped; a vanished device is closed, counted and reopened with back-off
-on later calls. Only the constructor raises (:class:`GpsError`), when the port cannot be opened.
+on later calls. Only :meth:`GpsReceiver.start` raises (:class:`GpsError`), when the port cannot be opened.
 """
 
 from __future__ import annotations
 
+import calendar
 import contextlib
 import logging
 import math
@@ -379,6 +380,8 @@ class GpsReceiver:
         self._epochs = EpochAssembler(device_id, self._nmea_clock)
         self._queue: deque[GpsFix] = deque()
         self._acks: dict[int, int] = {}
+        # (UNIX seconds, receive time) of the last valid RMC with a date: GPS time for MAVLink signing
+        self._utc: tuple[float, float] | None = None
         self._last_ubx_s = -math.inf
         self.sentences_ok = 0
         self._nmea_checksum_errors = 0
@@ -538,6 +541,10 @@ class GpsReceiver:
                     self._decoder_bug_logged = True
                 continue
             self.sentences_ok += 1
+            if isinstance(sentence, Rmc) and sentence.valid and sentence.date is not None \
+                    and math.isfinite(sentence.utc_time_s):
+                y, mo, d = sentence.date
+                self._utc = (calendar.timegm((y, mo, d, 0, 0, 0)) + sentence.utc_time_s, t_rx)
             if isinstance(sentence, PmtkAck):
                 self._acks[sentence.command] = sentence.flag
                 continue
@@ -569,6 +576,13 @@ class GpsReceiver:
         if self.protocol == "nmea":
             return []
         return [nav_pvt_fix(pvt, self._ubx_clock.map(pvt.itow_ms / 1000.0, t_rx), self.device_id)]
+
+    def unix_time_s(self, now_s: float) -> float | None:
+        """UNIX time at ``now_s`` (this receiver's clock) from the last valid RMC's date and time, or None
+        before one or when it is over 10 s old. A board without a real-time clock has no other."""
+        if self._utc is None or not 0.0 <= now_s - self._utc[1] <= 10.0:
+            return None
+        return self._utc[0] + (now_s - self._utc[1])
 
     def read_available(self) -> list[GpsFix]:
         """Every fix completed by the bytes now in the OS buffer (and any queued). Never blocks, never raises."""
@@ -609,19 +623,19 @@ class GpsReceiver:
         self._pump_until(lambda: bool(self._queue), timeout_s)
         return self._queue.popleft() if self._queue else None
 
-    # --- MTK set-up ---------------------------------------------------------------------------------
-    def send_pmtk(self, sentence: str, command: int, timeout_s: float | None = None) -> str | None:
-        """Send a PMTK sentence and wait for ``$PMTK001,<command>,3``; None if acknowledged, else the problem."""
-        self._acks.pop(command, None)
-        if not self._write(sentence):
-            return f"{sentence}: could not write to {self.port}"
-        ok = self._pump_until(lambda: command in self._acks, self.ack_timeout_s if timeout_s is None else timeout_s)
-        if not ok:
-            return f"{sentence}: no PMTK001 acknowledgement within {self.ack_timeout_s:g} s (not an MTK receiver?)"
-        flag = self._acks[command]
-        if flag != 3:
-            return f"{sentence}: receiver answered PMTK001,{command},{flag} ({mtk.ACK_FLAGS.get(flag, 'unknown')})"
-        return None
+
+def send_pmtk(rx: GpsReceiver, sentence: str, command: int, timeout_s: float | None = None) -> str | None:
+    """Send a PMTK sentence and wait for ``$PMTK001,<command>,3``; None if acknowledged, else the problem."""
+    rx._acks.pop(command, None)
+    if not rx._write(sentence):
+        return f"{sentence}: could not write to {rx.port}"
+    ok = rx._pump_until(lambda: command in rx._acks, rx.ack_timeout_s if timeout_s is None else timeout_s)
+    if not ok:
+        return f"{sentence}: no PMTK001 acknowledgement within {rx.ack_timeout_s:g} s (not an MTK receiver?)"
+    flag = rx._acks[command]
+    if flag != 3:
+        return f"{sentence}: receiver answered PMTK001,{command},{flag} ({mtk.ACK_FLAGS.get(flag, 'unknown')})"
+    return None
 
 
 def mtk_configure(rx: GpsReceiver, target_baud: int | None, rate_hz: float | None) -> list[str]:
@@ -649,7 +663,7 @@ def mtk_configure(rx: GpsReceiver, target_baud: int | None, rate_hz: float | Non
         (mtk.set_output(), mtk.CMD_SET_OUTPUT),
         *(((mtk.set_rate(rate_hz), mtk.CMD_SET_RATE),) if rate_hz is not None else ()),
     ):
-        problem = rx.send_pmtk(sentence, cmd)
+        problem = send_pmtk(rx, sentence, cmd)
         if problem:
             problems.append(problem)
     for p in problems:
@@ -657,4 +671,4 @@ def mtk_configure(rx: GpsReceiver, target_baud: int | None, rate_hz: float | Non
     return problems
 
 
-__all__ = ["EpochAssembler", "GpsError", "GpsReceiver", "StreamFramer", "mtk_configure", "nav_pvt_fix"]
+__all__ = ["EpochAssembler", "GpsError", "GpsReceiver", "StreamFramer", "mtk_configure", "nav_pvt_fix", "send_pmtk"]

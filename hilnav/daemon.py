@@ -27,7 +27,7 @@ from hilnav.nav import Estimator, NavConfig
 from hilnav.samples import PHASE_NAV
 from hilnav.sdnotify import Notifier
 from hilnav.service.devices import GpsSource, StartupError, make_gps
-from hilnav.service.fusion import Fusion
+from hilnav.service.fusion import Fusion, restart
 from hilnav.service.health import DEFAULT_GPS_RATE_HZ, HealthMonitor, HealthTimeouts, Watchdog
 from hilnav.service.i2c_worker import I2cSource
 from hilnav.service.params import nav_params
@@ -63,8 +63,14 @@ class Service:
 
     def __init__(self, cfg: HilnavConfig, *, sim: bool = False, duration_s: float | None = None,
                  config_source: str = "<defaults>", device_i2c_faults: dict[str, Any] | None = None,
-                 sim_profile: Any = None, sim_start_s: float = 0.0, notifier: Any = None) -> None:
+                 sim_profile: Any = None, sim_start_s: float = 0.0, notifier: Any = None,
+                 hil_in: str | None = None, hil_out: str | None = None) -> None:
         self.cfg, self.sim, self.duration_s, self.config_source = cfg, sim, duration_s, config_source
+        # --hil-in: the sensors from HIL_SENSOR / HIL_GPS on a link; --hil-out: the simulated ones sent out
+        self.hil_in_url, self.hil_out_url = hil_in, hil_out
+        self.hil: Any = None  # hilnav.service.hil_source.HilInput
+        self.hil_out: Any = None  # hilnav.telemetry.hil.HilOut
+        self.hil_out_counters: dict[str, int] = {}
         self._sim_args = {"profile": sim_profile, "device_i2c_faults": device_i2c_faults, "start_s": sim_start_s}
         self.notifier = notifier if notifier is not None else Notifier()
         self.rig: Any = None
@@ -83,13 +89,36 @@ class Service:
 
     # --- building -----------------------------------------------------------------------------
     def _fastest_rate_hz(self) -> float:
-        r = self.cfg.mavlink.rates
-        return max(r.altitude, r.local_position_ned, r.odometry, r.global_position_int, r.vfr_hud, 20.0)
+        """The output grid's rate at start (the component's from then on: it follows rate changes)."""
+        from hilnav.telemetry.streams import POSITION_STREAMS, default_rates_hz, grid_hz
+
+        rates = default_rates_hz(self.cfg.mavlink)
+        return grid_hz([rates[n] for n in POSITION_STREAMS])
 
     def params(self) -> list[Param]:
         return nav_params(lambda: self.fusion.estimator.cfg, self.fusion.reconfigure)
 
+    def _build_hil_in(self) -> None:
+        """Sensors from HIL messages (no I2C, no serial GPS); the component first: the HIL link shares its
+        identity and signing state."""
+        from drivers.ms5611 import pressure_altitude_m
+        from hilnav.service.hil_source import HilInput
+
+        cfg = self.cfg
+        self.component = MavlinkComponent(cfg.mavlink, self.params(), self.clock.now)
+        self.component.open()
+        self.fusion.component = self.component
+        self.hil = HilInput(self.hil_in_url or "", self.component.mav_factory(len(cfg.mavlink.outputs)), self.clock,
+                            pressure_altitude_m, lambda: restart(self.fusion))
+        self.hil.open()  # StartupError naming the link
+        for name in self.hil.sensors:
+            self.health.sensors[name].present = True
+        self.watchdog.progress = self.hil.progress
+
     def _build(self, clock: Any = None) -> None:
+        if self.hil_in_url is not None:
+            self._build_hil_in()
+            return
         cfg, devices, gps_rate_hz = self.cfg, self.cfg.devices, DEFAULT_GPS_RATE_HZ
         hooks: dict[str, Any] = {}
         opener: Any
@@ -120,6 +149,14 @@ class Service:
         self.component = MavlinkComponent(cfg.mavlink, self.params(), clk.now)
         self.component.open()
         self.fusion.component = self.component
+        if self.hil_out_url is not None:
+            from hilnav.telemetry.hil import HilOut
+
+            # a link id after the outputs': one signing state, a stream of its own at the receiver
+            self.hil_out = HilOut(self.hil_out_url, self.component.mav_factory(len(cfg.mavlink.outputs)),
+                                  self.hil_out_counters)
+            self.hil_out.open(clk.now())
+            self.fusion.hil_out = self.hil_out
         if cfg.record.dir:
             from hilnav.replay.record import Recorder
 
@@ -132,9 +169,10 @@ class Service:
 
     def _attach(self, rt: Any) -> None:
         self.runtime = rt
-        assert self.i2c is not None and self.gps_source is not None and self.component is not None
-        for src in (self.gps_source, self.i2c):
-            src.attach(rt, self.fusion)
+        assert self.component is not None
+        for src in (self.gps_source, self.i2c, self.hil):
+            if src is not None:
+                src.attach(rt, self.fusion)
         if self.recorder is not None:
             rt.start_worker("hilnav-rec", self.recorder.step, self.recorder.finish, wake=self.recorder.wake)
         rt.every("health", 1.0, self._health_tick)
@@ -157,6 +195,9 @@ class Service:
         link to reopen) or a link delivered input; the position streams go out from the fusion step."""
         comp, now = self.component, self.clock.now()
         assert comp is not None
+        gps = self.gps
+        if gps is not None and (unix_s := gps.unix_time_s(now)) is not None:
+            comp.note_unix_time(unix_s)  # the signing timestamp never falls behind GPS time (no RTC)
         comp.tick(now)
         fds = set(comp.filenos())  # readers on the links (a ground station talks back; a reopened link has a new fd)
         for fd in self._link_fds - fds:
@@ -180,7 +221,7 @@ class Service:
         return self.i2c.stats.i2c_loops if self.i2c is not None else 0
 
     def _error_count(self, sensor: str) -> int:
-        return sum(s.error_count(sensor) for s in (self.i2c, self.gps_source) if s is not None)
+        return sum(s.error_count(sensor) for s in (self.i2c, self.gps_source, self.hil) if s is not None)
 
     # --- running ------------------------------------------------------------------------------
     async def run(self) -> int:
@@ -193,9 +234,11 @@ class Service:
         rt = AsyncRuntime(self.clock)
         rt.bind()
         self._attach(rt)
+        sensors = (f"{self.clock.speed:g}× real time" if self.sim else
+                   f"sensors from HIL messages on {self.hil_in_url}" if self.hil_in_url else "real sensors")
         log.info("hilnav %s: %s; MAVLink %s (sysid %d, compid %d, %s); config %s",
-                 "simulation" if self.sim else "service", f"{self.clock.speed:g}× real time" if self.sim
-                 else "real sensors", ", ".join(self.cfg.mavlink.outputs), self.cfg.mavlink.system_id,
+                 "simulation" if self.sim else "service", sensors, ", ".join(self.cfg.mavlink.outputs),
+                 self.cfg.mavlink.system_id,
                  self.component.component_id if self.component else 0, self.cfg.mavlink.identity, self.config_source)
         log.info("initialisation: hold still for the %g s static alignment (in motion: an in-flight alignment)",
                  self.cfg.nav.align_s)
@@ -229,7 +272,7 @@ class Service:
         self._close()
 
     def _close(self) -> None:
-        for closer in (self.component, self.gps_source, self.i2c, self.rig):
+        for closer in (self.component, self.hil_out, self.hil, self.gps_source, self.i2c, self.rig):
             if closer is not None:
                 try:
                     closer.close()
@@ -267,7 +310,7 @@ class Service:
     def counters(self) -> dict[str, Any]:
         """Everything counted, by source (logged at exit, and by ``hilnav soak``)."""
         dev: dict[str, dict[str, int]] = {}
-        for src in (self.i2c, self.gps_source):
+        for src in (self.i2c, self.gps_source, self.hil):
             if src is not None:
                 dev.update(src.counters())
         out: dict[str, Any] = {"service": {**self.fusion.stats.as_dict(), **dev.pop("i2c", {}),
@@ -276,6 +319,8 @@ class Service:
                                "gate_entered": dict(self.fusion.gate.counts)}
         if self.component is not None:
             out["mavlink"] = dict(self.component.counters)
+        if self.hil_out is not None:
+            out["hil_out"] = dict(self.hil_out_counters)
         if self.recorder is not None:
             out["recorder"] = self.recorder.counters()
         if self.runtime is not None:
@@ -293,9 +338,10 @@ def setup_logging(level: str = "info") -> None:
 
 
 def run_service(cfg: HilnavConfig, *, sim: bool, duration_s: float | None, config_source: str,
-                sim_start_s: float = 0.0) -> int:
+                sim_start_s: float = 0.0, hil_in: str | None = None, hil_out: str | None = None) -> int:
     setup_logging(cfg.service.log_level)
-    svc = Service(cfg, sim=sim, duration_s=duration_s, config_source=config_source, sim_start_s=sim_start_s)
+    svc = Service(cfg, sim=sim, duration_s=duration_s, config_source=config_source, sim_start_s=sim_start_s,
+                  hil_in=hil_in, hil_out=hil_out)
     return asyncio.run(svc.run())
 
 

@@ -73,9 +73,10 @@ SERVICE_IMPORTS: dict[str, set[str]] = {
     "hilnav.service.fusion": {"hilnav.service.health", "hilnav.service.publish_gate", "hilnav.service.sinks",
                               "hilnav.service.sources"},
     "hilnav.service.simrig": set(),
-    "hilnav.daemon": {"hilnav.service.devices", "hilnav.service.fusion", "hilnav.service.health",
-                      "hilnav.service.i2c_worker", "hilnav.service.params", "hilnav.service.runtime",
-                      "hilnav.service.sinks", "hilnav.service.simrig"},
+    "hilnav.service.hil_source": {"hilnav.service.sources", "hilnav.service.devices"},
+    "hilnav.daemon": {"hilnav.service.hil_source", "hilnav.service.devices", "hilnav.service.fusion",
+                      "hilnav.service.health", "hilnav.service.i2c_worker", "hilnav.service.params",
+                      "hilnav.service.runtime", "hilnav.service.sinks", "hilnav.service.simrig"},
 }
 
 
@@ -143,9 +144,8 @@ def _class_lengths() -> list[tuple[str, int]]:
     return out
 
 
-#: the estimator's numerical core may stay longer; MavlinkComponent is being split (issue 16)
-LONG_CLASSES_ALLOWED = {"hilnav.nav.estimator.Estimator", "hilnav.nav.vertical.VerticalChannel",
-                        "hilnav.telemetry.component.MavlinkComponent"}
+#: the estimator's numerical core may stay longer
+LONG_CLASSES_ALLOWED = {"hilnav.nav.estimator.Estimator", "hilnav.nav.vertical.VerticalChannel"}
 
 
 def test_no_class_over_300_lines():

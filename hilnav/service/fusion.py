@@ -76,6 +76,7 @@ class Fusion:
         self.component = component
         self.recorder = recorder
         self.sinks: dict[str, Sink] = {"recorder": recorder} if recorder is not None else {}
+        self.hil_out: Any = None  # hilnav.telemetry.hil.HilOut with --hil-out
         self.stats = FusionStats()
         self.gate = PublishGate()
         self.estimator = Estimator(nav)
@@ -175,6 +176,8 @@ class Fusion:
                 gps_st.seen(now, (s.alt_msl_m, s.t_s))
             if rec is not None:
                 rec.put(s)
+            if self.hil_out is not None:  # --hil-out: the (simulated) sensors out as HIL_SENSOR / HIL_GPS
+                self.hil_out.put(s, now)
             if comp is not None and kind is not ImuSample:
                 comp.publish_raw(s)
             try:
@@ -227,6 +230,8 @@ class Fusion:
 
     def _emit(self, sol: NavSolution, now: float) -> None:
         """One solution to the sinks (or withheld by the gate, and counted), and the streams that are due."""
+        if self.component is not None:  # the grid follows the stream rates (MAV_CMD_SET_MESSAGE_INTERVAL)
+            self._out_period_s = self.component.output_period_s()
         if sol.t_s >= self._out_next_t_s:  # the next instant of the grid, whatever this one's lag
             self._out_next_t_s = next_output_instant_s(sol.t_s, self._out_period_s)
         if not self.gate.publishing:
@@ -354,6 +359,18 @@ class Fusion:
         return status_line(self.estimator, self.last_health, self.gate.state.value)
 
 
+def restart(fusion: Fusion) -> None:
+    """The sensors' world restarted (a HIL reset): a new estimator aligns from scratch, the gate withholds
+    the solution meanwhile, and the component re-zeroes its home (ODOMETRY's reset_counter steps)."""
+    fusion.estimator = Estimator(fusion.nav)
+    fusion._recent.clear()  # the old world's samples: never to be replayed into the new estimator
+    fusion._reinits_seen = 0
+    if (tr := fusion.gate.estimator_failed(fusion.clock.now())) is not None:
+        fusion._transition(tr)
+    if fusion.component is not None:
+        fusion.component.rezero()
+
+
 def status_line(e: Estimator, h: Health | None, gate_state: str) -> str:
     """The 10 s status log line."""
     if e.phase != PHASE_NAV or e.vc is None:
@@ -364,4 +381,4 @@ def status_line(e: Estimator, h: Health | None, gate_state: str) -> str:
             f"GPS {'valid' if s.gps_valid else 'INVALID'}  {sens}  [{gate_state}]")
 
 
-__all__ = ["RECENT_SAMPLES", "Fusion", "FusionStats"]
+__all__ = ["RECENT_SAMPLES", "Fusion", "FusionStats", "restart"]
