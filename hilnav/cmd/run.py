@@ -69,6 +69,11 @@ def _parse_value(key: str, text: str) -> Any:
 
 
 def build_config(args: argparse.Namespace) -> tuple[hconfig.HilnavConfig, str]:
+    sim_start = getattr(args, "sim_start", 0.0)  # the flags of `hilnav run` only
+    if not 0.0 <= sim_start <= 1e6:
+        raise ConfigError("--sim-start", "command line", "must be within 0..1e6 seconds")
+    if sim_start and not args.sim:
+        raise ConfigError("--sim-start", "command line", "only makes sense with --sim")
     path = args.config or (None if args.sim or args.hil_in else hconfig.DEFAULT_PATH)
     data: dict[str, Any] = {}
     source = "<defaults>"
@@ -120,10 +125,6 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.duration is not None and not args.duration > 0:
         raise ConfigError("--duration", "command line", "must be a positive number of seconds")
-    if args.sim_start and not args.sim:
-        raise ConfigError("--sim-start", "command line", "only makes sense with --sim")
-    if not 0.0 <= args.sim_start <= 1e6:
-        raise ConfigError("--sim-start", "command line", "must be within 0..1e6 seconds")
     from hilnav.daemon import run_service
 
     return run_service(cfg, sim=args.sim, duration_s=args.duration, config_source=source,

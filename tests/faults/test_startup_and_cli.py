@@ -114,3 +114,12 @@ def test_recording_is_complete_up_to_the_last_flush_after_sigkill(tmp_path: Path
     # ... and nothing in between is missing: no IMU gap (the clean-run part has no faults injected)
     assert np.all(np.diff(imu_t) < 0.0075), np.diff(imu_t).max()
     assert imu_t.size == pytest.approx((imu_t[-1] - imu_t[0]) * 200.0 + 1, abs=2)
+
+
+@pytest.mark.parametrize("args", [["--sim-start", "100"], ["--sim", "--sim-start", "-1"],
+                                  ["--sim", "--sim-start", "1e9"]])
+def test_sim_start_is_refused_outside_its_range_or_without_sim(args: list[str],
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.main([*args, "--duration", "1"]) == EX_CONFIG
+    err = capsys.readouterr().err
+    assert "--sim-start" in err
