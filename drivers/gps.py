@@ -17,11 +17,12 @@ twice), because only NAV-PVT carries a vertical velocity and accuracies.
 
 The serial line is an edge where faults are expected: garbage bytes, bad checksums and malformed
 sentences are counted and skipped; a vanished device is closed, counted and reopened with back-off
-on later calls. Only the constructor raises (:class:`GpsError`), when the port cannot be opened.
+on later calls. Only :meth:`GpsReceiver.start` raises (:class:`GpsError`), when the port cannot be opened.
 """
 
 from __future__ import annotations
 
+import calendar
 import contextlib
 import logging
 import math
@@ -329,7 +330,9 @@ def nav_pvt_fix(pvt: ubx.NavPvt, t_s: float, device_id: str = "gps0") -> GpsFix:
 
 # --- the receiver --------------------------------------------------------------------------------
 class GpsReceiver:
-    """A GPS receiver on ``port``. Raises :class:`GpsError` if the port cannot be opened.
+    """A GPS receiver on ``port``. The constructor checks the settings and opens nothing; :meth:`start`
+    (or ``with``) opens the port and sets the receiver up, raising :class:`GpsError` if the port cannot
+    be opened.
 
     Counters: ``sentences_ok``, ``checksum_errors`` (NMEA missing/wrong checksum and UBX Fletcher
     failures), ``malformed``, ``bytes_garbage``, ``ubx_ok``, ``fixes``, ``port_errors`` (the device
@@ -377,6 +380,8 @@ class GpsReceiver:
         self._epochs = EpochAssembler(device_id, self._nmea_clock)
         self._queue: deque[GpsFix] = deque()
         self._acks: dict[int, int] = {}
+        # (UNIX seconds, receive time) of the last valid RMC with a date: GPS time for MAVLink signing
+        self._utc: tuple[float, float] | None = None
         self._last_ubx_s = -math.inf
         self.sentences_ok = 0
         self._nmea_checksum_errors = 0
@@ -389,17 +394,27 @@ class GpsReceiver:
         self._decoder_bug_logged = False
         self._backoff_s = REOPEN_BACKOFF_MIN_S
         self._reopen_at_s = 0.0
+        self._ser: serial.Serial | None = None
+        self._setup = (mtk_setup, target_baud, rate_hz)
+        self.started = False
+
+    def start(self) -> None:
+        """Open the port and set the receiver up (UBX: NAV-PVT every epoch; MTK: the PMTK set-up)."""
+        if self.started:
+            return
         try:
-            self._ser: serial.Serial | None = self._open(baudrate)
+            self._ser = self._open(self.baudrate)
         except (OSError, serial.SerialException) as exc:
             raise GpsError(
-                f"cannot open GPS port {port}: {exc}; check the device path and that the user is in "
+                f"cannot open GPS port {self.port}: {exc}; check the device path and that the user is in "
                 "the dialout group"
             ) from None
-        if protocol == "ubx":
+        self.started = True
+        if self.protocol == "ubx":
             self._write(ubx.cfg_msg_rate(ubx.CLS_NAV, ubx.ID_NAV_PVT, 1))
+        mtk_setup, target_baud, rate_hz = self._setup
         if mtk_setup:
-            self._mtk_setup(target_baud, rate_hz)
+            self.setup_problems = mtk_configure(self, target_baud, rate_hz)
 
     # --- counters ---------------------------------------------------------------------------------
     @property
@@ -444,6 +459,7 @@ class GpsReceiver:
             self._ser = None
 
     def __enter__(self) -> GpsReceiver:
+        self.start()
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -485,6 +501,8 @@ class GpsReceiver:
 
     def _read_bytes(self) -> bytes:
         if self._ser is None:
+            if not self.started:  # never opened: nothing to reopen
+                return b""
             self._maybe_reopen()
             if self._ser is None:
                 return b""
@@ -523,6 +541,10 @@ class GpsReceiver:
                     self._decoder_bug_logged = True
                 continue
             self.sentences_ok += 1
+            if isinstance(sentence, Rmc) and sentence.valid and sentence.date is not None \
+                    and math.isfinite(sentence.utc_time_s):
+                y, mo, d = sentence.date
+                self._utc = (calendar.timegm((y, mo, d, 0, 0, 0)) + sentence.utc_time_s, t_rx)
             if isinstance(sentence, PmtkAck):
                 self._acks[sentence.command] = sentence.flag
                 continue
@@ -554,6 +576,13 @@ class GpsReceiver:
         if self.protocol == "nmea":
             return []
         return [nav_pvt_fix(pvt, self._ubx_clock.map(pvt.itow_ms / 1000.0, t_rx), self.device_id)]
+
+    def unix_time_s(self, now_s: float) -> float | None:
+        """UNIX time at ``now_s`` (this receiver's clock) from the last valid RMC's date and time, or None
+        before one or when it is over 10 s old. A board without a real-time clock has no other."""
+        if self._utc is None or not 0.0 <= now_s - self._utc[1] <= 10.0:
+            return None
+        return self._utc[0] + (now_s - self._utc[1])
 
     def read_available(self) -> list[GpsFix]:
         """Every fix completed by the bytes now in the OS buffer (and any queued). Never blocks, never raises."""
@@ -594,48 +623,52 @@ class GpsReceiver:
         self._pump_until(lambda: bool(self._queue), timeout_s)
         return self._queue.popleft() if self._queue else None
 
-    # --- MTK set-up ---------------------------------------------------------------------------------
-    def send_pmtk(self, sentence: str, command: int, timeout_s: float | None = None) -> str | None:
-        """Send a PMTK sentence and wait for ``$PMTK001,<command>,3``; None if acknowledged, else the problem."""
-        self._acks.pop(command, None)
-        if not self._write(sentence):
-            return f"{sentence}: could not write to {self.port}"
-        ok = self._pump_until(lambda: command in self._acks, self.ack_timeout_s if timeout_s is None else timeout_s)
-        if not ok:
-            return f"{sentence}: no PMTK001 acknowledgement within {self.ack_timeout_s:g} s (not an MTK receiver?)"
-        flag = self._acks[command]
-        if flag != 3:
-            return f"{sentence}: receiver answered PMTK001,{command},{flag} ({mtk.ACK_FLAGS.get(flag, 'unknown')})"
-        return None
 
-    def _mtk_setup(self, target_baud: int | None, rate_hz: float | None) -> None:
-        problems: list[str] = []
-        if target_baud is not None and target_baud != self.baudrate:
-            # PMTK251 is not acknowledged: the receiver switches at once; confirm with a valid sentence
-            self._write(mtk.set_baud(target_baud))
-            self._sleep(0.05)  # let the command leave the UART before the line speed changes
-            self.close()
-            self.baudrate = target_baud
-            try:
-                self._ser = self._open(target_baud)
-            except (OSError, serial.SerialException) as exc:
-                self._lost(exc)
-            before = self.sentences_ok
-            if not self._pump_until(lambda: self.sentences_ok > before, max(self.ack_timeout_s, 1.5)):
-                problems.append(
-                    f"no valid sentence at {target_baud} Bd after {mtk.set_baud(target_baud)}: the receiver "
-                    "may still be at the old rate (power-cycle it, or set the old rate as gps baud)"
-                )
-        for sentence, cmd in (
-            (mtk.set_output(), mtk.CMD_SET_OUTPUT),
-            *(((mtk.set_rate(rate_hz), mtk.CMD_SET_RATE),) if rate_hz is not None else ()),
-        ):
-            problem = self.send_pmtk(sentence, cmd)
-            if problem:
-                problems.append(problem)
-        for p in problems:
-            log.warning("GPS set-up on %s: %s", self.port, p)
-        self.setup_problems = problems
+def send_pmtk(rx: GpsReceiver, sentence: str, command: int, timeout_s: float | None = None) -> str | None:
+    """Send a PMTK sentence and wait for ``$PMTK001,<command>,3``; None if acknowledged, else the problem."""
+    rx._acks.pop(command, None)
+    if not rx._write(sentence):
+        return f"{sentence}: could not write to {rx.port}"
+    ok = rx._pump_until(lambda: command in rx._acks, rx.ack_timeout_s if timeout_s is None else timeout_s)
+    if not ok:
+        return f"{sentence}: no PMTK001 acknowledgement within {rx.ack_timeout_s:g} s (not an MTK receiver?)"
+    flag = rx._acks[command]
+    if flag != 3:
+        return f"{sentence}: receiver answered PMTK001,{command},{flag} ({mtk.ACK_FLAGS.get(flag, 'unknown')})"
+    return None
 
 
-__all__ = ["EpochAssembler", "GpsError", "GpsReceiver", "StreamFramer", "nav_pvt_fix"]
+def mtk_configure(rx: GpsReceiver, target_baud: int | None, rate_hz: float | None) -> list[str]:
+    """The MTK set-up of a started receiver: the baud rate (PMTK251, confirmed by a valid sentence at the
+    new rate), the sentence selection (PMTK314) and the fix rate (PMTK220). Returns what it could not
+    confirm (each also logged)."""
+    problems: list[str] = []
+    if target_baud is not None and target_baud != rx.baudrate:
+        # PMTK251 is not acknowledged: the receiver switches at once; confirm with a valid sentence
+        rx._write(mtk.set_baud(target_baud))
+        rx._sleep(0.05)  # let the command leave the UART before the line speed changes
+        rx.close()
+        rx.baudrate = target_baud
+        try:
+            rx._ser = rx._open(target_baud)
+        except (OSError, serial.SerialException) as exc:
+            rx._lost(exc)
+        before = rx.sentences_ok
+        if not rx._pump_until(lambda: rx.sentences_ok > before, max(rx.ack_timeout_s, 1.5)):
+            problems.append(
+                f"no valid sentence at {target_baud} Bd after {mtk.set_baud(target_baud)}: the receiver "
+                "may still be at the old rate (power-cycle it, or set the old rate as gps baud)"
+            )
+    for sentence, cmd in (
+        (mtk.set_output(), mtk.CMD_SET_OUTPUT),
+        *(((mtk.set_rate(rate_hz), mtk.CMD_SET_RATE),) if rate_hz is not None else ()),
+    ):
+        problem = send_pmtk(rx, sentence, cmd)
+        if problem:
+            problems.append(problem)
+    for p in problems:
+        log.warning("GPS set-up on %s: %s", rx.port, p)
+    return problems
+
+
+__all__ = ["EpochAssembler", "GpsError", "GpsReceiver", "StreamFramer", "mtk_configure", "nav_pvt_fix", "send_pmtk"]

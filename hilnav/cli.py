@@ -27,6 +27,7 @@ SUBCOMMANDS: dict[str, str] = {
     "calibrate": "calibrate",
     "soak": "soak",
     "docs": "docs",
+    "keygen": "keygen",
 }
 
 

@@ -64,6 +64,7 @@ class Pty:
 def receiver() -> Iterator[tuple[Pty, GpsReceiver]]:
     pty = Pty()
     rx = GpsReceiver(pty.path, baudrate=115200, protocol="auto")
+    rx.start()
     yield pty, rx
     rx.close()
     pty.close()
@@ -188,7 +189,7 @@ def service_params() -> Any:
     from .conftest import build_cfg
 
     svc = Service(build_cfg())
-    return svc, ParamStore(svc._params())
+    return svc, ParamStore(svc.params())
 
 
 values = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1e3, 1e3),
