@@ -138,6 +138,15 @@ def run(args: argparse.Namespace) -> int:
         if rep["autopilot"] is not None:
             print(f"  {'reference':<10s} {_fmt(rep['autopilot']['outage'])}   ({rep['autopilot']['name']})",
                   file=out)
+    print("  estimator faults   inputs refused   repairs (kinds)   re-inits (IMU gaps, clock resets)   "
+          "gate re-acquisitions", file=out)
+    for name, entry in rep["modes"].items():
+        f = entry["faults"]
+        kinds = ", ".join(f"{k} {v}" for k, v in f.items()
+                          if v and k in ("state_repairs", "cov_repairs", "exceptions", "innov_var_floored"))
+        print(f"  {name:<10s} {f['inputs_rejected']:14d}   {f['repairs']:7d}{f' ({kinds})' if kinds else ''}"
+              f"   {f['reinits']:8d} ({f['imu_gap_reinits']}, {f['imu_clock_resets']})"
+              f"   {f['gate_resets'] + f['baro_bias_resets'] + f['vel_resets']:8d}", file=out)
     for name, entry in rep["modes"].items():
         rr = entry.get("reproduces_recording")
         if rr:

@@ -69,7 +69,18 @@ _AB_LIMIT_MPS2 = 50.0
 _BB_LIMIT_M = 10000.0
 
 _REJECT_KEYS = ("imu_bad", "imu_dt_bad", "baro_bad", "gps_bad")
-_REPAIR_KEYS = ("state_repairs", "cov_repairs", "exceptions", "imu_clock_resets", "imu_gap_reinits")
+_REPAIR_KEYS = ("state_repairs", "cov_repairs", "exceptions")  # + the channel's innov_var_floored
+# what the gates did (not faults: how the filter met its measurements)
+_GATE_KEYS = ("gate_resets", "baro_bias_resets", "vel_resets")
+
+
+def fault_summary(counters: dict[str, int]) -> dict[str, int]:
+    """From :meth:`Estimator.all_counters`: the totals ``inputs_rejected`` and ``repairs``, each repair
+    kind and each refused input kind, the re-initialisations and the gate re-acquisitions (what replay
+    and the service report per mode)."""
+    keys = ("inputs_rejected", "repairs", *_REPAIR_KEYS, "innov_var_floored", *_REJECT_KEYS, "reinits",
+            "imu_clock_resets", "imu_gap_reinits", "gps_acc_floored", *_GATE_KEYS)
+    return {k: int(counters.get(k, 0)) for k in keys}
 
 
 def _pd(p: Sequence[float]) -> bool:
@@ -150,7 +161,7 @@ class Estimator:
             (
                 "baro", "gps", "imu_bad", "imu_dt_bad", "imu_gaps", "baro_bad", "gps_nofix", "gps_bad",
                 "gps_acc_floored", "align_restarts", "align_forced", "align_inflight", "datum_late",
-                "tilt_held", "reinits", *_REPAIR_KEYS,
+                "tilt_held", "reinits", "imu_clock_resets", "imu_gap_reinits", *_REPAIR_KEYS,
             ),
             0,
         )
@@ -240,7 +251,7 @@ class Estimator:
                 if not -1e300 < t < 1e300:
                     self.counters["imu_bad"] += 1
                     return False
-            elif not t > t_prev:  # duplicate or out of order (also catches NaN)
+            elif not t_prev < t < 1e300:  # duplicate, out of order, or not a time (also catches NaN, inf)
                 return self._imu_time_refused(s)
             self._imu_last = s
             vc = self.vc
@@ -318,6 +329,15 @@ class Estimator:
         tilt = self.tilt
         gps_valid = self._t_imu <= self._gps_valid_until
         var_h, var_v = vc.output_var()
+        if not (var_h > 0.0 and var_v > 0.0):  # only a covariance broken from outside gets here: repair it
+            self.counters["cov_repairs"] += 1
+            self._t_repair = self._t_imu
+            vc.P = _repaired_cov(vc.P, vc.p["p0"])
+            var_h, var_v = vc.output_var()
+            if not (var_h > 0.0 and var_v > 0.0):
+                vc.P = _repaired_cov([math.nan] * 10, vc.p["p0"])
+                vc.t_cov_s = vc.t_s
+                var_h, var_v = vc.output_var()
         c = self.counters
         vcc = vc.counts
         return _new_solution(
@@ -341,8 +361,7 @@ class Estimator:
             c2=vc.c2_eff,
             c3=vc.c3_eff,
             inputs_rejected=c["imu_bad"] + c["imu_dt_bad"] + c["baro_bad"] + c["gps_bad"],
-            repairs=(c["state_repairs"] + c["cov_repairs"] + c["exceptions"] + c["imu_clock_resets"]
-                     + c["imu_gap_reinits"] + vcc["innov_var_floored"]),
+            repairs=c["state_repairs"] + c["cov_repairs"] + c["exceptions"] + vcc["innov_var_floored"],
             degraded=self._t_imu - self._t_repair < self.cfg.degraded_hold_s,
         )
 

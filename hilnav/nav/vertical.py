@@ -158,6 +158,7 @@ class VerticalChannel:
         self._run_m0: dict[str, Any] = {k: zero * 1.0 for k in _GATES}
         self._run_meas: dict[str, Any] = {k: zero * 1.0 for k in _GATES}
         self._was_reset: Any = False
+        self._reset_bias: Any = False  # a baro re-acquisition moves the baro bias (GPS valid and accepted)
         # diagnostics of the last updates
         self.baro_innov_m: Any = zero * 1.0
         self.baro_ratio: Any = zero * 1.0
@@ -168,7 +169,8 @@ class VerticalChannel:
         self.counts: dict[str, Any] = {
             "baro_updates": zero * 0, "baro_rejected": zero * 0, "gps_updates": zero * 0,
             "gps_rejected": zero * 0, "gps_vel_updates": zero * 0, "gps_vel_rejected": zero * 0,
-            "gate_resets": zero * 0, "vel_resets": zero * 0, "innov_var_floored": zero * 0,
+            "gate_resets": zero * 0, "baro_bias_resets": zero * 0, "vel_resets": zero * 0,
+            "innov_var_floored": zero * 0,
         }
         if batch:
             for k in self.counts:
@@ -333,6 +335,8 @@ class VerticalChannel:
         self.baro_ratio = abs(nu) / xp.sqrt(s)
 
         # gate (SPEC §9) and re-acquisition after a persistent run of rejections
+        self._reset_bias = gps_valid & (self._run_n["gps"] == 0) if self.is_batch else (
+            gps_valid and self._run_n["gps"] == 0)
         use = self._gate("baro", abs(nu) <= pr["gate_baro"], baro_alt_m - self.bb, r, pr["reacq_tol"], resumed)
         if use is False:
             return
@@ -441,7 +445,7 @@ class VerticalChannel:
         has lost the truth (its covariance claims an accuracy it does not have), so it re-initialises.
         Altitude (baro, GPS): h on the measurement with the measurement's variance; the velocity on the
         run's slope (the measurement's own rate of climb over the run of ``span`` s), its variance the
-        larger of that slope's (2r/span²) and the square of how far the old velocity was off it; the
+        slope's (2r/span²) plus the initial one; the
         accelerometer-error uncertainty back up by its initial value (so that the next updates can
         correct it too), the baro-bias row kept. Velocity (GPS): v on the measurement with its variance,
         the other rows kept."""
@@ -454,8 +458,18 @@ class VerticalChannel:
             self.counts["vel_resets"] += xp.count(mask)
             return
         p0 = self.p["p0"]
-        dv = self.v - slope
-        var_v = xp.maximum(2.0 * r / (span * span), dv * dv) + p0[1]
+        if which == "baro":
+            rb = self._reset_bias
+            mb = (mask & rb) if self.is_batch else (mask and rb)
+            mask = (mask & ~rb) if self.is_batch else (mask and not rb)
+            # GPS is valid (and its gate accepts): the altitude is GPS's, so a baro that persists away from
+            # it has a new offset (weather, a datum learnt minutes ago): the baro bias takes it, not h
+            self.bb = xp.where(mb, meas + self.bb - self.h, self.bb)
+            self.P = p = [p[0], p[1], p[2], xp.where(mb, 0.0, p[3]), p[4], p[5], xp.where(mb, 0.0, p[6]), p[7],
+                          xp.where(mb, 0.0, p[8]), xp.where(mb, r, p[9])]
+            self.counts["baro_bias_resets"] += xp.count(mb)
+        # the slope of a run of gate_reset_s: known to √(2r)/span (its two ends' noise)
+        var_v = 2.0 * r / (span * span) + p0[1]
         self.h = xp.where(mask, meas, self.h)
         self.v = xp.where(mask, slope, self.v)
         self.P = [xp.where(mask, r, p[0]), xp.where(mask, 0.0, p[1]), xp.where(mask, 0.0, p[2]),

@@ -37,6 +37,7 @@ import numpy as np
 from hilnav.errstats import error_stats
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
+from hilnav.nav.estimator import fault_summary
 from hilnav.replay.logdata import LogData, Sample
 from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
 
@@ -302,6 +303,7 @@ def statistics(res: ReplayResult) -> dict[str, Any]:
             "windows": windows,
             "gps_valid": _err(fa_est, fv_est, fa[tr], fv[tr]),
             "counters": mr.counters,
+            "faults": fault_summary(mr.counters),  # inputs refused, numerical faults repaired (issue 12)
             "wall_s": mr.wall_s,
         }
         if mr.at_checkpoints and res.log.recorded and res.log.recorded[0].mode == name:
