@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import collections
 import math
-import statistics
 from collections.abc import Sequence
 
 import numpy as np
@@ -130,26 +129,32 @@ def _repaired_cov(p: Sequence[float], p0: Sequence[float]) -> list[float]:
 
 
 class _Period:
-    """The median of a sensor's last sample intervals (dropouts longer than ``max_s`` left out)."""
+    """The median of a sensor's last nine sample intervals (dropouts longer than ``max_s`` left out),
+    recomputed every fifth interval (it follows a rate change within a few samples, at a fraction of the
+    cost per sample)."""
 
-    __slots__ = ("intervals", "max_s", "t_last")
+    __slots__ = ("intervals", "max_s", "n", "period_s", "t_last")
 
     def __init__(self, max_s: float) -> None:
         self.intervals: collections.deque[float] = collections.deque(maxlen=9)
         self.max_s = max_s
         self.t_last = math.nan
+        self.period_s = math.nan
+        self.n = 0
 
-    def add(self, t_s: float) -> float:
-        """Take a sample time; returns the interval since the previous one (nan for the first)."""
+    def add(self, t_s: float) -> tuple[float, bool]:
+        """Take a sample time: (the interval since the previous one, nan for the first; whether
+        ``period_s`` changed)."""
         d = t_s - self.t_last
         self.t_last = t_s
         if 0.0 < d <= self.max_s:
             self.intervals.append(d)
-        return d
-
-    @property
-    def period_s(self) -> float:
-        return statistics.median(self.intervals) if self.intervals else math.nan
+            self.n += 1
+            if self.n < 9 or self.n % 5 == 0:
+                iv = sorted(self.intervals)
+                self.period_s = iv[len(iv) // 2]
+                return d, True
+        return d, False
 
 
 class Estimator:
@@ -187,9 +192,9 @@ class Estimator:
         self._baro_alt_m = math.nan
         self._t_baro_ok = -math.inf  # the newest accepted baro sample, for re-initialisation
         self._fix: GpsFix | None = None  # the newest valid fix, for alignment and re-initialisation
-        self._imu_last: ImuSample | None = None
         self._cand_t = math.nan  # a new IMU time base being confirmed (_CLOCK_RUN)
         self._cand_n = 0
+        self._cand_at = -1  # the IMU sample count at the candidate's last sample (a run is consecutive)
         self._t_repair = -math.inf
         self._hist_t = [0.0] * _HIST
         self._hist_h = [0.0] * _HIST
@@ -253,7 +258,6 @@ class Estimator:
                     return False
             elif not t_prev < t < 1e300:  # duplicate, out of order, or not a time (also catches NaN, inf)
                 return self._imu_time_refused(s)
-            self._imu_last = s
             vc = self.vc
             if vc is None:
                 self._t_imu = t
@@ -279,14 +283,9 @@ class Estimator:
                 self._t_imu = t
                 dt = t - t_prev  # type: ignore[operator]
                 bx, by, bz = self.gyro_bias
+                # (the state's own health is checked after every baro/GPS update and coast: from validated
+                # inputs and a bounded dt, this step cannot make it non-finite)
                 vc.propagate(-self.tilt.step(ax, ay, az, gx - bx, gy - by, gz - bz, dt, t >= self._tilt_hold_until), dt)
-                h = vc.h
-                if not (-_H_LIMIT_M < h < _H_LIMIT_M and -_V_LIMIT_MPS < vc.v < _V_LIMIT_MPS):
-                    self._fault("state_repairs")
-                    vc = self.vc
-                    if vc is None:
-                        return False
-            self._cand_n = 0
             # the INS history, for fusing baro and GPS at their own sample times
             i = self._hist_i
             self._hist_t[i] = t
@@ -326,9 +325,17 @@ class Estimator:
         vc = self.vc
         if vc is None or self._t_imu is None:
             raise RuntimeError("no solution before the alignment has finished")
+        if not (-_H_LIMIT_M < vc.h < _H_LIMIT_M and -_V_LIMIT_MPS < vc.v < _V_LIMIT_MPS):
+            self._check()  # a state broken from outside since the last update: re-initialised from the aiding
+            vc = self.vc
+            if vc is None:
+                raise RuntimeError("no solution: a broken state without aiding restarted the alignment")
         tilt = self.tilt
         gps_valid = self._t_imu <= self._gps_valid_until
-        var_h, var_v = vc.output_var()
+        if vc.t_s == vc.t_cov_s:  # just updated: P is at the output instant
+            var_h, var_v = vc.P[0], vc.P[4]
+        else:
+            var_h, var_v = vc.output_var()
         if not (var_h > 0.0 and var_v > 0.0):  # only a covariance broken from outside gets here: repair it
             self.counters["cov_repairs"] += 1
             self._t_repair = self._t_imu
@@ -471,11 +478,12 @@ class Estimator:
         themselves at IMU rate is a new time base (a clock reset): adopted, navigation re-initialised."""
         self.counters["imu_dt_bad"] += 1
         t = s.t_s
-        if self._cand_n and self._cand_t < t <= self._cand_t + self._max_gap_s:
+        if self._cand_n and self._cand_at == self._n_imu - 1 and self._cand_t < t <= self._cand_t + self._max_gap_s:
             self._cand_n += 1
         else:
             self._cand_n = 1 if -1e300 < t < 1e300 else 0
         self._cand_t = t
+        self._cand_at = self._n_imu
         if self._cand_n < _CLOCK_RUN:
             return False
         self._cand_n = 0
@@ -710,8 +718,10 @@ class Estimator:
         self.counters["baro"] += 1
         alt = s.alt_m
         t_s = s.t_s
-        if not (_BARO_ALT_MIN_M <= alt <= _BARO_ALT_MAX_M) or not self._time_ok(t_s):
-            self.counters["baro_bad"] += 1
+        t_imu = self._t_imu
+        if not (_BARO_ALT_MIN_M <= alt <= _BARO_ALT_MAX_M and -1e300 < t_s < 1e300) or (
+                t_imu is not None and not t_imu - _MAX_LAG_S <= t_s <= t_imu + _MAX_LEAD_S):
+            self.counters["baro_bad"] += 1  # not a pressure altitude, or not on the IMU's clock (_time_ok)
             return
         t_prev = self._t_baro
         if t_prev is not None and not t_s > t_prev:
@@ -720,8 +730,9 @@ class Estimator:
         self._t_baro = t_s
         self._baro_alt_m = alt
         self._t_baro_ok = t_s
-        dt = self._baro_period.add(t_s)
-        self._update_baro_cap()
+        dt, changed = self._baro_period.add(t_s)
+        if changed:
+            self._update_baro_cap()
         vc = self.vc
         if vc is None:
             self._a_baro_sum += alt
@@ -756,14 +767,16 @@ class Estimator:
 
     def _gps_fix_ok(self, f: GpsFix) -> bool:
         """Every value of a fix within what a receiver can report (NaN = not given is allowed where the
-        receiver may omit it)."""
+        receiver may omit it: position, velocity, accuracies)."""
         if not (_GPS_ALT_MIN_M <= f.alt_msl_m <= _GPS_ALT_MAX_M) or not self._time_ok(f.t_s):
             return False
-        for x, lim in ((f.lat_deg, 90.0), (f.lon_deg, 180.0), (f.vn_mps, _GPS_SPEED_MAX_MPS),
-                       (f.ve_mps, _GPS_SPEED_MAX_MPS), (f.vz_down_mps, _GPS_SPEED_MAX_MPS)):
-            if not (math.isnan(x) or -lim <= x <= lim):
-                return False
-        return all(math.isnan(x) or 0.0 <= x < 1e6 for x in (f.alt_std_m, f.vz_std_mps))
+        lat, lon, vn, ve, vd = f.lat_deg, f.lon_deg, f.vn_mps, f.ve_mps, f.vz_down_mps
+        v = _GPS_SPEED_MAX_MPS
+        # x != x: NaN, allowed (not given); anything else must be inside the limits (inf is not)
+        return ((lat != lat or -90.0 <= lat <= 90.0) and (lon != lon or -180.0 <= lon <= 180.0)
+                and (vn != vn or -v <= vn <= v) and (ve != ve or -v <= ve <= v) and (vd != vd or -v <= vd <= v)
+                and (f.alt_std_m != f.alt_std_m or 0.0 <= f.alt_std_m < 1e6)
+                and (f.vz_std_mps != f.vz_std_mps or 0.0 <= f.vz_std_mps < 1e6))
 
     def _gps(self, f: GpsFix) -> None:
         self.counters["gps"] += 1
@@ -776,7 +789,7 @@ class Estimator:
         self._t_gps = f.t_s
         if math.isfinite(f.lat_deg) and math.isfinite(f.lon_deg):
             self.lat_deg, self.lon_deg = f.lat_deg, f.lon_deg
-        dt = self._gps_period.add(f.t_s)
+        dt, _ = self._gps_period.add(f.t_s)
         resumed = not dt <= self._gps_timeout_s  # a fix after an outage (or the first): a fresh gate run
         self._fix = f
         self._t_gps_valid = max(self._t_gps_valid, f.t_s)

@@ -108,8 +108,9 @@ _GATES = tuple(_UPDATES)
 def var_at(p00: Any, p01: Any, p02: Any, p11: Any, p12: Any, p22: Any, d: Any, c0: Any, qa: Any, qab: Any,
            beta_a: Any) -> tuple[Any, Any]:
     """Altitude and velocity variances of P propagated over ``d`` seconds without an update: the (0, 0) and
-    (1, 1) entries of Φ P Φᵀ + Q of :meth:`VerticalChannel._propagate_cov` (eq. 9), which uses this very
-    function, so that the 1σ of every output instant is the covariance's own (``d`` = 0 gives P itself).
+    (1, 1) entries of Φ P Φᵀ + Q of :meth:`VerticalChannel._propagate_cov` (eq. 9; the same expressions,
+    inline there for speed, tested equal), so that the 1σ of every output instant is the covariance's own
+    (``d`` = 0 gives P itself).
     Works on floats and on numpy arrays alike: the replay computes a whole run's columns with it."""
     d2 = d * d
     a00 = 1.0 + 0.5 * c0 * d2
@@ -255,12 +256,16 @@ class VerticalChannel:
         m01 = a00 * p01 + a01 * p11 + a02 * p12
         m02 = a00 * p02 + a01 * p12 + a02 * p22
         m03 = a00 * p03 + a01 * p13 + a02 * p23
+        m10 = a10 * p00 + a00 * p01 + a12 * p02
+        m11 = a10 * p01 + a00 * p11 + a12 * p12
         m12 = a10 * p02 + a00 * p12 + a12 * p22
         m13 = a10 * p03 + a00 * p13 + a12 * p23
         qa = pr["qa"]
         qab = pr["qab"]
-        v00, v11 = var_at(p00, p01, p02, p11, p12, p22, d, c0, qa, qab, ba)
         d3 = d2 * d
+        # v00, v11: var_at's two entries, inline (this runs at the baro rate; tests hold them equal)
+        v00 = m00 * a00 + m01 * a01 + m02 * a02 + qa * d3 / 3.0 + qab * d3 * d2 / 20.0
+        v11 = m10 * a10 + m11 * a00 + m12 * a12 + qa * d + qab * d3 / 3.0
         self.P = [
             v00,
             m00 * a10 + m01 * a00 + m02 * a12 + 0.5 * qa * d2 + qab * d2 * d2 / 8.0,
@@ -330,7 +335,8 @@ class VerticalChannel:
         p00, p01, p02, p03, _, _, p13, _, p23, p33 = self.P
         r = pr["r_baro"]
         c = (p00 - p03, p01 - p13, p02 - p23, p03 - p33)  # P Hᵀ, H = [1, 0, 0, -1]
-        s = self._floor_innov_var(c[0] - c[3], r)
+        hph = c[0] - c[3]
+        s = hph + r if not self.is_batch and hph >= 0.0 else self._floor_innov_var(hph, r)
         self.baro_innov_m = nu
         self.baro_ratio = abs(nu) / xp.sqrt(s)
 
@@ -496,7 +502,8 @@ class VerticalChannel:
         r = pr["r_gps_h"] if alt_sigma_m is None else xp.maximum(alt_sigma_m * alt_sigma_m, pr["r_gps_h_floor"])
         h = self.h if h_at_sample_m is None else h_at_sample_m
         nu = h - alt_m
-        s = self._floor_innov_var(self.P[0], r)
+        p00 = self.P[0]
+        s = p00 + r if not self.is_batch and p00 >= 0.0 else self._floor_innov_var(p00, r)
         ratio = abs(nu) / xp.sqrt(s)
         self.gps_ratio = ratio
         tol = xp.maximum(pr["reacq_tol"], pr["gate_gps"] * xp.sqrt(2.0 * r))
@@ -508,7 +515,7 @@ class VerticalChannel:
         k1_alt: Any = 0.0
         if use is not False:
             p00, p01, p02, p03 = self.P[0], self.P[1], self.P[2], self.P[3]
-            s = self._floor_innov_var(p00, r)
+            s = p00 + r if not self.is_batch and p00 >= 0.0 else self._floor_innov_var(p00, r)
             g = 1.0 / s if use is True else xp.where(use, 1.0 / s, 0.0)
             k3 = xp.where(kal, p03 * g, 0.0) if self.is_batch else (p03 * g if kal else 0.0)
             k1_alt = p01 * g
@@ -523,8 +530,8 @@ class VerticalChannel:
         # the velocity at the fix's time, moved by the altitude update's correction of this very fix
         v = self.v if v_at_sample_mps is None else v_at_sample_mps - k1_alt * nu
         nu_v = v - vz_up_mps
-        p01, p11, p12, p13 = self.P[1], self.P[4], self.P[5], self.P[6]
-        s = self._floor_innov_var(p11, rv)
+        p11 = self.P[4]
+        s = p11 + rv if not self.is_batch and p11 >= 0.0 else self._floor_innov_var(p11, rv)
         ok_v = abs(nu_v) / xp.sqrt(s) <= pr["gate_gps"]
         # consecutive fixes of a persisting velocity agree within 6σ·√2, or 1 m/s (a manoeuvre between fixes)
         tol_v = xp.maximum(1.0, pr["gate_gps"] * xp.sqrt(2.0 * rv))
@@ -536,7 +543,7 @@ class VerticalChannel:
         elif self._was_reset:
             nu_v = 0.0
         p01, p11, p12, p13 = self.P[1], self.P[4], self.P[5], self.P[6]
-        s = self._floor_innov_var(p11, rv)
+        s = p11 + rv if not self.is_batch and p11 >= 0.0 else self._floor_innov_var(p11, rv)
         g = 1.0 / s if use_v is True else xp.where(use_v, 1.0 / s, 0.0)
         k3 = xp.where(kal, p13 * g, 0.0) if self.is_batch else (p13 * g if kal else 0.0)
         self._joseph(p01 * g, p11 * g, p12 * g, k3, (p01, p11, p12, p13), s)

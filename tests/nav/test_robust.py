@@ -246,6 +246,19 @@ def test_unaided_the_1sigma_grows_with_the_error():
     assert sd[-1] > 50 * s0
 
 
+def test_output_variance_is_the_covariance_propagation_itself():
+    from hilnav.nav.vertical import var_at
+
+    vc = VerticalChannel.single(NavConfig(mode="kalman", accel_bias_rw_mps2_sqrt_s=1e-3), alt0_m=100.0)
+    vc.P = [2.0, 0.3, 0.01, 0.001, 0.5, 0.02, 0.001, 1e-3, 1e-6, 0.0025]
+    p = list(vc.P)
+    vc.propagate(vc.grav.g(100.0), 7.5)
+    want = vc.output_var()
+    assert want == var_at(p[0], p[1], p[2], p[4], p[5], p[7], 7.5, vc.c0, vc.p["qa"], vc.p["qab"], vc.p["beta_a"])
+    vc._propagate_cov()
+    assert (vc.P[0], vc.P[4]) == want and vc.output_var() == want
+
+
 def test_nees_over_unaided_stretches_is_near_one():
     """Monte Carlo with the model's own noise: an unaided stretch of 60 s after 100 s with baro and GPS;
     the normalised squared errors of altitude and velocity, averaged over 200 filters, stay in the

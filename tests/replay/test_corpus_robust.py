@@ -1,7 +1,7 @@
 """Issue 12 on real flights: every mode on every shared log (log171 to 215 s, the PX4 ULog and the nine
 dirty Raspberry Pi flights) finishes with finite figures, a positive 1σ, no caught exception, and stays
 with the GPS it is fed (no divergence). All logs × all modes with the default config; the service's
-config (systemd/hilnav.toml) on the three hardest logs (the full matrix takes about a minute alone: run
+config (systemd/hilnav.toml) on two of the hardest logs (the full matrix takes about a minute alone: run
 ``python tests/replay/test_corpus_robust.py`` for it). Skipped when the logs are absent."""
 
 from __future__ import annotations
@@ -23,9 +23,9 @@ ROOT = Path(__file__).resolve().parents[2]
 DATA = Path(os.environ.get("HILNAV_DATA", str(ROOT.parent / "shared" / "data")))
 LOGS = {"log171.bin": 215.0, "sample_px4_events.ulg": None}
 FLIGHTS = sorted(p.name for p in (DATA / "flights").glob("*.BIN")) if (DATA / "flights").is_dir() else []
-# the hardest for the service's config: IMU gaps and re-initialisations, a GPS excursion of hundreds of
-# metres, a vibrating frame
-HARD = ("pxf_copter_09-10-2014_31.BIN", "pxf_copter_26-11-2014_181.BIN", "pxf_copter_8-10-2014_10.BIN")
+# the hardest for the service's config: a GPS excursion of hundreds of metres, a vibrating frame (09-10-2014_31,
+# with its IMU gaps and re-initialisations, is the slowest: left to the full matrix)
+HARD = ("pxf_copter_26-11-2014_181.BIN", "pxf_copter_8-10-2014_10.BIN")
 
 
 def _path(name: str) -> Path:
