@@ -105,29 +105,33 @@ _REJECTED = {"baro": "baro_rejected", "gps": "gps_rejected", "gps_v": "gps_vel_r
 _GATES = tuple(_UPDATES)
 
 
-def var_at(p00: Any, p01: Any, p02: Any, p11: Any, p12: Any, p22: Any, d: Any, c0: Any, qa: Any, qab: Any,
-           beta_a: Any) -> tuple[Any, Any]:
-    """Altitude and velocity variances of P propagated over ``d`` seconds without an update: the (0, 0) and
-    (1, 1) entries of Φ P Φᵀ + Q of :meth:`VerticalChannel._propagate_cov` (eq. 9; the same expressions,
-    inline there for speed, tested equal), so that the 1σ of every output instant is the covariance's own
-    (``d`` = 0 gives P itself).
-    Works on floats and on numpy arrays alike: the replay computes a whole run's columns with it."""
+def _phi_p(p00: Any, p01: Any, p02: Any, p11: Any, p12: Any, p22: Any, d: Any, c0: Any, beta_a: Any) -> tuple[Any, ...]:
+    """Φ's (h, v) rows over ``d`` (Φ = I + FΔ + F²Δ²/2, eq. 9) and rows 0-1 of Φ·P over the (h, v, a)
+    block: (a00, a02, a10, a12, m00, m01, m02, m10, m11, m12); a01 = d, a11 = a00."""
     d2 = d * d
     a00 = 1.0 + 0.5 * c0 * d2
     a02 = 0.5 * d2
     a10 = c0 * d
     a12 = d - 0.5 * beta_a * d2
-    m00 = a00 * p00 + d * p01 + a02 * p02
-    m01 = a00 * p01 + d * p11 + a02 * p12
-    m02 = a00 * p02 + d * p12 + a02 * p22
-    m10 = a10 * p00 + a00 * p01 + a12 * p02
-    m11 = a10 * p01 + a00 * p11 + a12 * p12
-    m12 = a10 * p02 + a00 * p12 + a12 * p22
+    return (a00, a02, a10, a12,
+            a00 * p00 + d * p01 + a02 * p02, a00 * p01 + d * p11 + a02 * p12, a00 * p02 + d * p12 + a02 * p22,
+            a10 * p00 + a00 * p01 + a12 * p02, a10 * p01 + a00 * p11 + a12 * p12, a10 * p02 + a00 * p12 + a12 * p22)
+
+
+def var_at(p00: Any, p01: Any, p02: Any, p11: Any, p12: Any, p22: Any, d: Any, c0: Any, qa: Any, qab: Any,
+           beta_a: Any) -> tuple[Any, Any]:
+    """Altitude and velocity variances of P propagated over ``d`` seconds without an update: the (0, 0) and
+    (1, 1) entries of Φ P Φᵀ + Q of :meth:`VerticalChannel._propagate_cov` (eq. 9; both from
+    :func:`_phi_p`), so that the 1σ of every output instant is the covariance's own (``d`` = 0 gives P itself).
+    Works on floats and on numpy arrays alike: the replay computes a whole run's columns with it."""
+    a00, a02, a10, a12, m00, m01, m02, m10, m11, m12 = _phi_p(p00, p01, p02, p11, p12, p22, d, c0, beta_a)
+    d2 = d * d
     d3 = d2 * d
     # Q: white acceleration noise qa and the accelerometer error's random walk qab, integrated exactly
     # for F without c0 (c0·d² < 1 % for d < 60 s): h gets qa d³/3 + qab d⁵/20, v qa d + qab d³/3
     return (m00 * a00 + m01 * d + m02 * a02 + qa * d3 / 3.0 + qab * d3 * d2 / 20.0,
             m10 * a10 + m11 * a00 + m12 * a12 + qa * d + qab * d3 / 3.0)
+
 
 # parameters that may differ between the filters of one batch (modes and gain sets)
 _PER_ELEMENT = ("c1", "c2", "c3", "c1kf", "c2kf", "is_tanh", "is_sinh", "is_kalman", "b", "xc", "min_ratio", "law")
@@ -243,28 +247,18 @@ class VerticalChannel:
         ba = pr["beta_a"]
         bb = pr["beta_b"]
         p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = self.P
+        a00, a02, a10, a12, m00, m01, m02, m10, m11, m12 = _phi_p(p00, p01, p02, p11, p12, p22, d, c0, ba)
         d2 = d * d
-        a00 = 1.0 + 0.5 * c0 * d2
-        a01 = d
-        a02 = 0.5 * d2
-        a10 = c0 * d
-        a12 = d - 0.5 * ba * d2
         a22 = 1.0 - ba * d + 0.5 * ba * ba * d2
         a33 = self.xp.exp(-bb * d)
-        # M = Φ P (rows 0 and 1; rows 2 and 3 of Φ are diagonal)
-        m00 = a00 * p00 + a01 * p01 + a02 * p02
-        m01 = a00 * p01 + a01 * p11 + a02 * p12
-        m02 = a00 * p02 + a01 * p12 + a02 * p22
-        m03 = a00 * p03 + a01 * p13 + a02 * p23
-        m10 = a10 * p00 + a00 * p01 + a12 * p02
-        m11 = a10 * p01 + a00 * p11 + a12 * p12
-        m12 = a10 * p02 + a00 * p12 + a12 * p22
+        # the baro-bias column of Φ·P (rows 2 and 3 of Φ are diagonal)
+        m03 = a00 * p03 + d * p13 + a02 * p23
         m13 = a10 * p03 + a00 * p13 + a12 * p23
         qa = pr["qa"]
         qab = pr["qab"]
         d3 = d2 * d
-        # v00, v11: var_at's two entries, inline (this runs at the baro rate; tests hold them equal)
-        v00 = m00 * a00 + m01 * a01 + m02 * a02 + qa * d3 / 3.0 + qab * d3 * d2 / 20.0
+        # var_at's two entries from the same Φ·P (tested equal)
+        v00 = m00 * a00 + m01 * d + m02 * a02 + qa * d3 / 3.0 + qab * d3 * d2 / 20.0
         v11 = m10 * a10 + m11 * a00 + m12 * a12 + qa * d + qab * d3 / 3.0
         self.P = [
             v00,
