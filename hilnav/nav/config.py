@@ -125,6 +125,12 @@ class NavConfig:
         if not self.max_imu_gap_s < self.max_coast_s <= 600.0:
             raise ValueError(f"max_coast_s must be within (max_imu_gap_s = {self.max_imu_gap_s}, 600] s, "
                              f"got {self.max_coast_s!r}")
+        upper = {"reacquire_samples": 1000, "reacquire_tol_m": 1000.0, "degraded_hold_s": 3600.0,
+                 "still_gps_speed_mps": 100.0, "gps_alt_noise_floor_m": 100.0, "inflight_alt_sigma_m": 1000.0,
+                 "inflight_vz_sigma_mps": 100.0, "inflight_accel_sigma_mps2": 50.0}
+        for name, hi in upper.items():
+            if getattr(self, name) > hi:
+                raise ValueError(f"{name} must be <= {hi}, got {getattr(self, name)!r}")
         if self.inflight_align_s > 5.0:
             raise ValueError(f"inflight_align_s must be within [0, 5] s (0 = off), got {self.inflight_align_s!r}")
         if self.gain_source == "noise":
