@@ -105,28 +105,33 @@ _REJECTED = {"baro": "baro_rejected", "gps": "gps_rejected", "gps_v": "gps_vel_r
 _GATES = tuple(_UPDATES)
 
 
-def var_at(p00: Any, p01: Any, p02: Any, p11: Any, p12: Any, p22: Any, d: Any, c0: Any, qa: Any, qab: Any,
-           beta_a: Any) -> tuple[Any, Any]:
-    """Altitude and velocity variances of P propagated over ``d`` seconds without an update: the (0, 0) and
-    (1, 1) entries of Φ P Φᵀ + Q of :meth:`VerticalChannel._propagate_cov` (eq. 9), which uses this very
-    function, so that the 1σ of every output instant is the covariance's own (``d`` = 0 gives P itself).
-    Works on floats and on numpy arrays alike: the replay computes a whole run's columns with it."""
+def _phi_p(p00: Any, p01: Any, p02: Any, p11: Any, p12: Any, p22: Any, d: Any, c0: Any, beta_a: Any) -> tuple[Any, ...]:
+    """Φ's (h, v) rows over ``d`` (Φ = I + FΔ + F²Δ²/2, eq. 9) and rows 0-1 of Φ·P over the (h, v, a)
+    block: (a00, a02, a10, a12, m00, m01, m02, m10, m11, m12); a01 = d, a11 = a00."""
     d2 = d * d
     a00 = 1.0 + 0.5 * c0 * d2
     a02 = 0.5 * d2
     a10 = c0 * d
     a12 = d - 0.5 * beta_a * d2
-    m00 = a00 * p00 + d * p01 + a02 * p02
-    m01 = a00 * p01 + d * p11 + a02 * p12
-    m02 = a00 * p02 + d * p12 + a02 * p22
-    m10 = a10 * p00 + a00 * p01 + a12 * p02
-    m11 = a10 * p01 + a00 * p11 + a12 * p12
-    m12 = a10 * p02 + a00 * p12 + a12 * p22
+    return (a00, a02, a10, a12,
+            a00 * p00 + d * p01 + a02 * p02, a00 * p01 + d * p11 + a02 * p12, a00 * p02 + d * p12 + a02 * p22,
+            a10 * p00 + a00 * p01 + a12 * p02, a10 * p01 + a00 * p11 + a12 * p12, a10 * p02 + a00 * p12 + a12 * p22)
+
+
+def var_at(p00: Any, p01: Any, p02: Any, p11: Any, p12: Any, p22: Any, d: Any, c0: Any, qa: Any, qab: Any,
+           beta_a: Any) -> tuple[Any, Any]:
+    """Altitude and velocity variances of P propagated over ``d`` seconds without an update: the (0, 0) and
+    (1, 1) entries of Φ P Φᵀ + Q of :meth:`VerticalChannel._propagate_cov` (eq. 9; both from
+    :func:`_phi_p`), so that the 1σ of every output instant is the covariance's own (``d`` = 0 gives P itself).
+    Works on floats and on numpy arrays alike: the replay computes a whole run's columns with it."""
+    a00, a02, a10, a12, m00, m01, m02, m10, m11, m12 = _phi_p(p00, p01, p02, p11, p12, p22, d, c0, beta_a)
+    d2 = d * d
     d3 = d2 * d
     # Q: white acceleration noise qa and the accelerometer error's random walk qab, integrated exactly
     # for F without c0 (c0·d² < 1 % for d < 60 s): h gets qa d³/3 + qab d⁵/20, v qa d + qab d³/3
     return (m00 * a00 + m01 * d + m02 * a02 + qa * d3 / 3.0 + qab * d3 * d2 / 20.0,
             m10 * a10 + m11 * a00 + m12 * a12 + qa * d + qab * d3 / 3.0)
+
 
 # parameters that may differ between the filters of one batch (modes and gain sets)
 _PER_ELEMENT = ("c1", "c2", "c3", "c1kf", "c2kf", "is_tanh", "is_sinh", "is_kalman", "b", "xc", "min_ratio", "law")
@@ -158,6 +163,7 @@ class VerticalChannel:
         self._run_m0: dict[str, Any] = {k: zero * 1.0 for k in _GATES}
         self._run_meas: dict[str, Any] = {k: zero * 1.0 for k in _GATES}
         self._was_reset: Any = False
+        self._reset_bias: Any = False  # a baro re-acquisition moves the baro bias (GPS valid and accepted)
         # diagnostics of the last updates
         self.baro_innov_m: Any = zero * 1.0
         self.baro_ratio: Any = zero * 1.0
@@ -168,7 +174,8 @@ class VerticalChannel:
         self.counts: dict[str, Any] = {
             "baro_updates": zero * 0, "baro_rejected": zero * 0, "gps_updates": zero * 0,
             "gps_rejected": zero * 0, "gps_vel_updates": zero * 0, "gps_vel_rejected": zero * 0,
-            "gate_resets": zero * 0, "vel_resets": zero * 0, "innov_var_floored": zero * 0,
+            "gate_resets": zero * 0, "baro_bias_resets": zero * 0, "vel_resets": zero * 0,
+            "innov_var_floored": zero * 0,
         }
         if batch:
             for k in self.counts:
@@ -240,25 +247,19 @@ class VerticalChannel:
         ba = pr["beta_a"]
         bb = pr["beta_b"]
         p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = self.P
+        a00, a02, a10, a12, m00, m01, m02, m10, m11, m12 = _phi_p(p00, p01, p02, p11, p12, p22, d, c0, ba)
         d2 = d * d
-        a00 = 1.0 + 0.5 * c0 * d2
-        a01 = d
-        a02 = 0.5 * d2
-        a10 = c0 * d
-        a12 = d - 0.5 * ba * d2
         a22 = 1.0 - ba * d + 0.5 * ba * ba * d2
         a33 = self.xp.exp(-bb * d)
-        # M = Φ P (rows 0 and 1; rows 2 and 3 of Φ are diagonal)
-        m00 = a00 * p00 + a01 * p01 + a02 * p02
-        m01 = a00 * p01 + a01 * p11 + a02 * p12
-        m02 = a00 * p02 + a01 * p12 + a02 * p22
-        m03 = a00 * p03 + a01 * p13 + a02 * p23
-        m12 = a10 * p02 + a00 * p12 + a12 * p22
+        # the baro-bias column of Φ·P (rows 2 and 3 of Φ are diagonal)
+        m03 = a00 * p03 + d * p13 + a02 * p23
         m13 = a10 * p03 + a00 * p13 + a12 * p23
         qa = pr["qa"]
         qab = pr["qab"]
-        v00, v11 = var_at(p00, p01, p02, p11, p12, p22, d, c0, qa, qab, ba)
         d3 = d2 * d
+        # var_at's two entries from the same Φ·P (tested equal)
+        v00 = m00 * a00 + m01 * d + m02 * a02 + qa * d3 / 3.0 + qab * d3 * d2 / 20.0
+        v11 = m10 * a10 + m11 * a00 + m12 * a12 + qa * d + qab * d3 / 3.0
         self.P = [
             v00,
             m00 * a10 + m01 * a00 + m02 * a12 + 0.5 * qa * d2 + qab * d2 * d2 / 8.0,
@@ -328,11 +329,14 @@ class VerticalChannel:
         p00, p01, p02, p03, _, _, p13, _, p23, p33 = self.P
         r = pr["r_baro"]
         c = (p00 - p03, p01 - p13, p02 - p23, p03 - p33)  # P Hᵀ, H = [1, 0, 0, -1]
-        s = self._floor_innov_var(c[0] - c[3], r)
+        hph = c[0] - c[3]
+        s = hph + r if not self.is_batch and hph >= 0.0 else self._floor_innov_var(hph, r)
         self.baro_innov_m = nu
         self.baro_ratio = abs(nu) / xp.sqrt(s)
 
         # gate (SPEC §9) and re-acquisition after a persistent run of rejections
+        self._reset_bias = gps_valid & (self._run_n["gps"] == 0) if self.is_batch else (
+            gps_valid and self._run_n["gps"] == 0)
         use = self._gate("baro", abs(nu) <= pr["gate_baro"], baro_alt_m - self.bb, r, pr["reacq_tol"], resumed)
         if use is False:
             return
@@ -441,7 +445,7 @@ class VerticalChannel:
         has lost the truth (its covariance claims an accuracy it does not have), so it re-initialises.
         Altitude (baro, GPS): h on the measurement with the measurement's variance; the velocity on the
         run's slope (the measurement's own rate of climb over the run of ``span`` s), its variance the
-        larger of that slope's (2r/span²) and the square of how far the old velocity was off it; the
+        slope's (2r/span²) plus the initial one; the
         accelerometer-error uncertainty back up by its initial value (so that the next updates can
         correct it too), the baro-bias row kept. Velocity (GPS): v on the measurement with its variance,
         the other rows kept."""
@@ -454,8 +458,18 @@ class VerticalChannel:
             self.counts["vel_resets"] += xp.count(mask)
             return
         p0 = self.p["p0"]
-        dv = self.v - slope
-        var_v = xp.maximum(2.0 * r / (span * span), dv * dv) + p0[1]
+        if which == "baro":
+            rb = self._reset_bias
+            mb = (mask & rb) if self.is_batch else (mask and rb)
+            mask = (mask & ~rb) if self.is_batch else (mask and not rb)
+            # GPS is valid (and its gate accepts): the altitude is GPS's, so a baro that persists away from
+            # it has a new offset (weather, a datum learnt minutes ago): the baro bias takes it, not h
+            self.bb = xp.where(mb, meas + self.bb - self.h, self.bb)
+            self.P = p = [p[0], p[1], p[2], xp.where(mb, 0.0, p[3]), p[4], p[5], xp.where(mb, 0.0, p[6]), p[7],
+                          xp.where(mb, 0.0, p[8]), xp.where(mb, r, p[9])]
+            self.counts["baro_bias_resets"] += xp.count(mb)
+        # the slope of a run of gate_reset_s: known to √(2r)/span (its two ends' noise)
+        var_v = 2.0 * r / (span * span) + p0[1]
         self.h = xp.where(mask, meas, self.h)
         self.v = xp.where(mask, slope, self.v)
         self.P = [xp.where(mask, r, p[0]), xp.where(mask, 0.0, p[1]), xp.where(mask, 0.0, p[2]),
@@ -482,7 +496,8 @@ class VerticalChannel:
         r = pr["r_gps_h"] if alt_sigma_m is None else xp.maximum(alt_sigma_m * alt_sigma_m, pr["r_gps_h_floor"])
         h = self.h if h_at_sample_m is None else h_at_sample_m
         nu = h - alt_m
-        s = self._floor_innov_var(self.P[0], r)
+        p00 = self.P[0]
+        s = p00 + r if not self.is_batch and p00 >= 0.0 else self._floor_innov_var(p00, r)
         ratio = abs(nu) / xp.sqrt(s)
         self.gps_ratio = ratio
         tol = xp.maximum(pr["reacq_tol"], pr["gate_gps"] * xp.sqrt(2.0 * r))
@@ -494,7 +509,7 @@ class VerticalChannel:
         k1_alt: Any = 0.0
         if use is not False:
             p00, p01, p02, p03 = self.P[0], self.P[1], self.P[2], self.P[3]
-            s = self._floor_innov_var(p00, r)
+            s = p00 + r if not self.is_batch and p00 >= 0.0 else self._floor_innov_var(p00, r)
             g = 1.0 / s if use is True else xp.where(use, 1.0 / s, 0.0)
             k3 = xp.where(kal, p03 * g, 0.0) if self.is_batch else (p03 * g if kal else 0.0)
             k1_alt = p01 * g
@@ -509,8 +524,8 @@ class VerticalChannel:
         # the velocity at the fix's time, moved by the altitude update's correction of this very fix
         v = self.v if v_at_sample_mps is None else v_at_sample_mps - k1_alt * nu
         nu_v = v - vz_up_mps
-        p01, p11, p12, p13 = self.P[1], self.P[4], self.P[5], self.P[6]
-        s = self._floor_innov_var(p11, rv)
+        p11 = self.P[4]
+        s = p11 + rv if not self.is_batch and p11 >= 0.0 else self._floor_innov_var(p11, rv)
         ok_v = abs(nu_v) / xp.sqrt(s) <= pr["gate_gps"]
         # consecutive fixes of a persisting velocity agree within 6σ·√2, or 1 m/s (a manoeuvre between fixes)
         tol_v = xp.maximum(1.0, pr["gate_gps"] * xp.sqrt(2.0 * rv))
@@ -522,7 +537,7 @@ class VerticalChannel:
         elif self._was_reset:
             nu_v = 0.0
         p01, p11, p12, p13 = self.P[1], self.P[4], self.P[5], self.P[6]
-        s = self._floor_innov_var(p11, rv)
+        s = p11 + rv if not self.is_batch and p11 >= 0.0 else self._floor_innov_var(p11, rv)
         g = 1.0 / s if use_v is True else xp.where(use_v, 1.0 / s, 0.0)
         k3 = xp.where(kal, p13 * g, 0.0) if self.is_batch else (p13 * g if kal else 0.0)
         self._joseph(p01 * g, p11 * g, p12 * g, k3, (p01, p11, p12, p13), s)
