@@ -65,12 +65,13 @@ SERVICE_IMPORTS: dict[str, set[str]] = {
     "hilnav.service.sources": set(),
     "hilnav.service.publish_gate": set(),
     "hilnav.service.params": set(),
-    "hilnav.service.sinks": set(),
-    "hilnav.service.runtime": set(),
+    "hilnav.service.sinks": {"hilnav.service.sources"},
+    "hilnav.service.runtime": {"hilnav.service.sources"},
     "hilnav.service.health": set(),
     "hilnav.service.devices": {"hilnav.service.sources"},
     "hilnav.service.i2c_worker": {"hilnav.service.sources", "hilnav.service.devices"},
-    "hilnav.service.fusion": {"hilnav.service.health", "hilnav.service.publish_gate", "hilnav.service.sinks"},
+    "hilnav.service.fusion": {"hilnav.service.health", "hilnav.service.publish_gate", "hilnav.service.sinks",
+                              "hilnav.service.sources"},
     "hilnav.service.simrig": set(),
     "hilnav.service.hil_source": {"hilnav.service.sources", "hilnav.service.devices"},
     "hilnav.daemon": {"hilnav.service.hil_source", "hilnav.service.devices", "hilnav.service.fusion",
@@ -143,11 +144,9 @@ def _class_lengths() -> list[tuple[str, int]]:
     return out
 
 
-#: the estimator's numerical core may stay longer; MavlinkComponent is being split (issue 16); the GPS
-#: driver and the GPS / MPU-6050 simulators are over the limit too and not split yet (known debt, issue 15)
+#: the estimator's numerical core may stay longer; MavlinkComponent is being split (issue 16)
 LONG_CLASSES_ALLOWED = {"hilnav.nav.estimator.Estimator", "hilnav.nav.vertical.VerticalChannel",
-                        "hilnav.telemetry.component.MavlinkComponent", "drivers.gps.GpsReceiver",
-                        "sim.gps.SimGps", "sim.mpu6050.SimMPU6050"}
+                        "hilnav.telemetry.component.MavlinkComponent"}
 
 
 def test_no_class_over_300_lines():

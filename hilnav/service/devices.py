@@ -26,7 +26,7 @@ from drivers.i2c import DeviceError, SMBusLike
 from drivers.mpu6050 import MPU6050
 from drivers.ms5611 import MS5611
 from hilnav.config import DevicesConfig
-from hilnav.service.sources import Inlet, Scheduler
+from hilnav.service.sources import Inlet, Scheduler, worth_logging
 
 log = logging.getLogger("hilnav")
 
@@ -91,13 +91,10 @@ def make_baro(bus: SMBusLike, d: BaroSettings, *, bus_name: str, clock: Callable
 
 
 def make_gps(d: DevicesConfig, *, clock: Callable[[], float], sleep: Callable[[float], None]) -> GpsReceiver:
-    """The receiver of ``[devices]`` on ``d.gps_port``; raises StartupError if the port cannot be opened."""
-    try:
-        return GpsReceiver(d.gps_port, baudrate=d.gps_baud, protocol=d.gps_protocol, mtk_setup=d.gps_mtk_setup,
-                           target_baud=d.gps_target_baud or None, rate_hz=d.gps_rate_hz or None,
-                           latency_s=d.gps_latency_s, clock=clock, sleep=sleep)
-    except GpsError as exc:
-        raise StartupError(str(exc)) from None
+    """The receiver of ``[devices]`` on ``d.gps_port`` (not started: :meth:`GpsReceiver.start` opens it)."""
+    return GpsReceiver(d.gps_port, baudrate=d.gps_baud, protocol=d.gps_protocol, mtk_setup=d.gps_mtk_setup,
+                       target_baud=d.gps_target_baud or None, rate_hz=d.gps_rate_hz or None,
+                       latency_s=d.gps_latency_s, clock=clock, sleep=sleep)
 
 
 class ChipSupervisor:
@@ -130,7 +127,7 @@ class ChipSupervisor:
         except Exception as exc:  # not a bus fault: a closed handle (TypeError) or a bug; never fatal
             self.faults += 1
             self.consecutive += 1
-            if self.faults in (1, 10, 100, 1000) or self.faults % 10000 == 0:
+            if worth_logging(self.faults):
                 log.exception("%s: unexpected %s in the I2C worker (%d so far); re-initialising the chip",
                               self.name.upper(), type(exc).__name__, self.faults)
             self.failed_now(f"{type(exc).__name__}: {exc}")
@@ -205,7 +202,7 @@ class BusSupervisor:
         (or had failed) are re-initialised, the others only rebound (a reopened /dev/i2c-N does not reset
         a chip; the IMU's configuration is read back all the same)."""
         self.reopens += 1
-        if self.reopens in (1, 10, 100, 1000) or self.reopens % 10000 == 0:
+        if worth_logging(self.reopens):
             log.warning("I2C error storm on %s: reopening the bus and re-initialising the sensors (%d times so far)",
                         self.bus_name, self.reopens)
         self.close()
@@ -252,7 +249,12 @@ class GpsSource:
         self.registrations = 0
 
     def open(self) -> None:
+        """Open the port and set the receiver up; StartupError with the fix when the port cannot be opened."""
         self.receiver = self._make()
+        try:
+            self.receiver.start()
+        except GpsError as exc:
+            raise StartupError(str(exc)) from None
 
     def attach(self, sched: Scheduler, inlet: Inlet) -> None:
         self._sched, self._inlet = sched, inlet
