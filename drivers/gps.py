@@ -329,6 +329,26 @@ def nav_pvt_fix(pvt: ubx.NavPvt, t_s: float, device_id: str = "gps0") -> GpsFix:
 
 
 # --- the receiver --------------------------------------------------------------------------------
+class UtcTracker:
+    """UNIX time from the receiver: the last valid RMC's date and time and when it was received."""
+
+    def __init__(self) -> None:
+        self._utc: tuple[float, float] | None = None  # (UNIX seconds, receive time)
+
+    def note(self, sentence: Sentence, t_rx: float) -> None:
+        if isinstance(sentence, Rmc) and sentence.valid and sentence.date is not None \
+                and math.isfinite(sentence.utc_time_s):
+            y, mo, d = sentence.date
+            self._utc = (calendar.timegm((y, mo, d, 0, 0, 0)) + sentence.utc_time_s, t_rx)
+
+    def unix_time_s(self, now_s: float) -> float | None:
+        """UNIX time at ``now_s`` (the receiver's clock), or None before a valid RMC or when the last is over
+        10 s old. A board without a real-time clock has no other."""
+        if self._utc is None or not 0.0 <= now_s - self._utc[1] <= 10.0:
+            return None
+        return self._utc[0] + (now_s - self._utc[1])
+
+
 class GpsReceiver:
     """A GPS receiver on ``port``. The constructor checks the settings and opens nothing; :meth:`start`
     (or ``with``) opens the port and sets the receiver up, raising :class:`GpsError` if the port cannot
@@ -380,8 +400,7 @@ class GpsReceiver:
         self._epochs = EpochAssembler(device_id, self._nmea_clock)
         self._queue: deque[GpsFix] = deque()
         self._acks: dict[int, int] = {}
-        # (UNIX seconds, receive time) of the last valid RMC with a date: GPS time for MAVLink signing
-        self._utc: tuple[float, float] | None = None
+        self.utc = UtcTracker()  # GPS time (UNIX) for MAVLink signing
         self._last_ubx_s = -math.inf
         self.sentences_ok = 0
         self._nmea_checksum_errors = 0
@@ -541,10 +560,7 @@ class GpsReceiver:
                     self._decoder_bug_logged = True
                 continue
             self.sentences_ok += 1
-            if isinstance(sentence, Rmc) and sentence.valid and sentence.date is not None \
-                    and math.isfinite(sentence.utc_time_s):
-                y, mo, d = sentence.date
-                self._utc = (calendar.timegm((y, mo, d, 0, 0, 0)) + sentence.utc_time_s, t_rx)
+            self.utc.note(sentence, t_rx)
             if isinstance(sentence, PmtkAck):
                 self._acks[sentence.command] = sentence.flag
                 continue
@@ -576,13 +592,6 @@ class GpsReceiver:
         if self.protocol == "nmea":
             return []
         return [nav_pvt_fix(pvt, self._ubx_clock.map(pvt.itow_ms / 1000.0, t_rx), self.device_id)]
-
-    def unix_time_s(self, now_s: float) -> float | None:
-        """UNIX time at ``now_s`` (this receiver's clock) from the last valid RMC's date and time, or None
-        before one or when it is over 10 s old. A board without a real-time clock has no other."""
-        if self._utc is None or not 0.0 <= now_s - self._utc[1] <= 10.0:
-            return None
-        return self._utc[0] + (now_s - self._utc[1])
 
     def read_available(self) -> list[GpsFix]:
         """Every fix completed by the bytes now in the OS buffer (and any queued). Never blocks, never raises."""

@@ -196,7 +196,7 @@ class Service:
         comp, now = self.component, self.clock.now()
         assert comp is not None
         gps = self.gps
-        if gps is not None and (unix_s := gps.unix_time_s(now)) is not None:
+        if gps is not None and (unix_s := gps.utc.unix_time_s(now)) is not None:
             comp.note_unix_time(unix_s)  # the signing timestamp never falls behind GPS time (no RTC)
         comp.tick(now)
         fds = set(comp.filenos())  # readers on the links (a ground station talks back; a reopened link has a new fd)

@@ -20,7 +20,7 @@ def test_signing_timestamp_follows_gps_time_when_the_wall_clock_is_1970() -> Non
         comp._wall_clock = lambda: 0.0  # no RTC
         comp.signing.signing.timestamp = 0
         svc.advance_virtual(3.0)  # the simulated receiver's RMC (2026-06-01 12:00 UTC + t) has come in
-        gps_unix = svc.gps.unix_time_s(svc.clock.now())
+        gps_unix = svc.gps.utc.unix_time_s(svc.clock.now())
         assert gps_unix is not None
         assert abs(gps_unix - datetime(2026, 6, 1, 12, 0, 3, tzinfo=UTC).timestamp()) < 1.5
         assert comp.signing.timestamp >= signing_timestamp(gps_unix - 1.5)
