@@ -26,7 +26,32 @@ SUBCOMMANDS: dict[str, str] = {
     "monitor": "monitor",
     "calibrate": "calibrate",
     "soak": "soak",
+    "evaluate": "evaluate",
 }
+
+
+def add_json_argument(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--json PATH`` as every subcommand takes it: write ``what`` as JSON to PATH, ``-`` for stdout
+    (the human-readable text then goes to stderr, so that stdout is pure JSON)."""
+    parser.add_argument("--json", metavar="PATH", help=f"write {what} as JSON to PATH ('-' = stdout)")
+
+
+def write_json_output(doc: Any, path: str) -> None:
+    """The ``--json PATH`` document: indented, one trailing newline; ``-`` is stdout."""
+    import json
+
+    text = json.dumps(doc, indent=2) + "\n"
+    if path == "-":
+        sys.stdout.write(text)
+        sys.stdout.flush()
+    else:
+        with open(path, "w") as fh:
+            fh.write(text)
+
+
+def text_stream(json_path: str | None) -> Any:
+    """Where a subcommand prints its human-readable text: stderr when ``--json -`` owns stdout."""
+    return sys.stderr if json_path == "-" else sys.stdout
 
 
 def _module(name: str) -> Any:
@@ -39,6 +64,9 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
         description="Adaptive INS/GPS/baro vertical-channel navigation service (MAVLink 2 out). "
         "Without a subcommand it runs the service (see 'hilnav run --help').",
     )
+    from hilnav import __version__
+
+    parser.add_argument("--version", action="version", version=f"hilnav {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     wanted = next((a for a in argv if not a.startswith("-")), None)
     for name in SUBCOMMANDS:
@@ -54,7 +82,7 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args_list = list(sys.argv[1:] if argv is None else argv)
     first = next((a for a in args_list if not a.startswith("-")), None)
-    if first not in SUBCOMMANDS and not any(a in ("-h", "--help") for a in args_list[:1]):
+    if first not in SUBCOMMANDS and not any(a in ("-h", "--help", "--version") for a in args_list[:1]):
         # no subcommand: the service, with its own options (hilnav --sim, hilnav --config ...)
         args_list = ["run", *args_list]
     parser = build_parser(args_list)

@@ -1,0 +1,190 @@
+"""``hilnav evaluate LOG [LOG ...]``: every mode against two naive baselines and the autopilot, on many logs.
+
+GPS is removed in windows (``--windows auto``: airborne, steady GPS, no glitch; or ``--windows A:B,C:D``
+in seconds from each log's start), each window as a separate replay (see
+:mod:`hilnav.replay.evaluate`). The noise model is identified from each log before navigating
+(``--noise auto``, the default) or taken from the config (``--noise config``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from typing import Any
+
+from hilnav.cmd.replay import load_nav_config
+from hilnav.nav.config import MODES
+
+HELP = "evaluate the modes on flight logs: GPS removed in windows, against naive baselines and the autopilot"
+
+
+def _windows(text: str) -> tuple[tuple[float, float], ...] | None:
+    if text == "auto":
+        return None
+    out = []
+    for part in text.split(","):
+        try:
+            a, b = (float(x) for x in part.split(":"))
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"windows {text!r}: expected auto or START:END[,START:END...] in seconds, e.g. 120:145,200:225"
+            ) from None
+        if not (math.isfinite(a) and math.isfinite(b) and b > a >= 0):
+            raise argparse.ArgumentTypeError(f"window {part!r}: need 0 <= START < END (seconds from the log start)")
+        out.append((a, b))
+    return tuple(sorted(out))
+
+
+def _mode(text: str) -> str:
+    if text != "all" and text not in MODES:
+        raise argparse.ArgumentTypeError(f"mode {text!r}: choose from {', '.join(MODES)} or all")
+    return text
+
+
+def _bounded(lo: float, hi: float, kind: type = float) -> Any:
+    def parse(text: str) -> Any:
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected a number within [{lo}, {hi}]") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{text!r}: must be within [{lo}, {hi}]")
+        return v
+
+    return parse
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from hilnav.cli import add_json_argument
+    from hilnav.presets import add_preset_argument
+
+    parser.add_argument("logs", nargs="+", metavar="LOG", help="flight logs (.bin, .log, .ulg, recordings)")
+    parser.add_argument("--config", metavar="FILE", help="service config whose [nav] table sets the estimator")
+    add_preset_argument(parser)
+    parser.add_argument("--mode", action="append", type=_mode, default=[], metavar="MODE",
+                        help=f"estimator mode ({', '.join(MODES)} or all); repeatable; default: all")
+    parser.add_argument("--windows", type=_windows, default=None, metavar="auto|A:B,C:D",
+                        help="GPS outage windows: auto (default) or seconds from the log start")
+    parser.add_argument("--outage-s", type=_bounded(1.0, 600.0), default=25.0, metavar="S",
+                        help="length of the automatic windows (default 25 s)")
+    parser.add_argument("--max-windows", type=_bounded(1, 100, int), default=4, metavar="N",
+                        help="automatic windows per log, at most (default 4)")
+    parser.add_argument("--noise", choices=("auto", "config"), default=None,
+                        help="auto (the default without --preset): identify the noise model from each log "
+                        "and design the gains from it; config (the default with --preset): the config's")
+    add_json_argument(parser, "the per-window and summary figures")
+    parser.add_argument("--csv", metavar="PATH", help="one row per log, window and estimate")
+    parser.add_argument("--plot", metavar="DIR", help="per-window error traces and the ratios as a bar chart (PNG)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar (none without a tty anyway)")
+
+
+def _f(v: float | None, width: int = 7) -> str:
+    return f"{'-':>{width}s}" if v is None else f"{v:{width}.2f}"
+
+
+def _ap(w: Any, key: str) -> float | None:
+    return None if w.autopilot is None else w.autopilot[key]
+
+
+def print_tables(logs: list[Any], summ: dict[str, dict[str, Any]], modes: tuple[str, ...], out: Any) -> None:
+    names = [*modes, "autopilot"]
+    head = "  window (s)      n  " + " ".join(f"{n[:9]:>9s}" for n in names) + "  baro+off"
+    for lg in logs:
+        print(f"{lg.path}", file=out)
+        for note in lg.notes:
+            print(f"  note: {note}", file=out)
+        if not lg.windows:
+            continue
+        print("  altitude rms (m)" + head[17:], file=out)
+        for w in lg.windows:
+            vals = [w.modes[m]["alt_rms_m"] for m in modes] + [_ap(w, "alt_rms_m")]
+            print(f"  {w.start_s:6.1f}-{w.end_s:6.1f} {w.n:4d}  " + " ".join(f"{_f(v, 9)}" for v in vals)
+                  + f"  {_f(w.baselines['baro_offset']['alt_rms_m'], 8)}", file=out)
+        print("  vertical velocity rms (m/s)" + " " * max(0, len("  window (s)      n  ") - 29)
+              + " ".join(f"{n[:9]:>9s}" for n in names) + "  baro d/dt", file=out)
+        for w in lg.windows:
+            vals = [w.modes[m]["vz_rms_mps"] for m in modes] + [_ap(w, "vz_rms_mps")]
+            print(f"  {w.start_s:6.1f}-{w.end_s:6.1f} {w.n:4d}  " + " ".join(f"{_f(v, 9)}" for v in vals)
+                  + f"  {_f(w.baselines['baro_derivative']['vz_rms_mps'], 8)}", file=out)
+        for w in lg.windows:
+            for m in modes:
+                if "error" in w.modes[m]:
+                    print(f"  {m} in {w.start_s:.1f}-{w.end_s:.1f}: {w.modes[m]['error']}", file=out)
+    print("summary (geometric mean over windows of rms / baseline rms; < 1 beats the baseline)", file=out)
+    print(f"  {'estimate':<10s} {'alt_ratio':>9s} {'vz_ratio':>9s} {'windows':>8s} {'failed':>7s}", file=out)
+    for name, s in summ.items():
+        print(f"  {name:<10s} {_f(s['alt_ratio'], 9)} {_f(s['vz_ratio'], 9)} {s['windows']:8d} {s['failed']:7d}",
+              file=out)
+
+
+class Progress:
+    """A one-line progress bar on stderr, only when stderr is a terminal."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        self.total = total
+        self.enabled = enabled and sys.stderr.isatty()
+        self.done = 0
+
+    def show(self, what: str) -> None:
+        if not self.enabled:
+            return
+        width = 30
+        filled = int(width * self.done / max(self.total, 1))
+        sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} {what[-40:]:<40s}")
+        sys.stderr.flush()
+
+    def step(self, what: str) -> None:
+        self.done += 1
+        self.show(what)
+        if self.enabled and self.done >= self.total:
+            sys.stderr.write("\n")
+
+
+def run(args: argparse.Namespace) -> int:
+    from hilnav.calib.fromlog import nav_from_log
+    from hilnav.cli import write_json_output
+    from hilnav.presets import nav_for
+    from hilnav.replay.detect import load_log
+    from hilnav.replay.evaluate import EvalSettings, NoiseSource, evaluate_log, report, summary
+    from hilnav.replay.evaluate_out import write_csv, write_plots
+
+    nav = nav_for(args.preset, load_nav_config(args.config) if args.config else None)
+    noise: NoiseSource = args.noise or ("config" if args.preset else "auto")
+    modes = tuple(MODES) if not args.mode or "all" in args.mode else tuple(dict.fromkeys(args.mode))
+    try:
+        settings = EvalSettings(nav=nav, modes=modes, outage_s=args.outage_s, max_windows=args.max_windows,
+                                windows=args.windows, noise=noise)
+    except ValueError as exc:
+        print(f"hilnav evaluate: {exc}", file=sys.stderr)
+        return 2
+    out = sys.stderr if args.json == "-" else sys.stdout
+    start = time.perf_counter()
+    progress = Progress(len(args.logs), not args.no_progress)
+    results = []
+    failed_logs = 0
+    for path in args.logs:
+        progress.show(path)
+        try:
+            log = load_log(path)
+            results.append(evaluate_log(log, settings, nav_from_log if noise == "auto" else None))
+        except (ValueError, OSError, ImportError) as exc:
+            failed_logs += 1
+            print(f"\nhilnav evaluate: {path}: {exc}", file=sys.stderr)
+        progress.step(path)
+    wall = time.perf_counter() - start
+    summ = summary(results, modes)
+    print_tables(results, summ, modes, out)
+    print(f"{len(results)} logs, {sum(len(r.windows) for r in results)} windows, {wall:.1f} s", file=out)
+    try:
+        if args.json:
+            write_json_output(report(results, settings, wall), args.json)
+        if args.csv:
+            write_csv(results, args.csv)
+        if args.plot:
+            write_plots(results, summ, args.plot)
+    except (OSError, ImportError) as exc:
+        print(f"hilnav evaluate: cannot write output: {exc}", file=sys.stderr)
+        return 1
+    return 1 if failed_logs and not results else 0

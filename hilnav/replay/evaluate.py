@@ -1,0 +1,445 @@
+"""``hilnav evaluate``: the paper's experiment (GPS removed in windows, post-processing) on many logs.
+
+For each log, windows of GPS outage are chosen (:func:`select_windows`, or given), every selected mode
+navigates through each window with only that window's GPS removed, and its error against the removed
+fixes is set beside two naive baselines and the autopilot's own estimate:
+
+* **baro+offset** (:func:`baro_offset_alt`): the baro altitude plus the mean of (GPS altitude − baro
+  altitude, baro interpolated to the fix times) over the ``PRE_S`` = 20 s before the window;
+* **baro derivative** (:func:`baro_derivative_vz`): ``numpy.gradient`` of the baro altitude on its own
+  time stamps, smoothed by a centred moving average of 1 s, up-positive, against the GPS vertical
+  velocity (which the logs give down-positive). Both baselines are deliberately strong (the second is
+  not even causal).
+
+"Each window is a separate replay with only that window removed": the estimator is causal, so a replay
+with only window W removed is identical, up to W's start, to the replay with GPS everywhere. One pass
+per mode with all GPS therefore serves every window: at each window's start the estimator is copied
+and the copy runs on through the window without its fixes (and 1 s past it, so that the last removed
+fix lies inside its output). The result is bit for bit that of a separate replay, at a fraction of
+the cost.
+
+The summary ratios are geometric means over all windows of (the mode's rms ÷ the baseline's rms).
+"""
+
+from __future__ import annotations
+
+import bisect
+import copy
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from hilnav.nav import Estimator, NavConfig
+from hilnav.nav.config import MODES
+from hilnav.replay.logdata import LogData, Sample, median_rate_hz
+from hilnav.samples import BaroSample, GpsFix
+
+#: the stretch before a window where GPS must be healthy and over which the baro+offset baseline is learnt
+PRE_S = 20.0
+#: airborne: the baro at least this far above its level at take-off
+AIRBORNE_M = 1.5
+#: GPS delivers at least this fraction of its median rate inside the window and in the PRE_S before it
+GPS_RATE_FRACTION = 0.8
+#: a GPS glitch: GPS altitude minus baro altitude changes by this much or more between consecutive fixes
+GLITCH_M = 3.0
+#: the take-off level of the baro: its median over this long from the first baro sample
+TAKEOFF_LEVEL_S = 5.0
+#: the estimator copy runs this far past the window's end (the last removed fix lies inside its output)
+TAIL_S = 1.0
+#: candidate window starts are tried on this grid
+START_STEP_S = 0.5
+#: centred moving average of the baro-derivative baseline (s)
+SMOOTH_S = 1.0
+
+NoiseSource = Literal["auto", "config"]
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    nav: NavConfig = field(default_factory=NavConfig)
+    modes: tuple[str, ...] = MODES
+    outage_s: float = 25.0
+    max_windows: int = 4
+    # explicit windows (seconds from the log start); None = chosen by select_windows
+    windows: tuple[tuple[float, float], ...] | None = None
+    noise: NoiseSource = "auto"
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.outage_s) and 1.0 <= self.outage_s <= 600.0):
+            raise ValueError(f"outage_s must be within [1, 600] s, got {self.outage_s!r}")
+        if not 1 <= self.max_windows <= 100:
+            raise ValueError(f"max_windows must be within [1, 100], got {self.max_windows!r}")
+        if not self.modes:
+            raise ValueError("give at least one mode")
+        for m in self.modes:
+            if m not in MODES:
+                raise ValueError(f"unknown mode {m!r}: choose from {', '.join(MODES)} or all")
+        for a, b in self.windows or ():
+            if not (math.isfinite(a) and math.isfinite(b) and b > a >= 0):
+                raise ValueError(f"window {a}:{b}: need 0 <= START < END (seconds from the log start)")
+        if self.noise not in ("auto", "config"):
+            raise ValueError(f"noise must be 'auto' or 'config', got {self.noise!r}")
+
+
+# ------------------------------------------------------------------------------------------ inputs
+@dataclass(frozen=True)
+class Streams:
+    """The log's baro and valid GPS fixes as arrays (absolute sample times)."""
+
+    baro_t_s: np.ndarray
+    baro_alt_m: np.ndarray
+    gps_t_s: np.ndarray
+    gps_alt_m: np.ndarray
+    gps_vz_down_mps: np.ndarray
+
+    @classmethod
+    def of(cls, samples: Sequence[Sample]) -> Streams:
+        baro = [s for s in samples if type(s) is BaroSample and math.isfinite(s.alt_m)]
+        fixes = [s for s in samples if type(s) is GpsFix and s.valid and math.isfinite(s.alt_msl_m)]
+        bt = np.array([s.t_s for s in baro], dtype=float)
+        ba = np.array([s.alt_m for s in baro], dtype=float)
+        order = np.argsort(bt, kind="stable")
+        gt = np.array([f.t_s for f in fixes], dtype=float)
+        gorder = np.argsort(gt, kind="stable")
+        return cls(
+            bt[order], ba[order], gt[gorder],
+            np.array([f.alt_msl_m for f in fixes], dtype=float)[gorder],
+            np.array([f.vz_down_mps for f in fixes], dtype=float)[gorder],
+        )
+
+    def baro_at(self, t_s: np.ndarray) -> np.ndarray:
+        if self.baro_t_s.size == 0:
+            return np.full(np.shape(t_s), np.nan)
+        return np.interp(t_s, self.baro_t_s, self.baro_alt_m, left=np.nan, right=np.nan)
+
+    def fixes_in(self, a: float, b: float) -> slice:
+        """The fixes with a <= t < b."""
+        return slice(int(np.searchsorted(self.gps_t_s, a, "left")), int(np.searchsorted(self.gps_t_s, b, "left")))
+
+
+# ------------------------------------------------------------------------------------------ baselines
+def baro_offset_alt(st: Streams, a: float, b: float, pre_s: float = PRE_S) -> np.ndarray:
+    """The baro+offset baseline at the fixes of [a, b): baro + mean(GPS − baro) over [a − pre_s, a)."""
+    pre = st.fixes_in(a - pre_s, a)
+    d = st.gps_alt_m[pre] - st.baro_at(st.gps_t_s[pre])
+    d = d[np.isfinite(d)]
+    win = st.fixes_in(a, b)
+    if d.size == 0:
+        return np.full(st.gps_t_s[win].shape, np.nan)
+    return st.baro_at(st.gps_t_s[win]) + float(np.mean(d))
+
+
+def smoothed_baro_vz_up(st: Streams, smooth_s: float = SMOOTH_S) -> np.ndarray:
+    """d(baro)/dt by numpy.gradient on the baro's own times, then a centred moving average over
+    ``smooth_s`` (each sample: the mean of the derivatives within ±smooth_s/2 of it), up-positive."""
+    t, h = st.baro_t_s, st.baro_alt_m
+    if t.size < 2:
+        return np.full(t.shape, np.nan)
+    d = np.gradient(h, t)
+    c = np.concatenate(([0.0], np.cumsum(d)))
+    lo = np.searchsorted(t, t - 0.5 * smooth_s, "left")
+    hi = np.searchsorted(t, t + 0.5 * smooth_s, "right")
+    return np.asarray((c[hi] - c[lo]) / (hi - lo))
+
+
+def baro_derivative_vz_down(st: Streams, t_s: np.ndarray, vz_up: np.ndarray | None = None) -> np.ndarray:
+    """The baro-derivative baseline at ``t_s``, down-positive (to compare with the GPS's VZ)."""
+    v = smoothed_baro_vz_up(st) if vz_up is None else vz_up
+    if st.baro_t_s.size < 2:
+        return np.full(np.shape(t_s), np.nan)
+    return -np.interp(t_s, st.baro_t_s, v, left=np.nan, right=np.nan)
+
+
+def rms(err: np.ndarray) -> float | None:
+    e = np.asarray(err, dtype=float)
+    if e.size == 0 or not np.all(np.isfinite(e)):
+        return None
+    return float(np.sqrt(np.mean(e * e)))
+
+
+# ------------------------------------------------------------------------------------------ windows
+def takeoff_level_m(st: Streams) -> float:
+    """The baro's level at take-off: its median over the first TAKEOFF_LEVEL_S of baro samples."""
+    if st.baro_t_s.size == 0:
+        return math.nan
+    sel = st.baro_t_s < st.baro_t_s[0] + TAKEOFF_LEVEL_S
+    return float(np.median(st.baro_alt_m[sel]))
+
+
+def window_ok(st: Streams, a: float, b: float, level_m: float, gps_rate_hz: float,
+              pre_s: float = PRE_S) -> bool:
+    """Whether [a, b) qualifies (module :func:`select_windows`)."""
+    bsel = (st.baro_t_s >= a) & (st.baro_t_s < b)
+    if not np.any(bsel) or not np.all(st.baro_alt_m[bsel] >= level_m + AIRBORNE_M):
+        return False
+    need = GPS_RATE_FRACTION * gps_rate_hz
+    inside = st.fixes_in(a, b)
+    before = st.fixes_in(a - pre_s, a)
+    if inside.stop - inside.start < need * (b - a) or before.stop - before.start < need * pre_s:
+        return False
+    span = slice(before.start, inside.stop)
+    d = st.gps_alt_m[span] - st.baro_at(st.gps_t_s[span])
+    return bool(d.size >= 2 and np.all(np.isfinite(d)) and np.all(np.abs(np.diff(d)) < GLITCH_M))
+
+
+def select_windows(st: Streams, outage_s: float = 25.0, max_windows: int = 4,
+                   pre_s: float = PRE_S) -> list[tuple[float, float]]:
+    """Non-overlapping windows of ``outage_s`` (absolute times) where the vehicle is airborne (baro ≥
+    AIRBORNE_M above its take-off level throughout), GPS delivers ≥ GPS_RATE_FRACTION of its median
+    rate inside the window and in the ``pre_s`` before it, and GPS − baro changes by less than GLITCH_M
+    between consecutive fixes over both; at most ``max_windows``, spread over the flight: the qualifying
+    starts are split into ``max_windows`` equal stretches of time and each takes the start nearest to
+    its middle that overlaps no window already taken."""
+    if st.gps_t_s.size < 2 or st.baro_t_s.size < 2:
+        return []
+    rate = median_rate_hz(st.gps_t_s.tolist())
+    level = takeoff_level_m(st)
+    if not (math.isfinite(rate) and math.isfinite(level)):
+        return []
+    lo = max(st.gps_t_s[0], st.baro_t_s[0]) + pre_s
+    hi = min(st.gps_t_s[-1], st.baro_t_s[-1]) - outage_s
+    if hi < lo:
+        return []
+    starts = np.arange(lo, hi + 1e-9, START_STEP_S)
+    good = np.array([s for s in starts if window_ok(st, s, s + outage_s, level, rate, pre_s)])
+    if good.size == 0:
+        return []
+    first, last = float(good[0]), float(good[-1])
+    chosen: list[float] = []
+    k = max_windows
+    for i in range(k):
+        mid = first + (last - first) * (i + 0.5) / k
+        free = [s for s in good if all(abs(s - c) >= outage_s for c in chosen)]
+        if not free:
+            break
+        chosen.append(float(min(free, key=lambda s: abs(s - mid))))
+    return sorted((s, s + outage_s) for s in chosen)
+
+
+# ------------------------------------------------------------------------------------------ the modes
+@dataclass
+class Trace:
+    """One mode's output through one window (and TAIL_S past it), or why there is none."""
+
+    t_s: np.ndarray
+    alt_m: np.ndarray
+    vz_down_mps: np.ndarray
+    error: str | None = None
+
+    def at(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.t_s.size == 0:
+            nan = np.full(np.shape(t_s), np.nan)
+            return nan, nan.copy()
+        return (np.interp(t_s, self.t_s, self.alt_m, left=np.nan, right=np.nan),
+                np.interp(t_s, self.t_s, self.vz_down_mps, left=np.nan, right=np.nan))
+
+
+def _failed(msg: str) -> Trace:
+    empty = np.zeros(0)
+    return Trace(empty, empty.copy(), empty.copy(), msg)
+
+
+def _outage_copy(est: Estimator, samples: Sequence[Sample], i: int, a: float, b: float) -> Trace:
+    """Run a copy of ``est`` from sample i on, without the fixes of [a, b), until b + TAIL_S."""
+    fork = copy.deepcopy(est)
+    rows: list[float] = []
+    end = b + TAIL_S
+    update = fork.update
+    n = len(samples)
+    while i < n:
+        s = samples[i]
+        i += 1
+        t = s.t_s
+        if t >= end:
+            break
+        if type(s) is GpsFix and a <= t < b:
+            continue
+        if update(s) and fork.vc is not None:
+            vc = fork.vc
+            rows.extend((t, vc.h, -vc.v))
+    arr = np.array(rows, dtype=float).reshape(-1, 3)
+    if arr.size == 0:
+        return _failed("no navigation solution in the window (still aligning?)")
+    if not np.all(np.isfinite(arr)):
+        return Trace(arr[:, 0], arr[:, 1], arr[:, 2], "the estimate went non-finite")
+    return Trace(arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy())
+
+
+def run_windows(samples: Sequence[Sample], cfg: NavConfig, windows: Sequence[tuple[float, float]]) -> list[Trace]:
+    """One mode through every window (absolute times, ascending): the module docstring's method.
+    An exception inside the estimator is caught and reported for the windows it spoils, never raised."""
+    times = [s.t_s for s in samples]
+    est = Estimator(cfg)
+    out: list[Trace] = []
+    pos = 0
+    for a, b in windows:
+        i = bisect.bisect_left(times, a)
+        try:
+            update = est.update
+            for s in samples[pos:i]:
+                update(s)
+        except Exception as exc:  # reported for this and every later window
+            msg = f"the estimator raised before the window: {type(exc).__name__}: {exc}"
+            out.extend(_failed(msg) for _ in range(len(windows) - len(out)))
+            return out
+        pos = i
+        try:
+            out.append(_outage_copy(est, samples, i, a, b))
+        except Exception as exc:  # reported for this window, never raised
+            out.append(_failed(f"the estimator raised in the window: {type(exc).__name__}: {exc}"))
+    return out
+
+
+# ------------------------------------------------------------------------------------------ one log
+@dataclass
+class WindowResult:
+    start_s: float  # from the log start
+    end_s: float
+    n: int  # removed valid fixes (the reference)
+    modes: dict[str, dict[str, Any]]
+    baselines: dict[str, dict[str, float | None]]
+    autopilot: dict[str, float | None] | None
+    # for the plots: the reference and each estimate's error at the removed fixes
+    ref_t_s: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+    errors_m: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
+
+    def as_json(self) -> dict[str, Any]:
+        return {"start_s": self.start_s, "end_s": self.end_s, "n": self.n, "modes": self.modes,
+                "baselines": self.baselines, "autopilot": self.autopilot}
+
+
+@dataclass
+class LogResult:
+    path: str
+    windows: list[WindowResult]
+    nav: dict[str, NavConfig]  # the config each mode ran with
+    noise: dict[str, Any]  # what the noise identification found (empty with noise = "config")
+    notes: list[str]
+    wall_s: float
+
+    def as_json(self) -> dict[str, Any]:
+        return {"path": self.path, "windows": [w.as_json() for w in self.windows], "noise": self.noise,
+                "notes": self.notes, "wall_s": self.wall_s}
+
+
+def _err_rms(est_alt: np.ndarray, est_vz: np.ndarray, alt: np.ndarray, vz: np.ndarray) -> dict[str, float | None]:
+    ok = np.isfinite(vz)
+    return {"alt_rms_m": rms(est_alt - alt), "vz_rms_mps": rms((est_vz - vz)[ok]) if np.any(ok) else None}
+
+
+def evaluate_log(log: LogData, settings: EvalSettings,
+                 configure: Callable[[LogData, NavConfig], tuple[NavConfig, dict[str, Any]]] | None = None
+                 ) -> LogResult:
+    """Every selected mode through every window of one log, with the baselines and the autopilot.
+
+    ``configure(log, nav)`` gives the config to navigate with and a description of what it learnt (the
+    noise identification of ``--noise auto``); None keeps ``settings.nav``.
+    """
+    start = time.perf_counter()
+    st = Streams.of(log.samples)
+    t0 = log.t0_s
+    notes: list[str] = []
+    if settings.windows is not None:
+        windows = sorted((t0 + a, t0 + b) for a, b in settings.windows)
+    else:
+        windows = select_windows(st, settings.outage_s, settings.max_windows)
+        if not windows:
+            notes.append("no window qualifies (airborne, steady GPS, no glitch)")
+    nav, noise = (settings.nav, {}) if configure is None else configure(log, settings.nav)
+    configs = {m: nav.with_(mode=m) for m in settings.modes}
+    traces = {m: run_windows(log.samples, cfg, windows) for m, cfg in configs.items()} if windows else {}
+    vz_up = smoothed_baro_vz_up(st)
+    results: list[WindowResult] = []
+    for k, (a, b) in enumerate(windows):
+        win = st.fixes_in(a, b)
+        gt, ga, gv = st.gps_t_s[win], st.gps_alt_m[win], st.gps_vz_down_mps[win]
+        errors: dict[str, np.ndarray] = {}
+        modes: dict[str, dict[str, Any]] = {}
+        for m in settings.modes:
+            tr = traces[m][k]
+            ea, ev = tr.at(gt)
+            entry: dict[str, Any] = _err_rms(ea, ev, ga, gv)
+            if tr.error is not None:
+                entry = {"alt_rms_m": None, "vz_rms_mps": None, "error": tr.error}
+            elif entry["alt_rms_m"] is None:
+                entry["error"] = "no estimate at every removed fix"
+            modes[m] = entry
+            errors[m] = ea - ga
+        bo = baro_offset_alt(st, a, b)
+        bd = baro_derivative_vz_down(st, gt, vz_up)
+        ok = np.isfinite(gv)
+        baselines = {"baro_offset": {"alt_rms_m": rms(bo - ga)},
+                     "baro_derivative": {"vz_rms_mps": rms((bd - gv)[ok]) if np.any(ok) else None}}
+        errors["baro_offset"] = bo - ga
+        ap = None
+        if log.reference is not None:
+            ra, rv = log.reference.at(gt)
+            ap = _err_rms(ra, rv, ga, gv)
+            errors["autopilot"] = ra - ga
+        results.append(WindowResult(a - t0, b - t0, int(gt.size), modes, baselines, ap, gt - t0, errors))
+    return LogResult(log.path, results, configs, noise, notes, time.perf_counter() - start)
+
+
+# ------------------------------------------------------------------------------------------ summary
+def _geomean(values: list[float]) -> float | None:
+    v = [x for x in values if x > 0 and math.isfinite(x)]
+    return float(math.exp(sum(math.log(x) for x in v) / len(v))) if v else None
+
+
+def summary(logs: Sequence[LogResult], modes: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """Per mode and for the autopilot: geometric means over all windows of rms ÷ the baseline's rms
+    (altitude against baro+offset, vertical velocity against the baro derivative), the number of
+    windows that entered each, and how many windows the mode failed on."""
+    out: dict[str, dict[str, Any]] = {}
+    for name in (*modes, "autopilot"):
+        alt: list[float] = []
+        vz: list[float] = []
+        failed = 0
+        n = 0
+        for lg in logs:
+            for w in lg.windows:
+                e = w.autopilot if name == "autopilot" else w.modes.get(name)
+                if e is None:
+                    continue
+                n += 1
+                if "error" in e:
+                    failed += 1
+                base_a = w.baselines["baro_offset"]["alt_rms_m"]
+                base_v = w.baselines["baro_derivative"]["vz_rms_mps"]
+                ea, ev = e.get("alt_rms_m"), e.get("vz_rms_mps")
+                if ea is not None and base_a:
+                    alt.append(ea / base_a)
+                if ev is not None and base_v:
+                    vz.append(ev / base_v)
+        if name == "autopilot" and n == 0:
+            continue
+        out[name] = {"alt_ratio": _geomean(alt), "vz_ratio": _geomean(vz), "windows": n,
+                     "alt_windows": len(alt), "vz_windows": len(vz), "failed": failed}
+    return out
+
+
+def report(logs: Sequence[LogResult], settings: EvalSettings, wall_s: float) -> dict[str, Any]:
+    """The ``--json`` document: ``{"logs": [...], "summary": {...}}`` and the settings and speed."""
+    from hilnav.configload import to_mapping
+    from hilnav.replay.output import _clean
+
+    return _clean({
+        "logs": [lg.as_json() for lg in logs],
+        "summary": summary(logs, settings.modes),
+        "settings": {"modes": list(settings.modes), "outage_s": settings.outage_s,
+                     "max_windows": settings.max_windows, "noise": settings.noise,
+                     "windows": None if settings.windows is None else [list(w) for w in settings.windows],
+                     "nav": to_mapping(settings.nav)},
+        "wall_s": wall_s,
+    })
+
+
+__all__ = [
+    "EvalSettings", "LogResult", "Streams", "Trace", "WindowResult", "baro_derivative_vz_down",
+    "baro_offset_alt", "evaluate_log", "report", "run_windows", "select_windows", "smoothed_baro_vz_up",
+    "summary", "takeoff_level_m", "window_ok",
+]
