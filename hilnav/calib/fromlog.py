@@ -55,6 +55,8 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "gps_vel_noise_mps": (0.02, 5.0),
 }
 MIN_SAMPLES = 50
+#: the at-rest stretch ends this long before the baro shows the vehicle airborne
+TAKEOFF_MARGIN_S = 5.0
 
 
 def robust_std(x: np.ndarray) -> float:
@@ -176,7 +178,8 @@ def identify_log(samples: Sequence[object], still_gyro_radps: float = 0.05) -> L
                    if a["bt"].size >= 2 else np.full(a["it"].shape, np.nan))
         up = baro_at >= level + AIRBORNE_M
         takeoff = a["it"][np.argmax(up)] if np.any(up) else math.inf
-        still = (a["it"] < takeoff) & (a["w"] < still_gyro_radps)
+        # at rest: still, and clear of the spin-up and lift-off before the baro shows the climb
+        still = (a["it"] < takeoff - TAKEOFF_MARGIN_S) & (a["w"] < still_gyro_radps)
         if np.sum(still) >= MIN_SAMPLES:
             rest = robust_std(hp[still])
         if np.sum(up) >= MIN_SAMPLES:

@@ -141,8 +141,9 @@ def smoothed_baro_vz_up(st: Streams, smooth_s: float = SMOOTH_S) -> np.ndarray:
         return np.full(t.shape, np.nan)
     d = np.gradient(h, t)
     c = np.concatenate(([0.0], np.cumsum(d)))
-    lo = np.searchsorted(t, t - 0.5 * smooth_s, "left")
-    hi = np.searchsorted(t, t + 0.5 * smooth_s, "right")
+    half = 0.5 * smooth_s + 1e-6  # |t_j - t_i| <= smooth_s / 2, whatever the rounding of the stamps
+    lo = np.searchsorted(t, t - half, "left")
+    hi = np.searchsorted(t, t + half, "right")
     return np.asarray((c[hi] - c[lo]) / (hi - lo))
 
 
