@@ -3,6 +3,7 @@ mode that raises on a window reported for that window."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from pathlib import Path
@@ -102,7 +103,7 @@ def test_windows_airborne_spread_and_non_overlapping() -> None:
         assert b - a == pytest.approx(25.0)
         assert a >= 40.0 and b <= 260.0  # airborne throughout
     starts = [a for a, _ in w]
-    assert all(b2 - b1 >= 25.0 for b1, b2 in zip(starts, starts[1:], strict=False))
+    assert all(b2 - b1 >= 25.0 for b1, b2 in itertools.pairwise(starts))
     # spread: the first in the first quarter of the flight, the last in the last quarter
     assert starts[0] < 100.0 and starts[-1] > 190.0
     assert len(select_windows(st, 25.0, 2)) == 2
