@@ -54,6 +54,7 @@ PAPER = Preset(
         "gps_alt_noise_m": 0.05,
         "gps_vel_noise_mps": 1e-3,
         "gps_vel_noise_floor_mps": 0.05,
+        "baro_offset_tau_s": 0.0,
     },
 )
 

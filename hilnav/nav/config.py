@@ -40,6 +40,9 @@ class NavConfig:
     # lower bound on the adaptive gain multiplier f(x)/x: keeps tanh's loop stable for large |Dh|
     # (SPEC §9: past |Dh| ≈ 3.3 m C2KF·sech² < c0). 0 disables (the paper's literal law).
     adaptive_min_ratio: float = 0.25
+    # [H] house extension: the loop modes' baro offset follows GPS with this time constant while GPS is
+    # valid (frozen in outages; VerticalChannel._follow_gps_offset). 0 = off, the paper's literal loop.
+    baro_offset_tau_s: float = 10.0
     # --- sensor noise model (Table 1 / SPEC §7 defaults; `hilnav calibrate` measures yours) ---
     accel_noise_mps2: float = 0.05  # white noise, 1 sigma per sample at accel_rate_hz
     accel_rate_hz: float = 100.0
@@ -111,13 +114,15 @@ class NavConfig:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         nonneg = (
-            "c1_kf", "c2_kf", "adaptive_min_ratio", "gap_accel_sigma_mps2", "accel_noise_mps2", "accel_bias_sigma_mps2",
-            "accel_bias_rw_mps2_sqrt_s", "baro_bias_sigma_m", "gps_vel_noise_mps", "gate_reset_s", "degraded_hold_s",
-            "inflight_align_s",
+            "c1_kf", "c2_kf", "adaptive_min_ratio", "baro_offset_tau_s", "gap_accel_sigma_mps2", "accel_noise_mps2",
+            "accel_bias_sigma_mps2", "accel_bias_rw_mps2_sqrt_s", "baro_bias_sigma_m", "gps_vel_noise_mps",
+            "gate_reset_s", "degraded_hold_s", "inflight_align_s",
         )
         for name in nonneg:
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if not self.baro_offset_tau_s <= 3600.0:
+            raise ValueError(f"baro_offset_tau_s must be within [0, 3600] s (0 = off), got {self.baro_offset_tau_s!r}")
         if not -90.0 <= self.lat_deg <= 90.0:
             raise ValueError(f"lat_deg must be within [-90, 90], got {self.lat_deg!r}")
         if self.adaptive_min_ratio > 1.0:

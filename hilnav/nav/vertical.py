@@ -95,6 +95,8 @@ def _params(cfg: NavConfig) -> dict[str, Any]:
         "reacq_n": cfg.reacquire_samples,
         "reacq_tol": cfg.reacquire_tol_m,
         "t_baro_max": cfg.max_baro_interval_s,
+        # [H] house extension: the loop modes' baro offset follows GPS (0 = off, the paper's loop)
+        "tau_o": cfg.baro_offset_tau_s,
         "p0": (cfg.init_alt_sigma_m**2, cfg.init_vz_sigma_mps**2, cfg.accel_bias_sigma_mps2**2,
                cfg.baro_bias_sigma_m**2),
     }
@@ -158,6 +160,9 @@ class VerticalChannel:
         self._run_m0: dict[str, Any] = {k: zero * 1.0 for k in _GATES}
         self._run_meas: dict[str, Any] = {k: zero * 1.0 for k in _GATES}
         self._was_reset: Any = False
+        # the latest baro altitude (datum applied) and the time of the last offset step ([H], below)
+        self._baro_meas_m: Any = zero + math.nan
+        self._t_offset_s = 0.0
         # diagnostics of the last updates
         self.baro_innov_m: Any = zero * 1.0
         self.baro_ratio: Any = zero * 1.0
@@ -325,6 +330,7 @@ class VerticalChannel:
         T = min(max(dt_since_last_s, 0.0), pr["t_baro_max"] if max_interval_s is None else max_interval_s)
         h = self.h if h_at_sample_m is None else h_at_sample_m
         nu = h - (baro_alt_m - self.bb)  # Dh
+        self._baro_meas_m = baro_alt_m
         p00, p01, p02, p03, _, _, p13, _, p23, p33 = self.P
         r = pr["r_baro"]
         c = (p00 - p03, p01 - p13, p02 - p23, p03 - p33)  # P Hᵀ, H = [1, 0, 0, -1]
@@ -500,6 +506,7 @@ class VerticalChannel:
             k1_alt = p01 * g
             self._joseph(p00 * g, p01 * g, p02 * g, k3, (p00, p01, p02, p03), s)
             self._correct(p00 * g, k1_alt, p02 * g, k3, nu)
+            self._follow_gps_offset(alt_m, use)
         # vertical velocity
         if vz_up_mps is None or use is False:
             return
@@ -527,6 +534,27 @@ class VerticalChannel:
         k3 = xp.where(kal, p13 * g, 0.0) if self.is_batch else (p13 * g if kal else 0.0)
         self._joseph(p01 * g, p11 * g, p12 * g, k3, (p01, p11, p12, p13), s)
         self._correct(p01 * g, p11 * g, p12 * g, k3, nu_v)
+
+    def _follow_gps_offset(self, alt_m: Any, use: Any) -> None:
+        """[H] House extension (not in the paper): in the loop modes (constant, tanh, sinh) the baro
+        offset bb follows GPS while GPS is valid, as a first-order low-pass of (baro - bb) - GPS with
+        time constant ``baro_offset_tau_s``, one step per accepted fix; it is frozen in outages. Without
+        it the loop keeps the datum learnt at alignment, so a GPS loss after the baro has drifted against
+        GPS (metres over minutes on a real board) pulls the altitude onto the stale datum: a jump. The
+        ``kalman`` mode estimates bb in its filter instead. bb is moved outside the filter's update (its
+        covariance row is not), as the deterministic correction it is."""
+        tau = self.p["tau_o"]
+        if tau <= 0.0:
+            return
+        dt = self.t_s - self._t_offset_s
+        self._t_offset_s = self.t_s
+        w = min(max(dt, 0.0) / tau, 1.0)
+        resid = (self._baro_meas_m - self.bb) - alt_m
+        if self.is_batch:
+            move = use & ~self.p["is_kalman"] & np.isfinite(resid)
+            self.bb = self.bb + np.where(move, w * np.where(move, resid, 0.0), 0.0)
+        elif use and not self.p["is_kalman"] and math.isfinite(resid):
+            self.bb = self.bb + w * resid
 
     # ------------------------------------------------------------------ outputs
     @property
