@@ -22,7 +22,8 @@ What a log shows of each sensor, and how it is read here:
 * **GPS vertical velocity**: the same smooth-fit residual of the receiver's VZ series.
 
 Gains are then designed from the identified model with the existing design code
-(:func:`hilnav.calib.design.designed_nav`), at the log's own baro rate.
+(:func:`hilnav.calib.design.design_gains`), at the log's own baro rate; each mode's outage set
+follows from them by its Dmax rule.
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from hilnav.calib.design import designed_nav
+from hilnav.calib.design import design_gains
+from hilnav.calib.model import NOISE_KEYS, NoiseModel
 from hilnav.nav.config import NavConfig
 from hilnav.replay.logdata import LogData, median_rate_hz
 from hilnav.samples import BaroSample, GpsFix, ImuSample
@@ -221,11 +223,14 @@ def identify_log(samples: Sequence[object], still_gyro_radps: float = 0.05) -> L
 
 
 def apply_noise(nav: NavConfig, found: LogNoise) -> NavConfig:
-    """``nav`` with the identified noise keys (those found; the rest kept) and gains designed from them."""
+    """``nav`` with the identified noise keys (those found; the rest kept) and its GPS-valid gains
+    C1, C2, C3 designed from them (:func:`hilnav.calib.design.design_gains`); the outage (KF) set is
+    left to the Dmax rule of whichever mode runs (c1_kf = c2_kf = 0), so one result serves every mode.
+    Raises ValueError when the designed set is unstable for ``nav``'s mode (NavConfig's check)."""
     changes: dict[str, Any] = {}
     accel = found.accel_flight_mps2 if found.accel_flight_mps2 is not None else found.accel_rest_mps2
     accel = _clip("accel_noise_mps2", accel, found.notes)
-    if accel is not None and math.isfinite(found.imu_rate_hz):
+    if accel is not None and math.isfinite(found.imu_rate_hz) and 1.0 <= found.imu_rate_hz <= 10000.0:
         changes["accel_noise_mps2"] = accel
         changes["accel_rate_hz"] = found.imu_rate_hz
     if found.baro_noise_m is not None:
@@ -236,18 +241,24 @@ def apply_noise(nav: NavConfig, found: LogNoise) -> NavConfig:
         changes["gps_vel_noise_mps"] = found.gps_vel_noise_mps
     if math.isfinite(found.baro_rate_hz) and 1.0 <= found.baro_rate_hz <= 200.0:
         changes["baro_rate_hz"] = found.baro_rate_hz
-    cfg = nav.with_(**changes)
-    return designed_nav(cfg, cfg.baro_rate_hz)
+    noise = NoiseModel(**{k: changes.get(k, getattr(nav, k)) for k in NOISE_KEYS})
+    baro_rate = changes.get("baro_rate_hz", nav.baro_rate_hz)
+    design = design_gains(noise, nav.dmax_m, baro_rate, b_per_m=nav.b_per_m, sinh_clamp_x=nav.sinh_clamp_x)
+    g = design.gains
+    return nav.with_(**changes, gain_source="manual", c1=g.c1, c2=g.c2, c3=g.c3, c1_kf=0.0, c2_kf=0.0)
 
 
-def nav_from_log(log: LogData, nav: NavConfig) -> tuple[NavConfig, dict[str, Any]]:
-    """The config to navigate ``log`` with under ``--noise auto``, and what was identified."""
+def nav_from_log(log: LogData, nav: NavConfig,
+                 modes: Sequence[str] = ()) -> tuple[dict[str, NavConfig | str], dict[str, Any]]:
+    """The config of each mode (default: ``nav``'s own) to navigate ``log`` with under ``--noise auto``,
+    or, for a mode whose designed gains are unstable, the reason; and what was identified."""
     found = identify_log(log.samples, nav.still_gyro_radps)
-    try:
-        out = apply_noise(nav, found)
-    except ValueError as exc:  # a design that fails: navigate with the config's, and say so
-        found.notes.append(f"gains not designed from the identified noise ({exc}): the config's kept")
-        out = nav
+    out: dict[str, NavConfig | str] = {}
+    for m in modes or (nav.mode,):
+        try:
+            out[m] = apply_noise(nav.with_(mode=m), found)
+        except ValueError as exc:
+            out[m] = f"the gains designed from the identified noise are refused: {exc}"
     return out, found.as_json()
 
 

@@ -332,13 +332,15 @@ def _err_rms(est_alt: np.ndarray, est_vz: np.ndarray, alt: np.ndarray, vz: np.nd
     return {"alt_rms_m": rms(est_alt - alt), "vz_rms_mps": rms((est_vz - vz)[ok]) if np.any(ok) else None}
 
 
-def evaluate_log(log: LogData, settings: EvalSettings,
-                 configure: Callable[[LogData, NavConfig], tuple[NavConfig, dict[str, Any]]] | None = None
-                 ) -> LogResult:
+Configure = Callable[[LogData, NavConfig, Sequence[str]], tuple[dict[str, "NavConfig | str"], dict[str, Any]]]
+
+
+def evaluate_log(log: LogData, settings: EvalSettings, configure: Configure | None = None) -> LogResult:
     """Every selected mode through every window of one log, with the baselines and the autopilot.
 
-    ``configure(log, nav)`` gives the config to navigate with and a description of what it learnt (the
-    noise identification of ``--noise auto``); None keeps ``settings.nav``.
+    ``configure(log, nav, modes)`` gives the config of each mode (or why there is none: that mode's
+    windows report it) and a description of what it learnt (the noise identification of ``--noise
+    auto``); None runs ``settings.nav`` in each mode.
     """
     start = time.perf_counter()
     st = Streams.of(log.samples)
@@ -350,9 +352,17 @@ def evaluate_log(log: LogData, settings: EvalSettings,
         windows = select_windows(st, settings.outage_s, settings.max_windows)
         if not windows:
             notes.append("no window qualifies (airborne, steady GPS, no glitch)")
-    nav, noise = (settings.nav, {}) if configure is None else configure(log, settings.nav)
-    configs = {m: nav.with_(mode=m) for m in settings.modes}
-    traces = {m: run_windows(log.samples, cfg, windows) for m, cfg in configs.items()} if windows else {}
+    noise: dict[str, Any] = {}
+    if configure is None:
+        configs = {m: _with_mode(settings.nav, m) for m in settings.modes}
+    else:
+        configs, noise = configure(log, settings.nav, settings.modes)
+    traces: dict[str, list[Trace]] = {}
+    for m, cfg in configs.items():
+        if isinstance(cfg, str):
+            traces[m] = [_failed(cfg) for _ in windows]
+        elif windows:
+            traces[m] = run_windows(log.samples, cfg, windows)
     vz_up = smoothed_baro_vz_up(st)
     results: list[WindowResult] = []
     for k, (a, b) in enumerate(windows):
@@ -382,7 +392,15 @@ def evaluate_log(log: LogData, settings: EvalSettings,
             ap = _err_rms(ra, rv, ga, gv)
             errors["autopilot"] = ra - ga
         results.append(WindowResult(a - t0, b - t0, int(gt.size), modes, baselines, ap, gt - t0, errors))
-    return LogResult(log.path, results, configs, noise, notes, time.perf_counter() - start)
+    nav = {m: c for m, c in configs.items() if not isinstance(c, str)}
+    return LogResult(log.path, results, nav, noise, notes, time.perf_counter() - start)
+
+
+def _with_mode(nav: NavConfig, mode: str) -> NavConfig | str:
+    try:
+        return nav.with_(mode=mode)
+    except ValueError as exc:
+        return f"the config is refused in this mode: {exc}"
 
 
 # ------------------------------------------------------------------------------------------ summary

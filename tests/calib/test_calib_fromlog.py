@@ -46,17 +46,20 @@ def test_correlated_gps_error_is_inflated() -> None:
 
 def test_nav_from_log_designs_gains_from_the_identified_noise() -> None:
     log = synth_log(seed=4, flight_accel_noise_mps2=0.5)
-    nav, info = nav_from_log(log, NavConfig())
-    assert nav.gain_source == "manual"  # designed, then fixed
+    configs, info = nav_from_log(log, NavConfig(), ("constant", "kalman"))
+    nav = configs["constant"]
+    assert isinstance(nav, NavConfig) and nav.gain_source == "manual"  # designed, then fixed
     assert nav.accel_noise_mps2 == pytest.approx(info["accel_flight_mps2"])
     assert nav.accel_rate_hz == pytest.approx(50.0)
     assert nav.baro_noise_m == pytest.approx(info["baro_noise_m"])
-    assert nav.c1 != NavConfig().c1
     # the same noise through the design code directly gives the same gains
-    from hilnav.calib.design import designed_nav
+    from hilnav.calib.design import design_gains
+    from hilnav.calib.model import NoiseModel
 
-    again = designed_nav(nav, nav.baro_rate_hz)
-    assert (again.c1, again.c2, again.c3) == pytest.approx((nav.c1, nav.c2, nav.c3))
+    g = design_gains(NoiseModel.from_nav(nav), nav.dmax_m, nav.baro_rate_hz).gains
+    assert (nav.c1, nav.c2, nav.c3) == pytest.approx((g.c1, g.c2, g.c3))
+    # every mode gets its own outage set by the Dmax rule
+    assert nav.c1_kf == 0.0 and configs["kalman"].mode == "kalman"
 
 
 def test_a_log_without_sensors_identifies_nothing_and_keeps_the_config() -> None:
