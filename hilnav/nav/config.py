@@ -1,8 +1,12 @@
 """The estimator's settings: the ``[nav]`` table of the service's config (and of replay and the study).
 
-Every field has a default; the defaults are the paper's simulation set and Table 1's noise (SPEC
-§4, §7), so that a reader can compare with the paper. For a real board, replace the noise section
-with the output of ``hilnav calibrate`` and the gains with ``hilnav gains --from-noise``.
+Every field has a default. The defaults are a real board of this project's hardware class (an
+InvenSense IMU logged at 50 Hz on a vibrating multirotor, an MS5611 at 10 Hz, a consumer GPS at 5 Hz):
+the noise measured on the flight corpus (``hilnav evaluate``'s ``--noise auto`` identification, median
+over the logs; docs/replay.md) and the gains designed from it (hilnav.calib.design.design_gains; a test
+checks the numbers below against the design). The paper's *simulation* (Table 1 noise, its gain set,
+the literal loop) is the ``paper`` preset (hilnav.presets.PAPER), which the Monte Carlo study uses.
+For your own board, ``hilnav calibrate`` measures the noise and ``hilnav gains --from-noise`` designs.
 """
 
 from __future__ import annotations
@@ -22,38 +26,42 @@ MODES: tuple[str, ...] = ("constant", "tanh", "sinh", "kalman")
 class NavConfig:
     # --- the estimator mode (SPEC §6 table; "kalman" is hilnav's baro-bias-estimating reference) ---
     mode: Mode = "sinh"
-    # --- gains while GPS is valid (paper's simulation set, SPEC §4) ---
+    # --- gains while GPS is valid: designed from the noise below (the paper's set: the paper preset) ---
     # gain_source "manual": c1..c3 below; "tau": triple pole at tau_s (eq. 5); "noise": the steady-state
     # Kalman gains of the noise model below, designed where the config is assembled (hilnav.calib.design
     # .resolve_gains: the service's config loader, the study, replay) with the Dmax rule for the outage set
     gain_source: Literal["manual", "tau", "noise"] = "manual"
     tau_s: float = 100.0
-    c1: float = 0.03
-    c2: float = 3.124e-4
-    c3: float = 1.2e-6
+    c1: float = 1.445
+    c2: float = 1.127
+    c3: float = 2.655e-4
     # --- the outage (KF) set of the adaptive laws (SPEC §5); 0 = from the Dmax rule ---
     c1_kf: float = 0.0
     c2_kf: float = 0.0
     dmax_m: float = 2.0
     b_per_m: float = 1.0
-    sinh_clamp_x: float = 4.0
+    # the sinh law's argument clamp: its gain multiplier reaches cosh(2) = 3.8; with the real board's
+    # fast loop, cosh(4) = 27 would make the outage set unstable at 10 Hz (the discrete-loop check)
+    sinh_clamp_x: float = 2.0
     # lower bound on the adaptive gain multiplier f(x)/x: keeps tanh's loop stable for large |Dh|
     # (SPEC §9: past |Dh| ≈ 3.3 m C2KF·sech² < c0). 0 disables (the paper's literal law).
     adaptive_min_ratio: float = 0.25
     # [H] house extension: the loop modes' baro offset follows GPS with this time constant while GPS is
     # valid (frozen in outages; VerticalChannel._follow_gps_offset). 0 = off, the paper's literal loop.
-    baro_offset_tau_s: float = 10.0
-    # --- sensor noise model (Table 1 / SPEC §7 defaults; `hilnav calibrate` measures yours) ---
-    accel_noise_mps2: float = 0.05  # white noise, 1 sigma per sample at accel_rate_hz
-    accel_rate_hz: float = 100.0
+    baro_offset_tau_s: float = 3.0
+    # --- sensor noise model (the corpus's medians; Table 1 in the paper preset; `hilnav calibrate`) ---
+    accel_noise_mps2: float = 0.3  # white noise, 1 sigma per sample at accel_rate_hz (in-flight vibration)
+    accel_rate_hz: float = 50.0
     accel_bias_sigma_mps2: float = 1e-3  # initial uncertainty of the vertical accel bias
     accel_bias_rw_mps2_sqrt_s: float = 1e-5  # random walk of the accel bias (PSD sqrt)
-    baro_noise_m: float = 1.0  # white noise, 1 sigma per sample
+    baro_noise_m: float = 0.11  # white noise, 1 sigma per sample
     baro_bias_sigma_m: float = 0.05  # Gauss-Markov bias sigma (SPEC §3)
     baro_bias_tau_s: float = 300.0  # Gauss-Markov correlation time (SPEC §3 [A])
     baro_rate_hz: float = 10.0  # the rate baro_noise_m refers to (per sample): used by the noise design
-    gps_alt_noise_m: float = 0.05  # used when the fix carries no accuracy (NMEA)
-    gps_vel_noise_mps: float = 1e-3
+    # used when the fix carries no accuracy (NMEA): the fix-to-fix sigma (~0.1 m) inflated by the
+    # correlation of a consumer receiver's altitude error (x ~8: it wanders by metres over minutes)
+    gps_alt_noise_m: float = 0.8
+    gps_vel_noise_mps: float = 0.15
     gps_vel_noise_floor_mps: float = 0.05  # SPEC §7 [A]: floor under the GPS velocity variance
     gps_alt_noise_floor_m: float = 0.05  # floor under the receiver's own altitude accuracy (a UBX vAcc of 0)
     use_receiver_accuracy: bool = True  # take alt/vel sigma from the fix (UBX vAcc/sAcc) when present
@@ -87,9 +95,13 @@ class NavConfig:
     inflight_accel_sigma_mps2: float = 0.5
     # --- attitude (tilt) reference ---
     tilt_tau_s: float = 10.0  # time constant of the accelerometer tilt correction
-    tilt_gate_mps2: float = 0.5  # use the accelerometer for tilt only when | |f| - g | < this
+    # use the accelerometer for tilt only when | |f| - g | < this. A multirotor's vibration (0.3-1 m/s²
+    # per sample on the corpus) and a few % of accelerometer scale error keep | |f| - g | above 0.5
+    # most of the time, which left the tilt on the gyros alone for minutes (vertical-velocity errors)
+    tilt_gate_mps2: float = 2.0
     tilt_accel_gate_mps2: float = 0.2  # ... and while GPS shows less horizontal acceleration than this
-    tilt_turn_gate_radps: float = 0.05  # ... and while turning slower than this
+    # ... and while turning slower than this (gyro vibration is 0.1-0.5 rad/s per sample in flight)
+    tilt_turn_gate_radps: float = 1.0
     lat_deg: float = 45.0  # latitude for gravity until the first GPS fix
     history_s: float = 0.5  # INS altitude history kept to form Dh at each sample's own time
 

@@ -35,6 +35,7 @@ import numpy as np
 
 from hilnav.configload import ConfigError, dumps_toml, from_mapping, read_toml, to_mapping
 from hilnav.nav.config import NavConfig
+from hilnav.presets import PAPER
 from hilnav.study.draws import SensorErrors
 
 #: SPEC §7 profile: vertical-acceleration pulses (start s, length s, m/s²), a Fig. 3 analogue
@@ -164,8 +165,8 @@ class Row:
 
 
 def _default_rows() -> tuple[Row, ...]:
-    rows = [Row(m, NavConfig().with_(mode=m)) for m in DEFAULT_MODES]
-    rows.append(Row(DESIGNED_ROW[0], _resolve(NavConfig().with_(**DESIGNED_ROW[1]), Rates().baro_hz)))
+    rows = [Row(m, PAPER.apply().with_(mode=m)) for m in DEFAULT_MODES]
+    rows.append(Row(DESIGNED_ROW[0], _resolve(PAPER.apply().with_(**DESIGNED_ROW[1]), Rates().baro_hz)))
     return tuple(rows)
 
 
@@ -194,7 +195,7 @@ class Scenario:
     rates: Rates = field(default_factory=Rates)
     errors: SensorErrors = field(default_factory=SensorErrors)
     #: the [nav] table: NavConfig fields shared by every row
-    nav: NavConfig = field(default_factory=lambda: NavConfig().with_(mode="constant"))
+    nav: NavConfig = field(default_factory=lambda: PAPER.apply().with_(mode="constant"))
     rows: tuple[Row, ...] = field(default_factory=_default_rows)
 
     def __post_init__(self) -> None:
@@ -261,7 +262,9 @@ def scenario_from_mapping(
         raise ConfigError("nav", source, f"expected a table of NavConfig fields, got {nav_map!r}")
     # [nav] alone is validated as a constant-gain config: a Dmax that suits only some rows' laws is
     # refused in those rows, not in the shared table
-    base_nav = from_mapping(NavConfig, {"mode": "constant", **nav_map}, source, prefix="nav")
+    # the study's [nav] starts from the paper's simulation settings (the paper preset), not from the
+    # shipped real-board defaults
+    base_nav = from_mapping(NavConfig, {**PAPER.nav, "mode": "constant", **nav_map}, source, prefix="nav")
     # (key for messages, name, NavConfig fields over [nav])
     specs: list[tuple[str, str, dict[str, Any]]] = []
     if rows_raw is None:
@@ -288,7 +291,7 @@ def scenario_from_mapping(
     baro_hz = from_mapping(Rates, data.get("rates", {}), source, prefix="rates").baro_hz
     rows = []
     for key, name, fields in specs:
-        cfg = from_mapping(NavConfig, {**nav_map, **fields}, source, prefix=key)
+        cfg = from_mapping(NavConfig, {**PAPER.nav, **nav_map, **fields}, source, prefix=key)
         try:
             rows.append(Row(name, _resolve(cfg, baro_hz)))
         except ValueError as exc:

@@ -1,0 +1,52 @@
+"""The shipped [nav] defaults are a real board: gains designed from the default noise model, every
+mode stable; the paper preset is exactly the paper's simulation (Table 1, SPEC §4/§7)."""
+
+from __future__ import annotations
+
+import pytest
+
+from hilnav.calib.design import design_gains
+from hilnav.calib.model import NoiseModel
+from hilnav.nav import NavConfig
+from hilnav.nav.config import MODES
+from hilnav.presets import PAPER, get, nav_for
+
+
+def test_default_gains_are_designed_from_the_default_noise() -> None:
+    nav = NavConfig()
+    d = design_gains(NoiseModel.from_nav(nav), nav.dmax_m, nav.baro_rate_hz, sinh_clamp_x=nav.sinh_clamp_x)
+    assert (nav.c1, nav.c2, nav.c3) == pytest.approx((d.gains.c1, d.gains.c2, d.gains.c3), rel=2e-3)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_every_mode_runs_with_the_defaults(mode: str) -> None:
+    NavConfig().with_(mode=mode)  # the discrete-loop stability check of every gain set in force
+
+
+def test_the_paper_preset_is_table_1_and_the_simulation_gains() -> None:
+    p = PAPER.apply()
+    assert (p.c1, p.c2, p.c3) == (0.03, 3.124e-4, 1.2e-6)
+    assert (p.accel_noise_mps2, p.baro_noise_m, p.gps_alt_noise_m) == (0.05, 1.0, 0.05)
+    assert (p.baro_bias_sigma_m, p.baro_bias_tau_s, p.gps_vel_noise_mps) == (0.05, 300.0, 1e-3)
+    assert p.baro_offset_tau_s == 0.0 and p.mode == "sinh" and p.gain_source == "manual"
+    for mode in MODES:
+        p.with_(mode=mode)
+
+
+def test_presets_lay_over_a_config_and_refuse_unknown_names() -> None:
+    base = NavConfig().with_(align_s=12.0)
+    out = nav_for("paper", base)
+    assert out.align_s == 12.0 and out.c1 == 0.03
+    assert nav_for(None, base) is base
+    with pytest.raises(ValueError, match="unknown preset 'nope'"):
+        get("nope")
+
+
+def test_the_study_keeps_the_papers_settings() -> None:
+    from hilnav.study.scenario import Scenario, scenario_from_mapping
+
+    scen = Scenario()
+    assert scen.nav.c1 == 0.03 and scen.nav.baro_noise_m == 1.0 and scen.nav.baro_offset_tau_s == 0.0
+    assert all(r.nav.baro_offset_tau_s == 0.0 for r in scen.rows)
+    from_file = scenario_from_mapping({"nav": {"dmax_m": 2.0}})
+    assert from_file.nav.accel_noise_mps2 == 0.05 and from_file.nav.gps_alt_noise_m == 0.05
