@@ -4,7 +4,10 @@ LOG is a hilnav recording (a directory, or one ``.hrec`` file), an ArduPilot Dat
 (``.bin``/``.log``) or a PX4 ULog (``.ulg``), recognised by content. ``--outage START:END`` removes
 GPS in a window (seconds from the log start, or from the first valid fix with ``--outage-origin
 gps``), as the paper did; ``--from``/``--to`` cut the log (seconds from its start), e.g. before a
-crash. ``--config FILE`` reads the estimator settings from the ``[nav]`` table of a service config.
+crash. ``--config FILE`` reads the estimator settings from the ``[nav]`` table of a service config,
+``--preset NAME`` lays a named preset over them (``paper``: the paper's simulation), and ``--noise
+auto`` (the default without --preset) identifies the noise model from the log itself and designs the
+gains from it before navigating.
 """
 
 from __future__ import annotations
@@ -42,6 +45,13 @@ def _mode(text: str) -> str:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("log", nargs="?", metavar="LOG", help="recording directory, .hrec, .bin, .log or .ulg")
     parser.add_argument("--config", metavar="FILE", help="service config whose [nav] table sets the estimator")
+    from hilnav.presets import add_preset_argument
+
+    add_preset_argument(parser)
+    parser.add_argument("--noise", choices=("auto", "config"), default=None,
+                        help="auto (the default without --preset): identify the noise model from the log and "
+                        "design the gains from it before navigating; config (the default with --preset): the "
+                        "config's noise and gains")
     parser.add_argument("--mode", action="append", type=_mode, default=[], metavar="MODE",
                         help=f"estimator mode ({', '.join(MODES)} or all); repeatable; default: the config's")
     parser.add_argument("--outage", action="append", type=_window, default=[], metavar="START:END",
@@ -81,6 +91,22 @@ def load_nav_config(path: str | None) -> NavConfig:
     return cfg  # unresolved: replay designs the gains for each mode's own law (replay.run.mode_config)
 
 
+def _identified(log: Any, nav: NavConfig) -> tuple[NavConfig, str]:
+    """``--noise auto``: the config with the noise identified from the log and gains designed from it
+    (hilnav.calib.fromlog); the config itself, and why, when the design is refused."""
+    from hilnav.calib.fromlog import apply_noise, identify_log
+
+    found = identify_log(log.samples, nav.still_gyro_radps)
+    try:
+        out = apply_noise(nav, found)
+    except ValueError as exc:
+        return nav, f"the gains designed from the identified noise are refused ({exc}); the config's kept"
+    text = (f"identified from the log: accel {out.accel_noise_mps2:.3g} m/s² per sample at {out.accel_rate_hz:.3g} Hz"
+            f", baro {out.baro_noise_m:.3g} m, GPS altitude {out.gps_alt_noise_m:.3g} m ({found.gps_alt_source}), "
+            f"GPS velocity {out.gps_vel_noise_mps:.3g} m/s; gains C1 {out.c1:.4g}, C2 {out.c2:.4g}, C3 {out.c3:.4g}")
+    return out, "; ".join([text, *found.notes])
+
+
 def _fmt(stats: dict[str, Any]) -> str:
     def one(d: dict[str, float | None]) -> str:
         vals = [d.get(k) for k in ("max", "min", "rms")]
@@ -98,20 +124,25 @@ def run(args: argparse.Namespace) -> int:
     if not args.log:
         print("hilnav replay: give a LOG to replay (or --bench)", file=sys.stderr)
         return 2
+    from hilnav.presets import nav_for
     from hilnav.replay.detect import load_log
     from hilnav.replay.output import report, write_csv, write_json, write_plot
     from hilnav.replay.run import ReplaySettings, replay
 
-    nav = load_nav_config(args.config)
+    nav = nav_for(args.preset, load_nav_config(args.config))
+    noise = args.noise or ("config" if args.preset else "auto")
     modes = tuple(MODES) if "all" in args.mode else tuple(dict.fromkeys(args.mode))
+    noise_note = None
     try:
+        start = time.perf_counter()
+        log = load_log(args.log, args.imu_instance, args.baro_instance, args.gps_instance)
+        load_s = time.perf_counter() - start
+        if noise == "auto":
+            nav, noise_note = _identified(log, nav)
         settings = ReplaySettings(
             nav=nav, modes=modes, outages=tuple(args.outage), outage_origin=args.outage_origin,
             t_from_s=args.t_from, t_to_s=args.t_to, output_hz=args.output_hz,
         )
-        start = time.perf_counter()
-        log = load_log(args.log, args.imu_instance, args.baro_instance, args.gps_instance)
-        load_s = time.perf_counter() - start
         res = replay(log, settings)
         res.load_s = load_s
     except (ValueError, ImportError, OSError) as exc:
@@ -125,6 +156,8 @@ def run(args: argparse.Namespace) -> int:
           file=out)
     for note in log.notes:
         print(f"  note: {note}", file=out)
+    if noise_note:
+        print(f"  noise: {noise_note}", file=out)
     bookkeeping = ("recording_records", "recording_files", "recording_sessions")
     irregular = {
         k: v for k, v in log.counters.items() if v and not k.endswith("_samples") and k not in bookkeeping

@@ -36,6 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="override any config key with a TOML value, e.g. --set sim.faults.gps.garbage_rate=0.01 "
                    "or --set nav.dmax_m=1.5 (repeatable)")
     p.add_argument("--print-config", action="store_true", help="print the effective config as TOML and exit")
+    from hilnav.presets import add_preset_argument
+
+    add_preset_argument(p)
 
 
 def _deep_set(data: dict[str, Any], dotted: str, value: Any) -> None:
@@ -65,6 +68,12 @@ def build_config(args: argparse.Namespace) -> tuple[hconfig.HilnavConfig, str]:
                               "or run `hilnav --sim`")
         data = read_toml(path)
         source = path
+    if getattr(args, "preset", None):  # over the file's [nav], under --set
+        from hilnav.presets import get
+
+        for key, value in get(args.preset).nav.items():
+            _deep_set(data, f"nav.{key}", value)
+        source = f"{source} with --preset {args.preset}"
     if args.set:  # an error in a --set value must say so, not blame the file
         source = f"{source} with --set" if path is not None else "--set"
     for item in args.set:
