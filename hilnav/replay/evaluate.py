@@ -248,6 +248,9 @@ def _outage_copy(est: Estimator, samples: Sequence[Sample], i: int, a: float, b:
     """Run a copy of ``est`` from sample i on, without the fixes of [a, b), until b + TAIL_S."""
     fork = copy.deepcopy(est)
     rows: list[float] = []
+    if fork.vc is not None:  # the state at the last IMU step before the window: a fix at its very start
+        t_last, h_last, v_last = fork.raw_state()[:3]  # lies inside the output, not before it
+        rows.extend((t_last, h_last, -v_last))
     end = b + TAIL_S
     update = fork.update
     n = len(samples)
