@@ -8,6 +8,7 @@ tool's optional dependency (matplotlib, pyulog, allantools) is needed only by th
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import sys
 from collections.abc import Sequence
@@ -36,22 +37,32 @@ def add_json_argument(parser: argparse.ArgumentParser, what: str) -> None:
     parser.add_argument("--json", metavar="PATH", help=f"write {what} as JSON to PATH ('-' = stdout)")
 
 
+#: where ``--json -`` writes: the process's stdout as it was before :func:`main` moved the text to stderr
+_json_stdout: Any = None
+
+
 def write_json_output(doc: Any, path: str) -> None:
-    """The ``--json PATH`` document: indented, one trailing newline; ``-`` is stdout."""
+    """The ``--json PATH`` document: indented, one trailing newline; ``-`` is stdout (the real one: under
+    ``--json -`` :func:`main` sends every other line a subcommand prints to stderr)."""
     import json
 
-    text = json.dumps(doc, indent=2) + "\n"
+    write_text_output(json.dumps(doc, indent=2) + "\n", path)
+
+
+def json_stdout() -> Any:
+    """The stream of ``--json -`` (stdout as it was before :func:`main` moved the text to stderr)."""
+    return _json_stdout if _json_stdout is not None else sys.stdout
+
+
+def write_text_output(text: str, path: str) -> None:
+    """Text that ``--json PATH`` asked for (already serialised): to PATH, or ``-`` for stdout."""
     if path == "-":
-        sys.stdout.write(text)
-        sys.stdout.flush()
+        out = json_stdout()
+        out.write(text)
+        out.flush()
     else:
-        with open(path, "w") as fh:
+        with open(path, "w", encoding="utf-8") as fh:
             fh.write(text)
-
-
-def text_stream(json_path: str | None) -> Any:
-    """Where a subcommand prints its human-readable text: stderr when ``--json -`` owns stdout."""
-    return sys.stderr if json_path == "-" else sys.stdout
 
 
 def _module(name: str) -> Any:
@@ -90,7 +101,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    global _json_stdout
     try:
+        if getattr(args, "json", None) == "-":
+            # stdout is the JSON document's alone: the subcommand's text goes to stderr
+            _json_stdout = sys.stdout
+            with contextlib.redirect_stdout(sys.stderr):
+                return int(_module(args.command).run(args) or 0)
         return int(_module(args.command).run(args) or 0)
     except ConfigError as exc:
         print(f"hilnav: configuration error: {exc}", file=sys.stderr)
@@ -99,6 +116,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except BrokenPipeError:  # `hilnav gains ... | head`
         return 0
+    finally:
+        _json_stdout = None
 
 
 if __name__ == "__main__":  # pragma: no cover

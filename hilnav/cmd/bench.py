@@ -271,7 +271,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--service-seconds", type=float, default=60.0, help="length of the service measurement")
     p.add_argument("--seconds", type=float, default=600.0,
                    help="simulated seconds for the nav benchmark (600 s at 200 Hz = 120k IMU samples)")
-    p.add_argument("--json", metavar="PATH", help="also write the figures to PATH")
+    from hilnav.cli import add_json_argument
+
+    add_json_argument(p, "the figures")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -316,6 +318,7 @@ def run(args: argparse.Namespace) -> int:
               f"max {r['host_sleep_15ms_late_max_ms']} ms; that loop alone costs "
               f"{r['host_sleep_15ms_loop_cpu_percent']} % of a core")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=2)
+        from hilnav.cli import write_json_output
+
+        write_json_output(out, args.json)
     return 0

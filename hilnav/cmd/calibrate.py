@@ -14,7 +14,6 @@ Output: a human-readable summary (or ``--json``), the ``[nav]`` noise section fo
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -66,7 +65,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bootstrap", type=int, default=30, metavar="N",
                    help="bootstrap runs of the confidence intervals (default 30)")
     p.add_argument("--confidence", type=float, default=0.95, help="confidence level of the intervals (0.95)")
-    p.add_argument("--json", action="store_true", help="print the report as JSON instead of the summary")
+    from hilnav.cli import add_json_argument
+
+    add_json_argument(p, "the report")
     p.add_argument("--plot", metavar="PNG", help="draw the Allan deviation curves with the fitted slopes")
 
 
@@ -237,8 +238,10 @@ def run(args: argparse.Namespace) -> int:
             return 2
         plot_report(report, args.plot)
     if args.json:
-        print(json.dumps(out, indent=2))
-    else:
+        from hilnav.cli import write_json_output
+
+        write_json_output(out, args.json)
+    if args.json != "-":
         print(f"source: {source}")
         print(report.summary())
         if design is not None:

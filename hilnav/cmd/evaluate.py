@@ -159,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"hilnav evaluate: {exc}", file=sys.stderr)
         return 2
-    out = sys.stderr if args.json == "-" else sys.stdout
+    out = sys.stdout  # under --json - hilnav.cli.main has sent it to stderr
     start = time.perf_counter()
     progress = Progress(len(args.logs), not args.no_progress)
     results = []

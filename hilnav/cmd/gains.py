@@ -8,7 +8,6 @@ gains as the steady-state Kalman gains of a noise model (``hilnav calibrate`` wr
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from typing import Any
@@ -47,7 +46,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--baro-rate", type=float, default=None, metavar="HZ",
                    help="with --from-noise: the baro rate the per-sample baro noise refers to (default: the "
                    "file's [nav] baro_rate_hz, else 10 Hz)")
-    p.add_argument("--json", action="store_true", help="machine-readable output")
+    from hilnav.cli import add_json_argument
+
+    add_json_argument(p, "the gains, poles and verdict")
 
 
 def _pole_text(z: complex) -> str:
@@ -110,6 +111,8 @@ def describe(rep: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from hilnav.cli import write_json_output
+
     extra: dict[str, Any] = {}
     if args.from_noise:
         from hilnav.calib.design import as_json, design_from_file
@@ -127,8 +130,8 @@ def run(args: argparse.Namespace) -> int:
             return 2
         design = design_from_file(args.from_noise, dmax_m=args.dmax, baro_rate_hz=rate)
         if args.json:
-            print(json.dumps(as_json(design), indent=2))
-        else:
+            write_json_output(as_json(design), args.json)
+        if args.json != "-":
             print(describe_design(design))
         return 0 if all(ok for _, ok in design.stability) else 1
     if args.tau is not None:
@@ -160,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
     rep = report(g, args.dmax, args.b)
     rep.update(extra)
     if args.json:
-        print(json.dumps(rep, indent=2))
-    else:
+        write_json_output(rep, args.json)
+    if args.json != "-":
         print(describe(rep))
     return 0 if rep["stable"] else 1

@@ -51,7 +51,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--count", type=int, default=None, help="stop after this many lines")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     parser.add_argument("--interval", type=float, default=0.5, help="at most one line per this many seconds")
-    parser.add_argument("--json", action="store_true", help="print one JSON object per line instead of text")
+    from hilnav.cli import add_json_argument
+
+    add_json_argument(parser, "one object per line (JSON Lines) instead of the text lines")
 
 
 @dataclass
@@ -214,6 +216,7 @@ def monitor(
     interval_s: float = 0.5,
     as_json: bool = False,
     out: TextIO | None = None,
+    json_out: TextIO | None = None,
     err: TextIO | None = None,
 ) -> int:
     """Run the monitor; 0 after at least one line, 1 if nothing was heard, 2 if the URL cannot be opened.
@@ -253,11 +256,11 @@ def monitor(
             ready = state is not None and state.system_status is not None
             if pending and ready and time.monotonic() - last_line >= interval_s:
                 assert mon.source is not None and state is not None
-                if as_json:
-                    text = json.dumps({"source": list(mon.source), **state.as_dict()})
-                else:
-                    text = state.line(mon.source)
-                print(text, file=out, flush=True)
+                if as_json or json_out is not None:
+                    doc = json.dumps({"source": list(mon.source), **state.as_dict()})
+                    print(doc, file=json_out if json_out is not None else out, flush=True)
+                if not as_json:
+                    print(state.line(mon.source), file=out, flush=True)
                 lines += 1
                 last_line = time.monotonic()
                 pending = False
@@ -270,12 +273,19 @@ def monitor(
 
 
 def run(args: argparse.Namespace) -> int:
-    return monitor(
-        args.url,
-        sysid=args.sysid,
-        compid=args.compid,
-        count=args.count,
-        duration_s=args.duration,
-        interval_s=args.interval,
-        as_json=args.json,
-    )
+    """``--json PATH``: the JSON lines to PATH beside the text lines on stdout; ``-``: JSON on stdout only."""
+    kwargs: dict[str, Any] = {"sysid": args.sysid, "compid": args.compid, "count": args.count,
+                              "duration_s": args.duration, "interval_s": args.interval}
+    if args.json is None:
+        return monitor(args.url, **kwargs)
+    if args.json == "-":
+        from hilnav.cli import json_stdout
+
+        return monitor(args.url, as_json=True, out=json_stdout(), **kwargs)
+    try:
+        sink = open(args.json, "w")  # noqa: SIM115 - closed below, after the loop
+    except OSError as exc:
+        print(f"hilnav monitor: cannot write {args.json}: {exc.strerror}", file=sys.stderr)
+        return 2
+    with sink:
+        return monitor(args.url, json_out=sink, **kwargs)

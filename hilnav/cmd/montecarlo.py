@@ -166,11 +166,11 @@ class ProgressBar:
 
 
 def _write_json(path: str, text: str) -> None:
-    if path == "-":
-        sys.stdout.write(text)
-    else:
+    from hilnav.cli import write_text_output
+
+    if path != "-":
         Path(path).parent.mkdir(parents=True, exist_ok=True)
-        Path(path).write_text(text, encoding="utf-8")
+    write_text_output(text, path)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -149,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"hilnav replay: {exc}", file=sys.stderr)
         return 2
     rep = report(res)
-    out = sys.stderr if args.json == "-" else sys.stdout
+    out = sys.stdout  # under --json - hilnav.cli.main has sent it to stderr
     print(f"{log.path}: {log.format}, {res.duration_s:.1f} s, {res.samples_fed} samples, "
           f"{len(res.gps_removed)} GPS fixes removed; read {res.load_s:.2f} s + replay {res.wall_s:.2f} s "
           f"({res.x_real_time:.0f}x real time)",
@@ -180,7 +180,9 @@ def run(args: argparse.Namespace) -> int:
         if args.csv:
             write_csv(res, args.csv)
         if args.json == "-":
-            print(json.dumps(rep, indent=2))
+            from hilnav.cli import write_json_output
+
+            write_json_output(rep, "-")
         elif args.json:
             write_json(res, args.json)
         if args.plot:

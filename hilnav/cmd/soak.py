@@ -408,7 +408,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-hostile-gcs", action="store_true", help="do not send hostile MAVLink traffic")
     p.add_argument("--report-every", type=float, default=600.0, metavar="S",
                    help="simulated seconds between progress lines (default 600)")
-    p.add_argument("--json", metavar="PATH", default=None, help="also write the report as JSON")
+    from hilnav.cli import add_json_argument
+
+    add_json_argument(p, "the report")
 
 
 def build_config(args: argparse.Namespace) -> hconfig.HilnavConfig:
@@ -450,6 +452,8 @@ def run(args: argparse.Namespace) -> int:
         return EX_UNAVAILABLE
     print(format_report(res), flush=True)
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump({k: v for k, v in vars(res).items()} | {"ok": res.ok}, f, indent=1, sort_keys=True, default=str)
+        from hilnav.cli import write_text_output
+
+        write_text_output(json.dumps({k: v for k, v in vars(res).items()} | {"ok": res.ok}, indent=1,
+                                     sort_keys=True, default=str) + "\n", args.json)
     return 0 if res.ok else 1

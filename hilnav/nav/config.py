@@ -32,9 +32,9 @@ class NavConfig:
     # .resolve_gains: the service's config loader, the study, replay) with the Dmax rule for the outage set
     gain_source: Literal["manual", "tau", "noise"] = "manual"
     tau_s: float = 100.0
-    c1: float = 1.445
-    c2: float = 1.127
-    c3: float = 2.655e-4
+    c1: float = 0.8422
+    c2: float = 0.3703
+    c3: float = 8.724e-5
     # --- the outage (KF) set of the adaptive laws (SPEC §5); 0 = from the Dmax rule ---
     c1_kf: float = 0.0
     c2_kf: float = 0.0
@@ -55,8 +55,10 @@ class NavConfig:
     accel_bias_sigma_mps2: float = 1e-3  # initial uncertainty of the vertical accel bias
     accel_bias_rw_mps2_sqrt_s: float = 1e-5  # random walk of the accel bias (PSD sqrt)
     baro_noise_m: float = 0.11  # white noise, 1 sigma per sample
-    baro_bias_sigma_m: float = 0.05  # Gauss-Markov bias sigma (SPEC §3)
-    baro_bias_tau_s: float = 300.0  # Gauss-Markov correlation time (SPEC §3 [A])
+    # the baro's Gauss-Markov bias against GPS (SPEC §3): GPS - baro wanders by metres over minutes on the
+    # corpus; of two candidates (1 m / 60 s, 0.5 m / 30 s) this one did better there (docs/replay.md)
+    baro_bias_sigma_m: float = 0.5
+    baro_bias_tau_s: float = 30.0
     baro_rate_hz: float = 10.0  # the rate baro_noise_m refers to (per sample): used by the noise design
     # used when the fix carries no accuracy (NMEA): the fix-to-fix sigma (~0.1 m) inflated by the
     # correlation of a consumer receiver's altitude error (x ~8: it wanders by metres over minutes)

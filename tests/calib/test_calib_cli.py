@@ -24,7 +24,7 @@ def test_calibrate_sim_writes_config_json_and_plot(tmp_path, capsys) -> None:
     out = tmp_path / "noise.toml"
     png = tmp_path / "allan.png"
     rc = main(["calibrate", "--sim", "--minutes", "2", "--seed", "4", "--bootstrap", "3", "--out", str(out),
-               "--with-gains", "sinh", "--plot", str(png), "--json"])
+               "--with-gains", "sinh", "--plot", str(png), "--json", "-"])
     assert rc == 0
     data = json.loads(capsys.readouterr().out)
     assert data["source"].startswith("simulator")
@@ -49,7 +49,7 @@ def test_calibrate_from_a_recording_equals_identify_on_the_samples(tmp_path, cap
     with Recorder(rec, fsync_interval_s=None) as r:
         for s in samples:
             r.write(s)
-    rc = main(["calibrate", "--recording", str(rec), "--bootstrap", "3", "--seed", "2", "--json"])
+    rc = main(["calibrate", "--recording", str(rec), "--bootstrap", "3", "--seed", "2", "--json", "-"])
     assert rc == 0
     data = json.loads(capsys.readouterr().out)
     direct = identify_static(samples, None, np.random.default_rng(2), 0.95, 3)
@@ -77,7 +77,7 @@ def test_calibrate_sim_errors_file_sets_the_truth(tmp_path, capsys) -> None:
     errs = tmp_path / "errors.toml"
     errs.write_text("[imu]\naccel_noise_mps2 = 0.12\n[gps]\nalt_noise_m = 0.7\n", encoding="utf-8")
     assert main(["calibrate", "--sim", "--minutes", "1", "--sim-errors", str(errs), "--bootstrap", "3",
-                 "--json"]) == 0
+                 "--json", "-"]) == 0
     noise = json.loads(capsys.readouterr().out)["noise"]
     assert noise["accel_noise_mps2"] == pytest.approx(0.12, rel=0.05)
     assert noise["gps_alt_noise_m"] == pytest.approx(0.7, rel=0.05)
@@ -106,7 +106,7 @@ def test_calibrate_live_on_the_register_level_simulators(tmp_path, capsys) -> No
     cfg.write_text("[sim.errors.imu]\naccel_noise_mps2 = 0.1\n", encoding="utf-8")
     keep = tmp_path / "rec"
     rc = main(["calibrate", "--live", "--sim-devices", "--config", str(cfg), "--minutes", "0.6", "--speed", "8",
-               "--bootstrap", "3", "--keep", str(keep), "--json"])
+               "--bootstrap", "3", "--keep", str(keep), "--json", "-"])
     assert rc == 0
     data = json.loads(capsys.readouterr().out)
     assert data["source"].startswith("live capture")
