@@ -262,4 +262,26 @@ def nav_from_log(log: LogData, nav: NavConfig,
     return out, found.as_json()
 
 
-__all__ = ["LogNoise", "apply_noise", "identify_log", "nav_from_log", "robust_std", "white_sigma"]
+def nav_from_alignment(samples: Sequence[object], nav: NavConfig) -> tuple[NavConfig, LogNoise]:
+    """The service's share of the identification: from the samples of its alignment period (the vehicle
+    still), the baro and GPS noise and the sensor rates, and gains designed from them; the
+    accelerometer noise stays the config's, since the at-rest noise (~0.02-0.2 m/s² here) is no model
+    of the in-flight vibration the filter has to weigh (0.3-6 m/s² on the corpus). The result is
+    ``nav`` itself, with a note, where the alignment shows too little or the design is refused.
+
+    Wiring: the service calls this once, when its Estimator leaves the alignment phase, with the
+    samples it fed during it, and hands the result to ``Estimator.reconfigure``."""
+    found = identify_log(samples, nav.still_gyro_radps)
+    found.accel_flight_mps2 = None
+    found.accel_rest_mps2 = None
+    found.gps_alt_corr = 1.0 if found.gps_alt_fix_m is None else found.gps_alt_corr
+    try:
+        out = apply_noise(nav, found)
+    except ValueError as exc:
+        found.notes.append(f"gains designed from the alignment's noise refused ({exc}): the config's kept")
+        return nav, found
+    return out, found
+
+
+__all__ = ["LogNoise", "apply_noise", "identify_log", "nav_from_alignment", "nav_from_log", "robust_std",
+           "white_sigma"]

@@ -75,3 +75,17 @@ def test_identified_values_are_clipped_to_their_bounds() -> None:
     found = identify_log(log.samples)
     assert found.baro_noise_m == pytest.approx(0.02)
     assert any("baro_noise_m" in n and "clipped" in n for n in found.notes)
+
+
+def test_the_services_alignment_identification_keeps_the_configs_accelerometer() -> None:
+    from hilnav.calib.fromlog import nav_from_alignment
+
+    log = synth_log(seed=6, duration_s=30.0, ground_s=30.0, baro=BaroErrors(noise_m=0.2, bias_m=0.0))
+    nav = NavConfig()
+    out, _ = nav_from_alignment(log.samples, nav)
+    assert out.accel_noise_mps2 == nav.accel_noise_mps2  # the rest noise is no model of the flight's
+    assert out.baro_noise_m == pytest.approx(0.2, rel=0.15)
+    assert out.baro_rate_hz == pytest.approx(10.0)
+    # too little to go on: the config itself
+    same, _ = nav_from_alignment([], nav)
+    assert (same.baro_noise_m, same.gps_alt_noise_m) == (nav.baro_noise_m, nav.gps_alt_noise_m)
