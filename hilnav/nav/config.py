@@ -49,6 +49,11 @@ class NavConfig:
     # [H] house extension: the loop modes' baro offset follows GPS with this time constant while GPS is
     # valid (frozen in outages; VerticalChannel._follow_gps_offset). 0 = off, the paper's literal loop.
     baro_offset_tau_s: float = 3.0
+    # [H] online adaptation of the baro and GPS altitude noise from their innovations: covariance
+    # matching over the last noise_adapt_n accepted innovations, R bounded to [R0 / b, R0 · b]
+    # (b = noise_adapt_bound) around the configured noise; 0 = off
+    noise_adapt_n: int = 0
+    noise_adapt_bound: float = 4.0
     # --- sensor noise model (the corpus's medians; Table 1 in the paper preset; `hilnav calibrate`) ---
     accel_noise_mps2: float = 0.3  # white noise, 1 sigma per sample at accel_rate_hz (in-flight vibration)
     accel_rate_hz: float = 50.0
@@ -135,6 +140,11 @@ class NavConfig:
         for name in nonneg:
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if not (isinstance(self.noise_adapt_n, int) and 0 <= self.noise_adapt_n <= 10000):
+            raise ValueError(f"noise_adapt_n must be an integer within [0, 10000] (0 = off), got {self.noise_adapt_n!r}"
+                             )
+        if not 1.0 <= self.noise_adapt_bound <= 100.0:
+            raise ValueError(f"noise_adapt_bound must be within [1, 100], got {self.noise_adapt_bound!r}")
         if not self.baro_offset_tau_s <= 3600.0:
             raise ValueError(f"baro_offset_tau_s must be within [0, 3600] s (0 = off), got {self.baro_offset_tau_s!r}")
         if not -90.0 <= self.lat_deg <= 90.0:

@@ -30,6 +30,7 @@ Discretisation choices [A] (documented in the README):
 
 from __future__ import annotations
 
+import collections
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -97,6 +98,9 @@ def _params(cfg: NavConfig) -> dict[str, Any]:
         "t_baro_max": cfg.max_baro_interval_s,
         # [H] house extension: the loop modes' baro offset follows GPS (0 = off, the paper's loop)
         "tau_o": cfg.baro_offset_tau_s,
+        # [H] online measurement-noise adaptation by covariance matching (0 = off)
+        "adapt_n": cfg.noise_adapt_n,
+        "adapt_bound": cfg.noise_adapt_bound,
         "p0": (cfg.init_alt_sigma_m**2, cfg.init_vz_sigma_mps**2, cfg.accel_bias_sigma_mps2**2,
                cfg.baro_bias_sigma_m**2),
     }
@@ -163,6 +167,11 @@ class VerticalChannel:
         # the latest baro altitude (datum applied) and the time of the last offset step ([H], below)
         self._baro_meas_m: Any = zero + math.nan
         self._t_offset_s = 0.0
+        # covariance matching ([H], _matched_r): a window of innovation² − H P⁻ Hᵀ per sensor, one filter only
+        self._adapt: dict[str, collections.deque[float]] = {
+            "baro": collections.deque(maxlen=max(1, params["adapt_n"])),
+            "gps": collections.deque(maxlen=max(1, params["adapt_n"])),
+        }
         # diagnostics of the last updates
         self.baro_innov_m: Any = zero * 1.0
         self.baro_ratio: Any = zero * 1.0
@@ -332,7 +341,7 @@ class VerticalChannel:
         nu = h - (baro_alt_m - self.bb)  # Dh
         self._baro_meas_m = baro_alt_m
         p00, p01, p02, p03, _, _, p13, _, p23, p33 = self.P
-        r = pr["r_baro"]
+        r = self._matched_r("baro", pr["r_baro"])
         c = (p00 - p03, p01 - p13, p02 - p23, p03 - p33)  # P Hᵀ, H = [1, 0, 0, -1]
         s = self._floor_innov_var(c[0] - c[3], r)
         self.baro_innov_m = nu
@@ -342,6 +351,7 @@ class VerticalChannel:
         use = self._gate("baro", abs(nu) <= pr["gate_baro"], baro_alt_m - self.bb, r, pr["reacq_tol"], resumed)
         if use is False:
             return
+        self._match("baro", nu, c[0] - c[3])
         if use is not True:  # a batch: zero the innovation where h was reset onto the measurement
             nu = xp.where(self._was_reset, 0.0, nu)
         elif self._was_reset:
@@ -486,6 +496,7 @@ class VerticalChannel:
         kal = pr["is_kalman"]
         # altitude
         r = pr["r_gps_h"] if alt_sigma_m is None else xp.maximum(alt_sigma_m * alt_sigma_m, pr["r_gps_h_floor"])
+        r = self._matched_r("gps", r)
         h = self.h if h_at_sample_m is None else h_at_sample_m
         nu = h - alt_m
         s = self._floor_innov_var(self.P[0], r)
@@ -499,6 +510,7 @@ class VerticalChannel:
             nu = 0.0
         k1_alt: Any = 0.0
         if use is not False:
+            self._match("gps", nu, self.P[0])
             p00, p01, p02, p03 = self.P[0], self.P[1], self.P[2], self.P[3]
             s = self._floor_innov_var(p00, r)
             g = 1.0 / s if use is True else xp.where(use, 1.0 / s, 0.0)
@@ -534,6 +546,26 @@ class VerticalChannel:
         k3 = xp.where(kal, p13 * g, 0.0) if self.is_batch else (p13 * g if kal else 0.0)
         self._joseph(p01 * g, p11 * g, p12 * g, k3, (p01, p11, p12, p13), s)
         self._correct(p01 * g, p11 * g, p12 * g, k3, nu_v)
+
+    def _match(self, which: str, nu: Any, hph: Any) -> None:
+        """[H] Covariance matching (Mehra 1972; Myers & Tapley 1976): E[ν²] = H P⁻ Hᵀ + R, so the mean of
+        ν² − H P⁻ Hᵀ over the last ``noise_adapt_n`` innovations estimates R. One filter only (the
+        study's batches keep R fixed); off with noise_adapt_n = 0."""
+        if self.p["adapt_n"] <= 0 or self.is_batch:
+            return
+        e = float(nu) * float(nu) - float(hph)
+        if math.isfinite(e):
+            self._adapt[which].append(e)
+
+    def _matched_r(self, which: str, r0: Any) -> Any:
+        """R for the next update: the matched estimate, bounded to [r0 / b, r0 · b] (b = noise_adapt_bound)
+        around the configured (or receiver's) r0, once the window is full; r0 before."""
+        n = self.p["adapt_n"]
+        window = self._adapt[which]
+        if n <= 0 or self.is_batch or len(window) < n:
+            return r0
+        b = self.p["adapt_bound"]
+        return min(max(sum(window) / n, r0 / b), r0 * b)
 
     def _follow_gps_offset(self, alt_m: Any, use: Any) -> None:
         """[H] House extension (not in the paper): in the loop modes (constant, tanh, sinh) the baro

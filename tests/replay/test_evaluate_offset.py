@@ -29,3 +29,27 @@ def test_offset_following_gps_removes_the_jump_at_gps_loss(mode: str) -> None:
 
 def test_the_paper_preset_keeps_the_papers_loop() -> None:
     assert PAPER.apply().baro_offset_tau_s == 0.0
+
+
+def test_covariance_matching_estimates_the_baro_noise_within_its_bounds() -> None:
+    # [H] noise_adapt_n: a baro noisier than configured (0.18 m against 0.11 m) is matched; one far
+    # noisier (0.5 m) stops at the bound, 4 × the configured variance
+    import numpy as np
+
+    from hilnav.nav import NavConfig
+    from hilnav.nav.vertical import VerticalChannel
+
+    def matched(n: int, sigma_m: float) -> float:
+        rng = np.random.default_rng(5)
+        cfg = NavConfig().with_(mode="kalman", noise_adapt_n=n)
+        vc = VerticalChannel.single(cfg, 0.0, 0.0)
+        for k in range(3000):
+            vc.propagate(9.80665 + rng.normal(0, 0.3), 0.02)
+            if k % 5 == 0:
+                vc.baro_update(rng.normal(0, sigma_m), 0.1, True)
+        return float(vc._matched_r("baro", cfg.baro_noise_m**2))
+
+    r0 = NavConfig().baro_noise_m ** 2
+    assert matched(0, 0.18) == r0  # off: the configured noise
+    assert 0.7 * 0.18**2 <= matched(200, 0.18) <= 1.3 * 0.18**2
+    assert matched(200, 0.5) == 4.0 * r0
