@@ -31,6 +31,15 @@ from hilnav.nav.gains import PAPER_SIM, Gains, check_stability, kf_gains, routh_
 from hilnav.nav.gravity import C0_PER_S2
 
 
+def table1(**changes: float) -> NoiseModel:
+    """Table 1's noise model (the paper preset's noise keys; the [nav] defaults are a real board's)."""
+    import dataclasses
+
+    from hilnav.presets import PAPER
+
+    return dataclasses.replace(NoiseModel.from_nav(PAPER.apply()), **changes)
+
+
 # ------------------------------------------------------------------ the noise model is NavConfig's
 def test_noise_model_fields_are_exactly_the_nav_noise_keys() -> None:
     fields = tuple(f.name for f in dataclasses.fields(NoiseModel))
@@ -150,7 +159,7 @@ def test_third_order_limit_is_a_butterworth_pattern(rate_hz: float, rtol: float)
     dt = 1.0 / rate_hz
     r_cont = 1.0 * dt  # σ_v = 1 m per sample: PSD σ_v² T
     rw = math.sqrt(omega**6 * r_cont)
-    d = design_gains(NoiseModel(accel_noise_mps2=0.0, accel_bias_rw_mps2_sqrt_s=rw, baro_bias_sigma_m=0.0),
+    d = design_gains(table1(accel_noise_mps2=0.0, accel_bias_rw_mps2_sqrt_s=rw, baro_bias_sigma_m=0.0),
                      baro_rate_hz=rate_hz)
     g = d.gains
     np.testing.assert_allclose([g.c1, g.c2 - C0_PER_S2, g.c3], [2 * omega, 2 * omega**2, omega**3], rtol=rtol)
@@ -161,7 +170,7 @@ def test_third_order_limit_is_a_butterworth_pattern(rate_hz: float, rtol: float)
 
 # ------------------------------------------------------------------ the design itself
 def test_table1_design_is_stable_and_beats_the_paper_gains() -> None:
-    d = design_gains(NoiseModel())
+    d = design_gains(table1())
     assert d.stable
     check_stability(d.gains)
     assert all(p.real < 0 for p in d.poles)
@@ -170,13 +179,13 @@ def test_table1_design_is_stable_and_beats_the_paper_gains() -> None:
         check_stability(d.kf[law])
     # the loop with designed gains, under the same noise, is far better than the paper's set
     assert d.performance.alt_std_m < 0.5 * d.paper_performance.alt_std_m
-    assert d.paper_performance == loop_steady_state(PAPER_SIM, NoiseModel())
+    assert d.paper_performance == loop_steady_state(PAPER_SIM, table1())
     # the folded baro bias is a small addition for Table 1 (its power sits far below the bandwidth)
     assert 1.0 < d.model.baro_var_eff_m2 < 1.01
 
 
 def test_kalman_to_loop_conversion_keeps_the_poles() -> None:
-    d = design_gains(NoiseModel())
+    d = design_gains(table1())
     np.testing.assert_allclose(np.sort_complex(d.poles), np.sort_complex(d.filter_poles), rtol=0.02)
     k = d.kalman_gain
     g = gains_from_kalman(k, 0.1)
@@ -188,7 +197,7 @@ def test_kalman_to_loop_conversion_keeps_the_poles() -> None:
 def test_designed_gains_minimise_the_outage_variance() -> None:
     """With the baro bias off, the design model is the loop's whole error model: the steady-state
     Kalman gains give the least altitude variance, and its P matches the loop's own Lyapunov solution."""
-    noise = NoiseModel(baro_bias_sigma_m=0.0, accel_bias_rw_mps2_sqrt_s=1e-4)
+    noise = table1(baro_bias_sigma_m=0.0, accel_bias_rw_mps2_sqrt_s=1e-4)
     d = design_gains(noise)
     best = loop_steady_state(d.gains, noise).alt_std_m
     assert best == pytest.approx(d.filter_std[0], rel=0.01)

@@ -7,6 +7,7 @@ import pytest
 
 from hilnav.nav import NavConfig, VerticalChannel
 from hilnav.nav.gravity import GravityModel
+from hilnav.presets import PAPER  # the NEES test simulates Table 1's noise
 
 
 def _still_accel(vc: VerticalChannel, h_true: float) -> float:
@@ -175,7 +176,8 @@ def test_nees_consistency_with_table1_noise():
     n = 100
     out = {}
     for mode in ("constant", "sinh", "kalman"):
-        vc = VerticalChannel.batch([NavConfig(mode=mode)] * n, 500.0 + rng.normal(0, 1.0, n), rng.normal(0, 0.1, n))
+        vc = VerticalChannel.batch([PAPER.apply().with_(mode=mode)] * n, 500.0 + rng.normal(0, 1.0, n),
+                                   rng.normal(0, 0.1, n))
         g = GravityModel.at(45.0)
         acc_bias = rng.normal(0, 1e-3, n)
         baro_b = rng.normal(0, 0.05, n)

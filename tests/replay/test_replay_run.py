@@ -13,6 +13,7 @@ import pytest
 from hilnav.cli import main
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
+from hilnav.presets import PAPER
 from hilnav.replay.bench import record_run, synthetic_samples
 from hilnav.replay.detect import LogFormatError, detect_format, load_log
 from hilnav.replay.logdata import tidy
@@ -77,7 +78,9 @@ def test_round_trip_is_bit_exact_at_every_step(recorded_every_step: Path) -> Non
 
 def test_outage_windows_run_with_k_zero_and_normal_outside(recorded: Path) -> None:
     log = load_log(recorded)
-    cfg = NavConfig()
+    # the paper's slow loop: its 1-sigma visibly grows in a 10 s outage (a real board's fast loop holds
+    # the altitude on the baro within a second, so its 1-sigma barely moves)
+    cfg = PAPER.apply()
     res = replay(log, ReplaySettings(nav=cfg, modes=("constant", "sinh"), outages=((20.0, 30.0), (40.0, 45.0))))
     t0 = res.t0_s
     removed = [f.t_s - t0 for f in res.gps_removed]

@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hilnav.nav import NavConfig
+from hilnav.presets import PAPER
 from hilnav.study.draws import SensorErrors
 from hilnav.study.report import build_report, dumps_report
 from hilnav.study.runner import run_study
@@ -23,7 +23,7 @@ def small(**changes) -> Scenario:
 
 
 def rows(*pairs: tuple[str, str]) -> tuple[Row, ...]:
-    return tuple(Row(name, NavConfig().with_(mode=mode)) for name, mode in pairs)
+    return tuple(Row(name, PAPER.apply().with_(mode=mode)) for name, mode in pairs)
 
 
 @pytest.fixture(scope="module")
