@@ -18,7 +18,7 @@ from typing import Any, Literal
 from hilnav.configload import ConfigError, dumps_toml, from_mapping, read_toml, to_mapping
 from hilnav.nav.config import NavConfig
 from hilnav.telemetry.config import MavlinkConfig
-from sim.errmodels import BaroErrors, GpsErrors, ImuErrors
+from sim.errmodels import BoardBaroErrors, BoardGpsErrors, BoardImuErrors
 from sim.faults import BaroFaults, GpsFaults, I2cFaults, MpuFaults
 
 DEFAULT_PATH = "/etc/hilnav/hilnav.toml"
@@ -110,9 +110,10 @@ class SimFaults:
 
 @dataclass(frozen=True)
 class SimErrors:
-    imu: ImuErrors = field(default_factory=ImuErrors)
-    baro: BaroErrors = field(default_factory=BaroErrors)
-    gps: GpsErrors = field(default_factory=GpsErrors)
+    # a real board of the hardware class by default (sim.errmodels.Board*), matching the [nav] defaults
+    imu: BoardImuErrors = field(default_factory=BoardImuErrors)
+    baro: BoardBaroErrors = field(default_factory=BoardBaroErrors)
+    gps: BoardGpsErrors = field(default_factory=BoardGpsErrors)
 
 
 @dataclass(frozen=True)

@@ -105,6 +105,35 @@ class GpsErrors:
         _nonnegative(self)
 
 
+@dataclass(frozen=True)
+class BoardImuErrors(ImuErrors):
+    """A real board of hilnav's hardware class, as the service's simulator runs it by default (its
+    ``[sim.errors.imu]``): the in-flight accelerometer noise identified on the flight corpus, 0.3 m/s² per
+    sample at 50 Hz (hilnav's ``[nav]`` default), is the same PSD as 0.6 m/s² per sample at the
+    simulated MPU's 200 Hz. The base class keeps Table 1's values, which the Monte Carlo study uses."""
+
+    accel_noise_mps2: float = 0.6
+
+
+@dataclass(frozen=True)
+class BoardBaroErrors(BaroErrors):
+    """The board's MS5611 (the corpus: 0.11 m per sample, a bias against GPS of 0.5 m over 30 s)."""
+
+    noise_m: float = 0.11
+    bias_m: float = 0.5
+    bias_tau_s: float = 30.0
+
+
+@dataclass(frozen=True)
+class BoardGpsErrors(GpsErrors):
+    """A consumer receiver: 0.3 m of white altitude noise (the corpus's fix-to-fix is 0.02-0.5 m, median
+    0.1; its wander over minutes, which hilnav's [nav] default of 0.8 m accounts for, is not modelled
+    here: this model is white) and 0.15 m/s."""
+
+    alt_noise_m: float = 0.3
+    vel_noise_mps: float = 0.15
+
+
 def _series(truth: ArrayLike, shape: tuple[int, ...], who: str) -> tuple[FloatArray, bool]:
     """``truth`` as float array with a leading time axis, and whether it came as one sample."""
     x = np.asarray(truth, dtype=float)
