@@ -204,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
             out.write(f"wrote {save_sweep_figure(points, key, args.plot, scen.runs)}\n")
     else:
         from hilnav.study.runner import run_study
-        from hilnav.study.table import format_table
+        from hilnav.study.table import format_extras, format_table
 
         res = run_study(scen, bar)
         bar.close()
@@ -213,6 +213,7 @@ def run(args: argparse.Namespace) -> int:
                   f"{scen.profile.duration_s:g} s, outages {list(scen.outages)}, "
                   f"statistics after {scen.settle_s:g} s\n")
         out.write(format_table(rep["modes"], scen.reference_row, scen.confidence))
+        out.write(format_extras(rep))
         rejected = {n: c for n, c in res.counters.items() if c.get("baro_rejected") or c.get("gps_rejected")}
         if rejected:
             out.write(f"rejected samples: {rejected}\n")

@@ -95,6 +95,16 @@ def _params(cfg: NavConfig) -> dict[str, Any]:
     }
 
 
+# Gauss–Hermite quadrature of E[z²·φ(z)] for z ~ N(0, 1) (the adaptive laws' moments, _law_moments):
+# the multiplier is even, so the positive nodes with doubled weights suffice; 20 nodes (10 used) are
+# exact for polynomials to degree 39 and within 1e-4 for the floored and clamped laws at Table 1's σ
+_GH_Z, _GH_W = np.polynomial.hermite_e.hermegauss(20)
+_GH_POS = _GH_Z > 0
+_GH_NODES = _GH_Z[_GH_POS]
+_GH_Z2W = 2.0 * _GH_W[_GH_POS] * _GH_NODES**2 / math.sqrt(2.0 * math.pi)
+_GH_NODES_LIST = [float(z) for z in _GH_NODES]
+_GH_Z2W_LIST = [float(w) for w in _GH_Z2W]
+
 _UPDATES = {"baro": "baro_updates", "gps": "gps_updates"}
 _REJECTED = {"baro": "baro_rejected", "gps": "gps_rejected"}
 
@@ -131,6 +141,9 @@ class VerticalChannel:
         self.c1_eff: Any = zero + params["c1"]
         self.c2_eff: Any = zero + params["c2"]
         self.c3_eff: Any = zero + params["c3"]
+        #: when a list, every update's gain (k0, k1, k2, k3) is appended to it, in the order applied
+        #: (the study's exact covariance recursion replays a linear row's gains: hilnav.study.exact)
+        self.gain_trace: list[tuple[Any, Any, Any, Any]] | None = None
         self.counts: dict[str, Any] = {
             "baro_updates": zero * 0, "baro_rejected": zero * 0, "gps_updates": zero * 0,
             "gps_rejected": zero * 0, "gate_resets": zero * 0,
@@ -243,6 +256,8 @@ class VerticalChannel:
         expanded as P - K cᵀ - c Kᵀ + S K Kᵀ: symmetric by construction and valid for any gain K
         (the loop's fixed gains, a Schmidt-zeroed row, or the Kalman gain)."""
         c0, c1, c2, c3 = c
+        if self.gain_trace is not None:
+            self.gain_trace.append((k0, k1, k2, k3))
         p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = self.P
         self.P = [
             p00 - 2.0 * k0 * c0 + s * k0 * k0,
@@ -297,16 +312,16 @@ class VerticalChannel:
 
         # the loop's gains in force (SPEC §6 table): linear C while GPS is valid or in constant mode,
         # C_KF · f(x)/x in outages for tanh/sinh; C3 stays linear [A]
+        spread: Any = None  # the covariance's extra term for an adaptive law (issue 14), None: linear
         if gps_valid:
             k1c, k2c = pr["c1"], pr["c2"]
+            g1c, g2c = k1c, k2c
         else:
-            x = pr["b"] * nu
-            if self.is_batch:
-                mult = np.maximum(multiplier_array(pr["is_tanh"], pr["is_sinh"], x, pr["xc"]), pr["min_ratio"])
-            else:
-                mult = max(multiplier_scalar(pr["law"], x, pr["xc"]), pr["min_ratio"])
+            mult = self._multiplier(pr["b"] * nu)
             k1c = pr["c1kf"] * mult
             k2c = pr["c2kf"] * mult
+            gamma, spread = self._law_moments(s)
+            g1c, g2c = pr["c1kf"] * gamma, pr["c2kf"] * gamma
         k3c = pr["c3"]
         if use is not True:
             kal = pr["is_kalman"] & use
@@ -315,14 +330,60 @@ class VerticalChannel:
             k1 = xp.where(kal, c[1] / s, xp.where(loop, k2c * T, 0.0))
             k2 = xp.where(kal, c[2] / s, xp.where(loop, k3c * T, 0.0))
             k3 = xp.where(kal, c[3] / s, 0.0)
+            j0 = xp.where(kal, c[0] / s, xp.where(loop, g1c * T, 0.0))
+            j1 = xp.where(kal, c[1] / s, xp.where(loop, g2c * T, 0.0))
+            if spread is not None:
+                spread = xp.where(loop, spread, 0.0)
         elif pr["is_kalman"]:
             k0, k1, k2, k3 = c[0] / s, c[1] / s, c[2] / s, c[3] / s
+            j0, j1, spread = k0, k1, None
         else:
             k0, k1, k2, k3 = k1c * T, k2c * T, k3c * T, 0.0
+            j0, j1 = g1c * T, g2c * T
         if T > 0:
             self.c1_eff, self.c2_eff, self.c3_eff = k0 / T, k1 / T, k2 / T
-        self._joseph(k0, k1, k2, k3, c, s)
+        # Joseph form with the gain the law applies on average; for a linear loop that is its gain
+        self._joseph(j0, j1, k2, k3, c, s)
+        if spread is not None:
+            a0 = pr["c1kf"] * T
+            a1 = pr["c2kf"] * T
+            self.P[0] = self.P[0] + spread * a0 * a0
+            self.P[1] = self.P[1] + spread * a0 * a1
+            self.P[4] = self.P[4] + spread * a1 * a1
         self._correct(k0, k1, k2, k3, nu)
+
+    def _multiplier(self, x: Any) -> Any:
+        """The adaptive law's gain multiplier f(x)/x with its floor (SPEC §5, §9) for this filter's law."""
+        pr = self.p
+        if self.is_batch:
+            if np.ndim(x) == 2:  # (N, nodes) of _law_moments: each row with its filter's law
+                return np.maximum(multiplier_array(pr["is_tanh"][:, None], pr["is_sinh"][:, None], x,
+                                                   pr["xc"][:, None]), pr["min_ratio"][:, None])
+            return np.maximum(multiplier_array(pr["is_tanh"], pr["is_sinh"], x, pr["xc"]), pr["min_ratio"])
+        return max(multiplier_scalar(pr["law"], x, pr["xc"]), pr["min_ratio"])
+
+    def _law_moments(self, s: Any) -> tuple[Any, Any]:
+        """(γ, spread) of the adaptive correction g(ν) = m(b·ν)·ν for an innovation ν ~ N(0, S).
+
+        The correction applied is x -= A·g(ν) + B·ν (A = [C1KF, C2KF, 0, 0]·T, B = [0, 0, C3, 0]·T), a
+        gain that depends on the innovation, for which the Joseph form of a fixed gain does not hold
+        (issue 14: tanh's 1σ was 1.6× too small in outages). For jointly Gaussian (e, ν), Stein's lemma
+        gives E[e·g(ν)] = P·Hᵀ·E[ν·g(ν)]/S, so the covariance after the update is exactly the Joseph
+        form with the gain A·γ + B, γ = E[ν·g(ν)]/S, plus S·(E[g²]/S - γ²)·A·Aᵀ (the spread of the
+        gain, ≥ 0 by Cauchy–Schwarz). Both moments by Gauss–Hermite quadrature over ν/√S; a linear
+        law (m = 1) gives γ = 1 and no spread. Returned: γ and S·(E[g²]/S - γ²).
+        """
+        sq = self.xp.sqrt(s) * self.p["b"]
+        if self.is_batch:
+            m = self._multiplier(np.multiply.outer(sq, _GH_NODES))  # (N, nodes)
+            z2m = _GH_Z2W * m
+            gamma = z2m.sum(axis=-1)
+            second = (z2m * m).sum(axis=-1)
+        else:
+            ms = [self._multiplier(sq * z) for z in _GH_NODES_LIST]
+            gamma = sum(w * mi for w, mi in zip(_GH_Z2W_LIST, ms))
+            second = sum(w * mi * mi for w, mi in zip(_GH_Z2W_LIST, ms))
+        return gamma, s * self.xp.where(second > gamma * gamma, second - gamma * gamma, 0.0)
 
     def _gate(self, which: str, ok: Any, alt_m: Any, r: float, nu: Any) -> Any:
         """Accept ``ok`` measurements; one rejected for longer than gate_reset_s re-acquires (SPEC §9):

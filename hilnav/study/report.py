@@ -12,8 +12,8 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from hilnav.study.runner import StudyResult, run_study
-from hilnav.study.scenario import Scenario, scenario_to_mapping, with_outage_length
-from hilnav.study.table import QUANTITIES
+from hilnav.study.scenario import OPTIMUM_ROW, Scenario, scenario_to_mapping, with_outage_length
+from hilnav.study.table import QUANTITIES, excess_over
 
 #: the paper's Table 2 (SPEC §7) as (max, min, rms); its velocity is the *down* velocity
 PAPER_TABLE2: dict[str, dict[str, tuple[float, float, float]]] = {
@@ -37,6 +37,7 @@ def _clean(obj: Any) -> Any:
 def build_report(result: StudyResult) -> dict[str, Any]:
     """{"runs", "seed", "modes": {row: {"whole"|"outage": {quantity: {max, min, rms}}, "improvement"}}, ...}."""
     sc = result.scenario
+    modes = result.summary()
     return _clean({
         "runs": sc.runs,
         "seed": sc.seed,
@@ -44,8 +45,13 @@ def build_report(result: StudyResult) -> dict[str, Any]:
         "confidence": sc.confidence,
         "error_convention": "estimate minus truth; velocity up-positive (the paper's down-velocity error "
                             "is its negative)",
-        "modes": result.summary(),
+        "modes": modes,
         "nees": result.nees(),
+        "exact": result.exact_summary(),
+        "exact_note": result.exact_note,
+        "excess": excess_over(modes, ("kalman", OPTIMUM_ROW)),
+        "model_mismatch": sc.model_mismatch(),
+        "refused": [list(r) for r in sc.refused],
         "counters": result.counters,
         "paper_table2": {k: {q: dict(zip(("max", "min", "rms"), v)) for q, v in m.items()}
                          for k, m in PAPER_TABLE2.items()},

@@ -6,6 +6,11 @@ trajectory (:meth:`Profile.truth`) shared by all runs; the IMU gives, per sample
 force over its interval (what a delta-velocity IMU reports), so the INS velocity would be exact with
 perfect sensors and gravity, and every error in the table comes from the sensor errors and the filter.
 
+Beside the rows: the ``optimum`` row (:class:`hilnav.study.exact.OptimalFilter`, the exact discrete Kalman
+filter of the truth's model, on the same samples) and, for every row with data-independent gains, the
+exact variance of its errors from the closed loop's covariance recursion (``exact``), both when the
+scenario asks for them (``optimum_row``, ``exact``) and the truth is linear-Gaussian.
+
 Schedule of one IMU step k (t = k / imu_hz, k = 1 .. K): propagate; at a baro instant the damping
 loop's update (SPEC §6 steps 2-4) with ``gps_valid`` = outside the outage windows; at a GPS instant
 outside the outages the EKF update (step 5); at a statistics instant the errors are recorded.
@@ -13,6 +18,7 @@ outside the outages the EKF update (step 5); at a statistics instant the errors 
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -22,8 +28,9 @@ import numpy as np
 
 from hilnav.nav.gravity import GravityModel
 from hilnav.nav.vertical import VerticalChannel
+from hilnav.study import exact as ex
 from hilnav.study.draws import RunDraws
-from hilnav.study.scenario import Scenario
+from hilnav.study.scenario import OPTIMUM_ROW, Scenario
 from hilnav.study.table import summarize
 
 #: IMU steps per block of pre-drawn samples: bounds memory at (rows·runs × block) floats
@@ -46,6 +53,10 @@ class StudyResult:
     baro_t_s: np.ndarray  # (baro samples,) for Fig. 3
     baro_err_run0_m: np.ndarray  # (baro samples,) dh_B of run 0
     counters: dict[str, dict[str, int]] = field(default_factory=dict)
+    #: exact variances (altitude m², velocity m²/s²) at t_s of the rows that have them (hilnav.study.exact)
+    exact_var: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    #: why the optimum row and the exact variances are absent, when they are
+    exact_note: str | None = None
     wall_s: float = 0.0
 
     def summary(self) -> dict[str, Any]:
@@ -58,15 +69,54 @@ class StudyResult:
         """rms over runs at each instant (Figs. 5-7): altitude and velocity, (rows, times)."""
         return (np.sqrt(np.mean(self.err_alt_m**2, axis=1)), np.sqrt(np.mean(self.err_vz_mps**2, axis=1)))
 
-    def nees(self) -> dict[str, dict[str, float]]:
-        """Mean normalized squared error per row after settling (1.0 for an honest 1σ; SPEC §6 [A])."""
-        mask = self.t_s >= self.scenario.settle_s
-        out = {}
+    def _masks(self) -> dict[str, np.ndarray]:
+        """The statistics windows after settling: whole run, with GPS, in the outages."""
+        from hilnav.study.table import window_mask
+
+        sc = self.scenario
+        whole = window_mask(self.t_s, None, sc.settle_s)
+        outage = window_mask(self.t_s, sc.outages, sc.settle_s)
+        return {"whole": whole, "gps": whole & ~outage, "outage": outage}
+
+    def nees(self) -> dict[str, dict[str, dict[str, float] | None]]:
+        """Mean normalized squared error e²/σ² per row and window (whole, gps, outage) after settling:
+        1.0 for an honest 1σ (SPEC §6 [A]); None for a window without samples."""
+        out: dict[str, dict[str, dict[str, float] | None]] = {}
         for r, name in enumerate(self.names):
-            out[name] = {
-                "altitude": float(np.mean((self.err_alt_m[r][:, mask] / self.alt_std_m[r][:, mask]) ** 2)),
-                "velocity": float(np.mean((self.err_vz_mps[r][:, mask] / self.vz_std_mps[r][:, mask]) ** 2)),
-            }
+            out[name] = {}
+            for w, mask in self._masks().items():
+                out[name][w] = None if not mask.any() else {
+                    "altitude": float(np.mean((self.err_alt_m[r][:, mask] / self.alt_std_m[r][:, mask]) ** 2)),
+                    "velocity": float(np.mean((self.err_vz_mps[r][:, mask] / self.vz_std_mps[r][:, mask]) ** 2)),
+                }
+        return out
+
+    def exact_summary(self) -> dict[str, Any]:
+        """Per row with an exact variance: per window and quantity, the exact rms, the Monte Carlo rms,
+        their ratio and the confidence interval of that ratio (from the per-run mean squares)."""
+        from hilnav.study.table import mean_ci
+
+        out: dict[str, Any] = {}
+        for name, (var_h, var_v) in self.exact_var.items():
+            r = self.names.index(name)
+            entry: dict[str, Any] = {}
+            for w, mask in self._masks().items():
+                if not mask.any():
+                    entry[w] = None
+                    continue
+                entry[w] = {}
+                for q, err, var in (("altitude_m", self.err_alt_m[r], var_h),
+                                    ("velocity_mps", self.err_vz_mps[r], var_v)):
+                    exact_ms = float(np.mean(var[mask]))
+                    ms_runs = np.mean(err[:, mask] ** 2, axis=1)
+                    m, lo, hi = mean_ci(ms_runs, self.scenario.confidence)
+                    entry[w][q] = {
+                        "exact_rms": math.sqrt(exact_ms),
+                        "mc_rms": math.sqrt(m),
+                        "ratio": math.sqrt(m / exact_ms),
+                        "ratio_ci": [math.sqrt(max(lo, 0.0) / exact_ms), math.sqrt(hi / exact_ms)],
+                    }
+            out[name] = entry
         return out
 
 
@@ -92,6 +142,12 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
     gps_ok = scen.gps_valid(t_imu)
 
     draws = RunDraws(scen.errors, scen.seed, runs)
+    problem = ex.not_linear_gaussian(scen.errors)
+    model = None if problem else ex.TruthModel.of(scen.errors, rates.imu_hz, rates.baro_hz, scen.profile.lat_deg)
+    opt = None
+    if model is not None and scen.optimum_row:
+        opt = ex.OptimalFilter(model, draws.init_alt_err_m, draws.init_vz_err_mps)
+    n_out = n_rows + (opt is not None)
     configs = [row.nav for row in scen.rows for _ in range(runs)]
     vc = VerticalChannel.batch(
         configs,
@@ -102,7 +158,7 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
 
     rec_steps = np.arange(stats_div, n_steps + 1, stats_div)
     n_rec = rec_steps.size
-    shape = (n_rows, runs, n_rec)
+    shape = (n_out, runs, n_rec)
     err_alt = np.empty(shape)
     err_vz = np.empty(shape)
     std_alt = np.empty(shape)
@@ -116,31 +172,48 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
     for k0 in range(0, n_steps, BLOCK_STEPS):
         ks = np.arange(k0 + 1, min(k0 + BLOCK_STEPS, n_steps) + 1)
         # (steps, rows·runs): row-major per step so that each step's slice is contiguous
-        accel = np.tile(draws.accel(f_up_true[ks], dt_s).T, (1, n_rows))
+        accel_runs = draws.accel(f_up_true[ks], dt_s).T
+        accel = np.tile(accel_runs, (1, n_rows))
+        accel_err = accel_runs - f_up_true[ks][:, None]  # the optimum's input (error-state form)
+        j_opt = 0  # first step of this block not yet given to the optimum
         kb = ks[ks % baro_div == 0]
         baro_alt = draws.baro(alt_true[kb], baro_dt_s)
         baro_err_run0[n_baro:n_baro + kb.size] = baro_alt[0] - alt_true[kb]
         n_baro += kb.size
-        baro = {int(k): np.tile(baro_alt[:, j], n_rows) for j, k in enumerate(kb)}
+        baro = {int(k): j for j, k in enumerate(kb)}
         kg = ks[ks % gps_div == 0]
         gps_alt, gps_vz = draws.gps(alt_true[kg], vz_true[kg], gps_dt_s)
-        gps = {
-            int(k): (np.tile(gps_alt[:, j], n_rows), np.tile(gps_vz[:, j], n_rows) if use_gps_vel else None)
-            for j, k in enumerate(kg) if gps_ok[k]
-        }
+        gps = {int(k): j for j, k in enumerate(kg) if gps_ok[k]}
         for j, k in enumerate(ks.tolist()):
             vc.propagate(accel[j], dt_s)
-            if k in baro:
-                vc.baro_update(baro[k], baro_dt_s, bool(gps_ok[k]))
-            fix = gps.get(k)
-            if fix is not None:
-                vc.gps_update(fix[0], fix[1])
-            if k % stats_div == 0:
-                err_alt[:, :, rec] = (vc.alt_m - alt_true[k]).reshape(n_rows, runs)
-                err_vz[:, :, rec] = (vc.vz_up_mps - vz_true[k]).reshape(n_rows, runs)
-                std_alt[:, :, rec] = np.reshape(vc.alt_std_m, (n_rows, runs))
-                std_vz[:, :, rec] = np.reshape(vc.vz_std_mps, (n_rows, runs))
+            jb = baro.get(k)
+            jg = gps.get(k)
+            stat = k % stats_div == 0
+            if opt is not None and (jb is not None or jg is not None or stat):
+                opt.advance(accel_err[j_opt:j + 1])
+                j_opt = j + 1
+            if jb is not None:
+                vc.baro_update(np.tile(baro_alt[:, jb], n_rows), baro_dt_s, bool(gps_ok[k]))
+                if opt is not None:
+                    opt.baro_update(baro_alt[:, jb] - alt_true[k])
+            if jg is not None:
+                fix_vz = gps_vz[:, jg] if use_gps_vel else None
+                vc.gps_update(np.tile(gps_alt[:, jg], n_rows), None if fix_vz is None else np.tile(fix_vz, n_rows))
+                if opt is not None:
+                    opt.gps_update(gps_alt[:, jg] - alt_true[k], None if fix_vz is None else fix_vz - vz_true[k])
+            if stat:
+                err_alt[:n_rows, :, rec] = (vc.alt_m - alt_true[k]).reshape(n_rows, runs)
+                err_vz[:n_rows, :, rec] = (vc.vz_up_mps - vz_true[k]).reshape(n_rows, runs)
+                std_alt[:n_rows, :, rec] = np.reshape(vc.alt_std_m, (n_rows, runs))
+                std_vz[:n_rows, :, rec] = np.reshape(vc.vz_std_mps, (n_rows, runs))
+                if opt is not None:
+                    err_alt[n_rows, :, rec] = opt.eh
+                    err_vz[n_rows, :, rec] = opt.ev
+                    std_alt[n_rows, :, rec] = opt.alt_std_m
+                    std_vz[n_rows, :, rec] = opt.vz_std_mps
                 rec += 1
+        if opt is not None:
+            opt.advance(accel_err[j_opt:])
         if progress is not None:
             progress(ks[-1] / n_steps)
 
@@ -148,9 +221,21 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
         row.name: {key: int(np.sum(np.asarray(v)[r * runs:(r + 1) * runs])) for key, v in vc.counts.items()}
         for r, row in enumerate(scen.rows)
     }
+    names = tuple(row.name for row in scen.rows)
+    exact_var: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    if opt is not None:
+        names = (*names, OPTIMUM_ROW)
+        # the optimum's own P is the exact covariance of its errors (the filter of the true model)
+        exact_var[OPTIMUM_ROW] = (std_alt[n_rows, 0] ** 2, std_vz[n_rows, 0] ** 2)
+    if model is not None and scen.exact:
+        for row in scen.rows:
+            if row.nav.mode in ex.LINEAR_MODES:
+                exact_var[row.name] = ex.closed_loop_covariance(
+                    row.nav, model, n_steps, baro_div, gps_div, stats_div, gps_ok, use_gps_vel,
+                    scen.profile.lat_deg)
     return StudyResult(
         scenario=scen,
-        names=tuple(row.name for row in scen.rows),
+        names=names,
         t_s=t_imu[rec_steps],
         alt_true_m=alt_true[rec_steps],
         vz_true_mps=vz_true[rec_steps],
@@ -161,5 +246,7 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
         baro_t_s=t_imu[baro_steps],
         baro_err_run0_m=baro_err_run0,
         counters=counters,
+        exact_var=exact_var,
+        exact_note=problem,
         wall_s=time.perf_counter() - started,
     )

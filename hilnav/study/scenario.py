@@ -18,9 +18,13 @@ The TOML layout::
     name = "sinh"
     mode = "sinh"
 
-Without ``[[rows]]`` the rows are the four modes constant, tanh, sinh and kalman over ``[nav]``. The
-filter's noise model (``[nav]``) and the truth's (``[errors]``) are set apart on purpose, so that a
-mismatched filter can be studied; both default to Table 1.
+Without ``[[rows]]`` the rows are the default ones (:data:`DEFAULT_MODES`, the designed loop and the
+paper's published outage set) over ``[nav]``. The filter's noise model (``[nav]``) and the truth's
+(``[errors]``) are separate keys, but the filter is told the truth: every ``[nav]`` noise key that the
+scenario does not set is taken from ``[errors]`` and ``[rates]`` (:func:`truth_nav_fields`, issue 14),
+so ``--set errors.baro.noise_m=2`` changes both. A scenario that sets a ``[nav]`` noise key to
+something else studies a mismatched filter on purpose, and :func:`model_mismatch` lists it (the table
+prints the list).
 """
 
 from __future__ import annotations
@@ -60,7 +64,12 @@ SPEC_OUTAGES: tuple[tuple[float, float], ...] = ((150.0, 210.0), (420.0, 480.0))
 DEFAULT_MODES: tuple[str, ...] = ("constant", "tanh", "sinh", "kalman")
 #: beside them by default: the paper's constant loop with gains designed from the noise model (issue 8)
 DESIGNED_ROW = ("constant-designed", {"mode": "constant", "gain_source": "noise"})
+#: beside the Dmax-rule rows: sinh with the paper's published simulation outage set (SPEC §4 table,
+#: C1KF = 0.017, C2KF = 2e-4), which the Dmax rule at 2 m only approximates (0.0165 / 1.72e-4)
+PAPER_KF_ROW = ("sinh-paper-kf", {"mode": "sinh", "c1_kf": 0.017, "c2_kf": 2e-4})
 DEFAULT_REFERENCE = "constant"
+#: the name of the exact optimum's row (hilnav.study.exact.OptimalFilter), added after the rows
+OPTIMUM_ROW = "optimum"
 
 
 @dataclass(frozen=True, slots=True)
@@ -155,6 +164,45 @@ class Rates:
         return n
 
 
+#: NavConfig keys that must be > 0: a truth of 0 there (perfect sensors) leaves the filter's default
+_NAV_POSITIVE = ("baro_noise_m", "baro_bias_tau_s", "gps_alt_noise_m", "gps_vel_noise_floor_mps",
+                 "init_alt_sigma_m", "init_vz_sigma_mps", "accel_rate_hz", "baro_rate_hz")
+
+
+def truth_nav_fields(errors: SensorErrors, rates: Rates) -> dict[str, float]:
+    """The [nav] noise model that equals the truth's errors (Table 1 by default; issue 14).
+
+    One NavConfig key per truth parameter: accelerometer white noise per sample at the IMU rate and its
+    bias (a random constant: random walk 0), the baro's white noise and Gauss–Markov bias (σ, τ) at the
+    baro rate, the GPS altitude and velocity noise (the floor under the velocity variance is the truth's
+    noise itself, so it does not inflate it), and the initial INS error. The GPS biases (1e-4 m,
+    1e-5 m/s) have no filter key; they are 500 times below the noise they add to. A key whose truth is 0
+    but that the filter needs > 0 (perfect sensors) is left out, so the filter keeps its default there.
+    """
+    imu, baro, gps = errors.imu, errors.baro, errors.gps
+    fields = {
+        "accel_noise_mps2": imu.accel_noise_mps2,
+        "accel_rate_hz": rates.imu_hz,
+        "accel_bias_sigma_mps2": imu.accel_bias_mps2,
+        "accel_bias_rw_mps2_sqrt_s": imu.accel_bias_walk_mps2_per_rts,
+        "baro_noise_m": baro.noise_m,
+        "baro_bias_sigma_m": baro.bias_m,
+        "baro_bias_tau_s": baro.bias_tau_s,
+        "baro_rate_hz": rates.baro_hz,
+        "gps_alt_noise_m": gps.alt_noise_m,
+        "gps_vel_noise_mps": gps.vel_noise_mps,
+        "gps_vel_noise_floor_mps": gps.vel_noise_mps,
+        "init_alt_sigma_m": errors.init_alt_sigma_m,
+        "init_vz_sigma_mps": errors.init_vz_sigma_mps,
+    }
+    return {k: float(v) for k, v in fields.items() if not (k in _NAV_POSITIVE and not v > 0)}
+
+
+def truth_nav(errors: SensorErrors, rates: Rates, **changes: Any) -> NavConfig:
+    """NavConfig defaults with the truth's noise model (:func:`truth_nav_fields`) and ``changes``."""
+    return NavConfig().with_(**{"mode": "constant", **truth_nav_fields(errors, rates), **changes})
+
+
 @dataclass(frozen=True, slots=True)
 class Row:
     """One compared configuration (a row of the table): a name and the estimator's configuration."""
@@ -164,8 +212,10 @@ class Row:
 
 
 def _default_rows() -> tuple[Row, ...]:
-    rows = [Row(m, NavConfig().with_(mode=m)) for m in DEFAULT_MODES]
-    rows.append(Row(DESIGNED_ROW[0], _resolve(NavConfig().with_(**DESIGNED_ROW[1]), Rates().baro_hz)))
+    errors, rates = SensorErrors(), Rates()
+    rows = [Row(m, truth_nav(errors, rates, mode=m)) for m in DEFAULT_MODES]
+    rows.append(Row(DESIGNED_ROW[0], _resolve(truth_nav(errors, rates, **DESIGNED_ROW[1]), rates.baro_hz)))
+    rows.append(Row(PAPER_KF_ROW[0], truth_nav(errors, rates, **PAPER_KF_ROW[1])))
     return tuple(rows)
 
 
@@ -190,12 +240,18 @@ class Scenario:
     reference_row: str = DEFAULT_REFERENCE
     #: two-sided confidence level of the paired-improvement intervals
     confidence: float = 0.95
+    #: add the ``optimum`` row: the exact discrete Kalman filter of the truth's model (issue 14)
+    optimum_row: bool = True
+    #: compute the exact error variance of every row with data-independent gains (constant, kalman)
+    exact: bool = True
     profile: Profile = field(default_factory=Profile)
     rates: Rates = field(default_factory=Rates)
     errors: SensorErrors = field(default_factory=SensorErrors)
     #: the [nav] table: NavConfig fields shared by every row
-    nav: NavConfig = field(default_factory=lambda: NavConfig().with_(mode="constant"))
+    nav: NavConfig = field(default_factory=lambda: truth_nav(SensorErrors(), Rates()))
     rows: tuple[Row, ...] = field(default_factory=_default_rows)
+    #: rows of the scenario file whose config was refused, (name, reason): not run, listed in the table
+    refused: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         if self.runs < 2:
@@ -222,6 +278,9 @@ class Scenario:
         if not self.rows:
             raise ValueError("rows is empty: give at least one [[rows]] table")
         names = [r.name for r in self.rows]
+        if self.optimum_row and OPTIMUM_ROW in names:
+            raise ValueError(f"rows: the name {OPTIMUM_ROW!r} is the exact optimum's row (optimum_row = true); "
+                             "give the row another name")
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ValueError(f"rows: duplicate names {dup}; every row needs its own name")
@@ -236,6 +295,18 @@ class Scenario:
             valid &= ~((t >= start_s) & (t < end_s))
         return valid
 
+    def model_mismatch(self) -> list[str]:
+        """Where a row's noise model differs from the truth's (:func:`truth_nav_fields`): one line per
+        row and key, empty when every filter is told the truth."""
+        truth = truth_nav_fields(self.errors, self.rates)
+        out = []
+        for r in self.rows:
+            for key, value in truth.items():
+                told = getattr(r.nav, key)
+                if not math.isclose(told, value, rel_tol=1e-12, abs_tol=0.0):
+                    out.append(f"{r.name}: nav.{key} = {told:g} (truth {value:g})")
+        return out
+
     def row(self, name: str) -> Row:
         for r in self.rows:
             if r.name == name:
@@ -243,7 +314,7 @@ class Scenario:
         raise KeyError(f"no row {name!r}; rows are {[r.name for r in self.rows]}")
 
 
-_SCALAR_TOP = ("runs", "seed", "settle_s", "outages", "reference_row", "confidence")
+_SCALAR_TOP = ("runs", "seed", "settle_s", "outages", "reference_row", "confidence", "optimum_row", "exact")
 
 
 def scenario_from_mapping(
@@ -259,6 +330,10 @@ def scenario_from_mapping(
     rows_raw = data.pop("rows", None)
     if not isinstance(nav_map, Mapping):
         raise ConfigError("nav", source, f"expected a table of NavConfig fields, got {nav_map!r}")
+    rates = from_mapping(Rates, data.get("rates", {}), source, prefix="rates")
+    errors = from_mapping(SensorErrors, data.get("errors", {}), source, prefix="errors")
+    # the filter is told the truth unless the scenario's [nav] says otherwise (issue 14)
+    nav_map = {**truth_nav_fields(errors, rates), **nav_map}
     # [nav] alone is validated as a constant-gain config: a Dmax that suits only some rows' laws is
     # refused in those rows, not in the shared table
     base_nav = from_mapping(NavConfig, {"mode": "constant", **nav_map}, source, prefix="nav")
@@ -266,7 +341,8 @@ def scenario_from_mapping(
     specs: list[tuple[str, str, dict[str, Any]]] = []
     if rows_raw is None:
         specs = [(f"nav (row {m})", m, {"mode": m}) for m in DEFAULT_MODES]
-        specs.append((f"nav (row {DESIGNED_ROW[0]})", DESIGNED_ROW[0], dict(DESIGNED_ROW[1])))
+        for extra_name, extra in (DESIGNED_ROW, PAPER_KF_ROW):
+            specs.append((f"nav (row {extra_name})", extra_name, dict(extra)))
     else:
         if not isinstance(rows_raw, list | tuple):
             raise ConfigError("rows", source, "expected an array of tables ([[rows]] with name = ...)")
@@ -285,22 +361,37 @@ def scenario_from_mapping(
         if missing:
             raise ConfigError("rows", source, f"no row named {missing}; rows are {known}")
         specs = [next(s for s in specs if s[1] == n) for n in only_rows]
-    baro_hz = from_mapping(Rates, data.get("rates", {}), source, prefix="rates").baro_hz
     rows = []
+    refused = []
     for key, name, fields in specs:
-        cfg = from_mapping(NavConfig, {**nav_map, **fields}, source, prefix=key)
         try:
-            rows.append(Row(name, _resolve(cfg, baro_hz)))
+            cfg = from_mapping(NavConfig, {**nav_map, **fields}, source, prefix=key)
+        except ConfigError as exc:
+            if exc.key != key:  # an unknown key or a value of the wrong type: the file is wrong
+                raise
+            # the row's own config is refused (an unstable gain set its law can reach, issue 14):
+            # reported in the table, the other rows still run (a sweep crossing into instability)
+            refused.append((name, exc.problem))
+            continue
+        try:
+            rows.append(Row(name, _resolve(cfg, rates.baro_hz)))
         except ValueError as exc:
-            raise ConfigError(f"{key}.gain_source", source, f"the gains designed from the noise model: {exc}") from None
+            refused.append((name, f"the gains designed from the noise model: {exc}"))
+    if not rows:
+        raise ConfigError("rows", source, "every row is refused: "
+                          + "; ".join(f"{n}: {why}" for n, why in refused))
     # reference_row is checked against the rows built here, not against the default rows
     ref = data.pop("reference_row", DEFAULT_REFERENCE)
     if not isinstance(ref, str):
         raise ConfigError("reference_row", source, f"expected the name of a row, got {ref!r}")
     scen = from_mapping(Scenario, data, source)
     try:
-        return dataclasses.replace(scen, nav=base_nav, rows=tuple(rows), reference_row=ref)
+        return dataclasses.replace(scen, nav=base_nav, rows=tuple(rows), reference_row=ref,
+                                   refused=tuple(refused))
     except ValueError as exc:
+        why = dict(refused).get(ref)
+        if why is not None:
+            raise ConfigError("reference_row", source, f"the reference row {ref!r} is refused: {why}") from None
         raise ConfigError("rows", source, str(exc)) from None
 
 

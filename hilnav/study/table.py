@@ -190,3 +190,82 @@ def format_table(modes: dict[str, Any], reference: str, level: float) -> str:
             lines.append(line)
         lines.append("")
     return "\n".join(lines).rstrip() + "\n"
+
+
+def excess_over(modes: dict[str, Any], refs: Sequence[str]) -> dict[str, Any]:
+    """rms of each row over that of each reference row present, minus 1, in % per window and quantity
+    ({row: {ref: {window: {quantity: pct}}}}): how far a row is from hilnav's ``kalman`` mode and from
+    the exact ``optimum`` (issue 14). Positive = the row's error is larger."""
+    out: dict[str, Any] = {}
+    present = [r for r in refs if r in modes]
+    for name, entry in modes.items():
+        out[name] = {}
+        for ref in present:
+            out[name][ref] = {}
+            for w in WINDOWS:
+                a, b = entry[w], modes[ref][w]
+                out[name][ref][w] = None if a is None or b is None else {
+                    q: 100.0 * (a[q]["rms"] / b[q]["rms"] - 1.0) if b[q]["rms"] > 0 else math.nan
+                    for q, _ in QUANTITIES
+                }
+    return out
+
+
+def format_extras(report: dict[str, Any]) -> str:
+    """The study's checks beside Table 2 (issue 14): the filter's noise model against the truth, the
+    refused rows, the exact rms against the Monte Carlo one, the distance to kalman and to the optimum,
+    and the NEES per window."""
+    lines: list[str] = []
+    mismatch = report.get("model_mismatch") or []
+    if mismatch:
+        lines.append("filter noise model differs from the truth's ([nav] set on purpose):")
+        lines.extend(f"  {m}" for m in mismatch)
+    else:
+        lines.append("filter noise model: the truth's ([errors] and [rates]) in every row")
+    refused = report.get("refused") or []
+    for name, why in refused:
+        lines.append(f"refused row {name}: {why}")
+    if report.get("exact_note"):
+        lines.append(f"no exact rows: {report['exact_note']}")
+    exact = report.get("exact") or {}
+    if exact:
+        level = report.get("confidence", 0.95)
+        lines.append("")
+        lines.append("exact rms (covariance recursion of the closed loop with the true noise; optimum: its own P) "
+                     f"against the Monte Carlo rms, ratio ({level:.0%} CI):")
+        for name, entry in exact.items():
+            for w in ("whole", "outage"):
+                e = entry.get(w)
+                if e is None:
+                    continue
+                cells = []
+                for q, label in (("altitude_m", "alt"), ("velocity_mps", "vel")):
+                    c = e[q]
+                    cells.append(f"{label} {c['exact_rms']:.4f} / {c['mc_rms']:.4f} "
+                                 f"({c['ratio']:.3f} [{c['ratio_ci'][0]:.3f}, {c['ratio_ci'][1]:.3f}])")
+                lines.append(f"  {name:<18} {w:<7} " + "   ".join(cells))
+    rel = report.get("excess") or {}
+    refs = sorted({ref for v in rel.values() for ref in v}, key=lambda r: (r != "kalman", r))
+    if refs:
+        lines.append("")
+        lines.append("rms over " + " and over ".join(refs) + " (rms / rms_ref - 1): whole alt, outage alt, outage vel")
+        for name, per_ref in rel.items():
+            cells = []
+            for ref in refs:
+                d = per_ref[ref]
+                vals = [d["whole"]["altitude_m"] if d["whole"] else math.nan,
+                        d["outage"]["altitude_m"] if d["outage"] else math.nan,
+                        d["outage"]["velocity_mps"] if d["outage"] else math.nan]
+                cells.append(f"{ref}: " + " ".join(f"{v:+7.1f}%" for v in vals))
+            lines.append(f"  {name:<18} " + "   ".join(cells))
+    nees = report.get("nees") or {}
+    if nees:
+        lines.append("")
+        lines.append("NEES e²/σ² per window (1 = honest 1σ): alt / vel")
+        for name, per in nees.items():
+            cells = []
+            for w in ("whole", "gps", "outage"):
+                v = per.get(w)
+                cells.append(f"{w} " + ("-" if v is None else f"{v['altitude']:.2f} / {v['velocity']:.2f}"))
+            lines.append(f"  {name:<18} " + "   ".join(cells))
+    return "\n".join(lines) + "\n"

@@ -25,7 +25,12 @@ def test_json_has_the_documented_shape_and_is_reproducible(tmp_path, capsys):
     assert a.read_bytes() == b.read_bytes()
     rep = json.loads(a.read_text())
     assert rep["runs"] == 3 and rep["seed"] == 5
-    assert set(rep["modes"]) == {"constant", "tanh", "sinh", "kalman", "constant-designed"}
+    assert set(rep["modes"]) == {"constant", "tanh", "sinh", "kalman", "constant-designed", "sinh-paper-kf",
+                                 "optimum"}
+    assert rep["model_mismatch"] == [] and rep["refused"] == []
+    assert set(rep["exact"]) == {"constant", "kalman", "constant-designed", "optimum"}
+    for name, per in rep["nees"].items():
+        assert set(per) == {"whole", "gps", "outage"}, name
     for mode in rep["modes"].values():
         for window in ("whole", "outage"):
             for q in ("altitude_m", "velocity_mps"):
@@ -44,7 +49,7 @@ def test_set_rows_and_dmax_reach_the_scenario(tmp_path, capsys):
             "--set", "rates.gps_velocity=false", "--json", str(out)]
     assert main(args) == 0
     rep = json.loads(out.read_text())
-    assert list(rep["modes"]) == ["constant", "sinh"]
+    assert list(rep["modes"]) == ["constant", "sinh", "optimum"]
     sc = rep["scenario"]
     assert sc["nav"]["dmax_m"] == 1.5 and sc["errors"]["baro"]["noise_m"] == 0.5
     assert sc["rates"]["gps_velocity"] is False
@@ -69,7 +74,6 @@ def test_json_to_stdout_stays_pure(capsys):
         (["--sweep-outage", "10:5"], "START:STOP:STEP"),
         (["--sweep", "nav.dmax_m"], "expected KEY=START:STOP:STEP"),
         (["--sweep", "nav.dmax_n=1:2:1"], "nav.dmax_n"),
-        (["--dmax-m", "3"], "Routh–Hurwitz"),
     ],
 )
 def test_bad_input_is_a_config_error_naming_the_thing(extra, message, capsys):
@@ -146,6 +150,7 @@ def test_progress_bar_only_on_a_terminal():
 
 def test_bench_reports_its_figures():
     fig = bench.run(runs=2, duration_s=20.0)
-    assert fig["batch_elements"] == 10 and fig["imu_steps"] == 2000  # 5 default rows x 2 runs
+    assert fig["batch_elements"] == 12 and fig["imu_steps"] == 2000  # 6 default rows x 2 runs
     assert fig["wall_s"] > 0 and fig["element_steps_per_s"] > 0
-    assert set(fig["outage_alt_rms_m"]) == {"constant", "tanh", "sinh", "kalman", "constant-designed"}
+    assert set(fig["outage_alt_rms_m"]) == {"constant", "tanh", "sinh", "kalman", "constant-designed",
+                                            "sinh-paper-kf", "optimum"}

@@ -8,11 +8,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hilnav.nav import NavConfig
 from hilnav.study.draws import SensorErrors
 from hilnav.study.report import build_report, dumps_report
 from hilnav.study.runner import run_study
-from hilnav.study.scenario import Profile, Row, Scenario
+from hilnav.study.scenario import Profile, Rates, Row, Scenario, truth_nav
 from sim.errmodels import BaroErrors, GpsErrors, ImuErrors
 
 
@@ -23,7 +22,8 @@ def small(**changes) -> Scenario:
 
 
 def rows(*pairs: tuple[str, str]) -> tuple[Row, ...]:
-    return tuple(Row(name, NavConfig().with_(mode=mode)) for name, mode in pairs)
+    """Rows of these modes told the truth (the study's default noise model, issue 14)."""
+    return tuple(Row(name, truth_nav(SensorErrors(), Rates(), mode=mode)) for name, mode in pairs)
 
 
 @pytest.fixture(scope="module")
@@ -33,8 +33,8 @@ def four_modes():
 
 def test_shapes_and_schedule(four_modes):
     res = four_modes
-    assert res.names == ("constant", "tanh", "sinh", "kalman", "constant-designed")
-    assert res.err_alt_m.shape == (5, 4, 1200)  # 5 rows, 4 runs, 10 Hz over 120 s
+    assert res.names == ("constant", "tanh", "sinh", "kalman", "constant-designed", "sinh-paper-kf", "optimum")
+    assert res.err_alt_m.shape == (7, 4, 1200)  # 6 rows and the optimum, 4 runs, 10 Hz over 120 s
     assert res.t_s[0] == pytest.approx(0.1) and res.t_s[-1] == pytest.approx(120.0)
     assert res.baro_err_run0_m.shape == (1200,)
     # 30 s of the 120 s without GPS: 10 Hz fixes in 90 s, baro always
@@ -98,7 +98,8 @@ def test_errors_grow_in_outages_and_the_filter_sigma_is_honest(four_modes):
     settled = (res.t_s > 30.0) & (res.t_s < 80.0)
     assert np.sqrt(np.mean(res.err_alt_m[0][:, settled] ** 2)) < 0.05
     # normalized squared errors near 1 (16 runs·rows, ~10^4 correlated samples: a loose band)
-    for v in res.nees().values():
+    for per in res.nees().values():
+        v = per["whole"]
         assert 0.3 < v["altitude"] < 3.0
         assert 0.3 < v["velocity"] < 3.0
 

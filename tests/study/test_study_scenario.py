@@ -70,10 +70,11 @@ def test_defaults_reproduce_spec_section_7():
     assert s.runs == 100 and s.settle_s == 20.0
     assert s.outages == SPEC_OUTAGES == ((150.0, 210.0), (420.0, 480.0))
     assert (s.rates.imu_hz, s.rates.baro_hz, s.rates.gps_hz, s.rates.stats_hz) == (100.0, 10.0, 10.0, 10.0)
-    assert [r.name for r in s.rows] == ["constant", "tanh", "sinh", "kalman", "constant-designed"]
+    assert [r.name for r in s.rows] == ["constant", "tanh", "sinh", "kalman", "constant-designed", "sinh-paper-kf"]
     assert s.row("constant-designed").nav.gain_source == "manual"  # designed from the noise keys
     assert s.row("constant-designed").nav.c1 > 5 * s.row("constant").nav.c1
-    assert [r.nav.mode for r in s.rows] == ["constant", "tanh", "sinh", "kalman", "constant"]
+    assert [r.nav.mode for r in s.rows] == ["constant", "tanh", "sinh", "kalman", "constant", "sinh"]
+    assert s.row("sinh-paper-kf").nav.kf_gains.c1 == 0.017 and s.row("sinh-paper-kf").nav.kf_gains.c2 == 2e-4
     e = s.errors
     assert (e.imu.accel_noise_mps2, e.imu.accel_bias_mps2) == (0.05, 1e-4)
     assert (e.gps.alt_noise_m, e.gps.alt_bias_m, e.gps.vel_noise_mps, e.gps.vel_bias_mps) == (0.05, 1e-4, 1e-3, 1e-5)

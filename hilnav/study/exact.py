@@ -1,0 +1,316 @@
+"""The exact linear-Gaussian side of the study (issue 14): the optimum and the closed loop's true covariance.
+
+The study's truth (hilnav.study.runner, sim.errmodels) is linear and Gaussian in the INS errors, so two
+things can be computed exactly rather than estimated from runs:
+
+* :class:`OptimalFilter`, the ``optimum`` row: the discrete Kalman filter of the truth's own model (SPEC
+  §7), i.e. the minimum-mean-square-error estimator no filter of these sensors can beat. It takes the
+  same samples as the rows and fuses every baro sample and GPS fix at its own time with the exact
+  discrete model below (the baro bias and the GPS biases as states, no gate, no floor, no approximation
+  of Φ or Q).
+* :func:`closed_loop_covariance`: the true error covariance of a row whose gains do not depend on the
+  data (the ``constant`` and ``kalman`` modes), by the covariance recursion of the linear closed loop
+  with the true noise: Σ ← Φ Σ Φᵀ + Q between samples, Σ ← (I - K H) Σ (I - K H)ᵀ + K R Kᵀ at each
+  update, with K the gain the row's filter applies at that update. The gains are taken from the row's own
+  VerticalChannel run on the study's schedule with zero innovations (its covariance and so its gains do
+  not depend on the data; its gain trace records them). Its altitude variance, averaged over the outage
+  samples, is the exact outage mean square that the Monte Carlo rms estimates.
+
+Error state, up-positive (estimate minus truth; the biases are truth minus estimate, as in vertical.py)::
+
+    z = [eh, ev, ea, eb, gh, gv]
+    eh: altitude, ev: vertical velocity, ea: accelerometer bias - ab, eb: baro bias - bb,
+    gh, gv: GPS altitude and velocity biases - their estimates
+
+Exact discrete model at the IMU step dt (the runner's schedule: propagate, then baro, then GPS):
+
+* the INS integrates the mean specific force per sample with white noise w (σ per sample, Table 1) and
+  gravity at the INS altitude: with e_a = c0·eh + ea + w, ev ← ev + e_a·dt, eh ← eh + ev·dt + e_a·dt²/2
+  (the trapezoid of the mechanization); c0 = -dg/dh (the gravity gradient, linearised);
+* ea is a random constant plus the truth's random walk (σ_w·√dt per step), gh and gv are constants;
+* the baro bias is the truth's first-order Gauss–Markov sequence *at the baro samples* (sim.errmodels:
+  B ← p·B + σ_B·√(1-p²)·n before every sample but the first, p = exp(-T/τ));
+* baro: Dh = eh - eb - v_B, R = σ_v²; GPS altitude: eh - gh - n_h; GPS velocity: ev - gv - n_v.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from hilnav.nav.config import NavConfig
+from hilnav.nav.gravity import GravityModel
+from hilnav.nav.vertical import VerticalChannel
+from hilnav.study.draws import SensorErrors
+
+N_STATES = 6
+H_BARO = np.array([1.0, 0.0, 0.0, -1.0, 0.0, 0.0])
+H_GPS_ALT = np.array([1.0, 0.0, 0.0, 0.0, -1.0, 0.0])
+H_GPS_VEL = np.array([0.0, 1.0, 0.0, 0.0, 0.0, -1.0])
+#: modes whose gains do not depend on the data (no adaptive law): their covariance recursion is exact
+LINEAR_MODES = ("constant", "kalman")
+
+
+def not_linear_gaussian(errors: SensorErrors) -> str | None:
+    """Why the exact computations do not apply to these truth errors, or None when they do."""
+    if errors.imu.accel_scale_std or errors.baro.scale_std:
+        return "a scale-factor error (errors.imu.accel_scale_std, errors.baro.scale_std) is not additive noise"
+    return None
+
+
+@dataclass(frozen=True)
+class TruthModel:
+    """The discrete error model above, for the truth's errors and the study's rates."""
+
+    dt_s: float
+    baro_dt_s: float
+    c0_per_s2: float
+    errors: SensorErrors
+
+    @classmethod
+    def of(cls, errors: SensorErrors, imu_hz: float, baro_hz: float, lat_deg: float) -> TruthModel:
+        problem = not_linear_gaussian(errors)
+        if problem:
+            raise ValueError(f"the exact computations need a linear-Gaussian truth: {problem}")
+        return cls(1.0 / imu_hz, 1.0 / baro_hz, GravityModel.at(lat_deg).c0_per_s2, errors)
+
+    def step(self) -> tuple[np.ndarray, np.ndarray]:
+        """(Φ, Q) of one IMU step."""
+        dt = self.dt_s
+        half = 0.5 * dt * dt
+        phi = np.eye(N_STATES)
+        phi[0, 0] += half * self.c0_per_s2
+        phi[0, 1] = dt
+        phi[0, 2] = half
+        phi[1, 0] = self.c0_per_s2 * dt
+        phi[1, 2] = dt
+        g = np.array([half, dt, 0.0, 0.0, 0.0, 0.0])  # how the sample's white noise enters
+        q = self.errors.imu.accel_noise_mps2 ** 2 * np.outer(g, g)
+        q[2, 2] += self.errors.imu.accel_bias_walk_mps2_per_rts ** 2 * dt
+        return phi, q
+
+    def initial(self) -> np.ndarray:
+        """Σ at t = 0: the drawn INS errors and the biases' 1σ, independent."""
+        e = self.errors
+        return np.diag([e.init_alt_sigma_m ** 2, e.init_vz_sigma_mps ** 2, e.imu.accel_bias_mps2 ** 2,
+                        e.baro.bias_m ** 2, e.gps.alt_bias_m ** 2, e.gps.vel_bias_mps ** 2])
+
+    def baro_transition(self) -> tuple[float, float]:
+        """(p, q): the baro bias's step between two samples, B ← p·B + √q·n (sim.errmodels)."""
+        p = math.exp(-self.baro_dt_s / self.errors.baro.bias_tau_s)
+        return p, self.errors.baro.bias_m ** 2 * (1.0 - p * p)
+
+
+class _Propagator:
+    """Σ over n IMU steps, Σ ← Φⁿ Σ Φⁿᵀ + Qₙ, with (Φⁿ, Qₙ) computed once per n."""
+
+    def __init__(self, model: TruthModel) -> None:
+        self.phi, self.q = model.step()
+        self._cache: dict[int, tuple[np.ndarray, np.ndarray]] = {0: (np.eye(N_STATES), np.zeros((N_STATES,) * 2))}
+
+    def over(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        if n not in self._cache:
+            phi_n, q_n = self.over(n - 1)
+            self._cache[n] = (self.phi @ phi_n, self.phi @ q_n @ self.phi.T + self.q)
+        return self._cache[n]
+
+    def __call__(self, sigma: np.ndarray, n: int) -> np.ndarray:
+        phi_n, q_n = self.over(n)
+        return phi_n @ sigma @ phi_n.T + q_n
+
+
+def _joseph(sigma: np.ndarray, k: np.ndarray, h: np.ndarray, r: float) -> np.ndarray:
+    a = np.eye(N_STATES) - np.outer(k, h)
+    out = a @ sigma @ a.T + r * np.outer(k, k)
+    return 0.5 * (out + out.T)
+
+
+def _baro_bias_step(sigma: np.ndarray, p: float, q: float) -> np.ndarray:
+    out = sigma.copy()
+    out[3, :] *= p
+    out[:, 3] *= p
+    out[3, 3] += q
+    return out
+
+
+class OptimalFilter:
+    """The exact discrete Kalman filter of the truth's model, for N runs at once (arrays (N,)).
+
+    The covariance and so the gains are the same for every run (no gate, linear model): one 6×6 P.
+    It runs in error-state form: ``eh``, ``ev`` are the actual altitude and velocity errors of its
+    estimate, propagated by the linearised mechanization above with the realized accelerometer errors
+    (measured minus true specific force); ``bias_est`` holds its estimates of the accelerometer, baro
+    and GPS biases. This equals running the INS of vertical.py on the samples and
+    correcting it, to the gravity gradient's second order (≈ 1e-10 m here), and costs a matrix product
+    per update instead of a step of numpy per IMU sample.
+    """
+
+    def __init__(self, model: TruthModel, init_alt_err_m: np.ndarray, init_vz_err_mps: np.ndarray) -> None:
+        self.model = model
+        self._prop = _Propagator(model)
+        self.eh = np.asarray(init_alt_err_m, dtype=float).copy()
+        self.ev = np.asarray(init_vz_err_mps, dtype=float) + np.zeros_like(self.eh)
+        #: estimates of the accelerometer, baro, GPS altitude and GPS velocity biases, (4, N)
+        self.bias_est = np.zeros((4, self.eh.size))
+        self.P = model.initial()
+        self._pending = 0  # IMU steps since P was last propagated
+        self._baro_started = False
+        self._p_baro, self._q_baro = model.baro_transition()
+        self._weights: dict[int, np.ndarray] = {}
+        e = model.errors
+        self._r = {"baro": e.baro.noise_m ** 2, "alt": e.gps.alt_noise_m ** 2, "vel": e.gps.vel_noise_mps ** 2}
+
+    def _w(self, n: int) -> np.ndarray:
+        """(2, n): how the n accelerations of a segment enter (eh, ev) at its end."""
+        if n not in self._weights:
+            phi, _ = self._prop.over(1)
+            a = phi[:2, :2]
+            b = phi[:2, 2]  # the accelerometer error enters like ea
+            cols = [b]
+            for _ in range(n - 1):
+                cols.append(a @ cols[-1])
+            self._weights[n] = np.array(cols[::-1]).T
+        return self._weights[n]
+
+    def advance(self, accel_err_mps2: np.ndarray) -> None:
+        """The next n IMU steps; ``accel_err_mps2`` (n, N) is measured minus true specific force."""
+        n = accel_err_mps2.shape[0]
+        if n == 0:
+            return
+        phi_n, _ = self._prop.over(n)
+        w = self._w(n)
+        drive = w @ accel_err_mps2 - np.outer(w.sum(axis=1), self.bias_est[0])  # the INS subtracts ab
+        eh = phi_n[0, 0] * self.eh + phi_n[0, 1] * self.ev + drive[0]
+        self.ev = phi_n[1, 0] * self.eh + phi_n[1, 1] * self.ev + drive[1]
+        self.eh = eh
+        self._pending += n
+
+    def _sync(self) -> None:
+        if self._pending:
+            self.P = self._prop(self.P, self._pending)
+            self._pending = 0
+
+    def _update(self, h: np.ndarray, r: float, nu: np.ndarray) -> None:
+        self._sync()
+        ph = self.P @ h
+        s = float(h @ ph) + r
+        if s <= 0.0:  # a noiseless measurement of a state already known exactly: nothing to learn
+            return
+        k = ph / s
+        # the Kalman gain's own update, P - S·k·kᵀ (equal to the Joseph form for this gain), kept symmetric
+        p = self.P - s * np.outer(k, k)
+        self.P = 0.5 * (p + p.T)
+        # z -= K·nu: the errors directly, the bias estimates by the opposite sign (z = truth - estimate)
+        self.eh = self.eh - k[0] * nu
+        self.ev = self.ev - k[1] * nu
+        self.bias_est += k[2:, None] * nu
+
+    def baro_update(self, baro_err_m: np.ndarray) -> None:
+        """A baro sample whose error (measured minus true altitude) is ``baro_err_m``: Dh = h - (h_B - bb)."""
+        self._sync()
+        if self._baro_started:
+            self.P = _baro_bias_step(self.P, self._p_baro, self._q_baro)
+        self._baro_started = True
+        self._update(H_BARO, self._r["baro"], self.eh - baro_err_m + self.bias_est[1])
+
+    def gps_update(self, alt_err_m: np.ndarray, vz_err_mps: np.ndarray | None) -> None:
+        """A fix whose errors (measured minus true) are given; the velocity only when fed."""
+        self._update(H_GPS_ALT, self._r["alt"], self.eh - alt_err_m + self.bias_est[2])
+        if vz_err_mps is not None:
+            self._update(H_GPS_VEL, self._r["vel"], self.ev - vz_err_mps + self.bias_est[3])
+
+    @property
+    def alt_std_m(self) -> float:
+        self._sync()
+        return math.sqrt(self.P[0, 0])
+
+    @property
+    def vz_std_mps(self) -> float:
+        self._sync()
+        return math.sqrt(self.P[1, 1])
+
+
+def closed_loop_covariance(
+    nav: NavConfig,
+    model: TruthModel,
+    n_steps: int,
+    baro_div: int,
+    gps_div: int,
+    stats_div: int,
+    gps_ok: np.ndarray,
+    gps_velocity: bool,
+    lat_deg: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The true variances (altitude m², velocity m²/s²) of a linear row at every statistics instant.
+
+    ``nav`` must be a mode of :data:`LINEAR_MODES`; ``gps_ok`` (n_steps + 1,) says where fixes are fed.
+    The schedule is the runner's (hilnav.study.runner): step k = 1..n_steps propagates, then fuses the
+    baro at k % baro_div == 0 and a fix at k % gps_div == 0 where gps_ok[k], then records.
+    """
+    if nav.mode not in LINEAR_MODES:
+        raise ValueError(f"closed_loop_covariance: mode {nav.mode!r} has data-dependent gains; "
+                         f"only {', '.join(LINEAR_MODES)} have an exact covariance recursion")
+    dt = model.dt_s
+    # the row's own filter on the schedule with zero innovations: its gains, in the order applied
+    vc = VerticalChannel.single(nav, 0.0, 0.0, lat_deg)
+    trace: list[tuple[float, float, float, float]] = []
+    vc.gain_trace = trace
+    prop = _Propagator(model)
+    p_b, q_b = model.baro_transition()
+    e = model.errors
+    r_baro, r_alt, r_vel = e.baro.noise_m ** 2, e.gps.alt_noise_m ** 2, e.gps.vel_noise_mps ** 2
+    sigma = model.initial()
+    pending = 0
+    baro_started = False
+    var_h: list[float] = []
+    var_v: list[float] = []
+
+    def zero_state() -> None:
+        vc.h = vc.v = vc.ab = vc.bb = 0.0
+
+    def apply(h_vec: np.ndarray, r: float) -> np.ndarray:
+        k3 = trace.pop(0)
+        # vertical.py corrects h -= k0·nu, v -= k1·nu, ab += k2·nu, bb += k3·nu: on z = [eh, ev,
+        # bias - ab, B - bb, ...] that is z -= K·nu with K = (k0, k1, k2, k3, 0, 0)
+        k = np.array([k3[0], k3[1], k3[2], k3[3], 0.0, 0.0])
+        return _joseph(sigma, k, h_vec, r)
+
+    for k in range(1, n_steps + 1):
+        pending += 1
+        baro_now = k % baro_div == 0
+        gps_now = k % gps_div == 0 and bool(gps_ok[k])
+        if baro_now or gps_now or k % stats_div == 0:
+            sigma = prop(sigma, pending)
+            vc.propagate(vc.grav.g(0.0), pending * dt)  # time only: the state is zeroed below
+            pending = 0
+        if baro_now:
+            zero_state()
+            vc.baro_update(0.0, baro_div * dt, bool(gps_ok[k]))
+            if baro_started:
+                sigma = _baro_bias_step(sigma, p_b, q_b)
+            baro_started = True
+            if trace:  # a gain was applied (the filter always updates with a zero innovation)
+                sigma = apply(H_BARO, r_baro)
+        if gps_now:
+            zero_state()
+            vc.gps_update(0.0, 0.0 if gps_velocity else None)
+            sigma = apply(H_GPS_ALT, r_alt)
+            if gps_velocity:
+                sigma = apply(H_GPS_VEL, r_vel)
+        if k % stats_div == 0:
+            var_h.append(float(sigma[0, 0]))
+            var_v.append(float(sigma[1, 1]))
+    return np.array(var_h), np.array(var_v)
+
+
+def outage_rms(var: np.ndarray, t_s: np.ndarray, windows: Sequence[tuple[float, float]] | None,
+               settle_s: float) -> float:
+    """√(mean of the variance over the statistics instants of the windows after settling): the exact
+    value of the Monte Carlo rms over those samples (the errors have zero mean)."""
+    from hilnav.study.table import window_mask
+
+    mask = window_mask(t_s, windows, settle_s)
+    return float(math.sqrt(np.mean(var[mask]))) if mask.any() else math.nan
