@@ -116,13 +116,16 @@ def save_sweep_figure(points: list[dict[str, Any]], key: str, outdir: str | Path
     plt = _pyplot()
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
-    names = list(points[0]["modes"])
+    from hilnav.study.report import sweep_names
+
+    names = sweep_names(points)
     lengths = [p["value"] for p in points]
     fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
     for ax, (q, label) in zip(axes, QUANTITIES):
         for name in names:
-            vals = [p["modes"][name]["outage"][q]["rms"] if p["modes"][name]["outage"] else np.nan
-                    for p in points]
+            # a refused point (an unstable gain set) is a gap in the curve
+            vals = [p["modes"][name]["outage"][q]["rms"]
+                    if name in p["modes"] and p["modes"][name]["outage"] else np.nan for p in points]
             ax.plot(lengths, vals, marker="o", ms=3, label=name)
         ax.set_ylabel(f"outage rms, {label}")
         ax.set_yscale("log")

@@ -118,7 +118,8 @@ def run_sweep(
                 progress((i + frac) / len(points))
 
         res = run_study(sc, part)
-        out.append({"value": value, "outages": [list(w) for w in sc.outages], "modes": res.summary()})
+        out.append({"value": value, "outages": [list(w) for w in sc.outages], "modes": res.summary(),
+                    "refused": {name: why for name, why in sc.refused}})
     return out
 
 
@@ -136,7 +137,7 @@ def build_sweep_report(scen: Scenario, key: str, points: list[dict[str, Any]]) -
 
 def format_sweep(points: list[dict[str, Any]], key: str, reference: str) -> str:
     """Outage rms per row versus the swept value, with the paired improvement over the reference."""
-    names = list(points[0]["modes"])
+    names = sweep_names(points)
     lines = []
     width = max(10, len(key))
     for q, label in QUANTITIES:
@@ -145,6 +146,9 @@ def format_sweep(points: list[dict[str, Any]], key: str, reference: str) -> str:
         for p in points:
             cells = []
             for n in names:
+                if n in p.get("refused", {}):
+                    cells.append(f"{'refused':>22}")
+                    continue
                 o = p["modes"][n]["outage"]
                 if o is None:
                     cells.append(f"{'-':>22}")
@@ -153,4 +157,17 @@ def format_sweep(points: list[dict[str, Any]], key: str, reference: str) -> str:
                 cells.append(f"{o[q]['rms']:>12.3f} ({imp:+6.1f}%)")
             lines.append(f"  {p['value']:>{width}g} " + "".join(cells))
         lines.append("")
+    for p in points:
+        for n, why in p.get("refused", {}).items():
+            lines.append(f"refused at {key} = {p['value']:g}: {n}: {why}")
     return "\n".join(lines).rstrip() + "\n"
+
+
+def sweep_names(points: list[dict[str, Any]]) -> list[str]:
+    """Every row of the sweep, run or refused, in the order of first appearance."""
+    names: list[str] = []
+    for p in points:
+        for n in [*p["modes"], *p.get("refused", {})]:
+            if n not in names:
+                names.append(n)
+    return names
