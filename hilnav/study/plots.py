@@ -4,7 +4,10 @@
   run 0's baro error dh_B;
 * ``rms_<row>.png`` (Figs. 5, 6): rms over runs versus time of one row against the reference row;
 * ``rms_adaptive.png`` (Fig. 7): the adaptive rows (tanh/sinh modes) against each other;
-* ``rms_all.png``: every row; ``sweep.png``: outage rms versus outage length.
+* ``rms_all.png``: every row; ``sweep.png``: outage rms versus outage length;
+* ``loop.png`` (Fig. 4): run 0's control signals u1, u2, u3 and the coefficients C1, C2, C3 in force
+  over time, for the constant row and the adaptive rows (:func:`save_loop_figure`, shared with
+  ``hilnav replay --preset paper-experiment --plot``, which also draws :func:`save_error_traces`, Fig. 8).
 GPS outage windows are shaded in every time plot.
 """
 
@@ -108,7 +111,73 @@ def save_figures(res: StudyResult, outdir: str | Path) -> list[Path]:
         written.append(_rms_figure(plt, res, adaptive, "rms error of the adaptive laws",
                                    out / "rms_adaptive.png"))
     written.append(_rms_figure(plt, res, list(res.names), "rms error, every row", out / "rms_all.png"))
+    shown = [r.name for r in sc.rows if r.nav.mode in ("constant", "tanh", "sinh") and r.name != "constant-designed"]
+    traces = {name: res.loop_run0[res.names.index(name)] for name in shown}
+    written.append(save_loop_figure(res.baro_t_s, traces, sc.outages, out / "loop.png",
+                                    f"damping loop of run 0 (seed {sc.seed}), Fig. 4"))
     return written
+
+
+def save_loop_figure(t_s: np.ndarray, traces: dict[str, np.ndarray], outages: Sequence[tuple[float, float]],
+                     path: str | Path, title: str) -> Path:
+    """Fig. 4: u1 = C1·Dh, u2 = C2·Dh, u3 = C3·Dh (left) and C1, C2, C3 in force (right) over time.
+
+    ``traces`` maps a name to an (n, 4) array of (Dh m, C1 1/s, C2 1/s², C3 1/s³) at the times ``t_s``
+    (or to an (n, 5) array whose first column is its own time). Outages shaded."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(3, 2, sharex=True, figsize=(11, 7.5))
+    labels_u = ("u1 = C1·Dh (m/s)", "u2 = C2·Dh (m/s²)", "u3 = C3·Dh (m/s³)")
+    labels_c = ("C1 in force (1/s)", "C2 in force (1/s²)", "C3 in force (1/s³)")
+    for name, tr in traces.items():
+        a = np.asarray(tr, dtype=float)
+        t = a[:, 0] if a.shape[1] == 5 else np.asarray(t_s, dtype=float)
+        cols = a[:, 1:] if a.shape[1] == 5 else a
+        dh = cols[:, 0]
+        for i in range(3):
+            axes[i, 0].plot(t, cols[:, i + 1] * dh, lw=0.6, label=name)
+            axes[i, 1].plot(t, cols[:, i + 1], lw=0.9, label=name)
+    for i in range(3):
+        for j, lab in enumerate((labels_u[i], labels_c[i])):
+            ax = axes[i, j]
+            _shade(ax, outages)
+            ax.set_ylabel(lab, fontsize="small")
+            ax.grid(True, alpha=0.3)
+    axes[0, 1].legend(loc="upper right", fontsize="small")
+    for j in range(2):
+        axes[-1, j].set_xlabel("time (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def save_error_traces(traces: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
+                      outages: Sequence[tuple[float, float]], path: str | Path, title: str) -> Path:
+    """Fig. 8: altitude and vertical-velocity error against the reference over time, one curve per name.
+
+    ``traces`` maps a name to (t_s, altitude error m, velocity error m/s); outages shaded."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
+    for name, (t, ea, ev) in traces.items():
+        axes[0].plot(t, ea, lw=0.9, label=name)
+        axes[1].plot(t, ev, lw=0.9, label=name)
+    for ax, lab in zip(axes, ("altitude error (m)", "vertical velocity error, down (m/s)")):
+        _shade(ax, outages)
+        ax.axhline(0.0, color="0.5", lw=0.5)
+        ax.set_ylabel(lab)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper left", fontsize="small")
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
 
 
 def save_sweep_figure(points: list[dict[str, Any]], key: str, outdir: str | Path, runs: int) -> Path:

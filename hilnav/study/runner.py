@@ -52,6 +52,9 @@ class StudyResult:
     vz_std_mps: np.ndarray
     baro_t_s: np.ndarray  # (baro samples,) for Fig. 3
     baro_err_run0_m: np.ndarray  # (baro samples,) dh_B of run 0
+    #: (rows, baro samples, 4) the damping loop of run 0 at each baro sample (Fig. 4): Dh (m) and the
+    #: coefficients in force C1, C2, C3 (kalman: its gains per second); u_i = C_i·Dh
+    loop_run0: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 4)))
     counters: dict[str, dict[str, int]] = field(default_factory=dict)
     #: exact variances (altitude m², velocity m²/s²) at t_s of the rows that have them (hilnav.study.exact)
     exact_var: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
@@ -165,6 +168,8 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
     std_vz = np.empty(shape)
     baro_steps = np.arange(baro_div, n_steps + 1, baro_div)
     baro_err_run0 = np.empty(baro_steps.size)
+    loop_run0 = np.empty((n_rows, baro_steps.size, 4))
+    run0 = np.arange(n_rows) * runs  # the batch elements of run 0
     use_gps_vel = rates.gps_velocity
 
     rec = 0
@@ -194,6 +199,9 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
                 j_opt = j + 1
             if jb is not None:
                 vc.baro_update(np.tile(baro_alt[:, jb], n_rows), baro_dt_s, bool(gps_ok[k]))
+                i_b = n_baro - kb.size + jb
+                for q, arr in enumerate((vc.baro_innov_m, vc.c1_eff, vc.c2_eff, vc.c3_eff)):
+                    loop_run0[:, i_b, q] = np.asarray(arr)[run0]
                 if opt is not None:
                     opt.baro_update(baro_alt[:, jb] - alt_true[k])
             if jg is not None:
@@ -245,6 +253,7 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
         vz_std_mps=std_vz,
         baro_t_s=t_imu[baro_steps],
         baro_err_run0_m=baro_err_run0,
+        loop_run0=loop_run0,
         counters=counters,
         exact_var=exact_var,
         exact_note=problem,
