@@ -57,7 +57,29 @@ PAPER = Preset(
     },
 )
 
-PRESETS: dict[str, Preset] = {PAPER.name: PAPER}
+#: the paper's experiment (SPEC §8, Table 3 gains; issue 14): the gains only, the noise keys stay the
+#: config's (the paper measured its own board's by Allan variance and does not give them). sinh: the Dmax
+#: rule at 1.25 m gives sinh's C1KF ≈ 0.031 (the paper's 0.035); under tanh these outage gains floored at
+#: adaptive_min_ratio are unstable. ``hilnav replay --preset paper-experiment`` also runs the experiment's
+#: protocol (two outages of 11 s and 25 s, 10 s apart, after the initialisation: hilnav.study.experiment).
+PAPER_EXPERIMENT = Preset(
+    "paper-experiment",
+    "the paper's experiment (Table 3): C = (0.04, 0.8e-3, 1.25e-6), outage set C1KF = 0.035, C2KF = 3.2e-4, "
+    "Dmax 1.25 m, sinh mode; with replay also its protocol (outages of 11 s and 25 s, 10 s apart)",
+    {
+        "mode": "sinh",
+        "gain_source": "manual",
+        "c1": 0.04,
+        "c2": 0.8e-3,  # the paper prints 0.8: a lost exponent (SPEC §4 errata)
+        "c3": 1.25e-6,
+        "c1_kf": 0.035,
+        "c2_kf": 3.2e-4,
+        "dmax_m": 1.25,
+        "b_per_m": 1.0,
+    },
+)
+
+PRESETS: dict[str, Preset] = {PAPER.name: PAPER, PAPER_EXPERIMENT.name: PAPER_EXPERIMENT}
 
 
 def get(name: str) -> Preset:
@@ -81,4 +103,4 @@ def add_preset_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
-__all__ = ["PAPER", "PRESETS", "Preset", "add_preset_argument", "get", "nav_for"]
+__all__ = ["PAPER", "PAPER_EXPERIMENT", "PRESETS", "Preset", "add_preset_argument", "get", "nav_for"]

@@ -14,6 +14,7 @@ import json
 import math
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 from hilnav.configload import ConfigError, from_mapping, read_toml
@@ -46,6 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"estimator mode ({', '.join(MODES)} or all); repeatable; default: the config's")
     parser.add_argument("--outage", action="append", type=_window, default=[], metavar="START:END",
                         help="remove GPS in this window (s); repeatable")
+    parser.add_argument("--outage-at", type=float, metavar="S",
+                        help="with --preset paper-experiment: start its two outages (11 s, 10 s gap, 25 s) at "
+                        "S seconds from the log start (default: placed automatically in flight)")
     parser.add_argument("--outage-origin", choices=("log", "gps"), default="log",
                         help="outage times count from the log start (default) or the first valid GPS fix")
     parser.add_argument("--from", dest="t_from", type=float, metavar="S", help="start S seconds into the log")
@@ -61,6 +65,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gps-instance", type=int, default=0, metavar="N", help="GPS instance in the log (0)")
     parser.add_argument("--bench", action="store_true",
                         help="measure replay speed (own recording, shared logs) and print it as JSON")
+    from hilnav.presets import add_preset_argument
+
+    add_preset_argument(parser)
 
 
 def load_nav_config(path: str | None) -> NavConfig:
@@ -98,20 +105,38 @@ def run(args: argparse.Namespace) -> int:
     if not args.log:
         print("hilnav replay: give a LOG to replay (or --bench)", file=sys.stderr)
         return 2
+    from hilnav.presets import nav_for
     from hilnav.replay.detect import load_log
     from hilnav.replay.output import report, write_csv, write_json, write_plot
     from hilnav.replay.run import ReplaySettings, replay
+    from hilnav.study import experiment
 
-    nav = load_nav_config(args.config)
+    preset = getattr(args, "preset", None)
+    paper_exp = preset == experiment.PRESET
+    if args.outage_at is not None and not paper_exp:
+        print(f"hilnav replay: --outage-at places the outages of --preset {experiment.PRESET}; "
+              "without it give the windows with --outage START:END", file=sys.stderr)
+        return 2
+    if paper_exp and args.outage:
+        print(f"hilnav replay: --preset {experiment.PRESET} places its own two outages (11 s and 25 s, 10 s "
+              "apart): move them with --outage-at S, not --outage", file=sys.stderr)
+        return 2
     modes = tuple(MODES) if "all" in args.mode else tuple(dict.fromkeys(args.mode))
+    notes: list[str] = []
     try:
-        settings = ReplaySettings(
-            nav=nav, modes=modes, outages=tuple(args.outage), outage_origin=args.outage_origin,
-            t_from_s=args.t_from, t_to_s=args.t_to, output_hz=args.output_hz,
-        )
+        nav = nav_for(preset, load_nav_config(args.config))
         start = time.perf_counter()
         log = load_log(args.log, args.imu_instance, args.baro_instance, args.gps_instance)
         load_s = time.perf_counter() - start
+        outages = tuple(args.outage)
+        if paper_exp:
+            outages, notes = experiment.plan(log, args.t_from, args.t_to, args.outage_at)
+            modes = modes or experiment.MODES
+        settings = ReplaySettings(
+            nav=nav, modes=modes, outages=outages, outage_origin="log" if paper_exp else args.outage_origin,
+            t_from_s=args.t_from, t_to_s=args.t_to, output_hz=args.output_hz,
+            loop_trace=paper_exp and bool(args.plot),
+        )
         res = replay(log, settings)
         res.load_s = load_s
     except (ValueError, ImportError, OSError) as exc:
@@ -123,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
           f"{len(res.gps_removed)} GPS fixes removed; read {res.load_s:.2f} s + replay {res.wall_s:.2f} s "
           f"({res.x_real_time:.0f}x real time)",
           file=out)
-    for note in log.notes:
+    for note in [*log.notes, *notes]:
         print(f"  note: {note}", file=out)
     bookkeeping = ("recording_records", "recording_files", "recording_sessions")
     irregular = {
@@ -138,6 +163,9 @@ def run(args: argparse.Namespace) -> int:
         if rep["autopilot"] is not None:
             print(f"  {'reference':<10s} {_fmt(rep['autopilot']['outage'])}   ({rep['autopilot']['name']})",
                   file=out)
+    if paper_exp:
+        rep["paper_experiment"] = {"notes": notes, "table3": experiment.table3(rep["modes"])}
+        print(experiment.format_table3(rep["paper_experiment"]["table3"]), end="", file=out)
     for name, entry in rep["modes"].items():
         rr = entry.get("reproduces_recording")
         if rr:
@@ -148,10 +176,15 @@ def run(args: argparse.Namespace) -> int:
             write_csv(res, args.csv)
         if args.json == "-":
             print(json.dumps(rep, indent=2))
+        elif args.json and paper_exp:  # the report with Table 3
+            Path(args.json).write_text(json.dumps(rep, indent=2) + "\n")
         elif args.json:
             write_json(res, args.json)
         if args.plot:
             write_plot(res, args.plot)
+            if paper_exp:
+                for p in experiment.write_figures(res, args.plot):
+                    print(f"wrote {p}", file=out)
     except (OSError, ImportError) as exc:
         print(f"hilnav replay: cannot write output: {exc}", file=sys.stderr)
         return 1

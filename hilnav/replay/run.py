@@ -52,6 +52,8 @@ class ReplaySettings:
     # solutions kept for the outputs and statistics; 0 = every IMU step (the estimator always runs
     # on every sample: this only skips building NavSolutions, the larger part of a replay's time)
     output_hz: float = 0.0
+    # record the damping loop at every baro sample (ModeResult.loop: Fig. 4 of replay --plot)
+    loop_trace: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.output_hz) and self.output_hz >= 0):
@@ -88,6 +90,8 @@ class ModeResult:
     wall_s: float
     # the solutions at the checkpoint times (hilnav recordings: the times of the service's own)
     at_checkpoints: list[NavSolution | None] = field(default_factory=list)
+    # (n, 5) at each fused baro sample: t_s, Dh m, C1, C2, C3 in force (ReplaySettings.loop_trace)
+    loop: np.ndarray | None = None
 
     def at(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Estimate (alt, vz down) interpolated at ``t_s``; NaN outside the navigation span."""
@@ -149,6 +153,7 @@ def run_mode(
     cfg: NavConfig,
     output_interval_s: float = 0.0,
     checkpoints_s: Sequence[float] = (),
+    loop_trace: bool = False,
 ) -> ModeResult:
     """Feed the samples to a fresh Estimator; collect its navigation solutions.
 
@@ -156,8 +161,10 @@ def run_mode(
     after the previous one kept; the estimator itself still takes every sample. ``checkpoints_s``
     (ascending sample times) also take the solution right after the IMU step of each of those times,
     as the service takes the solutions it records; a time with no such step gives None.
+    ``loop_trace`` keeps the damping loop's Dh and coefficients after every baro sample (Fig. 4).
     """
     est = Estimator(cfg)
+    loop: list[float] | None = [] if loop_trace else None
     # the raw state of each kept step, flat, turned into the solution's numbers at the end (by numpy)
     rows: list[float] = []
     at: list[NavSolution | None] = []
@@ -185,6 +192,9 @@ def run_mode(
                 while mark == t_s:
                     at.append(solution())
                     mark = next(marks, math.inf)
+        elif loop is not None and type(s) is BaroSample and est.vc is not None:
+            vc = est.vc
+            loop.extend((s.t_s, vc.baro_innov_m, vc.c1_eff, vc.c2_eff, vc.c3_eff))
         elif mark <= s.t_s and type(s) is ImuSample:  # an IMU sample without a solution
             while mark < s.t_s:
                 at.append(None)
@@ -194,7 +204,8 @@ def run_mode(
         mark = next(marks, math.inf)
     wall = time.perf_counter() - start
     t, h, v, hs, vs, ok, hb = est.state_columns(rows)
-    return ModeResult(cfg.mode, t, h, v, hs, vs, ok, hb, est.all_counters(), wall, at)
+    loop_arr = None if loop is None else np.array(loop, dtype=float).reshape(-1, 5)
+    return ModeResult(cfg.mode, t, h, v, hs, vs, ok, hb, est.all_counters(), wall, at, loop_arr)
 
 
 def reproduction(recorded: Sequence[NavSolution], replayed: Sequence[NavSolution | None]) -> dict[str, Any]:
@@ -250,7 +261,8 @@ def replay(log: LogData, settings: ReplaySettings) -> ReplayResult:
     marks = [r.t_s for r in log.recorded] if unchanged else []
     if any(b < a for a, b in itertools.pairwise(marks)):
         marks = []  # not in time order (a directory with several runs): no claim either way
-    modes = {m: run_mode(fed, mode_config(settings.nav, m), interval, marks) for m in settings.mode_list}
+    modes = {m: run_mode(fed, mode_config(settings.nav, m), interval, marks, settings.loop_trace)
+             for m in settings.mode_list}
     result = ReplayResult(
         log, settings, t0, windows, modes, gps_fed, gps_removed, baro, len(fed),
         samples[-1].t_s - samples[0].t_s,
