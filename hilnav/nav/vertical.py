@@ -101,9 +101,10 @@ def _params(cfg: NavConfig) -> dict[str, Any]:
 
 
 # Gauss–Hermite quadrature of E[z²·φ(z)] for z ~ N(0, 1) (the adaptive laws' moments, _law_moments):
-# the multiplier is even, so the positive nodes with doubled weights suffice; 20 nodes (10 used) are
-# exact for polynomials to degree 39 and within 1e-4 for the floored and clamped laws at Table 1's σ
-_GH_Z, _GH_W = np.polynomial.hermite_e.hermegauss(20)
+# the multiplier is even, so the positive nodes with doubled weights suffice. 32 nodes (16 used): γ within
+# 1e-5 and the spread within 2e-5 at S = 1 m² (Table 1's baro), 0.2 % and 3 % at S = 4 m² (the floor's and
+# the clamp's kinks at |x| = 4 then lie inside the bulk), against a fine direct integration
+_GH_Z, _GH_W = np.polynomial.hermite_e.hermegauss(32)
 _GH_POS = _GH_Z > 0
 _GH_NODES = _GH_Z[_GH_POS]
 _GH_Z2W = 2.0 * _GH_W[_GH_POS] * _GH_NODES**2 / math.sqrt(2.0 * math.pi)
