@@ -34,7 +34,8 @@ def test_the_filter_is_told_the_truth_and_dump_scenario_shows_it(capsys):
     # the truth's errors reach the filter unless [nav] says otherwise; then the table lists the difference
     sc = scenario_from_mapping({"errors": {"baro": {"noise_m": 2.0}}})
     assert all(r.nav.baro_noise_m == 2.0 for r in sc.rows) and sc.model_mismatch() == []
-    sc = scenario_from_mapping({"nav": {"accel_bias_sigma_mps2": 1e-3}, "rows": [{"name": "constant", "mode": "constant"}]})
+    sc = scenario_from_mapping({"nav": {"accel_bias_sigma_mps2": 1e-3},
+                                "rows": [{"name": "constant", "mode": "constant"}]})
     assert sc.model_mismatch() == ["constant: nav.accel_bias_sigma_mps2 = 0.001 (truth 0.0001)"]
 
 
@@ -117,7 +118,8 @@ def test_no_exact_rows_for_a_scale_factor_error(capsys):
 
 def test_optimum_row_name_is_reserved():
     with pytest.raises(ConfigError, match="optimum"):
-        scenario_from_mapping({"rows": [{"name": "constant", "mode": "constant"}, {"name": "optimum", "mode": "kalman"}]})
+        scenario_from_mapping({"rows": [{"name": "constant", "mode": "constant"},
+                                        {"name": "optimum", "mode": "kalman"}]})
     sc = scenario_from_mapping({"optimum_row": False, "rows": [{"name": "constant", "mode": "constant"},
                                                                {"name": "optimum", "mode": "kalman"}]})
     assert [r.name for r in sc.rows] == ["constant", "optimum"]
