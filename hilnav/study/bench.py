@@ -1,7 +1,8 @@
 """Benchmark of the study (called by ``hilnav bench``): the default SPEC §7 scenario, all rows, timed.
 
-The budget (issue 3): 100 runs of the 600 s scenario for the four modes in at most 10 s of wall time on
-a 2-core x86 machine, i.e. one VerticalChannel batch of 4 × 100 elements stepped 60 000 times.
+The budget (issue 3): 100 runs of the 600 s scenario for the default rows in at most 10 s of wall time
+on a 2-core x86 machine, i.e. one VerticalChannel batch of 6 × 100 elements stepped 60 000 times, plus
+the exact optimum row and the exact covariances of the linear rows (hilnav.study.exact).
 """
 
 from __future__ import annotations

@@ -6,6 +6,7 @@ seed gives the same JSON bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Callable, Sequence
@@ -117,7 +118,8 @@ def run_sweep(
             if progress is not None:
                 progress((i + frac) / len(points))
 
-        res = run_study(sc, part)
+        # a sweep tabulates the Monte Carlo rms only: the exact covariances are not computed per point
+        res = run_study(dataclasses.replace(sc, exact=False), part)
         out.append({"value": value, "outages": [list(w) for w in sc.outages], "modes": res.summary(),
                     "refused": {name: why for name, why in sc.refused}})
     return out
