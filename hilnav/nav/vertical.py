@@ -367,8 +367,11 @@ class VerticalChannel:
             mult = self._multiplier(pr["b"] * nu)
             k1c = pr["c1kf"] * mult
             k2c = pr["c2kf"] * mult
-            gamma, spread = self._law_moments(s)
-            g1c, g2c = pr["c1kf"] * gamma, pr["c2kf"] * gamma
+            if self.is_batch or pr["law"] != "constant":  # one linear filter: γ = 1, no spread
+                gamma, spread = self._law_moments(s)
+                g1c, g2c = pr["c1kf"] * gamma, pr["c2kf"] * gamma
+            else:
+                g1c, g2c = k1c, k2c
         k3c = pr["c3"]
         if use is not True:
             kal = pr["is_kalman"] & use
