@@ -131,7 +131,8 @@ def run(args: argparse.Namespace) -> int:
         outages = tuple(args.outage)
         if paper_exp:
             outages, notes = experiment.plan(log, args.t_from, args.t_to, args.outage_at)
-            modes = modes or experiment.MODES
+            modes, refused = experiment.runnable_modes(nav, modes or experiment.MODES)
+            notes += [f"mode {m} refused: {why}" for m, why in refused]
         settings = ReplaySettings(
             nav=nav, modes=modes, outages=outages, outage_origin="log" if paper_exp else args.outage_origin,
             t_from_s=args.t_from, t_to_s=args.t_to, output_hz=args.output_hz,

@@ -20,11 +20,13 @@ and velocity errors for the constant and the adaptive loop (Table 3). Here:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from hilnav.nav.config import NavConfig
 from hilnav.replay.evaluate import PRE_S, START_STEP_S, Streams, takeoff_level_m, window_ok
 from hilnav.replay.logdata import LogData, median_rate_hz
 from hilnav.replay.run import ReplayResult, cut
@@ -101,6 +103,24 @@ def plan(log: LogData, t_from_s: float | None, t_to_s: float | None,
                      f"(the paper's {INIT_S:.0f} s)")
     w1, w2 = windows_from(start - t0)
     return (w1, w2), notes
+
+
+def runnable_modes(nav: NavConfig, modes: Sequence[str]) -> tuple[tuple[str, ...], list[tuple[str, str]]]:
+    """The modes whose config is accepted with these gains, and (mode, reason) for the refused ones (tanh
+    with the experiment's outage set: its floored set is unstable). ValueError when none is left."""
+    from hilnav.replay.run import mode_config
+
+    kept: list[str] = []
+    refused: list[tuple[str, str]] = []
+    for m in modes:
+        try:
+            mode_config(nav, m)
+            kept.append(m)
+        except ValueError as exc:
+            refused.append((m, str(exc)))
+    if not kept:
+        raise ValueError("every mode is refused with these gains: " + "; ".join(f"{m}: {w}" for m, w in refused))
+    return tuple(kept), refused
 
 
 def table3(modes: dict[str, Any]) -> dict[str, Any]:

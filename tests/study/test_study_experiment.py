@@ -28,6 +28,15 @@ def test_the_preset_has_table_3_gains_and_its_tanh_set_is_refused():
     assert isinstance(NavConfig(), NavConfig)
 
 
+def test_only_the_refused_modes_are_dropped():
+    nav = nav_for(experiment.PRESET)
+    kept, refused = experiment.runnable_modes(nav, ("constant", "tanh", "sinh", "kalman"))
+    assert kept == ("constant", "sinh", "kalman")
+    assert refused[0][0] == "tanh" and "Routh–Hurwitz" in refused[0][1]
+    with pytest.raises(ValueError, match="every mode is refused"):
+        experiment.runnable_modes(nav, ("tanh",))
+
+
 def test_the_two_outages_are_11_s_and_25_s_10_s_apart():
     assert experiment.windows_from(100.0) == ((100.0, 111.0), (121.0, 146.0))
     assert experiment.span_s() == 46.0
