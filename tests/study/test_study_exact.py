@@ -85,29 +85,32 @@ def test_the_optimum_is_never_beaten_by_a_linear_row(linear):
     assert np.mean(linear.exact_var["constant"][0][mask]) > 2 * np.mean(opt_h[mask])
 
 
-def test_kalman_rows_own_covariance_is_its_exact_one():
-    # told the truth, the kalman mode's streamed P (Φ to second order, Q to third) is the exact covariance
-    # of its errors within 2 %: the exact recursion and the filter agree on the same model
+@pytest.mark.parametrize(("mode", "tol"), [("constant", 1e-3), ("kalman", 0.02)])
+def test_a_linear_rows_own_covariance_is_its_exact_one(mode, tol):
+    # Told the truth, a linear row's streamed P is the exact covariance of its errors: the constant loop's
+    # Joseph form of its fixed gains to 1e-3 (measured: 1e-6 in outages, 1.3e-4 with GPS), the kalman
+    # mode's (Φ to second order, Q to third, continuous-time baro bias) within 2 %: two implementations
+    # of one model that agree
     errors, rates = SensorErrors(), Rates()
-    nav = truth_nav(errors, rates, mode="kalman")
+    nav = truth_nav(errors, rates, mode=mode)
     model = ex.TruthModel.of(errors, rates.imu_hz, rates.baro_hz, 45.0)
     n = 6000
     gps_ok = np.ones(n + 1, dtype=bool)
     gps_ok[3000:4000] = False
     var_h, var_v = ex.closed_loop_covariance(nav, model, n, 10, 10, 10, gps_ok, True, 45.0)
     vc = VerticalChannel.single(nav, 0.0, 0.0, 45.0)
-    own = []
-    for k in range(1, n + 1):
-        vc.propagate(vc.grav.g(0.0), 0.01)
-        if k % 10 == 0:
-            vc.h = vc.v = vc.ab = vc.bb = 0.0
-            vc.baro_update(0.0, 0.1, bool(gps_ok[k]))
-            if gps_ok[k]:
-                vc.gps_update(0.0, 0.0)
-            own.append(vc.alt_std_m ** 2)
-    own_arr = np.array(own)
-    assert np.all(np.abs(own_arr[200:] / var_h[200:] - 1) < 0.02)
+    own_h, own_v = [], []
+    for k in range(10, n + 1, 10):
+        vc.propagate(vc.grav.g(0.0), 0.1)
+        vc.h = vc.v = vc.ab = vc.bb = 0.0
+        vc.baro_update(0.0, 0.1, bool(gps_ok[k]))
+        if gps_ok[k]:
+            vc.gps_update(0.0, 0.0)
+        own_h.append(vc.alt_std_m ** 2)
+        own_v.append(vc.vz_std_mps ** 2)
     assert var_v.shape == var_h.shape == (600,)
+    assert np.all(np.abs(np.array(own_h)[200:] / var_h[200:] - 1) < tol)
+    assert np.all(np.abs(np.array(own_v)[200:] / var_v[200:] - 1) < tol)
 
 
 def test_no_exact_rows_for_a_scale_factor_error(capsys):
