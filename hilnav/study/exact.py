@@ -11,10 +11,11 @@ things can be computed exactly rather than estimated from runs:
 * :func:`closed_loop_covariance`: the true error covariance of a row whose gains do not depend on the
   data (the ``constant`` and ``kalman`` modes), by the covariance recursion of the linear closed loop
   with the true noise: Σ ← Φ Σ Φᵀ + Q between samples, Σ ← (I - K H) Σ (I - K H)ᵀ + K R Kᵀ at each
-  update, with K the gain the row's filter applies at that update. The gains are taken from the row's own
-  VerticalChannel run on the study's schedule with zero innovations (its covariance and so its gains do
-  not depend on the data; its gain trace records them). Its altitude variance, averaged over the outage
-  samples, is the exact outage mean square that the Monte Carlo rms estimates.
+  update, with K the gain the row's filter applies at that update. The study takes the gains from its
+  own batch (run 0's filter of each such row: the covariance, and so the gains, of a linear row depend on
+  the schedule only, unless a gate rejects a sample); :func:`oracle_gains` computes them without a
+  study. Its altitude variance, averaged over the outage samples, is the exact outage mean square that
+  the Monte Carlo rms estimates.
 
 Error state, up-positive (estimate minus truth; the biases are truth minus estimate, as in vertical.py)::
 
@@ -38,6 +39,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -129,10 +131,11 @@ def _joseph(sigma: np.ndarray, k: np.ndarray, h: np.ndarray, r: float) -> np.nda
 
 
 def _baro_bias_step(sigma: np.ndarray, p: float, q: float) -> np.ndarray:
+    """The baro bias's step B ← p·B + √q·n on Σ (6, 6) or a stack of them (..., 6, 6)."""
     out = sigma.copy()
-    out[3, :] *= p
-    out[:, 3] *= p
-    out[3, 3] += q
+    out[..., 3, :] *= p
+    out[..., :, 3] *= p
+    out[..., 3, 3] += q
     return out
 
 
@@ -233,77 +236,107 @@ class OptimalFilter:
         return math.sqrt(self.P[1, 1])
 
 
-def closed_loop_covariance(
-    nav: NavConfig,
-    model: TruthModel,
-    n_steps: int,
-    baro_div: int,
-    gps_div: int,
-    stats_div: int,
-    gps_ok: np.ndarray,
-    gps_velocity: bool,
-    lat_deg: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The true variances (altitude m², velocity m²/s²) of a linear row at every statistics instant.
+class Schedule:
+    """The runner's schedule (hilnav.study.runner): IMU step k = 1..n_steps propagates, then fuses the baro
+    at k % baro_div == 0 and a fix at k % gps_div == 0 where gps_ok[k] (altitude, then velocity when fed),
+    then records at k % stats_div == 0."""
 
-    ``nav`` must be a mode of :data:`LINEAR_MODES`; ``gps_ok`` (n_steps + 1,) says where fixes are fed.
-    The schedule is the runner's (hilnav.study.runner): step k = 1..n_steps propagates, then fuses the
-    baro at k % baro_div == 0 and a fix at k % gps_div == 0 where gps_ok[k], then records.
-    """
-    if nav.mode not in LINEAR_MODES:
-        raise ValueError(f"closed_loop_covariance: mode {nav.mode!r} has data-dependent gains; "
-                         f"only {', '.join(LINEAR_MODES)} have an exact covariance recursion")
-    dt = model.dt_s
-    # the row's own filter on the schedule with zero innovations: its gains, in the order applied
-    vc = VerticalChannel.single(nav, 0.0, 0.0, lat_deg)
-    trace: list[tuple[float, float, float, float]] = []
+    def __init__(self, n_steps: int, baro_div: int, gps_div: int, stats_div: int, gps_ok: np.ndarray,
+                 gps_velocity: bool) -> None:
+        self.n_steps, self.baro_div, self.gps_div, self.stats_div = n_steps, baro_div, gps_div, stats_div
+        self.gps_ok = gps_ok
+        self.gps_velocity = gps_velocity
+
+    def events(self) -> Any:
+        """(k, steps since the previous event, baro now, GPS now, record now) at every event step."""
+        pending = 0
+        for k in range(1, self.n_steps + 1):
+            pending += 1
+            baro = k % self.baro_div == 0
+            gps = k % self.gps_div == 0 and bool(self.gps_ok[k])
+            stat = k % self.stats_div == 0
+            if baro or gps or stat:
+                yield k, pending, baro, gps, stat
+                pending = 0
+
+
+def oracle_gains(navs: Sequence[NavConfig], schedule: Schedule, dt_s: float, lat_deg: float) -> list[np.ndarray]:
+    """The gains the rows' own filters apply on the schedule, one (rows, 4) array (k0..k3) per update in
+    the order applied: their VerticalChannel run with zero innovations (the covariance, and so the gains,
+    of a linear row do not depend on the data). The study takes the same gains from its own batch."""
+    zeros = np.zeros(len(navs))
+    vc = VerticalChannel.batch(list(navs), zeros, zeros, lat_deg)
+    trace: list[tuple[Any, Any, Any, Any]] = []
     vc.gain_trace = trace
+    g_rest = vc.grav.g(0.0)
+    for k, pending, baro, gps, _ in schedule.events():
+        vc.propagate(g_rest, pending * dt_s)  # time only: the state is zeroed before each update
+        if baro:
+            vc.h, vc.v, vc.ab, vc.bb = zeros.copy(), zeros.copy(), zeros.copy(), zeros.copy()
+            vc.baro_update(zeros, schedule.baro_div * dt_s, bool(schedule.gps_ok[k]))
+        if gps:
+            vc.h, vc.v, vc.ab, vc.bb = zeros.copy(), zeros.copy(), zeros.copy(), zeros.copy()
+            vc.gps_update(zeros, zeros if schedule.gps_velocity else None)
+    return [gains_of(g, len(navs), np.arange(len(navs))) for g in trace]
+
+
+def gains_of(k4: tuple[Any, Any, Any, Any], n: int, select: np.ndarray) -> np.ndarray:
+    """(len(select), 4): one update's gains (k0..k3) of a VerticalChannel of n filters, at ``select``."""
+    return np.stack([np.broadcast_to(np.asarray(x, dtype=float), (n,))[select] for x in k4], axis=1)
+
+
+def closed_loop_covariance(
+    gains: Sequence[np.ndarray],
+    model: TruthModel,
+    schedule: Schedule,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The true variances (altitude m², velocity m²/s²) of linear rows at every statistics instant, each
+    (rows, times), from the gains (rows, 4) they applied at each update of the schedule, in order
+    (:func:`oracle_gains`, or the study's own batch). All rows at once: Σ is a (rows, 6, 6) array.
+    """
+    if not gains:
+        raise ValueError("closed_loop_covariance: no gains (a schedule without updates)")
+    n_rows = gains[0].shape[0]
     prop = _Propagator(model)
     p_b, q_b = model.baro_transition()
     e = model.errors
     r_baro, r_alt, r_vel = e.baro.noise_m ** 2, e.gps.alt_noise_m ** 2, e.gps.vel_noise_mps ** 2
-    sigma = model.initial()
-    pending = 0
+    sigma = np.repeat(model.initial()[None], n_rows, axis=0)
     baro_started = False
-    var_h: list[float] = []
-    var_v: list[float] = []
+    var_h: list[np.ndarray] = []
+    var_v: list[np.ndarray] = []
+    it = iter(gains)
 
-    def zero_state() -> None:
-        vc.h = vc.v = vc.ab = vc.bb = 0.0
-
-    def apply(h_vec: np.ndarray, r: float) -> np.ndarray:
-        k3 = trace.pop(0)
+    def apply(sig: np.ndarray, h_vec: np.ndarray, r: float) -> np.ndarray:
         # vertical.py corrects h -= k0·nu, v -= k1·nu, ab += k2·nu, bb += k3·nu: on z = [eh, ev,
-        # bias - ab, B - bb, ...] that is z -= K·nu with K = (k0, k1, k2, k3, 0, 0)
-        k = np.array([k3[0], k3[1], k3[2], k3[3], 0.0, 0.0])
-        return _joseph(sigma, k, h_vec, r)
+        # bias - ab, B - bb, ...] that is z -= K·nu with K = (k0, k1, k2, k3, 0, 0); Joseph form for
+        # any gain: Σ - K cᵀ - c Kᵀ + (hᵀc + R) K Kᵀ with c = Σ h
+        k = np.zeros((n_rows, N_STATES))
+        k[:, :4] = next(it)
+        c = sig @ h_vec
+        s = c @ h_vec + r
+        kc = k[:, :, None] * c[:, None, :]
+        out = sig - kc - np.swapaxes(kc, 1, 2) + s[:, None, None] * k[:, :, None] * k[:, None, :]
+        return 0.5 * (out + np.swapaxes(out, 1, 2))
 
-    for k in range(1, n_steps + 1):
-        pending += 1
-        baro_now = k % baro_div == 0
-        gps_now = k % gps_div == 0 and bool(gps_ok[k])
-        if baro_now or gps_now or k % stats_div == 0:
-            sigma = prop(sigma, pending)
-            vc.propagate(vc.grav.g(0.0), pending * dt)  # time only: the state is zeroed below
-            pending = 0
-        if baro_now:
-            zero_state()
-            vc.baro_update(0.0, baro_div * dt, bool(gps_ok[k]))
+    for _, pending, baro, gps, stat in schedule.events():
+        phi_n, q_n = prop.over(pending)
+        sigma = phi_n @ sigma @ phi_n.T + q_n
+        if baro:
             if baro_started:
                 sigma = _baro_bias_step(sigma, p_b, q_b)
             baro_started = True
-            if trace:  # a gain was applied (the filter always updates with a zero innovation)
-                sigma = apply(H_BARO, r_baro)
-        if gps_now:
-            zero_state()
-            vc.gps_update(0.0, 0.0 if gps_velocity else None)
-            sigma = apply(H_GPS_ALT, r_alt)
-            if gps_velocity:
-                sigma = apply(H_GPS_VEL, r_vel)
-        if k % stats_div == 0:
-            var_h.append(float(sigma[0, 0]))
-            var_v.append(float(sigma[1, 1]))
-    return np.array(var_h), np.array(var_v)
+            sigma = apply(sigma, H_BARO, r_baro)
+        if gps:
+            sigma = apply(sigma, H_GPS_ALT, r_alt)
+            if schedule.gps_velocity:
+                sigma = apply(sigma, H_GPS_VEL, r_vel)
+        if stat:
+            var_h.append(sigma[:, 0, 0].copy())
+            var_v.append(sigma[:, 1, 1].copy())
+    if next(it, None) is not None:
+        raise ValueError("closed_loop_covariance: more gains than updates in the schedule")
+    return np.array(var_h).T, np.array(var_v).T
 
 
 def outage_rms(var: np.ndarray, t_s: np.ndarray, windows: Sequence[tuple[float, float]] | None,

@@ -151,6 +151,12 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
     if model is not None and scen.optimum_row:
         opt = ex.OptimalFilter(model, draws.init_alt_err_m, draws.init_vz_err_mps)
     n_out = n_rows + (opt is not None)
+    # the rows with data-independent gains: run 0's filter of each records its gains for the exact
+    # covariance recursion (hilnav.study.exact.closed_loop_covariance)
+    linear = [r for r, row in enumerate(scen.rows) if row.nav.mode in ex.LINEAR_MODES] if (
+        model is not None and scen.exact) else []
+    linear_el = np.array(linear, dtype=np.int64) * runs
+    gains: list[np.ndarray] = []
     configs = [row.nav for row in scen.rows for _ in range(runs)]
     vc = VerticalChannel.batch(
         configs,
@@ -158,6 +164,10 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
         np.tile(vz_true[0] + draws.init_vz_err_mps, n_rows),
         lat_deg=scen.profile.lat_deg,
     )
+    trace: list[tuple[Any, Any, Any, Any]] = []
+    if linear:
+        vc.gain_trace = trace
+    n_el = n_rows * runs
 
     rec_steps = np.arange(stats_div, n_steps + 1, stats_div)
     n_rec = rec_steps.size
@@ -209,6 +219,9 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
                 vc.gps_update(np.tile(gps_alt[:, jg], n_rows), None if fix_vz is None else np.tile(fix_vz, n_rows))
                 if opt is not None:
                     opt.gps_update(gps_alt[:, jg] - alt_true[k], None if fix_vz is None else fix_vz - vz_true[k])
+            if trace:
+                gains.extend(ex.gains_of(g, n_el, linear_el) for g in trace)
+                trace.clear()
             if stat:
                 err_alt[:n_rows, :, rec] = (vc.alt_m - alt_true[k]).reshape(n_rows, runs)
                 err_vz[:n_rows, :, rec] = (vc.vz_up_mps - vz_true[k]).reshape(n_rows, runs)
@@ -235,12 +248,11 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
         names = (*names, OPTIMUM_ROW)
         # the optimum's own P is the exact covariance of its errors (the filter of the true model)
         exact_var[OPTIMUM_ROW] = (std_alt[n_rows, 0] ** 2, std_vz[n_rows, 0] ** 2)
-    if model is not None and scen.exact:
-        for row in scen.rows:
-            if row.nav.mode in ex.LINEAR_MODES:
-                exact_var[row.name] = ex.closed_loop_covariance(
-                    row.nav, model, n_steps, baro_div, gps_div, stats_div, gps_ok, use_gps_vel,
-                    scen.profile.lat_deg)
+    if gains and model is not None:
+        schedule = ex.Schedule(n_steps, baro_div, gps_div, stats_div, gps_ok, use_gps_vel)
+        var_h, var_v = ex.closed_loop_covariance(gains, model, schedule)
+        for i, r in enumerate(linear):
+            exact_var[scen.rows[r].name] = (var_h[i], var_v[i])
     return StudyResult(
         scenario=scen,
         names=names,

@@ -97,7 +97,11 @@ def test_a_linear_rows_own_covariance_is_its_exact_one(mode, tol):
     n = 6000
     gps_ok = np.ones(n + 1, dtype=bool)
     gps_ok[3000:4000] = False
-    var_h, var_v = ex.closed_loop_covariance(nav, model, n, 10, 10, 10, gps_ok, True, 45.0)
+    schedule = ex.Schedule(n, 10, 10, 10, gps_ok, True)
+    gains = ex.oracle_gains([nav, nav], schedule, 0.01, 45.0)
+    both_h, both_v = ex.closed_loop_covariance(gains, model, schedule)
+    assert np.array_equal(both_h[0], both_h[1])  # the rows of one call do not interact
+    var_h, var_v = both_h[0], both_v[0]
     vc = VerticalChannel.single(nav, 0.0, 0.0, 45.0)
     own_h, own_v = [], []
     for k in range(10, n + 1, 10):
