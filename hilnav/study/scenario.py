@@ -421,10 +421,10 @@ def scenario_to_mapping(scen: Scenario) -> dict[str, Any]:
 
 
 def scenario_toml(scen: Scenario) -> str:
-    """The scenario as a TOML file (rows as an array of tables)."""
+    """The scenario as a TOML file (rows as an array of tables; refused rows as comments, not run)."""
     m = scenario_to_mapping(scen)
     rows = m.pop("rows")
-    text = dumps_toml(m)
+    text = "".join(f"# refused row {name}: {why}\n" for name, why in scen.refused) + dumps_toml(m)
     for r in rows:
         text += "\n[[rows]]\n" + dumps_toml(r)
     return text

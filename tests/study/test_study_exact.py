@@ -141,6 +141,8 @@ def test_a_row_with_an_unstable_reachable_set_is_refused_and_reported(tmp_path, 
     rep = json.loads(out.read_text())
     assert "sinh" not in rep["modes"] and rep["refused"][0][0] == "sinh"
     assert "sinh-paper-kf" in rep["modes"]  # its outage set is explicit, Dmax does not touch it
+    assert main([*SMALL, "--dmax-m", "3", "--dump-scenario"]) == 0
+    assert capsys.readouterr().out.startswith("# refused row sinh: ")
     # the paper's literal tanh law (no floor) can reach C1 = C2 = 0: refused
     assert main([*SMALL, "--rows", "constant,tanh", "--set", "nav.adaptive_min_ratio=0"]) == 0
     assert "refused row tanh:" in capsys.readouterr().out
