@@ -54,6 +54,10 @@ PAPER = Preset(
         "gps_alt_noise_m": 0.05,
         "gps_vel_noise_mps": 1e-3,
         "gps_vel_noise_floor_mps": 0.05,
+        "baro_offset_tau_s": 0.0,
+        "sinh_clamp_x": 4.0,
+        "tilt_gate_mps2": 0.5,
+        "tilt_turn_gate_radps": 0.05,
     },
 )
 
@@ -76,6 +80,9 @@ PAPER_EXPERIMENT = Preset(
         "c2_kf": 3.2e-4,
         "dmax_m": 1.25,
         "b_per_m": 1.0,
+        # the paper's literal loop, as in the paper preset: no house extension, sinh clamped at x = 4
+        "baro_offset_tau_s": 0.0,
+        "sinh_clamp_x": 4.0,
     },
 )
 

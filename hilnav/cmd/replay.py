@@ -4,7 +4,10 @@ LOG is a hilnav recording (a directory, or one ``.hrec`` file), an ArduPilot Dat
 (``.bin``/``.log``) or a PX4 ULog (``.ulg``), recognised by content. ``--outage START:END`` removes
 GPS in a window (seconds from the log start, or from the first valid fix with ``--outage-origin
 gps``), as the paper did; ``--from``/``--to`` cut the log (seconds from its start), e.g. before a
-crash. ``--config FILE`` reads the estimator settings from the ``[nav]`` table of a service config.
+crash. ``--config FILE`` reads the estimator settings from the ``[nav]`` table of a service config,
+``--preset NAME`` lays a named preset over them (``paper``: the paper's simulation), and ``--noise
+auto`` (the default without --preset) identifies the noise model from the log itself and designs the
+gains from it before navigating.
 """
 
 from __future__ import annotations
@@ -14,7 +17,6 @@ import json
 import math
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 from hilnav.configload import ConfigError, from_mapping, read_toml
@@ -43,6 +45,13 @@ def _mode(text: str) -> str:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("log", nargs="?", metavar="LOG", help="recording directory, .hrec, .bin, .log or .ulg")
     parser.add_argument("--config", metavar="FILE", help="service config whose [nav] table sets the estimator")
+    from hilnav.presets import add_preset_argument
+
+    add_preset_argument(parser)
+    parser.add_argument("--noise", choices=("auto", "config"), default=None,
+                        help="auto (the default without --preset): identify the noise model from the log and "
+                        "design the gains from it before navigating; config (the default with --preset): the "
+                        "config's noise and gains")
     parser.add_argument("--mode", action="append", type=_mode, default=[], metavar="MODE",
                         help=f"estimator mode ({', '.join(MODES)} or all); repeatable; default: the config's")
     parser.add_argument("--outage", action="append", type=_window, default=[], metavar="START:END",
@@ -65,9 +74,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gps-instance", type=int, default=0, metavar="N", help="GPS instance in the log (0)")
     parser.add_argument("--bench", action="store_true",
                         help="measure replay speed (own recording, shared logs) and print it as JSON")
-    from hilnav.presets import add_preset_argument
-
-    add_preset_argument(parser)
 
 
 def load_nav_config(path: str | None) -> NavConfig:
@@ -86,6 +92,22 @@ def load_nav_config(path: str | None) -> NavConfig:
     except ValueError as exc:
         raise ConfigError("nav.gain_source", path, f"the gains designed from the noise model: {exc}") from None
     return cfg  # unresolved: replay designs the gains for each mode's own law (replay.run.mode_config)
+
+
+def _identified(log: Any, nav: NavConfig) -> tuple[NavConfig, str]:
+    """``--noise auto``: the config with the noise identified from the log and gains designed from it
+    (hilnav.calib.fromlog); the config itself, and why, when the design is refused."""
+    from hilnav.calib.fromlog import apply_noise, identify_log
+
+    found = identify_log(log.samples, nav.still_gyro_radps)
+    try:
+        out = apply_noise(nav, found)
+    except ValueError as exc:
+        return nav, f"the gains designed from the identified noise are refused ({exc}); the config's kept"
+    text = (f"identified from the log: accel {out.accel_noise_mps2:.3g} m/s² per sample at {out.accel_rate_hz:.3g} Hz"
+            f", baro {out.baro_noise_m:.3g} m, GPS altitude {out.gps_alt_noise_m:.3g} m ({found.gps_alt_source}), "
+            f"GPS velocity {out.gps_vel_noise_mps:.3g} m/s; gains C1 {out.c1:.4g}, C2 {out.c2:.4g}, C3 {out.c3:.4g}")
+    return out, "; ".join([text, *found.notes])
 
 
 def _fmt(stats: dict[str, Any]) -> str:
@@ -111,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
     from hilnav.replay.run import ReplaySettings, replay
     from hilnav.study import experiment
 
-    preset = getattr(args, "preset", None)
+    preset = args.preset
     paper_exp = preset == experiment.PRESET
     if args.outage_at is not None and not paper_exp:
         print(f"hilnav replay: --outage-at places the outages of --preset {experiment.PRESET}; "
@@ -121,13 +143,17 @@ def run(args: argparse.Namespace) -> int:
         print(f"hilnav replay: --preset {experiment.PRESET} places its own two outages (11 s and 25 s, 10 s "
               "apart): move them with --outage-at S, not --outage", file=sys.stderr)
         return 2
+    nav = nav_for(preset, load_nav_config(args.config))
+    noise = args.noise or ("config" if preset else "auto")
     modes = tuple(MODES) if "all" in args.mode else tuple(dict.fromkeys(args.mode))
+    noise_note = None
     notes: list[str] = []
     try:
-        nav = nav_for(preset, load_nav_config(args.config))
         start = time.perf_counter()
         log = load_log(args.log, args.imu_instance, args.baro_instance, args.gps_instance)
         load_s = time.perf_counter() - start
+        if noise == "auto":
+            nav, noise_note = _identified(log, nav)
         outages = tuple(args.outage)
         if paper_exp:
             outages, notes = experiment.plan(log, args.t_from, args.t_to, args.outage_at)
@@ -144,13 +170,15 @@ def run(args: argparse.Namespace) -> int:
         print(f"hilnav replay: {exc}", file=sys.stderr)
         return 2
     rep = report(res)
-    out = sys.stderr if args.json == "-" else sys.stdout
+    out = sys.stdout  # under --json - hilnav.cli.main has sent it to stderr
     print(f"{log.path}: {log.format}, {res.duration_s:.1f} s, {res.samples_fed} samples, "
           f"{len(res.gps_removed)} GPS fixes removed; read {res.load_s:.2f} s + replay {res.wall_s:.2f} s "
           f"({res.x_real_time:.0f}x real time)",
           file=out)
     for note in [*log.notes, *notes]:
         print(f"  note: {note}", file=out)
+    if noise_note:
+        print(f"  noise: {noise_note}", file=out)
     bookkeeping = ("recording_records", "recording_files", "recording_sessions")
     irregular = {
         k: v for k, v in log.counters.items() if v and not k.endswith("_samples") and k not in bookkeeping
@@ -185,9 +213,13 @@ def run(args: argparse.Namespace) -> int:
         if args.csv:
             write_csv(res, args.csv)
         if args.json == "-":
-            print(json.dumps(rep, indent=2))
+            from hilnav.cli import write_json_output
+
+            write_json_output(rep, "-")
         elif args.json and paper_exp:  # the report with Table 3
-            Path(args.json).write_text(json.dumps(rep, indent=2) + "\n")
+            from hilnav.cli import write_json_output
+
+            write_json_output(rep, args.json)
         elif args.json:
             write_json(res, args.json)
         if args.plot:

@@ -30,6 +30,7 @@ Discretisation choices [A] (documented in the README):
 
 from __future__ import annotations
 
+import collections
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -95,6 +96,11 @@ def _params(cfg: NavConfig) -> dict[str, Any]:
         "reacq_n": cfg.reacquire_samples,
         "reacq_tol": cfg.reacquire_tol_m,
         "t_baro_max": cfg.max_baro_interval_s,
+        # [H] house extension: the loop modes' baro offset follows GPS (0 = off, the paper's loop)
+        "tau_o": cfg.baro_offset_tau_s,
+        # [H] online measurement-noise adaptation by covariance matching (0 = off)
+        "adapt_n": cfg.noise_adapt_n,
+        "adapt_bound": cfg.noise_adapt_bound,
         "p0": (cfg.init_alt_sigma_m**2, cfg.init_vz_sigma_mps**2, cfg.accel_bias_sigma_mps2**2,
                cfg.baro_bias_sigma_m**2),
     }
@@ -171,6 +177,14 @@ class VerticalChannel:
         self._run_meas: dict[str, Any] = {k: zero * 1.0 for k in _GATES}
         self._was_reset: Any = False
         self._reset_bias: Any = False  # a baro re-acquisition moves the baro bias (GPS valid and accepted)
+        # the latest baro altitude (datum applied) and the time of the last offset step ([H], below)
+        self._baro_meas_m: Any = zero + math.nan
+        self._t_offset_s = 0.0
+        # covariance matching ([H], _matched_r): a window of innovation² − H P⁻ Hᵀ per sensor, one filter only
+        self._adapt: dict[str, collections.deque[float]] = {
+            "baro": collections.deque(maxlen=max(1, params["adapt_n"])),
+            "gps": collections.deque(maxlen=max(1, params["adapt_n"])),
+        }
         # diagnostics of the last updates
         self.baro_innov_m: Any = zero * 1.0
         self.baro_ratio: Any = zero * 1.0
@@ -348,8 +362,9 @@ class VerticalChannel:
         T = min(max(dt_since_last_s, 0.0), pr["t_baro_max"] if max_interval_s is None else max_interval_s)
         h = self.h if h_at_sample_m is None else h_at_sample_m
         nu = h - (baro_alt_m - self.bb)  # Dh
+        self._baro_meas_m = baro_alt_m
         p00, p01, p02, p03, _, _, p13, _, p23, p33 = self.P
-        r = pr["r_baro"]
+        r = self._matched_r("baro", pr["r_baro"])
         c = (p00 - p03, p01 - p13, p02 - p23, p03 - p33)  # P Hᵀ, H = [1, 0, 0, -1]
         hph = c[0] - c[3]
         s = hph + r if not self.is_batch and hph >= 0.0 else self._floor_innov_var(hph, r)
@@ -362,6 +377,7 @@ class VerticalChannel:
         use = self._gate("baro", abs(nu) <= pr["gate_baro"], baro_alt_m - self.bb, r, pr["reacq_tol"], resumed)
         if use is False:
             return
+        self._match("baro", nu, c[0] - c[3])
         if use is not True:  # a batch: zero the innovation where h was reset onto the measurement
             nu = xp.where(self._was_reset, 0.0, nu)
         elif self._was_reset:
@@ -565,6 +581,7 @@ class VerticalChannel:
         kal = pr["is_kalman"]
         # altitude
         r = pr["r_gps_h"] if alt_sigma_m is None else xp.maximum(alt_sigma_m * alt_sigma_m, pr["r_gps_h_floor"])
+        r = self._matched_r("gps", r)
         h = self.h if h_at_sample_m is None else h_at_sample_m
         nu = h - alt_m
         p00 = self.P[0]
@@ -579,6 +596,7 @@ class VerticalChannel:
             nu = 0.0
         k1_alt: Any = 0.0
         if use is not False:
+            self._match("gps", nu, self.P[0])
             p00, p01, p02, p03 = self.P[0], self.P[1], self.P[2], self.P[3]
             s = p00 + r if not self.is_batch and p00 >= 0.0 else self._floor_innov_var(p00, r)
             g = 1.0 / s if use is True else xp.where(use, 1.0 / s, 0.0)
@@ -586,6 +604,7 @@ class VerticalChannel:
             k1_alt = p01 * g
             self._joseph(p00 * g, p01 * g, p02 * g, k3, (p00, p01, p02, p03), s)
             self._correct(p00 * g, k1_alt, p02 * g, k3, nu)
+            self._follow_gps_offset(alt_m, use)
         # vertical velocity
         if vz_up_mps is None or use is False:
             return
@@ -613,6 +632,47 @@ class VerticalChannel:
         k3 = xp.where(kal, p13 * g, 0.0) if self.is_batch else (p13 * g if kal else 0.0)
         self._joseph(p01 * g, p11 * g, p12 * g, k3, (p01, p11, p12, p13), s)
         self._correct(p01 * g, p11 * g, p12 * g, k3, nu_v)
+
+    def _match(self, which: str, nu: Any, hph: Any) -> None:
+        """[H] Covariance matching (Mehra 1972; Myers & Tapley 1976): E[ν²] = H P⁻ Hᵀ + R, so the mean of
+        ν² − H P⁻ Hᵀ over the last ``noise_adapt_n`` innovations estimates R. One filter only (the
+        study's batches keep R fixed); off with noise_adapt_n = 0."""
+        if self.p["adapt_n"] <= 0 or self.is_batch:
+            return
+        e = float(nu) * float(nu) - float(hph)
+        if math.isfinite(e):
+            self._adapt[which].append(e)
+
+    def _matched_r(self, which: str, r0: Any) -> Any:
+        """R for the next update: the matched estimate, bounded to [r0 / b, r0 · b] (b = noise_adapt_bound)
+        around the configured (or receiver's) r0, once the window is full; r0 before."""
+        n = self.p["adapt_n"]
+        window = self._adapt[which]
+        if n <= 0 or self.is_batch or len(window) < n:
+            return r0
+        b = self.p["adapt_bound"]
+        return min(max(sum(window) / n, r0 / b), r0 * b)
+
+    def _follow_gps_offset(self, alt_m: Any, use: Any) -> None:
+        """[H] House extension (not in the paper): in the loop modes (constant, tanh, sinh) the baro
+        offset bb follows GPS while GPS is valid, as a first-order low-pass of (baro - bb) - GPS with
+        time constant ``baro_offset_tau_s``, one step per accepted fix; it is frozen in outages. Without
+        it the loop keeps the datum learnt at alignment, so a GPS loss after the baro has drifted against
+        GPS (metres over minutes on a real board) pulls the altitude onto the stale datum: a jump. The
+        ``kalman`` mode estimates bb in its filter instead. bb is moved outside the filter's update (its
+        covariance row is not), as the deterministic correction it is."""
+        tau = self.p["tau_o"]
+        if tau <= 0.0:
+            return
+        dt = self.t_s - self._t_offset_s
+        self._t_offset_s = self.t_s
+        w = min(max(dt, 0.0) / tau, 1.0)
+        resid = (self._baro_meas_m - self.bb) - alt_m
+        if self.is_batch:
+            move = use & ~self.p["is_kalman"] & np.isfinite(resid)
+            self.bb = self.bb + np.where(move, w * np.where(move, resid, 0.0), 0.0)
+        elif use and not self.p["is_kalman"] and math.isfinite(resid):
+            self.bb = self.bb + w * resid
 
     # ------------------------------------------------------------------ outputs
     @property

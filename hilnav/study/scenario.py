@@ -39,6 +39,7 @@ import numpy as np
 
 from hilnav.configload import ConfigError, dumps_toml, from_mapping, read_toml, to_mapping
 from hilnav.nav.config import NavConfig
+from hilnav.presets import PAPER
 from hilnav.study.draws import SensorErrors
 
 #: SPEC §7 profile: vertical-acceleration pulses (start s, length s, m/s²), a Fig. 3 analogue
@@ -199,8 +200,9 @@ def truth_nav_fields(errors: SensorErrors, rates: Rates) -> dict[str, float]:
 
 
 def truth_nav(errors: SensorErrors, rates: Rates, **changes: Any) -> NavConfig:
-    """NavConfig defaults with the truth's noise model (:func:`truth_nav_fields`) and ``changes``."""
-    return NavConfig().with_(**{"mode": "constant", **truth_nav_fields(errors, rates), **changes})
+    """The study's base config: the paper's simulation settings (the ``paper`` preset: its gain set and
+    its literal loop), the truth's noise model (:func:`truth_nav_fields`), then ``changes``."""
+    return NavConfig().with_(**{**PAPER.nav, "mode": "constant", **truth_nav_fields(errors, rates), **changes})
 
 
 @dataclass(frozen=True, slots=True)
@@ -332,8 +334,11 @@ def scenario_from_mapping(
         raise ConfigError("nav", source, f"expected a table of NavConfig fields, got {nav_map!r}")
     rates = from_mapping(Rates, data.get("rates", {}), source, prefix="rates")
     errors = from_mapping(SensorErrors, data.get("errors", {}), source, prefix="errors")
-    # the filter is told the truth unless the scenario's [nav] says otherwise (issue 14)
-    nav_map = {**truth_nav_fields(errors, rates), **nav_map}
+    # the study's [nav] starts from the paper's simulation settings (the paper preset: its gains and its
+    # literal loop; not the shipped real-board defaults), and the filter is told the truth unless the
+    # scenario's [nav] says otherwise (issue 14)
+    paper = {k: v for k, v in PAPER.nav.items() if k != "mode"}
+    nav_map = {**paper, **truth_nav_fields(errors, rates), **nav_map}
     # [nav] alone is validated as a constant-gain config: a Dmax that suits only some rows' laws is
     # refused in those rows, not in the shared table
     base_nav = from_mapping(NavConfig, {"mode": "constant", **nav_map}, source, prefix="nav")

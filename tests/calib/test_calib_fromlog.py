@@ -46,17 +46,20 @@ def test_correlated_gps_error_is_inflated() -> None:
 
 def test_nav_from_log_designs_gains_from_the_identified_noise() -> None:
     log = synth_log(seed=4, flight_accel_noise_mps2=0.5)
-    nav, info = nav_from_log(log, NavConfig())
-    assert nav.gain_source == "manual"  # designed, then fixed
+    configs, info = nav_from_log(log, NavConfig(), ("constant", "kalman"))
+    nav = configs["constant"]
+    assert isinstance(nav, NavConfig) and nav.gain_source == "manual"  # designed, then fixed
     assert nav.accel_noise_mps2 == pytest.approx(info["accel_flight_mps2"])
     assert nav.accel_rate_hz == pytest.approx(50.0)
     assert nav.baro_noise_m == pytest.approx(info["baro_noise_m"])
-    assert nav.c1 != NavConfig().c1
     # the same noise through the design code directly gives the same gains
-    from hilnav.calib.design import designed_nav
+    from hilnav.calib.design import design_gains
+    from hilnav.calib.model import NoiseModel
 
-    again = designed_nav(nav, nav.baro_rate_hz)
-    assert (again.c1, again.c2, again.c3) == pytest.approx((nav.c1, nav.c2, nav.c3))
+    g = design_gains(NoiseModel.from_nav(nav), nav.dmax_m, nav.baro_rate_hz).gains
+    assert (nav.c1, nav.c2, nav.c3) == pytest.approx((g.c1, g.c2, g.c3))
+    # every mode gets its own outage set by the Dmax rule
+    assert nav.c1_kf == 0.0 and configs["kalman"].mode == "kalman"
 
 
 def test_a_log_without_sensors_identifies_nothing_and_keeps_the_config() -> None:
@@ -72,3 +75,17 @@ def test_identified_values_are_clipped_to_their_bounds() -> None:
     found = identify_log(log.samples)
     assert found.baro_noise_m == pytest.approx(0.02)
     assert any("baro_noise_m" in n and "clipped" in n for n in found.notes)
+
+
+def test_the_services_alignment_identification_keeps_the_configs_accelerometer() -> None:
+    from hilnav.calib.fromlog import nav_from_alignment
+
+    log = synth_log(seed=6, duration_s=30.0, ground_s=30.0, baro=BaroErrors(noise_m=0.2, bias_m=0.0))
+    nav = NavConfig()
+    out, _ = nav_from_alignment(log.samples, nav)
+    assert out.accel_noise_mps2 == nav.accel_noise_mps2  # the rest noise is no model of the flight's
+    assert out.baro_noise_m == pytest.approx(0.2, rel=0.15)
+    assert out.baro_rate_hz == pytest.approx(10.0)
+    # too little to go on: the config itself
+    same, _ = nav_from_alignment([], nav)
+    assert (same.baro_noise_m, same.gps_alt_noise_m) == (nav.baro_noise_m, nav.gps_alt_noise_m)
