@@ -56,6 +56,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"estimator mode ({', '.join(MODES)} or all); repeatable; default: the config's")
     parser.add_argument("--outage", action="append", type=_window, default=[], metavar="START:END",
                         help="remove GPS in this window (s); repeatable")
+    parser.add_argument("--outage-at", type=float, metavar="S",
+                        help="with --preset paper-experiment: start its two outages (11 s, 10 s gap, 25 s) at "
+                        "S seconds from the log start (default: placed automatically in flight)")
     parser.add_argument("--outage-origin", choices=("log", "gps"), default="log",
                         help="outage times count from the log start (default) or the first valid GPS fix")
     parser.add_argument("--from", dest="t_from", type=float, metavar="S", help="start S seconds into the log")
@@ -128,20 +131,38 @@ def run(args: argparse.Namespace) -> int:
     from hilnav.replay.detect import load_log
     from hilnav.replay.output import report, write_csv, write_json, write_plot
     from hilnav.replay.run import ReplaySettings, replay
+    from hilnav.study import experiment
 
-    nav = nav_for(args.preset, load_nav_config(args.config))
-    noise = args.noise or ("config" if args.preset else "auto")
+    preset = args.preset
+    paper_exp = preset == experiment.PRESET
+    if args.outage_at is not None and not paper_exp:
+        print(f"hilnav replay: --outage-at places the outages of --preset {experiment.PRESET}; "
+              "without it give the windows with --outage START:END", file=sys.stderr)
+        return 2
+    if paper_exp and args.outage:
+        print(f"hilnav replay: --preset {experiment.PRESET} places its own two outages (11 s and 25 s, 10 s "
+              "apart): move them with --outage-at S, not --outage", file=sys.stderr)
+        return 2
+    nav = nav_for(preset, load_nav_config(args.config))
+    noise = args.noise or ("config" if preset else "auto")
     modes = tuple(MODES) if "all" in args.mode else tuple(dict.fromkeys(args.mode))
     noise_note = None
+    notes: list[str] = []
     try:
         start = time.perf_counter()
         log = load_log(args.log, args.imu_instance, args.baro_instance, args.gps_instance)
         load_s = time.perf_counter() - start
         if noise == "auto":
             nav, noise_note = _identified(log, nav)
+        outages = tuple(args.outage)
+        if paper_exp:
+            outages, notes = experiment.plan(log, args.t_from, args.t_to, args.outage_at)
+            modes, refused = experiment.runnable_modes(nav, modes or experiment.MODES)
+            notes += [f"mode {m} refused: {why}" for m, why in refused]
         settings = ReplaySettings(
-            nav=nav, modes=modes, outages=tuple(args.outage), outage_origin=args.outage_origin,
+            nav=nav, modes=modes, outages=outages, outage_origin="log" if paper_exp else args.outage_origin,
             t_from_s=args.t_from, t_to_s=args.t_to, output_hz=args.output_hz,
+            loop_trace=paper_exp and bool(args.plot),
         )
         res = replay(log, settings)
         res.load_s = load_s
@@ -154,7 +175,7 @@ def run(args: argparse.Namespace) -> int:
           f"{len(res.gps_removed)} GPS fixes removed; read {res.load_s:.2f} s + replay {res.wall_s:.2f} s "
           f"({res.x_real_time:.0f}x real time)",
           file=out)
-    for note in log.notes:
+    for note in [*log.notes, *notes]:
         print(f"  note: {note}", file=out)
     if noise_note:
         print(f"  noise: {noise_note}", file=out)
@@ -180,6 +201,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {name:<10s} {f['inputs_rejected']:14d}   {f['repairs']:7d}{f' ({kinds})' if kinds else ''}"
               f"   {f['reinits']:8d} ({f['imu_gap_reinits']}, {f['imu_clock_resets']})"
               f"   {f['gate_resets'] + f['baro_bias_resets'] + f['vel_resets']:8d}", file=out)
+    if paper_exp:
+        rep["paper_experiment"] = {"notes": notes, "table3": experiment.table3(rep["modes"])}
+        print(experiment.format_table3(rep["paper_experiment"]["table3"]), end="", file=out)
     for name, entry in rep["modes"].items():
         rr = entry.get("reproduces_recording")
         if rr:
@@ -192,10 +216,17 @@ def run(args: argparse.Namespace) -> int:
             from hilnav.cli import write_json_output
 
             write_json_output(rep, "-")
+        elif args.json and paper_exp:  # the report with Table 3
+            from hilnav.cli import write_json_output
+
+            write_json_output(rep, args.json)
         elif args.json:
             write_json(res, args.json)
         if args.plot:
             write_plot(res, args.plot)
+            if paper_exp:
+                for p in experiment.write_figures(res, args.plot):
+                    print(f"wrote {p}", file=out)
     except (OSError, ImportError) as exc:
         print(f"hilnav replay: cannot write output: {exc}", file=sys.stderr)
         return 1

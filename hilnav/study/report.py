@@ -6,14 +6,15 @@ seed gives the same JSON bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
 from hilnav.study.runner import StudyResult, run_study
-from hilnav.study.scenario import Scenario, scenario_to_mapping, with_outage_length
-from hilnav.study.table import QUANTITIES
+from hilnav.study.scenario import OPTIMUM_ROW, Scenario, scenario_to_mapping, with_outage_length
+from hilnav.study.table import QUANTITIES, excess_over
 
 #: the paper's Table 2 (SPEC §7) as (max, min, rms); its velocity is the *down* velocity
 PAPER_TABLE2: dict[str, dict[str, tuple[float, float, float]]] = {
@@ -37,6 +38,7 @@ def _clean(obj: Any) -> Any:
 def build_report(result: StudyResult) -> dict[str, Any]:
     """{"runs", "seed", "modes": {row: {"whole"|"outage": {quantity: {max, min, rms}}, "improvement"}}, ...}."""
     sc = result.scenario
+    modes = result.summary()
     return _clean({
         "runs": sc.runs,
         "seed": sc.seed,
@@ -44,8 +46,13 @@ def build_report(result: StudyResult) -> dict[str, Any]:
         "confidence": sc.confidence,
         "error_convention": "estimate minus truth; velocity up-positive (the paper's down-velocity error "
                             "is its negative)",
-        "modes": result.summary(),
+        "modes": modes,
         "nees": result.nees(),
+        "exact": result.exact_summary(),
+        "exact_note": result.exact_note,
+        "excess": excess_over(modes, ("kalman", OPTIMUM_ROW)),
+        "model_mismatch": sc.model_mismatch(),
+        "refused": [list(r) for r in sc.refused],
         "counters": result.counters,
         "paper_table2": {k: {q: dict(zip(("max", "min", "rms"), v)) for q, v in m.items()}
                          for k, m in PAPER_TABLE2.items()},
@@ -111,8 +118,10 @@ def run_sweep(
             if progress is not None:
                 progress((i + frac) / len(points))
 
-        res = run_study(sc, part)
-        out.append({"value": value, "outages": [list(w) for w in sc.outages], "modes": res.summary()})
+        # a sweep tabulates the Monte Carlo rms only: the exact covariances are not computed per point
+        res = run_study(dataclasses.replace(sc, exact=False), part)
+        out.append({"value": value, "outages": [list(w) for w in sc.outages], "modes": res.summary(),
+                    "refused": {name: why for name, why in sc.refused}})
     return out
 
 
@@ -130,7 +139,7 @@ def build_sweep_report(scen: Scenario, key: str, points: list[dict[str, Any]]) -
 
 def format_sweep(points: list[dict[str, Any]], key: str, reference: str) -> str:
     """Outage rms per row versus the swept value, with the paired improvement over the reference."""
-    names = list(points[0]["modes"])
+    names = sweep_names(points)
     lines = []
     width = max(10, len(key))
     for q, label in QUANTITIES:
@@ -139,6 +148,9 @@ def format_sweep(points: list[dict[str, Any]], key: str, reference: str) -> str:
         for p in points:
             cells = []
             for n in names:
+                if n in p.get("refused", {}):
+                    cells.append(f"{'refused':>22}")
+                    continue
                 o = p["modes"][n]["outage"]
                 if o is None:
                     cells.append(f"{'-':>22}")
@@ -147,4 +159,17 @@ def format_sweep(points: list[dict[str, Any]], key: str, reference: str) -> str:
                 cells.append(f"{o[q]['rms']:>12.3f} ({imp:+6.1f}%)")
             lines.append(f"  {p['value']:>{width}g} " + "".join(cells))
         lines.append("")
+    for p in points:
+        for n, why in p.get("refused", {}).items():
+            lines.append(f"refused at {key} = {p['value']:g}: {n}: {why}")
     return "\n".join(lines).rstrip() + "\n"
+
+
+def sweep_names(points: list[dict[str, Any]]) -> list[str]:
+    """Every row of the sweep, run or refused, in the order of first appearance."""
+    names: list[str] = []
+    for p in points:
+        for n in [*p["modes"], *p.get("refused", {})]:
+            if n not in names:
+                names.append(n)
+    return names
