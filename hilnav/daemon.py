@@ -174,7 +174,8 @@ class Service:
             if src is not None:
                 src.attach(rt, self.fusion)
         if self.recorder is not None:
-            rt.start_worker("hilnav-rec", self.recorder.step, self.recorder.finish, wake=self.recorder.wake)
+            # no exit hook: the recording is finished after the last held samples went in (_finish)
+            rt.start_worker("hilnav-rec", self.recorder.step, wake=self.recorder.wake)
         rt.every("health", 1.0, self._health_tick)
         self._mav_wake = rt.schedule("mavlink", self._mavlink_tick)
         self._link_fds: set[int] = set()
@@ -246,7 +247,7 @@ class Service:
             await rt.run(self.duration_s)
         finally:
             self.notifier.notify("STOPPING=1")
-            self.fusion.take_held()  # what the worker read last goes into the recording too
+            self._finish()
             self._close()
             self._log_summary()
         return 0
@@ -269,7 +270,15 @@ class Service:
 
     def close_virtual(self) -> None:
         self.runtime.shutdown()
+        self._finish()
         self._close()
+
+    def _finish(self) -> None:
+        """After the workers stopped: what the I2C worker read last into the fusion step (and so into the
+        recording), then the recording written out and closed, on this thread (its own has ended)."""
+        self.fusion.take_held()
+        if self.recorder is not None:
+            self.recorder.finish()
 
     def _close(self) -> None:
         for closer in (self.component, self.hil_out, self.hil, self.gps_source, self.i2c, self.rig):

@@ -48,3 +48,24 @@ def test_heartbeat_1_hz_and_altitude_20_hz_in_service_time() -> None:
     assert alts, "no ALTITUDE once navigating"
     assert np.median(np.diff(alts)) == pytest.approx(0.05, rel=0.02)
     assert np.mean(np.diff(alts) < 0.0751) > 0.95
+
+
+def test_the_recording_takes_everything_up_to_the_shutdown(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from hilnav.replay.record import read_recording
+    from hilnav.samples import ImuSample
+
+    cfg = hconfig.from_dict({"mavlink": {"outputs": ["udpout:127.0.0.1:9"]}, "record": {"dir": str(tmp_path)}},
+                            "test")
+    svc = Service(cfg, sim=True)
+    svc.open_virtual(VirtualClock())
+    svc.advance_virtual(12.0)
+    svc.close_virtual()
+    rec = svc.recorder
+    assert rec is not None and rec.closed
+    c = rec.counters()
+    assert c["dropped"] == 0 and c["errors"] == 0 and c["queued"] == 0
+    assert c["written"] == rec.put_count  # the samples the hand-off still held at the end are in it too
+    imu = svc.counters()["mpu6050"]["samples"] - svc.counters()["service"]["imu_saturated"]
+    assert imu == svc.estimator.all_counters()["imu"]  # nothing left behind in the hand-off
+    recorded = sum(1 for item in read_recording(tmp_path, (ImuSample,)))
+    assert recorded == imu  # and every IMU sample the drivers delivered is in the file
