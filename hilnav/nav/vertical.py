@@ -180,7 +180,6 @@ class VerticalChannel:
         self._run_m0: dict[str, Any] = {k: zero * 1.0 for k in _GATES}
         self._run_meas: dict[str, Any] = {k: zero * 1.0 for k in _GATES}
         self._was_reset: Any = False
-        self._reset_bias: Any = False  # a baro re-acquisition moves the baro bias (GPS valid and accepted)
         # the latest baro altitude (datum applied) and the time of the last offset step ([H], below)
         self._baro_meas_m: Any = zero + math.nan
         self._t_offset_s = 0.0
@@ -189,6 +188,7 @@ class VerticalChannel:
             "baro": collections.deque(maxlen=max(1, params["adapt_n"])),
             "gps": collections.deque(maxlen=max(1, params["adapt_n"])),
         }
+        self._reset_bias: Any = False  # a baro re-acquisition moves the baro bias (GPS valid and accepted)
         # diagnostics of the last updates
         self.baro_innov_m: Any = zero * 1.0
         self.baro_ratio: Any = zero * 1.0
