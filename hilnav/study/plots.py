@@ -118,6 +118,16 @@ def save_figures(res: StudyResult, outdir: str | Path) -> list[Path]:
     return written
 
 
+def _save(plt: Any, fig: Any, path: str | Path) -> Path:
+    """Lay out, write (creating the directory) and close a figure."""
+    fig.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
 def save_loop_figure(t_s: np.ndarray, traces: dict[str, np.ndarray], outages: Sequence[tuple[float, float]],
                      path: str | Path, title: str) -> Path:
     """Fig. 4: u1 = C1·Dh, u2 = C2·Dh, u3 = C3·Dh (left) and C1, C2, C3 in force (right) over time.
@@ -146,12 +156,7 @@ def save_loop_figure(t_s: np.ndarray, traces: dict[str, np.ndarray], outages: Se
     for j in range(2):
         axes[-1, j].set_xlabel("time (s)")
     fig.suptitle(title)
-    fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save(plt, fig, path)
 
 
 def save_error_traces(traces: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
@@ -172,12 +177,7 @@ def save_error_traces(traces: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray
     axes[0].legend(loc="upper left", fontsize="small")
     axes[0].set_title(title)
     axes[-1].set_xlabel("time (s)")
-    fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save(plt, fig, path)
 
 
 def save_sweep_figure(points: list[dict[str, Any]], key: str, outdir: str | Path, runs: int) -> Path:
