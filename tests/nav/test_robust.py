@@ -16,6 +16,7 @@ from hilnav.nav import Estimator, NavConfig, VerticalChannel
 from hilnav.nav.config import MODES
 from hilnav.nav.gains import Gains, UnstableGains, check_loop, discrete_spectral_radius
 from hilnav.nav.gravity import GravityModel, normal_gravity_mps2
+from hilnav.presets import PAPER
 from hilnav.samples import BaroSample, GpsFix, ImuSample
 
 LAT = 45.0
@@ -66,6 +67,11 @@ def _run(est: Estimator, samples: Iterator[tuple[object, float]]) -> tuple[np.nd
             err.append(sol.alt_m - h)
             sols.append(sol)
     return np.array(ts), np.array(err), sols
+
+
+#: the paper's simulation noise (Table 1) for the tests whose figures are worked out from it; the shipped
+#: defaults are a real board's (noisier GPS, vibration): the same behaviour with other numbers
+TABLE1 = {k: v for k, v in PAPER.nav.items() if k != "mode"}
 
 
 def _aligned(mode: str = "sinh", **cfg: object) -> Estimator:
@@ -235,7 +241,7 @@ def test_every_mode_survives_hostile_streams(seed: int, p_bad: float) -> None:
 # ------------------------------------------------------------------ an honest 1σ
 def test_unaided_the_1sigma_grows_with_the_error():
     """60 s of IMU only: the old estimator kept the 1σ of its last update (0.02 m) while the error grew."""
-    est = _aligned(mode="constant")
+    est = _aligned(mode="constant", **TABLE1)
     s0 = est.solution().alt_std_m
     _, _err, sols = _run(est, _samples(60.0, t0=20.01, baro=lambda t, h: None, gps=lambda t, h, v: None))
     sd = np.array([s.alt_std_m for s in sols])
@@ -400,7 +406,7 @@ def test_tanhs_floored_set_and_sinhs_steepest_set_are_checked():
     NavConfig(mode="tanh", c1=1.1, c2=0.63, c3=0.11, c1_kf=0.61, c2_kf=0.35, adaptive_min_ratio=0.8)
     # sinh's multiplier reaches cosh(4) = 27.3: an outage set fine at 1 but not at 27 times its value
     with pytest.raises(ValueError, match=r"sinh KF set x 27\.31"):
-        NavConfig(mode="sinh", c1=0.5, c2=0.1, c3=1e-3, c1_kf=0.9, c2_kf=0.5)
+        NavConfig(mode="sinh", c1=0.5, c2=0.1, c3=1e-3, c1_kf=0.9, c2_kf=0.5, sinh_clamp_x=4.0)
     with pytest.raises(ValueError, match="adaptive_min_ratio"):
         NavConfig(adaptive_min_ratio=1.5)
 
@@ -433,7 +439,7 @@ def test_delayed_fix_velocity_is_taken_after_its_altitude_correction_as_one_join
 
 
 def test_the_ins_history_moves_with_each_correction():
-    est = _aligned(mode="kalman")
+    est = _aligned(mode="kalman", **TABLE1)
     t_past = est._t_imu - 0.2
     h_before, _ = est._at(t_past)
     h_now = est.vc.h
