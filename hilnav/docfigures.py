@@ -15,6 +15,8 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from hilnav.doctables import FLIGHTS
+
 FIGURE_DIR = Path("docs") / "figures"
 
 
@@ -27,13 +29,27 @@ class Figure:
 
 
 FIGURES: tuple[Figure, ...] = (
+    # the README's picture and replay.md's chart: the corpus evaluation (one flight's outage, the ratios)
+    Figure(("evaluate", *(f"{{data}}/{f}" for f in FLIGHTS), "--mode", "all", "--no-progress", "--plot", "{dir}"),
+           (("pxf_copter_14-11-2014_118_52.png", "flight_outage.png"), ("ratios.png", "evaluate_ratios.png")),
+           needs=FLIGHTS),
+    Figure(("replay", "{data}/log171.bin", "--to", "215", "--outage", "120:150", "--mode", "all",
+            "--plot", "{dir}/log171.png"), (("log171.png", "replay_log171.png"),), needs=("log171.bin",)),
+    Figure(("replay", "{data}/log171.bin", "--preset", "paper", "--to", "215", "--outage", "120:150",
+            "--mode", "all", "--plot", "{dir}/log171.png"), (("log171.png", "replay_log171_paper.png"),),
+           needs=("log171.bin",)),
+    Figure(("replay", "{data}/sample_px4_events.ulg", "--outage", "12:20", "--mode", "all",
+            "--plot", "{dir}/px4.png"), (("px4.png", "replay_px4_sitl.png"),), needs=("sample_px4_events.ulg",)),
+    Figure(("replay", "{data}/log171.bin", "--preset", "paper-experiment", "--to", "215", "--plot", "{dir}/pe.png"),
+           (("pe_fig8.png", "paper_experiment_fig8.png"), ("pe_fig4.png", "paper_experiment_fig4.png")),
+           needs=("log171.bin",)),
     Figure(("montecarlo", "--runs", "100", "--seed", "1", "--no-progress", "--plot", "{dir}"),
            (("profile.png", "study_profile.png"), ("rms_all.png", "study_rms_all.png"),
-            ("rms_adaptive.png", "study_rms_adaptive.png"))),
+            ("rms_adaptive.png", "study_rms_adaptive.png"), ("loop.png", "study_fig4_loop.png"))),
     Figure(("montecarlo", "--runs", "30", "--seed", "1", "--no-progress", "--sweep-outage", "10:120:10",
             "--plot", "{dir}"), (("sweep_outage.png", "study_sweep_outage.png"),)),
     Figure(("montecarlo", "--runs", "30", "--seed", "1", "--no-progress", "--rows", "constant,tanh,sinh",
-            "--sweep", "nav.dmax_m=0.5:2.5:0.25", "--plot", "{dir}"), (("sweep_dmax.png", "study_sweep_dmax.png"),)),
+            "--sweep", "nav.dmax_m=0.5:3.5:0.25", "--plot", "{dir}"), (("sweep_dmax.png", "study_sweep_dmax.png"),)),
 )
 
 

@@ -11,6 +11,21 @@ from collections.abc import Mapping
 from typing import Any
 
 from hilnav.docgen import Golden, TableFn
+from hilnav.nav import NavConfig
+
+_NAV = NavConfig()
+
+FLIGHTS: tuple[str, ...] = (
+    "flights/pxf_copter_09-10-2014_30.BIN", "flights/pxf_copter_09-10-2014_31.BIN",
+    "flights/pxf_copter_10-11-2014_103.BIN", "flights/pxf_copter_10-11-2014_104.BIN",
+    "flights/pxf_copter_11-2-2015_112.BIN", "flights/pxf_copter_14-11-2014_118.BIN",
+    "flights/pxf_copter_26-11-2014_181.BIN", "flights/pxf_copter_6-11-2014_GPS_issues3.BIN",
+    "flights/pxf_copter_8-10-2014_10.BIN", "log171.bin",
+)
+#: float results of the replays are deterministic on one machine; across machines numpy's SIMD paths may
+#: round differently, and the estimator's gates turn a last-digit difference into a different decision
+#: only near a threshold: a tolerance of 1e-6 relative catches every behaviour change seen so far
+REPLAY_RTOL = 1e-6
 
 #: The golden outputs. ``ci=False``: refreshed by ``hilnav docs --refresh`` only (too slow for the suite).
 GOLDENS: tuple[Golden, ...] = (
@@ -18,6 +33,20 @@ GOLDENS: tuple[Golden, ...] = (
                                 "--no-progress", "--json", "{json}")),
     Golden("montecarlo_full", ("montecarlo", "--runs", "100", "--seed", "1", "--no-progress",
                                "--json", "{json}"), ci=False),
+    Golden("evaluate_corpus", ("evaluate", *(f"{{data}}/{f}" for f in FLIGHTS), "--mode", "all",
+                               "--no-progress", "--json", "{json}"), needs=FLIGHTS, rtol=REPLAY_RTOL),
+    Golden("replay_log171", ("replay", "{data}/log171.bin", "--to", "215", "--outage", "120:150",
+                             "--mode", "all", "--json", "{json}"), needs=("log171.bin",), rtol=REPLAY_RTOL),
+    Golden("replay_log171_paper_experiment", ("replay", "{data}/log171.bin", "--preset", "paper-experiment",
+                                              "--to", "215", "--json", "{json}"), needs=("log171.bin",),
+           rtol=REPLAY_RTOL),
+    Golden("replay_px4_sitl", ("replay", "{data}/sample_px4_events.ulg", "--outage", "12:20", "--mode", "all",
+                               "--json", "{json}"), needs=("sample_px4_events.ulg",), rtol=REPLAY_RTOL),
+    # the shipped [nav] gains (a real board), read from the defaults so the golden follows them
+    Golden("gains_default", ("gains", "--c1", repr(_NAV.c1), "--c2", repr(_NAV.c2), "--c3", repr(_NAV.c3),
+                             "--dmax", repr(_NAV.dmax_m), "--json", "{json}")),
+    Golden("gains_paper_experiment", ("gains", "--c1", "0.04", "--c2", "0.8e-3", "--c3", "1.25e-6", "--dmax", "1.25",
+                                      "--json", "{json}")),
 )
 
 
@@ -29,38 +58,156 @@ def _pct(x: float) -> str:
     return f"{x:+.1f} %"
 
 
+def _mc_row(name: str, m: Mapping[str, Any], ref: str, excess: Mapping[str, Any]) -> str:
+    o = m["outage"]
+    imp = m["improvement"]["outage"]["altitude_m"]
+    ci = "—" if name == ref else f"{_pct(imp['pct'])} [{imp['pct_ci_low']:+.1f}, {imp['pct_ci_high']:+.1f}]"
+    ex = excess.get(name, {}).get("optimum", {}).get("outage", {}).get("altitude_m")
+    over = "—" if ex is None or name == "optimum" else _pct(ex)
+    return (f"| {name} | **{_f(o['altitude_m']['rms'])}** | {_f(o['altitude_m']['max'], 2)} / "
+            f"{_f(o['altitude_m']['min'], 2)} | {_f(o['velocity_mps']['rms'], 4)} | "
+            f"{_f(m['whole']['altitude_m']['rms'])} | {ci} | {over} |")
+
+
 def table2(goldens: Mapping[str, Any]) -> str:
-    """Paper Table 2 as measured: outage and whole-run errors of every study row (100 runs, seed 1)."""
+    """Paper Table 2 as measured: outage and whole-run errors of every study row, against the optimum."""
     mc = goldens["montecarlo_full"]
+    ref = mc["reference_row"]
     lines = [
-        f"{mc['runs']} runs, seed {mc['seed']}; errors are estimate minus truth, velocity up-positive.",
+        f"`hilnav montecarlo --runs {mc['runs']} --seed {mc['seed']}` (errors: estimate − truth, velocity up):",
         "",
-        "| row | outage alt rms (m) | outage alt max / min (m) | outage vel rms (m/s) | whole alt rms (m) "
-        f"| outage alt vs {mc['reference_row']} (95 % CI) |",
-        "|---|---|---|---|---|---|",
+        "| row | outage alt rms (m) | outage alt max / min (m) | outage vel rms (m/s) | whole-run alt rms (m) "
+        f"| outage alt rms vs {ref} (95 % CI) | outage alt rms over the optimum |",
+        "|---|---|---|---|---|---|---|",
     ]
-    for row, m in mc["modes"].items():
-        o, w = m["outage"], m["whole"]
-        imp = m["improvement"]["outage"]["altitude_m"]
-        ci = f"{_pct(imp['pct'])} [{imp['pct_ci_low']:+.1f}, {imp['pct_ci_high']:+.1f}]"
-        lines.append(
-            f"| {row} | {_f(o['altitude_m']['rms'])} | {_f(o['altitude_m']['max'], 2)} / "
-            f"{_f(o['altitude_m']['min'], 2)} | {_f(o['velocity_mps']['rms'])} | {_f(w['altitude_m']['rms'])} "
-            f"| {ci if row != mc['reference_row'] else '—'} |"
-        )
+    lines += [_mc_row(name, m, ref, mc.get("excess", {})) for name, m in mc["modes"].items()]
+    for r in mc.get("refused", []):
+        lines.append(f"| {r.get('name', r)} | refused: {r.get('reason', '')} | | | | | |")
+    return "\n".join(lines)
+
+
+def exact_check(goldens: Mapping[str, Any]) -> str:
+    """The linear rows' Monte Carlo rms against the exact covariance recursion of the same model."""
+    mc = goldens["montecarlo_full"]
+    lines = ["| row | window | exact alt rms (m) | Monte Carlo alt rms (m) | ratio (95 % CI) |",
+             "|---|---|---|---|---|"]
+    for name, per in mc.get("exact", {}).items():
+        for window in ("gps", "outage"):
+            a = per.get(window, {}).get("altitude_m")
+            if a is None:
+                continue
+            lo, hi = a["ratio_ci"]
+            lines.append(f"| {name} | {window} | {_f(a['exact_rms'], 4)} | {_f(a['mc_rms'], 4)} "
+                         f"| {a['ratio']:.3f} [{lo:.3f}, {hi:.3f}] |")
     return "\n".join(lines)
 
 
 def nees(goldens: Mapping[str, Any]) -> str:
-    """Pooled NEES of every study row (1.0 is a consistent filter)."""
+    """NEES of every study row per window (1.0 is a consistent filter)."""
     mc = goldens["montecarlo_full"]
-    lines = ["| row | NEES altitude | NEES velocity |", "|---|---|---|"]
+    lines = ["| row | with GPS: alt / vel | in outages: alt / vel | whole run: alt / vel |", "|---|---|---|---|"]
     for row, v in mc["nees"].items():
-        lines.append(f"| {row} | {_f(v['altitude'], 2)} | {_f(v['velocity'], 2)} |")
+        cells = [f"{_f(v[w]['altitude'], 2)} / {_f(v[w]['velocity'], 2)}" for w in ("gps", "outage", "whole")]
+        lines.append(f"| {row} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _stats(s: Mapping[str, Any]) -> str:
+    return f"{_f(s['max'], 2)} / {_f(s['min'], 2)} / **{_f(s['rms'], 3)}**"
+
+
+def table3(goldens: Mapping[str, Any]) -> str:
+    """The paper's experiment (Table 3) on log171, beside the paper's own figures."""
+    pe = goldens["replay_log171_paper_experiment"]["paper_experiment"]
+    t3 = pe["table3"]
+    lines = ["| | altitude max / min / rms (m) | vertical velocity max / min / rms (m/s) |", "|---|---|---|"]
+    for name, m in t3["modes"].items():
+        lines.append(f"| hilnav {name} | {_stats(m['both']['alt_m'])} | {_stats(m['both']['vz_mps'])} |")
+    for name, m in t3["paper"].items():
+        lines.append(f"| paper {name} | {_stats(m['alt_m'])} | {_stats(m['vz_mps'])} |")
+    lines += ["", *(f"* {n}" for n in pe["notes"])]
+    return "\n".join(lines)
+
+
+def _ratio(x: float | None) -> str:
+    return "—" if x is None else f"{x:.2f}"
+
+
+def evaluate_summary(goldens: Mapping[str, Any]) -> str:
+    """hilnav evaluate on the corpus with the defaults: geometric-mean rms ratios against the baselines."""
+    ev = goldens["evaluate_corpus"]
+    logs = ev["logs"]
+    nwin = sum(len(lg["windows"]) for lg in logs)
+    lines = [
+        f"{len(logs)} real flights, {nwin} GPS outages of {ev['settings']['outage_s']:.0f} s, no `--config` "
+        "(what a user gets). Ratio = geometric mean over the outages of the estimate's rms ÷ the baseline's "
+        "(< 1 beats it): altitude against baro+offset, vertical velocity against the smoothed baro derivative.",
+        "",
+        "| estimate | altitude ratio | vertical velocity ratio | outages | failed |",
+        "|---|---|---|---|---|",
+    ]
+    default_mode = _NAV.mode
+    for name, v in ev["summary"].items():
+        label = f"{name} (default)" if name == default_mode else name
+        lines.append(f"| {label} | {_ratio(v['alt_ratio'])} | {_ratio(v['vz_ratio'])} | {v['windows']} "
+                     f"| {v['failed']} |")
+    return "\n".join(lines)
+
+
+def evaluate_windows(goldens: Mapping[str, Any]) -> str:
+    """Per outage: altitude rms of every estimate and the baseline (m)."""
+    ev = goldens["evaluate_corpus"]
+    modes = list(ev["settings"]["modes"])
+    lines = ["| log | outage (s) | " + " | ".join(modes) + " | autopilot | baro+offset |",
+             "|---|---|" + "---|" * (len(modes) + 2)]
+    for lg in ev["logs"]:
+        name = lg["path"].rsplit("/", 1)[-1]
+        if not lg["windows"]:
+            lines.append(f"| {name} | none qualifies | " + " | ".join("" for _ in modes) + " | | |")
+        for w in lg["windows"]:
+            ap = w["autopilot"]["alt_rms_m"] if w["autopilot"] else None
+            cells = [_ratio(w["modes"].get(m, {}).get("alt_rms_m")) for m in modes]
+            lines.append(f"| {name} | {w['start_s']:.1f}–{w['end_s']:.1f} | " + " | ".join(cells)
+                         + f" | {_ratio(ap)} | {_ratio(w['baselines']['baro_offset']['alt_rms_m'])} |")
+    return "\n".join(lines)
+
+
+def headline(goldens: Mapping[str, Any]) -> str:
+    """The README's results: real flights (evaluate) and the paper's study (Monte Carlo)."""
+    ev = goldens["evaluate_corpus"]["summary"]
+    mc = goldens["montecarlo_full"]
+    nwin = ev[_NAV.mode]["windows"]
+    lines = [
+        f"**Real flights** (`hilnav evaluate`, {nwin} GPS outages of 25 s on 10 real logs, defaults): "
+        "rms error ÷ the naive baseline's, geometric mean (< 1 is better).",
+        "",
+        "| estimate | altitude (vs baro + offset) | vertical velocity (vs smoothed baro derivative) |",
+        "|---|---|---|",
+    ]
+    for name, v in ev.items():
+        label = f"hilnav {name}" + (" (default)" if name == _NAV.mode else "")
+        if name == "autopilot":
+            label = "the autopilot's own EKF"
+        lines.append(f"| {label} | {_ratio(v['alt_ratio'])} | {_ratio(v['vz_ratio'])} |")
+    lines += [
+        "",
+        f"**The paper's simulation study** (`hilnav montecarlo`, {mc['runs']} runs, Table 1 noise): outage "
+        "altitude rms.",
+        "",
+        "| row | outage altitude rms (m) |",
+        "|---|---|",
+    ]
+    for name, m in mc["modes"].items():
+        lines.append(f"| {name} | {_f(m['outage']['altitude_m']['rms'])} |")
     return "\n".join(lines)
 
 
 TABLES: dict[str, TableFn] = {
+    "headline": headline,
     "table2": table2,
+    "exact_check": exact_check,
     "nees": nees,
+    "table3": table3,
+    "evaluate_summary": evaluate_summary,
+    "evaluate_windows": evaluate_windows,
 }

@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
                 continue
             print(f"hilnav docs: running {g.name} ...", file=sys.stderr, flush=True)
             out = run_golden(g, data)
-            g.path(root).write_text(json.dumps(out, indent=1, sort_keys=True) + "\n")
+            g.path(root).write_text(json.dumps(out, indent=1) + "\n")
     if args.figures:
         from hilnav.docfigures import draw_all
 
