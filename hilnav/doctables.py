@@ -58,74 +58,75 @@ def _pct(x: float) -> str:
     return f"{x:+.1f} %"
 
 
-def _mc_row(name: str, m: Mapping[str, Any], ref: str, excess: Mapping[str, Any]) -> str:
-    o = m["outage"]
-    imp = m["improvement"]["outage"]["altitude_m"]
-    ci = "—" if name == ref else f"{_pct(imp['pct'])} [{imp['pct_ci_low']:+.1f}, {imp['pct_ci_high']:+.1f}]"
-    ex = excess.get(name, {}).get("optimum", {}).get("outage", {}).get("altitude_m")
-    over = "—" if ex is None or name == "optimum" else _pct(ex)
-    return (f"| {name} | **{_f(o['altitude_m']['rms'])}** | {_f(o['altitude_m']['max'], 2)} / "
-            f"{_f(o['altitude_m']['min'], 2)} | {_f(o['velocity_mps']['rms'], 4)} | "
-            f"{_f(m['whole']['altitude_m']['rms'])} | {ci} | {over} |")
+def _m(x: float, digits: int) -> str:
+    """A number with a true minus sign, as the docs' prose writes it."""
+    return f"{x:.{digits}f}".replace("-", "−")
+
+
+def _mmr(s: Mapping[str, Any], digits: int, rms_digits: int) -> str:
+    return f"{_m(s['max'], digits)} / {_m(s['min'], digits)} / **{_m(s['rms'], rms_digits)}**"
 
 
 def table2(goldens: Mapping[str, Any]) -> str:
-    """Paper Table 2 as measured: outage and whole-run errors of every study row, against the optimum."""
+    """Paper Table 2 as measured: whole-run and outage errors of every study row (max / min / rms)."""
     mc = goldens["montecarlo_full"]
     ref = mc["reference_row"]
-    lines = [
-        f"`hilnav montecarlo --runs {mc['runs']} --seed {mc['seed']}` (errors: estimate − truth, velocity up):",
-        "",
-        "| row | outage alt rms (m) | outage alt max / min (m) | outage vel rms (m/s) | whole-run alt rms (m) "
-        f"| outage alt rms vs {ref} (95 % CI) | outage alt rms over the optimum |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    lines += [_mc_row(name, m, ref, mc.get("excess", {})) for name, m in mc["modes"].items()]
+    out: list[str] = []
+    for window, title in (("whole", "whole run"), ("outage", "GPS outages")):
+        out += [f"| {title} | altitude max / min / rms (m) | velocity up max / min / rms (m/s) "
+                f"| altitude rms vs {ref} (95 % CI) |", "|---|---|---|---|"]
+        for name, m in mc["modes"].items():
+            w = m[window]
+            imp = m["improvement"][window]["altitude_m"]
+            ci = ("—" if name == ref else
+                  f"{_m(imp['pct'], 1) if imp['pct'] < 0 else '+' + _m(imp['pct'], 1)} % "
+                  f"[{imp['pct_ci_low']:+.1f}, {imp['pct_ci_high']:+.1f}]".replace("-", "−"))
+            out.append(f"| {name} | {_mmr(w['altitude_m'], 2, 3)} | {_mmr(w['velocity_mps'], 3, 4)} | {ci} |")
+        out.append("")
     for r in mc.get("refused", []):
-        lines.append(f"| {r.get('name', r)} | refused: {r.get('reason', '')} | | | | | |")
-    return "\n".join(lines)
+        out.append(f"* refused: {r.get('name', r) if isinstance(r, dict) else r} "
+                   f"{r.get('reason', '') if isinstance(r, dict) else ''}")
+    return "\n".join(out).rstrip()
 
 
 def exact_check(goldens: Mapping[str, Any]) -> str:
     """The linear rows' Monte Carlo rms against the exact covariance recursion of the same model."""
     mc = goldens["montecarlo_full"]
-    lines = ["| row | window | exact alt rms (m) | Monte Carlo alt rms (m) | ratio (95 % CI) |",
-             "|---|---|---|---|---|"]
+    lines = ["| row | outage altitude (m) | outage velocity (m/s) |", "|---|---|---|"]
     for name, per in mc.get("exact", {}).items():
-        for window in ("gps", "outage"):
-            a = per.get(window, {}).get("altitude_m")
-            if a is None:
-                continue
+        cells = []
+        for q, d in (("altitude_m", 4), ("velocity_mps", 4)):
+            a = per["outage"][q]
             lo, hi = a["ratio_ci"]
-            lines.append(f"| {name} | {window} | {_f(a['exact_rms'], 4)} | {_f(a['mc_rms'], 4)} "
-                         f"| {a['ratio']:.3f} [{lo:.3f}, {hi:.3f}] |")
+            cells.append(f"{a['exact_rms']:.{d}f} / {a['mc_rms']:.{d}f} = {a['ratio']:.3f} [{lo:.3f}, {hi:.3f}]")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
 def nees(goldens: Mapping[str, Any]) -> str:
-    """NEES of every study row per window (1.0 is a consistent filter)."""
+    """NEES of every study row per window (1.0 is a consistent filter), altitude / velocity."""
     mc = goldens["montecarlo_full"]
-    lines = ["| row | with GPS: alt / vel | in outages: alt / vel | whole run: alt / vel |", "|---|---|---|---|"]
+    lines = ["| row | with GPS | in outages | whole run |", "|---|---|---|---|"]
     for row, v in mc["nees"].items():
         cells = [f"{_f(v[w]['altitude'], 2)} / {_f(v[w]['velocity'], 2)}" for w in ("gps", "outage", "whole")]
         lines.append(f"| {row} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
-def _stats(s: Mapping[str, Any]) -> str:
-    return f"{_f(s['max'], 2)} / {_f(s['min'], 2)} / **{_f(s['rms'], 3)}**"
-
-
 def table3(goldens: Mapping[str, Any]) -> str:
     """The paper's experiment (Table 3) on log171, beside the paper's own figures."""
-    pe = goldens["replay_log171_paper_experiment"]["paper_experiment"]
-    t3 = pe["table3"]
-    lines = ["| | altitude max / min / rms (m) | vertical velocity max / min / rms (m/s) |", "|---|---|---|"]
+    t3 = goldens["replay_log171_paper_experiment"]["paper_experiment"]["table3"]
+    lines = ["| Table 3 | altitude max / min / rms (m) | velocity down max / min / rms (m/s) |", "|---|---|---|"]
+
+    def cells(m: Mapping[str, Any]) -> str:
+        return (f"{_m(m['alt_m']['max'], 2)} / {_m(m['alt_m']['min'], 2)} / {_m(m['alt_m']['rms'], 3)} | "
+                f"{_m(m['vz_mps']['max'], 2)} / {_m(m['vz_mps']['min'], 2)} / {_m(m['vz_mps']['rms'], 3)}")
+
     for name, m in t3["modes"].items():
-        lines.append(f"| hilnav {name} | {_stats(m['both']['alt_m'])} | {_stats(m['both']['vz_mps'])} |")
+        label = "sinh (adaptive)" if name == "sinh" else name
+        lines.append(f"| {label}, log171 | {cells(m['both'])} |")
     for name, m in t3["paper"].items():
-        lines.append(f"| paper {name} | {_stats(m['alt_m'])} | {_stats(m['vz_mps'])} |")
-    lines += ["", *(f"* {n}" for n in pe["notes"])]
+        lines.append(f"| paper, {name} | {cells(m)} |")
     return "\n".join(lines)
 
 
