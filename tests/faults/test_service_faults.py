@@ -30,6 +30,9 @@ IMU_HZ = 200.0
 
 # the paper's simulation settings as a [nav] table (hilnav.presets.PAPER)
 PAPER_NAV = dict(PAPER.nav)
+# the simulators as Table 1 (their defaults are a real board's since issue 13)
+TABLE1_SIM = {"imu": {"accel_noise_mps2": 0.05}, "baro": {"noise_m": 1.0, "bias_m": 0.05, "bias_tau_s": 300.0},
+              "gps": {"alt_noise_m": 0.05, "vel_noise_mps": 1e-3}}
 
 
 def _health_bits(svc: Service) -> tuple[int, int]:
@@ -138,7 +141,8 @@ def test_imu_lost_in_flight_no_wrong_solution_is_published_afterwards() -> None:
     # publishes again only while the GPS agrees with it
     # pinned to the paper preset's slow gains: with the real-board defaults (C1 = 0.84 1/s) a solution
     # published after this gap is up to 1.8 m off (issue 13 report: open for the estimator/service)
-    with virtual_service({"nav": PAPER_NAV}, mpu_bus=I2cFaults(absent_windows=((100.0, 3.0),))) as svc:
+    with virtual_service({"nav": PAPER_NAV, "sim": {"errors": TABLE1_SIM}},
+                         mpu_bus=I2cFaults(absent_windows=((100.0, 3.0),))) as svc:
         svc.advance_virtual(100.0)
         for _ in range(30):
             published = svc.stats.solutions

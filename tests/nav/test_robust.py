@@ -16,6 +16,7 @@ from hilnav.nav import Estimator, NavConfig, VerticalChannel
 from hilnav.nav.config import MODES
 from hilnav.nav.gains import Gains, UnstableGains, check_loop, discrete_spectral_radius
 from hilnav.nav.gravity import GravityModel, normal_gravity_mps2
+from hilnav.presets import PAPER
 from hilnav.samples import BaroSample, GpsFix, ImuSample
 
 LAT = 45.0
@@ -69,7 +70,8 @@ def _run(est: Estimator, samples: Iterator[tuple[object, float]]) -> tuple[np.nd
 
 
 def _aligned(mode: str = "sinh", **cfg: object) -> Estimator:
-    est = Estimator(NavConfig(mode=mode, align_s=5.0, **cfg))  # type: ignore[arg-type]
+    # the paper's simulation settings (the [nav] defaults are a real board's since issue 13)
+    est = Estimator(PAPER.apply().with_(mode=mode, align_s=5.0, **cfg))
     _run(est, _samples(20.0))
     assert est.phase == "nav"
     return est
@@ -400,7 +402,7 @@ def test_tanhs_floored_set_and_sinhs_steepest_set_are_checked():
     NavConfig(mode="tanh", c1=1.1, c2=0.63, c3=0.11, c1_kf=0.61, c2_kf=0.35, adaptive_min_ratio=0.8)
     # sinh's multiplier reaches cosh(4) = 27.3: an outage set fine at 1 but not at 27 times its value
     with pytest.raises(ValueError, match=r"sinh KF set x 27\.31"):
-        NavConfig(mode="sinh", c1=0.5, c2=0.1, c3=1e-3, c1_kf=0.9, c2_kf=0.5)
+        NavConfig(mode="sinh", c1=0.5, c2=0.1, c3=1e-3, c1_kf=0.9, c2_kf=0.5, sinh_clamp_x=4.0)
     with pytest.raises(ValueError, match="adaptive_min_ratio"):
         NavConfig(adaptive_min_ratio=1.5)
 
