@@ -75,7 +75,8 @@ TABLE1 = {k: v for k, v in PAPER.nav.items() if k != "mode"}
 
 
 def _aligned(mode: str = "sinh", **cfg: object) -> Estimator:
-    est = Estimator(NavConfig(mode=mode, align_s=5.0, **cfg))  # type: ignore[arg-type]
+    # the paper's simulation settings (the [nav] defaults are a real board's since issue 13)
+    est = Estimator(PAPER.apply().with_(mode=mode, align_s=5.0, **cfg))
     _run(est, _samples(20.0))
     assert est.phase == "nav"
     return est
