@@ -69,11 +69,6 @@ def _run(est: Estimator, samples: Iterator[tuple[object, float]]) -> tuple[np.nd
     return np.array(ts), np.array(err), sols
 
 
-#: the paper's simulation noise (Table 1) for the tests whose figures are worked out from it; the shipped
-#: defaults are a real board's (noisier GPS, vibration): the same behaviour with other numbers
-TABLE1 = {k: v for k, v in PAPER.nav.items() if k != "mode"}
-
-
 def _aligned(mode: str = "sinh", **cfg: object) -> Estimator:
     # the paper's simulation settings (the [nav] defaults are a real board's since issue 13)
     est = Estimator(PAPER.apply().with_(mode=mode, align_s=5.0, **cfg))
@@ -242,7 +237,7 @@ def test_every_mode_survives_hostile_streams(seed: int, p_bad: float) -> None:
 # ------------------------------------------------------------------ an honest 1σ
 def test_unaided_the_1sigma_grows_with_the_error():
     """60 s of IMU only: the old estimator kept the 1σ of its last update (0.02 m) while the error grew."""
-    est = _aligned(mode="constant", **TABLE1)
+    est = _aligned(mode="constant")
     s0 = est.solution().alt_std_m
     _, _err, sols = _run(est, _samples(60.0, t0=20.01, baro=lambda t, h: None, gps=lambda t, h, v: None))
     sd = np.array([s.alt_std_m for s in sols])
@@ -440,7 +435,7 @@ def test_delayed_fix_velocity_is_taken_after_its_altitude_correction_as_one_join
 
 
 def test_the_ins_history_moves_with_each_correction():
-    est = _aligned(mode="kalman", **TABLE1)
+    est = _aligned(mode="kalman")
     t_past = est._t_imu - 0.2
     h_before, _ = est._at(t_past)
     h_now = est.vc.h
