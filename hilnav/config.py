@@ -94,8 +94,13 @@ class ServiceConfig:
     i2c_period_s: float = 0.010
     bus_error_storm: int = 20  # consecutive bus errors that make the worker reopen the bus
     log_level: Literal["debug", "info", "warning", "error"] = "info"
+    # "auto": the baro and GPS noise learnt from the alignment period and gains designed from it
+    # (hilnav.service.noiselearn); "config": the [nav] noise and gains as configured (--preset sets it)
+    noise: Literal["auto", "config"] = "auto"
 
     def __post_init__(self) -> None:
+        if self.noise not in ("auto", "config"):
+            raise ValueError(f"noise must be 'auto' or 'config', got {self.noise!r}")
         if self.sensor_timeout_s <= 0 or self.i2c_period_s <= 0 or self.stale_samples < 2:
             raise ValueError("sensor_timeout_s and i2c_period_s must be > 0, stale_samples >= 2")
 

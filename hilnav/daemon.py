@@ -30,6 +30,7 @@ from hilnav.service.devices import GpsSource, StartupError, make_gps
 from hilnav.service.fusion import Fusion, restart
 from hilnav.service.health import DEFAULT_GPS_RATE_HZ, HealthMonitor, HealthTimeouts, Watchdog
 from hilnav.service.i2c_worker import I2cSource
+from hilnav.service.noiselearn import AlignmentNoise
 from hilnav.service.params import nav_params
 from hilnav.service.runtime import AsyncRuntime, VirtualRuntime
 from hilnav.service.sinks import RecorderSink
@@ -86,6 +87,8 @@ class Service:
                              recorder=None, out_period_s=1.0 / self._fastest_rate_hz(), at_instants=False,
                              call_soon=self._call_soon)
         self.fusion.on_aligned = self._on_aligned
+        if cfg.service.noise == "auto":
+            self.fusion.noise = AlignmentNoise(cfg.nav)
 
     # --- building -----------------------------------------------------------------------------
     def _fastest_rate_hz(self) -> float:

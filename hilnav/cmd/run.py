@@ -91,6 +91,7 @@ def build_config(args: argparse.Namespace) -> tuple[hconfig.HilnavConfig, str]:
 
         for key, value in get(args.preset).nav.items():
             _deep_set(data, f"nav.{key}", value)
+        _deep_set(data, "service.noise", "config")  # a preset's noise and gains are the point of it
         source = f"{source} with --preset {args.preset}"
     if args.set:  # an error in a --set value must say so, not blame the file
         source = f"{source} with --set" if path is not None else "--set"

@@ -32,6 +32,7 @@ from typing import Any
 from hilnav.nav import Estimator, NavConfig
 from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
 from hilnav.service.health import HealthMonitor, Watchdog
+from hilnav.service.noiselearn import AlignmentNoise
 from hilnav.service.publish_gate import JUDGE_KEYS, GateState, PublishGate, Transition, aiding_agrees
 from hilnav.service.sinks import Sink
 from hilnav.service.sources import worth_logging
@@ -101,6 +102,7 @@ class Fusion:
         self.last_health: Health | None = None
         self._published = False
         self.on_aligned: Callable[[Estimator], None] | None = None
+        self.noise: AlignmentNoise | None = None  # [service] noise = "auto": learnt from the alignment
 
     # --- the hand-off (Inlet) -------------------------------------------------------------------
     def offer(self, samples: Sequence[Any], gap: bool = False) -> None:
@@ -158,6 +160,8 @@ class Fusion:
         rec = self.recorder
         comp = self.component
         recent = self._recent.append
+        if self.noise is not None and not self.noise.done and est.phase != PHASE_NAV:
+            self.noise.collect(samples)
         t_end_s = max(s.t_s for s in samples) if samples else -math.inf
         for s in samples:
             kind = type(s)
@@ -293,6 +297,8 @@ class Fusion:
         est = self.estimator
         if (tr := self.gate.aligned(now)) is not None:
             self._transition(tr)
+        if self.noise is not None and not self.noise.done:
+            self.nav = self.noise.apply(est)  # a new estimator after a fault starts from what was learnt
         if self.on_aligned is not None:
             self.on_aligned(est)
 
