@@ -42,6 +42,15 @@ GOLDENS: tuple[Golden, ...] = (
            rtol=REPLAY_RTOL),
     Golden("replay_px4_sitl", ("replay", "{data}/sample_px4_events.ulg", "--outage", "12:20", "--mode", "all",
                                "--json", "{json}"), needs=("sample_px4_events.ulg",), rtol=REPLAY_RTOL),
+    Golden("evaluate_corpus_noise_config", ("evaluate", *(f"{{data}}/{f}" for f in FLIGHTS), "--mode", "all",
+                                            "--noise", "config", "--no-progress", "--json", "{json}"),
+           needs=FLIGHTS, ci=False),
+    Golden("evaluate_corpus_paper", ("evaluate", *(f"{{data}}/{f}" for f in FLIGHTS), "--mode", "all",
+                                     "--preset", "paper", "--no-progress", "--json", "{json}"),
+           needs=FLIGHTS, ci=False),
+    # the speed figures of docs/benchmarks.md: measured, never compared (they are the machine's)
+    Golden("bench", ("bench", "--what", "nav,study,replay,service", "--service-seconds", "40", "--json", "{json}"),
+           ci=False),
     # the shipped [nav] gains (a real board), read from the defaults so the golden follows them
     Golden("gains_default", ("gains", "--c1", repr(_NAV.c1), "--c2", repr(_NAV.c2), "--c3", repr(_NAV.c3),
                              "--dmax", repr(_NAV.dmax_m), "--json", "{json}")),
@@ -173,6 +182,74 @@ def evaluate_windows(goldens: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def evaluate_variants(goldens: Mapping[str, Any]) -> str:
+    """The corpus summary with the defaults, with the config's noise (no identification) and the paper's settings."""
+    runs = [("defaults", goldens["evaluate_corpus"]), ("`--noise config`", goldens["evaluate_corpus_noise_config"]),
+            ("`--preset paper`", goldens["evaluate_corpus_paper"])]
+    lines = ["| estimate | " + " | ".join(f"alt / vz, {label}" for label, _ in runs) + " | outages |",
+             "|---|" + "---|" * (len(runs) + 1)]
+    for name, v in runs[0][1]["summary"].items():
+        label = f"{name} (default mode)" if name == _NAV.mode else name
+        cells = [f"{_ratio(r['summary'][name]['alt_ratio'])} / {_ratio(r['summary'][name]['vz_ratio'])}"
+                 for _, r in runs]
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {v['windows']} |")
+    return "\n".join(lines)
+
+
+def replay_shared(goldens: Mapping[str, Any]) -> str:
+    """The two shared logs replayed with one GPS outage: rms of every mode and of the autopilot."""
+    runs = [("log171.bin (ArduCopter 3.3)", goldens["replay_log171"]),
+            ("PX4 SITL ULog (a 2 m hop)", goldens["replay_px4_sitl"])]
+    modes = list(runs[0][1]["modes"])
+    lines = ["| log, GPS removed | quantity | " + " | ".join(modes) + " | autopilot |",
+             "|---|---|" + "---|" * (len(modes) + 1)]
+    for label, r in runs:
+        win = ", ".join(f"{a:g}–{b:g} s" for a, b in r["settings"]["outages_s"])
+        ap = r["autopilot"]["outage"] if r.get("autopilot") else None
+        for q, title in (("alt_m", "altitude rms (m)"), ("vz_mps", "vertical velocity rms (m/s)")):
+            cells = [f"{r['modes'][m]['outage'][q]['rms']:.2f}" for m in modes]
+            ap_rms = "—" if ap is None else f"{ap[q]['rms']:.2f}"
+            lines.append(f"| {label}, {win} | {title} | " + " | ".join(cells) + f" | {ap_rms} |")
+    return "\n".join(lines)
+
+
+def benchmarks(goldens: Mapping[str, Any]) -> str:
+    """`hilnav bench` as last recorded: each figure beside its target."""
+    b = goldens["bench"]
+    nav, st, rp, sv = b["nav"], b["study"], b["replay"], b["service"]
+    modes = nav["modes"]
+    per = " / ".join(f"{m['update_us_per_imu_sample']:.2f}" for m in modes.values())
+    sol = " / ".join(f"{m['update_plus_solution_at_50hz_us']:.2f}" for m in modes.values())
+    speedup = " / ".join(f"{x:.1f}×" for x in nav["speedup_vs_filterpy"].values())
+    rec, df, ul = rp["hilnav_recording"], rp["dataflash"], rp["ulog"]
+    thr = ", ".join(f"{n} {t['cpu_percent']:.1f} % at {t['wakeups_per_s']:.0f}/s" for n, t in sv["threads"].items()
+                    if t["wakeups_per_s"] > 0)
+    rows = [
+        (f"estimator per IMU sample ({' / '.join(modes)}), median over blocks of {nav['block_imu_samples']}",
+         f"{per} µs", f"≤ {nav['targets']['update_us_per_imu_sample']:g} µs"),
+        ("the same plus a NavSolution at 50 Hz", f"{sol} µs", ""),
+        ("FilterPy's KalmanFilter on the same vertical filter, same run", f"{nav['filterpy_us_per_imu_sample']:.1f} µs "
+         f"(hilnav {speedup} faster)", f"≥ {nav['targets']['speedup_vs_filterpy']:g}×"),
+        (f"Monte Carlo: {st['what']}", f"{st['wall_s']:.1f} s", f"≤ {st['budget_s']:g} s"),
+        ("replay of hilnav's own 200 Hz recording, reading included", f"{rec['replay_x']:.0f}× real time "
+         f"(reading alone {rec['read_x']:.0f}×, all four modes {rec['replay_all_modes_x']:.0f}×)",
+         f"≥ {rec['target_x']:g}×"),
+        ("replay of log171.bin (DataFlash), parsing included", f"{df['replay_x']:.0f}×", f"≥ {df['target_x']:g}×"),
+        ("replay of the PX4 ULog, parsing included", f"{ul['replay_x']:.0f}×", f"≥ {ul['target_x']:g}×"),
+        (f"`hilnav --sim` at real time for {sv['seconds']:g} s, whole process with simulators",
+         f"{sv['cpu_percent_of_one_core']:.1f} % of one core ({thr})",
+         f"≤ {sv['targets']['cpu_percent_of_one_core']:g} %"),
+        ("the same work on a virtual clock, back to back", f"{sv['virtual_clock_cpu_percent']:.1f} %", ""),
+        ("sample time → MAVLink datagram latency", f"median {sv['latency_median_ms']:.2f} ms, p99 "
+         f"{sv['latency_p99_ms']:.2f} ms", f"p99 ≤ {sv['targets']['latency_p99_ms']:g} ms"),
+        ("a bare 15 ms sleep loop in the bench process, same seconds", f"wakes late by p99 "
+         f"{sv['host_sleep_15ms_late_p99_ms']:.1f} ms, max {sv['host_sleep_15ms_late_max_ms']:.1f} ms; costs "
+         f"{sv['host_sleep_15ms_loop_cpu_percent']:.2f} % of a core", ""),
+    ]
+    lines = ["| what | measured | target |", "|---|---|---|"] + [f"| {a} | {m} | {t} |" for a, m, t in rows]
+    return "\n".join(lines)
+
+
 def headline(goldens: Mapping[str, Any]) -> str:
     """The README's results: real flights (evaluate) and the paper's study (Monte Carlo)."""
     ev = goldens["evaluate_corpus"]["summary"]
@@ -211,4 +288,7 @@ TABLES: dict[str, TableFn] = {
     "table3": table3,
     "evaluate_summary": evaluate_summary,
     "evaluate_windows": evaluate_windows,
+    "evaluate_variants": evaluate_variants,
+    "replay_shared": replay_shared,
+    "benchmarks": benchmarks,
 }
