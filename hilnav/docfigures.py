@@ -46,15 +46,16 @@ FIGURES: tuple[Figure, ...] = (
     Figure(("montecarlo", "--runs", "100", "--seed", "1", "--no-progress", "--plot", "{dir}"),
            (("profile.png", "study_profile.png"), ("rms_all.png", "study_rms_all.png"),
             ("rms_adaptive.png", "study_rms_adaptive.png"), ("loop.png", "study_fig4_loop.png"))),
-    Figure(("montecarlo", "--runs", "30", "--seed", "1", "--no-progress", "--sweep-outage", "10:120:10",
-            "--plot", "{dir}"), (("sweep_outage.png", "study_sweep_outage.png"),)),
-    Figure(("montecarlo", "--runs", "30", "--seed", "1", "--no-progress", "--rows", "constant,tanh,sinh",
-            "--sweep", "nav.dmax_m=0.5:3.5:0.25", "--plot", "{dir}"), (("sweep_dmax.png", "study_sweep_dmax.png"),)),
+    # the sweeps: 20 runs a point (each point is a whole study), enough to show the trends
+    Figure(("montecarlo", "--runs", "20", "--seed", "1", "--no-progress", "--sweep-outage", "10:120:10",
+            "--plot", "{dir}"), (("sweep.png", "study_sweep_outage.png"),)),
+    Figure(("montecarlo", "--runs", "20", "--seed", "1", "--no-progress", "--rows", "constant,tanh,sinh",
+            "--sweep", "nav.dmax_m=0.5:3.5:0.25", "--plot", "{dir}"), (("sweep.png", "study_sweep_dmax.png"),)),
 )
 
 
-def draw_all(root: Path, data: Path) -> list[Path]:
-    """Draw every figure whose data is there; the paths written."""
+def draw_all(root: Path, data: Path, only: tuple[str, ...] = ()) -> list[Path]:
+    """Draw every figure whose data is there (only those writing one of ``only``, if given); the paths."""
     from hilnav.cli import main
 
     out_dir = root / FIGURE_DIR
@@ -62,6 +63,8 @@ def draw_all(root: Path, data: Path) -> list[Path]:
     written: list[Path] = []
     for fig in FIGURES:
         if not all((data / n).exists() for n in fig.needs):
+            continue
+        if only and not any(dst in only for _, dst in fig.files):
             continue
         with tempfile.TemporaryDirectory(prefix="hilnav-fig-") as tmp:
             argv = [a.format(dir=tmp, data=str(data)) for a in fig.argv]

@@ -49,7 +49,7 @@ class Golden:
     ci: bool = True
     rtol: float = 1e-9
     atol: float = 1e-12
-    ignore: frozenset[str] = field(default_factory=lambda: frozenset({"elapsed_s", "wall_s", "path"}))
+    ignore: frozenset[str] = field(default_factory=lambda: frozenset({"elapsed_s", "wall_s", "path", "speed"}))
 
     def path(self, root: Path) -> Path:
         return root / GOLDEN_DIR / f"{self.name}.json"
