@@ -142,7 +142,8 @@ def test_imu_lost_in_flight_no_wrong_solution_is_published_afterwards() -> None:
     # publishes again only while the GPS agrees with it
     # pinned to the paper preset's slow gains: with the real-board defaults (C1 = 0.84 1/s) a solution
     # published after this gap is up to 1.8 m off (issue 13 report: open for the estimator/service)
-    with virtual_service({"nav": PAPER_NAV, "sim": {"errors": TABLE1_SIM}},
+    # (and the paper preset's noise, as --preset keeps it: not learnt from the alignment)
+    with virtual_service({"nav": PAPER_NAV, "sim": {"errors": TABLE1_SIM}, "service": {"noise": "config"}},
                          mpu_bus=I2cFaults(absent_windows=((100.0, 3.0),))) as svc:
         svc.advance_virtual(100.0)
         for _ in range(30):

@@ -17,7 +17,7 @@ def test_short_soak_counts_every_injected_fault_and_stays_on_the_truth() -> None
 
     table1 = {"imu": {"accel_noise_mps2": 0.05}, "baro": {"noise_m": 1.0, "bias_m": 0.05, "bias_tau_s": 300.0},
               "gps": {"alt_noise_m": 0.05, "vel_noise_mps": 1e-3}}  # the simulators as Table 1 too
-    cfg = build_cfg({"nav": dict(PAPER.nav), "sim": {"errors": table1}})
+    cfg = build_cfg({"nav": dict(PAPER.nav), "sim": {"errors": table1}, "service": {"noise": "config"}})
     soak = Soak(cfg, 160.0 / 3600.0, fault_period_s=120.0, report_every_s=60.0, out=out,
                 max_alt_err_m=2.0, max_vz_err_mps=1.0, max_rss_growth_mb=30.0)
     res = soak.run()

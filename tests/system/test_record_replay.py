@@ -13,7 +13,10 @@ from .conftest import hilnav_process
 
 def test_sim_recording_replays_bit_for_bit(tmp_path, udp_port):
     rec = tmp_path / "rec"
+    # the configured noise: the gains a service learns at its alignment ([service] noise = "auto") are not
+    # in the recording, so a replay with the config's would differ from the first fix after alignment on
     with hilnav_process("--sim", "--speed", "10", "--duration", "70", "--record", str(rec), "--mode", "tanh",
+                        "--set", "service.noise=\"config\"",
                         "--mavlink", f"udpout:127.0.0.1:{udp_port}") as p:
         out, _ = p.communicate(timeout=120)
     assert p.returncode == 0, out[-3000:]
