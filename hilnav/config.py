@@ -85,13 +85,21 @@ class RecordConfig:
             raise ValueError("max_file_mb and flush_interval_s must be > 0, fsync_interval_s >= 0")
 
 
+I2C_PERIOD_MIN_S = 0.002
+I2C_PERIOD_MAX_S = 0.050
+
+
 @dataclass(frozen=True)
 class ServiceConfig:
     sensor_timeout_s: float = 0.5  # a sensor with no fresh sample for this long is lost
     stale_samples: int = 50  # this many identical consecutive samples: the sensor is stuck
     # the I2C worker's schedule: the FIFO is drained and the baro polled at this period. The solution is
     # computed from the newest sample of each burst, so its latency is set by the IMU rate, not by this.
-    i2c_period_s: float = 0.010
+    # 25 ms: one MS5611 conversion per pass (OSR 4096 takes 9.04 ms), i.e. 32 pressure samples a second
+    # with one temperature per four, and 5 IMU samples of the 73 the FIFO holds; each pass is a wake-up
+    # of the worker and five bus transfers, which is most of what the service costs (docs/benchmarks.md).
+    # Two passes to the 20 Hz output grid: the streams go out every 50 ms of sample time, not 40/60
+    i2c_period_s: float = 0.025
     bus_error_storm: int = 20  # consecutive bus errors that make the worker reopen the bus
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     # "auto": the baro and GPS noise learnt from the alignment period and gains designed from it
@@ -101,8 +109,12 @@ class ServiceConfig:
     def __post_init__(self) -> None:
         if self.noise not in ("auto", "config"):
             raise ValueError(f"noise must be 'auto' or 'config', got {self.noise!r}")
-        if self.sensor_timeout_s <= 0 or self.i2c_period_s <= 0 or self.stale_samples < 2:
-            raise ValueError("sensor_timeout_s and i2c_period_s must be > 0, stale_samples >= 2")
+        if self.sensor_timeout_s <= 0 or self.stale_samples < 2:
+            raise ValueError("sensor_timeout_s must be > 0, stale_samples >= 2")
+        if not I2C_PERIOD_MIN_S <= self.i2c_period_s <= I2C_PERIOD_MAX_S:
+            # above 50 ms the MPU-6050's 1024-byte FIFO (73 samples) overflows at its 1 kHz rate
+            raise ValueError(f"i2c_period_s must be within {I2C_PERIOD_MIN_S}..{I2C_PERIOD_MAX_S} s, "
+                             f"got {self.i2c_period_s}")
 
 
 @dataclass(frozen=True)

@@ -131,7 +131,7 @@ class Service:
             rig = self.rig = SimRig(cfg, clock=clock, **self._sim_args)
             self.clock, opener, bus_name = rig.clock, rig.open_bus, rig.bus_name
             devices, gps_rate_hz = rig.devices(cfg.devices), rig.gps_rate_hz
-            hooks = {"before_pass": rig.before_pass, "after_pass": rig.after_pass, "on_exit": rig.worker_exit}
+            hooks = {"before_pass": rig.before_pass, "idle": rig.idle, "on_exit": rig.worker_exit}
         else:
             from drivers.bus import bus_path, open_bus
 

@@ -58,7 +58,8 @@ CLOSED_HANDLE_ERROR = "argument must be an int, or have a fileno() method."
 
 
 class I2cDevice(Protocol):
-    """What a simulated chip implements: one call per I2C transaction, as the slave sees it."""
+    """What a simulated chip implements: one call per I2C transaction, as the slave sees it. A chip may
+    also have ``write_read(data, n) -> bytes`` for a combined transaction (the bus uses it when present)."""
 
     def write(self, data: bytes) -> None: ...
 
@@ -123,6 +124,14 @@ class _Slot:
     device: I2cDevice
     faults: I2cFaults
     injected: Counter[str] = field(default_factory=new_counter)
+    #: no bus fault is configured for this device: every transaction reaches it (the common case,
+    #: decided once here rather than at each of the few hundred transactions a second)
+    quiet: bool = False
+
+    def __post_init__(self) -> None:
+        f = self.faults
+        self.quiet = not (f.absent_windows or (f.burst_every_s > 0.0 and f.burst_len_s > 0.0)
+                          or f.nack_rate > 0.0 or f.error_rate > 0.0)
 
 
 def _check_byte(value: int, what: str) -> int:
@@ -182,6 +191,9 @@ class SimBus:
         slot = self._slots.get(address)
         if slot is None:
             raise _oserror(NACK_ERRNO)
+        if slot.quiet:
+            self.transactions += 1
+            return slot.device
         f = slot.faults
         t = self.clock.now()
         if f.absent_windows and in_windows(t, f.absent_windows):
@@ -206,8 +218,12 @@ class SimBus:
     def _write_read(self, address: int, data: bytes, n: int) -> bytes:
         # one combined transaction (repeated start): the fault gate is passed once
         dev = self._device(address)
-        dev.write(data)
-        out = dev.read(n)
+        combined = getattr(dev, "write_read", None)  # a model that can take both halves at one instant
+        if combined is not None:
+            out = combined(data, n)
+        else:
+            dev.write(data)
+            out = dev.read(n)
         if len(out) != n:  # pragma: no cover - a device model bug, not a bus condition
             raise RuntimeError(f"sim device at {address:#04x} returned {len(out)} bytes for a read of {n}")
         self.bytes_moved += len(data) + n + 2

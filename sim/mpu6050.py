@@ -100,6 +100,9 @@ GYRO_DELAY_S = (0.98e-3, 1.9e-3, 2.8e-3, 4.8e-3, 8.3e-3, 13.4e-3, 18.6e-3, 0.98e
 _READ_ONLY = {INT_STATUS, FIFO_COUNTH, FIFO_COUNTL, WHO_AM_I, *range(ACCEL_XOUT_H, 0x61)}
 # FIFO_EN bit for each of the 7 output words, in register order (accel x y z, temp, gyro x y z)
 _FIFO_BITS = (0x08, 0x08, 0x08, 0x80, 0x40, 0x20, 0x10)
+# per FIFO_EN value: which words a packet carries and its size (asked at every register access)
+_PACKET_MASK = tuple(tuple(bool(en & b) for b in _FIFO_BITS) for en in range(256))
+_PACKET_BYTES = tuple(2 * sum(m) for m in _PACKET_MASK)
 _CHIP_FROM_FRD = np.array([1.0, -1.0, -1.0])
 
 
@@ -153,6 +156,10 @@ class _Chip(Protocol):
 
     def _write_reg(self, r: int, v: int) -> None: ...
 
+    def _write_bytes(self, data: bytes) -> None: ...
+
+    def _read_bytes(self, n: int) -> bytes: ...
+
 
 class _RegisterFile:
     """The MPU-6050's I2C slave side: one ``write(bytes)`` / ``read(n)`` per transaction, the register
@@ -165,6 +172,20 @@ class _RegisterFile:
 
     def write(self: _Chip, data: bytes) -> None:
         self._update()
+        self._write_bytes(data)
+
+    def read(self: _Chip, n: int) -> bytes:
+        self._update()
+        return self._read_bytes(n)
+
+    def write_read(self: _Chip, data: bytes, n: int) -> bytes:
+        """A combined transaction (register pointer, repeated start, read): the chip is brought up to the
+        clock once, before it, as :meth:`write` then :meth:`read` would at one instant."""
+        self._update()
+        self._write_bytes(data)
+        return self._read_bytes(n)
+
+    def _write_bytes(self: _Chip, data: bytes) -> None:
         if not data:
             return
         self._ptr = data[0] & 0x7F
@@ -173,8 +194,7 @@ class _RegisterFile:
             if self._ptr != FIFO_R_W:
                 self._ptr = (self._ptr + 1) & 0x7F
 
-    def read(self: _Chip, n: int) -> bytes:
-        self._update()
+    def _read_bytes(self: _Chip, n: int) -> bytes:
         if self._ptr == FIFO_R_W:
             out = self._read_fifo(n)
         else:
@@ -320,12 +340,11 @@ class SimMPU6050(_RegisterFile):
 
     @property
     def fifo_packet_mask(self) -> list[bool]:
-        en = self.regs[FIFO_EN]
-        return [bool(en & b) for b in _FIFO_BITS]
+        return list(_PACKET_MASK[self.regs[FIFO_EN]])
 
     @property
     def fifo_packet_bytes(self) -> int:
-        return 2 * sum(self.fifo_packet_mask)
+        return _PACKET_BYTES[self.regs[FIFO_EN]]
 
     @property
     def fifo_enabled(self) -> bool:

@@ -1,12 +1,13 @@
 """A tabulated view of a truth world's IMU truth, for running the simulators in real time.
 
 :meth:`sim.world.TruthWorld.imu_truth` is exact and vectorised, but each call costs milliseconds of
-fixed overhead, and the register-level MPU-6050 asks for a handful of instants at every FIFO access.
-:class:`TabulatedImuTruth` evaluates the world once per ``chunk_s`` on a ``grid_s`` grid (short
-chunks: each is computed in one go, on the I2C worker's pass) and interpolates linearly in between: on
-the smooth trajectories of sim.world (accelerations smoothed over >= 1 s) the interpolation error at a
-1 ms grid is below 1e-6 m/s², far under any sensor's noise and quantisation (a 16 g range LSB is
-4.8e-3 m/s²). Everything else is passed through.
+fixed overhead and several µs per instant, and the register-level MPU-6050 asks for a handful of
+instants at every FIFO access. :class:`TabulatedImuTruth` evaluates the world once per ``chunk_s`` on a
+``grid_s`` grid (each chunk in one go; :meth:`TabulatedImuTruth.prefetch` lets the service compute the
+next one in its spare time) and interpolates linearly in between: on the smooth trajectories of
+sim.world (accelerations smoothed over >= 1 s) the interpolation error at the 4 ms grid is below
+1e-5 m/s² (tests/sim/test_truthcache.py), far under any sensor's noise and quantisation (a 16 g range
+LSB is 4.8e-3 m/s²). Everything else is passed through.
 """
 
 from __future__ import annotations
@@ -16,11 +17,14 @@ from typing import Any
 
 import numpy as np
 
+#: the table's step: 4 ms (the IMU's 200 Hz samples fall between its points; see the module doc)
+GRID_S = 0.004
+
 
 class TabulatedImuTruth:
     """Wraps a world; ``imu_truth(t)`` from a table, other attributes from the world itself."""
 
-    def __init__(self, world: Any, grid_s: float = 0.001, chunk_s: float = 0.25) -> None:
+    def __init__(self, world: Any, grid_s: float = GRID_S, chunk_s: float = 1.0) -> None:
         if grid_s <= 0 or chunk_s < 10 * grid_s:
             raise ValueError("grid_s must be > 0 and chunk_s at least 10 grid steps")
         self._world = world
@@ -45,6 +49,11 @@ class TabulatedImuTruth:
                 del self._chunks[old]
         return c
 
+    def prefetch(self, t_s: float) -> None:
+        """Have the chunk holding ``t_s`` computed now (the caller's spare time), not when it is asked."""
+        if math.isfinite(t_s):
+            self._chunk(math.floor(t_s / self._grid_s) // self._per_chunk)
+
     def imu_truth(self, t_s: Any) -> tuple[np.ndarray, np.ndarray]:
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
         f_out = np.empty((t.size, 3))
@@ -68,7 +77,7 @@ class TabulatedImuTruth:
         return f_out, w_out
 
 
-def max_interpolation_error(world: Any, t0_s: float, t1_s: float, grid_s: float = 0.001) -> float:
+def max_interpolation_error(world: Any, t0_s: float, t1_s: float, grid_s: float = GRID_S) -> float:
     """Largest |tabulated - exact| specific force over random instants in [t0, t1] (for tests)."""
     tab = TabulatedImuTruth(world, grid_s)
     t = np.linspace(t0_s, t1_s, 997) + grid_s * 0.37

@@ -339,6 +339,8 @@ class TruthWorld:
         self._pulse_start = table[:, 0]
         self._pulse_len = table[:, 1]
         self._pulse_mix = np.zeros((len(rows), 3))  # pulse -> kind, weighted by value / smoothing
+        starts_v = [p[0] for p in profile.vertical_pulses]
+        self._vertical_sorted = starts_v == sorted(starts_v)  # altitude_m may stop at the first not started
         for i, r in enumerate(rows):
             self._pulse_mix[i, r[3]] = r[2] / profile.smoothing_s
 
@@ -461,7 +463,16 @@ class TruthWorld:
         h = self.alt0_m
         for start, length, value in self.profile.vertical_pulses:
             x = t_s - start
-            h += (value / w) * (_cube6(x) - _cube6(x - w) - _cube6(x - length) + _cube6(x - length - w))
+            if x <= 0.0:  # not started: all four ramps are 0 (adding 0.0 would not change h)
+                if self._vertical_sorted:
+                    break
+                continue
+            x1, x2 = x - w, x - length
+            x3 = x2 - w
+            # _cube6 written out: this runs at every baro conversion
+            h += (value / w) * (x * x * x / 6.0 - (x1 * x1 * x1 / 6.0 if x1 > 0.0 else 0.0)
+                                - (x2 * x2 * x2 / 6.0 if x2 > 0.0 else 0.0)
+                                + (x3 * x3 * x3 / 6.0 if x3 > 0.0 else 0.0))
         return h
 
     def imu_truth(self, t_s: ArrayLike) -> tuple[FloatArray, FloatArray]:

@@ -231,6 +231,14 @@ def loop_bandwidth_radps(g: Gains, c0: float = C0_PER_S2) -> float:
         s = 1j * w
         return np.asarray(np.abs(np.polyval(num, s) / np.polyval(den, s)))
 
+    def mag1(w: float) -> float:
+        # one frequency in plain complex arithmetic (Horner, as np.polyval): the bisection below asks
+        # 60 of them per call, and design_gains calls this ~35 times on the service's event loop
+        s = 1j * w
+        n = (g.c1 * s + (g.c2 - c0)) * s + g.c3
+        d = ((s + g.c1) * s + (g.c2 - c0)) * s + g.c3
+        return abs(n / d)
+
     grid = np.logspace(-9, 4, 1301)
     above = np.nonzero(mag(grid) >= 1.0 / math.sqrt(2.0))[0]
     if above.size == 0:
@@ -241,7 +249,7 @@ def loop_bandwidth_radps(g: Gains, c0: float = C0_PER_S2) -> float:
     lo, hi = math.log(grid[i]), math.log(grid[i + 1])
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        if mag(np.array([math.exp(mid)]))[0] >= 1.0 / math.sqrt(2.0):
+        if mag1(math.exp(mid)) >= 1.0 / math.sqrt(2.0):
             lo = mid
         else:
             hi = mid

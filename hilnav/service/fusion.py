@@ -1,8 +1,9 @@
 """The fusion step, owned by the event loop: the estimator, the publish gate, the output grid and the
 named sinks.
 
-* samples arrive through :meth:`Fusion.offer` (from the I2C worker: held until an output instant,
-  then taken on the loop) and :meth:`Fusion.push` (on the loop: GPS fixes, HIL messages);
+* samples arrive through :meth:`Fusion.offer` (from the I2C worker: held by the
+  :class:`~hilnav.service.handoff.Handoff` until an output instant, then taken on the loop) and
+  :meth:`Fusion.push` (on the loop: GPS fixes, HIL messages);
 * every sample goes into the estimator (behind a barrier: an exception or a non-finite solution is an
   *estimator fault*, recovered in flight), the ``recorder`` sink and the MAVLink component's raw streams;
 * the solution of each output instant passes the :class:`~hilnav.service.publish_gate.PublishGate`,
@@ -24,13 +25,13 @@ from __future__ import annotations
 import collections
 import logging
 import math
-import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 from hilnav.nav import Estimator, NavConfig
 from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
+from hilnav.service.handoff import Handoff
 from hilnav.service.health import HealthMonitor, Watchdog
 from hilnav.service.noiselearn import AlignmentNoise
 from hilnav.service.publish_gate import JUDGE_KEYS, GateState, PublishGate, Transition, aiding_agrees
@@ -41,8 +42,6 @@ from hilnav.telemetry.health import Health
 
 log = logging.getLogger("hilnav")
 
-# the longest the I2C worker's samples wait for the fusion step between output instants (see offer)
-HANDOFF_MAX_S = 0.1
 #: samples kept for a new estimator after a fault: about 4 s at 200 + 50 + 10 Hz (the in-flight
 #: alignment needs nav.inflight_align_s of them, 2 s by default)
 RECENT_SAMPLES = 1024
@@ -83,7 +82,6 @@ class Fusion:
         self.estimator = Estimator(nav)
         self._recent: collections.deque[Any] = collections.deque(maxlen=RECENT_SAMPLES)
         self._reinits_seen = 0  # the estimator's own re-initialisations reported so far
-        self._call_soon = call_soon
         # the output instants: multiples of this period in sample time, the grid the MAVLink component
         # paces its position streams on as well (MavlinkComponent.tick)
         self._out_period_s = out_period_s
@@ -91,11 +89,9 @@ class Fusion:
         # a fast simulation reads long bursts: its solutions are taken at the output instants themselves
         # (exact stream rates in simulated time); at real time, at the newest sample (lowest latency)
         self.at_instants = at_instants
-        self._held: list[Any] = []
-        self._held_lock = threading.Lock()
-        self._held_since_s = 0.0
-        self._handoff_queued = False
-        self._gap_pending = False
+        # the clock is the composition root's to replace (the simulator's): read it through self
+        self.handoff = Handoff(lambda: self.clock.now(), lambda: call_soon(self.take_held),
+                               lambda: self._out_next_t_s)
         self._judge_counts: dict[str, int] = {}
         self._sensors: dict[str, Any] | None = None
         self._reported_reason: str | None = None
@@ -105,41 +101,19 @@ class Fusion:
         self.noise: AlignmentNoise | None = None  # [service] noise = "auto": learnt from the alignment
 
     # --- the hand-off (Inlet) -------------------------------------------------------------------
-    def offer(self, samples: Sequence[Any], gap: bool = False) -> None:
-        """From the I2C worker: hold the samples; ask the loop to take them when they reach the next
-        output instant (so the latency from sample to datagram is the worker's, not this batching's),
-        when the oldest has waited HANDOFF_MAX_S, or after an IMU gap. Otherwise they wait: each wake-up
-        of the event loop costs far more CPU on a small board than fusing a few more samples at once."""
-        now = self.clock.now()
-        with self._held_lock:
-            if not self._held:
-                self._held_since_s = now
-            self._held.extend(samples)
-            self._gap_pending = self._gap_pending or gap
-            if self._handoff_queued:
-                return
-            go = (max(s.t_s for s in samples) >= self._out_next_t_s or self._gap_pending
-                  or now - self._held_since_s >= HANDOFF_MAX_S)
-            self._handoff_queued = go
-        if go:
-            self._call_soon(self.take_held)
+    def offer(self, samples: Sequence[Any], gap: bool = False) -> bool:
+        """From the I2C worker (:class:`~hilnav.service.handoff.Handoff`)."""
+        return self.handoff.offer(samples, gap)
 
     def push(self, samples: Sequence[Any]) -> None:
         """On the loop: fuse ``samples`` after whatever the worker holds (in time order for the estimator)."""
-        held, gap = self._take()
+        held, gap = self.handoff.take()
         self.ingest([*held, *samples], gap)
 
     def take_held(self) -> None:
-        held, gap = self._take()
+        held, gap = self.handoff.take()
         if held:
             self.ingest(held, gap)
-
-    def _take(self) -> tuple[list[Any], bool]:
-        with self._held_lock:
-            held, self._held = self._held, []
-            gap, self._gap_pending = self._gap_pending, False
-            self._handoff_queued = False
-            return held, gap
 
     # --- the fusion step --------------------------------------------------------------------------
     def ingest(self, samples: list[Any], gap: bool = False) -> None:
@@ -163,9 +137,14 @@ class Fusion:
         if self.noise is not None and not self.noise.done and est.phase != PHASE_NAV:
             self.noise.collect(samples)
         t_end_s = max(s.t_s for s in samples) if samples else -math.inf
-        for s in samples:
+        # the solution published at the end of the burst is that of its last IMU step: taken only there
+        # (a solution before an earlier baro sample would be overwritten by the next IMU step's)
+        last_imu_i = len(samples) - 1
+        while last_imu_i >= 0 and type(samples[last_imu_i]) is not ImuSample:
+            last_imu_i -= 1
+        for i, s in enumerate(samples):
             kind = type(s)
-            if pending and kind is not ImuSample:
+            if pending and kind is not ImuSample and i > last_imu_i:
                 # the solution of an IMU step is the state right after it, before a later baro or GPS
                 # update: exactly what a replay of the recording computes at that step
                 sol = self._solution(est, now)
@@ -204,9 +183,11 @@ class Fusion:
                     pending = False
                     sol = None
         self.stats.samples_in += len(samples)
-        if pending:
+        if pending and t_end_s >= self._out_next_t_s:
             sol = self._solution(est, now)
-        if sol is not None:
+        if sol is not None and sol.t_s >= self._out_next_t_s:
+            # only at an output instant: a GPS fix pushed between two (or a batch the hand-off timer
+            # sent early) would publish nothing the streams send, at the cost of a solution and a tick
             self._emit(sol, now)
         est = self.estimator
         if est.counters.get("reinits", 0) != self._reinits_seen:
@@ -215,7 +196,10 @@ class Fusion:
         if gate.state in (GateState.ALIGNING, GateState.ESTIMATOR_FAULT) and est.phase == PHASE_NAV:
             self._aligned(now)
         # the watchdog: solutions went out, or the state that withholds them is what HEARTBEAT says
-        if self._published or self._reported_reason == gate.reason or gate.state is GateState.ALIGNING:
+        # (a fusion step between output instants, e.g. a GPS fix, proves nothing while navigating: the
+        # next instant's does)
+        if self._published or gate.state is GateState.ALIGNING or (
+                gate.reason != "" and self._reported_reason == gate.reason):
             self.watchdog.prove()
 
     def _solution(self, est: Estimator, now: float) -> NavSolution | None:

@@ -59,16 +59,19 @@ class I2cSource:
     sensors = ("imu", "baro")
 
     def __init__(self, cfg: HilnavConfig, opener: Callable[[], SMBusLike], *, bus_name: str, clock: Any,
-                 before_pass: Callable[[], None] | None = None, after_pass: Callable[[], None] | None = None,
+                 before_pass: Callable[[], None] | None = None, idle: Callable[[], None] | None = None,
                  on_exit: Callable[[], None] | None = None) -> None:
         self.cfg = cfg
         self.clock = clock
         self.bus = BusSupervisor(opener, bus_name, cfg.service.bus_error_storm)
         self.stats = I2cStats()
-        # hooks of the composition root around each pass (with --sim: keep the simulated world in step
-        # with this thread, pump the simulated receiver), and when the worker ends
+        # hooks of the composition root: before each pass (with --sim: keep the simulated world in step
+        # with this thread); ``idle``, work that can wait a pass (with --sim: the simulated receiver and
+        # the truth computed ahead), run after a pass that did not wake the fusion step, so that it never
+        # holds the interpreter while the loop publishes (at most one pass late); when the worker ends
         self._before_pass = before_pass
-        self._after_pass = after_pass
+        self._idle = idle
+        self._idle_deferred = False
         self._on_exit = on_exit
         self.imu: ChipSupervisor | None = None
         self.baro: ChipSupervisor | None = None
@@ -156,11 +159,16 @@ class I2cSource:
             if self._before_pass is not None:
                 self._before_pass()
             out = self.cycle()
-            if self._after_pass is not None:
-                self._after_pass()
+            woke = False
             if out and self._inlet is not None:
                 gap, self._gap = self._gap, False
-                self._inlet.offer(out, gap)
+                woke = self._inlet.offer(out, gap)
+            if self._idle is not None:
+                if woke and not self._idle_deferred:
+                    self._idle_deferred = True
+                else:
+                    self._idle_deferred = False
+                    self._idle()
             return self.next_wait_s()
         except Exception:  # the chips have their own barriers: this is a bug in the pass itself
             self.stats.worker_faults += 1

@@ -31,6 +31,8 @@ from sim.world import TruthWorld
 # a fast simulation's world runs at most this far (simulated seconds) ahead of the I2C worker: half the
 # MPU-6050 FIFO at 200 Hz (73 packets, 365 ms), so a worker held up by the host never sees it overflow
 SIM_MAX_LEAD_S = 0.18
+#: how far ahead of the clock the IMU truth is tabulated, from the worker's idle work (a chunk is 1 s)
+TRUTH_PREFETCH_S = 0.5
 
 
 def make_sim_world(s: SimConfig, profile: Any = None) -> tuple[TruthWorld, np.ndarray]:
@@ -62,7 +64,8 @@ class SimRig:
         self.world, seeds = make_sim_world(s, profile)
         d = cfg.devices
         self.bus = SimBus(clock, d.i2c_bus, rng=np.random.default_rng(seeds[1]))
-        self.mpu = SimMPU6050(TabulatedImuTruth(self.world), clock, address=d.mpu_address,
+        self.imu_truth = TabulatedImuTruth(self.world)
+        self.mpu = SimMPU6050(self.imu_truth, clock, address=d.mpu_address,
                               rng=np.random.default_rng(seeds[2]), errors=s.errors.imu, faults=s.faults.mpu)
         self.baro = SimMS5611(self.world, clock, address=d.baro_address, rng=np.random.default_rng(seeds[3]),
                               errors=s.errors.baro, faults=s.faults.baro)
@@ -104,10 +107,12 @@ class SimRig:
         if cp is not None:
             cp()
 
-    def after_pass(self) -> None:
-        """The simulated receiver writes its due epochs to its pty on the I2C worker's wake-ups (at most
-        one I2C period late): a thread of its own would add ten wake-ups a second."""
+    def idle(self) -> None:
+        """The I2C worker's deferrable work: the simulated receiver writes its due epochs to its pty on
+        the worker's wake-ups (at most two I2C periods late: a thread of its own would add ten wake-ups
+        a second), and the IMU truth of the next chunk is computed before a pass needs it."""
         self.gps.pump()
+        self.imu_truth.prefetch(self.clock.now() + TRUTH_PREFETCH_S)
 
     def worker_exit(self) -> None:
         cp = getattr(self.clock, "checkpoint", None)

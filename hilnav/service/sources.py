@@ -27,8 +27,9 @@ Sample = ImuSample | BaroSample | GpsFix
 class Inlet(Protocol):
     """Where sources deliver samples (the fusion step)."""
 
-    def offer(self, samples: Sequence[Sample], gap: bool = False) -> None:
-        """From a worker thread: queue ``samples`` for the event loop (``gap``: the IMU lost samples)."""
+    def offer(self, samples: Sequence[Sample], gap: bool = False) -> bool:
+        """From a worker thread: queue ``samples`` for the event loop (``gap``: the IMU lost samples);
+        True when this woke the loop to fuse them now."""
 
     def push(self, samples: Sequence[Sample]) -> None:
         """On the event loop: fuse ``samples`` now, after anything still queued by :meth:`offer`."""
