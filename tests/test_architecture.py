@@ -11,7 +11,10 @@
 * the service (``hilnav.service``, ``hilnav.daemon``) never imports ``sim``: everything simulated is in
   ``hilnav.service.simrig``, which the composition root imports only for ``--sim``; inside the service
   package each module imports only the modules below it (sources < devices < i2c_worker; publish_gate,
-  health, sinks < fusion < daemon), and nothing but the daemon imports the runtime or the rig.
+  health, sinks < fusion < builder < report < daemon), and nothing but the daemon imports the runtime
+  or the rig;
+* the daemon is only the composition root (at most DAEMON_MAX_LINES lines), and it constructs no
+  source, sink or component itself: those are the builder's.
 """
 
 from __future__ import annotations
@@ -58,7 +61,7 @@ def _imports(name: str, path: Path) -> set[str]:
 
 MODULES = _modules()
 WIRING = ("hilnav.daemon", "hilnav.cli", "hilnav.cmd", "hilnav.config", "hilnav.__main__",
-          "hilnav.service.devices", "hilnav.service.i2c_worker")
+          "hilnav.service.devices", "hilnav.service.i2c_worker", "hilnav.service.board", "hilnav.service.builder")
 #: who may import whom inside hilnav.service (and the daemon on top): the cut of docs/architecture.md
 SERVICE_IMPORTS: dict[str, set[str]] = {
     "hilnav.service": set(),
@@ -75,10 +78,18 @@ SERVICE_IMPORTS: dict[str, set[str]] = {
                               "hilnav.service.sources", "hilnav.service.noiselearn"},
     "hilnav.service.simrig": set(),
     "hilnav.service.hil_source": {"hilnav.service.sources", "hilnav.service.devices"},
-    "hilnav.daemon": {"hilnav.service.hil_source", "hilnav.service.devices", "hilnav.service.fusion",
-                      "hilnav.service.noiselearn",
-                      "hilnav.service.health", "hilnav.service.i2c_worker", "hilnav.service.params",
-                      "hilnav.service.runtime", "hilnav.service.sinks", "hilnav.service.simrig"},
+    "hilnav.service.board": {"hilnav.service.health"},
+    "hilnav.service.link_pump": {"hilnav.service.sources"},
+    "hilnav.service.builder": {"hilnav.service.board", "hilnav.service.devices", "hilnav.service.fusion",
+                               "hilnav.service.health", "hilnav.service.hil_source", "hilnav.service.i2c_worker",
+                               "hilnav.service.noiselearn", "hilnav.service.params", "hilnav.service.sinks",
+                               "hilnav.service.sources"},
+    "hilnav.service.report": {"hilnav.service.builder", "hilnav.service.fusion", "hilnav.service.health"},
+    # the composition root: it picks the platform (the rig only for --sim) and the runtime; what it
+    # builds, it builds through the builder
+    "hilnav.daemon": {"hilnav.service.board", "hilnav.service.builder", "hilnav.service.devices",
+                      "hilnav.service.link_pump", "hilnav.service.params", "hilnav.service.report",
+                      "hilnav.service.runtime", "hilnav.service.simrig"},
 }
 
 
@@ -134,6 +145,23 @@ def test_service_layering(name):
     pure = ("hilnav.service.publish_gate",)
     if name in pure:  # the gate is a pure state machine: no clock, no I/O, no logging
         assert not {_top(m) for m in imports} & {"time", "logging", "asyncio", "threading", "os", "socket"}
+
+
+#: hilnav/daemon.py keeps the composition root only (issue 15: "~150 lines")
+DAEMON_MAX_LINES = 150
+#: what the builder constructs; the daemon must not (one place that knows the concrete parts)
+BUILT_BY_THE_BUILDER = ("I2cSource", "GpsSource", "MavlinkComponent", "HilInput", "HilOut", "Recorder",
+                        "RecorderSink", "Fusion", "HealthMonitor", "Watchdog")
+
+
+def test_the_daemon_is_only_the_composition_root():
+    path = MODULES["hilnav.daemon"]
+    n_lines = len(path.read_text().splitlines())
+    assert n_lines <= DAEMON_MAX_LINES, n_lines
+    tree = ast.parse(path.read_text())
+    called = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
+    called |= {n.func.attr for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)}
+    assert not called & set(BUILT_BY_THE_BUILDER), called & set(BUILT_BY_THE_BUILDER)
 
 
 def _class_lengths() -> list[tuple[str, int]]:

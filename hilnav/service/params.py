@@ -5,7 +5,16 @@ echoes what is really held."""
 
 from __future__ import annotations
 
-from hilnav.telemetry.params import NAV_MODES as MODES
-from hilnav.telemetry.params import nav_params
+from typing import Any
 
-__all__ = ["MODES", "nav_params"]
+from hilnav.telemetry.params import NAV_MODES as MODES
+from hilnav.telemetry.params import Param, nav_params
+
+
+def fusion_params(fusion: Any) -> list[Param]:
+    """The table for the fusion step's estimator (whichever one runs: a new one after a fault too);
+    a PARAM_SET goes through ``fusion.reconfigure``."""
+    return nav_params(lambda: fusion.estimator.cfg, fusion.reconfigure)
+
+
+__all__ = ["MODES", "fusion_params", "nav_params"]

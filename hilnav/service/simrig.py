@@ -2,11 +2,13 @@
 
 The rig builds the 3-D truth world, the simulated I2C bus carrying the register-level MPU-6050 and
 MS5611 models, and the GPS model on a pseudo-terminal, all on one clock (a
-:class:`~sim.clock.ScaledClock` at ``[sim] speed``, or the virtual clock of a test). The composition
-root then builds the *same* sources as on a board from what the rig provides: a bus opener (each call
-a new handle on the same simulated wires, so that a bus reopen takes the board's path and a closed
-handle fails as smbus2's does), the port path, the devices config the receiver is opened with, and
-two hooks for the I2C worker's pass (keep the world in step with the worker; pump the receiver).
+:class:`~sim.clock.ScaledClock` at ``[sim] speed``, or the virtual clock of a test). The builder
+(:mod:`hilnav.service.builder`) then builds the *same* sources as on a board from what the rig
+provides — it is a :class:`~hilnav.service.sources.Platform`, as :class:`hilnav.service.board.Board`
+is: a bus opener (each call a new handle on the same simulated wires, so that a bus reopen takes the
+board's path and a closed handle fails as smbus2's does), the port path, the devices config the
+receiver is opened with, and two hooks for the I2C worker's pass (keep the world in step with the
+worker; pump the receiver).
 """
 
 from __future__ import annotations
@@ -81,6 +83,8 @@ class SimRig:
                           baud=self._baud(d), link_path=f"{self._tmp.name}/ttyGPS")
         self.gps_rate_hz = s.gps_rate_hz
         self.bus_name = f"/dev/i2c-{d.i2c_bus} (simulated)"
+        # a fast simulation reads long bursts: its solutions are taken at the output instants themselves
+        self.fast = s.speed > 1.0
 
     def open_bus(self) -> SimBus:
         """A new handle on the simulated bus, as ``drivers.bus.open_bus`` opens /dev/i2c-N again."""
@@ -97,6 +101,10 @@ class SimRig:
     @staticmethod
     def _baud(d: DevicesConfig) -> int:
         return 115200 if d.gps_baud == 9600 and not d.gps_mtk_setup else d.gps_baud
+
+    def worker_hooks(self) -> dict[str, Any]:
+        """The I2C worker's hooks (hilnav.service.i2c_worker.I2cSource): keep the world in step with it."""
+        return {"before_pass": self.before_pass, "after_pass": self.after_pass, "on_exit": self.worker_exit}
 
     def before_pass(self) -> None:
         """A fast simulation's world never runs more than SIM_MAX_LEAD_S ahead of the I2C worker."""

@@ -2,12 +2,13 @@
 :class:`Inlet`) and what runs them (a :class:`Scheduler`).
 
 A source of :class:`~hilnav.samples.ImuSample`, :class:`~hilnav.samples.BaroSample` and
-:class:`~hilnav.samples.GpsFix` is anything with this shape; the composition root
-(:mod:`hilnav.daemon`) picks which ones run. On a board they are :class:`hilnav.service.i2c_worker.I2cSource`
+:class:`~hilnav.samples.GpsFix` is anything with this shape; the builder
+(:mod:`hilnav.service.builder`) picks which ones run. On a board they are :class:`hilnav.service.i2c_worker.I2cSource`
 (MPU-6050 + MS5611 on one bus, a worker thread) and :class:`hilnav.service.devices.GpsSource` (the
 serial receiver, an event-loop reader); a HIL source (sensors from HIL_SENSOR / HIL_GPS messages) is
 one more: it hands what it decodes to ``inlet.push`` on the event loop, and names the sensors it
-stands in for in ``sensors`` so that the health report covers them.
+stands in for in ``sensors`` so that the health report covers them. The devices come from a
+:class:`Platform`: the board, or the simulators of ``--sim``.
 
 Threading contract: ``inlet.offer`` may be called from a source's own worker (any thread) and only
 queues; ``inlet.push`` must be called on the event loop (the fusion step runs inside it). Samples of
@@ -17,8 +18,9 @@ one sensor must arrive in time order.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Protocol
+from typing import Any, Protocol
 
+from hilnav.config import DevicesConfig
 from hilnav.samples import BaroSample, GpsFix, ImuSample
 
 Sample = ImuSample | BaroSample | GpsFix
@@ -49,6 +51,10 @@ class Scheduler(Protocol):
     def every(self, name: str, period_s: float, fn: Callable[[], None]) -> None:
         """Call ``fn`` on the event loop every ``period_s`` service seconds."""
 
+    def schedule(self, name: str, fn: Callable[[], float]) -> Callable[[], None]:
+        """Call ``fn`` on the event loop, again after the service seconds it returns; the returned
+        ``wake()`` (called on the loop) runs it sooner."""
+
 
 class Source(Protocol):
     """A source of samples for the service."""
@@ -73,10 +79,40 @@ class Source(Protocol):
         """Release the devices (after the scheduler stopped the workers)."""
 
 
+class Platform(Protocol):
+    """Where the sources' devices are: the board (:class:`hilnav.service.board.Board`) or the simulators
+    (:class:`hilnav.service.simrig.SimRig`). The builder takes the same sources from either."""
+
+    #: the service clock (``now()``, ``sleep(dt)``, ``speed``)
+    clock: Any
+    bus_name: str
+    #: the fix rate the GPS source promises when ``devices.gps_rate_hz`` leaves the receiver alone
+    gps_rate_hz: float
+    #: solutions taken at the output instants themselves (a fast simulation reads long bursts)
+    fast: bool
+    #: the truth the simulators follow (None on a board)
+    world: Any
+
+    def open_bus(self) -> Any:
+        """A new handle on the I2C bus (called again for every bus reopen)."""
+
+    def devices(self, d: DevicesConfig) -> DevicesConfig:
+        """The devices config the GPS receiver is opened with."""
+
+    def worker_hooks(self) -> dict[str, Callable[[], None]]:
+        """Keyword hooks for :class:`hilnav.service.i2c_worker.I2cSource` (before_pass, after_pass, on_exit)."""
+
+    def injected(self) -> dict[str, int]:
+        """Faults injected so far (empty on a board)."""
+
+    def close(self) -> None:
+        """Release what the platform holds (after the sources closed)."""
+
+
 def worth_logging(n: int) -> bool:
     """For the n-th occurrence of a counted fault: log the 1st, 10th, 100th, 1000th and every 10000th,
     so that a fault that repeats at 200 Hz is visible in the log without flooding it (the count is exact)."""
     return n in (1, 10, 100, 1000) or (n > 0 and n % 10000 == 0)
 
 
-__all__ = ["Inlet", "Sample", "Scheduler", "Source", "worth_logging"]
+__all__ = ["Inlet", "Platform", "Sample", "Scheduler", "Source", "worth_logging"]

@@ -1,0 +1,62 @@
+"""The MAVLink link pump, on the event loop: the component's ticks between the fusion step's, and its
+links' input.
+
+The position streams go out from the fusion step (:mod:`hilnav.service.fusion`), at each output
+instant. Everything else the component sends — HEARTBEAT, the status streams, queued PARAM_VALUEs, a
+link to reopen — is due on its own schedule, and a ground station talks back on the links. Why a class
+of its own: it is the only code that watches the links' file descriptors, which change whenever a link
+reopens, and it keeps the signing timestamp from falling behind GPS time; both are tested on the
+virtual runtime with a fake component (tests/service/test_service_split.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from hilnav.service.sources import Scheduler
+
+#: the longest the pump sleeps when nothing is due (a reopened link is looked at within this)
+MAX_SLEEP_S = 1.0
+
+
+class LinkPump:
+    """``component`` is a :class:`~hilnav.telemetry.component.MavlinkComponent`; ``gps()`` the serial
+    receiver or None (its UTC time lifts the signing timestamp: the board has no RTC)."""
+
+    def __init__(self, component: Any, clock: Any, gps: Callable[[], Any]) -> None:
+        self.component = component
+        self.clock = clock
+        self.gps = gps
+        self.fds: set[int] = set()
+        self._sched: Scheduler | None = None
+        self._wake: Callable[[], None] = lambda: None
+
+    def attach(self, sched: Scheduler) -> None:
+        self._sched = sched
+        self._wake = sched.schedule("mavlink", self.tick)
+
+    def tick(self) -> float:
+        """Tick the component; watch the links' current descriptors; the service seconds until the next
+        thing is due."""
+        comp, now = self.component, self.clock.now()
+        gps = self.gps()
+        if gps is not None and (unix_s := gps.utc.unix_time_s(now)) is not None:
+            comp.note_unix_time(unix_s)  # the signing timestamp never falls behind GPS time
+        comp.tick(now)
+        fds = set(comp.filenos())  # a ground station talks back; a reopened link has a new fd
+        sched = self._sched
+        assert sched is not None
+        for fd in self.fds - fds:
+            sched.unwatch(fd, self.on_readable)
+        for fd in fds - self.fds:
+            sched.watch(fd, self.on_readable)
+        self.fds = fds
+        return min(comp.next_due_s(now) - now, MAX_SLEEP_S)
+
+    def on_readable(self) -> None:
+        self.component.poll(self.clock.now())
+        self._wake()  # a PARAM_REQUEST_LIST queues values: the tick sends them now, not at the next due
+
+
+__all__ = ["MAX_SLEEP_S", "LinkPump"]

@@ -1,0 +1,100 @@
+"""What the service tells its operator and systemd: the log format, the start-up lines, READY=1 at
+alignment, the 10 s status line, every counter by source, and the summary at exit.
+
+Why a class of its own: the counters are read from every part (sources, fusion step, watchdog,
+component, recorder, runtime barriers, health), and ``hilnav soak``, the fault tests and the exit
+summary all read the same dictionary; gathering it in one place that only reads keeps the parts free
+of each other, and lets a test check the summary without running a service.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from dataclasses import dataclass
+from typing import Any
+
+from hilnav.config import HilnavConfig
+from hilnav.nav import Estimator
+from hilnav.service.builder import Parts
+from hilnav.service.fusion import Fusion
+from hilnav.service.health import HealthMonitor, Watchdog
+
+log = logging.getLogger("hilnav")
+
+#: the status line's period (service seconds)
+STATUS_PERIOD_S = 10.0
+
+
+@dataclass
+class Report:
+    """See the module docstring; ``runtime`` is set when the parts attach (its barrier counts faults)."""
+
+    cfg: HilnavConfig
+    fusion: Fusion
+    parts: Parts
+    health: HealthMonitor
+    watchdog: Watchdog
+    notifier: Any
+    runtime: Any = None
+    _next_status_s: float = 0.0
+
+    def log_start(self, sim: bool, hil_in: str | None, config_source: str) -> None:
+        mav, comp = self.cfg.mavlink, self.parts.component
+        sensors = (f"{self.fusion.clock.speed:g}× real time" if sim else
+                   f"sensors from HIL messages on {hil_in}" if hil_in else "real sensors")
+        log.info("hilnav %s: %s; MAVLink %s (sysid %d, compid %d, %s); config %s",
+                 "simulation" if sim else "service", sensors,
+                 ", ".join(mav.outputs), mav.system_id, comp.component_id if comp else 0, mav.identity,
+                 config_source)
+        log.info("initialisation: hold still for the %g s static alignment (in motion: an in-flight alignment)",
+                 self.cfg.nav.align_s)
+
+    def health_tick(self) -> None:
+        """1 Hz on the loop: the health report, and the status line every STATUS_PERIOD_S."""
+        self.fusion.update_health()
+        if (now := self.fusion.clock.now()) >= self._next_status_s:
+            log.info("%s", self.fusion.status_line())
+            self._next_status_s = now + STATUS_PERIOD_S
+
+    def on_aligned(self, e: Estimator) -> None:
+        log.info("aligned: navigating in %s mode (baro datum %+.2f m%s); GPS %s", e.cfg.mode, e.datum_m,
+                 "" if e.datum_known else ", to be learnt at the first fix", "valid" if e.gps_valid else "invalid")
+        self.notifier.notify("READY=1", f"STATUS=navigating ({e.cfg.mode})")
+
+    def counters(self) -> dict[str, Any]:
+        """Everything counted, by source (logged at exit, and by ``hilnav soak``)."""
+        p, f = self.parts, self.fusion
+        dev: dict[str, dict[str, int]] = {}
+        for src in p.sources():
+            dev.update(src.counters())
+        out: dict[str, Any] = {"service": {**f.stats.as_dict(), **dev.pop("i2c", {}),
+                                           "watchdog_pets": self.watchdog.pets},
+                               "estimator": f.estimator.all_counters(), **dev, "gate_entered": dict(f.gate.counts)}
+        if p.component is not None:
+            out["mavlink"] = dict(p.component.counters)
+        if p.hil_out is not None:
+            out["hil_out"] = dict(p.hil_out_counters)
+        if p.recorder is not None:
+            out["recorder"] = p.recorder.counters()
+        if self.runtime is not None:
+            out["barrier_faults"] = dict(self.runtime.barrier.faults)
+        out["sensors_lost_events"] = self.health.lost_events()
+        return out
+
+    def log_summary(self) -> None:
+        lat = sorted(self.fusion.stats.latency_ms)
+        if lat:
+            log.info("latency sample→MAVLink: median %.2f ms, p99 %.2f ms (%d)", lat[len(lat) // 2],
+                     lat[int(0.99 * (len(lat) - 1))], len(lat))
+        log.info("counters: %s", self.counters())
+
+
+def setup_logging(level: str = "info") -> None:
+    """Log lines to stderr; under systemd (JOURNAL_STREAM set) without our own timestamp (the journal adds one)."""
+    fmt = "%(levelname)s %(message)s" if os.environ.get("JOURNAL_STREAM") else "%(asctime)s %(levelname)s %(message)s"
+    logging.basicConfig(level=getattr(logging, level.upper()), format=fmt, stream=sys.stderr, force=True)
+
+
+__all__ = ["STATUS_PERIOD_S", "Report", "setup_logging"]
