@@ -11,7 +11,7 @@
 * the service (``hilnav.service``, ``hilnav.daemon``) never imports ``sim``: everything simulated is in
   ``hilnav.service.simrig``, which the composition root imports only for ``--sim``; inside the service
   package each module imports only the modules below it (sources < devices < i2c_worker; publish_gate,
-  health, sinks < fusion < builder < report < daemon), and nothing but the daemon imports the runtime
+  health, sinks, recovery < fusion < builder < report < daemon), and nothing but the daemon imports the runtime
   or the rig;
 * the daemon is only the composition root (at most DAEMON_MAX_LINES lines), and it constructs no
   source, sink or component itself: those are the builder's.
@@ -74,8 +74,9 @@ SERVICE_IMPORTS: dict[str, set[str]] = {
     "hilnav.service.devices": {"hilnav.service.sources"},
     "hilnav.service.i2c_worker": {"hilnav.service.sources", "hilnav.service.devices"},
     "hilnav.service.noiselearn": set(),
+    "hilnav.service.recovery": {"hilnav.service.sources"},
     "hilnav.service.fusion": {"hilnav.service.health", "hilnav.service.publish_gate", "hilnav.service.sinks",
-                              "hilnav.service.sources", "hilnav.service.noiselearn"},
+                              "hilnav.service.sources", "hilnav.service.noiselearn", "hilnav.service.recovery"},
     "hilnav.service.simrig": set(),
     "hilnav.service.hil_source": {"hilnav.service.sources", "hilnav.service.devices"},
     "hilnav.service.board": {"hilnav.service.health"},

@@ -15,8 +15,10 @@ In-flight (re)alignment. A service started while the vehicle moves (systemd rest
 cannot wait for a 10 s static alignment: the estimator aligns in flight by itself when it is not still
 and has GPS and baro (``nav.inflight_align_s``, tilt from a short accelerometer average, a large 1σ).
 An estimator that fails under the service (an exception, a non-finite solution) is discarded: a new one
-is fed the last seconds of samples (RECENT_SAMPLES, kept for this) and so aligns in flight at once;
-the estimator's own re-initialisations (a runaway state it repaired) are reported the same way.
+is fed the last seconds of samples (RECENT_SAMPLES, kept for this) and so aligns in flight at once —
+unless the samples are what fails, or it fails again at once: :mod:`hilnav.service.recovery` decides
+(drop them; back off). The estimator's own re-initialisations (a runaway state it repaired) are
+reported the same way.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
 from hilnav.service.health import HealthMonitor, Watchdog
 from hilnav.service.noiselearn import AlignmentNoise
 from hilnav.service.publish_gate import JUDGE_KEYS, GateState, PublishGate, Transition, aiding_agrees
+from hilnav.service.recovery import RECENT_SAMPLES, Recovery, finite
 from hilnav.service.sinks import Sink
 from hilnav.service.sources import worth_logging
 from hilnav.telemetry.component import next_output_instant_s
@@ -43,9 +46,6 @@ log = logging.getLogger("hilnav")
 
 # the longest the I2C worker's samples wait for the fusion step between output instants (see offer)
 HANDOFF_MAX_S = 0.1
-#: samples kept for a new estimator after a fault: about 4 s at 200 + 50 + 10 Hz (the in-flight
-#: alignment needs nav.inflight_align_s of them, 2 s by default)
-RECENT_SAMPLES = 1024
 
 
 @dataclass
@@ -56,6 +56,8 @@ class FusionStats:
     withheld_after_imu_loss: int = 0  # health periods the IMU was back but the aiding disagreed
     estimator_faults: int = 0  # the estimator raised or went non-finite under the service ...
     estimator_restarts: int = 0  # ... and a new one took over, fed the recent samples
+    estimator_replay_failures: int = 0  # ... which failed on them too: they were dropped (the data itself)
+    estimator_backoffs: int = 0  # a fault again before the new estimate was confirmed: restart deferred
     estimator_reinits_reported: int = 0  # the estimator re-initialised itself (a repaired runaway state)
     component_errors: int = 0
     latency_ms: collections.deque[float] = field(default_factory=lambda: collections.deque(maxlen=20000))
@@ -81,7 +83,8 @@ class Fusion:
         self.stats = FusionStats()
         self.gate = PublishGate()
         self.estimator = Estimator(nav)
-        self._recent: collections.deque[Any] = collections.deque(maxlen=RECENT_SAMPLES)
+        self.recovery = Recovery(self.stats)
+        self._recent = self.recovery.recent  # every sample goes in (ingest)
         self._reinits_seen = 0  # the estimator's own re-initialisations reported so far
         self._call_soon = call_soon
         # the output instants: multiples of this period in sample time, the grid the MAVLink component
@@ -154,7 +157,7 @@ class Fusion:
         self._published = False
         pending = False  # an IMU step whose solution has not been taken yet
         sol: NavSolution | None = None
-        est = self.estimator
+        est = self._fed(now)
         sensors = self.health.sensors
         imu_st, baro_st, gps_st = sensors["imu"], sensors["baro"], sensors["gps"]
         rec = self.recorder
@@ -169,7 +172,7 @@ class Fusion:
                 # the solution of an IMU step is the state right after it, before a later baro or GPS
                 # update: exactly what a replay of the recording computes at that step
                 sol = self._solution(est, now)
-                est = self.estimator  # a new one if that solution was a fault
+                est = self._fed(now)  # a new one (or none: a back-off) if that solution was a fault
                 pending = False
             recent(s)
             if kind is ImuSample:
@@ -187,8 +190,8 @@ class Fusion:
             try:
                 stepped = est.update(s)
             except Exception as exc:  # the estimator's barrier: recovered in flight, never fatal
-                self._estimator_fault(now, f"{type(exc).__name__}: {exc}", exc)
-                est, pending, sol = self.estimator, False, None
+                self._estimator_fault(now, f"{type(exc).__name__}: {exc}", exc, culprit=s)
+                est, pending, sol = self._fed(now), False, None
                 continue
             if stepped:
                 pending = True
@@ -200,7 +203,7 @@ class Fusion:
                     # station sees.
                     if (inst := self._solution(est, now)) is not None:
                         self._emit(inst, now)
-                    est = self.estimator
+                    est = self._fed(now)
                     pending = False
                     sol = None
         self.stats.samples_in += len(samples)
@@ -224,9 +227,7 @@ class Fusion:
         except Exception as exc:
             self._estimator_fault(now, f"{type(exc).__name__}: {exc}", exc)
             return None
-        # x - x is 0.0 only for a finite x: one test for nan and inf
-        if sol.alt_m - sol.alt_m != 0.0 or sol.vz_down_mps - sol.vz_down_mps != 0.0 or \
-                sol.alt_std_m - sol.alt_std_m != 0.0:
+        if not finite(sol):
             self._estimator_fault(now, f"non-finite solution (alt {sol.alt_m}, vz {sol.vz_down_mps}, "
                                        f"1σ {sol.alt_std_m})", None)
             return None
@@ -261,10 +262,10 @@ class Fusion:
             self.stats.latency_ms.append((self.clock.now() - sol.t_s) * 1000.0)
 
     # --- alignment, in flight and after a fault --------------------------------------------------
-    def _estimator_fault(self, now: float, what: str, exc: BaseException | None) -> None:
-        """The estimator raised or produced a non-finite solution: withheld at once (ESTIMATOR_FAULT), and a
-        new estimator fed the recent samples, so that it aligns in flight now (RECOVERING) rather than in
-        a few seconds. The old one is discarded: its state is not to be trusted any more."""
+    def _estimator_fault(self, now: float, what: str, exc: BaseException | None, culprit: Any = None) -> None:
+        """The estimator raised (on ``culprit``, when known) or produced a non-finite solution: withheld at
+        once (ESTIMATOR_FAULT), and replaced (:class:`~hilnav.service.recovery.Recovery`: by one fed the
+        recent samples, so that it aligns in flight now, or after a back-off when it fails again)."""
         self.stats.estimator_faults += 1
         n = self.stats.estimator_faults
         if worth_logging(n):
@@ -272,19 +273,16 @@ class Fusion:
                       exc_info=exc)
         if (tr := self.gate.estimator_failed(now)) is not None:
             self._transition(tr)
-        old = self.estimator
-        est = Estimator(self.nav)
-        if all(math.isfinite(b) for b in old.gyro_bias):
-            est.gyro_bias = old.gyro_bias  # learnt at the static alignment; still the best there is
-        self.estimator = est
-        self.stats.estimator_restarts += 1
+        self.estimator = self.recovery.failed(now, self.estimator, self.nav, culprit)
         self._reinits_seen = 0
-        for s in list(self._recent):
-            try:
-                est.update(s)
-            except Exception:  # the new one fails on the same data: it starts from what comes next
-                self.estimator = Estimator(self.nav)
-                break
+
+    def _fed(self, now: float) -> Any:
+        """The estimator the samples go to (none during a back-off; a new one at its end)."""
+        est = self.recovery.feed(now, self.estimator, self.nav)
+        if est is not self.estimator and isinstance(est, Estimator):
+            self.estimator = est
+            self._reinits_seen = 0
+        return est
 
     def _estimator_reinitialised(self, now: float) -> None:
         """The estimator repaired a runaway state by re-initialising from the aiding (counted by it): a
@@ -319,6 +317,8 @@ class Fusion:
         return aiding_agrees(d, est.gps_valid)
 
     def _transition(self, tr: Transition) -> None:
+        if tr.new is GateState.PROBATION or tr.new is GateState.NAVIGATING:
+            self.recovery.confirmed()
         if self.gate.judging:  # a fresh verdict window from here
             c = self.estimator.all_counters()
             self._judge_counts = {k: c.get(k, 0) for k in JUDGE_KEYS}
@@ -369,7 +369,7 @@ def restart(fusion: Fusion) -> None:
     """The sensors' world restarted (a HIL reset): a new estimator aligns from scratch, the gate withholds
     the solution meanwhile, and the component re-zeroes its home (ODOMETRY's reset_counter steps)."""
     fusion.estimator = Estimator(fusion.nav)
-    fusion._recent.clear()  # the old world's samples: never to be replayed into the new estimator
+    fusion.recovery.reset()  # the old world's samples: never to be replayed into the new estimator
     fusion._reinits_seen = 0
     if (tr := fusion.gate.estimator_failed(fusion.clock.now())) is not None:
         fusion._transition(tr)

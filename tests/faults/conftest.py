@@ -9,6 +9,8 @@ from typing import Any
 
 from hilnav import config as hconfig
 from hilnav.daemon import Service
+from hilnav.service.publish_gate import GateState
+from hilnav.telemetry.health import MAV_STATE_CRITICAL
 from sim.clock import VirtualClock
 from sim.faults import I2cFaults
 
@@ -46,6 +48,44 @@ def virtual_service(overrides: dict[str, Any] | None = None, *, mpu_bus: I2cFaul
         yield svc
     finally:
         svc.close_virtual()
+
+
+class RecordingNotifier:
+    """sd_notify stand-in: a watchdog every 0.2 s of service time; each pet recorded with what was reported."""
+
+    watchdog_interval_s = 0.2
+
+    def __init__(self) -> None:
+        self.svc: Service | None = None
+        self.pets: list[tuple[float, GateState, int, bool]] = []
+
+    def notify(self, *fields: str) -> None:
+        if "WATCHDOG=1" in fields and self.svc is not None:
+            f = self.svc.fusion
+            h = f.last_health
+            self.pets.append((self.svc.clock.now(), f.gate.state, h.system_status if h else -1, f._published))
+
+    def close(self) -> None:
+        pass
+
+
+@contextmanager
+def recorded_service(t0_s: float = 0.0) -> Iterator[tuple[Service, RecordingNotifier]]:
+    """The simulated service on a virtual clock from ``t0_s`` into its profile, its watchdog recorded."""
+    notifier = RecordingNotifier()
+    svc = Service(build_cfg(), sim=True, notifier=notifier)
+    notifier.svc = svc
+    svc.open_virtual(VirtualClock(t0_s))
+    try:
+        yield svc, notifier
+    finally:
+        svc.close_virtual()
+
+
+def honest_pet(pet: tuple[float, GateState, int, bool]) -> bool:
+    """A pet is honest when a solution went out, or HEARTBEAT said CRITICAL, or the service was aligning."""
+    _, state, status, published = pet
+    return published or status == MAV_STATE_CRITICAL or state is GateState.ALIGNING
 
 
 def alt_error_m(svc: Service) -> float:

@@ -5,58 +5,18 @@ navigates within seconds; the watchdog is petted only while what the service rep
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
-from contextlib import contextmanager
 from typing import Any
 
-from hilnav.daemon import Service
 from hilnav.service.publish_gate import GateState
 from hilnav.telemetry.health import MAV_STATE_ACTIVE, MAV_STATE_CRITICAL, SENSOR_BITS_NAV
-from sim.clock import VirtualClock
 
-from .conftest import alt_error_m, build_cfg
+from .conftest import alt_error_m, honest_pet, recorded_service
 
 STEP_S = 0.05
 
 
-class RecordingNotifier:
-    """sd_notify stand-in: a watchdog every 0.2 s of service time; each pet recorded with what was reported."""
-
-    watchdog_interval_s = 0.2
-
-    def __init__(self) -> None:
-        self.svc: Service | None = None
-        self.pets: list[tuple[float, GateState, int, bool]] = []
-
-    def notify(self, *fields: str) -> None:
-        if "WATCHDOG=1" in fields and self.svc is not None:
-            f = self.svc.fusion
-            h = f.last_health
-            self.pets.append((self.svc.clock.now(), f.gate.state, h.system_status if h else -1, f._published))
-
-    def close(self) -> None:
-        pass
-
-
-@contextmanager
-def service(t0_s: float = 0.0) -> Iterator[tuple[Service, RecordingNotifier]]:
-    notifier = RecordingNotifier()
-    svc = Service(build_cfg(), sim=True, notifier=notifier)
-    notifier.svc = svc
-    svc.open_virtual(VirtualClock(t0_s))
-    try:
-        yield svc, notifier
-    finally:
-        svc.close_virtual()
-
-
-def _honest(pet: tuple[float, GateState, int, bool]) -> bool:
-    _, state, status, published = pet
-    return published or status == MAV_STATE_CRITICAL or state is GateState.ALIGNING
-
-
 def test_an_estimator_fault_in_flight_is_withheld_reported_and_recovered() -> None:
-    with service() as (svc, notifier):
+    with recorded_service() as (svc, notifier):
         svc.advance_virtual(100.0)  # navigating, in the climbing turn
         assert svc.fusion.gate.state is GateState.NAVIGATING
         est = svc.estimator
@@ -101,11 +61,11 @@ def test_an_estimator_fault_in_flight_is_withheld_reported_and_recovered() -> No
         assert svc.update_health().system_status == MAV_STATE_ACTIVE
         sol = svc.estimator.solution()
         assert abs(alt_error_m(svc)) < 3.0 * sol.alt_std_m + 0.1  # an honest 1 sigma
-        assert notifier.pets and all(_honest(p) for p in notifier.pets)
+        assert notifier.pets and all(honest_pet(p) for p in notifier.pets)
 
 
 def test_the_watchdog_is_not_petted_when_the_i2c_worker_is_dead() -> None:
-    with service() as (svc, notifier):
+    with recorded_service() as (svc, notifier):
         svc.advance_virtual(20.0)
         assert notifier.pets
         svc.runtime._workers.clear()  # the I2C worker is gone ...
@@ -119,7 +79,7 @@ def test_the_watchdog_is_not_petted_when_the_i2c_worker_is_dead() -> None:
 
 def test_started_in_flight_it_navigates_within_5_s_with_an_honest_sigma() -> None:
     # systemd restarted the service at 100 s of the profile: a climbing turn, no static alignment possible
-    with service(t0_s=100.0) as (svc, _):
+    with recorded_service(t0_s=100.0) as (svc, _):
         t0 = svc.clock.now()
         t_nav = math.inf
         errors = []
