@@ -103,7 +103,8 @@ class AsyncRuntime:
         self._readers[fd] = callback
 
     def unwatch(self, fd: int, callback: Callable[[], None]) -> None:
-        if self.loop is not None and self._readers.get(fd) is callback:
+        # ==, not is: a bound method is a new object at every attribute access (equal, never identical)
+        if self.loop is not None and self._readers.get(fd) == callback:
             del self._readers[fd]
             with contextlib.suppress(Exception):
                 self.loop.remove_reader(fd)
@@ -250,7 +251,7 @@ class VirtualRuntime:
         self._guarded[fd] = self.barrier.wrap(f"reader {getattr(callback, '__qualname__', callback)}", callback)
 
     def unwatch(self, fd: int, callback: Callable[[], None]) -> None:
-        if self._readers.get(fd) is callback:
+        if self._readers.get(fd) == callback:
             del self._readers[fd]
             del self._guarded[fd]
 
