@@ -1,0 +1,192 @@
+"""The pieces the composition root wires, each on its own: the link pump on the virtual runtime with a
+fake component, the report's counters from fake parts, the parts' close order, and the builder on a
+board that has no I2C bus."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import socket
+from typing import Any
+
+import pytest
+
+from hilnav import config as hconfig
+from hilnav.service.board import Board
+from hilnav.service.builder import Parts, build, build_core
+from hilnav.service.devices import StartupError
+from hilnav.service.link_pump import MAX_SLEEP_S, LinkPump
+from hilnav.service.report import Report
+from hilnav.service.runtime import AsyncRuntime, VirtualRuntime
+from sim.clock import VirtualClock
+
+PERIOD_S = 0.01
+
+
+class FakeComponent:
+    """The MavlinkComponent calls the link pump makes, recorded; its links' descriptors set by the test."""
+
+    def __init__(self, link: socket.socket) -> None:
+        self.link = link
+        self.fds: list[int] = []
+        self.ticks: list[float] = []
+        self.polls: list[float] = []
+        self.unix_s: list[float] = []
+        self.due_in_s = 5.0
+
+    def note_unix_time(self, unix_s: float) -> None:
+        self.unix_s.append(unix_s)
+
+    def tick(self, now: float) -> None:
+        self.ticks.append(now)
+
+    def filenos(self) -> list[int]:
+        return list(self.fds)
+
+    def next_due_s(self, now: float) -> float:
+        return now + self.due_in_s
+
+    def poll(self, now: float) -> None:
+        self.polls.append(now)
+        self.link.recv(64)  # drained, as the component reads what arrived
+
+
+class FakeUtc:
+    @staticmethod
+    def unix_time_s(now: float) -> float | None:
+        return 1.7e9 + now
+
+
+class FakeGps:
+    utc = FakeUtc()
+
+
+def test_the_link_pump_ticks_when_due_watches_the_links_and_polls_what_arrives() -> None:
+    a, b = socket.socketpair()
+    try:
+        clock = VirtualClock()
+        rt = VirtualRuntime(clock, PERIOD_S)
+        comp = FakeComponent(a)
+        gps: list[Any] = [None]
+        pump = LinkPump(comp, clock, lambda: gps[0])
+        pump.attach(rt)
+        rt.advance(PERIOD_S)
+        assert len(comp.ticks) == 1 and not comp.unix_s  # no receiver: the signing time is left alone
+        rt.advance(MAX_SLEEP_S / 2)
+        assert len(comp.ticks) == 1  # nothing due for 5 s: it sleeps, at most MAX_SLEEP_S
+        comp.fds = [a.fileno()]
+        gps[0] = FakeGps()
+        rt.advance(MAX_SLEEP_S / 2 + PERIOD_S)
+        assert len(comp.ticks) == 2 and pump.fds == {a.fileno()}
+        assert comp.unix_s == [pytest.approx(1.7e9 + comp.ticks[-1])]  # lifted by GPS time
+        b.send(b"PARAM_REQUEST_LIST")  # a ground station talks back
+        rt.advance(PERIOD_S)
+        assert len(comp.polls) == 1
+        assert len(comp.ticks) == 3 and comp.ticks[-1] == comp.polls[0]  # woken at once: queued replies go out
+        comp.fds = []  # the link closed (to be reopened): its descriptor is no longer watched
+        rt.advance(MAX_SLEEP_S + PERIOD_S)  # at the next tick, at most MAX_SLEEP_S later
+        assert pump.fds == set() and len(comp.ticks) == 4
+        b.send(b"x")
+        rt.advance(PERIOD_S)
+        assert len(comp.polls) == 1
+    finally:
+        a.close()
+        b.close()
+
+
+def test_both_runtimes_stop_watching_a_bound_method() -> None:
+    # sources pass ``self._on_readable``: a new bound-method object at each access, equal but not identical
+    a, b = socket.socketpair()
+    calls: list[int] = []
+
+    class Reader:
+        def on_readable(self) -> None:
+            calls.append(len(a.recv(64)))
+
+    reader = Reader()
+    try:
+        rt = VirtualRuntime(VirtualClock(), PERIOD_S)
+        rt.watch(a.fileno(), reader.on_readable)
+        b.send(b"x")
+        rt.advance(PERIOD_S)
+        rt.unwatch(a.fileno(), reader.on_readable)
+        b.send(b"y")
+        rt.advance(PERIOD_S)
+        assert calls == [1]
+
+        async def on_asyncio() -> bool:
+            art = AsyncRuntime(VirtualClock())
+            art.bind()
+            art.watch(a.fileno(), reader.on_readable)
+            art.unwatch(a.fileno(), reader.on_readable)
+            removed = asyncio.get_running_loop().remove_reader(a.fileno())  # False: already removed
+            art.restore()
+            return removed
+
+        assert asyncio.run(on_asyncio()) is False
+    finally:
+        a.close()
+        b.close()
+
+
+class FakeSource:
+    name = "fake"
+    sensors = ("imu",)
+
+    def __init__(self) -> None:
+        self.closed = False
+
+    def counters(self) -> dict[str, dict[str, int]]:
+        return {"i2c": {"i2c_loops": 7}, "mpu6050": {"samples": 3}}
+
+    def error_count(self, sensor: str) -> int:
+        return 2 if sensor == "imu" else 0
+
+    def close(self) -> None:
+        self.closed = True
+
+
+class Failing(FakeSource):
+    def close(self) -> None:
+        raise OSError("EIO")
+
+
+def _report(parts: Parts) -> Report:
+    cfg = hconfig.from_dict({}, "test")
+    health, watchdog, fusion = build_core(cfg, parts, None, lambda fn: None)
+    return Report(cfg, fusion, parts, health, watchdog, None)
+
+
+def test_the_report_gathers_every_counter_by_source(caplog: pytest.LogCaptureFixture) -> None:
+    parts = Parts(i2c=FakeSource())  # type: ignore[arg-type]
+    report = _report(parts)
+    assert parts.error_count("imu") == 2 and parts.error_count("gps") == 0
+    c = report.counters()
+    # the I2C worker's own counters join the service's; a device's stay under its name
+    assert c["service"]["i2c_loops"] == 7 and "i2c" not in c and c["mpu6050"] == {"samples": 3}
+    assert c["service"]["estimator_faults"] == 0 and "estimator_backoffs" in c["service"]
+    assert c["gate_entered"]["aligning"] == 0 and set(c["sensors_lost_events"]) == {"imu", "baro", "gps"}
+    assert "mavlink" not in c and "recorder" not in c and "barrier_faults" not in c  # what is not there
+    report.fusion.stats.latency_ms.extend([1.0, 2.0, 3.0])
+    caplog.set_level(logging.INFO, "hilnav")
+    report.log_summary()
+    assert [r.getMessage() for r in caplog.records] == [
+        "latency sample→MAVLink: median 2.00 ms, p99 2.00 ms (3)", f"counters: {report.counters()}"]
+
+
+def test_parts_close_everything_even_when_one_fails(caplog: pytest.LogCaptureFixture) -> None:
+    first, last = FakeSource(), FakeSource()
+    parts = Parts(platform=last, hil=Failing(), i2c=first)  # type: ignore[arg-type]
+    parts.close()
+    assert first.closed and last.closed  # the platform last, after a part that failed to close
+    assert any("closing Failing failed" in r.getMessage() for r in caplog.records)
+
+
+def test_a_board_without_its_bus_fails_naming_it_and_leaves_nothing_open() -> None:
+    cfg = hconfig.from_dict({"devices": {"i2c_bus": 250}}, "test")
+    parts = Parts(platform=Board(cfg))  # the board's constructor does no I/O
+    health, watchdog, fusion = build_core(cfg, parts, None, lambda fn: None)
+    with pytest.raises(StartupError, match="/dev/i2c-250"):
+        build(parts, cfg, fusion, health, watchdog)
+    assert parts.component is None  # the devices first: no link was opened for a service that cannot run
+    parts.close()
