@@ -209,13 +209,16 @@ def run_service(seconds: float = 60.0, warmup_s: float = 15.0) -> dict[str, Any]
     20 Hz): CPU of the whole process, simulators included, over ``seconds`` after ``warmup_s`` (start-up
     imports and alignment excluded), per thread with its wake-ups per second; the service's own
     sample-time → MAVLink-datagram latency; and, over the same seconds, how late a bare 15 ms sleep in
-    this process wakes up (the host's own scheduling floor under the latency figure)."""
+    this process wakes up (the host's own scheduling floor under the latency figure). The run ends with
+    SIGTERM, as systemd stops the service: how long that takes to exit is ``sigterm_stop_s``."""
     import re
+    import signal
     import subprocess
     import sys
     import threading
 
-    cmd = [sys.executable, "-m", "hilnav", "--sim", "--duration", str(warmup_s + seconds + 1.0),
+    # --duration only as a backstop: the measurement ends with SIGTERM
+    cmd = [sys.executable, "-m", "hilnav", "--sim", "--duration", str(warmup_s + seconds + 60.0),
            "--mavlink", "udpout:127.0.0.1:14599"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     late_ms: list[float] = []
@@ -239,7 +242,10 @@ def run_service(seconds: float = 60.0, warmup_s: float = 15.0) -> dict[str, Any]
         b, w1 = _threads(p.pid), time.monotonic()
         stop.set()
         prober.join()
+        t_term = time.monotonic()
+        p.send_signal(signal.SIGTERM)
         out, _ = p.communicate(timeout=60)
+        stop_s = time.monotonic() - t_term
     finally:
         if p.poll() is None:
             p.kill()
@@ -256,6 +262,9 @@ def run_service(seconds: float = 60.0, warmup_s: float = 15.0) -> dict[str, Any]
         "latency_median_ms": float(m.group(1)) if m else None,
         "latency_p99_ms": float(m.group(2)) if m else None,
         "latency_samples": int(m.group(3)) if m else 0,
+        # SIGTERM to exit: workers joined, the last samples fused, recording closed, counters logged
+        "sigterm_stop_s": round(stop_s, 3),
+        "sigterm_exit_status": p.returncode,
         "host_sleep_15ms_late_p99_ms": round(float(np.percentile(late_ms, 99)), 2) if late_ms else None,
         # the same bare loop's own CPU: what ~65 wake-ups a second cost on this host, doing nothing else
         "host_sleep_15ms_loop_cpu_percent": round(100.0 * sum(probe_cpu_s) / wall, 2),
@@ -317,6 +326,7 @@ def run(args: argparse.Namespace) -> int:
               f"(target 5 ms); a bare 15 ms sleep here wakes late by p99 {r['host_sleep_15ms_late_p99_ms']} ms, "
               f"max {r['host_sleep_15ms_late_max_ms']} ms; that loop alone costs "
               f"{r['host_sleep_15ms_loop_cpu_percent']} % of a core")
+        print(f"  SIGTERM to exit {r['sigterm_stop_s']} s (exit status {r['sigterm_exit_status']})")
     if args.json:
         from hilnav.cli import write_json_output
 

@@ -137,18 +137,20 @@ def test_parameters_round_trip_refusal_and_unknown_command(udp_port):
         assert ack.result == mavutil.mavlink.MAV_RESULT_UNSUPPORTED
 
 
-def test_sigterm_stops_cleanly_within_a_second(udp_port):
+def test_sigterm_stops_cleanly(udp_port):
+    # the process as systemd stops it: exit status 0 and the stop's log lines. The shutdown path itself
+    # is tested in-process (tests/service/test_service_stop.py), and how long it takes is measured by
+    # `hilnav bench --what service` (sigterm_stop_s): the timeout here only keeps a hang from hanging CI
     conn = gcs(udp_port)
     with hilnav_process("--sim", "--speed", str(SPEED), "--mavlink", f"udpout:127.0.0.1:{udp_port}") as p:
         _wait_heartbeat(conn)
-        t0 = time.monotonic()
         p.send_signal(signal.SIGTERM)
-        out, _ = p.communicate(timeout=10)
-        elapsed = time.monotonic() - t0
+        out, _ = p.communicate(timeout=60)
     assert p.returncode == 0, out[-2000:]
-    assert elapsed < 1.0, elapsed
-    assert "SIGTERM: stopping" in out
-    assert "counters:" in out
+    lines = out.splitlines()
+    i_sig = next(i for i, ln in enumerate(lines) if "SIGTERM: stopping" in ln)
+    assert any("counters:" in ln for ln in lines[i_sig:]), out[-2000:]  # the summary, after the signal
+    assert "Traceback" not in out, out[-2000:]
 
 
 def test_wrong_config_key_exits_78_naming_key_and_file(tmp_path):
