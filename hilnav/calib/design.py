@@ -310,15 +310,28 @@ def design_gains(noise: NoiseModel, dmax_m: float = 2.0, baro_rate_hz: float = D
     sol = steady_state_kalman(phi, q, h, np.array([[r]]))
     g = gains_from_kalman(sol.gain[:, 0], dt)
     if fold_baro_bias and sigma_b2 > 0:
+        # the fixed point r = F(r): the effective baro variance at the bandwidth of the gains designed with
+        # it. Secant steps on F(r) - r (a plain step F(r) when the secant leaves [r_white, ∞) or stalls):
+        # ~6 designs instead of the ~35 plain iteration takes, each a Riccati solve (the service runs
+        # this on its event loop when it learns its noise)
+        def fixed_point_map(r_in: float) -> tuple[float, RiccatiSolution, Gains]:
+            s_in = steady_state_kalman(phi, q, h, np.array([[r_in]]))
+            g_in = gains_from_kalman(s_in.gain[:, 0], dt)
+            bw = loop_bandwidth_radps(g_in)
+            return r_white + 2.0 * sigma_b2 * tau_b / (1.0 + (bw * tau_b) ** 2) / dt, s_in, g_in
+
+        r_prev, f_prev = r, math.nan
         for iterations in range(1, 101):  # noqa: B007 - the count is reported
-            bandwidth = loop_bandwidth_radps(g)
-            r_next = r_white + 2.0 * sigma_b2 * tau_b / (1.0 + (bandwidth * tau_b) ** 2) / dt
-            converged = abs(r_next - r) <= 1e-10 * r
-            r = r_next
-            sol = steady_state_kalman(phi, q, h, np.array([[r]]))
-            g = gains_from_kalman(sol.gain[:, 0], dt)
-            if converged:
+            r_next, sol, g = fixed_point_map(r)
+            f = r_next - r
+            if abs(f) <= 1e-10 * r:
                 break
+            step = r_next
+            if math.isfinite(f_prev) and f != f_prev:
+                secant = r - f * (r - r_prev) / (f - f_prev)
+                if math.isfinite(secant) and secant >= r_white:
+                    step = secant
+            r_prev, f_prev, r = r, f, step
     bandwidth = loop_bandwidth_radps(g)
     z = np.linalg.eigvals((np.eye(3) - sol.gain @ h) @ phi)
     fpoles = np.log(z.astype(complex)) / dt

@@ -145,9 +145,11 @@ class Fusion:
         last_imu_i = len(samples) - 1
         while last_imu_i >= 0 and type(samples[last_imu_i]) is not ImuSample:
             last_imu_i -= 1
+        # ... and only when it reaches the next output instant (else the streams would send nothing of it)
+        t_last_imu_s = samples[last_imu_i].t_s if last_imu_i >= 0 else -math.inf
         for i, s in enumerate(samples):
             kind = type(s)
-            if pending and kind is not ImuSample and i > last_imu_i:
+            if pending and kind is not ImuSample and i > last_imu_i and t_last_imu_s >= self._out_next_t_s:
                 # the solution of an IMU step is the state right after it, before a later baro or GPS
                 # update: exactly what a replay of the recording computes at that step
                 sol = self._solution(est, now)
@@ -186,7 +188,7 @@ class Fusion:
                     pending = False
                     sol = None
         self.stats.samples_in += len(samples)
-        if pending and t_end_s >= self._out_next_t_s:
+        if pending and t_last_imu_s >= self._out_next_t_s:
             sol = self._solution(est, now)
         if sol is not None and sol.t_s >= self._out_next_t_s:
             # only at an output instant: a GPS fix pushed between two (or a batch the hand-off timer
