@@ -240,8 +240,12 @@ def benchmarks(goldens: Mapping[str, Any]) -> str:
          f"{sv['cpu_percent_of_one_core']:.1f} % of one core ({thr})",
          f"≤ {sv['targets']['cpu_percent_of_one_core']:g} %"),
         ("the same work on a virtual clock, back to back", f"{sv['virtual_clock_cpu_percent']:.1f} %", ""),
-        ("sample time → MAVLink datagram latency", f"median {sv['latency_median_ms']:.2f} ms, p99 "
-         f"{sv['latency_p99_ms']:.2f} ms", f"p99 ≤ {sv['targets']['latency_p99_ms']:g} ms"),
+        ("sample time → MAVLink datagram latency, from 10 s after the first datagram",
+         f"median {sv['latency_median_ms']:.2f} ms, p99 {sv['latency_p99_ms']:.2f} ms, max "
+         f"{sv.get('latency_max_ms', math.nan):.1f} ms", f"p99 ≤ {sv['targets']['latency_p99_ms']:g} ms"),
+        ("the same over the whole run, the start's one-off work included",
+         f"median {sv.get('latency_whole_run_median_ms', math.nan):.2f} ms, p99 "
+         f"{sv.get('latency_whole_run_p99_ms', math.nan):.2f} ms", ""),
         ("a bare 15 ms sleep loop in the bench process, same seconds", f"wakes late by p99 "
          f"{sv['host_sleep_15ms_late_p99_ms']:.1f} ms, max {sv['host_sleep_15ms_late_max_ms']:.1f} ms; costs "
          f"{sv['host_sleep_15ms_loop_cpu_percent']:.2f} % of a core", ""),

@@ -254,14 +254,21 @@ def run_service(seconds: float = 60.0, warmup_s: float = 15.0) -> dict[str, Any]
                       "wakeups_per_s": round((b[name][1] - a[name][1]) / wall, 1)}
                for name in b if name in a}
     m = re.search(r"latency sample→MAVLink: median ([\d.]+) ms, p99 ([\d.]+) ms \((\d+)\)", out)
+    # the steady state: from 10 s after the first datagram (the start does its one-off work on the loop)
+    ms = re.search(r"latency sample→MAVLink from [\d.]+ s after the first datagram: median ([\d.]+) ms, "
+                   r"p99 ([\d.]+) ms, max ([\d.]+) ms \((\d+)\)", out)
     return {
         "seconds": seconds,
         "cpu_percent_of_one_core": round(sum(t["cpu_percent"] for t in threads.values()), 2),
         "threads": threads,
         "virtual_clock_cpu_percent": virtual_cpu_percent(),
-        "latency_median_ms": float(m.group(1)) if m else None,
-        "latency_p99_ms": float(m.group(2)) if m else None,
-        "latency_samples": int(m.group(3)) if m else 0,
+        "latency_median_ms": float(ms.group(1)) if ms else None,
+        "latency_p99_ms": float(ms.group(2)) if ms else None,
+        "latency_max_ms": float(ms.group(3)) if ms else None,
+        "latency_samples": int(ms.group(4)) if ms else 0,
+        # the whole run, the start included
+        "latency_whole_run_median_ms": float(m.group(1)) if m else None,
+        "latency_whole_run_p99_ms": float(m.group(2)) if m else None,
         # SIGTERM to exit: workers joined, the last samples fused, recording closed, counters logged
         "sigterm_stop_s": round(stop_s, 3),
         "sigterm_exit_status": p.returncode,
@@ -323,7 +330,9 @@ def run(args: argparse.Namespace) -> int:
                                             for n, t in r["threads"].items()))
         print(f"  the same work on a virtual clock, back to back: {r['virtual_clock_cpu_percent']} % of one core")
         print(f"  latency sample→datagram median {r['latency_median_ms']} ms, p99 {r['latency_p99_ms']} ms "
-              f"(target 5 ms); a bare 15 ms sleep here wakes late by p99 {r['host_sleep_15ms_late_p99_ms']} ms, "
+              f"(target 5 ms), max {r['latency_max_ms']} ms, from 10 s after the first datagram (the whole run: "
+              f"median {r['latency_whole_run_median_ms']} ms, p99 {r['latency_whole_run_p99_ms']} ms); a bare 15 ms "
+              f"sleep here wakes late by p99 {r['host_sleep_15ms_late_p99_ms']} ms, "
               f"max {r['host_sleep_15ms_late_max_ms']} ms; that loop alone costs "
               f"{r['host_sleep_15ms_loop_cpu_percent']} % of a core")
         print(f"  SIGTERM to exit {r['sigterm_stop_s']} s (exit status {r['sigterm_exit_status']})")

@@ -45,6 +45,9 @@ from hilnav.telemetry.health import Health
 
 log = logging.getLogger("hilnav")
 
+#: the latency figures of the steady state start this long after the first datagram
+LATENCY_SETTLE_S = 10.0
+
 
 
 @dataclass
@@ -60,9 +63,22 @@ class FusionStats:
     estimator_reinits_reported: int = 0  # the estimator re-initialised itself (a repaired runaway state)
     component_errors: int = 0
     latency_ms: collections.deque[float] = field(default_factory=lambda: collections.deque(maxlen=20000))
+    # the same from LATENCY_SETTLE_S after the first solution went out: the steady state, without the
+    # start's one-off work on the loop (the noise learnt from the alignment, the first designs)
+    latency_settled_ms: collections.deque[float] = field(default_factory=lambda: collections.deque(maxlen=20000))
+    first_sent_s: float = math.nan
 
     def as_dict(self) -> dict[str, int]:
-        return {k: v for k, v in vars(self).items() if k != "latency_ms"}
+        return {k: v for k, v in vars(self).items()
+                if k not in ("latency_ms", "latency_settled_ms", "first_sent_s")}
+
+    def note_latency(self, now_s: float, ms: float) -> None:
+        self.latency_ms.append(ms)
+        if not now_s - self.first_sent_s < LATENCY_SETTLE_S:  # also the first: nan compares false
+            if self.first_sent_s != self.first_sent_s:
+                self.first_sent_s = now_s
+                return
+            self.latency_settled_ms.append(ms)
 
 
 class Fusion:
@@ -245,7 +261,8 @@ class Fusion:
                 log.exception("MAVLink component failed (%d so far)", self.stats.component_errors)
             return
         if comp.counters.get("sent", 0) > before:
-            self.stats.latency_ms.append((self.clock.now() - sol.t_s) * 1000.0)
+            t = self.clock.now()
+            self.stats.note_latency(t, (t - sol.t_s) * 1000.0)
 
     # --- alignment, in flight and after a fault --------------------------------------------------
     def _estimator_fault(self, now: float, what: str, exc: BaseException | None, culprit: Any = None) -> None:

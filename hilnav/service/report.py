@@ -18,7 +18,7 @@ from typing import Any
 from hilnav.config import HilnavConfig
 from hilnav.nav import Estimator
 from hilnav.service.builder import Parts
-from hilnav.service.fusion import Fusion
+from hilnav.service.fusion import LATENCY_SETTLE_S, Fusion
 from hilnav.service.health import HealthMonitor, Watchdog
 
 log = logging.getLogger("hilnav")
@@ -84,10 +84,16 @@ class Report:
         return out
 
     def log_summary(self) -> None:
-        lat = sorted(self.fusion.stats.latency_ms)
+        stats = self.fusion.stats
+        lat = sorted(stats.latency_ms)
         if lat:
             log.info("latency sample→MAVLink: median %.2f ms, p99 %.2f ms (%d)", lat[len(lat) // 2],
                      lat[int(0.99 * (len(lat) - 1))], len(lat))
+        settled = sorted(stats.latency_settled_ms)
+        if settled:
+            log.info("latency sample→MAVLink from %g s after the first datagram: median %.2f ms, p99 %.2f ms, "
+                     "max %.2f ms (%d)", LATENCY_SETTLE_S, settled[len(settled) // 2],
+                     settled[int(0.99 * (len(settled) - 1))], settled[-1], len(settled))
         log.info("counters: %s", self.counters())
 
 
