@@ -7,6 +7,7 @@ by hand, so a number in the docs is always the number the command gives.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
