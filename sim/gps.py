@@ -104,12 +104,12 @@ def _latlon(value_deg: float, deg_digits: int, hemis: str) -> tuple[str, str]:
     return f"{deg:0{deg_digits}d}{minutes - deg * 60:08.5f}", hemis[0] if value_deg >= 0 else hemis[1]
 
 
+#: termios speed constant -> Bd (the speeds this platform's termios knows)
+_BAUD_OF_SPEED = {getattr(termios, f"B{b}"): b for b in BAUDS if hasattr(termios, f"B{b}")}
+
+
 def _termios_baud(fd: int) -> int | None:
-    speed = termios.tcgetattr(fd)[5]
-    for b in BAUDS:
-        if getattr(termios, f"B{b}", None) == speed:
-            return b
-    return None
+    return _BAUD_OF_SPEED.get(termios.tcgetattr(fd)[5])
 
 
 @dataclass(frozen=True)

@@ -234,9 +234,11 @@ class I2cSource:
         """The samples with no axis at full scale; the estimator integrates the neighbouring sample across
         the 5 ms of a dropped one instead."""
         a_max, w_max = self._a_max, self._w_max
+        # chained comparisons, no calls: this runs for every sample (a NaN fails them as abs() did)
+        na, nw = -a_max, -w_max
         out = [s for s in batch
-               if abs(s.ax_mps2) < a_max and abs(s.ay_mps2) < a_max and abs(s.az_mps2) < a_max
-               and abs(s.gx_radps) < w_max and abs(s.gy_radps) < w_max and abs(s.gz_radps) < w_max]
+               if na < s.ax_mps2 < a_max and na < s.ay_mps2 < a_max and na < s.az_mps2 < a_max
+               and nw < s.gx_radps < w_max and nw < s.gy_radps < w_max and nw < s.gz_radps < w_max]
         if len(out) != len(batch):
             self.stats.imu_saturated += len(batch) - len(out)
         return out
