@@ -242,11 +242,20 @@ class BaroErrorModel:
         kicks = self.rng.normal(0.0, 1.0, h.shape) if drive > 0.0 else np.zeros(h.shape)
         bias = np.empty(h.shape)
         b = self.bias_m
-        for k in range(n):
-            if self._started or k > 0:
-                b = p * b + drive * kicks[k]
-            bias[k] = b
-        self.bias_m = np.array(b, dtype=float)
+        if not self.shape:  # one axis (the Monte Carlo runs): the same recursion on plain floats, faster
+            bf = float(b)
+            out_b = bias.reshape(-1)
+            for k, kick in enumerate(kicks.tolist()):
+                if self._started or k > 0:
+                    bf = p * bf + drive * kick
+                out_b[k] = bf
+            self.bias_m = np.array(bf, dtype=float)
+        else:
+            for k in range(n):
+                if self._started or k > 0:
+                    b = p * b + drive * kicks[k]
+                bias[k] = b
+            self.bias_m = np.array(b, dtype=float)
         self._started = self._started or n > 0
         out = h + bias + self.scale * h
         if e.noise_m > 0.0:

@@ -246,6 +246,28 @@ class VerticalChannel:
         ``a_up_mps2`` is the measured upward specific force (-f_D), gravity not removed."""
         v = self.v
         h = self.h
+        if self.is_batch:
+            # the same operations in the same order as below, into two work arrays (the study's hot path:
+            # a batch of hundreds, stepped 60 000 times, costs its allocations)
+            hh = self._k2 * h
+            hh *= h
+            acc = self._k1 * h
+            np.subtract(1.0, acc, out=acc)
+            acc += hh
+            acc *= self._g0
+            np.subtract(a_up_mps2, acc, out=acc)
+            acc -= self.ab
+            if self.transport_up_mps2 != 0.0:
+                acc += self.transport_up_mps2
+            acc *= dt_s
+            v_new = v + acc
+            np.add(v, v_new, out=hh)
+            hh *= 0.5
+            hh *= dt_s
+            self.h = h + hh
+            self.v = v_new
+            self.t_s += dt_s
+            return
         # g(h) of GravityModel, inlined: this is the per-IMU-sample hot path
         acc = a_up_mps2 - self._g0 * (1.0 - self._k1 * h + self._k2 * h * h) - self.ab + self.transport_up_mps2
         v_new = v + acc * dt_s
@@ -479,9 +501,18 @@ class VerticalChannel:
         t = self.t_s
         pr = self.p
         if self.is_batch:
+            n_old = self._run_n[which]
+            if active is None and ok.all():
+                # every element accepts (the common case): what the lines below give then, without their
+                # forty array operations: no run, no reset, every measurement used
+                if n_old.any():
+                    self._run_n[which] = np.zeros(n_old.shape)
+                use = np.ones(ok.shape, dtype=bool)
+                self.counts[_UPDATES[which]] += use
+                self._was_reset = np.zeros(ok.shape, dtype=bool)
+                return use
             # elements not ``active`` (their fix's altitude was rejected: no velocity to judge) keep their run
             act = True if active is None else active
-            n_old = self._run_n[which]
             rej = ~ok & act
             fresh = rej & ((n_old == 0) | resumed | ~(np.abs(meas - self._run_meas[which]) <= tol))
             t0 = np.where(fresh, t, self._run_t0[which])

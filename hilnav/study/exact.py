@@ -282,7 +282,11 @@ def oracle_gains(navs: Sequence[NavConfig], schedule: Schedule, dt_s: float, lat
 
 def gains_of(k4: tuple[Any, Any, Any, Any], n: int, select: np.ndarray) -> np.ndarray:
     """(len(select), 4): one update's gains (k0..k3) of a VerticalChannel of n filters, at ``select``."""
-    return np.stack([np.broadcast_to(np.asarray(x, dtype=float), (n,))[select] for x in k4], axis=1)
+    out = np.empty((select.size, 4))
+    for j, x in enumerate(k4):
+        # a gain is a float (the same for every filter) or an (n,) array; the study calls this per update
+        out[:, j] = x[select] if isinstance(x, np.ndarray) and x.ndim else np.broadcast_to(float(x), (n,))[select]
+    return out
 
 
 def closed_loop_covariance(
