@@ -25,6 +25,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override one scenario key (dotted, value in TOML syntax); repeatable")
     parser.add_argument("--runs", type=int, help="number of Monte Carlo runs (default 100)")
     parser.add_argument("--seed", type=int, help="seed of the random draws (default 1)")
+    parser.add_argument("--sampling", choices=("stratified", "iid"),
+                        help="how the runs are drawn: stratified (the default: a Latin hypercube of the "
+                             "per-run constants and the outage noise's principal directions, each run's law "
+                             "unchanged; docs/study.md) or iid")
     parser.add_argument("--duration-s", type=float, help="length of the profile (default 600 s)")
     parser.add_argument("--outages", metavar="A:B,C:D",
                         help="GPS outage windows in s, e.g. 150:210,420:480, or 'none'")
@@ -36,6 +40,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                             "window keeps its start)")
     sweep.add_argument("--sweep", metavar="KEY=START:STOP:STEP",
                        help="instead of the table: sweep any scenario key, e.g. nav.dmax_m=1:2:0.25")
+    sweep.add_argument("--check-exact", metavar="SEEDS",
+                       help="instead of the table: the scenario at each seed (FIRST:LAST or A,B,C), and how "
+                            "the Monte Carlo rms of the rows with an exact value compares with it (mean, sd, "
+                            "range of the ratio, fraction of seeds within 5 %%)")
     parser.add_argument("--json", metavar="PATH", help="write the figures as JSON ('-' = stdout)")
     parser.add_argument("--plot", metavar="DIR", help="write the figures as PNG into DIR (needs matplotlib)")
     parser.add_argument("--dump-scenario", action="store_true",
@@ -84,6 +92,8 @@ def _mapping(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         data["runs"] = args.runs
     if args.seed is not None:
         data["seed"] = args.seed
+    if args.sampling is not None:
+        data["sampling"] = args.sampling
     if args.duration_s is not None:
         _set_key(data, "profile.duration_s", args.duration_s, source)
     if args.outages is not None:
@@ -191,7 +201,19 @@ def run(args: argparse.Namespace) -> int:
     out = sys.stderr if args.json == "-" else sys.stdout  # keep stdout pure JSON for --json -
     bar = ProgressBar(sys.stderr, not args.no_progress, "montecarlo")
     started = time.perf_counter()
-    if args.sweep_outage or args.sweep:
+    if args.check_exact:
+        from hilnav.study import accuracy
+
+        try:
+            seeds = accuracy.parse_seeds(args.check_exact)
+        except ValueError as exc:
+            raise ConfigError("--check-exact", "command line", str(exc)) from None
+        check = accuracy.check_exact(scen, seeds, bar)
+        bar.close()
+        out.write(accuracy.format_check(check))
+        if args.json:
+            _write_json(args.json, report.dumps_report(check))
+    elif args.sweep_outage or args.sweep:
         key, todo = _sweep_points(args, scen)
         points = report.run_sweep(todo, bar)
         bar.close()
@@ -209,7 +231,7 @@ def run(args: argparse.Namespace) -> int:
         res = run_study(scen, bar)
         bar.close()
         rep = report.build_report(res)
-        out.write(f"{scen.runs} runs x {len(scen.rows)} rows, seed {scen.seed}, "
+        out.write(f"{scen.runs} runs x {len(scen.rows)} rows, seed {scen.seed}, {scen.sampling} sampling, "
                   f"{scen.profile.duration_s:g} s, outages {list(scen.outages)}, "
                   f"statistics after {scen.settle_s:g} s\n")
         out.write(format_table(rep["modes"], scen.reference_row, scen.confidence))

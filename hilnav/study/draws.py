@@ -3,20 +3,28 @@
 The error models themselves (Table 1, SPEC §3) are the ones the device simulators use; this module
 only gives each run its own models and generators, so that:
 
-* every run has independent streams (one per sensor), spawned from the scenario seed: run ``i``'s
-  draws depend only on (seed, i), never on the number of runs, so a 4-run test sees exactly the first
-  four runs of a 100-run study;
-* the study hands the same draws of a run to every compared row (common random numbers, SPEC §7).
+* every run has independent streams (one per sensor), spawned from the scenario seed: with iid
+  sampling run ``i``'s draws depend only on (seed, i), never on the number of runs, so a 4-run test sees
+  exactly the first four runs of a 100-run study;
+* the study hands the same draws of a run to every compared row (common random numbers, SPEC §7);
+* with a stratified design (:mod:`hilnav.study.strata`, the study's default) the per-run constants and
+  the outage windows' principal noise directions form a Latin hypercube across the runs, each run's
+  distribution unchanged; the accelerometer and baro white noise then come from streams of their own.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sim.errmodels import AxisErrorModel, BaroErrorModel, BaroErrors, GpsErrorModel, GpsErrors, ImuErrors
+
+if TYPE_CHECKING:
+    from hilnav.study.strata import Design
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,36 +51,95 @@ class SensorErrors:
 
 # the independent streams of one run, in spawn order (appending keeps old draws; reordering changes them)
 _STREAMS = ("initial", "accel", "baro", "gps")
+# a stratified design's streams after them: the white noise outside the windows, then one per window
+_DESIGN_STREAMS = ("accel_noise", "baro_noise")
 
 
 class RunDraws:
     """Sensor measurements of N runs, block by block along time; arrays are (N, n) for n samples.
 
-    ``init_alt_err_m`` and ``init_vz_err_mps`` (N,) are the initial INS errors.
+    ``init_alt_err_m`` and ``init_vz_err_mps`` (N,) are the initial INS errors. ``design``: the
+    stratified design (hilnav.study.strata.design); None draws every run iid.
     """
 
-    def __init__(self, errors: SensorErrors, seed: int, runs: int) -> None:
+    def __init__(self, errors: SensorErrors, seed: int, runs: int, design: Design | None = None) -> None:
         if runs < 1:
             raise ValueError(f"runs must be >= 1, got {runs}")
         self.errors = errors
         self.runs = runs
+        self.design = design
         imu = errors.imu
         self._accel: list[AxisErrorModel] = []
         self._baro: list[BaroErrorModel] = []
         self._gps: list[GpsErrorModel] = []
+        # under a design the white noise is drawn here (the models keep the biases and the baro's
+        # Gauss–Markov drive), so that a window's noise can be drawn whole and stratified
+        white = design is not None
+        baro_errors = dataclasses.replace(errors.baro, noise_m=0.0) if white else errors.baro
+        names = _STREAMS + (_DESIGN_STREAMS + tuple(f"window{w}" for w in range(len(design.windows)))
+                            if design is not None else ())
+        self._noise: list[tuple[np.random.Generator, np.random.Generator]] = []
+        window_rngs: list[list[np.random.Generator]] = []
         init = np.empty((runs, 2))
         for i, child in enumerate(np.random.SeedSequence(seed).spawn(runs)):
-            rng = dict(zip(_STREAMS, (np.random.Generator(np.random.PCG64(s))
-                                      for s in child.spawn(len(_STREAMS)))))
+            rng = dict(zip(names, (np.random.Generator(np.random.PCG64(s)) for s in child.spawn(len(names)))))
             init[i] = rng["initial"].standard_normal(2)
             # the vertical accelerometer axis of the IMU model
             self._accel.append(AxisErrorModel(
-                rng["accel"], noise_std=imu.accel_noise_mps2, bias_std=imu.accel_bias_mps2,
+                rng["accel"], noise_std=0.0 if white else imu.accel_noise_mps2, bias_std=imu.accel_bias_mps2,
                 bias_walk_per_rts=imu.accel_bias_walk_mps2_per_rts, scale_std=imu.accel_scale_std))
-            self._baro.append(BaroErrorModel(errors.baro, rng["baro"]))
+            self._baro.append(BaroErrorModel(baro_errors, rng["baro"]))
             self._gps.append(GpsErrorModel(errors.gps, rng["gps"]))
+            if white:
+                self._noise.append((rng["accel_noise"], rng["baro_noise"]))
+                window_rngs.append([rng[n] for n in names[len(_STREAMS) + len(_DESIGN_STREAMS):]])
+        #: per window: the stratified standardised noise of every run, accel (N, M·div) and baro (N, M)
+        self._windows: list[tuple[int, np.ndarray, int, np.ndarray]] = []
+        if design is not None:
+            self._stratify(design, seed, init, window_rngs)
+        self._n_accel = 0  # samples handed out so far (the windows are placed by sample index)
+        self._n_baro = 0
         self.init_alt_err_m = errors.init_alt_sigma_m * init[:, 0]
         self.init_vz_err_mps = errors.init_vz_sigma_mps * init[:, 1]
+
+    def _stratify(self, design: Design, seed: int, init: np.ndarray,
+                  window_rngs: list[list[np.random.Generator]]) -> None:
+        """The Latin hypercube of the design over the runs (hilnav.study.strata): the four per-run
+        constants replace the models' own draws of them, the window coordinates set each window's noise."""
+        from hilnav.study.strata import N_CONSTANTS, latin_hypercube, stratified_noise
+
+        xi = latin_hypercube(seed, self.runs, design.dims)
+        init[:] = xi[:, :2]
+        e = self.errors
+        for i in range(self.runs):
+            # the same 1σ as the models' own draws (AxisErrorModel, BaroErrorModel), stratified
+            self._accel[i].bias = np.array(e.imu.accel_bias_mps2 * xi[i, 2])
+            self._baro[i].bias_m = np.array(e.baro.bias_m * xi[i, 3])
+        col = N_CONSTANTS
+        for w, basis in enumerate(design.windows):
+            m = basis.components
+            shape = (basis.periods, basis.baro_div + 1)
+            noise = np.stack([stratified_noise(basis, window_rngs[i][w].standard_normal(shape), xi[i, col:col + m])
+                              for i in range(self.runs)])
+            col += m
+            self._windows.append((basis.accel0, noise[:, :, :-1].reshape(self.runs, -1),
+                                  basis.baro0, np.ascontiguousarray(noise[:, :, -1])))
+
+    def _white(self, which: int, n: int) -> np.ndarray:
+        """(N, n) standardised white noise of the next n samples of the accelerometer (0) or baro (1):
+        each run's own stream, the stratified windows' noise where the samples fall in a window."""
+        start = self._n_accel if which == 0 else self._n_baro
+        out = np.stack([pair[which].standard_normal(n) for pair in self._noise])
+        for accel0, accel_w, baro0, baro_w in self._windows:
+            first, win = (accel0, accel_w) if which == 0 else (baro0, baro_w)
+            lo, hi = max(start, first), min(start + n, first + win.shape[1])
+            if lo < hi:
+                out[:, lo - start:hi - start] = win[:, lo - first:hi - first]
+        if which == 0:
+            self._n_accel += n
+        else:
+            self._n_baro += n
+        return out
 
     @property
     def accel_bias_mps2(self) -> np.ndarray:
@@ -81,11 +148,17 @@ class RunDraws:
 
     def accel(self, f_up_true_mps2: np.ndarray, dt_s: float) -> np.ndarray:
         """Measured upward specific force of the next samples, from the truth's (n,), (N, n) m/s²."""
-        return np.stack([m.apply(f_up_true_mps2, dt_s) for m in self._accel])
+        out = np.stack([m.apply(f_up_true_mps2, dt_s) for m in self._accel])
+        if self.design is not None:
+            out += self.errors.imu.accel_noise_mps2 * self._white(0, out.shape[1])
+        return out
 
     def baro(self, alt_true_m: np.ndarray, dt_s: float) -> np.ndarray:
         """Baro altitude h_T + B + S·h_T + v (SPEC eq. 1) of the next samples, (N, n) m."""
-        return np.stack([m.apply(alt_true_m, dt_s) for m in self._baro])
+        out = np.stack([m.apply(alt_true_m, dt_s) for m in self._baro])
+        if self.design is not None:
+            out += self.errors.baro.noise_m * self._white(1, out.shape[1])
+        return out
 
     def gps(self, alt_true_m: np.ndarray, vz_up_true_mps: np.ndarray,
             dt_s: float) -> tuple[np.ndarray, np.ndarray]:

@@ -42,6 +42,7 @@ def build_report(result: StudyResult) -> dict[str, Any]:
     return _clean({
         "runs": sc.runs,
         "seed": sc.seed,
+        "sampling": sc.sampling,
         "reference_row": sc.reference_row,
         "confidence": sc.confidence,
         "error_convention": "estimate minus truth; velocity up-positive (the paper's down-velocity error "

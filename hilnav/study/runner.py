@@ -29,6 +29,7 @@ import numpy as np
 from hilnav.nav.gravity import GravityModel
 from hilnav.nav.vertical import VerticalChannel
 from hilnav.study import exact as ex
+from hilnav.study import strata
 from hilnav.study.draws import RunDraws
 from hilnav.study.scenario import OPTIMUM_ROW, Scenario
 from hilnav.study.table import summarize
@@ -144,7 +145,11 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
     f_up_true[1:] = np.diff(vz_true) / dt_s + grav.g(alt_true[1:])
     gps_ok = scen.gps_valid(t_imu)
 
-    draws = RunDraws(scen.errors, scen.seed, runs)
+    design = None
+    if scen.sampling == "stratified":  # the reference row's loop gives the directions (hilnav.study.strata)
+        design = strata.design(scen.errors, rates.imu_hz, rates.baro_hz, scen.profile.lat_deg, n_steps,
+                               scen.outages, scen.row(scen.reference_row).nav)
+    draws = RunDraws(scen.errors, scen.seed, runs, design)
     problem = ex.not_linear_gaussian(scen.errors)
     model = None if problem else ex.TruthModel.of(scen.errors, rates.imu_hz, rates.baro_hz, scen.profile.lat_deg)
     opt = None
@@ -196,8 +201,12 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
         baro_err_run0[n_baro:n_baro + kb.size] = baro_alt[0] - alt_true[kb]
         n_baro += kb.size
         baro = {int(k): j for j, k in enumerate(kb)}
+        # every row's copy of each sample, (samples, rows·runs), tiled once per block (a row per update)
+        baro_el = np.tile(baro_alt.T, (1, n_rows))
         kg = ks[ks % gps_div == 0]
         gps_alt, gps_vz = draws.gps(alt_true[kg], vz_true[kg], gps_dt_s)
+        gps_alt_el = np.tile(gps_alt.T, (1, n_rows))
+        gps_vz_el = np.tile(gps_vz.T, (1, n_rows)) if use_gps_vel else None
         gps = {int(k): j for j, k in enumerate(kg) if gps_ok[k]}
         for j, k in enumerate(ks.tolist()):
             vc.propagate(accel[j], dt_s)
@@ -208,17 +217,16 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
                 opt.advance(accel_err[j_opt:j + 1])
                 j_opt = j + 1
             if jb is not None:
-                vc.baro_update(np.tile(baro_alt[:, jb], n_rows), baro_dt_s, bool(gps_ok[k]))
+                vc.baro_update(baro_el[jb], baro_dt_s, bool(gps_ok[k]))
                 i_b = n_baro - kb.size + jb
                 for q, arr in enumerate((vc.baro_innov_m, vc.c1_eff, vc.c2_eff, vc.c3_eff)):
                     loop_run0[:, i_b, q] = np.asarray(arr)[run0]
                 if opt is not None:
                     opt.baro_update(baro_alt[:, jb] - alt_true[k])
             if jg is not None:
-                fix_vz = gps_vz[:, jg] if use_gps_vel else None
-                vc.gps_update(np.tile(gps_alt[:, jg], n_rows), None if fix_vz is None else np.tile(fix_vz, n_rows))
+                vc.gps_update(gps_alt_el[jg], None if gps_vz_el is None else gps_vz_el[jg])
                 if opt is not None:
-                    opt.gps_update(gps_alt[:, jg] - alt_true[k], None if fix_vz is None else fix_vz - vz_true[k])
+                    opt.gps_update(gps_alt[:, jg] - alt_true[k], gps_vz[:, jg] - vz_true[k] if use_gps_vel else None)
             if trace:
                 gains.extend(ex.gains_of(g, n_el, linear_el) for g in trace)
                 trace.clear()

@@ -6,6 +6,7 @@ The TOML layout::
 
     runs = 100
     seed = 1
+    sampling = "stratified"   # or "iid" (hilnav.study.strata)
     outages = [[150.0, 210.0], [420.0, 480.0]]
     [profile]          # Profile
     [rates]            # Rates
@@ -41,6 +42,7 @@ from hilnav.configload import ConfigError, dumps_toml, from_mapping, read_toml, 
 from hilnav.nav.config import NavConfig
 from hilnav.presets import PAPER
 from hilnav.study.draws import SensorErrors
+from hilnav.study.strata import SAMPLINGS
 
 #: SPEC §7 profile: vertical-acceleration pulses (start s, length s, m/s²), a Fig. 3 analogue
 SPEC_PULSES: tuple[tuple[float, float, float], ...] = (
@@ -246,6 +248,10 @@ class Scenario:
     optimum_row: bool = True
     #: compute the exact error variance of every row with data-independent gains (constant, kalman)
     exact: bool = True
+    #: how the runs' random draws are sampled (hilnav.study.strata): "stratified" (a Latin hypercube of
+    #: the per-run constants and of the outage noise's principal directions, each run's law unchanged)
+    #: or "iid" (independent runs)
+    sampling: str = "stratified"
     profile: Profile = field(default_factory=Profile)
     rates: Rates = field(default_factory=Rates)
     errors: SensorErrors = field(default_factory=SensorErrors)
@@ -267,6 +273,8 @@ class Scenario:
             )
         if not 0 < self.confidence < 1:
             raise ValueError(f"confidence must be within (0, 1), got {self.confidence}")
+        if self.sampling not in SAMPLINGS:
+            raise ValueError(f"sampling = {self.sampling!r}: choose from {', '.join(SAMPLINGS)}")
         prev_end = -math.inf
         for i, (start_s, end_s) in enumerate(self.outages):
             if not (0 <= start_s < end_s <= self.profile.duration_s):
@@ -316,7 +324,8 @@ class Scenario:
         raise KeyError(f"no row {name!r}; rows are {[r.name for r in self.rows]}")
 
 
-_SCALAR_TOP = ("runs", "seed", "settle_s", "outages", "reference_row", "confidence", "optimum_row", "exact")
+_SCALAR_TOP = ("runs", "seed", "sampling", "settle_s", "outages", "reference_row", "confidence", "optimum_row",
+               "exact")
 
 
 def scenario_from_mapping(
