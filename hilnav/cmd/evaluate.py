@@ -68,7 +68,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--windows", type=_windows, default=None, metavar="auto|A:B,C:D",
                         help="GPS outage windows: auto (default) or seconds from the log start")
     parser.add_argument("--outage-s", type=_bounded(1.0, 600.0), default=25.0, metavar="S",
-                        help="length of the automatic windows (default 25 s)")
+                        help="length of the automatic windows (default 25 s; with --preset paper-experiment "
+                             "each window is its protocol's 46 s: outages of 11 s and 25 s, 10 s apart)")
+    parser.add_argument("--outage-at", type=_bounded(0.0, 1e6), default=None, metavar="S",
+                        help="with --preset paper-experiment: one protocol per log, its first outage at S "
+                             "(seconds from the log start) instead of placed automatically in flight")
     parser.add_argument("--max-windows", type=_bounded(1, 100, int), default=4, metavar="N",
                         help="automatic windows per log, at most (default 4)")
     parser.add_argument("--noise", choices=("auto", "config"), default=None,
@@ -95,6 +99,8 @@ def print_tables(logs: list[Any], summ: dict[str, dict[str, Any]], modes: tuple[
         print(f"{lg.path}", file=out)
         for note in lg.notes:
             print(f"  note: {note}", file=out)
+        for m, why in lg.refused.items():
+            print(f"  {m} refused: {why}", file=out)
         if not lg.windows:
             continue
         print("  altitude rms (m)" + head[17:], file=out)
@@ -110,7 +116,7 @@ def print_tables(logs: list[Any], summ: dict[str, dict[str, Any]], modes: tuple[
                   + f"  {_f(w.baselines['baro_derivative']['vz_rms_mps'], 8)}", file=out)
         for w in lg.windows:
             for m in modes:
-                if "error" in w.modes[m]:
+                if "error" in w.modes[m] and m not in lg.refused:
                     print(f"  {m} in {w.start_s:.1f}-{w.end_s:.1f}: {w.modes[m]['error']}", file=out)
     print("summary (geometric mean over windows of rms / baseline rms; < 1 beats the baseline)", file=out)
     print(f"  {'estimate':<10s} {'alt_ratio':>9s} {'vz_ratio':>9s} {'windows':>8s} {'failed':>7s}", file=out)
@@ -147,15 +153,17 @@ def run(args: argparse.Namespace) -> int:
     from hilnav.cli import write_json_output
     from hilnav.presets import nav_for
     from hilnav.replay.detect import load_log
-    from hilnav.replay.evaluate import EvalSettings, NoiseSource, evaluate_log, report, summary
+    from hilnav.replay.evaluate import EvalSettings, NoiseSource, evaluate_log, pooled_table3, report, summary
     from hilnav.replay.evaluate_out import write_csv, write_plots
+    from hilnav.study import experiment
 
     nav = nav_for(args.preset, load_nav_config(args.config) if args.config else None)
     noise: NoiseSource = args.noise or ("config" if args.preset else "auto")
     modes = tuple(MODES) if not args.mode or "all" in args.mode else tuple(dict.fromkeys(args.mode))
     try:
         settings = EvalSettings(nav=nav, modes=modes, outage_s=args.outage_s, max_windows=args.max_windows,
-                                windows=args.windows, noise=noise)
+                                windows=args.windows, noise=noise,
+                                paper_experiment=args.preset == experiment.PRESET, outage_at_s=args.outage_at)
     except ValueError as exc:
         print(f"hilnav evaluate: {exc}", file=sys.stderr)
         return 2
@@ -176,6 +184,9 @@ def run(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - start
     summ = summary(results, modes)
     print_tables(results, summ, modes, out)
+    if settings.paper_experiment:
+        print("over every window of every log: ", end="", file=out)
+        print(experiment.format_table3(pooled_table3(results)), end="", file=out)
     print(f"{len(results)} logs, {sum(len(r.windows) for r in results)} windows, {wall:.1f} s", file=out)
     try:
         if args.json:

@@ -148,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
     modes = tuple(MODES) if "all" in args.mode else tuple(dict.fromkeys(args.mode))
     noise_note = None
     notes: list[str] = []
+    refused: list[tuple[str, str]] = []
     try:
         start = time.perf_counter()
         log = load_log(args.log, args.imu_instance, args.baro_instance, args.gps_instance)
@@ -202,7 +203,7 @@ def run(args: argparse.Namespace) -> int:
               f"   {f['reinits']:8d} ({f['imu_gap_reinits']}, {f['imu_clock_resets']})"
               f"   {f['gate_resets'] + f['baro_bias_resets'] + f['vel_resets']:8d}", file=out)
     if paper_exp:
-        rep["paper_experiment"] = {"notes": notes, "table3": experiment.table3(rep["modes"])}
+        rep["paper_experiment"] = {"notes": notes, "table3": experiment.table3(rep["modes"], refused)}
         print(experiment.format_table3(rep["paper_experiment"]["table3"]), end="", file=out)
     for name, entry in rep["modes"].items():
         rr = entry.get("reproduces_recording")

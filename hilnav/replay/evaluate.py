@@ -67,6 +67,12 @@ class EvalSettings:
     # explicit windows (seconds from the log start); None = chosen by select_windows
     windows: tuple[tuple[float, float], ...] | None = None
     noise: NoiseSource = "auto"
+    #: the paper's experiment protocol in every window (hilnav.study.experiment, ``--preset
+    #: paper-experiment``): each window is the protocol's span, GPS removed in its two outages (11 s and
+    #: 25 s, 10 s apart), the Table 3 figures per window and over all of them
+    paper_experiment: bool = False
+    #: with paper_experiment: the first outage's start (s from each log's start) instead of automatic
+    outage_at_s: float | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.outage_s) and 1.0 <= self.outage_s <= 600.0):
@@ -83,6 +89,11 @@ class EvalSettings:
                 raise ValueError(f"window {a}:{b}: need 0 <= START < END (seconds from the log start)")
         if self.noise not in ("auto", "config"):
             raise ValueError(f"noise must be 'auto' or 'config', got {self.noise!r}")
+        if self.outage_at_s is not None and not self.paper_experiment:
+            raise ValueError("outage_at_s places the paper-experiment protocol's outages: it needs paper_experiment")
+        if self.paper_experiment and self.windows is not None:
+            raise ValueError("the paper-experiment protocol places its own outages (11 s, 10 s gap, 25 s): "
+                             "give their start with outage_at_s (--outage-at), not windows")
 
 
 # ------------------------------------------------------------------------------------------ inputs
@@ -188,13 +199,14 @@ def window_ok(st: Streams, a: float, b: float, level_m: float, gps_rate_hz: floa
 
 
 def select_windows(st: Streams, outage_s: float = 25.0, max_windows: int = 4,
-                   pre_s: float = PRE_S) -> list[tuple[float, float]]:
+                   pre_s: float = PRE_S, not_before_s: float | None = None) -> list[tuple[float, float]]:
     """Non-overlapping windows of ``outage_s`` (absolute times) where the vehicle is airborne (baro ≥
     AIRBORNE_M above its take-off level throughout), GPS delivers ≥ GPS_RATE_FRACTION of its median
     rate inside the window and in the ``pre_s`` before it, and GPS − baro changes by less than GLITCH_M
     between consecutive fixes over both; at most ``max_windows``, spread over the flight: the qualifying
     starts are split into ``max_windows`` equal stretches of time and each takes the start nearest to
-    its middle that overlaps no window already taken."""
+    its middle that overlaps no window already taken. ``not_before_s``: only starts from then on, when
+    any qualifies (the paper-experiment protocol's initialisation), else every qualifying start."""
     if st.gps_t_s.size < 2 or st.baro_t_s.size < 2:
         return []
     rate = median_rate_hz(st.gps_t_s.tolist())
@@ -209,6 +221,8 @@ def select_windows(st: Streams, outage_s: float = 25.0, max_windows: int = 4,
     good = np.array([s for s in starts if window_ok(st, s, s + outage_s, level, rate, pre_s)])
     if good.size == 0:
         return []
+    if not_before_s is not None and np.any(good >= not_before_s):
+        good = good[good >= not_before_s]
     first, last = float(good[0]), float(good[-1])
     chosen: list[float] = []
     k = max_windows
@@ -244,8 +258,11 @@ def _failed(msg: str) -> Trace:
     return Trace(empty, empty.copy(), empty.copy(), msg)
 
 
-def _outage_copy(est: Estimator, samples: Sequence[Sample], i: int, a: float, b: float) -> Trace:
-    """Run a copy of ``est`` from sample i on, without the fixes of [a, b), until b + TAIL_S."""
+def _outage_copy(est: Estimator, samples: Sequence[Sample], i: int, a: float, b: float,
+                 gaps: Sequence[tuple[float, float]] | None = None) -> Trace:
+    """Run a copy of ``est`` from sample i on, without the fixes of [a, b) (of the ``gaps`` inside it, when
+    given: the paper-experiment protocol's two outages), until b + TAIL_S."""
+    removed = ((a, b),) if gaps is None else tuple(gaps)
     fork = copy.deepcopy(est)
     rows: list[float] = []
     if fork.vc is not None:  # the state at the last IMU step before the window: a fix at its very start
@@ -260,7 +277,7 @@ def _outage_copy(est: Estimator, samples: Sequence[Sample], i: int, a: float, b:
         t = s.t_s
         if t >= end:
             break
-        if type(s) is GpsFix and a <= t < b:
+        if type(s) is GpsFix and a <= t < b and any(g0 <= t < g1 for g0, g1 in removed):
             continue
         if update(s) and fork.vc is not None:
             vc = fork.vc
@@ -273,14 +290,16 @@ def _outage_copy(est: Estimator, samples: Sequence[Sample], i: int, a: float, b:
     return Trace(arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy())
 
 
-def run_windows(samples: Sequence[Sample], cfg: NavConfig, windows: Sequence[tuple[float, float]]) -> list[Trace]:
-    """One mode through every window (absolute times, ascending): the module docstring's method.
+def run_windows(samples: Sequence[Sample], cfg: NavConfig, windows: Sequence[tuple[float, float]],
+                gaps: Sequence[Sequence[tuple[float, float]]] | None = None) -> list[Trace]:
+    """One mode through every window (absolute times, ascending): the module docstring's method; GPS is
+    removed in the whole window, or in ``gaps[k]`` inside window k when given.
     An exception inside the estimator is caught and reported for the windows it spoils, never raised."""
     times = [s.t_s for s in samples]
     est = Estimator(cfg)
     out: list[Trace] = []
     pos = 0
-    for a, b in windows:
+    for k, (a, b) in enumerate(windows):
         i = bisect.bisect_left(times, a)
         try:
             update = est.update
@@ -292,7 +311,7 @@ def run_windows(samples: Sequence[Sample], cfg: NavConfig, windows: Sequence[tup
             return out
         pos = i
         try:
-            out.append(_outage_copy(est, samples, i, a, b))
+            out.append(_outage_copy(est, samples, i, a, b, None if gaps is None else gaps[k]))
         except Exception as exc:  # reported for this window, never raised
             out.append(_failed(f"the estimator raised in the window: {type(exc).__name__}: {exc}"))
     return out
@@ -310,10 +329,18 @@ class WindowResult:
     # for the plots: the reference and each estimate's error at the removed fixes
     ref_t_s: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     errors_m: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
+    # the paper-experiment protocol: its outages (s from the log start), each mode's velocity error at the
+    # removed fixes (down, m/s; Table 3 over all windows) and the window's Table 3 (hilnav.study.experiment)
+    outages: list[tuple[float, float]] | None = None
+    vz_errors_mps: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
+    table3: dict[str, Any] | None = None
 
     def as_json(self) -> dict[str, Any]:
-        return {"start_s": self.start_s, "end_s": self.end_s, "n": self.n, "modes": self.modes,
-                "baselines": self.baselines, "autopilot": self.autopilot}
+        out = {"start_s": self.start_s, "end_s": self.end_s, "n": self.n, "modes": self.modes,
+               "baselines": self.baselines, "autopilot": self.autopilot}
+        if self.outages is not None:
+            out.update(outages=[list(g) for g in self.outages], table3=self.table3)
+        return out
 
 
 @dataclass
@@ -324,10 +351,16 @@ class LogResult:
     noise: dict[str, Any]  # what the noise identification found (empty with noise = "config")
     notes: list[str]
     wall_s: float
+    #: the modes whose config was refused (an unstable gain set their law can reach), and why: reported
+    #: in every window as an error, and as a row of Table 3
+    refused: dict[str, str] = field(default_factory=dict)
 
     def as_json(self) -> dict[str, Any]:
-        return {"path": self.path, "windows": [w.as_json() for w in self.windows], "noise": self.noise,
-                "notes": self.notes, "wall_s": self.wall_s}
+        out = {"path": self.path, "windows": [w.as_json() for w in self.windows], "noise": self.noise,
+               "notes": self.notes, "wall_s": self.wall_s}
+        if self.refused:
+            out["refused"] = self.refused
+        return out
 
 
 def _err_rms(est_alt: np.ndarray, est_vz: np.ndarray, alt: np.ndarray, vz: np.ndarray) -> dict[str, float | None]:
@@ -349,7 +382,10 @@ def evaluate_log(log: LogData, settings: EvalSettings, configure: Configure | No
     st = Streams.of(log.samples)
     t0 = log.t0_s
     notes: list[str] = []
-    if settings.windows is not None:
+    gaps: list[tuple[tuple[float, float], ...]] | None = None
+    if settings.paper_experiment:
+        windows, gaps, notes = _protocol_windows(log, st, settings)
+    elif settings.windows is not None:
         windows = sorted((t0 + a, t0 + b) for a, b in settings.windows)
     else:
         windows = select_windows(st, settings.outage_s, settings.max_windows)
@@ -365,13 +401,21 @@ def evaluate_log(log: LogData, settings: EvalSettings, configure: Configure | No
         if isinstance(cfg, str):
             traces[m] = [_failed(cfg) for _ in windows]
         elif windows:
-            traces[m] = run_windows(log.samples, cfg, windows)
+            traces[m] = run_windows(log.samples, cfg, windows, gaps)
+    refused = {m: cfg for m, cfg in configs.items() if isinstance(cfg, str)}
     vz_up = smoothed_baro_vz_up(st)
     results: list[WindowResult] = []
     for k, (a, b) in enumerate(windows):
         win = st.fixes_in(a, b)
         gt, ga, gv = st.gps_t_s[win], st.gps_alt_m[win], st.gps_vz_down_mps[win]
+        bo = baro_offset_alt(st, a, b)  # learnt before the window: the protocol's gap is not used
+        if gaps is not None:  # the reference: the fixes removed in the protocol's outages only
+            sel = np.zeros(gt.size, dtype=bool)
+            for g0, g1 in gaps[k]:
+                sel |= (gt >= g0) & (gt < g1)
+            gt, ga, gv, bo = gt[sel], ga[sel], gv[sel], bo[sel]
         errors: dict[str, np.ndarray] = {}
+        vz_errors: dict[str, np.ndarray] = {}
         modes: dict[str, dict[str, Any]] = {}
         for m in settings.modes:
             tr = traces[m][k]
@@ -383,7 +427,7 @@ def evaluate_log(log: LogData, settings: EvalSettings, configure: Configure | No
                 entry["error"] = "no estimate at every removed fix"
             modes[m] = entry
             errors[m] = ea - ga
-        bo = baro_offset_alt(st, a, b)
+            vz_errors[m] = ev - gv
         bd = baro_derivative_vz_down(st, gt, vz_up)
         ok = np.isfinite(gv)
         baselines = {"baro_offset": {"alt_rms_m": rms(bo - ga)},
@@ -394,9 +438,80 @@ def evaluate_log(log: LogData, settings: EvalSettings, configure: Configure | No
             ra, rv = log.reference.at(gt)
             ap = _err_rms(ra, rv, ga, gv)
             errors["autopilot"] = ra - ga
-        results.append(WindowResult(a - t0, b - t0, int(gt.size), modes, baselines, ap, gt - t0, errors))
+        wr = WindowResult(a - t0, b - t0, int(gt.size), modes, baselines, ap, gt - t0, errors)
+        if gaps is not None:
+            wr.outages = [(g0 - t0, g1 - t0) for g0, g1 in gaps[k]]
+            wr.vz_errors_mps = vz_errors
+            wr.table3 = _window_table3(wr, refused)
+        results.append(wr)
     nav = {m: c for m, c in configs.items() if not isinstance(c, str)}
-    return LogResult(log.path, results, nav, noise, notes, time.perf_counter() - start)
+    return LogResult(log.path, results, nav, noise, notes, time.perf_counter() - start, refused)
+
+
+def _protocol_windows(log: LogData, st: Streams, settings: EvalSettings) -> tuple[
+        list[tuple[float, float]], list[tuple[tuple[float, float], ...]], list[str]]:
+    """The paper-experiment protocol's windows (absolute times), the two outages inside each, and notes on
+    how they were placed and on the initialisation each had (what the log has, hilnav.study.experiment)."""
+    from hilnav.study import experiment
+
+    t0 = log.t0_s
+    if settings.outage_at_s is not None:
+        try:
+            (w1, w2), notes = experiment.plan(log, None, None, settings.outage_at_s)
+        except ValueError as exc:
+            return [], [], [str(exc)]
+        return [(t0 + w1[0], t0 + w2[1])], [((t0 + w1[0], t0 + w1[1]), (t0 + w2[0], t0 + w2[1]))], notes
+    if st.gps_t_s.size < 2:
+        return [], [], ["no GPS fixes: the protocol removes GPS and takes the errors against it"]
+    first_fix = float(st.gps_t_s[0])
+    spans = select_windows(st, experiment.span_s(), settings.max_windows, not_before_s=first_fix + experiment.INIT_S)
+    if not spans:
+        return [], [], [f"no {experiment.span_s():g} s span qualifies for the protocol (airborne, steady GPS, "
+                        "no glitch)"]
+    notes = [f"protocol at {a - t0:.1f} s (outages of 11 s and 25 s, 10 s apart): "
+             + experiment.init_note(a - first_fix) for a, _ in spans]
+    return spans, [experiment.windows_from(a) for a, _ in spans], notes
+
+
+def _window_table3(w: WindowResult, refused: dict[str, str]) -> dict[str, Any]:
+    """One window's Table 3: per mode that ran, both outages together and each (hilnav.study.experiment)."""
+    from hilnav.replay.run import error_table
+    from hilnav.study import experiment
+
+    assert w.outages is not None
+    t = w.ref_t_s
+    modes = {}
+    for m, ea in w.errors_m.items():
+        if m not in w.vz_errors_mps or "error" in w.modes.get(m, {"error": ""}):
+            continue
+        ev = w.vz_errors_mps[m]
+        parts = []
+        for g0, g1 in w.outages:
+            sel = (t >= g0) & (t < g1)
+            parts.append({"start_s": g0, "end_s": g1, **error_table(ea[sel], ev[sel])})
+        modes[m] = {"outage": error_table(ea, ev), "windows": parts}
+    return experiment.table3(modes, sorted(refused.items()))
+
+
+def pooled_table3(logs: Sequence[LogResult]) -> dict[str, Any]:
+    """Table 3 over every protocol window of every log: per mode, the errors at all removed fixes pooled
+    (max, min, rms); the refused modes with their reasons."""
+    from hilnav.replay.run import error_table
+    from hilnav.study import experiment
+
+    alt: dict[str, list[np.ndarray]] = {}
+    vz: dict[str, list[np.ndarray]] = {}
+    refused: dict[str, str] = {}
+    for lg in logs:
+        refused.update(lg.refused)
+        for w in lg.windows:
+            if w.table3 is None:
+                continue
+            for m in w.table3["modes"]:
+                alt.setdefault(m, []).append(w.errors_m[m])
+                vz.setdefault(m, []).append(w.vz_errors_mps[m])
+    modes = {m: {"outage": error_table(np.concatenate(alt[m]), np.concatenate(vz[m])), "windows": []} for m in alt}
+    return experiment.table3(modes, sorted(refused.items()))
 
 
 def _with_mode(nav: NavConfig, mode: str) -> NavConfig | str:
@@ -449,7 +564,7 @@ def report(logs: Sequence[LogResult], settings: EvalSettings, wall_s: float) -> 
     from hilnav.configload import to_mapping
     from hilnav.replay.output import _clean
 
-    return _clean({
+    out: dict[str, Any] = {
         "logs": [lg.as_json() for lg in logs],
         "summary": summary(logs, settings.modes),
         "settings": {"modes": list(settings.modes), "outage_s": settings.outage_s,
@@ -457,11 +572,22 @@ def report(logs: Sequence[LogResult], settings: EvalSettings, wall_s: float) -> 
                      "windows": None if settings.windows is None else [list(w) for w in settings.windows],
                      "nav": to_mapping(settings.nav)},
         "wall_s": wall_s,
-    })
+    }
+    if settings.paper_experiment:
+        from hilnav.study import experiment
+
+        out["settings"].update(paper_experiment=True, outage_at_s=settings.outage_at_s)
+        out["paper_experiment"] = {
+            "protocol": {"outages_s": list(experiment.OUTAGES_S), "gap_s": experiment.GAP_S,
+                         "init_s": experiment.INIT_S},
+            "table3": pooled_table3(logs),
+        }
+    return _clean(out)
 
 
 __all__ = [
     "EvalSettings", "LogResult", "Streams", "Trace", "WindowResult", "baro_derivative_vz_down",
-    "baro_offset_alt", "evaluate_log", "report", "run_windows", "select_windows", "smoothed_baro_vz_up",
+    "baro_offset_alt", "evaluate_log", "pooled_table3", "report", "run_windows", "select_windows",
+    "smoothed_baro_vz_up",
     "summary", "takeoff_level_m", "window_ok",
 ]

@@ -282,14 +282,17 @@ def _fix_arrays(fixes: Sequence[GpsFix]) -> tuple[np.ndarray, np.ndarray, np.nda
     )
 
 
-def _err(est_alt: np.ndarray, est_vz: np.ndarray, ref_alt: np.ndarray, ref_vz: np.ndarray) -> dict[str, Any]:
-    ea = est_alt - ref_alt
-    ev = est_vz - ref_vz
+def error_table(err_alt_m: np.ndarray, err_vz_mps: np.ndarray) -> dict[str, Any]:
+    """max / min / rms of the altitude and velocity errors and their number (one cell of Table 3)."""
     return {
-        "alt_m": error_stats(ea),
-        "vz_mps": error_stats(ev),
-        "n": int(np.sum(np.isfinite(ea))),
+        "alt_m": error_stats(err_alt_m),
+        "vz_mps": error_stats(err_vz_mps),
+        "n": int(np.sum(np.isfinite(err_alt_m))),
     }
+
+
+def _err(est_alt: np.ndarray, est_vz: np.ndarray, ref_alt: np.ndarray, ref_vz: np.ndarray) -> dict[str, Any]:
+    return error_table(est_alt - ref_alt, est_vz - ref_vz)
 
 
 def statistics(res: ReplayResult) -> dict[str, Any]:
@@ -349,6 +352,6 @@ def statistics(res: ReplayResult) -> dict[str, Any]:
 
 
 __all__ = [
-    "ModeResult", "ReplayResult", "ReplaySettings", "cut", "mode_config", "replay", "reproduction", "run_mode",
-    "statistics",
+    "ModeResult", "ReplayResult", "ReplaySettings", "cut", "error_table", "mode_config", "replay", "reproduction",
+    "run_mode", "statistics",
 ]

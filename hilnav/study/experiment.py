@@ -94,15 +94,19 @@ def plan(log: LogData, t_from_s: float | None, t_to_s: float | None,
         start = late[0] if late else good[-1]
         notes.append(f"outages placed automatically in flight at {start - t0:.1f} s (the whole {span_s():g} s "
                      "airborne with steady GPS)")
-    init = start - first_fix
-    if init < INIT_S:
-        notes.append(f"initialisation: {init:.0f} s of GPS-aided navigation before the first outage, not the "
-                     f"paper's {INIT_S:.0f} s (the log has no more)")
-    else:
-        notes.append(f"initialisation: {init:.0f} s of GPS-aided navigation before the first outage "
-                     f"(the paper's {INIT_S:.0f} s)")
+    notes.append(init_note(start - first_fix))
     w1, w2 = windows_from(start - t0)
     return (w1, w2), notes
+
+
+def init_note(init_s: float) -> str:
+    """What the initialisation regime was: ``init_s`` of GPS-aided navigation (after the estimator's own
+    alignment) before the first outage, against the paper's INIT_S."""
+    if init_s < INIT_S:
+        return (f"initialisation: {init_s:.0f} s of GPS-aided navigation before the first outage, not the "
+                f"paper's {INIT_S:.0f} s (the log has no more)")
+    return (f"initialisation: {init_s:.0f} s of GPS-aided navigation before the first outage "
+            f"(the paper's {INIT_S:.0f} s)")
 
 
 def runnable_modes(nav: NavConfig, modes: Sequence[str]) -> tuple[tuple[str, ...], list[tuple[str, str]]]:
@@ -123,14 +127,20 @@ def runnable_modes(nav: NavConfig, modes: Sequence[str]) -> tuple[tuple[str, ...
     return tuple(kept), refused
 
 
-def table3(modes: dict[str, Any]) -> dict[str, Any]:
-    """Table 3 from the replay report's ``modes`` (hilnav.replay.output.report): per mode, the outage
-    error statistics of both windows together and of each, beside the paper's."""
+def table3(modes: dict[str, Any], refused: Sequence[tuple[str, str]] = ()) -> dict[str, Any]:
+    """Table 3 from the replay report's ``modes`` (hilnav.replay.output.report; hilnav evaluate gives
+    the same layout): per mode, the outage error statistics of both windows together and of each, beside
+    the paper's; ``refused`` (mode, reason): the modes whose config these gains make unstable, as rows."""
     out: dict[str, Any] = {"modes": {}, "paper": {k: {q: dict(zip(("max", "min", "rms"), v)) for q, v in m.items()}
-                                                 for k, m in PAPER_TABLE3.items()}}
+                                                 for k, m in PAPER_TABLE3.items()},
+                           "refused": dict(refused)}
     for name, entry in modes.items():
         out["modes"][name] = {"both": entry["outage"], "windows": entry["windows"]}
     return out
+
+
+#: what each mode is in Table 3's terms (tanh and sinh: the adaptive loop)
+_KIND = {"constant": "constant", "kalman": "Kalman filter"}
 
 
 def _cells(stats: dict[str, Any]) -> str:
@@ -145,8 +155,10 @@ def format_table3(tab: dict[str, Any]) -> str:
     lines = ["Table 3 (paper-experiment): error against the removed GPS fixes",
              f"  {'':<22} altitude m: max / min / rms     vz down m/s: max / min / rms"]
     for name, entry in tab["modes"].items():
-        label = f"{name} ({'adaptive' if name != 'constant' else 'constant'})"
+        label = f"{name} ({_KIND.get(name, 'adaptive')})"
         lines.append(f"  {label:<22} {_cells(entry['both'])}   n={entry['both']['n']}")
+    for name, why in tab.get("refused", {}).items():
+        lines.append(f"  {name + ' (' + _KIND.get(name, 'adaptive') + ')':<22} refused: {why}")
     for kind, vals in tab["paper"].items():
         lines.append(f"  {'paper ' + kind:<22} {_cells({'alt_m': vals['alt_m'], 'vz_mps': vals['vz_mps']})}")
     for i, _ in enumerate(next(iter(tab["modes"].values()))["windows"] if tab["modes"] else ()):
