@@ -61,9 +61,13 @@ def test_two_rows_with_one_config_are_identical_and_elements_do_not_interact(fou
     assert np.array_equal(res.err_alt_m[0], four_modes.err_alt_m[0])
 
 
-def test_fewer_runs_are_the_first_runs(four_modes):
-    res = run_study(small(runs=2))
-    assert np.array_equal(res.err_alt_m, four_modes.err_alt_m[:, :2])
+def test_fewer_runs_are_the_first_runs_with_iid_draws(four_modes):
+    # iid: a run's draws depend on (seed, run) only; stratified: the strata depend on the number of runs
+    only_constant = rows(("constant", "constant"))
+    iid = run_study(small(rows=only_constant, sampling="iid"))
+    res = run_study(small(runs=2, rows=only_constant, sampling="iid"))
+    assert np.array_equal(res.err_alt_m, iid.err_alt_m[:, :2])
+    assert not np.array_equal(run_study(small(runs=2, rows=only_constant)).err_alt_m[0], four_modes.err_alt_m[0, :2])
 
 
 def test_same_seed_same_json_bit_for_bit(four_modes):
