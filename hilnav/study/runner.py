@@ -233,8 +233,9 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
             if stat:
                 err_alt[:n_rows, :, rec] = (vc.alt_m - alt_true[k]).reshape(n_rows, runs)
                 err_vz[:n_rows, :, rec] = (vc.vz_up_mps - vz_true[k]).reshape(n_rows, runs)
-                std_alt[:n_rows, :, rec] = np.reshape(vc.alt_std_m, (n_rows, runs))
-                std_vz[:n_rows, :, rec] = np.reshape(vc.vz_std_mps, (n_rows, runs))
+                p_h, p_v = vc.output_var()  # alt_std_m and vz_std_mps, from one propagation
+                std_alt[:n_rows, :, rec] = np.sqrt(p_h).reshape(n_rows, runs)
+                std_vz[:n_rows, :, rec] = np.sqrt(p_v).reshape(n_rows, runs)
                 if opt is not None:
                     err_alt[n_rows, :, rec] = opt.eh
                     err_vz[n_rows, :, rec] = opt.ev
