@@ -232,7 +232,9 @@ def format_extras(report: dict[str, Any]) -> str:
         level = report.get("confidence", 0.95)
         lines.append("")
         lines.append("exact rms (covariance recursion of the closed loop with the true noise; optimum: its own P) "
-                     f"against the Monte Carlo rms, ratio ({level:.0%} CI):")
+                     f"against the Monte Carlo rms, ratio ({level:.0%} CI"
+                     + ("; the intervals assume independent runs: conservative under stratified sampling"
+                        if report.get("sampling") == "stratified" else "") + "):")
         for name, entry in exact.items():
             for w in ("whole", "outage"):
                 e = entry.get(w)

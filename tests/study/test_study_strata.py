@@ -120,3 +120,23 @@ def test_sampling_is_a_scenario_key():
     with pytest.raises(ValueError, match="sampling"):
         Scenario(sampling="antithetic")
     assert Scenario().sampling == "stratified"
+
+
+def test_check_exact_over_seeds():
+    from hilnav.study import accuracy
+
+    assert accuracy.parse_seeds("1:3") == [1, 2, 3] and accuracy.parse_seeds("4,9") == [4, 9]
+    for bad in ("3", "x:y", "2,2", "-1:1"):
+        with pytest.raises(ValueError, match="seeds"):
+            accuracy.parse_seeds(bad)
+    base = Scenario(runs=8, profile=Profile(duration_s=30.0), outages=((15.0, 30.0),), settle_s=5.0)
+    scen = dataclasses.replace(base, rows=(base.row("constant"),))
+    rep = accuracy.check_exact(scen, [1, 2])
+    cell = rep["rows"]["constant"]["outage"]["altitude_m"]
+    single = [run_study(dataclasses.replace(scen, seed=s)).exact_summary()["constant"]["outage"]["altitude_m"]["ratio"]
+              for s in (1, 2)]
+    assert cell["ratios"] == single  # one study per seed, the same as running them one by one
+    assert cell["min"] <= cell["mean"] <= cell["max"] and cell["within"] == sum(abs(r - 1) <= 0.05 for r in single) / 2
+    assert set(rep["rows"]) == {"constant", "optimum"}
+    text = accuracy.format_check(rep)
+    assert "2 seeds (1..2), 8 runs each, stratified sampling" in text and "within ±5%" in text
