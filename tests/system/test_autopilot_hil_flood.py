@@ -148,7 +148,7 @@ def test_hil_out_feeds_hil_in_and_the_altitude_follows_the_truth():
     first = ["--sim", "--speed", str(speed), "--duration", str(sim_s), "--hil-out", f"udpout:127.0.0.1:{hil_port}",
              "--mavlink", f"udpout:127.0.0.1:{free_udp_port()}"]
     with hilnav_process(*second) as p2:
-        _wait(conn, "HEARTBEAT", 20.0)
+        _wait(conn, "HEARTBEAT", 60.0)  # the start-up of a second interpreter on a loaded host
         with hilnav_process(*first) as p1:
             msgs = collect(conn, sim_s / speed + 25.0, {"ALTITUDE", "ODOMETRY"}, until_exit=p1)
             out1, _ = p1.communicate(timeout=30)
