@@ -93,7 +93,7 @@ def test_study_row_with_noise_designed_gains() -> None:
     nav = base.nav.with_(mode="constant")
     rows = (Row("constant", nav), Row("constant-designed", designed_nav(nav, base.rates.baro_hz)),
             Row("kalman", base.nav.with_(mode="kalman")))
-    res = run_study(Scenario(rows=rows))
+    res = run_study(Scenario(rows=rows, runs=50))  # stratified draws: 50 runs resolve these ratios
     s = res.summary()
     rms = {n: s[n]["outage"]["altitude_m"]["rms"] for n in res.names}
     assert rms["constant-designed"] <= 1.12 * rms["optimum"], rms

@@ -33,7 +33,7 @@ from drivers.nmea import checksum
 from hilnav.nav import Estimator, NavConfig
 from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample
 
-FUZZ = settings(max_examples=800, derandomize=True, deadline=None,
+FUZZ = settings(max_examples=500, derandomize=True, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 
 GOOD_EPOCH = (

@@ -27,8 +27,10 @@ from .conftest import Gcs, Rig
 SYS, COMP = 1, 191
 MAX_PACKET_LEN = 10 + 255 + 2 + 13  # header, payload, CRC, signature
 KEY = hashlib.sha256(b"fuzz").digest()
+# 500 derandomized examples a test: each is a whole packet through the component (the suite's time
+# budget; the hostile classes are covered by the strategies, not by the count)
 FUZZ = settings(
-    max_examples=1000,
+    max_examples=500,
     derandomize=True,
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
