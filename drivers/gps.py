@@ -26,6 +26,8 @@ import calendar
 import contextlib
 import logging
 import math
+import os
+import re
 import select
 import time
 from collections import deque
@@ -49,6 +51,10 @@ REOPEN_BACKOFF_MAX_S = 8.0
 READ_CHUNK_B = 4096
 READ_MAX_B = 65536
 _LINE_MAX_B = MAX_SENTENCE_LEN + 2  # with CR LF
+# searched with the regex engine, not byte by byte in Python: what ends an NMEA line (its LF, or the
+# start of the next frame), and what starts a frame
+_NMEA_STOP = re.compile(rb"[\n$\xb5]")
+_FRAME_START = re.compile(rb"[$\xb5]")
 
 
 class GpsError(RuntimeError):
@@ -150,10 +156,9 @@ class StreamFramer:
         while i < n:
             b = buf[i]
             if b == 0x24:  # '$'
-                end = i + 1
                 limit = min(n, i + _LINE_MAX_B)
-                while end < limit and buf[end] not in (0x0A, 0x24, 0xB5):
-                    end += 1
+                stop = _NMEA_STOP.search(buf, i + 1, limit)
+                end = stop.start() if stop is not None else limit
                 if end < n and buf[end] == 0x0A:
                     out.append(("nmea", bytes(buf[i : end + 1])))
                     i = end + 1
@@ -189,10 +194,11 @@ class StreamFramer:
                     continue
                 out.append(("ubx", (body[0], body[1], body[4:])))
                 i += total
-            else:
-                if b not in (0x0D, 0x0A):
-                    self.bytes_garbage += 1
-                i += 1
+            else:  # up to the next frame start: CR/LF between sentences, anything else is garbage
+                start = _FRAME_START.search(buf, i)
+                j = start.start() if start is not None else n
+                self.bytes_garbage += j - i - buf.count(b"\r", i, j) - buf.count(b"\n", i, j)
+                i = j
         del buf[:i]
         return out
 
@@ -525,18 +531,21 @@ class GpsReceiver:
             self._maybe_reopen()
             if self._ser is None:
                 return b""
-        chunks: list[bytes] = []
-        total = 0
+        ser = self._ser
         try:
-            while total < READ_MAX_B:
-                data = self._ser.read(READ_CHUNK_B)
-                if not data:
-                    break
-                chunks.append(data)
-                total += len(data)
+            queued = ser.in_waiting  # TIOCINQ: what the kernel holds now
+            if queued:
+                # one read of all of it (pyserial's read(n) costs a select per call, and one more to
+                # learn that nothing is left)
+                return os.read(ser.fileno(), min(queued, READ_MAX_B))
+            # nothing queued: pyserial's read tells a device that hung up (readable, yet no data: a
+            # USB adapter pulled) from a quiet line, and raises for it
+            return bytes(ser.read(READ_CHUNK_B))
+        except (BlockingIOError, InterruptedError):
+            return b""  # taken by nobody else, but a non-blocking fd may still say "later"
         except (OSError, serial.SerialException) as exc:
             self._lost(exc)
-        return b"".join(chunks)
+        return b""
 
     # --- decoding ---------------------------------------------------------------------------------
     def _handle(self, data: bytes, t_rx: float) -> list[GpsFix]:

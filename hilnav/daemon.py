@@ -62,9 +62,15 @@ class Service:
     def _attach(self, rt: Any) -> None:
         self.runtime = self.report.runtime = rt
         self.parts.attach(rt, self.fusion)
-        rt.every("health", 1.0, self.report.health_tick)
-        self.links = LinkPump(self.parts.component, self.clock, lambda: self.parts.gps)
+        self.links = LinkPump(self.parts.component, self.clock, lambda: self.parts.gps,
+                              lambda: self.fusion.component_ticked_s)
         self.links.attach(rt)
+        rt.every("health", 1.0, self._health_tick)
+
+    def _health_tick(self) -> None:
+        self.report.health_tick()
+        if self.parts.component is not None:
+            self.links.wake()  # the report's state out now, in this same wake-up of the loop
 
     async def run(self) -> int:
         try:

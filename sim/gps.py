@@ -44,7 +44,9 @@ and disconnected epochs are not), for tests. ``injected`` counts only faults tha
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
+import operator
 import os
 import select
 import struct
@@ -77,10 +79,7 @@ FIRMWARE_REPLY = "PMTK705,AXN_2.31_3339_SIM,0000,HILNAV-SIM,1.0"
 
 def nmea_checksum(body: str) -> int:
     """XOR of the characters between '$' and '*'."""
-    c = 0
-    for ch in body.encode("ascii"):
-        c ^= ch
-    return c
+    return functools.reduce(operator.xor, body.encode("ascii"), 0)
 
 
 def nmea_sentence(body: str) -> bytes:
@@ -578,8 +577,8 @@ class SimGps(_ReceiverLine, _EpochMessages):
         dt = 0.0 if self._t_prev_epoch is None else t_e - self._t_prev_epoch
         self._t_prev_epoch = t_e
         # the error models advance every epoch, fix or not, so faults do not shift the noise
-        alt = float(self.error_model.alt.apply(np.array(truth.alt_msl_m), dt))
-        vz = float(self.error_model.vz.apply(np.array(truth.vel_ned_mps[2]), dt))
+        alt = float(self.error_model.alt.apply(float(truth.alt_msl_m), dt))
+        vz = float(self.error_model.vz.apply(float(truth.vel_ned_mps[2]), dt))
         dn, de = self.error_model.horiz.apply(np.zeros(2), dt)
         vn, ve = self.error_model.vel_ne.apply(truth.vel_ned_mps[:2], dt)
         # only what reaches the line counts as injected: a silent epoch carries no other fault

@@ -76,8 +76,9 @@ WHO_AM_I = 0x75
 
 WHO_AM_I_VALUE = 0x68
 FIFO_SIZE_B = 1024
-#: sample instants the model computes per call when the reader keeps up (160 ms at 200 Hz)
-AHEAD_SAMPLES = 32
+#: sample instants the model computes per call when the reader keeps up (1 s at 200 Hz: the model's
+#: cost is mostly per call, and what is ahead is dropped only by a register write or a reset)
+AHEAD_SAMPLES = 200
 G_STD_MPS2 = 9.80665
 
 # bits

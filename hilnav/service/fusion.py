@@ -116,6 +116,7 @@ class Fusion:
         self._reported_reason: str | None = None
         self.last_health: Health | None = None
         self._published = False
+        self.component_ticked_s = -math.inf  # the last time _emit ticked the component (the link pump's cue)
         self.on_aligned: Callable[[Estimator], None] | None = None
         self.noise: AlignmentNoise | None = None  # [service] noise = "auto": learnt from the alignment
 
@@ -123,6 +124,12 @@ class Fusion:
     def offer(self, samples: Sequence[Any], gap: bool = False) -> bool:
         """From the I2C worker (:class:`~hilnav.service.handoff.Handoff`)."""
         return self.handoff.offer(samples, gap)
+
+    def next_output_s(self, after_s: float) -> float:
+        """From the I2C worker: the first output instant after ``after_s`` (the loop sets the next one
+        when it publishes, so one the worker's last samples reached is not yet moved on: its successor)."""
+        t = self._out_next_t_s  # floats read whole: the loop sets them
+        return t if t > after_s else next_output_instant_s(after_s, self._out_period_s)
 
     def push(self, samples: Sequence[Any]) -> None:
         """On the loop: fuse ``samples`` after whatever the worker holds (in time order for the estimator)."""
@@ -254,7 +261,8 @@ class Fusion:
         try:
             comp.publish(sol)
             before = comp.counters.get("sent", 0)
-            comp.tick(now)
+            comp.tick(now, poll=False)  # the link pump reads the links when they are readable
+            self.component_ticked_s = now
         except Exception:  # a telemetry fault is counted and logged, never fatal for the fusion step
             self.stats.component_errors += 1
             if worth_logging(self.stats.component_errors):

@@ -37,6 +37,8 @@ I2C_PHASE_MARGIN_S = 0.0004
 #: an IMU that delivers nothing for this long has its configuration read back at once (a silent reset
 #: stops the sample clock); 10 sample periods at 200 Hz, well inside the 0.5 s sensor timeout
 IMU_QUIET_S = 0.05
+#: the longest the FIFO is left unread between output instants (146 ms of its 365 ms at 200 Hz)
+IMU_READ_MAX_S = 0.1
 
 
 @dataclass
@@ -60,7 +62,7 @@ class I2cSource:
 
     def __init__(self, cfg: HilnavConfig, opener: Callable[[], SMBusLike], *, bus_name: str, clock: Any,
                  before_pass: Callable[[], None] | None = None, idle: Callable[[], None] | None = None,
-                 on_exit: Callable[[], None] | None = None) -> None:
+                 woke: Callable[[], None] | None = None, on_exit: Callable[[], None] | None = None) -> None:
         self.cfg = cfg
         self.clock = clock
         self.bus = BusSupervisor(opener, bus_name, cfg.service.bus_error_storm)
@@ -68,15 +70,18 @@ class I2cSource:
         # hooks of the composition root: before each pass (with --sim: keep the simulated world in step
         # with this thread); ``idle``, work that can wait a pass (with --sim: the simulated receiver and
         # the truth computed ahead), run after a pass that did not wake the fusion step, so that it never
-        # holds the interpreter while the loop publishes (at most one pass late); when the worker ends
+        # holds the interpreter while the loop publishes (at most one pass late); ``woke``, right after a
+        # pass that did (with --sim: the receiver's bytes, read in that same wake-up); when the worker ends
         self._before_pass = before_pass
         self._idle = idle
+        self._woke = woke
         self._idle_deferred = False
         self._on_exit = on_exit
         self.imu: ChipSupervisor | None = None
         self.baro: ChipSupervisor | None = None
         self._inlet: Inlet | None = None
         self._imu_data_s = 0.0
+        self._imu_read_s = -math.inf
         self._imu_quick_check_s = 0.0
         self._imu_last_t_s: float | None = None
         self._gap = False
@@ -163,6 +168,8 @@ class I2cSource:
             if out and self._inlet is not None:
                 gap, self._gap = self._gap, False
                 woke = self._inlet.offer(out, gap)
+                if woke and self._woke is not None:
+                    self._woke()
             if self._idle is not None:
                 if woke and not self._idle_deferred:
                     self._idle_deferred = True
@@ -182,7 +189,7 @@ class I2cSource:
         errors = 0
         imu, baro = self.imu, self.baro
         assert imu is not None and baro is not None
-        if not imu.failed and not imu.run(self._poll_imu, now, out):
+        if not imu.failed and self._imu_due(now) and not imu.run(self._poll_imu, now, out):
             errors += 1
         if not baro.failed and not baro.run(self._poll_baro, now, out):
             errors += 1
@@ -197,7 +204,19 @@ class I2cSource:
                     self._imu_data_s = self.clock.now()
         return out
 
+    def _imu_due(self, now: float) -> bool:
+        """Whether this pass reads the FIFO: when the sample of the fusion step's next output instant is
+        there, or IMU_READ_MAX_S after the last read. The passes between (the baro's) leave the samples
+        in the FIFO: one read of ten packets costs far less than two of five (the read's own overhead,
+        the simulator's), and nothing waits for them: the fusion step takes them at the instant."""
+        inlet = self._inlet
+        t_last = self.mpu.cadence.t_last_s
+        if inlet is None or not t_last > 0.0 or now - self._imu_read_s >= IMU_READ_MAX_S:
+            return True
+        return now >= inlet.next_output_s(t_last)
+
     def _poll_imu(self, now: float, out: list[ImuSample | BaroSample]) -> None:
+        self._imu_read_s = now
         m = self.mpu
         batch = m.read()
         if batch:
@@ -244,22 +263,34 @@ class I2cSource:
         return out
 
     def next_wait_s(self) -> float:
-        """Service seconds until the next pass: about ``i2c_period_s``, phase-locked to the IMU so that
+        """Service seconds until the next pass: at most ``i2c_period_s``, phase-locked to the IMU so that
         the pass runs just after a sample has landed in the FIFO (the driver's cadence clock knows when
-        that is). The solution is taken at the newest sample of each burst, so this, not the period,
-        sets the latency from sample time to MAVLink datagram."""
+        that is), and never later than just after the sample of the fusion step's next output instant.
+        The solution is taken at the newest sample of each burst, so this, not the period, sets the
+        latency from sample time to MAVLink datagram; and a burst that holds one instant's sample, not
+        two, is what keeps an instant from being published from an older sample (a burst over a whole
+        output period is published at its first instant, fusion.Fusion.ingest)."""
         period = self.cfg.service.i2c_period_s
         imu = self.imu
         if imu is None or imu.failed:
             return period
         cad = self.mpu.cadence
         now = self.clock.now()
-        if not cad.t_last_s > 0.0:
+        t_last = cad.t_last_s
+        if not t_last > 0.0:
             return period
         per = cad.period_s
-        k = math.ceil((now + period - cad.t_last_s) / per)
-        target = cad.t_last_s + k * per + I2C_PHASE_MARGIN_S
-        return min(max(target - now, 0.25 * period), 2.0 * period)
+        # a period's worth of samples after the newest one in the FIFO now (not after now itself: a
+        # pass that ran late would push every later one back by a sample)
+        newest = t_last + math.floor((now - t_last) / per) * per
+        target = newest + max(1, round(period / per)) * per + I2C_PHASE_MARGIN_S
+        shortest = 0.25 * period
+        if self._inlet is not None:
+            instant = self._inlet.next_output_s(t_last)
+            if t_last < instant < target:  # the first sample at or after the instant
+                target = t_last + math.ceil((instant - t_last) / per - 1e-6) * per + I2C_PHASE_MARGIN_S
+                shortest = min(shortest, per)
+        return min(max(target - now, shortest), 2.0 * period)
 
 
 __all__ = ["I2cSource", "I2cStats"]

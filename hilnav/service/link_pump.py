@@ -11,6 +11,7 @@ virtual runtime with a fake component (tests/service/test_service_split.py).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -18,16 +19,21 @@ from hilnav.service.sources import Scheduler
 
 #: the longest the pump sleeps when nothing is due (a reopened link is looked at within this)
 MAX_SLEEP_S = 1.0
+#: the fusion step ticked the component this recently: its ticks (one per output instant) send what
+#: falls due, and the pump sleeps up to MAX_SLEEP_S (each wake-up of the loop costs more than a tick)
+FUSION_TICKING_S = 0.2
 
 
 class LinkPump:
     """``component`` is a :class:`~hilnav.telemetry.component.MavlinkComponent`; ``gps()`` the serial
     receiver or None (its UTC time lifts the signing timestamp: the board has no RTC)."""
 
-    def __init__(self, component: Any, clock: Any, gps: Callable[[], Any]) -> None:
+    def __init__(self, component: Any, clock: Any, gps: Callable[[], Any],
+                 fusion_ticked_s: Callable[[], float] = lambda: -math.inf) -> None:
         self.component = component
         self.clock = clock
         self.gps = gps
+        self.fusion_ticked_s = fusion_ticked_s  # when the fusion step last ticked the component
         self.fds: set[int] = set()
         self._sched: Scheduler | None = None
         self._wake: Callable[[], None] = lambda: None
@@ -52,7 +58,16 @@ class LinkPump:
         for fd in fds - self.fds:
             sched.watch(fd, self.on_readable)
         self.fds = fds
+        if now - self.fusion_ticked_s() < FUSION_TICKING_S:
+            # solutions are flowing: their ticks send the time-paced streams and queued PARAM_VALUEs;
+            # this one wakes for a link to reopen (they do not), at a health report (wake()), or
+            # within MAX_SLEEP_S of the solutions stopping
+            return min(comp.next_reopen_s() - now, MAX_SLEEP_S)
         return min(comp.next_due_s(now) - now, MAX_SLEEP_S)
+
+    def wake(self) -> None:
+        """Tick now (on the loop): after a health report, so that a change of state goes out at once."""
+        self._wake()
 
     def on_readable(self) -> None:
         self.component.poll(self.clock.now())

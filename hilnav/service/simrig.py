@@ -14,6 +14,7 @@ worker; pump the receiver).
 from __future__ import annotations
 
 import contextlib
+import math
 import tempfile
 from dataclasses import replace
 from typing import Any
@@ -33,8 +34,12 @@ from sim.world import TruthWorld
 # a fast simulation's world runs at most this far (simulated seconds) ahead of the I2C worker: half the
 # MPU-6050 FIFO at 200 Hz (73 packets, 365 ms), so a worker held up by the host never sees it overflow
 SIM_MAX_LEAD_S = 0.18
-#: how far ahead of the clock the IMU truth is tabulated, from the worker's idle work (a chunk is 1 s)
-TRUTH_PREFETCH_S = 0.5
+#: the simulated receiver is pumped from the I2C worker's idle work when no pass has woken the fusion
+#: step for this long (its 10 Hz epochs a tenth of a second late at most)
+GPS_PUMP_MAX_S = 0.1
+#: how far ahead of the clock the IMU truth is tabulated, from the worker's idle work (a chunk is 4 s;
+#: the simulated MPU-6050 computes its samples up to 1 s ahead, sim.mpu6050.AHEAD_SAMPLES)
+TRUTH_PREFETCH_S = 1.5
 
 
 def make_sim_world(s: SimConfig, profile: Any = None) -> tuple[TruthWorld, np.ndarray]:
@@ -66,7 +71,8 @@ class SimRig:
         self.world, seeds = make_sim_world(s, profile)
         d = cfg.devices
         self.bus = SimBus(clock, d.i2c_bus, rng=np.random.default_rng(seeds[1]))
-        self.imu_truth = TabulatedImuTruth(self.world)
+        # 4 s chunks: one world evaluation (~1000 instants, its cost mostly per call) every 4 s
+        self.imu_truth = TabulatedImuTruth(self.world, chunk_s=4.0)
         self.mpu = SimMPU6050(self.imu_truth, clock, address=d.mpu_address,
                               rng=np.random.default_rng(seeds[2]), errors=s.errors.imu, faults=s.faults.mpu)
         self.baro = SimMS5611(self.world, clock, address=d.baro_address, rng=np.random.default_rng(seeds[3]),
@@ -85,6 +91,7 @@ class SimRig:
                           protocol=s.gps_protocol, errors=s.errors.gps, faults=s.faults.gps,
                           baud=self._baud(d), link_path=f"{self._tmp.name}/ttyGPS")
         self.gps_rate_hz = s.gps_rate_hz
+        self._gps_pumped_s = -math.inf
         self.bus_name = f"/dev/i2c-{d.i2c_bus} (simulated)"
         # a fast simulation reads long bursts: its solutions are taken at the output instants themselves
         self.fast = s.speed > 1.0
@@ -107,7 +114,8 @@ class SimRig:
 
     def worker_hooks(self) -> dict[str, Any]:
         """The I2C worker's hooks (hilnav.service.i2c_worker.I2cSource): keep the world in step with it."""
-        return {"before_pass": self.before_pass, "idle": self.idle, "on_exit": self.worker_exit}
+        return {"before_pass": self.before_pass, "idle": self.idle, "woke": self.woke,
+                "on_exit": self.worker_exit}
 
     def before_pass(self) -> None:
         """A fast simulation's world never runs more than SIM_MAX_LEAD_S ahead of the I2C worker."""
@@ -115,12 +123,22 @@ class SimRig:
         if cp is not None:
             cp()
 
-    def idle(self) -> None:
-        """The I2C worker's deferrable work: the simulated receiver writes its due epochs to its pty on
-        the worker's wake-ups (at most two I2C periods late: a thread of its own would add ten wake-ups
-        a second), and the IMU truth of the next chunk is computed before a pass needs it."""
+    def woke(self) -> None:
+        """Right after a pass woke the fusion step: the simulated receiver puts its due epochs on its pty
+        now, and the loop reads them in that same wake-up (a thread of its own would add ten wake-ups a
+        second). So its fixes arrive at most one output period after their instant, always at the same
+        phase of the output grid, as a receiver's UART output does: with a jitter of a whole I2C period
+        (written from the passes that do not wake the loop) the sim's GPS fixes cost the estimator 20 %
+        more altitude error (tests/sim figures in docs/service.md)."""
         self.gps.pump()
+        self._gps_pumped_s = self.clock.now()
+
+    def idle(self) -> None:
+        """The I2C worker's deferrable work: the IMU truth of the next chunk is computed before a pass
+        needs it; and while no pass wakes the fusion step (the IMU is lost) the receiver goes on."""
         self.imu_truth.prefetch(self.clock.now() + TRUTH_PREFETCH_S)
+        if self.clock.now() - self._gps_pumped_s > GPS_PUMP_MAX_S:
+            self.woke()
 
     def worker_exit(self) -> None:
         cp = getattr(self.clock, "checkpoint", None)

@@ -36,6 +36,10 @@ class Inlet(Protocol):
     def push(self, samples: Sequence[Sample]) -> None:
         """On the event loop: fuse ``samples`` now, after anything still queued by :meth:`offer`."""
 
+    def next_output_s(self, after_s: float) -> float:
+        """The first output instant after the sample time ``after_s``: a worker times its passes so that
+        one reads the sample of each instant as soon as it is there."""
+
 
 class Scheduler(Protocol):
     """What runs sources: a real event loop with threads, or the virtual clock's single thread."""
@@ -101,7 +105,7 @@ class Platform(Protocol):
         """The devices config the GPS receiver is opened with."""
 
     def worker_hooks(self) -> dict[str, Callable[[], None]]:
-        """Keyword hooks for :class:`hilnav.service.i2c_worker.I2cSource` (before_pass, idle, on_exit)."""
+        """Keyword hooks for :class:`hilnav.service.i2c_worker.I2cSource` (before_pass, idle, woke, on_exit)."""
 
     def injected(self) -> dict[str, int]:
         """Faults injected so far (empty on a board)."""

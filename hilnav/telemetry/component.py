@@ -14,10 +14,11 @@ timestamp at least every 30 s and at close.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
@@ -99,6 +100,7 @@ class MavlinkComponent:
         self.schedule = StreamSchedule(config, self.counters, self.state.reset_counter, self._on_rezero)
         self.receiver = Receiver(self)
         self._logged_internal = False
+        self._batch_depth = 0
         self.params = ParamStore([*params, *self._rate_params()])
         key = config.signing_key
         self.signing: SigningState | None = (
@@ -211,19 +213,40 @@ class MavlinkComponent:
         """The grid of sample time the daemon takes its solutions on: it follows every rate change."""
         return self.schedule.output_period_s()
 
-    def tick(self, now_s: float) -> None:
-        """Answer what was received, send what is due. Never blocks, never raises for a peer's input."""
-        self.poll(now_s)
-        if self.signing is not None:
-            self.signing.bump(self._wall_clock())
-            if now_s - self._saved_at_s >= SAVE_INTERVAL_S:
-                self._saved_at_s = now_s
-                self._save_state()
-        for _name, msgs in self.schedule.due(now_s, lambda n, fresh: self._guarded([], self.schedule.build, n, fresh)):
-            self.broadcast(msgs, now_s)
+    def tick(self, now_s: float, poll: bool = True) -> None:
+        """Answer what was received (unless ``poll`` is False: a caller that watches the links' file
+        descriptors polls when one is readable), send what is due, each link's messages in one write.
+        Never blocks, never raises for a peer's input."""
+        with self._batched():
+            if poll:
+                self.poll(now_s)
+            if self.signing is not None:
+                self.signing.bump(self._wall_clock())
+                if now_s - self._saved_at_s >= SAVE_INTERVAL_S:
+                    self._saved_at_s = now_s
+                    self._save_state()
+            for _name, msgs in self.schedule.due(
+                    now_s, lambda n, fresh: self._guarded([], self.schedule.build, n, fresh)):
+                self.broadcast(msgs, now_s)
+            for link in self.links:
+                for index in link.take_params(PARAMS_PER_TICK):
+                    self.send(link, [self.param_value(index)], now_s)
+
+    @contextlib.contextmanager
+    def _batched(self) -> Iterator[None]:
+        """What is sent inside goes out per link in one datagram or serial write (links.BATCH_MAX_B)."""
+        if self._batch_depth:
+            yield
+            return
+        self._batch_depth = 1
         for link in self.links:
-            for index in link.take_params(PARAMS_PER_TICK):
-                self.send(link, [self.param_value(index)], now_s)
+            link.begin_batch()
+        try:
+            yield
+        finally:
+            self._batch_depth = 0
+            for link in self.links:
+                self._guarded(None, link.flush)
 
     def next_due_s(self, now_s: float) -> float:
         """When :meth:`tick` next has something to do by the clock alone: a time-paced stream due, a queued
@@ -237,12 +260,17 @@ class MavlinkComponent:
                 t = min(t, link.retry_at_s)
         return t
 
+    def next_reopen_s(self) -> float:
+        """When a link that is down is next tried (inf: all are up); a tick with ``poll`` reopens it."""
+        return min((link.retry_at_s for link in self.links if not link.up), default=math.inf)
+
     def poll(self, now_s: float | None = None) -> None:
         """Read and answer what the links hold now (bounded); reopen links whose time has come."""
         now = self._clock() if now_s is None else now_s
-        for link in self.links:
-            if link.ensure_open(now):
-                self._guarded(None, self._poll_link, link, now)
+        with self._batched():
+            for link in self.links:
+                if link.ensure_open(now):
+                    self._guarded(None, self._poll_link, link, now)
 
     def _poll_link(self, link: Link, now: float) -> None:
         datagram = link.datagram

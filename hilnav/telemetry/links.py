@@ -48,6 +48,10 @@ UDPIN_MAX_PEERS = 8
 SERIAL_TX_BACKLOG_BYTES = 2048
 RETRY_FIRST_S = 1.0
 RETRY_MAX_S = 30.0
+#: the messages of one tick leave together, in one datagram or one serial write, as PX4 and ArduPilot
+#: send theirs (a MAVLink parser reads a datagram as a byte stream): one system call instead of one per
+#: message. Bounded by an Ethernet/Wi-Fi MTU less the IP and UDP headers, so no datagram fragments
+BATCH_MAX_B = 1400
 
 
 class Transport(Protocol):
@@ -281,6 +285,8 @@ class Link:
         self.last_error = ""
         self._pending_params: dict[int, None] = {}
         self._now_s = 0.0
+        self._batch: bytearray | None = None  # messages packed since begin_batch(), not yet written
+        self._batch_msgs = 0
 
     @property
     def up(self) -> bool:
@@ -316,6 +322,9 @@ class Link:
         if self.transport is not None:
             self.transport.close()
         self.transport = None
+        if self._batch:  # held for a transport that is gone
+            self.counters["dropped"] += self._batch_msgs
+            self._batch, self._batch_msgs = bytearray(), 0
         self.retry_at_s = now_s + self._backoff_s
         self._backoff_s = min(self._backoff_s * 2.0, RETRY_MAX_S)
 
@@ -327,13 +336,40 @@ class Link:
         if self.transport is None:
             self.counters["dropped"] += 1
             return
+        batch = self._batch
+        if batch is None:
+            self._write_now(bytes(buf), 1)
+            return
+        if self._batch_msgs and len(batch) + len(buf) > BATCH_MAX_B:
+            self.flush()
+            self._batch = batch = bytearray()
+        batch += buf
+        self._batch_msgs += 1
+
+    def begin_batch(self) -> None:
+        """Hold what is sent from now on until :meth:`flush` (at most :data:`BATCH_MAX_B` at a time)."""
+        if self._batch is None:
+            self._batch = bytearray()
+            self._batch_msgs = 0
+
+    def flush(self) -> None:
+        """Write what :meth:`begin_batch` held, as one datagram or one serial write; stop holding."""
+        batch, n = self._batch, self._batch_msgs
+        self._batch, self._batch_msgs = None, 0
+        if batch:
+            self._write_now(bytes(batch), n)
+
+    def _write_now(self, buf: bytes, messages: int) -> None:
+        if self.transport is None:
+            self.counters["dropped"] += messages
+            return
         try:
-            ok = self.transport.write(bytes(buf))
+            ok = self.transport.write(buf)
         except OSError as exc:
-            self.counters["dropped"] += 1
+            self.counters["dropped"] += messages
             self.fail(self._now_s, exc)
             return
-        self.counters["sent" if ok else "dropped"] += 1
+        self.counters["sent" if ok else "dropped"] += messages
 
     def send(self, msg: Any, now_s: float) -> None:
         """Pack and send one message (sequence number and signature are this link's)."""

@@ -299,9 +299,9 @@ def test_the_estimate_stays_finite_and_bounded_under_everything_at_once() -> Non
                 assert math.isfinite(sol.alt_m) and math.isfinite(sol.vz_down_mps)
                 assert abs(alt_error_m(svc)) < 2.0
         injected = {k: n for k, n in svc.injected().items() if n}
-        # bus faults are drawn per transaction (five a pass at 40 passes a second): what matters is that
-        # every kind of the plan happened, several times over
-        assert len(injected) >= 10 and sum(injected.values()) > 40, injected
+        # bus faults are drawn per transaction (the FIFO's at 20 passes a second, the baro's at 40): what
+        # matters is that every kind of the plan happened, several times over
+        assert len(injected) >= 10 and sum(injected.values()) > 30, injected
 
 
 def test_saturated_imu_readings_are_dropped_and_counted() -> None:

@@ -28,10 +28,22 @@ def test_outgoing_packets_are_signed_with_the_key(rig: Any, gcs_cls: Any, pick: 
     r = rig(signed_cfg(), gcs=gcs_cls(key=KEY))
     r.now_s += 0.01
     r.comp.tick(r.now_s)
-    packets = list(r.transport.outbox)
-    assert packets and all(p[0] == 0xFD and p[2] & 0x01 for p in packets)  # MAVLink 2, IFLAG_SIGNED
+    assert len(r.transport.outbox) == 1  # the tick's messages leave in one write
+    packets = split_frames(r.transport.outbox[0])
+    assert len(packets) >= 2 and all(p[0] == 0xFD and p[2] & 0x01 for p in packets)  # MAVLink 2, IFLAG_SIGNED
     out = r.gcs.parse(packets)
     assert len(out) == len(packets) and all(msg._signed for msg in out)  # verified with the same key
+
+
+def split_frames(buf: bytes) -> list[bytes]:
+    """The MAVLink 2 frames one after another in ``buf``: header 10, payload, CRC 2, signature 13."""
+    out = []
+    while buf:
+        assert buf[0] == 0xFD, buf[:12]
+        n = 10 + buf[1] + 2 + (13 if buf[2] & 0x01 else 0)
+        out.append(buf[:n])
+        buf = buf[n:]
+    return out
 
 
 def test_unsigned_param_set_and_command_ignored_and_counted(rig: Any, pick: Any) -> None:
