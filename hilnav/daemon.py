@@ -62,15 +62,10 @@ class Service:
     def _attach(self, rt: Any) -> None:
         self.runtime = self.report.runtime = rt
         self.parts.attach(rt, self.fusion)
-        self.links = LinkPump(self.parts.component, self.clock, lambda: self.parts.gps,
-                              lambda: self.fusion.component_ticked_s)
+        self.links = LinkPump(self.parts.component, self.clock, lambda: self.parts.gps, self.fusion)
         self.links.attach(rt)
-        rt.every("health", 1.0, self._health_tick)
-
-    def _health_tick(self) -> None:
-        self.report.health_tick()
-        if self.parts.component is not None:
-            self.links.wake()  # the report's state out now, in this same wake-up of the loop
+        self.report.after_health = self.links.wake if self.parts.component is not None else None
+        rt.every("health", 1.0, self.report.health_tick)
 
     async def run(self) -> int:
         try:

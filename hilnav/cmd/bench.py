@@ -184,15 +184,18 @@ def _threads(pid: int) -> dict[str, tuple[float, int]]:
     return out
 
 
-def virtual_cpu_percent(seconds: float = 60.0) -> float:
+def virtual_cpu_percent(seconds: float = 60.0, config: str | None = None) -> float:
     """The same service and simulators on a virtual clock, back to back with no sleeping (the virtual
     harness the fault tests use): CPU per second of service time, in % of one core. What the code
     costs with warm caches; the difference to the real-time figure is the cost of waking up."""
     from hilnav import config as hconfig
+    from hilnav.configload import read_toml
     from hilnav.daemon import Service
     from sim.clock import VirtualClock
 
-    cfg = hconfig.from_dict({"mavlink": {"outputs": ["udpout:127.0.0.1:14599"]}}, "hilnav bench")
+    base = read_toml(config) if config else {}
+    cfg = hconfig.from_dict({**base, "mavlink": {**base.get("mavlink", {}), "outputs": ["udpout:127.0.0.1:14599"]}},
+                            config or "hilnav bench")
     svc = Service(cfg, sim=True)
     svc.open_virtual(VirtualClock())
     try:
@@ -204,13 +207,14 @@ def virtual_cpu_percent(seconds: float = 60.0) -> float:
         svc.close_virtual()
 
 
-def run_service(seconds: float = 60.0, warmup_s: float = 15.0) -> dict[str, Any]:
+def run_service(seconds: float = 60.0, warmup_s: float = 15.0, config: str | None = None) -> dict[str, Any]:
     """``hilnav --sim`` at real time and default rates (IMU 200 Hz, baro ≈50 Hz, GPS 10 Hz, ALTITUDE
     20 Hz): CPU of the whole process, simulators included, over ``seconds`` after ``warmup_s`` (start-up
     imports and alignment excluded), per thread with its wake-ups per second; the service's own
     sample-time → MAVLink-datagram latency; and, over the same seconds, how late a bare 15 ms sleep in
     this process wakes up (the host's own scheduling floor under the latency figure). The run ends with
-    SIGTERM, as systemd stops the service: how long that takes to exit is ``sigterm_stop_s``."""
+    SIGTERM, as systemd stops the service: how long that takes to exit is ``sigterm_stop_s``. ``config``:
+    a configuration file for both runs (e.g. another ``[service] i2c_period_s``)."""
     import re
     import signal
     import subprocess
@@ -219,7 +223,7 @@ def run_service(seconds: float = 60.0, warmup_s: float = 15.0) -> dict[str, Any]
 
     # --duration only as a backstop: the measurement ends with SIGTERM
     cmd = [sys.executable, "-m", "hilnav", "--sim", "--duration", str(warmup_s + seconds + 60.0),
-           "--mavlink", "udpout:127.0.0.1:14599"]
+           "--mavlink", "udpout:127.0.0.1:14599", *(["--config", config] if config else [])]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     late_ms: list[float] = []
     probe_cpu_s: list[float] = []
@@ -261,7 +265,8 @@ def run_service(seconds: float = 60.0, warmup_s: float = 15.0) -> dict[str, Any]
         "seconds": seconds,
         "cpu_percent_of_one_core": round(sum(t["cpu_percent"] for t in threads.values()), 2),
         "threads": threads,
-        "virtual_clock_cpu_percent": virtual_cpu_percent(),
+        "virtual_clock_cpu_percent": virtual_cpu_percent(config=config),
+        "config": config,
         "latency_median_ms": float(ms.group(1)) if ms else None,
         "latency_p99_ms": float(ms.group(2)) if ms else None,
         "latency_max_ms": float(ms.group(3)) if ms else None,
@@ -285,6 +290,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="comma-separated: nav, study, replay, service (default nav,study,replay; service "
                    "runs hilnav --sim for --service-seconds at real time)")
     p.add_argument("--service-seconds", type=float, default=60.0, help="length of the service measurement")
+    p.add_argument("--service-config", metavar="PATH", default=None,
+                   help="a configuration file the service measurement runs with (default: the defaults)")
     p.add_argument("--seconds", type=float, default=600.0,
                    help="simulated seconds for the nav benchmark (600 s at 200 Hz = 120k IMU samples)")
     from hilnav.cli import add_json_argument
@@ -324,7 +331,7 @@ def run(args: argparse.Namespace) -> int:
         out["replay"] = replay_bench()
         print("replay:", json.dumps(out["replay"]))
     if "service" in what:
-        out["service"] = r = run_service(args.service_seconds)
+        out["service"] = r = run_service(args.service_seconds, config=args.service_config)
         print(f"service (hilnav --sim, real time, {r['seconds']:g} s): {r['cpu_percent_of_one_core']} % of one core "
               f"(target 5 %): " + ", ".join(f"{n} {t['cpu_percent']} % ({t['wakeups_per_s']:g} wake-ups/s)"
                                             for n, t in r["threads"].items()))

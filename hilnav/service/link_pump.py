@@ -11,7 +11,6 @@ virtual runtime with a fake component (tests/service/test_service_split.py).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -26,14 +25,14 @@ FUSION_TICKING_S = 0.2
 
 class LinkPump:
     """``component`` is a :class:`~hilnav.telemetry.component.MavlinkComponent`; ``gps()`` the serial
-    receiver or None (its UTC time lifts the signing timestamp: the board has no RTC)."""
+    receiver or None (its UTC time lifts the signing timestamp: the board has no RTC); ``fusion`` the
+    :class:`~hilnav.service.fusion.Fusion` whose ticks it leaves the due streams to."""
 
-    def __init__(self, component: Any, clock: Any, gps: Callable[[], Any],
-                 fusion_ticked_s: Callable[[], float] = lambda: -math.inf) -> None:
+    def __init__(self, component: Any, clock: Any, gps: Callable[[], Any], fusion: Any = None) -> None:
         self.component = component
         self.clock = clock
         self.gps = gps
-        self.fusion_ticked_s = fusion_ticked_s  # when the fusion step last ticked the component
+        self.fusion = fusion  # its component_ticked_s: when the fusion step last ticked the component
         self.fds: set[int] = set()
         self._sched: Scheduler | None = None
         self._wake: Callable[[], None] = lambda: None
@@ -58,7 +57,7 @@ class LinkPump:
         for fd in fds - self.fds:
             sched.watch(fd, self.on_readable)
         self.fds = fds
-        if now - self.fusion_ticked_s() < FUSION_TICKING_S:
+        if self.fusion is not None and now - self.fusion.component_ticked_s < FUSION_TICKING_S:
             # solutions are flowing: their ticks send the time-paced streams and queued PARAM_VALUEs;
             # this one wakes for a link to reopen (they do not), at a health report (wake()), or
             # within MAX_SLEEP_S of the solutions stopping

@@ -38,6 +38,9 @@ class Report:
     watchdog: Watchdog
     notifier: Any
     runtime: Any = None
+    #: after each health report: the link pump's wake(), so that a change of state goes out in the same
+    #: wake-up of the loop, not at the pump's next tick (which defers to the fusion step's)
+    after_health: Any = None
     _next_status_s: float = 0.0
 
     def log_start(self, sim: bool, hil_in: str | None, config_source: str) -> None:
@@ -54,6 +57,8 @@ class Report:
     def health_tick(self) -> None:
         """1 Hz on the loop: the health report, and the status line every STATUS_PERIOD_S."""
         self.fusion.update_health()
+        if self.after_health is not None:
+            self.after_health()
         if (now := self.fusion.clock.now()) >= self._next_status_s:
             log.info("%s", self.fusion.status_line())
             self._next_status_s = now + STATUS_PERIOD_S

@@ -102,12 +102,12 @@ def test_the_link_pump_leaves_due_streams_to_the_fusion_steps_ticks_while_they_c
         comp = FakeComponent(a)
         comp.due_in_s = 0.1
         comp.next_reopen_s = lambda: clock.now() + 0.3  # type: ignore[attr-defined]
-        fusion_ticked = [-float("inf")]
-        pump = LinkPump(comp, clock, lambda: None, lambda: fusion_ticked[0])
+        fusion = type("FakeFusion", (), {"component_ticked_s": -float("inf")})()
+        pump = LinkPump(comp, clock, lambda: None, fusion)
         pump.attach(rt)
         rt.advance(PERIOD_S)
         assert pump.tick() == pytest.approx(0.1)  # nobody else ticks: its own schedule
-        fusion_ticked[0] = clock.now()
+        fusion.component_ticked_s = clock.now()
         assert pump.tick() == pytest.approx(0.3)  # solutions flowing: only a link to reopen wakes it
         comp.next_reopen_s = lambda: float("inf")  # type: ignore[attr-defined]
         assert pump.tick() == MAX_SLEEP_S  # ... or the backstop
