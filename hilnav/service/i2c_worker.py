@@ -4,8 +4,9 @@ Everything here is owned by the worker thread (after :meth:`I2cSource.open`, whi
 worker starts): the chips' supervisors, the bus handle, the IMU accounting. It hands sample batches to
 the fusion step through ``inlet.offer``; that is the only thing it shares.
 
-One pass of the schedule (:meth:`I2cSource.cycle`): drain the FIFO, poll the baro conversion state
-machine, count and recover from faults. A bus error that outlives the drivers' retries costs this pass
+One pass of the schedule (:meth:`I2cSource.cycle`): drain the FIFO (at the pass of each output
+instant, :meth:`I2cSource.next_wait_s`), poll the baro conversion state machine, count and recover from
+faults. A bus error that outlives the drivers' retries costs this pass
 only: the FIFO keeps the IMU samples for the next one (73 packets, 365 ms at 200 Hz) and the MS5611
 conversion is simply read later. ``service.bus_error_storm`` consecutive failures reopen the bus and move
 every chip to the new handle (:class:`~hilnav.service.devices.BusSupervisor`); a chip that still does
@@ -68,10 +69,10 @@ class I2cSource:
         self.bus = BusSupervisor(opener, bus_name, cfg.service.bus_error_storm)
         self.stats = I2cStats()
         # hooks of the composition root: before each pass (with --sim: keep the simulated world in step
-        # with this thread); ``idle``, work that can wait a pass (with --sim: the simulated receiver and
-        # the truth computed ahead), run after a pass that did not wake the fusion step, so that it never
-        # holds the interpreter while the loop publishes (at most one pass late); ``woke``, right after a
-        # pass that did (with --sim: the receiver's bytes, read in that same wake-up); when the worker ends
+        # with this thread); ``idle``, work that can wait a pass (with --sim: the truth computed ahead),
+        # run after a pass that did not wake the fusion step, so that it never holds the interpreter
+        # while the loop publishes (at most one pass late); ``woke``, right after a pass that did (with
+        # --sim: the simulated receiver's epochs, read in that same wake-up); when the worker ends
         self._before_pass = before_pass
         self._idle = idle
         self._woke = woke
