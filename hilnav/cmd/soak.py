@@ -195,6 +195,7 @@ class SoakResult:
     worst_vz_err_mps: float = 0.0
     worst_vz_err_t_s: float = 0.0
     rms_alt_err_m: float = 0.0
+    rms_vz_err_mps: float = 0.0
     solutions_checked: int = 0
     nav_withheld_s: float = 0.0
     hostile_sent: dict[str, int] = field(default_factory=dict)
@@ -286,7 +287,7 @@ class Soak:
         t_end = self.hours * 3600.0
         real0 = time.monotonic()
         next_report = self.report_every_s
-        sq_sum = 0.0
+        sq_sum = sq_sum_vz = 0.0
         step_s = 1.0
         try:
             while clock.now() < t_end:
@@ -307,6 +308,7 @@ class Soak:
                             alt_err = vz_err = math.inf
                         res.solutions_checked += 1
                         sq_sum += alt_err * alt_err
+                        sq_sum_vz += vz_err * vz_err
                         if abs(alt_err) > res.worst_alt_err_m:
                             res.worst_alt_err_m, res.worst_alt_err_t_s = abs(alt_err), sol.t_s
                         if abs(vz_err) > res.worst_vz_err_mps:
@@ -329,6 +331,7 @@ class Soak:
         res.sim_hours = clock.now() / 3600.0
         res.rss_mb["end"] = rss_mb()
         res.rms_alt_err_m = math.sqrt(sq_sum / res.solutions_checked) if res.solutions_checked else math.nan
+        res.rms_vz_err_mps = math.sqrt(sq_sum_vz / res.solutions_checked) if res.solutions_checked else math.nan
         res.injected = svc.injected()
         counters = svc.counters()
         svc.close_virtual()
@@ -388,7 +391,8 @@ def format_report(res: SoakResult) -> str:
     lines.append("RSS memory MB: " + ", ".join(f"{k} {v:.1f}" for k, v in res.rss_mb.items()))
     lines.append(f"worst altitude error {res.worst_alt_err_m:.3f} m (t={res.worst_alt_err_t_s:.1f} s), "
                  f"RMS {res.rms_alt_err_m:.3f} m; worst vertical velocity error {res.worst_vz_err_mps:.3f} m/s "
-                 f"(t={res.worst_vz_err_t_s:.1f} s); {res.solutions_checked} solutions checked at 1 Hz, "
+                 f"(t={res.worst_vz_err_t_s:.1f} s), RMS {res.rms_vz_err_mps:.3f} m/s; "
+                 f"{res.solutions_checked} solutions checked at 1 Hz, "
                  f"{res.nav_withheld_s:.0f} s withheld (IMU lost)")
     lines.append("verdict: " + ("PASS" if res.ok else "FAIL: " + "; ".join(res.failures)))
     return "\n".join(lines)

@@ -31,4 +31,7 @@ def test_short_soak_counts_every_injected_fault_and_stays_on_the_truth() -> None
     assert res.unaccounted == []
     assert res.hostile_sent and res.counters["mavlink"]["param_set_rejected"] > 0
     assert res.solutions_checked > 100 and res.worst_alt_err_m < 2.0
+    # the rms errors are those of the same checks: never above the worst, and in the report
+    assert 0.0 < res.rms_alt_err_m <= res.worst_alt_err_m and 0.0 < res.rms_vz_err_mps <= res.worst_vz_err_mps
+    assert f"RMS {res.rms_vz_err_mps:.3f} m/s" in report
     assert "verdict: PASS" in report and "[soak] t=60 s" in out.getvalue()
