@@ -174,16 +174,11 @@ class AxisErrorModel:
         self._started = False
 
     def apply(self, truth: ArrayLike, dt_s: float) -> FloatArray:
-        if type(truth) is float and not self.shape and self.bias_walk_per_rts == 0.0:
-            # one value of one axis (a GPS epoch's altitude): the same draw in plain floats, faster
-            out = truth * (1.0 + float(self.scale)) + float(self.bias)
-            self._started = True
-            if self.noise_std > 0.0:
-                out += self.rng.normal(0.0, self.noise_std)
-            return np.float64(out)
-        if (type(truth) is np.ndarray and truth.shape == self.shape and truth.dtype == np.float64
-                and self.bias_walk_per_rts == 0.0):
-            # one sample of a few axes (a GPS epoch's position, velocity): the same draws, no time axis
+        if self.bias_walk_per_rts == 0.0 and (
+                (type(truth) is float and not self.shape)
+                or (type(truth) is np.ndarray and truth.shape == self.shape and truth.dtype == np.float64)):
+            # one sample, no time axis (a GPS epoch's altitude, position, velocity): the same draws as
+            # below without building and unpacking a series of one
             self._started = True
             one = truth * (1.0 + self.scale) + self.bias
             return one + self.rng.normal(0.0, self.noise_std, self.shape) if self.noise_std > 0.0 else one

@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import os
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -40,7 +41,7 @@ class Report:
     runtime: Any = None
     #: after each health report: the link pump's wake(), so that a change of state goes out in the same
     #: wake-up of the loop, not at the pump's next tick (which defers to the fusion step's)
-    after_health: Any = None
+    after_health: Callable[[], None] | None = None
     _next_status_s: float = 0.0
 
     def log_start(self, sim: bool, hil_in: str | None, config_source: str) -> None:

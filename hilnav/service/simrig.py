@@ -128,8 +128,8 @@ class SimRig:
         now, and the loop reads them in that same wake-up (a thread of its own would add ten wake-ups a
         second). So its fixes arrive at most one output period after their instant, always at the same
         phase of the output grid, as a receiver's UART output does: with a jitter of a whole I2C period
-        (written from the passes that do not wake the loop) the sim's GPS fixes cost the estimator 20 %
-        more altitude error (tests/sim figures in docs/service.md)."""
+        (written from the passes that do not wake the loop) the simulated fixes cost the estimate more
+        altitude error (0.144 m rms against 0.117 m on seed 3, docs/service.md)."""
         self.gps.pump()
         self._gps_pumped_s = self.clock.now()
 

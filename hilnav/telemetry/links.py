@@ -336,14 +336,12 @@ class Link:
         if self.transport is None:
             self.counters["dropped"] += 1
             return
-        batch = self._batch
-        if batch is None:
+        if self._batch is None:
             self._write_now(bytes(buf), 1)
             return
-        if self._batch_msgs and len(batch) + len(buf) > BATCH_MAX_B:
-            self.flush()
-            self._batch = batch = bytearray()
-        batch += buf
+        if self._batch_msgs and len(self._batch) + len(buf) > BATCH_MAX_B:
+            self._write_held()
+        self._batch += buf
         self._batch_msgs += 1
 
     def begin_batch(self) -> None:
@@ -354,10 +352,16 @@ class Link:
 
     def flush(self) -> None:
         """Write what :meth:`begin_batch` held, as one datagram or one serial write; stop holding."""
-        batch, n = self._batch, self._batch_msgs
-        self._batch, self._batch_msgs = None, 0
-        if batch:
-            self._write_now(bytes(batch), n)
+        if self._batch:
+            self._write_held()
+        self._batch = None
+
+    def _write_held(self) -> None:
+        """Write the held messages; the batch goes on, empty."""
+        assert self._batch is not None
+        held, n = bytes(self._batch), self._batch_msgs
+        self._batch, self._batch_msgs = bytearray(), 0
+        self._write_now(held, n)
 
     def _write_now(self, buf: bytes, messages: int) -> None:
         if self.transport is None:
