@@ -207,21 +207,41 @@ class CadenceClock:
         self._margin_s = math.inf
         self._stepped_s = 0.0
 
-    def stamp(self, n: int) -> list[float]:
-        """Times of the next ``n`` packets."""
+    def stamp(self, n: int, t_read: float | None = None) -> list[float]:
+        """Times of the next ``n`` packets. With ``t_read`` (the host time right after the FIFO_COUNT read
+        that counted them) none is later than ``t_read``: the packets existed by then, so a time base
+        that would stamp the newest one after it is provably late and is stepped back first, as
+        :meth:`correct` would step it after the read (and accounted the same way); the packets keep the
+        sensor's period, or share the time since the newest one already stamped if the step would take
+        them back over it (more packets than a period each: a sensor faster than assumed)."""
         p = self.period_s
-        times = [self.t_last_s + (k + 1) * p for k in range(n)]
+        prev = self.t_last_s
+        if n and t_read is not None and (late := prev + n * p - t_read) > 0.0:
+            self._step_back(late)
+            start = t_read - n * p
+            if start + p <= prev:
+                p = (t_read - prev) / n
+                start = prev
+            times = [start + (k + 1) * p for k in range(n)]
+            times[-1] = t_read
+        else:
+            times = [prev + (k + 1) * p for k in range(n)]
         if n:
             self.t_last_s = times[-1]
         return times
+
+    def _step_back(self, late_s: float) -> None:
+        """The time base was ``late_s`` late: the step counts as phase error of the window, and the
+        margins seen earlier in it are re-expressed on the stepped time base."""
+        self._stepped_s -= late_s
+        self._margin_s += late_s
 
     def correct(self, t_read: float) -> None:
         """Feed the host time right after a FIFO_COUNT read whose packets end at ``t_last_s``."""
         margin = t_read - self.t_last_s
         if margin < 0.0:  # causality: the packet existed by t_read
             self.t_last_s = t_read
-            self._stepped_s += margin
-            self._margin_s -= margin  # margins seen earlier in the window, on the stepped time base
+            self._step_back(-margin)
             margin = 0.0
         self._margin_s = min(self._margin_s, margin)
         if self._window_start_s is None:
@@ -488,7 +508,7 @@ class MPU6050(BusDevice):
             self._restart_fifo()
             return []
         self._last_temp = (t_count, raws[-1][3])
-        times = self.cadence.stamp(n)
+        times = self.cadence.stamp(n, t_count)  # none after t_count: those packets existed by then
         self.cadence.correct(t_count)
         self.samples += n
         return [self._to_sample(t, raw) for t, raw in zip(times, raws)]

@@ -180,6 +180,9 @@ class AxisErrorModel:
             # one sample, no time axis (a GPS epoch's altitude, position, velocity): the same draws as
             # below without building and unpacking a series of one
             self._started = True
+            if not self.shape:  # plain floats: the same IEEE operations as NumPy's on 0-d arrays, far cheaper
+                one_f = truth * (1.0 + float(self.scale)) + float(self.bias)
+                return one_f + self.rng.normal(0.0, self.noise_std) if self.noise_std > 0.0 else one_f
             one = truth * (1.0 + self.scale) + self.bias
             return one + self.rng.normal(0.0, self.noise_std, self.shape) if self.noise_std > 0.0 else one
         x, single = _series(truth, self.shape, "AxisErrorModel.apply")

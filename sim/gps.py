@@ -358,40 +358,48 @@ class _EpochMessages:
     def _nmea_epoch(
         self, t_e: float, fix: bool, lat: float, lon: float, alt: float, vn: float, ve: float
     ) -> list[bytes]:
+        due = [name for name in EMIT_ORDER
+               if (every := self.rates.get(name, 0)) and (self._epoch_index - 1) % every == 0]
+        if not due:
+            return []
         utc = self._utc(t_e)
-        hms = f"{utc:%H%M%S}.{utc.microsecond // 10000:02d}"
-        date = f"{utc:%d%m%y}"
+        # fields from the datetime's integers: strftime costs more than the rest of the epoch
+        hms = f"{utc.hour:02d}{utc.minute:02d}{utc.second:02d}.{utc.microsecond // 10000:02d}"
         tk = self.talker
-        sog = math.hypot(vn, ve)
-        cog = math.degrees(math.atan2(ve, vn)) % 360.0
-        lat_s, ns = _latlon(lat, 2, "NS") if fix else ("", "")
-        lon_s, ew = _latlon(lon, 3, "EW") if fix else ("", "")
-        alt_s = f"{alt:.1f}"
+        if "GGA" in due or "GLL" in due or "RMC" in due:
+            lat_s, ns = _latlon(lat, 2, "NS") if fix else ("", "")
+            lon_s, ew = _latlon(lon, 3, "EW") if fix else ("", "")
         if fix and self.faults.nan_rate > 0.0 and self.fault_rng.random() < self.faults.nan_rate:
             alt_s = "nan"
             self.injected["nan"] += 1
-        bodies: dict[str, str] = {}
-        if fix:
-            bodies["GGA"] = (f"{tk}GGA,{hms},{lat_s},{ns},{lon_s},{ew},1,{self.num_sv:02d},{self.hdop:.1f},"
-                             f"{alt_s},M,{self.geoid_sep_m:.1f},M,,")
-            bodies["GLL"] = f"{tk}GLL,{lat_s},{ns},{lon_s},{ew},{hms},A,A"
-            prns = [f"{p:02d}" for p in range(1, min(self.num_sv, 12) + 1)]
-            prns += [""] * (12 - len(prns))
-            pdop = math.hypot(self.hdop, self.vdop)
-            bodies["GSA"] = f"{tk}GSA,A,3,{','.join(prns)},{pdop:.1f},{self.hdop:.1f},{self.vdop:.1f}"
-            bodies["RMC"] = f"{tk}RMC,{hms},A,{lat_s},{ns},{lon_s},{ew},{sog * KNOTS_PER_MPS:.2f},{cog:.2f},{date},,,A"
-            bodies["VTG"] = f"{tk}VTG,{cog:.2f},T,,M,{sog * KNOTS_PER_MPS:.2f},N,{sog * 3.6:.2f},K,A"
         else:
-            bodies["GGA"] = f"{tk}GGA,{hms},,,,,0,00,99.99,,,,,,"
-            bodies["GLL"] = f"{tk}GLL,,,,,{hms},V,N"
-            bodies["GSA"] = f"{tk}GSA,A,1,,,,,,,,,,,,,99.99,99.99,99.99"
-            bodies["RMC"] = f"{tk}RMC,{hms},V,,,,,,,{date},,,N"
-            bodies["VTG"] = f"{tk}VTG,,T,,M,,N,,K,N"
+            alt_s = f"{alt:.1f}"
+        if fix and ("RMC" in due or "VTG" in due):
+            sog = math.hypot(vn, ve)
+            cog = math.degrees(math.atan2(ve, vn)) % 360.0
         out = []
-        for name in EMIT_ORDER:
-            every = self.rates.get(name, 0)
-            if every and (self._epoch_index - 1) % every == 0:
-                out.append(nmea_sentence(bodies[name]))
+        for name in due:
+            if name == "GGA":
+                body = (f"{tk}GGA,{hms},{lat_s},{ns},{lon_s},{ew},1,{self.num_sv:02d},{self.hdop:.1f},"
+                        f"{alt_s},M,{self.geoid_sep_m:.1f},M,," if fix else f"{tk}GGA,{hms},,,,,0,00,99.99,,,,,,")
+            elif name == "GLL":
+                body = f"{tk}GLL,{lat_s},{ns},{lon_s},{ew},{hms},A,A" if fix else f"{tk}GLL,,,,,{hms},V,N"
+            elif name == "GSA":
+                if fix:
+                    prns = [f"{p:02d}" for p in range(1, min(self.num_sv, 12) + 1)]
+                    prns += [""] * (12 - len(prns))
+                    pdop = math.hypot(self.hdop, self.vdop)
+                    body = f"{tk}GSA,A,3,{','.join(prns)},{pdop:.1f},{self.hdop:.1f},{self.vdop:.1f}"
+                else:
+                    body = f"{tk}GSA,A,1,,,,,,,,,,,,,99.99,99.99,99.99"
+            elif name == "RMC":
+                date = f"{utc.day:02d}{utc.month:02d}{utc.year % 100:02d}"
+                body = (f"{tk}RMC,{hms},A,{lat_s},{ns},{lon_s},{ew},{sog * KNOTS_PER_MPS:.2f},{cog:.2f},{date},,,A"
+                        if fix else f"{tk}RMC,{hms},V,,,,,,,{date},,,N")
+            else:  # VTG
+                body = (f"{tk}VTG,{cog:.2f},T,,M,{sog * KNOTS_PER_MPS:.2f},N,{sog * 3.6:.2f},K,A"
+                        if fix else f"{tk}VTG,,T,,M,,N,,K,N")
+            out.append(nmea_sentence(body))
         return out
 
     def _nav_pvt(

@@ -75,9 +75,38 @@ def test_cadence_clock_tracks_oscillator_drift_and_ignores_jitter(drift: float) 
 def test_cadence_clock_never_stamps_a_sample_after_it_was_read() -> None:
     cc = CadenceClock(100.0)
     cc.reset(0.0)
-    times = cc.stamp(5)  # nominal 0.01..0.05, but read at 0.03: the sensor is faster than assumed
+    # nominal 0.01..0.05, but five counted by 0.03: the sensor is faster than assumed, so they share the
+    # 30 ms (more than a period late: stepping back by the excess alone would go behind the last stamp)
+    times = cc.stamp(5, t_read=0.03)
+    assert times == pytest.approx([0.006, 0.012, 0.018, 0.024, 0.03]) and cc.t_last_s == pytest.approx(0.03)
     cc.correct(0.03)
-    assert times[-1] == pytest.approx(0.05) and cc.t_last_s == pytest.approx(0.03)
+    assert cc.t_last_s == pytest.approx(0.03)
+    # less than a period late (the usual case at real time: a pass that woke a little early): the
+    # batch keeps the period and ends at the read, after the last stamp
+    times = cc.stamp(3, t_read=0.055)
+    assert times == pytest.approx([0.035, 0.045, 0.055])
+    # without t_read the old contract: the next periods on, corrected after the read
+    assert cc.stamp(2) == pytest.approx([0.065, 0.075])
+
+
+def test_a_step_in_stamp_is_accounted_as_in_correct() -> None:
+    a, b = CadenceClock(200.0), CadenceClock(200.0)
+    for cc in (a, b):
+        cc.reset(0.0)
+    late = []
+    t = 0.0
+    for k in range(1, 260):  # a sensor 2 % fast, read every 20 ms: the time base keeps falling late
+        t = 0.02 * k
+        n = math.floor(t * 204.0) - math.floor((t - 0.02) * 204.0)
+        ta = a.stamp(n, t)
+        a.correct(t)
+        b.stamp(n)
+        b.correct(t)
+        late.append(max(0.0, b.t_last_s - t))
+        assert ta[-1] <= t + 1e-12
+    # the same loop, the same estimate of the oscillator: only where the stamps land differs
+    assert a.drift == pytest.approx(b.drift) and a.last_error_s == pytest.approx(b.last_error_s)
+    assert a.drift < -0.01
 
 
 def test_cadence_clock_arguments() -> None:
