@@ -7,6 +7,7 @@ while that simulator does not exist).
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -148,6 +149,26 @@ def test_mpu_sample_rates_and_dlpf(rate_hz: float, dlpf: int) -> None:
     assert np.mean(rel < 1e-3) >= 0.95 and rel.max() < 0.05
     assert imu.fifo_overflows == 0 and imu.fifo_misaligned == 0
     assert r.bus.read_byte_data(0x68, 0x1A) == dlpf
+
+
+def test_mpu_read_never_stamps_a_sample_after_the_read_that_counted_it() -> None:
+    r = rig()
+    imu = make_imu(r, sample_rate_hz=200.0)
+    warm = run_imu(r, imu, 3.0)
+    # a time base 4 ms late (what a pass woken early by the host makes of the newest packet): the next
+    # read counts packets the cadence would put after the read itself
+    imu.cadence.t_last_s += 0.004
+    r.clock.advance(0.05)
+    t_read = r.clock.now()
+    batch = imu.read()
+    assert len(batch) == 10
+    assert max(s.t_s for s in batch) <= t_read  # none in the future
+    times = [warm[-1].t_s] + [s.t_s for s in batch]
+    assert all(b > a for a, b in itertools.pairwise(times))  # and still after the last delivered
+    # the step is the time base's: the following reads keep the sensor's period again
+    later = run_imu(r, imu, 1.0)
+    dts = np.diff([s.t_s for s in later[5:]])
+    assert np.abs(dts * 200.0 - 1.0).max() < 0.05
 
 
 @pytest.mark.parametrize("accel_g", sorted(ACCEL_RANGES))
