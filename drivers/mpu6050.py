@@ -223,7 +223,7 @@ class CadenceClock:
                 p = (t_read - prev) / n
                 start = prev
             times = [start + (k + 1) * p for k in range(n)]
-            times[-1] = t_read
+            times[-1] = t_read  # exactly: the sum above may round a hair past the read
         else:
             times = [prev + (k + 1) * p for k in range(n)]
         if n:

@@ -366,17 +366,14 @@ class _EpochMessages:
         # fields from the datetime's integers: strftime costs more than the rest of the epoch
         hms = f"{utc.hour:02d}{utc.minute:02d}{utc.second:02d}.{utc.microsecond // 10000:02d}"
         tk = self.talker
-        if "GGA" in due or "GLL" in due or "RMC" in due:
-            lat_s, ns = _latlon(lat, 2, "NS") if fix else ("", "")
-            lon_s, ew = _latlon(lon, 3, "EW") if fix else ("", "")
+        sog = math.hypot(vn, ve)
+        cog = math.degrees(math.atan2(ve, vn)) % 360.0
+        lat_s, ns = _latlon(lat, 2, "NS") if fix else ("", "")
+        lon_s, ew = _latlon(lon, 3, "EW") if fix else ("", "")
+        alt_s = f"{alt:.1f}"
         if fix and self.faults.nan_rate > 0.0 and self.fault_rng.random() < self.faults.nan_rate:
             alt_s = "nan"
             self.injected["nan"] += 1
-        else:
-            alt_s = f"{alt:.1f}"
-        if fix and ("RMC" in due or "VTG" in due):
-            sog = math.hypot(vn, ve)
-            cog = math.degrees(math.atan2(ve, vn)) % 360.0
         out = []
         for name in due:
             if name == "GGA":

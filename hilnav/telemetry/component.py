@@ -100,7 +100,7 @@ class MavlinkComponent:
         self.schedule = StreamSchedule(config, self.counters, self.state.reset_counter, self._on_rezero)
         self.receiver = Receiver(self)
         self._logged_internal = False
-        self._batch_depth = 0
+        self._batching = False  # inside _batched: a nested one (poll within tick) adds nothing
         self.params = ParamStore([*params, *self._rate_params()])
         key = config.signing_key
         self.signing: SigningState | None = (
@@ -235,16 +235,16 @@ class MavlinkComponent:
     @contextlib.contextmanager
     def _batched(self) -> Iterator[None]:
         """What is sent inside goes out per link in one datagram or serial write (links.BATCH_MAX_B)."""
-        if self._batch_depth:
+        if self._batching:
             yield
             return
-        self._batch_depth = 1
+        self._batching = True
         for link in self.links:
             link.begin_batch()
         try:
             yield
         finally:
-            self._batch_depth = 0
+            self._batching = False  # inside _batched: a nested one (poll within tick) adds nothing
             for link in self.links:
                 self._guarded(None, link.flush)
 
