@@ -174,6 +174,10 @@ class Estimator:
         self.vc: VerticalChannel | None = None
         self.tilt = Tilt(self.cfg.tilt_tau_s, self.cfg.tilt_gate_mps2, turn_gate_radps=self.cfg.tilt_turn_gate_radps)
         self.gyro_bias = (0.0, 0.0, 0.0)
+        # how navigation last started: "static" (still for align_s: tilt and gyro bias from the means),
+        # "forced" (align_timeout_s of motion), "in flight" (moving, with GPS and baro: large 1σ, no gyro
+        # bias), "reinitialised" (from the aiding after a fault); "" while aligning the first time
+        self.aligned_by = ""
         self.datum_m = 0.0  # GPS altitude minus baro pressure altitude
         self.datum_known = False
         self.lat_deg = self.cfg.lat_deg
@@ -446,6 +450,7 @@ class Estimator:
             self._back_to_alignment()
             return False
         del reason  # for the caller's log; the estimator logs nothing
+        self.aligned_by = "reinitialised"
         return True
 
     # ------------------------------------------------------------------ faults
@@ -569,6 +574,7 @@ class Estimator:
             self.tilt.level(f[0] / n, f[1] / n, f[2] / n)
             if self._start_from_aiding(s.t_s, keep_state=False):
                 self.counters["align_inflight"] += 1
+                self.aligned_by = "in flight"
                 return
         if elapsed < cfg.align_s:
             return
@@ -585,6 +591,7 @@ class Estimator:
             return
         if forced:
             self.counters["align_forced"] += 1
+        self.aligned_by = "forced" if forced else "static"
         self.tilt.level(f[0] / n, f[1] / n, f[2] / n)
         if still:  # a moving vehicle's mean rate is not a bias
             self.gyro_bias = (w[0] / n, w[1] / n, w[2] / n)

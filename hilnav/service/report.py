@@ -65,7 +65,14 @@ class Report:
             self._next_status_s = now + STATUS_PERIOD_S
 
     def on_aligned(self, e: Estimator) -> None:
-        log.info("aligned: navigating in %s mode (baro datum %+.2f m%s); GPS %s", e.cfg.mode, e.datum_m,
+        c = e.cfg
+        how = {"static": f"static alignment, {c.align_s:g} s still: tilt and gyro bias from the means",
+               "forced": f"no still {c.align_s:g} s in {c.align_timeout_s:g} s: tilt from the mean specific force, "
+                         "no gyro bias",
+               "in flight": f"in-flight alignment, the vehicle not still: tilt from {c.inflight_align_s:g} s of "
+                            f"specific force, 1σ ≥ {c.inflight_alt_sigma_m:g} m to start, no gyro bias",
+               "reinitialised": "re-initialised from the aiding"}.get(e.aligned_by, e.aligned_by)
+        log.info("aligned (%s): navigating in %s mode (baro datum %+.2f m%s); GPS %s", how, c.mode, e.datum_m,
                  "" if e.datum_known else ", to be learnt at the first fix", "valid" if e.gps_valid else "invalid")
         self.notifier.notify("READY=1", f"STATUS=navigating ({e.cfg.mode})")
 

@@ -48,7 +48,7 @@ def _fly(est, seconds, *, roll_deg=0.0, roll_rate_start=None, climb=None, baro_o
 def test_alignment_datum_and_gyro_bias():
     est = Estimator(NavConfig(mode="sinh", align_s=10.0))
     sols, _ = _fly(est, 12.0, gyro_bias=(0.01, -0.02, 0.005))
-    assert est.phase == "nav"
+    assert est.phase == "nav" and est.aligned_by == "static"
     assert est.datum_m == pytest.approx(30.0, abs=0.2)
     assert est.gyro_bias == pytest.approx((0.01, -0.02, 0.005), abs=2e-3)
     assert isinstance(sols[0], NavSolution)

@@ -455,7 +455,7 @@ def test_a_restart_in_flight_navigates_within_5s_of_gps_and_baro():
     est = Estimator(NavConfig(mode="sinh"))
     ts, err, sols = _run(est, _samples(30.0, a_up=a_up, accel_noise=0.3,
                                        gps=lambda t, h, v: _gps_ok(t, h, v) if t >= 3.0 else None))
-    assert est.counters["align_inflight"] == 1
+    assert est.counters["align_inflight"] == 1 and est.aligned_by == "in flight"
     assert ts[0] - 3.0 < 5.0
     assert sols[0].alt_std_m >= NavConfig().inflight_alt_sigma_m - 1e-9  # a large 1σ to start with
     assert np.max(np.abs(err[ts > ts[0] + 10.0])) < 1.0
@@ -464,7 +464,8 @@ def test_a_restart_in_flight_navigates_within_5s_of_gps_and_baro():
 def test_reinitialise_in_flight_from_the_aiding():
     est = _aligned(mode="sinh")
     est.vc.h += 40.0  # a state the service no longer trusts
-    assert est.reinitialise("test") is True
+    assert est.aligned_by == "static"
+    assert est.reinitialise("test") is True and est.aligned_by == "reinitialised"
     sol = est.solution()
     assert sol.alt_m == pytest.approx(100.0, abs=0.2) and sol.degraded
     assert sol.alt_std_m == pytest.approx(NavConfig().inflight_alt_sigma_m, rel=0.01)

@@ -8,11 +8,13 @@ import asyncio
 import logging
 import socket
 from collections.abc import Iterator
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
 
 from hilnav import config as hconfig
+from hilnav.nav import Estimator, NavConfig
 from hilnav.service.board import Board
 from hilnav.service.builder import Parts, build, build_core
 from hilnav.service.devices import StartupError
@@ -315,3 +317,22 @@ def test_the_i2c_passes_read_the_fifo_at_each_output_instant_and_the_baro_betwee
         instant = next_output_instant_s(t, grid_s) - grid_s
         assert instant + I2C_PHASE_MARGIN_S <= t + 1e-9 <= instant + 0.0051 + I2C_PHASE_MARGIN_S
         assert 9 <= len(imu) <= 11  # ten samples a read at 200 Hz
+
+
+def test_the_aligned_line_says_how_navigation_started(caplog: pytest.LogCaptureFixture) -> None:
+    """A vehicle that was never still (the simulator's armed-board vibration, a restart in flight) starts
+    without a gyro bias and with a large 1σ: the log says so instead of implying a static alignment."""
+    report = _report(Parts())
+    notes: list[tuple[str, ...]] = []
+    report.notifier = SimpleNamespace(notify=lambda *a: notes.append(a))
+    est = Estimator(NavConfig())
+    caplog.set_level(logging.INFO, "hilnav")
+    for how, words in (("static", "(static alignment, 10 s still: tilt and gyro bias from the means)"),
+                       ("forced", "(no still 10 s in 60 s: tilt from the mean specific force, no gyro bias)"),
+                       ("in flight", "(in-flight alignment, the vehicle not still: tilt from 2 s of specific "
+                                     "force, 1σ ≥ 5 m to start, no gyro bias)"),
+                       ("reinitialised", "(re-initialised from the aiding)")):
+        est.aligned_by = how
+        report.on_aligned(est)
+        assert words in caplog.records[-1].getMessage()
+    assert len(notes) == 4 and notes[-1][0] == "READY=1"
