@@ -28,12 +28,18 @@ FLIGHTS: tuple[str, ...] = (
 #: only near a threshold: a tolerance of 1e-6 relative catches every behaviour change seen so far
 REPLAY_RTOL = 1e-6
 
+#: the Monte Carlo study's figures on another machine: OpenBLAS picks its kernels by CPU (SkylakeX and Zen
+#: sum in other orders), which moves a mode's excess over a near-identical one (kalman over optimum, a
+#: difference of near-equal numbers) by 1.4e-9 relative; the draws themselves do not depend on it
+#: (hilnav.study.strata fixes the eigenvectors' signs)
+STUDY_RTOL = 1e-8
+
 #: The golden outputs. ``ci=False``: refreshed by ``hilnav docs --refresh`` only (too slow for the suite).
 GOLDENS: tuple[Golden, ...] = (
     Golden("montecarlo_short", ("montecarlo", "--runs", "8", "--seed", "1", "--duration-s", "600",
-                                "--no-progress", "--json", "{json}")),
+                                "--no-progress", "--json", "{json}"), rtol=STUDY_RTOL),
     Golden("montecarlo_full", ("montecarlo", "--runs", "100", "--seed", "1", "--no-progress",
-                               "--json", "{json}"), ci=False),
+                               "--json", "{json}"), ci=False, rtol=STUDY_RTOL),
     Golden("evaluate_corpus", ("evaluate", *(f"{{data}}/{f}" for f in FLIGHTS), "--mode", "all",
                                "--no-progress", "--json", "{json}"), needs=FLIGHTS, rtol=REPLAY_RTOL),
     Golden("replay_log171", ("replay", "{data}/log171.bin", "--to", "215", "--outage", "120:150",

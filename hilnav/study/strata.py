@@ -172,6 +172,12 @@ def _directions(model: ex.TruthModel, gain: tuple[float, float, float, float], b
     if not keep:
         return np.zeros((periods, baro_div + 1, 0))
     v = vec[:, keep] / np.sqrt(lam[keep])
+    # an eigenvector's sign is LAPACK's choice, and it differs between OpenBLAS's kernels for one CPU and
+    # another's (SkylakeX and Zen give opposite signs here): fixed by the first entry that is not small, so
+    # that a seed gives the same draws on every machine. A window's directions are smooth in time (the
+    # error of a random walk): that entry is on a rising flank, never at a node where the sign could turn
+    first = np.argmax(np.abs(v) > 1e-3 * np.max(np.abs(v), axis=0), axis=0)
+    v = v * np.sign(v[first, np.arange(v.shape[1])])[None, :]
     # u_c = Lᵀ v_c / √λ_c: the input of period n, slot j, is sum over lags l of r_l[j] · v_c[n + l]
     u = np.zeros((periods, baro_div + 1, len(keep)))
     for lag in range(periods):

@@ -45,6 +45,24 @@ def _design(duration_s: float = 60.0, outages: tuple[tuple[float, float], ...] =
     return strata.design(scen.errors, 100.0, 10.0, 45.0, round(duration_s * 100), outages, scen.row("constant").nav)
 
 
+def test_the_directions_do_not_depend_on_lapacks_choice_of_eigenvector_signs(monkeypatch):
+    """OpenBLAS's kernels for one CPU and another's return eigenvectors of opposite signs (SkylakeX and
+    Zen did); the draws of a seed must not follow them."""
+    base = _design().windows[0].u
+    real_eigh = np.linalg.eigh
+
+    def flipped(a):  # type: ignore[no-untyped-def]
+        lam, vec = real_eigh(a)
+        return lam, vec * np.where(np.arange(vec.shape[1]) % 2 == 0, -1.0, 1.0)[None, :]
+
+    strata._directions.cache_clear()
+    monkeypatch.setattr(strata.np.linalg, "eigh", flipped)
+    try:
+        np.testing.assert_allclose(_design().windows[0].u, base, rtol=0, atol=1e-12)
+    finally:
+        strata._directions.cache_clear()
+
+
 def test_directions_orthonormal_and_the_noise_keeps_its_law():
     d = _design()
     (basis,) = d.windows

@@ -117,11 +117,9 @@ def test_unopenable_link_retries_with_backoff_and_never_blocks(ground: socket.so
     comp = MavlinkComponent(MavlinkConfig(outputs=outputs), [], clock, opener=opener)
     comp.open()
     try:
-        t0 = time.perf_counter()
         for i in range(6000):  # 60 s of virtual time at 100 Hz
             clock.now_s = i * 0.01
             comp.tick(clock.now_s)
-        elapsed = time.perf_counter() - t0
         assert comp.links[1].up and not comp.links[0].up
         gaps = [b - a for a, b in itertools.pairwise(attempts)]
         assert gaps[:4] == pytest.approx([1.0, 2.0, 4.0, 8.0], abs=0.011)
@@ -129,7 +127,9 @@ def test_unopenable_link_retries_with_backoff_and_never_blocks(ground: socket.so
         assert comp.counters["link_errors"] == len(attempts)
         assert "NOT_THERE" in comp.links[0].last_error
         assert comp.counters["sent"] > 0
-        assert elapsed < 5.0  # the dead link costs nothing noticeable per tick
+        # the dead link costs nothing per tick: it is tried only at its back-off times (0, 1, 3, 7, 15 and
+        # 31 s: doubling from 1 s, capped at RETRY_MAX_S), not at each of the 6000 ticks
+        assert attempts == pytest.approx([0.0, 1.0, 3.0, 7.0, 15.0, 31.0], abs=0.011)
     finally:
         comp.close()
 
