@@ -9,6 +9,7 @@ expected. It imports nothing of hilnav's own, so any package may use it.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import tomllib
 import types
@@ -30,7 +31,8 @@ class ConfigError(ValueError):
         self.key = key
         self.source = source
         self.problem = problem
-        super().__init__(f"{source}: key '{key}': {problem}")
+        # "-": the file as a whole (absent, not TOML), no key to name
+        super().__init__(f"{source}: {problem}" if key == "-" else f"{source}: key '{key}': {problem}")
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
@@ -130,8 +132,9 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], source: str = "<config>"
     for key, value in data.items():
         full = f"{prefix}.{key}" if prefix else key
         if key not in fields:
-            known = ", ".join(sorted(fields))
-            raise ConfigError(full, source, f"unknown key; known keys here: {known}")
+            close = difflib.get_close_matches(key, fields, n=1)
+            hint = f"did you mean '{close[0]}'? " if close else ""
+            raise ConfigError(full, source, f"unknown key; {hint}known keys here: {', '.join(sorted(fields))}")
         kwargs[key] = _convert(hints[key], value, full, source)
     try:
         return cls(**kwargs)

@@ -103,7 +103,7 @@ def test_defaults_round_trip_through_toml():
 @pytest.mark.parametrize(
     ("data", "key", "words"),
     [
-        ({"nav": {"mdoe": "tanh"}}, "nav.mdoe", "unknown key"),
+        ({"nav": {"mdoe": "tanh"}}, "nav.mdoe", "unknown key; did you mean 'mode'?"),
         ({"nav": {"c1": "fast"}}, "nav.c1", "expected a number"),
         ({"nav": {"mode": "fast"}}, "nav.mode", "one of"),
         ({"devices": {"i2c_bus": 1.5}}, "devices.i2c_bus", "expected an integer"),
@@ -123,12 +123,14 @@ def test_bad_config_names_key_file_and_expectation(data, key, words):
 
 
 def test_missing_file_and_bad_toml(tmp_path):
-    with pytest.raises(ConfigError, match="file not found"):
+    with pytest.raises(ConfigError, match="file not found") as ei:
         hconfig.load(tmp_path / "absent.toml")
+    assert str(ei.value).startswith(f"{tmp_path / 'absent.toml'}: file not found")  # the file, no key
     bad = tmp_path / "bad.toml"
     bad.write_text("[nav\nmode=1")
-    with pytest.raises(ConfigError, match="not valid TOML"):
+    with pytest.raises(ConfigError, match="not valid TOML") as ei:
         hconfig.load(bad)
+    assert "key '" not in str(ei.value)
     assert hconfig.load(tmp_path / "absent.toml", required=False) == hconfig.HilnavConfig()
 
 
