@@ -496,7 +496,10 @@ class Estimator:
         self._t_imu = t
         self._hist_n = 0
         if t_old is not None and t > t_old:
-            # a gap longer than max_coast_s: too long to coast; the other sensors' clocks still hold
+            # a gap longer than max_coast_s: too long to coast; the other sensors' clocks still hold. The
+            # baro and GPS samples of the gap were refused as ahead of the IMU's clock, so the re-initialisation
+            # finds no recent aiding and navigation aligns again, which levels the attitude: re-initialising
+            # with the attitude from before a long gap diverged on a real flight (docs/estimator.md)
             self.counters["imu_gap_reinits"] += 1
             self._t_repair = t
             if self.vc is not None:
