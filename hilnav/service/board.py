@@ -63,6 +63,9 @@ class Board:
     def injected() -> dict[str, int]:
         return {}
 
+    def attach(self, rt: Any) -> None:
+        pass  # a board's devices run by themselves
+
     def close(self) -> None:
         pass  # the sources own the bus and the port
 

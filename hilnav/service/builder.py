@@ -73,6 +73,8 @@ class Parts:
 
     def attach(self, rt: Any, fusion: Fusion) -> None:
         """Start delivering to ``fusion`` on the runtime ``rt``, and the recorder's worker."""
+        if self.platform is not None:
+            self.platform.attach(rt)
         for src in (self.gps_source, self.i2c, self.hil):
             if src is not None:
                 src.attach(rt, fusion)

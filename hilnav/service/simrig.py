@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import math
 import tempfile
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
@@ -92,6 +93,7 @@ class SimRig:
                           baud=self._baud(d), link_path=f"{self._tmp.name}/ttyGPS")
         self.gps_rate_hz = s.gps_rate_hz
         self._gps_pumped_s = -math.inf
+        self._call_soon: Callable[[Callable[[], None]], None] | None = None  # the runtime's, once attached
         self.bus_name = f"/dev/i2c-{d.i2c_bus} (simulated)"
         # a fast simulation reads long bursts: its solutions are taken at the output instants themselves
         self.fast = s.speed > 1.0
@@ -123,13 +125,28 @@ class SimRig:
         if cp is not None:
             cp()
 
+    def attach(self, rt: Any) -> None:
+        """The service's runtime: the receiver's epochs are written from its event loop (:meth:`woke`)."""
+        self._call_soon = rt.call_soon_threadsafe
+
     def woke(self) -> None:
         """Right after a pass woke the fusion step: the simulated receiver puts its due epochs on its pty
-        now, and the loop reads them in that same wake-up (a thread of its own would add ten wake-ups a
-        second). So its fixes arrive at most one output period after their instant, always at the same
-        phase of the output grid, as a receiver's UART output does: with a jitter of a whole I2C period
-        (written from the passes that do not wake the loop) the simulated fixes cost the estimate more
-        altitude error (0.144 m rms against 0.117 m on seed 3, docs/service.md)."""
+        from the event loop, queued behind the fusion step the pass woke, and the loop reads them in that
+        same wake-up (a thread of its own would add ten wake-ups a second). So its fixes arrive at most one
+        output period after their instant, always at the same phase of the output grid, as a receiver's
+        UART output does: with a jitter of a whole I2C period (written from the passes that do not wake
+        the loop) the simulated fixes cost the estimate more altitude error (0.144 m rms against 0.117 m
+        on seed 3, docs/service.md). Written from the I2C worker instead, right after its pass, the
+        receiver held the interpreter while the woken loop waited for it: twice the context switches
+        (docs/benchmarks.md)."""
+        if self._call_soon is None:  # not running yet
+            self._pump()
+        else:
+            self._call_soon(self._pump)
+
+    def _pump(self) -> None:
+        if self._tmp is None:  # queued on the loop before the rig closed: the receiver is gone
+            return
         self.gps.pump()
         self._gps_pumped_s = self.clock.now()
 

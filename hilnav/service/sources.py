@@ -110,6 +110,9 @@ class Platform(Protocol):
     def injected(self) -> dict[str, int]:
         """Faults injected so far (empty on a board)."""
 
+    def attach(self, rt: Any) -> None:
+        """The runtime the service runs on, once it runs (the simulated receiver writes from its loop)."""
+
     def close(self) -> None:
         """Release what the platform holds (after the sources closed)."""
 
