@@ -28,18 +28,20 @@ FLIGHTS: tuple[str, ...] = (
 #: only near a threshold: a tolerance of 1e-6 relative catches every behaviour change seen so far
 REPLAY_RTOL = 1e-6
 
-#: the Monte Carlo study's figures on another machine: OpenBLAS picks its kernels by CPU (SkylakeX and Zen
-#: sum in other orders), which moves a mode's excess over a near-identical one (kalman over optimum, a
-#: difference of near-equal numbers) by 1.4e-9 relative; the draws themselves do not depend on it
-#: (hilnav.study.strata fixes the eigenvectors' signs)
-STUDY_RTOL = 1e-8
+#: the Monte Carlo study's figures on another machine: numpy's SIMD paths (AVX-512 or not) and OpenBLAS's
+#: kernels (picked by CPU) round differently, which moves an rms by ~3e-9 of itself and a mode's excess over
+#: a near-identical one (kalman over optimum: -0.6 %, a difference of near-equal numbers) by up to 1.1e-6
+#: of itself, 3e-9 in absolute terms; the draws themselves do not depend on it (hilnav.study.strata fixes
+#: the eigenvectors' signs). A real change of the study moves its figures by far more
+STUDY_RTOL = 1e-6
+STUDY_ATOL = 1e-8
 
 #: The golden outputs. ``ci=False``: refreshed by ``hilnav docs --refresh`` only (too slow for the suite).
 GOLDENS: tuple[Golden, ...] = (
     Golden("montecarlo_short", ("montecarlo", "--runs", "8", "--seed", "1", "--duration-s", "600",
-                                "--no-progress", "--json", "{json}"), rtol=STUDY_RTOL),
+                                "--no-progress", "--json", "{json}"), rtol=STUDY_RTOL, atol=STUDY_ATOL),
     Golden("montecarlo_full", ("montecarlo", "--runs", "100", "--seed", "1", "--no-progress",
-                               "--json", "{json}"), ci=False, rtol=STUDY_RTOL),
+                               "--json", "{json}"), ci=False, rtol=STUDY_RTOL, atol=STUDY_ATOL),
     Golden("evaluate_corpus", ("evaluate", *(f"{{data}}/{f}" for f in FLIGHTS), "--mode", "all",
                                "--no-progress", "--json", "{json}"), needs=FLIGHTS, rtol=REPLAY_RTOL),
     Golden("replay_log171", ("replay", "{data}/log171.bin", "--to", "215", "--outage", "120:150",
