@@ -7,8 +7,8 @@ MS5611 models, and the GPS model on a pseudo-terminal, all on one clock (a
 provides — it is a :class:`~hilnav.service.sources.Platform`, as :class:`hilnav.service.board.Board`
 is: a bus opener (each call a new handle on the same simulated wires, so that a bus reopen takes the
 board's path and a closed handle fails as smbus2's does), the port path, the devices config the
-receiver is opened with, and two hooks for the I2C worker's pass (keep the world in step with the
-worker; pump the receiver).
+receiver is opened with, hooks for the I2C worker's pass (keep the world in step with the worker;
+have the receiver write its due epochs), and ``attach``: those epochs are written from the event loop.
 """
 
 from __future__ import annotations
