@@ -93,7 +93,8 @@ class SimRig:
                           baud=self._baud(d), link_path=f"{self._tmp.name}/ttyGPS")
         self.gps_rate_hz = s.gps_rate_hz
         self._gps_pumped_s = -math.inf
-        self._call_soon: Callable[[Callable[[], None]], None] | None = None  # the runtime's, once attached
+        # the runtime's call_soon_threadsafe once attached (Parts.attach does so before any worker starts)
+        self._call_soon: Callable[[Callable[[], None]], None] = lambda fn: fn()
         self.bus_name = f"/dev/i2c-{d.i2c_bus} (simulated)"
         # a fast simulation reads long bursts: its solutions are taken at the output instants themselves
         self.fast = s.speed > 1.0
@@ -139,10 +140,7 @@ class SimRig:
         on seed 3, docs/service.md). Written from the I2C worker instead, right after its pass, the
         receiver held the interpreter while the woken loop waited for it: twice the context switches
         (docs/benchmarks.md)."""
-        if self._call_soon is None:  # not running yet
-            self._pump()
-        else:
-            self._call_soon(self._pump)
+        self._call_soon(self._pump)
 
     def _pump(self) -> None:
         if self._tmp is None:  # queued on the loop before the rig closed: the receiver is gone
