@@ -30,6 +30,7 @@ SUBCOMMANDS: dict[str, str] = {
     "docs": "docs",
     "keygen": "keygen",
     "evaluate": "evaluate",
+    "fit": "fit",
 }
 
 

@@ -36,6 +36,8 @@ from statistics import NormalDist
 import allantools
 import numpy as np
 
+from hilnav.calib.biaswalk import nnls_small
+
 #: √(2 ln 2 / π): the flat part of the Allan deviation of flicker noise of coefficient B is 0.664 B
 BIAS_INSTABILITY_FACTOR = math.sqrt(2.0 * math.log(2.0) / math.pi)
 #: default two-sided confidence level of every interval reported
@@ -337,29 +339,6 @@ def _basis(term: str, taus: np.ndarray, rate_hz: float, tau_c: float) -> np.ndar
     raise ValueError(f"unknown noise term {term!r}; expected one of {', '.join(TERMS)}")
 
 
-def _nnls_small(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Weighted non-negative least squares for a handful of columns, by trying every active set."""
-    k = a.shape[1]
-    best, best_cost = np.zeros(k), float(np.sum(w * b * b))
-    for mask in range(1, 2**k):
-        cols = [c for c in range(k) if mask >> c & 1]
-        sub = a[:, cols]
-        ata = sub.T @ (w[:, None] * sub)
-        try:
-            x = np.linalg.solve(ata, sub.T @ (w * b))
-        except np.linalg.LinAlgError:
-            continue
-        if np.any(x < 0):
-            continue
-        r = b - sub @ x
-        cost = float(np.sum(w * r * r))
-        if cost < best_cost:
-            best_cost = cost
-            best = np.zeros(k)
-            best[cols] = x
-    return best
-
-
 def _wls_at(terms: tuple[str, ...], tau_c: float, taus: np.ndarray, avar: np.ndarray, edf: np.ndarray,
             rate_hz: float) -> tuple[np.ndarray, float]:
     a = np.stack([_basis(t, taus, rate_hz, tau_c) for t in terms], axis=1)
@@ -367,7 +346,7 @@ def _wls_at(terms: tuple[str, ...], tau_c: float, taus: np.ndarray, avar: np.nda
     x = np.zeros(len(terms))
     for _ in range(3):  # weights from the model: the variance of an AVAR estimate is ≈ 2 AVAR² / edf
         w = edf / (2.0 * model**2)
-        x = _nnls_small(a, avar, w)
+        x = nnls_small(a, avar, w)
         model = np.maximum(a @ x, 1e-300 + 1e-12 * float(np.max(avar)))
     chi2 = float(np.sum(edf / 2.0 * (avar / model - 1.0) ** 2))
     return x, chi2
@@ -526,7 +505,7 @@ def autocorrelation_gm(x: Sequence[float] | np.ndarray, rate_hz: float,
     best = (math.inf, 0.0, 1.0)
     for tau in np.logspace(math.log10(2.0 / rate_hz), math.log10(10.0 * max_lag / rate_hz), 200):
         basis = np.stack([np.exp(-k / (rate_hz * tau)), -np.ones_like(k)], axis=1)
-        coef = _nnls_small(basis, r, w)
+        coef = nnls_small(basis, r, w)
         resid = r - basis @ coef
         cost = float(np.sum(w * resid * resid))
         if cost < best[0]:

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from hilnav.calib.biaswalk import BiasWalk, fit_bias_walk, residual_blocks, vertical_specific_force
 from hilnav.calib.design import design_gains
 from hilnav.calib.model import NOISE_KEYS, NoiseModel
 from hilnav.nav.config import NavConfig
@@ -55,6 +56,7 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "baro_noise_m": (0.02, 5.0),
     "gps_alt_noise_m": (0.1, 20.0),
     "gps_vel_noise_mps": (0.02, 5.0),
+    "accel_bias_rw_mps2_sqrt_s": (1e-5, 0.1),
 }
 MIN_SAMPLES = 50
 #: the at-rest stretch ends this long before the baro shows the vehicle airborne
@@ -131,6 +133,10 @@ class LogNoise:
     gps_alt_noise_m: float | None  # what the filter is given: fix σ × inflation, or the receiver's accuracy
     gps_alt_source: str  # "receiver accuracy" | "residual against the baro" | "not identified"
     gps_vel_noise_mps: float | None
+    #: the in-flight random walk of the vertical accelerometer bias (hilnav.calib.biaswalk), None when
+    #: the log's GPS-valid flight is too short to show it; its Allan fit beside it
+    accel_bias_rw_mps2_sqrt_s: float | None = None
+    accel_bias_walk: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
     def as_json(self) -> dict[str, Any]:
@@ -163,9 +169,11 @@ def _clip(name: str, value: float | None, notes: list[str]) -> float | None:
     return min(max(value, lo), hi)
 
 
-def identify_log(samples: Sequence[object], still_gyro_radps: float = 0.05) -> LogNoise:
-    """The noise of a log's sensors (module docstring). Never raises on a log's content: what cannot
-    be identified is None, and a note says why."""
+def identify_log(samples: Sequence[object], nav: NavConfig | None = None) -> LogNoise:
+    """The noise of a log's sensors (module docstring), with ``nav``'s stillness and tilt settings (default
+    NavConfig's). Never raises on a log's content: what cannot be identified is None, and a note says why."""
+    nav = nav or NavConfig()
+    still_gyro_radps = nav.still_gyro_radps
     a = _arrays(samples)
     notes: list[str] = []
     imu_rate = median_rate_hz(a["it"].tolist())
@@ -187,7 +195,7 @@ def identify_log(samples: Sequence[object], still_gyro_radps: float = 0.05) -> L
         if np.sum(up) >= MIN_SAMPLES:
             flight = robust_std(hp[up])
         else:
-            notes.append("no airborne stretch: the accelerometer noise is the at-rest figure")
+            notes.append("no airborne stretch: the in-flight accelerometer noise is not identified (the config's kept)")
     accel = flight if flight is not None else rest
     # baro
     baro = white_sigma(a["ba"]) if a["ba"].size else math.nan
@@ -211,6 +219,9 @@ def identify_log(samples: Sequence[object], still_gyro_radps: float = 0.05) -> L
             gps_alt = gps_fix * corr
             source = "residual against the baro"
     vel = white_sigma(a["gv"][np.isfinite(a["gv"])], 11) if a["gv"].size else math.nan
+    walk = _bias_walk(samples, a, level, imu_rate, nav)
+    notes.extend(walk.notes)
+    rw = None if walk.rw_mps2_sqrt_s is None else _clip("accel_bias_rw_mps2_sqrt_s", walk.rw_mps2_sqrt_s, notes)
     return LogNoise(
         imu_rate_hz=imu_rate, baro_rate_hz=baro_rate, gps_rate_hz=gps_rate,
         accel_rest_mps2=rest, accel_flight_mps2=flight,
@@ -218,8 +229,24 @@ def identify_log(samples: Sequence[object], still_gyro_radps: float = 0.05) -> L
         gps_alt_fix_m=gps_fix, gps_alt_corr=corr,
         gps_alt_noise_m=_clip("gps_alt_noise_m", gps_alt, notes), gps_alt_source=source,
         gps_vel_noise_mps=_clip("gps_vel_noise_mps", vel, notes),
+        accel_bias_rw_mps2_sqrt_s=rw, accel_bias_walk=walk.as_json(),
         notes=notes + ([] if accel is not None else ["accelerometer noise not identified"]),
     )
+
+
+def _bias_walk(samples: Sequence[object], a: dict[str, np.ndarray], level_m: float, imu_rate_hz: float,
+               nav: NavConfig) -> BiasWalk:
+    """The accelerometer bias walk over the log's airborne, GPS-valid flight (hilnav.calib.biaswalk)."""
+    if a["it"].size < MIN_SAMPLES or a["gt"].size < MIN_SAMPLES or a["bt"].size < 2:
+        return BiasWalk(None, math.nan, math.nan, 0, notes=["accelerometer bias walk: no IMU, GPS or baro"])
+    imu = [s for s in samples if type(s) is ImuSample]
+    f_up = vertical_specific_force(imu, nav.tilt_tau_s, nav.tilt_gate_mps2, nav.tilt_turn_gate_radps)
+
+    def airborne_at(t: np.ndarray) -> np.ndarray:
+        return np.asarray(np.interp(t, a["bt"], a["ba"], left=np.nan, right=np.nan) >= level_m + AIRBORNE_M)
+
+    runs = residual_blocks(a["it"], f_up, a["gt"], -a["gv"], airborne_at, imu_rate_hz)
+    return fit_bias_walk(runs)
 
 
 def apply_noise(nav: NavConfig, found: LogNoise) -> NavConfig:
@@ -228,8 +255,9 @@ def apply_noise(nav: NavConfig, found: LogNoise) -> NavConfig:
     left to the Dmax rule of whichever mode runs (c1_kf = c2_kf = 0), so one result serves every mode.
     Raises ValueError when the designed set is unstable for ``nav``'s mode (NavConfig's check)."""
     changes: dict[str, Any] = {}
-    accel = found.accel_flight_mps2 if found.accel_flight_mps2 is not None else found.accel_rest_mps2
-    accel = _clip("accel_noise_mps2", accel, found.notes)
+    # the in-flight figure only: the at-rest noise (~0.02-0.2 m/s² here) is no model of the vibration the
+    # filter has to weigh in flight (0.3-9 m/s² on the corpus), so without a flight stretch the config's stays
+    accel = _clip("accel_noise_mps2", found.accel_flight_mps2, found.notes)
     if accel is not None and math.isfinite(found.imu_rate_hz) and 1.0 <= found.imu_rate_hz <= 10000.0:
         changes["accel_noise_mps2"] = accel
         changes["accel_rate_hz"] = found.imu_rate_hz
@@ -252,7 +280,7 @@ def nav_from_log(log: LogData, nav: NavConfig,
                  modes: Sequence[str] = ()) -> tuple[dict[str, NavConfig | str], dict[str, Any]]:
     """The config of each mode (default: ``nav``'s own) to navigate ``log`` with under ``--noise auto``,
     or, for a mode whose designed gains are unstable, the reason; and what was identified."""
-    found = identify_log(log.samples, nav.still_gyro_radps)
+    found = identify_log(log.samples, nav)
     out: dict[str, NavConfig | str] = {}
     for m in modes or (nav.mode,):
         try:
@@ -271,7 +299,7 @@ def nav_from_alignment(samples: Sequence[object], nav: NavConfig) -> tuple[NavCo
 
     Wiring: the service calls this once, when its Estimator leaves the alignment phase, with the
     samples it fed during it, and hands the result to ``Estimator.reconfigure``."""
-    found = identify_log(samples, nav.still_gyro_radps)
+    found = identify_log(samples, nav)
     found.accel_flight_mps2 = None
     found.accel_rest_mps2 = None
     found.gps_alt_corr = 1.0 if found.gps_alt_fix_m is None else found.gps_alt_corr

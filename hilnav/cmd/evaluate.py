@@ -12,6 +12,7 @@ import argparse
 import math
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 from hilnav.cmd.replay import load_nav_config
@@ -56,13 +57,8 @@ def _bounded(lo: float, hi: float, kind: type = float) -> Any:
     return parse
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from hilnav.cli import add_json_argument
-    from hilnav.presets import add_preset_argument
-
-    parser.add_argument("logs", nargs="+", metavar="LOG", help="flight logs (.bin, .log, .ulg, recordings)")
-    parser.add_argument("--config", metavar="FILE", help="service config whose [nav] table sets the estimator")
-    add_preset_argument(parser)
+def add_window_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments ``evaluate`` and ``fit`` share: the modes, the windows and the noise source."""
     parser.add_argument("--mode", action="append", type=_mode, default=[], metavar="MODE",
                         help=f"estimator mode ({', '.join(MODES)} or all); repeatable; default: all")
     parser.add_argument("--windows", type=_windows, default=None, metavar="auto|A:B,C:D",
@@ -70,18 +66,65 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--outage-s", type=_bounded(1.0, 600.0), default=25.0, metavar="S",
                         help="length of the automatic windows (default 25 s; with --preset paper-experiment "
                              "each window is its protocol's 46 s: outages of 11 s and 25 s, 10 s apart)")
-    parser.add_argument("--outage-at", type=_bounded(0.0, 1e6), default=None, metavar="S",
-                        help="with --preset paper-experiment: one protocol per log, its first outage at S "
-                             "(seconds from the log start) instead of placed automatically in flight")
     parser.add_argument("--max-windows", type=_bounded(1, 100, int), default=4, metavar="N",
                         help="automatic windows per log, at most (default 4)")
     parser.add_argument("--noise", choices=("auto", "config"), default=None,
                         help="auto (the default without --preset): identify the noise model from each log "
-                        "and design the gains from it; config (the default with --preset): the config's")
+                        "(causally: from its samples before the first window) and design the gains from it; "
+                        "config (the default with --preset): the config's")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from hilnav.cli import add_json_argument
+    from hilnav.presets import add_preset_argument
+
+    parser.add_argument("logs", nargs="+", metavar="LOG", help="flight logs (.bin, .log, .ulg, recordings)")
+    parser.add_argument("--config", metavar="FILE", help="service config whose [nav] table sets the estimator "
+                        "(e.g. the one hilnav fit writes)")
+    add_preset_argument(parser)
+    add_window_arguments(parser)
+    parser.add_argument("--outage-at", type=_bounded(0.0, 1e6), default=None, metavar="S",
+                        help="with --preset paper-experiment: one protocol per log, its first outage at S "
+                             "(seconds from the log start) instead of placed automatically in flight")
+    parser.add_argument("--cv", action="store_true",
+                        help="leave-one-flight-out: each log evaluated with what hilnav fit finds on the "
+                        "other logs (on top of the config), plus --noise auto's causal identification")
     add_json_argument(parser, "the per-window and summary figures")
     parser.add_argument("--csv", metavar="PATH", help="one row per log, window and estimate")
     parser.add_argument("--plot", metavar="DIR", help="per-window error traces and the ratios as a bar chart (PNG)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar (none without a tty anyway)")
+
+
+def settings_from_args(args: argparse.Namespace, prog: str) -> Any:
+    """The EvalSettings the arguments ask for, or None (the reason printed) when they are refused."""
+    from hilnav.presets import nav_for
+    from hilnav.replay.evaluate import EvalSettings, NoiseSource
+    from hilnav.study import experiment
+
+    preset = getattr(args, "preset", None)
+    nav = nav_for(preset, load_nav_config(args.config) if args.config else None)
+    noise: NoiseSource = args.noise or ("config" if preset else "auto")
+    modes = tuple(MODES) if not args.mode or "all" in args.mode else tuple(dict.fromkeys(args.mode))
+    try:
+        return EvalSettings(nav=nav, modes=modes, outage_s=args.outage_s, max_windows=args.max_windows,
+                            windows=args.windows, noise=noise, paper_experiment=preset == experiment.PRESET,
+                            outage_at_s=getattr(args, "outage_at", None))
+    except ValueError as exc:
+        print(f"hilnav {prog}: {exc}", file=sys.stderr)
+        return None
+
+
+def load_logs(paths: list[str], prog: str) -> list[Any]:
+    """Every log that can be read (each one that cannot is named on stderr, and skipped)."""
+    from hilnav.replay.detect import load_log
+
+    out = []
+    for path in paths:
+        try:
+            out.append(load_log(path))
+        except (ValueError, OSError, ImportError) as exc:
+            print(f"hilnav {prog}: {path}: {exc}", file=sys.stderr)
+    return out
 
 
 def _f(v: float | None, width: int = 7) -> str:
@@ -151,46 +194,61 @@ class Progress:
 def run(args: argparse.Namespace) -> int:
     from hilnav.calib.fromlog import nav_from_log
     from hilnav.cli import write_json_output
-    from hilnav.presets import nav_for
     from hilnav.replay.detect import load_log
-    from hilnav.replay.evaluate import EvalSettings, NoiseSource, evaluate_log, pooled_table3, report, summary
+    from hilnav.replay.evaluate import evaluate_log, pooled_table3, report, summary
     from hilnav.replay.evaluate_out import write_csv, write_plots
     from hilnav.study import experiment
 
-    nav = nav_for(args.preset, load_nav_config(args.config) if args.config else None)
-    noise: NoiseSource = args.noise or ("config" if args.preset else "auto")
-    modes = tuple(MODES) if not args.mode or "all" in args.mode else tuple(dict.fromkeys(args.mode))
-    try:
-        settings = EvalSettings(nav=nav, modes=modes, outage_s=args.outage_s, max_windows=args.max_windows,
-                                windows=args.windows, noise=noise,
-                                paper_experiment=args.preset == experiment.PRESET, outage_at_s=args.outage_at)
-    except ValueError as exc:
-        print(f"hilnav evaluate: {exc}", file=sys.stderr)
+    settings = settings_from_args(args, "evaluate")
+    if settings is None:
         return 2
+    if args.cv and settings.paper_experiment:
+        print("hilnav evaluate: --cv fits the vehicle model on the other logs; it does not take "
+              "--preset paper-experiment (the paper's protocol is judged with the config's model)", file=sys.stderr)
+        return 2
+    modes = settings.modes
     out = sys.stdout  # under --json - hilnav.cli.main has sent it to stderr
     start = time.perf_counter()
-    progress = Progress(len(args.logs), not args.no_progress)
-    results = []
-    failed_logs = 0
-    for path in args.logs:
-        progress.show(path)
-        try:
-            log = load_log(path)
-            results.append(evaluate_log(log, settings, nav_from_log if noise == "auto" else None))
-        except (ValueError, OSError, ImportError) as exc:
-            failed_logs += 1
-            print(f"\nhilnav evaluate: {path}: {exc}", file=sys.stderr)
-        progress.step(path)
+    extra: dict[str, Any] = {}
+    if args.cv:
+        from hilnav.replay.vehicle import RW_GRID, cross_validate
+
+        logs = load_logs(args.logs, "evaluate")
+        failed_logs = len(args.logs) - len(logs)
+        progress = Progress((len(RW_GRID) + 1) * len(logs), not args.no_progress)
+        cv = cross_validate(logs, settings.nav, settings, progress=progress.step)
+        results = cv["results"]
+        extra = {"folds": cv["folds"], "per_log": cv["per_log"]}
+    else:
+        progress = Progress(len(args.logs), not args.no_progress)
+        results = []
+        failed_logs = 0
+        for path in args.logs:
+            progress.show(path)
+            try:
+                log = load_log(path)
+                results.append(evaluate_log(log, settings, nav_from_log if settings.noise == "auto" else None))
+            except (ValueError, OSError, ImportError) as exc:
+                failed_logs += 1
+                print(f"\nhilnav evaluate: {path}: {exc}", file=sys.stderr)
+            progress.step(path)
     wall = time.perf_counter() - start
     summ = summary(results, modes)
     print_tables(results, summ, modes, out)
+    if args.cv:
+        print_cv(extra["folds"], extra["per_log"], modes, out)
     if settings.paper_experiment:
         print("over every window of every log: ", end="", file=out)
         print(experiment.format_table3(pooled_table3(results)), end="", file=out)
-    print(f"{len(results)} logs, {sum(len(r.windows) for r in results)} windows, {wall:.1f} s", file=out)
+    print(f"{len(results)} logs, {sum(len(r.windows) for r in results)} windows, {wall:.1f} s"
+          + (" (leave-one-flight-out)" if args.cv else ""), file=out)
     try:
         if args.json:
-            write_json_output(report(results, settings, wall), args.json)
+            doc = report(results, settings, wall)
+            if args.cv:
+                doc["settings"]["cv"] = True
+                doc.update(extra)
+            write_json_output(doc, args.json)
         if args.csv:
             write_csv(results, args.csv)
         if args.plot:
@@ -199,3 +257,21 @@ def run(args: argparse.Namespace) -> int:
         print(f"hilnav evaluate: cannot write output: {exc}", file=sys.stderr)
         return 1
     return 1 if failed_logs and not results else 0
+
+
+def print_cv(folds: list[dict[str, Any]], per_log: dict[str, dict[str, Any]], modes: tuple[str, ...],
+             out: Any) -> None:
+    """Each fold's fit (mode and bias walk chosen on the other logs) and the held-out log's ratios."""
+    print("leave-one-flight-out: each log with the fit on the others (alt_ratio/vz_ratio per mode)", file=out)
+    print(f"  {'held-out log':<34s} {'fit':>14s}  " + " ".join(f"{m[:11]:>11s}" for m in [*modes, "autopilot"]),
+          file=out)
+    for fold in folds:
+        path = fold["held_out"]
+        fit = fold["fit"]
+        what = f"{fit['mode'][:5]} {fit['nav']['accel_bias_rw_mps2_sqrt_s']:.0e}" if fit else "(no fit)"
+        s = per_log.get(path, {})
+        cells = []
+        for m in [*modes, "autopilot"]:
+            e = s.get(m)
+            cells.append(f"{_f(e['alt_ratio'], 5)}/{_f(e['vz_ratio'], 4).strip():<5s}" if e else f"{'-':>11s}")
+        print(f"  {Path(path).name[-34:]:<34s} {what:>14s}  " + " ".join(f"{c:>11s}" for c in cells), file=out)

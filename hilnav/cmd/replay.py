@@ -99,7 +99,7 @@ def _identified(log: Any, nav: NavConfig) -> tuple[NavConfig, str]:
     (hilnav.calib.fromlog); the config itself, and why, when the design is refused."""
     from hilnav.calib.fromlog import apply_noise, identify_log
 
-    found = identify_log(log.samples, nav.still_gyro_radps)
+    found = identify_log(log.samples, nav)
     try:
         out = apply_noise(nav, found)
     except ValueError as exc:

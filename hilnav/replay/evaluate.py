@@ -18,13 +18,21 @@ and the copy runs on through the window without its fixes (and 1 s past it, so t
 fix lies inside its output). The result is bit for bit that of a separate replay, at a fraction of
 the cost.
 
+What ``--noise auto`` learns of a log (:func:`hilnav.calib.fromlog.nav_from_log`) it learns *causally*,
+from the samples before the log's first window only (:func:`log_before`): no window is judged with a
+model that has seen its own GPS or anything after it, as in the service, which knows only the past.
+
 The summary ratios are geometric means over all windows of (the mode's rms ÷ the baseline's rms).
+``within_1sigma`` is, per mode, the fraction of the removed fixes whose error lies within the
+estimator's own ±1σ at that instant (altitude, and vertical velocity where the fix has one): 0.68 for
+an honest Gaussian 1σ.
 """
 
 from __future__ import annotations
 
 import bisect
 import copy
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -36,6 +44,7 @@ import numpy as np
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
 from hilnav.replay.logdata import LogData, Sample, median_rate_hz
+from hilnav.replay.run import mode_config
 from hilnav.samples import BaroSample, GpsFix
 
 #: the stretch before a window where GPS must be healthy and over which the baro+offset baseline is learnt
@@ -244,6 +253,9 @@ class Trace:
     alt_m: np.ndarray
     vz_down_mps: np.ndarray
     error: str | None = None
+    #: the estimator's own 1σ of each row (NaN where it gave none)
+    alt_std_m: np.ndarray | None = None
+    vz_std_mps: np.ndarray | None = None
 
     def at(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.t_s.size == 0:
@@ -251,6 +263,14 @@ class Trace:
             return nan, nan.copy()
         return (np.interp(t_s, self.t_s, self.alt_m, left=np.nan, right=np.nan),
                 np.interp(t_s, self.t_s, self.vz_down_mps, left=np.nan, right=np.nan))
+
+    def std_at(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The 1σ of altitude and vertical velocity at ``t_s`` (interpolated like :meth:`at`)."""
+        if self.t_s.size == 0 or self.alt_std_m is None or self.vz_std_mps is None:
+            nan = np.full(np.shape(t_s), np.nan)
+            return nan, nan.copy()
+        return (np.interp(t_s, self.t_s, self.alt_std_m, left=np.nan, right=np.nan),
+                np.interp(t_s, self.t_s, self.vz_std_mps, left=np.nan, right=np.nan))
 
 
 def _failed(msg: str) -> Trace:
@@ -267,7 +287,8 @@ def _outage_copy(est: Estimator, samples: Sequence[Sample], i: int, a: float, b:
     rows: list[float] = []
     if fork.vc is not None:  # the state at the last IMU step before the window: a fix at its very start
         t_last, h_last, v_last = fork.raw_state()[:3]  # lies inside the output, not before it
-        rows.extend((t_last, h_last, -v_last))
+        var_h, var_v = fork.vc.output_var()
+        rows.extend((t_last, h_last, -v_last, var_h, var_v))
     end = b + TAIL_S
     update = fork.update
     n = len(samples)
@@ -281,13 +302,15 @@ def _outage_copy(est: Estimator, samples: Sequence[Sample], i: int, a: float, b:
             continue
         if update(s) and fork.vc is not None:
             vc = fork.vc
-            rows.extend((t, vc.h, -vc.v))
-    arr = np.array(rows, dtype=float).reshape(-1, 3)
+            var_h, var_v = vc.output_var()
+            rows.extend((t, vc.h, -vc.v, var_h, var_v))
+    arr = np.array(rows, dtype=float).reshape(-1, 5)
     if arr.size == 0:
         return _failed("no navigation solution in the window (still aligning?)")
     if not np.all(np.isfinite(arr)):
         return Trace(arr[:, 0], arr[:, 1], arr[:, 2], "the estimate went non-finite")
-    return Trace(arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy())
+    std = np.sqrt(np.maximum(arr[:, 3:5], 0.0))
+    return Trace(arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy(), None, std[:, 0].copy(), std[:, 1].copy())
 
 
 def run_windows(samples: Sequence[Sample], cfg: NavConfig, windows: Sequence[tuple[float, float]],
@@ -363,12 +386,28 @@ class LogResult:
         return out
 
 
+def within_1sigma_counts(alt_err_m: np.ndarray, vz_err_mps: np.ndarray, alt_std_m: np.ndarray,
+                         vz_std_mps: np.ndarray) -> dict[str, int]:
+    """How many of a window's removed fixes have an error within the estimator's own ±1σ, of how many
+    that have both (altitude; vertical velocity where the fix has one): the summary's ``within_1sigma``."""
+    ok_a = np.isfinite(alt_err_m) & np.isfinite(alt_std_m)
+    ok_v = np.isfinite(vz_err_mps) & np.isfinite(vz_std_mps)
+    return {"alt_n": int(np.sum(ok_a)), "alt_within": int(np.sum(np.abs(alt_err_m[ok_a]) <= alt_std_m[ok_a])),
+            "vz_n": int(np.sum(ok_v)), "vz_within": int(np.sum(np.abs(vz_err_mps[ok_v]) <= vz_std_mps[ok_v]))}
+
+
 def _err_rms(est_alt: np.ndarray, est_vz: np.ndarray, alt: np.ndarray, vz: np.ndarray) -> dict[str, float | None]:
     ok = np.isfinite(vz)
     return {"alt_rms_m": rms(est_alt - alt), "vz_rms_mps": rms((est_vz - vz)[ok]) if np.any(ok) else None}
 
 
 Configure = Callable[[LogData, NavConfig, Sequence[str]], tuple[dict[str, "NavConfig | str"], dict[str, Any]]]
+
+
+def log_before(log: LogData, t_s: float) -> LogData:
+    """``log`` with only its samples before ``t_s`` (absolute): what an estimator knows at that time."""
+    times = [x.t_s for x in log.samples]
+    return dataclasses.replace(log, samples=log.samples[:bisect.bisect_left(times, t_s)])
 
 
 def evaluate_log(log: LogData, settings: EvalSettings, configure: Configure | None = None) -> LogResult:
@@ -393,9 +432,10 @@ def evaluate_log(log: LogData, settings: EvalSettings, configure: Configure | No
             notes.append("no window qualifies (airborne, steady GPS, no glitch)")
     noise: dict[str, Any] = {}
     if configure is None:
-        configs = {m: _with_mode(settings.nav, m) for m in settings.modes}
-    else:
-        configs, noise = configure(log, settings.nav, settings.modes)
+        configs = {m: with_mode(settings.nav, m) for m in settings.modes}
+    else:  # learnt causally: from the log up to its first window only (the module docstring)
+        configs, noise = configure(log_before(log, windows[0][0] if windows else math.inf), settings.nav,
+                                   settings.modes)
     traces: dict[str, list[Trace]] = {}
     for m, cfg in configs.items():
         if isinstance(cfg, str):
@@ -425,6 +465,8 @@ def evaluate_log(log: LogData, settings: EvalSettings, configure: Configure | No
                 entry = {"alt_rms_m": None, "vz_rms_mps": None, "error": tr.error}
             elif entry["alt_rms_m"] is None:
                 entry["error"] = "no estimate at every removed fix"
+            else:
+                entry.update(within_1sigma_counts(ea - ga, ev - gv, *tr.std_at(gt)))
             modes[m] = entry
             errors[m] = ea - ga
             vz_errors[m] = ev - gv
@@ -514,9 +556,10 @@ def pooled_table3(logs: Sequence[LogResult]) -> dict[str, Any]:
     return experiment.table3(modes, sorted(refused.items()))
 
 
-def _with_mode(nav: NavConfig, mode: str) -> NavConfig | str:
+def with_mode(nav: NavConfig, mode: str) -> NavConfig | str:
+    """``nav`` in ``mode`` with its gains resolved (replay.run.mode_config), or why the mode refuses it."""
     try:
-        return nav.with_(mode=mode)
+        return mode_config(nav, mode)
     except ValueError as exc:
         return f"the config is refused in this mode: {exc}"
 
@@ -537,6 +580,7 @@ def summary(logs: Sequence[LogResult], modes: Sequence[str]) -> dict[str, dict[s
         vz: list[float] = []
         failed = 0
         n = 0
+        within = {"alt_n": 0, "alt_within": 0, "vz_n": 0, "vz_within": 0}
         for lg in logs:
             for w in lg.windows:
                 e = w.autopilot if name == "autopilot" else w.modes.get(name)
@@ -552,10 +596,16 @@ def summary(logs: Sequence[LogResult], modes: Sequence[str]) -> dict[str, dict[s
                     alt.append(ea / base_a)
                 if ev is not None and base_v:
                     vz.append(ev / base_v)
+                for key in within:
+                    within[key] += int(e.get(key) or 0)
         if name == "autopilot" and n == 0:
             continue
         out[name] = {"alt_ratio": _geomean(alt), "vz_ratio": _geomean(vz), "windows": n,
                      "alt_windows": len(alt), "vz_windows": len(vz), "failed": failed}
+        if name != "autopilot":  # the autopilot's log carries no 1σ
+            out[name]["within_1sigma"] = {
+                "alt": within["alt_within"] / within["alt_n"] if within["alt_n"] else None,
+                "vz": within["vz_within"] / within["vz_n"] if within["vz_n"] else None}
     return out
 
 
@@ -587,7 +637,6 @@ def report(logs: Sequence[LogResult], settings: EvalSettings, wall_s: float) -> 
 
 __all__ = [
     "EvalSettings", "LogResult", "Streams", "Trace", "WindowResult", "baro_derivative_vz_down",
-    "baro_offset_alt", "evaluate_log", "pooled_table3", "report", "run_windows", "select_windows",
-    "smoothed_baro_vz_up",
-    "summary", "takeoff_level_m", "window_ok",
+    "baro_offset_alt", "evaluate_log", "log_before", "pooled_table3", "report", "run_windows", "select_windows",
+    "smoothed_baro_vz_up", "summary", "takeoff_level_m", "window_ok", "with_mode", "within_1sigma_counts",
 ]

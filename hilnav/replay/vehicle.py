@@ -1,0 +1,222 @@
+"""A vehicle's model fitted from its own logs (``hilnav fit``), and leave-one-flight-out (``evaluate --cv``).
+
+**What is fitted.** A board's sensors and its airframe's vibration decide the noise model, so the fit
+starts from what :func:`hilnav.calib.fromlog.identify_log` finds in each log: the in-flight
+accelerometer noise, the baro's, the GPS altitude's (its correlation included) and velocity's; the
+fit keeps the median over the logs of each (a log that does not show one does not vote).
+
+The accelerometer bias's random walk is the exception. Its Allan fit (hilnav.calib.biaswalk) is the
+physical wander of the error the channel integrates, 0.003–0.05 m/s²/√s on the corpus, but a log holds
+only 100–200 s of GPS-valid flight, too little to pin K in one log (the rising part of the Allan curve
+starts at tens of seconds), and the residual it is read from also carries the receiver's velocity lag
+and manoeuvre effects the filter cannot separate from a bias. So the bias walk the filter runs with
+is chosen from a grid (:data:`RW_GRID`, a decade in half-decade steps around the Allan figures) by
+what it is for: the outage error. Each candidate runs every training log's outage windows (with the
+causal ``--noise auto`` a user gets on top), each window scores √(alt ratio · vz ratio) against the
+naive baselines, and the candidate and mode with the smallest geometric mean win. The Allan figure of
+each log is reported beside the choice.
+
+**Leave-one-flight-out.** For each log: the fit on the other logs only (their medians, their scores
+choose the bias walk and the mode), then that log evaluated with it. A log's own data never enters
+its fold's fit; :func:`fold_fit` is the one function both ``hilnav fit`` and the CV call, so a test can
+check that.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from hilnav.calib.fromlog import LogNoise, apply_noise, identify_log
+from hilnav.calib.model import NOISE_KEYS
+from hilnav.nav.config import NavConfig
+from hilnav.replay.evaluate import Configure, EvalSettings, LogResult, evaluate_log, summary, with_mode
+from hilnav.replay.logdata import LogData
+
+#: candidate random walks of the accelerometer bias (m/s²/√s)
+RW_GRID: tuple[float, ...] = (1e-4, 3e-4, 1e-3, 3e-3, 1e-2)
+#: a window a candidate fails on scores as if its error were this many times the baseline's
+FAILED_RATIO = 10.0
+
+#: the LogNoise fields that vote for each [nav] key (the median over the logs that show it)
+_VOTES: dict[str, str] = {
+    "accel_noise_mps2": "accel_flight_mps2",
+    "accel_rate_hz": "imu_rate_hz",
+    "baro_noise_m": "baro_noise_m",
+    "baro_rate_hz": "baro_rate_hz",
+    "gps_alt_noise_m": "gps_alt_noise_m",
+    "gps_vel_noise_mps": "gps_vel_noise_mps",
+}
+
+
+def window_score(alt_ratio: float | None, vz_ratio: float | None) -> float:
+    """log √(alt ratio · vz ratio): altitude and vertical velocity counted alike; a failure is FAILED_RATIO."""
+    a = alt_ratio if alt_ratio is not None and alt_ratio > 0 else FAILED_RATIO
+    v = vz_ratio if vz_ratio is not None and vz_ratio > 0 else FAILED_RATIO
+    return 0.5 * (math.log(a) + math.log(v))
+
+
+def log_scores(result: LogResult, modes: Sequence[str]) -> dict[str, list[float]]:
+    """Each mode's window scores on one evaluated log."""
+    out: dict[str, list[float]] = {m: [] for m in modes}
+    for w in result.windows:
+        base_a = w.baselines["baro_offset"]["alt_rms_m"]
+        base_v = w.baselines["baro_derivative"]["vz_rms_mps"]
+        for m in modes:
+            e = w.modes[m]
+            ra = e["alt_rms_m"] / base_a if e.get("alt_rms_m") is not None and base_a else None
+            rv = e["vz_rms_mps"] / base_v if e.get("vz_rms_mps") is not None and base_v else None
+            out[m].append(window_score(ra, rv))
+    return out
+
+
+def causal_configure(per_mode: dict[str, NavConfig], identify: bool = True) -> Configure:
+    """An :func:`evaluate_log` configure: each mode's base config, with what ``--noise auto`` learns from
+    the log it is given when ``identify`` (evaluate_log hands it the samples before the first window);
+    without, each base as it is (``--noise config``)."""
+
+    def configure(log: LogData, nav: NavConfig, modes: Sequence[str]) -> tuple[dict[str, NavConfig | str],
+                                                                               dict[str, Any]]:
+        del nav  # each mode has its own base
+        out: dict[str, NavConfig | str] = {}
+        if not identify:
+            for m in modes:
+                out[m] = with_mode(per_mode[m], m)
+            return out, {}
+        found = identify_log(log.samples, per_mode[modes[0]])
+        for m in modes:
+            try:
+                out[m] = apply_noise(per_mode[m].with_(mode=m), found)
+            except ValueError as exc:
+                out[m] = f"the gains designed from the identified noise are refused: {exc}"
+        return out, found.as_json()
+
+    return configure
+
+
+@dataclass
+class Candidates:
+    """Every log's window scores under each bias-walk candidate: ``scores[k][i][mode]``, k the RW_GRID index."""
+
+    grid: tuple[float, ...]
+    scores: list[list[dict[str, list[float]]]]
+    wall_s: float
+
+
+def score_candidates(logs: Sequence[LogData], base: NavConfig, settings: EvalSettings,
+                     grid: Sequence[float] = RW_GRID, progress: Callable[[str], None] | None = None) -> Candidates:
+    """Run every candidate over every log (each log scored on its own: no log's score depends on another)."""
+    start = time.perf_counter()
+    scores: list[list[dict[str, list[float]]]] = []
+    for rw in grid:
+        nav = base.with_(accel_bias_rw_mps2_sqrt_s=rw)
+        per_mode = dict.fromkeys(settings.modes, nav)
+        row = []
+        for log in logs:
+            res = evaluate_log(log, settings, causal_configure(per_mode, settings.noise == "auto"))
+            row.append(log_scores(res, settings.modes))
+            if progress is not None:
+                progress(f"rw {rw:g}: {log.path}")
+        scores.append(row)
+    return Candidates(tuple(grid), scores, time.perf_counter() - start)
+
+
+@dataclass
+class VehicleFit:
+    """What ``hilnav fit`` writes: the [nav] keys, and how they were chosen."""
+
+    nav: dict[str, Any]  # the [nav] table (mode, gain_source, the noise keys)
+    rw_by_mode: dict[str, float]  # the bias walk each mode scored best with
+    score_by_mode: dict[str, float]  # its geometric-mean score (exp of the mean log score)
+    mode: str
+    logs: list[str]
+    allan_rw: list[float | None] = field(default_factory=list)  # each log's Allan figure (None: not shown)
+
+    def as_json(self) -> dict[str, Any]:
+        return dict(vars(self))
+
+
+def pooled_noise(found: Sequence[LogNoise], base: NavConfig) -> dict[str, float]:
+    """The median over the logs of each identified noise key (keys no log shows keep ``base``'s)."""
+    out: dict[str, float] = {}
+    for key, attr in _VOTES.items():
+        votes = [float(v) for f in found if (v := getattr(f, attr)) is not None and math.isfinite(v) and v > 0]
+        out[key] = statistics.median(votes) if votes else float(getattr(base, key))
+    return out
+
+
+def fold_fit(train: Sequence[int], logs: Sequence[LogData], found: Sequence[LogNoise], cands: Candidates,
+             base: NavConfig, modes: Sequence[str]) -> VehicleFit:
+    """The fit on the logs whose indices are in ``train`` (and on nothing else)."""
+    if not train:
+        raise ValueError("a fit needs at least one log")
+    noise = pooled_noise([found[i] for i in train], base)
+    rw_by_mode: dict[str, float] = {}
+    score_by_mode: dict[str, float] = {}
+    for m in modes:
+        best = None
+        for k, rw in enumerate(cands.grid):
+            vals = [x for i in train for x in cands.scores[k][i][m]]
+            if not vals:
+                continue
+            s = sum(vals) / len(vals)
+            if best is None or s < best[0]:
+                best = (s, rw)
+        rw_by_mode[m] = best[1] if best else base.accel_bias_rw_mps2_sqrt_s
+        score_by_mode[m] = math.exp(best[0]) if best else math.inf
+    mode = min(modes, key=lambda m: score_by_mode[m])
+    nav: dict[str, Any] = {"mode": mode, "gain_source": "noise", **noise,
+                           "accel_bias_rw_mps2_sqrt_s": rw_by_mode[mode]}
+    for key in NOISE_KEYS:  # the rest of the noise model stays the base's
+        nav.setdefault(key, getattr(base, key))
+    return VehicleFit(nav, rw_by_mode, score_by_mode, mode, [logs[i].path for i in train],
+                      [found[i].accel_bias_rw_mps2_sqrt_s for i in train])
+
+
+def mode_bases(fit: VehicleFit, base: NavConfig, modes: Sequence[str]) -> dict[str, NavConfig]:
+    """Each mode's config under a fit: the fit's [nav] keys with that mode's own best bias walk."""
+    nav = {k: v for k, v in fit.nav.items() if k != "mode"}
+    return {m: base.with_(**{**nav, "accel_bias_rw_mps2_sqrt_s": fit.rw_by_mode[m]}) for m in modes}
+
+
+def identify_all(logs: Sequence[LogData], base: NavConfig) -> list[LogNoise]:
+    return [identify_log(log.samples, base) for log in logs]
+
+
+def fit_vehicle(logs: Sequence[LogData], base: NavConfig, settings: EvalSettings,
+                progress: Callable[[str], None] | None = None) -> tuple[VehicleFit, Candidates]:
+    """``hilnav fit``: the fit on every given log."""
+    found = identify_all(logs, base)
+    cands = score_candidates(logs, base, settings, progress=progress)
+    return fold_fit(list(range(len(logs))), logs, found, cands, base, settings.modes), cands
+
+
+def cross_validate(logs: Sequence[LogData], base: NavConfig, settings: EvalSettings,
+                   progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Leave-one-flight-out: each log evaluated with the fit on the others (module docstring). The
+    ``evaluate --json`` layout, with ``settings.cv`` true, each fold's fit, and per-log ratios."""
+    start = time.perf_counter()
+    found = identify_all(logs, base)
+    cands = score_candidates(logs, base, settings, progress=progress)
+    results: list[LogResult] = []
+    folds: list[dict[str, Any]] = []
+    for i, log in enumerate(logs):
+        train = [j for j in range(len(logs)) if j != i]
+        fit = fold_fit(train, logs, found, cands, base, settings.modes) if train else None
+        bases = mode_bases(fit, base, settings.modes) if fit else dict.fromkeys(settings.modes, base)
+        res = evaluate_log(log, settings, causal_configure(bases, settings.noise == "auto"))
+        results.append(res)
+        folds.append({"held_out": log.path, "fit": fit.as_json() if fit else None})
+        if progress is not None:
+            progress(f"held out: {log.path}")
+    return {"results": results, "folds": folds, "summary": summary(results, settings.modes),
+            "per_log": {r.path: summary([r], settings.modes) for r in results},
+            "candidates_wall_s": cands.wall_s, "wall_s": time.perf_counter() - start}
+
+
+__all__ = ["RW_GRID", "Candidates", "VehicleFit", "cross_validate", "fit_vehicle", "fold_fit", "log_scores",
+           "mode_bases", "pooled_noise", "score_candidates", "window_score"]
