@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from hilnav.calib.barobias import BaroBias, difference_runs, fit_baro_bias
 from hilnav.calib.biaswalk import BiasWalk, fit_bias_walk, residual_blocks, vertical_specific_force
 from hilnav.calib.design import design_gains
 from hilnav.calib.model import NOISE_KEYS, NoiseModel
@@ -57,6 +58,8 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "gps_alt_noise_m": (0.1, 20.0),
     "gps_vel_noise_mps": (0.02, 5.0),
     "accel_bias_rw_mps2_sqrt_s": (1e-5, 0.1),
+    "baro_bias_sigma_m": (0.1, 20.0),
+    "baro_bias_tau_s": (5.0, 3600.0),
 }
 MIN_SAMPLES = 50
 #: the at-rest stretch ends this long before the baro shows the vehicle airborne
@@ -137,6 +140,10 @@ class LogNoise:
     #: the log's GPS-valid flight is too short to show it; its Allan fit beside it
     accel_bias_rw_mps2_sqrt_s: float | None = None
     accel_bias_walk: dict[str, Any] = field(default_factory=dict)
+    #: the baro's Gauss–Markov bias against GPS in flight (hilnav.calib.barobias), None when not shown
+    baro_bias_sigma_m: float | None = None
+    baro_bias_tau_s: float | None = None
+    baro_bias: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
     def as_json(self) -> dict[str, Any]:
@@ -160,7 +167,8 @@ def _arrays(samples: Sequence[object]) -> dict[str, np.ndarray]:
     }
 
 
-def _clip(name: str, value: float | None, notes: list[str]) -> float | None:
+def clip_identified(name: str, value: float | None, notes: list[str]) -> float | None:
+    """``value`` within BOUNDS[name] (a note says when it was moved), None when it is not a number."""
     if value is None or not math.isfinite(value):
         return None
     lo, hi = BOUNDS[name]
@@ -221,15 +229,19 @@ def identify_log(samples: Sequence[object], nav: NavConfig | None = None) -> Log
     vel = white_sigma(a["gv"][np.isfinite(a["gv"])], 11) if a["gv"].size else math.nan
     walk = _bias_walk(samples, a, level, imu_rate, nav)
     notes.extend(walk.notes)
-    rw = None if walk.rw_mps2_sqrt_s is None else _clip("accel_bias_rw_mps2_sqrt_s", walk.rw_mps2_sqrt_s, notes)
+    rw = clip_identified("accel_bias_rw_mps2_sqrt_s", walk.rw_mps2_sqrt_s, notes)
+    bb = _baro_bias(a, level)
+    notes.extend(bb.notes)
     return LogNoise(
         imu_rate_hz=imu_rate, baro_rate_hz=baro_rate, gps_rate_hz=gps_rate,
         accel_rest_mps2=rest, accel_flight_mps2=flight,
-        baro_noise_m=_clip("baro_noise_m", baro, notes),
+        baro_noise_m=clip_identified("baro_noise_m", baro, notes),
         gps_alt_fix_m=gps_fix, gps_alt_corr=corr,
-        gps_alt_noise_m=_clip("gps_alt_noise_m", gps_alt, notes), gps_alt_source=source,
-        gps_vel_noise_mps=_clip("gps_vel_noise_mps", vel, notes),
+        gps_alt_noise_m=clip_identified("gps_alt_noise_m", gps_alt, notes), gps_alt_source=source,
+        gps_vel_noise_mps=clip_identified("gps_vel_noise_mps", vel, notes),
         accel_bias_rw_mps2_sqrt_s=rw, accel_bias_walk=walk.as_json(),
+        baro_bias_sigma_m=clip_identified("baro_bias_sigma_m", bb.sigma_m, notes),
+        baro_bias_tau_s=clip_identified("baro_bias_tau_s", bb.tau_s, notes), baro_bias=bb.as_json(),
         notes=notes + ([] if accel is not None else ["accelerometer noise not identified"]),
     )
 
@@ -249,6 +261,14 @@ def _bias_walk(samples: Sequence[object], a: dict[str, np.ndarray], level_m: flo
     return fit_bias_walk(runs)
 
 
+def _baro_bias(a: dict[str, np.ndarray], level_m: float) -> BaroBias:
+    """The baro's bias against GPS over the log's airborne, GPS-valid flight (hilnav.calib.barobias)."""
+    def airborne_at(t: np.ndarray) -> np.ndarray:
+        return np.asarray(np.interp(t, a["bt"], a["ba"], left=np.nan, right=np.nan) >= level_m + AIRBORNE_M)
+
+    return fit_baro_bias(difference_runs(a["gt"], a["ga"], a["bt"], a["ba"], airborne_at))
+
+
 def apply_noise(nav: NavConfig, found: LogNoise) -> NavConfig:
     """``nav`` with the identified noise keys (those found; the rest kept) and its GPS-valid gains
     C1, C2, C3 designed from them (:func:`hilnav.calib.design.design_gains`); the outage (KF) set is
@@ -257,7 +277,7 @@ def apply_noise(nav: NavConfig, found: LogNoise) -> NavConfig:
     changes: dict[str, Any] = {}
     # the in-flight figure only: the at-rest noise (~0.02-0.2 m/s² here) is no model of the vibration the
     # filter has to weigh in flight (0.3-9 m/s² on the corpus), so without a flight stretch the config's stays
-    accel = _clip("accel_noise_mps2", found.accel_flight_mps2, found.notes)
+    accel = clip_identified("accel_noise_mps2", found.accel_flight_mps2, found.notes)
     if accel is not None and math.isfinite(found.imu_rate_hz) and 1.0 <= found.imu_rate_hz <= 10000.0:
         changes["accel_noise_mps2"] = accel
         changes["accel_rate_hz"] = found.imu_rate_hz

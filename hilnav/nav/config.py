@@ -59,6 +59,12 @@ class NavConfig:
     accel_rate_hz: float = 50.0
     accel_bias_sigma_mps2: float = 1e-3  # initial uncertainty of the vertical accel bias
     accel_bias_rw_mps2_sqrt_s: float = 1e-5  # random walk of the accel bias (PSD sqrt)
+    # [H] online adaptation of that random walk from the GPS-aided corrections of the bias (innovation-based
+    # adaptive estimation, Mohamed & Schwarz 1999: Q ≈ mean of Δx·Δxᵀ) over the last accel_bias_adapt_n GPS
+    # epochs, the walk bounded to [rw / b, rw · b] (b = accel_bias_adapt_bound) around the configured one;
+    # 0 = off. One filter only (the study's batches keep Q fixed)
+    accel_bias_adapt_n: int = 0
+    accel_bias_adapt_bound: float = 10.0
     baro_noise_m: float = 0.11  # white noise, 1 sigma per sample
     # the baro's Gauss-Markov bias against GPS (SPEC §3): GPS - baro wanders by metres over minutes on the
     # corpus; of two candidates (1 m / 60 s, 0.5 m / 30 s) this one did better there (docs/replay.md)
@@ -145,6 +151,13 @@ class NavConfig:
                              )
         if not 1.0 <= self.noise_adapt_bound <= 100.0:
             raise ValueError(f"noise_adapt_bound must be within [1, 100], got {self.noise_adapt_bound!r}")
+        if not (isinstance(self.accel_bias_adapt_n, int) and 0 <= self.accel_bias_adapt_n <= 10000):
+            raise ValueError("accel_bias_adapt_n must be an integer within [0, 10000] (0 = off), "
+                             f"got {self.accel_bias_adapt_n!r}")
+        if not 1.0 <= self.accel_bias_adapt_bound <= 100.0:
+            raise ValueError(f"accel_bias_adapt_bound must be within [1, 100], got {self.accel_bias_adapt_bound!r}")
+        if self.accel_bias_adapt_n and self.accel_bias_rw_mps2_sqrt_s <= 0:
+            raise ValueError("accel_bias_adapt_n needs accel_bias_rw_mps2_sqrt_s > 0 (the walk it adapts around)")
         if not self.baro_offset_tau_s <= 3600.0:
             raise ValueError(f"baro_offset_tau_s must be within [0, 3600] s (0 = off), got {self.baro_offset_tau_s!r}")
         if not -90.0 <= self.lat_deg <= 90.0:

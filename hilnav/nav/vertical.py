@@ -101,6 +101,10 @@ def _params(cfg: NavConfig) -> dict[str, Any]:
         # [H] online measurement-noise adaptation by covariance matching (0 = off)
         "adapt_n": cfg.noise_adapt_n,
         "adapt_bound": cfg.noise_adapt_bound,
+        # [H] online adaptation of qab (VerticalChannel._adapt_bias_walk; 0 = off)
+        "qab0": cfg.accel_bias_rw_mps2_sqrt_s**2,
+        "bias_adapt_n": cfg.accel_bias_adapt_n,
+        "bias_adapt_bound": cfg.accel_bias_adapt_bound,
         "p0": (cfg.init_alt_sigma_m**2, cfg.init_vz_sigma_mps**2, cfg.accel_bias_sigma_mps2**2,
                cfg.baro_bias_sigma_m**2),
     }
@@ -188,6 +192,11 @@ class VerticalChannel:
             "baro": collections.deque(maxlen=max(1, params["adapt_n"])),
             "gps": collections.deque(maxlen=max(1, params["adapt_n"])),
         }
+        # the bias walk's adaptation ([H], _adapt_bias_walk): (Δab², Δt) per GPS epoch, and the bias and
+        # time at the last accepted epoch
+        self._bias_steps: collections.deque[tuple[float, float]] = collections.deque(
+            maxlen=max(1, params["bias_adapt_n"]))
+        self._bias_ref: tuple[float, float] | None = None
         self._reset_bias: Any = False  # a baro re-acquisition moves the baro bias (GPS valid and accepted)
         # diagnostics of the last updates
         self.baro_innov_m: Any = zero * 1.0
@@ -593,6 +602,41 @@ class VerticalChannel:
     def gps_update(self, alt_m: Any, vz_up_mps: Any = None, alt_sigma_m: Any = None,
                    vz_sigma_mps: Any = None, h_at_sample_m: Any = None, v_at_sample_mps: Any = None,
                    resumed: bool = False) -> None:
+        """A valid GPS epoch (:meth:`_gps_update`), then the bias walk's adaptation when it is on."""
+        self._gps_update(alt_m, vz_up_mps, alt_sigma_m, vz_sigma_mps, h_at_sample_m, v_at_sample_mps, resumed)
+        if self.p["bias_adapt_n"] > 0 and not self.is_batch:
+            self._adapt_bias_walk(resumed)
+
+    def _adapt_bias_walk(self, resumed: bool) -> None:
+        """[H] Innovation-based adaptive estimation of the bias walk (Mohamed & Schwarz 1999, J. Geodesy 73,
+        eq. 30 without its steady-state terms: Q̂ = (1/N) Σ Δx Δxᵀ over the last N state corrections). For
+        the bias the process is a pure walk (its row of Φ is the identity), so the sum of its corrections
+        between two GPS epochs, every sensor's, has E[Δab²] = q_ab·Δt when q_ab is right; the mean over the
+        last ``accel_bias_adapt_n`` epochs of Δab² over that of Δt is the estimate, bounded to [q0 / b²,
+        q0 · b²] (b = accel_bias_adapt_bound) around the configured q0. Intervals over an outage (longer
+        than 2 s) or through a reset of the filter are not used: they are not one step of the walk."""
+        t = self.t_s
+        ab = float(self.ab)
+        ref = self._bias_ref
+        self._bias_ref = (t, ab)
+        if ref is None or resumed or self._was_reset:
+            return
+        dt = t - ref[0]
+        d = ab - ref[1]
+        if not (0.0 < dt <= 2.0 and math.isfinite(d)):
+            return
+        steps = self._bias_steps
+        steps.append((d * d, dt))
+        if len(steps) < self.p["bias_adapt_n"]:
+            return
+        q = sum(x for x, _ in steps) / sum(y for _, y in steps)
+        b2 = self.p["bias_adapt_bound"] ** 2
+        q0 = self.p["qab0"]
+        self.p["qab"] = min(max(q, q0 / b2), q0 * b2)
+
+    def _gps_update(self, alt_m: Any, vz_up_mps: Any = None, alt_sigma_m: Any = None,
+                    vz_sigma_mps: Any = None, h_at_sample_m: Any = None, v_at_sample_mps: Any = None,
+                    resumed: bool = False) -> None:
         """A valid GPS epoch (SPEC §6 step 5): z = [h - h_GPS, v - v_GPS] as two sequential scalar
         updates, Joseph form: the velocity innovation is taken after the altitude's correction (the
         velocity at the fix's time moved by the same correction), which makes the pair the joint update

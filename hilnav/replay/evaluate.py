@@ -23,9 +23,10 @@ from the samples before the log's first window only (:func:`log_before`): no win
 model that has seen its own GPS or anything after it, as in the service, which knows only the past.
 
 The summary ratios are geometric means over all windows of (the mode's rms ÷ the baseline's rms).
-``within_1sigma`` is, per mode, the fraction of the removed fixes whose error lies within the
-estimator's own ±1σ at that instant (altitude, and vertical velocity where the fix has one): 0.68 for
-an honest Gaussian 1σ.
+``within_1sigma`` is, per mode, the fraction of the removed fixes whose error lies within ±1σ at that
+instant (altitude, and vertical velocity where the fix has one): 0.68 for an honest Gaussian 1σ. The
+fix is itself noisy, so the σ is that of the difference: the estimator's own 1σ and the fix's (the
+receiver's accuracy, or the config's GPS noise, as the filter takes it) in quadrature.
 """
 
 from __future__ import annotations
@@ -115,6 +116,9 @@ class Streams:
     gps_t_s: np.ndarray
     gps_alt_m: np.ndarray
     gps_vz_down_mps: np.ndarray
+    #: the receiver's own 1σ of each fix (NaN where it gives none)
+    gps_alt_std_m: np.ndarray
+    gps_vz_std_mps: np.ndarray
 
     @classmethod
     def of(cls, samples: Sequence[Sample]) -> Streams:
@@ -129,7 +133,20 @@ class Streams:
             bt[order], ba[order], gt[gorder],
             np.array([f.alt_msl_m for f in fixes], dtype=float)[gorder],
             np.array([f.vz_down_mps for f in fixes], dtype=float)[gorder],
+            np.array([f.alt_std_m for f in fixes], dtype=float)[gorder],
+            np.array([f.vz_std_mps for f in fixes], dtype=float)[gorder],
         )
+
+    def reference_std(self, win: slice, cfg: NavConfig) -> tuple[np.ndarray, np.ndarray]:
+        """The 1σ of the fixes in ``win`` as ``cfg``'s filter models them (the receiver's accuracy where it
+        gives one and the config takes it, floored; the config's noise otherwise)."""
+        alt_own, vz_own = self.gps_alt_std_m[win], self.gps_vz_std_mps[win]
+        alt = np.full(alt_own.shape, cfg.gps_alt_noise_m)
+        vz = np.full(vz_own.shape, max(cfg.gps_vel_noise_mps, cfg.gps_vel_noise_floor_mps))
+        if cfg.use_receiver_accuracy:
+            alt = np.where(np.isfinite(alt_own), np.maximum(alt_own, cfg.gps_alt_noise_floor_m), alt)
+            vz = np.where(np.isfinite(vz_own) & (vz_own > vz), vz_own, vz)
+        return alt, vz
 
     def baro_at(self, t_s: np.ndarray) -> np.ndarray:
         if self.baro_t_s.size == 0:
@@ -388,8 +405,10 @@ class LogResult:
 
 def within_1sigma_counts(alt_err_m: np.ndarray, vz_err_mps: np.ndarray, alt_std_m: np.ndarray,
                          vz_std_mps: np.ndarray) -> dict[str, int]:
-    """How many of a window's removed fixes have an error within the estimator's own ±1σ, of how many
-    that have both (altitude; vertical velocity where the fix has one): the summary's ``within_1sigma``."""
+    """How many of a window's removed fixes have an error within ±1σ, of how many that have both
+    (altitude; vertical velocity where the fix has one): the summary's ``within_1sigma``. The error is
+    against the fix, so the σ is that of the difference: the estimator's own and the fix's, as the
+    filter models it, in quadrature (evaluate_log)."""
     ok_a = np.isfinite(alt_err_m) & np.isfinite(alt_std_m)
     ok_v = np.isfinite(vz_err_mps) & np.isfinite(vz_std_mps)
     return {"alt_n": int(np.sum(ok_a)), "alt_within": int(np.sum(np.abs(alt_err_m[ok_a]) <= alt_std_m[ok_a])),
@@ -449,8 +468,9 @@ def evaluate_log(log: LogData, settings: EvalSettings, configure: Configure | No
         win = st.fixes_in(a, b)
         gt, ga, gv = st.gps_t_s[win], st.gps_alt_m[win], st.gps_vz_down_mps[win]
         bo = baro_offset_alt(st, a, b)  # learnt before the window: the protocol's gap is not used
+        sel = np.ones(gt.size, dtype=bool)
         if gaps is not None:  # the reference: the fixes removed in the protocol's outages only
-            sel = np.zeros(gt.size, dtype=bool)
+            sel[:] = False
             for g0, g1 in gaps[k]:
                 sel |= (gt >= g0) & (gt < g1)
             gt, ga, gv, bo = gt[sel], ga[sel], gv[sel], bo[sel]
@@ -466,7 +486,12 @@ def evaluate_log(log: LogData, settings: EvalSettings, configure: Configure | No
             elif entry["alt_rms_m"] is None:
                 entry["error"] = "no estimate at every removed fix"
             else:
-                entry.update(within_1sigma_counts(ea - ga, ev - gv, *tr.std_at(gt)))
+                cfg = configs[m]
+                assert not isinstance(cfg, str)  # a refused mode's trace carries its error
+                ref_a, ref_v = st.reference_std(win, cfg)
+                std_a, std_v = tr.std_at(gt)
+                entry.update(within_1sigma_counts(ea - ga, ev - gv, np.hypot(std_a, ref_a[sel]),
+                                                  np.hypot(std_v, ref_v[sel])))
             modes[m] = entry
             errors[m] = ea - ga
             vz_errors[m] = ev - gv

@@ -31,6 +31,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from hilnav.calib.barobias import pooled_baro_bias
 from hilnav.calib.fromlog import LogNoise, apply_noise, identify_log
 from hilnav.calib.model import NOISE_KEYS
 from hilnav.nav.config import NavConfig
@@ -125,6 +126,30 @@ def score_candidates(logs: Sequence[LogData], base: NavConfig, settings: EvalSet
     return Candidates(tuple(grid), scores, time.perf_counter() - start)
 
 
+def choose_walk(scores: Sequence[Sequence[float]]) -> int | None:
+    """The grid index to run with, from each candidate's window scores (the same windows, in the same
+    order, for every candidate): the largest walk whose mean score is within one standard error of the
+    best's (the one-standard-error rule, Breiman et al. 1984), the error of the mean of the paired
+    window differences. Between walks the training windows cannot tell apart, the larger is the one
+    nearer the walk the Allan analysis shows (3e-3..5e-2 m/s²/√s on the corpus) and the one whose 1σ
+    grows as the error does; a smaller one wins only where the windows say it does."""
+    means = [sum(v) / len(v) if v else math.inf for v in scores]
+    best = min(range(len(scores)), key=lambda k: means[k])
+    if not math.isfinite(means[best]):
+        return None
+    chosen = best
+    for k, v in enumerate(scores):
+        if k <= chosen or len(v) != len(scores[best]):
+            continue
+        d = [a - b for a, b in zip(v, scores[best], strict=True)]
+        n = len(d)
+        mean = sum(d) / n
+        se = statistics.stdev(d) / math.sqrt(n) if n > 1 else math.inf
+        if mean <= se:
+            chosen = k
+    return chosen
+
+
 @dataclass
 class VehicleFit:
     """What ``hilnav fit`` writes: the [nav] keys, and how they were chosen."""
@@ -135,6 +160,10 @@ class VehicleFit:
     mode: str
     logs: list[str]
     allan_rw: list[float | None] = field(default_factory=list)  # each log's Allan figure (None: not shown)
+    #: what the logs show of the baro's bias against GPS, pooled (hilnav.calib.barobias): a diagnostic.
+    #: The filter keeps the config's baro-bias model: the one the logs show (σ_b ≈ 2.8 m, τ_b ≥ 60 s on
+    #: the corpus) makes the outage error worse under leave-one-flight-out (docs/calibration.md)
+    baro_bias: dict[str, Any] = field(default_factory=dict)
 
     def as_json(self) -> dict[str, Any]:
         return dict(vars(self))
@@ -158,23 +187,20 @@ def fold_fit(train: Sequence[int], logs: Sequence[LogData], found: Sequence[LogN
     rw_by_mode: dict[str, float] = {}
     score_by_mode: dict[str, float] = {}
     for m in modes:
-        best = None
-        for k, rw in enumerate(cands.grid):
-            vals = [x for i in train for x in cands.scores[k][i][m]]
-            if not vals:
-                continue
-            s = sum(vals) / len(vals)
-            if best is None or s < best[0]:
-                best = (s, rw)
-        rw_by_mode[m] = best[1] if best else base.accel_bias_rw_mps2_sqrt_s
-        score_by_mode[m] = math.exp(best[0]) if best else math.inf
+        k = choose_walk([[x for i in train for x in cands.scores[k][i][m]] for k in range(len(cands.grid))])
+        if k is None:
+            rw_by_mode[m], score_by_mode[m] = base.accel_bias_rw_mps2_sqrt_s, math.inf
+            continue
+        vals = [x for i in train for x in cands.scores[k][i][m]]
+        rw_by_mode[m], score_by_mode[m] = cands.grid[k], math.exp(sum(vals) / len(vals))
     mode = min(modes, key=lambda m: score_by_mode[m])
     nav: dict[str, Any] = {"mode": mode, "gain_source": "noise", **noise,
                            "accel_bias_rw_mps2_sqrt_s": rw_by_mode[mode]}
     for key in NOISE_KEYS:  # the rest of the noise model stays the base's
         nav.setdefault(key, getattr(base, key))
     return VehicleFit(nav, rw_by_mode, score_by_mode, mode, [logs[i].path for i in train],
-                      [found[i].accel_bias_rw_mps2_sqrt_s for i in train])
+                      [found[i].accel_bias_rw_mps2_sqrt_s for i in train],
+                      pooled_baro_bias([found[i].baro_bias for i in train]).as_json())
 
 
 def mode_bases(fit: VehicleFit, base: NavConfig, modes: Sequence[str]) -> dict[str, NavConfig]:
@@ -218,5 +244,6 @@ def cross_validate(logs: Sequence[LogData], base: NavConfig, settings: EvalSetti
             "candidates_wall_s": cands.wall_s, "wall_s": time.perf_counter() - start}
 
 
-__all__ = ["RW_GRID", "Candidates", "VehicleFit", "cross_validate", "fit_vehicle", "fold_fit", "log_scores",
+__all__ = ["RW_GRID", "Candidates", "VehicleFit", "choose_walk", "cross_validate", "fit_vehicle", "fold_fit",
+           "log_scores",
            "mode_bases", "pooled_noise", "score_candidates", "window_score"]

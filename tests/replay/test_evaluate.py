@@ -31,7 +31,8 @@ LOG171 = Path(__file__).resolve().parents[3] / "shared" / "data" / "log171.bin"
 
 
 def _streams(bt: np.ndarray, ba: np.ndarray, gt: np.ndarray, ga: np.ndarray, gv: np.ndarray) -> Streams:
-    return Streams(bt, ba, gt, ga, gv)
+    nan = np.full(np.shape(gt), np.nan)
+    return Streams(bt, ba, gt, ga, gv, nan, nan.copy())
 
 
 def test_baro_offset_baseline_by_hand() -> None:
