@@ -20,7 +20,8 @@ FLIGHTS: tuple[str, ...] = (
     "flights/pxf_copter_09-10-2014_30.BIN", "flights/pxf_copter_09-10-2014_31.BIN",
     "flights/pxf_copter_10-11-2014_103.BIN", "flights/pxf_copter_10-11-2014_104.BIN",
     "flights/pxf_copter_11-2-2015_112.BIN", "flights/pxf_copter_14-11-2014_118.BIN",
-    "flights/pxf_copter_26-11-2014_181.BIN", "flights/pxf_copter_6-11-2014_GPS_issues3.BIN",
+    "flights/pxf_copter_15-12-2014_16.BIN", "flights/pxf_copter_26-11-2014_181.BIN",
+    "flights/pxf_copter_6-11-2014_GPS_issues3.BIN",
     "flights/pxf_copter_8-10-2014_10.BIN", "log171.bin",
 )
 #: float results of the replays are deterministic on one machine; across machines numpy's SIMD paths may
@@ -36,6 +37,9 @@ REPLAY_RTOL = 1e-6
 STUDY_RTOL = 1e-6
 STUDY_ATOL = 1e-8
 
+#: what a fit's golden does not compare: timings, and the paths of the logs (the data folder's place)
+_TIMING_AND_PATHS = frozenset({"elapsed_s", "wall_s", "path", "speed", "paths", "candidates_wall_s"})
+
 #: The golden outputs. ``ci=False``: refreshed by ``hilnav docs --refresh`` only (too slow for the suite).
 GOLDENS: tuple[Golden, ...] = (
     Golden("montecarlo_short", ("montecarlo", "--runs", "8", "--seed", "1", "--duration-s", "600",
@@ -44,6 +48,13 @@ GOLDENS: tuple[Golden, ...] = (
                                "--json", "{json}"), ci=False, rtol=STUDY_RTOL, atol=STUDY_ATOL),
     Golden("evaluate_corpus", ("evaluate", *(f"{{data}}/{f}" for f in FLIGHTS), "--mode", "all",
                                "--no-progress", "--json", "{json}"), needs=FLIGHTS, rtol=REPLAY_RTOL),
+    # the README's headline: leave-one-flight-out, each log judged with the fit on the others
+    Golden("evaluate_corpus_cv", ("evaluate", "--cv", *(f"{{data}}/{f}" for f in FLIGHTS), "--mode", "all",
+                                  "--no-progress", "--json", "{json}"), needs=FLIGHTS, rtol=REPLAY_RTOL,
+           ignore=_TIMING_AND_PATHS),
+    # the shipped noise model, bias walk and mode: `hilnav fit` on the corpus (a test holds NavConfig to it)
+    Golden("fit_corpus", ("fit", *(f"{{data}}/{f}" for f in FLIGHTS), "-o", "-", "--no-progress",
+                          "--json", "{json}"), needs=FLIGHTS, rtol=REPLAY_RTOL, ignore=_TIMING_AND_PATHS),
     Golden("replay_log171", ("replay", "{data}/log171.bin", "--to", "215", "--outage", "120:150",
                              "--mode", "all", "--json", "{json}"), needs=("log171.bin",), rtol=REPLAY_RTOL),
     Golden("replay_log171_paper_experiment", ("replay", "{data}/log171.bin", "--preset", "paper-experiment",
@@ -263,24 +274,52 @@ def benchmarks(goldens: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def headline(goldens: Mapping[str, Any]) -> str:
-    """The README's results: real flights (evaluate) and the paper's study (Monte Carlo)."""
-    ev = goldens["evaluate_corpus"]["summary"]
-    mc = goldens["montecarlo_full"]
-    nwin = ev[_NAV.mode]["windows"]
+def _within(v: Mapping[str, Any]) -> str:
+    w = v.get("within_1sigma")
+    if not w or w.get("alt") is None:
+        return "—"
+    return f"{w['alt']:.2f} / {w['vz']:.2f}" if w.get("vz") is not None else f"{w['alt']:.2f} / —"
+
+
+def cv_table(goldens: Mapping[str, Any]) -> str:
+    """Leave-one-flight-out beside the in-sample run: ratios per mode, the share within ±1σ, the worst log."""
+    cv = goldens["evaluate_corpus_cv"]
+    ins = goldens["evaluate_corpus"]["summary"]
+    worst: dict[str, float] = {}
+    for per in cv["per_log"]:
+        for name, v in per["summary"].items():
+            if v.get("vz_ratio") is not None:
+                worst[name] = max(worst.get(name, 0.0), v["vz_ratio"])
     lines = [
-        f"**Real flights** (`hilnav evaluate`, {nwin} GPS outages of 25 s on 10 real logs, defaults): "
-        "rms error ÷ the naive baseline's, geometric mean (< 1 is better).",
-        "",
-        "| estimate | altitude (vs baro + offset) | vertical velocity (vs smoothed baro derivative) |",
-        "|---|---|---|",
+        "| estimate | held-out alt / vz | worst log's vz | within ±1σ alt / vz | in-sample alt / vz |",
+        "|---|---|---|---|---|",
     ]
-    for name, v in ev.items():
+    for name, v in cv["summary"].items():
         label = f"hilnav {name}" + (" (default)" if name == _NAV.mode else "")
         if name == "autopilot":
             label = "the autopilot's own EKF"
-        lines.append(f"| {label} | {_ratio(v['alt_ratio'])} | {_ratio(v['vz_ratio'])} |")
-    lines += [
+        i = ins.get(name, {})
+        lines.append(f"| {label} | {_ratio(v['alt_ratio'])} / {_ratio(v['vz_ratio'])} | "
+                     f"{_ratio(worst.get(name))} | {_within(v)} | "
+                     f"{_ratio(i.get('alt_ratio'))} / {_ratio(i.get('vz_ratio'))} |")
+    return "\n".join(lines)
+
+
+def headline(goldens: Mapping[str, Any]) -> str:
+    """The README's results: real flights judged leave-one-flight-out, and the paper's study (Monte Carlo)."""
+    cv = goldens["evaluate_corpus_cv"]
+    nwin = cv["summary"][_NAV.mode]["windows"]
+    nlogs = sum(1 for lg in cv["logs"] if lg["windows"])
+    mc = goldens["montecarlo_full"]
+    lines = [
+        f"**Real flights, judged on flights the fit has not seen** (`hilnav evaluate --cv`: {nwin} GPS outages "
+        f"of 25 s on the {nlogs} of {len(cv['logs'])} real logs that have one; each log evaluated with `hilnav fit` "
+        "on the other logs, plus what it learns of itself before its first outage). Rms error ÷ the naive "
+        "baseline's, geometric mean over the outages (< 1 is better): altitude against baro + offset, "
+        "vertical velocity against the smoothed baro derivative. *In-sample* is plain `hilnav evaluate` with "
+        "the shipped defaults, which are `hilnav fit` on these same logs: it is not a fair score.",
+        "",
+        cv_table(goldens),
         "",
         f"**The paper's simulation study** (`hilnav montecarlo`, {mc['runs']} runs, Table 1 noise): outage "
         "altitude rms.",
@@ -295,6 +334,7 @@ def headline(goldens: Mapping[str, Any]) -> str:
 
 TABLES: dict[str, TableFn] = {
     "headline": headline,
+    "cv_table": cv_table,
     "table2": table2,
     "exact_check": exact_check,
     "nees": nees,

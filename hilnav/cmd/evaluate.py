@@ -259,17 +259,17 @@ def run(args: argparse.Namespace) -> int:
     return 1 if failed_logs and not results else 0
 
 
-def print_cv(folds: list[dict[str, Any]], per_log: dict[str, dict[str, Any]], modes: tuple[str, ...],
+def print_cv(folds: list[dict[str, Any]], per_log: list[dict[str, Any]], modes: tuple[str, ...],
              out: Any) -> None:
     """Each fold's fit (mode and bias walk chosen on the other logs) and the held-out log's ratios."""
     print("leave-one-flight-out: each log with the fit on the others (alt_ratio/vz_ratio per mode)", file=out)
     print(f"  {'held-out log':<34s} {'fit':>14s}  " + " ".join(f"{m[:11]:>11s}" for m in [*modes, "autopilot"]),
           file=out)
-    for fold in folds:
-        path = fold["held_out"]
+    for fold, per in zip(folds, per_log, strict=True):
+        path = fold["path"]
         fit = fold["fit"]
         what = f"{fit['mode'][:5]} {fit['nav']['accel_bias_rw_mps2_sqrt_s']:.0e}" if fit else "(no fit)"
-        s = per_log.get(path, {})
+        s = per["summary"]
         cells = []
         for m in [*modes, "autopilot"]:
             e = s.get(m)

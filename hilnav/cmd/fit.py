@@ -38,7 +38,8 @@ def config_text(fit: Any, n_logs: int) -> str:
             f"{fit.nav['accel_bias_rw_mps2_sqrt_s']:g} m/s2/sqrt(s), outage score "
             f"{fit.score_by_mode[fit.mode]:.3f} (geometric mean of sqrt(alt ratio * vz ratio) over the windows)",
             "# judge it on flights it has not seen: hilnav evaluate --cv LOG..."]
-    return "\n".join(head) + "\n" + dumps_toml({"nav": fit.nav})
+    nav = {k: float(f"{v:.4g}") if isinstance(v, float) else v for k, v in fit.nav.items()}
+    return "\n".join(head) + "\n" + dumps_toml({"nav": nav})
 
 
 def run(args: argparse.Namespace) -> int:

@@ -25,16 +25,18 @@ MODES: tuple[str, ...] = ("constant", "tanh", "sinh", "kalman")
 @dataclass(frozen=True)
 class NavConfig:
     # --- the estimator mode (SPEC §6 table; "kalman" is hilnav's baro-bias-estimating reference) ---
-    mode: Mode = "sinh"
+    # the default is the mode with the best leave-one-flight-out score on the corpus (hilnav evaluate --cv,
+    # docs/replay.md); the paper's modes stay selectable, their scores beside it there
+    mode: Mode = "kalman"
     # --- gains while GPS is valid: designed from the noise below (the paper's set: the paper preset) ---
     # gain_source "manual": c1..c3 below; "tau": triple pole at tau_s (eq. 5); "noise": the steady-state
     # Kalman gains of the noise model below, designed where the config is assembled (hilnav.calib.design
     # .resolve_gains: the service's config loader, the study, replay) with the Dmax rule for the outage set
     gain_source: Literal["manual", "tau", "noise"] = "manual"
     tau_s: float = 100.0
-    c1: float = 0.8422
-    c2: float = 0.3703
-    c3: float = 8.724e-5
+    c1: float = 0.9344
+    c2: float = 0.4582
+    c3: float = 0.02844
     # --- the outage (KF) set of the adaptive laws (SPEC §5); 0 = from the Dmax rule ---
     c1_kf: float = 0.0
     c2_kf: float = 0.0
@@ -55,17 +57,22 @@ class NavConfig:
     noise_adapt_n: int = 0
     noise_adapt_bound: float = 4.0
     # --- sensor noise model (the corpus's medians; Table 1 in the paper preset; `hilnav calibrate`) ---
-    accel_noise_mps2: float = 0.3  # white noise, 1 sigma per sample at accel_rate_hz (in-flight vibration)
+    # the noise model below is `hilnav fit` on the corpus (the medians of what each flight shows; docs/replay.md)
+    accel_noise_mps2: float = 0.2953  # white noise, 1 sigma per sample at accel_rate_hz (in-flight vibration)
     accel_rate_hz: float = 50.0
-    accel_bias_sigma_mps2: float = 1e-3  # initial uncertainty of the vertical accel bias
-    accel_bias_rw_mps2_sqrt_s: float = 1e-5  # random walk of the accel bias (PSD sqrt)
+    # initial uncertainty of the vertical accel bias: the in-flight bias of these boards sits 0.05-0.3 m/s²
+    # off what the alignment leaves (ATT-rotated IMU against the GPS VZ derivative, docs/calibration.md)
+    accel_bias_sigma_mps2: float = 0.05
+    # random walk of the accel bias (PSD sqrt): chosen by `hilnav fit` among 1e-4..1e-2 by the outage score
+    # (the Allan analysis of the flights shows 3e-3..5e-2; hilnav.replay.vehicle says why it does not set it)
+    accel_bias_rw_mps2_sqrt_s: float = 3e-3
     # [H] online adaptation of that random walk from the GPS-aided corrections of the bias (innovation-based
     # adaptive estimation, Mohamed & Schwarz 1999: Q ≈ mean of Δx·Δxᵀ) over the last accel_bias_adapt_n GPS
     # epochs, the walk bounded to [rw / b, rw · b] (b = accel_bias_adapt_bound) around the configured one;
     # 0 = off. One filter only (the study's batches keep Q fixed)
     accel_bias_adapt_n: int = 0
     accel_bias_adapt_bound: float = 10.0
-    baro_noise_m: float = 0.11  # white noise, 1 sigma per sample
+    baro_noise_m: float = 0.1093  # white noise, 1 sigma per sample
     # the baro's Gauss-Markov bias against GPS (SPEC §3): GPS - baro wanders by metres over minutes on the
     # corpus; of two candidates (1 m / 60 s, 0.5 m / 30 s) this one did better there (docs/replay.md)
     baro_bias_sigma_m: float = 0.5
@@ -73,8 +80,8 @@ class NavConfig:
     baro_rate_hz: float = 10.0  # the rate baro_noise_m refers to (per sample): used by the noise design
     # used when the fix carries no accuracy (NMEA): the fix-to-fix sigma (~0.1 m) inflated by the
     # correlation of a consumer receiver's altitude error (x ~8: it wanders by metres over minutes)
-    gps_alt_noise_m: float = 0.8
-    gps_vel_noise_mps: float = 0.15
+    gps_alt_noise_m: float = 0.6607
+    gps_vel_noise_mps: float = 0.145
     gps_vel_noise_floor_mps: float = 0.05  # SPEC §7 [A]: floor under the GPS velocity variance
     gps_alt_noise_floor_m: float = 0.05  # floor under the receiver's own altitude accuracy (a UBX vAcc of 0)
     use_receiver_accuracy: bool = True  # take alt/vel sigma from the fix (UBX vAcc/sAcc) when present

@@ -16,6 +16,9 @@ causal ``--noise auto`` a user gets on top), each window scores √(alt ratio ·
 naive baselines, and the candidate and mode with the smallest geometric mean win. The Allan figure of
 each log is reported beside the choice.
 
+The choice is bounded below by physics (:func:`walk_floor`): never more than a decade under the
+smallest Allan figure of the logs fitted on.
+
 **Leave-one-flight-out.** For each log: the fit on the other logs only (their medians, their scores
 choose the bias walk and the mode), then that log evaluated with it. A log's own data never enters
 its fold's fit; :func:`fold_fit` is the one function both ``hilnav fit`` and the CV call, so a test can
@@ -126,6 +129,21 @@ def score_candidates(logs: Sequence[LogData], base: NavConfig, settings: EvalSet
     return Candidates(tuple(grid), scores, time.perf_counter() - start)
 
 
+#: the walk the filter runs with is at most this factor below the smallest the Allan analysis shows
+ALLAN_FLOOR_FACTOR = 0.1
+
+
+def walk_floor(allan_rw: Sequence[float | None]) -> float:
+    """The smallest walk a fit may choose: a decade below the smallest Allan figure of its logs (0 when
+    none shows one). The Allan figure is an upper estimate of the bias's walk (its residual also holds
+    the receiver's lag and manoeuvres, which the filter's windows reward ignoring), so the filter may run
+    with less; but a walk far below what every flight shows is a bias frozen against the physics, which
+    the windows of vibrating flights cannot tell from a moving one, and which a quiet flight pays for
+    (15-12-2014_16 held out: vz ratio 0.98 at 1e-4, 0.83 at 1e-3)."""
+    shown = [x for x in allan_rw if x is not None and math.isfinite(x) and x > 0]
+    return ALLAN_FLOOR_FACTOR * min(shown) if shown else 0.0
+
+
 def choose_walk(scores: Sequence[Sequence[float]]) -> int | None:
     """The grid index to run with, from each candidate's window scores (the same windows, in the same
     order, for every candidate): the largest walk whose mean score is within one standard error of the
@@ -158,7 +176,7 @@ class VehicleFit:
     rw_by_mode: dict[str, float]  # the bias walk each mode scored best with
     score_by_mode: dict[str, float]  # its geometric-mean score (exp of the mean log score)
     mode: str
-    logs: list[str]
+    paths: list[str]  # the logs fitted on
     allan_rw: list[float | None] = field(default_factory=list)  # each log's Allan figure (None: not shown)
     #: what the logs show of the baro's bias against GPS, pooled (hilnav.calib.barobias): a diagnostic.
     #: The filter keeps the config's baro-bias model: the one the logs show (σ_b ≈ 2.8 m, τ_b ≥ 60 s on
@@ -184,10 +202,13 @@ def fold_fit(train: Sequence[int], logs: Sequence[LogData], found: Sequence[LogN
     if not train:
         raise ValueError("a fit needs at least one log")
     noise = pooled_noise([found[i] for i in train], base)
+    floor = walk_floor([found[i].accel_bias_rw_mps2_sqrt_s for i in train])
+    allowed = [k for k, rw in enumerate(cands.grid) if rw >= floor] or list(range(len(cands.grid)))
     rw_by_mode: dict[str, float] = {}
     score_by_mode: dict[str, float] = {}
     for m in modes:
-        k = choose_walk([[x for i in train for x in cands.scores[k][i][m]] for k in range(len(cands.grid))])
+        sub = choose_walk([[x for i in train for x in cands.scores[k][i][m]] for k in allowed])
+        k = None if sub is None else allowed[sub]
         if k is None:
             rw_by_mode[m], score_by_mode[m] = base.accel_bias_rw_mps2_sqrt_s, math.inf
             continue
@@ -236,14 +257,27 @@ def cross_validate(logs: Sequence[LogData], base: NavConfig, settings: EvalSetti
         bases = mode_bases(fit, base, settings.modes) if fit else dict.fromkeys(settings.modes, base)
         res = evaluate_log(log, settings, causal_configure(bases, settings.noise == "auto"))
         results.append(res)
-        folds.append({"held_out": log.path, "fit": fit.as_json() if fit else None})
+        folds.append({"path": log.path, "fit": fit.as_json() if fit else None})
         if progress is not None:
             progress(f"held out: {log.path}")
     return {"results": results, "folds": folds, "summary": summary(results, settings.modes),
-            "per_log": {r.path: summary([r], settings.modes) for r in results},
+            "per_log": [{"path": r.path, "summary": summary([r], settings.modes)} for r in results],
             "candidates_wall_s": cands.wall_s, "wall_s": time.perf_counter() - start}
 
 
-__all__ = ["RW_GRID", "Candidates", "VehicleFit", "choose_walk", "cross_validate", "fit_vehicle", "fold_fit",
-           "log_scores",
-           "mode_bases", "pooled_noise", "score_candidates", "window_score"]
+__all__ = [
+    "ALLAN_FLOOR_FACTOR",
+    "RW_GRID",
+    "Candidates",
+    "VehicleFit",
+    "choose_walk",
+    "cross_validate",
+    "fit_vehicle",
+    "fold_fit",
+    "log_scores",
+    "mode_bases",
+    "pooled_noise",
+    "score_candidates",
+    "walk_floor",
+    "window_score",
+]

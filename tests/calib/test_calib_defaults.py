@@ -50,3 +50,18 @@ def test_the_study_keeps_the_papers_settings() -> None:
     assert all(r.nav.baro_offset_tau_s == 0.0 for r in scen.rows)
     from_file = scenario_from_mapping({"nav": {"dmax_m": 2.0}})
     assert from_file.nav.accel_noise_mps2 == 0.05 and from_file.nav.gps_alt_noise_m == 0.05
+
+
+def test_the_shipped_defaults_are_the_corpus_fit() -> None:
+    # `hilnav fit` on the corpus (the golden fit_corpus, re-run by tests/golden when the data is there)
+    # is what a user gets: its mode, its bias walk and its noise medians, to the 4 digits written
+    import json
+    from pathlib import Path
+
+    fit = json.loads((Path(__file__).resolve().parents[1] / "golden" / "fit_corpus.json").read_text())["fit"]
+    nav = NavConfig()
+    assert nav.mode == fit["mode"]
+    for key, value in fit["nav"].items():
+        if key in ("mode", "gain_source"):
+            continue
+        assert getattr(nav, key) == pytest.approx(value, rel=1e-3), key

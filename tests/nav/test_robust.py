@@ -274,8 +274,10 @@ def test_nees_over_unaided_stretches_is_near_one():
     dt = 1.0 / cfg.accel_rate_hz
     h = 500.0
     nh, nv = [], []
+    walk = cfg.accel_bias_rw_mps2_sqrt_s * math.sqrt(dt)
     for k in range(16000):
-        # the model's white noise: accel_noise_mps2 per sample at accel_rate_hz (= 1/dt here)
+        # the model's noise: accel_noise_mps2 per sample at accel_rate_hz (= 1/dt here), the bias's walk
+        bias = bias + rng.normal(0, walk, n)
         vc.propagate(g.g(h) + bias + rng.normal(0, cfg.accel_noise_mps2, n), dt)
         t = k * dt
         if t < 100.0 and k % 10 == 0:

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hilnav.nav import NavConfig
 from hilnav.replay import dataflash, ulog
 from hilnav.replay.detect import load_log
 from hilnav.replay.logdata import LogData
@@ -20,6 +21,7 @@ from hilnav.samples import BaroSample, GpsFix, ImuSample
 DATA = Path(os.environ.get("HILNAV_DATA", str(Path(__file__).resolve().parents[3] / "shared" / "data")))
 DF = DATA / "log171.bin"
 UL = DATA / "sample_px4_events.ulg"
+DEFAULT_MODE = NavConfig().mode
 DF_CUT_S = 215.0  # log171 crashes at ~220 s (data README)
 
 
@@ -189,7 +191,7 @@ def test_dataflash_both_schemas_time_and_instances() -> None:
 def test_dataflash_cut_before_the_crash(df_log: LogData) -> None:
     res = replay(df_log, ReplaySettings(t_to_s=DF_CUT_S))
     assert res.duration_s <= DF_CUT_S
-    assert res.modes["sinh"].t_s[-1] < df_log.t0_s + DF_CUT_S
+    assert res.modes[DEFAULT_MODE].t_s[-1] < df_log.t0_s + DF_CUT_S
 
 
 @pytest.mark.parametrize(
@@ -230,7 +232,7 @@ def test_damaged_dataflash_is_read_around_and_counted(tmp_path: Path) -> None:
     imu, _, _ = _streams(log)
     assert len(imu) > 4000  # everything else of the 1.2 MB is there
     res = replay(log, ReplaySettings(outages=((60.0, 70.0),)))
-    assert res.stats["modes"]["sinh"]["outage"]["n"] > 0
+    assert res.stats["modes"][DEFAULT_MODE]["outage"]["n"] > 0
 
 
 def test_truncated_ulog_reads_what_is_there(tmp_path: Path) -> None:

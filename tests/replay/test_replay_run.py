@@ -21,6 +21,7 @@ from hilnav.replay.record import read_recording
 from hilnav.replay.run import ReplaySettings, replay
 from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
 
+DEFAULT_MODE = NavConfig().mode
 DURATION_S = 60.0
 
 
@@ -47,15 +48,15 @@ def test_round_trip_reproduces_the_services_solutions_exactly(recorded: Path) ->
     log = load_log(recorded)
     assert log.counters["recording_files"] > 1  # across a rotation
     res = replay(log, ReplaySettings(nav=NavConfig()))
-    rr = res.stats["modes"]["sinh"]["reproduces_recording"]
+    rr = res.stats["modes"][DEFAULT_MODE]["reproduces_recording"]
     assert rr == {"solutions": len(live), "compared": len(live), "identical": len(live), "max_abs_alt_diff_m": 0.0}
     # other settings do not reproduce it, and say so
     other = replay(log, ReplaySettings(nav=NavConfig(baro_noise_m=0.5)))
-    rr = other.stats["modes"]["sinh"]["reproduces_recording"]
+    rr = other.stats["modes"][DEFAULT_MODE]["reproduces_recording"]
     assert rr["identical"] < len(live) and rr["max_abs_alt_diff_m"] > 0
     # an outage changes the stream: no reproduction claim is made
     cut = replay(log, ReplaySettings(outages=((20.0, 30.0),)))
-    assert "reproduces_recording" not in cut.stats["modes"]["sinh"]
+    assert "reproduces_recording" not in cut.stats["modes"][DEFAULT_MODE]
 
 
 def test_round_trip_is_bit_exact_at_every_step(recorded_every_step: Path) -> None:
@@ -65,14 +66,14 @@ def test_round_trip_is_bit_exact_at_every_step(recorded_every_step: Path) -> Non
     log = load_log(recorded)
     assert log.format == "hilnav" and log.counters["recording_files"] > 1
     res = replay(log, ReplaySettings(nav=NavConfig()))
-    mr = res.modes["sinh"]
+    mr = res.modes[DEFAULT_MODE]
     for field, arr in (("t_s", mr.t_s), ("alt_m", mr.alt_m), ("vz_down_mps", mr.vz_down_mps),
                        ("alt_std_m", mr.alt_std_m), ("vz_std_mps", mr.vz_std_mps)):
         expected = np.array([getattr(s, field) for s in live])
         assert np.array_equal(arr, expected), field  # bit for bit, not approximately
     assert np.array_equal(mr.gps_valid, [s.gps_valid for s in live])
     # the recorded solutions are the reference: the replay's difference to them is exactly zero
-    whole = res.stats["modes"]["sinh"]["vs_autopilot"]["whole"]
+    whole = res.stats["modes"][DEFAULT_MODE]["vs_autopilot"]["whole"]
     assert whole["alt_m"]["max"] == whole["alt_m"]["min"] == 0.0
 
 
@@ -112,7 +113,7 @@ def test_outage_origin_first_fix_and_cut(recorded: Path) -> None:
     res = replay(log, ReplaySettings(outages=((5.0, 8.0),), outage_origin="gps", t_from_s=2.0, t_to_s=50.0))
     assert res.windows_s == [(first + 5.0, first + 8.0)]
     assert all(first + 5.0 <= f.t_s < first + 8.0 for f in res.gps_removed)
-    mr = res.modes["sinh"]
+    mr = res.modes[DEFAULT_MODE]
     assert mr.t_s[-1] < res.t0_s + 50.0
     assert res.duration_s <= 48.0 + 1e-9
 
@@ -223,5 +224,5 @@ def test_reproduction_when_fixes_are_stamped_after_the_imu_samples_that_follow(t
         else:
             out.append(s)
     n = record_run(tmp_path, out, NavConfig(), batch_s=0.05)
-    rr = replay(load_log(tmp_path), ReplaySettings()).stats["modes"]["sinh"]["reproduces_recording"]
+    rr = replay(load_log(tmp_path), ReplaySettings()).stats["modes"][DEFAULT_MODE]["reproduces_recording"]
     assert rr["solutions"] == n > 300 and rr["identical"] == n

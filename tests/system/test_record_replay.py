@@ -30,6 +30,6 @@ def test_sim_recording_replays_bit_for_bit(tmp_path, udp_port):
     assert np.array_equal(res.alt_m[idx], log.reference.alt_m)
     assert np.array_equal(res.vz_down_mps[idx], log.reference.vz_down_mps)
     # and a different setting gives a different answer (the comparison can fail)
-    other = run_mode(log.samples, NavConfig(mode="tanh", c1=0.04))
+    other = run_mode(log.samples, NavConfig(mode="tanh", c1=0.5))
     j = np.searchsorted(other.t_s, log.reference.t_s)
     assert not np.array_equal(other.alt_m[j], log.reference.alt_m)
