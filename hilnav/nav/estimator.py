@@ -212,6 +212,10 @@ class Estimator:
         self._vel_hist: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=64)
         self._tilt_hold_until = -math.inf
         self._a_first_t = math.nan
+        # the baro offset the channel had learnt when navigation last stopped (an IMU gap too long to coast):
+        # a restart from the baro alone (no GPS to learn it again) keeps it with the datum (docs/estimator.md)
+        self._prev_bb = 0.0
+        self._prev_ab = 0.0
         # replay's covariance snapshots (raw_state): one per change of P, by identity
         self._snaps: list[tuple[float, ...]] = []
         self._snap_of: object = None
@@ -520,6 +524,10 @@ class Estimator:
         return False
 
     def _back_to_alignment(self) -> None:
+        vc = self.vc
+        if vc is not None:
+            self._prev_bb = vc.bb if -_BB_LIMIT_M < vc.bb < _BB_LIMIT_M else 0.0
+            self._prev_ab = vc.ab if -_AB_LIMIT_MPS2 < vc.ab < _AB_LIMIT_MPS2 else 0.0
         self.vc = None
         self.phase = PHASE_ALIGN
         self._hist_n = 0
@@ -539,6 +547,12 @@ class Estimator:
         self._a_gps_n = 0
         self._a_baro_sum = 0.0
         self._a_baro_n = 0
+        # the window's baro samples as a least-squares line (times from the first one, for conditioning):
+        # the vertical velocity of an in-flight alignment without GPS
+        self._a_baro_t0 = math.nan
+        self._a_baro_st = 0.0
+        self._a_baro_stt = 0.0
+        self._a_baro_sth = 0.0
         self._a_gps_moving = False
 
     def _align_imu(self, s: ImuSample) -> None:
@@ -566,8 +580,8 @@ class Estimator:
         still = still and not self._a_gps_moving
         elapsed = s.t_s - self._a_t0
         if (not still and cfg.inflight_align_s > 0 and elapsed >= cfg.inflight_align_s
-                and self._aiding_now(s.t_s)[0] is not None and self._recent_baro(s.t_s)):
-            # in-flight alignment (a restart in the air): the vehicle moves and GPS and baro are both here;
+                and self._inflight_aiding(s.t_s)):
+            # in-flight alignment (a restart in the air): the vehicle moves and the aiding is here;
             # waiting for stillness (or align_timeout_s) would leave it without a solution for a minute
             n = self._a_n
             if math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) / n < 1e-3:
@@ -575,7 +589,7 @@ class Estimator:
                 self._reset_align()
                 return
             self.tilt.level(f[0] / n, f[1] / n, f[2] / n)
-            if self._start_from_aiding(s.t_s, keep_state=False):
+            if self._start_from_aiding(s.t_s, keep_state=False, baro_vz_up_mps=self._window_baro_vz_up()):
                 self.counters["align_inflight"] += 1
                 self.aligned_by = "in flight"
                 return
@@ -651,11 +665,34 @@ class Estimator:
     def _recent_baro(self, t_s: float) -> bool:
         return math.isfinite(self._baro_alt_m) and abs(t_s - self._t_baro_ok) <= max(1.0, 2.0 * self._baro_cap_s)
 
-    def _start_from_aiding(self, t_s: float, keep_state: bool) -> bool:
-        """Navigation (re)started at t_s from the newest aiding, with the in-flight 1σ (False: none)."""
+    def _inflight_aiding(self, t_s: float) -> bool:
+        """Whether an in-flight alignment may start at t_s: a recent baro sample, and GPS valid or the baro
+        datum known (learnt against GPS before: after an IMU gap the GPS may take seconds to come back, and
+        the baro with that datum is an AMSL altitude already)."""
+        return self._recent_baro(t_s) and (self.datum_known or self._aiding_now(t_s)[0] is not None)
+
+    def _window_baro_vz_up(self) -> float | None:
+        """The alignment window's baro climb rate (least-squares slope), None from fewer than 5 samples
+        or less than 1 s of them."""
+        n = self._a_baro_n
+        if n < 5:
+            return None
+        st, sh = self._a_baro_st, self._a_baro_sum
+        den = n * self._a_baro_stt - st * st
+        if not den > 0.0 or not (self._t_baro_ok - self._a_baro_t0) >= 1.0:
+            return None
+        slope = (n * self._a_baro_sth - st * sh) / den
+        return slope if abs(slope) <= _GPS_SPEED_MAX_MPS else None
+
+    def _start_from_aiding(self, t_s: float, keep_state: bool, baro_vz_up_mps: float | None = None) -> bool:
+        """Navigation (re)started at t_s from the newest aiding, with the in-flight 1σ (False: none).
+        Without GPS: the altitude from the baro, the datum and the baro offset learnt before (kept), the
+        vertical velocity ``baro_vz_up_mps`` (the alignment window's baro slope) or 0."""
         cfg = self.cfg
         gps_alt, gps_vz, gps_sig = self._aiding_now(t_s)
         baro_ok = self._recent_baro(t_s)
+        old = self.vc
+        bb = 0.0
         if gps_alt is not None:
             if baro_ok:
                 self.datum_m = gps_alt - self._baro_alt_m
@@ -663,18 +700,29 @@ class Estimator:
             h0 = gps_alt
             sig_h = max(cfg.inflight_alt_sigma_m, gps_sig or 0.0)
         elif baro_ok:
-            h0 = self._baro_alt_m + self.datum_m
+            # the baro's offset against GPS (bb) as learnt before: what the baro measures is h + bb
+            bb = old.bb if old is not None else self._prev_bb
+            if not -_BB_LIMIT_M < bb < _BB_LIMIT_M:
+                bb = 0.0
+            h0 = self._baro_alt_m + self.datum_m - bb
             sig_h = cfg.inflight_alt_sigma_m
         else:
             return False
-        v0 = gps_vz if gps_vz is not None and abs(gps_vz) <= _GPS_SPEED_MAX_MPS else 0.0
+        if gps_vz is not None and abs(gps_vz) <= _GPS_SPEED_MAX_MPS:
+            v0 = gps_vz
+        elif gps_alt is None and baro_vz_up_mps is not None:
+            v0 = baro_vz_up_mps
+        else:
+            v0 = 0.0
         sig_v = cfg.inflight_vz_sigma_mps
-        old = self.vc
         ab = 0.0
         if keep_state and old is not None and -_AB_LIMIT_MPS2 < old.ab < _AB_LIMIT_MPS2:
             ab = old.ab
+        elif old is None:
+            ab = self._prev_ab
         vc = VerticalChannel.single(cfg, h0, v0, self.lat_deg)
         vc.ab = ab
+        vc.bb = bb
         sig_a = cfg.inflight_accel_sigma_mps2
         vc.P = [sig_h * sig_h, 0.0, 0.0, 0.0, sig_v * sig_v, 0.0, 0.0, sig_a * sig_a, 0.0, vc.P[9]]
         if old is not None:
@@ -745,8 +793,14 @@ class Estimator:
             self._update_baro_cap()
         vc = self.vc
         if vc is None:
+            if self._a_baro_n == 0:
+                self._a_baro_t0 = t_s
+            tb = t_s - self._a_baro_t0
             self._a_baro_sum += alt
             self._a_baro_n += 1
+            self._a_baro_st += tb
+            self._a_baro_stt += tb * tb
+            self._a_baro_sth += tb * alt
             return
         if not dt > 0:
             dt = 0.0
