@@ -166,7 +166,7 @@ class Estimator:
             (
                 "baro", "gps", "imu_bad", "imu_dt_bad", "imu_gaps", "baro_bad", "gps_nofix", "gps_bad",
                 "gps_acc_floored", "align_restarts", "align_forced", "align_inflight", "datum_late",
-                "tilt_held", "reinits", "imu_clock_resets", "imu_gap_reinits", *_REPAIR_KEYS,
+                "tilt_held", "reinits", "imu_clock_resets", "imu_gap_reinits", "aiding_held", *_REPAIR_KEYS,
             ),
             0,
         )
@@ -754,6 +754,18 @@ class Estimator:
             j = k
         return hh[j] + oh, hv[j] + ov  # older than the history: the oldest we have
 
+    def _imu_stale(self, t_s: float) -> bool:
+        """Whether a baro/GPS sample at t_s is newer than the newest IMU sample by more than
+        ``max_imu_gap_s`` (the IMU is late or lost): the INS has no state at that time, and fusing it
+        against the stale one would read the vehicle's motion since as a velocity and accelerometer-bias
+        error (a 3 s IMU loss climbing at 6 m/s: â off by 1 m/s², v by 5 m/s after the gap). Kept for
+        alignment and re-initialisation (the newest values), not fused; counted (``aiding_held``)."""
+        t = self._t_imu
+        if t is not None and t_s - t > self._max_gap_s:
+            self.counters["aiding_held"] += 1
+            return True
+        return False
+
     def _time_ok(self, t_s: float) -> bool:
         """A baro/GPS sample time on the IMU's clock: finite, not far ahead of or behind the IMU."""
         if not -1e300 < t_s < 1e300:
@@ -801,6 +813,8 @@ class Estimator:
             self._a_baro_st += tb
             self._a_baro_stt += tb * tb
             self._a_baro_sth += tb * alt
+            return
+        if self._imu_stale(t_s):
             return
         if not dt > 0:
             dt = 0.0
@@ -872,6 +886,8 @@ class Estimator:
             self._snap_of = None  # c0 changed: a new covariance snapshot for replay
         vc.set_horizontal_velocity(f.vn_mps, f.ve_mps)
         self._horizontal_accel_gate(f)
+        if self._imu_stale(f.t_s):
+            return
         if not self.datum_known and math.isfinite(self._baro_alt_m):
             # no fix during alignment: the baro datum is learnt at the first one
             self.datum_m = f.alt_msl_m - self._baro_alt_m
