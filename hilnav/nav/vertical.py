@@ -180,8 +180,11 @@ class VerticalChannel:
         self._run_m0: dict[str, Any] = {k: zero * 1.0 for k in _GATES}
         self._run_meas: dict[str, Any] = {k: zero * 1.0 for k in _GATES}
         self._was_reset: Any = False
-        # the latest baro altitude (datum applied) and the time of the last offset step ([H], below)
+        # the latest baro altitude (datum applied), when it came and how long it stands for (the loop's
+        # correction interval cap), and the time of the last offset step ([H], below)
         self._baro_meas_m: Any = zero + math.nan
+        self._t_baro_meas_s = -math.inf
+        self._baro_fresh_s = params["t_baro_max"]
         self._t_offset_s = 0.0
         # covariance matching ([H], _matched_r): a window of innovation² − H P⁻ Hᵀ per sensor, one filter only
         self._adapt: dict[str, collections.deque[float]] = {
@@ -379,6 +382,8 @@ class VerticalChannel:
         h = self.h if h_at_sample_m is None else h_at_sample_m
         nu = h - (baro_alt_m - self.bb)  # Dh
         self._baro_meas_m = baro_alt_m
+        self._t_baro_meas_s = self.t_s
+        self._baro_fresh_s = pr["t_baro_max"] if max_interval_s is None else max_interval_s
         p00, p01, p02, p03, _, _, p13, _, p23, p33 = self.P
         r = self._matched_r("baro", pr["r_baro"])
         c = (p00 - p03, p01 - p13, p02 - p23, p03 - p33)  # P Hᵀ, H = [1, 0, 0, -1]
@@ -685,12 +690,17 @@ class VerticalChannel:
         it the loop keeps the datum learnt at alignment, so a GPS loss after the baro has drifted against
         GPS (metres over minutes on a real board) pulls the altitude onto the stale datum: a jump. The
         ``kalman`` mode estimates bb in its filter instead. bb is moved outside the filter's update (its
-        covariance row is not), as the deterministic correction it is."""
+        covariance row is not), as the deterministic correction it is. It is frozen too while the newest
+        baro sample is older than the loop's correction interval cap (the baro lost): against that stale
+        sample bb would follow the vehicle's climb since (40 m after 8 s at 6 m/s), and the returning baro
+        would then be refused by its gate until a re-acquisition."""
         tau = self.p["tau_o"]
         if tau <= 0.0:
             return
         dt = self.t_s - self._t_offset_s
         self._t_offset_s = self.t_s
+        if not self.t_s - self._t_baro_meas_s <= self._baro_fresh_s:
+            return
         w = min(max(dt, 0.0) / tau, 1.0)
         resid = (self._baro_meas_m - self.bb) - alt_m
         if self.is_batch:
