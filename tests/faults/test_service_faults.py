@@ -12,7 +12,6 @@ import math
 import pytest
 
 from hilnav.daemon import Service
-from hilnav.presets import PAPER
 from hilnav.samples import PHASE_NAV
 from hilnav.telemetry.health import (
     MAV_STATE_ACTIVE,
@@ -27,12 +26,6 @@ from sim.faults import I2cFaults
 from .conftest import alt_error_m, virtual_service
 
 IMU_HZ = 200.0
-
-# the paper's simulation settings as a [nav] table (hilnav.presets.PAPER)
-PAPER_NAV = dict(PAPER.nav)
-# the simulators as Table 1 (their defaults are a real board's since issue 13)
-TABLE1_SIM = {"imu": {"accel_noise_mps2": 0.05}, "baro": {"noise_m": 1.0, "bias_m": 0.05, "bias_tau_s": 300.0},
-              "gps": {"alt_noise_m": 0.05, "vel_noise_mps": 1e-3}}
 
 
 def _health_bits(svc: Service) -> tuple[int, int]:
@@ -139,22 +132,23 @@ def test_imu_lost_withholds_the_solution_says_so_and_recovers() -> None:
 
 def test_imu_lost_in_flight_no_wrong_solution_is_published_afterwards() -> None:
     # lost for 3 s at 100 s, in a climbing turn: the estimator bridges the gap blind, and the service
-    # publishes again only while the GPS agrees with it
-    # pinned to the paper preset's slow gains: with the real-board defaults (C1 = 0.84 1/s) a solution
-    # published after this gap is up to 1.8 m off (issue 13 report: open for the estimator/service)
-    # (and the paper preset's noise, as --preset keeps it: not learnt from the alignment)
-    with virtual_service({"nav": PAPER_NAV, "sim": {"errors": TABLE1_SIM}, "service": {"noise": "config"}},
-                         mpu_bus=I2cFaults(absent_windows=((100.0, 3.0),))) as svc:
+    # publishes again only while the GPS agrees with it. The defaults (nav, simulators, learnt noise):
+    # 0.46 m at worst (sinh; constant 0.49, tanh 0.50, kalman 1.05: docs/faults.md "Tests")
+    with virtual_service(mpu_bus=I2cFaults(absent_windows=((100.0, 3.0),))) as svc:
         svc.advance_virtual(100.0)
+        published_s = 0
         for _ in range(30):
             published = svc.fusion.stats.solutions
             svc.advance_virtual(1.0)
             h = svc.update_health()
             if svc.fusion.stats.solutions > published:
+                published_s += 1
                 assert abs(alt_error_m(svc)) < 1.0
             else:
                 assert h.nav_lost_reason and h.system_status == MAV_STATE_CRITICAL
         assert svc.fusion.stats.withheld_after_imu_loss > 0
+        # ... and it does publish again: the 3 s lost, one withheld and the rest judged (27 s)
+        assert published_s >= 25
 
 
 # (was xfail with the paper's gains: the tilt off by ~12 deg after the gap biased f_D for tens of seconds;

@@ -11,13 +11,9 @@ from .conftest import build_cfg
 
 def test_short_soak_counts_every_injected_fault_and_stays_on_the_truth() -> None:
     out = io.StringIO()
-    # pinned to the paper's simulation (its slow gains and Table 1's sensors): with the real-board defaults
-    # the worst altitude error after the plan's IMU losses is 3.2 m (issue 13 report: open)
-    from hilnav.presets import PAPER
-
-    table1 = {"imu": {"accel_noise_mps2": 0.05}, "baro": {"noise_m": 1.0, "bias_m": 0.05, "bias_tau_s": 300.0},
-              "gps": {"alt_noise_m": 0.05, "vel_noise_mps": 1e-3}}  # the simulators as Table 1 too
-    cfg = build_cfg({"nav": dict(PAPER.nav), "sim": {"errors": table1}, "service": {"noise": "config"}})
+    # the defaults (nav, simulators, learnt noise): worst 0.71 m / 0.42 m/s, rms 0.24 m / 0.15 m/s (sinh;
+    # every mode within 0.71 m / 0.48 m/s, rms 0.24 m / 0.15 m/s: docs/faults.md "Tests")
+    cfg = build_cfg()
     soak = Soak(cfg, 160.0 / 3600.0, fault_period_s=120.0, report_every_s=60.0, out=out,
                 max_alt_err_m=2.0, max_vz_err_mps=1.0, max_rss_growth_mb=30.0)
     res = soak.run()
@@ -31,7 +27,7 @@ def test_short_soak_counts_every_injected_fault_and_stays_on_the_truth() -> None
     assert res.unaccounted == []
     assert res.hostile_sent and res.counters["mavlink"]["param_set_rejected"] > 0
     assert res.solutions_checked > 100 and res.worst_alt_err_m < 2.0
-    # the rms errors are those of the same checks: never above the worst, and in the report
-    assert 0.0 < res.rms_alt_err_m <= res.worst_alt_err_m and 0.0 < res.rms_vz_err_mps <= res.worst_vz_err_mps
+    # the rms over the same checks, bounded on its own (a worst case alone lets a biased run pass)
+    assert 0.0 < res.rms_alt_err_m < 0.4 and 0.0 < res.rms_vz_err_mps < 0.25
     assert f"RMS {res.rms_vz_err_mps:.3f} m/s" in report
     assert "verdict: PASS" in report and "[soak] t=60 s" in out.getvalue()
