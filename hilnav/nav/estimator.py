@@ -2,10 +2,11 @@
 
 Regimes (the paper's): *initialisation* — static alignment while the vehicle is still (level from the
 mean specific force, gyro bias from the mean rate, baro datum against GPS), or, when the vehicle is not
-still and GPS and baro are present (a restart in flight), in-flight alignment within
-``inflight_align_s`` (tilt from a short accelerometer average, large 1σ) — then *navigation*:
-tilt from the gyros corrected by the accelerometer, f_D into the vertical channel, the damping loop on
-each baro sample, the EKF update on each valid GPS fix (K = 0, i.e. no update, while GPS is invalid).
+still and the baro is present with GPS or a known datum (a restart in flight, after an IMU gap), in-flight
+alignment within ``inflight_align_s`` (tilt from a short accelerometer average, large 1σ) — then
+*navigation*: tilt from the gyros corrected by the accelerometer, f_D into the vertical channel, the
+damping loop on each baro sample, the EKF update on each valid GPS fix (K = 0, i.e. no update, while GPS
+is invalid).
 
 Nothing raises out of :meth:`Estimator.update` for any sample (docs/estimator.md, "Faults"):
 
@@ -212,8 +213,9 @@ class Estimator:
         self._vel_hist: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=64)
         self._tilt_hold_until = -math.inf
         self._a_first_t = math.nan
-        # the baro offset the channel had learnt when navigation last stopped (an IMU gap too long to coast):
-        # a restart from the baro alone (no GPS to learn it again) keeps it with the datum (docs/estimator.md)
+        # the baro offset and the accelerometer error the channel had learnt when navigation last stopped (an
+        # IMU gap too long to coast): the in-flight restart keeps â, and a restart from the baro alone (no GPS
+        # to learn the offset again) keeps the offset with the datum (docs/estimator.md, In-flight alignment)
         self._prev_bb = 0.0
         self._prev_ab = 0.0
         # replay's covariance snapshots (raw_state): one per change of P, by identity
