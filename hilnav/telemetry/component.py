@@ -3,13 +3,18 @@
 The daemon owns one :class:`MavlinkComponent`, hands it the latest solution (:meth:`publish`), raw
 samples (:meth:`publish_raw`) and health (:meth:`set_health`), and calls :meth:`tick` from its event
 loop. A tick reads what the links have received (bounded in datagrams, bytes and messages, and by a
-per-link message budget), answers it (telemetry.receive), and sends the streams that are due
+per-link message budget with a share reserved for trusted senders, telemetry.budget), answers it (telemetry.receive), and sends the streams that are due
 (telemetry.streams). Everything a peer sends is untrusted: a bad packet, an unknown id or a refused
 value is counted in :attr:`counters` and never raised.
 
 With a signing key (``[mavlink] signing_*``) every link shares one :class:`SigningState`; its outgoing
 timestamp and ODOMETRY's reset counter are kept in the state directory (telemetry.state), the
-timestamp at least every 30 s and at close.
+timestamp at least every 30 s and at close, and before any command that changes something is acted
+on (:meth:`MavlinkComponent.make_durable`): a command recorded and replayed after a crash is older than
+the persisted floor and refused (docs/service.md, "Security").
+
+Without a key the component runs unsigned only on purpose: ``[mavlink] insecure = true`` (checked at
+start-up on a board, hilnav.cmd.run), which it announces once in a STATUSTEXT.
 """
 
 from __future__ import annotations
@@ -23,9 +28,11 @@ from typing import Any
 
 from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
 from hilnav.telemetry import encode
+from hilnav.telemetry.budget import InputBudget
 from hilnav.telemetry.config import MavlinkConfig, parse_host_port
 from hilnav.telemetry.health import Health
 from hilnav.telemetry.links import Link, Transport, UdpPolicy, open_transport
+from hilnav.telemetry.mav import mavlink
 from hilnav.telemetry.params import Param, ParamStore
 from hilnav.telemetry.receive import Receiver, ReplyLimiter
 from hilnav.telemetry.signing import SigningMAVLink, SigningState
@@ -38,12 +45,12 @@ __all__ = ["COUNTER_NAMES", "MavlinkComponent", "next_output_instant_s"]
 
 #: PARAM_VALUEs sent per link per tick after PARAM_REQUEST_LIST: a request flood cannot amplify
 PARAMS_PER_TICK = 32
-#: messages handled per link per poll, and per second on average (burst INPUT_BURST): a ground station
-#: sends tens a second; more is a flood, read and dropped unparsed (input_dropped) so that the
-#: estimator and the streams keep their time
-MAX_MESSAGES_PER_POLL = 64
-INPUT_RATE_HZ = 400.0
-INPUT_BURST = 400.0
+#: state-changing commands made durable (one fsync each) per second and at once: a peer with the key
+#: that floods PARAM_SETs gets "temporarily rejected", the loop keeps its time
+DURABLE_SAVES_HZ = 10.0
+DURABLE_SAVES_BURST = 20.0
+#: what a board without a key says once at start when [mavlink] insecure = true (STATUSTEXT is 50 chars)
+INSECURE_TEXT = "hilnav: MAVLink UNSIGNED ([mavlink] insecure)"
 #: a byte-stream link whose unparsed backlog exceeds this drops it (the budget was exhausted)
 MAX_STREAM_BACKLOG_BYTES = 4096
 
@@ -52,7 +59,9 @@ COUNTER_NAMES = (
     "received",  # packets decoded (any type)
     "dropped",  # packets not sent: link down, no peer yet, or no room
     "bad_crc",
-    "bad_signature",  # signed with a wrong key or a stale/replayed timestamp
+    "bad_signature",  # signed with a wrong key or a stale/replayed/future timestamp
+    "future_timestamps",  # authentic but stamped past the ceiling (signing.LIFT_MARGIN_S ahead of any clock)
+    "gps_time_refused",  # GPS times not used for signing: before 2026 or too far ahead (signing.bump_gps)
     "unsigned_rejected",  # unsigned (not RADIO_STATUS) while signing is on
     "malformed",  # bytes that are not MAVLink (bad prefix, length, payload)
     "unknown_messages",  # message ids outside the dialect
@@ -69,7 +78,9 @@ COUNTER_NAMES = (
     "peer_refused",  # udpin datagrams from a sender outside allow_from
     "oversize_datagrams",  # udpin/udpout datagrams too large for MAVLink, dropped whole
     "peers_evicted",  # admitted udpin peers pushed out by newer ones (configured ones never are)
+    "peers_refused_full",  # udpin senders of heartbeats only, not admitted: every place is a talking peer's
     "state_save_errors",  # the state file could not be written
+    "commands_not_durable",  # state-changing commands refused: their timestamp could not be made durable
 )
 
 
@@ -104,16 +115,20 @@ class MavlinkComponent:
         self.params = ParamStore([*params, *self._rate_params()])
         key = config.signing_key
         self.signing: SigningState | None = (
-            SigningState(key, self.state.signing_timestamp, wall_clock()) if key is not None else None
+            SigningState(key, self.state.signing_timestamp, wall_clock(), clock=clock, wall_clock=wall_clock)
+            if key is not None else None
         )
+        self._durable_ts = self.state.signing_timestamp  # the timestamp the state file holds (fsync'd)
+        self._durable_limiter = ReplyLimiter(DURABLE_SAVES_HZ, DURABLE_SAVES_BURST)
+        self._insecure_told = key is not None or not config.insecure
         if opener is None:
             stations = [parse_host_port(g, "ground_stations") for g in config.ground_stations]
-            policy = UdpPolicy(config.allow_from, stations, self.counters)
+            policy = UdpPolicy(config.allow_from, stations, self.counters, trust_admitted=key is not None)
 
             def opener(url: str) -> Transport:
                 return open_transport(url, policy)
 
-        self._input = ReplyLimiter(INPUT_RATE_HZ, INPUT_BURST)
+        self.input_budget = InputBudget()
         self.links: list[Link] = [
             Link(url, self.mav_factory(link_id), self.counters, opener) for link_id, url in enumerate(config.outputs)
         ]
@@ -128,6 +143,7 @@ class MavlinkComponent:
                 link, self.system_id, self.component_id,
                 on_bad_signature=lambda: self._count("bad_signature"),
                 on_unsigned_rejected=lambda: self._count("unsigned_rejected"),
+                on_future_timestamp=lambda: self._count("future_timestamps"),
                 shared=self.signing, link_id=link_id,
             )
 
@@ -153,11 +169,30 @@ class MavlinkComponent:
         self.state.reset_counter = reset_counter
         self._save_state()
 
-    def _save_state(self) -> None:
+    def _save_state(self) -> bool:
         if self.signing is not None:
             self.state.signing_timestamp = self.signing.timestamp
-        if not self.state.save() and self.state.directory:
-            self.counters["state_save_errors"] = self.state.save_errors
+        if not self.state.save():
+            if self.state.directory:
+                self.counters["state_save_errors"] = self.state.save_errors
+            return False
+        self._durable_ts = self.state.signing_timestamp
+        return True
+
+    def make_durable(self, link: Link, now_s: float) -> bool:
+        """Before a command that changes something acts: the timestamp that authorised it is in the state
+        file, fsync'd, so that after a crash it is at or below the start-up floor and a replay is refused.
+        False (counted in commands_not_durable): the file could not be written, or the peer sends more
+        such commands than :data:`DURABLE_SAVES_HZ`; the command is then not acted on."""
+        if self.signing is None or not self.state.directory:
+            return True  # unsigned, or nothing kept across restarts (a desk simulation): nothing to replay against
+        if link.mav.last_timestamp <= self._durable_ts:
+            return True
+        if self._durable_limiter.take(None, now_s) and self._save_state():
+            self._saved_at_s = now_s
+            return True
+        self.counters["commands_not_durable"] += 1
+        return False
 
     # --- the daemon's interface ----------------------------------------------------------------------
 
@@ -205,9 +240,20 @@ class MavlinkComponent:
         self.schedule.rezero()
 
     def note_unix_time(self, unix_s: float) -> None:
-        """A trusted UNIX time (GPS): the outgoing signing timestamp never falls behind it."""
-        if self.signing is not None and math.isfinite(unix_s):
-            self.signing.bump(unix_s)
+        """GPS time (UNIX seconds): the outgoing signing timestamp never falls behind it, if it is plausible
+        (:meth:`SigningState.bump_gps`: not before 2026, not far past our best estimate of the time)."""
+        if self.signing is not None and math.isfinite(unix_s) and not self.signing.bump_gps(unix_s):
+            self.counters["gps_time_refused"] += 1
+
+    def apply_rates(self, config: MavlinkConfig) -> list[str]:
+        """A reloaded config's ``[mavlink.rates]``: the streams whose configured rate changed take it now
+        (a rate set since by a ground station is replaced); the names of those changed."""
+        old, self.config = self.schedule.default_hz, config
+        new = self.schedule.reconfigure(config)
+        changed = [n for n in new if new[n] != old[n]]
+        for name in changed:
+            self.set_rate_hz(name, new[name])
+        return changed
 
     def output_period_s(self) -> float:
         """The grid of sample time the daemon takes its solutions on: it follows every rate change."""
@@ -218,6 +264,10 @@ class MavlinkComponent:
         descriptors polls when one is readable), send what is due, each link's messages in one write.
         Never blocks, never raises for a peer's input."""
         with self._batched():
+            if not self._insecure_told:
+                self._insecure_told = True
+                self.broadcast([mavlink.MAVLink_statustext_message(
+                    mavlink.MAV_SEVERITY_WARNING, INSECURE_TEXT.encode("ascii"))], now_s)
             if poll:
                 self.poll(now_s)
             if self.signing is not None:
@@ -275,9 +325,16 @@ class MavlinkComponent:
     def _poll_link(self, link: Link, now: float) -> None:
         datagram = link.datagram
         mav = link.mav
-        handled = 0
-        for chunk, source in link.read(now):
-            if handled >= MAX_MESSAGES_PER_POLL or not self._input.take(link.url, now):
+        budget = self.input_budget
+        budget.begin_poll(link.url, now)
+        chunks = link.read(now)
+        if datagram:  # trusted senders' datagrams first (telemetry.budget): a flood cannot delay them
+            tagged = [(c, s, link.trusted(s)) for c, s in chunks]
+            tagged.sort(key=lambda x: not x[2])
+        else:
+            tagged = [(c, s, False) for c, s in chunks]
+        for chunk, source, trusted in tagged:
+            if not budget.take(link.url, trusted, now):
                 self.counters["input_dropped"] += 1  # over budget: dropped unparsed
                 if not datagram and mav.buf_len() > MAX_STREAM_BACKLOG_BYTES:
                     mav.reset_parser()
@@ -285,14 +342,14 @@ class MavlinkComponent:
             m = mav.parse_char(chunk)
             first = True
             while m is not None:
-                if not first and (handled >= MAX_MESSAGES_PER_POLL or not self._input.take(link.url, now)):
+                if not first and not budget.take(link.url, trusted, now):
                     self.counters["input_dropped"] += 1
                     break
                 first = False
                 if mav.last_authentic and self.receiver.admissible(m):
-                    link.admit(source, now)  # before the reply: it goes to the peer just admitted
+                    # before the reply: it goes to the peer just admitted
+                    link.admit(source, now, m.get_type() != "HEARTBEAT")
                 self._guarded(None, self.receiver.handle, link, m, now)
-                handled += 1
                 m = mav.parse_char(b"")
             if datagram and mav.reset_parser():
                 # a datagram carries whole packets: what is left is a truncated one (or the unhandled

@@ -21,6 +21,9 @@ COMP_ID_BENCH = 1
 
 #: a stream cannot go out faster than the daemon ticks the component (50-100 Hz, ARCHITECTURE.md)
 MAX_STREAM_HZ = 100.0
+#: the slowest stream that is on (0 = off): one message every 10 s. It bounds the output grid's search
+#: (streams.grid_hz looks at MAX_STREAM_HZ / fastest multiples at most: 1000), whatever rates are set
+MIN_STREAM_HZ = 0.1
 #: heartbeat bounds: peers drop a component after 4-5 missed beats (mavlink.md §1), so it cannot be off
 MIN_HEARTBEAT_HZ = 0.2
 MAX_HEARTBEAT_HZ = 10.0
@@ -87,8 +90,9 @@ def check_rate_hz(stream: str, hz: float) -> None:
                 "ground stations drop a component whose heartbeat stops"
             )
         return
-    if not 0.0 <= hz <= MAX_STREAM_HZ:
-        raise ValueError(f"rate of stream '{stream}' is {hz} Hz; give 0 (off) to {MAX_STREAM_HZ} Hz")
+    if not (hz == 0.0 or MIN_STREAM_HZ <= hz <= MAX_STREAM_HZ):
+        raise ValueError(f"rate of stream '{stream}' is {hz} Hz; give 0 (off) or {MIN_STREAM_HZ} to "
+                         f"{MAX_STREAM_HZ} Hz")
 
 
 def parse_host_port(text: str, what: str) -> tuple[str, int]:
@@ -143,7 +147,13 @@ def parse_link_url(url: str) -> tuple[str, str, int]:
         port = int(m.group(3))
         if not 1 <= port <= 65535:
             raise ValueError(f"link '{url}': UDP port {port} is outside 1..65535")
-        return m.group(1), m.group(2), port
+        host = m.group(2)
+        if re.fullmatch(r"[0-9.]+", host):  # numeric: must be an IPv4 address (999.1.1.1 never resolves)
+            try:
+                ipaddress.IPv4Address(host)
+            except ValueError:
+                raise ValueError(f"link '{url}': {host!r} is not an IPv4 address") from None
+        return m.group(1), host, port
     m = _SERIAL_RE.match(url)
     if m:
         baud = int(m.group(2)) if m.group(2) else 115200
@@ -189,6 +199,9 @@ class MavlinkConfig:
     allow_from: list[str] = field(default_factory=list)
     # udpin links: ground stations ("HOST:PORT") that get the streams from the start and are never evicted
     ground_stations: list[str] = field(default_factory=list)
+    # run without a signing key on a board (not --sim) on purpose: anyone on a link can then change every
+    # parameter and stream. Without it, a board with no key refuses to start (`hilnav keygen` makes one)
+    insecure: bool = False
     rates: StreamRates = field(default_factory=StreamRates)
 
     def __post_init__(self) -> None:
@@ -226,12 +239,17 @@ class MavlinkConfig:
             )
         for net in self.allow_from:
             try:
-                ipaddress.ip_network(net, strict=False)
+                network = ipaddress.ip_network(net, strict=False)
             except ValueError:
                 raise ValueError(f"allow_from entry {net!r} is not an IPv4 address or network such as "
                                  "'192.168.1.10' or '192.168.1.0/24'") from None
+            if network.version != 4:
+                raise ValueError(f"allow_from entry {net!r} is IPv6; the udpin links are IPv4 (AF_INET) and "
+                                 "would refuse every sender: give IPv4 addresses such as '127.0.0.1'")
         for gs in self.ground_stations:
-            parse_host_port(gs, "ground_stations")
+            host, _ = parse_host_port(gs, "ground_stations")
+            if ipaddress.ip_address(host).version != 4:
+                raise ValueError(f"ground_stations entry {gs!r} is IPv6; the udpin links are IPv4 (AF_INET)")
         if self.signing_key_hex and not re.fullmatch(r"[0-9a-fA-F]{64}", self.signing_key_hex):
             raise ValueError("signing_key_hex must be exactly 64 hex digits (a 32-byte key)")
         if self.signing_passphrase and not self.signing_passphrase.isascii():

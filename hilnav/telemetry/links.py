@@ -9,10 +9,15 @@ ADDR:PORT and sends to its configured ground stations (``[mavlink] ground_statio
 and to the peers it has *admitted* in the last 30 s: a sender becomes a peer only once the component
 has decoded a valid packet from it (signed, when signing is on; :meth:`UdpTransport.admit`), so
 garbage or a spoofed unsigned request cannot take a place or turn hilnav into a reflector. At most
-8 admitted peers, the least recently heard evicted first. ``allow_from`` drops datagrams of any other
-sender unread. ``udpbcast`` sends to a broadcast address.
+8 admitted peers. When a ninth comes, the one evicted is the least recently heard of those that only
+ever sent heartbeats (a ground station also asks for something: parameters, streams, a command); only
+when every peer has asked for something is the least recently heard of all evicted, and a newcomer
+that has only beaten is then not admitted. The pinned ground stations are never evicted. Without
+signing any sender can fill the places with valid packets: that is what signing is for.
+``allow_from`` drops datagrams of any other sender unread. ``udpbcast`` sends to a broadcast address.
 
-Work per poll is bounded in datagrams, bytes and (by the component) messages; a datagram larger than
+Work per poll is bounded in datagrams, bytes and (by the component, hilnav.telemetry.budget) messages;
+:meth:`UdpTransport.trusted` says whose datagrams go first. A datagram larger than
 :data:`UDP_READ_BYTES` (15 maximum-size packets) is dropped whole and counted. Serial opens through pymavlink's
 ``mavserial`` (which owns the pyserial import) and writes without ever waiting (SerialTransport).
 """
@@ -35,9 +40,11 @@ from hilnav.telemetry.signing import SigningMAVLink
 
 log = logging.getLogger("hilnav.telemetry")
 
-#: bounded work per poll, so a flood on one link cannot starve the estimator
-MAX_DATAGRAMS_PER_POLL = 64
-MAX_UDP_BYTES_PER_POLL = 16384
+#: bounded work per poll, so a flood on one link cannot starve the estimator. Reading a datagram costs
+#: a few µs and parsing one a hundred: the polls drain the socket faster than a flood fills it (so a
+#: trusted sender's datagram is not lost in a full receive buffer), and the budget decides what is parsed
+MAX_DATAGRAMS_PER_POLL = 256
+MAX_UDP_BYTES_PER_POLL = 65536
 MAX_SERIAL_READ_BYTES = 4096
 #: a MAVLink 2 packet is at most 280 bytes; a sender packs a few into one datagram at most (15 here)
 UDP_READ_BYTES = 4200
@@ -79,15 +86,24 @@ class UdpPolicy:
     allow_from: Sequence[str] = ()
     ground_stations: Sequence[tuple[str, int]] = ()
     counters: dict[str, int] = field(default_factory=dict)
+    #: admitted peers are trusted (hilnav.telemetry.budget) only when admission needed a good signature
+    trust_admitted: bool = False
+    _allowed: dict[str, bool] = field(default_factory=dict, repr=False)
 
     def allows(self, host: str) -> bool:
         if not self.allow_from:
             return True
-        try:
-            addr = ipaddress.ip_address(host)
-        except ValueError:
-            return False
-        return any(addr in ipaddress.ip_network(n, strict=False) for n in self.allow_from)
+        known = self._allowed.get(host)
+        if known is None:
+            try:
+                addr = ipaddress.ip_address(host)
+                known = any(addr in ipaddress.ip_network(n, strict=False) for n in self.allow_from)
+            except ValueError:
+                known = False
+            if len(self._allowed) >= 1024:  # a spoofed flood of many source addresses
+                self._allowed.clear()
+            self._allowed[host] = known
+        return known
 
     def count(self, name: str) -> None:
         self.counters[name] = self.counters.get(name, 0) + 1
@@ -122,6 +138,7 @@ class UdpTransport:
             raise
         self._pinned = [(socket.gethostbyname(h), p) for h, p in self.policy.ground_stations] if kind == "udpin" else []
         self._peers: dict[tuple[str, int], float] = {}  # admitted peers -> last heard
+        self._asked: set[tuple[str, int]] = set()  # admitted peers that sent more than heartbeats
 
     @property
     def peers(self) -> list[tuple[str, int]]:
@@ -144,6 +161,8 @@ class UdpTransport:
             except ConnectionRefusedError:  # ICMP port-unreachable for an earlier send: nobody listening yet
                 continue
             total += len(data)
+            if not data:  # a zero-length datagram carries nothing: not a chunk, not a budget's worth
+                continue
             if flags & socket.MSG_TRUNC:
                 self.policy.count("oversize_datagrams")  # no MAVLink sender packs this much: a flood
                 continue
@@ -155,17 +174,31 @@ class UdpTransport:
         if self.kind == "udpin":
             for a in [a for a, t in self._peers.items() if now_s - t > UDPIN_PEER_TIMEOUT_S]:
                 del self._peers[a]
+                self._asked.discard(a)
         return chunks
 
-    def admit(self, addr: tuple[str, int], now_s: float) -> None:
-        """udpin: ``addr`` sent a valid (signed, when signing is on) packet: it gets the streams."""
+    def trusted(self, addr: tuple[str, int]) -> bool:
+        """A pinned ground station, or (signing on) a peer admitted by a good signature."""
+        return addr in self._pinned or (self.policy.trust_admitted and addr in self._peers)
+
+    def admit(self, addr: tuple[str, int], now_s: float, asked: bool = True) -> None:
+        """udpin: ``addr`` sent a valid (signed, when signing is on) packet: it gets the streams. ``asked``:
+        the packet was more than a heartbeat (the module docstring says who is evicted for a newcomer)."""
         if self.kind != "udpin" or addr in self._pinned:
             return
+        if asked:
+            self._asked.add(addr)
+        if addr not in self._peers and len(self._peers) >= UDPIN_MAX_PEERS:
+            beaters = [a for a in self._peers if a not in self._asked]  # least recently heard first
+            if not beaters and addr not in self._asked:
+                self.policy.count("peers_refused_full")  # only beats, and every place is a talking peer's
+                return
+            victim = beaters[0] if beaters else next(iter(self._peers))
+            del self._peers[victim]
+            self._asked.discard(victim)
+            self.policy.count("peers_evicted")
         self._peers.pop(addr, None)
         self._peers[addr] = now_s
-        while len(self._peers) > UDPIN_MAX_PEERS:
-            self._peers.pop(next(iter(self._peers)))
-            self.policy.count("peers_evicted")
 
     def write(self, buf: bytes) -> bool:
         targets = self.peers if self.kind == "udpin" else [self._dest] if self._dest else []
@@ -401,11 +434,16 @@ class Link:
             return [(c, None) for c in chunks]
         return list(zip(chunks, sources, strict=True))
 
-    def admit(self, source: Any, now_s: float) -> None:
+    def admit(self, source: Any, now_s: float, asked: bool = True) -> None:
         """The sender of a valid packet becomes a peer (udpin); a no-op elsewhere."""
         admit = getattr(self.transport, "admit", None)
         if source is not None and admit is not None:
-            admit(source, now_s)
+            admit(source, now_s, asked)
+
+    def trusted(self, source: Any) -> bool:
+        """Whether ``source``'s datagrams may use the reserved input budget (hilnav.telemetry.budget)."""
+        trusted = getattr(self.transport, "trusted", None)
+        return bool(source is not None and trusted is not None and trusted(source))
 
     # parameter values waiting to go out on this link (PARAM_REQUEST_LIST is paced, see component)
     def queue_params(self, indices: list[int]) -> None:

@@ -151,6 +151,12 @@ class Receiver:
         if not self._for_us(msg.target_system, msg.target_component):
             return
         c = self.comp
+        if not c.make_durable(link, now_s):
+            # not acted on: after a crash its replay would be accepted (ground stations resend a PARAM_SET)
+            index = c.params.lookup(str(msg.param_id))
+            if index is not None and self._allowed(link, src, now_s, 1):
+                c.broadcast([c.param_value(index)], now_s)
+            return
         outcome = c.params.set(str(msg.param_id), float(msg.param_value), int(msg.param_type))
         if outcome.refused:
             c.counters["param_set_rejected"] += 1
@@ -166,6 +172,11 @@ class Receiver:
         c = self.comp
         command = int(msg.command)
         replies: list[Any] = []
+        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and not c.make_durable(link, now_s):
+            # changes state: acted on only once its timestamp is durable (component.make_durable)
+            self._reply(link, src, [encode.command_ack(command, mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
+                                                       src[0], src[1])], now_s)
+            return
         result = self._command(command, float(msg.param1), float(msg.param2), replies)
         if result is None:
             c.counters["unknown_commands"] += 1

@@ -27,7 +27,9 @@ the autopilot stops fusing it at once instead of timing it out.
 
 The position streams are paced in the solutions' own (sample) time on a grid the daemon takes its
 solutions on (:meth:`StreamSchedule.output_period_s`); the grid follows every rate change, so a rate set
-by MAV_CMD_SET_MESSAGE_INTERVAL is the rate sent.
+by MAV_CMD_SET_MESSAGE_INTERVAL is the rate sent. It is computed when a rate changes, never per solution,
+and in bounded time: a stream that is on runs at MIN_STREAM_HZ (0.1 Hz) at least, so the search looks at
+1000 multiples of the fastest rate at most.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from typing import Any
 
 from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
 from hilnav.telemetry import encode
-from hilnav.telemetry.config import MAX_STREAM_HZ, PROFILE_NAV_HZ, MavlinkConfig, StreamRates, check_rate_hz
+from hilnav.telemetry.config import MAX_STREAM_HZ, MIN_STREAM_HZ, PROFILE_NAV_HZ, MavlinkConfig, StreamRates, check_rate_hz
 from hilnav.telemetry.health import Health
 from hilnav.telemetry.mav import mavlink
 
@@ -94,7 +96,7 @@ def grid_hz(rates_hz: list[float]) -> float:
     if not on:
         return MIN_GRID_HZ
     fastest = g = max(on)
-    for k in range(1, int(MAX_STREAM_HZ // fastest) + 1):
+    for k in range(1, min(int(MAX_STREAM_HZ // fastest), round(MAX_STREAM_HZ / MIN_STREAM_HZ)) + 1):
         if all(abs(fastest * k / r - round(fastest * k / r)) < 1e-9 for r in on):
             g = fastest * k
             break
@@ -144,6 +146,13 @@ class StreamSchedule:
         self.reset_counter = reset_counter
         self._on_rezero = on_rezero
         self.health = Health()
+        self._period_s = self._grid_period_s()
+
+    def reconfigure(self, config: MavlinkConfig) -> dict[str, float]:
+        """A new config (a reload): the new configured rates, to be applied by the caller with set_rate_hz."""
+        self.config = config
+        self.default_hz = default_rates_hz(config)
+        return dict(self.default_hz)
 
     # --- input ---------------------------------------------------------------------------------------
 
@@ -188,10 +197,16 @@ class StreamSchedule:
         check_rate_hz(stream, hz)
         self.rate_hz[stream] = float(hz)
         self._next_due_s[stream] = self._quiet_until_s[stream] = -math.inf
+        if stream in POSITION_STREAMS:
+            self._period_s = self._grid_period_s()
+
+    def _grid_period_s(self) -> float:
+        return 1.0 / grid_hz([self.rate_hz[n] for n in sorted(POSITION_STREAMS)])
 
     def output_period_s(self) -> float:
-        """The period of the output grid the position streams' rates need now (it follows rate changes)."""
-        return 1.0 / grid_hz([self.rate_hz[n] for n in POSITION_STREAMS])
+        """The period of the output grid the position streams' rates need now (it follows rate changes;
+        computed at the change, not here: this runs for every solution)."""
+        return self._period_s
 
     # --- the schedule --------------------------------------------------------------------------------
 

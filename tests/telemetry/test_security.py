@@ -220,7 +220,7 @@ def test_udpin_peer_needs_a_signed_packet(gcs_cls: Any) -> None:
             self.sources = [("192.0.2.1", 1000 + i) for i in range(len(out))]
             return out
 
-        def admit(self, addr: Any, now_s: float) -> None:
+        def admit(self, addr: Any, now_s: float, asked: bool = True) -> None:
             self.admitted.append(addr)
 
     t = Recording()

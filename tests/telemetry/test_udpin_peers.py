@@ -10,7 +10,8 @@ from typing import Any
 
 import pytest
 
-from hilnav.telemetry.component import MAX_MESSAGES_PER_POLL, MavlinkComponent
+from hilnav.telemetry.budget import SHARED
+from hilnav.telemetry.component import MavlinkComponent
 from hilnav.telemetry.config import MavlinkConfig
 from hilnav.telemetry.mav import mavlink as m
 from hilnav.telemetry.receive import REPLY_BURST
@@ -129,10 +130,11 @@ def test_oversize_datagram_and_a_packed_flood_are_bounded(sockets: Any, gcs_cls:
         packed = b"".join(g.pack(cmd) for _ in range(4000 // len(one)))  # fits: 4 KB, ~100 commands
         s.sendto(packed, ("127.0.0.1", port))
         settle(comp, now, 1)
-        assert comp.counters["received"] == MAX_MESSAGES_PER_POLL and comp.counters["input_dropped"] >= 1
+        # an unsigned sender is not trusted: the shared pool's messages of one poll are handled
+        assert comp.counters["received"] == SHARED.per_poll and comp.counters["input_dropped"] >= 1
         acks = [x for x in gcs_cls().parse(recv_all(s)) if x.get_type() == "COMMAND_ACK"]
-        assert len(acks) == REPLY_BURST, comp.counters
-        assert comp.counters["replies_limited"] == MAX_MESSAGES_PER_POLL - REPLY_BURST
+        assert len(acks) == min(REPLY_BURST, SHARED.per_poll), comp.counters
+        assert comp.counters["replies_limited"] == max(0, SHARED.per_poll - REPLY_BURST)
     finally:
         comp.close()
 
