@@ -335,17 +335,56 @@ def nav_pvt_fix(pvt: ubx.NavPvt, t_s: float, device_id: str = "gps0") -> GpsFix:
 
 
 # --- the receiver --------------------------------------------------------------------------------
+#: no receiver date before this is right (2026-01-01T00:00:00Z, the floor of the signing timestamps,
+#: hilnav.telemetry.signing.SIGNING_EARLIEST_UNIX_S): a receiver without an almanac reports its firmware's
+#: epoch, and a week-number rollover puts it 19.6 years back
+UTC_EARLIEST_UNIX_S = float(calendar.timegm((2026, 1, 1, 0, 0, 0)))
+#: successive RMC times must agree with the receive clock to this much; a jump is taken only after it
+#: held for UTC_CONFIRM_SENTENCES sentences in a row (a receiver that corrects its time; not a glitch)
+UTC_MAX_JUMP_S = 2.0
+UTC_CONFIRM_SENTENCES = 10
+
+
 class UtcTracker:
-    """UNIX time from the receiver: the last valid RMC's date and time and when it was received."""
+    """UNIX time from the receiver: the last valid RMC's date and time and when it was received.
+
+    Plausibility (the date lifts the MAVLink signing timestamp, whose ceiling checks it again against
+    the board's other clocks): a date before :data:`UTC_EARLIEST_UNIX_S` is refused, and a time that
+    jumps against the receive clock by more than :data:`UTC_MAX_JUMP_S` is taken only once it held for
+    :data:`UTC_CONFIRM_SENTENCES` sentences. ``implausible_dates`` and ``time_jumps_refused`` count them.
+    """
 
     def __init__(self) -> None:
         self._utc: tuple[float, float] | None = None  # (UNIX seconds, receive time)
+        self._candidate: tuple[float, float] | None = None  # a jumped time waiting for confirmation
+        self._confirmations = 0
+        self.implausible_dates = 0
+        self.time_jumps_refused = 0
+
+    @staticmethod
+    def _agrees(ref: tuple[float, float] | None, unix_s: float, t_rx: float) -> bool:
+        return ref is not None and abs(unix_s - (ref[0] + (t_rx - ref[1]))) <= UTC_MAX_JUMP_S
 
     def note(self, sentence: Sentence, t_rx: float) -> None:
-        if isinstance(sentence, Rmc) and sentence.valid and sentence.date is not None \
-                and math.isfinite(sentence.utc_time_s):
-            y, mo, d = sentence.date
-            self._utc = (calendar.timegm((y, mo, d, 0, 0, 0)) + sentence.utc_time_s, t_rx)
+        if not (isinstance(sentence, Rmc) and sentence.valid and sentence.date is not None
+                and math.isfinite(sentence.utc_time_s)):
+            return
+        y, mo, d = sentence.date
+        unix_s = calendar.timegm((y, mo, d, 0, 0, 0)) + sentence.utc_time_s
+        if unix_s < UTC_EARLIEST_UNIX_S:
+            self.implausible_dates += 1
+            return
+        if self._utc is not None and not self._agrees(self._utc, unix_s, t_rx):
+            if self._agrees(self._candidate, unix_s, t_rx):
+                self._confirmations += 1
+            else:
+                self._confirmations = 1
+            self._candidate = (unix_s, t_rx)
+            if self._confirmations < UTC_CONFIRM_SENTENCES:
+                self.time_jumps_refused += 1
+                return
+        self._candidate, self._confirmations = None, 0
+        self._utc = (unix_s, t_rx)
 
     def unix_time_s(self, now_s: float) -> float | None:
         """UNIX time at ``now_s`` (the receiver's clock), or None before a valid RMC or when the last is over

@@ -14,6 +14,12 @@ Two ways to read it:
 An ADC read of 0 means the conversion did not happen or was disturbed (DS: a read without a
 finished conversion returns 0); 0xFFFFFF is what a floating bus reads. Both are discarded, counted in
 ``failed_conversions`` and the same conversion is repeated.
+
+Plausibility (another chip at 0x76/0x77 can answer the same commands: a BMP180's calibration words
+may pass the CRC-4 by chance, one time in 16): :func:`check_coefficients` refuses at :meth:`MS5611.start`
+coefficients with which the datasheet's operating range (−40..85 °C, 10..1200 mbar) does not fit the
+24-bit ADC or the compensation's intermediate values leave the datasheet's ranges; in flight a
+compensated temperature or pressure outside that range is not a sample (``implausible_samples``).
 """
 
 from __future__ import annotations
@@ -104,6 +110,40 @@ def check_prom(words: Sequence[int], check_crc: bool = True) -> str | None:
     return None
 
 
+#: DS "pressure and temperature calculation" table: the ranges of the variables (TEMP in 0.01 °C, P in Pa)
+TEMP_MIN, TEMP_MAX = -4000, 8500
+P_MIN_PA, P_MAX_PA = 1000, 120000
+DT_MIN, DT_MAX = -16776960, 16777216
+OFF_MIN, OFF_MAX = -8589672450, 12884705280
+SENS_MIN, SENS_MAX = -4294836225, 6442352640
+ADC_MAX = (1 << 24) - 1
+
+
+def check_coefficients(coeffs: Sequence[int]) -> str | None:
+    """Why C1..C6 cannot be an MS5611's, or None when they can: at the datasheet's extreme and reference
+    temperatures (−40, 20, 85 °C), the D2 that gives the temperature, OFF and SENS must lie in the
+    datasheet's ranges and the pressures 10 and 1200 mbar must be D1 values the 24-bit ADC can give
+    (first-order compensation, DS; the second order changes them by less than the margins here)."""
+    c1, c2, c3, c4, c5, c6 = (int(c) for c in coeffs)
+    if c6 <= 0 or c1 <= 0:
+        return f"C1 = {c1}, C6 = {c6}: pressure and temperature sensitivities must be positive"
+    for temp in (TEMP_MIN, 2000, TEMP_MAX):
+        dt = ((temp - 2000) << 23) // c6
+        d2 = (c5 << 8) + dt
+        off = (c2 << 16) + ((c4 * dt) >> 7)
+        sens = (c1 << 15) + ((c3 * dt) >> 8)
+        if not (DT_MIN <= dt <= DT_MAX and 0 < d2 <= ADC_MAX):
+            return f"{temp / 100:g} °C would need D2 = {d2}, outside the 24-bit ADC (C5 = {c5}, C6 = {c6})"
+        if not (OFF_MIN <= off <= OFF_MAX and 0 < sens <= SENS_MAX):
+            return f"at {temp / 100:g} °C OFF = {off} or SENS = {sens} is outside the datasheet's range"
+        for p in (P_MIN_PA, P_MAX_PA):
+            d1 = (((p << 15) + off) << 21) // sens
+            if not 0 < d1 <= ADC_MAX:
+                return (f"{p / 100:g} mbar at {temp / 100:g} °C would need D1 = {d1}, outside the 24-bit ADC "
+                        f"(C1 = {c1}, C2 = {c2})")
+    return None
+
+
 def compensate(coeffs: Sequence[int], d1: int, d2: int) -> tuple[int, int]:
     """DS first- and second-order compensation in integers: (TEMP in 0.01 °C, P in Pa).
 
@@ -163,7 +203,8 @@ class MS5611(BusDevice):
     handle if given) keeping every counter. :meth:`poll` begins the interleaved schedule by itself.
 
     Counters: ``failed_conversions`` (ADC 0 / 0xFFFFFF, conversion repeated), ``bus_errors``
-    (transfer attempts that failed), ``samples`` (BaroSamples produced).
+    (transfer attempts that failed), ``samples`` (BaroSamples produced), ``implausible_samples``
+    (compensated temperature or pressure outside the datasheet's range: not returned).
     """
 
     def __init__(
@@ -197,6 +238,7 @@ class MS5611(BusDevice):
         self._sleep = sleep
         self.failed_conversions = 0
         self.samples = 0
+        self.implausible_samples = 0
         # non-blocking schedule state
         self._running: str | None = None  # which conversion is in progress
         self._started_at = 0.0
@@ -235,6 +277,11 @@ class MS5611(BusDevice):
     def _read_prom(self, check_crc: bool) -> Prom:
         words = tuple(be_u16(self.dev.command_read(CMD_PROM_BASE + 2 * k, 2)) for k in range(8))
         problem = check_prom(words, check_crc)
+        if problem is None:
+            coeff_problem = check_coefficients(words[1:7])
+            if coeff_problem is not None:
+                problem = (f"PROM coefficients are not an MS5611's ({coeff_problem}); another chip answers at "
+                           "this address (a BMP180/BMP280?), or the PROM read is corrupt")
         if problem is not None:
             raise self.dev.error(problem)
         return Prom(words)
@@ -273,12 +320,14 @@ class MS5611(BusDevice):
             "converting (check the supply and that nothing else talks to it)"
         )
 
-    def _sample(self, d1: int, d2: int, t_s: float) -> BaroSample:
+    def _sample(self, d1: int, d2: int, t_s: float) -> BaroSample | None:
+        """The sample of a D1/D2 pair; None (counted in implausible_samples) outside the DS ranges."""
         temp_centi, pressure_pa = compensate(self.prom.coeffs, d1, d2)
+        if not (TEMP_MIN <= temp_centi <= TEMP_MAX and P_MIN_PA <= pressure_pa <= P_MAX_PA):
+            self.implausible_samples += 1
+            return None
         self.samples += 1
-        # a pressure outside the physical range (DS: 10..1200 mbar) cannot have an altitude; keep it
-        # finite-but-flagged rather than raise inside the loop: nan altitude, the estimator gates it
-        alt = pressure_altitude_m(float(pressure_pa)) if pressure_pa > 0 else float("nan")
+        alt = pressure_altitude_m(float(pressure_pa))
         return BaroSample(
             t_s=t_s,
             pressure_pa=float(pressure_pa),
@@ -295,7 +344,12 @@ class MS5611(BusDevice):
         d2, _ = self._convert_blocking(_D2)
         self._d2_raw = d2
         d1, t_mid = self._convert_blocking(_D1)
-        return self._sample(d1, d2, t_mid)
+        sample = self._sample(d1, d2, t_mid)
+        if sample is None:
+            raise self.dev.error(
+                f"compensated reading outside the datasheet's range ({TEMP_MIN / 100:g}..{TEMP_MAX / 100:g} °C, "
+                f"{P_MIN_PA / 100:g}..{P_MAX_PA / 100:g} mbar): D1 = {d1}, D2 = {d2}")
+        return sample
 
     # --- non-blocking schedule --------------------------------------------------------------------
     def _begin_schedule(self) -> None:
@@ -353,6 +407,7 @@ __all__ = [
     "OSR_TABLE",
     "DeviceError",
     "Prom",
+    "check_coefficients",
     "check_prom",
     "compensate",
     "pressure_altitude_m",

@@ -137,7 +137,7 @@ class I2cSource:
         if self.baro is not None:
             b = self.ms5611
             out["ms5611"] = {"samples": b.samples, "failed_conversions": b.failed_conversions,
-                             "bus_errors": b.bus_errors}
+                             "implausible_samples": b.implausible_samples, "bus_errors": b.bus_errors}
         chips = [c for c in (self.imu, self.baro) if c is not None]
         out["i2c"] = {**vars(self.stats), "bus_reopens": self.bus.reopens,
                       "bus_reopen_failures": self.bus.reopen_failures,
@@ -152,7 +152,7 @@ class I2cSource:
             return m.bus_errors + m.fifo_overflows + m.reinits + self.imu.faults
         if sensor == "baro" and self.baro is not None:
             b = self.ms5611
-            return b.bus_errors + b.failed_conversions + self.baro.faults
+            return b.bus_errors + b.failed_conversions + b.implausible_samples + self.baro.faults
         return 0
 
     def close(self) -> None:

@@ -42,7 +42,7 @@ MAX_MESSAGES_PER_POLL = RESERVED.per_poll + SHARED.per_poll
 
 
 class _Bucket:
-    __slots__ = ("pool", "tokens", "t_s", "used")
+    __slots__ = ("pool", "t_s", "tokens", "used")
 
     def __init__(self, pool: Pool, now_s: float) -> None:
         self.pool = pool

@@ -3,7 +3,8 @@
 The daemon owns one :class:`MavlinkComponent`, hands it the latest solution (:meth:`publish`), raw
 samples (:meth:`publish_raw`) and health (:meth:`set_health`), and calls :meth:`tick` from its event
 loop. A tick reads what the links have received (bounded in datagrams, bytes and messages, and by a
-per-link message budget with a share reserved for trusted senders, telemetry.budget), answers it (telemetry.receive), and sends the streams that are due
+per-link message budget with a share reserved for trusted senders, telemetry.budget), answers it
+(telemetry.receive), and sends the streams that are due
 (telemetry.streams). Everything a peer sends is untrusted: a bad packet, an unknown id or a refused
 value is counted in :attr:`counters` and never raised.
 

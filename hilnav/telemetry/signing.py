@@ -35,9 +35,9 @@ Two pymavlink pitfalls handled here:
 
 from __future__ import annotations
 
+import calendar
 import hashlib
 import hmac
-import calendar
 import logging
 import struct
 import time

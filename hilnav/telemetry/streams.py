@@ -41,7 +41,14 @@ from typing import Any
 
 from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
 from hilnav.telemetry import encode
-from hilnav.telemetry.config import MAX_STREAM_HZ, MIN_STREAM_HZ, PROFILE_NAV_HZ, MavlinkConfig, StreamRates, check_rate_hz
+from hilnav.telemetry.config import (
+    MAX_STREAM_HZ,
+    MIN_STREAM_HZ,
+    PROFILE_NAV_HZ,
+    MavlinkConfig,
+    StreamRates,
+    check_rate_hz,
+)
 from hilnav.telemetry.health import Health
 from hilnav.telemetry.mav import mavlink
 
