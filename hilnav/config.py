@@ -10,18 +10,27 @@ This module wires packages together (it imports nav, telemetry and sim settings)
 
 from __future__ import annotations
 
+import errno
+import logging
 import math
+import os
+import socket
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
 from hilnav.configload import ConfigError, dumps_toml, from_mapping, read_toml, to_mapping
 from hilnav.nav.config import NavConfig
-from hilnav.telemetry.config import MavlinkConfig
+from hilnav.telemetry.config import MavlinkConfig, parse_link_url
+from hilnav.telemetry.state import state_dir_from
 from sim.errmodels import BoardBaroErrors, BoardGpsErrors, BoardImuErrors
 from sim.faults import BaroFaults, GpsFaults, I2cFaults, MpuFaults
 
 DEFAULT_PATH = "/etc/hilnav/hilnav.toml"
+#: what systemd/hilnav.service lets the service write (ProtectSystem=strict): named in the errors
+WRITABLE_UNDER_SYSTEMD = "StateDirectory=hilnav ($STATE_DIRECTORY, /var/lib/hilnav) and any ReadWritePaths="
+
+log = logging.getLogger("hilnav")
 
 
 @dataclass(frozen=True)
@@ -188,6 +197,89 @@ def _resolved(cfg: HilnavConfig, source: str) -> HilnavConfig:
         raise ConfigError("nav.gain_source", source, f"the gains designed from the noise model: {exc}") from None
 
 
+def check_start(cfg: HilnavConfig, source: str, *, board: bool) -> None:
+    """What a config needs of the machine, checked before the service starts (ConfigError naming the key):
+    a signing key on a ``board`` (not --sim / --hil-in) unless ``[mavlink] insecure = true``; directories
+    it writes that can be created and written; link hosts that resolve. Also run on a reload (SIGHUP)."""
+    m = cfg.mavlink
+    if board and m.signing_key is None and not m.insecure:
+        raise ConfigError("mavlink.signing_key_file", source,
+                          "no MAVLink signing key: anyone on a link could change every parameter and stream. "
+                          "Make one with `sudo hilnav keygen` (it prints what to put here and the ground station's "
+                          "passphrase), or set [mavlink] insecure = true to run unsigned on purpose")
+    for key, directory in (("record.dir", cfg.record.dir), ("mavlink.state_dir", state_dir_from(m.state_dir))):
+        if directory:
+            _check_writable_dir(key, source, directory)
+    for i, url in enumerate(m.outputs):
+        kind, host, _ = parse_link_url(url)
+        if kind in ("udpout", "udpbcast"):
+            _check_resolves(f"mavlink.outputs[{i}]", source, url, host)
+
+
+def _check_writable_dir(key: str, source: str, directory: str) -> None:
+    try:
+        os.makedirs(directory, mode=0o750, exist_ok=True)
+        if not os.path.isdir(directory):
+            raise NotADirectoryError(errno.ENOTDIR, "not a directory")
+        if not os.access(directory, os.W_OK | os.X_OK):
+            raise PermissionError(errno.EACCES, "not writable by this user")
+    except OSError as exc:
+        raise ConfigError(key, source, f"directory {directory!r} cannot be created or written "
+                          f"({exc.strerror or exc}); under systemd (ProtectSystem=strict) only "
+                          f"{WRITABLE_UNDER_SYSTEMD} are writable: put it under /var/lib/hilnav or add it to "
+                          "the unit's ReadWritePaths=") from None
+
+
+def _check_resolves(key: str, source: str, url: str, host: str) -> None:
+    try:
+        socket.getaddrinfo(host, None, socket.AF_INET, socket.SOCK_DGRAM)
+    except socket.gaierror as exc:
+        if exc.errno == socket.EAI_AGAIN:  # the resolver is not reachable yet (boot): the link retries
+            log.warning("%s: %s: %s does not resolve yet (%s); the link retries", source, key, host, exc.strerror)
+            return
+        raise ConfigError(key, source, f"link {url!r}: host {host!r} does not resolve to an IPv4 address "
+                          f"({exc.strerror}); give an address such as 192.168.1.10 or a name in /etc/hosts") from None
+
+
+#: the keys a reload (SIGHUP) changes in the running service; every other change needs a restart
+LIVE_KEYS = ("mavlink.rates.", "service.log_level")
+
+
+def _flat(data: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(data, dict):
+        out: dict[str, Any] = {}
+        for k, v in data.items():
+            out.update(_flat(v, f"{prefix}{k}."))
+        return out
+    return {prefix.rstrip("."): data}
+
+
+def reload_plan(old: HilnavConfig, new: HilnavConfig) -> tuple[list[str], list[str]]:
+    """The keys that differ between two configs: (changed live, needing a restart)."""
+    a, b = _flat(to_mapping(old)), _flat(to_mapping(new))
+    changed = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
+    live = [k for k in changed if k.startswith(LIVE_KEYS)]
+    return live, [k for k in changed if k not in live]
+
+
+def apply_reload(old: HilnavConfig, new: HilnavConfig, component: Any) -> HilnavConfig:
+    """A reload: the live keys of ``new`` take effect (stream rates on ``component``, the log level), every
+    other change is named in the log as needing a restart; the config now in force is returned."""
+    live, restart = reload_plan(old, new)
+    in_force = old
+    if any(k.startswith("mavlink.rates.") for k in live):
+        if component is not None:
+            component.apply_rates(new.mavlink)
+        in_force = replace(in_force, mavlink=replace(in_force.mavlink, rates=new.mavlink.rates))
+    if "service.log_level" in live:
+        logging.getLogger().setLevel(new.service.log_level.upper())
+        in_force = replace(in_force, service=replace(in_force.service, log_level=new.service.log_level))
+    log.info("reload: %s", f"changed {', '.join(live)}" if live else "nothing to change live")
+    if restart:
+        log.warning("reload: not changed until a restart (systemctl restart hilnav): %s", ", ".join(restart))
+    return in_force
+
+
 def dump(cfg: HilnavConfig) -> str:
     """The whole config as TOML (every key with its value, secrets redacted): ``hilnav run --print-config``."""
     from hilnav.telemetry.config import redact_secrets
@@ -197,4 +289,4 @@ def dump(cfg: HilnavConfig) -> str:
     return dumps_toml(data)
 
 
-__all__ = ["DEFAULT_PATH", "ConfigError", "HilnavConfig", "dump", "from_dict", "load"]
+__all__ = ["DEFAULT_PATH", "ConfigError", "HilnavConfig", "apply_reload", "check_start", "dump", "from_dict", "load"]

@@ -45,6 +45,11 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError("-", str(p), "file not found; pass --config PATH or create it") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError("-", str(p), f"not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError("-", str(p), f"not UTF-8 text (byte {exc.start}: {exc.reason}); TOML files are UTF-8: "
+                          "save it as UTF-8 (iconv -t UTF-8)") from None
+    except OSError as exc:  # a directory, no permission, an I/O error
+        raise ConfigError("-", str(p), f"cannot be read ({exc.strerror or exc})") from None
 
 
 def _type_name(tp: Any) -> str:

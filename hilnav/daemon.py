@@ -1,10 +1,9 @@
 """The composition root: a platform -> sources -> fusion -> sinks, on a runtime (docs/architecture.md).
 
-It only chooses and wires; each piece has its owner in :mod:`hilnav.service`: the platform (a
-:class:`~hilnav.service.board.Board`, or with ``--sim`` a :class:`~hilnav.service.simrig.SimRig`:
-nothing below here asks whether it runs simulated), the parts built on it (``builder``), the fusion
-step (``fusion``), the MAVLink link pump (``link_pump``), the counters and log lines (``report``) and
-the runtime (``runtime``: asyncio and threads, or one thread on a virtual clock for tests and soak).
+It only chooses and wires; each piece has its owner in :mod:`hilnav.service`: the platform (a ``Board``, or
+with ``--sim`` a ``SimRig``: nothing below here asks whether it runs simulated), the parts built on it
+(``builder``), the fusion step (``fusion``), the link pump (``link_pump``), the counters and log lines
+(``report``), the runtime (``runtime``: asyncio and threads, or one thread on a virtual clock).
 """
 
 from __future__ import annotations
@@ -13,7 +12,7 @@ import asyncio
 import logging
 from typing import Any
 
-from hilnav.config import HilnavConfig
+from hilnav.config import HilnavConfig, apply_reload
 from hilnav.nav import Estimator
 from hilnav.sdnotify import Notifier
 from hilnav.service.board import Board
@@ -30,15 +29,14 @@ EX_SOFTWARE = 70
 
 
 class Service:
-    """The navigation service. ``await Service(cfg, sim=...).run()`` returns the exit status. ``hil_in``: the
-    sensors from HIL_SENSOR / HIL_GPS on that link; ``hil_out``: the simulated ones sent out to it."""
+    """``await Service(cfg, sim=...).run()`` is the exit status; ``hil_in``/``hil_out``: HIL_SENSOR/HIL_GPS links."""
 
     def __init__(self, cfg: HilnavConfig, *, sim: bool = False, duration_s: float | None = None,
                  config_source: str = "<defaults>", device_i2c_faults: dict[str, Any] | None = None,
                  sim_profile: Any = None, sim_start_s: float = 0.0, notifier: Any = None,
-                 hil_in: str | None = None, hil_out: str | None = None) -> None:
+                 hil_in: str | None = None, hil_out: str | None = None, reload: Any = None) -> None:
         self.cfg, self.sim, self.duration_s, self.config_source = cfg, sim, duration_s, config_source
-        self.hil_in_url, self.hil_out_url = hil_in, hil_out
+        self.hil_in_url, self.hil_out_url, self._reload = hil_in, hil_out, reload  # reload: SIGHUP's config
         self._sim_args = {"profile": sim_profile, "device_i2c_faults": device_i2c_faults, "start_s": sim_start_s}
         self.notifier = notifier if notifier is not None else Notifier()
         self.parts = Parts()
@@ -75,7 +73,7 @@ class Service:
             self._close()
             return EX_UNAVAILABLE
         rt = AsyncRuntime(self.clock)
-        rt.bind()  # SIGTERM and SIGINT stop the runtime: run() returns, then _stop
+        rt.bind(self.reload)  # SIGTERM and SIGINT stop the runtime (run() returns, then _stop); SIGHUP reloads
         self._attach(rt)
         self.report.log_start(self.sim, self.hil_in_url, self.config_source)
         try:
@@ -84,9 +82,14 @@ class Service:
             self._stop()
         return 0
 
+    def reload(self) -> None:  # SIGHUP (systemctl reload): hilnav.config.apply_reload says what changes live
+        try:
+            self.cfg = apply_reload(self.cfg, self._reload(), self.parts.component)
+        except (ValueError, TypeError) as exc:  # a ConfigError, or no reload source: the running config is kept
+            logging.getLogger("hilnav").error("reload refused, the running config is kept: %s", exc)
+
     def open_virtual(self, clock: Any) -> None:
-        """The simulated service on ``clock`` (a sim.clock.VirtualClock) in one thread: advance_virtual runs
-        what run() runs, deterministically and as fast as the CPU allows. Raises StartupError."""
+        """The simulated service on a sim.clock.VirtualClock in one thread, deterministic (StartupError)."""
         self.sim = True
         try:
             self._build(clock)
@@ -114,7 +117,6 @@ class Service:
         self.parts.close()
         self.notifier.close()
 
-    # what the tests and tools read
     clock = property(lambda self: self.fusion.clock, doc="the service clock (the platform's once built)")
     i2c = property(lambda self: self.parts.i2c)
     component = property(lambda self: self.parts.component)
@@ -139,12 +141,10 @@ class Service:
         return self.report.counters()  # everything counted, by source
 
 
-def run_service(cfg: HilnavConfig, *, sim: bool, duration_s: float | None, config_source: str,
-                sim_start_s: float = 0.0, hil_in: str | None = None, hil_out: str | None = None) -> int:
+def run_service(cfg: HilnavConfig, **kw: Any) -> int:
+    """``hilnav run``: ``kw`` are Service's (sim, duration_s, config_source, sim_start_s, hil_in/out, reload)."""
     setup_logging(cfg.service.log_level)
-    svc = Service(cfg, sim=sim, duration_s=duration_s, config_source=config_source, sim_start_s=sim_start_s,
-                  hil_in=hil_in, hil_out=hil_out)
-    return asyncio.run(svc.run())
+    return asyncio.run(Service(cfg, **kw).run())
 
 
 __all__ = ["EX_SOFTWARE", "EX_UNAVAILABLE", "Service", "StartupError", "run_service", "setup_logging"]

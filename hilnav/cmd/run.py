@@ -135,7 +135,16 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.duration is not None and not args.duration > 0:
         raise ConfigError("--duration", "command line", "must be a positive number of seconds")
+    board = not args.sim and args.hil_in is None  # real sensors: the key rule applies (check_start)
+    hconfig.check_start(cfg, source, board=board)
+
+    def reload() -> hconfig.HilnavConfig:
+        """SIGHUP: the same files and flags read again, checked as at start (ConfigError: refused)."""
+        new, new_source = build_config(args)
+        hconfig.check_start(new, new_source, board=board)
+        return new
+
     from hilnav.daemon import run_service
 
     return run_service(cfg, sim=args.sim, duration_s=args.duration, config_source=source,
-                       sim_start_s=args.sim_start, hil_in=args.hil_in, hil_out=args.hil_out)
+                       sim_start_s=args.sim_start, hil_in=args.hil_in, hil_out=args.hil_out, reload=reload)

@@ -128,13 +128,17 @@ class AsyncRuntime:
         self._stopped.set()
 
     # --- running --------------------------------------------------------------------------------
-    def bind(self) -> None:
-        """Called inside the running loop, before the sources attach."""
+    def bind(self, on_reload: Callable[[], None] | None = None) -> None:
+        """Called inside the running loop, before the sources attach. SIGTERM and SIGINT stop; SIGHUP calls
+        ``on_reload`` on the loop (behind the barrier), or is ignored without one: never the default action,
+        which kills the process without a clean stop or a state save."""
         self.loop = asyncio.get_running_loop()
         self._stopped = asyncio.Event()
-        for sig in (signal.SIGTERM, signal.SIGINT):
+        hup = self.barrier.wrap("reload", on_reload) if on_reload is not None else lambda: log.info("SIGHUP ignored")
+        for sig, handler, args in ((signal.SIGTERM, self._on_signal, (signal.SIGTERM,)),
+                                   (signal.SIGINT, self._on_signal, (signal.SIGINT,)), (signal.SIGHUP, hup, ())):
             with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
-                self.loop.add_signal_handler(sig, self._on_signal, sig)
+                self.loop.add_signal_handler(sig, handler, *args)
 
     def _on_signal(self, sig: int) -> None:
         log.info("%s: stopping", signal.Signals(sig).name)

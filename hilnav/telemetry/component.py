@@ -52,8 +52,6 @@ DURABLE_SAVES_HZ = 10.0
 DURABLE_SAVES_BURST = 20.0
 #: what a board without a key says once at start when [mavlink] insecure = true (STATUSTEXT is 50 chars)
 INSECURE_TEXT = "hilnav: MAVLink UNSIGNED ([mavlink] insecure)"
-#: a byte-stream link whose unparsed backlog exceeds this drops it (the budget was exhausted)
-MAX_STREAM_BACKLOG_BYTES = 4096
 
 COUNTER_NAMES = (
     "sent",  # packets written to a link
@@ -277,7 +275,7 @@ class MavlinkComponent:
                     self._saved_at_s = now_s
                     self._save_state()
             for _name, msgs in self.schedule.due(
-                    now_s, lambda n, fresh: self._guarded([], self.schedule.build, n, fresh)):
+                    now_s, lambda n, fresh: self.guarded([], self.schedule.build, n, fresh)):
                 self.broadcast(msgs, now_s)
             for link in self.links:
                 for index in link.take_params(PARAMS_PER_TICK):
@@ -297,7 +295,7 @@ class MavlinkComponent:
         finally:
             self._batching = False  # inside _batched: a nested one (poll within tick) adds nothing
             for link in self.links:
-                self._guarded(None, link.flush)
+                self.guarded(None, link.flush)
 
     def next_due_s(self, now_s: float) -> float:
         """When :meth:`tick` next has something to do by the clock alone: a time-paced stream due, a queued
@@ -321,41 +319,7 @@ class MavlinkComponent:
         with self._batched():
             for link in self.links:
                 if link.ensure_open(now):
-                    self._guarded(None, self._poll_link, link, now)
-
-    def _poll_link(self, link: Link, now: float) -> None:
-        datagram = link.datagram
-        mav = link.mav
-        budget = self.input_budget
-        budget.begin_poll(link.url, now)
-        chunks = link.read(now)
-        if datagram:  # trusted senders' datagrams first (telemetry.budget): a flood cannot delay them
-            tagged = [(c, s, link.trusted(s)) for c, s in chunks]
-            tagged.sort(key=lambda x: not x[2])
-        else:
-            tagged = [(c, s, False) for c, s in chunks]
-        for chunk, source, trusted in tagged:
-            if not budget.take(link.url, trusted, now):
-                self.counters["input_dropped"] += 1  # over budget: dropped unparsed
-                if not datagram and mav.buf_len() > MAX_STREAM_BACKLOG_BYTES:
-                    mav.reset_parser()
-                continue
-            m = mav.parse_char(chunk)
-            first = True
-            while m is not None:
-                if not first and not budget.take(link.url, trusted, now):
-                    self.counters["input_dropped"] += 1
-                    break
-                first = False
-                if mav.last_authentic and self.receiver.admissible(m):
-                    # before the reply: it goes to the peer just admitted
-                    link.admit(source, now, m.get_type() != "HEARTBEAT")
-                self._guarded(None, self.receiver.handle, link, m, now)
-                m = mav.parse_char(b"")
-            if datagram and mav.reset_parser():
-                # a datagram carries whole packets: what is left is a truncated one (or the unhandled
-                # rest of a flood), not the start of the next datagram's packet
-                self.counters["malformed" if m is None else "input_dropped"] += 1
+                    self.guarded(None, self.receiver.poll_link, link, now)
 
     def filenos(self) -> list[int]:
         """File descriptors of the open links, for ``loop.add_reader(fd, component.poll)``."""
@@ -380,14 +344,14 @@ class MavlinkComponent:
 
     def send(self, link: Link, msgs: Iterable[Any], now_s: float) -> None:
         for msg in msgs:
-            self._guarded(None, link.send, msg, now_s)
+            self.guarded(None, link.send, msg, now_s)
 
     def broadcast(self, msgs: Iterable[Any], now_s: float) -> None:
         msgs = list(msgs)
         for link in self.links:
             self.send(link, msgs, now_s)
 
-    def _guarded(self, default: Any, fn: Callable[..., Any], *args: Any) -> Any:
+    def guarded(self, default: Any, fn: Callable[..., Any], *args: Any) -> Any:
         try:
             return fn(*args)
         except Exception:

@@ -33,6 +33,8 @@ LINK_REPLY_RATE_HZ = 100.0
 LINK_REPLY_BURST = 200.0
 #: peers whose buckets are kept (the least recently used goes first)
 REPLY_PEERS = 64
+#: a byte-stream link whose unparsed backlog exceeds this drops it (the budget was exhausted)
+MAX_STREAM_BACKLOG_BYTES = 4096
 
 
 class ReplyLimiter:
@@ -110,6 +112,42 @@ class Receiver:
         if handler is not None:
             handler(self, link, msg, now_s, src)
         return True
+
+    def poll_link(self, link: Link, now: float) -> None:
+        """Read one link and handle what it holds, within the component's input budget (telemetry.budget)."""
+        comp = self.comp
+        datagram = link.datagram
+        mav = link.mav
+        budget = comp.input_budget
+        budget.begin_poll(link.url, now)
+        chunks = link.read(now)
+        if datagram:  # trusted senders' datagrams first (telemetry.budget): a flood cannot delay them
+            tagged = [(c, s, link.trusted(s)) for c, s in chunks]
+            tagged.sort(key=lambda x: not x[2])
+        else:
+            tagged = [(c, s, False) for c, s in chunks]
+        for chunk, source, trusted in tagged:
+            if not budget.take(link.url, trusted, now):
+                comp.counters["input_dropped"] += 1  # over budget: dropped unparsed
+                if not datagram and mav.buf_len() > MAX_STREAM_BACKLOG_BYTES:
+                    mav.reset_parser()
+                continue
+            m = mav.parse_char(chunk)
+            first = True
+            while m is not None:
+                if not first and not budget.take(link.url, trusted, now):
+                    comp.counters["input_dropped"] += 1
+                    break
+                first = False
+                if mav.last_authentic and self.admissible(m):
+                    # before the reply: it goes to the peer just admitted
+                    link.admit(source, now, m.get_type() != "HEARTBEAT")
+                comp.guarded(None, self.handle, link, m, now)
+                m = mav.parse_char(b"")
+            if datagram and mav.reset_parser():
+                # a datagram carries whole packets: what is left is a truncated one (or the unhandled
+                # rest of a flood), not the start of the next datagram's packet
+                comp.counters["malformed" if m is None else "input_dropped"] += 1
 
     def _on_heartbeat(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
         if src in self.peers or len(self.peers) < 64:
