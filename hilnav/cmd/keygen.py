@@ -6,6 +6,11 @@ service's group with ``--group``. The passphrase is printed once, for the ground
 holds only the key. The unit (systemd/hilnav.service) hands the file to the service with
 ``LoadCredential=``, so it may stay owned by root; without systemd, ``--owner hilnav`` makes the service
 user its owner.
+
+``hilnav keygen --reset-timestamp`` instead resets the signing timestamp kept in the state directory
+(``mavlink-state.json``) to this machine's clock, keeping ODOMETRY's reset counter: the way out when a
+bad timestamp was persisted (docs/service.md, "Security"). Stop the service first; it keeps its own
+value in memory and would write it back.
 """
 
 from __future__ import annotations
@@ -17,11 +22,16 @@ import os
 import pwd
 import secrets
 import sys
+import time
 
 from hilnav.configload import ConfigError
+from hilnav.telemetry.signing import SIGNING_EARLIEST_UNIX_S, signing_timestamp
+from hilnav.telemetry.state import PersistentState, state_dir_from
 
 HELP = "write a MAVLink 2 signing key (0600) and print the passphrase for the ground station"
 DEFAULT_KEY_PATH = "/etc/hilnav/signing.key"
+#: StateDirectory=hilnav of systemd/hilnav.service
+DEFAULT_STATE_DIR = "/var/lib/hilnav"
 #: 24 random URL-safe characters: 144 bits, more than the ground stations' key entry needs
 PASSPHRASE_BYTES = 18
 
@@ -33,6 +43,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="make USER (and GROUP) own the file (needs root); not needed with LoadCredential=")
     p.add_argument("--group", action="store_true", help="mode 0640 (readable by the owning group) instead of 0600")
     p.add_argument("--force", action="store_true", help="replace an existing key file (peers need the new key)")
+    p.add_argument("--reset-timestamp", action="store_true",
+                   help="write no key: reset the persisted signing timestamp to this machine's clock (stop the "
+                   "service first)")
+    p.add_argument("--state-dir", default=None, metavar="DIR",
+                   help=f"with --reset-timestamp: the state directory ($STATE_DIRECTORY, else {DEFAULT_STATE_DIR})")
 
 
 def _ids(owner: str) -> tuple[int, int]:
@@ -69,7 +84,26 @@ def write_key_file(path: str, key_hex: str, *, mode: int, force: bool, owner: tu
             os.unlink(tmp)
 
 
+def reset_timestamp(state_dir: str, wall_s: float) -> int:
+    """Set the persisted signing timestamp to ``wall_s``'s (the reset counter kept); the exit status."""
+    if wall_s < SIGNING_EARLIEST_UNIX_S:
+        print(f"hilnav keygen: this machine's clock reads {time.strftime('%Y-%m-%d', time.gmtime(wall_s))}, "
+              "before 2026: set it (date -s, or NTP) first, the timestamp is reset to it", file=sys.stderr)
+        return 1
+    state = PersistentState.load(state_dir)
+    before = state.signing_timestamp
+    state.signing_timestamp = signing_timestamp(wall_s)
+    if not state.save():
+        print(f"hilnav keygen: cannot write {state.path}; run it with sudo or give --state-dir DIR", file=sys.stderr)
+        return 1
+    print(f"signing timestamp in {state.path}: {before} -> {state.signing_timestamp} "
+          f"({time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(wall_s))} UTC); start the service again")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, "reset_timestamp", False):  # callers that build the Namespace by hand omit it
+        return reset_timestamp(args.state_dir or state_dir_from("") or DEFAULT_STATE_DIR, time.time())
     owner = _ids(args.owner) if args.owner else None
     passphrase = secrets.token_urlsafe(PASSPHRASE_BYTES)
     key_hex = hashlib.sha256(passphrase.encode("ascii")).hexdigest()

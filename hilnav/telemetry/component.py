@@ -120,6 +120,11 @@ class MavlinkComponent:
         self._durable_ts = self.state.signing_timestamp  # the timestamp the state file holds (fsync'd)
         self._durable_limiter = ReplyLimiter(DURABLE_SAVES_HZ, DURABLE_SAVES_BURST)
         self._insecure_told = key is not None or not config.insecure
+        if not self._insecure_told:
+            log.warning("MAVLink signing is OFF ([mavlink] insecure = true): anyone on a link can change every "
+                        "parameter and stream and take the udpin places; `hilnav keygen` makes a key")
+        if self.signing is not None and self.signing.recovered:
+            self._save_state()  # the recovered value replaces the implausible one at once
         if opener is None:
             stations = [parse_host_port(g, "ground_stations") for g in config.ground_stations]
             policy = UdpPolicy(config.allow_from, stations, self.counters, trust_admitted=key is not None)

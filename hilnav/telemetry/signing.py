@@ -145,12 +145,6 @@ class SigningState:
         """An authentic packet's timestamp (already checked against :meth:`ceiling_ts`) lifts ours."""
         self._lift(ts)
 
-    def reset(self, ts: int) -> None:
-        """Start again from ``ts`` (``hilnav keygen --reset-timestamp``): floor, outgoing, every stream."""
-        self.floor = int(ts)
-        self.signing.timestamp = int(ts)
-        self.signing.stream_timestamps.clear()
-
 
 def _allow_unsigned(mav: object, msg_id: int) -> bool:
     return isinstance(mav, SigningMAVLink) and mav.allow_unsigned(msg_id)
