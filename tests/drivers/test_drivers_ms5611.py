@@ -242,3 +242,32 @@ def test_bad_arguments() -> None:
         MS5611(ScriptedMS5611Bus(clock, DS_PROM), osr=1024, clock=clock.now, sleep=clock.sleep).sample_rate_hz,
         4 / (5 * 2.28e-3),
     )
+
+
+#: the BMP180 datasheet's example calibration words (AC1 .. AC6, B1, B2 as read at 0xA0 .. 0xAE), whose
+#: last nibble happens to be the MS5611 CRC-4 of them (one chip in 16): a BMP180 at 0x77 passes the CRC
+BMP180_WORDS = [0x0198, 0xFFB8, 0xC7D1, 0x7FE5, 0x7FF5, 0x5A71, 0x182E, 0x0000]
+BMP180_WORDS[7] |= prom_crc4(BMP180_WORDS)
+
+
+def test_break9_a_bmp180_that_passes_the_crc_is_not_taken_for_an_ms5611(clock: ManualClock) -> None:
+    assert check_prom(BMP180_WORDS) is None  # the CRC-4 alone lets it through
+    dev = MS5611(ScriptedMS5611Bus(clock, BMP180_WORDS, [8_000_000] * 4), clock=clock.now, sleep=clock.sleep,
+                 bus_name="/dev/i2c-1")
+    with pytest.raises(DeviceError, match=r"MS5611 at 0x77 on /dev/i2c-1: .*not an MS5611's.*BMP180"):
+        dev.start()
+
+
+def test_break9_readings_outside_the_datasheet_range_are_counted_not_returned(clock: ManualClock) -> None:
+    d1_vacuum = 1_000  # with the datasheet's coefficients: a negative pressure
+    assert compensate(DS_C, d1_vacuum, DS_D2)[1] < 0
+    dev, _bus = _sensor(clock, adc=[DS_D2, d1_vacuum, DS_D1])
+    got = []
+    for _ in range(4):  # D2 begun, D2 read and D1 begun, D1 (vacuum) read, D1 read
+        clock.t_s = max(clock.t_s, dev.next_due_s)
+        got.append(dev.poll(clock.now()))
+    assert dev.implausible_samples == 1 and got[:3] == [None, None, None]
+    assert got[3] is not None and got[3].pressure_pa == 100009.0 and math.isfinite(got[3].alt_m)
+    assert dev.samples == 1
+    with pytest.raises(DeviceError, match="outside the datasheet's range"):
+        _sensor(clock, adc=[DS_D2, d1_vacuum])[0].read()
