@@ -49,6 +49,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="override any config key with a TOML value, e.g. --set sim.faults.gps.garbage_rate=0.01 "
                    "or --set nav.dmax_m=1.5 (repeatable)")
     p.add_argument("--print-config", action="store_true", help="print the effective config as TOML and exit")
+    p.add_argument("--print-unit-dropin", action="store_true",
+                   help="print a systemd drop-in allowing only this config's peers and devices, and exit")
     from hilnav.presets import add_preset_argument
 
     add_preset_argument(p)
@@ -120,7 +122,8 @@ def build_config(args: argparse.Namespace) -> tuple[hconfig.HilnavConfig, str]:
             except ValueError as exc:
                 raise ConfigError(flag, "command line", str(exc)) from None
     cfg = hconfig.from_dict(data, source)
-    if cfg.mavlink.signing_key_file and not getattr(args, "print_config", False):
+    printing = getattr(args, "print_config", False) or getattr(args, "print_unit_dropin", False)
+    if cfg.mavlink.signing_key_file and not printing:
         try:  # a key file that is missing, unreadable or readable by others stops the service here
             _ = cfg.mavlink.signing_key
         except ValueError as exc:
@@ -132,6 +135,9 @@ def run(args: argparse.Namespace) -> int:
     cfg, source = build_config(args)
     if args.print_config:
         sys.stdout.write(hconfig.dump(cfg))
+        return 0
+    if args.print_unit_dropin:
+        sys.stdout.write(hconfig.unit_dropin(cfg, source))
         return 0
     if args.duration is not None and not args.duration > 0:
         raise ConfigError("--duration", "command line", "must be a positive number of seconds")

@@ -44,8 +44,14 @@ def test_unit_keys():
     for line in ("SystemCallFilter=@system-service", "ProtectProc=invisible", "ProcSubset=pid", "UMask=0027",
                  "IPAddressDeny=any", "LoadCredential=hilnav-signing-key:/etc/hilnav/signing.key"):
         assert line in text.splitlines(), line
-    # a burst of watchdog kills must not leave the unit failed: no start limit
-    assert u["Unit"]["StartLimitIntervalSec"] == "0"
+    # a start limit that watchdog kills (>= WatchdogSec + RestartSec apart) cannot reach, but a crash at
+    # every start (RestartSec + ~1 s apart) does
+    interval_s, burst = float(u["Unit"]["StartLimitIntervalSec"]), int(u["Unit"]["StartLimitBurst"])
+    watchdog_cycle_s = float(s["WatchdogSec"][:-1]) + float(s["RestartSec"][:-1])
+    assert interval_s / watchdog_cycle_s < burst <= interval_s / (float(s["RestartSec"][:-1]) + 1.0)
+    assert s["MemoryMax"].endswith("M") and 128 <= int(s["MemoryMax"][:-1]) <= 512
+    assert 8 <= int(s["TasksMax"]) <= 64
+    assert s["ExecReload"] == "/bin/kill -HUP $MAINPID"
     assert u["Install"]["WantedBy"] == "multi-user.target"
 
 
@@ -70,15 +76,22 @@ def test_example_config_loads_and_every_key_is_real():
     assert cfg.mavlink.signing_key_file == "credential:hilnav-signing-key"
 
 
-def test_unit_ip_allow_list_names_the_example_peers():
-    import re
-
-    cfg = hconfig.load(ROOT / "systemd" / "hilnav.toml")
-    allowed = next(ln for ln in UNIT.read_text().splitlines() if ln.startswith("IPAddressAllow=")).split("=", 1)[1]
-    for url in cfg.mavlink.outputs:
-        m = re.match(r"^udp\w+:([^:]+):", url)
-        if m:
-            assert m.group(1) in allowed.split(), (url, allowed)
+def test_unit_names_no_site_and_the_generated_dropin_names_the_example_peers_and_devices(tmp_path):
+    text = UNIT.read_text()
+    assert [ln for ln in text.splitlines() if ln.startswith("IPAddressAllow=")] == ["IPAddressAllow=localhost"]
+    assert "192.168." not in text and "/dev/tty" not in text
+    dropin = hconfig.unit_dropin(hconfig.load(ROOT / "systemd" / "hilnav.toml"), "systemd/hilnav.toml")
+    lines = dropin.splitlines()
+    assert lines.index("IPAddressAllow=") < lines.index("IPAddressAllow=localhost 192.168.1.10")  # reset, then set
+    assert lines.index("DeviceAllow=") < lines.index("DeviceAllow=/dev/i2c-1 rw")
+    assert {"DeviceAllow=/dev/ttyAMA0 rw", "DeviceAllow=/dev/ttyS0 rw"} <= set(lines)  # GPS, MAVLink serial
+    if shutil.which("systemd-analyze") is not None:  # the unit with the drop-in's lines is still valid
+        unit = tmp_path / "hilnav.service"
+        body = "\n".join(ln for ln in lines if ln != "[Service]")
+        unit.write_text(text.replace("/opt/hilnav/venv/bin/hilnav", shutil.which("hilnav") or "/bin/true")
+                        .replace("[Install]", body + "\n\n[Install]"))
+        r = subprocess.run(["systemd-analyze", "verify", str(unit)], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0 and "Invalid" not in r.stdout + r.stderr, r.stdout + r.stderr
 
 
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed")
