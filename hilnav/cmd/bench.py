@@ -7,6 +7,9 @@
   user would reach for; needs the ``bench`` extra).
 * ``study``: 100 runs of the default Monte Carlo scenario, all modes (hilnav.study.bench).
 * ``replay``: replay speed of hilnav's own recording and of the shared flight logs (hilnav.replay.bench).
+* ``service``: ``hilnav --sim`` in real time: CPU, wake-ups, latency, the SIGTERM stop.
+* ``flood``: ``hilnav --sim`` on udpin with a signed, pinned ground station under five flood kinds
+  (hilnav.telemetry.floodbench): ALTITUDE's share of its rate, its longest gap, requests answered.
 """
 
 from __future__ import annotations
@@ -287,8 +290,8 @@ def run_service(seconds: float = 60.0, warmup_s: float = 15.0, config: str | Non
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--what", default="nav,study,replay",
-                   help="comma-separated: nav, study, replay, service (default nav,study,replay; service "
-                   "runs hilnav --sim for --service-seconds at real time)")
+                   help="comma-separated: nav, study, replay, service, flood (default nav,study,replay; service "
+                   "runs hilnav --sim for --service-seconds at real time, flood for about 2 minutes)")
     p.add_argument("--service-seconds", type=float, default=60.0, help="length of the service measurement")
     p.add_argument("--service-config", metavar="PATH", default=None,
                    help="a configuration file the service measurement runs with (default: the defaults)")
@@ -301,9 +304,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     what = {w.strip() for w in args.what.split(",") if w.strip()}
-    unknown = what - {"nav", "study", "replay", "service"}
+    unknown = what - {"nav", "study", "replay", "service", "flood"}
     if unknown:
-        print(f"hilnav bench: unknown --what {', '.join(sorted(unknown))}; choose from nav, study, replay, service")
+        print(f"hilnav bench: unknown --what {', '.join(sorted(unknown))}; choose from nav, study, replay, service, "
+              "flood")
         return 2
     out: dict[str, Any] = {}
     if "nav" in what:
@@ -343,6 +347,20 @@ def run(args: argparse.Namespace) -> int:
               f"max {r['host_sleep_15ms_late_max_ms']} ms; that loop alone costs "
               f"{r['host_sleep_15ms_loop_cpu_percent']} % of a core")
         print(f"  SIGTERM to exit {r['sigterm_stop_s']} s (exit status {r['sigterm_exit_status']})")
+    if "flood" in what:
+        from hilnav.telemetry.floodbench import run as flood_bench
+
+        out["flood"] = r = flood_bench()
+        print(f"floods of {r['flood_datagrams_per_s']:g} datagrams/s for {r['flood_s']:g} s against hilnav --sim on "
+              f"udpin (ALTITUDE {r['altitude_hz']:g} Hz; requests answered within {r['answer_window_s']:g} s):")
+        for setup in ("signed_pinned", "unsigned_pinned"):
+            for kind, f in r[setup].items():
+                if kind == "service_mavlink_counters":
+                    print(f"  {setup:15s} the service counted: {f}")
+                    continue
+                print(f"  {setup:15s} {kind:12s} ALTITUDE {f['altitude_percent_of_rate']:5.1f} % of its rate, "
+                      f"longest gap {f['altitude_max_gap_ms']:6.1f} ms, {f['requests_answered']}/{f['requests']} "
+                      "ground-station requests answered")
     if args.json:
         from hilnav.cli import write_json_output
 
