@@ -96,6 +96,9 @@ def reset_timestamp(state_dir: str, wall_s: float) -> int:
     if not state.save():
         print(f"hilnav keygen: cannot write {state.path}; run it with sudo or give --state-dir DIR", file=sys.stderr)
         return 1
+    if os.geteuid() == 0:  # written by root: the service user (the directory's owner) must still read it
+        st = os.stat(state_dir)
+        os.chown(state.path, st.st_uid, st.st_gid)
     print(f"signing timestamp in {state.path}: {before} -> {state.signing_timestamp} "
           f"({time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(wall_s))} UTC); start the service again")
     return 0

@@ -7,7 +7,8 @@ tells a re-zeroed height (every restart: z is relative to the first navigating a
 only by the counter changing.
 
 One small JSON file, ``mavlink-state.json`` in the state directory (systemd ``StateDirectory=hilnav``
-gives ``$STATE_DIRECTORY``), written atomically (temporary file, fsync, rename) with mode 0600. A file
+gives ``$STATE_DIRECTORY``), written atomically (temporary file, fsync, rename, fsync of the directory) with
+mode 0600. A file
 that cannot be read or parsed is reported once and replaced: the service runs on without it.
 """
 
@@ -78,6 +79,13 @@ class PersistentState:
                 fh.flush()
                 os.fsync(fh.fileno())
             os.replace(tmp, self.path)
+            # the rename is durable only once the directory is: a power cut could otherwise bring the old
+            # file back, whose timestamp a recorded command is newer than (component.make_durable)
+            dfd = os.open(self.directory, os.O_RDONLY)
+            try:
+                os.fsync(dfd)
+            finally:
+                os.close(dfd)
         except OSError as exc:
             self.save_errors += 1
             if self.save_errors == 1:

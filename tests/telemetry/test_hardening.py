@@ -5,6 +5,7 @@ tiny stream rates, a flood that starves the ground station, and eviction without
 from __future__ import annotations
 
 import hashlib
+import os
 import shutil
 import socket
 import time
@@ -95,6 +96,10 @@ def test_break1_keygen_reset_timestamp_rewrites_the_state(tmp_path: Any, capsys:
     state = PersistentState.load(str(tmp_path))
     assert abs(state.signing_timestamp - signing_timestamp(time.time())) < 60 * TS_PER_S
     assert state.reset_counter == 7 and "start the service again" in capsys.readouterr().out
+    if os.geteuid() == 0:  # sudo hilnav keygen: the file stays the service user's (the directory's owner)
+        os.chown(tmp_path, 4321, 4321)
+        assert cli.main(["keygen", "--reset-timestamp", "--state-dir", str(tmp_path)]) == 0
+        assert os.stat(tmp_path / "mavlink-state.json").st_uid == 4321
 
 
 # --- break 2: a checksum-valid RMC dated 2079 ------------------------------------------------------------
