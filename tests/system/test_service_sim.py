@@ -164,7 +164,7 @@ def test_wrong_config_key_exits_78_naming_key_and_file(tmp_path):
 
 def test_missing_devices_exit_nonzero_with_actionable_message(tmp_path):
     cfg = tmp_path / "hilnav.toml"
-    cfg.write_text("[devices]\ni2c_bus = 250\n")
+    cfg.write_text("[devices]\ni2c_bus = 250\n[mavlink]\ninsecure = true\n")  # past the key rule, to the devices
     with hilnav_process("--config", str(cfg)) as p:
         out, _ = p.communicate(timeout=30)
     assert p.returncode == 69, out
