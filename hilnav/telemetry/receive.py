@@ -33,6 +33,8 @@ LINK_REPLY_RATE_HZ = 100.0
 LINK_REPLY_BURST = 200.0
 #: peers whose buckets are kept (the least recently used goes first)
 REPLY_PEERS = 64
+#: a byte-stream link whose unparsed backlog exceeds this drops it (the budget was exhausted)
+MAX_STREAM_BACKLOG_BYTES = 4096
 
 
 class ReplyLimiter:
@@ -111,6 +113,42 @@ class Receiver:
             handler(self, link, msg, now_s, src)
         return True
 
+    def poll_link(self, link: Link, now: float) -> None:
+        """Read one link and handle what it holds, within the component's input budget (telemetry.budget)."""
+        comp = self.comp
+        datagram = link.datagram
+        mav = link.mav
+        budget = comp.input_budget
+        budget.begin_poll(link.url, now)
+        chunks = link.read(now)
+        if datagram:  # trusted senders' datagrams first (telemetry.budget): a flood cannot delay them
+            tagged = [(c, s, link.trusted(s)) for c, s in chunks]
+            tagged.sort(key=lambda x: not x[2])
+        else:
+            tagged = [(c, s, False) for c, s in chunks]
+        for chunk, source, trusted in tagged:
+            if not budget.take(link.url, trusted, now):
+                comp.counters["input_dropped"] += 1  # over budget: dropped unparsed
+                if not datagram and mav.buf_len() > MAX_STREAM_BACKLOG_BYTES:
+                    mav.reset_parser()
+                continue
+            m = mav.parse_char(chunk)
+            first = True
+            while m is not None:
+                if not first and not budget.take(link.url, trusted, now):
+                    comp.counters["input_dropped"] += 1
+                    break
+                first = False
+                if mav.last_authentic and self.admissible(m):
+                    # before the reply: it goes to the peer just admitted
+                    link.admit(source, now, m.get_type() != "HEARTBEAT")
+                comp.guarded(None, self.handle, link, m, now)
+                m = mav.parse_char(b"")
+            if datagram and mav.reset_parser():
+                # a datagram carries whole packets: what is left is a truncated one (or the unhandled
+                # rest of a flood), not the start of the next datagram's packet
+                comp.counters["malformed" if m is None else "input_dropped"] += 1
+
     def _on_heartbeat(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
         if src in self.peers or len(self.peers) < 64:
             self.peers[src] = (int(msg.type), now_s)
@@ -151,6 +189,12 @@ class Receiver:
         if not self._for_us(msg.target_system, msg.target_component):
             return
         c = self.comp
+        if not c.make_durable(link, now_s):
+            # not acted on: after a crash its replay would be accepted (ground stations resend a PARAM_SET)
+            index = c.params.lookup(str(msg.param_id))
+            if index is not None and self._allowed(link, src, now_s, 1):
+                c.broadcast([c.param_value(index)], now_s)
+            return
         outcome = c.params.set(str(msg.param_id), float(msg.param_value), int(msg.param_type))
         if outcome.refused:
             c.counters["param_set_rejected"] += 1
@@ -166,6 +210,11 @@ class Receiver:
         c = self.comp
         command = int(msg.command)
         replies: list[Any] = []
+        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and not c.make_durable(link, now_s):
+            # changes state: acted on only once its timestamp is durable (component.make_durable)
+            self._reply(link, src, [encode.command_ack(command, mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
+                                                       src[0], src[1])], now_s)
+            return
         result = self._command(command, float(msg.param1), float(msg.param2), replies)
         if result is None:
             c.counters["unknown_commands"] += 1
