@@ -349,10 +349,10 @@ class Estimator:
         if not (var_h > 0.0 and var_v > 0.0):  # only a covariance broken from outside gets here: repair it
             self.counters["cov_repairs"] += 1
             self._t_repair = self._t_imu
-            vc.P = _repaired_cov(vc.P, vc.p["p0"])
+            vc.P = _repaired_cov(vc.P, vc.p.p0)
             var_h, var_v = vc.output_var()
             if not (var_h > 0.0 and var_v > 0.0):
-                vc.P = _repaired_cov([math.nan] * 10, vc.p["p0"])
+                vc.P = _repaired_cov([math.nan] * 10, vc.p.p0)
                 vc.t_cov_s = vc.t_s
                 var_h, var_v = vc.output_var()
         c = self.counters
@@ -394,7 +394,7 @@ class Estimator:
             self._snap_of = p
             pr = vc.p  # type: ignore[union-attr]
             self._snaps.append((vc.t_cov_s, vc.c0, p[0], p[1], p[2], p[4], p[5], p[7],  # type: ignore[union-attr]
-                                pr["qa"], pr["qab"], pr["beta_a"]))
+                                pr.qa, vc.qab, pr.beta_a))  # type: ignore[union-attr]
         return (self._t_imu, vc.h, vc.v, float(len(self._snaps) - 1),  # type: ignore[return-value,union-attr]
                 self._gps_valid_until, self._baro_alt_m, self.datum_m)
 
@@ -433,13 +433,7 @@ class Estimator:
         self._update_gps_timeout()
         self._update_baro_cap()
         if self.vc is not None:
-            old = self.vc
-            new = VerticalChannel.single(cfg, old.h, old.v, self._lat_used)
-            new.ab, new.bb, new.P, new.t_s, new.t_cov_s = old.ab, old.bb, list(old.P), old.t_s, old.t_cov_s
-            new.transport_up_mps2 = old.transport_up_mps2
-            new._run_n, new._run_t0, new._run_m0, new._run_meas = old._run_n, old._run_t0, old._run_m0, old._run_meas
-            new.counts = old.counts
-            self.vc = new
+            self.vc = self.vc.reconfigured(cfg)
 
     def reinitialise(self, reason: str = "requested") -> bool:
         """Re-initialise navigation in flight from the aiding available now (the service calls this after
@@ -481,7 +475,7 @@ class Estimator:
         if not _pd(vc.P):
             self.counters["cov_repairs"] += 1
             self._t_repair = self._t_imu if self._t_imu is not None else -math.inf
-            vc.P = _repaired_cov(vc.P, vc.p["p0"])
+            vc.P = _repaired_cov(vc.P, vc.p.p0)
 
     def _imu_time_refused(self, s: ImuSample) -> bool:
         """An IMU sample whose time does not follow the previous one (backwards, a duplicate, or a jump

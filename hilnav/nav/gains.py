@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hilnav.nav.gravity import C0_PER_S2
-from hilnav.nav.laws import law_value
+from hilnav.nav.laws import Law, law_value
 
 
 class UnstableGains(ValueError):
@@ -153,7 +153,7 @@ def kf_gains(g: Gains, law: str, dmax_m: float, b_per_m: float = 1.0, sinh_clamp
     if dmax_m <= 0 or b_per_m <= 0:
         raise ValueError("Dmax and b must be positive")
     x = b_per_m * dmax_m
-    ratio = x / law_value(law, x, sinh_clamp_x)
+    ratio = x / law_value(Law.parse(law), x, sinh_clamp_x)
     return Gains(g.c1 * ratio, g.c2 * ratio, g.c3)
 
 

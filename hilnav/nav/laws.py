@@ -8,11 +8,30 @@ stability). All functions here work on floats and on numpy arrays.
 from __future__ import annotations
 
 import math
+from enum import IntEnum
 from typing import Any
 
 import numpy as np
 
-LAWS = ("constant", "tanh", "sinh")
+
+class Law(IntEnum):
+    """The adaptive law f of the loop's outage gains (SPEC §5). An IntEnum so that a batch holds its
+    filters' laws as one integer array (``law == Law.TANH`` elementwise)."""
+
+    CONSTANT = 0
+    TANH = 1
+    SINH = 2
+
+    @classmethod
+    def parse(cls, name: str) -> Law:
+        """The law named ``name`` (NavConfig.law: "constant", "tanh" or "sinh")."""
+        try:
+            return cls[name.upper()]
+        except KeyError:
+            raise ValueError(f"unknown law {name!r}; expected one of {', '.join(LAWS)}") from None
+
+
+LAWS = tuple(law.name.lower() for law in Law)
 
 
 def _sinh_clamped_scalar(x: float, xc: float) -> float:
@@ -23,33 +42,32 @@ def _sinh_clamped_scalar(x: float, xc: float) -> float:
     return v if x > 0 else -v
 
 
-def law_value(law: str, x: float, sinh_clamp_x: float = 4.0) -> float:
+def law_value(law: Law, x: float, sinh_clamp_x: float = 4.0) -> float:
     """f(x) for a scalar x."""
-    if law == "constant":
+    if law is Law.CONSTANT:
         return x
-    if law == "tanh":
+    if law is Law.TANH:
         return math.tanh(x)
-    if law == "sinh":
-        return _sinh_clamped_scalar(x, sinh_clamp_x)
-    raise ValueError(f"unknown law {law!r}; expected one of {', '.join(LAWS)}")
+    return _sinh_clamped_scalar(x, sinh_clamp_x)
 
 
-def multiplier_scalar(law: str, x: float, sinh_clamp_x: float) -> float:
+def multiplier_scalar(law: Law, x: float, sinh_clamp_x: float) -> float:
     """f(x)/x, continuous at x = 0 (= 1: the laws linearise to the constant loop, SPEC §5)."""
-    if law == "constant":
+    if law is Law.CONSTANT:
         return 1.0
     ax = abs(x)
     if ax < 1e-6:
         return 1.0
-    if law == "tanh":
+    if law is Law.TANH:
         return math.tanh(ax) / ax
     if ax <= sinh_clamp_x:
         return math.sinh(ax) / ax
     return (math.sinh(sinh_clamp_x) + math.cosh(sinh_clamp_x) * (ax - sinh_clamp_x)) / ax
 
 
-def multiplier_array(is_tanh: Any, is_sinh: Any, x: Any, sinh_clamp_x: Any) -> Any:
-    """Vectorised f(x)/x for a batch whose elements each use constant, tanh or sinh."""
+def multiplier_array(law: Any, x: Any, sinh_clamp_x: Any) -> Any:
+    """Vectorised f(x)/x for a batch whose elements each use their own law (``law``: an integer array of
+    :class:`Law` values, broadcast against x)."""
     ax = np.abs(x)
     small = ax < 1e-6
     safe = np.where(small, 1.0, ax)
@@ -61,5 +79,5 @@ def multiplier_array(is_tanh: Any, is_sinh: Any, x: Any, sinh_clamp_x: Any) -> A
         np.sinh(np.minimum(safe, xc)) / safe,
         (np.sinh(xc) + np.cosh(xc) * (safe - xc)) / safe,
     )
-    m = np.where(is_tanh, m_tanh, np.where(is_sinh, m_sinh, 1.0))
+    m = np.where(law == Law.TANH, m_tanh, np.where(law == Law.SINH, m_sinh, 1.0))
     return np.where(small, 1.0, m)

@@ -31,19 +31,21 @@ Discretisation choices [A] (documented in the README):
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from hilnav.nav.config import NavConfig
 from hilnav.nav.gravity import GravityModel
-from hilnav.nav.laws import multiplier_array, multiplier_scalar
+from hilnav.nav.laws import Law, multiplier_array, multiplier_scalar
 
 
 class _ScalarOps:
-    """The few array operations the equations use, for plain floats."""
+    """The few array operations the equations use, for plain floats (one filter)."""
 
     @staticmethod
     def where(c: Any, a: Any, b: Any) -> Any:
@@ -52,62 +54,156 @@ class _ScalarOps:
     sqrt = staticmethod(math.sqrt)
     exp = staticmethod(math.exp)
     maximum = staticmethod(max)
+    finite = staticmethod(math.isfinite)
 
     @staticmethod
     def count(mask: Any) -> int:
         return 1 if mask else 0
 
+    @staticmethod
+    def and_(a: Any, b: Any) -> Any:
+        return a and b
+
+    @staticmethod
+    def and_not(a: Any, b: Any) -> Any:
+        return a and not b
+
+    @staticmethod
+    def add_where(mask: Any, x: Any, w: Any, step: Any) -> Any:
+        """x + w·step where ``mask``, else x (unchanged: not x + 0.0, which would turn -0.0 into 0.0)."""
+        return x + w * step if mask else x
+
 
 class _ArrayOps:
+    """The same operations elementwise, for a batch of filters (numpy arrays of shape (N,))."""
+
     where = staticmethod(np.where)
     sqrt = staticmethod(np.sqrt)
     exp = staticmethod(np.exp)
     maximum = staticmethod(np.maximum)
+    finite = staticmethod(np.isfinite)
 
     @staticmethod
     def count(mask: Any) -> Any:
         return np.asarray(mask, dtype=np.int64)
 
+    @staticmethod
+    def and_(a: Any, b: Any) -> Any:
+        return a & b
 
-def _params(cfg: NavConfig) -> dict[str, Any]:
-    """The per-filter numbers the equations need, derived once from a NavConfig."""
-    g = cfg.gains
-    kf = cfg.kf_gains
-    tau_a_inv = 0.0  # accel error as random walk + random constant (Table 1: a constant bias)
-    return {
-        "c1": g.c1, "c2": g.c2, "c3": g.c3,
-        "c1kf": kf.c1, "c2kf": kf.c2,
-        "is_tanh": cfg.mode == "tanh", "is_sinh": cfg.mode == "sinh", "is_kalman": cfg.mode == "kalman",
-        "law": cfg.law,
-        "b": cfg.b_per_m, "xc": cfg.sinh_clamp_x, "min_ratio": cfg.adaptive_min_ratio,
-        # accelerometer white noise PSD from the per-sample sigma at its rate: q = sigma² / rate
-        "qa": cfg.accel_noise_mps2**2 / cfg.accel_rate_hz,
-        "qab": cfg.accel_bias_rw_mps2_sqrt_s**2,
-        "beta_a": tau_a_inv,
-        "beta_b": 1.0 / cfg.baro_bias_tau_s,
-        "sig_b2": cfg.baro_bias_sigma_m**2,
-        "r_baro": cfg.baro_noise_m**2,
-        "r_gps_h": cfg.gps_alt_noise_m**2,
-        "r_gps_h_floor": cfg.gps_alt_noise_floor_m**2,
-        "r_gps_v": max(cfg.gps_vel_noise_mps, cfg.gps_vel_noise_floor_mps) ** 2,
-        "gate_baro": cfg.baro_gate_m,
-        "gate_gps": cfg.gps_gate_sigma,
-        "gate_reset": cfg.gate_reset_s,
-        "reacq_n": cfg.reacquire_samples,
-        "reacq_tol": cfg.reacquire_tol_m,
-        "t_baro_max": cfg.max_baro_interval_s,
-        # [H] house extension: the loop modes' baro offset follows GPS (0 = off, the paper's loop)
-        "tau_o": cfg.baro_offset_tau_s,
-        # [H] online measurement-noise adaptation by covariance matching (0 = off)
-        "adapt_n": cfg.noise_adapt_n,
-        "adapt_bound": cfg.noise_adapt_bound,
-        # [H] online adaptation of qab (VerticalChannel._adapt_bias_walk; 0 = off)
-        "qab0": cfg.accel_bias_rw_mps2_sqrt_s**2,
-        "bias_adapt_n": cfg.accel_bias_adapt_n,
-        "bias_adapt_bound": cfg.accel_bias_adapt_bound,
-        "p0": (cfg.init_alt_sigma_m**2, cfg.init_vz_sigma_mps**2, cfg.accel_bias_sigma_mps2**2,
-               cfg.baro_bias_sigma_m**2),
-    }
+    @staticmethod
+    def and_not(a: Any, b: Any) -> Any:
+        return a & ~b
+
+    @staticmethod
+    def add_where(mask: Any, x: Any, w: Any, step: Any) -> Any:
+        # step masked first: a non-finite step where the mask is off must not reach the sum
+        return x + np.where(mask, w * np.where(mask, step, 0.0), 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class ChannelParams:
+    """The numbers the equations need, derived once from a NavConfig (:meth:`of`). For one filter every
+    field is a float (``law`` a :class:`Law`, ``kalman`` a bool); for a batch (:meth:`batched`) the
+    fields of :data:`_PER_ELEMENT` are arrays of shape (N,) and the others one value shared by the batch.
+    The bias walk's online estimate (``accel_bias_adapt_n``) is channel state (``VerticalChannel.qab``),
+    not a parameter: ``qab`` here is the configured walk it starts from and is bounded around."""
+
+    c1: Any
+    c2: Any
+    c3: Any
+    c1kf: Any
+    c2kf: Any
+    law: Any  # the adaptive law of the outage gains (Law; a batch: an integer array of Law values)
+    kalman: Any  # the ``kalman`` mode: a Kalman update of h, v, ab and bb on each baro sample
+    b: Any
+    xc: Any
+    min_ratio: Any
+    qa: float  # accelerometer white noise PSD from the per-sample sigma at its rate: q = sigma² / rate
+    qab: float
+    beta_a: float
+    beta_b: float
+    sig_b2: float
+    r_baro: float
+    r_gps_h: float
+    r_gps_h_floor: float
+    r_gps_v: float
+    gate_baro: float
+    gate_gps: float
+    gate_reset: float
+    reacq_n: int
+    reacq_tol: float
+    t_baro_max: float
+    tau_o: float  # [H] house extension: the loop modes' baro offset follows GPS (0 = off, the paper's loop)
+    adapt_n: int  # [H] online measurement-noise adaptation by covariance matching (0 = off)
+    adapt_bound: float
+    bias_adapt_n: int  # [H] online adaptation of qab (VerticalChannel._adapt_bias_walk; 0 = off)
+    bias_adapt_bound: float
+    p0: tuple[Any, Any, Any, Any]
+    # one linear filter (law constant, not a batch): γ = 1 exactly and no spread, no quadrature. A batch
+    # takes the quadrature's γ for every element (1 within 1e-15 for the constant law), one code path
+    exact_linear: bool
+
+    @classmethod
+    def of(cls, cfg: NavConfig) -> ChannelParams:
+        g = cfg.gains
+        kf = cfg.kf_gains
+        law = Law.parse(cfg.law)
+        return cls(
+            c1=g.c1, c2=g.c2, c3=g.c3, c1kf=kf.c1, c2kf=kf.c2,
+            law=law, kalman=cfg.mode == "kalman",
+            b=cfg.b_per_m, xc=cfg.sinh_clamp_x, min_ratio=cfg.adaptive_min_ratio,
+            qa=cfg.accel_noise_mps2**2 / cfg.accel_rate_hz,
+            qab=cfg.accel_bias_rw_mps2_sqrt_s**2,
+            beta_a=0.0,  # accel error as random walk + random constant (Table 1: a constant bias)
+            beta_b=1.0 / cfg.baro_bias_tau_s,
+            sig_b2=cfg.baro_bias_sigma_m**2,
+            r_baro=cfg.baro_noise_m**2,
+            r_gps_h=cfg.gps_alt_noise_m**2,
+            r_gps_h_floor=cfg.gps_alt_noise_floor_m**2,
+            r_gps_v=max(cfg.gps_vel_noise_mps, cfg.gps_vel_noise_floor_mps) ** 2,
+            gate_baro=cfg.baro_gate_m,
+            gate_gps=cfg.gps_gate_sigma,
+            gate_reset=cfg.gate_reset_s,
+            reacq_n=cfg.reacquire_samples,
+            reacq_tol=cfg.reacquire_tol_m,
+            t_baro_max=cfg.max_baro_interval_s,
+            tau_o=cfg.baro_offset_tau_s,
+            adapt_n=cfg.noise_adapt_n,
+            adapt_bound=cfg.noise_adapt_bound,
+            bias_adapt_n=cfg.accel_bias_adapt_n,
+            bias_adapt_bound=cfg.accel_bias_adapt_bound,
+            p0=(cfg.init_alt_sigma_m**2, cfg.init_vz_sigma_mps**2, cfg.accel_bias_sigma_mps2**2,
+                cfg.baro_bias_sigma_m**2),
+            exact_linear=law is Law.CONSTANT,
+        )
+
+    @classmethod
+    def batched(cls, configs: Sequence[NavConfig]) -> ChannelParams:
+        """One batch's parameters: per element those of :data:`_PER_ELEMENT`, the rest shared (ValueError
+        when they differ, or when a config asks for what the batch does not run: the online adaptations)."""
+        for i, c in enumerate(configs):
+            if c.noise_adapt_n > 0 or c.accel_bias_adapt_n > 0:
+                raise ValueError(
+                    f"VerticalChannel.batch does not run the online adaptations: config {i} has noise_adapt_n = "
+                    f"{c.noise_adapt_n} and accel_bias_adapt_n = {c.accel_bias_adapt_n}; set both to 0 for a "
+                    "batch, or run that config with VerticalChannel.single")
+        per = [cls.of(c) for c in configs]
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(cls):
+            key = f.name
+            if key == "p0":
+                out[key] = tuple(np.array([q.p0[i] for q in per]) for i in range(4))
+            elif key == "exact_linear":
+                out[key] = False
+            elif key in _PER_ELEMENT:
+                out[key] = np.array([getattr(q, key) for q in per])
+            else:  # the same for the whole batch (noise model, gates): a float, cheaper and simpler
+                values = {getattr(q, key) for q in per}
+                if len(values) != 1:
+                    raise ValueError(f"all configs of a batch must share {key}; got {sorted(values)}")
+                out[key] = values.pop()
+        return cls(**out)
 
 
 # Gauss–Hermite quadrature of E[z²·φ(z)] for z ~ N(0, 1) (the adaptive laws' moments, _law_moments):
@@ -155,24 +251,30 @@ def var_at(p00: Any, p01: Any, p02: Any, p11: Any, p12: Any, p22: Any, d: Any, c
 
 
 # parameters that may differ between the filters of one batch (modes and gain sets)
-_PER_ELEMENT = ("c1", "c2", "c3", "c1kf", "c2kf", "is_tanh", "is_sinh", "is_kalman", "b", "xc", "min_ratio", "law")
+_PER_ELEMENT = ("c1", "c2", "c3", "c1kf", "c2kf", "law", "kalman", "b", "xc", "min_ratio")
 
 
 class VerticalChannel:
-    """N vertical-channel filters (N = 1 with floats for the service, or a numpy batch)."""
+    """One vertical-channel filter on floats (the service, replay); :class:`BatchChannel`, its subclass,
+    runs N of them on numpy arrays (the Monte Carlo study). The equations are written once, entry by entry
+    on ``self.xp``'s operations; the two classes differ only in the operations, the gate's run bookkeeping,
+    the law's multiplier and the INS step's allocations."""
 
-    def __init__(self, params: dict[str, Any], alt0_m: Any, vz_up0_mps: Any, lat_deg: float, batch: bool) -> None:
-        self.is_batch = batch
-        self.xp: Any = _ArrayOps if batch else _ScalarOps
+    xp: Any = _ScalarOps
+
+    def __init__(self, params: ChannelParams, alt0_m: Any, vz_up0_mps: Any, lat_deg: float) -> None:
         self.p = params
+        #: the accelerometer error's random-walk PSD in force: the configured one, or its online
+        #: estimate (accel_bias_adapt_n > 0, :meth:`_adapt_bias_walk`)
+        self.qab: float = params.qab
         self.set_latitude(lat_deg)
-        zero = np.zeros_like(alt0_m, dtype=float) if batch else 0.0
+        zero = self._zeros(alt0_m)
         self.t_s = 0.0
         self.h: Any = alt0_m * 1.0
         self.v: Any = vz_up0_mps * 1.0
         self.ab: Any = zero * 1.0
         self.bb: Any = zero * 1.0
-        p0 = params["p0"]
+        p0 = params.p0
         self.P: list[Any] = [zero + p0[0], zero, zero, zero, zero + p0[1], zero, zero, zero + p0[2], zero,
                              zero + p0[3]]
         self.t_cov_s = 0.0
@@ -188,26 +290,26 @@ class VerticalChannel:
         # correction interval cap), and the time of the last offset step ([H], below)
         self._baro_meas_m: Any = zero + math.nan
         self._t_baro_meas_s = -math.inf
-        self._baro_fresh_s = params["t_baro_max"]
+        self._baro_fresh_s = params.t_baro_max
         self._t_offset_s = 0.0
         # covariance matching ([H], _matched_r): a window of innovation² − H P⁻ Hᵀ per sensor, one filter only
         self._adapt: dict[str, collections.deque[float]] = {
-            "baro": collections.deque(maxlen=max(1, params["adapt_n"])),
-            "gps": collections.deque(maxlen=max(1, params["adapt_n"])),
+            "baro": collections.deque(maxlen=max(1, params.adapt_n)),
+            "gps": collections.deque(maxlen=max(1, params.adapt_n)),
         }
         # the bias walk's adaptation ([H], _adapt_bias_walk): (Δab², Δt) per GPS epoch, and the bias and
         # time at the last accepted epoch
         self._bias_steps: collections.deque[tuple[float, float]] = collections.deque(
-            maxlen=max(1, params["bias_adapt_n"]))
+            maxlen=max(1, params.bias_adapt_n))
         self._bias_ref: tuple[float, float] | None = None
         self._reset_bias: Any = False  # a baro re-acquisition moves the baro bias (GPS valid and accepted)
         # diagnostics of the last updates
         self.baro_innov_m: Any = zero * 1.0
         self.baro_ratio: Any = zero * 1.0
         self.gps_ratio: Any = zero * 1.0
-        self.c1_eff: Any = zero + params["c1"]
-        self.c2_eff: Any = zero + params["c2"]
-        self.c3_eff: Any = zero + params["c3"]
+        self.c1_eff: Any = zero + params.c1
+        self.c2_eff: Any = zero + params.c2
+        self.c3_eff: Any = zero + params.c3
         #: when a list, every update's gain (k0, k1, k2, k3) is appended to it, in the order applied
         #: (the study's exact covariance recursion replays a linear row's gains: hilnav.study.exact)
         self.gain_trace: list[tuple[Any, Any, Any, Any]] | None = None
@@ -217,40 +319,47 @@ class VerticalChannel:
             "gate_resets": zero * 0, "baro_bias_resets": zero * 0, "vel_resets": zero * 0,
             "innov_var_floored": zero * 0,
         }
-        if batch:
-            for k in self.counts:
-                self.counts[k] = np.zeros(np.shape(alt0_m), dtype=np.int64)
-        else:
-            self.counts = dict.fromkeys(self.counts, 0)
+        self.counts = {k: self._zeros_int(alt0_m) for k in self.counts}
+
+    @staticmethod
+    def _zeros(like: Any) -> Any:
+        return 0.0
+
+    @staticmethod
+    def _zeros_int(like: Any) -> Any:
+        return 0
 
     # ------------------------------------------------------------------ construction
     @classmethod
     def single(cls, cfg: NavConfig, alt0_m: float = 0.0, vz_up0_mps: float = 0.0,
                lat_deg: float | None = None) -> VerticalChannel:
-        return cls(_params(cfg), float(alt0_m), float(vz_up0_mps),
-                   cfg.lat_deg if lat_deg is None else lat_deg, batch=False)
+        return VerticalChannel(ChannelParams.of(cfg), float(alt0_m), float(vz_up0_mps),
+                               cfg.lat_deg if lat_deg is None else lat_deg)
 
     @classmethod
     def batch(cls, configs: Sequence[NavConfig], alt0_m: Any, vz_up0_mps: Any,
-              lat_deg: float = 45.0) -> VerticalChannel:
-        """One filter per config; alt0/vz0 of shape (N,) with N = len(configs)."""
-        per = [_params(c) for c in configs]
-        n = len(per)
+              lat_deg: float = 45.0) -> BatchChannel:
+        """One filter per config; alt0/vz0 of shape (N,) with N = len(configs). ValueError for configs
+        that do not share the noise model and gates, or that ask for an online adaptation
+        (noise_adapt_n, accel_bias_adapt_n > 0: one filter's innovation statistics, not run in a batch)."""
+        n = len(configs)
         alt0 = np.asarray(alt0_m, dtype=float)
         if alt0.shape != (n,):
             raise ValueError(f"alt0_m must have shape ({n},), got {alt0.shape}")
-        params: dict[str, Any] = {}
-        for key in per[0]:
-            if key == "p0":
-                params[key] = tuple(np.array([q["p0"][i] for q in per]) for i in range(4))
-            elif key in _PER_ELEMENT:
-                params[key] = np.array([q[key] for q in per])
-            else:  # the same for the whole batch (noise model, gates): a float, cheaper and simpler
-                values = {q[key] for q in per}
-                if len(values) != 1:
-                    raise ValueError(f"all configs of a batch must share {key}; got {sorted(values)}")
-                params[key] = values.pop()
-        return cls(params, alt0, np.asarray(vz_up0_mps, dtype=float) + np.zeros(n), lat_deg, batch=True)
+        params = ChannelParams.batched(configs)
+        return BatchChannel(params, alt0, np.asarray(vz_up0_mps, dtype=float) + np.zeros(n), lat_deg)
+
+    def reconfigured(self, cfg: NavConfig) -> VerticalChannel:
+        """A channel with ``cfg``'s parameters that carries this one's estimate on: the state, its
+        covariance and times, the transport term, the gates' runs and the counts (a live change of gains
+        or mode must not restart the gates' re-acquisition, nor lose what was counted). What the old
+        parameters made (the adaptations' windows, the offset follower's last baro) starts afresh."""
+        new = VerticalChannel(ChannelParams.of(cfg), self.h, self.v, self.lat_deg)
+        new.ab, new.bb, new.P, new.t_s, new.t_cov_s = self.ab, self.bb, list(self.P), self.t_s, self.t_cov_s
+        new.transport_up_mps2 = self.transport_up_mps2
+        new._run_n, new._run_t0, new._run_m0, new._run_meas = self._run_n, self._run_t0, self._run_m0, self._run_meas
+        new.counts = self.counts
+        return new
 
     # ------------------------------------------------------------------ INS step
     def propagate(self, a_up_mps2: Any, dt_s: float) -> None:
@@ -258,28 +367,6 @@ class VerticalChannel:
         ``a_up_mps2`` is the measured upward specific force (-f_D), gravity not removed."""
         v = self.v
         h = self.h
-        if self.is_batch:
-            # the same operations in the same order as below, into two work arrays (the study's hot path:
-            # a batch of hundreds, stepped 60 000 times, costs its allocations)
-            hh = self._k2 * h
-            hh *= h
-            acc = self._k1 * h
-            np.subtract(1.0, acc, out=acc)
-            acc += hh
-            acc *= self._g0
-            np.subtract(a_up_mps2, acc, out=acc)
-            acc -= self.ab
-            if self.transport_up_mps2 != 0.0:
-                acc += self.transport_up_mps2
-            acc *= dt_s
-            v_new = v + acc
-            np.add(v, v_new, out=hh)
-            hh *= 0.5
-            hh *= dt_s
-            self.h = h + hh
-            self.v = v_new
-            self.t_s += dt_s
-            return
         # g(h) of GravityModel, inlined: this is the per-IMU-sample hot path
         acc = a_up_mps2 - self._g0 * (1.0 - self._k1 * h + self._k2 * h * h) - self.ab + self.transport_up_mps2
         v_new = v + acc * dt_s
@@ -293,6 +380,7 @@ class VerticalChannel:
             self.transport_up_mps2 = self.grav.transport_up_mps2(vn_mps, ve_mps, 0.0)
 
     def set_latitude(self, lat_deg: float) -> None:
+        self.lat_deg = lat_deg
         self.grav = GravityModel.at(lat_deg)
         self.c0 = self.grav.c0_per_s2
         self._g0, self._k1, self._k2 = self.grav.g0_mps2, self.grav.k1_per_m, self.grav.k2_per_m2
@@ -306,8 +394,8 @@ class VerticalChannel:
         self.t_cov_s = self.t_s
         pr = self.p
         c0 = self.c0
-        ba = pr["beta_a"]
-        bb = pr["beta_b"]
+        ba = pr.beta_a
+        bb = pr.beta_b
         p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = self.P
         a00, a02, a10, a12, m00, m01, m02, m10, m11, m12 = _phi_p(p00, p01, p02, p11, p12, p22, d, c0, ba)
         d2 = d * d
@@ -316,8 +404,8 @@ class VerticalChannel:
         # the baro-bias column of Φ·P (rows 2 and 3 of Φ are diagonal)
         m03 = a00 * p03 + d * p13 + a02 * p23
         m13 = a10 * p03 + a00 * p13 + a12 * p23
-        qa = pr["qa"]
-        qab = pr["qab"]
+        qa = pr.qa
+        qab = self.qab
         d3 = d2 * d
         # var_at's two entries from the same Φ·P (tested equal)
         v00 = m00 * a00 + m01 * d + m02 * a02 + qa * d3 / 3.0 + qab * d3 * d2 / 20.0
@@ -332,7 +420,7 @@ class VerticalChannel:
             m13 * a33,
             p22 * a22 * a22 + qab * d,
             p23 * a22 * a33,
-            p33 * a33 * a33 + pr["sig_b2"] * (1.0 - a33 * a33),
+            p33 * a33 * a33 + pr.sig_b2 * (1.0 - a33 * a33),
         ]
 
     def output_var(self) -> tuple[Any, Any]:
@@ -340,8 +428,7 @@ class VerticalChannel:
         from the last update (:func:`var_at`), so that unaided the 1σ grows as the error does."""
         p00, p01, p02, _, p11, p12, _, p22, _, _ = self.P
         pr = self.p
-        return var_at(p00, p01, p02, p11, p12, p22, self.t_s - self.t_cov_s, self.c0, pr["qa"], pr["qab"],
-                      pr["beta_a"])
+        return var_at(p00, p01, p02, p11, p12, p22, self.t_s - self.t_cov_s, self.c0, pr.qa, self.qab, pr.beta_a)
 
     def _joseph(self, k0: Any, k1: Any, k2: Any, k3: Any, c: tuple[Any, Any, Any, Any], s: Any) -> None:
         """P⁺ = (I-KH) P (I-KH)ᵀ + K R Kᵀ for a scalar measurement with PHᵀ = c and S = HPHᵀ + R,
@@ -387,24 +474,23 @@ class VerticalChannel:
         xp = self.xp
         pr = self.p
         self._propagate_cov()
-        T = min(max(dt_since_last_s, 0.0), pr["t_baro_max"] if max_interval_s is None else max_interval_s)
+        T = min(max(dt_since_last_s, 0.0), pr.t_baro_max if max_interval_s is None else max_interval_s)
         h = self.h if h_at_sample_m is None else h_at_sample_m
         nu = h - (baro_alt_m - self.bb)  # Dh
         self._baro_meas_m = baro_alt_m
         self._t_baro_meas_s = self.t_s
-        self._baro_fresh_s = pr["t_baro_max"] if max_interval_s is None else max_interval_s
+        self._baro_fresh_s = pr.t_baro_max if max_interval_s is None else max_interval_s
         p00, p01, p02, p03, _, _, p13, _, p23, p33 = self.P
-        r = self._matched_r("baro", pr["r_baro"])
+        r = self._matched_r("baro", pr.r_baro)
         c = (p00 - p03, p01 - p13, p02 - p23, p03 - p33)  # P Hᵀ, H = [1, 0, 0, -1]
         hph = c[0] - c[3]
-        s = hph + r if not self.is_batch and hph >= 0.0 else self._floor_innov_var(hph, r)
+        s = self._innov_var(hph, r)
         self.baro_innov_m = nu
         self.baro_ratio = abs(nu) / xp.sqrt(s)
 
         # gate (SPEC §9) and re-acquisition after a persistent run of rejections
-        self._reset_bias = gps_valid & (self._run_n["gps"] == 0) if self.is_batch else (
-            gps_valid and self._run_n["gps"] == 0)
-        use = self._gate("baro", abs(nu) <= pr["gate_baro"], baro_alt_m - self.bb, r, pr["reacq_tol"], resumed)
+        self._reset_bias = xp.and_(gps_valid, self._run_n["gps"] == 0)
+        use = self._gate("baro", abs(nu) <= pr.gate_baro, baro_alt_m - self.bb, r, pr.reacq_tol, resumed)
         if use is False:
             return
         self._match("baro", nu, c[0] - c[3])
@@ -417,21 +503,21 @@ class VerticalChannel:
         # C_KF · f(x)/x in outages for tanh/sinh; C3 stays linear [A]
         spread: Any = None  # the covariance's extra term for an adaptive law (issue 14), None: linear
         if gps_valid:
-            k1c, k2c = pr["c1"], pr["c2"]
+            k1c, k2c = pr.c1, pr.c2
             g1c, g2c = k1c, k2c
         else:
-            mult = self._multiplier(pr["b"] * nu)
-            k1c = pr["c1kf"] * mult
-            k2c = pr["c2kf"] * mult
-            if self.is_batch or pr["law"] != "constant":  # one linear filter: γ = 1, no spread
-                gamma, spread = self._law_moments(s)
-                g1c, g2c = pr["c1kf"] * gamma, pr["c2kf"] * gamma
-            else:
+            mult = self._multiplier(pr.b * nu)
+            k1c = pr.c1kf * mult
+            k2c = pr.c2kf * mult
+            if pr.exact_linear:  # one linear filter: γ = 1, no spread
                 g1c, g2c = k1c, k2c
-        k3c = pr["c3"]
+            else:
+                gamma, spread = self._law_moments(s)
+                g1c, g2c = pr.c1kf * gamma, pr.c2kf * gamma
+        k3c = pr.c3
         if use is not True:
-            kal = pr["is_kalman"] & use
-            loop = ~pr["is_kalman"] & use
+            kal = pr.kalman & use
+            loop = ~pr.kalman & use
             k0 = xp.where(kal, c[0] / s, xp.where(loop, k1c * T, 0.0))
             k1 = xp.where(kal, c[1] / s, xp.where(loop, k2c * T, 0.0))
             k2 = xp.where(kal, c[2] / s, xp.where(loop, k3c * T, 0.0))
@@ -440,7 +526,7 @@ class VerticalChannel:
             j1 = xp.where(kal, c[1] / s, xp.where(loop, g2c * T, 0.0))
             if spread is not None:
                 spread = xp.where(loop, spread, 0.0)
-        elif pr["is_kalman"]:
+        elif pr.kalman:
             k0, k1, k2, k3 = c[0] / s, c[1] / s, c[2] / s, c[3] / s
             j0, j1, spread = k0, k1, None
         else:
@@ -451,8 +537,8 @@ class VerticalChannel:
         # Joseph form with the gain the law applies on average; for a linear loop that is its gain
         self._joseph(j0, j1, k2, k3, c, s)
         if spread is not None:
-            a0 = pr["c1kf"] * T
-            a1 = pr["c2kf"] * T
+            a0 = pr.c1kf * T
+            a1 = pr.c2kf * T
             self.P[0] = self.P[0] + spread * a0 * a0
             self.P[1] = self.P[1] + spread * a0 * a1
             self.P[4] = self.P[4] + spread * a1 * a1
@@ -461,12 +547,7 @@ class VerticalChannel:
     def _multiplier(self, x: Any) -> Any:
         """The adaptive law's gain multiplier f(x)/x with its floor (SPEC §5, §9) for this filter's law."""
         pr = self.p
-        if self.is_batch:
-            if np.ndim(x) == 2:  # (N, nodes) of _law_moments: each row with its filter's law
-                return np.maximum(multiplier_array(pr["is_tanh"][:, None], pr["is_sinh"][:, None], x,
-                                                   pr["xc"][:, None]), pr["min_ratio"][:, None])
-            return np.maximum(multiplier_array(pr["is_tanh"], pr["is_sinh"], x, pr["xc"]), pr["min_ratio"])
-        return max(multiplier_scalar(pr["law"], x, pr["xc"]), pr["min_ratio"])
+        return max(multiplier_scalar(pr.law, x, pr.xc), pr.min_ratio)
 
     def _law_moments(self, s: Any) -> tuple[Any, Any]:
         """(γ, spread) of the adaptive correction g(ν) = m(b·ν)·ν for an innovation ν ~ N(0, S).
@@ -479,25 +560,15 @@ class VerticalChannel:
         gain, ≥ 0 by Cauchy–Schwarz). Both moments by Gauss–Hermite quadrature over ν/√S; a linear
         law (m = 1) gives γ = 1 and no spread. Returned: γ and S·(E[g²]/S - γ²).
         """
-        sq = self.xp.sqrt(s) * self.p["b"]
-        if self.is_batch:
-            m = self._multiplier(np.multiply.outer(sq, _GH_NODES))  # (N, nodes)
-            z2m = _GH_Z2W * m
-            gamma = z2m.sum(axis=-1)
-            second = (z2m * m).sum(axis=-1)
-        else:
-            ms = [self._multiplier(sq * z) for z in _GH_NODES_LIST]
-            gamma = sum(w * mi for w, mi in zip(_GH_Z2W_LIST, ms))
-            second = sum(w * mi * mi for w, mi in zip(_GH_Z2W_LIST, ms))
-        return gamma, s * self.xp.where(second > gamma * gamma, second - gamma * gamma, 0.0)
+        sq = math.sqrt(s) * self.p.b
+        ms = [self._multiplier(sq * z) for z in _GH_NODES_LIST]
+        gamma = sum(w * mi for w, mi in zip(_GH_Z2W_LIST, ms))
+        second = sum(w * mi * mi for w, mi in zip(_GH_Z2W_LIST, ms))
+        return gamma, s * (second - gamma * gamma if second > gamma * gamma else 0.0)
 
-    def _floor_innov_var(self, hph: Any, r: Any) -> Any:
+    def _innov_var(self, hph: Any, r: Any) -> Any:
         """S = HPHᵀ + R with HPHᵀ never below 0 (a covariance that lost positive definiteness to round-off
         would give S < R, or S ≤ 0 and a square root of a negative number): counted where it was floored."""
-        if self.is_batch:
-            bad = ~(hph >= 0.0)
-            self.counts["innov_var_floored"] += bad
-            return np.where(bad, r, hph + r)
         if hph >= 0.0:
             return hph + r
         self.counts["innov_var_floored"] += 1
@@ -514,55 +585,26 @@ class VerticalChannel:
         the run's slope. Returns the mask of measurements to fuse (True/False for one filter)."""
         t = self.t_s
         pr = self.p
-        if self.is_batch:
-            n_old = self._run_n[which]
-            if active is None and ok.all():
-                # every element accepts (the common case): what the lines below give then, without their
-                # forty array operations: no run, no reset, every measurement used
-                if n_old.any():
-                    self._run_n[which] = np.zeros(n_old.shape)
-                use = np.ones(ok.shape, dtype=bool)
-                self.counts[_UPDATES[which]] += use
-                self._was_reset = np.zeros(ok.shape, dtype=bool)
-                return use
-            # elements not ``active`` (their fix's altitude was rejected: no velocity to judge) keep their run
-            act = True if active is None else active
-            rej = ~ok & act
-            fresh = rej & ((n_old == 0) | resumed | ~(np.abs(meas - self._run_meas[which]) <= tol))
-            t0 = np.where(fresh, t, self._run_t0[which])
-            m0 = np.where(fresh, meas, self._run_m0[which])
-            n = np.where(ok & act, 0, np.where(fresh, 1, np.where(rej, n_old + 1, n_old)))
-            reset = rej & (n >= pr["reacq_n"]) & ((t - t0) >= pr["gate_reset"])
-            self._run_n[which] = np.where(reset, 0, n)
-            self._run_t0[which] = t0
-            self._run_m0[which] = m0
-            self._run_meas[which] = np.where(rej, meas, self._run_meas[which])
-            span = np.maximum(t - t0, 1e-9)
-            self._reset_to(which, reset, meas, r, (meas - m0) / span, span)
-            use = (ok & act) | reset
-            self.counts[_REJECTED[which]] += rej
-            self.counts[_UPDATES[which]] += use
+        if ok:
+            self._run_n[which] = 0
+            reset = False
         else:
-            if ok:
-                self._run_n[which] = 0
-                reset = False
-            else:
-                run = int(self._run_n[which])
-                if run == 0 or resumed or not abs(meas - self._run_meas[which]) <= tol:
-                    self._run_t0[which] = t
-                    self._run_m0[which] = meas
-                    run = 0
-                run += 1
-                self._run_meas[which] = meas
-                span = t - self._run_t0[which]
-                reset = run >= pr["reacq_n"] and span >= pr["gate_reset"]
-                self._run_n[which] = 0 if reset else run
-                self.counts[_REJECTED[which]] += 1
-                if reset:
-                    self._reset_to(which, True, meas, r, (meas - self._run_m0[which]) / span, span)
-            use = ok or reset
-            if use:
-                self.counts[_UPDATES[which]] += 1
+            run = int(self._run_n[which])
+            if run == 0 or resumed or not abs(meas - self._run_meas[which]) <= tol:
+                self._run_t0[which] = t
+                self._run_m0[which] = meas
+                run = 0
+            run += 1
+            self._run_meas[which] = meas
+            span = t - self._run_t0[which]
+            reset = run >= pr.reacq_n and span >= pr.gate_reset
+            self._run_n[which] = 0 if reset else run
+            self.counts[_REJECTED[which]] += 1
+            if reset:
+                self._reset_to(which, True, meas, r, (meas - self._run_m0[which]) / span, span)
+        use = ok or reset
+        if use:
+            self.counts[_UPDATES[which]] += 1
         self._was_reset = reset
         return use
 
@@ -583,11 +625,11 @@ class VerticalChannel:
                       xp.where(mask, 0.0, p[5]), xp.where(mask, 0.0, p[6]), p[7], p[8], p[9]]
             self.counts["vel_resets"] += xp.count(mask)
             return
-        p0 = self.p["p0"]
+        p0 = self.p.p0
         if which == "baro":
             rb = self._reset_bias
-            mb = (mask & rb) if self.is_batch else (mask and rb)
-            mask = (mask & ~rb) if self.is_batch else (mask and not rb)
+            mb = xp.and_(mask, rb)
+            mask = xp.and_not(mask, rb)
             # GPS is valid (and its gate accepts): the altitude is GPS's, so a baro that persists away from
             # it has a new offset (weather, a datum learnt minutes ago): the baro bias takes it, not h
             self.bb = xp.where(mb, meas + self.bb - self.h, self.bb)
@@ -609,7 +651,7 @@ class VerticalChannel:
                    resumed: bool = False) -> None:
         """A valid GPS epoch (:meth:`_gps_update`), then the bias walk's adaptation when it is on."""
         self._gps_update(alt_m, vz_up_mps, alt_sigma_m, vz_sigma_mps, h_at_sample_m, v_at_sample_mps, resumed)
-        if self.p["bias_adapt_n"] > 0 and not self.is_batch:
+        if self.p.bias_adapt_n > 0:  # (a batch refuses it)
             self._adapt_bias_walk(resumed)
 
     def _adapt_bias_walk(self, resumed: bool) -> None:
@@ -632,12 +674,12 @@ class VerticalChannel:
             return
         steps = self._bias_steps
         steps.append((d * d, dt))
-        if len(steps) < self.p["bias_adapt_n"]:
+        if len(steps) < self.p.bias_adapt_n:
             return
         q = sum(x for x, _ in steps) / sum(y for _, y in steps)
-        b2 = self.p["bias_adapt_bound"] ** 2
-        q0 = self.p["qab0"]
-        self.p["qab"] = min(max(q, q0 / b2), q0 * b2)
+        b2 = self.p.bias_adapt_bound ** 2
+        q0 = self.p.qab
+        self.qab = min(max(q, q0 / b2), q0 * b2)
 
     def _gps_update(self, alt_m: Any, vz_up_mps: Any = None, alt_sigma_m: Any = None,
                     vz_sigma_mps: Any = None, h_at_sample_m: Any = None, v_at_sample_mps: Any = None,
@@ -652,18 +694,18 @@ class VerticalChannel:
         xp = self.xp
         pr = self.p
         self._propagate_cov()
-        kal = pr["is_kalman"]
+        kal = pr.kalman
         # altitude
-        r = pr["r_gps_h"] if alt_sigma_m is None else xp.maximum(alt_sigma_m * alt_sigma_m, pr["r_gps_h_floor"])
+        r = pr.r_gps_h if alt_sigma_m is None else xp.maximum(alt_sigma_m * alt_sigma_m, pr.r_gps_h_floor)
         r = self._matched_r("gps", r)
         h = self.h if h_at_sample_m is None else h_at_sample_m
         nu = h - alt_m
         p00 = self.P[0]
-        s = p00 + r if not self.is_batch and p00 >= 0.0 else self._floor_innov_var(p00, r)
+        s = self._innov_var(p00, r)
         ratio = abs(nu) / xp.sqrt(s)
         self.gps_ratio = ratio
-        tol = xp.maximum(pr["reacq_tol"], pr["gate_gps"] * xp.sqrt(2.0 * r))
-        use = self._gate("gps", ratio <= pr["gate_gps"], alt_m, r, tol, resumed)
+        tol = xp.maximum(pr.reacq_tol, pr.gate_gps * xp.sqrt(2.0 * r))
+        use = self._gate("gps", ratio <= pr.gate_gps, alt_m, r, tol, resumed)
         if use is not True and use is not False:
             nu = xp.where(self._was_reset, 0.0, nu)
         elif self._was_reset:
@@ -672,9 +714,9 @@ class VerticalChannel:
         if use is not False:
             self._match("gps", nu, self.P[0])
             p00, p01, p02, p03 = self.P[0], self.P[1], self.P[2], self.P[3]
-            s = p00 + r if not self.is_batch and p00 >= 0.0 else self._floor_innov_var(p00, r)
+            s = self._innov_var(p00, r)
             g = 1.0 / s if use is True else xp.where(use, 1.0 / s, 0.0)
-            k3 = xp.where(kal, p03 * g, 0.0) if self.is_batch else (p03 * g if kal else 0.0)
+            k3 = xp.where(kal, p03 * g, 0.0)
             k1_alt = p01 * g
             self._joseph(p00 * g, p01 * g, p02 * g, k3, (p00, p01, p02, p03), s)
             self._correct(p00 * g, k1_alt, p02 * g, k3, nu)
@@ -682,17 +724,17 @@ class VerticalChannel:
         # vertical velocity
         if vz_up_mps is None or use is False:
             return
-        rv = pr["r_gps_v"]
+        rv = pr.r_gps_v
         if vz_sigma_mps is not None:  # the receiver's own accuracy, never below the floor
             rv = xp.where(vz_sigma_mps * vz_sigma_mps > rv, vz_sigma_mps * vz_sigma_mps, rv)
         # the velocity at the fix's time, moved by the altitude update's correction of this very fix
         v = self.v if v_at_sample_mps is None else v_at_sample_mps - k1_alt * nu
         nu_v = v - vz_up_mps
         p11 = self.P[4]
-        s = p11 + rv if not self.is_batch and p11 >= 0.0 else self._floor_innov_var(p11, rv)
-        ok_v = abs(nu_v) / xp.sqrt(s) <= pr["gate_gps"]
+        s = self._innov_var(p11, rv)
+        ok_v = abs(nu_v) / xp.sqrt(s) <= pr.gate_gps
         # consecutive fixes of a persisting velocity agree within 6σ·√2, or 1 m/s (a manoeuvre between fixes)
-        tol_v = xp.maximum(1.0, pr["gate_gps"] * xp.sqrt(2.0 * rv))
+        tol_v = xp.maximum(1.0, pr.gate_gps * xp.sqrt(2.0 * rv))
         use_v = self._gate("gps_v", ok_v, vz_up_mps, rv, tol_v, resumed, None if use is True else use)
         if use_v is False:
             return
@@ -701,9 +743,9 @@ class VerticalChannel:
         elif self._was_reset:
             nu_v = 0.0
         p01, p11, p12, p13 = self.P[1], self.P[4], self.P[5], self.P[6]
-        s = p11 + rv if not self.is_batch and p11 >= 0.0 else self._floor_innov_var(p11, rv)
+        s = self._innov_var(p11, rv)
         g = 1.0 / s if use_v is True else xp.where(use_v, 1.0 / s, 0.0)
-        k3 = xp.where(kal, p13 * g, 0.0) if self.is_batch else (p13 * g if kal else 0.0)
+        k3 = xp.where(kal, p13 * g, 0.0)
         self._joseph(p01 * g, p11 * g, p12 * g, k3, (p01, p11, p12, p13), s)
         self._correct(p01 * g, p11 * g, p12 * g, k3, nu_v)
 
@@ -711,7 +753,7 @@ class VerticalChannel:
         """[H] Covariance matching (Mehra 1972; Myers & Tapley 1976): E[ν²] = H P⁻ Hᵀ + R, so the mean of
         ν² − H P⁻ Hᵀ over the last ``noise_adapt_n`` innovations estimates R. One filter only (the
         study's batches keep R fixed); off with noise_adapt_n = 0."""
-        if self.p["adapt_n"] <= 0 or self.is_batch:
+        if self.p.adapt_n <= 0:  # (a batch refuses it)
             return
         e = float(nu) * float(nu) - float(hph)
         if math.isfinite(e):
@@ -720,11 +762,11 @@ class VerticalChannel:
     def _matched_r(self, which: str, r0: Any) -> Any:
         """R for the next update: the matched estimate, bounded to [r0 / b, r0 · b] (b = noise_adapt_bound)
         around the configured (or receiver's) r0, once the window is full; r0 before."""
-        n = self.p["adapt_n"]
+        n = self.p.adapt_n
         window = self._adapt[which]
-        if n <= 0 or self.is_batch or len(window) < n:
+        if n <= 0 or len(window) < n:
             return r0
-        b = self.p["adapt_bound"]
+        b = self.p.adapt_bound
         return min(max(sum(window) / n, r0 / b), r0 * b)
 
     def _follow_gps_offset(self, alt_m: Any, use: Any) -> None:
@@ -738,7 +780,7 @@ class VerticalChannel:
         baro sample is older than the loop's correction interval cap (the baro lost): against that stale
         sample bb would follow the vehicle's climb since (40 m after 8 s at 6 m/s), and the returning baro
         would then be refused by its gate until a re-acquisition."""
-        tau = self.p["tau_o"]
+        tau = self.p.tau_o
         if tau <= 0.0:
             return
         dt = self.t_s - self._t_offset_s
@@ -747,11 +789,8 @@ class VerticalChannel:
             return
         w = min(max(dt, 0.0) / tau, 1.0)
         resid = (self._baro_meas_m - self.bb) - alt_m
-        if self.is_batch:
-            move = use & ~self.p["is_kalman"] & np.isfinite(resid)
-            self.bb = self.bb + np.where(move, w * np.where(move, resid, 0.0), 0.0)
-        elif use and not self.p["is_kalman"] and math.isfinite(resid):
-            self.bb = self.bb + w * resid
+        xp = self.xp
+        self.bb = xp.add_where(xp.and_not(xp.and_(use, xp.finite(resid)), self.p.kalman), self.bb, w, resid)
 
     # ------------------------------------------------------------------ outputs
     @property
@@ -805,3 +844,104 @@ class VerticalChannel:
     def shift_altitude(self, delta_m: Any) -> None:
         """Move the altitude estimate (a datum change), without touching the covariance."""
         self.h = self.h + delta_m
+
+
+class BatchChannel(VerticalChannel):
+    """N filters in numpy arrays of shape (N,) (:meth:`VerticalChannel.batch`): the same equations on
+    elementwise operations; the gates keep one run per element. The online adaptations (one filter's
+    innovation statistics) are refused at construction."""
+
+    xp: Any = _ArrayOps
+
+    @staticmethod
+    def _zeros(like: Any) -> Any:
+        return np.zeros_like(like, dtype=float)
+
+    @staticmethod
+    def _zeros_int(like: Any) -> Any:
+        return np.zeros(np.shape(like), dtype=np.int64)
+
+    def propagate(self, a_up_mps2: Any, dt_s: float) -> None:
+        """:meth:`VerticalChannel.propagate`'s operations in the same order, into two work arrays (the
+        study's hot path: a batch of hundreds, stepped 60 000 times, costs its allocations)."""
+        v = self.v
+        h = self.h
+        hh = self._k2 * h
+        hh *= h
+        acc = self._k1 * h
+        np.subtract(1.0, acc, out=acc)
+        acc += hh
+        acc *= self._g0
+        np.subtract(a_up_mps2, acc, out=acc)
+        acc -= self.ab
+        if self.transport_up_mps2 != 0.0:
+            acc += self.transport_up_mps2
+        acc *= dt_s
+        v_new = v + acc
+        np.add(v, v_new, out=hh)
+        hh *= 0.5
+        hh *= dt_s
+        self.h = h + hh
+        self.v = v_new
+        self.t_s += dt_s
+
+    def _multiplier(self, x: Any) -> Any:
+        pr = self.p
+        if np.ndim(x) == 2:  # (N, nodes) of _law_moments: each row with its filter's law
+            return np.maximum(multiplier_array(pr.law[:, None], x, pr.xc[:, None]), pr.min_ratio[:, None])
+        return np.maximum(multiplier_array(pr.law, x, pr.xc), pr.min_ratio)
+
+    def _law_moments(self, s: Any) -> tuple[Any, Any]:
+        sq = np.sqrt(s) * self.p.b
+        m = self._multiplier(np.multiply.outer(sq, _GH_NODES))  # (N, nodes)
+        z2m = _GH_Z2W * m
+        gamma = z2m.sum(axis=-1)
+        second = (z2m * m).sum(axis=-1)
+        return gamma, s * np.where(second > gamma * gamma, second - gamma * gamma, 0.0)
+
+    def _innov_var(self, hph: Any, r: Any) -> Any:
+        bad = ~(hph >= 0.0)
+        self.counts["innov_var_floored"] += bad
+        return np.where(bad, r, hph + r)
+
+    def _gate(self, which: str, ok: Any, meas: Any, r: Any, tol: Any, resumed: Any = False,
+              active: Any = None) -> Any:
+        """Accept ``ok`` measurements. A rejected one starts or extends a *run* of consecutive rejections;
+        the run re-acquires (SPEC §9: the filter has lost the truth) only when it has lasted gate_reset_s
+        from its FIRST sample and holds at least reacquire_samples samples, each within ``tol`` of the
+        previous one (the sensor persists in a new value: not one outlier, and not a jumping sensor). A
+        sample that is inconsistent with the run, or follows a gap in that sensor (``resumed``), starts a
+        fresh run. Re-acquisition puts the state on the measurement (``self._was_reset``), the velocity on
+        the run's slope. Returns the mask of measurements to fuse."""
+        t = self.t_s
+        pr = self.p
+        n_old = self._run_n[which]
+        if active is None and ok.all():
+            # every element accepts (the common case): what the lines below give then, without their
+            # forty array operations: no run, no reset, every measurement used
+            if n_old.any():
+                self._run_n[which] = np.zeros(n_old.shape)
+            use = np.ones(ok.shape, dtype=bool)
+            self.counts[_UPDATES[which]] += use
+            self._was_reset = np.zeros(ok.shape, dtype=bool)
+            return use
+        # elements not ``active`` (their fix's altitude was rejected: no velocity to judge) keep their run
+        act = True if active is None else active
+        rej = ~ok & act
+        fresh = rej & ((n_old == 0) | resumed | ~(np.abs(meas - self._run_meas[which]) <= tol))
+        t0 = np.where(fresh, t, self._run_t0[which])
+        m0 = np.where(fresh, meas, self._run_m0[which])
+        n = np.where(ok & act, 0, np.where(fresh, 1, np.where(rej, n_old + 1, n_old)))
+        reset = rej & (n >= pr.reacq_n) & ((t - t0) >= pr.gate_reset)
+        self._run_n[which] = np.where(reset, 0, n)
+        self._run_t0[which] = t0
+        self._run_m0[which] = m0
+        self._run_meas[which] = np.where(rej, meas, self._run_meas[which])
+        span = np.maximum(t - t0, 1e-9)
+        self._reset_to(which, reset, meas, r, (meas - m0) / span, span)
+        use = (ok & act) | reset
+        self.counts[_REJECTED[which]] += rej
+        self.counts[_UPDATES[which]] += use
+        self._was_reset = reset
+        return use
+

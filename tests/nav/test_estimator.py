@@ -120,7 +120,7 @@ def test_reconfigure_keeps_state_and_refuses_unstable_gains():
     h = est.solution().alt_m
     est.reconfigure(est.cfg.with_(mode="tanh", c1=0.5))
     assert est.solution().alt_m == h
-    assert est.vc.p["c1"] == 0.5
+    assert est.vc.p.c1 == 0.5
     with pytest.raises(ValueError, match="unstable"):
         est.reconfigure(est.cfg.with_(c2=1e-7))
 

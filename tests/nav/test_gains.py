@@ -22,7 +22,7 @@ from hilnav.nav.gains import (
     routh_hurwitz,
 )
 from hilnav.nav.gravity import C0_PER_S2, normal_gravity_mps2
-from hilnav.nav.laws import law_value, multiplier_array, multiplier_scalar
+from hilnav.nav.laws import Law, law_value, multiplier_array, multiplier_scalar
 
 
 def test_c0_and_gravity():
@@ -108,25 +108,28 @@ def test_dmax_rule_reproduces_paper_numbers():
     # the adaptive law equals the constant loop at |Dh| = Dmax
     for law in ("tanh", "sinh"):
         kf = kf_gains(PAPER_SIM, law, 2.0)
-        assert kf.c1 * law_value(law, 2.0) == pytest.approx(PAPER_SIM.c1 * 2.0)
+        assert kf.c1 * law_value(Law.parse(law), 2.0) == pytest.approx(PAPER_SIM.c1 * 2.0)
 
 
 def test_law_multipliers_spec_values_and_linearisation():
-    assert multiplier_scalar("tanh", 1.0, 4.0) == pytest.approx(0.76, abs=0.01)
-    assert multiplier_scalar("tanh", 2.0, 4.0) == pytest.approx(0.48, abs=0.01)
-    assert multiplier_scalar("sinh", 1.0, 4.0) == pytest.approx(1.18, abs=0.01)
-    assert multiplier_scalar("sinh", 2.0, 4.0) == pytest.approx(1.81, abs=0.01)
-    assert multiplier_scalar("sinh", 3.0, 4.0) == pytest.approx(3.34, abs=0.01)
-    for law in ("tanh", "sinh", "constant"):
+    assert multiplier_scalar(Law.TANH, 1.0, 4.0) == pytest.approx(0.76, abs=0.01)
+    assert multiplier_scalar(Law.TANH, 2.0, 4.0) == pytest.approx(0.48, abs=0.01)
+    assert multiplier_scalar(Law.SINH, 1.0, 4.0) == pytest.approx(1.18, abs=0.01)
+    assert multiplier_scalar(Law.SINH, 2.0, 4.0) == pytest.approx(1.81, abs=0.01)
+    assert multiplier_scalar(Law.SINH, 3.0, 4.0) == pytest.approx(3.34, abs=0.01)
+    for law in Law:
         assert multiplier_scalar(law, 1e-9, 4.0) == 1.0
         assert multiplier_scalar(law, 1e-3, 4.0) == pytest.approx(1.0, abs=1e-6)
     # the clamp: linear beyond xc with slope cosh(xc), continuous at xc, odd, no overflow
-    assert law_value("sinh", 4.0) == pytest.approx(math.sinh(4.0))
-    assert law_value("sinh", 5.0) == pytest.approx(math.sinh(4.0) + math.cosh(4.0))
-    assert law_value("sinh", -800.0) == -law_value("sinh", 800.0)
-    assert math.isfinite(law_value("sinh", 1e6))
+    assert law_value(Law.SINH, 4.0) == pytest.approx(math.sinh(4.0))
+    assert law_value(Law.SINH, 5.0) == pytest.approx(math.sinh(4.0) + math.cosh(4.0))
+    assert law_value(Law.SINH, -800.0) == -law_value(Law.SINH, 800.0)
+    assert math.isfinite(law_value(Law.SINH, 1e6))
+    assert Law.parse("tanh") is Law.TANH
+    with pytest.raises(ValueError, match="unknown law 'cubic'"):
+        Law.parse("cubic")
     # array form equals the scalar form
     x = np.array([-7.0, -3.0, -0.5, 0.0, 1e-8, 0.3, 2.0, 4.0, 9.0])
-    for law, t, s in (("tanh", True, False), ("sinh", False, True), ("constant", False, False)):
-        m = multiplier_array(np.full(x.shape, t), np.full(x.shape, s), x, 4.0)
+    for law in Law:
+        m = multiplier_array(np.full(x.shape, law), x, 4.0)
         assert np.allclose(m, [multiplier_scalar(law, v, 4.0) for v in x])

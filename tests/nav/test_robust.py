@@ -256,7 +256,7 @@ def test_output_variance_is_the_covariance_propagation_itself():
     p = list(vc.P)
     vc.propagate(vc.grav.g(100.0), 7.5)
     want = vc.output_var()
-    assert want == var_at(p[0], p[1], p[2], p[4], p[5], p[7], 7.5, vc.c0, vc.p["qa"], vc.p["qab"], vc.p["beta_a"])
+    assert want == var_at(p[0], p[1], p[2], p[4], p[5], p[7], 7.5, vc.c0, vc.p.qa, vc.qab, vc.p.beta_a)
     vc._propagate_cov()
     assert (vc.P[0], vc.P[4]) == want and vc.output_var() == want
 
