@@ -145,6 +145,8 @@ class NavConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if not self.history_s <= 60.0:  # the INS history ring holds history_s at 1024 Hz (nav/history.py)
+            raise ValueError(f"history_s must be within (0, 60] s, got {self.history_s!r}")
         nonneg = (
             "c1_kf", "c2_kf", "adaptive_min_ratio", "baro_offset_tau_s", "gap_accel_sigma_mps2", "accel_noise_mps2",
             "accel_bias_sigma_mps2", "accel_bias_rw_mps2_sqrt_s", "baro_bias_sigma_m", "gps_vel_noise_mps",

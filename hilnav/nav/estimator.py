@@ -15,13 +15,17 @@ Nothing raises out of :meth:`Estimator.update` for any sample (docs/estimator.md
   sample stamped far from the IMU's time — and refused and counted (``imu_bad``, ``imu_dt_bad``,
   ``baro_bad``, ``gps_bad``);
 * an internal numerical fault — a non-finite or runaway state, a covariance that is not positive
-  definite, a non-positive innovation variance, an exception from the arithmetic — is repaired at once
+  definite, a non-positive innovation variance, a numerical exception from the arithmetic
+  (ArithmeticError, ValueError: a math domain or range error, numpy's LinAlgError) — is repaired at once
   (covariance floored, innovation variance floored at the measurement noise, the state re-initialised
   from the aiding available) and counted; NavSolution carries ``inputs_rejected``, ``repairs`` and
   ``degraded``.
 
+Any other exception is a programming error and propagates (the service's barrier catches it).
+
 Samples must come in time order per sensor. Baro and GPS samples are fused at their own time against
-the INS altitude of that instant, from a short history (SPEC §6 [A]) that moves with every correction.
+the INS altitude of that instant, from a short history (SPEC §6 [A], :mod:`hilnav.nav.history`, sized
+from ``NavConfig.history_s``) that moves with every correction.
 """
 
 from __future__ import annotations
@@ -32,41 +36,27 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from hilnav.nav.alignment import Alignment
 from hilnav.nav.attitude import Tilt
 from hilnav.nav.config import NavConfig
+from hilnav.nav.gating import A2_MAX, GPS_SPEED_MAX_MPS, MAX_LAG_S, W2_MAX, AidingClock, ClockWatch, baro_ok, gps_fix_ok
+from hilnav.nav.history import InsHistory, capacity_for
+from hilnav.nav.repair import cov_ok, repaired_cov
+from hilnav.nav.status import AidSourceStatus, EstimatorStatus
 from hilnav.nav.vertical import VerticalChannel, var_at
 from hilnav.samples import PHASE_ALIGN, PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution, builder
 
-_HIST = 512  # INS history ring (≥ 0.5 s at 1 kHz)
 _new_solution = builder(NavSolution)  # NavSolution(...) without the frozen __init__'s cost
 
-# --- what the sensors can report at all (a value beyond is a corrupted sample, not a measurement) ---
-_G = 9.80665
-# MPU-6050 product specification §6.1/§6.2: full scale ±16 g and ±2000 °/s per axis
-_A2_MAX = 3.0 * (16.0 * _G) ** 2
-_W2_MAX = 3.0 * math.radians(2000.0) ** 2
-# MS5611-01BA03 operating range 10-1200 mbar: the ISA pressure altitude of 1200 mbar is -1.45 km and of
-# 10 mbar 31 km (a margin either side)
-_BARO_ALT_MIN_M, _BARO_ALT_MAX_M = -1500.0, 32000.0
-# u-blox M8 operational limits (altitude 50 km, velocity 500 m/s); below the Dead Sea with a margin
-_GPS_ALT_MIN_M, _GPS_ALT_MAX_M = -1000.0, 50000.0
-_GPS_SPEED_MAX_MPS = 500.0
-# a baro or GPS sample stamped this far ahead of the newest IMU sample (or behind it) is refused: its clock
-# is not the IMU's (one such sample would otherwise make every later one look as if it went backwards)
-_MAX_LEAD_S = 2.0
-_MAX_LAG_S = 5.0
-# an IMU time base that jumps (a clock reset, a corrupted stamp): this many consecutive refused samples
-# that advance among themselves at IMU rate are the new time base; navigation re-initialises on it
-_CLOCK_RUN = 20
-# rate-aware timeouts: 2.5 measured periods (median of the last intervals), floored by the config, capped
-_PERIOD_FACTOR = 2.5
-_GPS_TIMEOUT_MAX_S = 5.0
-_BARO_INTERVAL_MAX_S = 2.0
 # a state this far off is a runaway, not an estimate (repaired: re-initialised from the aiding)
 _H_LIMIT_M = 100000.0
 _V_LIMIT_MPS = 2000.0
 _AB_LIMIT_MPS2 = 50.0
 _BB_LIMIT_M = 10000.0
+# what a numerical fault in the filter's arithmetic raises (a math domain or range error, a division by
+# zero, numpy's LinAlgError, a ValueError subclass): caught per sample, counted and repaired. Anything else
+# is a programming error and propagates (the service's barrier is the last line: Fusion.ingest)
+_NUMERIC_FAULTS = (ArithmeticError, ValueError)
 
 _REJECT_KEYS = ("imu_bad", "imu_dt_bad", "baro_bad", "gps_bad")
 _REPAIR_KEYS = ("state_repairs", "cov_repairs", "exceptions")  # + the channel's innov_var_floored
@@ -83,83 +73,11 @@ def fault_summary(counters: dict[str, int]) -> dict[str, int]:
     return {k: int(counters.get(k, 0)) for k in keys}
 
 
-def _pd(p: Sequence[float]) -> bool:
-    """Whether the 4×4 covariance (10 unique entries) is positive definite and finite: an LDLᵀ
-    factorisation whose pivots are all above a relative round-off margin."""
-    p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = p
-    if not (p00 > 0.0 and p11 > 0.0 and p22 > 0.0 and p33 > 0.0):  # also catches NaN
-        return False
-    if not (p00 + p11 + p22 + p33 < math.inf):
-        return False
-    eps = 1e-12
-    l10 = p01 / p00
-    l20 = p02 / p00
-    l30 = p03 / p00
-    d1 = p11 - l10 * p01
-    if not d1 > eps * p11:
-        return False
-    e21 = p12 - l20 * p01
-    e31 = p13 - l30 * p01
-    l21 = e21 / d1
-    l31 = e31 / d1
-    d2 = p22 - l20 * p02 - l21 * e21
-    if not d2 > eps * p22:
-        return False
-    e32 = p23 - l30 * p02 - l31 * e21
-    l32 = e32 / d2
-    d3 = p33 - l30 * p03 - l31 * e31 - l32 * e32
-    return bool(d3 > eps * p33)
-
-
-def _repaired_cov(p: Sequence[float], p0: Sequence[float]) -> list[float]:
-    """A positive definite covariance near ``p``: symmetric by construction (10 entries); the diagonal
-    floored at 1e-9 of the initial variances ``p0``, the correlations' eigenvalues floored at 1e-6; a
-    non-finite one is replaced by the initial diagonal."""
-    if not all(math.isfinite(x) for x in p):
-        return [p0[0], 0.0, 0.0, 0.0, p0[1], 0.0, 0.0, p0[2], 0.0, p0[3]]
-    p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = p
-    m = np.array([[p00, p01, p02, p03], [p01, p11, p12, p13], [p02, p12, p22, p23], [p03, p13, p23, p33]])
-    d = np.sqrt(np.maximum(np.diag(m), 1e-9 * np.asarray(p0, dtype=float)))
-    c = m / np.outer(d, d)
-    np.fill_diagonal(c, 1.0)
-    w, v = np.linalg.eigh(c)
-    c = (v * np.maximum(w, 1e-6)) @ v.T
-    m = c * np.outer(d, d)
-    return [float(m[0, 0]), float(m[0, 1]), float(m[0, 2]), float(m[0, 3]), float(m[1, 1]), float(m[1, 2]),
-            float(m[1, 3]), float(m[2, 2]), float(m[2, 3]), float(m[3, 3])]
-
-
-class _Period:
-    """The median of a sensor's last nine sample intervals (dropouts longer than ``max_s`` left out),
-    recomputed every fifth interval (it follows a rate change within a few samples, at a fraction of the
-    cost per sample)."""
-
-    __slots__ = ("intervals", "max_s", "n", "period_s", "t_last")
-
-    def __init__(self, max_s: float) -> None:
-        self.intervals: collections.deque[float] = collections.deque(maxlen=9)
-        self.max_s = max_s
-        self.t_last = math.nan
-        self.period_s = math.nan
-        self.n = 0
-
-    def add(self, t_s: float) -> tuple[float, bool]:
-        """Take a sample time: (the interval since the previous one, nan for the first; whether
-        ``period_s`` changed)."""
-        d = t_s - self.t_last
-        self.t_last = t_s
-        if 0.0 < d <= self.max_s:
-            self.intervals.append(d)
-            self.n += 1
-            if self.n < 9 or self.n % 5 == 0:
-                iv = sorted(self.intervals)
-                self.period_s = iv[len(iv) // 2]
-                return d, True
-        return d, False
-
-
 class Estimator:
-    """One vertical-channel navigation filter for the service and replay."""
+    """One vertical-channel navigation filter for the service and replay: the sample gating and time base
+    (:mod:`hilnav.nav.gating`), the alignment window (:mod:`hilnav.nav.alignment`), the INS history
+    (:mod:`hilnav.nav.history`) and the channel (:mod:`hilnav.nav.vertical`), wired here with the regimes'
+    decisions and the fault repairs; :meth:`status` reports it (:mod:`hilnav.nav.status`)."""
 
     def __init__(self, cfg: NavConfig | None = None) -> None:
         self.cfg = cfg or NavConfig()
@@ -186,33 +104,19 @@ class Estimator:
         self._lat_used = self.cfg.lat_deg
         self._max_gap_s = self.cfg.max_imu_gap_s
         self._t_imu: float | None = None
-        self._t_baro: float | None = None
-        self._t_gps: float | None = None  # the newest valid fix's time (duplicates and reordering refused)
-        self._t_gps_valid = -math.inf
-        self._gps_timeout_s = self.cfg.gps_timeout_s
-        self._gps_valid_until = -math.inf  # _t_gps_valid + _gps_timeout_s: gps_valid is t <= this
-        self._gps_period = _Period(10.0)
-        self._baro_period = _Period(_BARO_INTERVAL_MAX_S)
-        self._baro_cap_s = self.cfg.max_baro_interval_s
+        #: the baro's and GPS's times, rates and the timeouts that follow them
+        self.clock = AidingClock(self.cfg.gps_timeout_s, self.cfg.max_baro_interval_s)
+        self._clock_watch = ClockWatch()  # a new IMU time base being confirmed
         self._baro_alt_m = math.nan
         self._t_baro_ok = -math.inf  # the newest accepted baro sample, for re-initialisation
         self._fix: GpsFix | None = None  # the newest valid fix, for alignment and re-initialisation
-        self._cand_t = math.nan  # a new IMU time base being confirmed (_CLOCK_RUN)
-        self._cand_n = 0
-        self._cand_at = -1  # the IMU sample count at the candidate's last sample (a run is consecutive)
         self._t_repair = -math.inf
-        self._hist_t = [0.0] * _HIST
-        self._hist_h = [0.0] * _HIST
-        self._hist_v = [0.0] * _HIST
-        self._hist_i = 0
-        self._hist_n = 0
-        # the history stores h - _off_h (v - _off_v): a correction shifts the whole history in O(1)
-        self._off_h = 0.0
-        self._off_v = 0.0
+        #: the INS state of the last IMU steps, for fusing baro and GPS at their own times
+        self.history = InsHistory(capacity_for(self.cfg.history_s))
+        self.align = Alignment()
         self._n_imu = 0
         self._vel_hist: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=64)
         self._tilt_hold_until = -math.inf
-        self._a_first_t = math.nan
         # the baro offset and the accelerometer error the channel had learnt when navigation last stopped (an
         # IMU gap too long to coast): the in-flight restart keeps â, and a restart from the baro alone (no GPS
         # to learn the offset again) keeps the offset with the datum (docs/estimator.md, In-flight alignment)
@@ -222,7 +126,6 @@ class Estimator:
         self._snaps: list[tuple[float, ...]] = []
         self._snap_of: object = None
         self._vc_counts: dict[str, int] | None = None
-        self._reset_align()
 
     # ------------------------------------------------------------------ public
     def step(self, sample: ImuSample | BaroSample | GpsFix) -> NavSolution | None:
@@ -240,12 +143,12 @@ class Estimator:
             if kind is BaroSample:
                 try:
                     self._baro(sample)  # type: ignore[arg-type]
-                except Exception:  # nothing escapes: counted and repaired
+                except _NUMERIC_FAULTS:  # a numerical fault: counted and repaired
                     self._fault("exceptions")
             elif kind is GpsFix:
                 try:
                     self._gps(sample)  # type: ignore[arg-type]
-                except Exception:
+                except _NUMERIC_FAULTS:
                     self._fault("exceptions")
             else:
                 raise TypeError(f"Estimator.step takes ImuSample, BaroSample or GpsFix, not {kind.__name__}")
@@ -259,7 +162,7 @@ class Estimator:
             ax, ay, az = s.ax_mps2, s.ay_mps2, s.az_mps2
             gx, gy, gz = s.gx_radps, s.gy_radps, s.gz_radps
             # within full scale; a NaN or an infinity fails the comparison too
-            if not (ax * ax + ay * ay + az * az <= _A2_MAX and gx * gx + gy * gy + gz * gz <= _W2_MAX):
+            if not (ax * ax + ay * ay + az * az <= A2_MAX and gx * gx + gy * gy + gz * gz <= W2_MAX):
                 self.counters["imu_bad"] += 1
                 return False
             if t_prev is None:
@@ -296,35 +199,33 @@ class Estimator:
                 # (the state's own health is checked after every baro/GPS update and coast: from validated
                 # inputs and a bounded dt, this step cannot make it non-finite)
                 vc.propagate(-self.tilt.step(ax, ay, az, gx - bx, gy - by, gz - bz, dt, t >= self._tilt_hold_until), dt)
-            # the INS history, for fusing baro and GPS at their own sample times
-            i = self._hist_i
-            self._hist_t[i] = t
-            self._hist_h[i] = vc.h - self._off_h
-            self._hist_v[i] = vc.v - self._off_v
-            self._hist_i = i + 1 if i + 1 < _HIST else 0
-            if self._hist_n < _HIST:
-                self._hist_n += 1
+            self.history.push(t, vc.h, vc.v)
             return True
-        except Exception:
+        except _NUMERIC_FAULTS:
             self._fault("exceptions")
             return self.vc is not None and self._t_imu == s.t_s
 
     @property
     def gps_valid(self) -> bool:
         t = self._t_imu
-        return t is not None and t <= self._gps_valid_until
+        return t is not None and t <= self.clock.gps_valid_until
 
     @property
     def gps_timeout_s(self) -> float:
         """GPS is invalid when the newest valid fix is older than this: 2.5 periods of the receiver's
         measured rate, never below ``cfg.gps_timeout_s``, at most 5 s."""
-        return self._gps_timeout_s
+        return self.clock.gps_timeout_s
 
     @property
     def baro_interval_cap_s(self) -> float:
         """The longest interval one baro correction of the loop spans: 2.5 measured baro periods, never
         below ``cfg.max_baro_interval_s``, at most 2 s."""
-        return self._baro_cap_s
+        return self.clock.baro_cap_s
+
+    @property
+    def reinits(self) -> int:
+        """How often navigation was re-initialised (cheap: the service polls it every fusion step)."""
+        return self.counters["reinits"]
 
     @property
     def degraded(self) -> bool:
@@ -341,7 +242,7 @@ class Estimator:
             if vc is None:
                 raise RuntimeError("no solution: a broken state without aiding restarted the alignment")
         tilt = self.tilt
-        gps_valid = self._t_imu <= self._gps_valid_until
+        gps_valid = self._t_imu <= self.clock.gps_valid_until
         if vc.t_s == vc.t_cov_s:  # just updated: P is at the output instant
             var_h, var_v = vc.P[0], vc.P[4]
         else:
@@ -349,10 +250,10 @@ class Estimator:
         if not (var_h > 0.0 and var_v > 0.0):  # only a covariance broken from outside gets here: repair it
             self.counters["cov_repairs"] += 1
             self._t_repair = self._t_imu
-            vc.P = _repaired_cov(vc.P, vc.p.p0)
+            vc.P = repaired_cov(vc.P, vc.p.p0)
             var_h, var_v = vc.output_var()
             if not (var_h > 0.0 and var_v > 0.0):
-                vc.P = _repaired_cov([math.nan] * 10, vc.p.p0)
+                vc.P = repaired_cov([math.nan] * 10, vc.p.p0)
                 vc.t_cov_s = vc.t_s
                 var_h, var_v = vc.output_var()
         c = self.counters
@@ -396,7 +297,7 @@ class Estimator:
             self._snaps.append((vc.t_cov_s, vc.c0, p[0], p[1], p[2], p[4], p[5], p[7],  # type: ignore[union-attr]
                                 pr.qa, vc.qab, pr.beta_a))  # type: ignore[union-attr]
         return (self._t_imu, vc.h, vc.v, float(len(self._snaps) - 1),  # type: ignore[return-value,union-attr]
-                self._gps_valid_until, self._baro_alt_m, self.datum_m)
+                self.clock.gps_valid_until, self._baro_alt_m, self.datum_m)
 
     def state_columns(self, raw: Sequence[float]) -> tuple[np.ndarray, ...]:
         """:meth:`raw_state` tuples, concatenated in one flat sequence (``list.extend``: no tuple is
@@ -425,13 +326,42 @@ class Estimator:
         out["repairs"] = sum(out[k] for k in _REPAIR_KEYS) + out.get("innov_var_floored", 0)
         return out
 
+    def status(self) -> EstimatorStatus:
+        """What the estimator did so far, typed (:class:`~hilnav.nav.status.EstimatorStatus`): per aiding
+        source the measurements fused and refused and the last test ratio, the gates' re-acquisitions,
+        the re-initialisations and the totals NavSolution carries."""
+        c = self.counters
+        vcc = self._vc_counts or {}
+        vc = self.vc
+        t = self._t_imu
+        floored = int(vcc.get("innov_var_floored", 0))
+
+        def src(fused: str, rejected: str, ratio: float) -> AidSourceStatus:
+            return AidSourceStatus(int(vcc.get(fused, 0)), int(vcc.get(rejected, 0)), float(ratio))
+
+        return EstimatorStatus(
+            t_s=math.nan if t is None else t,
+            navigating=self.phase == PHASE_NAV and vc is not None,
+            gps_valid=self.gps_valid,
+            degraded=self.degraded,
+            aligned_by=self.aligned_by,
+            baro=src("baro_updates", "baro_rejected", vc.baro_ratio if vc is not None else 0.0),
+            gps_alt=src("gps_updates", "gps_rejected", vc.gps_ratio if vc is not None else 0.0),
+            gps_vel=src("gps_vel_updates", "gps_vel_rejected", vc.gps_vel_ratio if vc is not None else 0.0),
+            gate_resets=int(vcc.get("gate_resets", 0)),
+            baro_bias_resets=int(vcc.get("baro_bias_resets", 0)),
+            vel_resets=int(vcc.get("vel_resets", 0)),
+            reinits=c["reinits"],
+            inputs_rejected=sum(c[k] for k in _REJECT_KEYS),
+            repairs=sum(c[k] for k in _REPAIR_KEYS) + floored,
+        )
+
     def reconfigure(self, cfg: NavConfig) -> None:
         """Take new gains/mode live (a ground station's PARAM_SET). NavConfig validates stability, so
         an unstable set never gets here: constructing it raised ValueError naming the condition."""
         self.cfg = cfg
         self._max_gap_s = cfg.max_imu_gap_s
-        self._update_gps_timeout()
-        self._update_baro_cap()
+        self.clock.set_floors(cfg.gps_timeout_s, cfg.max_baro_interval_s)
         if self.vc is not None:
             self.vc = self.vc.reconfigured(cfg)
 
@@ -459,7 +389,7 @@ class Estimator:
         self.counters[key] += 1
         try:
             self.reinitialise(key)
-        except Exception:
+        except _NUMERIC_FAULTS:
             self._back_to_alignment()
 
     def _check(self) -> None:
@@ -472,10 +402,10 @@ class Estimator:
                 and -_AB_LIMIT_MPS2 < vc.ab < _AB_LIMIT_MPS2 and -_BB_LIMIT_M < vc.bb < _BB_LIMIT_M):
             self._fault("state_repairs")
             return
-        if not _pd(vc.P):
+        if not cov_ok(vc.P):
             self.counters["cov_repairs"] += 1
             self._t_repair = self._t_imu if self._t_imu is not None else -math.inf
-            vc.P = _repaired_cov(vc.P, vc.p.p0)
+            vc.P = repaired_cov(vc.P, vc.p.p0)
 
     def _imu_time_refused(self, s: ImuSample) -> bool:
         """An IMU sample whose time does not follow the previous one (backwards, a duplicate, or a jump
@@ -483,18 +413,11 @@ class Estimator:
         themselves at IMU rate is a new time base (a clock reset): adopted, navigation re-initialised."""
         self.counters["imu_dt_bad"] += 1
         t = s.t_s
-        if self._cand_n and self._cand_at == self._n_imu - 1 and self._cand_t < t <= self._cand_t + self._max_gap_s:
-            self._cand_n += 1
-        else:
-            self._cand_n = 1 if -1e300 < t < 1e300 else 0
-        self._cand_t = t
-        self._cand_at = self._n_imu
-        if self._cand_n < _CLOCK_RUN:
+        if not self._clock_watch.refused(t, self._n_imu, self._max_gap_s):
             return False
-        self._cand_n = 0
         t_old = self._t_imu
         self._t_imu = t
-        self._hist_n = 0
+        self.history.clear()
         if t_old is not None and t > t_old:
             # a gap longer than max_coast_s: too long to coast; the other sensors' clocks still hold. The
             # baro and GPS samples of the gap were refused as ahead of the IMU's clock, so the re-initialisation
@@ -507,13 +430,8 @@ class Estimator:
             return False
         # the clock went back (a reset): the other sensors' times and the rates measured on the old one are void
         self.counters["imu_clock_resets"] += 1
-        self._t_baro = None
-        self._t_gps = None
+        self.clock.void()
         self._t_baro_ok = -math.inf
-        self._t_gps_valid = -math.inf
-        self._gps_valid_until = -math.inf
-        self._gps_period = _Period(10.0)
-        self._baro_period = _Period(_BARO_INTERVAL_MAX_S)
         self._fix = None
         self._t_repair = t
         self._back_to_alignment()
@@ -526,93 +444,53 @@ class Estimator:
             self._prev_ab = vc.ab if -_AB_LIMIT_MPS2 < vc.ab < _AB_LIMIT_MPS2 else 0.0
         self.vc = None
         self.phase = PHASE_ALIGN
-        self._hist_n = 0
-        self._a_first_t = math.nan
-        self._reset_align()
+        self.history.clear()
+        self.align.stop()
 
     # ------------------------------------------------------------------ alignment
-    def _reset_align(self) -> None:
-        self._a_n = 0
-        self._a_t0 = math.nan
-        self._a_f = [0.0, 0.0, 0.0]
-        self._a_w = [0.0, 0.0, 0.0]
-        self._a_fmin = math.inf
-        self._a_fmax = -math.inf
-        self._a_wmax = 0.0
-        self._a_gps_sum = 0.0
-        self._a_gps_n = 0
-        self._a_baro_sum = 0.0
-        self._a_baro_n = 0
-        # the window's baro samples as a least-squares line (times from the first one, for conditioning):
-        # the vertical velocity of an in-flight alignment without GPS
-        self._a_baro_t0 = math.nan
-        self._a_baro_st = 0.0
-        self._a_baro_stt = 0.0
-        self._a_baro_sth = 0.0
-        self._a_gps_moving = False
-
     def _align_imu(self, s: ImuSample) -> None:
-        if self._a_n == 0:
-            self._a_t0 = s.t_s
-            if math.isnan(self._a_first_t):
-                self._a_first_t = s.t_s
-        fx, fy, fz = s.ax_mps2, s.ay_mps2, s.az_mps2
-        f = self._a_f
-        w = self._a_w
-        f[0] += fx
-        f[1] += fy
-        f[2] += fz
-        w[0] += s.gx_radps
-        w[1] += s.gy_radps
-        w[2] += s.gz_radps
-        fn = math.sqrt(fx * fx + fy * fy + fz * fz)
-        self._a_fmin = min(self._a_fmin, fn)
-        self._a_fmax = max(self._a_fmax, fn)
-        self._a_wmax = max(self._a_wmax, math.sqrt(s.gx_radps**2 + s.gy_radps**2 + s.gz_radps**2))
-        self._a_n += 1
+        a = self.align
+        a.add_imu(s)
         cfg = self.cfg
-        # The still test compares the spread of |f| (not its value: the accelerometer scale is unknown)
-        still = (self._a_fmax - self._a_fmin) < 2.0 * cfg.still_accel_mps2 and self._a_wmax < cfg.still_gyro_radps
-        still = still and not self._a_gps_moving
-        elapsed = s.t_s - self._a_t0
+        still = a.still(cfg)
+        elapsed = s.t_s - a.t0
         if (not still and cfg.inflight_align_s > 0 and elapsed >= cfg.inflight_align_s
                 and self._inflight_aiding(s.t_s)):
             # in-flight alignment (a restart in the air): the vehicle moves and the aiding is here;
             # waiting for stillness (or align_timeout_s) would leave it without a solution for a minute
-            n = self._a_n
-            if math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) / n < 1e-3:
+            if a.f_norm_mean() < 1e-3:
                 self.counters["align_restarts"] += 1
-                self._reset_align()
+                a.restart()
                 return
-            self.tilt.level(f[0] / n, f[1] / n, f[2] / n)
-            if self._start_from_aiding(s.t_s, keep_state=False, baro_vz_up_mps=self._window_baro_vz_up()):
+            self.tilt.level(*a.mean_f())
+            if self._start_from_aiding(s.t_s, keep_state=False,
+                                       baro_vz_up_mps=a.baro_vz_up(self._t_baro_ok, GPS_SPEED_MAX_MPS)):
                 self.counters["align_inflight"] += 1
                 self.aligned_by = "in flight"
                 return
         if elapsed < cfg.align_s:
             return
-        forced = not still and (s.t_s - self._a_first_t) >= cfg.align_timeout_s
+        forced = not still and (s.t_s - a.first_t_s) >= cfg.align_timeout_s
         if not still and not forced:
             self.counters["align_restarts"] += 1
-            self._reset_align()
+            a.restart()
             return
-        n = self._a_n
-        f_up = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) / n
+        f_up = a.f_norm_mean()
         if f_up < 1e-3:  # no specific force at all (a free fall, a dead sensor): no tilt from it
             self.counters["align_restarts"] += 1
-            self._reset_align()
+            a.restart()
             return
         if forced:
             self.counters["align_forced"] += 1
         self.aligned_by = "forced" if forced else "static"
-        self.tilt.level(f[0] / n, f[1] / n, f[2] / n)
+        self.tilt.level(*a.mean_f())
         if still:  # a moving vehicle's mean rate is not a bias
-            self.gyro_bias = (w[0] / n, w[1] / n, w[2] / n)
+            self.gyro_bias = a.mean_w()
         self._start_navigation(s.t_s, f_up if still else None)
 
     def _start_navigation(self, t_s: float, f_up_still_mps2: float | None) -> None:
-        baro = self._a_baro_sum / self._a_baro_n if self._a_baro_n else math.nan
-        gps = self._a_gps_sum / self._a_gps_n if self._a_gps_n else math.nan
+        baro = self.align.baro_mean_m()
+        gps = self.align.gps_mean_m()
         if math.isfinite(gps) and math.isfinite(baro):
             self.datum_m = gps - baro
             self.datum_known = True
@@ -644,41 +522,26 @@ class Estimator:
             self._vc_counts = vc.counts
         else:
             vc.counts = self._vc_counts
-        self._hist_n = 0
-        self._off_h = 0.0
-        self._off_v = 0.0
+        self.history.restart()
         self.phase = PHASE_NAV
 
     def _aiding_now(self, t_s: float) -> tuple[float | None, float | None, float | None]:
         """(altitude, vertical velocity up, altitude 1σ) of the newest valid fix if GPS is valid at t_s."""
         f = self._fix
-        if f is None or not t_s <= self._gps_valid_until or not abs(t_s - f.t_s) <= _MAX_LAG_S:
+        if f is None or not t_s <= self.clock.gps_valid_until or not abs(t_s - f.t_s) <= MAX_LAG_S:
             return None, None, None
         vz = -f.vz_down_mps if math.isfinite(f.vz_down_mps) else None
         sig = f.alt_std_m if math.isfinite(f.alt_std_m) else None
         return f.alt_msl_m, vz, sig
 
     def _recent_baro(self, t_s: float) -> bool:
-        return math.isfinite(self._baro_alt_m) and abs(t_s - self._t_baro_ok) <= max(1.0, 2.0 * self._baro_cap_s)
+        return math.isfinite(self._baro_alt_m) and abs(t_s - self._t_baro_ok) <= max(1.0, 2.0 * self.clock.baro_cap_s)
 
     def _inflight_aiding(self, t_s: float) -> bool:
         """Whether an in-flight alignment may start at t_s: a recent baro sample, and GPS valid or the baro
         datum known (learnt against GPS before: after an IMU gap the GPS may take seconds to come back, and
         the baro with that datum is an AMSL altitude already)."""
         return self._recent_baro(t_s) and (self.datum_known or self._aiding_now(t_s)[0] is not None)
-
-    def _window_baro_vz_up(self) -> float | None:
-        """The alignment window's baro climb rate (least-squares slope), None from fewer than 5 samples
-        or less than 1 s of them."""
-        n = self._a_baro_n
-        if n < 5:
-            return None
-        st, sh = self._a_baro_st, self._a_baro_sum
-        den = n * self._a_baro_stt - st * st
-        if not den > 0.0 or not (self._t_baro_ok - self._a_baro_t0) >= 1.0:
-            return None
-        slope = (n * self._a_baro_sth - st * sh) / den
-        return slope if abs(slope) <= _GPS_SPEED_MAX_MPS else None
 
     def _start_from_aiding(self, t_s: float, keep_state: bool, baro_vz_up_mps: float | None = None) -> bool:
         """Navigation (re)started at t_s from the newest aiding, with the in-flight 1σ (False: none).
@@ -704,7 +567,7 @@ class Estimator:
             sig_h = cfg.inflight_alt_sigma_m
         else:
             return False
-        if gps_vz is not None and abs(gps_vz) <= _GPS_SPEED_MAX_MPS:
+        if gps_vz is not None and abs(gps_vz) <= GPS_SPEED_MAX_MPS:
             v0 = gps_vz
         elif gps_alt is None and baro_vz_up_mps is not None:
             v0 = baro_vz_up_mps
@@ -731,25 +594,6 @@ class Estimator:
         return True
 
     # ------------------------------------------------------------------ per sensor
-    def _at(self, t: float) -> tuple[float, float] | tuple[None, None]:
-        """INS altitude and velocity at time t, interpolated from the history (moved by every correction
-        since); None if t is newer than the newest IMU sample (then the current state is the best there is)."""
-        n = self._hist_n
-        if n == 0:
-            return None, None
-        ht, hh, hv = self._hist_t, self._hist_h, self._hist_v
-        j = (self._hist_i - 1) % _HIST
-        if t >= ht[j]:
-            return None, None
-        oh, ov = self._off_h, self._off_v
-        for _ in range(n - 1):
-            k = (j - 1) % _HIST
-            if ht[k] <= t:
-                w = (t - ht[k]) / (ht[j] - ht[k])
-                return hh[k] + w * (hh[j] - hh[k]) + oh, hv[k] + w * (hv[j] - hv[k]) + ov
-            j = k
-        return hh[j] + oh, hv[j] + ov  # older than the history: the oldest we have
-
     def _imu_stale(self, t_s: float) -> bool:
         """Whether a baro/GPS sample at t_s is newer than the newest IMU sample by more than
         ``max_imu_gap_s`` (the IMU is late or lost): the INS has no state at that time, and fusing it
@@ -762,64 +606,31 @@ class Estimator:
             return True
         return False
 
-    def _time_ok(self, t_s: float) -> bool:
-        """A baro/GPS sample time on the IMU's clock: finite, not far ahead of or behind the IMU."""
-        if not -1e300 < t_s < 1e300:
-            return False
-        t = self._t_imu
-        return t is None or (t - _MAX_LAG_S <= t_s <= t + _MAX_LEAD_S)
-
-    def _update_gps_timeout(self) -> None:
-        p = self._gps_period.period_s
-        scaled = _PERIOD_FACTOR * p if math.isfinite(p) else 0.0
-        self._gps_timeout_s = max(self.cfg.gps_timeout_s, min(scaled, _GPS_TIMEOUT_MAX_S))
-        self._gps_valid_until = self._t_gps_valid + self._gps_timeout_s
-
-    def _update_baro_cap(self) -> None:
-        p = self._baro_period.period_s
-        scaled = _PERIOD_FACTOR * p if math.isfinite(p) else 0.0
-        self._baro_cap_s = max(self.cfg.max_baro_interval_s, min(scaled, _BARO_INTERVAL_MAX_S))
-
     def _baro(self, s: BaroSample) -> None:
         self.counters["baro"] += 1
         alt = s.alt_m
         t_s = s.t_s
-        t_imu = self._t_imu
-        if not (_BARO_ALT_MIN_M <= alt <= _BARO_ALT_MAX_M and -1e300 < t_s < 1e300) or (
-                t_imu is not None and not t_imu - _MAX_LAG_S <= t_s <= t_imu + _MAX_LEAD_S):
-            self.counters["baro_bad"] += 1  # not a pressure altitude, or not on the IMU's clock (_time_ok)
-            return
-        t_prev = self._t_baro
-        if t_prev is not None and not t_s > t_prev:
+        clock = self.clock
+        # not a pressure altitude, not on the IMU's clock, or not newer than the previous one
+        if not baro_ok(alt, t_s, self._t_imu) or not clock.baro_in_order(t_s):
             self.counters["baro_bad"] += 1
             return
-        self._t_baro = t_s
+        dt = clock.take_baro(t_s)
         self._baro_alt_m = alt
         self._t_baro_ok = t_s
-        dt, changed = self._baro_period.add(t_s)
-        if changed:
-            self._update_baro_cap()
         vc = self.vc
         if vc is None:
-            if self._a_baro_n == 0:
-                self._a_baro_t0 = t_s
-            tb = t_s - self._a_baro_t0
-            self._a_baro_sum += alt
-            self._a_baro_n += 1
-            self._a_baro_st += tb
-            self._a_baro_stt += tb * tb
-            self._a_baro_sth += tb * alt
+            self.align.add_baro(t_s, alt)
             return
         if self._imu_stale(t_s):
             return
         if not dt > 0:
             dt = 0.0
-        h_at, _ = self._at(t_s)
+        h_at, _ = self.history.at(t_s)
         h_before, v_before = vc.h, vc.v
-        vc.baro_update(alt + self.datum_m, dt, self.gps_valid, h_at, self._baro_cap_s,
-                       resumed=dt > self._baro_cap_s)
-        self._off_h += vc.h - h_before
-        self._off_v += vc.v - v_before
+        vc.baro_update(alt + self.datum_m, dt, self.gps_valid, h_at, clock.baro_cap_s,
+                       resumed=dt > clock.baro_cap_s)
+        self.history.shift(vc.h - h_before, vc.v - v_before)
         self._check()
 
     def _horizontal_accel_gate(self, f: GpsFix) -> None:
@@ -839,42 +650,22 @@ class Estimator:
                 self._tilt_hold_until = f.t_s + 2.0
                 self.counters["tilt_held"] += 1
 
-    def _gps_fix_ok(self, f: GpsFix) -> bool:
-        """Every value of a fix within what a receiver can report (NaN = not given is allowed where the
-        receiver may omit it: position, velocity, accuracies)."""
-        if not (_GPS_ALT_MIN_M <= f.alt_msl_m <= _GPS_ALT_MAX_M) or not self._time_ok(f.t_s):
-            return False
-        lat, lon, vn, ve, vd = f.lat_deg, f.lon_deg, f.vn_mps, f.ve_mps, f.vz_down_mps
-        v = _GPS_SPEED_MAX_MPS
-        # x != x: NaN, allowed (not given); anything else must be inside the limits (inf is not)
-        return ((lat != lat or -90.0 <= lat <= 90.0) and (lon != lon or -180.0 <= lon <= 180.0)
-                and (vn != vn or -v <= vn <= v) and (ve != ve or -v <= ve <= v) and (vd != vd or -v <= vd <= v)
-                and (f.alt_std_m != f.alt_std_m or 0.0 <= f.alt_std_m < 1e6)
-                and (f.vz_std_mps != f.vz_std_mps or 0.0 <= f.vz_std_mps < 1e6))
-
     def _gps(self, f: GpsFix) -> None:
         self.counters["gps"] += 1
         if not f.valid:
             self.counters["gps_nofix"] += 1
             return
-        if not self._gps_fix_ok(f) or (self._t_gps is not None and not f.t_s > self._t_gps):
+        if not gps_fix_ok(f, self._t_imu) or not self.clock.gps_in_order(f.t_s):
             self.counters["gps_bad"] += 1
             return
-        self._t_gps = f.t_s
         if math.isfinite(f.lat_deg) and math.isfinite(f.lon_deg):
             self.lat_deg, self.lon_deg = f.lat_deg, f.lon_deg
-        dt, _ = self._gps_period.add(f.t_s)
-        resumed = not dt <= self._gps_timeout_s  # a fix after an outage (or the first): a fresh gate run
+        resumed = self.clock.take_gps(f.t_s)  # a fix after an outage (or the first): a fresh gate run
         self._fix = f
-        self._t_gps_valid = max(self._t_gps_valid, f.t_s)
-        self._update_gps_timeout()
         vc = self.vc
         if vc is None:
-            self._a_gps_sum += f.alt_msl_m
-            self._a_gps_n += 1
             speed2 = sum(x * x for x in (f.vn_mps, f.ve_mps, f.vz_down_mps) if math.isfinite(x))
-            if speed2 > self.cfg.still_gps_speed_mps**2:
-                self._a_gps_moving = True
+            self.align.add_gps(f.alt_msl_m, speed2, self.cfg.still_gps_speed_mps)
             return
         if abs(self.lat_deg - self._lat_used) > 0.1:
             self._lat_used = self.lat_deg
@@ -889,7 +680,7 @@ class Estimator:
             self.datum_m = f.alt_msl_m - self._baro_alt_m
             self.datum_known = True
             vc.shift_altitude(self.datum_m)
-            self._off_h += self.datum_m
+            self.history.shift(self.datum_m, 0.0)
             self.counters["datum_late"] += 1
         cfg = self.cfg
         alt_sig = vz_sig = None
@@ -901,9 +692,8 @@ class Estimator:
             if math.isfinite(f.vz_std_mps):
                 vz_sig = f.vz_std_mps
         vz_up = -f.vz_down_mps if math.isfinite(f.vz_down_mps) else None
-        h_at, v_at = self._at(f.t_s)
+        h_at, v_at = self.history.at(f.t_s)
         h_before, v_before = vc.h, vc.v
         vc.gps_update(f.alt_msl_m, vz_up, alt_sig, vz_sig, h_at, v_at, resumed=resumed)
-        self._off_h += vc.h - h_before
-        self._off_v += vc.v - v_before
+        self.history.shift(vc.h - h_before, vc.v - v_before)
         self._check()

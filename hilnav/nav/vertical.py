@@ -307,6 +307,7 @@ class VerticalChannel:
         self.baro_innov_m: Any = zero * 1.0
         self.baro_ratio: Any = zero * 1.0
         self.gps_ratio: Any = zero * 1.0
+        self.gps_vel_ratio: Any = zero * 1.0
         self.c1_eff: Any = zero + params.c1
         self.c2_eff: Any = zero + params.c2
         self.c3_eff: Any = zero + params.c3
@@ -732,7 +733,9 @@ class VerticalChannel:
         nu_v = v - vz_up_mps
         p11 = self.P[4]
         s = self._innov_var(p11, rv)
-        ok_v = abs(nu_v) / xp.sqrt(s) <= pr.gate_gps
+        ratio_v = abs(nu_v) / xp.sqrt(s)
+        self.gps_vel_ratio = ratio_v
+        ok_v = ratio_v <= pr.gate_gps
         # consecutive fixes of a persisting velocity agree within 6σ·√2, or 1 m/s (a manoeuvre between fixes)
         tol_v = xp.maximum(1.0, pr.gate_gps * xp.sqrt(2.0 * rv))
         use_v = self._gate("gps_v", ok_v, vz_up_mps, rv, tol_v, resumed, None if use is True else use)

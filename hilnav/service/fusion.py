@@ -32,11 +32,12 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from hilnav.nav import Estimator, NavConfig
+from hilnav.nav.status import EstimatorStatus
 from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
 from hilnav.service.handoff import Handoff
 from hilnav.service.health import HealthMonitor, Watchdog
 from hilnav.service.noiselearn import AlignmentNoise
-from hilnav.service.publish_gate import JUDGE_KEYS, GateState, PublishGate, Transition, aiding_agrees
+from hilnav.service.publish_gate import GateState, PublishGate, Transition, aiding_agrees
 from hilnav.service.recovery import RECENT_SAMPLES, Recovery, finite
 from hilnav.service.sinks import Sink
 from hilnav.service.sources import worth_logging
@@ -111,7 +112,7 @@ class Fusion:
         # the clock is the composition root's to replace (the simulator's): read it through self
         self.handoff = Handoff(lambda: self.clock.now(), lambda: call_soon(self.take_held),
                                lambda: self._out_next_t_s)
-        self._judge_counts: dict[str, int] = {}
+        self._judged: EstimatorStatus | None = None  # the estimator's status at the previous verdict
         self._sensors: dict[str, Any] | None = None
         self._reported_reason: str | None = None
         self.last_health: Health | None = None
@@ -218,8 +219,8 @@ class Fusion:
             # sent early) would publish nothing the streams send, at the cost of a solution and a tick
             self._emit(sol, now)
         est = self.estimator
-        if est.counters.get("reinits", 0) != self._reinits_seen:
-            self._reinits_seen = est.counters.get("reinits", 0)
+        if est.reinits != self._reinits_seen:
+            self._reinits_seen = est.reinits
             self._estimator_reinitialised(now)
         if gate.state in (GateState.ALIGNING, GateState.ESTIMATOR_FAULT) and est.phase == PHASE_NAV:
             self._aligned(now)
@@ -320,19 +321,16 @@ class Fusion:
 
     # --- the gate's verdicts and transitions ---------------------------------------------------
     def _aiding_agrees(self) -> bool:
-        est = self.estimator
-        c = est.all_counters()
-        now = {k: c.get(k, 0) for k in JUDGE_KEYS}
-        d = {k: now[k] - self._judge_counts.get(k, 0) for k in JUDGE_KEYS}
-        self._judge_counts = now
-        return aiding_agrees(d, est.gps_valid)
+        now = self.estimator.status()
+        agrees = aiding_agrees(now, self._judged)
+        self._judged = now
+        return agrees
 
     def _transition(self, tr: Transition) -> None:
         if tr.new is GateState.PROBATION or tr.new is GateState.NAVIGATING:
             self.recovery.confirmed()
         if self.gate.judging:  # a fresh verdict window from here
-            c = self.estimator.all_counters()
-            self._judge_counts = {k: c.get(k, 0) for k in JUDGE_KEYS}
+            self._judged = self.estimator.status()
         if tr.reason and not self.gate.publishing:
             log.error("%s", tr.reason)
         elif tr.reason:

@@ -29,6 +29,8 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
+from hilnav.nav.status import AidSourceStatus, EstimatorStatus
+
 #: the aiding is judged over at least this long (5 GPS fixes at 10 Hz, 10 baro samples)
 HOLD_JUDGE_S = 0.5
 #: ... and for this long after it agreed again: an estimator that bridged a gap in motion can carry a
@@ -44,20 +46,21 @@ FAULT_REASON = "estimator failed: re-initialising navigation in flight from GPS 
 RECOVERING_REASON = "estimator re-initialised in flight: large uncertainty until GPS/baro confirm it"
 
 
-#: the estimator counters a verdict compares (their change since the previous verdict)
-JUDGE_KEYS = ("gps_updates", "gps_rejected", "baro_updates", "baro_rejected", "gate_resets")
+_NONE = AidSourceStatus(0, 0, 0.0)
 
 
-def aiding_agrees(d: dict[str, int], gps_valid: bool) -> bool:
-    """The verdict from the counters' change since the previous one: the aiding measurements were fused,
-    at most a third of them gated out and none forced in by a gate reset; GPS when it is valid, else
-    the baro. Most accepted, not all: a late-stamped fix or a spike is gated in normal operation too;
-    an estimate that has really left the measurements has them all rejected until a gate reset."""
-    if d["gate_resets"]:
+def aiding_agrees(now: EstimatorStatus, before: EstimatorStatus | None) -> bool:
+    """The verdict from the estimator's status now against the one at the previous verdict (None: since
+    navigation began): the aiding measurements were fused, at most a third of them gated out and none
+    forced in by a gate reset; GPS when it is valid now, else the baro. Most accepted, not all: a
+    late-stamped fix or a spike is gated in normal operation too; an estimate that has really left the
+    measurements has them all rejected until a gate reset."""
+    if now.gate_resets != (before.gate_resets if before is not None else 0):
         return False
-    if gps_valid:
-        return d["gps_updates"] > 0 and 2 * d["gps_rejected"] <= d["gps_updates"]
-    return d["baro_updates"] > 0 and 2 * d["baro_rejected"] <= d["baro_updates"]
+    src, old = (now.gps_alt, before.gps_alt if before is not None else _NONE) if now.gps_valid else (
+        now.baro, before.baro if before is not None else _NONE)
+    fused = src.fused - old.fused
+    return fused > 0 and 2 * (src.rejected - old.rejected) <= fused
 
 
 class GateState(Enum):
@@ -174,4 +177,4 @@ class PublishGate:
         return tr
 
 
-__all__ = ["HOLD_JUDGE_S", "JUDGE_KEYS", "PROBATION_S", "GateState", "PublishGate", "Transition", "aiding_agrees"]
+__all__ = ["HOLD_JUDGE_S", "PROBATION_S", "GateState", "PublishGate", "Transition", "aiding_agrees"]

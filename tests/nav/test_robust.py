@@ -439,10 +439,10 @@ def test_delayed_fix_velocity_is_taken_after_its_altitude_correction_as_one_join
 def test_the_ins_history_moves_with_each_correction():
     est = _aligned(mode="kalman")
     t_past = est._t_imu - 0.2
-    h_before, _ = est._at(t_past)
+    h_before, _ = est.history.at(t_past)
     h_now = est.vc.h
     est.step(GpsFix(est._t_imu, 3, LAT, 10.0, h_now + 0.2, 0.0, 0.0, 0.0))
-    h_after, _ = est._at(t_past)
+    h_after, _ = est.history.at(t_past)
     assert h_after - h_before == pytest.approx(est.vc.h - h_now, rel=1e-9)
     assert est.vc.h - h_now > 0.01
 

@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 
 from hilnav.config import DevicesConfig, ServiceConfig
+from hilnav.nav.status import AidSourceStatus, EstimatorStatus
 from hilnav.service.health import HealthTimeouts
 from hilnav.service.publish_gate import HOLD_JUDGE_S, PROBATION_S, GateState, PublishGate, aiding_agrees
 from hilnav.service.runtime import AsyncRuntime
@@ -58,13 +59,26 @@ def test_gate_estimator_fault_recovering_then_probation() -> None:
     assert g.counts["estimator_fault"] == 1 and g.counts["recovering"] == 1
 
 
+def _status(gps: tuple[int, int], baro: tuple[int, int] = (0, 0), gate_resets: int = 0,
+            gps_valid: bool = True) -> EstimatorStatus:
+    return EstimatorStatus(
+        t_s=1.0, navigating=True, gps_valid=gps_valid, degraded=False, aligned_by="static",
+        baro=AidSourceStatus(*baro, 0.5), gps_alt=AidSourceStatus(*gps, 0.5), gps_vel=AidSourceStatus(0, 0, 0.0),
+        gate_resets=gate_resets, baro_bias_resets=0, vel_resets=0, reinits=0, inputs_rejected=0, repairs=0)
+
+
 def test_aiding_verdict() -> None:
-    d = {"gps_updates": 5, "gps_rejected": 2, "baro_updates": 0, "baro_rejected": 0, "gate_resets": 0}
-    assert aiding_agrees(d, gps_valid=True)
-    assert not aiding_agrees({**d, "gps_rejected": 3}, gps_valid=True)
-    assert not aiding_agrees({**d, "gate_resets": 1}, gps_valid=True)
-    assert not aiding_agrees(d, gps_valid=False)  # without GPS the baro must carry it
-    assert aiding_agrees({**d, "baro_updates": 10, "baro_rejected": 1}, gps_valid=False)
+    assert aiding_agrees(_status((5, 2)), None)
+    assert not aiding_agrees(_status((5, 3)), None)
+    assert not aiding_agrees(_status((5, 2), gate_resets=1), None)
+    assert not aiding_agrees(_status((5, 2), gps_valid=False), None)  # without GPS the baro must carry it
+    assert aiding_agrees(_status((5, 2), baro=(10, 1), gps_valid=False), None)
+    # the change since the previous verdict counts, not the totals
+    before = _status((100, 0), baro=(40, 0), gate_resets=2)
+    assert aiding_agrees(_status((105, 2), baro=(40, 0), gate_resets=2), before)
+    assert not aiding_agrees(_status((105, 3), baro=(40, 0), gate_resets=2), before)
+    assert not aiding_agrees(_status((100, 0), baro=(40, 0), gate_resets=2), before)  # nothing fused
+    assert not aiding_agrees(_status((105, 0), baro=(40, 0), gate_resets=3), before)
 
 
 def test_gps_timeout_from_the_devices_rate_not_the_simulator() -> None:
