@@ -31,17 +31,16 @@ Discretisation choices [A] (documented in the README):
 from __future__ import annotations
 
 import collections
-import dataclasses
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from hilnav.nav.channel_params import ChannelParams
 from hilnav.nav.config import NavConfig
 from hilnav.nav.gravity import GravityModel
-from hilnav.nav.laws import Law, multiplier_array, multiplier_scalar
+from hilnav.nav.laws import multiplier_array, multiplier_scalar
 
 
 class _ScalarOps:
@@ -101,111 +100,6 @@ class _ArrayOps:
         return x + np.where(mask, w * np.where(mask, step, 0.0), 0.0)
 
 
-@dataclass(frozen=True, slots=True)
-class ChannelParams:
-    """The numbers the equations need, derived once from a NavConfig (:meth:`of`). For one filter every
-    field is a float (``law`` a :class:`Law`, ``kalman`` a bool); for a batch (:meth:`batched`) the
-    fields of :data:`_PER_ELEMENT` are arrays of shape (N,) and the others one value shared by the batch.
-    The bias walk's online estimate (``accel_bias_adapt_n``) is channel state (``VerticalChannel.qab``),
-    not a parameter: ``qab`` here is the configured walk it starts from and is bounded around."""
-
-    c1: Any
-    c2: Any
-    c3: Any
-    c1kf: Any
-    c2kf: Any
-    law: Any  # the adaptive law of the outage gains (Law; a batch: an integer array of Law values)
-    kalman: Any  # the ``kalman`` mode: a Kalman update of h, v, ab and bb on each baro sample
-    b: Any
-    xc: Any
-    min_ratio: Any
-    qa: float  # accelerometer white noise PSD from the per-sample sigma at its rate: q = sigma² / rate
-    qab: float
-    beta_a: float
-    beta_b: float
-    sig_b2: float
-    r_baro: float
-    r_gps_h: float
-    r_gps_h_floor: float
-    r_gps_v: float
-    gate_baro: float
-    gate_gps: float
-    gate_reset: float
-    reacq_n: int
-    reacq_tol: float
-    t_baro_max: float
-    tau_o: float  # [H] house extension: the loop modes' baro offset follows GPS (0 = off, the paper's loop)
-    adapt_n: int  # [H] online measurement-noise adaptation by covariance matching (0 = off)
-    adapt_bound: float
-    bias_adapt_n: int  # [H] online adaptation of qab (VerticalChannel._adapt_bias_walk; 0 = off)
-    bias_adapt_bound: float
-    p0: tuple[Any, Any, Any, Any]
-    # one linear filter (law constant, not a batch): γ = 1 exactly and no spread, no quadrature. A batch
-    # takes the quadrature's γ for every element (1 within 1e-15 for the constant law), one code path
-    exact_linear: bool
-
-    @classmethod
-    def of(cls, cfg: NavConfig) -> ChannelParams:
-        g = cfg.gains
-        kf = cfg.kf_gains
-        law = Law.parse(cfg.law)
-        return cls(
-            c1=g.c1, c2=g.c2, c3=g.c3, c1kf=kf.c1, c2kf=kf.c2,
-            law=law, kalman=cfg.mode == "kalman",
-            b=cfg.b_per_m, xc=cfg.sinh_clamp_x, min_ratio=cfg.adaptive_min_ratio,
-            qa=cfg.accel_noise_mps2**2 / cfg.accel_rate_hz,
-            qab=cfg.accel_bias_rw_mps2_sqrt_s**2,
-            beta_a=0.0,  # accel error as random walk + random constant (Table 1: a constant bias)
-            beta_b=1.0 / cfg.baro_bias_tau_s,
-            sig_b2=cfg.baro_bias_sigma_m**2,
-            r_baro=cfg.baro_noise_m**2,
-            r_gps_h=cfg.gps_alt_noise_m**2,
-            r_gps_h_floor=cfg.gps_alt_noise_floor_m**2,
-            r_gps_v=max(cfg.gps_vel_noise_mps, cfg.gps_vel_noise_floor_mps) ** 2,
-            gate_baro=cfg.baro_gate_m,
-            gate_gps=cfg.gps_gate_sigma,
-            gate_reset=cfg.gate_reset_s,
-            reacq_n=cfg.reacquire_samples,
-            reacq_tol=cfg.reacquire_tol_m,
-            t_baro_max=cfg.max_baro_interval_s,
-            tau_o=cfg.baro_offset_tau_s,
-            adapt_n=cfg.noise_adapt_n,
-            adapt_bound=cfg.noise_adapt_bound,
-            bias_adapt_n=cfg.accel_bias_adapt_n,
-            bias_adapt_bound=cfg.accel_bias_adapt_bound,
-            p0=(cfg.init_alt_sigma_m**2, cfg.init_vz_sigma_mps**2, cfg.accel_bias_sigma_mps2**2,
-                cfg.baro_bias_sigma_m**2),
-            exact_linear=law is Law.CONSTANT,
-        )
-
-    @classmethod
-    def batched(cls, configs: Sequence[NavConfig]) -> ChannelParams:
-        """One batch's parameters: per element those of :data:`_PER_ELEMENT`, the rest shared (ValueError
-        when they differ, or when a config asks for what the batch does not run: the online adaptations)."""
-        for i, c in enumerate(configs):
-            if c.noise_adapt_n > 0 or c.accel_bias_adapt_n > 0:
-                raise ValueError(
-                    f"VerticalChannel.batch does not run the online adaptations: config {i} has noise_adapt_n = "
-                    f"{c.noise_adapt_n} and accel_bias_adapt_n = {c.accel_bias_adapt_n}; set both to 0 for a "
-                    "batch, or run that config with VerticalChannel.single")
-        per = [cls.of(c) for c in configs]
-        out: dict[str, Any] = {}
-        for f in dataclasses.fields(cls):
-            key = f.name
-            if key == "p0":
-                out[key] = tuple(np.array([q.p0[i] for q in per]) for i in range(4))
-            elif key == "exact_linear":
-                out[key] = False
-            elif key in _PER_ELEMENT:
-                out[key] = np.array([getattr(q, key) for q in per])
-            else:  # the same for the whole batch (noise model, gates): a float, cheaper and simpler
-                values = {getattr(q, key) for q in per}
-                if len(values) != 1:
-                    raise ValueError(f"all configs of a batch must share {key}; got {sorted(values)}")
-                out[key] = values.pop()
-        return cls(**out)
-
-
 # Gauss–Hermite quadrature of E[z²·φ(z)] for z ~ N(0, 1) (the adaptive laws' moments, _law_moments):
 # the multiplier is even, so the positive nodes with doubled weights suffice. 32 nodes (16 used): γ within
 # 1e-5 and the spread within 2e-5 at S = 1 m² (Table 1's baro), 0.2 % and 3 % at S = 4 m² (the floor's and
@@ -249,9 +143,6 @@ def var_at(p00: Any, p01: Any, p02: Any, p11: Any, p12: Any, p22: Any, d: Any, c
     return (m00 * a00 + m01 * d + m02 * a02 + qa * d3 / 3.0 + qab * d3 * d2 / 20.0,
             m10 * a10 + m11 * a00 + m12 * a12 + qa * d + qab * d3 / 3.0)
 
-
-# parameters that may differ between the filters of one batch (modes and gain sets)
-_PER_ELEMENT = ("c1", "c2", "c3", "c1kf", "c2kf", "law", "kalman", "b", "xc", "min_ratio")
 
 
 class VerticalChannel:
@@ -909,13 +800,8 @@ class BatchChannel(VerticalChannel):
 
     def _gate(self, which: str, ok: Any, meas: Any, r: Any, tol: Any, resumed: Any = False,
               active: Any = None) -> Any:
-        """Accept ``ok`` measurements. A rejected one starts or extends a *run* of consecutive rejections;
-        the run re-acquires (SPEC §9: the filter has lost the truth) only when it has lasted gate_reset_s
-        from its FIRST sample and holds at least reacquire_samples samples, each within ``tol`` of the
-        previous one (the sensor persists in a new value: not one outlier, and not a jumping sensor). A
-        sample that is inconsistent with the run, or follows a gap in that sensor (``resumed``), starts a
-        fresh run. Re-acquisition puts the state on the measurement (``self._was_reset``), the velocity on
-        the run's slope. Returns the mask of measurements to fuse."""
+        """:meth:`VerticalChannel._gate` elementwise: one run per filter; elements not ``active`` (their
+        fix's altitude was rejected) keep theirs. Returns the mask of measurements to fuse."""
         t = self.t_s
         pr = self.p
         n_old = self._run_n[which]

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from hilnav.nav import NavConfig, VerticalChannel
+from hilnav.nav.channel_params import ChannelParams
 from hilnav.nav.gravity import GravityModel
 from hilnav.nav.laws import Law
-from hilnav.nav.vertical import BatchChannel, ChannelParams
+from hilnav.nav.vertical import BatchChannel
 
 
 def test_params_are_frozen_and_carry_the_law_as_an_enum():
