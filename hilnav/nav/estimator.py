@@ -362,6 +362,9 @@ class Estimator:
         self.cfg = cfg
         self._max_gap_s = cfg.max_imu_gap_s
         self.clock.set_floors(cfg.gps_timeout_s, cfg.max_baro_interval_s)
+        capacity = capacity_for(cfg.history_s)
+        if capacity != self.history.capacity:  # a new length: the ring starts empty (it refills in history_s)
+            self.history = InsHistory(capacity)
         if self.vc is not None:
             self.vc = self.vc.reconfigured(cfg)
 

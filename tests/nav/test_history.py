@@ -10,7 +10,10 @@ from hilnav.nav.history import IMU_RATE_MAX_HZ, InsHistory, capacity_for
 def test_capacity_follows_history_s_at_the_fastest_imu_rate():
     assert capacity_for(0.5) == 512 == round(0.5 * IMU_RATE_MAX_HZ)
     assert capacity_for(2.0) == 2048
-    assert Estimator(NavConfig(history_s=1.0)).history.capacity == 1024
+    est = Estimator(NavConfig(history_s=1.0))
+    assert est.history.capacity == 1024
+    est.reconfigure(est.cfg.with_(history_s=0.25))
+    assert est.history.capacity == 256
     for bad in (0.0, -1.0, 61.0):
         with pytest.raises(ValueError, match="history_s"):
             capacity_for(bad)
