@@ -19,7 +19,7 @@ from math import sqrt  # a module global: one lookup less per call on the hot pa
 
 
 class Tilt:
-    __slots__ = ("_g2", "_gate_f2", "_k", "_turn2", "corrections", "dx", "dy", "dz", "gated")
+    __slots__ = ("_g2", "_gate_f2", "_k", "_turn2", "dx", "dy", "dz", "gated")
 
     def __init__(self, tau_s: float, gate_mps2: float, g_mps2: float = 9.80665, turn_gate_radps: float = 0.05) -> None:
         self._k = 1.0 / tau_s
@@ -28,8 +28,7 @@ class Tilt:
         self._g2 = g_mps2 * g_mps2
         self._gate_f2 = 2.0 * g_mps2 * gate_mps2
         self.dx, self.dy, self.dz = 0.0, 0.0, 1.0
-        self.corrections = 0
-        self.gated = 0
+        self.gated = 0  # samples without the accelerometer correction (Estimator.all_counters: tilt_gated)
 
     def level(self, fx: float, fy: float, fz: float) -> None:
         """Static alignment: d = -f/|f| from the mean specific force."""
@@ -58,7 +57,6 @@ class Tilt:
             ex += a * (-fx * inv - ex)
             ey += a * (-fy * inv - ey)
             ez += a * (-fz * inv - ez)
-            self.corrections += 1
         else:
             self.gated += 1
         inv = 1.0 / sqrt(ex * ex + ey * ey + ez * ez)

@@ -178,8 +178,8 @@ class Estimator:
                 vc = self.vc
                 if vc is None:
                     return False
-            elif t - t_prev > self._max_gap_s:  # type: ignore[operator]
-                if t - t_prev > self.cfg.max_coast_s:  # type: ignore[operator]
+            elif (dt := t - t_prev) > self._max_gap_s:  # type: ignore[operator]
+                if dt > self.cfg.max_coast_s:
                     return self._imu_time_refused(s)
                 self._t_imu = t
                 # samples lost: what happened in the gap is unknown, and holding this one sample over it would
@@ -187,14 +187,13 @@ class Estimator:
                 # (the covariance takes an unknown acceleration over the gap), attitude from this sample on.
                 self.counters["imu_gaps"] += 1
                 self.tilt.step(ax, ay, az, 0.0, 0.0, 0.0, 0.0, False)
-                vc.coast(t - t_prev, self.cfg.gap_accel_sigma_mps2)  # type: ignore[operator]
+                vc.coast(dt, self.cfg.gap_accel_sigma_mps2)
                 self._check()
                 vc = self.vc
                 if vc is None:
                     return False
             else:
                 self._t_imu = t
-                dt = t - t_prev  # type: ignore[operator]
                 bx, by, bz = self.gyro_bias
                 # (the state's own health is checked after every baro/GPS update and coast: from validated
                 # inputs and a bounded dt, this step cannot make it non-finite)
@@ -615,10 +614,10 @@ class Estimator:
         t_s = s.t_s
         clock = self.clock
         # not a pressure altitude, not on the IMU's clock, or not newer than the previous one
-        if not baro_ok(alt, t_s, self._t_imu) or not clock.baro_in_order(t_s):
+        dt = clock.take_baro(t_s) if baro_ok(alt, t_s, self._t_imu) else None
+        if dt is None:
             self.counters["baro_bad"] += 1
             return
-        dt = clock.take_baro(t_s)
         self._baro_alt_m = alt
         self._t_baro_ok = t_s
         vc = self.vc

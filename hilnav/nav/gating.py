@@ -46,8 +46,10 @@ def on_imu_clock(t_s: float, t_imu_s: float | None) -> bool:
 
 
 def baro_ok(alt_m: float, t_s: float, t_imu_s: float | None) -> bool:
-    """A pressure altitude the MS5611 can report, stamped on the IMU's clock (:func:`on_imu_clock`)."""
-    return BARO_ALT_MIN_M <= alt_m <= BARO_ALT_MAX_M and on_imu_clock(t_s, t_imu_s)
+    """A pressure altitude the MS5611 can report, stamped on the IMU's clock (:func:`on_imu_clock`'s
+    test, written out: the baro's rate makes it the aiding's hot path)."""
+    return (BARO_ALT_MIN_M <= alt_m <= BARO_ALT_MAX_M and -1e300 < t_s < 1e300
+            and (t_imu_s is None or t_imu_s - MAX_LAG_S <= t_s <= t_imu_s + MAX_LEAD_S))
 
 
 def gps_fix_ok(f: GpsFix, t_imu_s: float | None) -> bool:
@@ -136,14 +138,15 @@ class AidingClock:
         self.gps_period = Period(_GPS_INTERVAL_MAX_S)
         self.baro_period = Period(BARO_INTERVAL_MAX_S)
 
-    def baro_in_order(self, t_s: float) -> bool:
-        return self.t_baro is None or t_s > self.t_baro
-
     def gps_in_order(self, t_s: float) -> bool:
         return self.t_gps is None or t_s > self.t_gps
 
-    def take_baro(self, t_s: float) -> float:
-        """An accepted baro sample at t_s: the interval since the previous one (nan for the first)."""
+    def take_baro(self, t_s: float) -> float | None:
+        """A baro sample at t_s: the interval since the previous one (nan for the first), or None when
+        it is not newer than the previous one (a duplicate or reordered: refused, nothing changes)."""
+        t_prev = self.t_baro
+        if t_prev is not None and not t_s > t_prev:
+            return None
         self.t_baro = t_s
         dt, changed = self.baro_period.add(t_s)
         if changed:

@@ -32,6 +32,9 @@ class Law(IntEnum):
 
 
 LAWS = tuple(law.name.lower() for law in Law)
+# the members as module globals: an Enum member's attribute lookup (Law.TANH) costs 65 ns on CPython 3.11,
+# a global's half of that, and multiplier_scalar runs 16 times per baro sample in an outage (_law_moments)
+_CONSTANT, _TANH, _SINH = Law.CONSTANT, Law.TANH, Law.SINH
 
 
 def _sinh_clamped_scalar(x: float, xc: float) -> float:
@@ -44,21 +47,21 @@ def _sinh_clamped_scalar(x: float, xc: float) -> float:
 
 def law_value(law: Law, x: float, sinh_clamp_x: float = 4.0) -> float:
     """f(x) for a scalar x."""
-    if law is Law.CONSTANT:
+    if law is _CONSTANT:
         return x
-    if law is Law.TANH:
+    if law is _TANH:
         return math.tanh(x)
     return _sinh_clamped_scalar(x, sinh_clamp_x)
 
 
 def multiplier_scalar(law: Law, x: float, sinh_clamp_x: float) -> float:
     """f(x)/x, continuous at x = 0 (= 1: the laws linearise to the constant loop, SPEC §5)."""
-    if law is Law.CONSTANT:
+    if law is _CONSTANT:
         return 1.0
     ax = abs(x)
     if ax < 1e-6:
         return 1.0
-    if law is Law.TANH:
+    if law is _TANH:
         return math.tanh(ax) / ax
     if ax <= sinh_clamp_x:
         return math.sinh(ax) / ax
@@ -79,5 +82,5 @@ def multiplier_array(law: Any, x: Any, sinh_clamp_x: Any) -> Any:
         np.sinh(np.minimum(safe, xc)) / safe,
         (np.sinh(xc) + np.cosh(xc) * (safe - xc)) / safe,
     )
-    m = np.where(law == Law.TANH, m_tanh, np.where(law == Law.SINH, m_sinh, 1.0))
+    m = np.where(law == _TANH, m_tanh, np.where(law == _SINH, m_sinh, 1.0))
     return np.where(small, 1.0, m)

@@ -381,7 +381,7 @@ class VerticalChannel:
         self.baro_ratio = abs(nu) / xp.sqrt(s)
 
         # gate (SPEC §9) and re-acquisition after a persistent run of rejections
-        self._reset_bias = xp.and_(gps_valid, self._run_n["gps"] == 0)
+        self._reset_bias = gps_valid & (self._run_n["gps"] == 0)  # bools or bool arrays alike
         use = self._gate("baro", abs(nu) <= pr.gate_baro, baro_alt_m - self.bb, r, pr.reacq_tol, resumed)
         if use is False:
             return

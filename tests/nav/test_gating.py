@@ -71,7 +71,8 @@ def test_aiding_clock_orders_samples_and_follows_the_measured_rates():
     assert GPS_TIMEOUT_MAX_S < 10.0
     c.void()
     assert c.t_gps is None and c.t_baro is None and c.gps_valid_until == -math.inf
-    assert c.gps_in_order(0.0) and c.baro_in_order(0.0)
+    assert c.gps_in_order(0.0)
+    assert c.take_baro(0.0) is not None and c.take_baro(0.0) is None  # a duplicate: refused
 
 
 def test_clock_watch_needs_a_consecutive_run_at_imu_rate():
