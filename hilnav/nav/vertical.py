@@ -53,7 +53,6 @@ class _ScalarOps:
     sqrt = staticmethod(math.sqrt)
     exp = staticmethod(math.exp)
     maximum = staticmethod(max)
-    finite = staticmethod(math.isfinite)
 
     @staticmethod
     def count(mask: Any) -> int:
@@ -68,9 +67,10 @@ class _ScalarOps:
         return a and not b
 
     @staticmethod
-    def add_where(mask: Any, x: Any, w: Any, step: Any) -> Any:
-        """x + w·step where ``mask``, else x (unchanged: not x + 0.0, which would turn -0.0 into 0.0)."""
-        return x + w * step if mask else x
+    def follow(x: Any, use: Any, kalman: Any, w: Any, resid: Any) -> Any:
+        """x + w·resid where the update was ``use``d, the mode is not ``kalman`` and resid is finite, else
+        x (unchanged: not x + 0.0, which would turn -0.0 into 0.0): the offset follower's step."""
+        return x + w * resid if use and not kalman and math.isfinite(resid) else x
 
 
 class _ArrayOps:
@@ -80,7 +80,6 @@ class _ArrayOps:
     sqrt = staticmethod(np.sqrt)
     exp = staticmethod(np.exp)
     maximum = staticmethod(np.maximum)
-    finite = staticmethod(np.isfinite)
 
     @staticmethod
     def count(mask: Any) -> Any:
@@ -95,9 +94,10 @@ class _ArrayOps:
         return a & ~b
 
     @staticmethod
-    def add_where(mask: Any, x: Any, w: Any, step: Any) -> Any:
-        # step masked first: a non-finite step where the mask is off must not reach the sum
-        return x + np.where(mask, w * np.where(mask, step, 0.0), 0.0)
+    def follow(x: Any, use: Any, kalman: Any, w: Any, resid: Any) -> Any:
+        move = use & ~kalman & np.isfinite(resid)
+        # resid masked first: a non-finite one where the mask is off must not reach the sum
+        return x + np.where(move, w * np.where(move, resid, 0.0), 0.0)
 
 
 # Gauss–Hermite quadrature of E[z²·φ(z)] for z ~ N(0, 1) (the adaptive laws' moments, _law_moments):
@@ -373,7 +373,8 @@ class VerticalChannel:
         self._t_baro_meas_s = self.t_s
         self._baro_fresh_s = pr.t_baro_max if max_interval_s is None else max_interval_s
         p00, p01, p02, p03, _, _, p13, _, p23, p33 = self.P
-        r = self._matched_r("baro", pr.r_baro)
+        # (the adaptation's calls only when it is on: one baro/GPS update costs its calls on the hot path)
+        r = self._matched_r("baro", pr.r_baro) if pr.adapt_n > 0 else pr.r_baro
         c = (p00 - p03, p01 - p13, p02 - p23, p03 - p33)  # P Hᵀ, H = [1, 0, 0, -1]
         hph = c[0] - c[3]
         s = self._innov_var(hph, r)
@@ -385,7 +386,8 @@ class VerticalChannel:
         use = self._gate("baro", abs(nu) <= pr.gate_baro, baro_alt_m - self.bb, r, pr.reacq_tol, resumed)
         if use is False:
             return
-        self._match("baro", nu, c[0] - c[3])
+        if pr.adapt_n > 0:
+            self._match("baro", nu, c[0] - c[3])
         if use is not True:  # a batch: zero the innovation where h was reset onto the measurement
             nu = xp.where(self._was_reset, 0.0, nu)
         elif self._was_reset:
@@ -589,7 +591,8 @@ class VerticalChannel:
         kal = pr.kalman
         # altitude
         r = pr.r_gps_h if alt_sigma_m is None else xp.maximum(alt_sigma_m * alt_sigma_m, pr.r_gps_h_floor)
-        r = self._matched_r("gps", r)
+        if pr.adapt_n > 0:
+            r = self._matched_r("gps", r)
         h = self.h if h_at_sample_m is None else h_at_sample_m
         nu = h - alt_m
         p00 = self.P[0]
@@ -604,7 +607,8 @@ class VerticalChannel:
             nu = 0.0
         k1_alt: Any = 0.0
         if use is not False:
-            self._match("gps", nu, self.P[0])
+            if pr.adapt_n > 0:
+                self._match("gps", nu, self.P[0])
             p00, p01, p02, p03 = self.P[0], self.P[1], self.P[2], self.P[3]
             s = self._innov_var(p00, r)
             g = 1.0 / s if use is True else xp.where(use, 1.0 / s, 0.0)
@@ -683,8 +687,7 @@ class VerticalChannel:
             return
         w = min(max(dt, 0.0) / tau, 1.0)
         resid = (self._baro_meas_m - self.bb) - alt_m
-        xp = self.xp
-        self.bb = xp.add_where(xp.and_not(xp.and_(use, xp.finite(resid)), self.p.kalman), self.bb, w, resid)
+        self.bb = self.xp.follow(self.bb, use, self.p.kalman, w, resid)
 
     # ------------------------------------------------------------------ outputs
     @property
