@@ -44,8 +44,9 @@ _TIMING_AND_PATHS = frozenset({"elapsed_s", "wall_s", "path", "speed", "paths", 
 GOLDENS: tuple[Golden, ...] = (
     Golden("montecarlo_short", ("montecarlo", "--runs", "8", "--seed", "1", "--duration-s", "600",
                                 "--no-progress", "--json", "{json}"), rtol=STUDY_RTOL, atol=STUDY_ATOL),
+    # the README's study table: re-run by the suite too (about 8 s), so every headline number is checked
     Golden("montecarlo_full", ("montecarlo", "--runs", "100", "--seed", "1", "--no-progress",
-                               "--json", "{json}"), ci=False, rtol=STUDY_RTOL, atol=STUDY_ATOL),
+                               "--json", "{json}"), rtol=STUDY_RTOL, atol=STUDY_ATOL),
     Golden("evaluate_corpus", ("evaluate", *(f"{{data}}/{f}" for f in FLIGHTS), "--mode", "all",
                                "--no-progress", "--json", "{json}"), needs=FLIGHTS, rtol=REPLAY_RTOL),
     # the README's headline: leave-one-flight-out, each log judged with the fit on the others
