@@ -19,8 +19,23 @@ def test_default_gains_are_designed_from_the_default_noise() -> None:
 
 
 @pytest.mark.parametrize("mode", MODES)
-def test_every_mode_runs_with_the_defaults(mode: str) -> None:
-    NavConfig().with_(mode=mode)  # the discrete-loop stability check of every gain set in force
+def test_every_mode_navigates_a_flight_with_the_defaults(mode: str) -> None:
+    # the discrete-loop stability check of every gain set in force passes, and the mode follows a
+    # simulated board's 3-minute flight (tests/calib/synthlog.py) within 1 m and 0.3 m/s
+    import numpy as np
+
+    from hilnav.replay.run import mode_config, run_mode
+    from tests.calib.synthlog import synth_log
+
+    log = synth_log(seed=3, duration_s=180.0, flight_accel_noise_mps2=0.3)
+    res = run_mode(log.samples, mode_config(NavConfig(), mode))
+    assert log.reference is not None and res.t_s.size > 1000
+    assert np.all(np.isfinite(res.alt_m)) and np.all(np.isfinite(res.vz_down_mps))
+    flying = (res.t_s > 60.0) & (res.t_s < 175.0)  # aligned, airborne, inside the reference
+    ref_alt, ref_vz = log.reference.at(res.t_s[flying])
+    assert np.all(np.isfinite(ref_alt)) and np.sum(flying) > 1000
+    assert np.max(np.abs(res.alt_m[flying] - ref_alt)) < 1.0
+    assert np.max(np.abs(res.vz_down_mps[flying] - ref_vz)) < 0.3
 
 
 def test_the_paper_preset_is_table_1_and_the_simulation_gains() -> None:
