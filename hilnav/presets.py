@@ -55,6 +55,9 @@ PAPER = Preset(
         "gps_vel_noise_mps": 1e-3,
         "gps_vel_noise_floor_mps": 0.05,
         "baro_offset_tau_s": 0.0,
+        # the simulation's model is exact: no consider terms in its 1σ
+        "outage_alt_wander_m": 0.0,
+        "outage_vrw_mps_sqrt_s": 0.0,
         "sinh_clamp_x": 4.0,
         "tilt_gate_mps2": 0.5,
         "tilt_turn_gate_radps": 0.05,

@@ -1,13 +1,16 @@
-"""The baro's Gauss–Markov bias against GPS, as a flight shows it: σ_b and τ_b of SPEC §3's model.
+"""How the baro wanders against GPS, as a flight shows it: the structure function of GPS − baro.
 
 The vertical channel takes the baro as the truth plus white noise plus a first-order Gauss–Markov
-bias (σ_b, τ_b); GPS holds the bias down while it is valid, and in an outage the altitude's 1σ grows
-as that bias can wander. What a consumer board's baro does against its GPS over minutes (the airflow
-of the props, the temperature of the board, the receiver's own slow error) is the same kind of
-error, and the difference d = GPS − baro over airborne, GPS-valid flight measures it.
+bias (σ_b, τ_b); GPS holds the bias down while it is valid, and in an outage the altitude's error
+against GPS grows as the two can wander apart. What a consumer board's baro does against its GPS over
+minutes (the airflow of the props, the temperature of the board, the receiver's own slow error) is
+that kind of error, and the difference d = GPS − baro over airborne, GPS-valid flight measures it.
 
-Its structure function at lag τ, S(τ) = ½·E[(d(t+τ) − d(t))²], is for white noise of variance w²
-plus a Gauss–Markov process S(τ) = w² + σ_b²·(1 − e^(−τ/τ_b)). d is sampled on a 1 s grid
+Its structure function at lag τ, S(τ) = ½·E[(d(t+τ) − d(t))²], is modelled as white noise of variance
+w² plus a wander that rises linearly (slope σ_b²/τ_b) and saturates at σ_b²: S(τ) = w² + σ_b²·τ/(τ + τ_b),
+the shape the flights show (a single Gauss–Markov process, 1 − e^(−τ/τ_b), saturates too early for the
+slow part of the wander). The estimator's 1σ takes it as a consider term after the last GPS fix
+(NavConfig ``outage_alt_wander_m``/``_tau_s``). d is sampled on a 1 s grid
 interpolated between the fixes (only where fixes lie at most MAX_FIX_GAP_S apart and the vehicle is
 airborne); the pairs at each lag of LAGS_S are pooled over the runs; for each τ_b of a log-spaced grid,
 w² and σ_b² follow by non-negative least squares (each lag weighted by its pair count over S²), and
@@ -15,7 +18,7 @@ the τ_b of the smallest weighted residual is kept. A flight too short to show t
 MIN_S seconds of such flight) gives no figure.
 
 The estimate is the wander of the difference, the GPS's share included: that is what the altitude
-error against GPS in an outage is made of, so it is the σ an honest 1σ needs.
+error against GPS in an outage is made of, so it is what an honest 1σ needs.
 """
 
 from __future__ import annotations
@@ -30,11 +33,8 @@ from hilnav.calib.biaswalk import nnls_small
 
 #: lags of the structure function (s)
 LAGS_S: tuple[float, ...] = (1.0, 2.0, 5.0, 10.0, 20.0, 40.0, 80.0)
-#: candidate correlation times (s), log-spaced. Not below a minute: GPS − baro keeps rising past the
-#: longest lag on these boards (a mix of fast and slow wander that one process only approximates), and
-#: a shorter τ_b would pull the altitude back onto the raw baro within one outage (the bias estimate
-#: decays as e^(−t/τ_b) once GPS is gone), which the flights' own errors do not do
-TAU_GRID_S: tuple[float, ...] = tuple(float(x) for x in np.geomspace(60.0, 1200.0, 19))
+#: candidate time constants (s), log-spaced
+TAU_GRID_S: tuple[float, ...] = tuple(float(x) for x in np.geomspace(2.0, 1200.0, 31))
 #: grid step of d (s)
 STEP_S = 1.0
 #: d is interpolated only between fixes at most this far apart (s)
@@ -107,11 +107,11 @@ def structure_function(runs: list[np.ndarray], lags_s: tuple[float, ...] = LAGS_
 
 
 def fit_structure(lags_s: np.ndarray, s_m2: np.ndarray, pairs: np.ndarray) -> tuple[float, float, float]:
-    """(w, σ_b, τ_b) of S(τ) = w² + σ_b²·(1 − e^(−τ/τ_b)) (module docstring)."""
+    """(w, σ_b, τ_b) of S(τ) = w² + σ_b²·τ/(τ + τ_b) (module docstring)."""
     w = pairs / np.maximum(s_m2, 1e-12) ** 2
     best = (math.inf, 0.0, 0.0, TAU_GRID_S[0])
     for tau in TAU_GRID_S:
-        a = np.stack([np.ones_like(lags_s), 1.0 - np.exp(-lags_s / tau)], axis=1)
+        a = np.stack([np.ones_like(lags_s), lags_s / (lags_s + tau)], axis=1)
         x = nnls_small(a, s_m2, w)
         r = s_m2 - a @ x
         cost = float(np.sum(w * r * r))

@@ -58,8 +58,9 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "gps_alt_noise_m": (0.1, 20.0),
     "gps_vel_noise_mps": (0.02, 5.0),
     "accel_bias_rw_mps2_sqrt_s": (1e-5, 0.1),
-    "baro_bias_sigma_m": (0.1, 20.0),
-    "baro_bias_tau_s": (5.0, 3600.0),
+    "outage_alt_wander_m": (0.05, 20.0),
+    "outage_alt_wander_tau_s": (2.0, 3600.0),
+    "outage_vrw_mps_sqrt_s": (0.0, 5.0),
 }
 MIN_SAMPLES = 50
 #: the at-rest stretch ends this long before the baro shows the vehicle airborne
@@ -140,9 +141,9 @@ class LogNoise:
     #: the log's GPS-valid flight is too short to show it; its Allan fit beside it
     accel_bias_rw_mps2_sqrt_s: float | None = None
     accel_bias_walk: dict[str, Any] = field(default_factory=dict)
-    #: the baro's Gauss–Markov bias against GPS in flight (hilnav.calib.barobias), None when not shown
-    baro_bias_sigma_m: float | None = None
-    baro_bias_tau_s: float | None = None
+    #: how GPS − baro wanders in flight (hilnav.calib.barobias), None when not shown
+    alt_wander_m: float | None = None
+    alt_wander_tau_s: float | None = None
     baro_bias: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
@@ -240,8 +241,8 @@ def identify_log(samples: Sequence[object], nav: NavConfig | None = None) -> Log
         gps_alt_noise_m=clip_identified("gps_alt_noise_m", gps_alt, notes), gps_alt_source=source,
         gps_vel_noise_mps=clip_identified("gps_vel_noise_mps", vel, notes),
         accel_bias_rw_mps2_sqrt_s=rw, accel_bias_walk=walk.as_json(),
-        baro_bias_sigma_m=clip_identified("baro_bias_sigma_m", bb.sigma_m, notes),
-        baro_bias_tau_s=clip_identified("baro_bias_tau_s", bb.tau_s, notes), baro_bias=bb.as_json(),
+        alt_wander_m=clip_identified("outage_alt_wander_m", bb.sigma_m, notes),
+        alt_wander_tau_s=clip_identified("outage_alt_wander_tau_s", bb.tau_s, notes), baro_bias=bb.as_json(),
         notes=notes + ([] if accel is not None else ["accelerometer noise not identified"]),
     )
 

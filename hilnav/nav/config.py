@@ -82,6 +82,14 @@ class NavConfig:
     # correlation of a consumer receiver's altitude error (x ~8: it wanders by metres over minutes)
     gps_alt_noise_m: float = 0.6607
     gps_vel_noise_mps: float = 0.145
+    # [H] consider terms of the reported 1σ (a Schmidt consider covariance: in the 1σ, never in the gains):
+    # errors the flights show that the filter does not model, grown from the last accepted GPS altitude.
+    # The altitude's: GPS − baro wanders, its structure function 2·σ²·Δt/(Δt + τ) (hilnav.calib.barobias);
+    # the velocity's: the in-flight accelerometer error's white term at 1-100 s (Allan N, m/s/√s), beyond
+    # the per-sample figure the filter runs with. `hilnav fit` measures both (these: the corpus); 0 = off
+    outage_alt_wander_m: float = 2.335
+    outage_alt_wander_tau_s: float = 25.84
+    outage_vrw_mps_sqrt_s: float = 0.09075
     gps_vel_noise_floor_mps: float = 0.05  # SPEC §7 [A]: floor under the GPS velocity variance
     gps_alt_noise_floor_m: float = 0.05  # floor under the receiver's own altitude accuracy (a UBX vAcc of 0)
     use_receiver_accuracy: bool = True  # take alt/vel sigma from the fix (UBX vAcc/sAcc) when present
@@ -140,7 +148,7 @@ class NavConfig:
             "gps_gate_sigma", "gps_timeout_s", "max_imu_gap_s", "max_baro_interval_s", "align_s",
             "tilt_tau_s", "tilt_accel_gate_mps2", "tilt_turn_gate_radps", "history_s", "init_alt_sigma_m",
             "init_vz_sigma_mps", "reacquire_samples", "reacquire_tol_m", "still_gps_speed_mps",
-            "inflight_alt_sigma_m", "inflight_vz_sigma_mps", "inflight_accel_sigma_mps2",
+            "inflight_alt_sigma_m", "inflight_vz_sigma_mps", "inflight_accel_sigma_mps2", "outage_alt_wander_tau_s",
         )
         for name in positive:
             if not getattr(self, name) > 0:
@@ -148,7 +156,7 @@ class NavConfig:
         nonneg = (
             "c1_kf", "c2_kf", "adaptive_min_ratio", "baro_offset_tau_s", "gap_accel_sigma_mps2", "accel_noise_mps2",
             "accel_bias_sigma_mps2", "accel_bias_rw_mps2_sqrt_s", "baro_bias_sigma_m", "gps_vel_noise_mps",
-            "gate_reset_s", "degraded_hold_s", "inflight_align_s",
+            "gate_reset_s", "degraded_hold_s", "inflight_align_s", "outage_alt_wander_m", "outage_vrw_mps_sqrt_s",
         )
         for name in nonneg:
             if not getattr(self, name) >= 0:
@@ -176,7 +184,8 @@ class NavConfig:
                              f"got {self.max_coast_s!r}")
         upper = {"reacquire_samples": 1000, "reacquire_tol_m": 1000.0, "degraded_hold_s": 3600.0,
                  "still_gps_speed_mps": 100.0, "gps_alt_noise_floor_m": 100.0, "inflight_alt_sigma_m": 1000.0,
-                 "inflight_vz_sigma_mps": 100.0, "inflight_accel_sigma_mps2": 50.0}
+                 "inflight_vz_sigma_mps": 100.0, "inflight_accel_sigma_mps2": 50.0, "outage_alt_wander_m": 100.0,
+                 "outage_alt_wander_tau_s": 3600.0, "outage_vrw_mps_sqrt_s": 10.0}
         for name, hi in upper.items():
             if getattr(self, name) > hi:
                 raise ValueError(f"{name} must be <= {hi}, got {getattr(self, name)!r}")

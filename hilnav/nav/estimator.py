@@ -34,7 +34,7 @@ import numpy as np
 
 from hilnav.nav.attitude import Tilt
 from hilnav.nav.config import NavConfig
-from hilnav.nav.vertical import VerticalChannel, var_at
+from hilnav.nav.vertical import VerticalChannel, consider_var, var_at
 from hilnav.samples import PHASE_ALIGN, PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution, builder
 
 _HIST = 512  # INS history ring (≥ 0.5 s at 1 kHz)
@@ -343,7 +343,9 @@ class Estimator:
         tilt = self.tilt
         gps_valid = self._t_imu <= self._gps_valid_until
         if vc.t_s == vc.t_cov_s:  # just updated: P is at the output instant
-            var_h, var_v = vc.P[0], vc.P[4]
+            pr = vc.p
+            add_h, add_v = consider_var(vc.t_s - vc.t_gps_s, pr["cons_h2"], pr["cons_tau"], pr["cons_v2"])
+            var_h, var_v = vc.P[0] + add_h, vc.P[4] + add_v
         else:
             var_h, var_v = vc.output_var()
         if not (var_h > 0.0 and var_v > 0.0):  # only a covariance broken from outside gets here: repair it
@@ -394,7 +396,8 @@ class Estimator:
             self._snap_of = p
             pr = vc.p  # type: ignore[union-attr]
             self._snaps.append((vc.t_cov_s, vc.c0, p[0], p[1], p[2], p[4], p[5], p[7],  # type: ignore[union-attr]
-                                pr["qa"], pr["qab"], pr["beta_a"]))
+                                pr["qa"], pr["qab"], pr["beta_a"], vc.t_gps_s,  # type: ignore[union-attr]
+                                pr["cons_h2"], pr["cons_tau"], pr["cons_v2"]))
         return (self._t_imu, vc.h, vc.v, float(len(self._snaps) - 1),  # type: ignore[return-value,union-attr]
                 self._gps_valid_until, self._baro_alt_m, self.datum_m)
 
@@ -407,8 +410,10 @@ class Estimator:
         t, h, v, k, valid_until, baro, datum = np.fromiter(raw, float, len(raw)).reshape(-1, 7).T
         if t.size:
             sn = np.array(self._snaps, dtype=float)[k.astype(np.intp)].T
-            t_cov, c0, p00, p01, p02, p11, p12, p22, qa, qab, ba = sn
+            t_cov, c0, p00, p01, p02, p11, p12, p22, qa, qab, ba, t_gps, cons_h2, cons_tau, cons_v2 = sn
             var_h, var_v = var_at(p00, p01, p02, p11, p12, p22, t - t_cov, c0, qa, qab, ba)
+            add_h, add_v = consider_var(t - t_gps, cons_h2, cons_tau, cons_v2)
+            var_h, var_v = var_h + add_h, var_v + add_v
         else:
             var_h = var_v = np.zeros(0)
         return (t.copy(), h.copy(), -v, np.sqrt(var_h), np.sqrt(var_v), t <= valid_until, baro + datum)

@@ -103,6 +103,11 @@ def _params(cfg: NavConfig) -> dict[str, Any]:
         "adapt_bound": cfg.noise_adapt_bound,
         # [H] online adaptation of qab (VerticalChannel._adapt_bias_walk; 0 = off)
         "qab0": cfg.accel_bias_rw_mps2_sqrt_s**2,
+        # [H] the 1σ's consider terms (consider_var): 2σ_w² of the altitude wander, its τ, the velocity's
+        # white acceleration PSD beyond the filter's own qa
+        "cons_h2": 2.0 * cfg.outage_alt_wander_m**2,
+        "cons_tau": cfg.outage_alt_wander_tau_s,
+        "cons_v2": max(cfg.outage_vrw_mps_sqrt_s**2 - cfg.accel_noise_mps2**2 / cfg.accel_rate_hz, 0.0),
         "bias_adapt_n": cfg.accel_bias_adapt_n,
         "bias_adapt_bound": cfg.accel_bias_adapt_bound,
         "p0": (cfg.init_alt_sigma_m**2, cfg.init_vz_sigma_mps**2, cfg.accel_bias_sigma_mps2**2,
@@ -154,6 +159,14 @@ def var_at(p00: Any, p01: Any, p02: Any, p11: Any, p12: Any, p22: Any, d: Any, c
             m10 * a10 + m11 * a00 + m12 * a12 + qa * d + qab * d3 / 3.0)
 
 
+def consider_var(dt_gps_s: Any, cons_h2: Any, cons_tau_s: Any, cons_v2: Any) -> tuple[Any, Any]:
+    """The 1σ's consider terms ``dt_gps_s`` after the last accepted GPS altitude (NavConfig's outage_*):
+    the altitude's 2σ_w²·Δt/(Δt + τ), the structure function of the GPS − baro wander the flights show,
+    and the velocity's q·Δt. Plain arithmetic, so floats and numpy arrays round alike (the replay's
+    columns are bit for bit the service's solutions)."""
+    return cons_h2 * dt_gps_s / (dt_gps_s + cons_tau_s), cons_v2 * dt_gps_s
+
+
 # parameters that may differ between the filters of one batch (modes and gain sets)
 _PER_ELEMENT = ("c1", "c2", "c3", "c1kf", "c2kf", "is_tanh", "is_sinh", "is_kalman", "b", "xc", "min_ratio", "law")
 
@@ -176,6 +189,8 @@ class VerticalChannel:
         self.P: list[Any] = [zero + p0[0], zero, zero, zero, zero + p0[1], zero, zero, zero + p0[2], zero,
                              zero + p0[3]]
         self.t_cov_s = 0.0
+        #: the time of the last accepted GPS altitude (the consider terms grow from it)
+        self.t_gps_s: Any = zero * 1.0
         self.transport_up_mps2: Any = 0.0
         # the gates' runs of consecutive rejections (SPEC §9, docs/estimator.md "Gates"): per gate the
         # number of rejected samples in the run, the time and measurement of its first sample, the last one's
@@ -337,11 +352,14 @@ class VerticalChannel:
 
     def output_var(self) -> tuple[Any, Any]:
         """(altitude variance, velocity variance) at the state's time ``t_s``: P propagated in closed form
-        from the last update (:func:`var_at`), so that unaided the 1σ grows as the error does."""
+        from the last update (:func:`var_at`), so that unaided the 1σ grows as the error does, plus the
+        consider terms since the last GPS altitude (:func:`consider_var`)."""
         p00, p01, p02, _, p11, p12, _, p22, _, _ = self.P
         pr = self.p
-        return var_at(p00, p01, p02, p11, p12, p22, self.t_s - self.t_cov_s, self.c0, pr["qa"], pr["qab"],
-                      pr["beta_a"])
+        var_h, var_v = var_at(p00, p01, p02, p11, p12, p22, self.t_s - self.t_cov_s, self.c0, pr["qa"], pr["qab"],
+                              pr["beta_a"])
+        add_h, add_v = consider_var(self.t_s - self.t_gps_s, pr["cons_h2"], pr["cons_tau"], pr["cons_v2"])
+        return var_h + add_h, var_v + add_v
 
     def _joseph(self, k0: Any, k1: Any, k2: Any, k3: Any, c: tuple[Any, Any, Any, Any], s: Any) -> None:
         """P⁺ = (I-KH) P (I-KH)ᵀ + K R Kᵀ for a scalar measurement with PHᵀ = c and S = HPHᵀ + R,
@@ -679,6 +697,7 @@ class VerticalChannel:
             self._joseph(p00 * g, p01 * g, p02 * g, k3, (p00, p01, p02, p03), s)
             self._correct(p00 * g, k1_alt, p02 * g, k3, nu)
             self._follow_gps_offset(alt_m, use)
+            self.t_gps_s = self.t_s if use is True else xp.where(use, self.t_s, self.t_gps_s)
         # vertical velocity
         if vz_up_mps is None or use is False:
             return

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hilnav.calib.barobias import pooled_baro_bias
-from hilnav.calib.fromlog import LogNoise, apply_noise, identify_log
+from hilnav.calib.fromlog import LogNoise, apply_noise, clip_identified, identify_log
 from hilnav.calib.model import NOISE_KEYS
 from hilnav.nav.config import NavConfig
 from hilnav.replay.evaluate import Configure, EvalSettings, LogResult, evaluate_log, summary, with_mode
@@ -178,9 +178,9 @@ class VehicleFit:
     mode: str
     paths: list[str]  # the logs fitted on
     allan_rw: list[float | None] = field(default_factory=list)  # each log's Allan figure (None: not shown)
-    #: what the logs show of the baro's bias against GPS, pooled (hilnav.calib.barobias): a diagnostic.
-    #: The filter keeps the config's baro-bias model: the one the logs show (σ_b ≈ 2.8 m, τ_b ≥ 60 s on
-    #: the corpus) makes the outage error worse under leave-one-flight-out (docs/calibration.md)
+    #: how GPS − baro wanders in the logs, pooled (hilnav.calib.barobias): the 1σ's altitude consider term.
+    #: The filter's own baro-bias model stays the config's: a Gauss–Markov bias that size makes the outage
+    #: error worse under leave-one-flight-out (docs/calibration.md)
     baro_bias: dict[str, Any] = field(default_factory=dict)
 
     def as_json(self) -> dict[str, Any]:
@@ -193,6 +193,29 @@ def pooled_noise(found: Sequence[LogNoise], base: NavConfig) -> dict[str, float]
     for key, attr in _VOTES.items():
         votes = [float(v) for f in found if (v := getattr(f, attr)) is not None and math.isfinite(v) and v > 0]
         out[key] = statistics.median(votes) if votes else float(getattr(base, key))
+    out.update(consider_terms(found, base))
+    return out
+
+
+def consider_terms(found: Sequence[LogNoise], base: NavConfig) -> dict[str, float]:
+    """The 1σ's consider terms (NavConfig ``outage_*``): the altitude wander from the logs' GPS − baro
+    structure functions pooled (each log alone is too short to separate its level from its time
+    constant), the velocity's from the median over the logs of the Allan white term of the in-flight
+    specific-force residual (hilnav.calib.biaswalk; a log whose fit needs none votes 0). Keys no log
+    shows keep ``base``'s."""
+    out: dict[str, float] = {}
+    wander = pooled_baro_bias([f.baro_bias for f in found])
+    sigma = clip_identified("outage_alt_wander_m", wander.sigma_m, [])
+    tau = clip_identified("outage_alt_wander_tau_s", wander.tau_s, [])
+    if sigma is not None and tau is not None:
+        out["outage_alt_wander_m"], out["outage_alt_wander_tau_s"] = sigma, tau
+    else:
+        out["outage_alt_wander_m"] = base.outage_alt_wander_m
+        out["outage_alt_wander_tau_s"] = base.outage_alt_wander_tau_s
+    votes = [float(v) for f in found if isinstance(v := f.accel_bias_walk.get("white_mps_sqrt_s"), float)
+             and math.isfinite(v)]
+    vrw = clip_identified("outage_vrw_mps_sqrt_s", statistics.median(votes) if votes else None, [])
+    out["outage_vrw_mps_sqrt_s"] = base.outage_vrw_mps_sqrt_s if vrw is None else vrw
     return out
 
 

@@ -251,7 +251,8 @@ def test_unaided_the_1sigma_grows_with_the_error():
 def test_output_variance_is_the_covariance_propagation_itself():
     from hilnav.nav.vertical import var_at
 
-    vc = VerticalChannel.single(NavConfig(mode="kalman", accel_bias_rw_mps2_sqrt_s=1e-3), alt0_m=100.0)
+    vc = VerticalChannel.single(NavConfig(mode="kalman", accel_bias_rw_mps2_sqrt_s=1e-3, outage_alt_wander_m=0.0,
+                                          outage_vrw_mps_sqrt_s=0.0), alt0_m=100.0)
     vc.P = [2.0, 0.3, 0.01, 0.001, 0.5, 0.02, 0.001, 1e-3, 1e-6, 0.0025]
     p = list(vc.P)
     vc.propagate(vc.grav.g(100.0), 7.5)
@@ -261,13 +262,37 @@ def test_output_variance_is_the_covariance_propagation_itself():
     assert (vc.P[0], vc.P[4]) == want and vc.output_var() == want
 
 
+def test_the_consider_terms_grow_from_the_last_gps_altitude_only():
+    from hilnav.nav.vertical import consider_var
+
+    cfg = NavConfig(mode="kalman", outage_alt_wander_m=2.0, outage_alt_wander_tau_s=20.0,
+                    outage_vrw_mps_sqrt_s=0.1)
+    vc = VerticalChannel.single(cfg, alt0_m=100.0)
+    plain = VerticalChannel.single(cfg.with_(outage_alt_wander_m=0.0, outage_vrw_mps_sqrt_s=0.0), alt0_m=100.0)
+    for ch in (vc, plain):
+        ch.propagate(ch.grav.g(100.0), 1.0)
+        ch.gps_update(100.0)
+        ch.propagate(ch.grav.g(100.0), 10.0)
+    q_v = 0.1**2 - cfg.accel_noise_mps2**2 / cfg.accel_rate_hz
+    # 10 s after the fix: 2σ²·Δt/(Δt + τ) on the altitude, q·Δt on the velocity, on top of P's own
+    assert consider_var(10.0, 8.0, 20.0, q_v) == pytest.approx((8.0 * 10.0 / 30.0, q_v * 10.0))
+    (h, v), (h0, v0) = vc.output_var(), plain.output_var()
+    assert h - h0 == pytest.approx(8.0 * 10.0 / 30.0) and v - v0 == pytest.approx(q_v * 10.0)
+    # the gains are not touched: the same estimate with and without
+    assert (vc.h, vc.v, vc.P) == (plain.h, plain.v, plain.P)
+    # an accepted fix restarts them
+    vc.gps_update(100.0)
+    assert vc.output_var()[0] == pytest.approx(vc.P[0])
+
+
 def test_nees_over_unaided_stretches_is_near_one():
     """Monte Carlo with the model's own noise: an unaided stretch of 60 s after 100 s with baro and GPS;
     the normalised squared errors of altitude and velocity, averaged over 200 filters, stay in the
     chi-square band over the stretch (before, the 1σ froze and the NEES grew to hundreds)."""
     rng = np.random.default_rng(12)
     n = 200
-    cfg = NavConfig(mode="kalman")
+    # the model's own noise only: no consider terms (they stand for what the model leaves out)
+    cfg = NavConfig(mode="kalman", outage_alt_wander_m=0.0, outage_vrw_mps_sqrt_s=0.0)
     g = GravityModel.at(LAT)
     vc = VerticalChannel.batch([cfg] * n, 500.0 + rng.normal(0, 1.0, n), rng.normal(0, 0.1, n), lat_deg=LAT)
     bias = rng.normal(0, cfg.accel_bias_sigma_mps2, n)
