@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 from hilnav.configload import ConfigError, dumps_toml, from_mapping, read_toml, to_mapping
 from hilnav.nav.config import NavConfig
-from hilnav.telemetry.config import MavlinkConfig
+from hilnav.telemetry.config import MavlinkConfig, parse_link_url
 from sim.errmodels import BoardBaroErrors, BoardGpsErrors, BoardImuErrors
 from sim.faults import BaroFaults, GpsFaults, I2cFaults, MpuFaults
 
@@ -134,6 +134,30 @@ class SimErrors:
 
 
 @dataclass(frozen=True)
+class SimTruthConfig:
+    """``--sim-truth URL``: the vehicle's motion from an external simulator (sim.livetruth, docs/sitl.md)."""
+
+    url: str = ""  # "" = the built-in profile; else a MAVLink link URL (may be one of [mavlink] outputs)
+    rate_hz: float = 100.0  # asked of the simulator with SET_MESSAGE_INTERVAL
+    latency_s: float = 0.03  # the chips see the vehicle this long ago (between two messages at 100 Hz)
+    hold_s: float = 0.1  # past the newest message: held / run on its velocity this long at most
+    timeout_s: float = 0.25  # no message for this long: the truth is lost, the chips leave the bus
+    wait_s: float = 60.0  # at start: how long to wait for the first message
+
+    def __post_init__(self) -> None:
+        if self.url:
+            parse_link_url(self.url)  # ValueError naming the accepted forms
+        if not 1.0 <= self.rate_hz <= 400.0:
+            raise ValueError(f"rate_hz must be within 1..400 Hz, got {self.rate_hz}")
+        if not 0.0 <= self.latency_s <= 1.0:
+            raise ValueError(f"latency_s must be within 0..1 s, got {self.latency_s}")
+        if not 0.0 <= self.hold_s <= self.timeout_s <= 10.0:
+            raise ValueError(f"need 0 <= hold_s <= timeout_s <= 10 s, got {self.hold_s}, {self.timeout_s}")
+        if not 0.0 < self.wait_s <= 3600.0:
+            raise ValueError(f"wait_s must be within (0, 3600] s, got {self.wait_s}")
+
+
+@dataclass(frozen=True)
 class SimConfig:
     seed: int = 1
     profile: str = "default3d"
@@ -145,10 +169,13 @@ class SimConfig:
     alt0_m: float = 500.0
     faults: SimFaults = field(default_factory=SimFaults)
     errors: SimErrors = field(default_factory=SimErrors)
+    truth: SimTruthConfig = field(default_factory=SimTruthConfig)
 
     def __post_init__(self) -> None:
         if not 0 < self.speed <= 1000:
             raise ValueError(f"speed must be within (0, 1000], got {self.speed}")
+        if self.truth.url and self.speed != 1.0:
+            raise ValueError("truth.url (--sim-truth): the external simulator keeps real time, so speed must be 1")
 
 
 @dataclass(frozen=True)

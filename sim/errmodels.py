@@ -62,6 +62,9 @@ class ImuErrors:
     gyro_bias_radps: float = 5e-4
     gyro_bias_walk_radps_per_rts: float = 0.0
     gyro_scale_std: float = 0.0
+    #: the airframe's vibration while the motors run (white, 1σ per sample per axis, on top of the noise);
+    #: a vehicle on the ground with its motors stopped shows only the chip's own noise
+    vibration_mps2: float = 0.0
 
     def __post_init__(self) -> None:
         _nonnegative(self)
@@ -110,9 +113,14 @@ class BoardImuErrors(ImuErrors):
     """A real board of hilnav's hardware class, as the service's simulator runs it by default (its
     ``[sim.errors.imu]``): the in-flight accelerometer noise identified on the flight corpus, 0.3 m/s² per
     sample at 50 Hz (hilnav's ``[nav]`` default), is the same PSD as 0.6 m/s² per sample at the
-    simulated MPU's 200 Hz. The base class keeps Table 1's values, which the Monte Carlo study uses."""
+    simulated MPU's 200 Hz: that is the airframe's vibration with the motors running
+    (``vibration_mps2``). On the ground with the motors stopped only the chip's own noise is left: the
+    MPU-6050's 400 µg/√Hz (product specification 6.2) over the ~100 Hz the driver's DLPF passes, 0.04
+    m/s² per sample, well inside the alignment's stillness test (|f| within ±0.5 m/s²).
+    The base class keeps Table 1's values, which the Monte Carlo study uses."""
 
-    accel_noise_mps2: float = 0.6
+    accel_noise_mps2: float = 0.04
+    vibration_mps2: float = 0.6
 
 
 @dataclass(frozen=True)

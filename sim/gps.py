@@ -572,6 +572,16 @@ class SimGps(_ReceiverLine, _EpochMessages):
                 n += 1
             return n
 
+    def skip_until(self, t_s: float) -> int:
+        """The receiver had no signal up to ``t_s`` (a live truth that stopped): the epochs due before it
+        are never put on the line (counted in ``stats["skipped"]``); returns how many."""
+        with self._lock:
+            k = math.ceil(t_s / self.period_s - 1e-9)
+            n = max(0, k - self._next_k)
+            self._next_k = max(self._next_k, k)
+            self.stats["skipped"] += n
+            return n
+
     # --- epochs ---------------------------------------------------------------------------------
     def _epoch(self, t_e: float) -> None:
         f = self.faults

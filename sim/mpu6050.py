@@ -3,12 +3,14 @@
 Constructor (the contract other packages build against)::
 
     SimMPU6050(world, clock, *, address=0x68, rng, errors=ImuErrors(), faults=MpuFaults(),
-               die_temp_c=35.0)
+               die_temp_c=35.0, ahead_samples=AHEAD_SAMPLES, motors=None)
     bus.attach(mpu.address, mpu)
 
 ``world`` is anything with ``imu_truth(t_s_array) -> (specific_force_frd (n,3), rate_frd (n,3))``
-(a :class:`sim.world.TruthWorld`). The chip is mounted flat, component side up, x forward: chip
-axes are (x, -y, -z) of body FRD, so a level vehicle at rest reads +1 g on chip z.
+(a :class:`sim.world.TruthWorld`). ``motors(t_array) -> bool array`` says when the motors run (their
+vibration, ``errors.vibration_mps2``, is added then; always, when not given). The chip is mounted
+flat, component side up, x forward: chip axes are (x, -y, -z) of body FRD, so a level vehicle at
+rest reads +1 g on chip z.
 
 What is modelled:
 - Register file with reset values (all 0x00 except PWR_MGMT_1 = 0x40, WHO_AM_I = 0x68 at either
@@ -46,6 +48,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -286,14 +289,24 @@ class SimMPU6050(_RegisterFile):
         errors: ImuErrors | None = None,
         faults: MpuFaults | None = None,
         die_temp_c: float = 35.0,
+        ahead_samples: int = AHEAD_SAMPLES,
+        motors: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> None:
         if address not in (0x68, 0x69):
             raise ValueError(f"an MPU-6050 answers at 0x68 (AD0 low) or 0x69 (AD0 high), not {address:#04x}")
         if not hasattr(world, "imu_truth"):
             raise TypeError("SimMPU6050 needs a truth source with imu_truth(t_s) (e.g. sim.world.TruthWorld)")
+        if not 1 <= ahead_samples <= 10 * AHEAD_SAMPLES:
+            raise ValueError(f"ahead_samples must be within 1..{10 * AHEAD_SAMPLES}, got {ahead_samples}")
         self.world = world
         self.clock = clock
         self.address = address
+        # a live truth (sim.livetruth) knows nothing of the future: 1, each sample computed when it is due
+        self.ahead_samples = ahead_samples
+        # which sample instants the motors run at (their vibration, errors.vibration_mps2): always when
+        # not given; drawn from a generator of its own, so the other errors keep their draws
+        self.motors = motors
+        self._vib_rng = rng.spawn(1)[0] if (errors or ImuErrors()).vibration_mps2 > 0.0 else rng
         self.rng = rng
         self.errors = errors or ImuErrors()
         self.faults = faults or MpuFaults()
@@ -416,7 +429,7 @@ class SimMPU6050(_RegisterFile):
         old, i = self._ahead, self._ahead_i
         have = old.raw[i:] if old is not None else np.empty((0, 7), dtype=np.int16)
         have_spiked = old.spiked[i:] if old is not None else np.empty(0, dtype=bool)
-        m = max(n - len(have), AHEAD_SAMPLES)
+        m = max(n - len(have), self.ahead_samples)
         t_k = self._next_sample_t + period * np.arange(len(have), len(have) + m)
         raw, spiked = self._sample(t_k, period)
         self._ahead = _Ahead(np.concatenate([have, raw]), np.concatenate([have_spiked, spiked]),
@@ -458,6 +471,12 @@ class SimMPU6050(_RegisterFile):
             a_first, g_first = self.error_model.apply(f_chip[:1], w_chip[:1], dt_first)
             a_rest, g_rest = self.error_model.apply(f_chip[1:], w_chip[1:], period)
             a_meas, g_meas = np.vstack([a_first, a_rest]), np.vstack([g_first, g_rest])
+        vib = self.errors.vibration_mps2
+        if vib > 0.0:
+            on = np.ones(n, dtype=bool) if self.motors is None else np.asarray(self.motors(t_k), dtype=bool)
+            if on.any():
+                a_meas = np.array(a_meas, dtype=float)
+                a_meas[on] += self._vib_rng.normal(0.0, vib, (int(on.sum()), 3))
         words = np.empty((n, 7))
         words[:, 0:3] = a_meas / G_STD_MPS2 * self.accel_lsb_per_g
         words[:, 3] = (self.die_temp_c - 36.53) * 340.0

@@ -25,6 +25,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sim-start", type=float, default=0.0, metavar="S",
                    help="with --sim: start S seconds into the simulated profile, e.g. in a climbing turn (a "
                    "service restarted in flight: it aligns in motion instead of waiting for a static start)")
+    p.add_argument("--sim-truth", metavar="URL", default=None,
+                   help="with --sim: the vehicle's true motion from an external simulator's MAVLink stream on URL "
+                   "(ArduPilot SITL's SIM_STATE or PX4's HIL_STATE_QUATERNION, requested with SET_MESSAGE_INTERVAL) "
+                   "drives the simulated chips instead of the built-in profile; URL may be one of --mavlink's "
+                   "(docs/sitl.md)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after S seconds of the service's clock (simulated seconds with --sim)")
     p.add_argument("--mavlink", action="append", default=None, metavar="URL",
@@ -77,6 +82,8 @@ def build_config(args: argparse.Namespace) -> tuple[hconfig.HilnavConfig, str]:
         raise ConfigError("--sim-start", "command line", "must be within 0..1e6 seconds")
     if sim_start and not args.sim:
         raise ConfigError("--sim-start", "command line", "only makes sense with --sim")
+    if getattr(args, "sim_truth", None) is not None and not args.sim:
+        raise ConfigError("--sim-truth", "command line", "drives the simulated chips: only with --sim")
     path = args.config or (None if args.sim or args.hil_in else hconfig.DEFAULT_PATH)
     data: dict[str, Any] = {}
     source = "<defaults>"
@@ -102,6 +109,7 @@ def build_config(args: argparse.Namespace) -> tuple[hconfig.HilnavConfig, str]:
         _deep_set(data, key.strip(), _parse_value(key, text.strip()))
     flags = {
         "sim.speed": args.speed, "sim.seed": args.seed, "nav.mode": args.mode, "record.dir": args.record,
+        "sim.truth.url": getattr(args, "sim_truth", None),
         "mavlink.identity": args.identity, "mavlink.outputs": args.mavlink, "mavlink.profile": args.profile,
     }
     for key, value in flags.items():

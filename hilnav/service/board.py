@@ -66,6 +66,13 @@ class Board:
     def attach(self, rt: Any) -> None:
         pass  # a board's devices run by themselves
 
+    def component_opened(self, component: Any) -> None:
+        pass  # nothing of a board's reads the links
+
+    @staticmethod
+    def counters() -> dict[str, int]:
+        return {}
+
     def close(self) -> None:
         pass  # the sources own the bus and the port
 

@@ -143,6 +143,7 @@ def build(parts: Parts, cfg: HilnavConfig, fusion: Fusion, health: HealthMonitor
     for src in (parts.i2c, parts.gps_source):
         _open_source(src, health)
     comp = _open_component(parts, cfg, fusion)
+    platform.component_opened(comp)
     if hil_out is not None:
         from hilnav.telemetry.hil import HilOut
 

@@ -59,9 +59,10 @@ class LinkPump:
         self.fds = fds
         if self.fusion is not None and now - self.fusion.component_ticked_s < FUSION_TICKING_S:
             # solutions are flowing: their ticks send the time-paced streams and queued PARAM_VALUEs;
-            # this one wakes for a link to reopen (they do not), at a health report (wake()), or
-            # within MAX_SLEEP_S of the solutions stopping
-            return min(comp.next_reopen_s() - now, MAX_SLEEP_S)
+            # this one wakes for a link to reopen (they do not), at a health report (wake()), when
+            # an autopilot's ODOMETRY turns stale (the solutions stopped: it goes out failed at once),
+            # or within MAX_SLEEP_S of the solutions stopping
+            return min(comp.next_reopen_s() - now, comp.next_stale_s() - now, MAX_SLEEP_S)
         return min(comp.next_due_s(now) - now, MAX_SLEEP_S)
 
     def wake(self) -> None:

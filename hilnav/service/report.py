@@ -91,6 +91,8 @@ class Report:
             out["hil_out"] = dict(p.hil_out_counters)
         if p.recorder is not None:
             out["recorder"] = p.recorder.counters()
+        if p.platform is not None and (plat := p.platform.counters()):
+            out["platform"] = plat  # --sim-truth: the external truth's messages, refusals, losses
         if self.runtime is not None:
             out["barrier_faults"] = dict(self.runtime.barrier.faults)
         out["sensors_lost_events"] = self.health.lost_events()

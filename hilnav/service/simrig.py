@@ -14,7 +14,9 @@ have the receiver write its due epochs), and ``attach``: those epochs are writte
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
+import os
 import tempfile
 from collections.abc import Callable
 from dataclasses import replace
@@ -23,11 +25,14 @@ from typing import Any
 import numpy as np
 
 from hilnav.config import DevicesConfig, HilnavConfig, SimConfig
+from hilnav.service.devices import StartupError
+from hilnav.service.simtruth import TruthLink
 from sim.clock import ScaledClock
 from sim.faults import injected_summary
 from sim.gps import SimGps
-from sim.i2c import SimBus
-from sim.mpu6050 import SimMPU6050
+from sim.i2c import NACK_ERRNO, SimBus
+from sim.livetruth import LiveTruth
+from sim.mpu6050 import AHEAD_SAMPLES, SimMPU6050
 from sim.ms5611 import SimMS5611
 from sim.truthcache import BatchedEpochTruth, TabulatedImuTruth
 from sim.world import TruthWorld
@@ -41,6 +46,12 @@ GPS_PUMP_MAX_S = 0.1
 #: how far ahead of the clock the IMU truth is tabulated, from the worker's idle work (a chunk is 4 s;
 #: the simulated MPU-6050 computes its samples up to 1 s ahead, sim.mpu6050.AHEAD_SAMPLES)
 TRUTH_PREFETCH_S = 1.5
+#: a built-in profile's motors start this long before its motion (armed on the ground)
+MOTORS_START_S = 5.0
+#: --sim-truth: how often the loop looks whether the external truth stopped (a tenth of its timeout)
+TRUTH_CHECK_S = 0.025
+
+log = logging.getLogger("hilnav")
 
 
 def make_sim_world(s: SimConfig, profile: Any = None) -> tuple[TruthWorld, np.ndarray]:
@@ -57,7 +68,8 @@ class SimRig:
     """The simulated devices of ``cfg.sim`` (see the module docstring)."""
 
     def __init__(self, cfg: HilnavConfig, *, clock: Any = None, profile: Any = None,
-                 device_i2c_faults: dict[str, Any] | None = None, start_s: float = 0.0) -> None:
+                 device_i2c_faults: dict[str, Any] | None = None, start_s: float = 0.0,
+                 truth_link: Any = None) -> None:
         s = cfg.sim
         self.cfg = cfg
         if clock is None:
@@ -72,22 +84,34 @@ class SimRig:
         self.world, seeds = make_sim_world(s, profile)
         d = cfg.devices
         self.bus = SimBus(clock, d.i2c_bus, rng=np.random.default_rng(seeds[1]))
-        # 4 s chunks: one world evaluation (~1000 instants, its cost mostly per call) every 4 s
-        self.imu_truth = TabulatedImuTruth(self.world, chunk_s=4.0)
-        self.mpu = SimMPU6050(self.imu_truth, clock, address=d.mpu_address,
-                              rng=np.random.default_rng(seeds[2]), errors=s.errors.imu, faults=s.faults.mpu)
-        self.baro = SimMS5611(self.world, clock, address=d.baro_address, rng=np.random.default_rng(seeds[3]),
+        self.live: LiveTruth | None = None  # --sim-truth: the external simulator's vehicle
+        self.truth_link: TruthLink | None = None
+        self.truth_lost_events = 0
+        self._truth_lost = False
+        imu_truth: Any
+        world: Any
+        self.imu_truth: Any = None
+        if s.truth.url:
+            imu_truth = world = self.imu_truth = self.live = self._open_live_truth(cfg, truth_link)
+        else:
+            # 4 s chunks: one world evaluation (~1000 instants, its cost mostly per call) every 4 s
+            imu_truth = self.imu_truth = TabulatedImuTruth(self.world, chunk_s=4.0)
+            world = self.world
+        self.mpu = SimMPU6050(imu_truth, clock, address=d.mpu_address,
+                              rng=np.random.default_rng(seeds[2]), errors=s.errors.imu, faults=s.faults.mpu,
+                              ahead_samples=1 if self.live is not None else AHEAD_SAMPLES, motors=self._motors)
+        self.baro = SimMS5611(world, clock, address=d.baro_address, rng=np.random.default_rng(seeds[3]),
                               errors=s.errors.baro, faults=s.faults.baro)
         # bus faults of one device ("mpu" or "baro") in place of [sim.faults.i2c], which applies to both
         per_device = dict(device_i2c_faults or {})
-        self.bus.attach(d.mpu_address, self.mpu, faults=per_device.get("mpu", s.faults.i2c))
-        self.bus.attach(d.baro_address, self.baro, faults=per_device.get("baro", s.faults.i2c))
+        self.bus.attach(d.mpu_address, self._gated(self.mpu), faults=per_device.get("mpu", s.faults.i2c))
+        self.bus.attach(d.baro_address, self._gated(self.baro), faults=per_device.get("baro", s.faults.i2c))
         self.bus.close()  # the wires: every handle the service uses comes from open_bus
         self.handles: list[SimBus] = []
         # the receiver is published behind a link that survives its disconnect fault (a new pty appears
         # at the same path, as a USB receiver comes back as the same /dev/serial/by-id name)
         self._tmp: tempfile.TemporaryDirectory[str] | None = tempfile.TemporaryDirectory(prefix="hilnav-sim-")
-        gps_truth: Any = BatchedEpochTruth(self.world, 1.0 / s.gps_rate_hz)  # duck-typed TruthSource
+        gps_truth: Any = self.live or BatchedEpochTruth(self.world, 1.0 / s.gps_rate_hz)  # duck-typed TruthSource
         self.gps = SimGps(gps_truth, clock, rng=np.random.default_rng(seeds[4]), rate_hz=s.gps_rate_hz,
                           protocol=s.gps_protocol, errors=s.errors.gps, faults=s.faults.gps,
                           baud=self._baud(d), link_path=f"{self._tmp.name}/ttyGPS")
@@ -98,6 +122,64 @@ class SimRig:
         self.bus_name = f"/dev/i2c-{d.i2c_bus} (simulated)"
         # a fast simulation reads long bursts: its solutions are taken at the output instants themselves
         self.fast = s.speed > 1.0
+
+    # --- --sim-truth ------------------------------------------------------------------------------
+    def _open_live_truth(self, cfg: HilnavConfig, truth_link: Any) -> LiveTruth:
+        """The external simulator's truth (sim.livetruth) and its link (service.simtruth), waited for: the
+        chips cannot be probed before the vehicle exists. ``truth_link`` replaces the link (tests)."""
+        t = cfg.sim.truth
+        live = LiveTruth(latency_s=t.latency_s, hold_s=t.hold_s, timeout_s=t.timeout_s)
+        clock = self.clock
+        link = truth_link if truth_link is not None else TruthLink(
+            t.url, t.rate_hz, live.add_message, now=clock.now,
+            system_id=cfg.mavlink.system_id, component_id=cfg.mavlink.component_id)
+        self.truth_link = link
+        if not link.wait_first(t.wait_s, lambda: live.started):
+            link.close()
+            raise StartupError(f"--sim-truth {t.url}: no SIM_STATE or HIL_STATE_QUATERNION within {t.wait_s:g} s "
+                               f"(is the simulator running and sending there? {link.counters})")
+        log.info("--sim-truth %s: %s received, the simulated chips follow that vehicle", t.url, live.kind)
+        return live
+
+    def _motors(self, t_s: np.ndarray) -> np.ndarray:
+        """When the motors run (their vibration reaches the IMU): with --sim-truth while the autopilot
+        reports itself armed (its HEARTBEAT); on a built-in profile from MOTORS_START_S before its motion
+        starts (the vehicle is armed on the ground, then moves), so its static start aligns statically."""
+        if self.truth_link is not None:
+            return np.full(len(t_s), self.truth_link.armed)
+        return np.asarray(t_s) >= self.world.profile.static_s - MOTORS_START_S
+
+    def _gated(self, device: Any) -> Any:
+        return _TruthGate(device, self) if self.live is not None else device
+
+    @property
+    def truth_lost(self) -> bool:
+        """The live truth stopped (set on the loop): the chips are off the bus, the receiver silent."""
+        return self._truth_lost
+
+    def _check_truth(self) -> None:
+        live = self.live
+        assert live is not None
+        now = self.clock.now()
+        lost = live.lost(now)
+        if lost and not self._truth_lost:
+            self.truth_lost_events += 1
+            log.error("--sim-truth: no truth for %.2f s: the simulated chips leave the bus until it returns",
+                      now - live.last_arrival_s)
+        elif not lost and self._truth_lost:
+            log.warning("--sim-truth: the truth is back: the simulated chips are on the bus again")
+        self._truth_lost = lost
+        if lost:
+            self.gps.skip_until(now)
+
+    def counters(self) -> dict[str, int]:
+        """--sim-truth's counts (the service's report), {} without it."""
+        if self.live is None or self.truth_link is None:
+            return {}
+        out = {f"truth_{k}": int(v) for k, v in self.live.counts.items()}
+        out.update(self.truth_link.counters)
+        out["truth_lost_events"] = self.truth_lost_events
+        return out
 
     def open_bus(self) -> SimBus:
         """A new handle on the simulated bus, as ``drivers.bus.open_bus`` opens /dev/i2c-N again."""
@@ -127,8 +209,17 @@ class SimRig:
             cp()
 
     def attach(self, rt: Any) -> None:
-        """The service's runtime: the receiver's epochs are written from its event loop (:meth:`woke`)."""
+        """The service's runtime: the receiver's epochs are written from its event loop (:meth:`woke`);
+        with --sim-truth the truth is read on it and checked for loss every TRUTH_CHECK_S."""
         self._call_soon = rt.call_soon_threadsafe
+        if self.truth_link is not None:
+            self.truth_link.attach(rt)
+            rt.every("sim-truth-check", TRUTH_CHECK_S, self._check_truth)
+
+    def component_opened(self, component: Any) -> None:
+        """--sim-truth on one of the component's output links: read through it (service.simtruth)."""
+        if self.truth_link is not None and component is not None:
+            self.truth_link.share(component)
 
     def woke(self) -> None:
         """Right after a pass woke the fusion step: the simulated receiver puts its due epochs on its pty
@@ -145,13 +236,16 @@ class SimRig:
     def _pump(self) -> None:
         if self._tmp is None:  # queued on the loop before the rig closed: the receiver is gone
             return
+        if self._truth_lost:  # no vehicle, no signal: its epochs are skipped (_check_truth)
+            return
         self.gps.pump()
         self._gps_pumped_s = self.clock.now()
 
     def idle(self) -> None:
         """The I2C worker's deferrable work: the IMU truth of the next chunk is computed before a pass
         needs it; and while no pass wakes the fusion step (the IMU is lost) the receiver goes on."""
-        self.imu_truth.prefetch(self.clock.now() + TRUTH_PREFETCH_S)
+        if isinstance(self.imu_truth, TabulatedImuTruth):
+            self.imu_truth.prefetch(self.clock.now() + TRUTH_PREFETCH_S)
         if self.clock.now() - self._gps_pumped_s > GPS_PUMP_MAX_S:
             self.woke()
 
@@ -165,12 +259,45 @@ class SimRig:
         return injected_summary(bus=self.bus, mpu=self.mpu, baro=self.baro, gps=self.gps)
 
     def close(self) -> None:
+        if self.truth_link is not None:
+            with contextlib.suppress(Exception):
+                self.truth_link.close()
         with contextlib.suppress(Exception):
             self.gps.close()
         if self._tmp is not None:
             with contextlib.suppress(Exception):
                 self._tmp.cleanup()
             self._tmp = None
+
+
+class _TruthGate:
+    """A chip behind --sim-truth: it NACKs (absent, as sim.i2c does) while the truth is lost, so that the
+    service sees its sensors disappear instead of a vehicle that froze."""
+
+    def __init__(self, device: Any, rig: SimRig) -> None:
+        self.device, self._rig = device, rig
+        self.nacks = 0
+
+    def _check(self) -> None:
+        if self._rig.truth_lost:
+            self.nacks += 1
+            raise OSError(NACK_ERRNO, os.strerror(NACK_ERRNO))
+
+    def write(self, data: bytes) -> None:
+        self._check()
+        self.device.write(data)
+
+    def read(self, n: int) -> bytes:
+        self._check()
+        return bytes(self.device.read(n))
+
+    def write_read(self, data: bytes, n: int) -> bytes:
+        self._check()
+        combined = getattr(self.device, "write_read", None)  # as sim.i2c does for a model without one
+        if combined is None:
+            self.device.write(data)
+            return bytes(self.device.read(n))
+        return bytes(combined(data, n))
 
 
 __all__ = ["SIM_MAX_LEAD_S", "SimRig", "make_sim_world"]

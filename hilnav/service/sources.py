@@ -113,6 +113,12 @@ class Platform(Protocol):
     def attach(self, rt: Any) -> None:
         """The runtime the service runs on, once it runs (the simulated receiver writes from its loop)."""
 
+    def component_opened(self, component: Any) -> None:
+        """The MAVLink component is open (``--sim-truth`` on one of its links reads through it)."""
+
+    def counters(self) -> dict[str, int]:
+        """The platform's own counts for the report (``--sim-truth``'s; empty on a board)."""
+
     def close(self) -> None:
         """Release what the platform holds (after the sources closed)."""
 

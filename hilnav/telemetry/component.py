@@ -99,6 +99,9 @@ class MavlinkComponent:
         self._saved_at_s = clock()
         self.schedule = StreamSchedule(config, self.counters, self.state.reset_counter, self._on_rezero)
         self.receiver = Receiver(self)
+        #: called with (link, message, now) for every valid message of another component (``--sim-truth``
+        #: on an output link reads the simulator's truth through it: hilnav.service.simtruth)
+        self.observers: list[Callable[[Link, Any, float], None]] = []
         self._logged_internal = False
         self._batching = False  # inside _batched: a nested one (poll within tick) adds nothing
         self.params = ParamStore([*params, *self._rate_params()])
@@ -259,6 +262,11 @@ class MavlinkComponent:
             if not link.up:
                 t = min(t, link.retry_at_s)
         return t
+
+    def next_stale_s(self) -> float:
+        """When an autopilot profile's ODOMETRY turns stale unless a solution comes first (a tick then
+        sends it failed; inf when nothing can turn stale)."""
+        return self.schedule.next_stale_s()
 
     def next_reopen_s(self) -> float:
         """When a link that is down is next tried (inf: all are up); a tick with ``poll`` reopens it."""

@@ -109,6 +109,8 @@ class Receiver:
         handler = self._HANDLERS.get(kind)
         if handler is not None:
             handler(self, link, msg, now_s, src)
+        for observer in self.comp.observers:
+            observer(link, msg, now_s)
         return True
 
     def _on_heartbeat(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:

@@ -22,8 +22,9 @@ A stream carries each solution or sample at most once: when nothing new has arri
 out at the first tick after something does. The position streams carry only navigating solutions;
 home is the first one, and each new home (a start, a simulator reset) is a re-zero that increments
 ODOMETRY's ``reset_counter`` (kept across restarts, telemetry.state). With an autopilot profile,
-ODOMETRY also goes out while the solution is withheld, paced by the clock, with quality -1 (failed):
-the autopilot stops fusing it at once instead of timing it out.
+ODOMETRY also goes out while the solution is withheld, or once no new solution came for
+:data:`STALE_ODOMETRY_PERIODS` of its periods (the sensors stopped: 83 ms at 30 Hz), paced by the clock,
+with quality -1 (failed): the autopilot stops fusing it at once instead of timing it out.
 
 The position streams are paced in the solutions' own (sample) time on a grid the daemon takes its
 solutions on (:meth:`StreamSchedule.output_period_s`); the grid follows every rate change, so a rate set
@@ -78,6 +79,10 @@ POSITION_STREAMS = frozenset(
 _RAW_SOURCES = {"scaled_pressure": BaroSample, "highres_imu": ImuSample, "gps_raw_int": GpsFix}
 #: the slowest output grid: the daemon takes at least 20 solutions a second (its hand-off latency)
 MIN_GRID_HZ = 20.0
+#: an autopilot profile's ODOMETRY goes out failed (quality -1) once no new solution came for this many of
+#: its periods (83 ms at 30 Hz): the sensors stopped, and the autopilot hears so before its own 500 ms
+#: timeout and with no gap in the stream over 100 ms, not at the next 1 Hz health report
+STALE_ODOMETRY_PERIODS = 2.5
 
 
 def next_output_instant_s(t_s: float, period_s: float) -> float:
@@ -141,6 +146,10 @@ class StreamSchedule:
         self._raw_seq: dict[str, int] = dict.fromkeys(_RAW_SOURCES, 0)
         self._sent_seq: dict[str, int] = dict.fromkeys(self.rate_hz, 0)
         self.home_alt_m: float | None = None
+        self._seen_seq = 0  # the solution due() last saw, and when (the staleness of ODOMETRY's)
+        self._sol_seen_s = -math.inf
+        self._stale = False
+        self.stale_events = 0
         self.reset_counter = reset_counter
         self._on_rezero = on_rezero
         self.health = Health()
@@ -196,11 +205,34 @@ class StreamSchedule:
     # --- the schedule --------------------------------------------------------------------------------
 
     def _failed_odometry(self, name: str) -> bool:
-        return name == "odometry" and self.profile != "gcs" and self.withheld and self._sol is not None
+        return name == "odometry" and self.profile != "gcs" and self._sol is not None and (self.withheld or self._stale)
+
+    def _stale_after_s(self) -> float:
+        hz = self.rate_hz["odometry"]
+        return STALE_ODOMETRY_PERIODS / hz if hz > 0.0 else math.inf
+
+    def _note_staleness(self, now_s: float) -> None:
+        """A new solution since the last look is fresh from now; none for STALE_ODOMETRY_PERIODS: stale
+        (an autopilot profile's ODOMETRY then goes out failed, paced by the clock)."""
+        if self._sol_seq != self._seen_seq:
+            self._seen_seq = self._sol_seq
+            self._sol_seen_s = now_s
+        stale = self.profile != "gcs" and self._sol is not None and now_s - self._sol_seen_s > self._stale_after_s()
+        if stale != self._stale:
+            self._stale = stale
+            self.stale_events += stale
+            self._next_due_s["odometry"] = self._quiet_until_s["odometry"] = -math.inf  # at once, new pace
+
+    def next_stale_s(self) -> float:
+        """When ODOMETRY turns stale if no solution comes (inf: gcs profile, already failed, none yet)."""
+        if self.profile == "gcs" or self._sol is None or self._stale or self.withheld:
+            return math.inf
+        return self._sol_seen_s + self._stale_after_s()
 
     def due(self, now_s: float, build: Callable[[str, bool], list[Any]]) -> list[tuple[str, list[Any]]]:
         """The streams due now with their messages (``build(name, fresh_only)`` makes them, guarded)."""
         out: list[tuple[str, list[Any]]] = []
+        self._note_staleness(now_s)
         sol_t = self._sol.t_s if self._sol is not None else None
         for s in STREAMS:
             hz = self.rate_hz[s.name]
@@ -225,8 +257,9 @@ class StreamSchedule:
         return out
 
     def next_due_s(self, now_s: float) -> float:
-        """When a clock-paced stream is next due (position streams follow the solutions instead)."""
-        t = math.inf
+        """When a clock-paced stream is next due (position streams follow the solutions instead), or
+        ODOMETRY turns stale."""
+        t = self.next_stale_s()
         for name, hz in self.rate_hz.items():
             if hz <= 0.0 or (name in POSITION_STREAMS and not self._failed_odometry(name)):
                 continue

@@ -49,6 +49,10 @@ class FakeComponent:
     def next_due_s(self, now: float) -> float:
         return now + self.due_in_s
 
+    @staticmethod
+    def next_stale_s() -> float:
+        return float("inf")  # no autopilot profile: nothing turns stale
+
     def poll(self, now: float) -> None:
         self.polls.append(now)
         self.link.recv(64)  # drained, as the component reads what arrived
