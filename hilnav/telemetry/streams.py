@@ -22,7 +22,7 @@ A stream carries each solution or sample at most once: when nothing new has arri
 out at the first tick after something does. The position streams carry only navigating solutions;
 home is the first one, and each new home (a start, a simulator reset) is a re-zero that increments
 ODOMETRY's ``reset_counter`` (kept across restarts, telemetry.state). With an autopilot profile,
-ODOMETRY also goes out while the solution is withheld, or once no new solution came for
+ODOMETRY also goes out while the solution is withheld, or once none followed the last valid one for
 :data:`STALE_ODOMETRY_PERIODS` of its periods (the sensors stopped: 83 ms at 30 Hz), paced by the clock,
 with quality -1 (failed): the autopilot stops fusing it at once instead of timing it out.
 
@@ -79,9 +79,9 @@ POSITION_STREAMS = frozenset(
 _RAW_SOURCES = {"scaled_pressure": BaroSample, "highres_imu": ImuSample, "gps_raw_int": GpsFix}
 #: the slowest output grid: the daemon takes at least 20 solutions a second (its hand-off latency)
 MIN_GRID_HZ = 20.0
-#: an autopilot profile's ODOMETRY goes out failed (quality -1) once no new solution came for this many of
-#: its periods (83 ms at 30 Hz): the sensors stopped, and the autopilot hears so before its own 500 ms
-#: timeout and with no gap in the stream over 100 ms, not at the next 1 Hz health report
+#: an autopilot profile's ODOMETRY goes out failed (quality -1) once no valid one followed the last for this
+#: many of its periods (83 ms at 30 Hz, so the stream has no gap over 100 ms): the sensors stopped, and the
+#: autopilot hears so before its own 500 ms timeout, not at the next 1 Hz health report (1.3 s before)
 STALE_ODOMETRY_PERIODS = 2.5
 
 
@@ -148,6 +148,7 @@ class StreamSchedule:
         self.home_alt_m: float | None = None
         self._seen_seq = 0  # the solution due() last saw, and when (the staleness of ODOMETRY's)
         self._sol_seen_s = -math.inf
+        self._odo_sent_s = -math.inf  # when the last valid (not failed) ODOMETRY went out
         self._stale = False
         self.stale_events = 0
         self.reset_counter = reset_counter
@@ -207,17 +208,22 @@ class StreamSchedule:
     def _failed_odometry(self, name: str) -> bool:
         return name == "odometry" and self.profile != "gcs" and self._sol is not None and (self.withheld or self._stale)
 
-    def _stale_after_s(self) -> float:
+    def _stale_at_s(self) -> float:
+        """When ODOMETRY turns stale if nothing new comes: STALE_ODOMETRY_PERIODS after the last valid one
+        went out (so the stream's gap stays under 100 ms at 30 Hz), and at least a period after the last
+        solution (a service that is aligning, or withholding, sends no valid ODOMETRY yet is not stale)."""
         hz = self.rate_hz["odometry"]
-        return STALE_ODOMETRY_PERIODS / hz if hz > 0.0 else math.inf
+        if hz <= 0.0:
+            return math.inf
+        return max(self._odo_sent_s + STALE_ODOMETRY_PERIODS / hz, self._sol_seen_s + 1.0 / hz)
 
     def _note_staleness(self, now_s: float) -> None:
-        """A new solution since the last look is fresh from now; none for STALE_ODOMETRY_PERIODS: stale
-        (an autopilot profile's ODOMETRY then goes out failed, paced by the clock)."""
+        """A new solution since the last look is seen now; when it does not come in time, ODOMETRY is stale
+        (an autopilot profile's then goes out failed, paced by the clock, at once)."""
         if self._sol_seq != self._seen_seq:
             self._seen_seq = self._sol_seq
             self._sol_seen_s = now_s
-        stale = self.profile != "gcs" and self._sol is not None and now_s - self._sol_seen_s > self._stale_after_s()
+        stale = self.profile != "gcs" and self._sol is not None and now_s >= self._stale_at_s()
         if stale != self._stale:
             self._stale = stale
             self.stale_events += stale
@@ -227,7 +233,7 @@ class StreamSchedule:
         """When ODOMETRY turns stale if no solution comes (inf: gcs profile, already failed, none yet)."""
         if self.profile == "gcs" or self._sol is None or self._stale or self.withheld:
             return math.inf
-        return self._sol_seen_s + self._stale_after_s()
+        return self._stale_at_s()
 
     def due(self, now_s: float, build: Callable[[str, bool], list[Any]]) -> list[tuple[str, list[Any]]]:
         """The streams due now with their messages (``build(name, fresh_only)`` makes them, guarded)."""
@@ -248,6 +254,8 @@ class StreamSchedule:
                 self._quiet_until_s[s.name] = now_s + 1.0 / hz
                 continue
             out.append((s.name, msgs))
+            if s.name == "odometry" and not failed:
+                self._odo_sent_s = now_s
             period = 1.0 / hz
             if by_solution:
                 self._next_due_s[s.name] = next_output_instant_s(t, period)

@@ -31,7 +31,9 @@ IMU_HZ = 200.0
 # the paper's simulation settings as a [nav] table (hilnav.presets.PAPER)
 PAPER_NAV = dict(PAPER.nav)
 # the simulators as Table 1 (their defaults are a real board's since issue 13)
-TABLE1_SIM = {"imu": {"accel_noise_mps2": 0.05}, "baro": {"noise_m": 1.0, "bias_m": 0.05, "bias_tau_s": 300.0},
+# (Table 1's accelerometer noise is all of it: no motor vibration on top)
+TABLE1_SIM = {"imu": {"accel_noise_mps2": 0.05, "vibration_mps2": 0.0},
+              "baro": {"noise_m": 1.0, "bias_m": 0.05, "bias_tau_s": 300.0},
               "gps": {"alt_noise_m": 0.05, "vel_noise_mps": 1e-3}}
 
 
