@@ -79,7 +79,7 @@ SERVICE_IMPORTS: dict[str, set[str]] = {
     "hilnav.service.fusion": {"hilnav.service.health", "hilnav.service.publish_gate", "hilnav.service.sinks",
                               "hilnav.service.sources", "hilnav.service.noiselearn", "hilnav.service.recovery",
                               "hilnav.service.handoff"},
-    "hilnav.service.simtruth": set(),
+    "hilnav.service.simtruth": {"hilnav.service.sources"},
     "hilnav.service.simrig": {"hilnav.service.devices", "hilnav.service.simtruth"},
     "hilnav.service.hil_source": {"hilnav.service.sources", "hilnav.service.devices"},
     "hilnav.service.board": {"hilnav.service.health"},

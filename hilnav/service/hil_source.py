@@ -14,7 +14,7 @@ from collections.abc import Callable
 from typing import Any
 
 from hilnav.service.devices import StartupError
-from hilnav.service.sources import Inlet, Scheduler
+from hilnav.service.sources import Inlet, Scheduler, rewatch
 from hilnav.telemetry.hil import HilReset, HilSource
 
 log = logging.getLogger("hilnav")
@@ -52,14 +52,7 @@ class HilInput:
     def _register(self) -> None:
         assert self._sched is not None
         self.source.open(self.clock.now())  # a link that failed is reopened with back-off
-        fd = self.source.fileno()
-        if fd == self._fd:
-            return
-        if self._fd is not None:
-            self._sched.unwatch(self._fd, self._on_readable)
-        self._fd = fd
-        if fd is not None:
-            self._sched.watch(fd, self._on_readable)
+        self._fd = rewatch(self._sched, self._fd, self.source.fileno(), self._on_readable)
 
     def _on_readable(self) -> None:
         assert self._inlet is not None

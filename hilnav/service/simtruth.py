@@ -27,6 +27,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from hilnav.service.sources import rewatch
 from hilnav.telemetry.links import Link, Transport, open_transport
 from hilnav.telemetry.mav import mavlink
 from hilnav.telemetry.signing import SigningMAVLink
@@ -104,14 +105,7 @@ class TruthLink:
         if self.link is None or self._sched is None:
             return
         self.link.ensure_open(self.now())
-        fd = self.link.fileno()
-        if fd == self._fd:
-            return
-        if self._fd is not None:
-            self._sched.unwatch(self._fd, self._on_readable)
-        self._fd = fd
-        if fd is not None:
-            self._sched.watch(fd, self._on_readable)
+        self._fd = rewatch(self._sched, self._fd, self.link.fileno(), self._on_readable)
 
     def _periodic(self) -> None:
         self._register()

@@ -123,10 +123,21 @@ class Platform(Protocol):
         """Release what the platform holds (after the sources closed)."""
 
 
+def rewatch(sched: Scheduler, old_fd: int | None, new_fd: int | None, on_readable: Callable[[], None]) -> int | None:
+    """Move ``on_readable``'s watch from ``old_fd`` to ``new_fd`` (a reopened link has a new descriptor, a
+    closed one none); returns the descriptor now watched."""
+    if new_fd != old_fd:
+        if old_fd is not None:
+            sched.unwatch(old_fd, on_readable)
+        if new_fd is not None:
+            sched.watch(new_fd, on_readable)
+    return new_fd
+
+
 def worth_logging(n: int) -> bool:
     """For the n-th occurrence of a counted fault: log the 1st, 10th, 100th, 1000th and every 10000th,
     so that a fault that repeats at 200 Hz is visible in the log without flooding it (the count is exact)."""
     return n in (1, 10, 100, 1000) or (n > 0 and n % 10000 == 0)
 
 
-__all__ = ["Inlet", "Platform", "Sample", "Scheduler", "Source", "worth_logging"]
+__all__ = ["Inlet", "Platform", "Sample", "Scheduler", "Source", "rewatch", "worth_logging"]

@@ -155,3 +155,16 @@ def test_the_command_line_flag_and_its_checks() -> None:
     with pytest.raises(ConfigError, match="rate_hz"):
         build_config(p.parse_args(["--sim", "--sim-truth", "udpin:127.0.0.1:1", "--set", "sim.truth.rate_hz=0"]))
     assert math.isfinite(cfg.sim.truth.timeout_s)
+
+
+def test_the_built_in_profile_standing_still_aligns_statically() -> None:
+    # issue 28: the simulated board's vibration made the stillness test fail on the ground, so `hilnav --sim`
+    # always aligned in flight; now the motors (and their vibration) start 5 s before the profile moves
+    svc = Service(hconfig.from_dict({"mavlink": {"outputs": ["udpout:127.0.0.1:9"]}}), sim=True)
+    svc.open_virtual(VirtualClock())
+    try:
+        svc.advance_virtual(12.0)
+        assert svc.estimator.aligned_by == "static"
+        assert svc.counters()["estimator"]["align_inflight"] == 0
+    finally:
+        svc.close_virtual()

@@ -440,3 +440,15 @@ def test_an_unterminated_command_does_not_grow_without_bound(make) -> None:  # t
     host.send(b"\r\n" + nmea_sentence("PMTK220,200"))
     gps.pump()
     assert gps.period_s == 0.2
+
+
+def test_skip_until_drops_the_epochs_of_a_stopped_truth(make) -> None:  # type: ignore[no-untyped-def]
+    # a live truth that stopped: the epochs before it returns never reach the line, counted
+    gps, host, clock = make(rate_hz=10.0)
+    clock.advance(1.0)
+    assert gps.skip_until(clock.now()) == 9  # 100.1 .. 100.9: those due before 101.0
+    assert gps.skip_until(clock.now() - 0.5) == 0  # never moves back
+    gps.pump()  # the truth is back at 101.0: that epoch goes out, none before it
+    assert len([ln for ln in lines(host.read_all()) if b"GGA" in ln]) == 1 and gps.stats["skipped"] == 9
+    run(gps, clock, 0.5)
+    assert len([ln for ln in lines(host.read_all()) if b"GGA" in ln]) == 5

@@ -300,3 +300,28 @@ def test_fifo_flood_and_spikes_are_injected_and_counted() -> None:
     assert mpu.injected["fifo_flood"] == 1
     assert mpu.injected["spike"] == spikes  # each snapshot is one fresh sample here
     assert 5 <= spikes <= 30  # 150 samples at 10 %
+
+
+def test_motor_vibration_only_while_the_motors_run() -> None:
+    # the chip's own noise on the ground (0.04 m/s²), the airframe's vibration (0.6 m/s²) added while armed
+    errors = ImuErrors(accel_noise_mps2=0.04, accel_bias_mps2=0.0, gyro_noise_radps=0.0, gyro_bias_radps=0.0,
+                       vibration_mps2=0.6)
+    clock = VirtualClock(0.0)
+    bus = SimBus(clock)
+    mpu = SimMPU6050(TruthWorld(LEVEL_STATIC), clock, address=ADDR, rng=np.random.default_rng(3), errors=errors,
+                     motors=lambda t: np.asarray(t) >= 15.0)
+    bus.attach(ADDR, mpu)
+    start(bus, div=9, dlpf=3)
+    still, armed = [], []
+    for _ in range(3000):
+        clock.advance(0.01)
+        (still if clock.now() < 14.9 else armed).append(snapshot(bus)[0:3])
+    sd_still = np.array(still, dtype=float).std(axis=0) / 16384.0 * 9.80665
+    sd_armed = np.array(armed, dtype=float).std(axis=0) / 16384.0 * 9.80665
+    np.testing.assert_allclose(sd_still, 0.04, rtol=0.1)
+    np.testing.assert_allclose(sd_armed, np.hypot(0.04, 0.6), rtol=0.1)
+
+
+def test_ahead_samples_is_checked() -> None:
+    with pytest.raises(ValueError, match="ahead_samples"):
+        SimMPU6050(TruthWorld(LEVEL_STATIC), VirtualClock(0.0), rng=np.random.default_rng(3), ahead_samples=0)
