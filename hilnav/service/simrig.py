@@ -88,6 +88,7 @@ class SimRig:
         self.truth_link: TruthLink | None = None
         self.truth_lost_events = 0
         self._truth_lost = False
+        self._attached_s = math.inf  # when the loop started reading the truth (attach)
         imu_truth: Any
         world: Any
         self.imu_truth: Any = None
@@ -161,7 +162,8 @@ class SimRig:
         live = self.live
         assert live is not None
         now = self.clock.now()
-        lost = live.lost(now)
+        # the loop reads the truth from attach() on: the start-up before it is no loss
+        lost = live.lost(now) and now - self._attached_s > live.timeout_s
         if lost and not self._truth_lost:
             self.truth_lost_events += 1
             log.error("--sim-truth: no truth for %.2f s: the simulated chips leave the bus until it returns",
@@ -213,6 +215,7 @@ class SimRig:
         with --sim-truth the truth is read on it and checked for loss every TRUTH_CHECK_S."""
         self._call_soon = rt.call_soon_threadsafe
         if self.truth_link is not None:
+            self._attached_s = self.clock.now()
             self.truth_link.attach(rt)
             rt.every("sim-truth-check", TRUTH_CHECK_S, self._check_truth)
 
