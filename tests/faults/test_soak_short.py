@@ -15,7 +15,9 @@ def test_short_soak_counts_every_injected_fault_and_stays_on_the_truth() -> None
     # the worst altitude error after the plan's IMU losses is 3.2 m (issue 13 report: open)
     from hilnav.presets import PAPER
 
-    table1 = {"imu": {"accel_noise_mps2": 0.05, "vibration_mps2": 0.0}, "baro": {"noise_m": 1.0, "bias_m": 0.05, "bias_tau_s": 300.0},
+    # (Table 1's accelerometer noise is all of it: no motor vibration on top)
+    table1 = {"imu": {"accel_noise_mps2": 0.05, "vibration_mps2": 0.0},
+              "baro": {"noise_m": 1.0, "bias_m": 0.05, "bias_tau_s": 300.0},
               "gps": {"alt_noise_m": 0.05, "vel_noise_mps": 1e-3}}  # the simulators as Table 1 too
     cfg = build_cfg({"nav": dict(PAPER.nav), "sim": {"errors": table1}, "service": {"noise": "config"}})
     soak = Soak(cfg, 160.0 / 3600.0, fault_period_s=120.0, report_every_s=60.0, out=out,
