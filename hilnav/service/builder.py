@@ -143,6 +143,9 @@ def build(parts: Parts, cfg: HilnavConfig, fusion: Fusion, health: HealthMonitor
     for src in (parts.i2c, parts.gps_source):
         _open_source(src, health)
     comp = _open_component(parts, cfg, fusion)
+    i2c_stats = parts.i2c.stats
+    # a sensor error after the last valid ODOMETRY: the stream fails at once when no solution follows
+    comp.schedule.sensor_errors = lambda: i2c_stats.i2c_errors
     platform.component_opened(comp)
     if hil_out is not None:
         from hilnav.telemetry.hil import HilOut

@@ -23,8 +23,9 @@ out at the first tick after something does. The position streams carry only navi
 home is the first one, and each new home (a start, a simulator reset) is a re-zero that increments
 ODOMETRY's ``reset_counter`` (kept across restarts, telemetry.state). With an autopilot profile,
 ODOMETRY also goes out while the solution is withheld, or once none followed the last valid one for
-:data:`STALE_ODOMETRY_PERIODS` of its periods (the sensors stopped: 83 ms at 30 Hz), paced by the clock,
-with quality -1 (failed): the autopilot stops fusing it at once instead of timing it out.
+:data:`STALE_ODOMETRY_PERIODS` of its periods while the sensors report errors (they stopped answering:
+83 ms at 30 Hz), or for :data:`SILENT_STALE_S` without, paced by the clock, with quality -1 (failed): the
+autopilot stops fusing it at once instead of timing it out.
 
 The position streams are paced in the solutions' own (sample) time on a grid the daemon takes its
 solutions on (:meth:`StreamSchedule.output_period_s`); the grid follows every rate change, so a rate set
@@ -81,8 +82,11 @@ _RAW_SOURCES = {"scaled_pressure": BaroSample, "highres_imu": ImuSample, "gps_ra
 MIN_GRID_HZ = 20.0
 #: an autopilot profile's ODOMETRY goes out failed (quality -1) once no valid one followed the last for this
 #: many of its periods (83 ms at 30 Hz, so the stream has no gap over 100 ms): the sensors stopped, and the
-#: autopilot hears so before its own 500 ms timeout, not at the next 1 Hz health report (1.3 s before)
+#: autopilot hears so before its own 500 ms timeout, not at the next 1 Hz health report (1.3 s before).
+#: That is when the sensors also reported errors since; without (the host held the I2C worker up, a chip
+#: went silent) it waits SILENT_STALE_S: a late solution is not a failed one
 STALE_ODOMETRY_PERIODS = 2.5
+SILENT_STALE_S = 0.25
 
 
 def next_output_instant_s(t_s: float, period_s: float) -> float:
@@ -149,6 +153,10 @@ class StreamSchedule:
         self._seen_seq = 0  # the solution due() last saw, and when (the staleness of ODOMETRY's)
         self._sol_seen_s = -math.inf
         self._odo_sent_s = -math.inf  # when the last valid (not failed) ODOMETRY went out
+        self._looked_s = -math.inf  # the last staleness check
+        #: the sensors' error count (the service's I2C errors), read on the loop; None: not known
+        self.sensor_errors: Callable[[], int] | None = None
+        self._errors_at_odo = 0  # that count when the last valid ODOMETRY went out
         self._stale = False
         self.stale_events = 0
         self.reset_counter = reset_counter
@@ -209,17 +217,22 @@ class StreamSchedule:
         return name == "odometry" and self.profile != "gcs" and self._sol is not None and (self.withheld or self._stale)
 
     def _stale_at_s(self) -> float:
-        """When ODOMETRY turns stale if nothing new comes: STALE_ODOMETRY_PERIODS after the last valid one
-        went out (so the stream's gap stays under 100 ms at 30 Hz), and at least a period after the last
-        solution (a service that is aligning, or withholding, sends no valid ODOMETRY yet is not stale)."""
+        """When ODOMETRY turns stale if nothing new comes. With a sensor error since the last valid one (the
+        chips stopped answering: ``sensor_errors``), STALE_ODOMETRY_PERIODS after it went out, so the stream's
+        gap stays under 100 ms at 30 Hz; without (a host that held the worker up, a chip gone silent),
+        SILENT_STALE_S after it. Never within a period of the last solution (a service that is aligning, or
+        withholding, sends no valid ODOMETRY yet is not stale)."""
         hz = self.rate_hz["odometry"]
         if hz <= 0.0:
             return math.inf
-        return max(self._odo_sent_s + STALE_ODOMETRY_PERIODS / hz, self._sol_seen_s + 1.0 / hz)
+        errored = self.sensor_errors is not None and self.sensor_errors() != self._errors_at_odo
+        after_s = STALE_ODOMETRY_PERIODS / hz if errored else max(SILENT_STALE_S, STALE_ODOMETRY_PERIODS / hz)
+        return max(self._odo_sent_s + after_s, self._sol_seen_s + 1.0 / hz)
 
     def _note_staleness(self, now_s: float) -> None:
         """A new solution since the last look is seen now; when it does not come in time, ODOMETRY is stale
         (an autopilot profile's then goes out failed, paced by the clock, at once)."""
+        self._looked_s = now_s
         if self._sol_seq != self._seen_seq:
             self._seen_seq = self._sol_seq
             self._sol_seen_s = now_s
@@ -230,10 +243,15 @@ class StreamSchedule:
             self._next_due_s["odometry"] = self._quiet_until_s["odometry"] = -math.inf  # at once, new pace
 
     def next_stale_s(self) -> float:
-        """When ODOMETRY turns stale if no solution comes (inf: gcs profile, already failed, none yet)."""
+        """When to look whether ODOMETRY turned stale (inf: gcs profile, already failed, none yet): its
+        stale time, or while that is a silent one, every period (a sensor error may come first)."""
         if self.profile == "gcs" or self._sol is None or self._stale or self.withheld:
             return math.inf
-        return self._stale_at_s()
+        t = self._stale_at_s()
+        hz = self.rate_hz["odometry"]
+        if self.sensor_errors is not None and hz > 0.0:
+            t = min(t, max(self._looked_s + 1.0 / hz, self._odo_sent_s + STALE_ODOMETRY_PERIODS / hz))
+        return t
 
     def due(self, now_s: float, build: Callable[[str, bool], list[Any]]) -> list[tuple[str, list[Any]]]:
         """The streams due now with their messages (``build(name, fresh_only)`` makes them, guarded)."""
@@ -256,6 +274,7 @@ class StreamSchedule:
             out.append((s.name, msgs))
             if s.name == "odometry" and not failed:
                 self._odo_sent_s = now_s
+                self._errors_at_odo = self.sensor_errors() if self.sensor_errors is not None else 0
             period = 1.0 / hz
             if by_solution:
                 self._next_due_s[s.name] = next_output_instant_s(t, period)

@@ -2,7 +2,8 @@
 
 Before issue 28 nothing was sent between the last solution and the next 1 Hz health report (1.3 s
 measured against ArduCopter SITL), long after ArduPilot's own 500 ms timeout. Now the stream goes out
-with quality -1 once no solution came for STALE_ODOMETRY_PERIODS of its periods, paced by the clock.
+with quality -1 once no solution followed the last valid one for STALE_ODOMETRY_PERIODS of its periods
+while the sensors report errors, or for SILENT_STALE_S without (a late solution is not a failed one).
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import itertools
 from typing import Any
 
 from hilnav.telemetry.config import MavlinkConfig
-from hilnav.telemetry.streams import STALE_ODOMETRY_PERIODS
+from hilnav.telemetry.streams import SILENT_STALE_S, STALE_ODOMETRY_PERIODS
 
 
 def _timed(r: Any, sol: Any, seconds: float, t_sol_s: float | None, solution_every_s: float = 0.005,
@@ -30,12 +31,25 @@ def _timed(r: Any, sol: Any, seconds: float, t_sol_s: float | None, solution_eve
     return out
 
 
+class Errors:
+    """The service's I2C error count, as the builder hands it to the schedule."""
+
+    def __init__(self) -> None:
+        self.n = 0
+
+    def __call__(self) -> int:
+        return self.n
+
+
 def test_stopped_solutions_turn_ardupilots_odometry_failed_within_100_ms_without_a_gap(rig: Any, sol: Any) -> None:
     r = rig(MavlinkConfig(profile="ardupilot"))
+    errors = Errors()
+    r.comp.schedule.sensor_errors = errors
     sent = _timed(r, sol, 2.0, t_sol_s=0.0)
     last_sol_s = r.now_s
     assert sent and all(m.quality > 0 for _, m in sent[5:])
-    sent += _timed(r, sol, 2.0, t_sol_s=None)  # the sensors went: no solution any more
+    errors.n += 1  # the chips stopped answering (a NACK), and no solution comes any more
+    sent += _timed(r, sol, 2.0, t_sol_s=None)
     t = [ts for ts, _ in sent]
     failed = [ts for ts, m in sent if m.quality == -1]
     assert failed, "no failed ODOMETRY after the solutions stopped"
@@ -55,12 +69,29 @@ def test_stopped_solutions_turn_ardupilots_odometry_failed_within_100_ms_without
     assert r.comp.schedule.stale_events == 1
 
 
-def test_a_late_solution_within_the_stale_time_does_not_fail_the_stream(rig: Any, sol: Any) -> None:
+def test_late_solutions_without_sensor_errors_do_not_fail_the_stream(rig: Any, sol: Any) -> None:
     r = rig(MavlinkConfig(profile="ardupilot"))
-    # a 60 ms hole in the solutions (a busy host): less than the 83 ms the stream waits
-    sent = _timed(r, sol, 2.0, t_sol_s=0.0, skip=(1.0, 1.06))
+    r.comp.schedule.sensor_errors = Errors()
+    # a 60 ms hole in the solutions (a busy host) and a 200 ms one (a host that held the worker up): no
+    # sensor error, so neither is a failure; the stream only waits
+    sent = _timed(r, sol, 3.0, t_sol_s=0.0, skip=(1.0, 1.06))
+    sent += _timed(r, sol, 2.0, t_sol_s=r.now_s, skip=(r.now_s + 1.0, r.now_s + 1.2))
     assert sent and all(m.quality > 0 for _, m in sent[5:])
     assert r.comp.schedule.stale_events == 0
+
+
+def test_a_silent_stop_fails_the_stream_after_silent_stale_s(rig: Any, sol: Any) -> None:
+    # a chip gone silent (no error) or a service without an error count: failed after 250 ms, half of
+    # ArduPilot's own timeout
+    for errors in (Errors(), None):
+        r = rig(MavlinkConfig(profile="ardupilot"))
+        r.comp.schedule.sensor_errors = errors
+        sent = _timed(r, sol, 1.0, t_sol_s=0.0)
+        sent += _timed(r, sol, 1.0, t_sol_s=None)
+        last_valid_s = max(ts for ts, m in sent if m.quality > 0)
+        first_failed_s = min(ts for ts, m in sent if m.quality == -1)
+        assert SILENT_STALE_S <= first_failed_s - last_valid_s <= SILENT_STALE_S + 0.0101
+        assert r.comp.schedule.stale_events == 1
 
 
 def test_the_ground_station_profile_never_sends_failed_odometry(rig: Any, sol: Any) -> None:
