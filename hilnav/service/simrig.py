@@ -164,6 +164,10 @@ class SimRig:
         now = self.clock.now()
         # the loop reads the truth from attach() on: the start-up before it is no loss
         lost = live.lost(now) and now - self._attached_s > live.timeout_s
+        if lost and not self._truth_lost and self.truth_link is not None:
+            # a loop busy for longer than the timeout (the alignment's one-off designs) left them unread
+            self.truth_link.read_pending(now)
+            lost = live.lost(now)
         if lost and not self._truth_lost:
             self.truth_lost_events += 1
             log.error("--sim-truth: no truth for %.2f s: the simulated chips leave the bus until it returns",

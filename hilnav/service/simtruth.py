@@ -132,6 +132,14 @@ class TruthLink:
             if link.datagram:
                 link.mav.reset_parser()
 
+    def read_pending(self, now_s: float) -> None:
+        """Read what waits on the link now (before the truth is called lost: the loop may have been busy,
+        with the messages queued in the socket)."""
+        if self._shared is not None:
+            self._shared[0].poll(now_s)
+        else:
+            self.poll(now_s)
+
     def observe(self, link: Any, msg: Any, now_s: float) -> None:
         """One received message (from the own link, or the component's shared one)."""
         kind = msg.get_type()

@@ -57,6 +57,8 @@ class FakeSimulator:
         self.armed = False
         self.next_t = 0.0
         self.shared: Any = None
+        self.pending_reads = 0
+        self.unread: tuple[float, float] | None = None  # the loop does not get to read in this span
         FakeSimulator.instances.append(self)
 
     def wait_first(self, wait_s: float, have_truth: Any) -> bool:
@@ -68,7 +70,11 @@ class FakeSimulator:
         return True
 
     def attach(self, sched: Any) -> None:
-        sched.every("fake-simulator", 0.01, self.feed)
+        sched.every("fake-simulator", 0.01, self._on_loop)
+
+    def _on_loop(self) -> None:
+        if self.unread is None or not self.unread[0] <= self.now() < self.unread[1]:
+            self.feed()
 
     def feed(self) -> None:
         now = self.now()
@@ -79,6 +85,10 @@ class FakeSimulator:
             self.armed = t >= ARM_S
             self.counters["truth_messages"] += 1
             self.on_truth(sim_state(t), t)
+
+    def read_pending(self, now_s: float) -> None:
+        self.pending_reads += 1
+        self.feed()  # what a busy loop left in the socket
 
     def close(self) -> None:
         pass
@@ -168,3 +178,20 @@ def test_the_built_in_profile_standing_still_aligns_statically() -> None:
         assert svc.counters()["estimator"]["align_inflight"] == 0
     finally:
         svc.close_virtual()
+
+
+def test_a_busy_loop_that_left_the_truth_unread_is_no_loss(fake_simulator: Any) -> None:
+    # the alignment's one-off designs held the loop ~0.3 s against SITL: the messages waited in the socket
+    svc = Service(truth_cfg(), sim=True)
+    svc.open_virtual(VirtualClock())
+    try:
+        sim = fake_simulator.instances[0]
+        svc.advance_virtual(5.0)
+        sim.unread = (svc.clock.now(), svc.clock.now() + 0.4)
+        svc.advance_virtual(1.0)
+        counters = svc.counters()
+    finally:
+        svc.close_virtual()
+    assert sim.pending_reads >= 1
+    assert counters["platform"]["truth_lost_events"] == 0
+    assert counters["service"]["i2c_errors"] == 0
