@@ -31,6 +31,11 @@ class Tilt:
         self.corrections = 0
         self.gated = 0
 
+    def set_tau(self, tau_s: float) -> None:
+        """The accelerometer correction's time constant from now on (the estimator shortens it for a
+        while after an IMU gap, whose rotation the gyros did not see)."""
+        self._k = 1.0 / tau_s
+
     def level(self, fx: float, fy: float, fz: float) -> None:
         """Static alignment: d = -f/|f| from the mean specific force."""
         n = math.sqrt(fx * fx + fy * fy + fz * fz)

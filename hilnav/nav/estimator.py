@@ -63,6 +63,10 @@ _PERIOD_FACTOR = 2.5
 _GPS_TIMEOUT_MAX_S = 5.0
 _BARO_INTERVAL_MAX_S = 2.0
 # a state this far off is a runaway, not an estimate (repaired: re-initialised from the aiding)
+#: after a coasted IMU gap: the tilt's accelerometer correction runs with this time constant (s) for this
+#: long (s). 200 Hz samples over 1 s average a 0.6 m/s² vibration down to ~0.2° of tilt noise
+_TILT_REGAIN_TAU_S = 1.0
+_TILT_REGAIN_S = 3.0
 _H_LIMIT_M = 100000.0
 _V_LIMIT_MPS = 2000.0
 _AB_LIMIT_MPS2 = 50.0
@@ -212,6 +216,8 @@ class Estimator:
         self._n_imu = 0
         self._vel_hist: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=64)
         self._tilt_hold_until = -math.inf
+        # after a coasted IMU gap the tilt is re-learnt fast from the accelerometer until then (_TILT_REGAIN)
+        self._tilt_fast_until = math.inf
         self._a_first_t = math.nan
         # the baro offset and the accelerometer error the channel had learnt when navigation last stopped (an
         # IMU gap too long to coast): the in-flight restart keeps â, and a restart from the baro alone (no GPS
@@ -284,6 +290,10 @@ class Estimator:
                 # (the covariance takes an unknown acceleration over the gap), attitude from this sample on.
                 self.counters["imu_gaps"] += 1
                 self.tilt.step(ax, ay, az, 0.0, 0.0, 0.0, 0.0, False)
+                # the gyros did not see the gap's rotation: the tilt is re-learnt from the accelerometer with a
+                # short time constant for a while (its gates still hold it while the vehicle accelerates)
+                self.tilt.set_tau(_TILT_REGAIN_TAU_S)
+                self._tilt_fast_until = t + _TILT_REGAIN_S
                 vc.coast(t - t_prev, self.cfg.gap_accel_sigma_mps2)  # type: ignore[operator]
                 self._check()
                 vc = self.vc
@@ -296,6 +306,9 @@ class Estimator:
                 # (the state's own health is checked after every baro/GPS update and coast: from validated
                 # inputs and a bounded dt, this step cannot make it non-finite)
                 vc.propagate(-self.tilt.step(ax, ay, az, gx - bx, gy - by, gz - bz, dt, t >= self._tilt_hold_until), dt)
+                if t >= self._tilt_fast_until:
+                    self.tilt.set_tau(self.cfg.tilt_tau_s)
+                    self._tilt_fast_until = math.inf
             # the INS history, for fusing baro and GPS at their own sample times
             i = self._hist_i
             self._hist_t[i] = t
@@ -835,8 +848,8 @@ class Estimator:
 
     def _horizontal_accel_gate(self, f: GpsFix) -> None:
         """Hold off the accelerometer tilt correction while GPS velocity shows a horizontal acceleration
-        (the accelerometer then does not point along gravity). Velocities about 1 s apart keep the
-        receiver's velocity noise (≈0.05 m/s) well below the gate."""
+        (the accelerometer then does not point along gravity). Velocities about 1 s apart, and a gate never
+        below 3σ of their difference's noise, keep the receiver's velocity noise from holding it."""
         if not (math.isfinite(f.vn_mps) and math.isfinite(f.ve_mps)):
             return
         hist = self._vel_hist
@@ -844,9 +857,14 @@ class Estimator:
         while len(hist) > 2 and f.t_s - hist[1][0] >= 1.0:
             hist.popleft()
         t0, vn0, ve0 = hist[0]
-        if f.t_s - t0 >= 0.5:
-            a_h = math.hypot(f.vn_mps - vn0, f.ve_mps - ve0) / (f.t_s - t0)
-            if a_h > self.cfg.tilt_accel_gate_mps2:
+        span = f.t_s - t0
+        if span >= 0.5:
+            a_h = math.hypot(f.vn_mps - vn0, f.ve_mps - ve0) / span
+            # the difference of two fixes' velocities carries their noise, √2·σ_v per axis, so the gate is
+            # never below 3σ of that over the span: a receiver with 0.15 m/s of velocity noise (the corpus's)
+            # would otherwise hold the correction off at nearly every fix, unaccelerated or not
+            sigma_v = max(self.cfg.gps_vel_noise_mps, f.vz_std_mps if math.isfinite(f.vz_std_mps) else 0.0)
+            if a_h > max(self.cfg.tilt_accel_gate_mps2, 3.0 * math.sqrt(2.0) * sigma_v / span):
                 self._tilt_hold_until = f.t_s + 2.0
                 self.counters["tilt_held"] += 1
 

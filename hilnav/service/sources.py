@@ -113,8 +113,25 @@ class Platform(Protocol):
     def attach(self, rt: Any) -> None:
         """The runtime the service runs on, once it runs (the simulated receiver writes from its loop)."""
 
+    def component_opened(self, component: Any) -> None:
+        """The MAVLink component is open (``--sim-truth`` on one of its links reads through it)."""
+
+    def counters(self) -> dict[str, int]:
+        """The platform's own counts for the report (``--sim-truth``'s; empty on a board)."""
+
     def close(self) -> None:
         """Release what the platform holds (after the sources closed)."""
+
+
+def rewatch(sched: Scheduler, old_fd: int | None, new_fd: int | None, on_readable: Callable[[], None]) -> int | None:
+    """Move ``on_readable``'s watch from ``old_fd`` to ``new_fd`` (a reopened link has a new descriptor, a
+    closed one none); returns the descriptor now watched."""
+    if new_fd != old_fd:
+        if old_fd is not None:
+            sched.unwatch(old_fd, on_readable)
+        if new_fd is not None:
+            sched.watch(new_fd, on_readable)
+    return new_fd
 
 
 def worth_logging(n: int) -> bool:
@@ -123,4 +140,4 @@ def worth_logging(n: int) -> bool:
     return n in (1, 10, 100, 1000) or (n > 0 and n % 10000 == 0)
 
 
-__all__ = ["Inlet", "Platform", "Sample", "Scheduler", "Source", "worth_logging"]
+__all__ = ["Inlet", "Platform", "Sample", "Scheduler", "Source", "rewatch", "worth_logging"]

@@ -111,6 +111,8 @@ class Receiver:
         handler = self._HANDLERS.get(kind)
         if handler is not None:
             handler(self, link, msg, now_s, src)
+        for observer in self.comp.observers:
+            observer(link, msg, now_s)
         return True
 
     def poll_link(self, link: Link, now: float) -> None:

@@ -182,3 +182,20 @@ def test_state_columns_are_the_solutions_numbers_bit_for_bit():
         assert col.dtype == want.dtype and col.tobytes() == want.tobytes(), name
     assert cols[5].any() and not cols[5].all()
     assert all(c.shape == (0,) for c in Estimator().state_columns([]))
+
+
+def test_the_tilt_gate_stands_above_the_receivers_velocity_noise():
+    # a receiver with 0.15 m/s of velocity noise (the corpus's) and no acceleration: its 1 s differences
+    # scatter by 0.2 m/s², which at a fixed 0.2 m/s² gate held the tilt's correction at half the fixes
+    rng = np.random.default_rng(3)
+    est = Estimator(NavConfig(gps_vel_noise_mps=0.15))
+    for k in range(600):
+        t = 0.2 * k
+        est._horizontal_accel_gate(GpsFix(t, 3, LAT, 10.0, 100.0, 5.0 + rng.normal(0, 0.15),
+                                          rng.normal(0, 0.15), 0.0))
+    assert est.counters["tilt_held"] <= 15  # 1 % of the fixes (a 3σ gate on a 2-D norm), not half
+    # ...while a real 1 m/s² acceleration holds it at (nearly) every fix
+    for k in range(100):
+        t = 200.0 + 0.2 * k
+        est._horizontal_accel_gate(GpsFix(t, 3, LAT, 10.0, 100.0, 5.0 + 1.0 * (t - 200.0), 0.0, 0.0))
+    assert est.counters["tilt_held"] >= 90
