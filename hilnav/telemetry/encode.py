@@ -229,21 +229,29 @@ def autopilot_odometry(
     """ODOMETRY #331 in the form an autopilot's external-navigation input accepts (docs/service.md).
 
     Both: x = y = 0 (finite; the autopilot's EKF is told to use only the height), z = -(alt - home) down,
-    σz² at pose_covariance[11], the attitude quaternion of the tilt with yaw 0, velocity NaN (neither can
-    fuse a vertical velocity alone from ODOMETRY: both need all three components), quality from the
-    filter's health, -1 (failed) when ``failed`` (the solution is withheld), reset_counter per re-zero.
+    σz² at pose_covariance[11], velocity NaN (neither can fuse a vertical velocity alone from ODOMETRY:
+    both need all three components), quality from the filter's health, -1 (failed) when ``failed`` (the
+    solution is withheld), reset_counter per re-zero.
 
     ``ardupilot`` (GCS_Common.cpp handle_odometry): frame_id LOCAL_FRD, child_frame_id BODY_FRD, one
     error for all three axes (cube root of the sum of the squared diagonal), so x and y carry σz² too
-    and EK3_SRC1_POSXY must not be 6. ``px4`` (mavlink_receiver.cpp handle_message_odometry):
-    estimator_type VISION (GPS_INS is refused as unsupported), frame LOCAL_FRD, per-axis variances, so
-    x and y carry (1 km)² and EKF2_EV_CTRL = 2 fuses only the vertical position.
+    and EK3_SRC1_POSXY must not be 6; the attitude quaternion of the tilt with yaw 0.
+    ``px4`` (mavlink_receiver.cpp handle_message_odometry): estimator_type VISION (GPS_INS is refused as
+    unsupported), frame LOCAL_FRD, per-axis variances, so x and y carry (1 km)² and EKF2_EV_CTRL = 2
+    fuses only the vertical position; q NaN (no attitude). A finite q makes the receiver take the
+    attitude variances (entries 15, 18, 20), which EKF2's EV height control (ev_height_control.cpp)
+    puts under the height's variance as a floor, and it starts EKF2's EV-to-EKF rotation filter
+    (ev_control.cpp updateEvAttitudeErrorFilter), which turns part of the horizontal variance into
+    height variance at any tilt mismatch; with q NaN neither happens and the height is fused at σz²
+    (floored at EKF2_EVP_NOISE², and at EKF2_GPS_P_NOISE² while GPS height is fused too).
     """
     z_var = sol.alt_std_m**2
     if profile == "ardupilot":
         child, horizontal = mavlink.MAV_FRAME_BODY_FRD, z_var
+        q = tilt_quaternion(sol.roll_rad, sol.pitch_rad)
     elif profile == "px4":
         child, horizontal = mavlink.MAV_FRAME_LOCAL_FRD, HORIZONTAL_VARIANCE_M2
+        q = [NAN, NAN, NAN, NAN]
     else:
         raise ValueError(f"no autopilot profile {profile!r}")
     return mavlink.MAVLink_odometry_message(
@@ -253,7 +261,7 @@ def autopilot_odometry(
         0.0,
         0.0,
         -(sol.alt_m - home_alt_m),
-        tilt_quaternion(sol.roll_rad, sol.pitch_rad),
+        q,
         NAN,
         NAN,
         NAN,

@@ -85,7 +85,9 @@ def ardupilot_handle_vision_position_estimate(msg: Any) -> ApExtNav | None:
 
 # --- PX4 ---------------------------------------------------------------------------------------------------
 
-EKF2_EV_QMIN = 0  # default
+#: EKF2_EV_QMIN: its default is 0, which switches the check off (ev_control.cpp: quality_sufficient =
+#: QMIN <= 0 || quality >= QMIN), so a quality -1 is fused too; docs/service.md says 1
+EKF2_EV_QMIN = 1
 
 
 @dataclass
@@ -95,40 +97,78 @@ class Px4Odom:
     position: tuple[float, float, float] | None
     position_variance: tuple[float, float, float]
     q: tuple[float, float, float, float] | None
+    orientation_variance: tuple[float, float, float]
     velocity: tuple[float, float, float] | None
     quality: int
 
 
 def px4_handle_message_odometry(msg: Any) -> Px4Odom | None:
-    """src/modules/mavlink/mavlink_receiver.cpp MavlinkReceiver::handle_message_odometry."""
+    """src/modules/mavlink/mavlink_receiver.cpp MavlinkReceiver::handle_message_odometry: the position and
+    its variances (entries 0, 6, 11) when x, y, z are finite in a local frame; the attitude and its
+    variances (entries 15, 18, 20: roll, pitch, yaw) only when the quaternion is finite."""
     nan3 = (math.nan, math.nan, math.nan)
-    position, variance = None, nan3
+    position, variance, q, q_var = None, nan3, None, nan3
     pos = (msg.x, msg.y, msg.z)
     cov = list(msg.pose_covariance)
-    if all(math.isfinite(v) for v in pos):
-        if msg.frame_id in (m.MAV_FRAME_LOCAL_NED, m.MAV_FRAME_LOCAL_FRD, m.MAV_FRAME_LOCAL_ENU, m.MAV_FRAME_LOCAL_FLU):
-            position = tuple(float(v) for v in pos)
-        if math.isfinite(cov[0]):
-            variance = (cov[0], cov[6], cov[11])  # X row 0, Y row 1, Z row 2
-    q = tuple(float(v) for v in msg.q) if all(math.isfinite(v) for v in msg.q) else None
+    if all(math.isfinite(v) for v in pos) and msg.frame_id in (
+            m.MAV_FRAME_LOCAL_NED, m.MAV_FRAME_LOCAL_FRD, m.MAV_FRAME_LOCAL_ENU, m.MAV_FRAME_LOCAL_FLU):
+        position = tuple(float(v) for v in pos)
+        variance = (cov[0], cov[6], cov[11])  # X row 0, Y row 1, Z row 2
+    if all(math.isfinite(v) for v in msg.q):
+        q = tuple(float(v) for v in msg.q)
+        q_var = (cov[15], cov[18], cov[20])  # roll row 3, pitch row 4, yaw row 5
     vel = (msg.vx, msg.vy, msg.vz)
     velocity = tuple(float(v) for v in vel) if all(math.isfinite(v) for v in vel) else None
     # "accept MAV_ESTIMATOR_TYPE_UNKNOWN for legacy support"; GPS, GPS_INS, LIDAR, AUTOPILOT: "unsupported"
     if msg.estimator_type not in (m.MAV_ESTIMATOR_TYPE_UNKNOWN, m.MAV_ESTIMATOR_TYPE_NAIVE,
                                   m.MAV_ESTIMATOR_TYPE_VISION, m.MAV_ESTIMATOR_TYPE_VIO):
         return None
-    return Px4Odom(position, variance, q, velocity, int(msg.quality))  # type: ignore[arg-type]
+    return Px4Odom(position, variance, q, q_var, velocity, int(msg.quality))  # type: ignore[arg-type]
 
 
-def px4_ekf2_ev_height(odom: Px4Odom, evp_noise_m: float = 0.1) -> tuple[float, float] | None:
-    """EKF2's external-vision height (src/modules/ekf2/EKF/aid_sources/external_vision/ev_height_control.cpp):
-    refused below EKF2_EV_QMIN; variance max(position_variance z, EKF2_EVP_NOISE²), the parameter when
-    the message's is not finite. Returns (z, variance)."""
-    if odom.quality < EKF2_EV_QMIN or odom.position is None:
+def _dcm(q: Any) -> np.ndarray:
+    w, x, y, z = (float(v) for v in q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def _qmul(a: Any, b: Any) -> np.ndarray:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def px4_ekf2_ev_height(odom: Px4Odom, ekf_q: Any = (1.0, 0.0, 0.0, 0.0), evp_noise_m: float = 0.1,
+                       gps_hgt_noise_m: float | None = None, ev_qmin: int = EKF2_EV_QMIN) -> tuple[float, float] | None:
+    """EKF2's external-vision height with EKF2_EV_NOISE_MD 0 (the message's variances), EKF2_EV_CTRL 2
+    (no EV yaw), the EKF's own attitude ``ekf_q``. Returns (z, observation variance), None if refused.
+
+    src/modules/ekf2/EKF/aid_sources/external_vision/: ev_control.cpp refuses a quality below
+    EKF2_EV_QMIN (``ev_qmin``; only when it is > 0) and, for a finite EV quaternion, feeds the attitude error
+    q_ekf * q_ev^-1 to ``_ev_q_error_filt`` (updateEvAttitudeErrorFilter; never initialised by a NaN
+    quaternion). ev_height_control.cpp, without EV yaw: once that filter holds a rotation R, the position
+    and its covariance are rotated, pos_cov = R diag(var) Rᵀ, and pos_cov(2,2) is raised to the larger
+    of the roll and pitch variances; then variance = max(pos_cov(2,2), EKF2_EVP_NOISE², 0.01²), and
+    max(., EKF2_GPS_P_NOISE²) while GPS height is fused too (``gps_hgt_noise_m``)."""
+    if (ev_qmin > 0 and odom.quality < ev_qmin) or odom.position is None:
         return None
-    var = odom.position_variance[2]
-    var = max(var, evp_noise_m**2) if math.isfinite(var) else evp_noise_m**2
-    return odom.position[2], var
+    pos = np.array(odom.position)
+    cov = np.diag(odom.position_variance)
+    if odom.q is not None:  # the attitude error filter holds a rotation (here: settled on this sample's)
+        q_ev = np.array(odom.q) / np.linalg.norm(odom.q)
+        r = _dcm(_qmul(np.asarray(ekf_q, dtype=float), q_ev * np.array([1.0, -1.0, -1.0, -1.0])))
+        pos, cov = r @ pos, r @ cov @ r.T
+        cov[2, 2] = max(cov[2, 2], odom.orientation_variance[0], odom.orientation_variance[1])
+    var = max(float(cov[2, 2]), evp_noise_m**2, 0.01**2)
+    if gps_hgt_noise_m is not None:
+        var = max(var, gps_hgt_noise_m**2)
+    if not (math.isfinite(var) and math.isfinite(pos[2])):
+        return None
+    return float(pos[2]), var
 
 
 # --- the tests ---------------------------------------------------------------------------------------------
@@ -186,12 +226,38 @@ def test_px4_profile_reaches_ekf2_with_the_messages_variance(rig: Any, sol: Any,
     odo = pick(navigate(r, sol, 1.0), "ODOMETRY")
     assert 28 <= len(odo) <= 32
     got = px4_handle_message_odometry(odo[-1])
-    assert got is not None and got.position is not None and got.q is not None
+    assert got is not None and got.position is not None
     assert got.velocity is None  # vz alone cannot be fused: NaN, not a made-up horizontal velocity
-    z, var = px4_ekf2_ev_height(got) or (math.nan, math.nan)
-    assert z == pytest.approx(-3.0, abs=1e-4)
-    assert var == pytest.approx(0.6**2, rel=1e-5)  # σz², not EKF2_EVP_NOISE
     assert got.position_variance[0] >= 1e5  # x = y = 0 told as unknown horizontally
+    # EKF2's own tilt differs from hilnav's (roll 0.1, pitch -0.05 rad) by up to a few degrees in flight:
+    # the height must be fused at σz² whatever the mismatch (issue 28: it was fused at 1e6 m²)
+    for roll_deg, pitch_deg in ((0.0, 0.0), (5.73, -2.86), (6.7, -2.0), (0.0, 3.0), (-10.0, 10.0)):
+        ekf_q = encode.tilt_quaternion(math.radians(roll_deg), math.radians(pitch_deg))
+        z, var = px4_ekf2_ev_height(got, ekf_q) or (math.nan, math.nan)
+        assert z == pytest.approx(-3.0, abs=1e-4)
+        assert var == pytest.approx(0.6**2, rel=1e-5)  # σz², not EKF2_EVP_NOISE nor an attitude variance
+    # the floors EKF2 puts under it, which the docs' parameters keep below σz²
+    assert px4_ekf2_ev_height(got, evp_noise_m=0.8)[1] == pytest.approx(0.64)  # type: ignore[index]
+    assert px4_ekf2_ev_height(got, gps_hgt_noise_m=0.7)[1] == pytest.approx(0.49)  # type: ignore[index]
+
+
+def test_px4_odometry_fields_ekf2_reads(rig: Any, sol: Any, pick: Any) -> None:
+    """The fields of the px4 form that decide what EKF2 does with it (the README of ../shared/px4sitl has the
+    reading): q NaN, so the receiver takes no attitude variance and EKF2's EV rotation filter never starts;
+    σz² at the z diagonal entry (11) of the row-major upper triangle, the x and y diagonals (0, 6) large."""
+    r = rig(cfg(profile="px4"))
+    (o, *_) = pick(navigate(r, sol, 0.1), "ODOMETRY")[-1:]
+    assert all(math.isnan(v) for v in o.q)
+    assert (o.frame_id, o.child_frame_id, o.estimator_type) == (
+        m.MAV_FRAME_LOCAL_FRD, m.MAV_FRAME_LOCAL_FRD, m.MAV_ESTIMATOR_TYPE_VISION)
+    assert encode.COV_DIAGONAL == (0, 6, 11, 15, 18, 20)
+    assert o.pose_covariance[11] == pytest.approx(0.6**2, rel=1e-6)
+    assert o.pose_covariance[0] == o.pose_covariance[6] == encode.HORIZONTAL_VARIANCE_M2
+    off_diagonal = [v for i, v in enumerate(o.pose_covariance) if i not in encode.COV_DIAGONAL]
+    assert off_diagonal == [0.0] * 15  # no cross-covariance moves variance between the axes
+    assert (o.x, o.y) == (0.0, 0.0) and math.isnan(o.velocity_covariance[0])
+    odom = px4_handle_message_odometry(o)
+    assert odom is not None and odom.q is None and all(math.isnan(v) for v in odom.orientation_variance)
 
 
 def test_withheld_solution_goes_out_as_failed_and_is_refused(rig: Any, sol: Any, pick: Any) -> None:
@@ -202,7 +268,9 @@ def test_withheld_solution_goes_out_as_failed_and_is_refused(rig: Any, sol: Any,
         odo = pick(r.run(1.0), "ODOMETRY")  # no new solution: paced by the clock
         assert 25 <= len(odo) <= 32 and all(o.quality == -1 for o in odo)
         if profile == "px4":
-            assert px4_ekf2_ev_height(px4_handle_message_odometry(odo[-1])) is None  # type: ignore[arg-type]
+            got = px4_handle_message_odometry(odo[-1])
+            assert got is not None and px4_ekf2_ev_height(got) is None  # EKF2_EV_QMIN 1 (docs/service.md)
+            assert px4_ekf2_ev_height(got, ev_qmin=0) is not None  # PX4's default 0 switches the check off
         else:
             assert ardupilot_handle_odometry(odo[-1]) is None
 
