@@ -209,6 +209,10 @@ class MavlinkComponent:
         if self.signing is not None and math.isfinite(unix_s):
             self.signing.bump(unix_s)
 
+    def clock_now(self) -> float:
+        """The service clock now (seconds): the clock of every sample time and of TIMESYNC's tc1."""
+        return self._clock()
+
     def output_period_s(self) -> float:
         """The grid of sample time the daemon takes its solutions on: it follows every rate change."""
         return self.schedule.output_period_s()

@@ -482,6 +482,14 @@ def timesync_reply(request_ts1: int, own_ns: int) -> mavlink.MAVLink_timesync_me
     return mavlink.MAVLink_timesync_message(own_ns, request_ts1)
 
 
+def command_long(
+    target_system: int, target_component: int, command: int, *params: float
+) -> mavlink.MAVLink_command_long_message:
+    """COMMAND_LONG #76 to another component: up to seven parameters, the rest 0."""
+    p = [float(v) for v in params] + [0.0] * (7 - len(params))
+    return mavlink.MAVLink_command_long_message(target_system, target_component, command, 0, *p[:7])
+
+
 def mission_count_empty(
     target_system: int, target_component: int, mission_type: int
 ) -> mavlink.MAVLink_mission_count_message:

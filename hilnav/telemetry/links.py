@@ -356,6 +356,11 @@ class Link:
             self._write_held()
         self._batch = None
 
+    def flush_held(self) -> None:
+        """Write what is held now (a reply whose timing matters: TIMESYNC); a batch goes on, empty."""
+        if self._batch:
+            self._write_held()
+
     def _write_held(self) -> None:
         """Write the held messages; the batch goes on, empty."""
         assert self._batch is not None

@@ -33,6 +33,13 @@ LINK_REPLY_RATE_HZ = 100.0
 LINK_REPLY_BURST = 200.0
 #: peers whose buckets are kept (the least recently used goes first)
 REPLY_PEERS = 64
+#: with profile "px4": the TIMESYNC rate hilnav asks PX4 for. PX4 stamps an EV sample with the sender's
+#: time only once its offset filter has taken 500 replies with a round trip under 10 ms
+#: (src/lib/timesync/Timesync.hpp CONVERGENCE_WINDOW, MAX_RTT_SAMPLE); at PX4's own 10 Hz that is
+#: 50 s or more, and every sample before it is stamped with its arrival time. At 50 Hz: 10 s
+PX4_TIMESYNC_HZ = 50.0
+#: the request is repeated this often until PX4 acknowledges it (a lost datagram, PX4 still booting)
+PX4_TIMESYNC_RETRY_S = 1.0
 
 
 class ReplyLimiter:
@@ -62,6 +69,8 @@ class Receiver:
         self.link_limiter = ReplyLimiter(LINK_REPLY_RATE_HZ, LINK_REPLY_BURST)
         self.peers: dict[tuple[int, int], tuple[int, float]] = {}  # (sysid, compid) -> (MAV_TYPE, last heard)
         self.last_refusal = ""
+        # (link url, PX4 sysid) -> when the TIMESYNC rate was last asked for (inf: acknowledged)
+        self.timesync_asked: dict[tuple[str, int], float] = {}
 
     def _for_us(self, target_system: int, target_component: int) -> bool:
         c = self.comp
@@ -114,6 +123,33 @@ class Receiver:
     def _on_heartbeat(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
         if src in self.peers or len(self.peers) < 64:
             self.peers[src] = (int(msg.type), now_s)
+        if (self.comp.config.profile == "px4" and int(msg.autopilot) == mavlink.MAV_AUTOPILOT_PX4
+                and src[1] == mavlink.MAV_COMP_ID_AUTOPILOT1):
+            self._ask_px4_timesync(link, src, now_s)
+
+    def _ask_px4_timesync(self, link: Link, src: tuple[int, int], now_s: float) -> None:
+        """Ask PX4 for TIMESYNC at PX4_TIMESYNC_HZ (its heartbeat comes at 1 Hz: one try a second until it
+        acknowledges), so that its timesync converges in seconds, not minutes."""
+        key = (link.url, src[0])
+        if len(self.timesync_asked) >= REPLY_PEERS and key not in self.timesync_asked:
+            return
+        if now_s - self.timesync_asked.get(key, -math.inf) < PX4_TIMESYNC_RETRY_S:
+            return
+        self.timesync_asked[key] = now_s
+        self.comp.send(link, [encode.command_long(
+            src[0], src[1], mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+            mavlink.MAVLINK_MSG_ID_TIMESYNC, round(1e6 / PX4_TIMESYNC_HZ))], now_s)
+
+    def _on_command_ack(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
+        key = (link.url, src[0])
+        if (int(msg.command) == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and key in self.timesync_asked
+                and self._for_us(int(getattr(msg, "target_system", 0)), int(getattr(msg, "target_component", 0)))):
+            if int(msg.result) == mavlink.MAV_RESULT_ACCEPTED:
+                self.timesync_asked[key] = math.inf  # done for this PX4 on this link
+            else:  # refused (an old PX4): its own rate stands; not asked again
+                self.timesync_asked[key] = math.inf
+                log.warning("PX4 (system %d) refused TIMESYNC at %g Hz (result %d): its timesync converges at "
+                            "its own rate", src[0], PX4_TIMESYNC_HZ, int(msg.result))
 
     def _check_identity(self, msg: Any) -> None:
         """A heartbeat with our ids that is not ours: someone else (in bench identity: an autopilot,
@@ -235,7 +271,13 @@ class Receiver:
 
     def _on_timesync(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
         if int(msg.tc1) == 0:  # a request; tc1 != 0 is someone's answer
-            self._reply(link, src, [encode.timesync_reply(int(msg.ts1), int(now_s * 1e9))], now_s)
+            # tc1 is the clock the streams' time_usec is on (the sample clock), read now: PX4 takes the
+            # offset as the mid-point of its round trip minus tc1, so a stale reading biases every
+            # synchronised EV time by its age
+            own_ns = int(self.comp.clock_now() * 1e9)
+            if self._allowed(link, src, now_s, 1):
+                self.comp.send(link, [encode.timesync_reply(int(msg.ts1), own_ns)], now_s)
+                link.flush_held()  # now, not after the rest of this poll's input: PX4 keeps replies under 10 ms
 
     def _on_mission_request_list(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
         # only the bench vehicle speaks for the vehicle's mission; beside an autopilot it is the autopilot's
@@ -252,5 +294,6 @@ class Receiver:
         "COMMAND_INT": _on_command,
         "REQUEST_DATA_STREAM": _on_request_data_stream,
         "TIMESYNC": _on_timesync,
+        "COMMAND_ACK": _on_command_ack,
         "MISSION_REQUEST_LIST": _on_mission_request_list,
     }

@@ -388,3 +388,45 @@ def test_bench_identity_beside_an_autopilot_is_reported(rig: Any, gcs_cls: Any) 
     onboard.transport.inbox.append(autopilot.pack(m.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3)))
     onboard.tick()
     assert onboard.comp.counters["identity_conflicts"] == 0  # beside an autopilot is where onboard belongs
+
+
+# --- PX4 time synchronisation --------------------------------------------------------------------------
+
+
+def px4_heartbeat() -> Any:
+    return m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, 0, 0, m.MAV_STATE_STANDBY, 3)
+
+
+def test_px4_is_asked_for_fast_timesync_until_it_acknowledges(rig: Any, pick: Any, gcs_cls: Any) -> None:
+    r = rig(cfg(profile="px4"), gcs=gcs_cls(1, 1))  # PX4: system 1, autopilot component 1
+    r.send(px4_heartbeat())
+    (req,) = pick(r.tick(), "COMMAND_LONG")
+    assert (req.target_system, req.target_component, req.command) == (1, 1, m.MAV_CMD_SET_MESSAGE_INTERVAL)
+    assert (req.param1, req.param2) == (m.MAVLINK_MSG_ID_TIMESYNC, 20_000)  # 50 Hz
+    r.send(px4_heartbeat())  # within a second: not asked again
+    assert pick(r.tick(0.5), "COMMAND_LONG") == []
+    r.send(px4_heartbeat())  # no answer after a second (a lost datagram): asked again
+    assert len(pick(r.tick(0.6), "COMMAND_LONG")) == 1
+    r.send(m.MAVLink_command_ack_message(m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAV_RESULT_ACCEPTED, 0, 0, SYS, COMP))
+    r.tick()
+    r.send(px4_heartbeat())
+    assert pick(r.tick(2.0), "COMMAND_LONG") == []  # acknowledged: done
+    # with another profile, or another autopilot, nothing is asked
+    for c, hb in ((cfg(profile="ardupilot"), px4_heartbeat()),
+                  (cfg(profile="px4"), m.MAVLink_heartbeat_message(2, m.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 3, 3))):
+        o = rig(c, gcs=gcs_cls(1, 1))
+        o.send(hb)
+        assert pick(o.tick(), "COMMAND_LONG") == []
+
+
+def test_timesync_reply_leaves_before_the_rest_of_the_poll(rig: Any, gcs_cls: Any) -> None:
+    """PX4 uses only round trips under 10 ms (Timesync.hpp MAX_RTT_SAMPLE): the reply is written at once,
+    not held in the tick's batch behind the handling of everything else read in the same poll."""
+    r = rig(cfg(profile="px4"), gcs=gcs_cls(1, 1), datagram=True)
+    r.send(m.MAVLink_timesync_message(0, 123456789), m.MAVLink_param_request_list_message(SYS, COMP))
+    r.now_s += 0.01
+    writes: list[int] = []
+    tr = r.transport
+    tr.write = lambda buf: writes.append(len(r.gcs.parse([buf]))) or True  # type: ignore[method-assign]
+    r.comp.tick(r.now_s)
+    assert len(writes) >= 2 and writes[0] == 1  # the TIMESYNC reply went alone, first
