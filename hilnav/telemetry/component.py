@@ -38,12 +38,15 @@ __all__ = ["COUNTER_NAMES", "MavlinkComponent", "next_output_instant_s"]
 
 #: PARAM_VALUEs sent per link per tick after PARAM_REQUEST_LIST: a request flood cannot amplify
 PARAMS_PER_TICK = 32
-#: messages handled per link per poll, and per second on average (burst INPUT_BURST): a ground station
-#: sends tens a second; more is a flood, read and dropped unparsed (input_dropped) so that the
-#: estimator and the streams keep their time
+#: messages handled per link per poll, and per second on average (burst INPUT_BURST). A ground station
+#: sends tens a second, an autopilot's onboard link hundreds: PX4 SIH's (mavlink mode onboard, its
+#: default rates) carries 385 a second, 425 with TIMESYNC at 50 Hz (measured, one message a datagram),
+#: so the former 400 dropped about 30 of them a second, TIMESYNC requests among them. More than
+#: INPUT_RATE_HZ is a flood, read and dropped unparsed (input_dropped) so that the estimator and the
+#: streams keep their time: parsing costs about 7 µs a message here (x86-64), 2000 a second 1.4 % of a core
 MAX_MESSAGES_PER_POLL = 64
-INPUT_RATE_HZ = 400.0
-INPUT_BURST = 400.0
+INPUT_RATE_HZ = 2000.0
+INPUT_BURST = 2000.0
 #: a byte-stream link whose unparsed backlog exceeds this drops it (the budget was exhausted)
 MAX_STREAM_BACKLOG_BYTES = 4096
 

@@ -28,8 +28,8 @@ REPLY_RATE_HZ = 20.0
 REPLY_BURST = 60.0
 LIST_COST = 10
 #: replies per second and burst of one link, whatever the peers: a flood with a new source id in every
-#: packet (each a fresh bucket) is still bounded
-LINK_REPLY_RATE_HZ = 100.0
+#: packet (each a fresh bucket) is still bounded. 200: PX4's 50 TIMESYNC a second leave 150 for the rest
+LINK_REPLY_RATE_HZ = 200.0
 LINK_REPLY_BURST = 200.0
 #: peers whose buckets are kept (the least recently used goes first)
 REPLY_PEERS = 64
@@ -40,6 +40,11 @@ REPLY_PEERS = 64
 PX4_TIMESYNC_HZ = 50.0
 #: the request is repeated this often until PX4 acknowledges it (a lost datagram, PX4 still booting)
 PX4_TIMESYNC_RETRY_S = 1.0
+#: TIMESYNC replies have a budget of their own per peer (twice the rate asked of PX4), outside the
+#: per-peer reply budget (REPLY_RATE_HZ would answer 20 of PX4's 50 requests a second); the link's
+#: budget still bounds them with every other reply
+TIMESYNC_REPLY_RATE_HZ = 2.0 * PX4_TIMESYNC_HZ
+TIMESYNC_REPLY_BURST = 2.0 * PX4_TIMESYNC_HZ
 
 
 class ReplyLimiter:
@@ -66,6 +71,7 @@ class Receiver:
     def __init__(self, comp: MavlinkComponent) -> None:
         self.comp = comp
         self.limiter = ReplyLimiter()
+        self.timesync_limiter = ReplyLimiter(TIMESYNC_REPLY_RATE_HZ, TIMESYNC_REPLY_BURST)
         self.link_limiter = ReplyLimiter(LINK_REPLY_RATE_HZ, LINK_REPLY_BURST)
         self.peers: dict[tuple[int, int], tuple[int, float]] = {}  # (sysid, compid) -> (MAV_TYPE, last heard)
         self.last_refusal = ""
@@ -76,9 +82,12 @@ class Receiver:
         c = self.comp
         return target_system in (0, c.system_id) and target_component in (0, c.component_id)
 
-    def _allowed(self, link: Link, src: tuple[int, int], now_s: float, n: int) -> bool:
-        """``n`` replies to ``src`` on ``link`` within both the peer's and the link's budget (else counted)."""
-        if self.limiter.take((link.url, src), now_s, n) and self.link_limiter.take(link.url, now_s, n):
+    def _allowed(self, link: Link, src: tuple[int, int], now_s: float, n: int,
+                 limiter: ReplyLimiter | None = None) -> bool:
+        """``n`` replies to ``src`` on ``link`` within both the peer's (in ``limiter``, by default the
+        common one) and the link's budget (else counted)."""
+        peer = self.limiter if limiter is None else limiter
+        if peer.take((link.url, src), now_s, n) and self.link_limiter.take(link.url, now_s, n):
             return True
         self.comp.counters["replies_limited"] += n
         return False
@@ -275,7 +284,7 @@ class Receiver:
             # offset as the mid-point of its round trip minus tc1, so a stale reading biases every
             # synchronised EV time by its age
             own_ns = int(self.comp.clock_now() * 1e9)
-            if self._allowed(link, src, now_s, 1):
+            if self._allowed(link, src, now_s, 1, self.timesync_limiter):
                 self.comp.send(link, [encode.timesync_reply(int(msg.ts1), own_ns)], now_s)
                 link.flush_held()  # now, not after the rest of this poll's input: PX4 keeps replies under 10 ms
 

@@ -430,3 +430,41 @@ def test_timesync_reply_leaves_before_the_rest_of_the_poll(rig: Any, gcs_cls: An
     tr.write = lambda buf: writes.append(len(r.gcs.parse([buf]))) or True  # type: ignore[method-assign]
     r.comp.tick(r.now_s)
     assert len(writes) >= 2 and writes[0] == 1  # the TIMESYNC reply went alone, first
+
+
+def test_px4_timesync_at_50_hz_is_answered_in_full(rig: Any, pick: Any, gcs_cls: Any) -> None:
+    """PX4 asked for 50 Hz gets 50 replies a second, beside a parameter list (outside the 20/s reply budget)."""
+    r = rig(cfg(profile="px4"), gcs=gcs_cls(1, 1))
+    replies = 0
+    for i in range(500):  # 10 s at 50 Hz
+        r.send(m.MAVLink_timesync_message(0, 1000 + i))
+        if i % 50 == 0:
+            r.send(m.MAVLink_param_request_list_message(SYS, COMP))
+        replies += len(pick(r.tick(0.02), "TIMESYNC"))
+    assert replies == 500 and r.comp.counters["replies_limited"] == 0
+    n = 0
+    for i in range(300):  # a flood of requests is still bounded: a burst of 100, then 100 a second per peer
+        r.send(m.MAVLink_timesync_message(0, 5000 + i))
+        if i % 50 == 49:
+            n += len(pick(r.tick(0.001), "TIMESYNC"))
+    assert n == pytest.approx(100, abs=2) and r.comp.counters["replies_limited"] == 300 - n
+
+
+def test_a_busy_autopilot_link_is_read_in_full(rig: Any) -> None:
+    """PX4's onboard link carries about 425 messages a second (385 of its streams + TIMESYNC at 50 Hz):
+    every one is handled, none dropped for the input budget; a flood beyond the budget still is."""
+    from tests.telemetry.conftest import Gcs
+
+    r = rig(cfg(profile="px4"), datagram=True)
+    px4 = Gcs(1, 1)
+    att = px4.pack(m.MAVLink_attitude_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    for _ in range(500):  # 10 s, ticks of 20 ms with 10 datagrams each: 500 messages a second
+        r.transport.inbox.extend([att] * 10)
+        r.tick(0.02)
+    assert r.comp.counters["received"] == 5000 and r.comp.counters["input_dropped"] == 0
+    for _ in range(150):  # 3 s at 3200 a second: the burst (2000) and 2000 a second pass, the rest not
+        r.transport.inbox.extend([att] * 64)
+        r.tick(0.02)
+    flood = r.comp.counters["received"] - 5000
+    assert flood == pytest.approx(2000 + 3 * 2000, abs=100)
+    assert r.comp.counters["input_dropped"] == 9600 - flood
