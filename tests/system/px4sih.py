@@ -76,6 +76,9 @@ class Px4Sih:
         self.proc: subprocess.Popen[bytes] | None = None
         self.onboard_port = 14580 + instance
         self.gcs_port = 18570 + instance
+        #: rcS sets MAV_SYS_ID to the instance + 1 after the PX4_PARAM_* values: hilnav beside it takes
+        #: the same system id (commands addressed to another system are ignored)
+        self.system_id = instance + 1
         self.log_path = root / "px4.log"
 
     def start(self, timeout_s: float = 40.0) -> None:

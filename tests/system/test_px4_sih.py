@@ -1,0 +1,152 @@
+"""`hilnav --sim --profile px4` into a real PX4 (SITL, SIH quadrotor, ../shared/px4sitl): what EKF2 does with
+the height, judged from PX4's own ULog, not from the message's fields.
+
+On the ground: hilnav's simulated vehicle (``vertical1d``, started 10 s before the end of its climb) rises some 25 m
+and levels off while SIH's sits still, so PX4's height can only move because of hilnav's. EKF2 fuses
+EV height (``estimator_aid_src_ev_hgt``) at the variance hilnav sent, and PX4's height follows hilnav's
+once level; PX4's timesync with hilnav converges; hilnav drops none of PX4's messages.
+Skipped when ../shared/px4sitl is absent. Figures with ``pytest -s``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from . import px4sih
+from .conftest import free_udp_port, hilnav_process
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(not px4sih.available(), reason="PX4 SITL (../shared/px4sitl/bin/px4) absent"),
+]
+pytest.importorskip("pyulog")
+
+os.environ.setdefault("MAVLINK20", "1")
+
+#: hilnav's run (seconds of its clock): start-up and alignment, the last 5 s of the climb, level flight
+RUN_S = 40.0
+#: after the first EV sample PX4 logged: from here on hilnav's vehicle is level (the climb ends 10 s after
+#: its start, the in-flight alignment's 1σ has settled)
+LEVEL_AFTER_S = 15.0
+
+
+def _capture(sock: socket.socket, t_end: float, out: list[Any]) -> None:
+    from pymavlink.dialects.v20 import common
+
+    parser = common.MAVLink(None, 255, 190)
+    while time.monotonic() < t_end:
+        try:
+            data = sock.recv(65535)
+        except TimeoutError:
+            continue
+        out.extend(m for m in parser.parse_buffer(data) or [] if m.get_type() == "ODOMETRY")
+
+
+def _counters(log: str) -> dict[str, Any]:
+    import ast
+
+    line = next(ln for ln in reversed(log.splitlines()) if "counters: " in ln)
+    return dict(ast.literal_eval(line.split("counters: ", 1)[1]))
+
+
+def _match_observations(ev: dict[str, Any], vo: dict[str, Any]) -> np.ndarray:
+    """For each EKF2 EV-height fusion, the index of the vehicle_visual_odometry sample it came from: the
+    one within 0.5 s whose z equals the observation (EKF2 keeps z as sent with EKF2_HGT_REF = 3), -1 if none."""
+    ts, z = vo["timestamp_sample"].astype(np.int64), vo["position[2]"]
+    out = np.full(len(ev["timestamp_sample"]), -1)
+    for k, (t, obs) in enumerate(zip(ev["timestamp_sample"].astype(np.int64), ev["observation"])):
+        lo, hi = np.searchsorted(ts, [t - 500_000, t + 500_000])
+        hit = np.nonzero(np.abs(z[lo:hi] - obs) < 1e-6)[0]
+        if len(hit):
+            out[k] = lo + hit[0]
+    return out
+
+
+def test_px4_ekf2_fuses_hilnav_height_at_its_variance_and_follows_it(tmp_path: Path) -> None:
+    capture_port = free_udp_port()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", capture_port))
+    sock.settimeout(0.2)
+    sent: list[Any] = []
+    with px4sih.px4_sih(tmp_path / "px4") as px4:
+        args = ["--sim", "--profile", "px4", "--duration", str(RUN_S), "--sim-start", "95",
+                "--mavlink", f"udpout:127.0.0.1:{px4.onboard_port}", "--mavlink", f"udpout:127.0.0.1:{capture_port}",
+                "--set", "sim.profile='vertical1d'", "--set", "nav.align_s=2",
+                "--set", f"mavlink.system_id={px4.system_id}", "--set", f"mavlink.state_dir='{tmp_path / 'state'}'"]
+        with hilnav_process(*args) as p:
+            t_end = time.monotonic() + RUN_S + 60.0
+            while p.poll() is None and time.monotonic() < t_end:
+                _capture(sock, time.monotonic() + 1.0, sent)
+            out, _ = p.communicate(timeout=30)
+        assert p.returncode == 0, out[-3000:]
+        time.sleep(1.0)  # the last EV samples into the log (PX4 closes it at shutdown)
+    sock.close()
+    assert len(px4.ulogs()) == 1, "PX4 wrote no ULog (or several)"
+    d = px4sih.read_ulog(px4.ulogs()[0], ["vehicle_visual_odometry", "estimator_aid_src_ev_hgt",
+                                          "vehicle_local_position", "estimator_status_flags"])
+    vo, ev, lp, fl = (d[k] for k in ("vehicle_visual_odometry", "estimator_aid_src_ev_hgt",
+                                     "vehicle_local_position", "estimator_status_flags"))
+    counters = _counters(out)["mavlink"]
+
+    # 1. every EV sample PX4 logged is one hilnav sent, its variance the σz² hilnav sent
+    sent_pairs = {(np.float32(m.z), np.float32(m.pose_covariance[11])) for m in sent}
+    assert len(sent) > 25 * (RUN_S - 10.0), len(sent)
+    got_pairs = list(zip(vo["position[2]"], vo["position_variance[2]"]))
+    assert np.mean([(np.float32(a), np.float32(b)) in sent_pairs for a, b in got_pairs]) > 0.99
+    assert np.all(np.isnan(vo["q[0]"])), "PX4 took an attitude from hilnav's ODOMETRY"
+
+    # 2. EKF2 fuses each at that variance (the old message: 10^6 m²)
+    t0 = vo["timestamp"][0]
+    level = ev["timestamp"] >= t0 + LEVEL_AFTER_S * 1e6
+    j = _match_observations(ev, vo)
+    matched = level & (j >= 0)
+    assert matched.sum() > 0.9 * level.sum() > 0, (matched.sum(), level.sum())
+    ratio = ev["observation_variance"][matched] / vo["position_variance[2]"][j[matched]]
+    fused = ev["fused"][level].astype(bool)
+    sigma2 = vo["position_variance[2]"][j[matched]]
+    print(f"\nPX4 EV height: {len(vo['timestamp'])} EV samples, {level.sum()} fusions once level, "
+          f"{fused.mean():.1%} fused; observation_variance / hilnav's σz²: median {np.median(ratio):.4f} "
+          f"(1..99 % {np.percentile(ratio, 1):.4f}..{np.percentile(ratio, 99):.4f}); σz² median "
+          f"{np.median(sigma2):.4f} m²; EKF2 median {np.median(ev['observation_variance'][matched]):.4f} m²")
+    assert np.median(ratio) == pytest.approx(1.0, abs=1e-3)
+    assert np.percentile(ratio, 95) < 1.01
+    assert fused.mean() > 0.98
+    flags = (fl["timestamp"] >= t0 + LEVEL_AFTER_S * 1e6) & (fl["timestamp"] <= vo["timestamp"][-1])
+    assert fl["cs_ev_hgt"][flags].all(), "EV height not in use while hilnav sent it"
+    assert not fl["cs_baro_hgt"][flags].any() and not fl["cs_gps_hgt"][flags].any()
+
+    # 3. PX4's height follows hilnav's: hilnav's vehicle rose while SIH's sat on the ground
+    lvl = (lp["timestamp"] >= t0 + LEVEL_AFTER_S * 1e6) & (lp["timestamp"] <= vo["timestamp"][-1])
+    z_ev = np.interp(lp["timestamp"][lvl], vo["timestamp"], vo["position[2]"])
+    dz = lp["z"][lvl] - z_ev
+    rise_m = -float(np.min(vo["position[2]"]))
+    print(f"PX4 z - hilnav z once level: rms {np.sqrt(np.mean(dz**2)):.3f} m, max {np.abs(dz).max():.3f} m; "
+          f"hilnav z rose {rise_m:.1f} m, PX4 z to {-lp['z'][lvl].min():.1f} m (SIH on the ground)")
+    assert rise_m > 10.0
+    assert np.sqrt(np.mean(dz**2)) < 0.2 and np.abs(dz).max() < 0.6
+
+    # 4. timesync took effect: PX4 stamps EV samples with hilnav's sample time (not their arrival), and
+    #    its stamp agrees with the arrival less hilnav's latency
+    lag_ms = (vo["timestamp"].astype(np.int64) - vo["timestamp_sample"].astype(np.int64)) / 1e3
+    late = vo["timestamp"] >= t0 + LEVEL_AFTER_S * 1e6
+    synced = lag_ms[late] != 0.0
+    resets = px4.log_text().count("Time jump detected")
+    print(f"PX4 timesync: {synced.mean():.0%} of the EV samples stamped with hilnav's time after "
+          f"{LEVEL_AFTER_S:.0f} s; arrival - stamp median {np.median(lag_ms[late][synced]):.1f} ms "
+          f"(5..95 % {np.percentile(lag_ms[late][synced], 5):.1f}..{np.percentile(lag_ms[late][synced], 95):.1f})"
+          f"; {resets} timesync resets")
+    assert synced.mean() > 0.5
+
+    # 5. nothing of PX4's was dropped, no reply refused
+    print(f"hilnav MAVLink: received {counters['received']}, input_dropped {counters['input_dropped']}, "
+          f"replies_limited {counters['replies_limited']}")
+    assert counters["input_dropped"] == 0 and counters["replies_limited"] == 0
+    assert math.isfinite(float(np.median(sigma2)))
