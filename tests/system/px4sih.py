@@ -13,6 +13,7 @@ cannot run them. Here every command link is made in the temporary root, the para
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import signal
 import socket
@@ -57,10 +58,25 @@ def _port_free(port: int) -> bool:
     return True
 
 
+def _lock_free(instance: int) -> bool:
+    """PX4 holds an flock on /tmp/px4_lock-N while instance N runs (platforms/posix main.cpp); the file
+    stays after it exits, so only the lock says whether the instance is taken."""
+    path = Path(f"/tmp/px4_lock-{instance}")
+    if not path.exists():
+        return True
+    try:
+        with open(path, "rb") as f:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(f, fcntl.LOCK_UN)
+    except OSError:
+        return False
+    return True
+
+
 def free_instance() -> int:
     """An instance whose ports are all free now (another PX4 may hold some)."""
     for n in INSTANCES:
-        if all(_port_free(b + n) for b in PORT_BASES) and not Path(f"/tmp/px4_lock-{n}").exists():
+        if all(_port_free(b + n) for b in PORT_BASES) and _lock_free(n):
             return n
     raise RuntimeError("no free PX4 SITL instance (UDP 14580..14589 / 18570..18579 all taken)")
 
