@@ -39,8 +39,9 @@ EV_HEIGHT_PARAMS = {
     "EKF2_GPS_CTRL": "5",
     "EKF2_BARO_CTRL": "0",
 }
-#: the UDP ports instance N binds (px4-rc.mavlink): GCS, onboard, payload, gimbal, SIH display
-PORT_BASES = (18570, 14580, 14280, 13030, 19450)
+#: the UDP ports instance N binds (px4-rc.mavlink): GCS, onboard, payload, gimbal, SIH display; and the
+#: onboard link's remote port, where PX4 sends until it hears from someone (hilnav listens there)
+PORT_BASES = (18570, 14580, 14280, 13030, 19450, 14540)
 #: instances 0..9: from 10 on, PX4 shares the onboard link's remote port between instances
 INSTANCES = range(10)
 
@@ -92,6 +93,10 @@ class Px4Sih:
         self.proc: subprocess.Popen[bytes] | None = None
         self.onboard_port = 14580 + instance
         self.gcs_port = 18570 + instance
+        #: PX4 sends its onboard stream here until a datagram comes from elsewhere, and then only to
+        #: the first sender it heard (one peer for the link's life): ``udpin:127.0.0.1:PORT`` gets it
+        #: whatever hilnav's sockets do
+        self.onboard_remote_port = 14540 + instance
         #: rcS sets MAV_SYS_ID to the instance + 1 after the PX4_PARAM_* values: hilnav beside it takes
         #: the same system id (commands addressed to another system are ignored)
         self.system_id = instance + 1

@@ -10,6 +10,7 @@ Skipped when ../shared/px4sitl is absent. Figures with ``pytest -s``.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
 import socket
@@ -150,3 +151,93 @@ def test_px4_ekf2_fuses_hilnav_height_at_its_variance_and_follows_it(tmp_path: P
           f"replies_limited {counters['replies_limited']}")
     assert counters["input_dropped"] == 0 and counters["replies_limited"] == 0
     assert math.isfinite(float(np.median(sigma2)))
+
+
+#: the flight: PX4's take-off altitude (MIS_TAKEOFF_ALT, m above home), the hold after reaching it
+TAKEOFF_M = 5.0
+HOLD_S = 20.0
+
+
+def _wait_for(px4: px4sih.Px4Sih, topic: str, field: str, value: str, timeout_s: float) -> bool:
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        text = px4.command("listener", topic, "-n", "1")
+        if any(ln.split(":")[0].strip() == field and ln.split(":", 1)[1].strip() == value
+               for ln in text.splitlines() if ":" in ln):
+            return True
+        time.sleep(0.5)
+    return False
+
+
+@pytest.mark.skipif(importlib.util.find_spec("sim.livetruth") is None,
+                    reason="needs hilnav --sim-truth (issue 28's sim-truth layer, sim.livetruth)")
+def test_px4_sih_takes_off_holds_and_lands_on_hilnav_height(tmp_path: Path) -> None:
+    """The whole chain: SIH's physics -> HIL_STATE_QUATERNION -> hilnav's simulated chips (sim.px4truth)
+    -> the drivers -> the estimator -> ODOMETRY -> EKF2 (EV height its only height source and
+    reference) -> PX4's altitude controller. Judged from PX4's ULog: vehicle_local_position.z against
+    vehicle_local_position_groundtruth.z while airborne (the ArduPilot test's targets: rms <= 0.5 m,
+    max <= 1.5 m), the hold within 1 m of the take-off altitude, EKF2's EV-height observation variance
+    against hilnav's σz²."""
+    params = dict(px4sih.EV_HEIGHT_PARAMS, MIS_TAKEOFF_ALT=str(TAKEOFF_M))
+    with px4sih.px4_sih(tmp_path / "px4", params) as px4:
+        # PX4 latches onto the first sender on its onboard link: hilnav listens where PX4 sends from boot,
+        # one link for the truth in and the ODOMETRY out
+        url = f"udpin:127.0.0.1:{px4.onboard_remote_port}"
+        args = ["--sim", "--profile", "px4", "--sim-truth", url, "--mavlink", url, "--duration", "150",
+                "--set", "nav.align_s=2", "--set", f"mavlink.system_id={px4.system_id}",
+                "--set", f"mavlink.state_dir='{tmp_path / 'state'}'"]
+        with hilnav_process(*args) as p:
+            ready = _wait_for(px4, "estimator_status_flags", "cs_ev_hgt", "True", 40.0)
+            if ready:
+                time.sleep(3.0)  # hilnav's σz settles after its alignment
+                px4.command("commander", "arm")
+                time.sleep(1.0)
+                px4.command("commander", "takeoff")
+                time.sleep(TAKEOFF_M / 1.0 + 4.0 + HOLD_S)  # the climb (about 1 m/s), then the hold
+                px4.command("commander", "land")
+                landed = _wait_for(px4, "vehicle_land_detected", "landed", "True", 30.0)
+            p.terminate()
+            out, _ = p.communicate(timeout=30)
+        assert ready, f"EKF2 never used hilnav's height; hilnav:\n{out[-3000:]}\nPX4:\n{px4.log_text()[-2000:]}"
+        assert landed, "PX4 did not land within 30 s"
+        time.sleep(1.0)
+    assert "Traceback" not in out, out[-3000:]
+    topics = ["vehicle_local_position", "vehicle_local_position_groundtruth", "estimator_aid_src_ev_hgt",
+              "vehicle_visual_odometry", "estimator_status_flags", "vehicle_land_detected"]
+    d = px4sih.read_ulog(px4.ulogs()[0], topics)
+    lp, gt, ev, vo, fl, ld = (d[k] for k in topics)
+    t0, t1 = vo["timestamp"][0], vo["timestamp"][-1]
+
+    # airborne: vehicle_land_detected.landed false, while hilnav sent
+    air = (np.interp(lp["timestamp"], ld["timestamp"], ld["landed"].astype(float)) < 0.5)
+    air &= (lp["timestamp"] >= t0) & (lp["timestamp"] <= t1)
+    air_s = air.sum() / (len(lp["timestamp"]) / ((lp["timestamp"][-1] - lp["timestamp"][0]) / 1e6))
+    z_true = np.interp(lp["timestamp"], gt["timestamp"], gt["z"])
+    err = lp["z"][air] - z_true[air]
+    rms, worst = float(np.sqrt(np.mean(err**2))), float(np.abs(err).max())
+
+    # the hold: from 10 s after the truth first reached 80 % of the take-off altitude, for 10 s
+    t_up = gt["timestamp"][np.argmax(gt["z"] < -0.8 * TAKEOFF_M)]
+    hold = (gt["timestamp"] >= t_up + 10e6) & (gt["timestamp"] <= t_up + 20e6)
+    hold_dev = float(np.abs(-gt["z"][hold] - TAKEOFF_M).max())
+
+    # EKF2's EV height: the only height source, fused at hilnav's σz²
+    on = (fl["timestamp"] >= t0 + 5e6) & (fl["timestamp"] <= t1)
+    evw = (ev["timestamp"] >= t0 + 5e6) & (ev["timestamp"] <= t1)
+    j = _match_observations(ev, vo)
+    m = evw & (j >= 0)
+    ratio = ev["observation_variance"][m] / vo["position_variance[2]"][j[m]]
+    print(f"\nPX4 SIH flight: airborne {air_s:.0f} s, truth up to {-gt['z'].min():.2f} m; PX4 z - truth z "
+          f"airborne rms {rms:.3f} m, max {worst:.3f} m; hold within {hold_dev:.2f} m of {TAKEOFF_M:.0f} m; "
+          f"EKF2 EV-height observation_variance median {np.median(ev['observation_variance'][m]):.4f} m², "
+          f"hilnav σz² median {np.median(vo['position_variance[2]'][j[m]]):.4f} m² (ratio median "
+          f"{np.median(ratio):.4f}); fused {ev['fused'][evw].mean():.1%}; test_ratio <= 1 in "
+          f"{np.mean(ev['test_ratio'][evw] <= 1.0):.1%}")
+    assert air_s > HOLD_S, air_s
+    assert -gt["z"].min() > 0.8 * TAKEOFF_M
+    assert rms <= 0.5 and worst <= 1.5, (rms, worst)
+    assert hold_dev <= 1.0, hold_dev
+    assert fl["cs_ev_hgt"][on].all() and not fl["cs_baro_hgt"][on].any() and not fl["cs_gps_hgt"][on].any()
+    assert m.sum() > 0.9 * evw.sum() > 0
+    assert np.median(ratio) == pytest.approx(1.0, abs=1e-3)
+    assert ev["fused"][evw].mean() > 0.98 and np.mean(ev["test_ratio"][evw] <= 1.0) >= 0.95
