@@ -38,8 +38,10 @@ REPLY_PEERS = 64
 #: (src/lib/timesync/Timesync.hpp CONVERGENCE_WINDOW, MAX_RTT_SAMPLE); at PX4's own 10 Hz that is
 #: 50 s or more, and every sample before it is stamped with its arrival time. At 50 Hz: 10 s
 PX4_TIMESYNC_HZ = 50.0
-#: the request is repeated this often until PX4 acknowledges it (a lost datagram, PX4 still booting)
+#: the request is repeated this often until PX4 acknowledges it (a lost datagram, PX4 still booting),
+#: at most this many times (a PX4 that never answers is not asked forever)
 PX4_TIMESYNC_RETRY_S = 1.0
+PX4_TIMESYNC_TRIES = 30
 #: TIMESYNC replies have a budget of their own per peer (twice the rate asked of PX4), outside the
 #: per-peer reply budget (REPLY_RATE_HZ would answer 20 of PX4's 50 requests a second); the link's
 #: budget still bounds them with every other reply
@@ -77,6 +79,7 @@ class Receiver:
         self.last_refusal = ""
         # (link url, PX4 sysid) -> when the TIMESYNC rate was last asked for (inf: acknowledged)
         self.timesync_asked: dict[tuple[str, int], float] = {}
+        self.timesync_tries: dict[tuple[str, int], int] = {}
 
     def _for_us(self, target_system: int, target_component: int) -> bool:
         c = self.comp
@@ -143,6 +146,13 @@ class Receiver:
         if len(self.timesync_asked) >= REPLY_PEERS and key not in self.timesync_asked:
             return
         if now_s - self.timesync_asked.get(key, -math.inf) < PX4_TIMESYNC_RETRY_S:
+            return
+        tries = self.timesync_tries.get(key, 0) + 1
+        self.timesync_tries[key] = tries
+        if tries > PX4_TIMESYNC_TRIES:
+            self.timesync_asked[key] = math.inf
+            log.warning("PX4 (system %d) did not answer %d requests for TIMESYNC at %g Hz: its timesync "
+                        "converges at its own rate", src[0], PX4_TIMESYNC_TRIES, PX4_TIMESYNC_HZ)
             return
         self.timesync_asked[key] = now_s
         self.comp.send(link, [encode.command_long(

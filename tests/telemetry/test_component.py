@@ -411,6 +411,12 @@ def test_px4_is_asked_for_fast_timesync_until_it_acknowledges(rig: Any, pick: An
     r.tick()
     r.send(px4_heartbeat())
     assert pick(r.tick(2.0), "COMMAND_LONG") == []  # acknowledged: done
+    silent = rig(cfg(profile="px4"), gcs=gcs_cls(1, 1))  # a PX4 that never answers: 30 tries, then no more
+    asked = 0
+    for _ in range(40):
+        silent.send(px4_heartbeat())
+        asked += len(pick(silent.tick(1.0), "COMMAND_LONG"))
+    assert asked == 30
     # with another profile, or another autopilot, nothing is asked
     for c, hb in ((cfg(profile="ardupilot"), px4_heartbeat()),
                   (cfg(profile="px4"), m.MAVLink_heartbeat_message(2, m.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 3, 3))):
