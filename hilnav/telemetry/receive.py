@@ -151,7 +151,7 @@ class Receiver:
         self.timesync_tries[key] = tries
         if tries > PX4_TIMESYNC_TRIES:
             self.timesync_asked[key] = math.inf
-            log.warning("PX4 (system %d) did not answer %d requests for TIMESYNC at %g Hz: its timesync "
+            log.warning("PX4 (system %d) accepted none of %d requests for TIMESYNC at %g Hz: its timesync "
                         "converges at its own rate", src[0], PX4_TIMESYNC_TRIES, PX4_TIMESYNC_HZ)
             return
         self.timesync_asked[key] = now_s
@@ -160,15 +160,15 @@ class Receiver:
             mavlink.MAVLINK_MSG_ID_TIMESYNC, round(1e6 / PX4_TIMESYNC_HZ))], now_s)
 
     def _on_command_ack(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
+        # only an acceptance ends the asking: COMMAND_ACK does not say which message a SET_MESSAGE_INTERVAL
+        # was about, and another request on the same link (--sim-truth's stream) may be refused (an
+        # acceptance of that one ends ours too: ours went out before it). A PX4 that refuses ours is
+        # asked PX4_TIMESYNC_TRIES times in all
         key = (link.url, src[0])
         if (int(msg.command) == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and key in self.timesync_asked
+                and int(msg.result) == mavlink.MAV_RESULT_ACCEPTED
                 and self._for_us(int(getattr(msg, "target_system", 0)), int(getattr(msg, "target_component", 0)))):
-            if int(msg.result) == mavlink.MAV_RESULT_ACCEPTED:
-                self.timesync_asked[key] = math.inf  # done for this PX4 on this link
-            else:  # refused (an old PX4): its own rate stands; not asked again
-                self.timesync_asked[key] = math.inf
-                log.warning("PX4 (system %d) refused TIMESYNC at %g Hz (result %d): its timesync converges at "
-                            "its own rate", src[0], PX4_TIMESYNC_HZ, int(msg.result))
+            self.timesync_asked[key] = math.inf  # done for this PX4 on this link
 
     def _check_identity(self, msg: Any) -> None:
         """A heartbeat with our ids that is not ours: someone else (in bench identity: an autopilot,

@@ -411,10 +411,13 @@ def test_px4_is_asked_for_fast_timesync_until_it_acknowledges(rig: Any, pick: An
     r.tick()
     r.send(px4_heartbeat())
     assert pick(r.tick(2.0), "COMMAND_LONG") == []  # acknowledged: done
-    silent = rig(cfg(profile="px4"), gcs=gcs_cls(1, 1))  # a PX4 that never answers: 30 tries, then no more
+    # a PX4 that never accepts (silent, or refusing: a refusal may be of another request, it ends nothing):
+    # 30 tries, then no more
+    silent = rig(cfg(profile="px4"), gcs=gcs_cls(1, 1))
     asked = 0
     for _ in range(40):
-        silent.send(px4_heartbeat())
+        silent.send(px4_heartbeat(), m.MAVLink_command_ack_message(
+            m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAV_RESULT_DENIED, 0, 0, SYS, COMP))
         asked += len(pick(silent.tick(1.0), "COMMAND_LONG"))
     assert asked == 30
     # with another profile, or another autopilot, nothing is asked
