@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.px4truth import Px4GroundTruth
 from sim.world import FloatArray, earth_radii_m
 
 #: the sender-to-rig clock offset is the smallest seen over this long (it follows a drifting clock)
@@ -134,6 +135,7 @@ class LiveTruth:
         self._t: deque[float] = deque(maxlen=BUFFER_LEN)
         self._s: deque[TruthSample] = deque(maxlen=BUFFER_LEN)
         self._offsets: deque[tuple[float, float]] = deque()  # (arrival, arrival - sender time)
+        self._px4 = Px4GroundTruth()
         self.kind: str | None = None  # the first message type accepted: the source from then on
         self.last_arrival_s = -math.inf
         #: accepted, rejected (implausible), out_of_order, other_kind (a second simulator), extrapolated
@@ -152,6 +154,19 @@ class LiveTruth:
             self.counts["other_kind"] += 1
             return False
         decode, timed = DECODERS[kind]
+        if kind == "HIL_STATE_QUATERNION":  # sim.px4truth: PX4 v1.16 sends time_usec 0 and no specific force
+            sender_us = int(msg.time_usec)
+            if sender_us:
+                t = self._sender_time(sender_us / 1e6, arrival_s)
+            else:
+                t = arrival_s if not self._t else max(arrival_s, self._t[-1] + MIN_SPACING_S)
+            f = self._px4.decode(msg, t)
+            s = None if f is None else _checked(f["lat_deg"], f["lon_deg"], f["alt_msl_m"], f["vel_ned_mps"],
+                                                f["specific_force_b_mps2"], f["omega_b_radps"], f["quat_nb"], f["t_s"])
+            if s is None:
+                self.counts["rejected"] += 1
+                return False
+            return self.add(s, arrival_s)
         if timed:
             t = self._sender_time(int(msg.time_usec) / 1e6, arrival_s)
         else:

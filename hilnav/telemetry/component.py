@@ -262,6 +262,10 @@ class MavlinkComponent:
             self.set_rate_hz(name, new[name])
         return changed
 
+    def clock_now(self) -> float:
+        """The service clock now (seconds): the clock of every sample time and of TIMESYNC's tc1."""
+        return self._clock()
+
     def output_period_s(self) -> float:
         """The grid of sample time the daemon takes its solutions on: it follows every rate change."""
         return self.schedule.output_period_s()

@@ -28,13 +28,27 @@ REPLY_RATE_HZ = 20.0
 REPLY_BURST = 60.0
 LIST_COST = 10
 #: replies per second and burst of one link, whatever the peers: a flood with a new source id in every
-#: packet (each a fresh bucket) is still bounded
-LINK_REPLY_RATE_HZ = 100.0
+#: packet (each a fresh bucket) is still bounded. 200: PX4's 50 TIMESYNC a second leave 150 for the rest
+LINK_REPLY_RATE_HZ = 200.0
 LINK_REPLY_BURST = 200.0
 #: peers whose buckets are kept (the least recently used goes first)
 REPLY_PEERS = 64
 #: a byte-stream link whose unparsed backlog exceeds this drops it (the budget was exhausted)
 MAX_STREAM_BACKLOG_BYTES = 4096
+#: with profile "px4": the TIMESYNC rate hilnav asks PX4 for. PX4 stamps an EV sample with the sender's
+#: time only once its offset filter has taken 500 replies with a round trip under 10 ms
+#: (src/lib/timesync/Timesync.hpp CONVERGENCE_WINDOW, MAX_RTT_SAMPLE); at PX4's own 10 Hz that is
+#: 50 s or more, and every sample before it is stamped with its arrival time. At 50 Hz: 10 s
+PX4_TIMESYNC_HZ = 50.0
+#: the request is repeated this often until PX4 acknowledges it (a lost datagram, PX4 still booting),
+#: at most this many times (a PX4 that never answers is not asked forever)
+PX4_TIMESYNC_RETRY_S = 1.0
+PX4_TIMESYNC_TRIES = 30
+#: TIMESYNC replies have a budget of their own per peer (twice the rate asked of PX4), outside the
+#: per-peer reply budget (REPLY_RATE_HZ would answer 20 of PX4's 50 requests a second); the link's
+#: budget still bounds them with every other reply
+TIMESYNC_REPLY_RATE_HZ = 2.0 * PX4_TIMESYNC_HZ
+TIMESYNC_REPLY_BURST = 2.0 * PX4_TIMESYNC_HZ
 
 
 class ReplyLimiter:
@@ -61,17 +75,24 @@ class Receiver:
     def __init__(self, comp: MavlinkComponent) -> None:
         self.comp = comp
         self.limiter = ReplyLimiter()
+        self.timesync_limiter = ReplyLimiter(TIMESYNC_REPLY_RATE_HZ, TIMESYNC_REPLY_BURST)
         self.link_limiter = ReplyLimiter(LINK_REPLY_RATE_HZ, LINK_REPLY_BURST)
         self.peers: dict[tuple[int, int], tuple[int, float]] = {}  # (sysid, compid) -> (MAV_TYPE, last heard)
         self.last_refusal = ""
+        # (link url, PX4 sysid) -> when the TIMESYNC rate was last asked for (inf: acknowledged)
+        self.timesync_asked: dict[tuple[str, int], float] = {}
+        self.timesync_tries: dict[tuple[str, int], int] = {}
 
     def _for_us(self, target_system: int, target_component: int) -> bool:
         c = self.comp
         return target_system in (0, c.system_id) and target_component in (0, c.component_id)
 
-    def _allowed(self, link: Link, src: tuple[int, int], now_s: float, n: int) -> bool:
-        """``n`` replies to ``src`` on ``link`` within both the peer's and the link's budget (else counted)."""
-        if self.limiter.take((link.url, src), now_s, n) and self.link_limiter.take(link.url, now_s, n):
+    def _allowed(self, link: Link, src: tuple[int, int], now_s: float, n: int,
+                 limiter: ReplyLimiter | None = None) -> bool:
+        """``n`` replies to ``src`` on ``link`` within both the peer's (in ``limiter``, by default the
+        common one) and the link's budget (else counted)."""
+        peer = self.limiter if limiter is None else limiter
+        if peer.take((link.url, src), now_s, n) and self.link_limiter.take(link.url, now_s, n):
             return True
         self.comp.counters["replies_limited"] += n
         return False
@@ -154,6 +175,40 @@ class Receiver:
     def _on_heartbeat(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
         if src in self.peers or len(self.peers) < 64:
             self.peers[src] = (int(msg.type), now_s)
+        if (self.comp.config.profile == "px4" and int(msg.autopilot) == mavlink.MAV_AUTOPILOT_PX4
+                and src[1] == mavlink.MAV_COMP_ID_AUTOPILOT1):
+            self._ask_px4_timesync(link, src, now_s)
+
+    def _ask_px4_timesync(self, link: Link, src: tuple[int, int], now_s: float) -> None:
+        """Ask PX4 for TIMESYNC at PX4_TIMESYNC_HZ (its heartbeat comes at 1 Hz: one try a second until it
+        acknowledges), so that its timesync converges in seconds, not minutes."""
+        key = (link.url, src[0])
+        if len(self.timesync_asked) >= REPLY_PEERS and key not in self.timesync_asked:
+            return
+        if now_s - self.timesync_asked.get(key, -math.inf) < PX4_TIMESYNC_RETRY_S:
+            return
+        tries = self.timesync_tries.get(key, 0) + 1
+        self.timesync_tries[key] = tries
+        if tries > PX4_TIMESYNC_TRIES:
+            self.timesync_asked[key] = math.inf
+            log.warning("PX4 (system %d) accepted none of %d requests for TIMESYNC at %g Hz: its timesync "
+                        "converges at its own rate", src[0], PX4_TIMESYNC_TRIES, PX4_TIMESYNC_HZ)
+            return
+        self.timesync_asked[key] = now_s
+        self.comp.send(link, [encode.command_long(
+            src[0], src[1], mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+            mavlink.MAVLINK_MSG_ID_TIMESYNC, round(1e6 / PX4_TIMESYNC_HZ))], now_s)
+
+    def _on_command_ack(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
+        # only an acceptance ends the asking: COMMAND_ACK does not say which message a SET_MESSAGE_INTERVAL
+        # was about, and another request on the same link (--sim-truth's stream) may be refused (an
+        # acceptance of that one ends ours too: ours went out before it). A PX4 that refuses ours is
+        # asked PX4_TIMESYNC_TRIES times in all
+        key = (link.url, src[0])
+        if (int(msg.command) == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and key in self.timesync_asked
+                and int(msg.result) == mavlink.MAV_RESULT_ACCEPTED
+                and self._for_us(int(getattr(msg, "target_system", 0)), int(getattr(msg, "target_component", 0)))):
+            self.timesync_asked[key] = math.inf  # done for this PX4 on this link
 
     def _check_identity(self, msg: Any) -> None:
         """A heartbeat with our ids that is not ours: someone else (in bench identity: an autopilot,
@@ -286,7 +341,13 @@ class Receiver:
 
     def _on_timesync(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
         if int(msg.tc1) == 0:  # a request; tc1 != 0 is someone's answer
-            self._reply(link, src, [encode.timesync_reply(int(msg.ts1), int(now_s * 1e9))], now_s)
+            # tc1 is the clock the streams' time_usec is on (the sample clock), read now: PX4 takes the
+            # offset as the mid-point of its round trip minus tc1, so a stale reading biases every
+            # synchronised EV time by its age
+            own_ns = int(self.comp.clock_now() * 1e9)
+            if self._allowed(link, src, now_s, 1, self.timesync_limiter):
+                self.comp.send(link, [encode.timesync_reply(int(msg.ts1), own_ns)], now_s)
+                link.flush_held()  # now, not after the rest of this poll's input: PX4 keeps replies under 10 ms
 
     def _on_mission_request_list(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
         # only the bench vehicle speaks for the vehicle's mission; beside an autopilot it is the autopilot's
@@ -303,5 +364,6 @@ class Receiver:
         "COMMAND_INT": _on_command,
         "REQUEST_DATA_STREAM": _on_request_data_stream,
         "TIMESYNC": _on_timesync,
+        "COMMAND_ACK": _on_command_ack,
         "MISSION_REQUEST_LIST": _on_mission_request_list,
     }

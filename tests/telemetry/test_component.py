@@ -388,3 +388,96 @@ def test_bench_identity_beside_an_autopilot_is_reported(rig: Any, gcs_cls: Any) 
     onboard.transport.inbox.append(autopilot.pack(m.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3)))
     onboard.tick()
     assert onboard.comp.counters["identity_conflicts"] == 0  # beside an autopilot is where onboard belongs
+
+
+# --- PX4 time synchronisation --------------------------------------------------------------------------
+
+
+def px4_heartbeat() -> Any:
+    return m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, 0, 0, m.MAV_STATE_STANDBY, 3)
+
+
+def test_px4_is_asked_for_fast_timesync_until_it_acknowledges(rig: Any, pick: Any, gcs_cls: Any) -> None:
+    r = rig(cfg(profile="px4"), gcs=gcs_cls(1, 1))  # PX4: system 1, autopilot component 1
+    r.send(px4_heartbeat())
+    (req,) = pick(r.tick(), "COMMAND_LONG")
+    assert (req.target_system, req.target_component, req.command) == (1, 1, m.MAV_CMD_SET_MESSAGE_INTERVAL)
+    assert (req.param1, req.param2) == (m.MAVLINK_MSG_ID_TIMESYNC, 20_000)  # 50 Hz
+    r.send(px4_heartbeat())  # within a second: not asked again
+    assert pick(r.tick(0.5), "COMMAND_LONG") == []
+    r.send(px4_heartbeat())  # no answer after a second (a lost datagram): asked again
+    assert len(pick(r.tick(0.6), "COMMAND_LONG")) == 1
+    r.send(m.MAVLink_command_ack_message(m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAV_RESULT_ACCEPTED, 0, 0, SYS, COMP))
+    r.tick()
+    r.send(px4_heartbeat())
+    assert pick(r.tick(2.0), "COMMAND_LONG") == []  # acknowledged: done
+    # a PX4 that never accepts (silent, or refusing: a refusal may be of another request, it ends nothing):
+    # 30 tries, then no more
+    silent = rig(cfg(profile="px4"), gcs=gcs_cls(1, 1))
+    asked = 0
+    for _ in range(40):
+        silent.send(px4_heartbeat(), m.MAVLink_command_ack_message(
+            m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAV_RESULT_DENIED, 0, 0, SYS, COMP))
+        asked += len(pick(silent.tick(1.0), "COMMAND_LONG"))
+    assert asked == 30
+    # with another profile, or another autopilot, nothing is asked
+    for c, hb in ((cfg(profile="ardupilot"), px4_heartbeat()),
+                  (cfg(profile="px4"), m.MAVLink_heartbeat_message(2, m.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 3, 3))):
+        o = rig(c, gcs=gcs_cls(1, 1))
+        o.send(hb)
+        assert pick(o.tick(), "COMMAND_LONG") == []
+
+
+def test_timesync_reply_leaves_before_the_rest_of_the_poll(rig: Any, gcs_cls: Any) -> None:
+    """PX4 uses only round trips under 10 ms (Timesync.hpp MAX_RTT_SAMPLE): the reply is written at once,
+    not held in the tick's batch behind the handling of everything else read in the same poll."""
+    r = rig(cfg(profile="px4"), gcs=gcs_cls(1, 1), datagram=True)
+    r.send(m.MAVLink_timesync_message(0, 123456789), m.MAVLink_param_request_list_message(SYS, COMP))
+    r.now_s += 0.01
+    writes: list[int] = []
+    tr = r.transport
+    tr.write = lambda buf: writes.append(len(r.gcs.parse([buf]))) or True  # type: ignore[method-assign]
+    r.comp.tick(r.now_s)
+    assert len(writes) >= 2 and writes[0] == 1  # the TIMESYNC reply went alone, first
+
+
+def test_px4_timesync_at_50_hz_is_answered_in_full(rig: Any, pick: Any, gcs_cls: Any) -> None:
+    """PX4 asked for 50 Hz gets 50 replies a second, beside a parameter list (outside the 20/s reply budget)."""
+    r = rig(cfg(profile="px4"), gcs=gcs_cls(1, 1))
+    replies = 0
+    for i in range(500):  # 10 s at 50 Hz
+        r.send(m.MAVLink_timesync_message(0, 1000 + i))
+        if i % 50 == 0:
+            r.send(m.MAVLink_param_request_list_message(SYS, COMP))
+        replies += len(pick(r.tick(0.02), "TIMESYNC"))
+    assert replies == 500 and r.comp.counters["replies_limited"] == 0
+    n = 0
+    # a flood of requests is still bounded: a burst of 100, then 100 a second per peer (40 a poll: within
+    # the input budget's shared 48 a poll, so that every request is parsed and the reply budget decides)
+    for i in range(300):
+        r.send(m.MAVLink_timesync_message(0, 5000 + i))
+        if i % 40 == 39 or i == 299:
+            n += len(pick(r.tick(0.001), "TIMESYNC"))
+    assert n == pytest.approx(100, abs=2) and r.comp.counters["replies_limited"] == 300 - n
+
+
+def test_a_busy_autopilot_link_is_read_in_full(rig: Any) -> None:
+    """PX4's onboard link carries about 425 messages a second (385 of its streams + TIMESYNC at 50 Hz):
+    every one is handled, none dropped for the input budget; a flood beyond the budget still is."""
+    from tests.telemetry.conftest import Gcs
+
+    r = rig(cfg(profile="px4"), datagram=True)
+    px4 = Gcs(1, 1)
+    att = px4.pack(m.MAVLink_attitude_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    for _ in range(500):  # 10 s, ticks of 20 ms with 10 datagrams each: 500 messages a second
+        r.transport.inbox.extend([att] * 10)
+        r.tick(0.02)
+    assert r.comp.counters["received"] == 5000 and r.comp.counters["input_dropped"] == 0
+    # 3 s at 6400 a second in polls of 10 ms (64 datagrams each: more than the 48 of the shared pool a poll,
+    # 14 400 over the 300 polls): the burst (2000) and 2000 a second pass, the rest not
+    for _ in range(300):
+        r.transport.inbox.extend([att] * 64)
+        r.tick(0.01)
+    flood = r.comp.counters["received"] - 5000
+    assert flood == pytest.approx(2000 + 3 * 2000, abs=100)
+    assert r.comp.counters["input_dropped"] == 19200 - flood
