@@ -21,7 +21,8 @@ from typing import Any, Literal
 
 from hilnav.configload import ConfigError, dumps_toml, from_mapping, read_toml, to_mapping
 from hilnav.nav.config import NavConfig
-from hilnav.telemetry.config import MavlinkConfig, parse_host_port, parse_link_url
+from hilnav.nav.design import resolve_gains
+from hilnav.telemetry.config import MavlinkConfig, parse_host_port, parse_link_url, redact_secrets
 from hilnav.telemetry.state import state_dir_from
 from sim.errmodels import BoardBaroErrors, BoardGpsErrors, BoardImuErrors
 from sim.faults import BaroFaults, GpsFaults, I2cFaults, MpuFaults
@@ -189,8 +190,6 @@ def _resolved(cfg: HilnavConfig, source: str) -> HilnavConfig:
     """Design the gains of ``[nav] gain_source = "noise"`` (an unstable design is a ConfigError)."""
     if cfg.nav.gain_source != "noise":
         return cfg
-    from hilnav.calib.design import resolve_gains
-
     try:
         return replace(cfg, nav=resolve_gains(cfg.nav))
     except ValueError as exc:
@@ -321,8 +320,6 @@ def apply_reload(old: HilnavConfig, new: HilnavConfig, component: Any) -> Hilnav
 
 def dump(cfg: HilnavConfig) -> str:
     """The whole config as TOML (every key with its value, secrets redacted): ``hilnav run --print-config``."""
-    from hilnav.telemetry.config import redact_secrets
-
     data = to_mapping(cfg)
     data["mavlink"] = redact_secrets(data["mavlink"])
     return dumps_toml(data)

@@ -22,7 +22,7 @@ What a log shows of each sensor, and how it is read here:
 * **GPS vertical velocity**: the same smooth-fit residual of the receiver's VZ series.
 
 Gains are then designed from the identified model with the existing design code
-(:func:`hilnav.calib.design.design_gains`), at the log's own baro rate; each mode's outage set
+(:func:`hilnav.nav.design.design_gains`), at the log's own baro rate; each mode's outage set
 follows from them by its Dmax rule.
 """
 
@@ -37,9 +37,9 @@ import numpy as np
 
 from hilnav.calib.barobias import BaroBias, difference_runs, fit_baro_bias
 from hilnav.calib.biaswalk import BiasWalk, fit_bias_walk, residual_blocks, vertical_specific_force
-from hilnav.calib.design import design_gains
-from hilnav.calib.model import NOISE_KEYS, NoiseModel
 from hilnav.nav.config import NavConfig
+from hilnav.nav.design import design_gains
+from hilnav.nav.noise import NOISE_KEYS, NoiseModel
 from hilnav.replay.logdata import LogData, median_rate_hz
 from hilnav.samples import BaroSample, GpsFix, ImuSample
 
@@ -271,7 +271,7 @@ def _baro_bias(a: dict[str, np.ndarray], level_m: float) -> BaroBias:
 
 def apply_noise(nav: NavConfig, found: LogNoise) -> NavConfig:
     """``nav`` with the identified noise keys (those found; the rest kept) and its GPS-valid gains
-    C1, C2, C3 designed from them (:func:`hilnav.calib.design.design_gains`); the outage (KF) set is
+    C1, C2, C3 designed from them (:func:`hilnav.nav.design.design_gains`); the outage (KF) set is
     left to the Dmax rule of whichever mode runs (c1_kf = c2_kf = 0), so one result serves every mode.
     Raises ValueError when the designed set is unstable for ``nav``'s mode (NavConfig's check)."""
     changes: dict[str, Any] = {}

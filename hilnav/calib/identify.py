@@ -10,7 +10,7 @@ capture from the drivers or the simulator) this measures, with confidence interv
 * the GPS altitude and vertical velocity: white noise per fix (for white noise AVAR(τ₀) = σ², and the
   first Allan point is blind to the receiver's slow wander).
 
-The result maps onto the ``[nav]`` noise keys (:class:`~hilnav.calib.model.NoiseModel`). Keys that a
+The result maps onto the ``[nav]`` noise keys (:class:`~hilnav.nav.noise.NoiseModel`). Keys that a
 static recording cannot measure are kept from a base model and listed as such: the accelerometer's
 turn-on bias σ (one recording is one draw of a random constant), a bias random walk or a baro bias
 the curve does not resolve.
@@ -42,8 +42,8 @@ from hilnav.calib.allan import (
     white_noise_readout,
     white_sigma_from_curve,
 )
-from hilnav.calib.model import NOISE_KEYS, NoiseModel
 from hilnav.configload import dumps_toml
+from hilnav.nav.noise import NOISE_KEYS, NoiseModel
 from hilnav.samples import BaroSample, GpsFix, ImuSample
 
 #: shortest recordings that give a usable estimate (the Allan deviation needs many averaging windows)

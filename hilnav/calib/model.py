@@ -1,93 +1,23 @@
-"""The noise model of the vertical channel: exactly the noise keys of the ``[nav]`` table (NavConfig).
-
-``hilnav calibrate`` writes it, ``hilnav gains --from-noise`` and :func:`hilnav.calib.design.design_gains`
-read it. The defaults are NavConfig's (Table 1 of the paper, SPEC §7), taken from NavConfig itself so
-that the two can never disagree.
-"""
+"""The noise model's file side: read the ``[nav]`` noise keys of a TOML file (a service config or
+``hilnav calibrate`` output) as a :class:`~hilnav.nav.noise.NoiseModel`, and design from such a file."""
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hilnav.configload import ConfigError, from_mapping, read_toml, to_mapping
+from hilnav.configload import ConfigError, from_mapping, read_toml
 from hilnav.nav.config import NavConfig
-
-_NAV = NavConfig()
-
-#: the NavConfig fields that describe the sensors (not the filter); NoiseModel has exactly these
-NOISE_KEYS: tuple[str, ...] = (
-    "accel_noise_mps2",
-    "accel_rate_hz",
-    "accel_bias_sigma_mps2",
-    "accel_bias_rw_mps2_sqrt_s",
-    "baro_noise_m",
-    "baro_bias_sigma_m",
-    "baro_bias_tau_s",
-    "gps_alt_noise_m",
-    "gps_vel_noise_mps",
-)
+from hilnav.nav.design import DEFAULT_BARO_RATE_HZ, DEFAULT_BIAS_HORIZON_S, GainDesign, design_gains
+from hilnav.nav.noise import NOISE_KEYS, NoiseModel
 
 
-@dataclass(frozen=True, slots=True)
-class NoiseModel:
-    """Stochastic models of the three sensors (SPEC §3, §6, §7), in the units of NavConfig.
-
-    accel_noise_mps2           white accelerometer noise, 1σ per sample at ``accel_rate_hz``
-                               (velocity random walk N = accel_noise_mps2 / sqrt(accel_rate_hz))
-    accel_bias_sigma_mps2      1σ of the vertical accelerometer bias (random constant / in-run wander)
-    accel_bias_rw_mps2_sqrt_s  random walk of that bias (Allan "rate random walk" K, PSD sqrt)
-    baro_noise_m               white baro altitude noise, 1σ per sample
-    baro_bias_sigma_m, baro_bias_tau_s   the baro's first-order Gauss–Markov bias (SPEC §3, eq. 1)
-    gps_alt_noise_m, gps_vel_noise_mps   white GPS altitude and vertical-velocity noise, 1σ per fix
-    """
-
-    accel_noise_mps2: float = _NAV.accel_noise_mps2
-    accel_rate_hz: float = _NAV.accel_rate_hz
-    accel_bias_sigma_mps2: float = _NAV.accel_bias_sigma_mps2
-    accel_bias_rw_mps2_sqrt_s: float = _NAV.accel_bias_rw_mps2_sqrt_s
-    baro_noise_m: float = _NAV.baro_noise_m
-    baro_bias_sigma_m: float = _NAV.baro_bias_sigma_m
-    baro_bias_tau_s: float = _NAV.baro_bias_tau_s
-    gps_alt_noise_m: float = _NAV.gps_alt_noise_m
-    gps_vel_noise_mps: float = _NAV.gps_vel_noise_mps
-
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"noise model: {f.name} must be a finite number >= 0, got {value!r}")
-        for name in ("accel_rate_hz", "baro_noise_m", "baro_bias_tau_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"noise model: {name} must be > 0, got {getattr(self, name)!r}")
-
-    @property
-    def accel_vrw_mps_sqrt_s(self) -> float:
-        """Velocity random walk (white-noise PSD sqrt, m/s/√s) of the per-sample sigma."""
-        return self.accel_noise_mps2 / math.sqrt(self.accel_rate_hz)
-
-    @classmethod
-    def from_nav(cls, cfg: NavConfig) -> NoiseModel:
-        return cls(**{k: getattr(cfg, k) for k in NOISE_KEYS})
-
-    def apply_to(self, cfg: NavConfig) -> NavConfig:
-        """``cfg`` with its noise keys replaced by this model's (validated like a new config)."""
-        return cfg.with_(**self.nav_table())
-
-    def nav_table(self) -> dict[str, float]:
-        """The ``[nav]`` keys of this model, ready for :func:`hilnav.configload.dumps_toml`."""
-        return dict(to_mapping(self))
-
-    @classmethod
-    def from_mapping(cls, data: Mapping[str, Any], source: str = "<noise>") -> NoiseModel:
-        """From a ``[nav]``-shaped mapping. Every key is checked as a NavConfig key (so a typo is named);
-        keys that are not noise keys (gains, gates...) are allowed and ignored here."""
-        nav = from_mapping(NavConfig, data, source, prefix="nav")
-        return cls.from_nav(nav)
+def noise_from_mapping(data: Mapping[str, Any], source: str = "<noise>") -> NoiseModel:
+    """From a ``[nav]``-shaped mapping. Every key is checked as a NavConfig key (so a typo is named);
+    keys that are not noise keys (gains, gates...) are allowed and ignored here."""
+    nav = from_mapping(NavConfig, data, source, prefix="nav")
+    return NoiseModel.from_nav(nav)
 
 
 def load_noise(path: str | Path) -> NoiseModel:
@@ -100,7 +30,7 @@ def load_noise(path: str | Path) -> NoiseModel:
     nav = data.get("nav")
     if not isinstance(nav, Mapping):
         raise ConfigError("nav", str(path), "no [nav] table with the noise keys; write one with 'hilnav calibrate'")
-    model = NoiseModel.from_mapping(nav, str(path))  # a typo is refused here, by name
+    model = noise_from_mapping(nav, str(path))  # a typo is refused here, by name
     if not any(k in nav for k in NOISE_KEYS):
         raise ConfigError(
             "nav", str(path), "the [nav] table has none of the noise keys " + ", ".join(NOISE_KEYS)
@@ -108,4 +38,11 @@ def load_noise(path: str | Path) -> NoiseModel:
     return model
 
 
-__all__ = ["NOISE_KEYS", "NoiseModel", "load_noise"]
+def design_from_file(path: str | Path, dmax_m: float = 2.0, baro_rate_hz: float = DEFAULT_BARO_RATE_HZ,
+                     bias_horizon_s: float = DEFAULT_BIAS_HORIZON_S) -> GainDesign:
+    """:func:`~hilnav.nav.design.design_gains` of the noise model in a TOML file's ``[nav]`` table
+    (``hilnav calibrate`` output or a service config); a missing file or bad key is a ConfigError naming it."""
+    return design_gains(load_noise(path), dmax_m, baro_rate_hz, bias_horizon_s)
+
+
+__all__ = ["design_from_file", "load_noise", "noise_from_mapping"]

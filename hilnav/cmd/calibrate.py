@@ -158,7 +158,8 @@ def capture_live(minutes: float, config_path: str | None, sim_devices: bool, spe
 
 
 def _base_noise(path: str | None) -> Any:
-    from hilnav.calib.model import NoiseModel, load_noise
+    from hilnav.calib.model import load_noise
+    from hilnav.nav.noise import NoiseModel
 
     return NoiseModel() if path is None else load_noise(path)
 
@@ -169,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
     except ImportError as exc:  # allantools is the 'calibrate' extra
         print(f"hilnav calibrate: {exc}; install the extra: pip install 'hilnav[calibrate]'", file=sys.stderr)
         return 2
-    from hilnav.calib.design import design_gains, nav_gain_table
+    from hilnav.nav.design import design_gains, nav_gain_table
 
     if not 0 < args.confidence < 1:
         print("hilnav calibrate: --confidence must be within (0, 1), e.g. 0.95", file=sys.stderr)

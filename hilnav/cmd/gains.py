@@ -115,10 +115,11 @@ def run(args: argparse.Namespace) -> int:
 
     extra: dict[str, Any] = {}
     if args.from_noise:
-        from hilnav.calib.design import as_json, design_from_file
-        from hilnav.calib.design import describe as describe_design
+        from hilnav.calib.model import design_from_file
         from hilnav.configload import from_mapping, read_toml
         from hilnav.nav.config import NavConfig
+        from hilnav.nav.design import as_json
+        from hilnav.nav.design import describe as describe_design
 
         if args.baro_rate is not None:
             rate = args.baro_rate

@@ -85,7 +85,7 @@ def load_nav_config(path: str | None) -> NavConfig:
     if "nav" not in data:
         print(f"hilnav replay: {path} has no [nav] table: estimator defaults", file=sys.stderr)
     cfg = from_mapping(NavConfig, nav, path, prefix="nav")
-    from hilnav.calib.design import resolve_gains
+    from hilnav.nav.design import resolve_gains
 
     try:
         resolve_gains(cfg)  # gain_source = "noise": designed from the file's noise keys (checked here)

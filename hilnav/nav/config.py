@@ -3,7 +3,7 @@
 Every field has a default. The defaults are a real board of this project's hardware class (an
 InvenSense IMU logged at 50 Hz on a vibrating multirotor, an MS5611 at 10 Hz, a consumer GPS at 5 Hz):
 the noise measured on the flight corpus (``hilnav evaluate``'s ``--noise auto`` identification, median
-over the logs; docs/replay.md) and the gains designed from it (hilnav.calib.design.design_gains; a test
+over the logs; docs/replay.md) and the gains designed from it (hilnav.nav.design.design_gains; a test
 checks the numbers below against the design). The paper's *simulation* (Table 1 noise, its gain set,
 the literal loop) is the ``paper`` preset (hilnav.presets.PAPER), which the Monte Carlo study uses.
 For your own board, ``hilnav calibrate`` measures the noise and ``hilnav gains --from-noise`` designs.
@@ -30,8 +30,9 @@ class NavConfig:
     mode: Mode = "kalman"
     # --- gains while GPS is valid: designed from the noise below (the paper's set: the paper preset) ---
     # gain_source "manual": c1..c3 below; "tau": triple pole at tau_s (eq. 5); "noise": the steady-state
-    # Kalman gains of the noise model below, designed where the config is assembled (hilnav.calib.design
-    # .resolve_gains: the service's config loader, the study, replay) with the Dmax rule for the outage set
+    # Kalman gains of the noise model below, designed where the config is assembled (hilnav.nav.design
+    # .resolve_gains, beside this module: the service's config loader, the study, replay) with the Dmax rule
+    # for the outage set
     gain_source: Literal["manual", "tau", "noise"] = "manual"
     tau_s: float = 100.0
     c1: float = 0.9344
@@ -217,7 +218,7 @@ class NavConfig:
             return gains_from_tau(self.tau_s)
         if self.gain_source == "noise":
             raise ValueError("gain_source = 'noise' is designed from the noise keys where the config is "
-                             "assembled (hilnav.calib.design.resolve_gains); this config was not resolved")
+                             "assembled (hilnav.nav.design.resolve_gains); this config was not resolved")
         return Gains(self.c1, self.c2, self.c3)
 
     @property

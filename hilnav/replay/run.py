@@ -37,6 +37,7 @@ import numpy as np
 from hilnav.errstats import error_stats
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
+from hilnav.nav.design import resolve_gains
 from hilnav.nav.estimator import fault_summary
 from hilnav.replay.logdata import LogData, Sample
 from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
@@ -144,8 +145,6 @@ def mode_config(nav: NavConfig, mode: str) -> NavConfig:
     """``nav`` in ``mode``, ready to run: with gains designed from the noise model (``gain_source =
     "noise"``), designed for that mode's own law (the outage set of one law is not the other's: sinh's
     set floored at tanh's ``adaptive_min_ratio`` is unstable). ValueError names a refused gain set."""
-    from hilnav.calib.design import resolve_gains
-
     return resolve_gains(nav.with_(mode=mode))
 
 

@@ -36,8 +36,8 @@ from typing import Any
 
 from hilnav.calib.barobias import pooled_baro_bias
 from hilnav.calib.fromlog import LogNoise, apply_noise, identify_log
-from hilnav.calib.model import NOISE_KEYS
 from hilnav.nav.config import NavConfig
+from hilnav.nav.noise import NOISE_KEYS
 from hilnav.replay.evaluate import Configure, EvalSettings, LogResult, evaluate_log, summary, with_mode
 from hilnav.replay.logdata import LogData
 

@@ -40,6 +40,7 @@ import numpy as np
 
 from hilnav.configload import ConfigError, dumps_toml, from_mapping, read_toml, to_mapping
 from hilnav.nav.config import NavConfig
+from hilnav.nav.design import resolve_gains
 from hilnav.presets import PAPER
 from hilnav.study.draws import SensorErrors
 from hilnav.study.strata import SAMPLINGS
@@ -225,9 +226,7 @@ def _default_rows() -> tuple[Row, ...]:
 
 def _resolve(cfg: NavConfig, baro_hz: float) -> NavConfig:
     """A row's config ready to run: gains designed from its noise keys at the scenario's baro rate when it
-    asks for gain_source = "noise" (hilnav.calib), unchanged otherwise."""
-    from hilnav.calib.design import resolve_gains
-
+    asks for gain_source = "noise" (hilnav.nav.design), unchanged otherwise."""
     return resolve_gains(cfg, baro_hz)
 
 

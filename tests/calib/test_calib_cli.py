@@ -8,13 +8,14 @@ import tomllib
 import numpy as np
 import pytest
 
-from hilnav.calib.design import design_gains, designed_nav
 from hilnav.calib.identify import identify_static
-from hilnav.calib.model import NoiseModel, load_noise
+from hilnav.calib.model import load_noise
 from hilnav.cli import main
 from hilnav.cmd.calibrate import capture_sim_static
 from hilnav.configload import EX_CONFIG, from_mapping
 from hilnav.nav.config import NavConfig
+from hilnav.nav.design import design_gains, designed_nav
+from hilnav.nav.noise import NoiseModel
 from hilnav.replay.record import Recorder
 from hilnav.study.runner import run_study
 from hilnav.study.scenario import Row, Scenario

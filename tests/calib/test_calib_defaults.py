@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import pytest
 
-from hilnav.calib.design import design_gains
-from hilnav.calib.model import NoiseModel
 from hilnav.nav import NavConfig
 from hilnav.nav.config import MODES
+from hilnav.nav.design import design_gains
+from hilnav.nav.noise import NoiseModel
 from hilnav.presets import PAPER, get, nav_for
 
 

@@ -1,4 +1,4 @@
-"""Gain design from the noise model (hilnav.calib.design): closed forms, oracle, stability, round trips."""
+"""Gain design from the noise model (hilnav.nav.design): closed forms, oracle, stability, round trips."""
 
 from __future__ import annotations
 
@@ -11,10 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hilnav.calib.design import (
+from hilnav.calib.model import design_from_file, load_noise
+from hilnav.configload import ConfigError, dumps_toml, from_mapping, read_toml
+from hilnav.nav.config import NavConfig
+from hilnav.nav.design import (
     as_json,
     describe,
-    design_from_file,
     design_gains,
     designed_nav,
     discretize,
@@ -24,11 +26,9 @@ from hilnav.calib.design import (
     nav_gain_table,
     steady_state_kalman,
 )
-from hilnav.calib.model import NOISE_KEYS, NoiseModel, load_noise
-from hilnav.configload import ConfigError, dumps_toml, from_mapping, read_toml
-from hilnav.nav.config import NavConfig
 from hilnav.nav.gains import PAPER_SIM, Gains, check_stability, kf_gains, routh_hurwitz
 from hilnav.nav.gravity import C0_PER_S2
+from hilnav.nav.noise import NOISE_KEYS, NoiseModel
 
 
 def table1(**changes: float) -> NoiseModel:

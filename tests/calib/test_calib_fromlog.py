@@ -53,8 +53,8 @@ def test_nav_from_log_designs_gains_from_the_identified_noise() -> None:
     assert nav.accel_rate_hz == pytest.approx(50.0)
     assert nav.baro_noise_m == pytest.approx(info["baro_noise_m"])
     # the same noise through the design code directly gives the same gains
-    from hilnav.calib.design import design_gains
-    from hilnav.calib.model import NoiseModel
+    from hilnav.nav.design import design_gains
+    from hilnav.nav.noise import NoiseModel
 
     g = design_gains(NoiseModel.from_nav(nav), nav.dmax_m, nav.baro_rate_hz).gains
     assert (nav.c1, nav.c2, nav.c3) == pytest.approx((g.c1, g.c2, g.c3))

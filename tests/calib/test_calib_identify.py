@@ -28,10 +28,10 @@ from hilnav.calib.allan import (
     white_noise_readout,
 )
 from hilnav.calib.identify import identify_baro, identify_gps, identify_imu, identify_static
-from hilnav.calib.model import NoiseModel
 from hilnav.cmd.calibrate import capture_sim_static
 from hilnav.configload import from_mapping
 from hilnav.nav.config import NavConfig
+from hilnav.nav.noise import NoiseModel
 from hilnav.samples import BaroSample, ImuSample
 from sim.errmodels import BaroErrorModel, BaroErrors, GpsErrorModel, GpsErrors, ImuErrorModel, ImuErrors
 from sim.world import TruthWorld

@@ -1,7 +1,7 @@
 """Gains of the third-order damping loop designed from the sensors' noise model (issue 8).
 
 The paper takes C1, C2, C3 to be "the steady-state Kalman gains" of the vertical channel (its
-reference Brown & Hwang). This module computes them for a :class:`~hilnav.calib.model.NoiseModel`:
+reference Brown & Hwang). This module computes them for a :class:`~hilnav.nav.noise.NoiseModel`:
 
 Design model (SPEC §4/§6, up-positive), states x = [h, v, b]::
 
@@ -38,12 +38,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from hilnav.calib.model import NoiseModel, load_noise
 from hilnav.nav.config import NavConfig
 from hilnav.nav.gains import (
     PAPER_SIM,
@@ -54,6 +52,7 @@ from hilnav.nav.gains import (
     routh_hurwitz,
 )
 from hilnav.nav.gravity import C0_PER_S2
+from hilnav.nav.noise import NoiseModel
 
 #: default baro rate of the design (SPEC §7 [A]: 10 Hz; the MS5611 at OSR 4096 gives ~50 Hz max)
 DEFAULT_BARO_RATE_HZ = 10.0
@@ -356,13 +355,6 @@ def design_gains(noise: NoiseModel, dmax_m: float = 2.0, baro_rate_hz: float = D
     )
 
 
-def design_from_file(path: str | Path, dmax_m: float = 2.0, baro_rate_hz: float = DEFAULT_BARO_RATE_HZ,
-                     bias_horizon_s: float = DEFAULT_BIAS_HORIZON_S) -> GainDesign:
-    """:func:`design_gains` of the noise model in a TOML file's ``[nav]`` table (``hilnav calibrate``
-    output or a service config); a missing file or bad key is a ConfigError naming it."""
-    return design_gains(load_noise(path), dmax_m, baro_rate_hz, bias_horizon_s)
-
-
 # ---------------------------------------------------------------------------------------- use and output
 def nav_gain_table(design: GainDesign, law: str) -> dict[str, Any]:
     """The ``[nav]`` gain keys that make the service run the paper's structure with these gains."""
@@ -486,12 +478,12 @@ __all__ = [
     "LoopPerformance",
     "as_json",
     "describe",
-    "design_from_file",
     "design_gains",
     "designed_nav",
     "discretize",
     "gains_from_kalman",
     "loop_steady_state",
     "nav_gain_table",
+    "resolve_gains",
     "steady_state_kalman",
 ]
