@@ -10,16 +10,16 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, ClassVar
+from collections.abc import Callable, Iterable
+from typing import Any, ClassVar, Protocol
 
 from hilnav.telemetry import encode
+from hilnav.telemetry.budget import InputBudget
+from hilnav.telemetry.config import MavlinkConfig
 from hilnav.telemetry.links import Link
 from hilnav.telemetry.mav import mavlink
-from hilnav.telemetry.streams import STREAM_BY_MSG_ID
-
-if TYPE_CHECKING:
-    from hilnav.telemetry.component import MavlinkComponent
+from hilnav.telemetry.params import ParamStore
+from hilnav.telemetry.streams import STREAM_BY_MSG_ID, StreamSchedule
 
 log = logging.getLogger("hilnav.telemetry")
 
@@ -55,10 +55,33 @@ class ReplyLimiter:
         return ok
 
 
+class Component(Protocol):
+    """What the handlers use of the component they act for (hilnav.telemetry.component.MavlinkComponent):
+    its identity, parameters, stream schedule, counters and links."""
+
+    config: MavlinkConfig
+    counters: dict[str, int]
+    system_id: int
+    component_id: int
+    bench: bool
+    schedule: StreamSchedule
+    params: ParamStore
+    input_budget: InputBudget
+
+    def make_durable(self, link: Link, now_s: float) -> bool: ...
+    def rate_hz(self, stream: str) -> float: ...
+    def set_rate_hz(self, stream: str, hz: float) -> None: ...
+    def param_value(self, index: int) -> Any: ...
+    def autopilot_version(self) -> Any: ...
+    def send(self, link: Link, msgs: Iterable[Any], now_s: float) -> None: ...
+    def broadcast(self, msgs: Iterable[Any], now_s: float) -> None: ...
+    def guarded(self, default: Any, fn: Callable[..., Any], *args: Any) -> Any: ...
+
+
 class Receiver:
     """The handlers of received messages, on behalf of ``comp`` (its params, schedule, links, counters)."""
 
-    def __init__(self, comp: MavlinkComponent) -> None:
+    def __init__(self, comp: Component) -> None:
         self.comp = comp
         self.limiter = ReplyLimiter()
         self.link_limiter = ReplyLimiter(LINK_REPLY_RATE_HZ, LINK_REPLY_BURST)
