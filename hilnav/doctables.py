@@ -83,10 +83,6 @@ def _f(x: float, digits: int = 3) -> str:
     return f"{x:.{digits}f}"
 
 
-def _pct(x: float) -> str:
-    return f"{x:+.1f} %"
-
-
 def _m(x: float, digits: int) -> str:
     """A number with a true minus sign, as the docs' prose writes it."""
     return f"{x:.{digits}f}".replace("-", "−")

@@ -170,10 +170,6 @@ class SimBus:
         except KeyError:
             raise KeyError(f"no device at {address:#04x} on sim bus {self.bus_number}") from None
 
-    def device_at(self, address: int) -> I2cDevice | None:
-        slot = self._slots.get(address)
-        return slot.device if slot else None
-
     def injected_all(self) -> dict[int, Counter[str]]:
         """The bus faults injected so far, per attached address."""
         return {a: s.injected for a, s in sorted(self._slots.items())}

@@ -98,11 +98,6 @@ class PublishGate:
         return self.state in _PUBLISHING
 
     @property
-    def withheld_reason(self) -> str:
-        """Why no solution goes out, or why the one that does is degraded; "" when all is well."""
-        return self.reason
-
-    @property
     def judging(self) -> bool:
         """True while the aiding must be judged (a verdict is wanted)."""
         return self.state in (GateState.GAP_HOLD, GateState.PROBATION, GateState.RECOVERING)
