@@ -22,6 +22,7 @@ import time
 from collections.abc import Callable, Sequence
 
 from drivers.i2c import BusDevice, DeviceError, I2CDevice, SMBusLike, be_u16
+from hilnav.atmosphere import G0_MPS2
 from hilnav.samples import ImuSample
 
 # --- registers (RM section 3, register map) --------------------------------------------------------
@@ -76,7 +77,6 @@ CLOCK_WAIT_S = 0.005
 #: gyro start-up 30 ms typ (PS 6.1), Linux waits 60 ms; accel 20 ms
 SENSOR_STARTUP_S = 0.060
 
-G0_MPS2 = 9.80665
 
 #: AFS_SEL -> (range in g, LSB per g) (RM 4.17)
 ACCEL_RANGES: dict[int, tuple[int, float]] = {
@@ -525,11 +525,6 @@ class MPU6050(BusDevice):
         if self._last_temp is not None and now - self._last_temp[0] < 1.0:
             temps.insert(0, self._last_temp[1])
         return all(abs(b - a) < 400 for a, b in itertools.pairwise(temps))
-
-    def read_snapshot(self) -> ImuSample:
-        """One sample from the output registers (one 14-byte burst), time = now; for probing only."""
-        data = self.dev.read_block(REG_ACCEL_XOUT_H, PACKET_B)
-        return self._to_sample(self._clock(), _PACKET.unpack(data))
 
 
 __all__ = ["MPU6050", "CadenceClock", "DeviceError", "resolve_orientation", "temperature_c"]

@@ -29,6 +29,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from drivers.i2c import BusDevice, DeviceError, I2CDevice, SMBusLike, be_u16
+from hilnav.atmosphere import pressure_altitude_m
 from hilnav.samples import BaroSample
 
 CMD_RESET = 0x1E
@@ -48,24 +49,6 @@ OSR_TABLE: dict[int, tuple[int, float]] = {
 }
 #: DS: the PROM reload after RESET takes 2.8 ms; ArduPilot waits 4 ms, Linux 3-4 ms
 RESET_WAIT_S = 4e-3
-
-#: ISA troposphere constants (US Standard Atmosphere 1976, as reference/drivers.md §2)
-ISA_T0_K = 288.15
-ISA_LAPSE_K_PER_M = 0.0065
-ISA_P0_PA = 101325.0
-ISA_G0_MPS2 = 9.80665
-ISA_M_KG_PER_MOL = 0.0289644
-ISA_R_J_PER_MOL_K = 8.31432
-_ISA_EXPONENT = ISA_R_J_PER_MOL_K * ISA_LAPSE_K_PER_M / (ISA_G0_MPS2 * ISA_M_KG_PER_MOL)  # 0.190263
-_ISA_SCALE_M = ISA_T0_K / ISA_LAPSE_K_PER_M  # 44330.77 m
-
-
-def pressure_altitude_m(pressure_pa: float) -> float:
-    """Geopotential pressure altitude of ``pressure_pa`` in the ISA troposphere (datum 101325 Pa)."""
-    if not pressure_pa > 0.0:
-        raise ValueError(f"pressure_altitude_m: pressure must be positive, got {pressure_pa!r} Pa")
-    return _ISA_SCALE_M * (1.0 - (pressure_pa / ISA_P0_PA) ** _ISA_EXPONENT)
-
 
 def prom_crc4(words: Sequence[int]) -> int:
     """The CRC-4 of the 8 PROM words as AN520 computes it (the low nibble of word 7 excluded)."""
@@ -410,6 +393,5 @@ __all__ = [
     "check_coefficients",
     "check_prom",
     "compensate",
-    "pressure_altitude_m",
     "prom_crc4",
 ]

@@ -14,6 +14,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
+from hilnav import __version__
 from hilnav.configload import EX_CONFIG, ConfigError
 
 # name -> module under hilnav.cmd; "run" is the service and also what no subcommand means.
@@ -78,8 +79,6 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
         description="Adaptive INS/GPS/baro vertical-channel navigation service (MAVLink 2 out). "
         "Without a subcommand it runs the service (see 'hilnav run --help').",
     )
-    from hilnav import __version__
-
     parser.add_argument("--version", action="version", version=f"hilnav {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     wanted = next((a for a in argv if not a.startswith("-")), None)

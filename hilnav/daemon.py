@@ -22,6 +22,7 @@ from hilnav.service.link_pump import LinkPump
 from hilnav.service.params import fusion_params
 from hilnav.service.report import Report, setup_logging
 from hilnav.service.runtime import AsyncRuntime, VirtualRuntime
+from hilnav.service.simrig import SimRig
 from hilnav.telemetry.health import Health
 
 EX_UNAVAILABLE = 69  # sysexits.h: a device the service needs is absent or wrong
@@ -49,8 +50,6 @@ class Service:
 
     def _build(self, clock: Any = None) -> None:
         if self.sim and self.hil_in_url is None:  # with --hil-in the sensors come from the link
-            from hilnav.service.simrig import SimRig
-
             self.parts.platform = self.rig = SimRig(self.cfg, clock=clock, **self._sim_args)
         else:
             self.parts.platform = Board(self.cfg)

@@ -15,6 +15,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from hilnav.cli import main
 from hilnav.doctables import FLIGHTS
 
 FIGURE_DIR = Path("docs") / "figures"
@@ -56,8 +57,6 @@ FIGURES: tuple[Figure, ...] = (
 
 def draw_all(root: Path, data: Path, only: tuple[str, ...] = ()) -> list[Path]:
     """Draw every figure whose data is there (only those writing one of ``only``, if given); the paths."""
-    from hilnav.cli import main
-
     out_dir = root / FIGURE_DIR
     out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []

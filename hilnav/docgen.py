@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from hilnav.cli import main
+
 GOLDEN_DIR = Path("tests") / "golden"
 DOC_FILES: tuple[str, ...] = ("README.md", "docs")
 BLOCK_RE = re.compile(r"(<!-- generated: ([a-z0-9_\-]+) -->\n)(.*?)(<!-- end generated -->)", re.S)
@@ -63,8 +65,6 @@ class Golden:
 
 def run_golden(g: Golden, data: Path) -> Any:
     """Run the golden's command in this process and return the JSON it wrote (its stdout is dropped)."""
-    from hilnav.cli import main
-
     with tempfile.TemporaryDirectory(prefix="hilnav-golden-") as tmp:
         out = Path(tmp) / f"{g.name}.json"
         sink = io.StringIO()

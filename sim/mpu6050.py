@@ -50,6 +50,7 @@ from typing import Protocol
 
 import numpy as np
 
+from hilnav.atmosphere import G0_MPS2
 from sim.clock import Clock
 from sim.errmodels import ImuErrorModel, ImuErrors
 from sim.faults import MpuFaults, new_counter, periodic_events
@@ -79,7 +80,6 @@ FIFO_SIZE_B = 1024
 #: sample instants the model computes per call when the reader keeps up (1 s at 200 Hz: the model's
 #: cost is mostly per call, and what is ahead is dropped only by a register write or a reset)
 AHEAD_SAMPLES = 200
-G_STD_MPS2 = 9.80665
 
 # bits
 INT_DATA_RDY = 0x01
@@ -459,7 +459,7 @@ class SimMPU6050(_RegisterFile):
             a_rest, g_rest = self.error_model.apply(f_chip[1:], w_chip[1:], period)
             a_meas, g_meas = np.vstack([a_first, a_rest]), np.vstack([g_first, g_rest])
         words = np.empty((n, 7))
-        words[:, 0:3] = a_meas / G_STD_MPS2 * self.accel_lsb_per_g
+        words[:, 0:3] = a_meas / G0_MPS2 * self.accel_lsb_per_g
         words[:, 3] = (self.die_temp_c - 36.53) * 340.0
         words[:, 4:7] = np.degrees(g_meas) * self.gyro_lsb_per_dps
         raw = np.clip(np.rint(words), -32768, 32767)

@@ -44,10 +44,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from hilnav.atmosphere import isa_pressure_pa, isa_temperature_c
 from sim.clock import Clock
 from sim.errmodels import BaroErrorModel, BaroErrors
 from sim.faults import BaroFaults, new_counter
-from sim.world import AltitudeSource, isa_pressure_pa, isa_temperature_c
+from sim.world import AltitudeSource
 
 CMD_RESET = 0x1E
 CMD_ADC_READ = 0x00

@@ -10,7 +10,7 @@ Constructors and functions (the contract other packages build against)::
     Profile(...)                                    # a trajectory description (frozen, TOML-loadable)
     PROFILES: dict[str, Profile]                    # "default3d", "vertical1d", "static"
     vertical_profile(t_s, pulses=SPEC_PULSES, alt0_m=500.0, smoothing_s=1.0) -> (alt_m, v_up_mps, a_up_mps2)
-    isa_pressure_pa(alt_m), isa_altitude_m(pressure_pa), isa_temperature_c(alt_m)
+    isa_pressure_pa(alt_m), isa_temperature_c(alt_m)        # hilnav.atmosphere (drivers.md section 2)
     normal_gravity_mps2(lat_rad, alt_m)             # SPEC section 1 (Somigliana + height terms)
 
 The vertical motion is SPEC section 7's acceleration pulses smoothed by a moving average, in closed
@@ -31,28 +31,25 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol, overload
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hilnav.atmosphere import (
+    A_M,
+    E2,
+    G0_MPS2,
+    GAMMA_E_MPS2,
+    K_SOMIGLIANA,
+    M_RATIO,
+    OMEGA_RADPS,
+    F,
+    isa_pressure_pa,
+    isa_temperature_c,
+)
+
 FloatArray = NDArray[np.float64]
-
-# WGS-84 and normal gravity (SPEC section 1)
-WGS84_A_M = 6378137.0
-WGS84_F = 1.0 / 298.257223563
-WGS84_E2 = 0.00669437999014
-EARTH_RATE_RADPS = 7.292115e-5
-_WGS84_M = 0.00344978650684
-G0_STD_MPS2 = 9.80665
-
-# ISA troposphere (drivers.md section 2)
-ISA_P0_PA = 101325.0
-ISA_T0_K = 288.15
-ISA_LAPSE_KPM = 0.0065
-_ISA_R = 8.31432
-_ISA_M = 0.0289644
-ISA_EXPONENT = _ISA_R * ISA_LAPSE_KPM / (G0_STD_MPS2 * _ISA_M)  # 0.190263
 
 Pulse = tuple[float, float, float]  # (start_s, length_s, value)
 
@@ -67,11 +64,11 @@ SPEC_PULSES: tuple[Pulse, ...] = (
 def normal_gravity_mps2(lat_rad: ArrayLike, alt_m: ArrayLike) -> FloatArray:
     """SPEC section 1: Somigliana at the ellipsoid with the second-order height correction."""
     s2 = np.sin(lat_rad) ** 2
-    g0 = 9.7803253359 * (1.0 + 0.00193185265241 * s2) / np.sqrt(1.0 - WGS84_E2 * s2)
+    g0 = GAMMA_E_MPS2 * (1.0 + K_SOMIGLIANA * s2) / np.sqrt(1.0 - E2 * s2)
     h = np.asarray(alt_m, dtype=float)
     return np.asarray(
-        g0 * (1.0 - (2.0 / WGS84_A_M) * (1.0 + WGS84_F + _WGS84_M - 2.0 * WGS84_F * s2) * h
-              + 3.0 * h * h / WGS84_A_M**2),
+        g0 * (1.0 - (2.0 / A_M) * (1.0 + F + M_RATIO - 2.0 * F * s2) * h
+              + 3.0 * h * h / A_M**2),
         dtype=float,
     )
 
@@ -79,35 +76,8 @@ def normal_gravity_mps2(lat_rad: ArrayLike, alt_m: ArrayLike) -> FloatArray:
 def earth_radii_m(lat_rad: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """Meridian and transverse radii of curvature (R_M, R_N), SPEC section 1."""
     s2 = np.sin(lat_rad) ** 2
-    d = 1.0 - WGS84_E2 * s2
-    return WGS84_A_M * (1.0 - WGS84_E2) / d**1.5, WGS84_A_M / np.sqrt(d)
-
-
-@overload
-def isa_pressure_pa(alt_m: float) -> float: ...
-@overload
-def isa_pressure_pa(alt_m: ArrayLike) -> FloatArray: ...
-def isa_pressure_pa(alt_m: ArrayLike) -> FloatArray | float:
-    """Static pressure of the ISA troposphere at pressure altitude ``alt_m`` (a float stays a float: the
-    baro model asks for one value per conversion, and numpy costs microseconds per scalar call)."""
-    h = alt_m if type(alt_m) is float else np.asarray(alt_m, dtype=float)
-    return ISA_P0_PA * (1.0 - ISA_LAPSE_KPM * h / ISA_T0_K) ** (1.0 / ISA_EXPONENT)
-
-
-def isa_altitude_m(pressure_pa: ArrayLike) -> FloatArray:
-    """Pressure altitude: h = (T0/L) (1 - (P/P0)^(R L / (g0 M))), drivers.md section 2."""
-    p = np.asarray(pressure_pa, dtype=float)
-    return (ISA_T0_K / ISA_LAPSE_KPM) * (1.0 - (p / ISA_P0_PA) ** ISA_EXPONENT)
-
-
-@overload
-def isa_temperature_c(alt_m: float) -> float: ...
-@overload
-def isa_temperature_c(alt_m: ArrayLike) -> FloatArray: ...
-def isa_temperature_c(alt_m: ArrayLike) -> FloatArray | float:
-    """ISA air temperature at ``alt_m`` (a float stays a float, as in :func:`isa_pressure_pa`)."""
-    h = alt_m if type(alt_m) is float else np.asarray(alt_m, dtype=float)
-    return ISA_T0_K - ISA_LAPSE_KPM * h - 273.15
+    d = 1.0 - E2 * s2
+    return A_M * (1.0 - E2) / d**1.5, A_M / np.sqrt(d)
 
 
 def _ramp(x: FloatArray, n: int) -> FloatArray:
@@ -419,8 +389,8 @@ class TruthWorld:
         g = normal_gravity_mps2(lat, alt)
 
         # attitude: coordinated-turn roll, climb-following pitch, heading along the track
-        u = spd * yaw_rate / G0_STD_MPS2
-        u_dot = (spd_dot * yaw_rate + spd * yaw_acc) / G0_STD_MPS2
+        u = spd * yaw_rate / G0_MPS2
+        u_dot = (spd_dot * yaw_rate + spd * yaw_acc) / G0_MPS2
         roll = self.roll0_rad + np.arctan(u)
         roll_rate = u_dot / (1.0 + u * u)
         if p.pitch_ref_speed_mps > 0.0:
@@ -435,12 +405,12 @@ class TruthWorld:
         # strapdown relations (Titterton & Weston 3.70): f_n = a_n + (2 w_ie + w_en) x v_n - g_n
         rm, rn = earth_radii_m(lat)
         w_in = np.empty((n, 3))  # w_ie + w_en
-        w_in[:, 0] = EARTH_RATE_RADPS * np.cos(lat) + vel[:, 1] / (rn + alt)
+        w_in[:, 0] = OMEGA_RADPS * np.cos(lat) + vel[:, 1] / (rn + alt)
         w_in[:, 1] = -vel[:, 0] / (rm + alt)
-        w_in[:, 2] = -EARTH_RATE_RADPS * np.sin(lat) - vel[:, 1] * np.tan(lat) / (rn + alt)
+        w_in[:, 2] = -OMEGA_RADPS * np.sin(lat) - vel[:, 1] * np.tan(lat) / (rn + alt)
         w_cor = w_in.copy()  # 2 w_ie + w_en
-        w_cor[:, 0] += EARTH_RATE_RADPS * np.cos(lat)
-        w_cor[:, 2] -= EARTH_RATE_RADPS * np.sin(lat)
+        w_cor[:, 0] += OMEGA_RADPS * np.cos(lat)
+        w_cor[:, 2] -= OMEGA_RADPS * np.sin(lat)
         f_n = acc.copy()
         f_n[:, 0] += w_cor[:, 1] * vel[:, 2] - w_cor[:, 2] * vel[:, 1]
         f_n[:, 1] += w_cor[:, 2] * vel[:, 0] - w_cor[:, 0] * vel[:, 2]

@@ -36,8 +36,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hilnav.atmosphere import G0_MPS2
 from hilnav.nav.attitude import Tilt
-from hilnav.nav.gravity import G_STANDARD_MPS2
 from hilnav.samples import ImuSample
 
 #: block length of the residual series (s): long enough that the GPS velocity difference is quiet
@@ -118,7 +118,7 @@ def vertical_specific_force(imu: Sequence[ImuSample], tilt_tau_s: float, tilt_ga
 
 def residual_blocks(imu_t_s: np.ndarray, f_mps2: np.ndarray, gps_t_s: np.ndarray, gps_vz_up_mps: np.ndarray,
                     airborne_at: Callable[[np.ndarray], np.ndarray] | None = None,
-                    imu_rate_hz: float = math.nan, g_mps2: float = G_STANDARD_MPS2) -> list[np.ndarray]:
+                    imu_rate_hz: float = math.nan, g_mps2: float = G0_MPS2) -> list[np.ndarray]:
     """The residual r_k (module docstring) in runs of consecutive usable blocks; ``airborne_at(t)`` says
     which block starts ``t`` are in flight (None: every block)."""
     ok = np.isfinite(gps_t_s) & np.isfinite(gps_vz_up_mps)

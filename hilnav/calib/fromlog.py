@@ -37,10 +37,10 @@ import numpy as np
 
 from hilnav.calib.barobias import BaroBias, difference_runs, fit_baro_bias
 from hilnav.calib.biaswalk import BiasWalk, fit_bias_walk, residual_blocks, vertical_specific_force
+from hilnav.logdata import LogData, median_rate_hz
 from hilnav.nav.config import NavConfig
 from hilnav.nav.design import design_gains
 from hilnav.nav.noise import NOISE_KEYS, NoiseModel
-from hilnav.replay.logdata import LogData, median_rate_hz
 from hilnav.samples import BaroSample, GpsFix, ImuSample
 
 #: samples of the baro's smooth fit (≈ 1 s at 10 Hz)

@@ -98,8 +98,9 @@ def capture_sim_static(minutes: float, seed: int = 0, errors: tuple[Any, Any, An
                        gps_hz: float = SIM_GPS_HZ) -> list[ImuSample | BaroSample | GpsFix]:
     """A static recording from the simulator: the "static" truth (a motionless vehicle with a small
     random tilt) through the IMU, baro and GPS error models, as the service's sample types in time order."""
+    from hilnav.atmosphere import isa_pressure_pa, isa_temperature_c
     from sim.errmodels import BaroErrorModel, GpsErrorModel, ImuErrorModel
-    from sim.world import TruthWorld, isa_pressure_pa, isa_temperature_c
+    from sim.world import TruthWorld
 
     if not (math.isfinite(minutes) and minutes > 0):
         raise ValueError(f"--minutes must be a positive number, got {minutes!r}")

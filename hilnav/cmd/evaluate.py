@@ -107,7 +107,8 @@ def settings_from_args(args: argparse.Namespace, prog: str) -> Any:
     modes = tuple(MODES) if not args.mode or "all" in args.mode else tuple(dict.fromkeys(args.mode))
     try:
         return EvalSettings(nav=nav, modes=modes, outage_s=args.outage_s, max_windows=args.max_windows,
-                            windows=args.windows, noise=noise, paper_experiment=preset == experiment.PRESET,
+                            windows=args.windows, noise=noise,
+                            protocol=experiment.PROTOCOL if preset == experiment.PRESET else None,
                             outage_at_s=getattr(args, "outage_at", None))
     except ValueError as exc:
         print(f"hilnav {prog}: {exc}", file=sys.stderr)
@@ -239,7 +240,7 @@ def run(args: argparse.Namespace) -> int:
         print_cv(extra["folds"], extra["per_log"], modes, out)
     if settings.paper_experiment:
         print("over every window of every log: ", end="", file=out)
-        print(experiment.format_table3(pooled_table3(results)), end="", file=out)
+        print(experiment.format_table3(pooled_table3(results, experiment.PROTOCOL)), end="", file=out)
     print(f"{len(results)} logs, {sum(len(r.windows) for r in results)} windows, {wall:.1f} s"
           + (" (leave-one-flight-out)" if args.cv else ""), file=out)
     try:

@@ -22,9 +22,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hilnav.atmosphere import G0_MPS2
+
 HELP = "check the IMU, barometer and GPS receiver on this board (or the simulated ones) and report"
 
-G0_MPS2 = 9.80665
 #: plausible static pressure at the surface of the earth (Dead Sea .. 9 km)
 PRESSURE_PLAUSIBLE_PA = (30_000.0, 110_000.0)
 

@@ -17,11 +17,13 @@ from __future__ import annotations
 import math
 from math import sqrt  # a module global: one lookup less per call on the hot path
 
+from hilnav.atmosphere import G0_MPS2
+
 
 class Tilt:
     __slots__ = ("_g2", "_gate_f2", "_k", "_turn2", "corrections", "dx", "dy", "dz", "gated")
 
-    def __init__(self, tau_s: float, gate_mps2: float, g_mps2: float = 9.80665, turn_gate_radps: float = 0.05) -> None:
+    def __init__(self, tau_s: float, gate_mps2: float, g_mps2: float = G0_MPS2, turn_gate_radps: float = 0.05) -> None:
         self._k = 1.0 / tau_s
         self._turn2 = turn_gate_radps * turn_gate_radps
         # the accelerometer gate | |f|² - g² | < 2 g gate, its two constants computed once

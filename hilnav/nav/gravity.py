@@ -1,4 +1,5 @@
-"""WGS-84 constants, normal gravity with altitude and the Earth radii (SPEC §1).
+"""Normal gravity with altitude at the vehicle's latitude and the Earth radii (SPEC §1; the WGS-84
+constants are :mod:`hilnav.atmosphere`'s).
 
 Pure math, floats in and out; the vertical channel evaluates :class:`GravityModel` at its own
 altitude each IMU step (SPEC §9: "gravity at the INS altitude").
@@ -10,26 +11,11 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-# WGS-84 (SPEC §1)
-A_M = 6378137.0  # semi-major axis
-F = 1.0 / 298.257223563  # flattening
-E2 = 0.00669437999014  # first eccentricity squared
-OMEGA_RADPS = 7.292115e-5  # Earth rotation rate
-M_RATIO = 0.00344978650684  # m = omega^2 a^2 b / GM
-GAMMA_E_MPS2 = 9.7803253359  # normal gravity at the equator
-K_SOMIGLIANA = 0.00193185265241
+from hilnav.atmosphere import A_M, E2, G0_MPS2, GAMMA_E_MPS2, K_SOMIGLIANA, M_RATIO, OMEGA_RADPS, F
 
-G_STANDARD_MPS2 = 9.80665
 #: the free vertical channel's destabilising coefficient c0 = 2 g / R0 ≈ 3.075e-6 1/s² (SPEC §1, eq. 4),
 #: with standard gravity as the SPEC does; the filter uses the local value (GravityModel.c0_per_s2)
-C0_PER_S2 = 2.0 * G_STANDARD_MPS2 / A_M
-
-
-def normal_gravity_mps2(lat_rad: float, alt_m: float = 0.0) -> float:
-    """WGS-84 normal gravity (Somigliana) reduced to ellipsoidal height ``alt_m``."""
-    s2 = math.sin(lat_rad) ** 2
-    g0 = GAMMA_E_MPS2 * (1.0 + K_SOMIGLIANA * s2) / math.sqrt(1.0 - E2 * s2)
-    return g0 * (1.0 - (2.0 / A_M) * (1.0 + F + M_RATIO - 2.0 * F * s2) * alt_m + 3.0 * alt_m * alt_m / A_M**2)
+C0_PER_S2 = 2.0 * G0_MPS2 / A_M
 
 
 def radii_m(lat_rad: float) -> tuple[float, float]:
@@ -42,7 +28,7 @@ def radii_m(lat_rad: float) -> tuple[float, float]:
 @dataclass(frozen=True, slots=True)
 class GravityModel:
     """g(h) = g0 (1 - k1 h + k2 h²) at a fixed latitude: the same formula as
-    :func:`normal_gravity_mps2`, with the latitude terms precomputed so that the per-sample cost is
+    :func:`hilnav.atmosphere.normal_gravity_mps2`, with the latitude terms precomputed so that the per-sample cost is
     three multiplications (works on floats and numpy arrays alike)."""
 
     lat_rad: float

@@ -23,21 +23,17 @@ from typing import Any
 
 import numpy as np
 
+from hilnav.atmosphere import isa_pressure_pa, normal_gravity_mps2
+from hilnav.logdata import Sample, merge
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
-from hilnav.nav.gravity import normal_gravity_mps2
 from hilnav.replay.detect import load_log
-from hilnav.replay.logdata import Sample, merge
 from hilnav.replay.record import Recorder
 from hilnav.replay.run import ReplaySettings, replay
 from hilnav.samples import FIX_3D, BaroSample, GpsFix, ImuSample, NavSolution
 
 # the shared flight logs: $HILNAV_DATA, else ../shared/data beside a source checkout
 SHARED_DATA = Path(os.environ.get("HILNAV_DATA", str(Path(__file__).resolve().parents[3] / "shared" / "data")))
-# ISA troposphere (drivers.md §2): p = P0 (1 - h / 44330.77)^(1 / 0.190263)
-_P0_PA = 101325.0
-_ISA_H_M = 44330.77
-_ISA_EXP = 0.190263
 
 
 def synthetic_samples(
@@ -76,7 +72,7 @@ def synthetic_samples(
     step = round(imu_hz / baro_hz)
     for i in range(0, n, step):
         alt = float(h[i] + rng.normal(0.0, 0.3))
-        p = _P0_PA * (1.0 - alt / _ISA_H_M) ** (1.0 / _ISA_EXP)
+        p = isa_pressure_pa(alt)
         baro.append(BaroSample(float(t[i]) + 0.001, p, 25.0, alt))
     gps: list[Sample] = []
     step = round(imu_hz / gps_hz)

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from hilnav.replay.logdata import LogData, Reference, merge, tidy_streams
+from hilnav.logdata import LogData, Reference, merge, tidy_streams
 from hilnav.samples import BaroSample, GpsFix, ImuSample
 
 EKF_TYPES = ("XKF1", "NKF1", "EKF1")

@@ -12,8 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from hilnav.replay.logdata import LogData, Reference, count_irregularities, median_rate_hz
+from hilnav.logdata import LogData, Reference, count_irregularities, median_rate_hz
+from hilnav.replay.dataflash import read_dataflash
 from hilnav.replay.record import FILE_SUFFIX, MAGIC, read_recording, recording_files
+from hilnav.replay.ulog import read_ulog
 from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
@@ -96,12 +98,8 @@ def load_log(path: str | Path, imu_instance: int = 0, baro_instance: int = 0, gp
     if fmt == "hilnav":
         data = read_hilnav(path)
     elif fmt == "ulog":
-        from hilnav.replay.ulog import read_ulog
-
         data = read_ulog(path, imu_instance, baro_instance, gps_instance)
     else:
-        from hilnav.replay.dataflash import read_dataflash
-
         data = read_dataflash(path, imu_instance, baro_instance, gps_instance)
     suffix = Path(path).suffix.lower()
     if not Path(path).is_dir() and suffix not in _EXPECTED_SUFFIX[fmt]:

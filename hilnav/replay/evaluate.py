@@ -38,14 +38,16 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
+from hilnav.configload import to_mapping
+from hilnav.logdata import LogData, Sample, median_rate_hz
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
-from hilnav.replay.logdata import LogData, Sample, median_rate_hz
-from hilnav.replay.run import mode_config
+from hilnav.replay.output import clean_json
+from hilnav.replay.run import error_table, mode_config
 from hilnav.samples import BaroSample, GpsFix
 
 #: the stretch before a window where GPS must be healthy and over which the baro+offset baseline is learnt
@@ -68,6 +70,39 @@ SMOOTH_S = 1.0
 NoiseSource = Literal["auto", "config"]
 
 
+class OutagePlan(Protocol):
+    """An outage protocol run in every window: where its outages go and how it tabulates them. The study
+    gives one (hilnav.study.experiment.PROTOCOL, the paper's experiment); replay never imports the study."""
+
+    @property
+    def outages_s(self) -> tuple[float, ...]: ...
+    @property
+    def gap_s(self) -> float: ...
+    @property
+    def init_s(self) -> float: ...
+
+    def span_s(self) -> float:
+        """Length of the protocol's span (s)."""
+        ...
+
+    def windows_from(self, start_s: float) -> tuple[tuple[float, float], ...]:
+        """The outage windows of a span that starts at ``start_s``."""
+        ...
+
+    def plan(self, log: LogData, t_from_s: float | None, t_to_s: float | None,
+             outage_at_s: float | None) -> tuple[tuple[tuple[float, float], ...], list[str]]:
+        """The outage windows (s from the log start) in ``log`` and notes on how they were placed."""
+        ...
+
+    def init_note(self, init_s: float) -> str:
+        """What the initialisation regime before the first outage was."""
+        ...
+
+    def table3(self, modes: dict[str, Any], refused: Sequence[tuple[str, str]] = ()) -> dict[str, Any]:
+        """The protocol's table from per-mode error statistics (``{"outage": ..., "windows": [...]}``)."""
+        ...
+
+
 @dataclass(frozen=True)
 class EvalSettings:
     nav: NavConfig = field(default_factory=NavConfig)
@@ -77,10 +112,10 @@ class EvalSettings:
     # explicit windows (seconds from the log start); None = chosen by select_windows
     windows: tuple[tuple[float, float], ...] | None = None
     noise: NoiseSource = "auto"
-    #: the paper's experiment protocol in every window (hilnav.study.experiment, ``--preset
-    #: paper-experiment``): each window is the protocol's span, GPS removed in its two outages (11 s and
-    #: 25 s, 10 s apart), the Table 3 figures per window and over all of them
-    paper_experiment: bool = False
+    #: an outage protocol in every window (the paper's experiment, hilnav.study.experiment.PROTOCOL, for
+    #: ``--preset paper-experiment``): each window is the protocol's span, GPS removed in its outages (11 s
+    #: and 25 s, 10 s apart), the Table 3 figures per window and over all of them; None = plain windows
+    protocol: OutagePlan | None = None
     #: with paper_experiment: the first outage's start (s from each log's start) instead of automatic
     outage_at_s: float | None = None
 
@@ -104,6 +139,11 @@ class EvalSettings:
         if self.paper_experiment and self.windows is not None:
             raise ValueError("the paper-experiment protocol places its own outages (11 s, 10 s gap, 25 s): "
                              "give their start with outage_at_s (--outage-at), not windows")
+
+    @property
+    def paper_experiment(self) -> bool:
+        """The windows run an outage protocol (``protocol`` is set)."""
+        return self.protocol is not None
 
 
 # ------------------------------------------------------------------------------------------ inputs
@@ -441,8 +481,8 @@ def evaluate_log(log: LogData, settings: EvalSettings, configure: Configure | No
     t0 = log.t0_s
     notes: list[str] = []
     gaps: list[tuple[tuple[float, float], ...]] | None = None
-    if settings.paper_experiment:
-        windows, gaps, notes = _protocol_windows(log, st, settings)
+    if settings.protocol is not None:
+        windows, gaps, notes = _protocol_windows(log, st, settings, settings.protocol)
     elif settings.windows is not None:
         windows = sorted((t0 + a, t0 + b) for a, b in settings.windows)
     else:
@@ -509,18 +549,17 @@ def evaluate_log(log: LogData, settings: EvalSettings, configure: Configure | No
         if gaps is not None:
             wr.outages = [(g0 - t0, g1 - t0) for g0, g1 in gaps[k]]
             wr.vz_errors_mps = vz_errors
-            wr.table3 = _window_table3(wr, refused)
+            assert settings.protocol is not None  # gaps come from the protocol
+            wr.table3 = _window_table3(wr, refused, settings.protocol)
         results.append(wr)
     nav = {m: c for m, c in configs.items() if not isinstance(c, str)}
     return LogResult(log.path, results, nav, noise, notes, time.perf_counter() - start, refused)
 
 
-def _protocol_windows(log: LogData, st: Streams, settings: EvalSettings) -> tuple[
+def _protocol_windows(log: LogData, st: Streams, settings: EvalSettings, experiment: OutagePlan) -> tuple[
         list[tuple[float, float]], list[tuple[tuple[float, float], ...]], list[str]]:
-    """The paper-experiment protocol's windows (absolute times), the two outages inside each, and notes on
-    how they were placed and on the initialisation each had (what the log has, hilnav.study.experiment)."""
-    from hilnav.study import experiment
-
+    """The protocol's windows (absolute times), the outages inside each, and notes on how they were placed
+    and on the initialisation each had (what the log has)."""
     t0 = log.t0_s
     if settings.outage_at_s is not None:
         try:
@@ -531,7 +570,7 @@ def _protocol_windows(log: LogData, st: Streams, settings: EvalSettings) -> tupl
     if st.gps_t_s.size < 2:
         return [], [], ["no GPS fixes: the protocol removes GPS and takes the errors against it"]
     first_fix = float(st.gps_t_s[0])
-    spans = select_windows(st, experiment.span_s(), settings.max_windows, not_before_s=first_fix + experiment.INIT_S)
+    spans = select_windows(st, experiment.span_s(), settings.max_windows, not_before_s=first_fix + experiment.init_s)
     if not spans:
         return [], [], [f"no {experiment.span_s():g} s span qualifies for the protocol (airborne, steady GPS, "
                         "no glitch)"]
@@ -540,11 +579,8 @@ def _protocol_windows(log: LogData, st: Streams, settings: EvalSettings) -> tupl
     return spans, [experiment.windows_from(a) for a, _ in spans], notes
 
 
-def _window_table3(w: WindowResult, refused: dict[str, str]) -> dict[str, Any]:
-    """One window's Table 3: per mode that ran, both outages together and each (hilnav.study.experiment)."""
-    from hilnav.replay.run import error_table
-    from hilnav.study import experiment
-
+def _window_table3(w: WindowResult, refused: dict[str, str], experiment: OutagePlan) -> dict[str, Any]:
+    """One window's Table 3: per mode that ran, both outages together and each (the protocol's table)."""
     assert w.outages is not None
     t = w.ref_t_s
     modes = {}
@@ -560,12 +596,9 @@ def _window_table3(w: WindowResult, refused: dict[str, str]) -> dict[str, Any]:
     return experiment.table3(modes, sorted(refused.items()))
 
 
-def pooled_table3(logs: Sequence[LogResult]) -> dict[str, Any]:
+def pooled_table3(logs: Sequence[LogResult], experiment: OutagePlan) -> dict[str, Any]:
     """Table 3 over every protocol window of every log: per mode, the errors at all removed fixes pooled
     (max, min, rms); the refused modes with their reasons."""
-    from hilnav.replay.run import error_table
-    from hilnav.study import experiment
-
     alt: dict[str, list[np.ndarray]] = {}
     vz: dict[str, list[np.ndarray]] = {}
     refused: dict[str, str] = {}
@@ -636,9 +669,6 @@ def summary(logs: Sequence[LogResult], modes: Sequence[str]) -> dict[str, dict[s
 
 def report(logs: Sequence[LogResult], settings: EvalSettings, wall_s: float) -> dict[str, Any]:
     """The ``--json`` document: ``{"logs": [...], "summary": {...}}`` and the settings and speed."""
-    from hilnav.configload import to_mapping
-    from hilnav.replay.output import _clean
-
     out: dict[str, Any] = {
         "logs": [lg.as_json() for lg in logs],
         "summary": summary(logs, settings.modes),
@@ -648,20 +678,18 @@ def report(logs: Sequence[LogResult], settings: EvalSettings, wall_s: float) -> 
                      "nav": to_mapping(settings.nav)},
         "wall_s": wall_s,
     }
-    if settings.paper_experiment:
-        from hilnav.study import experiment
-
+    if settings.protocol is not None:
+        plan = settings.protocol
         out["settings"].update(paper_experiment=True, outage_at_s=settings.outage_at_s)
         out["paper_experiment"] = {
-            "protocol": {"outages_s": list(experiment.OUTAGES_S), "gap_s": experiment.GAP_S,
-                         "init_s": experiment.INIT_S},
-            "table3": pooled_table3(logs),
+            "protocol": {"outages_s": list(plan.outages_s), "gap_s": plan.gap_s, "init_s": plan.init_s},
+            "table3": pooled_table3(logs, plan),
         }
-    return _clean(out)
+    return clean_json(out)
 
 
 __all__ = [
-    "EvalSettings", "LogResult", "Streams", "Trace", "WindowResult", "baro_derivative_vz_down",
+    "EvalSettings", "LogResult", "OutagePlan", "Streams", "Trace", "WindowResult", "baro_derivative_vz_down",
     "baro_offset_alt", "evaluate_log", "log_before", "pooled_table3", "report", "run_windows", "select_windows",
     "smoothed_baro_vz_up", "summary", "takeoff_level_m", "window_ok", "with_mode", "within_1sigma_counts",
 ]

@@ -84,16 +84,16 @@ def write_csv(res: ReplayResult, path: str | Path) -> None:
             w.writerow(["" if not math.isfinite(v) else repr(v) for v in row])
 
 
-def _clean(obj: Any) -> Any:
+def clean_json(obj: Any) -> Any:
     """JSON has no NaN: missing statistics become null."""
     if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
+        return {k: clean_json(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
+        return [clean_json(v) for v in obj]
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     if isinstance(obj, np.generic):
-        return _clean(obj.item())
+        return clean_json(obj.item())
     return obj
 
 
@@ -101,7 +101,7 @@ def report(res: ReplayResult) -> dict[str, Any]:
     """The JSON report: the log, the settings, the statistics and the speed."""
     log = res.log
     s = res.settings
-    return _clean(
+    return clean_json(
         {
             "log": {
                 "path": log.path,

@@ -35,11 +35,11 @@ from typing import Any, Literal
 import numpy as np
 
 from hilnav.errstats import error_stats
+from hilnav.logdata import LogData, Sample
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
 from hilnav.nav.design import resolve_gains
 from hilnav.nav.estimator import fault_summary
-from hilnav.replay.logdata import LogData, Sample
 from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
 
 

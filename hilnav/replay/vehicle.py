@@ -36,10 +36,10 @@ from typing import Any
 
 from hilnav.calib.barobias import pooled_baro_bias
 from hilnav.calib.fromlog import LogNoise, apply_noise, identify_log
+from hilnav.logdata import LogData
 from hilnav.nav.config import NavConfig
 from hilnav.nav.noise import NOISE_KEYS
 from hilnav.replay.evaluate import Configure, EvalSettings, LogResult, evaluate_log, summary, with_mode
-from hilnav.replay.logdata import LogData
 
 #: candidate random walks of the accelerometer bias (m/s²/√s)
 RW_GRID: tuple[float, ...] = (1e-4, 3e-4, 1e-3, 3e-3, 1e-2)

@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from drivers.bus import bus_path, open_bus
 from hilnav.config import DevicesConfig, HilnavConfig
 from hilnav.service.health import DEFAULT_GPS_RATE_HZ
 
@@ -39,16 +40,12 @@ class Board:
     world: Any = None
 
     def __init__(self, cfg: HilnavConfig) -> None:
-        from drivers.bus import bus_path  # smbus2 is loaded only by what runs on a board
-
         self.cfg = cfg
         self.clock = RealClock()
         self.bus_name = bus_path(cfg.devices.i2c_bus)
         self.gps_rate_hz = DEFAULT_GPS_RATE_HZ  # NMEA's factory 1 Hz, unless devices.gps_rate_hz sets it
 
     def open_bus(self) -> Any:
-        from drivers.bus import open_bus
-
         return open_bus(self.cfg.devices.i2c_bus)
 
     @staticmethod

@@ -19,25 +19,28 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from hilnav.atmosphere import pressure_altitude_m
 from hilnav.config import HilnavConfig, MavlinkConfig
+from hilnav.replay.record import Recorder
 from hilnav.service.board import RealClock
 from hilnav.service.devices import GpsSource, make_gps
 from hilnav.service.fusion import Fusion, restart
 from hilnav.service.health import HealthMonitor, HealthTimeouts, Watchdog
+from hilnav.service.hil_source import HilInput
 from hilnav.service.i2c_worker import I2cSource
 from hilnav.service.noiselearn import AlignmentNoise
 from hilnav.service.params import fusion_params
 from hilnav.service.sinks import RecorderSink
 from hilnav.service.sources import Platform
 from hilnav.telemetry.component import MavlinkComponent
+from hilnav.telemetry.hil import HilOut
+from hilnav.telemetry.streams import POSITION_STREAMS, default_rates_hz, grid_hz
 
 log = logging.getLogger("hilnav")
 
 
 def fastest_rate_hz(mav: MavlinkConfig) -> float:
     """The output grid's rate at start (the component's from then on: it follows rate changes)."""
-    from hilnav.telemetry.streams import POSITION_STREAMS, default_rates_hz, grid_hz
-
     rates = default_rates_hz(mav)
     return grid_hz([rates[n] for n in POSITION_STREAMS])
 
@@ -127,9 +130,6 @@ def build(parts: Parts, cfg: HilnavConfig, fusion: Fusion, health: HealthMonitor
     health.timeouts = HealthTimeouts.from_config(cfg.service, cfg.devices, speed=speed,
                                                  source_gps_rate_hz=platform.gps_rate_hz)
     if hil_in is not None:
-        from drivers.ms5611 import pressure_altitude_m
-        from hilnav.service.hil_source import HilInput
-
         # the component first: the HIL link shares its identity and signing state
         comp = _open_component(parts, cfg, fusion)
         parts.hil = HilInput(hil_in, comp.mav_factory(len(cfg.mavlink.outputs)), clk, pressure_altitude_m,
@@ -144,15 +144,11 @@ def build(parts: Parts, cfg: HilnavConfig, fusion: Fusion, health: HealthMonitor
         _open_source(src, health)
     comp = _open_component(parts, cfg, fusion)
     if hil_out is not None:
-        from hilnav.telemetry.hil import HilOut
-
         # a link id after the outputs': one signing state, a stream of its own at the receiver
         parts.hil_out = HilOut(hil_out, comp.mav_factory(len(cfg.mavlink.outputs)), parts.hil_out_counters)
         parts.hil_out.open(clk.now())
         fusion.hil_out = parts.hil_out
     if cfg.record.dir:
-        from hilnav.replay.record import Recorder
-
         r = cfg.record
         rec = Recorder(r.dir, max_file_bytes=int(r.max_file_mb * 1e6), flush_interval_s=r.flush_interval_s,
                        fsync_interval_s=r.fsync_interval_s)

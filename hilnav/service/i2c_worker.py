@@ -23,9 +23,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from drivers.i2c import SMBusLike
-from drivers.mpu6050 import G0_MPS2, MPU6050
+from drivers.i2c import DeviceError, SMBusLike
+from drivers.mpu6050 import MPU6050
 from drivers.ms5611 import MS5611
+from hilnav.atmosphere import G0_MPS2
 from hilnav.config import HilnavConfig
 from hilnav.samples import BaroSample, ImuSample
 from hilnav.service.devices import BusSupervisor, ChipSupervisor, StartupError, make_baro, make_imu
@@ -91,8 +92,6 @@ class I2cSource:
     # --- Source -------------------------------------------------------------------------------
     def open(self) -> None:
         """Open the bus and bring both chips up; StartupError names the device and what to check."""
-        from drivers.i2c import DeviceError
-
         handle = self.bus.open()
         d, clk, name = self.cfg.devices, self.clock, self.bus.bus_name
         mpu = make_imu(handle, d, bus_name=name, clock=clk.now, sleep=clk.sleep)

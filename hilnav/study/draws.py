@@ -15,39 +15,12 @@ only gives each run its own models and generators, so that:
 from __future__ import annotations
 
 import dataclasses
-import math
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sim.errmodels import AxisErrorModel, BaroErrorModel, BaroErrors, GpsErrorModel, GpsErrors, ImuErrors
-
-if TYPE_CHECKING:
-    from hilnav.study.strata import Design
-
-
-@dataclass(frozen=True, slots=True)
-class SensorErrors:
-    """The truth's sensor errors: the [errors] table of a scenario (Table 1 defaults, SPEC §7).
-
-    Only the accelerometer fields of ``imu`` matter in one dimension (the vertical axis); biases are
-    random constants per run with the given 1σ, the baro bias is Gauss–Markov (SPEC §3).
-    """
-
-    imu: ImuErrors = field(default_factory=ImuErrors)
-    baro: BaroErrors = field(default_factory=BaroErrors)
-    gps: GpsErrors = field(default_factory=GpsErrors)
-    #: initial INS error, drawn per run (SPEC §7 [A]; the SPEC gives no size: one baro σ and 0.1 m/s)
-    init_alt_sigma_m: float = 1.0
-    init_vz_sigma_mps: float = 0.1
-
-    def __post_init__(self) -> None:
-        for name in ("init_alt_sigma_m", "init_vz_sigma_mps"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"errors.{name} must be a finite number >= 0, got {value}")
-
+from hilnav.study.errors import SensorErrors
+from hilnav.study.strata import N_CONSTANTS, Design, latin_hypercube, stratified_noise
+from sim.errmodels import AxisErrorModel, BaroErrorModel, GpsErrorModel
 
 # the independent streams of one run, in spawn order (appending keeps old draws; reordering changes them)
 _STREAMS = ("initial", "accel", "baro", "gps")
@@ -106,8 +79,6 @@ class RunDraws:
                   window_rngs: list[list[np.random.Generator]]) -> None:
         """The Latin hypercube of the design over the runs (hilnav.study.strata): the four per-run
         constants replace the models' own draws of them, the window coordinates set each window's noise."""
-        from hilnav.study.strata import N_CONSTANTS, latin_hypercube, stratified_noise
-
         xi = latin_hypercube(seed, self.runs, design.dims)
         init[:] = xi[:, :2]
         e = self.errors

@@ -46,7 +46,7 @@ import numpy as np
 from hilnav.nav.config import NavConfig
 from hilnav.nav.gravity import GravityModel
 from hilnav.nav.vertical import VerticalChannel
-from hilnav.study.draws import SensorErrors
+from hilnav.study.errors import SensorErrors
 
 N_STATES = 6
 H_BARO = np.array([1.0, 0.0, 0.0, -1.0, 0.0, 0.0])
@@ -341,13 +341,3 @@ def closed_loop_covariance(
     if next(it, None) is not None:
         raise ValueError("closed_loop_covariance: more gains than updates in the schedule")
     return np.array(var_h).T, np.array(var_v).T
-
-
-def outage_rms(var: np.ndarray, t_s: np.ndarray, windows: Sequence[tuple[float, float]] | None,
-               settle_s: float) -> float:
-    """√(mean of the variance over the statistics instants of the windows after settling): the exact
-    value of the Monte Carlo rms over those samples (the errors have zero mean)."""
-    from hilnav.study.table import window_mask
-
-    mask = window_mask(t_s, windows, settle_s)
-    return float(math.sqrt(np.mean(var[mask]))) if mask.any() else math.nan

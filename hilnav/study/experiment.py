@@ -21,15 +21,17 @@ and velocity errors for the constant and the adaptive loop (Table 3). Here:
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from hilnav.logdata import LogData, median_rate_hz
 from hilnav.nav.config import NavConfig
 from hilnav.replay.evaluate import PRE_S, START_STEP_S, Streams, takeoff_level_m, window_ok
-from hilnav.replay.logdata import LogData, median_rate_hz
-from hilnav.replay.run import ReplayResult, cut
+from hilnav.replay.run import ReplayResult, cut, mode_config
+from hilnav.study.plots import save_error_traces, save_loop_figure
 
 #: the preset's name in hilnav.presets
 PRESET = "paper-experiment"
@@ -112,8 +114,6 @@ def init_note(init_s: float) -> str:
 def runnable_modes(nav: NavConfig, modes: Sequence[str]) -> tuple[tuple[str, ...], list[tuple[str, str]]]:
     """The modes whose config is accepted with these gains, and (mode, reason) for the refused ones (tanh
     with the experiment's outage set: its floored set is unstable). ValueError when none is left."""
-    from hilnav.replay.run import mode_config
-
     kept: list[str] = []
     refused: list[tuple[str, str]] = []
     for m in modes:
@@ -189,8 +189,6 @@ def error_traces(res: ReplayResult, margin_s: float = 20.0) -> dict[str, tuple[n
 
 def write_figures(res: ReplayResult, plot_path: str | Path) -> list[Path]:
     """Fig. 8 (error traces) and Fig. 4 (the loop) next to ``plot_path``: <stem>_fig8.png, <stem>_fig4.png."""
-    from hilnav.study.plots import save_error_traces, save_loop_figure
-
     p = Path(plot_path)
     stem = p.with_suffix("")
     windows = [(a - res.t0_s, b - res.t0_s) for a, b in res.windows_s]
@@ -206,3 +204,33 @@ def write_figures(res: ReplayResult, plot_path: str | Path) -> list[Path]:
         written.append(save_loop_figure(np.zeros(0), traces, windows, f"{stem}_fig4.png",
                                         f"{Path(res.log.path).name}: the damping loop (Fig. 4)"))
     return written
+
+
+@dataclass(frozen=True)
+class PaperProtocol:
+    """The protocol as ``hilnav evaluate`` runs it in every window: the window plan and the tabulation
+    that :class:`hilnav.replay.evaluate.EvalSettings` takes (its ``OutagePlan``), this module's functions."""
+
+    outages_s: tuple[float, ...] = OUTAGES_S
+    gap_s: float = GAP_S
+    init_s: float = INIT_S
+
+    def span_s(self) -> float:
+        return span_s()
+
+    def windows_from(self, start_s: float) -> tuple[tuple[float, float], ...]:
+        return windows_from(start_s)
+
+    def plan(self, log: LogData, t_from_s: float | None, t_to_s: float | None,
+             outage_at_s: float | None) -> tuple[tuple[tuple[float, float], ...], list[str]]:
+        return plan(log, t_from_s, t_to_s, outage_at_s)
+
+    def init_note(self, init_s: float) -> str:
+        return init_note(init_s)
+
+    def table3(self, modes: dict[str, Any], refused: Sequence[tuple[str, str]] = ()) -> dict[str, Any]:
+        return table3(modes, refused)
+
+
+#: the paper's experiment (Table 3): what ``--preset paper-experiment`` hands to hilnav.replay.evaluate
+PROTOCOL = PaperProtocol()

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from hilnav.study.report import sweep_names
 from hilnav.study.runner import StudyResult
 from hilnav.study.table import QUANTITIES
 
@@ -185,8 +186,6 @@ def save_sweep_figure(points: list[dict[str, Any]], key: str, outdir: str | Path
     plt = _pyplot()
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
-    from hilnav.study.report import sweep_names
-
     names = sweep_names(points)
     lengths = [p["value"] for p in points]
     fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 6))

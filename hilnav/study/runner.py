@@ -32,7 +32,7 @@ from hilnav.study import exact as ex
 from hilnav.study import strata
 from hilnav.study.draws import RunDraws
 from hilnav.study.scenario import OPTIMUM_ROW, Scenario
-from hilnav.study.table import summarize
+from hilnav.study.table import mean_ci, summarize, window_mask
 
 #: IMU steps per block of pre-drawn samples: bounds memory at (rows·runs × block) floats
 BLOCK_STEPS = 1000
@@ -75,8 +75,6 @@ class StudyResult:
 
     def _masks(self) -> dict[str, np.ndarray]:
         """The statistics windows after settling: whole run, with GPS, in the outages."""
-        from hilnav.study.table import window_mask
-
         sc = self.scenario
         whole = window_mask(self.t_s, None, sc.settle_s)
         outage = window_mask(self.t_s, sc.outages, sc.settle_s)
@@ -98,8 +96,6 @@ class StudyResult:
     def exact_summary(self) -> dict[str, Any]:
         """Per row with an exact variance: per window and quantity, the exact rms, the Monte Carlo rms,
         their ratio and the confidence interval of that ratio (from the per-run mean squares)."""
-        from hilnav.study.table import mean_ci
-
         out: dict[str, Any] = {}
         for name, (var_h, var_v) in self.exact_var.items():
             r = self.names.index(name)

@@ -42,7 +42,7 @@ from hilnav.configload import ConfigError, dumps_toml, from_mapping, read_toml, 
 from hilnav.nav.config import NavConfig
 from hilnav.nav.design import resolve_gains
 from hilnav.presets import PAPER
-from hilnav.study.draws import SensorErrors
+from hilnav.study.errors import SensorErrors
 from hilnav.study.strata import SAMPLINGS
 
 #: SPEC §7 profile: vertical-acceleration pulses (start s, length s, m/s²), a Fig. 3 analogue

@@ -46,7 +46,7 @@ from hilnav.nav.config import NavConfig
 from hilnav.nav.gravity import GravityModel
 from hilnav.nav.vertical import VerticalChannel
 from hilnav.study import exact as ex
-from hilnav.study.draws import SensorErrors
+from hilnav.study.errors import SensorErrors
 
 #: the sampling designs of a scenario (``sampling``): the default first
 SAMPLINGS: tuple[str, ...] = ("stratified", "iid")

@@ -27,6 +27,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from hilnav.atmosphere import G0_MPS2
 from hilnav.samples import FIX_3D, BaroSample, GpsFix, ImuSample
 from hilnav.telemetry import encode
 from hilnav.telemetry.links import Link, Transport, open_transport
@@ -37,7 +38,7 @@ Sample = ImuSample | BaroSample | GpsFix
 #: a HIL link carries 210 messages a second (200 Hz IMU, 10 Hz GPS): this many per poll is 1.2 s of them
 HIL_MESSAGES_PER_POLL = 256
 #: plausibility of what a simulator sends (a value outside is a broken sender, not a flight)
-MAX_ACCEL_MPS2 = 16 * 9.80665 * 2
+MAX_ACCEL_MPS2 = 16 * G0_MPS2 * 2
 MAX_RATE_RADPS = math.radians(4000.0)
 MIN_PRESSURE_PA, MAX_PRESSURE_PA = 1000.0, 120000.0
 _IMU_BITS = encode.HIL_IMU_FIELDS

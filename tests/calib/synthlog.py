@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from hilnav.replay.logdata import LogData, Reference, merge
+from hilnav.logdata import LogData, Reference, merge
 from hilnav.samples import FIX_3D, BaroSample, GpsFix, ImuSample
 from sim.errmodels import BaroErrorModel, BaroErrors, GpsErrorModel, GpsErrors, ImuErrorModel, ImuErrors
 

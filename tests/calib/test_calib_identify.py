@@ -35,6 +35,7 @@ from hilnav.nav.noise import NoiseModel
 from hilnav.samples import BaroSample, ImuSample
 from sim.errmodels import BaroErrorModel, BaroErrors, GpsErrorModel, GpsErrors, ImuErrorModel, ImuErrors
 from sim.world import TruthWorld
+from tests.importgraph import imports, is_in, modules, top
 
 CONF = 0.99
 
@@ -218,16 +219,10 @@ def test_identification_errors_say_what_to_do() -> None:
 def test_calib_package_keeps_the_dependency_direction() -> None:
     """hilnav.calib is a library: it may use hilnav.nav, but never the drivers, the simulators or the
     daemon (only hilnav/cmd wires those in, ARCHITECTURE.md)."""
-    import ast
-    from pathlib import Path
-
-    import hilnav.calib
-
-    for path in Path(hilnav.calib.__file__).parent.glob("*.py"):
-        tree = ast.parse(path.read_text(encoding="utf-8"))
-        for node in ast.walk(tree):
-            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
-                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
-            for name in names:
-                assert name.split(".")[0] not in ("drivers", "sim", "smbus2", "serial"), (path.name, name)
-                assert not name.startswith(("hilnav.daemon", "hilnav.cmd")), (path.name, name)
+    mods = modules(("hilnav",))
+    calib = {n: p for n, p in mods.items() if is_in(n, "hilnav.calib")}
+    assert len(calib) >= 8
+    for name, path in calib.items():
+        for m in imports(name, path):
+            assert top(m) not in ("drivers", "sim", "smbus2", "serial"), (name, m)
+            assert not (is_in(m, "hilnav.daemon") or is_in(m, "hilnav.cmd")), (name, m)

@@ -24,7 +24,8 @@ from drivers.mpu6050 import (
     REG_PWR_MGMT_1,
     REG_WHO_AM_I,
 )
-from drivers.ms5611 import MS5611, OSR_TABLE, pressure_altitude_m
+from drivers.ms5611 import MS5611, OSR_TABLE
+from hilnav.atmosphere import isa_pressure_pa, pressure_altitude_m
 from sim.clock import ScaledClock, VirtualClock
 from sim.errmodels import BaroErrors, GpsErrors, ImuErrors
 from sim.faults import BaroFaults, GpsFaults, I2cFaults, MpuFaults
@@ -32,7 +33,7 @@ from sim.gps import SimGps
 from sim.i2c import SimBus
 from sim.mpu6050 import SimMPU6050
 from sim.ms5611 import SimMS5611
-from sim.world import TruthWorld, isa_pressure_pa
+from sim.world import TruthWorld
 
 QUIET_IMU = ImuErrors(
     accel_noise_mps2=0.0, accel_bias_mps2=0.0, gyro_noise_radps=0.0, gyro_bias_radps=0.0

@@ -16,9 +16,9 @@ from drivers.ms5611 import (
     OSR_TABLE,
     check_prom,
     compensate,
-    pressure_altitude_m,
     prom_crc4,
 )
+from hilnav.atmosphere import pressure_altitude_m
 
 from .fakes import DS_PROM, AbsentBus, ManualClock, ScriptedMS5611Bus
 

@@ -282,7 +282,7 @@ def test_serial_device_unplugged_and_back_is_reopened() -> None:
 
 
 def test_the_estimate_stays_finite_and_bounded_under_everything_at_once() -> None:
-    from hilnav.cmd.soak import fault_plan
+    from hilnav.soak import fault_plan
 
     faults, per_device = fault_plan(0.1)
     with virtual_service({"sim": {"faults": faults}}, mpu_bus=per_device["mpu"], baro_bus=per_device["baro"]) as svc:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import io
 
-from hilnav.cmd.soak import Soak, format_report
+from hilnav.soak import Soak, format_report
 
 from .conftest import build_cfg
 

@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hilnav.logdata import LogData
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
 from hilnav.replay.detect import load_log
-from hilnav.replay.logdata import LogData
 from hilnav.replay.run import mode_config
 from hilnav.samples import PHASE_NAV, GpsFix, ImuSample
 

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from hilnav.atmosphere import normal_gravity_mps2
 from hilnav.nav import Estimator, NavConfig
-from hilnav.nav.gravity import normal_gravity_mps2
 from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
 
 LAT = 45.0

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from hilnav.atmosphere import normal_gravity_mps2
 from hilnav.nav import NavConfig
 from hilnav.nav.gains import (
     PAPER_EXP,
@@ -21,7 +22,7 @@ from hilnav.nav.gains import (
     poles,
     routh_hurwitz,
 )
-from hilnav.nav.gravity import C0_PER_S2, normal_gravity_mps2
+from hilnav.nav.gravity import C0_PER_S2
 from hilnav.nav.laws import law_value, multiplier_array, multiplier_scalar
 
 

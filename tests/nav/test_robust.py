@@ -12,10 +12,11 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
+from hilnav.atmosphere import normal_gravity_mps2
 from hilnav.nav import Estimator, NavConfig, VerticalChannel
 from hilnav.nav.config import MODES
 from hilnav.nav.gains import Gains, UnstableGains, check_loop, discrete_spectral_radius
-from hilnav.nav.gravity import GravityModel, normal_gravity_mps2
+from hilnav.nav.gravity import GravityModel
 from hilnav.presets import PAPER
 from hilnav.samples import BaroSample, GpsFix, ImuSample
 

@@ -21,7 +21,7 @@ LOG171 = Path(__file__).resolve().parents[3] / "shared" / "data" / "log171.bin"
 
 def _settings(**kw: object) -> EvalSettings:
     args: dict[str, object] = {"nav": PAPER_EXPERIMENT.apply(), "modes": tuple(MODES), "noise": "config",
-                               "paper_experiment": True, **kw}
+                               "protocol": experiment.PROTOCOL, **kw}
     return EvalSettings(**args)  # type: ignore[arg-type]
 
 
@@ -68,7 +68,7 @@ def test_the_fork_removes_gps_in_the_two_outages_only(protocol_result: object) -
 
 def test_pooled_table3_and_json(protocol_result: object) -> None:
     res = protocol_result
-    pooled = pooled_table3([res])  # type: ignore[list-item]
+    pooled = pooled_table3([res], experiment.PROTOCOL)  # type: ignore[list-item]
     n = sum(w.table3["modes"]["constant"]["both"]["n"] for w in res.windows)  # type: ignore[attr-defined]
     assert pooled["modes"]["constant"]["both"]["n"] == n
     worst = max(w.table3["modes"]["sinh"]["both"]["alt_m"]["max"] for w in res.windows)  # type: ignore[attr-defined]

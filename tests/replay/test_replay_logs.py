@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hilnav.logdata import LogData
 from hilnav.nav import NavConfig
 from hilnav.replay import dataflash, ulog
 from hilnav.replay.detect import load_log
-from hilnav.replay.logdata import LogData
 from hilnav.replay.run import ReplaySettings, replay
 from hilnav.samples import BaroSample, GpsFix, ImuSample
 

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from hilnav.cli import main
+from hilnav.logdata import tidy
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
 from hilnav.presets import PAPER
 from hilnav.replay.bench import record_run, synthetic_samples
 from hilnav.replay.detect import LogFormatError, detect_format, load_log
-from hilnav.replay.logdata import tidy
 from hilnav.replay.record import read_recording
 from hilnav.replay.run import ReplaySettings, replay
 from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution

@@ -6,12 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from hilnav.atmosphere import isa_pressure_pa, isa_temperature_c
 from sim.clock import VirtualClock
 from sim.errmodels import BaroErrors
 from sim.faults import BaroFaults, I2cFaults
 from sim.i2c import SimBus
 from sim.ms5611 import CONVERSION_TIME_S, DS_PROM, SimMS5611, compensate, make_prom, prom_crc4, raw_from_physical
-from sim.world import Profile, TruthWorld, isa_pressure_pa, isa_temperature_c
+from sim.world import Profile, TruthWorld
 
 ADDR = 0x77
 DS_C = (40127, 36924, 23317, 23282, 33464, 28312)

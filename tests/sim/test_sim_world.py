@@ -8,11 +8,10 @@ import math
 import numpy as np
 import pytest
 
+from hilnav.atmosphere import isa_altitude_m, isa_pressure_pa
 from sim.world import (
     SPEC_PULSES,
     TruthWorld,
-    isa_altitude_m,
-    isa_pressure_pa,
     normal_gravity_mps2,
     vertical_profile,
 )

@@ -11,7 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from hilnav.study.draws import RunDraws, SensorErrors
+from hilnav.study.draws import RunDraws
+from hilnav.study.errors import SensorErrors
 from sim.errmodels import BaroErrors, GpsErrors, ImuErrors
 
 

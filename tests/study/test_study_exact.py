@@ -12,7 +12,7 @@ from hilnav.cli import main
 from hilnav.configload import EX_CONFIG, ConfigError
 from hilnav.nav.vertical import VerticalChannel
 from hilnav.study import exact as ex
-from hilnav.study.draws import SensorErrors
+from hilnav.study.errors import SensorErrors
 from hilnav.study.runner import run_study
 from hilnav.study.scenario import Rates, Scenario, scenario_from_mapping, truth_nav
 from hilnav.study.table import mean_ci, window_mask

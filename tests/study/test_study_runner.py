@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hilnav.study.draws import SensorErrors
+from hilnav.study.errors import SensorErrors
 from hilnav.study.report import build_report, dumps_report
 from hilnav.study.runner import run_study
 from hilnav.study.scenario import Profile, Rates, Row, Scenario, truth_nav

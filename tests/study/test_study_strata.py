@@ -12,7 +12,8 @@ import pytest
 
 from hilnav.study import exact as ex
 from hilnav.study import strata
-from hilnav.study.draws import RunDraws, SensorErrors
+from hilnav.study.draws import RunDraws
+from hilnav.study.errors import SensorErrors
 from hilnav.study.runner import run_study
 from hilnav.study.scenario import Profile, Scenario
 

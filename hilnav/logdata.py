@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hilnav.atmosphere import G0_MPS2
 from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
 
 Sample = ImuSample | BaroSample | GpsFix
@@ -25,7 +26,7 @@ Sample = ImuSample | BaroSample | GpsFix
 _RANK = {ImuSample: 0, BaroSample: 1, GpsFix: 2}
 
 # plausibility limits (beyond any sensor's range: a record past them is corrupt, not a manoeuvre)
-ACCEL_LIMIT_MPS2 = 16 * 9.80665 * 1.1  # MPU-6050 / ICM full scale ±16 g (RM 4.17) plus margin
+ACCEL_LIMIT_MPS2 = 16 * G0_MPS2 * 1.1  # MPU-6050 / ICM full scale ±16 g (RM 4.17) plus margin
 GYRO_LIMIT_RADPS = math.radians(2000.0) * 1.1  # ±2000 °/s full scale (RM 4.19) plus margin
 PRESSURE_RANGE_PA = (1000.0, 120000.0)  # MS5611 range 10–1200 mbar (DS)
 ALT_RANGE_M = (-1000.0, 20000.0)

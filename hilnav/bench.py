@@ -1,0 +1,280 @@
+"""The speed figures of ``hilnav bench`` for the estimator and the whole service (benchmarks, not tests).
+
+* the estimator's cost per IMU sample — attitude + vertical channel + the baro and GPS updates amortised
+  over the IMU samples — at the service's default rates (IMU 200 Hz, baro 50 Hz, GPS 10 Hz), median over
+  blocks of 1000 IMU samples (at least 100k samples), for each mode; and, in the same run, the same
+  three-state vertical filter written with FilterPy's ``KalmanFilter`` (the yardstick a Python user would
+  reach for; needs the ``bench`` extra): :func:`run_nav`;
+* ``hilnav --sim`` in real time: CPU, wake-ups, latency, the SIGTERM stop; and on the virtual clock:
+  :func:`run_service`.
+
+The study's, replay's and the flood benchmarks are their packages' own (hilnav.study.bench,
+hilnav.replay.bench, hilnav.telemetry.floodbench).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import signal
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from hilnav import config as hconfig
+from hilnav.atmosphere import normal_gravity_mps2
+from hilnav.configload import read_toml
+from hilnav.daemon import Service
+from hilnav.nav import MODES, Estimator, NavConfig
+from hilnav.nav.attitude import Tilt
+from hilnav.samples import BaroSample, GpsFix, ImuSample
+from sim.clock import VirtualClock
+
+BLOCK = 1000
+
+
+def make_samples(seconds: float, imu_hz: float = 200.0, baro_hz: float = 50.0, gps_hz: float = 10.0,
+                 seed: int = 1) -> list[ImuSample | BaroSample | GpsFix]:
+    """A still-then-manoeuvring flight as a time-ordered sample list (built before timing starts)."""
+    rng = np.random.default_rng(seed)
+    n = int(seconds * imu_hz)
+    t = np.arange(n) / imu_hz
+    a_up = 1.5 * np.sin(2 * np.pi * t / 40.0) * (t > 15)
+    v = np.cumsum(a_up) / imu_hz
+    h = 100.0 + np.cumsum(v) / imu_hz
+    g = normal_gravity_mps2(math.radians(45.0), 100.0)
+    roll = np.radians(15.0) * np.sin(2 * np.pi * t / 25.0) * (t > 15)
+    roll_rate = np.gradient(roll, t)
+    f_d = -a_up - g
+    noise = rng.normal(0.0, 0.03, (n, 6))
+    fy = np.sin(roll) * f_d + noise[:, 1]
+    fz = np.cos(roll) * f_d + noise[:, 2]
+    # plain Python floats, as the drivers and importers deliver them (numpy scalars are ~10x slower)
+    cols = [c.tolist() for c in (t, noise[:, 0], fy, fz, roll_rate + noise[:, 3] * 0.01, noise[:, 4] * 0.01,
+                                 noise[:, 5] * 0.01, h, v)]
+    tt, ax, ay, az, gx, gy, gz, hh, vv = cols
+    out: list[ImuSample | BaroSample | GpsFix] = []
+    b_every = round(imu_hz / baro_hz)
+    g_every = round(imu_hz / gps_hz)
+    for k in range(n):
+        out.append(ImuSample(tt[k], ax[k], ay[k], az[k], gx[k], gy[k], gz[k]))
+        if k % b_every == 0:
+            out.append(BaroSample(tt[k], 100000.0, 20.0, hh[k] + float(rng.normal(0, 0.5))))
+        if k % g_every == 0 and not 200.0 <= tt[k] < 260.0:
+            out.append(GpsFix(tt[k], 3, 45.0, 10.0, hh[k] + float(rng.normal(0, 0.3)), 0.0, 0.0, -vv[k]))
+    return out
+
+
+def _blocks(samples: list[Any], start: int) -> list[tuple[int, int, int]]:
+    """(first index, last index, IMU count) of consecutive blocks of BLOCK IMU samples."""
+    blocks = []
+    i0, n_imu = start, 0
+    for i in range(start, len(samples)):
+        if type(samples[i]) is ImuSample:
+            n_imu += 1
+            if n_imu == BLOCK:
+                blocks.append((i0, i + 1, n_imu))
+                i0, n_imu = i + 1, 0
+    return blocks
+
+
+def bench_estimator(mode: str, samples: list[Any], build_solution: bool) -> float:
+    """Median µs per IMU sample over blocks, after the alignment."""
+    est = Estimator(NavConfig(mode=mode))  # type: ignore[arg-type]
+    i = 0
+    while est.phase != "nav":
+        est.update(samples[i])
+        i += 1
+    fn = est.step if build_solution else est.update
+    per: list[float] = []
+    clock = time.perf_counter_ns
+    for a, b, n in _blocks(samples, i):
+        t0 = clock()
+        for k in range(a, b):
+            fn(samples[k])
+        per.append((clock() - t0) / 1000.0 / n)
+    return statistics.median(per)
+
+
+def bench_filterpy(samples: list[Any]) -> float | None:
+    """The same 3-state vertical filter [h, v, accel bias] with FilterPy: predict with the measured
+    up acceleration as control input each IMU sample, update with baro and GPS altitude."""
+    try:
+        from filterpy.kalman import KalmanFilter
+    except ImportError:
+        return None
+    kf = KalmanFilter(dim_x=3, dim_z=1, dim_u=1)
+    kf.x = np.array([[100.0], [0.0], [0.0]])
+    kf.P = np.diag([1.0, 0.01, 1e-6])
+    kf.H = np.array([[1.0, 0.0, 0.0]])
+    kf.R = np.array([[0.25]])
+    dt = 1.0 / 200.0
+    kf.F = np.array([[1.0, dt, -0.5 * dt * dt], [0.0, 1.0, -dt], [0.0, 0.0, 1.0]])
+    kf.B = np.array([[0.5 * dt * dt], [dt], [0.0]])
+    kf.Q = np.diag([1e-9, 2.5e-5 * dt, 1e-10 * dt])
+    tilt = Tilt(10.0, 0.5)
+    g = normal_gravity_mps2(math.radians(45.0), 100.0)
+    u = np.zeros((1, 1))
+    r_baro = np.array([[0.25]])
+    r_gps = np.array([[0.09]])
+    t_prev = samples[0].t_s
+
+    def one(s: Any) -> None:
+        nonlocal t_prev
+        kind = type(s)
+        if kind is ImuSample:
+            d = s.t_s - t_prev
+            t_prev = s.t_s
+            f_d = tilt.step(s.ax_mps2, s.ay_mps2, s.az_mps2, s.gx_radps, s.gy_radps, s.gz_radps, d)
+            u[0, 0] = -f_d - g
+            kf.predict(u=u)
+        elif kind is BaroSample:
+            kf.update(np.array([[s.alt_m]]), R=r_baro)
+        elif s.valid:
+            kf.update(np.array([[s.alt_msl_m]]), R=r_gps)
+
+    per: list[float] = []
+    clock = time.perf_counter_ns
+    for a, b, n in _blocks(samples, 0):
+        t0 = clock()
+        for k in range(a, b):
+            one(samples[k])
+        per.append((clock() - t0) / 1000.0 / n)
+    return statistics.median(per)
+
+
+def run_nav(seconds: float = 600.0) -> dict[str, Any]:
+    samples = make_samples(seconds)
+    n_imu = sum(1 for s in samples if type(s) is ImuSample)
+    res: dict[str, Any] = {"imu_samples": n_imu, "rates_hz": {"imu": 200, "baro": 50, "gps": 10},
+                           "block_imu_samples": BLOCK, "modes": {}}
+    for mode in MODES:
+        upd = bench_estimator(mode, samples, False)
+        step = bench_estimator(mode, samples, True)
+        res["modes"][mode] = {
+            "update_us_per_imu_sample": round(upd, 3),
+            "step_with_solution_us_per_imu_sample": round(step, 3),
+            # the service builds a NavSolution at its output rate (≤ 50 Hz), not at every IMU sample
+            "update_plus_solution_at_50hz_us": round(upd + (step - upd) * 50.0 / 200.0, 3),
+        }
+    fp = bench_filterpy(samples)
+    res["filterpy_us_per_imu_sample"] = None if fp is None else round(fp, 3)
+    if fp is not None:  # like for like: the filter's work per sample, no output object on either side
+        res["speedup_vs_filterpy"] = {m: round(fp / v["update_us_per_imu_sample"], 2) for m, v in res["modes"].items()}
+    res["targets"] = {"update_us_per_imu_sample": 5.0, "speedup_vs_filterpy": 1.2}
+    return res
+
+
+def _threads(pid: int) -> dict[str, tuple[float, int]]:
+    """Each thread of a process: name -> (utime + stime in s, voluntary context switches = wake-ups)."""
+    out: dict[str, tuple[float, int]] = {}
+    tick = os.sysconf("SC_CLK_TCK")
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        base = f"/proc/{pid}/task/{tid}"
+        try:
+            with open(f"{base}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+            with open(f"{base}/status") as fh:
+                vcs = next(int(ln.split()[1]) for ln in fh if ln.startswith("voluntary_ctxt_switches"))
+            with open(f"{base}/comm") as fh:
+                name = "main" if tid == str(pid) else fh.read().strip()
+        except (OSError, StopIteration):
+            continue  # a thread that ended meanwhile
+        out[name] = ((int(fields[11]) + int(fields[12])) / tick, vcs)
+    return out
+
+
+def virtual_cpu_percent(seconds: float = 60.0, config: str | None = None) -> float:
+    """The same service and simulators on a virtual clock, back to back with no sleeping (the virtual
+    harness the fault tests use): CPU per second of service time, in % of one core. What the code
+    costs with warm caches; the difference to the real-time figure is the cost of waking up."""
+    base = read_toml(config) if config else {}
+    cfg = hconfig.from_dict({**base, "mavlink": {**base.get("mavlink", {}), "outputs": ["udpout:127.0.0.1:14599"]}},
+                            config or "hilnav bench")
+    svc = Service(cfg, sim=True)
+    svc.open_virtual(VirtualClock())
+    try:
+        svc.advance_virtual(20.0)  # the alignment and the first fixes
+        c0 = time.process_time()
+        svc.advance_virtual(seconds)
+        return round(100.0 * (time.process_time() - c0) / seconds, 2)
+    finally:
+        svc.close_virtual()
+
+
+def run_service(seconds: float = 60.0, warmup_s: float = 15.0, config: str | None = None) -> dict[str, Any]:
+    """``hilnav --sim`` at real time and default rates (IMU 200 Hz, baro ≈50 Hz, GPS 10 Hz, ALTITUDE
+    20 Hz): CPU of the whole process, simulators included, over ``seconds`` after ``warmup_s`` (start-up
+    imports and alignment excluded), per thread with its wake-ups per second; the service's own
+    sample-time → MAVLink-datagram latency; and, over the same seconds, how late a bare 15 ms sleep in
+    this process wakes up (the host's own scheduling floor under the latency figure). The run ends with
+    SIGTERM, as systemd stops the service: how long that takes to exit is ``sigterm_stop_s``. ``config``:
+    a configuration file for both runs (e.g. another ``[service] i2c_period_s``)."""
+    # --duration only as a backstop: the measurement ends with SIGTERM
+    cmd = [sys.executable, "-m", "hilnav", "--sim", "--duration", str(warmup_s + seconds + 60.0),
+           "--mavlink", "udpout:127.0.0.1:14599", *(["--config", config] if config else [])]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    late_ms: list[float] = []
+    probe_cpu_s: list[float] = []
+    stop = threading.Event()
+
+    def probe() -> None:
+        c0 = time.thread_time()
+        while not stop.is_set():
+            t0 = time.monotonic()
+            time.sleep(0.015)
+            late_ms.append((time.monotonic() - t0 - 0.015) * 1000.0)
+        probe_cpu_s.append(time.thread_time() - c0)
+
+    try:
+        time.sleep(warmup_s)
+        a, w0 = _threads(p.pid), time.monotonic()
+        prober = threading.Thread(target=probe, daemon=True)
+        prober.start()
+        time.sleep(seconds)
+        b, w1 = _threads(p.pid), time.monotonic()
+        stop.set()
+        prober.join()
+        t_term = time.monotonic()
+        p.send_signal(signal.SIGTERM)
+        out, _ = p.communicate(timeout=60)
+        stop_s = time.monotonic() - t_term
+    finally:
+        if p.poll() is None:
+            p.kill()
+    wall = w1 - w0
+    threads = {name: {"cpu_percent": round(100.0 * (b[name][0] - a[name][0]) / wall, 2),
+                      "wakeups_per_s": round((b[name][1] - a[name][1]) / wall, 1)}
+               for name in b if name in a}
+    m = re.search(r"latency sample→MAVLink: median ([\d.]+) ms, p99 ([\d.]+) ms \((\d+)\)", out)
+    # the steady state: from 10 s after the first datagram (the start does its one-off work on the loop)
+    ms = re.search(r"latency sample→MAVLink from [\d.]+ s after the first datagram: median ([\d.]+) ms, "
+                   r"p99 ([\d.]+) ms, max ([\d.]+) ms \((\d+)\)", out)
+    return {
+        "seconds": seconds,
+        "cpu_percent_of_one_core": round(sum(t["cpu_percent"] for t in threads.values()), 2),
+        "threads": threads,
+        "virtual_clock_cpu_percent": virtual_cpu_percent(config=config),
+        "config": config,
+        "latency_median_ms": float(ms.group(1)) if ms else None,
+        "latency_p99_ms": float(ms.group(2)) if ms else None,
+        "latency_max_ms": float(ms.group(3)) if ms else None,
+        "latency_samples": int(ms.group(4)) if ms else 0,
+        # the whole run, the start included
+        "latency_whole_run_median_ms": float(m.group(1)) if m else None,
+        "latency_whole_run_p99_ms": float(m.group(2)) if m else None,
+        # SIGTERM to exit: workers joined, the last samples fused, recording closed, counters logged
+        "sigterm_stop_s": round(stop_s, 3),
+        "sigterm_exit_status": p.returncode,
+        "host_sleep_15ms_late_p99_ms": round(float(np.percentile(late_ms, 99)), 2) if late_ms else None,
+        # the same bare loop's own CPU: what ~65 wake-ups a second cost on this host, doing nothing else
+        "host_sleep_15ms_loop_cpu_percent": round(100.0 * sum(probe_cpu_s) / wall, 2),
+        "host_sleep_15ms_late_max_ms": round(max(late_ms, default=math.nan), 2),
+        "targets": {"cpu_percent_of_one_core": 5.0, "latency_p99_ms": 5.0},
+    }
