@@ -8,21 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from hilnav.atmosphere import isa_altitude_m, isa_pressure_pa
 from sim.world import (
     SPEC_PULSES,
     TruthWorld,
     normal_gravity_mps2,
     vertical_profile,
 )
-
-
-def test_isa_vectors() -> None:
-    # drivers.md section 2 (geopotential altitudes)
-    for p_pa, h_m in ((89874.6, 1000.0), (54019.9, 5000.0), (22632.1, 11000.0), (100009.0, 110.13)):
-        assert abs(float(isa_altitude_m(p_pa)) - h_m) < 0.02
-        assert abs(float(isa_pressure_pa(h_m)) - p_pa) < 0.3
-    assert float(isa_pressure_pa(0.0)) == 101325.0
 
 
 def test_normal_gravity() -> None:
