@@ -12,6 +12,7 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from hilnav.replay.output import clean_json
 from hilnav.study.runner import StudyResult, run_study
 from hilnav.study.scenario import OPTIMUM_ROW, Scenario, scenario_to_mapping, with_outage_length
 from hilnav.study.table import QUANTITIES, excess_over
@@ -24,22 +25,11 @@ PAPER_TABLE2: dict[str, dict[str, tuple[float, float, float]]] = {
 }
 
 
-def _clean(obj: Any) -> Any:
-    """NaN/inf -> None (JSON has no NaN), tuples -> lists, recursively."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    return obj
-
-
 def build_report(result: StudyResult) -> dict[str, Any]:
     """{"runs", "seed", "modes": {row: {"whole"|"outage": {quantity: {max, min, rms}}, "improvement"}}, ...}."""
     sc = result.scenario
     modes = result.summary()
-    return _clean({
+    return clean_json({
         "runs": sc.runs,
         "seed": sc.seed,
         "sampling": sc.sampling,
@@ -128,7 +118,7 @@ def run_sweep(
 
 def build_sweep_report(scen: Scenario, key: str, points: list[dict[str, Any]]) -> dict[str, Any]:
     """{"runs", "seed", "sweep": {"key", "points": [{"value", "outages", "modes"}]}, "scenario"}."""
-    return _clean({
+    return clean_json({
         "runs": scen.runs,
         "seed": scen.seed,
         "reference_row": scen.reference_row,
