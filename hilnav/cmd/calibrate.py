@@ -98,8 +98,9 @@ def capture_sim_static(minutes: float, seed: int = 0, errors: tuple[Any, Any, An
                        gps_hz: float = SIM_GPS_HZ) -> list[ImuSample | BaroSample | GpsFix]:
     """A static recording from the simulator: the "static" truth (a motionless vehicle with a small
     random tilt) through the IMU, baro and GPS error models, as the service's sample types in time order."""
+    from hilnav.atmosphere import isa_pressure_pa, isa_temperature_c
     from sim.errmodels import BaroErrorModel, GpsErrorModel, ImuErrorModel
-    from sim.world import TruthWorld, isa_pressure_pa, isa_temperature_c
+    from sim.world import TruthWorld
 
     if not (math.isfinite(minutes) and minutes > 0):
         raise ValueError(f"--minutes must be a positive number, got {minutes!r}")
@@ -158,7 +159,8 @@ def capture_live(minutes: float, config_path: str | None, sim_devices: bool, spe
 
 
 def _base_noise(path: str | None) -> Any:
-    from hilnav.calib.model import NoiseModel, load_noise
+    from hilnav.calib.model import load_noise
+    from hilnav.nav.noise import NoiseModel
 
     return NoiseModel() if path is None else load_noise(path)
 
@@ -169,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
     except ImportError as exc:  # allantools is the 'calibrate' extra
         print(f"hilnav calibrate: {exc}; install the extra: pip install 'hilnav[calibrate]'", file=sys.stderr)
         return 2
-    from hilnav.calib.design import design_gains, nav_gain_table
+    from hilnav.nav.design import design_gains, nav_gain_table
 
     if not 0 < args.confidence < 1:
         print("hilnav calibrate: --confidence must be within (0, 1), e.g. 0.95", file=sys.stderr)
