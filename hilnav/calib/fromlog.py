@@ -22,7 +22,7 @@ What a log shows of each sensor, and how it is read here:
 * **GPS vertical velocity**: the same smooth-fit residual of the receiver's VZ series.
 
 Gains are then designed from the identified model with the existing design code
-(:func:`hilnav.calib.design.design_gains`), at the log's own baro rate; each mode's outage set
+(:func:`hilnav.nav.design.design_gains`), at the log's own baro rate; each mode's outage set
 follows from them by its Dmax rule.
 """
 
@@ -37,10 +37,10 @@ import numpy as np
 
 from hilnav.calib.barobias import BaroBias, difference_runs, fit_baro_bias
 from hilnav.calib.biaswalk import BiasWalk, fit_bias_walk, residual_blocks, vertical_specific_force
-from hilnav.calib.design import design_gains
-from hilnav.calib.model import NOISE_KEYS, NoiseModel
+from hilnav.logdata import LogData, median_rate_hz
 from hilnav.nav.config import NavConfig
-from hilnav.replay.logdata import LogData, median_rate_hz
+from hilnav.nav.design import design_gains
+from hilnav.nav.noise import NOISE_KEYS, NoiseModel
 from hilnav.samples import BaroSample, GpsFix, ImuSample
 
 #: samples of the baro's smooth fit (≈ 1 s at 10 Hz)
@@ -58,8 +58,9 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "gps_alt_noise_m": (0.1, 20.0),
     "gps_vel_noise_mps": (0.02, 5.0),
     "accel_bias_rw_mps2_sqrt_s": (1e-5, 0.1),
-    "baro_bias_sigma_m": (0.1, 20.0),
-    "baro_bias_tau_s": (5.0, 3600.0),
+    "outage_alt_wander_m": (0.05, 20.0),
+    "outage_alt_wander_tau_s": (2.0, 3600.0),
+    "outage_vrw_mps_sqrt_s": (0.0, 5.0),
 }
 MIN_SAMPLES = 50
 #: the at-rest stretch ends this long before the baro shows the vehicle airborne
@@ -140,9 +141,9 @@ class LogNoise:
     #: the log's GPS-valid flight is too short to show it; its Allan fit beside it
     accel_bias_rw_mps2_sqrt_s: float | None = None
     accel_bias_walk: dict[str, Any] = field(default_factory=dict)
-    #: the baro's Gauss–Markov bias against GPS in flight (hilnav.calib.barobias), None when not shown
-    baro_bias_sigma_m: float | None = None
-    baro_bias_tau_s: float | None = None
+    #: how GPS − baro wanders in flight (hilnav.calib.barobias), None when not shown
+    alt_wander_m: float | None = None
+    alt_wander_tau_s: float | None = None
     baro_bias: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
@@ -240,8 +241,8 @@ def identify_log(samples: Sequence[object], nav: NavConfig | None = None) -> Log
         gps_alt_noise_m=clip_identified("gps_alt_noise_m", gps_alt, notes), gps_alt_source=source,
         gps_vel_noise_mps=clip_identified("gps_vel_noise_mps", vel, notes),
         accel_bias_rw_mps2_sqrt_s=rw, accel_bias_walk=walk.as_json(),
-        baro_bias_sigma_m=clip_identified("baro_bias_sigma_m", bb.sigma_m, notes),
-        baro_bias_tau_s=clip_identified("baro_bias_tau_s", bb.tau_s, notes), baro_bias=bb.as_json(),
+        alt_wander_m=clip_identified("outage_alt_wander_m", bb.sigma_m, notes),
+        alt_wander_tau_s=clip_identified("outage_alt_wander_tau_s", bb.tau_s, notes), baro_bias=bb.as_json(),
         notes=notes + ([] if accel is not None else ["accelerometer noise not identified"]),
     )
 
@@ -271,7 +272,7 @@ def _baro_bias(a: dict[str, np.ndarray], level_m: float) -> BaroBias:
 
 def apply_noise(nav: NavConfig, found: LogNoise) -> NavConfig:
     """``nav`` with the identified noise keys (those found; the rest kept) and its GPS-valid gains
-    C1, C2, C3 designed from them (:func:`hilnav.calib.design.design_gains`); the outage (KF) set is
+    C1, C2, C3 designed from them (:func:`hilnav.nav.design.design_gains`); the outage (KF) set is
     left to the Dmax rule of whichever mode runs (c1_kf = c2_kf = 0), so one result serves every mode.
     Raises ValueError when the designed set is unstable for ``nav``'s mode (NavConfig's check)."""
     changes: dict[str, Any] = {}

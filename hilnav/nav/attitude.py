@@ -17,11 +17,13 @@ from __future__ import annotations
 import math
 from math import sqrt  # a module global: one lookup less per call on the hot path
 
+from hilnav.atmosphere import G0_MPS2
+
 
 class Tilt:
     __slots__ = ("_g2", "_gate_f2", "_k", "_turn2", "dx", "dy", "dz", "gated")
 
-    def __init__(self, tau_s: float, gate_mps2: float, g_mps2: float = 9.80665, turn_gate_radps: float = 0.05) -> None:
+    def __init__(self, tau_s: float, gate_mps2: float, g_mps2: float = G0_MPS2, turn_gate_radps: float = 0.05) -> None:
         self._k = 1.0 / tau_s
         self._turn2 = turn_gate_radps * turn_gate_radps
         # the accelerometer gate | |f|² - g² | < 2 g gate, its two constants computed once
@@ -29,6 +31,11 @@ class Tilt:
         self._gate_f2 = 2.0 * g_mps2 * gate_mps2
         self.dx, self.dy, self.dz = 0.0, 0.0, 1.0
         self.gated = 0  # samples without the accelerometer correction (Estimator.all_counters: tilt_gated)
+
+    def set_tau(self, tau_s: float) -> None:
+        """The accelerometer correction's time constant from now on (the estimator shortens it for a
+        while after an IMU gap, whose rotation the gyros did not see)."""
+        self._k = 1.0 / tau_s
 
     def level(self, fx: float, fy: float, fz: float) -> None:
         """Static alignment: d = -f/|f| from the mean specific force."""

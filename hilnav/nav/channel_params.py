@@ -57,6 +57,11 @@ class ChannelParams:
     adapt_bound: float
     bias_adapt_n: int  # [H] online adaptation of qab (VerticalChannel._adapt_bias_walk; 0 = off)
     bias_adapt_bound: float
+    # [H] the 1σ's consider terms (vertical.consider_var): 2σ_w² of the altitude wander, its τ, the
+    # velocity's white acceleration PSD beyond the filter's own qa
+    cons_h2: float
+    cons_tau: float
+    cons_v2: float
     p0: tuple[Any, Any, Any, Any]
     # one linear filter (law constant, not a batch): γ = 1 exactly and no spread, no quadrature. A batch
     # takes the quadrature's γ for every element (1 within 1e-15 for the constant law), one code path
@@ -91,6 +96,9 @@ class ChannelParams:
             adapt_bound=cfg.noise_adapt_bound,
             bias_adapt_n=cfg.accel_bias_adapt_n,
             bias_adapt_bound=cfg.accel_bias_adapt_bound,
+            cons_h2=2.0 * cfg.outage_alt_wander_m**2,
+            cons_tau=cfg.outage_alt_wander_tau_s,
+            cons_v2=max(cfg.outage_vrw_mps_sqrt_s**2 - cfg.accel_noise_mps2**2 / cfg.accel_rate_hz, 0.0),
             p0=(cfg.init_alt_sigma_m**2, cfg.init_vz_sigma_mps**2, cfg.accel_bias_sigma_mps2**2,
                 cfg.baro_bias_sigma_m**2),
             exact_linear=law is Law.CONSTANT,

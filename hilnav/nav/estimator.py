@@ -43,12 +43,16 @@ from hilnav.nav.gating import A2_MAX, GPS_SPEED_MAX_MPS, MAX_LAG_S, W2_MAX, Aidi
 from hilnav.nav.history import InsHistory, capacity_for
 from hilnav.nav.repair import cov_ok, repaired_cov
 from hilnav.nav.status import AidSourceStatus, EstimatorStatus
-from hilnav.nav.vertical import VerticalChannel, var_at
+from hilnav.nav.vertical import VerticalChannel, consider_var, var_at
 from hilnav.samples import PHASE_ALIGN, PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution, builder
 
 _new_solution = builder(NavSolution)  # NavSolution(...) without the frozen __init__'s cost
 
 # a state this far off is a runaway, not an estimate (repaired: re-initialised from the aiding)
+#: after a coasted IMU gap: the tilt's accelerometer correction runs with this time constant (s) for this
+#: long (s). 200 Hz samples over 1 s average a 0.6 m/s² vibration down to ~0.2° of tilt noise
+_TILT_REGAIN_TAU_S = 1.0
+_TILT_REGAIN_S = 3.0
 _H_LIMIT_M = 100000.0
 _V_LIMIT_MPS = 2000.0
 _AB_LIMIT_MPS2 = 50.0
@@ -117,6 +121,8 @@ class Estimator:
         self._n_imu = 0
         self._vel_hist: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=64)
         self._tilt_hold_until = -math.inf
+        # after a coasted IMU gap the tilt is re-learnt fast from the accelerometer until then (_TILT_REGAIN)
+        self._tilt_fast_until = math.inf
         # the baro offset and the accelerometer error the channel had learnt when navigation last stopped (an
         # IMU gap too long to coast): the in-flight restart keeps â, and a restart from the baro alone (no GPS
         # to learn the offset again) keeps the offset with the datum (docs/estimator.md, In-flight alignment)
@@ -187,6 +193,10 @@ class Estimator:
                 # (the covariance takes an unknown acceleration over the gap), attitude from this sample on.
                 self.counters["imu_gaps"] += 1
                 self.tilt.step(ax, ay, az, 0.0, 0.0, 0.0, 0.0, False)
+                # the gyros did not see the gap's rotation: the tilt is re-learnt from the accelerometer with a
+                # short time constant for a while (its gates still hold it while the vehicle accelerates)
+                self.tilt.set_tau(_TILT_REGAIN_TAU_S)
+                self._tilt_fast_until = t + _TILT_REGAIN_S
                 vc.coast(dt, self.cfg.gap_accel_sigma_mps2)
                 self._check()
                 vc = self.vc
@@ -198,6 +208,9 @@ class Estimator:
                 # (the state's own health is checked after every baro/GPS update and coast: from validated
                 # inputs and a bounded dt, this step cannot make it non-finite)
                 vc.propagate(-self.tilt.step(ax, ay, az, gx - bx, gy - by, gz - bz, dt, t >= self._tilt_hold_until), dt)
+                if t >= self._tilt_fast_until:
+                    self.tilt.set_tau(self.cfg.tilt_tau_s)
+                    self._tilt_fast_until = math.inf
             self.history.push(t, vc.h, vc.v)
             return True
         except _NUMERIC_FAULTS:
@@ -243,7 +256,9 @@ class Estimator:
         tilt = self.tilt
         gps_valid = self._t_imu <= self.clock.gps_valid_until
         if vc.t_s == vc.t_cov_s:  # just updated: P is at the output instant
-            var_h, var_v = vc.P[0], vc.P[4]
+            pr = vc.p
+            add_h, add_v = consider_var(vc.t_s - vc.t_gps_s, pr.cons_h2, pr.cons_tau, pr.cons_v2)
+            var_h, var_v = vc.P[0] + add_h, vc.P[4] + add_v
         else:
             var_h, var_v = vc.output_var()
         if not (var_h > 0.0 and var_v > 0.0):  # only a covariance broken from outside gets here: repair it
@@ -294,7 +309,8 @@ class Estimator:
             self._snap_of = p
             pr = vc.p  # type: ignore[union-attr]
             self._snaps.append((vc.t_cov_s, vc.c0, p[0], p[1], p[2], p[4], p[5], p[7],  # type: ignore[union-attr]
-                                pr.qa, vc.qab, pr.beta_a))  # type: ignore[union-attr]
+                                pr.qa, vc.qab, pr.beta_a, vc.t_gps_s,  # type: ignore[union-attr]
+                                pr.cons_h2, pr.cons_tau, pr.cons_v2))
         return (self._t_imu, vc.h, vc.v, float(len(self._snaps) - 1),  # type: ignore[return-value,union-attr]
                 self.clock.gps_valid_until, self._baro_alt_m, self.datum_m)
 
@@ -307,8 +323,10 @@ class Estimator:
         t, h, v, k, valid_until, baro, datum = np.fromiter(raw, float, len(raw)).reshape(-1, 7).T
         if t.size:
             sn = np.array(self._snaps, dtype=float)[k.astype(np.intp)].T
-            t_cov, c0, p00, p01, p02, p11, p12, p22, qa, qab, ba = sn
+            t_cov, c0, p00, p01, p02, p11, p12, p22, qa, qab, ba, t_gps, cons_h2, cons_tau, cons_v2 = sn
             var_h, var_v = var_at(p00, p01, p02, p11, p12, p22, t - t_cov, c0, qa, qab, ba)
+            add_h, add_v = consider_var(t - t_gps, cons_h2, cons_tau, cons_v2)
+            var_h, var_v = var_h + add_h, var_v + add_v
         else:
             var_h = var_v = np.zeros(0)
         return (t.copy(), h.copy(), -v, np.sqrt(var_h), np.sqrt(var_v), t <= valid_until, baro + datum)
@@ -637,8 +655,8 @@ class Estimator:
 
     def _horizontal_accel_gate(self, f: GpsFix) -> None:
         """Hold off the accelerometer tilt correction while GPS velocity shows a horizontal acceleration
-        (the accelerometer then does not point along gravity). Velocities about 1 s apart keep the
-        receiver's velocity noise (≈0.05 m/s) well below the gate."""
+        (the accelerometer then does not point along gravity). Velocities about 1 s apart, and a gate never
+        below 3σ of their difference's noise, keep the receiver's velocity noise from holding it."""
         if not (math.isfinite(f.vn_mps) and math.isfinite(f.ve_mps)):
             return
         hist = self._vel_hist
@@ -646,9 +664,14 @@ class Estimator:
         while len(hist) > 2 and f.t_s - hist[1][0] >= 1.0:
             hist.popleft()
         t0, vn0, ve0 = hist[0]
-        if f.t_s - t0 >= 0.5:
-            a_h = math.hypot(f.vn_mps - vn0, f.ve_mps - ve0) / (f.t_s - t0)
-            if a_h > self.cfg.tilt_accel_gate_mps2:
+        span = f.t_s - t0
+        if span >= 0.5:
+            a_h = math.hypot(f.vn_mps - vn0, f.ve_mps - ve0) / span
+            # the difference of two fixes' velocities carries their noise, √2·σ_v per axis, so the gate is
+            # never below 3σ of that over the span: a receiver with 0.15 m/s of velocity noise (the corpus's)
+            # would otherwise hold the correction off at nearly every fix, unaccelerated or not
+            sigma_v = max(self.cfg.gps_vel_noise_mps, f.vz_std_mps if math.isfinite(f.vz_std_mps) else 0.0)
+            if a_h > max(self.cfg.tilt_accel_gate_mps2, 3.0 * math.sqrt(2.0) * sigma_v / span):
                 self._tilt_hold_until = f.t_s + 2.0
                 self.counters["tilt_held"] += 1
 

@@ -10,13 +10,13 @@ from __future__ import annotations
 import collections
 import math
 
+from hilnav.atmosphere import G0_MPS2
 from hilnav.samples import GpsFix
 
 # --- what the sensors can report at all (a value beyond is a corrupted sample, not a measurement) ---
-_G = 9.80665
 # MPU-6050 product specification §6.1/§6.2: full scale ±16 g and ±2000 °/s per axis (squared norms: the
 # Estimator's IMU step compares against them inline, its hot path)
-A2_MAX = 3.0 * (16.0 * _G) ** 2
+A2_MAX = 3.0 * (16.0 * G0_MPS2) ** 2
 W2_MAX = 3.0 * math.radians(2000.0) ** 2
 # MS5611-01BA03 operating range 10-1200 mbar: the ISA pressure altitude of 1200 mbar is -1.45 km and of
 # 10 mbar 31 km (a margin either side)

@@ -34,9 +34,12 @@ class Pool:
 
 #: a ground station sends tens of messages a second (heartbeats, requests, parameter traffic)
 RESERVED = Pool(per_poll=16, rate_hz=200.0, burst=200.0)
-#: everyone else together; more is a flood, read and dropped unparsed so that the estimator and the
-#: streams keep their time
-SHARED = Pool(per_poll=48, rate_hz=400.0, burst=400.0)
+#: everyone else together. An autopilot's onboard link is busy: PX4 SIH's (mavlink mode onboard, its
+#: default rates) carries 385 messages a second, 425 with TIMESYNC at 50 Hz (measured, one message a
+#: datagram), which 400 a second dropped ~30 of, TIMESYNC requests among them. More than this is a
+#: flood, read and dropped unparsed so that the estimator and the streams keep their time: parsing costs
+#: about 7 µs a message here (x86-64), 2000 a second 1.4 % of a core
+SHARED = Pool(per_poll=48, rate_hz=2000.0, burst=2000.0)
 #: messages handled per link per poll at most, both pools together
 MAX_MESSAGES_PER_POLL = RESERVED.per_poll + SHARED.per_poll
 

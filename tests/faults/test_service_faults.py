@@ -133,7 +133,7 @@ def test_imu_lost_withholds_the_solution_says_so_and_recovers() -> None:
 def test_imu_lost_in_flight_no_wrong_solution_is_published_afterwards() -> None:
     # lost for 3 s at 100 s, in a climbing turn: the estimator bridges the gap blind, and the service
     # publishes again only while the GPS agrees with it. The defaults (nav, simulators, learnt noise):
-    # 0.92 m at worst (kalman, the default; sinh 0.46, constant 0.49, tanh 0.50: docs/faults.md "Tests")
+    # 0.20 m at worst (kalman, the default; constant, tanh and sinh 0.30: docs/faults.md "Tests")
     with virtual_service(mpu_bus=I2cFaults(absent_windows=((100.0, 3.0),))) as svc:
         svc.advance_virtual(100.0)
         published_s = 0
@@ -282,7 +282,7 @@ def test_serial_device_unplugged_and_back_is_reopened() -> None:
 
 
 def test_the_estimate_stays_finite_and_bounded_under_everything_at_once() -> None:
-    from hilnav.cmd.soak import fault_plan
+    from hilnav.soak import fault_plan
 
     faults, per_device = fault_plan(0.1)
     with virtual_service({"sim": {"faults": faults}}, mpu_bus=per_device["mpu"], baro_bus=per_device["baro"]) as svc:

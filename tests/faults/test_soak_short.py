@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import io
 
-from hilnav.cmd.soak import Soak, format_report
+from hilnav.soak import Soak, format_report
 
 from .conftest import build_cfg
 
 
 def test_short_soak_counts_every_injected_fault_and_stays_on_the_truth() -> None:
     out = io.StringIO()
-    # the defaults (nav, simulators, learnt noise): worst 0.46 m / 0.46 m/s, rms 0.18 m / 0.12 m/s (kalman;
+    # the defaults (nav, simulators, learnt noise): worst 0.55 m / 0.29 m/s, rms 0.18 m / 0.07 m/s (kalman;
     # every mode within 0.71 m / 0.48 m/s, rms 0.24 m / 0.15 m/s: docs/faults.md "Tests")
     cfg = build_cfg()
     soak = Soak(cfg, 160.0 / 3600.0, fault_period_s=120.0, report_every_s=60.0, out=out,
