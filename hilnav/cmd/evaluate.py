@@ -12,11 +12,13 @@ import argparse
 import math
 import sys
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 from hilnav.cmd.replay import load_nav_config
 from hilnav.nav.config import MODES
+from hilnav.parallel import add_engine_arguments, engine_from_args, run_units
 
 HELP = "evaluate the modes on flight logs: GPS removed in windows, against naive baselines and the autopilot"
 
@@ -89,6 +91,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cv", action="store_true",
                         help="leave-one-flight-out: each log evaluated with what hilnav fit finds on the "
                         "other logs (on top of the config), plus --noise auto's causal identification")
+    add_engine_arguments(parser)
     add_json_argument(parser, "the per-window and summary figures")
     parser.add_argument("--csv", metavar="PATH", help="one row per log, window and estimate")
     parser.add_argument("--plot", metavar="DIR", help="per-window error traces and the ratios as a bar chart (PNG)")
@@ -114,17 +117,19 @@ def settings_from_args(args: argparse.Namespace, prog: str) -> Any:
         return None
 
 
-def load_logs(paths: list[str], prog: str) -> list[Any]:
-    """Every log that can be read (each one that cannot is named on stderr, and skipped)."""
+def evaluate_path(path: str, settings: Any) -> Any:
+    """One log read and evaluated: the parallel unit of ``hilnav evaluate`` (the worker reads the log)."""
+    from hilnav.calib.fromlog import nav_from_log
     from hilnav.replay.detect import load_log
+    from hilnav.replay.evaluate import evaluate_log
 
-    out = []
-    for path in paths:
-        try:
-            out.append(load_log(path))
-        except (ValueError, OSError, ImportError) as exc:
-            print(f"hilnav {prog}: {path}: {exc}", file=sys.stderr)
-    return out
+    return evaluate_log(load_log(path), settings, nav_from_log if settings.noise == "auto" else None)
+
+
+def report_failed(failed: list[tuple[str, str]], prog: str) -> None:
+    """Each log (unit) that failed, named on stderr with why: the run goes on without it."""
+    for path, why in failed:
+        print(f"\nhilnav {prog}: {path}: {why}", file=sys.stderr)
 
 
 def _f(v: float | None, width: int = 7) -> str:
@@ -192,10 +197,8 @@ class Progress:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hilnav.calib.fromlog import nav_from_log
     from hilnav.cli import write_json_output
-    from hilnav.replay.detect import load_log
-    from hilnav.replay.evaluate import evaluate_log, pooled_table3, report, summary
+    from hilnav.replay.evaluate import pooled_table3, report, summary
     from hilnav.replay.evaluate_out import write_csv, write_plots
     from hilnav.study import experiment
 
@@ -210,28 +213,28 @@ def run(args: argparse.Namespace) -> int:
     out = sys.stdout  # under --json - hilnav.cli.main has sent it to stderr
     start = time.perf_counter()
     extra: dict[str, Any] = {}
-    if args.cv:
-        from hilnav.replay.vehicle import RW_GRID, cross_validate
+    engine = engine_from_args(args)
+    try:
+        if args.cv:
+            from hilnav.replay.vehicle import cross_validate
 
-        logs = load_logs(args.logs, "evaluate")
-        failed_logs = len(args.logs) - len(logs)
-        progress = Progress((len(RW_GRID) + 1) * len(logs), not args.no_progress)
-        cv = cross_validate(logs, settings.nav, settings, progress=progress.step)
-        results = cv["results"]
-        extra = {"folds": cv["folds"], "per_log": cv["per_log"]}
-    else:
-        progress = Progress(len(args.logs), not args.no_progress)
-        results = []
-        failed_logs = 0
-        for path in args.logs:
-            progress.show(path)
-            try:
-                log = load_log(path)
-                results.append(evaluate_log(log, settings, nav_from_log if settings.noise == "auto" else None))
-            except (ValueError, OSError, ImportError) as exc:
-                failed_logs += 1
-                print(f"\nhilnav evaluate: {path}: {exc}", file=sys.stderr)
-            progress.step(path)
+            # two units per log: its scores under every candidate, then its fold's evaluation
+            progress = Progress(2 * len(args.logs), not args.no_progress)
+            cv = cross_validate(args.logs, settings.nav, settings, progress=progress.step, engine=engine)
+            results = cv["results"]
+            failed = cv["failed"]
+            extra = {"folds": cv["folds"], "per_log": cv["per_log"]}
+        else:
+            progress = Progress(len(args.logs), not args.no_progress)
+            outcomes = run_units(partial(evaluate_path, settings=settings), args.logs, engine, progress.step,
+                                 args.logs)
+            results = [o.value for o in outcomes if o.ok]
+            failed = [(p, str(o.error)) for p, o in zip(args.logs, outcomes, strict=True) if not o.ok]
+    except (RuntimeError, OSError) as exc:  # --dask without distributed, or no scheduler at the address
+        print(f"hilnav evaluate: {exc}", file=sys.stderr)
+        return 2
+    failed_logs = len(failed)
+    report_failed(failed, "evaluate")
     wall = time.perf_counter() - start
     summ = summary(results, modes)
     print_tables(results, summ, modes, out)

@@ -20,12 +20,14 @@ HELP = "fit a vehicle's noise and bias model and mode from its logs and write it
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from hilnav.cli import add_json_argument
     from hilnav.cmd.evaluate import add_window_arguments
+    from hilnav.parallel import add_engine_arguments
 
     parser.add_argument("logs", nargs="+", metavar="LOG", help="the vehicle's logs (.bin, .log, .ulg, recordings)")
     parser.add_argument("-o", "--out", metavar="FILE", required=True,
                         help="the config to write (TOML with a [nav] table); '-' for stdout")
     parser.add_argument("--config", metavar="FILE", help="a config whose [nav] table is the starting point")
     add_window_arguments(parser)
+    add_engine_arguments(parser)
     add_json_argument(parser, "the fit: the chosen keys, each candidate's score, each log's identification")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar (none without a tty anyway)")
 
@@ -44,20 +46,26 @@ def config_text(fit: Any, n_logs: int) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from hilnav.cli import write_json_output
-    from hilnav.cmd.evaluate import Progress, load_logs, settings_from_args
+    from hilnav.cmd.evaluate import Progress, report_failed, settings_from_args
     from hilnav.configload import to_mapping
-    from hilnav.replay.vehicle import RW_GRID, fit_vehicle
+    from hilnav.parallel import engine_from_args
+    from hilnav.replay.vehicle import fit_vehicle
 
     settings = settings_from_args(args, "fit")
     if settings is None:
         return 2
-    logs = load_logs(args.logs, "fit")
-    if not logs:
-        print("hilnav fit: no log could be read: nothing to fit", file=sys.stderr)
+    progress = Progress(len(args.logs), not args.no_progress)  # one unit per log: its scores
+    try:
+        fit, cands = fit_vehicle(args.logs, settings.nav, settings, progress=progress.step,
+                                 engine=engine_from_args(args))
+    except (RuntimeError, OSError) as exc:  # --dask without distributed, or no scheduler at the address
+        print(f"hilnav fit: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print(f"hilnav fit: {exc}", file=sys.stderr)
         return 1
-    progress = Progress(len(RW_GRID) * len(logs), not args.no_progress)
-    fit, cands = fit_vehicle(logs, settings.nav, settings, progress=progress.step)
-    text = config_text(fit, len(logs))
+    report_failed(cands.failed, "fit")
+    text = config_text(fit, len(fit.paths))
     if args.out == "-":
         sys.stdout.write(text)
     else:
@@ -67,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"hilnav fit: cannot write {args.out}: {exc}", file=sys.stderr)
             return 1
     out = sys.stderr if args.out == "-" else sys.stdout
-    print(f"fitted on {len(logs)} logs in {cands.wall_s:.1f} s: mode {fit.mode}", file=out)
+    print(f"fitted on {len(fit.paths)} logs in {cands.wall_s:.1f} s: mode {fit.mode}", file=out)
     print(f"  {'mode':<10s} {'bias walk':>10s} {'score':>7s}", file=out)
     for m in settings.modes:
         print(f"  {m:<10s} {fit.rw_by_mode[m]:10.0e} {fit.score_by_mode[m]:7.3f}", file=out)

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from hilnav.configload import ConfigError, read_toml
+from hilnav.parallel import add_engine_arguments, engine_from_args
 
 HELP = "run the Monte Carlo study of the paper (SPEC §7): Table 2, figures, sweeps"
 
@@ -44,6 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="instead of the table: the scenario at each seed (FIRST:LAST or A,B,C), and how "
                             "the Monte Carlo rms of the rows with an exact value compares with it (mean, sd, "
                             "range of the ratio, fraction of seeds within 5 %%)")
+    add_engine_arguments(parser)
     parser.add_argument("--json", metavar="PATH", help="write the figures as JSON ('-' = stdout)")
     parser.add_argument("--plot", metavar="DIR", help="write the figures as PNG into DIR (needs matplotlib)")
     parser.add_argument("--dump-scenario", action="store_true",
@@ -184,7 +186,6 @@ def _write_json(path: str, text: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hilnav.study import report
     from hilnav.study.scenario import scenario_toml
 
     scen = build_scenario(args)
@@ -201,6 +202,24 @@ def run(args: argparse.Namespace) -> int:
     out = sys.stderr if args.json == "-" else sys.stdout  # keep stdout pure JSON for --json -
     bar = ProgressBar(sys.stderr, not args.no_progress, "montecarlo")
     started = time.perf_counter()
+    try:
+        _run(args, scen, out, bar)
+    except RuntimeError as exc:  # a study's part failed, or --dask without distributed
+        bar.close()
+        print(f"hilnav montecarlo: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:  # no Dask scheduler at the address
+        bar.close()
+        print(f"hilnav montecarlo: {exc}", file=sys.stderr)
+        return 2
+    print(f"montecarlo: {time.perf_counter() - started:.1f} s wall", file=sys.stderr)
+    return 0
+
+
+def _run(args: argparse.Namespace, scen: Any, out: TextIO, bar: ProgressBar) -> None:
+    from hilnav.study import report
+
+    engine = engine_from_args(args)
     if args.check_exact:
         from hilnav.study import accuracy
 
@@ -208,14 +227,14 @@ def run(args: argparse.Namespace) -> int:
             seeds = accuracy.parse_seeds(args.check_exact)
         except ValueError as exc:
             raise ConfigError("--check-exact", "command line", str(exc)) from None
-        check = accuracy.check_exact(scen, seeds, bar)
+        check = accuracy.check_exact(scen, seeds, bar, engine)
         bar.close()
         out.write(accuracy.format_check(check))
         if args.json:
             _write_json(args.json, report.dumps_report(check))
     elif args.sweep_outage or args.sweep:
         key, todo = _sweep_points(args, scen)
-        points = report.run_sweep(todo, bar)
+        points = report.run_sweep(todo, bar, engine)
         bar.close()
         out.write(report.format_sweep(points, key, scen.reference_row))
         if args.json:
@@ -225,11 +244,14 @@ def run(args: argparse.Namespace) -> int:
 
             out.write(f"wrote {save_sweep_figure(points, key, args.plot, scen.runs)}\n")
     else:
-        from hilnav.study.runner import run_study
+        from hilnav.study.parts import run_studies
         from hilnav.study.table import format_extras, format_table
 
-        res = run_study(scen, bar)
+        (study,) = run_studies([scen], engine, bar)
         bar.close()
+        if not study.ok:
+            raise RuntimeError(f"the study failed: {study.error}")
+        res = study.value
         rep = report.build_report(res)
         out.write(f"{scen.runs} runs x {len(scen.rows)} rows, seed {scen.seed}, {scen.sampling} sampling, "
                   f"{scen.profile.duration_s:g} s, outages {list(scen.outages)}, "
@@ -246,5 +268,3 @@ def run(args: argparse.Namespace) -> int:
 
             for p in save_figures(res, args.plot):
                 out.write(f"wrote {p}\n")
-    print(f"montecarlo: {time.perf_counter() - started:.1f} s wall", file=sys.stderr)
-    return 0

@@ -32,14 +32,21 @@ import statistics
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 from hilnav.calib.barobias import pooled_baro_bias
 from hilnav.calib.fromlog import LogNoise, apply_noise, clip_identified, identify_log
 from hilnav.calib.model import NOISE_KEYS
 from hilnav.nav.config import NavConfig
+from hilnav.parallel import Engine, run_units
+from hilnav.replay.detect import load_log
 from hilnav.replay.evaluate import Configure, EvalSettings, LogResult, evaluate_log, summary, with_mode
 from hilnav.replay.logdata import LogData
+
+#: a log as a unit takes it: its path (the worker reads it; pickling samples is slower than parsing) or,
+#: in this process, the log itself
+LogSource = LogData | str
 
 #: candidate random walks of the accelerometer bias (m/s²/√s)
 RW_GRID: tuple[float, ...] = (1e-4, 3e-4, 1e-3, 3e-3, 1e-2)
@@ -104,29 +111,67 @@ def causal_configure(per_mode: dict[str, NavConfig], identify: bool = True) -> C
 
 @dataclass
 class Candidates:
-    """Every log's window scores under each bias-walk candidate: ``scores[k][i][mode]``, k the RW_GRID index."""
+    """Every log's window scores under each bias-walk candidate: ``scores[k][i][mode]``, k the RW_GRID index.
+    ``failed``: the logs that could not be scored (path, why), left out of ``scores``."""
 
     grid: tuple[float, ...]
     scores: list[list[dict[str, list[float]]]]
     wall_s: float
+    failed: list[tuple[str, str]] = field(default_factory=list)
 
 
-def score_candidates(logs: Sequence[LogData], base: NavConfig, settings: EvalSettings,
-                     grid: Sequence[float] = RW_GRID, progress: Callable[[str], None] | None = None) -> Candidates:
-    """Run every candidate over every log (each log scored on its own: no log's score depends on another)."""
-    start = time.perf_counter()
-    scores: list[list[dict[str, list[float]]]] = []
+def source_name(src: LogSource) -> str:
+    return src.path if isinstance(src, LogData) else str(src)
+
+
+def _load(src: LogSource) -> LogData:
+    return src if isinstance(src, LogData) else load_log(src)
+
+
+@dataclass(frozen=True)
+class LogStage:
+    """What the fit needs of one log, from that log alone: its identified noise and, per grid entry,
+    its window scores (one parallel unit of ``hilnav fit`` and ``evaluate --cv``)."""
+
+    path: str
+    found: LogNoise
+    scores: list[dict[str, list[float]]]
+
+
+def stage_log(src: LogSource, base: NavConfig, settings: EvalSettings,
+              grid: Sequence[float] = RW_GRID) -> LogStage:
+    """Identify one log and run every candidate over it (no log's score depends on another)."""
+    log = _load(src)
+    scores = []
     for rw in grid:
-        nav = base.with_(accel_bias_rw_mps2_sqrt_s=rw)
-        per_mode = dict.fromkeys(settings.modes, nav)
-        row = []
-        for log in logs:
-            res = evaluate_log(log, settings, causal_configure(per_mode, settings.noise == "auto"))
-            row.append(log_scores(res, settings.modes))
-            if progress is not None:
-                progress(f"rw {rw:g}: {log.path}")
-        scores.append(row)
-    return Candidates(tuple(grid), scores, time.perf_counter() - start)
+        per_mode = dict.fromkeys(settings.modes, base.with_(accel_bias_rw_mps2_sqrt_s=rw))
+        res = evaluate_log(log, settings, causal_configure(per_mode, settings.noise == "auto"))
+        scores.append(log_scores(res, settings.modes))
+    return LogStage(log.path, identify_log(log.samples, base), scores)
+
+
+def stage_logs(sources: Sequence[LogSource], base: NavConfig, settings: EvalSettings,
+               grid: Sequence[float] = RW_GRID, progress: Callable[[str], None] | None = None,
+               engine: Engine | None = None) -> tuple[list[int], list[LogStage], Candidates]:
+    """:func:`stage_log` of every log on ``engine`` (default: this process), in the logs' order: the
+    indices of the logs scored, their stages, the candidates; a log that fails is named in
+    ``Candidates.failed`` and left out."""
+    start = time.perf_counter()
+    names = [source_name(s) for s in sources]
+    outcomes = run_units(partial(stage_log, base=base, settings=settings, grid=tuple(grid)), sources,
+                         engine or Engine(), progress, [f"scored: {n}" for n in names])
+    kept = [i for i, o in enumerate(outcomes) if o.ok]
+    stages = [outcomes[i].value for i in kept]
+    failed = [(n, str(o.error)) for n, o in zip(names, outcomes, strict=True) if not o.ok]
+    scores = [[st.scores[k] for st in stages] for k in range(len(grid))]
+    return kept, stages, Candidates(tuple(grid), scores, time.perf_counter() - start, failed)
+
+
+def score_candidates(logs: Sequence[LogSource], base: NavConfig, settings: EvalSettings,
+                     grid: Sequence[float] = RW_GRID, progress: Callable[[str], None] | None = None,
+                     engine: Engine | None = None) -> Candidates:
+    """Run every candidate over every log (each log scored on its own: no log's score depends on another)."""
+    return stage_logs(logs, base, settings, grid, progress, engine)[2]
 
 
 #: the walk the filter runs with is at most this factor below the smallest the Allan analysis shows
@@ -219,9 +264,9 @@ def consider_terms(found: Sequence[LogNoise], base: NavConfig) -> dict[str, floa
     return out
 
 
-def fold_fit(train: Sequence[int], logs: Sequence[LogData], found: Sequence[LogNoise], cands: Candidates,
+def fold_fit(train: Sequence[int], paths: Sequence[str], found: Sequence[LogNoise], cands: Candidates,
              base: NavConfig, modes: Sequence[str]) -> VehicleFit:
-    """The fit on the logs whose indices are in ``train`` (and on nothing else)."""
+    """The fit on the logs whose indices are in ``train`` (and on nothing else); ``paths`` name them."""
     if not train:
         raise ValueError("a fit needs at least one log")
     noise = pooled_noise([found[i] for i in train], base)
@@ -242,7 +287,7 @@ def fold_fit(train: Sequence[int], logs: Sequence[LogData], found: Sequence[LogN
                            "accel_bias_rw_mps2_sqrt_s": rw_by_mode[mode]}
     for key in NOISE_KEYS:  # the rest of the noise model stays the base's
         nav.setdefault(key, getattr(base, key))
-    return VehicleFit(nav, rw_by_mode, score_by_mode, mode, [logs[i].path for i in train],
+    return VehicleFit(nav, rw_by_mode, score_by_mode, mode, [paths[i] for i in train],
                       [found[i].accel_bias_rw_mps2_sqrt_s for i in train],
                       pooled_baro_bias([found[i].baro_bias for i in train]).as_json())
 
@@ -253,45 +298,65 @@ def mode_bases(fit: VehicleFit, base: NavConfig, modes: Sequence[str]) -> dict[s
     return {m: base.with_(**{**nav, "accel_bias_rw_mps2_sqrt_s": fit.rw_by_mode[m]}) for m in modes}
 
 
-def identify_all(logs: Sequence[LogData], base: NavConfig) -> list[LogNoise]:
-    return [identify_log(log.samples, base) for log in logs]
+def fit_vehicle(logs: Sequence[LogSource], base: NavConfig, settings: EvalSettings,
+                progress: Callable[[str], None] | None = None,
+                engine: Engine | None = None) -> tuple[VehicleFit, Candidates]:
+    """``hilnav fit``: the fit on every given log (that could be scored: ``Candidates.failed``)."""
+    _, stages, cands = stage_logs(logs, base, settings, progress=progress, engine=engine)
+    if not stages:
+        why = "; ".join(f"{p}: {e}" for p, e in cands.failed)
+        raise ValueError(f"no log could be scored: nothing to fit ({why})")
+    fit = fold_fit(list(range(len(stages))), [st.path for st in stages], [st.found for st in stages], cands, base,
+                   settings.modes)
+    return fit, cands
 
 
-def fit_vehicle(logs: Sequence[LogData], base: NavConfig, settings: EvalSettings,
-                progress: Callable[[str], None] | None = None) -> tuple[VehicleFit, Candidates]:
-    """``hilnav fit``: the fit on every given log."""
-    found = identify_all(logs, base)
-    cands = score_candidates(logs, base, settings, progress=progress)
-    return fold_fit(list(range(len(logs))), logs, found, cands, base, settings.modes), cands
+def stage_fold(item: tuple[LogSource, dict[str, NavConfig]], settings: EvalSettings) -> LogResult:
+    """One held-out log evaluated with its fold's per-mode bases (a parallel unit of ``evaluate --cv``)."""
+    src, bases = item
+    return evaluate_log(_load(src), settings, causal_configure(bases, settings.noise == "auto"))
 
 
-def cross_validate(logs: Sequence[LogData], base: NavConfig, settings: EvalSettings,
-                   progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+def cross_validate(logs: Sequence[LogSource], base: NavConfig, settings: EvalSettings,
+                   progress: Callable[[str], None] | None = None, engine: Engine | None = None) -> dict[str, Any]:
     """Leave-one-flight-out: each log evaluated with the fit on the others (module docstring). The
-    ``evaluate --json`` layout, with ``settings.cv`` true, each fold's fit, and per-log ratios."""
+    ``evaluate --json`` layout, with ``settings.cv`` true, each fold's fit, and per-log ratios; ``failed``
+    the logs (path, why) left out. Both stages run their units on ``engine`` (one per log each)."""
     start = time.perf_counter()
-    found = identify_all(logs, base)
-    cands = score_candidates(logs, base, settings, progress=progress)
+    engine = engine or Engine()
+    kept_at, stages, cands = stage_logs(logs, base, settings, progress=progress, engine=engine)
+    failed = list(cands.failed)
+    kept = [logs[i] for i in kept_at]
+    paths = [st.path for st in stages]
+    found = [st.found for st in stages]
+    fits: list[VehicleFit | None] = []
+    items = []
+    for i, src in enumerate(kept):
+        train = [j for j in range(len(kept)) if j != i]
+        fit = fold_fit(train, paths, found, cands, base, settings.modes) if train else None
+        fits.append(fit)
+        items.append((src, mode_bases(fit, base, settings.modes) if fit else dict.fromkeys(settings.modes, base)))
+    outcomes = run_units(partial(stage_fold, settings=settings), items, engine, progress,
+                         [f"held out: {p}" for p in paths])
     results: list[LogResult] = []
     folds: list[dict[str, Any]] = []
-    for i, log in enumerate(logs):
-        train = [j for j in range(len(logs)) if j != i]
-        fit = fold_fit(train, logs, found, cands, base, settings.modes) if train else None
-        bases = mode_bases(fit, base, settings.modes) if fit else dict.fromkeys(settings.modes, base)
-        res = evaluate_log(log, settings, causal_configure(bases, settings.noise == "auto"))
-        results.append(res)
-        folds.append({"path": log.path, "fit": fit.as_json() if fit else None})
-        if progress is not None:
-            progress(f"held out: {log.path}")
+    for path, fit, out in zip(paths, fits, outcomes, strict=True):
+        if not out.ok:
+            failed.append((path, str(out.error)))
+            continue
+        results.append(out.value)
+        folds.append({"path": path, "fit": fit.as_json() if fit else None})
     return {"results": results, "folds": folds, "summary": summary(results, settings.modes),
             "per_log": [{"path": r.path, "summary": summary([r], settings.modes)} for r in results],
-            "candidates_wall_s": cands.wall_s, "wall_s": time.perf_counter() - start}
+            "candidates_wall_s": cands.wall_s, "wall_s": time.perf_counter() - start, "failed": failed}
 
 
 __all__ = [
     "ALLAN_FLOOR_FACTOR",
     "RW_GRID",
     "Candidates",
+    "LogSource",
+    "LogStage",
     "VehicleFit",
     "choose_walk",
     "cross_validate",
@@ -301,6 +366,10 @@ __all__ = [
     "mode_bases",
     "pooled_noise",
     "score_candidates",
+    "source_name",
+    "stage_fold",
+    "stage_log",
+    "stage_logs",
     "walk_floor",
     "window_score",
 ]

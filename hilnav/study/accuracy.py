@@ -16,7 +16,8 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from hilnav.study.runner import run_study
+from hilnav.parallel import Engine
+from hilnav.study.parts import run_studies
 from hilnav.study.scenario import Scenario
 
 #: the issue's target: the Monte Carlo rms within 5 % of the exact one
@@ -41,16 +42,16 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def check_exact(scen: Scenario, seeds: Sequence[int],
-                progress: Callable[[float], None] | None = None) -> dict[str, Any]:
+                progress: Callable[[float], None] | None = None, engine: Engine | None = None) -> dict[str, Any]:
     """The scenario at each seed; per row with an exact value, window and quantity: the exact rms and the
-    ratios over the seeds with their summary (module docstring)."""
-    per_seed = []
-    for i, seed in enumerate(seeds):
-        def step(fraction: float, done: int = i) -> None:
-            if progress is not None:
-                progress((done + fraction) / len(seeds))
-
-        per_seed.append(run_study(dataclasses.replace(scen, seed=seed), step).exact_summary())
+    ratios over the seeds with their summary (module docstring). The seeds (and their runs, in parts)
+    run on ``engine`` (hilnav.study.parts); a seed that fails is a RuntimeError naming it (the check is
+    over the seeds asked for, or it is not the check)."""
+    studies = run_studies([dataclasses.replace(scen, seed=seed) for seed in seeds], engine or Engine(), progress)
+    bad = [f"seed {seed}: {res.error}" for seed, res in zip(seeds, studies, strict=True) if not res.ok]
+    if bad:
+        raise RuntimeError("; ".join(bad))
+    per_seed = [res.value.exact_summary() for res in studies]
     rows: dict[str, Any] = {}
     for name in per_seed[0]:
         rows[name] = {}

@@ -59,12 +59,17 @@ class RunDraws:
     """Sensor measurements of N runs, block by block along time; arrays are (N, n) for n samples.
 
     ``init_alt_err_m`` and ``init_vz_err_mps`` (N,) are the initial INS errors. ``design``: the
-    stratified design (hilnav.study.strata.design); None draws every run iid.
+    stratified design (hilnav.study.strata.design); None draws every run iid. ``first`` and ``total``:
+    these N runs are runs first .. first+N-1 of a study of ``total`` (default N) runs, drawn as there.
     """
 
-    def __init__(self, errors: SensorErrors, seed: int, runs: int, design: Design | None = None) -> None:
+    def __init__(self, errors: SensorErrors, seed: int, runs: int, design: Design | None = None,
+                 first: int = 0, total: int | None = None) -> None:
+        total = runs if total is None else total
         if runs < 1:
             raise ValueError(f"runs must be >= 1, got {runs}")
+        if not 0 <= first <= total - runs:
+            raise ValueError(f"runs {first}..{first + runs - 1} are not all within a study of {total} runs")
         self.errors = errors
         self.runs = runs
         self.design = design
@@ -81,7 +86,10 @@ class RunDraws:
         self._noise: list[tuple[np.random.Generator, np.random.Generator]] = []
         window_rngs: list[list[np.random.Generator]] = []
         init = np.empty((runs, 2))
-        for i, child in enumerate(np.random.SeedSequence(seed).spawn(runs)):
+        # run j's streams are the j-th child of the seed (what SeedSequence(seed).spawn gives), so that
+        # runs first..first+runs-1 of a study split into parts draw what they draw in the whole batch
+        children = [np.random.SeedSequence(seed, spawn_key=(j,)) for j in range(first, first + runs)]
+        for i, child in enumerate(children):
             rng = dict(zip(names, (np.random.Generator(np.random.PCG64(s)) for s in child.spawn(len(names)))))
             init[i] = rng["initial"].standard_normal(2)
             # the vertical accelerometer axis of the IMU model
@@ -96,19 +104,20 @@ class RunDraws:
         #: per window: the stratified standardised noise of every run, accel (N, M·div) and baro (N, M)
         self._windows: list[tuple[int, np.ndarray, int, np.ndarray]] = []
         if design is not None:
-            self._stratify(design, seed, init, window_rngs)
+            self._stratify(design, seed, init, window_rngs, first, total)
         self._n_accel = 0  # samples handed out so far (the windows are placed by sample index)
         self._n_baro = 0
         self.init_alt_err_m = errors.init_alt_sigma_m * init[:, 0]
         self.init_vz_err_mps = errors.init_vz_sigma_mps * init[:, 1]
 
     def _stratify(self, design: Design, seed: int, init: np.ndarray,
-                  window_rngs: list[list[np.random.Generator]]) -> None:
+                  window_rngs: list[list[np.random.Generator]], first: int, total: int) -> None:
         """The Latin hypercube of the design over the runs (hilnav.study.strata): the four per-run
-        constants replace the models' own draws of them, the window coordinates set each window's noise."""
+        constants replace the models' own draws of them, the window coordinates set each window's noise.
+        The hypercube is the whole study's (``total`` runs); these runs take their rows of it."""
         from hilnav.study.strata import N_CONSTANTS, latin_hypercube, stratified_noise
 
-        xi = latin_hypercube(seed, self.runs, design.dims)
+        xi = latin_hypercube(seed, total, design.dims)[first:first + self.runs]
         init[:] = xi[:, :2]
         e = self.errors
         for i in range(self.runs):

@@ -12,7 +12,9 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from hilnav.study.runner import StudyResult, run_study
+from hilnav.parallel import Engine
+from hilnav.study.parts import run_studies
+from hilnav.study.runner import StudyResult
 from hilnav.study.scenario import OPTIMUM_ROW, Scenario, scenario_to_mapping, with_outage_length
 from hilnav.study.table import QUANTITIES, excess_over
 
@@ -106,23 +108,25 @@ def outage_sweep(scen: Scenario, lengths_s: Sequence[float]) -> list[tuple[float
 def run_sweep(
     points: Sequence[tuple[float, Scenario]],
     progress: Callable[[float], None] | None = None,
+    engine: Engine | None = None,
 ) -> list[dict[str, Any]]:
     """The study once per (value, scenario) point; one entry per point with the per-row summary.
 
     Every point has the scenario's seed, so the runs see the same draws at every point (the error
     models do not depend on the swept key unless it is an error model's): the sweep is paired across
-    points as well as across rows.
+    points as well as across rows. The points (and their runs, in parts) run on ``engine``
+    (hilnav.study.parts; default this process); a point that fails has ``error`` and no ``modes``.
     """
+    # a sweep tabulates the Monte Carlo rms only: the exact covariances are not computed per point
+    studies = run_studies([dataclasses.replace(sc, exact=False) for _, sc in points], engine or Engine(), progress)
     out = []
-    for i, (value, sc) in enumerate(points):
-        def part(frac: float, i: int = i) -> None:
-            if progress is not None:
-                progress((i + frac) / len(points))
-
-        # a sweep tabulates the Monte Carlo rms only: the exact covariances are not computed per point
-        res = run_study(dataclasses.replace(sc, exact=False), part)
-        out.append({"value": value, "outages": [list(w) for w in sc.outages], "modes": res.summary(),
-                    "refused": {name: why for name, why in sc.refused}})
+    for (value, sc), res in zip(points, studies, strict=True):
+        entry: dict[str, Any] = {"value": value, "outages": [list(w) for w in sc.outages],
+                                 "modes": res.value.summary() if res.ok else {},
+                                 "refused": {name: why for name, why in sc.refused}}
+        if not res.ok:
+            entry["error"] = res.error
+        out.append(entry)
     return out
 
 
@@ -149,6 +153,9 @@ def format_sweep(points: list[dict[str, Any]], key: str, reference: str) -> str:
         for p in points:
             cells = []
             for n in names:
+                if "error" in p:
+                    cells.append(f"{'failed':>22}")
+                    continue
                 if n in p.get("refused", {}):
                     cells.append(f"{'refused':>22}")
                     continue
@@ -163,6 +170,8 @@ def format_sweep(points: list[dict[str, Any]], key: str, reference: str) -> str:
     for p in points:
         for n, why in p.get("refused", {}).items():
             lines.append(f"refused at {key} = {p['value']:g}: {n}: {why}")
+        if "error" in p:
+            lines.append(f"failed at {key} = {p['value']:g}: {p['error']}")
     return "\n".join(lines).rstrip() + "\n"
 
 

@@ -124,8 +124,14 @@ class StudyResult:
         return out
 
 
-def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -> StudyResult:
-    """Run every row of ``scen`` over ``scen.runs`` runs in one batch; ``progress(fraction)`` per block."""
+def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
+              part: tuple[int, int] | None = None) -> StudyResult:
+    """Run every row of ``scen`` over ``scen.runs`` runs in one batch; ``progress(fraction)`` per block.
+
+    ``part`` (lo, hi): only runs lo .. hi-1 of the study, drawn as in the whole batch (each batch
+    element's arithmetic is its own), so that parts run apart and put side by side
+    (hilnav.study.parts) are the whole batch's result. Run 0's records and the exact covariances
+    come from the part holding run 0; the other parts' are of their own first run, and have none."""
     started = time.perf_counter()
     rates = scen.rates
     dt_s = 1.0 / rates.imu_hz
@@ -133,7 +139,8 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
     baro_div, gps_div, stats_div = (rates.decimation(n) for n in ("baro_hz", "gps_hz", "stats_hz"))
     baro_dt_s = baro_div * dt_s
     gps_dt_s = gps_div * dt_s
-    runs = scen.runs
+    lo, hi = part if part is not None else (0, scen.runs)
+    runs = hi - lo
     n_rows = len(scen.rows)
 
     # the shared truth at every IMU instant, and the IMU's interval-mean specific force (gravity included)
@@ -149,7 +156,7 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
     if scen.sampling == "stratified":  # the reference row's loop gives the directions (hilnav.study.strata)
         design = strata.design(scen.errors, rates.imu_hz, rates.baro_hz, scen.profile.lat_deg, n_steps,
                                scen.outages, scen.row(scen.reference_row).nav)
-    draws = RunDraws(scen.errors, scen.seed, runs, design)
+    draws = RunDraws(scen.errors, scen.seed, runs, design, first=lo, total=scen.runs)
     problem = ex.not_linear_gaussian(scen.errors)
     model = None if problem else ex.TruthModel.of(scen.errors, rates.imu_hz, rates.baro_hz, scen.profile.lat_deg)
     opt = None
@@ -159,7 +166,7 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
     # the rows with data-independent gains: run 0's filter of each records its gains for the exact
     # covariance recursion (hilnav.study.exact.closed_loop_covariance)
     linear = [r for r, row in enumerate(scen.rows) if row.nav.mode in ex.LINEAR_MODES] if (
-        model is not None and scen.exact) else []
+        model is not None and scen.exact and lo == 0) else []
     linear_el = np.array(linear, dtype=np.int64) * runs
     gains: list[np.ndarray] = []
     configs = [row.nav for row in scen.rows for _ in range(runs)]

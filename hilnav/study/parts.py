@@ -1,0 +1,98 @@
+"""Studies split into parallel units: each scenario's runs cut into parts, the parts run on an engine
+(:mod:`hilnav.parallel`) and put back side by side, bit for bit the result of the whole batch.
+
+Why a part is the whole batch's slice: run j's draws are the j-th child of the seed and its row of the
+one Latin hypercube of the study (hilnav.study.draws), and a batch element's arithmetic in the
+VerticalChannel batch and the optimum filter is its own. One exception is kept out by construction: a
+part of a single run makes the optimum filter's ``w @ accel_err`` a matrix–vector product, which BLAS
+sums in another order (a difference of one ulp), so a part holds at least two runs
+(:data:`MIN_PART_RUNS`) unless the study has one. tests/study/test_study_parts.py checks the identity
+for several cuttings.
+
+How many parts: enough to keep every local worker busy (the points of a sweep first, then their runs),
+and none over :data:`MAX_PART_RUNS` runs, which bounds a worker's memory and lets a cluster balance the
+load. The number of parts changes nothing in the result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from hilnav.parallel import Engine, Outcome, run_units
+from hilnav.study.runner import StudyResult, run_study
+from hilnav.study.scenario import Scenario
+
+#: the fewest runs in a part (a one-run part changes the optimum's arithmetic: module docstring)
+MIN_PART_RUNS = 2
+#: the most runs in a part: its arrays are (rows, runs, times), ~0.2 MB per run with the default table
+MAX_PART_RUNS = 1000
+
+
+def cut(runs: int, parts: int) -> list[tuple[int, int]]:
+    """``runs`` cut into ``parts`` contiguous (lo, hi) ranges as equal as can be, each of at least
+    MIN_PART_RUNS runs (fewer parts when there are not enough runs)."""
+    parts = max(1, min(parts, runs // MIN_PART_RUNS))
+    edges = [round(k * runs / parts) for k in range(parts + 1)]
+    return list(itertools.pairwise(edges))
+
+
+def parts_per_study(runs: int, studies: int, engine: Engine) -> int:
+    """How many parts each of ``studies`` scenarios of ``runs`` runs is cut into on ``engine``."""
+    busy = math.ceil(engine.workers / studies) if engine.workers else 1
+    return max(busy, math.ceil(runs / MAX_PART_RUNS))
+
+
+def _unit(item: tuple[Scenario, tuple[int, int]]) -> StudyResult:
+    scen, part = item
+    return run_study(scen, part=part)
+
+
+def merge(scen: Scenario, parts: Sequence[StudyResult]) -> StudyResult:
+    """The parts of one scenario (in run order) as one result: the per-run arrays side by side, the
+    counters summed, run 0's records and the exact covariances of the first part."""
+    first = parts[0]
+
+    def runs_axis(name: str) -> np.ndarray:
+        return np.concatenate([getattr(p, name) for p in parts], axis=1)
+
+    counters = {row: {key: sum(p.counters[row][key] for p in parts) for key in c} for row, c in first.counters.items()}
+    return dataclasses.replace(
+        first, scenario=scen, err_alt_m=runs_axis("err_alt_m"), err_vz_mps=runs_axis("err_vz_mps"),
+        alt_std_m=runs_axis("alt_std_m"), vz_std_mps=runs_axis("vz_std_mps"), counters=counters,
+        wall_s=sum(p.wall_s for p in parts))
+
+
+def run_studies(scens: Sequence[Scenario], engine: Engine,
+                progress: Callable[[float], None] | None = None) -> list[Outcome]:
+    """Every scenario's study, its runs cut into parts run on ``engine``; one outcome per scenario, in
+    order, its value the StudyResult. A part that fails fails its scenario (a study with runs missing
+    would be another study): the outcome's error names the part and why; the other scenarios go on."""
+    items: list[tuple[Scenario, tuple[int, int]]] = []
+    owner: list[int] = []
+    for s, scen in enumerate(scens):
+        for part in cut(scen.runs, parts_per_study(scen.runs, len(scens), engine)):
+            items.append((scen, part))
+            owner.append(s)
+    done = [0]
+
+    def step(_: str) -> None:
+        done[0] += 1
+        if progress is not None:
+            progress(done[0] / len(items))
+
+    labels = [f"study {s + 1}/{len(scens)}: runs {lo}..{hi - 1}" for s, (_, (lo, hi)) in zip(owner, items, strict=True)]
+    outcomes = run_units(_unit, items, engine, step, labels)
+    out = []
+    for s, scen in enumerate(scens):
+        mine = [(label, o) for label, o, k in zip(labels, outcomes, owner, strict=True) if k == s]
+        bad = [f"{label}: {o.error}" for label, o in mine if not o.ok]
+        out.append(Outcome(error="; ".join(bad)) if bad else Outcome(merge(scen, [o.value for _, o in mine])))
+    return out
+
+
+__all__ = ["MAX_PART_RUNS", "MIN_PART_RUNS", "cut", "merge", "parts_per_study", "run_studies"]
