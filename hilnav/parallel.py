@@ -148,6 +148,7 @@ def _context() -> Any:
 def _run_pool(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
               progress: Callable[[str], None] | None, names: list[str]) -> list[Outcome]:
     results: list[Outcome | None] = [None] * len(items)
+    broken: list[int] = []
     with ProcessPoolExecutor(max_workers=min(jobs, len(items)), mp_context=_context()) as pool:
         index: dict[Future[tuple[bool, Any]], int] = {pool.submit(_call, fn, item): i for i, item in enumerate(items)}
         pending = set(index)
@@ -157,12 +158,25 @@ def _run_pool(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
                 i = index[fut]
                 try:
                     results[i] = _outcome(fut.result())
-                except BrokenProcessPool as exc:  # the worker died (killed, out of memory): this unit failed
-                    results[i] = Outcome(error=f"the worker process died: {exc}")
+                except BrokenProcessPool:  # a worker died (killed, out of memory): the pool is lost
+                    broken.append(i)
+                    continue
                 except Exception as exc:  # the result did not pickle back
                     results[i] = Outcome(error=f"{type(exc).__name__}: {exc}")
                 if progress is not None:
                     progress(names[i])
+    # a dead worker takes the pool's unfinished units with it: each runs again in a worker of its own,
+    # so that only the unit that kills its worker fails
+    for i in sorted(broken):
+        with ProcessPoolExecutor(max_workers=1, mp_context=_context()) as alone:
+            try:
+                results[i] = _outcome(alone.submit(_call, fn, items[i]).result())
+            except BrokenProcessPool as exc:
+                results[i] = Outcome(error=f"the worker process died: {exc}")
+            except Exception as exc:
+                results[i] = Outcome(error=f"{type(exc).__name__}: {exc}")
+        if progress is not None:
+            progress(names[i])
     return [r if r is not None else Outcome(error="not run") for r in results]
 
 
@@ -175,7 +189,7 @@ def _run_dask(fn: Callable[[Any], Any], items: Sequence[Any], engine: Engine,
     cluster = None
     if engine.dask == "local":
         cluster = LocalCluster(n_workers=engine.jobs, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+                               dashboard_address=":0")
     try:
         with Client(cluster if cluster is not None else engine.dask) as client:
             futures = [client.submit(_call, fn, item, pure=False) for item in items]

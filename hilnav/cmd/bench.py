@@ -8,6 +8,8 @@
 * ``study``: 100 runs of the default Monte Carlo scenario, all modes (hilnav.study.bench).
 * ``replay``: replay speed of hilnav's own recording and of the shared flight logs (hilnav.replay.bench).
 * ``service``: ``hilnav --sim`` in real time: CPU, wake-ups, latency, the SIGTERM stop.
+* ``parallel``: Monte Carlo runs and evaluated logs per second over ``--jobs`` local processes or a Dask
+  cluster (``--dask``), beside one process (hilnav.parallelbench).
 * ``flood``: ``hilnav --sim`` on udpin with a signed, pinned ground station under five flood kinds
   (hilnav.telemetry.floodbench): ALTITUDE's share of its rate, its longest gap, requests answered.
 """
@@ -289,8 +291,9 @@ def run_service(seconds: float = 60.0, warmup_s: float = 15.0, config: str | Non
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--what", default="nav,study,replay",
-                   help="comma-separated: nav, study, replay, service, flood (default nav,study,replay; service "
+    p.add_argument("--what", default="nav,study,replay,parallel",
+                   help="comma-separated: nav, study, replay, parallel, service, flood (default "
+                   "nav,study,replay,parallel; service "
                    "runs hilnav --sim for --service-seconds at real time, flood for about 2 minutes)")
     p.add_argument("--service-seconds", type=float, default=60.0, help="length of the service measurement")
     p.add_argument("--service-config", metavar="PATH", default=None,
@@ -298,16 +301,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seconds", type=float, default=600.0,
                    help="simulated seconds for the nav benchmark (600 s at 200 Hz = 120k IMU samples)")
     from hilnav.cli import add_json_argument
+    from hilnav.parallel import add_engine_arguments
 
+    add_engine_arguments(p)
     add_json_argument(p, "the figures")
 
 
 def run(args: argparse.Namespace) -> int:
     what = {w.strip() for w in args.what.split(",") if w.strip()}
-    unknown = what - {"nav", "study", "replay", "service", "flood"}
+    unknown = what - {"nav", "study", "replay", "parallel", "service", "flood"}
     if unknown:
-        print(f"hilnav bench: unknown --what {', '.join(sorted(unknown))}; choose from nav, study, replay, service, "
-              "flood")
+        print(f"hilnav bench: unknown --what {', '.join(sorted(unknown))}; choose from nav, study, replay, parallel, "
+              "service, flood")
         return 2
     out: dict[str, Any] = {}
     if "nav" in what:
@@ -334,6 +339,18 @@ def run(args: argparse.Namespace) -> int:
 
         out["replay"] = replay_bench()
         print("replay:", json.dumps(out["replay"]))
+    if "parallel" in what:
+        from hilnav.parallel import engine_from_args
+        from hilnav.parallelbench import run as parallel_bench
+
+        out["parallel"] = r = parallel_bench(engine_from_args(args))
+        mc = r["montecarlo"]
+        print(f"parallel ({r['jobs']} jobs{', dask ' + r['dask'] if r['dask'] else ''}; load "
+              f"{r['load_average_before_after']}): montecarlo {mc['runs']} runs x {mc['rows']} rows "
+              f"{mc['engine_s']:.1f} s ({mc['runs_per_s']:.1f} runs/s; one process {mc['one_process_s']:.1f} s, "
+              f"{mc['speedup']:.2f}x, bit-identical {mc['bit_identical']})"
+              + (f"; evaluate {r['evaluate']['logs']} logs {r['evaluate']['engine_s']:.1f} s "
+                 f"({r['evaluate']['logs_per_s']:.2f} logs/s)" if "evaluate" in r else ""))
     if "service" in what:
         out["service"] = r = run_service(args.service_seconds, config=args.service_config)
         print(f"service (hilnav --sim, real time, {r['seconds']:g} s): {r['cpu_percent_of_one_core']} % of one core "

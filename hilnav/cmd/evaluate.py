@@ -117,15 +117,6 @@ def settings_from_args(args: argparse.Namespace, prog: str) -> Any:
         return None
 
 
-def evaluate_path(path: str, settings: Any) -> Any:
-    """One log read and evaluated: the parallel unit of ``hilnav evaluate`` (the worker reads the log)."""
-    from hilnav.calib.fromlog import nav_from_log
-    from hilnav.replay.detect import load_log
-    from hilnav.replay.evaluate import evaluate_log
-
-    return evaluate_log(load_log(path), settings, nav_from_log if settings.noise == "auto" else None)
-
-
 def report_failed(failed: list[tuple[str, str]], prog: str) -> None:
     """Each log (unit) that failed, named on stderr with why: the run goes on without it."""
     for path, why in failed:
@@ -226,7 +217,9 @@ def run(args: argparse.Namespace) -> int:
             extra = {"folds": cv["folds"], "per_log": cv["per_log"]}
         else:
             progress = Progress(len(args.logs), not args.no_progress)
-            outcomes = run_units(partial(evaluate_path, settings=settings), args.logs, engine, progress.step,
+            from hilnav.replay.vehicle import evaluate_source
+
+            outcomes = run_units(partial(evaluate_source, settings=settings), args.logs, engine, progress.step,
                                  args.logs)
             results = [o.value for o in outcomes if o.ok]
             failed = [(p, str(o.error)) for p, o in zip(args.logs, outcomes, strict=True) if not o.ok]

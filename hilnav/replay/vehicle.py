@@ -36,7 +36,7 @@ from functools import partial
 from typing import Any
 
 from hilnav.calib.barobias import pooled_baro_bias
-from hilnav.calib.fromlog import LogNoise, apply_noise, clip_identified, identify_log
+from hilnav.calib.fromlog import LogNoise, apply_noise, clip_identified, identify_log, nav_from_log
 from hilnav.calib.model import NOISE_KEYS
 from hilnav.nav.config import NavConfig
 from hilnav.parallel import Engine, run_units
@@ -126,6 +126,12 @@ def source_name(src: LogSource) -> str:
 
 def _load(src: LogSource) -> LogData:
     return src if isinstance(src, LogData) else load_log(src)
+
+
+def evaluate_source(src: LogSource, settings: EvalSettings) -> LogResult:
+    """One log read and evaluated as ``hilnav evaluate`` does (``--noise auto``: the noise identified
+    causally from the log): its parallel unit, the worker reading the log."""
+    return evaluate_log(_load(src), settings, nav_from_log if settings.noise == "auto" else None)
 
 
 @dataclass(frozen=True)
@@ -360,6 +366,7 @@ __all__ = [
     "VehicleFit",
     "choose_walk",
     "cross_validate",
+    "evaluate_source",
     "fit_vehicle",
     "fold_fit",
     "log_scores",

@@ -12,6 +12,10 @@ for several cuttings.
 How many parts: enough to keep every local worker busy (the points of a sweep first, then their runs),
 and none over :data:`MAX_PART_RUNS` runs, which bounds a worker's memory and lets a cluster balance the
 load. The number of parts changes nothing in the result.
+
+The stratified design (its eigenvectors) is computed here, once per scenario, and handed to the
+parts: LAPACK's result depends in the last bit on the BLAS threads of the process (a Dask worker runs
+with one), and the draws are built from it.
 """
 
 from __future__ import annotations
@@ -24,8 +28,9 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from hilnav.parallel import Engine, Outcome, run_units
-from hilnav.study.runner import StudyResult, run_study
+from hilnav.study.runner import StudyResult, run_study, study_design
 from hilnav.study.scenario import Scenario
+from hilnav.study.strata import Design
 
 #: the fewest runs in a part (a one-run part changes the optimum's arithmetic: module docstring)
 MIN_PART_RUNS = 2
@@ -47,9 +52,9 @@ def parts_per_study(runs: int, studies: int, engine: Engine) -> int:
     return max(busy, math.ceil(runs / MAX_PART_RUNS))
 
 
-def _unit(item: tuple[Scenario, tuple[int, int]]) -> StudyResult:
-    scen, part = item
-    return run_study(scen, part=part)
+def _unit(item: tuple[Scenario, tuple[int, int], Design | None]) -> StudyResult:
+    scen, part, design = item
+    return run_study(scen, part=part, design=design)
 
 
 def merge(scen: Scenario, parts: Sequence[StudyResult]) -> StudyResult:
@@ -72,11 +77,12 @@ def run_studies(scens: Sequence[Scenario], engine: Engine,
     """Every scenario's study, its runs cut into parts run on ``engine``; one outcome per scenario, in
     order, its value the StudyResult. A part that fails fails its scenario (a study with runs missing
     would be another study): the outcome's error names the part and why; the other scenarios go on."""
-    items: list[tuple[Scenario, tuple[int, int]]] = []
+    items: list[tuple[Scenario, tuple[int, int], Design | None]] = []
     owner: list[int] = []
     for s, scen in enumerate(scens):
+        design = study_design(scen)  # here, once: the same for every part wherever it runs
         for part in cut(scen.runs, parts_per_study(scen.runs, len(scens), engine)):
-            items.append((scen, part))
+            items.append((scen, part, design))
             owner.append(s)
     done = [0]
 
@@ -85,7 +91,8 @@ def run_studies(scens: Sequence[Scenario], engine: Engine,
         if progress is not None:
             progress(done[0] / len(items))
 
-    labels = [f"study {s + 1}/{len(scens)}: runs {lo}..{hi - 1}" for s, (_, (lo, hi)) in zip(owner, items, strict=True)]
+    labels = [f"study {s + 1}/{len(scens)}: runs {lo}..{hi - 1}"
+              for s, (_, (lo, hi), _) in zip(owner, items, strict=True)]
     outcomes = run_units(_unit, items, engine, step, labels)
     out = []
     for s, scen in enumerate(scens):

@@ -124,14 +124,30 @@ class StudyResult:
         return out
 
 
+#: run_study's default ``design``: computed from the scenario in the call
+COMPUTE: Any = object()
+
+
+def study_design(scen: Scenario) -> strata.Design | None:
+    """The stratified design of ``scen`` (None under iid sampling): the reference row's loop gives the
+    directions (hilnav.study.strata)."""
+    if scen.sampling != "stratified":
+        return None
+    rates = scen.rates
+    return strata.design(scen.errors, rates.imu_hz, rates.baro_hz, scen.profile.lat_deg,
+                         round(scen.profile.duration_s * rates.imu_hz), scen.outages, scen.row(scen.reference_row).nav)
+
+
 def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
-              part: tuple[int, int] | None = None) -> StudyResult:
+              part: tuple[int, int] | None = None, design: Any = COMPUTE) -> StudyResult:
     """Run every row of ``scen`` over ``scen.runs`` runs in one batch; ``progress(fraction)`` per block.
 
     ``part`` (lo, hi): only runs lo .. hi-1 of the study, drawn as in the whole batch (each batch
     element's arithmetic is its own), so that parts run apart and put side by side
     (hilnav.study.parts) are the whole batch's result. Run 0's records and the exact covariances
-    come from the part holding run 0; the other parts' are of their own first run, and have none."""
+    come from the part holding run 0; the other parts' are of their own first run, and have none.
+    ``design``: :func:`study_design` of ``scen`` computed once for all parts (its eigenvectors depend in
+    the last bit on the BLAS threads of the process that computes them)."""
     started = time.perf_counter()
     rates = scen.rates
     dt_s = 1.0 / rates.imu_hz
@@ -152,10 +168,8 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
     f_up_true[1:] = np.diff(vz_true) / dt_s + grav.g(alt_true[1:])
     gps_ok = scen.gps_valid(t_imu)
 
-    design = None
-    if scen.sampling == "stratified":  # the reference row's loop gives the directions (hilnav.study.strata)
-        design = strata.design(scen.errors, rates.imu_hz, rates.baro_hz, scen.profile.lat_deg, n_steps,
-                               scen.outages, scen.row(scen.reference_row).nav)
+    if design is COMPUTE:
+        design = study_design(scen)
     draws = RunDraws(scen.errors, scen.seed, runs, design, first=lo, total=scen.runs)
     problem = ex.not_linear_gaussian(scen.errors)
     model = None if problem else ex.TruthModel.of(scen.errors, rates.imu_hz, rates.baro_hz, scen.profile.lat_deg)

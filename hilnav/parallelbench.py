@@ -1,0 +1,72 @@
+"""The throughput of the parallel units (``hilnav bench --what parallel``): Monte Carlo runs and
+evaluated logs per second of wall time on an engine (hilnav.parallel), beside one process.
+
+* ``montecarlo``: the default scenario (every row of the table), 100 runs — in one process (one
+  batch) and on the engine (its runs cut in parts, hilnav.study.parts); units are runs.
+* ``evaluate``: ``hilnav evaluate`` of the shared corpus (``$HILNAV_DATA``, else ../shared/data:
+  flights/*.BIN and log171.bin) on the engine, a unit per log; absent without the corpus.
+
+Wall time, not CPU: what is measured is the use of several cores, so the figure depends on what else
+the machine runs (the load average before and after is beside it).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from functools import partial
+from typing import Any
+
+from hilnav.parallel import Engine, run_units
+from hilnav.replay.bench import SHARED_DATA
+from hilnav.replay.evaluate import EvalSettings
+from hilnav.replay.vehicle import evaluate_source
+from hilnav.study.parts import run_studies
+from hilnav.study.scenario import Scenario
+
+
+def corpus() -> list[str]:
+    """The shared corpus's logs, sorted (empty when it is not here)."""
+    flights = sorted(str(p) for p in (SHARED_DATA / "flights").glob("*.BIN"))
+    extra = SHARED_DATA / "log171.bin"
+    return flights + ([str(extra)] if extra.exists() else [])
+
+
+def _load() -> float:
+    try:
+        return round(os.getloadavg()[0], 2)
+    except OSError:
+        return float("nan")
+
+
+def run(engine: Engine, runs: int = 100, logs: list[str] | None = None) -> dict[str, Any]:
+    """The figures: ``jobs``, ``units_per_s`` (Monte Carlo runs per second on the engine) and the detail."""
+    load_before = _load()
+    scen = Scenario(runs=runs)
+    t0 = time.perf_counter()
+    (one,) = run_studies([scen], Engine(jobs=1))
+    one_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    (par,) = run_studies([scen], engine)
+    par_s = time.perf_counter() - t0
+    same = one.ok and par.ok and (one.value.err_alt_m == par.value.err_alt_m).all()
+    out: dict[str, Any] = {
+        "jobs": engine.jobs,
+        "dask": engine.dask,
+        "units_per_s": runs / par_s,
+        "montecarlo": {"runs": runs, "rows": len(scen.rows), "one_process_s": one_s, "engine_s": par_s,
+                       "runs_per_s_one_process": runs / one_s, "runs_per_s": runs / par_s,
+                       "speedup": one_s / par_s, "bit_identical": bool(same)},
+    }
+    paths = corpus() if logs is None else logs
+    if paths:
+        t0 = time.perf_counter()
+        done = run_units(partial(evaluate_source, settings=EvalSettings()), paths, engine)
+        ev_s = time.perf_counter() - t0
+        out["evaluate"] = {"logs": len(paths), "failed": sum(not o.ok for o in done), "engine_s": ev_s,
+                           "logs_per_s": len(paths) / ev_s}
+    out["load_average_before_after"] = [load_before, _load()]
+    return out
+
+
+__all__ = ["corpus", "run"]
