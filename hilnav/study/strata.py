@@ -230,7 +230,9 @@ def stratified_noise(basis: WindowBasis, noise: np.ndarray, xi: np.ndarray) -> n
     the run's stratified coordinates ``xi`` (m,): n' - U·(Uᵀn') + U·ξ (module docstring)."""
     u = basis.u.reshape(-1, basis.components)
     flat = noise.reshape(-1)
-    return (flat + u @ (xi - u.T @ flat)).reshape(noise.shape)
+    # einsum's own loops, not BLAS: a multi-threaded gemv splits the long sum Uᵀn' across threads, so
+    # the draws would depend in the last bit on the BLAS threads of the process (a Dask worker has one)
+    return (flat + np.einsum("lm,m->l", u, xi - np.einsum("lm,l->m", u, flat))).reshape(noise.shape)
 
 
 def window_rms_cv(model: ex.TruthModel, gain: tuple[float, float, float, float], baro_div: int,
