@@ -1,7 +1,8 @@
 """The throughput of the parallel units (``hilnav bench --what parallel``): Monte Carlo runs and
 evaluated logs per second of wall time on an engine (hilnav.parallel), beside one process.
 
-* ``montecarlo``: the default scenario (every row of the table), 100 runs — in one process (one
+* ``montecarlo``: the default scenario (every row of the table), 400 runs (two parts of 200 on two
+  workers: hilnav.study.parts.SPLIT_MIN_RUNS) — in one process (one
   batch) and on the engine (its runs cut in parts, hilnav.study.parts); units are runs.
 * ``evaluate``: ``hilnav evaluate`` of the shared corpus (``$HILNAV_DATA``, else ../shared/data:
   flights/*.BIN and log171.bin) on the engine, a unit per log; absent without the corpus.
@@ -39,7 +40,7 @@ def _load() -> float:
         return float("nan")
 
 
-def run(engine: Engine, runs: int = 100, logs: list[str] | None = None) -> dict[str, Any]:
+def run(engine: Engine, runs: int = 400, logs: list[str] | None = None) -> dict[str, Any]:
     """The figures: ``jobs``, ``units_per_s`` (Monte Carlo runs per second on the engine) and the detail."""
     load_before = _load()
     scen = Scenario(runs=runs)

@@ -9,9 +9,10 @@ sums in another order (a difference of one ulp), so a part holds at least two ru
 (:data:`MIN_PART_RUNS`) unless the study has one. tests/study/test_study_parts.py checks the identity
 for several cuttings.
 
-How many parts: enough to keep every local worker busy (the points of a sweep first, then their runs),
-and none over :data:`MAX_PART_RUNS` runs, which bounds a worker's memory and lets a cluster balance the
-load. The number of parts changes nothing in the result.
+How many parts: enough to keep every local worker busy (the points of a sweep first, then their runs)
+with parts of at least :data:`SPLIT_MIN_RUNS` runs (a smaller one costs more than it saves), and none
+over :data:`MAX_PART_RUNS` runs, which bounds a worker's memory and lets a cluster balance the load.
+The number of parts changes nothing in the result.
 
 The stratified design (its eigenvectors) is computed here, once per scenario, and handed to the
 parts: LAPACK's result depends in the last bit on the BLAS threads of the process (a Dask worker runs
@@ -34,8 +35,13 @@ from hilnav.study.strata import Design
 
 #: the fewest runs in a part (a one-run part changes the optimum's arithmetic: module docstring)
 MIN_PART_RUNS = 2
-#: the most runs in a part: its arrays are (rows, runs, times), ~0.2 MB per run with the default table
+#: the most runs in a part: its arrays are (rows, runs, times), ~1.3 MB per run with the default table
 MAX_PART_RUNS = 1000
+#: a study is cut for more workers only into parts of at least this many runs: a part costs a fixed
+#: ~3.5 s of one core here (the 60 000 steps' Python work, whatever its runs) beside ~0.02-0.04 s per
+#: run, so a smaller part spends more on that than it saves (100 runs in 2 parts: 1.5x the CPU; on a
+#: loaded 2-core host 10.3 s against 5.4 s in one process, hilnav bench --what parallel)
+SPLIT_MIN_RUNS = 200
 
 
 def cut(runs: int, parts: int) -> list[tuple[int, int]]:
@@ -46,10 +52,12 @@ def cut(runs: int, parts: int) -> list[tuple[int, int]]:
     return list(itertools.pairwise(edges))
 
 
-def parts_per_study(runs: int, studies: int, engine: Engine) -> int:
-    """How many parts each of ``studies`` scenarios of ``runs`` runs is cut into on ``engine``."""
+def parts_per_study(runs: int, studies: int, engine: Engine, split_min_runs: int = SPLIT_MIN_RUNS) -> int:
+    """How many parts each of ``studies`` scenarios of ``runs`` runs is cut into on ``engine``: enough
+    for every worker to have a unit, in parts of at least ``split_min_runs`` runs, of at most
+    MAX_PART_RUNS."""
     busy = math.ceil(engine.workers / studies) if engine.workers else 1
-    return max(busy, math.ceil(runs / MAX_PART_RUNS))
+    return max(min(busy, runs // split_min_runs), math.ceil(runs / MAX_PART_RUNS), 1)
 
 
 def _unit(item: tuple[Scenario, tuple[int, int], Design | None]) -> StudyResult:
@@ -72,8 +80,8 @@ def merge(scen: Scenario, parts: Sequence[StudyResult]) -> StudyResult:
         wall_s=sum(p.wall_s for p in parts))
 
 
-def run_studies(scens: Sequence[Scenario], engine: Engine,
-                progress: Callable[[float], None] | None = None) -> list[Outcome]:
+def run_studies(scens: Sequence[Scenario], engine: Engine, progress: Callable[[float], None] | None = None,
+                split_min_runs: int = SPLIT_MIN_RUNS) -> list[Outcome]:
     """Every scenario's study, its runs cut into parts run on ``engine``; one outcome per scenario, in
     order, its value the StudyResult. A part that fails fails its scenario (a study with runs missing
     would be another study): the outcome's error names the part and why; the other scenarios go on."""
@@ -81,7 +89,7 @@ def run_studies(scens: Sequence[Scenario], engine: Engine,
     owner: list[int] = []
     for s, scen in enumerate(scens):
         design = study_design(scen)  # here, once: the same for every part wherever it runs
-        for part in cut(scen.runs, parts_per_study(scen.runs, len(scens), engine)):
+        for part in cut(scen.runs, parts_per_study(scen.runs, len(scens), engine, split_min_runs)):
             items.append((scen, part, design))
             owner.append(s)
     done = [0]
@@ -102,4 +110,4 @@ def run_studies(scens: Sequence[Scenario], engine: Engine,
     return out
 
 
-__all__ = ["MAX_PART_RUNS", "MIN_PART_RUNS", "cut", "merge", "parts_per_study", "run_studies"]
+__all__ = ["MAX_PART_RUNS", "MIN_PART_RUNS", "SPLIT_MIN_RUNS", "cut", "merge", "parts_per_study", "run_studies"]

@@ -11,7 +11,7 @@ import pytest
 
 from hilnav.cli import main
 from hilnav.parallel import Engine
-from hilnav.study.parts import MIN_PART_RUNS, cut, merge, run_studies
+from hilnav.study.parts import MIN_PART_RUNS, cut, merge, parts_per_study, run_studies
 from hilnav.study.runner import run_study
 from hilnav.study.scenario import Profile, Scenario
 
@@ -45,6 +45,15 @@ def test_parts_side_by_side_are_the_whole_batch(sampling: str) -> None:
     assert not np.array_equal(run_study(scen, part=(2, 9)).err_alt_m, whole.err_alt_m[:, :7])
 
 
+def test_how_many_parts() -> None:
+    two = Engine(jobs=2)
+    assert parts_per_study(100, 1, two) == 1  # below 2 x SPLIT_MIN_RUNS: one part
+    assert parts_per_study(1000, 1, two) == 2 and parts_per_study(1000, 4, two) == 1
+    assert parts_per_study(10_000, 1, two) == 10  # none over MAX_PART_RUNS
+    assert parts_per_study(9, 1, two, split_min_runs=2) == 2
+    assert parts_per_study(5000, 1, Engine(jobs=8)) == 8
+
+
 def test_the_cutting() -> None:
     assert cut(9, 2) == [(0, 4), (4, 9)]
     assert cut(100, 3) == [(0, 33), (33, 67), (67, 100)]
@@ -60,7 +69,7 @@ def test_the_cutting() -> None:
 def test_run_studies_is_the_same_on_one_and_two_workers() -> None:
     scens = [small(), small(seed=4, runs=5)]
     one = run_studies(scens, Engine(jobs=1))
-    two = run_studies(scens, Engine(jobs=2))
+    two = run_studies(scens, Engine(jobs=2), split_min_runs=2)  # parts this small only to test them
     for a, b, scen in zip(one, two, scens):
         assert a.ok and b.ok
         _same(a.value, b.value)
