@@ -35,6 +35,8 @@ GRAPH = graph(MODULES)
 LAYERS: tuple[tuple[str, ...], ...] = (
     # the data and the physics everyone shares, and the config reader: nothing of ours
     ("hilnav", "hilnav.samples", "hilnav.atmosphere", "hilnav.configload", "hilnav.errstats", "hilnav.sdnotify"),
+    # the engine that runs independent units over processes or Dask: nothing of ours either
+    ("hilnav.parallel",),
     # the estimator and its gain design, a log's samples, the devices, the simulators, MAVLink, the CLI's helpers
     ("hilnav.nav", "hilnav.logdata", "drivers", "sim", "hilnav.telemetry", "hilnav.cli"),
     # noise identification from recordings and logs; the named [nav] presets
@@ -47,7 +49,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     # the composition root; the golden outputs' runner
     ("hilnav.daemon", "hilnav.docgen"),
     # engines that run the whole service (soak, bench) and the tables the docs are generated from
-    ("hilnav.soak", "hilnav.bench", "hilnav.doctables"),
+    ("hilnav.soak", "hilnav.bench", "hilnav.parallelbench", "hilnav.doctables"),
     ("hilnav.docfigures",),
     # the subcommands: the only wiring allowed to import anything, lazily
     ("hilnav.cmd", "hilnav.__main__"),
@@ -57,7 +59,7 @@ BOTTOM = ("hilnav.samples", "hilnav.atmosphere")
 RANK = {unit: i for i, layer in enumerate(LAYERS) for unit in layer}
 #: function-level imports outside hilnav.cmd: only of optional third-party extras (the package works
 #: without them and says which extra to install), never of the project's own modules
-OPTIONAL_EXTRAS = {"matplotlib", "pyulog", "pymavlink", "filterpy", "allantools"}
+OPTIONAL_EXTRAS = {"matplotlib", "pyulog", "pymavlink", "filterpy", "allantools", "distributed"}
 
 
 def unit_of(mod: str) -> str:

@@ -120,8 +120,30 @@ class StudyResult:
         return out
 
 
-def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -> StudyResult:
-    """Run every row of ``scen`` over ``scen.runs`` runs in one batch; ``progress(fraction)`` per block."""
+#: run_study's default ``design``: computed from the scenario in the call
+COMPUTE: Any = object()
+
+
+def study_design(scen: Scenario) -> strata.Design | None:
+    """The stratified design of ``scen`` (None under iid sampling): the reference row's loop gives the
+    directions (hilnav.study.strata)."""
+    if scen.sampling != "stratified":
+        return None
+    rates = scen.rates
+    return strata.design(scen.errors, rates.imu_hz, rates.baro_hz, scen.profile.lat_deg,
+                         round(scen.profile.duration_s * rates.imu_hz), scen.outages, scen.row(scen.reference_row).nav)
+
+
+def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
+              part: tuple[int, int] | None = None, design: Any = COMPUTE) -> StudyResult:
+    """Run every row of ``scen`` over ``scen.runs`` runs in one batch; ``progress(fraction)`` per block.
+
+    ``part`` (lo, hi): only runs lo .. hi-1 of the study, drawn as in the whole batch (each batch
+    element's arithmetic is its own), so that parts run apart and put side by side
+    (hilnav.study.parts) are the whole batch's result. Run 0's records and the exact covariances
+    come from the part holding run 0; the other parts' are of their own first run, and have none.
+    ``design``: :func:`study_design` of ``scen`` computed once for all parts (its eigenvectors depend in
+    the last bit on the BLAS threads of the process that computes them)."""
     started = time.perf_counter()
     rates = scen.rates
     dt_s = 1.0 / rates.imu_hz
@@ -129,7 +151,8 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
     baro_div, gps_div, stats_div = (rates.decimation(n) for n in ("baro_hz", "gps_hz", "stats_hz"))
     baro_dt_s = baro_div * dt_s
     gps_dt_s = gps_div * dt_s
-    runs = scen.runs
+    lo, hi = part if part is not None else (0, scen.runs)
+    runs = hi - lo
     n_rows = len(scen.rows)
 
     # the shared truth at every IMU instant, and the IMU's interval-mean specific force (gravity included)
@@ -141,11 +164,9 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
     f_up_true[1:] = np.diff(vz_true) / dt_s + grav.g(alt_true[1:])
     gps_ok = scen.gps_valid(t_imu)
 
-    design = None
-    if scen.sampling == "stratified":  # the reference row's loop gives the directions (hilnav.study.strata)
-        design = strata.design(scen.errors, rates.imu_hz, rates.baro_hz, scen.profile.lat_deg, n_steps,
-                               scen.outages, scen.row(scen.reference_row).nav)
-    draws = RunDraws(scen.errors, scen.seed, runs, design)
+    if design is COMPUTE:
+        design = study_design(scen)
+    draws = RunDraws(scen.errors, scen.seed, runs, design, first=lo, total=scen.runs)
     problem = ex.not_linear_gaussian(scen.errors)
     model = None if problem else ex.TruthModel.of(scen.errors, rates.imu_hz, rates.baro_hz, scen.profile.lat_deg)
     opt = None
@@ -155,7 +176,7 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None) -
     # the rows with data-independent gains: run 0's filter of each records its gains for the exact
     # covariance recursion (hilnav.study.exact.closed_loop_covariance)
     linear = [r for r, row in enumerate(scen.rows) if row.nav.mode in ex.LINEAR_MODES] if (
-        model is not None and scen.exact) else []
+        model is not None and scen.exact and lo == 0) else []
     linear_el = np.array(linear, dtype=np.int64) * runs
     gains: list[np.ndarray] = []
     configs = [row.nav for row in scen.rows for _ in range(runs)]
