@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hilnav.calib.biaswalk import nnls_small
+from hilnav.calib.biaswalk import nnls_small, runs_of
 
 #: lags of the structure function (s)
 LAGS_S: tuple[float, ...] = (1.0, 2.0, 5.0, 10.0, 20.0, 40.0, 80.0)
@@ -76,15 +76,7 @@ def difference_runs(gps_t_s: np.ndarray, gps_alt_m: np.ndarray, baro_t_s: np.nda
     ok &= np.isfinite(d)
     if airborne_at is not None:
         ok &= airborne_at(t)
-    runs: list[np.ndarray] = []
-    start = None
-    for k, u in enumerate(np.append(ok, False)):
-        if u and start is None:
-            start = k
-        elif not u and start is not None:
-            runs.append(d[start:k])
-            start = None
-    return runs
+    return runs_of(d, ok)
 
 
 def structure_function(runs: list[np.ndarray], lags_s: tuple[float, ...] = LAGS_S) -> tuple[np.ndarray, ...]:

@@ -147,15 +147,13 @@ def residual_blocks(imu_t_s: np.ndarray, f_mps2: np.ndarray, gps_t_s: np.ndarray
         centre = float(np.median(r[usable]))
         spread = 1.4826 * float(np.median(np.abs(r[usable] - centre)))
         usable &= np.abs(r - centre) <= OUTLIER_SIGMA * max(spread, 1e-3)
-    runs: list[np.ndarray] = []
-    start = None
-    for k, u in enumerate(np.append(usable, False)):
-        if u and start is None:
-            start = k
-        elif not u and start is not None:
-            runs.append(r[start:k])
-            start = None
-    return runs
+    return runs_of(r, usable)
+
+
+def runs_of(values: np.ndarray, usable: np.ndarray) -> list[np.ndarray]:
+    """The stretches of ``values`` where ``usable`` holds without a break, in order."""
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], usable.astype(np.int8), [0]))))
+    return [values[a:b] for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
 def pooled_avar(runs: list[np.ndarray], clusters: tuple[int, ...] = CLUSTERS) -> tuple[np.ndarray, np.ndarray,
@@ -217,4 +215,4 @@ def fit_bias_walk(runs: list[np.ndarray]) -> BiasWalk:
 
 
 __all__ = ["BLOCK_S", "BiasWalk", "fit_avar", "fit_bias_walk", "nnls_small", "pooled_avar", "residual_blocks",
-           "vertical_specific_force"]
+           "runs_of", "vertical_specific_force"]

@@ -55,3 +55,13 @@ def test_pooled_avar_skips_runs_too_short_for_a_cluster() -> None:
     # white blocks of σ: AVAR(τ) = σ²/m at m blocks per cluster
     assert avar[0] == pytest.approx(0.01 / 2, rel=0.1)
     assert fit_bias_walk([white]).rw_mps2_sqrt_s is None or fit_bias_walk([white]).rw_mps2_sqrt_s < 2e-3
+
+
+def test_runs_of_cuts_at_every_break() -> None:
+    from hilnav.calib.biaswalk import runs_of
+
+    x = np.arange(10.0)
+    ok = np.array([1, 1, 0, 1, 0, 0, 1, 1, 1, 0], dtype=bool)
+    assert [r.tolist() for r in runs_of(x, ok)] == [[0.0, 1.0], [3.0], [6.0, 7.0, 8.0]]
+    assert runs_of(x, np.ones(10, dtype=bool))[0].tolist() == x.tolist()
+    assert runs_of(x, np.zeros(10, dtype=bool)) == []
