@@ -1,0 +1,34 @@
+"""The builder: the parts close in order even when one fails; a board without its bus fails naming it."""
+
+from __future__ import annotations
+
+import pytest
+
+from hilnav import config as hconfig
+from hilnav.service.board import Board
+from hilnav.service.builder import Parts, build, build_core
+from hilnav.service.devices import StartupError
+from tests.service.fakes import FakeSource
+
+
+class Failing(FakeSource):
+    def close(self) -> None:
+        raise OSError("EIO")
+
+
+def test_parts_close_everything_even_when_one_fails(caplog: pytest.LogCaptureFixture) -> None:
+    first, last = FakeSource(), FakeSource()
+    parts = Parts(platform=last, hil=Failing(), i2c=first)  # type: ignore[arg-type]
+    parts.close()
+    assert first.closed and last.closed  # the platform last, after a part that failed to close
+    assert any("closing Failing failed" in r.getMessage() for r in caplog.records)
+
+
+def test_a_board_without_its_bus_fails_naming_it_and_leaves_nothing_open() -> None:
+    cfg = hconfig.from_dict({"devices": {"i2c_bus": 250}}, "test")
+    parts = Parts(platform=Board(cfg))  # the board's constructor does no I/O
+    health, watchdog, fusion = build_core(cfg, parts, None, lambda fn: None)
+    with pytest.raises(StartupError, match="/dev/i2c-250"):
+        build(parts, cfg, fusion, health, watchdog)
+    assert parts.component is None  # the devices first: no link was opened for a service that cannot run
+    parts.close()
