@@ -6,7 +6,7 @@ instant. Everything else the component sends — HEARTBEAT, the status streams, 
 link to reopen — is due on its own schedule, and a ground station talks back on the links. Why a class
 of its own: it is the only code that watches the links' file descriptors, which change whenever a link
 reopens, and it keeps the signing timestamp from falling behind GPS time; both are tested on the
-virtual runtime with a fake component (tests/service/test_service_split.py).
+virtual runtime with a fake component (tests/service/test_link_pump.py).
 """
 
 from __future__ import annotations
