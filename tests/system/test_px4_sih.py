@@ -144,7 +144,11 @@ def test_px4_ekf2_fuses_hilnav_height_at_its_variance_and_follows_it(tmp_path: P
           f"{LEVEL_AFTER_S:.0f} s; arrival - stamp median {np.median(lag_ms[late][synced]):.1f} ms "
           f"(5..95 % {np.percentile(lag_ms[late][synced], 5):.1f}..{np.percentile(lag_ms[late][synced], 95):.1f})"
           f"; {resets} timesync resets")
-    assert synced.mean() > 0.5
+    # PX4 converges only on round trips under 10 ms (Timesync.hpp MAX_RTT_SAMPLE): on a loaded host that
+    # took from 15 s to 40 s of the run here, so the check is that it took effect and held by the end
+    tail = synced[-max(1, synced.size // 4):]
+    print(f"PX4 timesync: the last quarter of the EV samples {tail.mean():.0%} synchronised")
+    assert synced.any() and tail.mean() > 0.8
 
     # 5. nothing of PX4's was dropped, no reply refused
     print(f"hilnav MAVLink: received {counters['received']}, input_dropped {counters['input_dropped']}, "
