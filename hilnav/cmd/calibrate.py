@@ -33,9 +33,12 @@ SIM_GPS_HZ = 10.0
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from hilnav.replay.fetch import SOURCE_HELP
+
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--recording", metavar="DIR",
-                     help="a recording of the service (directory or .hrec file) taken while standing still")
+                     help=f"a recording of the service (directory or .hrec file) taken while standing still: "
+                          f"{SOURCE_HELP}")
     src.add_argument("--sim", action="store_true",
                      help="capture a static recording from the simulator's sensor error models")
     src.add_argument("--live", action="store_true",
@@ -205,13 +208,20 @@ def run(args: argparse.Namespace) -> int:
         samples = capture_sim_static(args.minutes, args.seed, sim_errors_from_file(args.sim_errors))
         source = f"simulator, {args.minutes:g} min static, seed {args.seed}"
     else:
-        path = Path(args.recording)
+        from hilnav.replay.fetch import is_url, local_path
+
+        try:
+            path = local_path(args.recording)  # a URL's copy in the cache, or the path
+        except (OSError, ValueError) as exc:
+            print(f"hilnav calibrate: {exc}", file=sys.stderr)
+            return 2
+        shown = args.recording if is_url(args.recording) else path  # the name, not the cache's copy
         if not path.exists():
-            print(f"hilnav calibrate: recording {path} not found; record one with the service standing still "
+            print(f"hilnav calibrate: recording {shown} not found; record one with the service standing still "
                   "(hilnav run --record DIR) or capture one with --live", file=sys.stderr)
             return 2
         samples = read_recording_samples(path)
-        source = f"recording {path}"
+        source = f"recording {shown}"
     rng = np.random.default_rng(args.seed)
     try:
         report = identify_static(samples, base, rng, args.confidence, args.bootstrap)

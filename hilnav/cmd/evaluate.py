@@ -79,8 +79,10 @@ def add_window_arguments(parser: argparse.ArgumentParser) -> None:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from hilnav.cli import add_json_argument
     from hilnav.presets import add_preset_argument
+    from hilnav.replay.fetch import SOURCE_HELP
 
-    parser.add_argument("logs", nargs="+", metavar="LOG", help="flight logs (.bin, .log, .ulg, recordings)")
+    parser.add_argument("logs", nargs="+", metavar="LOG",
+                        help=f"flight logs (.bin, .log, .ulg, recordings), each {SOURCE_HELP}")
     parser.add_argument("--config", metavar="FILE", help="service config whose [nav] table sets the estimator "
                         "(e.g. the one hilnav fit writes)")
     add_preset_argument(parser)

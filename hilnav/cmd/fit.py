@@ -21,8 +21,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from hilnav.cli import add_json_argument
     from hilnav.cmd.evaluate import add_window_arguments
     from hilnav.parallel import add_engine_arguments
+    from hilnav.replay.fetch import SOURCE_HELP
 
-    parser.add_argument("logs", nargs="+", metavar="LOG", help="the vehicle's logs (.bin, .log, .ulg, recordings)")
+    parser.add_argument("logs", nargs="+", metavar="LOG",
+                        help=f"the vehicle's logs (.bin, .log, .ulg, recordings), each {SOURCE_HELP}")
     parser.add_argument("-o", "--out", metavar="FILE", required=True,
                         help="the config to write (TOML with a [nav] table); '-' for stdout")
     parser.add_argument("--config", metavar="FILE", help="a config whose [nav] table is the starting point")

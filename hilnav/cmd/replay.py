@@ -43,7 +43,10 @@ def _mode(text: str) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("log", nargs="?", metavar="LOG", help="recording directory, .hrec, .bin, .log or .ulg")
+    from hilnav.replay.fetch import SOURCE_HELP
+
+    parser.add_argument("log", nargs="?", metavar="LOG",
+                        help=f"recording directory, .hrec, .bin, .log or .ulg: {SOURCE_HELP}")
     parser.add_argument("--config", metavar="FILE", help="service config whose [nav] table sets the estimator")
     from hilnav.presets import add_preset_argument
 

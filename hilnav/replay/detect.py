@@ -4,6 +4,10 @@
 - ``ULog`` + 0x01 0x12 0x35: a PX4 ULog (ULog file format, header magic)
 - 0xA3 0x95: an ArduPilot DataFlash binary log (HEAD_BYTE1/2 of every message)
 - ``FMT,``: an ArduPilot DataFlash text log (as MAVExplorer writes them)
+
+A log may also be named by an ``http://``, ``https://`` or ``file://`` URL (hilnav.replay.fetch): the
+file is fetched into the cache and read from there, but the log keeps the URL as its name, so that the
+results do not depend on where the cache is.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import numpy as np
 
 from hilnav.logdata import LogData, Reference, count_irregularities, median_rate_hz
 from hilnav.replay.dataflash import read_dataflash
+from hilnav.replay.fetch import is_url, local_path, url_suffix
 from hilnav.replay.record import FILE_SUFFIX, MAGIC, read_recording, recording_files
 from hilnav.replay.ulog import read_ulog
 from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
@@ -93,20 +98,37 @@ def read_hilnav(path: str | Path) -> LogData:
 
 
 def load_log(path: str | Path, imu_instance: int = 0, baro_instance: int = 0, gps_instance: int = 0) -> LogData:
-    """Import any supported log; a note says so when the extension disagrees with the content."""
+    """Import any supported log, from a path or a URL; a note says so when the extension disagrees with
+    the content. The LogData's ``path`` is ``path`` as given (a URL stays the URL)."""
+    name = str(path)
+    url = is_url(name)
+    local = local_path(name) if url else path  # a path as given: the log's name is its text
+    try:
+        data = _load_local(local, imu_instance, baro_instance, gps_instance)
+    except (ValueError, OSError) as exc:
+        if not url:
+            raise
+        # the message names the cached copy: name the URL instead (the copy is an implementation detail)
+        msg = str(exc).replace(str(local), name)
+        raise (LogFormatError(msg) if isinstance(exc, ValueError) else OSError(msg)) from None
+    if url:
+        data.path = name
+        data.notes = [n.replace(str(local), name) for n in data.notes]
+    suffix = url_suffix(name) if url else Path(path).suffix.lower()
+    if not Path(local).is_dir() and suffix not in _EXPECTED_SUFFIX[data.format]:
+        data.notes.append(f"the content is {data.format}, whatever the extension {suffix or '(none)'} says")
+    if not data.samples:
+        raise LogFormatError(f"{name}: the log holds no IMU, baro or GPS samples")
+    return data
+
+
+def _load_local(path: str | Path, imu_instance: int, baro_instance: int, gps_instance: int) -> LogData:
     fmt = detect_format(path)
     if fmt == "hilnav":
-        data = read_hilnav(path)
-    elif fmt == "ulog":
-        data = read_ulog(path, imu_instance, baro_instance, gps_instance)
-    else:
-        data = read_dataflash(path, imu_instance, baro_instance, gps_instance)
-    suffix = Path(path).suffix.lower()
-    if not Path(path).is_dir() and suffix not in _EXPECTED_SUFFIX[fmt]:
-        data.notes.append(f"the content is {fmt}, whatever the extension {suffix or '(none)'} says")
-    if not data.samples:
-        raise LogFormatError(f"{path}: the log holds no IMU, baro or GPS samples")
-    return data
+        return read_hilnav(path)
+    if fmt == "ulog":
+        return read_ulog(path, imu_instance, baro_instance, gps_instance)
+    return read_dataflash(path, imu_instance, baro_instance, gps_instance)
 
 
 __all__ = ["LogFormatError", "detect_format", "load_log", "read_hilnav"]
