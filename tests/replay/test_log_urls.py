@@ -313,3 +313,30 @@ def test_calibrate_reads_a_one_file_recording_by_url(server: Server, capsys: pyt
     assert {**docs[1], "source": None} == {**docs[0], "source": None}
     assert main(["calibrate", "--recording", server.url("gone.hrec")]) == 2
     assert f"{server.url('gone.hrec')}: HTTP 404" in capsys.readouterr().err
+
+
+def test_evaluate_by_url_on_a_local_dask_cluster(server: Server, tmp_path: Path) -> None:
+    """The workers of a LocalCluster fetch the logs themselves (they inherit the cache's environment)."""
+    pytest.importorskip("distributed")
+    paths = [str(_served_recording(server, f"f{s}.hrec", s)) for s in (1, 2)]
+    urls = [server.url(f"f{s}.hrec") for s in (1, 2)]
+    _evaluate(paths, tmp_path / "paths.json", "--jobs", "1")
+    text = (tmp_path / "paths.json").read_text()
+    for p, u in zip(paths, urls, strict=True):
+        text = text.replace(json.dumps(p), json.dumps(u))
+    by_url = _evaluate(urls, tmp_path / "urls.json", "--dask", "local")
+    assert without_wall(by_url) == without_wall(json.loads(text))
+    assert sorted(p for p, code in server.requests if code == 200) == ["/f1.hrec", "/f2.hrec"]
+
+
+def test_replay_by_url(server: Server, tmp_path: Path) -> None:
+    path = _served_recording(server, "flight.hrec", 1)
+    url = server.url("flight.hrec")
+    docs = []
+    for source in (str(path), url):
+        out = tmp_path / "replay.json"
+        assert main(["replay", source, "--mode", "tanh", "--outage", "70:95", "--json", str(out)]) == 0
+        docs.append(json.loads(out.read_text()))
+    assert docs[1]["log"] == {**docs[0]["log"], "path": url}
+    assert without_wall(docs[1]["modes"]) == without_wall(docs[0]["modes"])  # wall_s: the only clock key
+    assert main(["replay", server.url("gone.hrec")]) == 2
