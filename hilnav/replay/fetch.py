@@ -11,7 +11,8 @@ needs to reach the URL, not only the machine the command was typed on.
   last rename wins.
 * **Revalidated, not trusted.** A cached copy is reused only when the server answers ``304 Not
   Modified`` to a conditional request built from the ``ETag`` / ``Last-Modified`` it sent with the
-  copy (RFC 9110 §13.1); a server that sends neither is downloaded again each time.
+  copy (RFC 9110 §13.1), and only with the copy they came with (the same inode); a server that sends
+  neither is downloaded again each time.
 * **Bounded waits.** ``HILNAV_URL_TIMEOUT_S`` (default :data:`DEFAULT_TIMEOUT_S`, within
   [:data:`MIN_TIMEOUT_S`, :data:`MAX_TIMEOUT_S`]) is the longest the server may stay silent: when
   connecting and between two reads of the body.
@@ -131,7 +132,10 @@ def _read_meta(meta_path: Path, data_path: Path, url: str) -> dict[str, Any]:
         st = data_path.stat()
     except (OSError, ValueError):
         return {}
-    if not isinstance(meta, dict) or meta.get("url") != url or meta.get("bytes") != st.st_size:
+    # the inode ties the validators to the very copy they came with: a copy another worker renamed
+    # over it since (perhaps of a newer version) has another, and is then fetched again, not trusted
+    if (not isinstance(meta, dict) or meta.get("url") != url or meta.get("bytes") != st.st_size
+            or meta.get("inode") != st.st_ino):
         return {}
     return meta
 
@@ -198,7 +202,12 @@ def fetch(url: str, timeout_s: float, directory: Path) -> Path:
         headers["If-Modified-Since"] = str(meta["last_modified"])
     response = _open(url, headers, timeout_s)
     if response is None:  # 304: the cached copy is the server's
-        return data_path
+        if data_path.exists():
+            return data_path
+        response = _open(url, {}, timeout_s)  # deleted meanwhile (the cache was cleared): fetch it whole
+        if response is None:
+            raise FetchError(f"{url}: the server answered 304 Not Modified to an unconditional request; "
+                             "check the server")
     with response:
         kind = response.headers.get_content_type()
         if kind == "text/html":
@@ -220,6 +229,7 @@ def fetch(url: str, timeout_s: float, directory: Path) -> Path:
                     received += len(chunk)
                 fh.flush()
                 os.fsync(fh.fileno())
+                inode = os.fstat(fh.fileno()).st_ino
         except TimeoutError:
             part.unlink(missing_ok=True)
             raise FetchError(f"{url}: the server stopped sending for {timeout_s:g} s after {received} bytes; "
@@ -237,7 +247,7 @@ def fetch(url: str, timeout_s: float, directory: Path) -> Path:
             raise FetchError(f"{url}: the download stopped after {received} of {expected} bytes (Content-Length): "
                              "the server or the network cut it; try again")
         os.replace(part, data_path)
-        new_meta = {"url": url, "bytes": received, "etag": response.headers.get("ETag"),
+        new_meta = {"url": url, "bytes": received, "inode": inode, "etag": response.headers.get("ETag"),
                     "last_modified": response.headers.get("Last-Modified")}
     # the copy is whole and read now; without its validators it is only fetched again next time
     with contextlib.suppress(OSError):

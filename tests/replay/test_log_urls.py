@@ -153,6 +153,22 @@ def test_a_log_changed_on_the_server_is_fetched_again(server: Server) -> None:
     assert [code for _, code in server.requests] == [200, 200]
 
 
+def test_validators_are_trusted_only_with_the_copy_they_came_with(server: Server) -> None:
+    """A copy another worker renamed over the cache file (another inode), or a copy deleted, is fetched
+    whole again rather than revalidated with validators that may be another version's."""
+    _served_recording(server, "flight.hrec", 1)
+    url = server.url("flight.hrec")
+    first = local_path(url)
+    other = first.with_name("other")
+    shutil.copyfile(first, other)
+    os.replace(other, first)  # the same bytes, another file: as a second worker's download leaves it
+    local_path(url)
+    local_path(url)
+    first.unlink()  # the cache cleared by hand: the validators stay, the copy is gone
+    assert local_path(url).read_bytes() == (server.root / "flight.hrec").read_bytes()
+    assert [code for _, code in server.requests] == [200, 200, 304, 200]
+
+
 def test_a_text_dataflash_log_by_http_and_by_file_url(server: Server) -> None:
     path = server.root / "flight.log"
     _text_dataflash(path, with_origin=True)
