@@ -95,7 +95,7 @@ def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dask", metavar="ADDRESS", default=None,
                         help="run the units on a Dask cluster: a scheduler address (tcp://host:8786) or "
                              "'local' for a LocalCluster of --jobs workers (pip install 'hilnav[cluster]'); "
-                             "the workers read the logs from the paths given, which they must reach")
+                             "the workers read the logs from the paths or URLs given, which they must reach")
 
 
 def engine_from_args(args: argparse.Namespace) -> Engine:
