@@ -1,9 +1,8 @@
 """The throughput of the parallel units (``hilnav bench --what parallel``): Monte Carlo runs and
 evaluated logs per second of wall time on an engine (hilnav.parallel), beside one process.
 
-* ``montecarlo``: the default scenario (every row of the table), 400 runs (two parts of 200 on two
-  workers: hilnav.study.parts.SPLIT_MIN_RUNS) — in one process (one
-  batch) and on the engine (its runs cut in parts, hilnav.study.parts); units are runs.
+* ``montecarlo``: the default scenario (every row of the table), 400 runs — in one process (one
+  batch) and on the engine (its rows cut in groups, hilnav.study.parts); units are runs.
 * ``evaluate``: ``hilnav evaluate`` of the shared corpus (``$HILNAV_DATA``, else ../shared/data:
   flights/*.BIN and log171.bin) on the engine, a unit per log; absent without the corpus.
 
@@ -17,6 +16,8 @@ import os
 import time
 from functools import partial
 from typing import Any
+
+import numpy as np
 
 from hilnav.parallel import Engine, run_units
 from hilnav.replay.bench import SHARED_DATA
@@ -50,7 +51,8 @@ def run(engine: Engine, runs: int = 400, logs: list[str] | None = None) -> dict[
     t0 = time.perf_counter()
     (par,) = run_studies([scen], engine)
     par_s = time.perf_counter() - t0
-    same = one.ok and par.ok and (one.value.err_alt_m == par.value.err_alt_m).all()
+    same = one.ok and par.ok and one.value.summary() == par.value.summary() and all(
+        np.array_equal(a, b) for a, b in zip(one.value.rms_over_runs(), par.value.rms_over_runs(), strict=True))
     out: dict[str, Any] = {
         "jobs": engine.jobs,
         "dask": engine.dask,

@@ -3,7 +3,7 @@
 
 One seed says little about a sampling design: its ratio MC rms / exact rms is one draw of a random
 variable. This runs the same scenario once per seed and gives, for every row with an exact value (the
-linear rows' covariance recursion, the optimum's own P: :meth:`StudyResult.exact_summary`) and every
+linear rows' covariance recursion, the optimum's own P: :meth:`hilnav.study.stats.StudyStats.exact_summary`) and every
 window and quantity, the distribution of that ratio over the seeds: mean, standard deviation, range and
 the fraction of seeds within ±:data:`TOLERANCE` of 1 (the issue's 5 %). Compare the designs by running it
 with ``--sampling iid`` and ``--sampling stratified`` on the same seeds.

@@ -1,97 +1,106 @@
-"""Studies split into parallel units: each scenario's runs cut into parts, the parts run on an engine
-(:mod:`hilnav.parallel`) and put back side by side, bit for bit the result of the whole batch.
+"""Studies split into parallel units: each scenario's rows cut into groups and its runs into blocks, the
+units run on an engine (:mod:`hilnav.parallel`), reduced where they ran (:mod:`hilnav.study.stats`) and
+put back together, bit for bit the figures of the whole batch.
 
-Why a part is the whole batch's slice: run j's draws are the j-th child of the seed and its row of the
-one Latin hypercube of the study (hilnav.study.draws), and a batch element's arithmetic in the
-VerticalChannel batch and the optimum filter is its own. One exception is kept out by construction: a
-part of a single run makes the optimum filter's ``w @ accel_err`` a matrix–vector product, which BLAS
-sums in another order (a difference of one ulp), so a part holds at least two runs
-(:data:`MIN_PART_RUNS`) unless the study has one. tests/study/test_study_parts.py checks the identity
-for several cuttings.
+Why a unit is the whole batch's slice: run j's draws are the j-th child of the seed and its row of the
+one Latin hypercube of the study (hilnav.study.draws), a batch element's arithmetic in the
+VerticalChannel batch and the optimum filter is its own, and a row's elements are its own as well
+(:func:`hilnav.study.runner.run_study`'s ``rows``). One exception is kept out by construction: a unit of
+a single run makes the optimum filter's ``w @ accel_err`` a matrix–vector product, which BLAS sums in
+another order (a difference of one ulp), so a block holds at least two runs
+(:data:`~hilnav.study.stats.MIN_BLOCK_RUNS`). tests/study/test_study_parts.py checks the identity for
+several cuttings.
 
-How many parts: enough to keep every local worker busy (the points of a sweep first, then their runs)
-with parts of at least :data:`SPLIT_MIN_RUNS` runs (a smaller one costs more than it saves), and none
-over :data:`MAX_PART_RUNS` runs, which bounds a worker's memory and lets a cluster balance the load.
-The number of parts changes nothing in the result.
+How the work is cut: the runs into the study's blocks of :data:`~hilnav.study.stats.RUN_BLOCK` runs
+(a function of the number of runs alone, which bounds a worker's memory and lets a cluster balance the
+load), then, while workers would be idle, each block's rows into groups. Rows first, not runs: a unit's
+cost is mostly fixed (the profile's 60 000 steps of Python, whatever the batch holds), and a group of
+rows runs without the optimum filter or the exact recursion of the other group, which is what the
+second core takes over (100 runs, two groups of three rows: ~3.4 s of one core each against 5.8 s for
+the whole, on a loaded host; ``hilnav bench --what study``). The number of units changes nothing in
+the result.
 
 The stratified design (its eigenvectors) is computed here, once per scenario, and handed to the
-parts: LAPACK's result depends in the last bit on the BLAS threads of the process (a Dask worker runs
+units: LAPACK's result depends in the last bit on the BLAS threads of the process (a Dask worker runs
 with one), and the draws are built from it.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import math
 from collections.abc import Callable, Sequence
 
-import numpy as np
-
 from hilnav.parallel import Engine, Outcome, run_units
-from hilnav.study.runner import StudyResult, run_study, study_design
+from hilnav.study.runner import run_study, study_design
 from hilnav.study.scenario import Scenario
+from hilnav.study.stats import RUN_BLOCK, StudyStats, merge_rows, merge_runs, run_blocks
 from hilnav.study.strata import Design
 
-#: the fewest runs in a part (a one-run part changes the optimum's arithmetic: module docstring)
-MIN_PART_RUNS = 2
-#: the most runs in a part: its arrays are (rows, runs, times), ~1.3 MB per run with the default table
-MAX_PART_RUNS = 1000
-#: a study is cut for more workers only into parts of at least this many runs: a part costs a fixed
-#: ~3.5 s of one core here (the 60 000 steps' Python work, whatever its runs) beside ~0.02-0.04 s per
-#: run, so a smaller part spends more on that than it saves (100 runs in 2 parts: 1.5x the CPU; on a
-#: loaded 2-core host 10.3 s against 5.4 s in one process, hilnav bench --what parallel)
-SPLIT_MIN_RUNS = 200
+#: one unit: the scenario, its runs (lo, hi), its rows (lo, hi), the study's design
+Unit = tuple[Scenario, tuple[int, int], tuple[int, int], Design | None]
 
 
-def cut(runs: int, parts: int) -> list[tuple[int, int]]:
-    """``runs`` cut into ``parts`` contiguous (lo, hi) ranges as equal as can be, each of at least
-    MIN_PART_RUNS runs (fewer parts when there are not enough runs)."""
-    parts = max(1, min(parts, runs // MIN_PART_RUNS))
-    edges = [round(k * runs / parts) for k in range(parts + 1)]
+def even(n: int, parts: int) -> list[tuple[int, int]]:
+    """0 .. n-1 in ``parts`` contiguous (lo, hi) ranges as equal as can be (fewer when n is smaller)."""
+    parts = max(1, min(parts, n))
+    edges = [round(k * n / parts) for k in range(parts + 1)]
     return list(itertools.pairwise(edges))
 
 
-def parts_per_study(runs: int, studies: int, engine: Engine, split_min_runs: int = SPLIT_MIN_RUNS) -> int:
-    """How many parts each of ``studies`` scenarios of ``runs`` runs is cut into on ``engine``: enough
-    for every worker to have a unit, in parts of at least ``split_min_runs`` runs, of at most
-    MAX_PART_RUNS."""
-    busy = math.ceil(engine.workers / studies) if engine.workers else 1
-    return max(min(busy, runs // split_min_runs), math.ceil(runs / MAX_PART_RUNS), 1)
+def row_groups(scen: Scenario, blocks: int, studies: int, engine: Engine) -> int:
+    """How many groups each block's rows are cut into: enough for every local worker to have a unit
+    (a remote cluster's size is unknown: one group)."""
+    if not engine.workers:
+        return 1
+    busy = math.ceil(engine.workers / studies)
+    return max(1, min(len(scen.rows), math.ceil(busy / blocks)))
 
 
-def _unit(item: tuple[Scenario, tuple[int, int], Design | None]) -> StudyResult:
-    scen, part, design = item
-    return run_study(scen, part=part, design=design)
+def plan(scens: Sequence[Scenario], engine: Engine, block_runs: int = RUN_BLOCK) -> list[list[list[Unit]]]:
+    """The units, per scenario, per block of runs, per group of rows."""
+    out = []
+    for scen in scens:
+        design = study_design(scen)  # here, once: the same for every unit wherever it runs
+        blocks = run_blocks(scen.runs, block_runs)
+        groups = even(len(scen.rows), row_groups(scen, len(blocks), len(scens), engine))
+        out.append([[(scen, b, g, design) for g in groups] for b in blocks])
+    return out
 
 
-def merge(scen: Scenario, parts: Sequence[StudyResult]) -> StudyResult:
-    """The parts of one scenario (in run order) as one result: the per-run arrays side by side, the
-    counters summed, run 0's records and the exact covariances of the first part."""
-    first = parts[0]
+def _unit(item: Unit, block_runs: int = RUN_BLOCK) -> StudyStats:
+    scen, runs, rows, design = item
+    return StudyStats.of(run_study(scen, part=runs, design=design, rows=rows), first_run=runs[0],
+                         block_runs=block_runs)
 
-    def runs_axis(name: str) -> np.ndarray:
-        return np.concatenate([getattr(p, name) for p in parts], axis=1)
 
-    counters = {row: {key: sum(p.counters[row][key] for p in parts) for key in c} for row, c in first.counters.items()}
-    return dataclasses.replace(
-        first, scenario=scen, err_alt_m=runs_axis("err_alt_m"), err_vz_mps=runs_axis("err_vz_mps"),
-        alt_std_m=runs_axis("alt_std_m"), vz_std_mps=runs_axis("vz_std_mps"), counters=counters,
-        wall_s=sum(p.wall_s for p in parts))
+def unit_runner(block_runs: int) -> Callable[[Unit], StudyStats]:
+    """The function a worker runs on a unit (the default block size: the module-level one, picklable)."""
+    if block_runs == RUN_BLOCK:
+        return _unit
+    return _BlockUnit(block_runs)
+
+
+class _BlockUnit:
+    """:func:`_unit` with another block size (tests cut small studies into several blocks)."""
+
+    def __init__(self, block_runs: int) -> None:
+        self.block_runs = block_runs
+
+    def __call__(self, item: Unit) -> StudyStats:
+        return _unit(item, self.block_runs)
 
 
 def run_studies(scens: Sequence[Scenario], engine: Engine, progress: Callable[[float], None] | None = None,
-                split_min_runs: int = SPLIT_MIN_RUNS) -> list[Outcome]:
-    """Every scenario's study, its runs cut into parts run on ``engine``; one outcome per scenario, in
-    order, its value the StudyResult. A part that fails fails its scenario (a study with runs missing
-    would be another study): the outcome's error names the part and why; the other scenarios go on."""
-    items: list[tuple[Scenario, tuple[int, int], Design | None]] = []
-    owner: list[int] = []
-    for s, scen in enumerate(scens):
-        design = study_design(scen)  # here, once: the same for every part wherever it runs
-        for part in cut(scen.runs, parts_per_study(scen.runs, len(scens), engine, split_min_runs)):
-            items.append((scen, part, design))
-            owner.append(s)
+                block_runs: int = RUN_BLOCK) -> list[Outcome]:
+    """Every scenario's study, cut into units run on ``engine``; one outcome per scenario, in order, its
+    value the :class:`StudyStats`. A unit that fails fails its scenario (a study with runs or rows
+    missing would be another study): the outcome's error names the unit and why; the others go on."""
+    grid = plan(scens, engine, block_runs)
+    items = [u for per_scen in grid for block in per_scen for u in block]
+    labels = [f"study {s + 1}/{len(scens)}: runs {lo}..{hi - 1}, rows {scen.rows[a].name}..{scen.rows[b - 1].name}"
+              for s, per_scen in enumerate(grid) for block in per_scen
+              for scen, (lo, hi), (a, b), _ in block]
     done = [0]
 
     def step(_: str) -> None:
@@ -99,15 +108,16 @@ def run_studies(scens: Sequence[Scenario], engine: Engine, progress: Callable[[f
         if progress is not None:
             progress(done[0] / len(items))
 
-    labels = [f"study {s + 1}/{len(scens)}: runs {lo}..{hi - 1}"
-              for s, (_, (lo, hi), _) in zip(owner, items, strict=True)]
-    outcomes = run_units(_unit, items, engine, step, labels)
+    outcomes = iter(zip(labels, run_units(unit_runner(block_runs), items, engine, step, labels), strict=True))
     out = []
-    for s, scen in enumerate(scens):
-        mine = [(label, o) for label, o, k in zip(labels, outcomes, owner, strict=True) if k == s]
-        bad = [f"{label}: {o.error}" for label, o in mine if not o.ok]
-        out.append(Outcome(error="; ".join(bad)) if bad else Outcome(merge(scen, [o.value for _, o in mine])))
+    for scen, per_scen in zip(scens, grid, strict=True):
+        mine = [[next(outcomes) for _ in block] for block in per_scen]
+        bad = [f"{label}: {o.error}" for block in mine for label, o in block if not o.ok]
+        if bad:
+            out.append(Outcome(error="; ".join(bad)))
+            continue
+        out.append(Outcome(merge_runs(scen, [merge_rows([o.value for _, o in block]) for block in mine])))
     return out
 
 
-__all__ = ["MAX_PART_RUNS", "MIN_PART_RUNS", "SPLIT_MIN_RUNS", "cut", "merge", "parts_per_study", "run_studies"]
+__all__ = ["Unit", "even", "plan", "row_groups", "run_studies", "unit_runner"]

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from hilnav.study.report import sweep_names
-from hilnav.study.runner import StudyResult
+from hilnav.study.stats import StudyStats
 from hilnav.study.table import QUANTITIES
 
 
@@ -50,7 +50,7 @@ def _shade(ax: Any, outages: Sequence[tuple[float, float]]) -> None:
         ax.axvspan(start_s, end_s, color="0.85", zorder=0, label="GPS outage" if i == 0 else None)
 
 
-def _rms_figure(plt: Any, res: StudyResult, rows: Sequence[str], title: str, path: Path) -> Path:
+def _rms_figure(plt: Any, res: StudyStats, rows: Sequence[str], title: str, path: Path) -> Path:
     rms_alt, rms_vz = res.rms_over_runs()
     fig, axes = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
     for ax, rms, label in zip(axes, (rms_alt, rms_vz), ("altitude error rms (m)", "velocity error rms (m/s)")):
@@ -69,7 +69,7 @@ def _rms_figure(plt: Any, res: StudyResult, rows: Sequence[str], title: str, pat
     return path
 
 
-def save_figures(res: StudyResult, outdir: str | Path) -> list[Path]:
+def save_figures(res: StudyStats, outdir: str | Path) -> list[Path]:
     """Write the study's figures into ``outdir`` (created); returns the files written."""
     plt = _pyplot()
     out = Path(outdir)

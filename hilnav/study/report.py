@@ -15,8 +15,8 @@ from typing import Any
 from hilnav.parallel import Engine
 from hilnav.replay.output import clean_json
 from hilnav.study.parts import run_studies
-from hilnav.study.runner import StudyResult
 from hilnav.study.scenario import OPTIMUM_ROW, Scenario, scenario_to_mapping, with_outage_length
+from hilnav.study.stats import StudyStats
 from hilnav.study.table import QUANTITIES, excess_over
 
 #: the paper's Table 2 (SPEC §7) as (max, min, rms); its velocity is the *down* velocity
@@ -27,7 +27,7 @@ PAPER_TABLE2: dict[str, dict[str, tuple[float, float, float]]] = {
 }
 
 
-def build_report(result: StudyResult) -> dict[str, Any]:
+def build_report(result: StudyStats) -> dict[str, Any]:
     """{"runs", "seed", "modes": {row: {"whole"|"outage": {quantity: {max, min, rms}}, "improvement"}}, ...}."""
     sc = result.scenario
     modes = result.summary()

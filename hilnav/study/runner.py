@@ -18,7 +18,6 @@ outside the outages the EKF update (step 5); at a statistics instant the errors 
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -32,7 +31,6 @@ from hilnav.study import exact as ex
 from hilnav.study import strata
 from hilnav.study.draws import RunDraws
 from hilnav.study.scenario import OPTIMUM_ROW, Scenario
-from hilnav.study.table import mean_ci, summarize, window_mask
 
 #: IMU steps per block of pre-drawn samples: bounds memory at (rows·runs × block) floats
 BLOCK_STEPS = 1000
@@ -40,7 +38,9 @@ BLOCK_STEPS = 1000
 
 @dataclass(frozen=True)
 class StudyResult:
-    """The recorded errors of a study. Arrays are (rows, runs, times) unless stated."""
+    """The recorded errors of a study. Arrays are (rows, runs, times) unless stated. Its figures (the
+    table, the NEES, the exact check, the rms curves) are those of its reductions,
+    :meth:`hilnav.study.stats.StudyStats.of`."""
 
     scenario: Scenario
     names: tuple[str, ...]
@@ -63,62 +63,6 @@ class StudyResult:
     exact_note: str | None = None
     wall_s: float = 0.0
 
-    def summary(self) -> dict[str, Any]:
-        """Per-row max / min / rms and paired improvements (hilnav.study.table.summarize)."""
-        sc = self.scenario
-        return summarize(self.names, self.t_s, self.err_alt_m, self.err_vz_mps, sc.outages, sc.settle_s,
-                         sc.reference_row, sc.confidence)
-
-    def rms_over_runs(self) -> tuple[np.ndarray, np.ndarray]:
-        """rms over runs at each instant (Figs. 5-7): altitude and velocity, (rows, times)."""
-        return (np.sqrt(np.mean(self.err_alt_m**2, axis=1)), np.sqrt(np.mean(self.err_vz_mps**2, axis=1)))
-
-    def _masks(self) -> dict[str, np.ndarray]:
-        """The statistics windows after settling: whole run, with GPS, in the outages."""
-        sc = self.scenario
-        whole = window_mask(self.t_s, None, sc.settle_s)
-        outage = window_mask(self.t_s, sc.outages, sc.settle_s)
-        return {"whole": whole, "gps": whole & ~outage, "outage": outage}
-
-    def nees(self) -> dict[str, dict[str, dict[str, float] | None]]:
-        """Mean normalized squared error e²/σ² per row and window (whole, gps, outage) after settling:
-        1.0 for an honest 1σ (SPEC §6 [A]); None for a window without samples."""
-        out: dict[str, dict[str, dict[str, float] | None]] = {}
-        for r, name in enumerate(self.names):
-            out[name] = {}
-            for w, mask in self._masks().items():
-                out[name][w] = None if not mask.any() else {
-                    "altitude": float(np.mean((self.err_alt_m[r][:, mask] / self.alt_std_m[r][:, mask]) ** 2)),
-                    "velocity": float(np.mean((self.err_vz_mps[r][:, mask] / self.vz_std_mps[r][:, mask]) ** 2)),
-                }
-        return out
-
-    def exact_summary(self) -> dict[str, Any]:
-        """Per row with an exact variance: per window and quantity, the exact rms, the Monte Carlo rms,
-        their ratio and the confidence interval of that ratio (from the per-run mean squares)."""
-        out: dict[str, Any] = {}
-        for name, (var_h, var_v) in self.exact_var.items():
-            r = self.names.index(name)
-            entry: dict[str, Any] = {}
-            for w, mask in self._masks().items():
-                if not mask.any():
-                    entry[w] = None
-                    continue
-                entry[w] = {}
-                for q, err, var in (("altitude_m", self.err_alt_m[r], var_h),
-                                    ("velocity_mps", self.err_vz_mps[r], var_v)):
-                    exact_ms = float(np.mean(var[mask]))
-                    ms_runs = np.mean(err[:, mask] ** 2, axis=1)
-                    m, lo, hi = mean_ci(ms_runs, self.scenario.confidence)
-                    entry[w][q] = {
-                        "exact_rms": math.sqrt(exact_ms),
-                        "mc_rms": math.sqrt(m),
-                        "ratio": math.sqrt(m / exact_ms),
-                        "ratio_ci": [math.sqrt(max(lo, 0.0) / exact_ms), math.sqrt(hi / exact_ms)],
-                    }
-            out[name] = entry
-        return out
-
 
 #: run_study's default ``design``: computed from the scenario in the call
 COMPUTE: Any = object()
@@ -135,7 +79,8 @@ def study_design(scen: Scenario) -> strata.Design | None:
 
 
 def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
-              part: tuple[int, int] | None = None, design: Any = COMPUTE) -> StudyResult:
+              part: tuple[int, int] | None = None, design: Any = COMPUTE,
+              rows: tuple[int, int] | None = None) -> StudyResult:
     """Run every row of ``scen`` over ``scen.runs`` runs in one batch; ``progress(fraction)`` per block.
 
     ``part`` (lo, hi): only runs lo .. hi-1 of the study, drawn as in the whole batch (each batch
@@ -143,7 +88,10 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
     (hilnav.study.parts) are the whole batch's result. Run 0's records and the exact covariances
     come from the part holding run 0; the other parts' are of their own first run, and have none.
     ``design``: :func:`study_design` of ``scen`` computed once for all parts (its eigenvectors depend in
-    the last bit on the BLAS threads of the process that computes them)."""
+    the last bit on the BLAS threads of the process that computes them). ``rows`` (lo, hi): only the
+    rows lo .. hi-1 of ``scen.rows`` (the optimum row with the group that ends at the last row): a row's
+    batch elements are its own, so groups of rows run apart and put one above the other are the whole
+    study too; each group still steps the whole profile, which is the fixed part of a study's cost."""
     started = time.perf_counter()
     rates = scen.rates
     dt_s = 1.0 / rates.imu_hz
@@ -153,7 +101,11 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
     gps_dt_s = gps_div * dt_s
     lo, hi = part if part is not None else (0, scen.runs)
     runs = hi - lo
-    n_rows = len(scen.rows)
+    r_lo, r_hi = rows if rows is not None else (0, len(scen.rows))
+    if not 0 <= r_lo < r_hi <= len(scen.rows):
+        raise ValueError(f"rows {r_lo}..{r_hi - 1}: the scenario has rows 0..{len(scen.rows) - 1}")
+    my_rows = scen.rows[r_lo:r_hi]
+    n_rows = len(my_rows)
 
     # the shared truth at every IMU instant, and the IMU's interval-mean specific force (gravity included)
     t_imu = np.arange(n_steps + 1) * dt_s
@@ -170,16 +122,16 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
     problem = ex.not_linear_gaussian(scen.errors)
     model = None if problem else ex.TruthModel.of(scen.errors, rates.imu_hz, rates.baro_hz, scen.profile.lat_deg)
     opt = None
-    if model is not None and scen.optimum_row:
+    if model is not None and scen.optimum_row and r_hi == len(scen.rows):
         opt = ex.OptimalFilter(model, draws.init_alt_err_m, draws.init_vz_err_mps)
     n_out = n_rows + (opt is not None)
     # the rows with data-independent gains: run 0's filter of each records its gains for the exact
     # covariance recursion (hilnav.study.exact.closed_loop_covariance)
-    linear = [r for r, row in enumerate(scen.rows) if row.nav.mode in ex.LINEAR_MODES] if (
+    linear = [r for r, row in enumerate(my_rows) if row.nav.mode in ex.LINEAR_MODES] if (
         model is not None and scen.exact and lo == 0) else []
     linear_el = np.array(linear, dtype=np.int64) * runs
     gains: list[np.ndarray] = []
-    configs = [row.nav for row in scen.rows for _ in range(runs)]
+    configs = [row.nav for row in my_rows for _ in range(runs)]
     vc = VerticalChannel.batch(
         configs,
         np.tile(alt_true[0] + draws.init_alt_err_m, n_rows),
@@ -266,9 +218,9 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
 
     counters = {
         row.name: {key: int(np.sum(np.asarray(v)[r * runs:(r + 1) * runs])) for key, v in vc.counts.items()}
-        for r, row in enumerate(scen.rows)
+        for r, row in enumerate(my_rows)
     }
-    names = tuple(row.name for row in scen.rows)
+    names = tuple(row.name for row in my_rows)
     exact_var: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     if opt is not None:
         names = (*names, OPTIMUM_ROW)
@@ -278,7 +230,7 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
         schedule = ex.Schedule(n_steps, baro_div, gps_div, stats_div, gps_ok, use_gps_vel)
         var_h, var_v = ex.closed_loop_covariance(gains, model, schedule)
         for i, r in enumerate(linear):
-            exact_var[scen.rows[r].name] = (var_h[i], var_v[i])
+            exact_var[my_rows[r].name] = (var_h[i], var_v[i])
     return StudyResult(
         scenario=scen,
         names=names,

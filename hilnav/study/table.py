@@ -1,4 +1,5 @@
-"""The study's figures: Table 2-like max / min / rms per row, paired improvements with confidence intervals.
+"""The arithmetic of the study's figures (the table itself: hilnav.study.stats.StudyStats.summary): Table
+2-like max / min / rms per row, paired improvements with confidence intervals.
 
 Errors are estimate minus truth, altitude in m and vertical velocity *up* in m/s (the paper tabulates the
 down velocity, whose error is the negative: its max is our -min). max / min are extremes over all runs
@@ -14,8 +15,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-
-from hilnav.errstats import error_stats
 
 QUANTITIES: tuple[tuple[str, str], ...] = (
     ("altitude_m", "altitude (m)"),
@@ -90,12 +89,6 @@ def window_mask(
     return mask
 
 
-def per_run_rms(err: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """rms over the masked times of each run: err (N, n), mask (n,) -> (N,)."""
-    e = np.asarray(err, dtype=float)[:, mask]
-    return np.sqrt(np.mean(e * e, axis=1))
-
-
 def paired_improvement(ref_rms: np.ndarray, row_rms: np.ndarray, level: float) -> dict[str, float]:
     """Per-run rms of the reference minus the row's: mean, CI, and the same relative to the reference's mean.
 
@@ -114,46 +107,6 @@ def paired_improvement(ref_rms: np.ndarray, row_rms: np.ndarray, level: float) -
         "pct_ci_high": hi * scale,
         "runs_better": int(np.sum(d > 0)),
     }
-
-
-def summarize(
-    names: Sequence[str],
-    t_s: np.ndarray,
-    err_alt_m: np.ndarray,
-    err_vz_mps: np.ndarray,
-    outages: Sequence[tuple[float, float]],
-    settle_s: float,
-    reference: str,
-    level: float,
-) -> dict[str, Any]:
-    """The table as a mapping: {name: {window: {quantity: {max, min, rms}}, "improvement": ...}}.
-
-    ``err_*`` are shaped (rows, runs, times) in the order of ``names``; ``t_s`` (times,). The outage
-    window is omitted (None) when there is no outage sample after the settling time.
-    """
-    if reference not in names:
-        raise ValueError(f"reference row {reference!r} is not among the rows {list(names)}")
-    masks = {"whole": window_mask(t_s, None, settle_s), "outage": window_mask(t_s, outages, settle_s)}
-    errs = {"altitude_m": np.asarray(err_alt_m), "velocity_mps": np.asarray(err_vz_mps)}
-    ref = list(names).index(reference)
-    out: dict[str, Any] = {}
-    for r, name in enumerate(names):
-        entry: dict[str, Any] = {}
-        improvement: dict[str, Any] = {}
-        for w in WINDOWS:
-            mask = masks[w]
-            if not mask.any():
-                entry[w] = None
-                improvement[w] = None
-                continue
-            entry[w] = {q: error_stats(errs[q][r][:, mask]) for q, _ in QUANTITIES}
-            improvement[w] = {
-                q: paired_improvement(per_run_rms(errs[q][ref], mask), per_run_rms(errs[q][r], mask), level)
-                for q, _ in QUANTITIES
-            }
-        entry["improvement"] = improvement
-        out[name] = entry
-    return out
 
 
 def _fmt(x: float, width: int = 7) -> str:

@@ -16,6 +16,7 @@ from hilnav.nav.config import NavConfig
 from hilnav.nav.vertical import VerticalChannel
 from hilnav.study.runner import run_study
 from hilnav.study.scenario import scenario_from_mapping
+from hilnav.study.stats import StudyStats
 
 RUNS = 32
 MODES = ("constant", "tanh", "sinh", "kalman")
@@ -41,7 +42,7 @@ def _chi2_band(dof: int, level: float = 0.95) -> tuple[float, float]:
 def test_nees_per_window_is_honest_for_every_mode(result):
     # measured (seed 1): 0.87-1.03 in every window and mode (velocity in the outage 0.79 for every row:
     # this seed's draws); 32 runs of ~600 correlated samples each: a band of ±30 % is the honest one
-    nees = result.nees()
+    nees = StudyStats.of(result).nees()
     assert set(nees) == {*MODES, "optimum"}
     for name, per in nees.items():
         for window in ("gps", "outage"):
@@ -52,7 +53,7 @@ def test_nees_per_window_is_honest_for_every_mode(result):
 def test_adaptive_laws_are_as_honest_as_the_constant_loop_in_outages(result):
     # Paired (the same draws): the adaptive rows' outage NEES equals the constant row's within 8 %.
     # With the Joseph form of the gain applied (before issue 14) tanh was 21 % above and sinh 12 % below.
-    nees = result.nees()
+    nees = StudyStats.of(result).nees()
     ref = nees["constant"]["outage"]
     for name in ("tanh", "sinh"):
         for q in ("altitude", "velocity"):

@@ -1,5 +1,6 @@
-"""hilnav.study.parts: a study cut into parts of its runs is the whole batch bit for bit, whatever the
-cutting and the workers; ``hilnav montecarlo`` gives the same JSON with --jobs 1 and --jobs 2."""
+"""hilnav.study.parts: a study cut into blocks of runs and groups of rows, reduced where each unit ran
+and put back together, has the figures of the whole batch bit for bit, whatever the cutting and the
+workers; ``hilnav montecarlo`` gives the same JSON with --jobs 1 and --jobs 2."""
 
 from __future__ import annotations
 
@@ -11,11 +12,12 @@ import pytest
 
 from hilnav.cli import main
 from hilnav.parallel import Engine
-from hilnav.study.parts import MIN_PART_RUNS, cut, merge, parts_per_study, run_studies
-from hilnav.study.runner import run_study
+from hilnav.study.parts import even, plan, row_groups, run_studies
+from hilnav.study.runner import run_study, study_design
 from hilnav.study.scenario import Profile, Scenario
+from hilnav.study.stats import MIN_BLOCK_RUNS, RUN_BLOCK, STAT_WINDOWS, StudyStats, merge_rows, merge_runs, run_blocks
 
-ARRAYS = ("err_alt_m", "err_vz_mps", "alt_std_m", "vz_std_mps", "loop_run0", "baro_err_run0_m")
+BLOCK = 4  # runs per block in these small studies (RUN_BLOCK in use)
 
 
 def small(**kw) -> Scenario:  # type: ignore[no-untyped-def]
@@ -23,57 +25,99 @@ def small(**kw) -> Scenario:  # type: ignore[no-untyped-def]
     return dataclasses.replace(base, **kw)
 
 
-def _same(a, b) -> None:  # type: ignore[no-untyped-def]
-    for name in ARRAYS:
+def _same(a: StudyStats, b: StudyStats) -> None:
+    assert a.names == b.names and a.runs == b.runs and a.counters == b.counters
+    for w in STAT_WINDOWS:
+        wa, wb = a.windows[w], b.windows[w]
+        assert (wa is None) == (wb is None), w
+        if wa is not None and wb is not None:
+            for f in dataclasses.fields(wa):
+                assert np.array_equal(getattr(wa, f.name), getattr(wb, f.name), equal_nan=True), (w, f.name)
+    assert len(a.sq_blocks) == len(b.sq_blocks)
+    assert all(np.array_equal(x, y) for x, y in zip(a.sq_blocks, b.sq_blocks, strict=True))
+    for name in ("loop_run0", "baro_err_run0_m"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
-    assert a.counters == b.counters
-    assert a.names == b.names
     assert set(a.exact_var) == set(b.exact_var) and a.exact_var
     for k, (h, v) in a.exact_var.items():
         assert np.array_equal(h, b.exact_var[k][0]) and np.array_equal(v, b.exact_var[k][1]), k
     assert a.summary() == b.summary() and a.exact_summary() == b.exact_summary() and a.nees() == b.nees()
+    assert all(np.array_equal(x, y) for x, y in zip(a.rms_over_runs(), b.rms_over_runs(), strict=True))
 
 
 @pytest.mark.parametrize("sampling", ["stratified", "iid"])
-def test_parts_side_by_side_are_the_whole_batch(sampling: str) -> None:
+def test_blocks_and_row_groups_put_together_are_the_whole_batch(sampling: str) -> None:
     scen = small(sampling=sampling)
-    whole = run_study(scen)
-    for edges in ([0, 4, 9], [0, 2, 5, 7, 9]):
-        parts = [run_study(scen, part=p) for p in itertools.pairwise(edges)]
-        _same(merge(scen, parts), whole)
+    design = study_design(scen)
+    whole = StudyStats.of(run_study(scen, design=design), block_runs=BLOCK)
+    blocks = run_blocks(scen.runs, BLOCK)
+    assert blocks == [(0, 4), (4, 9)]
+    for groups in ([(0, 6)], [(0, 3), (3, 6)], [(0, 1), (1, 4), (4, 6)]):
+        per_block = [merge_rows([StudyStats.of(run_study(scen, part=b, design=design, rows=g), first_run=b[0],
+                                               block_runs=BLOCK) for g in groups]) for b in blocks]
+        _same(merge_runs(scen, per_block), whole)
     # ...and the check can fail: other runs are other numbers
-    assert not np.array_equal(run_study(scen, part=(2, 9)).err_alt_m, whole.err_alt_m[:, :7])
+    other = StudyStats.of(run_study(dataclasses.replace(scen, seed=4), design=design), block_runs=BLOCK)
+    assert other.summary() != whole.summary()
 
 
-def test_how_many_parts() -> None:
-    two = Engine(jobs=2)
-    assert parts_per_study(100, 1, two) == 1  # below 2 x SPLIT_MIN_RUNS: one part
-    assert parts_per_study(1000, 1, two) == 2 and parts_per_study(1000, 4, two) == 1
-    assert parts_per_study(10_000, 1, two) == 10  # none over MAX_PART_RUNS
-    assert parts_per_study(9, 1, two, split_min_runs=2) == 2
-    assert parts_per_study(5000, 1, Engine(jobs=8)) == 8
+def test_a_unit_must_be_whole_blocks() -> None:
+    scen = small()
+    with pytest.raises(ValueError, match="not whole blocks of 4 runs"):
+        StudyStats.of(run_study(scen, part=(2, 9)), first_run=2, block_runs=BLOCK)
+    with pytest.raises(ValueError, match=r"rows 5\.\.6: the scenario has rows 0\.\.5"):
+        run_study(scen, rows=(5, 7))
 
 
-def test_the_cutting() -> None:
-    assert cut(9, 2) == [(0, 4), (4, 9)]
-    assert cut(100, 3) == [(0, 33), (33, 67), (67, 100)]
-    assert cut(3, 8) == [(0, 3)]  # never a part of fewer than MIN_PART_RUNS runs
-    assert cut(1, 4) == [(0, 1)]
-    for runs in range(1, 30):
-        for n in range(1, 9):
-            c = cut(runs, n)
-            assert c[0][0] == 0 and c[-1][1] == runs and all(a[1] == b[0] for a, b in itertools.pairwise(c))
-            assert len(c) == 1 or min(hi - lo for lo, hi in c) >= MIN_PART_RUNS
+def test_the_blocks() -> None:
+    assert run_blocks(9, 4) == [(0, 4), (4, 9)]  # a last block of one run joins the one before
+    assert run_blocks(8, 4) == [(0, 4), (4, 8)]
+    assert run_blocks(3, 4) == [(0, 3)] and run_blocks(1, 4) == [(0, 1)]
+    assert run_blocks(100) == [(0, 100)] and len(run_blocks(100_000)) == 100_000 // RUN_BLOCK
+    for runs in range(1, 40):
+        b = run_blocks(runs, 5)
+        assert b[0][0] == 0 and b[-1][1] == runs and all(x[1] == y[0] for x, y in itertools.pairwise(b))
+        assert len(b) == 1 or min(hi - lo for lo, hi in b) >= MIN_BLOCK_RUNS
+
+
+def test_how_the_work_is_cut() -> None:
+    scen = Scenario(runs=100)  # six rows
+    assert row_groups(scen, 1, 1, Engine(jobs=2)) == 2  # the second core takes half the rows
+    assert row_groups(scen, 1, 2, Engine(jobs=2)) == 1  # two studies: one each
+    assert row_groups(scen, 1, 1, Engine(jobs=16)) == 6  # never more groups than rows
+    assert row_groups(scen, 20, 1, Engine(jobs=8)) == 1  # blocks enough for every worker
+    assert row_groups(scen, 1, 1, Engine(jobs=1)) == 1
+    assert row_groups(scen, 1, 1, Engine(jobs=2, dask="tcp://h:8786")) == 1  # a cluster's size is its own
+    assert even(6, 2) == [(0, 3), (3, 6)] and even(6, 4) == [(0, 2), (2, 3), (3, 4), (4, 6)]
+    assert even(2, 5) == [(0, 1), (1, 2)]
+    (grid,) = plan([dataclasses.replace(scen, runs=1200)], Engine(jobs=2))
+    assert [[(u[1], u[2]) for u in block] for block in grid] == [[((0, 500), (0, 6))], [((500, 1000), (0, 6))],
+                                                                     [((1000, 1200), (0, 6))]]
 
 
 def test_run_studies_is_the_same_on_one_and_two_workers() -> None:
     scens = [small(), small(seed=4, runs=5)]
-    one = run_studies(scens, Engine(jobs=1))
-    two = run_studies(scens, Engine(jobs=2), split_min_runs=2)  # parts this small only to test them
-    for a, b, scen in zip(one, two, scens):
+    one = run_studies(scens, Engine(jobs=1), block_runs=BLOCK)
+    two = run_studies(scens, Engine(jobs=2), block_runs=BLOCK)
+    for a, b, scen in zip(one, two, scens, strict=True):
         assert a.ok and b.ok
         _same(a.value, b.value)
-        _same(a.value, run_study(scen))
+        _same(a.value, StudyStats.of(run_study(scen), block_runs=BLOCK))
+
+
+def test_a_failing_unit_fails_its_study_only(monkeypatch: pytest.MonkeyPatch) -> None:
+    import hilnav.study.parts as parts
+
+    real = parts.run_study
+
+    def failing(scen, part, design, rows):  # type: ignore[no-untyped-def]
+        if scen.seed == 3 and rows[0] > 0:
+            raise RuntimeError("row group down")
+        return real(scen, part=part, design=design, rows=rows)
+
+    monkeypatch.setattr(parts, "run_study", failing)  # inherited by the forked workers
+    bad, good = run_studies([small(runs=4), small(seed=5, runs=4)], Engine(jobs=4), block_runs=BLOCK)
+    assert not bad.ok and "runs 0..3, rows kalman..sinh-paper-kf" in bad.error and "row group down" in bad.error
+    assert good.ok and good.value.names[-1] == "optimum"
 
 
 SMALL = ["montecarlo", "--runs", "6", "--duration-s", "60", "--outages", "30:45", "--seed", "1", "--no-progress"]

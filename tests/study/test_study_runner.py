@@ -12,6 +12,7 @@ from hilnav.study.errors import SensorErrors
 from hilnav.study.report import build_report, dumps_report
 from hilnav.study.runner import run_study
 from hilnav.study.scenario import Profile, Rates, Row, Scenario, truth_nav
+from hilnav.study.stats import StudyStats
 from sim.errmodels import BaroErrors, GpsErrors, ImuErrors
 
 
@@ -72,9 +73,9 @@ def test_fewer_runs_are_the_first_runs_with_iid_draws(four_modes):
 
 def test_same_seed_same_json_bit_for_bit(four_modes):
     again = run_study(small())
-    assert dumps_report(build_report(again)) == dumps_report(build_report(four_modes))
+    assert dumps_report(build_report(StudyStats.of(again))) == dumps_report(build_report(StudyStats.of(four_modes)))
     other = run_study(small(seed=4))
-    assert dumps_report(build_report(other)) != dumps_report(build_report(four_modes))
+    assert dumps_report(build_report(StudyStats.of(other))) != dumps_report(build_report(StudyStats.of(four_modes)))
 
 
 def test_perfect_sensors_give_no_error():
@@ -95,14 +96,14 @@ def test_perfect_sensors_give_no_error():
 
 def test_errors_grow_in_outages_and_the_filter_sigma_is_honest(four_modes):
     res = four_modes
-    summary = res.summary()
+    summary = StudyStats.of(res).summary()
     for name in res.names:
         assert summary[name]["outage"]["altitude_m"]["rms"] > 3 * summary[name]["whole"]["altitude_m"]["rms"] / 4
     # the settled GPS-aided error is within a few cm (GPS altitude noise 5 cm)
     settled = (res.t_s > 30.0) & (res.t_s < 80.0)
     assert np.sqrt(np.mean(res.err_alt_m[0][:, settled] ** 2)) < 0.05
     # normalized squared errors near 1 (16 runs·rows, ~10^4 correlated samples: a loose band)
-    for per in res.nees().values():
+    for per in StudyStats.of(res).nees().values():
         v = per["whole"]
         assert 0.3 < v["altitude"] < 3.0
         assert 0.3 < v["velocity"] < 3.0

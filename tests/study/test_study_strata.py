@@ -16,6 +16,7 @@ from hilnav.study.draws import RunDraws
 from hilnav.study.errors import SensorErrors
 from hilnav.study.runner import run_study
 from hilnav.study.scenario import Profile, Scenario
+from hilnav.study.stats import StudyStats
 
 _CDF = np.vectorize(NormalDist().cdf)
 
@@ -131,7 +132,7 @@ def test_stratified_study_lands_near_the_exact_rms_with_few_runs():
     base = dataclasses.replace(base, rows=(base.row("constant"),))
     for seed in (1, 2, 3, 4):
         res = run_study(dataclasses.replace(base, seed=seed))
-        ratio = res.exact_summary()["constant"]["outage"]["altitude_m"]["ratio"]
+        ratio = StudyStats.of(res).exact_summary()["constant"]["outage"]["altitude_m"]["ratio"]
         assert abs(ratio - 1.0) < 0.05, (seed, ratio)
 
 
@@ -152,8 +153,8 @@ def test_check_exact_over_seeds():
     scen = dataclasses.replace(base, rows=(base.row("constant"),))
     rep = accuracy.check_exact(scen, [1, 2])
     cell = rep["rows"]["constant"]["outage"]["altitude_m"]
-    single = [run_study(dataclasses.replace(scen, seed=s)).exact_summary()["constant"]["outage"]["altitude_m"]["ratio"]
-              for s in (1, 2)]
+    single = [StudyStats.of(run_study(dataclasses.replace(scen, seed=s))).exact_summary()
+              ["constant"]["outage"]["altitude_m"]["ratio"] for s in (1, 2)]
     assert cell["ratios"] == single  # one study per seed, the same as running them one by one
     assert cell["min"] <= cell["mean"] <= cell["max"] and cell["within"] == sum(abs(r - 1) <= 0.05 for r in single) / 2
     assert set(rep["rows"]) == {"constant", "optimum"}

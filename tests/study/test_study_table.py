@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from hilnav.study.table import format_table, mean_ci, summarize, t_quantile, window_mask
+from hilnav.study.stats import WindowStats, summarize
+from hilnav.study.table import format_table, mean_ci, t_quantile, window_mask
 
 
 @pytest.mark.parametrize(
@@ -42,10 +43,18 @@ def _case():
     return np.array([0.0, 10.0, 20.0, 30.0]), err
 
 
+def _table(t, err_alt, err_vz, outages, settle_s, reference="c"):  # type: ignore[no-untyped-def]
+    ones = np.ones_like(err_alt)
+    windows = {}
+    for w, spans in (("whole", None), ("outage", outages)):
+        mask = window_mask(t, spans, settle_s)
+        windows[w] = WindowStats.of((err_alt, err_vz), (ones, ones), mask) if mask.any() else None
+    return summarize(["c", "a"], windows, reference, 0.95)
+
+
 def test_summary_by_hand():
     t, err = _case()
-    out = summarize(["c", "a"], t, err, 0.1 * err, outages=[(15.0, 35.0)], settle_s=10.0,
-                    reference="c", level=0.95)
+    out = _table(t, err, 0.1 * err, outages=[(15.0, 35.0)], settle_s=10.0)
     c, a = out["c"], out["a"]
     assert c["whole"]["altitude_m"] == pytest.approx({"max": 4.0, "min": -3.0, "rms": math.sqrt(87 / 9)})
     assert a["whole"]["altitude_m"] == pytest.approx({"max": 3.0, "min": -2.0, "rms": math.sqrt(42 / 9)})
@@ -68,7 +77,7 @@ def test_summary_by_hand():
 
 def test_no_outage_samples_gives_none():
     t, err = _case()
-    out = summarize(["c", "a"], t, err, err, outages=[], settle_s=10.0, reference="c", level=0.95)
+    out = _table(t, err, err, outages=[], settle_s=10.0)
     assert out["a"]["outage"] is None and out["a"]["improvement"]["outage"] is None
     text = format_table(out, "c", 0.95)
     assert "no samples in this window" in text
@@ -84,7 +93,7 @@ def test_window_mask_is_half_open():
 def test_unknown_reference_is_refused():
     t, err = _case()
     with pytest.raises(ValueError, match="reference row 'x' is not among the rows"):
-        summarize(["c", "a"], t, err, err, [], 10.0, "x", 0.95)
+        _table(t, err, err, [], 10.0, reference="x")
 
 
 def test_parse_range():
