@@ -47,7 +47,8 @@ def check_exact(scen: Scenario, seeds: Sequence[int],
     ratios over the seeds with their summary (module docstring). The seeds (and their runs, in parts)
     run on ``engine`` (hilnav.study.parts); a seed that fails is a RuntimeError naming it (the check is
     over the seeds asked for, or it is not the check)."""
-    studies = run_studies([dataclasses.replace(scen, seed=seed) for seed in seeds], engine or Engine(), progress)
+    studies = run_studies([dataclasses.replace(scen, seed=seed) for seed in seeds], engine or Engine(), progress,
+                          curves=False)
     bad = [f"seed {seed}: {res.error}" for seed, res in zip(seeds, studies, strict=True) if not res.ok]
     if bad:
         raise RuntimeError("; ".join(bad))

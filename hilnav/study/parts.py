@@ -68,34 +68,25 @@ def plan(scens: Sequence[Scenario], engine: Engine, block_runs: int = RUN_BLOCK)
     return out
 
 
-def _unit(item: Unit, block_runs: int = RUN_BLOCK) -> StudyStats:
-    scen, runs, rows, design = item
-    return StudyStats.of(run_study(scen, part=runs, design=design, rows=rows), first_run=runs[0],
-                         block_runs=block_runs)
+class UnitRunner:
+    """What a worker runs on a unit: the study's slice, reduced (picklable: its settings are fields)."""
 
-
-def unit_runner(block_runs: int) -> Callable[[Unit], StudyStats]:
-    """The function a worker runs on a unit (the default block size: the module-level one, picklable)."""
-    if block_runs == RUN_BLOCK:
-        return _unit
-    return _BlockUnit(block_runs)
-
-
-class _BlockUnit:
-    """:func:`_unit` with another block size (tests cut small studies into several blocks)."""
-
-    def __init__(self, block_runs: int) -> None:
+    def __init__(self, block_runs: int = RUN_BLOCK, curves: bool = True) -> None:
         self.block_runs = block_runs
+        self.curves = curves
 
     def __call__(self, item: Unit) -> StudyStats:
-        return _unit(item, self.block_runs)
+        scen, runs, rows, design = item
+        return StudyStats.of(run_study(scen, part=runs, design=design, rows=rows), first_run=runs[0],
+                             block_runs=self.block_runs, curves=self.curves)
 
 
 def run_studies(scens: Sequence[Scenario], engine: Engine, progress: Callable[[float], None] | None = None,
-                block_runs: int = RUN_BLOCK) -> list[Outcome]:
+                block_runs: int = RUN_BLOCK, curves: bool = True) -> list[Outcome]:
     """Every scenario's study, cut into units run on ``engine``; one outcome per scenario, in order, its
-    value the :class:`StudyStats`. A unit that fails fails its scenario (a study with runs or rows
-    missing would be another study): the outcome's error names the unit and why; the others go on."""
+    value the :class:`StudyStats` (``curves``: with the per-instant sums of the rms figures). A unit
+    that fails fails its scenario (a study with runs or rows missing would be another study): the
+    outcome's error names the unit and why; the others go on."""
     grid = plan(scens, engine, block_runs)
     items = [u for per_scen in grid for block in per_scen for u in block]
     labels = [f"study {s + 1}/{len(scens)}: runs {lo}..{hi - 1}, rows {scen.rows[a].name}..{scen.rows[b - 1].name}"
@@ -108,7 +99,7 @@ def run_studies(scens: Sequence[Scenario], engine: Engine, progress: Callable[[f
         if progress is not None:
             progress(done[0] / len(items))
 
-    outcomes = iter(zip(labels, run_units(unit_runner(block_runs), items, engine, step, labels), strict=True))
+    outcomes = iter(zip(labels, run_units(UnitRunner(block_runs, curves), items, engine, step, labels), strict=True))
     out = []
     for scen, per_scen in zip(scens, grid, strict=True):
         mine = [[next(outcomes) for _ in block] for block in per_scen]
@@ -120,4 +111,4 @@ def run_studies(scens: Sequence[Scenario], engine: Engine, progress: Callable[[f
     return out
 
 
-__all__ = ["Unit", "even", "plan", "row_groups", "run_studies", "unit_runner"]
+__all__ = ["Unit", "UnitRunner", "even", "plan", "row_groups", "run_studies"]

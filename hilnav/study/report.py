@@ -108,7 +108,8 @@ def run_sweep(
     (hilnav.study.parts; default this process); a point that fails has ``error`` and no ``modes``.
     """
     # a sweep tabulates the Monte Carlo rms only: the exact covariances are not computed per point
-    studies = run_studies([dataclasses.replace(sc, exact=False) for _, sc in points], engine or Engine(), progress)
+    studies = run_studies([dataclasses.replace(sc, exact=False) for _, sc in points], engine or Engine(), progress,
+                          curves=False)
     out = []
     for (value, sc), res in zip(points, studies, strict=True):
         entry: dict[str, Any] = {"value": value, "outages": [list(w) for w in sc.outages],

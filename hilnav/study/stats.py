@@ -12,11 +12,12 @@ only that, per statistics window (whole run, with GPS, in the outages, each afte
 * per block of runs: the sum over its runs of e² at every instant (the rms-over-runs figures);
 * run 0's records (baro error, damping loop), the counters and the exact variances, as the study gave them.
 
-That is 168 bytes per run and row, and 2 × 8 bytes per instant and row per block of
-:data:`RUN_BLOCK` runs. Reduced per run, the statistics do not depend on how the runs were cut into
-parts: a part is a whole number of blocks (:func:`run_blocks`), per-run values are concatenated in run
-order, extremes are exact, and the per-instant sums are kept per block and added in block order when
-asked for, so the result is bit for bit the same whatever ran it (hilnav.study.parts).
+That is 192 bytes per run and row, and 2 × 8 bytes per instant and row per block of
+:data:`RUN_BLOCK` runs (none in a sweep, which draws no curve). Reduced per run, the statistics do
+not depend on how the runs were cut into parts: a part is a whole number of blocks
+(:func:`run_blocks`), per-run values are concatenated in run order, extremes are exact, and the
+per-instant sums are kept per block and added in block order when asked for, so the result is bit
+for bit the same whatever ran it (hilnav.study.parts).
 """
 
 from __future__ import annotations
@@ -138,9 +139,10 @@ class StudyStats:
     wall_s: float = 0.0
 
     @classmethod
-    def of(cls, res: StudyResult, first_run: int = 0, block_runs: int = RUN_BLOCK) -> StudyStats:
+    def of(cls, res: StudyResult, first_run: int = 0, block_runs: int = RUN_BLOCK, curves: bool = True) -> StudyStats:
         """The reductions of ``res``, which holds runs ``first_run`` .. of ``res.scenario`` (a whole
-        number of its blocks, or the whole study)."""
+        number of its blocks, or the whole study); without ``curves``, no per-instant sums (a sweep
+        tabulates its points, it draws no rms curve)."""
         scen = res.scenario
         runs = res.err_alt_m.shape[1]
         errs = (res.err_alt_m, res.err_vz_mps)
@@ -153,7 +155,7 @@ class StudyStats:
             raise ValueError(f"runs {first_run}..{first_run + runs - 1} are not whole blocks of "
                              f"{block_runs} runs of a study of {scen.runs}")
         sq_blocks = tuple(np.stack([np.sum(e[:, lo:hi] * e[:, lo:hi], axis=1) for e in errs], axis=-1)
-                          for lo, hi in blocks)
+                          for lo, hi in blocks) if curves else ()
         return cls(scenario=scen, names=res.names, t_s=res.t_s, first_run=first_run, runs=runs,
                    windows=windows, sq_blocks=sq_blocks, baro_t_s=res.baro_t_s,
                    baro_err_run0_m=res.baro_err_run0_m, loop_run0=res.loop_run0, counters=res.counters,
@@ -205,6 +207,8 @@ class StudyStats:
 
     def rms_over_runs(self) -> tuple[np.ndarray, np.ndarray]:
         """rms over runs at each instant (Figs. 5-7): altitude and velocity, (rows, times)."""
+        if not self.sq_blocks:
+            raise ValueError("these statistics were reduced without the per-instant sums (curves=False)")
         total = functools.reduce(np.add, self.sq_blocks)  # block by block, in run order
         ms = total / self.runs
         return np.sqrt(ms[..., 0]), np.sqrt(ms[..., 1])
