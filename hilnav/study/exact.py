@@ -52,6 +52,15 @@ N_STATES = 6
 H_BARO = np.array([1.0, 0.0, 0.0, -1.0, 0.0, 0.0])
 H_GPS_ALT = np.array([1.0, 0.0, 0.0, 0.0, -1.0, 0.0])
 H_GPS_VEL = np.array([0.0, 1.0, 0.0, 0.0, 0.0, -1.0])
+#: each row of H as (the state it measures, the bias it carries): h·x = x[i] - x[j]
+H_TERMS: dict[int, tuple[int, int]] = {id(H_BARO): (0, 3), id(H_GPS_ALT): (0, 4), id(H_GPS_VEL): (1, 5)}
+
+
+def _times_h(m: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """``m @ h`` for one of the H rows above: the difference of two columns, the same float as the
+    product (the other terms are exact zeros, the ±1 ones exact), without a matrix product's call."""
+    i, j = H_TERMS[id(h)]
+    return m[..., i] - m[..., j]
 #: modes whose gains do not depend on the data (no adaptive law): their covariance recursion is exact
 LINEAR_MODES = ("constant", "kalman")
 
@@ -198,13 +207,13 @@ class OptimalFilter:
 
     def _update(self, h: np.ndarray, r: float, nu: np.ndarray) -> None:
         self._sync()
-        ph = self.P @ h
-        s = float(h @ ph) + r
+        ph = _times_h(self.P, h)
+        s = float(_times_h(ph, h)) + r
         if s <= 0.0:  # a noiseless measurement of a state already known exactly: nothing to learn
             return
         k = ph / s
         # the Kalman gain's own update, P - S·k·kᵀ (equal to the Joseph form for this gain), kept symmetric
-        p = self.P - s * np.outer(k, k)
+        p = self.P - s * (k[:, None] * k[None, :])
         self.P = 0.5 * (p + p.T)
         # z -= K·nu: the errors directly, the bias estimates by the opposite sign (z = truth - estimate)
         self.eh = self.eh - k[0] * nu
@@ -317,8 +326,8 @@ def closed_loop_covariance(
         # any gain: Σ - K cᵀ - c Kᵀ + (hᵀc + R) K Kᵀ with c = Σ h
         k = np.zeros((n_rows, N_STATES))
         k[:, :4] = next(it)
-        c = sig @ h_vec
-        s = c @ h_vec + r
+        c = _times_h(sig, h_vec)
+        s = _times_h(c, h_vec) + r
         kc = k[:, :, None] * c[:, None, :]
         out = sig - kc - np.swapaxes(kc, 1, 2) + s[:, None, None] * k[:, :, None] * k[:, None, :]
         return 0.5 * (out + np.swapaxes(out, 1, 2))
