@@ -3,7 +3,7 @@
 
 One seed says little about a sampling design: its ratio MC rms / exact rms is one draw of a random
 variable. This runs the same scenario once per seed and gives, for every row with an exact value (the
-linear rows' covariance recursion, the optimum's own P: :meth:`StudyResult.exact_summary`) and every
+linear rows' covariance recursion, the optimum's own P: :meth:`hilnav.study.stats.StudyStats.exact_summary`) and every
 window and quantity, the distribution of that ratio over the seeds: mean, standard deviation, range and
 the fraction of seeds within ±:data:`TOLERANCE` of 1 (the issue's 5 %). Compare the designs by running it
 with ``--sampling iid`` and ``--sampling stratified`` on the same seeds.
@@ -47,7 +47,8 @@ def check_exact(scen: Scenario, seeds: Sequence[int],
     ratios over the seeds with their summary (module docstring). The seeds (and their runs, in parts)
     run on ``engine`` (hilnav.study.parts); a seed that fails is a RuntimeError naming it (the check is
     over the seeds asked for, or it is not the check)."""
-    studies = run_studies([dataclasses.replace(scen, seed=seed) for seed in seeds], engine or Engine(), progress)
+    studies = run_studies([dataclasses.replace(scen, seed=seed) for seed in seeds], engine or Engine(), progress,
+                          curves=False)
     bad = [f"seed {seed}: {res.error}" for seed, res in zip(seeds, studies, strict=True) if not res.ok]
     if bad:
         raise RuntimeError("; ".join(bad))
