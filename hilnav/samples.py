@@ -133,6 +133,18 @@ def builder(cls: type) -> Callable[..., Any]:
     ``__class__`` between classes of the same layout (same base, same ``__slots__``, no ``__dict__``).
     The result is an ordinary, immutable ``cls`` instance (``type(x) is cls``, equal, hashable, pickled
     as any other). There are no defaults and no ``__post_init__``: every field must be given.
+
+    Kept on this measurement (x86-64 VM, CPython 3.11, 2 shared cores; no board measured), per object::
+
+        S="from hilnav.samples import NavSolution, builder; import dataclasses;
+           b = builder(NavSolution); a = dataclasses.astuple(NavSolution(*range(22)))"
+        python -m timeit -s "$S" "NavSolution(*a)"   # 1.78-1.99 µs (22 fields)
+        python -m timeit -s "$S" "b(*a)"             # 0.23-0.28 µs
+        # ImuSample (9 fields), the same way: 0.77-1.36 µs plain, 0.15 µs built
+
+    and end to end, ``hilnav bench --what nav --jobs 1`` "NavSolution every sample", µs per IMU sample,
+    two runs each with ``hilnav.nav.estimator._new_solution`` set to the class itself: 6.1-15.3 plain,
+    4.8-7.6 built (the 50 Hz output rate of the service: 2.7-7.3 plain, 2.3-3.3 built).
     """
     names = tuple(f.name for f in fields(cls))
     slots = getattr(cls, "__slots__", None)

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from hilnav.atmosphere import G0_MPS2
 from sim.px4truth import Px4GroundTruth
 from sim.world import FloatArray, earth_radii_m
 
@@ -43,9 +44,8 @@ OFFSET_WINDOW_S = 10.0
 MIN_SPACING_S = 0.002
 #: messages kept (at 100 Hz, 2 s: far more than any latency or hold)
 BUFFER_LEN = 200
-G_STD_MPS2 = 9.80665
 #: plausibility of what a simulator sends (outside: a broken sender, the message is refused and counted)
-MAX_ACCEL_MPS2 = 16 * G_STD_MPS2 * 2
+MAX_ACCEL_MPS2 = 16 * G0_MPS2 * 2
 MAX_RATE_RADPS = math.radians(4000.0)
 MAX_SPEED_MPS = 400.0
 MIN_ALT_M, MAX_ALT_M = -1000.0, 50000.0
@@ -98,7 +98,7 @@ def from_hil_state_quaternion(msg: Any, t_s: float) -> TruthSample | None:
     roll/pitch/yawspeed body rates in rad/s, lat/lon in degE7, alt in mm MSL, vx/vy/vz the NED ground
     speed in cm/s, xacc/yacc/zacc the body acceleration in mG, read as the specific force (the HIL
     convention: what an accelerometer measures). None when a value is not plausible."""
-    mg = G_STD_MPS2 / 1000.0
+    mg = G0_MPS2 / 1000.0
     return _checked(int(msg.lat) / 1e7, int(msg.lon) / 1e7, int(msg.alt) / 1000.0,
                     np.array([msg.vx, msg.vy, msg.vz], dtype=float) / 100.0,
                     np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float) * mg,
