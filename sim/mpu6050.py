@@ -49,7 +49,6 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Callable
-from typing import Protocol
 
 import numpy as np
 
@@ -125,6 +124,62 @@ class _Ahead:
         self.spikes_before = [0, *np.cumsum(spiked).tolist()]
 
 
+class Fifo:
+    """The 1024-byte FIFO and its count registers (RM 4.29; RM p.43-44), an object the chip holds: bytes
+    appended past the end push the oldest out, reading FIFO_COUNTH latches the count that FIFO_COUNTL then
+    returns, and a read of an emptied FIFO repeats the last byte read. What goes in (FIFO_EN) and the
+    overflow flag are the chip's."""
+
+    __slots__ = ("_buf", "_count_latch", "_last_byte")
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self._last_byte = 0
+        self._count_latch: int | None = None
+
+    def __len__(self) -> int:
+        return len(self._buf)
+
+    def append(self, data: bytes) -> bool:
+        """Queue ``data``; True when the FIFO overflowed ("the oldest data will be lost", RM p.44)."""
+        self._buf += data
+        if len(self._buf) <= FIFO_SIZE_B:
+            return False
+        del self._buf[: len(self._buf) - FIFO_SIZE_B]
+        return True
+
+    def pop(self, n: int) -> bytearray:
+        """A burst read of FIFO_R_W: the oldest ``n`` bytes, padded with the last byte read (RM p.44)."""
+        take = min(n, len(self._buf))
+        out = self._buf[:take]
+        del self._buf[:take]
+        if take:
+            self._last_byte = out[-1]
+        if take < n:
+            out += bytes([self._last_byte]) * (n - take)
+        return out
+
+    def count_high(self) -> int:
+        """FIFO_COUNTH: latches the count for FIFO_COUNTL (RM p.43: reading COUNTH latches both bytes)."""
+        self._count_latch = len(self._buf)
+        return self._count_latch >> 8
+
+    def count_low(self) -> int:
+        """FIFO_COUNTL: the latched count's low byte (the live count without a latch); frees the latch."""
+        count = self._count_latch if self._count_latch is not None else len(self._buf)
+        self._count_latch = None
+        return count & 0xFF
+
+    def reset(self) -> None:
+        """USER_CTRL.FIFO_RESET or a device reset: empty, and no count latched (the last byte read stays)."""
+        self._buf.clear()
+        self._count_latch = None
+
+    def drop_all(self) -> None:
+        """Every byte pushed out by samples the model did not compute (a latched count stays latched)."""
+        self._buf.clear()
+
+
 def reset_registers() -> bytearray:
     regs = bytearray(128)
     regs[PWR_MGMT_1] = PWR_SLEEP
@@ -132,151 +187,7 @@ def reset_registers() -> bytearray:
     return regs
 
 
-class _Chip(Protocol):
-    """What the register file needs of the chip model (the self-type of :class:`_RegisterFile`)."""
-
-    regs: bytearray
-    fifo: bytearray
-    clock: Clock
-    stats: Counter[str]
-    _ptr: int
-    _last_fifo_byte: int
-    _count_latch: int | None
-    _next_sample_t: float | None
-    _ahead: _Ahead | None
-
-    @property
-    def running(self) -> bool: ...
-
-    def _update(self) -> None: ...
-
-    def _device_reset(self) -> None: ...
-
-    def _restart_sample_clock(self, t: float) -> None: ...
-
-    def _read_fifo(self, n: int) -> bytearray: ...
-
-    def _read_reg(self, r: int) -> int: ...
-
-    def _write_reg(self, r: int, v: int) -> None: ...
-
-    def _write_bytes(self, data: bytes) -> None: ...
-
-    def _read_bytes(self, n: int) -> bytes: ...
-
-
-class _RegisterFile:
-    """The MPU-6050's I2C slave side: one ``write(bytes)`` / ``read(n)`` per transaction, the register
-    pointer, the register semantics (read-to-clear, the FIFO count latch, resets) and the FIFO port.
-    Part of :class:`SimMPU6050`."""
-
-    _count_latch: int | None
-    _next_sample_t: float | None
-    _ahead: _Ahead | None
-
-    def write(self: _Chip, data: bytes) -> None:
-        self._update()
-        self._write_bytes(data)
-
-    def read(self: _Chip, n: int) -> bytes:
-        self._update()
-        return self._read_bytes(n)
-
-    def write_read(self: _Chip, data: bytes, n: int) -> bytes:
-        """A combined transaction (register pointer, repeated start, read): the chip is brought up to the
-        clock once, before it, as :meth:`write` then :meth:`read` would at one instant."""
-        self._update()
-        self._write_bytes(data)
-        return self._read_bytes(n)
-
-    def _write_bytes(self: _Chip, data: bytes) -> None:
-        if not data:
-            return
-        self._ptr = data[0] & 0x7F
-        for v in data[1:]:
-            self._write_reg(self._ptr, v)
-            if self._ptr != FIFO_R_W:
-                self._ptr = (self._ptr + 1) & 0x7F
-
-    def _read_bytes(self: _Chip, n: int) -> bytes:
-        if self._ptr == FIFO_R_W:
-            out = self._read_fifo(n)
-        else:
-            out = bytearray()
-            for _ in range(n):
-                out.append(self._read_reg(self._ptr))
-                if self._ptr != FIFO_R_W:
-                    self._ptr = (self._ptr + 1) & 0x7F
-        if self.regs[INT_PIN_CFG] & INT_RD_CLEAR:
-            self.regs[INT_STATUS] = 0
-        return bytes(out)
-
-    def _read_fifo(self: _Chip, n: int) -> bytearray:
-        """A burst read of FIFO_R_W: the register address does not advance (drivers.md §1), each byte is the
-        FIFO's oldest, and an emptied FIFO repeats the last byte read (RM p.44)."""
-        take = min(n, len(self.fifo))
-        out = self.fifo[:take]
-        del self.fifo[:take]
-        if take:
-            self._last_fifo_byte = out[-1]
-        if take < n:
-            out += bytes([self._last_fifo_byte]) * (n - take)
-        return out
-
-    def _read_reg(self: _Chip, r: int) -> int:
-        if r == INT_STATUS:
-            v = self.regs[INT_STATUS]
-            self.regs[INT_STATUS] = 0
-            return v
-        if r == FIFO_COUNTH:
-            latch = self._count_latch = len(self.fifo)  # RM p.43: reading COUNTH latches both bytes
-            return latch >> 8
-        if r == FIFO_COUNTL:
-            count = self._count_latch if self._count_latch is not None else len(self.fifo)
-            self._count_latch = None
-            return count & 0xFF
-        if r == FIFO_R_W:  # a burst that started below 0x74 and ran into it
-            return self._read_fifo(1)[0]
-        return self.regs[r]
-
-    def _write_reg(self: _Chip, r: int, v: int) -> None:
-        if r in _READ_ONLY or r == FIFO_R_W:
-            self.stats["write_ignored"] += 1
-            return
-        self._ahead = None  # rate, filter, ranges, FIFO contents, power: the samples ahead may be stale
-        now = self.clock.now()
-        if r == PWR_MGMT_1:
-            if v & PWR_DEVICE_RESET:
-                self._device_reset()
-                return
-            was_running = self.running
-            self.regs[r] = v
-            if self.running and not was_running:
-                self._restart_sample_clock(now)
-            elif not self.running:
-                self._next_sample_t = None
-            return
-        if r == USER_CTRL:
-            if v & UC_FIFO_RESET:
-                if v & UC_FIFO_EN:
-                    self.stats["fifo_reset_ignored"] += 1  # RM 4.29: only acts while FIFO_EN = 0
-                else:
-                    self.fifo.clear()
-                    self._count_latch = None
-                    self.stats["fifo_reset"] += 1
-            if v & UC_SIG_COND_RESET:
-                self.regs[ACCEL_XOUT_H : GYRO_ZOUT_L + 1] = bytes(GYRO_ZOUT_L + 1 - ACCEL_XOUT_H)
-            self.regs[r] = v & ~(UC_FIFO_RESET | UC_I2C_MST_RESET | UC_SIG_COND_RESET)
-            return
-        if r == SIGNAL_PATH_RESET:
-            self.regs[r] = 0  # self-clearing; the output registers are kept (RM 4.26)
-            return
-        self.regs[r] = v
-        if r in (SMPLRT_DIV, CONFIG) and self.running:
-            self._restart_sample_clock(now)
-
-
-class SimMPU6050(_RegisterFile):
+class SimMPU6050:
     """The MPU-6050 as an I2C slave: ``write(bytes)`` / ``read(n)`` per transaction."""
 
     def __init__(
@@ -315,10 +226,8 @@ class SimMPU6050(_RegisterFile):
         self.injected: Counter[str] = new_counter()
         self.stats: Counter[str] = new_counter()
         self.regs = reset_registers()
-        self.fifo = bytearray()
+        self.fifo = Fifo()
         self._ptr = 0
-        self._last_fifo_byte = 0
-        self._count_latch: int | None = None
         self._next_sample_t: float | None = None  # None while the sample clock is stopped
         self._t_updated = clock.now()
         self._pending_resets = sorted(self.faults.silent_reset_at_s)
@@ -328,6 +237,92 @@ class SimMPU6050(_RegisterFile):
         self._ahead: _Ahead | None = None  # the instants from _next_sample_t on, computed ahead
         self._ahead_i = 0
         self.last_raw = np.zeros(7, dtype=np.int16)  # accel xyz, temp, gyro xyz as in the registers
+
+    # --- the I2C slave side: one write(bytes) / read(n) per transaction -------------------------
+    def write(self, data: bytes) -> None:
+        self._update()
+        self._write_bytes(data)
+
+    def read(self, n: int) -> bytes:
+        self._update()
+        return self._read_bytes(n)
+
+    def write_read(self, data: bytes, n: int) -> bytes:
+        """A combined transaction (register pointer, repeated start, read): the chip is brought up to the
+        clock once, before it, as :meth:`write` then :meth:`read` would at one instant."""
+        self._update()
+        self._write_bytes(data)
+        return self._read_bytes(n)
+
+    def _write_bytes(self, data: bytes) -> None:
+        if not data:
+            return
+        self._ptr = data[0] & 0x7F
+        for v in data[1:]:
+            self._write_reg(self._ptr, v)
+            if self._ptr != FIFO_R_W:
+                self._ptr = (self._ptr + 1) & 0x7F
+
+    def _read_bytes(self, n: int) -> bytes:
+        if self._ptr == FIFO_R_W:
+            out = self.fifo.pop(n)  # the address does not advance (drivers.md §1)
+        else:
+            out = bytearray()
+            for _ in range(n):
+                out.append(self._read_reg(self._ptr))
+                if self._ptr != FIFO_R_W:
+                    self._ptr = (self._ptr + 1) & 0x7F
+        if self.regs[INT_PIN_CFG] & INT_RD_CLEAR:
+            self.regs[INT_STATUS] = 0
+        return bytes(out)
+
+    def _read_reg(self, r: int) -> int:
+        if r == INT_STATUS:
+            v = self.regs[INT_STATUS]
+            self.regs[INT_STATUS] = 0
+            return v
+        if r == FIFO_COUNTH:
+            return self.fifo.count_high()
+        if r == FIFO_COUNTL:
+            return self.fifo.count_low()
+        if r == FIFO_R_W:  # a burst that started below 0x74 and ran into it
+            return self.fifo.pop(1)[0]
+        return self.regs[r]
+
+    def _write_reg(self, r: int, v: int) -> None:
+        if r in _READ_ONLY or r == FIFO_R_W:
+            self.stats["write_ignored"] += 1
+            return
+        self._ahead = None  # rate, filter, ranges, FIFO contents, power: the samples ahead may be stale
+        now = self.clock.now()
+        if r == PWR_MGMT_1:
+            if v & PWR_DEVICE_RESET:
+                self._device_reset()
+                return
+            was_running = self.running
+            self.regs[r] = v
+            if self.running and not was_running:
+                self._restart_sample_clock(now)
+            elif not self.running:
+                self._next_sample_t = None
+            return
+        if r == USER_CTRL:
+            if v & UC_FIFO_RESET:
+                if v & UC_FIFO_EN:
+                    self.stats["fifo_reset_ignored"] += 1  # RM 4.29: only acts while FIFO_EN = 0
+                else:
+                    self.fifo.reset()
+                    self.stats["fifo_reset"] += 1
+            if v & UC_SIG_COND_RESET:
+                self.regs[ACCEL_XOUT_H : GYRO_ZOUT_L + 1] = bytes(GYRO_ZOUT_L + 1 - ACCEL_XOUT_H)
+            self.regs[r] = v & ~(UC_FIFO_RESET | UC_I2C_MST_RESET | UC_SIG_COND_RESET)
+            return
+        if r == SIGNAL_PATH_RESET:
+            self.regs[r] = 0  # self-clearing; the output registers are kept (RM 4.26)
+            return
+        self.regs[r] = v
+        if r in (SMPLRT_DIV, CONFIG) and self.running:
+            self._restart_sample_clock(now)
 
     # --- derived configuration --------------------------------------------------------------------
     @property
@@ -448,7 +443,7 @@ class SimMPU6050(_RegisterFile):
             if clear_fifo:
                 # everything older was pushed out by the samples not computed; the append below
                 # (keep * packet > 1024 B) overflows and flags it once
-                self.fifo.clear()
+                self.fifo.drop_all()
             size = ahead.packet_bytes
             self._fifo_append(ahead.packets[i * size : j * size])
 
@@ -492,15 +487,9 @@ class SimMPU6050(_RegisterFile):
 
     # --- FIFO -----------------------------------------------------------------------------------
     def _fifo_append(self, data: bytes) -> None:
-        self.fifo += data
-        if len(self.fifo) > FIFO_SIZE_B:
-            # RM p.44: "the oldest data will be lost"
-            del self.fifo[: len(self.fifo) - FIFO_SIZE_B]
-            self._fifo_overflowed()
-
-    def _fifo_overflowed(self) -> None:
-        self.regs[INT_STATUS] |= INT_FIFO_OFLOW
-        self.stats["fifo_overflow"] += 1
+        if self.fifo.append(data):
+            self.regs[INT_STATUS] |= INT_FIFO_OFLOW
+            self.stats["fifo_overflow"] += 1
 
     def _flood_fifo(self) -> bool:
         """Fill the FIFO past its end with copies of the newest packet, as a stalled reader would."""
@@ -515,8 +504,7 @@ class SimMPU6050(_RegisterFile):
     def _device_reset(self) -> None:
         self._ahead = None
         self.regs = reset_registers()
-        self.fifo.clear()
-        self._count_latch = None
+        self.fifo.reset()
         self._next_sample_t = None
         self._ptr = 0
         self.stats["device_reset"] += 1

@@ -12,7 +12,7 @@ from sim.clock import VirtualClock
 from sim.errmodels import ImuErrors
 from sim.faults import MpuFaults
 from sim.i2c import SimBus
-from sim.mpu6050 import ACCEL_DELAY_S, GYRO_DELAY_S, SimMPU6050
+from sim.mpu6050 import ACCEL_DELAY_S, FIFO_SIZE_B, GYRO_DELAY_S, Fifo, SimMPU6050
 from sim.world import Profile, TruthWorld
 
 ADDR = 0x68
@@ -325,3 +325,23 @@ def test_motor_vibration_only_while_the_motors_run() -> None:
 def test_ahead_samples_is_checked() -> None:
     with pytest.raises(ValueError, match="ahead_samples"):
         SimMPU6050(TruthWorld(LEVEL_STATIC), VirtualClock(0.0), rng=np.random.default_rng(3), ahead_samples=0)
+
+
+def test_the_fifo_object_drops_the_oldest_and_latches_its_count() -> None:
+    fifo = Fifo()
+    assert not fifo.append(bytes(range(200)) * 5)  # 1000 B fit
+    assert fifo.append(bytes([0xEE]) * 30)  # 1030 B: the oldest 6 are pushed out
+    assert len(fifo) == FIFO_SIZE_B and fifo.pop(2) == bytes([6, 7])
+    assert (fifo.count_high(), len(fifo)) == (FIFO_SIZE_B - 2 >> 8, FIFO_SIZE_B - 2)
+    assert fifo.pop(10)[-1] == 17  # the count stays latched until COUNTL is read
+    assert fifo.count_low() == (FIFO_SIZE_B - 2) & 0xFF and fifo.count_low() == (FIFO_SIZE_B - 12) & 0xFF
+    fifo.drop_all()
+    assert fifo.pop(3) == bytes([17]) * 3  # emptied: the last byte read, repeated
+    fifo.append(b"\x01\x02")
+    fifo.count_high()
+    fifo.drop_all()  # samples pushed out: a latched count survives, as it would on the chip
+    assert fifo.count_low() == 2
+    fifo.append(b"\x03")
+    fifo.count_high()
+    fifo.reset()  # FIFO_RESET: empty, and the latch gone
+    assert fifo.count_low() == 0 and fifo.pop(1) == bytes([17])  # the last byte read stays
