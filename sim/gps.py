@@ -127,117 +127,361 @@ class Epoch:
     ve_mps: float
 
 
-class _ReceiverLine:
-    """The receiver's serial line: the pty (published behind ``link_path``), the host's line speed, and the
-    PMTK commands (and UBX polls) that come in on it. Part of :class:`SimGps`."""
+class PtyLine:
+    """The receiver's end of the serial line: a raw pty, published behind ``link_path`` when there is one
+    (the path a driver keeps across a disconnect). Only the bytes: speeds and commands are the receiver's."""
 
-    baud: int
-    check_host_baud: bool
-    protocol: str
-    period_s: float
-    clock: Clock
-    rates: dict[str, int]
-    stats: Counter[str]
-    commands: list[str]
-    fault_rng: np.random.Generator
-    _master: int | None
-    _slave: int | None
-    _tty_name: str
-    _link_path: str | None
-    _inbuf: bytearray
-    _last_pvt: bytes | None
-    _next_k: int
+    def __init__(self, link_path: str | None) -> None:
+        self.link_path = link_path
+        self.fd: int | None = None  # the master, the receiver's side; None while closed
+        self._slave: int | None = None
+        self._tty_name = ""
 
-    def _open_pty(self) -> None:
+    def open(self, baud: int) -> None:
         master, slave = os.openpty()
         tty.setraw(slave)  # drivers.md 4: a cooked pty rewrites CRLF and echoes
         attrs = termios.tcgetattr(slave)
-        speed = getattr(termios, f"B{self.baud}")
+        speed = getattr(termios, f"B{baud}")
         attrs[4] = attrs[5] = speed  # a host that opens the path without setting a speed matches
         termios.tcsetattr(slave, termios.TCSANOW, attrs)
         os.set_blocking(master, False)
-        self._master, self._slave = master, slave
+        self.fd, self._slave = master, slave
         self._tty_name = os.ttyname(slave)
-        if self._link_path is not None:
-            tmp = f"{self._link_path}.tmp{os.getpid()}"
+        if self.link_path is not None:
+            tmp = f"{self.link_path}.tmp{os.getpid()}"
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(tmp)
             os.symlink(self._tty_name, tmp)
-            os.replace(tmp, self._link_path)
+            os.replace(tmp, self.link_path)
 
-    def _close_pty(self) -> None:
-        for fd in (self._master, self._slave):
+    def close(self) -> None:
+        for fd in (self.fd, self._slave):
             if fd is not None:
                 with contextlib.suppress(OSError):
                     os.close(fd)
-        self._master = self._slave = None
-        if self._link_path is not None and os.path.islink(self._link_path):
+        self.fd = self._slave = None
+        if self.link_path is not None and os.path.islink(self.link_path):
             with contextlib.suppress(FileNotFoundError):
-                os.unlink(self._link_path)
+                os.unlink(self.link_path)
 
     @property
     def port_path(self) -> str:
         """The device path to open: the published link if there is one, else /dev/pts/N."""
-        return self._link_path if self._link_path is not None else self._tty_name
+        return self.link_path if self.link_path is not None else self._tty_name
 
     @property
     def tty_name(self) -> str:
-        """The pty behind the port right now (changes after a disconnect)."""
         return self._tty_name
 
     def host_baud(self) -> int | None:
-        """The speed the host has set on its end of the pty (None while disconnected or unknown)."""
+        """The speed the host has set on its end (termios ospeed; None while closed or unknown)."""
         return _termios_baud(self._slave) if self._slave is not None else None
 
-    def _baud_matches(self) -> bool:
-        return not self.check_host_baud or self.host_baud() == self.baud
-
-    def _read_commands(self) -> None:
-        assert self._master is not None
+    def read_chunks(self) -> list[bytes]:
+        """What the host has written since the last call, as the reads returned it."""
+        assert self.fd is not None
+        out = []
         while True:
             try:
-                chunk = os.read(self._master, 4096)
+                chunk = os.read(self.fd, 4096)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:  # EIO: nobody has the slave open; nothing to read
                 break
             if not chunk:
                 break
+            out.append(chunk)
+        return out
+
+    def write(self, data: bytes) -> int:
+        """Bytes the pty took (fewer when the host does not read and its buffer is full)."""
+        assert self.fd is not None
+        try:
+            return os.write(self.fd, data)
+        except OSError:  # BlockingIOError, InterruptedError included: nothing went out
+            return 0
+
+
+def take_host_frames(buf: bytearray) -> list[bytes]:
+    """Cut what the host sent into frames: each NAV-PVT poll (exactly :data:`NAV_PVT_POLL`) and each NMEA
+    line from '$' up to its line end, in order; other bytes are skipped, and an unfinished frame stays in
+    ``buf`` for the next call (a '$' with no line end after :data:`MAX_COMMAND_B` is noise)."""
+    out: list[bytes] = []
+    while buf:
+        if buf.startswith(NAV_PVT_POLL):
+            del buf[: len(NAV_PVT_POLL)]
+            out.append(NAV_PVT_POLL)
+            continue
+        start = buf.find(b"$")
+        ubx = buf.find(b"\xb5\x62")
+        if ubx != -1 and (start == -1 or ubx < start):
+            if len(buf) - ubx < len(NAV_PVT_POLL):
+                del buf[:ubx]
+                return out
+            del buf[: ubx + 2]  # not a frame we understand: skip its sync
+            continue
+        if start == -1:
+            buf.clear()
+            return out
+        end = buf.find(b"\n", start)
+        if end == -1:
+            if len(buf) - start > MAX_COMMAND_B:  # no command is this long: noise, skip its '$'
+                del buf[: start + 1]
+                continue
+            del buf[:start]
+            return out
+        out.append(bytes(buf[start:end]))
+        del buf[: end + 1]
+    return out
+
+
+@dataclass(frozen=True)
+class ReceiverId:
+    """What a receiver reports about itself and its constellation in every epoch's messages."""
+
+    talker: str
+    num_sv: int
+    hdop: float
+    vdop: float
+    geoid_sep_m: float
+
+
+def nmea_sentences(
+    names: list[str], utc: datetime, fix: bool, lat: float, lon: float, alt_s: str, vn: float, ve: float,
+    rx: ReceiverId,
+) -> list[bytes]:
+    """One epoch's NMEA 0183 sentences (``names`` of :data:`EMIT_ORDER`, in that order). ``alt_s`` is the
+    GGA altitude field as written (a fault may make it 'nan')."""
+    # fields from the datetime's integers: strftime costs more than the rest of the epoch
+    hms = f"{utc.hour:02d}{utc.minute:02d}{utc.second:02d}.{utc.microsecond // 10000:02d}"
+    tk = rx.talker
+    sog = math.hypot(vn, ve)
+    cog = math.degrees(math.atan2(ve, vn)) % 360.0
+    lat_s, ns = _latlon(lat, 2, "NS") if fix else ("", "")
+    lon_s, ew = _latlon(lon, 3, "EW") if fix else ("", "")
+    out = []
+    for name in names:
+        if name == "GGA":
+            body = (f"{tk}GGA,{hms},{lat_s},{ns},{lon_s},{ew},1,{rx.num_sv:02d},{rx.hdop:.1f},"
+                    f"{alt_s},M,{rx.geoid_sep_m:.1f},M,," if fix else f"{tk}GGA,{hms},,,,,0,00,99.99,,,,,,")
+        elif name == "GLL":
+            body = f"{tk}GLL,{lat_s},{ns},{lon_s},{ew},{hms},A,A" if fix else f"{tk}GLL,,,,,{hms},V,N"
+        elif name == "GSA":
+            if fix:
+                prns = [f"{p:02d}" for p in range(1, min(rx.num_sv, 12) + 1)]
+                prns += [""] * (12 - len(prns))
+                pdop = math.hypot(rx.hdop, rx.vdop)
+                body = f"{tk}GSA,A,3,{','.join(prns)},{pdop:.1f},{rx.hdop:.1f},{rx.vdop:.1f}"
+            else:
+                body = f"{tk}GSA,A,1,,,,,,,,,,,,,99.99,99.99,99.99"
+        elif name == "RMC":
+            date = f"{utc.day:02d}{utc.month:02d}{utc.year % 100:02d}"
+            body = (f"{tk}RMC,{hms},A,{lat_s},{ns},{lon_s},{ew},{sog * KNOTS_PER_MPS:.2f},{cog:.2f},{date},,,A"
+                    if fix else f"{tk}RMC,{hms},V,,,,,,,{date},,,N")
+        else:  # VTG
+            body = (f"{tk}VTG,{cog:.2f},T,,M,{sog * KNOTS_PER_MPS:.2f},N,{sog * 3.6:.2f},K,A"
+                    if fix else f"{tk}VTG,,T,,M,,N,,K,N")
+        out.append(nmea_sentence(body))
+    return out
+
+
+
+def nav_pvt_frame(
+    utc: datetime, fix: bool, lat: float, lon: float, alt: float, vn: float, ve: float, vz: float,
+    rx: ReceiverId, errors: GpsErrors,
+) -> bytes:
+    """One epoch's UBX NAV-PVT (92-byte payload, drivers.md section 3 offsets); the accuracies are the
+    error model's (noise and bias together)."""
+    gps_s = (utc - GPS_EPOCH).total_seconds() + GPS_LEAP_S
+    itow_ms = round(gps_s * 1000.0) % (604800 * 1000)
+    e = errors
+    v_acc_mm = round(1000.0 * math.hypot(e.alt_noise_m, e.alt_bias_m)) if fix else 0xFFFFFFFF
+    h_acc_mm = round(1000.0 * math.hypot(e.horiz_noise_m, e.horiz_bias_m)) if fix else 0xFFFFFFFF
+    s_acc = max(1, round(1000.0 * math.hypot(e.vel_noise_mps, e.vel_bias_mps))) if fix else 0xFFFFFFFF
+    if not fix:
+        lat = lon = alt = vn = ve = vz = 0.0
+    g_speed = math.hypot(vn, ve)
+    head = math.degrees(math.atan2(ve, vn)) % 360.0
+    payload = struct.pack(
+        "<IHBBBBBBIiBBBBiiiiIIiiiiiIIHH4xihH",
+        itow_ms, utc.year, utc.month, utc.day, utc.hour, utc.minute, utc.second,
+        0x07,  # valid: date, time, fully resolved
+        50,  # tAcc ns
+        utc.microsecond * 1000,  # nano: the fraction of the second above
+        3 if fix else 0,
+        0x01 if fix else 0x00,  # flags: gnssFixOK
+        0,
+        rx.num_sv if fix else 0,
+        round(lon * 1e7), round(lat * 1e7),
+        round((alt + rx.geoid_sep_m) * 1000.0) if fix else 0, round(alt * 1000.0),
+        h_acc_mm, v_acc_mm,
+        round(vn * 1000.0), round(ve * 1000.0), round(vz * 1000.0), round(g_speed * 1000.0),
+        round(head * 1e5), s_acc, 1800000 if fix else 18000000,
+        round(100.0 * math.hypot(rx.hdop, rx.vdop)) if fix else 9999, 0,
+        0, 0, 0,
+    )
+    return ubx_frame(0x01, 0x07, payload)
+
+
+def corrupt(
+    messages: list[bytes], faults: GpsFaults, rng: np.random.Generator, injected: Counter[str]
+) -> list[bytes]:
+    """The message faults on the way out (merged sentences, bad checksums, truncation), drawn from
+    ``rng`` and counted in ``injected``."""
+    f = faults
+    out: list[bytes] = []
+    i = 0
+    while i < len(messages):
+        m = messages[i]
+        nmea = m.startswith(b"$")
+        if nmea and i + 1 < len(messages) and messages[i + 1].startswith(b"$") and f.merge_rate > 0.0 \
+                and rng.random() < f.merge_rate:
+            # the first sentence loses its tail and the next one follows under one checksum
+            a = m[1 : m.index(b"*")]
+            b = messages[i + 1][1 : messages[i + 1].index(b"*")]
+            cut = int(rng.integers(1, len(a)))
+            m = nmea_sentence((a[:cut] + b"$" + b).decode("ascii"))
+            injected["merge"] += 1
+            i += 1
+        if f.bad_checksum_rate > 0.0 and rng.random() < f.bad_checksum_rate:
+            m = _bad_checksum(m)
+            injected["bad_checksum"] += 1
+        if f.truncate_rate > 0.0 and rng.random() < f.truncate_rate:
+            m = m[: int(rng.integers(1, len(m) - 2))]
+            injected["truncate"] += 1
+        out.append(m)
+        i += 1
+    return out
+
+
+def fit_baud(messages: list[bytes], allowance_b: float) -> tuple[list[bytes], int]:
+    """The messages of one epoch that fit in ``allowance_b`` characters (8N1 at the receiver's baud over one
+    fix interval: baud / 10 * period), in order, and how many did not."""
+    out: list[bytes] = []
+    used = 0
+    for m in messages:
+        if used + len(m) <= allowance_b:
+            out.append(m)
+            used += len(m)
+    return out, len(messages) - len(out)
+
+
+class SimGps:
+    """A GPS receiver behind a pty. Not thread-safe by itself: use start_thread or pump from one place."""
+
+    def __init__(
+        self,
+        world: TruthSource,
+        clock: Clock,
+        *,
+        rng: np.random.Generator,
+        rate_hz: float = 10.0,
+        protocol: Literal["nmea", "ubx", "both"] = "nmea",
+        errors: GpsErrors | None = None,
+        faults: GpsFaults | None = None,
+        link_path: str | os.PathLike[str] | None = None,
+        baud: int = 9600,
+        check_host_baud: bool = True,
+        talker: str = "GP",
+        utc0: datetime = datetime(2026, 6, 1, 12, 0, 0, tzinfo=UTC),
+        geoid_sep_m: float = 47.0,
+        num_sv: int = 10,
+        hdop: float = 0.9,
+        vdop: float = 1.2,
+    ) -> None:
+        if protocol not in ("nmea", "ubx", "both"):
+            raise ValueError(f"protocol must be 'nmea', 'ubx' or 'both', got {protocol!r}")
+        if not 0.1 <= rate_hz <= 10.0:
+            raise ValueError(f"rate_hz must be within 0.1..10 (an MTK receiver's range), got {rate_hz!r}")
+        if baud not in BAUDS:
+            raise ValueError(f"baud must be one of {BAUDS}, got {baud!r}")
+        if len(talker) != 2:
+            raise ValueError(f"talker must be two letters (GP, GN, ...), got {talker!r}")
+        self.faults = faults or GpsFaults()
+        if self.faults.disconnect_windows and link_path is None:
+            raise ValueError("GpsFaults.disconnect_windows needs link_path: the path that survives a reconnect")
+        self.world = world
+        self.clock = clock
+        self.rng = rng
+        # faults draw from their own stream so that switching a fault on leaves the sensor errors alone
+        self.fault_rng = np.random.default_rng(int(rng.integers(0, 2**63)))
+        self.errors = errors or GpsErrors()
+        self.error_model = GpsErrorModel(self.errors, rng)
+        self.protocol = protocol
+        self.period_s = 1.0 / rate_hz
+        self.baud = baud
+        self.check_host_baud = check_host_baud
+        self.utc0 = utc0
+        self.receiver = ReceiverId(talker, num_sv, hdop, vdop, geoid_sep_m)
+        self.rates = dict(DEFAULT_RATES)
+        self.injected: Counter[str] = new_counter()
+        self.stats: Counter[str] = new_counter()
+        self.commands: list[str] = []  # every PMTK command understood, as received (without $ and *hh)
+        self.last_epoch: Epoch | None = None
+        self._last_pvt: bytes | None = None
+        self._epoch_index = 0
+        self._t_prev_epoch: float | None = None
+        self._jump_sign = 1.0
+        self._jump_event = -1
+        self._inbuf = bytearray()  # what the host sent that is not a whole frame yet
+        self._line = PtyLine(os.fspath(link_path) if link_path is not None else None)
+        self._disconnected = False
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        # epochs fall on whole multiples of the fix interval, counted in integers so that long runs do
+        # not drift off them (a receiver aligns its fixes to GPS time the same way)
+        self._next_k = math.ceil(clock.now() / self.period_s - 1e-9)
+        self._line.open(self.baud)
+
+    # --- the line -------------------------------------------------------------------------------
+    @property
+    def port_path(self) -> str:
+        """The device path to open: the published link if there is one, else /dev/pts/N."""
+        return self._line.port_path
+
+    @property
+    def tty_name(self) -> str:
+        """The pty behind the port right now (changes after a disconnect)."""
+        return self._line.tty_name
+
+    def host_baud(self) -> int | None:
+        """The speed the host has set on its end of the pty (None while disconnected or unknown)."""
+        return self._line.host_baud()
+
+    def _baud_matches(self) -> bool:
+        return not self.check_host_baud or self.host_baud() == self.baud
+
+    def _write(self, messages: list[bytes]) -> None:
+        if self._line.fd is None:
+            return
+        data = bytearray()
+        for m in messages:
+            data += m
+            self.stats["messages"] += 1
+        if not data:
+            return
+        if not self._baud_matches():
+            # the host samples the line at another speed: it sees noise, not our bytes
+            data = bytearray(self.fault_rng.integers(0, 256, len(data), dtype=np.uint8).tobytes())
+            self.stats["baud_mismatch_bytes"] += len(data)
+        n = self._line.write(bytes(data))
+        self.stats["bytes_written"] += n
+        self.stats["bytes_dropped"] += len(data) - n
+
+    # --- commands from the host -----------------------------------------------------------------
+    def _read_commands(self) -> None:
+        for chunk in self._line.read_chunks():
             if not self._baud_matches():
                 self.stats["cmd_lost"] += 1  # at the wrong speed the receiver sees noise
                 continue
             self._inbuf += chunk
-        self._parse_input()
-
-    def _parse_input(self) -> None:
-        buf = self._inbuf
-        while buf:
-            if buf.startswith(NAV_PVT_POLL):
-                del buf[: len(NAV_PVT_POLL)]
+        for frame in take_host_frames(self._inbuf):
+            if frame == NAV_PVT_POLL:
                 if self.protocol != "nmea" and self._last_pvt is not None:
                     self._write([self._last_pvt])
-                continue
-            start = buf.find(b"$")
-            ubx = buf.find(b"\xb5\x62")
-            if ubx != -1 and (start == -1 or ubx < start):
-                if len(buf) - ubx < len(NAV_PVT_POLL):
-                    del buf[:ubx]
-                    return
-                del buf[: ubx + 2]  # not a frame we understand: skip its sync
-                continue
-            if start == -1:
-                buf.clear()
-                return
-            end = buf.find(b"\n", start)
-            if end == -1:
-                if len(buf) - start > MAX_COMMAND_B:  # no command is this long: noise, skip its '$'
-                    del buf[: start + 1]
-                    continue
-                del buf[:start]
-                return
-            line = bytes(buf[start:end]).strip().decode("ascii", "replace")
-            del buf[: end + 1]
-            self._command(line)
+            else:
+                self._command(frame.strip().decode("ascii", "replace"))
 
     def _command(self, line: str) -> None:
         if "*" not in line:
@@ -309,246 +553,6 @@ class _ReceiverLine:
         if baud in BAUDS:
             self.baud = baud
 
-    def _write(self, messages: list[bytes]) -> None:
-        if self._master is None:
-            return
-        data = bytearray()
-        for m in messages:
-            data += m
-            self.stats["messages"] += 1
-        if not data:
-            return
-        if not self._baud_matches():
-            # the host samples the line at another speed: it sees noise, not our bytes
-            data = bytearray(self.fault_rng.integers(0, 256, len(data), dtype=np.uint8).tobytes())
-            self.stats["baud_mismatch_bytes"] += len(data)
-        try:
-            n = os.write(self._master, bytes(data))
-        except (BlockingIOError, InterruptedError):
-            n = 0
-        except OSError:
-            n = 0
-        self.stats["bytes_written"] += n
-        self.stats["bytes_dropped"] += len(data) - n
-
-
-class _EpochMessages:
-    """What one epoch puts on the line: NMEA sentences or UBX NAV-PVT, the faults on the way out, and what
-    the line's speed can carry. Part of :class:`SimGps`."""
-
-    utc0: datetime
-    talker: str
-    num_sv: int
-    hdop: float
-    vdop: float
-    geoid_sep_m: float
-    baud: int
-    period_s: float
-    rates: dict[str, int]
-    errors: GpsErrors
-    faults: GpsFaults
-    fault_rng: np.random.Generator
-    injected: Counter[str]
-    stats: Counter[str]
-    _epoch_index: int
-
-    def _utc(self, t_s: float) -> datetime:
-        return self.utc0 + timedelta(seconds=t_s)
-
-    def _nmea_epoch(
-        self, t_e: float, fix: bool, lat: float, lon: float, alt: float, vn: float, ve: float
-    ) -> list[bytes]:
-        due = [name for name in EMIT_ORDER
-               if (every := self.rates.get(name, 0)) and (self._epoch_index - 1) % every == 0]
-        if not due:
-            return []
-        utc = self._utc(t_e)
-        # fields from the datetime's integers: strftime costs more than the rest of the epoch
-        hms = f"{utc.hour:02d}{utc.minute:02d}{utc.second:02d}.{utc.microsecond // 10000:02d}"
-        tk = self.talker
-        sog = math.hypot(vn, ve)
-        cog = math.degrees(math.atan2(ve, vn)) % 360.0
-        lat_s, ns = _latlon(lat, 2, "NS") if fix else ("", "")
-        lon_s, ew = _latlon(lon, 3, "EW") if fix else ("", "")
-        alt_s = f"{alt:.1f}"
-        if fix and self.faults.nan_rate > 0.0 and self.fault_rng.random() < self.faults.nan_rate:
-            alt_s = "nan"
-            self.injected["nan"] += 1
-        out = []
-        for name in due:
-            if name == "GGA":
-                body = (f"{tk}GGA,{hms},{lat_s},{ns},{lon_s},{ew},1,{self.num_sv:02d},{self.hdop:.1f},"
-                        f"{alt_s},M,{self.geoid_sep_m:.1f},M,," if fix else f"{tk}GGA,{hms},,,,,0,00,99.99,,,,,,")
-            elif name == "GLL":
-                body = f"{tk}GLL,{lat_s},{ns},{lon_s},{ew},{hms},A,A" if fix else f"{tk}GLL,,,,,{hms},V,N"
-            elif name == "GSA":
-                if fix:
-                    prns = [f"{p:02d}" for p in range(1, min(self.num_sv, 12) + 1)]
-                    prns += [""] * (12 - len(prns))
-                    pdop = math.hypot(self.hdop, self.vdop)
-                    body = f"{tk}GSA,A,3,{','.join(prns)},{pdop:.1f},{self.hdop:.1f},{self.vdop:.1f}"
-                else:
-                    body = f"{tk}GSA,A,1,,,,,,,,,,,,,99.99,99.99,99.99"
-            elif name == "RMC":
-                date = f"{utc.day:02d}{utc.month:02d}{utc.year % 100:02d}"
-                body = (f"{tk}RMC,{hms},A,{lat_s},{ns},{lon_s},{ew},{sog * KNOTS_PER_MPS:.2f},{cog:.2f},{date},,,A"
-                        if fix else f"{tk}RMC,{hms},V,,,,,,,{date},,,N")
-            else:  # VTG
-                body = (f"{tk}VTG,{cog:.2f},T,,M,{sog * KNOTS_PER_MPS:.2f},N,{sog * 3.6:.2f},K,A"
-                        if fix else f"{tk}VTG,,T,,M,,N,,K,N")
-            out.append(nmea_sentence(body))
-        return out
-
-    def _nav_pvt(
-        self, t_e: float, fix: bool, lat: float, lon: float, alt: float, vn: float, ve: float, vz: float
-    ) -> bytes:
-        utc = self._utc(t_e)
-        gps_s = (utc - GPS_EPOCH).total_seconds() + GPS_LEAP_S
-        itow_ms = round(gps_s * 1000.0) % (604800 * 1000)
-        e = self.errors
-        v_acc_mm = round(1000.0 * math.hypot(e.alt_noise_m, e.alt_bias_m)) if fix else 0xFFFFFFFF
-        h_acc_mm = round(1000.0 * math.hypot(e.horiz_noise_m, e.horiz_bias_m)) if fix else 0xFFFFFFFF
-        s_acc = max(1, round(1000.0 * math.hypot(e.vel_noise_mps, e.vel_bias_mps))) if fix else 0xFFFFFFFF
-        if not fix:
-            lat = lon = alt = vn = ve = vz = 0.0
-        g_speed = math.hypot(vn, ve)
-        head = math.degrees(math.atan2(ve, vn)) % 360.0
-        payload = struct.pack(
-            "<IHBBBBBBIiBBBBiiiiIIiiiiiIIHH4xihH",
-            itow_ms, utc.year, utc.month, utc.day, utc.hour, utc.minute, utc.second,
-            0x07,  # valid: date, time, fully resolved
-            50,  # tAcc ns
-            utc.microsecond * 1000,  # nano: the fraction of the second above
-            3 if fix else 0,
-            0x01 if fix else 0x00,  # flags: gnssFixOK
-            0,
-            self.num_sv if fix else 0,
-            round(lon * 1e7), round(lat * 1e7),
-            round((alt + self.geoid_sep_m) * 1000.0) if fix else 0, round(alt * 1000.0),
-            h_acc_mm, v_acc_mm,
-            round(vn * 1000.0), round(ve * 1000.0), round(vz * 1000.0), round(g_speed * 1000.0),
-            round(head * 1e5), s_acc, 1800000 if fix else 18000000,
-            round(100.0 * math.hypot(self.hdop, self.vdop)) if fix else 9999, 0,
-            0, 0, 0,
-        )
-        return ubx_frame(0x01, 0x07, payload)
-
-    def _corrupt(self, messages: list[bytes]) -> list[bytes]:
-        f = self.faults
-        rng = self.fault_rng
-        out: list[bytes] = []
-        i = 0
-        while i < len(messages):
-            m = messages[i]
-            nmea = m.startswith(b"$")
-            if nmea and i + 1 < len(messages) and messages[i + 1].startswith(b"$") and f.merge_rate > 0.0 \
-                    and rng.random() < f.merge_rate:
-                # the first sentence loses its tail and the next one follows under one checksum
-                a = m[1 : m.index(b"*")]
-                b = messages[i + 1][1 : messages[i + 1].index(b"*")]
-                cut = int(rng.integers(1, len(a)))
-                m = nmea_sentence((a[:cut] + b"$" + b).decode("ascii"))
-                self.injected["merge"] += 1
-                i += 1
-            if f.bad_checksum_rate > 0.0 and rng.random() < f.bad_checksum_rate:
-                m = _bad_checksum(m)
-                self.injected["bad_checksum"] += 1
-            if f.truncate_rate > 0.0 and rng.random() < f.truncate_rate:
-                m = m[: int(rng.integers(1, len(m) - 2))]
-                self.injected["truncate"] += 1
-            out.append(m)
-            i += 1
-        return out
-
-    def _fit_baud(self, messages: list[bytes]) -> list[bytes]:
-        """The messages of one epoch that 8N1 at the receiver's baud can carry in one fix interval."""
-        allowance = self.baud / 10.0 * self.period_s
-        out: list[bytes] = []
-        used = 0
-        for m in messages:
-            if used + len(m) > allowance:
-                self.stats["baud_dropped"] += 1
-                continue
-            out.append(m)
-            used += len(m)
-        return out
-
-
-class SimGps(_ReceiverLine, _EpochMessages):
-    """A GPS receiver behind a pty. Not thread-safe by itself: use start_thread or pump from one place."""
-
-    def __init__(
-        self,
-        world: TruthSource,
-        clock: Clock,
-        *,
-        rng: np.random.Generator,
-        rate_hz: float = 10.0,
-        protocol: Literal["nmea", "ubx", "both"] = "nmea",
-        errors: GpsErrors | None = None,
-        faults: GpsFaults | None = None,
-        link_path: str | os.PathLike[str] | None = None,
-        baud: int = 9600,
-        check_host_baud: bool = True,
-        talker: str = "GP",
-        utc0: datetime = datetime(2026, 6, 1, 12, 0, 0, tzinfo=UTC),
-        geoid_sep_m: float = 47.0,
-        num_sv: int = 10,
-        hdop: float = 0.9,
-        vdop: float = 1.2,
-    ) -> None:
-        if protocol not in ("nmea", "ubx", "both"):
-            raise ValueError(f"protocol must be 'nmea', 'ubx' or 'both', got {protocol!r}")
-        if not 0.1 <= rate_hz <= 10.0:
-            raise ValueError(f"rate_hz must be within 0.1..10 (an MTK receiver's range), got {rate_hz!r}")
-        if baud not in BAUDS:
-            raise ValueError(f"baud must be one of {BAUDS}, got {baud!r}")
-        if len(talker) != 2:
-            raise ValueError(f"talker must be two letters (GP, GN, ...), got {talker!r}")
-        self.faults = faults or GpsFaults()
-        if self.faults.disconnect_windows and link_path is None:
-            raise ValueError("GpsFaults.disconnect_windows needs link_path: the path that survives a reconnect")
-        self.world = world
-        self.clock = clock
-        self.rng = rng
-        # faults draw from their own stream so that switching a fault on leaves the sensor errors alone
-        self.fault_rng = np.random.default_rng(int(rng.integers(0, 2**63)))
-        self.errors = errors or GpsErrors()
-        self.error_model = GpsErrorModel(self.errors, rng)
-        self.protocol = protocol
-        self.period_s = 1.0 / rate_hz
-        self.baud = baud
-        self.check_host_baud = check_host_baud
-        self.talker = talker
-        self.utc0 = utc0
-        self.geoid_sep_m = geoid_sep_m
-        self.num_sv = num_sv
-        self.hdop = hdop
-        self.vdop = vdop
-        self.rates = dict(DEFAULT_RATES)
-        self.injected: Counter[str] = new_counter()
-        self.stats: Counter[str] = new_counter()
-        self.commands: list[str] = []  # every PMTK command understood, as received (without $ and *hh)
-        self.last_epoch: Epoch | None = None
-        self._last_pvt: bytes | None = None
-        self._epoch_index = 0
-        self._t_prev_epoch: float | None = None
-        self._jump_sign = 1.0
-        self._jump_event = -1
-        self._inbuf = bytearray()
-        self._link_path = os.fspath(link_path) if link_path is not None else None
-        self._master: int | None = None
-        self._slave: int | None = None
-        self._tty_name = ""
-        self._disconnected = False
-        self._lock = threading.Lock()
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
-        # epochs fall on whole multiples of the fix interval, counted in integers so that long runs do
-        # not drift off them (a receiver aligns its fixes to GPS time the same way)
-        self._next_k = math.ceil(clock.now() / self.period_s - 1e-9)
-        self._open_pty()
-
     # --- the main step --------------------------------------------------------------------------
     def pump(self) -> int:
         """Bring the receiver up to ``clock.now()``: link faults, commands, due epochs. Returns epochs."""
@@ -556,11 +560,11 @@ class SimGps(_ReceiverLine, _EpochMessages):
             now = self.clock.now()
             gone = in_windows(now, self.faults.disconnect_windows)
             if gone and not self._disconnected:
-                self._close_pty()
+                self._line.close()
                 self._disconnected = True
                 self.injected["disconnect"] += 1
             elif not gone and self._disconnected:
-                self._open_pty()
+                self._line.open(self.baud)
                 self._disconnected = False
                 self._inbuf.clear()
             if not self._disconnected:
@@ -623,14 +627,24 @@ class SimGps(_ReceiverLine, _EpochMessages):
             float(vn) if fix else nan, float(ve) if fix else nan,
         )
         messages: list[bytes] = []
+        utc = self.utc0 + timedelta(seconds=t_e)
         if self.protocol in ("nmea", "both"):
-            messages += self._nmea_epoch(t_e, fix, lat, lon, alt, float(vn), float(ve))
+            due = [name for name in EMIT_ORDER
+                   if (every := self.rates.get(name, 0)) and (self._epoch_index - 1) % every == 0]
+            if due:
+                alt_s = f"{alt:.1f}"
+                if fix and f.nan_rate > 0.0 and rng.random() < f.nan_rate:
+                    alt_s = "nan"
+                    self.injected["nan"] += 1
+                messages += nmea_sentences(due, utc, fix, lat, lon, alt_s, float(vn), float(ve), self.receiver)
         if self.protocol in ("ubx", "both"):
-            pvt = self._nav_pvt(t_e, fix, lat, lon, alt, float(vn), float(ve), vz)
+            pvt = nav_pvt_frame(utc, fix, lat, lon, alt, float(vn), float(ve), vz, self.receiver, self.errors)
             self._last_pvt = pvt
             messages.append(pvt)
         # the link's capacity first, so that a fault is only counted on a message that is sent
-        messages = self._corrupt(self._fit_baud(messages))
+        messages, too_many = fit_baud(messages, self.baud / 10.0 * self.period_s)
+        self.stats["baud_dropped"] += too_many
+        messages = corrupt(messages, f, rng, self.injected)
         if f.garbage_rate > 0.0 and rng.random() < f.garbage_rate:
             messages.insert(0, rng.integers(0, 256, f.garbage_len, dtype=np.uint8).tobytes())
             self.injected["garbage"] += 1
@@ -669,7 +683,7 @@ class SimGps(_ReceiverLine, _EpochMessages):
         def loop() -> None:
             while not self._stop.is_set():
                 wait_s = self.pump_once(max_wait_real_s)
-                fd = self._master  # the pty is opened and closed by pump(), on this thread only
+                fd = self._line.fd  # the pty is opened and closed by pump(), on this thread only
                 if fd is None:
                     self._stop.wait(wait_s)
                     continue
@@ -690,7 +704,7 @@ class SimGps(_ReceiverLine, _EpochMessages):
     def close(self) -> None:
         self.stop_thread()
         with self._lock:
-            self._close_pty()
+            self._line.close()
 
     def __enter__(self) -> SimGps:
         return self
@@ -700,7 +714,7 @@ class SimGps(_ReceiverLine, _EpochMessages):
 
     def __del__(self) -> None:
         with contextlib.suppress(Exception):
-            self._close_pty()
+            self._line.close()
 
 
 def _bad_checksum(m: bytes) -> bytes:

@@ -19,7 +19,7 @@ from pyubx2 import UBXReader
 from sim.clock import VirtualClock
 from sim.errmodels import GpsErrors
 from sim.faults import GpsFaults
-from sim.gps import SimGps, nmea_checksum, nmea_sentence, ubx_frame
+from sim.gps import NAV_PVT_POLL, SimGps, fit_baud, nmea_checksum, nmea_sentence, take_host_frames, ubx_frame
 from sim.world import TruthWorld
 
 WORLD = TruthWorld("default3d", seed=3)
@@ -452,3 +452,19 @@ def test_skip_until_drops_the_epochs_of_a_stopped_truth(make) -> None:  # type: 
     assert len([ln for ln in lines(host.read_all()) if b"GGA" in ln]) == 1 and gps.stats["skipped"] == 9
     run(gps, clock, 0.5)
     assert len([ln for ln in lines(host.read_all()) if b"GGA" in ln]) == 5
+
+
+def test_host_frames_are_cut_in_order_and_an_unfinished_one_waits() -> None:
+    buf = bytearray(NAV_PVT_POLL + b"\xb5\x62\x06" * 3 + b"junk$PMTK000*32\r\n$PMTK2")
+    assert take_host_frames(buf) == [NAV_PVT_POLL, b"$PMTK000*32\r"]
+    assert buf == b"$PMTK2"  # the line end has not come yet
+    buf += b"20,200*1F\r\n"
+    assert take_host_frames(buf) == [b"$PMTK220,200*1F\r"] and buf == b""
+    buf += b"$" + b"y" * 300  # no line end within 256 characters: noise
+    assert take_host_frames(buf) == [] and buf == b""
+
+
+def test_fit_baud_keeps_what_the_line_carries_in_order() -> None:
+    msgs = [b"a" * 60, b"b" * 50, b"c" * 30]
+    assert fit_baud(msgs, 96.0) == ([msgs[0], msgs[2]], 1)  # 9600 Bd at 10 Hz: 96 characters an epoch
+    assert fit_baud(msgs, 1e6) == (msgs, 0)
