@@ -6,7 +6,11 @@ One walker for every import-rule test (tests/test_architecture.py, tests/sim, te
 * :func:`imports` — the dotted names a module imports (relative imports resolved), anywhere in the file;
 * :func:`function_imports` — the imports made inside a function body (hidden from the module's top);
 * :func:`graph` — module -> the project's modules it imports (``from pkg import mod`` lands on ``pkg.mod``);
-* :func:`cycles` — the strongly connected components of more than one module (Tarjan).
+* :func:`cycles` — the strongly connected components of more than one module (Tarjan);
+* :func:`classes` and :func:`constructed` — which of the project's classes a module instantiates (a call of
+  a class's name, resolved through the module's own imports);
+* :func:`io_uses` — the I/O a module reaches for (modules of the OS, devices, the network, a clock; calls of
+  ``open``, ``print``, ``input``).
 """
 
 from __future__ import annotations
@@ -151,4 +155,65 @@ def cycles(g: dict[str, set[str]]) -> list[list[str]]:
     for v in sorted(g):
         if v not in index:
             visit(v)
+    return sorted(found)
+
+
+def classes(mods: dict[str, Path] | None = None) -> dict[str, set[str]]:
+    """Module -> the names of the classes it defines (at any depth)."""
+    mods = modules() if mods is None else mods
+    return {name: {n.name for n in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path)))
+                   if isinstance(n, ast.ClassDef)} for name, path in mods.items()}
+
+
+def _bindings(name: str, path: Path, tree: ast.Module) -> dict[str, str]:
+    """Names the file binds by import -> the dotted name each stands for (``from x import A`` binds ``A`` to
+    ``x.A``, ``import x.y as z`` binds ``z`` to ``x.y``, ``import x.y`` binds ``x`` to ``x``)."""
+    pkg = _package_of(name, path)
+    out: dict[str, str] = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            base = _target(node, pkg)[0]
+            out.update({a.asname or a.name: f"{base}.{a.name}" for a in node.names})
+        elif isinstance(node, ast.Import):
+            out.update({a.asname or a.name.split(".")[0]: a.name if a.asname else a.name.split(".")[0]
+                        for a in node.names})
+    return out
+
+
+def constructed(name: str, path: Path, homes: dict[str, set[str]]) -> set[str]:
+    """``module.Class`` for each class of ``homes`` (module -> class names, from :func:`classes`) that the
+    file calls: ``Class(...)`` with ``Class`` imported from its module or defined in the file, and
+    ``mod.Class(...)`` with ``mod`` an imported module."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    bound = _bindings(name, path, tree)
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Call):
+            continue
+        f = node.func
+        if isinstance(f, ast.Name):
+            dotted = bound.get(f.id, f"{name}.{f.id}")
+        elif isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and f.value.id in bound:
+            dotted = f"{bound[f.value.id]}.{f.attr}"
+        else:
+            continue
+        mod, _, cls = dotted.rpartition(".")
+        if cls in homes.get(mod, ()):
+            out.add(dotted)
+    return out
+
+
+#: what only I/O code imports: the OS, files, devices, the network, threads, a clock, logging
+IO_MODULES = frozenset({"os", "io", "pathlib", "shutil", "tempfile", "mmap", "socket", "select", "selectors",
+                        "ssl", "termios", "tty", "fcntl", "serial", "smbus2", "subprocess", "threading",
+                        "asyncio", "time", "logging", "signal"})
+IO_CALLS = frozenset({"open", "print", "input"})
+
+
+def io_uses(name: str, path: Path) -> list[str]:
+    """The I/O modules the file imports and the I/O builtins it calls, sorted (empty: the file does no I/O)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    found = {f"imports {m}" for m in imports(name, path) if top(m) in IO_MODULES}
+    found |= {f"calls {n.func.id}()" for n in ast.walk(tree)
+              if isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id in IO_CALLS}
     return sorted(found)

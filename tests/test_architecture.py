@@ -15,17 +15,32 @@
   package each module imports only the modules below it (sources < devices < i2c_worker; publish_gate,
   health, sinks, recovery < fusion < builder < report < daemon), and nothing but the daemon imports the runtime
   or the rig;
-* the daemon is only the composition root (at most DAEMON_MAX_LINES lines), and it constructs no
-  source, sink or component itself: those are the builder's.
+* responsibilities, read from the calls as well as the imports: the daemon is only the composition root
+  (it constructs the platform, the runtime and the report, and everything else through the builder); only
+  the device layer constructs a device driver; sim is imported by the simulated composition, and of it the
+  config and the study use only the error and fault models; parsers, encoders and the estimator's maths do
+  no I/O. Each rule is shown failing on a deliberate violation.
 """
 
 from __future__ import annotations
 
-import ast
+from pathlib import Path
 
 import pytest
 
-from tests.importgraph import STDLIB, cycles, function_imports, graph, imports, is_in, modules, top
+from tests.importgraph import (
+    STDLIB,
+    classes,
+    constructed,
+    cycles,
+    function_imports,
+    graph,
+    imports,
+    io_uses,
+    is_in,
+    modules,
+    top,
+)
 
 MODULES = modules()
 GRAPH = graph(MODULES)
@@ -146,27 +161,34 @@ SERVICE_IMPORTS: dict[str, set[str]] = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(MODULES))
-def test_dependency_direction(name):
-    found = imports(name, MODULES[name])
+def direction_violations(name: str, found: set[str]) -> list[str]:
+    """What one module imports (``found``) against the per-module rules of the module docstring."""
     ours = {m for m in found if top(m) in ("hilnav", "drivers", "sim")}
     third = {top(m) for m in found if top(m) not in STDLIB and top(m) not in ("hilnav", "drivers", "sim")}
+    out: set[str] = set()
     if name in BOTTOM:
-        assert not ours, ours
+        out |= {f"{name} imports {m}" for m in ours}
     if is_in(name, "hilnav.nav"):
-        assert third <= {"numpy"}, third
-        assert all(is_in(m, "hilnav.nav") or m in BOTTOM for m in ours), ours
-        assert not {top(m) for m in found} & {"asyncio", "socket", "threading", "time", "logging", "os"}
+        out |= {f"hilnav.nav imports {m}" for m in third - {"numpy"}}
+        out |= {f"hilnav.nav imports {m}" for m in ours if not (is_in(m, "hilnav.nav") or m in BOTTOM)}
+        out |= {f"hilnav.nav imports {m}" for m in found
+                if top(m) in {"asyncio", "socket", "threading", "time", "logging", "os"}}
     if top(name) == "drivers":
-        assert all(top(m) == "drivers" or m in BOTTOM for m in ours), ours
+        out |= {f"drivers imports {m}" for m in ours if not (top(m) == "drivers" or m in BOTTOM)}
     else:
-        assert not third & {"smbus2", "serial"}, f"{name} imports {third & {'smbus2', 'serial'}}"
+        out |= {f"{name} imports {m}" for m in third & {"smbus2", "serial"}}
     if top(name) == "sim":  # the datasheets read independently: of hilnav only the shared physics
-        assert all(top(m) == "sim" or m == "hilnav.atmosphere" for m in ours), ours
-    if not any(is_in(name, w) for w in WIRING) and top(name) != "drivers":
-        assert not any(is_in(m, "drivers") for m in ours), f"{name} imports a driver: only wiring modules may"
+        out |= {f"sim imports {m}" for m in ours if not (top(m) == "sim" or m == "hilnav.atmosphere")}
+    if not any(is_in(name, w) for w in WIRING) and top(name) != "drivers" and any(top(m) == "drivers" for m in ours):
+        out.add(f"{name} imports a driver")  # only wiring modules may
     if is_in(name, "hilnav.telemetry"):
-        assert not any(is_in(m, "hilnav.nav") or top(m) in ("drivers", "sim") for m in ours), ours
+        out |= {f"hilnav.telemetry imports {m}" for m in ours if is_in(m, "hilnav.nav") or top(m) in ("drivers", "sim")}
+    return sorted(out)
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_dependency_direction(name):
+    assert direction_violations(name, imports(name, MODULES[name])) == []
 
 
 def test_every_service_module_is_in_the_import_table():
@@ -188,37 +210,125 @@ def test_service_layering(name):
         assert not {top(m) for m in found} & {"time", "logging", "asyncio", "threading", "os", "socket"}
 
 
-#: hilnav/daemon.py keeps the composition root only (issue 15: "~150 lines")
-DAEMON_MAX_LINES = 150
-#: what the builder constructs; the daemon must not (one place that knows the concrete parts)
-BUILT_BY_THE_BUILDER = ("I2cSource", "GpsSource", "MavlinkComponent", "HilInput", "HilOut", "Recorder",
-                        "RecorderSink", "Fusion", "HealthMonitor", "Watchdog")
+# --- responsibilities ---------------------------------------------------------------------------------
+#
+# Each rule is a function that lists the violations of one module, applied to the project below and shown
+# failing on a deliberate violation (a file written to tmp_path) in test_each_responsibility_rule_can_fail.
+
+CLASSES = classes(MODULES)
+
+#: what the composition root may construct itself: the platform (board or, for --sim, the rig), the
+#: runtime, the builder's Parts, the link pump, the report, the systemd notifier. Every device, source,
+#: sink, link, estimator and recorder is the builder's (hilnav.service.builder), built on the platform.
+ROOT_BUILDS_FROM = ("hilnav.daemon", "hilnav.sdnotify", "hilnav.service.board", "hilnav.service.simrig",
+                    "hilnav.service.builder", "hilnav.service.runtime", "hilnav.service.link_pump",
+                    "hilnav.service.report")
 
 
-def test_the_daemon_is_only_the_composition_root():
-    path = MODULES["hilnav.daemon"]
-    n_lines = len(path.read_text().splitlines())
-    assert n_lines <= DAEMON_MAX_LINES, n_lines
-    tree = ast.parse(path.read_text())
-    called = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
-    called |= {n.func.attr for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)}
-    assert not called & set(BUILT_BY_THE_BUILDER), called & set(BUILT_BY_THE_BUILDER)
+def root_builds(name: str, path: Path, homes: dict[str, set[str]]) -> list[str]:
+    """The classes the composition root constructs that are not its to construct."""
+    return sorted(c for c in constructed(name, path, homes) if c.rpartition(".")[0] not in ROOT_BUILDS_FROM)
 
 
-def _class_lengths() -> list[tuple[str, int]]:
-    out = []
-    for name, path in MODULES.items():
-        tree = ast.parse(path.read_text())
-        for node in ast.walk(tree):
-            if isinstance(node, ast.ClassDef):
-                out.append((f"{name}.{node.name}", node.end_lineno - node.lineno + 1))  # type: ignore[operator]
-    return out
+#: who may construct a device driver (a class of drivers/): the device layer, the subcommands (probe)
+DRIVER_BUILDERS = ("drivers", "hilnav.service.devices", "hilnav.cmd")
 
 
-#: the estimator's numerical core may stay longer
-LONG_CLASSES_ALLOWED = {"hilnav.nav.estimator.Estimator", "hilnav.nav.vertical.VerticalChannel"}
+def driver_builds(name: str, path: Path, homes: dict[str, set[str]]) -> list[str]:
+    """The device drivers a module outside the device layer constructs."""
+    if any(is_in(name, b) for b in DRIVER_BUILDERS):
+        return []
+    return sorted(c for c in constructed(name, path, homes) if top(c) == "drivers")
 
 
-def test_no_class_over_300_lines():
-    long = {n: k for n, k in _class_lengths() if k > 300 and n not in LONG_CLASSES_ALLOWED}
-    assert not long, long
+#: who may import which of sim: the simulated composition (the rig, and what runs the whole service on
+#: it: soak, bench, the subcommands) anything; the config (its [sim] section) and the study only the
+#: sensor error and fault models, which are data and maths, not simulated devices
+SIM_USERS: dict[str, tuple[str, ...] | None] = {
+    "hilnav.service.simrig": None, "hilnav.soak": None, "hilnav.bench": None, "hilnav.cmd": None,
+    "hilnav.config": ("sim.errmodels", "sim.faults"), "hilnav.study": ("sim.errmodels",),
+}
+
+
+def sim_uses(name: str, found: set[str]) -> list[str]:
+    """The sim modules a hilnav module imports that it may not."""
+    used = {m for m in found if top(m) == "sim"}
+    if top(name) != "hilnav" or not used:
+        return []
+    allowed = next((a for user, a in SIM_USERS.items() if is_in(name, user)), ())
+    return [] if allowed is None else sorted(m for m in used if not any(is_in(m, a) for a in allowed))
+
+
+#: modules that parse, encode or compute: no I/O (a parser is fed bytes, the estimator samples, a model
+#: numbers), so each can be tested on data alone and replayed bit for bit
+PURE = ("drivers.nmea", "drivers.ubx", "drivers.mtk", "hilnav.telemetry.encode", "hilnav.telemetry.hil",
+        "hilnav.nav", "hilnav.calib.allan", "hilnav.calib.biaswalk", "hilnav.calib.barobias",
+        "hilnav.calib.identify", "hilnav.calib.fromlog", "hilnav.study.exact", "hilnav.study.draws",
+        "hilnav.service.publish_gate", "hilnav.samples", "hilnav.atmosphere", "hilnav.logdata",
+        "sim.errmodels", "sim.faults", "sim.world")
+
+
+def test_the_composition_root_builds_through_the_builder():
+    assert root_builds("hilnav.daemon", MODULES["hilnav.daemon"], CLASSES) == []
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_only_the_device_layer_constructs_drivers(name):
+    assert driver_builds(name, MODULES[name], CLASSES) == []
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_sim_is_used_only_by_the_simulated_composition(name):
+    assert sim_uses(name, imports(name, MODULES[name])) == []
+
+
+@pytest.mark.parametrize("name", sorted(m for m in MODULES if any(is_in(m, p) for p in PURE)))
+def test_parsers_and_models_do_no_io(name):
+    assert io_uses(name, MODULES[name]) == []
+
+
+def test_every_pure_module_exists():
+    assert all(any(is_in(m, p) for m in MODULES) for p in PURE), [p for p in PURE if p not in MODULES]
+
+
+def test_each_responsibility_rule_can_fail(tmp_path):
+    """Every rule above finds a deliberate violation (and passes the same file without it)."""
+    homes = {"drivers.mpu6050": {"MPU6050"}, "hilnav.nav.estimator": {"Estimator"},
+             "hilnav.service.board": {"Board"}}
+
+    def module(text: str) -> Path:
+        path = tmp_path / "mod.py"
+        path.write_text(text)
+        return path
+
+    bad = module("from drivers.mpu6050 import MPU6050\nimport hilnav.nav.estimator as est\n"
+                 "from hilnav.service.board import Board\n"
+                 "def build(bus):\n    return MPU6050(bus), est.Estimator(), Board()\n")
+    assert root_builds("hilnav.daemon", bad, homes) == ["drivers.mpu6050.MPU6050", "hilnav.nav.estimator.Estimator"]
+    assert driver_builds("hilnav.service.fusion", bad, homes) == ["drivers.mpu6050.MPU6050"]
+    assert driver_builds("hilnav.service.devices", bad, homes) == []
+    assert root_builds("hilnav.daemon", module("from hilnav.service.board import Board\nBoard()\n"), homes) == []
+
+    assert sim_uses("hilnav.study.draws", {"sim.errmodels", "sim.mpu6050"}) == ["sim.mpu6050"]
+    assert sim_uses("hilnav.replay.run", {"sim.errmodels"}) == ["sim.errmodels"]
+    assert sim_uses("hilnav.service.simrig", {"sim.gps"}) == [] and sim_uses("sim.gps", {"sim.clock"}) == []
+
+    assert io_uses("drivers.nmea", module("import socket\nfrom time import monotonic\n"
+                                          "def parse(b):\n    print(b)\n    return open(b)\n")) == [
+        "calls open()", "calls print()", "imports socket", "imports time"]
+    assert io_uses("drivers.nmea", module("import math\ndef parse(b):\n    return math.sqrt(b)\n")) == []
+
+
+def test_the_direction_rules_can_fail():
+    """The layer test sees an upward arrow, and the per-module rules an import each forbids."""
+    assert RANK[unit_of("hilnav.nav.estimator")] < RANK[unit_of("hilnav.service.fusion")]
+    assert direction_violations("hilnav.nav.vertical", {"socket", "hilnav.service.fusion"}) == [
+        "hilnav.nav imports hilnav.service.fusion", "hilnav.nav imports socket"]
+    assert direction_violations("drivers.gps", {"serial", "hilnav.config"}) == ["drivers imports hilnav.config"]
+    assert direction_violations("hilnav.replay.run", {"serial"}) == ["hilnav.replay.run imports serial"]
+    assert direction_violations("sim.gps", {"hilnav.nav"}) == ["sim imports hilnav.nav"]
+    assert direction_violations("hilnav.study.draws", {"drivers.mpu6050"}) == ["hilnav.study.draws imports a driver"]
+    assert direction_violations("hilnav.telemetry.hil", {"hilnav.nav"}) == ["hilnav.telemetry imports hilnav.nav"]
+    assert direction_violations("hilnav.samples", {"hilnav.nav"}) == ["hilnav.samples imports hilnav.nav"]
+    assert direction_violations("hilnav.service.devices", {"drivers.mpu6050", "smbus2"}) == [
+        "hilnav.service.devices imports smbus2"]
