@@ -15,6 +15,7 @@ import pytest
 
 from hilnav import cli
 from hilnav.configload import EX_CONFIG
+from tests.netwait import wait_readable
 
 
 def test_break6_a_board_without_a_signing_key_refuses_to_start(tmp_path: Path,
@@ -75,7 +76,7 @@ def _altitude_hz(s: socket.socket, seconds: float = 2.0) -> float:
         except BlockingIOError:
             break
     while time.monotonic() < t_end:
-        time.sleep(0.05)
+        wait_readable([s], t_end - time.monotonic())
         while True:
             try:
                 data = s.recv(65535)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import math
 import os
-import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -19,6 +18,7 @@ import numpy as np
 import pytest
 
 from hilnav.daemon import Service
+from tests.netwait import wait_readable
 
 from .conftest import alt_error_m, free_udp_port, virtual_service
 
@@ -53,10 +53,10 @@ class Gcs:
 
 
 def _exchange(svc: Service, gcs: Gcs, seconds: float = 0.3) -> None:
-    """Let the service run and the ground station read; UDP on loopback needs a moment of real time."""
+    """Let the service run and the ground station read what reached its socket (at most 2 ms a step)."""
     for _ in range(int(seconds / 0.1)):
         svc.advance_virtual(0.1)
-        time.sleep(0.002)
+        wait_readable([gcs.conn.port], 0.002)
         gcs.pump()
 
 

@@ -22,6 +22,7 @@ from hilnav.telemetry.config import MIN_STREAM_HZ, MavlinkConfig
 from hilnav.telemetry.mav import mavlink as m
 from hilnav.telemetry.signing import signing_timestamp
 from hilnav.telemetry.state import PersistentState
+from tests.netwait import wait_readable
 from tests.telemetry.conftest import Gcs, MemoryTransport, solution
 
 SYS, COMP = 3, 191
@@ -298,7 +299,7 @@ def test_break5_a_flood_cannot_starve_the_signed_pinned_ground_station(kind: str
             flood(port)  # ...and behind it
             got = []
             for _ in range(2):  # what a ground station waits for an answer: 20 ms of polls
-                time.sleep(0.005)  # the kernel delivers the datagrams
+                wait_readable(comp.filenos(), 0.005)  # the datagrams sent are in the component's socket
                 now[0] += 0.01
                 comp.tick(now[0])
                 got += g.parse(_drain(gs))
@@ -334,7 +335,7 @@ def test_break6_heartbeat_sources_cannot_evict_a_ground_station_without_signing(
             for j in range(2):
                 src = sources[(2 * k + j) % len(sources)]
                 src.sendto(beats[(2 * k + j) % len(sources)], dest)
-            time.sleep(0.002)
+            wait_readable(comp.filenos(), 0.002)
             now[0] += 0.05
             comp.publish(solution(t_s=now[0]))
             comp.tick(now[0])

@@ -187,15 +187,15 @@ def test_asyncio_reader_drives_poll(ground: socket.socket, gcs_cls: Any) -> None
         for fd in comp.filenos():
             loop.add_reader(fd, comp.poll)
         ground.sendto(gcs.pack(m.MAVLink_param_request_read_message(1, 191, b"SR_NVF_HZ", -1)), comp_addr(comp))
-        got: list[Any] = []
-        for _ in range(100):  # the reply goes out from poll(), no tick needed
-            await asyncio.sleep(0.002)
-            got += gcs.parse(recv_all(ground, 0.01))
-            if got:
-                break
-        for fd in comp.filenos():
-            loop.remove_reader(fd)
-        return got
+        replied = asyncio.Event()  # the reply goes out from poll(), no tick needed
+        loop.add_reader(ground.fileno(), replied.set)
+        try:
+            await asyncio.wait_for(replied.wait(), 2.0)
+        finally:
+            loop.remove_reader(ground.fileno())
+            for fd in comp.filenos():
+                loop.remove_reader(fd)
+        return gcs.parse(recv_all(ground, 0.01))
 
     try:
         got = asyncio.run(scenario())

@@ -77,18 +77,19 @@ def free_port() -> int:
     return port
 
 
-def drive(comp: MavlinkComponent, sol: Any, alive: Any, max_iter: int = 1500) -> None:
-    """Tick the component on virtual time (streams due every iteration) until the monitor is done."""
+def drive(comp: MavlinkComponent, sol: Any, monitor_thread: threading.Thread, max_iter: int = 1500) -> None:
+    """Tick the component on virtual time (streams due every iteration) until the monitor is done: after
+    each tick, wait for the monitor's thread to end, at most 2 ms (it reads on its own socket meanwhile)."""
     comp.open()
     comp.set_health(Health(imu=OK, baro=OK, gps=OK, navigating=True, booting=False))
     t = 0.0
     for _ in range(max_iter):
-        if not alive():
+        if not monitor_thread.is_alive():
             break
         t += 0.05
         comp.publish(sol(t_s=t, alt_m=500.0 + t))
         comp.tick(t)
-        time.sleep(0.002)
+        monitor_thread.join(0.002)
     comp.close()
 
 
@@ -108,7 +109,7 @@ def test_monitor_against_a_component_on_loopback(sol: Any) -> None:
         )
     )
     th.start()
-    drive(comp, sol, th.is_alive)
+    drive(comp, sol, th)
     th.join(5.0)
     assert rc == [0], err.getvalue()
     lines = [json.loads(x) for x in out.getvalue().splitlines()]
@@ -127,7 +128,7 @@ def test_cli_monitor_text_output(sol: Any, capsys: pytest.CaptureFixture[str]) -
     argv = ["monitor", f"udpin:127.0.0.1:{port}", "--count", "2", "--duration", "10", "--interval", "0"]
     th = threading.Thread(target=lambda: rc.append(main(argv)))
     th.start()
-    drive(comp, sol, th.is_alive)
+    drive(comp, sol, th)
     th.join(5.0)
     assert rc == [0]
     text = capsys.readouterr().out.splitlines()

@@ -4,7 +4,6 @@ allow-list, oversize datagrams dropped, and the work of one poll bounded."""
 from __future__ import annotations
 
 import socket
-import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -15,6 +14,7 @@ from hilnav.telemetry.component import MavlinkComponent
 from hilnav.telemetry.config import MavlinkConfig
 from hilnav.telemetry.mav import mavlink as m
 from hilnav.telemetry.receive import REPLY_BURST
+from tests.netwait import wait_readable
 from tests.telemetry.test_links import recv_all
 
 
@@ -48,7 +48,7 @@ def component(**kw: Any) -> tuple[MavlinkComponent, int, list[float]]:
 
 def settle(comp: MavlinkComponent, now: list[float], ticks: int = 3) -> None:
     for _ in range(ticks):
-        time.sleep(0.01)  # the kernel delivers the datagrams
+        wait_readable(comp.filenos(), 0.01)  # the datagrams sent are in the component's socket
         now[0] += 0.01
         comp.tick(now[0])
 
