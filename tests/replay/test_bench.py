@@ -1,0 +1,46 @@
+"""hilnav.replay.bench: the synthetic run the replay tests and benchmarks share (seeded, at the rates asked,
+the vertical profile it promises) and record_run, which records it as the service does."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hilnav.nav import NavConfig
+from hilnav.replay.bench import record_run, synthetic_samples
+from hilnav.replay.record import read_recording
+from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
+
+
+def test_the_synthetic_run_is_seeded_time_ordered_and_at_its_rates() -> None:
+    a = synthetic_samples(duration_s=20.0, imu_hz=100.0, seed=5)
+    assert [repr(s) for s in a] == [repr(s) for s in synthetic_samples(duration_s=20.0, imu_hz=100.0, seed=5)]
+    assert [repr(s) for s in a] != [repr(s) for s in synthetic_samples(duration_s=20.0, imu_hz=100.0, seed=6)]
+    t = np.array([s.t_s for s in a])
+    assert np.all(np.diff(t) >= 0.0)
+    counts = {cls: sum(type(s) is cls for s in a) for cls in (ImuSample, BaroSample, GpsFix)}
+    assert counts == {ImuSample: 2000, BaroSample: 400, GpsFix: 200}  # 100, 20 and 10 Hz for 20 s
+
+
+def test_the_profile_climbs_2_m_per_s_and_comes_back() -> None:
+    gps = [s for s in synthetic_samples(duration_s=60.0, imu_hz=100.0, seed=1) if type(s) is GpsFix]
+    t = np.array([g.t_s for g in gps])
+    alt = np.array([g.alt_msl_m for g in gps])
+    vz = np.array([g.vz_down_mps for g in gps])
+    still = alt[t < 14.0]
+    assert np.mean(still) == pytest.approx(535.0, abs=0.2)  # 500 m ISA + the 35 m GPS datum
+    assert np.mean(vz[(t > 18.0) & (t < 26.0)]) == pytest.approx(-2.0, abs=0.05)  # up at 2 m/s, down-positive
+    assert np.mean(alt[t > 55.0]) == pytest.approx(535.0, abs=0.3)  # and down again to where it started
+
+
+def test_record_run_records_a_solution_per_batch(tmp_path: Path) -> None:
+    samples = synthetic_samples(duration_s=20.0, imu_hz=100.0, seed=2)
+    n = record_run(tmp_path, samples, NavConfig(), batch_s=0.1)
+    items = list(read_recording(tmp_path))
+    sols = [x for x in items if type(x) is NavSolution]
+    # one a 0.1 s batch once the estimator has one: after the 10 s static alignment
+    assert n == len(sols) and 95 <= n <= 100 and sols[0].t_s >= NavConfig().align_s
+    assert [repr(x) for x in items if type(x) is not NavSolution] == [repr(s) for s in samples]
+    assert np.all(np.diff([s.t_s for s in sols])[:-1] > 0.09)  # the last: the final one, at the end of the run
