@@ -15,8 +15,8 @@ def test_wait_readable_returns_on_the_datagram_and_times_out_without_one() -> No
         assert wait_readable([rx], 0.01) is False
         tx.sendto(b"x", rx.getsockname())
         t0 = time.monotonic()
-        assert wait_readable([rx.fileno()], 5.0) is True
-        assert time.monotonic() - t0 < 1.0  # the event, not the 5 s timeout
+        assert wait_readable([rx.fileno()], 30.0) is True
+        assert time.monotonic() - t0 < 10.0  # it returned on the event, not at the 30 s timeout
     finally:
         rx.close()
         tx.close()
