@@ -643,7 +643,8 @@ class SimGps:
             messages.append(pvt)
         # the link's capacity first, so that a fault is only counted on a message that is sent
         messages, too_many = fit_baud(messages, self.baud / 10.0 * self.period_s)
-        self.stats["baud_dropped"] += too_many
+        if too_many:  # a counter key appears only once something was dropped
+            self.stats["baud_dropped"] += too_many
         messages = corrupt(messages, f, rng, self.injected)
         if f.garbage_rate > 0.0 and rng.random() < f.garbage_rate:
             messages.insert(0, rng.integers(0, 256, f.garbage_len, dtype=np.uint8).tobytes())

@@ -468,3 +468,10 @@ def test_fit_baud_keeps_what_the_line_carries_in_order() -> None:
     msgs = [b"a" * 60, b"b" * 50, b"c" * 30]
     assert fit_baud(msgs, 96.0) == ([msgs[0], msgs[2]], 1)  # 9600 Bd at 10 Hz: 96 characters an epoch
     assert fit_baud(msgs, 1e6) == (msgs, 0)
+
+
+def test_a_fast_line_drops_nothing_and_counts_no_drop(make) -> None:  # type: ignore[no-untyped-def]
+    gps, host, clock = make(baud=115200, protocol="both")
+    run(gps, clock, 1.0, 0.1)
+    assert host.read_all() and gps.stats["epochs"] == 10
+    assert "baud_dropped" not in gps.stats  # the key appears with the first drop, as in the reports
