@@ -475,3 +475,25 @@ def test_a_fast_line_drops_nothing_and_counts_no_drop(make) -> None:  # type: ig
     run(gps, clock, 1.0, 0.1)
     assert host.read_all() and gps.stats["epochs"] == 10
     assert "baud_dropped" not in gps.stats  # the key appears with the first drop, as in the reports
+
+
+def test_the_pty_line_publishes_its_link_carries_bytes_and_removes_it(tmp_path: Path) -> None:
+    from sim.gps import PtyLine
+
+    link = str(tmp_path / "ttyGPS")
+    line = PtyLine(link)
+    line.open(38400)
+    try:
+        assert os.path.islink(link) and os.readlink(link) == line.tty_name and line.port_path == link
+        host = Host(link)
+        assert line.host_baud() == 38400  # the speed it was opened at, until the host sets its own
+        host.set_baud(9600)
+        assert line.host_baud() == 9600
+        host.send(b"$PMTK000*32\r\n")
+        assert b"".join(line.read_chunks()) == b"$PMTK000*32\r\n" and line.read_chunks() == []
+        assert line.write(b"raw\r\n") == 5 and host.read_all() == b"raw\r\n"  # raw mode: CRLF as written
+        host.close()
+    finally:
+        line.close()
+    assert not os.path.lexists(link) and line.fd is None and line.host_baud() is None
+    assert PtyLine(None).port_path == ""  # no link: the pty's own name, once opened
