@@ -1,4 +1,5 @@
-"""The dependency direction of ARCHITECTURE.md, checked mechanically by parsing every import.
+"""The dependency direction and the responsibilities of docs/architecture.md, checked mechanically by parsing
+every import and every call.
 
 * the whole house has no import cycle, and the packages depend one way, down the layers of ``LAYERS``;
   no module outside ``hilnav.cmd`` imports one of ours inside a function (only optional extras there);
