@@ -19,7 +19,7 @@ from pyubx2 import UBXReader
 from sim.clock import VirtualClock
 from sim.errmodels import GpsErrors
 from sim.faults import GpsFaults
-from sim.gps import SimGps, nmea_checksum, nmea_sentence, ubx_frame
+from sim.gps import NAV_PVT_POLL, SimGps, fit_baud, nmea_checksum, nmea_sentence, take_host_frames, ubx_frame
 from sim.world import TruthWorld
 
 WORLD = TruthWorld("default3d", seed=3)
@@ -452,3 +452,48 @@ def test_skip_until_drops_the_epochs_of_a_stopped_truth(make) -> None:  # type: 
     assert len([ln for ln in lines(host.read_all()) if b"GGA" in ln]) == 1 and gps.stats["skipped"] == 9
     run(gps, clock, 0.5)
     assert len([ln for ln in lines(host.read_all()) if b"GGA" in ln]) == 5
+
+
+def test_host_frames_are_cut_in_order_and_an_unfinished_one_waits() -> None:
+    buf = bytearray(NAV_PVT_POLL + b"\xb5\x62\x06" * 3 + b"junk$PMTK000*32\r\n$PMTK2")
+    assert take_host_frames(buf) == [NAV_PVT_POLL, b"$PMTK000*32\r"]
+    assert buf == b"$PMTK2"  # the line end has not come yet
+    buf += b"20,200*1F\r\n"
+    assert take_host_frames(buf) == [b"$PMTK220,200*1F\r"] and buf == b""
+    buf += b"$" + b"y" * 300  # no line end within 256 characters: noise
+    assert take_host_frames(buf) == [] and buf == b""
+
+
+def test_fit_baud_keeps_what_the_line_carries_in_order() -> None:
+    msgs = [b"a" * 60, b"b" * 50, b"c" * 30]
+    assert fit_baud(msgs, 96.0) == ([msgs[0], msgs[2]], 1)  # 9600 Bd at 10 Hz: 96 characters an epoch
+    assert fit_baud(msgs, 1e6) == (msgs, 0)
+
+
+def test_a_fast_line_drops_nothing_and_counts_no_drop(make) -> None:  # type: ignore[no-untyped-def]
+    gps, host, clock = make(baud=115200, protocol="both")
+    run(gps, clock, 1.0, 0.1)
+    assert host.read_all() and gps.stats["epochs"] == 10
+    assert "baud_dropped" not in gps.stats  # the key appears with the first drop, as in the reports
+
+
+def test_the_pty_line_publishes_its_link_carries_bytes_and_removes_it(tmp_path: Path) -> None:
+    from sim.gps import PtyLine
+
+    link = str(tmp_path / "ttyGPS")
+    line = PtyLine(link)
+    line.open(38400)
+    try:
+        assert os.path.islink(link) and os.readlink(link) == line.tty_name and line.port_path == link
+        host = Host(link)
+        assert line.host_baud() == 38400  # the speed it was opened at, until the host sets its own
+        host.set_baud(9600)
+        assert line.host_baud() == 9600
+        host.send(b"$PMTK000*32\r\n")
+        assert b"".join(line.read_chunks()) == b"$PMTK000*32\r\n" and line.read_chunks() == []
+        assert line.write(b"raw\r\n") == 5 and host.read_all() == b"raw\r\n"  # raw mode: CRLF as written
+        host.close()
+    finally:
+        line.close()
+    assert not os.path.lexists(link) and line.fd is None and line.host_baud() is None
+    assert PtyLine(None).port_path == ""  # no link: the pty's own name, once opened
