@@ -28,7 +28,7 @@ from hilnav.replay.fetch import TIMEOUT_ENV, FetchError, cache_dir, configured_t
 from hilnav.replay.record import Recorder, recording_files
 from tests.calib.synthlog import synth_log
 from tests.replay.test_evaluate_parallel import without_wall
-from tests.replay.test_replay_logs import _text_dataflash
+from tests.replay.test_dataflash import _text_dataflash
 
 FLIGHTS = Path(__file__).resolve().parents[3] / "shared" / "data" / "flights"
 SMALLEST = "pxf_copter_8-10-2014_10.BIN"
