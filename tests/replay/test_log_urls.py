@@ -27,8 +27,8 @@ from hilnav.replay.detect import LogFormatError, load_log
 from hilnav.replay.fetch import TIMEOUT_ENV, FetchError, cache_dir, configured_timeout_s, local_path
 from hilnav.replay.record import Recorder, recording_files
 from tests.calib.synthlog import synth_log
-from tests.replay.test_evaluate_parallel import without_wall
 from tests.replay.test_dataflash import _text_dataflash
+from tests.replay.test_evaluate_parallel import without_wall
 
 FLIGHTS = Path(__file__).resolve().parents[3] / "shared" / "data" / "flights"
 SMALLEST = "pxf_copter_8-10-2014_10.BIN"
