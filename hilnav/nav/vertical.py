@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from hilnav.nav import batch_ops as ops
 from hilnav.nav.channel_params import ChannelParams
 from hilnav.nav.config import NavConfig
 from hilnav.nav.gravity import GravityModel
@@ -761,9 +762,45 @@ class VerticalChannel:
 class BatchChannel(VerticalChannel):
     """N filters in numpy arrays of shape (N,) (:meth:`VerticalChannel.batch`): the same equations on
     elementwise operations; the gates keep one run per element. The online adaptations (one filter's
-    innovation statistics) are refused at construction."""
+    innovation statistics) are refused at construction.
+
+    The study steps a batch of a few hundred elements 60 000 times, so its cost is the number of numpy
+    calls per step, not their size. The batch therefore keeps P as one (10, N) array and runs the
+    covariance on stacked rows (:mod:`hilnav.nav.batch_ops`), builds the gains as (4, N) stacks, caches
+    what depends only on the interval (Δt is constant in the study) and skips a masked branch whose mask
+    is all off. Every element sees the operations of :class:`VerticalChannel`'s equations in their order,
+    so a batch's numbers are bit for bit those of the entry-by-entry form on arrays (tested).
+    ``P`` reads as a list of copies of the rows and is set by assigning a whole list."""
 
     xp: Any = _ArrayOps
+
+    def __init__(self, params: ChannelParams, alt0_m: Any, vz_up0_mps: Any, lat_deg: float) -> None:
+        self._pm = np.zeros((10, np.size(alt0_m)))
+        self._cov_steps: dict[tuple[float, float, float], ops.CovStep] = {}
+        self._gain_cols: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        super().__init__(params, alt0_m, vz_up0_mps, lat_deg)
+        n = self._pm.shape[1]
+        # the gates' "every element accepted" answer and its "none was reset", shared (read-only): the
+        # updates tell them by identity and skip the masks' work
+        self._all_used = np.ones(n, dtype=bool)
+        self._none_reset = np.zeros(n, dtype=bool)
+        self._all_used.flags.writeable = False
+        self._none_reset.flags.writeable = False
+        self._was_reset = self._none_reset
+        self._not_kalman = ~np.asarray(params.kalman, dtype=bool)
+        self._kf_gains = np.array([params.c1kf, params.c2kf], dtype=float)  # (2, N)
+
+    @property
+    def P(self) -> list[Any]:
+        return list(self._pm.copy())
+
+    @P.setter
+    def P(self, value: Sequence[Any]) -> None:
+        # in place: the storage is never replaced, so a method's reference to it stays current
+        if len(value) != 10:
+            raise ValueError(f"P takes the 10 unique covariance entries p00..p33, got {len(value)}")
+        for i, x in enumerate(value):
+            self._pm[i] = x
 
     @staticmethod
     def _zeros(like: Any) -> Any:
@@ -774,8 +811,8 @@ class BatchChannel(VerticalChannel):
         return np.zeros(np.shape(like), dtype=np.int64)
 
     def propagate(self, a_up_mps2: Any, dt_s: float) -> None:
-        """:meth:`VerticalChannel.propagate`'s operations in the same order, into two work arrays (the
-        study's hot path: a batch of hundreds, stepped 60 000 times, costs its allocations)."""
+        """:meth:`VerticalChannel.propagate`'s operations in the same order, in place on two temporaries
+        (the study's hot path: a batch of hundreds, stepped 60 000 times, costs its numpy calls)."""
         v = self.v
         h = self.h
         hh = self._k2 * h
@@ -791,11 +828,144 @@ class BatchChannel(VerticalChannel):
         acc *= dt_s
         v_new = v + acc
         np.add(v, v_new, out=hh)
-        hh *= 0.5
-        hh *= dt_s
+        # 0.5·x·dt as x·(0.5·dt): a product by a power of two is exact, so both round the same product
+        # once (outside the subnormal range |x| < 2⁻¹⁰²¹, where the halving itself would round)
+        hh *= 0.5 * dt_s
         self.h = h + hh
         self.v = v_new
         self.t_s += dt_s
+
+    # ------------------------------------------------------------------ covariance (stacked rows)
+    def _cov_step(self, d: float) -> ops.CovStep:
+        key = (d, self.qab, self.c0)
+        co = self._cov_steps.get(key)
+        if co is None:
+            if len(self._cov_steps) > 64:  # the study's d takes a handful of values (t_s's rounding)
+                self._cov_steps.clear()
+            pr = self.p
+            co = self._cov_steps[key] = ops.cov_step(d, self.c0, pr.qa, self.qab, pr.beta_a, pr.beta_b, pr.sig_b2)
+        return co
+
+    def _propagate_cov(self) -> None:
+        d = self.t_s - self.t_cov_s
+        if d <= 0.0:
+            return
+        self.t_cov_s = self.t_s
+        ops.propagate_cov(self._pm, self._cov_step(d))
+
+    def output_var(self) -> tuple[Any, Any]:
+        """:meth:`VerticalChannel.output_var` on the stacked rows (var_at, then consider_var's terms)."""
+        pr = self.p
+        var = ops.output_var(self._pm, self._cov_step(self.t_s - self.t_cov_s))
+        add_h, add_v = consider_var(self.t_s - self.t_gps_s, pr.cons_h2, pr.cons_tau, pr.cons_v2)
+        var[0] += add_h
+        var[1] += add_v
+        return var[0], var[1]
+
+    def _joseph(self, k0: Any, k1: Any, k2: Any, k3: Any, c: tuple[Any, Any, Any, Any], s: Any) -> None:
+        k = np.empty((4, self._pm.shape[1]))
+        pht = np.empty_like(k)
+        for i in range(4):
+            k[i] = (k0, k1, k2, k3)[i]
+            pht[i] = c[i]
+        self._joseph_k(k, pht, s)
+
+    def _joseph_k(self, k: np.ndarray, c: np.ndarray, s: Any) -> None:
+        """:meth:`VerticalChannel._joseph` for the gains K (4, N) and P·Hᵀ c (4, N), neither changed after."""
+        if self.gain_trace is not None:
+            self.gain_trace.append((k[0], k[1], k[2], k[3]))
+        ops.joseph(self._pm, k, c, s)
+
+    def _correct_k(self, k: np.ndarray, nu: Any) -> None:
+        """:meth:`VerticalChannel._correct` with the gains K (4, N)."""
+        kn = k * nu
+        self.h = self.h - kn[0]
+        self.v = self.v - kn[1]
+        self.ab = self.ab + kn[2]
+        self.bb = self.bb + kn[3]
+
+    def _loop_cols(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For the loop's correction interval T: [C1, C2, C3, 0]·T (4, N), the adaptive spread's columns
+        [C1KF, C1KF, C2KF]·T and [C1KF, C2KF, C2KF]·T (3, N)."""
+        cols = self._gain_cols.get(t)
+        if cols is None:
+            if len(self._gain_cols) > 64:
+                self._gain_cols.clear()
+            pr = self.p
+            n = self._pm.shape[1]
+            k = np.zeros((4, n))
+            k[0], k[1], k[2] = pr.c1 * t, pr.c2 * t, pr.c3 * t
+            a0, a1 = pr.c1kf * t, pr.c2kf * t
+            cols = self._gain_cols[t] = (k, np.array([a0, a0, a1]), np.array([a0, a1, a1]))
+        return cols
+
+    # ------------------------------------------------------------------ baro: the damping loop
+    def baro_update(self, baro_alt_m: Any, dt_since_last_s: float, gps_valid: bool,
+                    h_at_sample_m: Any = None, max_interval_s: float | None = None,
+                    resumed: bool = False) -> None:
+        """:meth:`VerticalChannel.baro_update` for a batch (its masked branch; a batch has no online
+        adaptation): the gains as (4, N) stacks, the loop's columns cached on T."""
+        pr = self.p
+        self._propagate_cov()
+        T = min(max(dt_since_last_s, 0.0), pr.t_baro_max if max_interval_s is None else max_interval_s)
+        h = self.h if h_at_sample_m is None else h_at_sample_m
+        meas = baro_alt_m - self.bb
+        nu = h - meas  # Dh
+        self._baro_meas_m = baro_alt_m
+        self._t_baro_meas_s = self.t_s
+        self._baro_fresh_s = pr.t_baro_max if max_interval_s is None else max_interval_s
+        pm = self._pm
+        r = pr.r_baro
+        c = pm[:4] - pm[ops.BARO_C_MINUS]  # P Hᵀ, H = [1, 0, 0, -1]
+        s = self._innov_var(c[0] - c[3], r)
+        self.baro_innov_m = nu
+        anu = np.abs(nu)
+        self.baro_ratio = anu / np.sqrt(s)
+
+        self._reset_bias = gps_valid & (self._run_n["gps"] == 0)
+        use = self._gate("baro", anu <= pr.gate_baro, meas, r, pr.reacq_tol, resumed)
+        if self._was_reset is not self._none_reset:
+            nu = np.where(self._was_reset, 0.0, nu)
+
+        loop_k, spread_a, spread_b = self._loop_cols(T)
+        spread: Any = None
+        if gps_valid:
+            lk = lj = loop_k
+        else:
+            # C_KF · f(x)/x in outages for tanh/sinh, C3 linear; the covariance takes γ and the spread
+            lk = loop_k.copy()
+            np.multiply(self._kf_gains, self._multiplier(pr.b * nu), out=lk[:2])
+            lk[:2] *= T
+            gamma, spread = self._law_moments(s)
+            lj = loop_k.copy()
+            np.multiply(self._kf_gains, gamma, out=lj[:2])
+            lj[:2] *= T
+        # the Kalman gain where the mode is kalman, the loop's elsewhere, none where the gate refused
+        same = lj is lk  # a linear loop: the Joseph form's gain is the correction's
+        cs = c / s
+        if use is self._all_used:
+            kal: Any = pr.kalman
+            loop = self._not_kalman
+        else:
+            kal = pr.kalman & use
+            loop = self._not_kalman & use
+            lk = np.where(loop, lk, 0.0)
+            lj = lk if same else np.where(loop, lj, 0.0)
+        k = np.where(kal, cs, lk)
+        j = k if same else np.where(kal, cs, lj)
+        if spread is not None:
+            spread = np.where(loop, spread, 0.0)
+        if T > 0:
+            eff = k[:3] / T
+            self.c1_eff, self.c2_eff, self.c3_eff = eff[0], eff[1], eff[2]
+        # Joseph form with the gain the law applies on average; for a linear loop that is its gain
+        self._joseph_k(j, c, s)
+        if spread is not None:
+            add = spread * spread_a
+            add *= spread_b
+            pm = self._pm
+            pm[ops.SPREAD_ROWS] += add
+        self._correct_k(k, nu)
 
     def _multiplier(self, x: Any) -> Any:
         pr = self.p
@@ -812,9 +982,65 @@ class BatchChannel(VerticalChannel):
         return gamma, s * np.where(second > gamma * gamma, second - gamma * gamma, 0.0)
 
     def _innov_var(self, hph: Any, r: Any) -> Any:
-        bad = ~(hph >= 0.0)
-        self.counts["innov_var_floored"] += bad
-        return np.where(bad, r, hph + r)
+        s = hph + r
+        if not hph.min() >= 0.0:  # (NaN too) the elementwise floor, only when an element needs it
+            bad = ~(hph >= 0.0)
+            self.counts["innov_var_floored"] += bad
+            s = np.where(bad, r, s)
+        return s
+
+    # ------------------------------------------------------------------ GPS: the EKF update
+    def _gps_update(self, alt_m: Any, vz_up_mps: Any = None, alt_sigma_m: Any = None,
+                    vz_sigma_mps: Any = None, h_at_sample_m: Any = None, v_at_sample_mps: Any = None,
+                    resumed: bool = False) -> None:
+        """:meth:`VerticalChannel._gps_update` for a batch (its masked branch): the two scalar updates
+        with the gains as (4, N) stacks."""
+        pr = self.p
+        self._propagate_cov()
+        pm = self._pm
+        # altitude
+        r = pr.r_gps_h if alt_sigma_m is None else np.maximum(alt_sigma_m * alt_sigma_m, pr.r_gps_h_floor)
+        h = self.h if h_at_sample_m is None else h_at_sample_m
+        nu = h - alt_m
+        s = self._innov_var(pm[0], r)
+        ratio = np.abs(nu) / np.sqrt(s)
+        self.gps_ratio = ratio
+        tol = np.maximum(pr.reacq_tol, pr.gate_gps * np.sqrt(2.0 * r))
+        use = self._gate("gps", ratio <= pr.gate_gps, alt_m, r, tol, resumed)
+        if self._was_reset is not self._none_reset:
+            nu = np.where(self._was_reset, 0.0, nu)
+        c = pm[:4].copy()
+        s = self._innov_var(c[0], r)
+        g = 1.0 / s if use is self._all_used else np.where(use, 1.0 / s, 0.0)
+        k = c * g
+        np.copyto(k[3], 0.0, where=self._not_kalman)
+        k1_alt = k[1]
+        self._joseph_k(k, c, s)
+        self._correct_k(k, nu)
+        self._follow_gps_offset(alt_m, use)
+        self.t_gps_s = np.where(use, self.t_s, self.t_gps_s)
+        # vertical velocity
+        if vz_up_mps is None:
+            return
+        rv: Any = pr.r_gps_v
+        if vz_sigma_mps is not None:  # the receiver's own accuracy, never below the floor
+            rv = np.where(vz_sigma_mps * vz_sigma_mps > rv, vz_sigma_mps * vz_sigma_mps, rv)
+        v = self.v if v_at_sample_mps is None else v_at_sample_mps - k1_alt * nu
+        nu_v = v - vz_up_mps
+        s = self._innov_var(pm[4], rv)
+        ratio_v = np.abs(nu_v) / np.sqrt(s)
+        self.gps_vel_ratio = ratio_v
+        tol_v = np.maximum(1.0, pr.gate_gps * np.sqrt(2.0 * rv))
+        use_v = self._gate("gps_v", ratio_v <= pr.gate_gps, vz_up_mps, rv, tol_v, resumed, use)
+        if self._was_reset is not self._none_reset:
+            nu_v = np.where(self._was_reset, 0.0, nu_v)
+        c = self._pm[ops.GPS_V_C]
+        s = self._innov_var(c[1], rv)
+        g = 1.0 / s if use_v is self._all_used else np.where(use_v, 1.0 / s, 0.0)
+        k = c * g
+        np.copyto(k[3], 0.0, where=self._not_kalman)
+        self._joseph_k(k, c, s)
+        self._correct_k(k, nu_v)
 
     def _gate(self, which: str, ok: Any, meas: Any, r: Any, tol: Any, resumed: Any = False,
               active: Any = None) -> Any:
@@ -823,15 +1049,14 @@ class BatchChannel(VerticalChannel):
         t = self.t_s
         pr = self.p
         n_old = self._run_n[which]
-        if active is None and ok.all():
-            # every element accepts (the common case): what the lines below give then, without their
-            # forty array operations: no run, no reset, every measurement used
+        if (active is None or active is self._all_used) and ok.all():
+            # every element active and accepting (the common case): what the lines below give then,
+            # without their forty array operations: no run, no reset, every measurement used
             if n_old.any():
                 self._run_n[which] = np.zeros(n_old.shape)
-            use = np.ones(ok.shape, dtype=bool)
-            self.counts[_UPDATES[which]] += use
-            self._was_reset = np.zeros(ok.shape, dtype=bool)
-            return use
+            self.counts[_UPDATES[which]] += 1
+            self._was_reset = self._none_reset
+            return self._all_used
         # elements not ``active`` (their fix's altitude was rejected: no velocity to judge) keep their run
         act = True if active is None else active
         rej = ~ok & act
@@ -844,11 +1069,11 @@ class BatchChannel(VerticalChannel):
         self._run_t0[which] = t0
         self._run_m0[which] = m0
         self._run_meas[which] = np.where(rej, meas, self._run_meas[which])
-        span = np.maximum(t - t0, 1e-9)
-        self._reset_to(which, reset, meas, r, (meas - m0) / span, span)
+        if reset.any():
+            span = np.maximum(t - t0, 1e-9)
+            self._reset_to(which, reset, meas, r, (meas - m0) / span, span)
         use = (ok & act) | reset
         self.counts[_REJECTED[which]] += rej
         self.counts[_UPDATES[which]] += use
         self._was_reset = reset
         return use
-

@@ -1,0 +1,122 @@
+"""BatchChannel's stacked arithmetic (hilnav.nav.batch_ops) is bit for bit VerticalChannel's entry-by-entry
+equations run on arrays: the same batch stepped through both, every state, covariance, output variance,
+gain and count compared by its bytes after every call, over gate rejections, re-acquisitions of each
+gate, a baro-bias reset, an outage with the adaptive laws and a floored innovation variance."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from hilnav.nav.channel_params import ChannelParams
+from hilnav.nav.config import NavConfig
+from hilnav.nav.gravity import GravityModel
+from hilnav.nav.vertical import BatchChannel, VerticalChannel
+
+MODES = ("constant", "tanh", "sinh", "kalman")
+
+
+class _EntryByEntry(BatchChannel):
+    """The batch with VerticalChannel's own methods for everything BatchChannel specialises: P a plain
+    list of arrays, the covariance entry by entry, the updates through their generic masked branches."""
+
+    P: Any = None  # an instance attribute again (not BatchChannel's stacked storage)
+    propagate = VerticalChannel.propagate
+    _propagate_cov = VerticalChannel._propagate_cov
+    output_var = VerticalChannel.output_var
+    _joseph = VerticalChannel._joseph
+    baro_update = VerticalChannel.baro_update
+    _gps_update = VerticalChannel._gps_update
+
+
+def _pair(cfgs: list[NavConfig], alt0: np.ndarray, vz0: np.ndarray) -> tuple[BatchChannel, BatchChannel]:
+    fast = VerticalChannel.batch(cfgs, alt0, vz0)
+    return fast, _EntryByEntry(ChannelParams.batched(cfgs), alt0, vz0 + np.zeros(len(cfgs)), fast.lat_deg)
+
+
+def _bytes(x: Any) -> bytes:
+    return np.asarray(x, dtype=float).tobytes()
+
+
+def _assert_same(fast: BatchChannel, ref: BatchChannel, where: str) -> None:
+    for name in ("h", "v", "ab", "bb", "t_gps_s", "baro_innov_m", "baro_ratio", "gps_ratio", "gps_vel_ratio",
+                 "c1_eff", "c2_eff", "c3_eff"):
+        assert _bytes(getattr(fast, name)) == _bytes(getattr(ref, name)), (where, name)
+    assert _bytes(fast.covariance()) == _bytes(ref.covariance()), (where, "P")
+    assert _bytes(fast.output_var()) == _bytes(ref.output_var()), (where, "output_var")
+    for key in ref.counts:
+        assert np.array_equal(fast.counts[key], ref.counts[key]), (where, key)
+
+
+def _configs() -> list[NavConfig]:
+    # tight gates and a short re-acquisition so that a few hundred steps see every gate path; the
+    # offset follower on (its masked step); two gain sets per mode
+    base = NavConfig(baro_gate_m=1.5, gps_gate_sigma=2.5, reacquire_samples=3, gate_reset_s=0.5,
+                     baro_offset_tau_s=3.0)
+    return [base.with_(mode=m, c1=base.c1 * f) for m in MODES for f in (1.0, 1.5)]
+
+
+def test_stacked_batch_is_the_entry_by_entry_equations_bit_for_bit() -> None:
+    rng = np.random.default_rng(27)
+    cfgs = _configs()
+    n = len(cfgs)
+    fast, ref = _pair(cfgs, 100.0 + rng.normal(0, 1.0, n), rng.normal(0, 0.1, n))
+    trace_f: list[tuple[Any, Any, Any, Any]] = []
+    trace_r: list[tuple[Any, Any, Any, Any]] = []
+    fast.gain_trace, ref.gain_trace = trace_f, trace_r
+    g = GravityModel.at(45.0).g(100.0)
+    for k in range(3000):
+        a = g + rng.normal(0, 0.05, n)
+        fast.propagate(a, 0.01)
+        ref.propagate(a, 0.01)
+        if k % 10 != 9:
+            continue
+        gps = not 1200 < k < 1800
+        hb = 100.0 + rng.normal(0, 1.0, n)
+        if 400 < k < 700:
+            hb[:3] += 20.0  # a baro that persists away from GPS: the bias takes it
+        if 2000 < k < 2300:
+            hb[n - 2:] += 30.0  # ... and in an outage's wake, h re-acquires
+        for c in (fast, ref):
+            c.baro_update(hb, 0.1, gps)
+        _assert_same(fast, ref, f"baro {k}")
+        if k == 1500:  # a covariance that lost positive definiteness: S floored at R
+            p = fast.P
+            p[0] = p[0].copy()
+            p[0][1] = -1.0
+            fast.P, ref.P = p, list(p)
+        if gps:
+            hg = 100.0 + rng.normal(0, 0.05, n)
+            vg = rng.normal(0, 1e-3, n)
+            if 900 < k < 1100:
+                hg[3:5] += 8.0  # a GPS altitude jump: that gate re-acquires
+            if 2500 < k < 2700:
+                vg[5:7] += 2.0  # a velocity jump
+            for c in (fast, ref):
+                c.gps_update(hg, vg)
+            _assert_same(fast, ref, f"gps {k}")
+    assert len(trace_f) == len(trace_r) > 0
+    for kf, kr in zip(trace_f, trace_r):
+        assert _bytes(np.broadcast_arrays(*kf)) == _bytes(np.broadcast_arrays(*kr))
+    counts = {key: int(np.sum(v)) for key, v in fast.counts.items()}
+    for key in ("baro_rejected", "gps_rejected", "gps_vel_rejected", "gate_resets", "baro_bias_resets",
+                "vel_resets", "innov_var_floored"):
+        assert counts[key] > 0, (key, counts)
+
+
+def test_covariance_storage_reads_as_copies_and_is_set_in_place() -> None:
+    b = VerticalChannel.batch([NavConfig()] * 3, np.zeros(3), np.zeros(3))
+    storage = b._pm
+    entries = [np.full(3, float(i)) for i in range(10)]
+    b.P = entries
+    assert b._pm is storage
+    assert all(np.array_equal(x, y) for x, y in zip(b.P, entries))
+    p = b.P
+    p[0][:] = 99.0  # a copy: the channel's covariance is not changed through it
+    assert b.P[0].tolist() == [0.0, 0.0, 0.0]
+    b.P = [1.0] * 10  # a scalar entry is every element's
+    assert b.covariance().shape == (3, 4, 4) and np.all(b.covariance() == 1.0)
+    with pytest.raises(ValueError, match="10 unique covariance entries"):
+        b.P = [1.0] * 9
