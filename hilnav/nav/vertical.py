@@ -775,9 +775,13 @@ class BatchChannel(VerticalChannel):
     xp: Any = _ArrayOps
 
     def __init__(self, params: ChannelParams, alt0_m: Any, vz_up0_mps: Any, lat_deg: float) -> None:
-        self._pm = np.zeros((10, np.size(alt0_m)))
+        self._cov = ops.CovKernels(np.size(alt0_m))
+        self._pm = self._cov.pm  # rows p00..p33, then a row of zeros (batch_ops.ZERO)
         self._cov_steps: dict[tuple[float, float, float], ops.CovStep] = {}
         self._gain_cols: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._ins: dict[tuple[float, float, float, float], tuple[np.ndarray, ...]] = {}
+        self._work_hh = np.empty(self._pm.shape[1])
+        self._work_acc = np.empty(self._pm.shape[1])
         super().__init__(params, alt0_m, vz_up0_mps, lat_deg)
         n = self._pm.shape[1]
         # the gates' "every element accepted" answer and its "none was reset", shared (read-only): the
@@ -792,7 +796,7 @@ class BatchChannel(VerticalChannel):
 
     @property
     def P(self) -> list[Any]:
-        return list(self._pm.copy())
+        return list(self._pm[:10].copy())
 
     @P.setter
     def P(self, value: Sequence[Any]) -> None:
@@ -810,28 +814,45 @@ class BatchChannel(VerticalChannel):
     def _zeros_int(like: Any) -> Any:
         return np.zeros(np.shape(like), dtype=np.int64)
 
+    def _ins_consts(self, dt_s: float) -> tuple[np.ndarray, ...]:
+        """The INS step's scalars as arrays of the batch's shape (a ufunc runs faster on arrays alone
+        than with a Python float to convert each call): k2, k1, 1, g0, Δt, Δt/2."""
+        key = (dt_s, self._g0, self._k1, self._k2)
+        consts = self._ins.get(key)
+        if consts is None:
+            if len(self._ins) > 64:
+                self._ins.clear()
+            n = self._pm.shape[1]
+            consts = self._ins[key] = tuple(np.full(n, x) for x in (self._k2, self._k1, 1.0, self._g0, dt_s,
+                                                                        0.5 * dt_s))
+        return consts
+
     def propagate(self, a_up_mps2: Any, dt_s: float) -> None:
-        """:meth:`VerticalChannel.propagate`'s operations in the same order, in place on two temporaries
+        """:meth:`VerticalChannel.propagate`'s operations in the same order, in place on two work arrays
         (the study's hot path: a batch of hundreds, stepped 60 000 times, costs its numpy calls)."""
+        k2, k1, one, g0, dt, half_dt = self._ins_consts(dt_s)
+        mul, sub, add = np.multiply, np.subtract, np.add
         v = self.v
         h = self.h
-        hh = self._k2 * h
-        hh *= h
-        acc = self._k1 * h
-        np.subtract(1.0, acc, out=acc)
-        acc += hh
-        acc *= self._g0
-        np.subtract(a_up_mps2, acc, out=acc)
-        acc -= self.ab
+        hh = self._work_hh
+        acc = self._work_acc
+        mul(k2, h, out=hh)
+        mul(hh, h, out=hh)
+        mul(k1, h, out=acc)
+        sub(one, acc, out=acc)
+        add(acc, hh, out=acc)
+        mul(acc, g0, out=acc)
+        sub(a_up_mps2, acc, out=acc)
+        sub(acc, self.ab, out=acc)
         if self.transport_up_mps2 != 0.0:
             acc += self.transport_up_mps2
-        acc *= dt_s
-        v_new = v + acc
-        np.add(v, v_new, out=hh)
+        mul(acc, dt, out=acc)
+        v_new = add(v, acc)
+        add(v, v_new, out=hh)
         # 0.5·x·dt as x·(0.5·dt): a product by a power of two is exact, so both round the same product
         # once (outside the subnormal range |x| < 2⁻¹⁰²¹, where the halving itself would round)
-        hh *= 0.5 * dt_s
-        self.h = h + hh
+        mul(hh, half_dt, out=hh)
+        self.h = add(h, hh)
         self.v = v_new
         self.t_s += dt_s
 
@@ -843,7 +864,8 @@ class BatchChannel(VerticalChannel):
             if len(self._cov_steps) > 64:  # the study's d takes a handful of values (t_s's rounding)
                 self._cov_steps.clear()
             pr = self.p
-            co = self._cov_steps[key] = ops.cov_step(d, self.c0, pr.qa, self.qab, pr.beta_a, pr.beta_b, pr.sig_b2)
+            co = self._cov_steps[key] = ops.cov_step(d, self.c0, pr.qa, self.qab, pr.beta_a, pr.beta_b, pr.sig_b2,
+                                                     self._pm.shape[1])
         return co
 
     def _propagate_cov(self) -> None:
@@ -851,12 +873,12 @@ class BatchChannel(VerticalChannel):
         if d <= 0.0:
             return
         self.t_cov_s = self.t_s
-        ops.propagate_cov(self._pm, self._cov_step(d))
+        self._cov.propagate(self._cov_step(d))
 
     def output_var(self) -> tuple[Any, Any]:
         """:meth:`VerticalChannel.output_var` on the stacked rows (var_at, then consider_var's terms)."""
         pr = self.p
-        var = ops.output_var(self._pm, self._cov_step(self.t_s - self.t_cov_s))
+        var = self._cov.output_var(self._cov_step(self.t_s - self.t_cov_s))
         add_h, add_v = consider_var(self.t_s - self.t_gps_s, pr.cons_h2, pr.cons_tau, pr.cons_v2)
         var[0] += add_h
         var[1] += add_v
@@ -874,7 +896,7 @@ class BatchChannel(VerticalChannel):
         """:meth:`VerticalChannel._joseph` for the gains K (4, N) and P·Hᵀ c (4, N), neither changed after."""
         if self.gain_trace is not None:
             self.gain_trace.append((k[0], k[1], k[2], k[3]))
-        ops.joseph(self._pm, k, c, s)
+        self._cov.joseph(k, c, s)
 
     def _correct_k(self, k: np.ndarray, nu: Any) -> None:
         """:meth:`VerticalChannel._correct` with the gains K (4, N)."""
