@@ -1,15 +1,16 @@
 """The batch channel's covariance arithmetic on stacked rows (:class:`hilnav.nav.vertical.BatchChannel`).
 
-A batch of N filters keeps its 10 unique covariance entries as one (10, N) array ``pm`` (rows p00 p01 p02
-p03 p11 p12 p13 p22 p23 p33, the order of ``VerticalChannel.P``). The scalar equations of vertical.py
-(eq. 9's Φ P Φᵀ + Q, the Joseph form, the closed-form variance at an output instant) evaluate each
-entry as a short sum of products; here the entries that share a sum's *shape* are gathered into one
-stacked array and each step of the sum is one numpy call over all of them. Every element still sees the
-same IEEE operations in the same order as the entry-by-entry form (a product's operands swapped at most,
-which is exact), so the results are bit for bit those of :func:`hilnav.nav.vertical.var_at` and
-``VerticalChannel._propagate_cov`` / ``_joseph`` on arrays: the study's cost is the number of numpy calls
-per step (a few dozen elements each), not their size. Two identities pad a stacked row whose entry has
-no such term: ``x + (-0.0)`` and ``x * 1.0`` are x for every double (signed zeros and NaN included).
+A batch of N filters keeps its 10 unique covariance entries as one (10, N) array (:class:`CovKernels`,
+the diagonal's rows first). The equations of vertical.py (eq. 9's Φ P Φᵀ + Q, the Joseph form, the
+closed-form variance at an output instant) evaluate each entry as a short sum of products; here the
+entries whose sums have the same shape are gathered into one stacked array and each step of the sum is
+one numpy call over all of them: the study's batch is a few hundred elements, stepped 60 000 times, so
+its cost is the number of numpy calls (about a microsecond each) plus their element work, and the
+groups are cut to balance the two. Every element still sees the same IEEE operations in the same order
+as the entry-by-entry form (a product's operands swapped at most, 2·k computed as k + k, and a missing
+term padded with x + (-0.0), all exact for every double, signed zeros and NaN included), so the results
+are bit for bit those of ``VerticalChannel._propagate_cov``, ``_joseph`` and :func:`~hilnav.nav.vertical.var_at`
+on arrays (tests/nav/test_batch_channel.py).
 """
 
 from __future__ import annotations
@@ -19,53 +20,53 @@ from typing import Any
 
 import numpy as np
 
-# rows of pm; row 10 (ZERO) is always 0.0, a source of exact padding terms
-P00, P01, P02, P03, P11, P12, P13, P22, P23, P33 = range(10)
-ZERO = 10
+# the storage's rows: the diagonal first, then the entries off it (the Joseph form's two groups are
+# slices); ``VerticalChannel.P``'s order p00 p01 p02 p03 p11 p12 p13 p22 p23 p33 is CANON
+P00, P11, P22, P33, P01, P02, P03, P12, P13, P23 = range(10)
+CANON = np.array([P00, P01, P02, P03, P11, P12, P13, P22, P23, P33], dtype=np.intp)
 
 
 def _rows(*names: int) -> np.ndarray:
     return np.array(names, dtype=np.intp)
 
 
-# --- propagation, stage 1: S = A·x + B·y + C·z, 11 rows from pm:
-# Φ·P's rows h and v over the columns h, v, a, b (_phi_p's sums, and the baro-bias column of
-# _propagate_cov): [m00, m01, m02, m03, m10, m11, m12, m13], then the diagonal block's first products
-# [p22·a22, p23·a22, p33·a33] padded with 0·(-1) = -0.0 twice
-_S1_A = _rows(P00, P01, P02, P03, P00, P01, P02, P03, P22, P23, P33)
-_S1_B = _rows(P01, P11, P12, P13, P01, P11, P12, P13, ZERO, ZERO, ZERO)
-_S1_C = _rows(P02, P12, P22, P23, P02, P12, P22, P23, ZERO, ZERO, ZERO)
-_S1 = np.concatenate([_S1_A, _S1_B, _S1_C])
-_N1 = _S1_A.size
-# --- stage 2: P⁺ = ((A·x + B·y) + C·z) + q1 + q2 per entry, from S (row 11 of S's buffer is 0.0, S_ZERO)
-_M00, _M01, _M02, _M03, _M10, _M11, _M12, _M13, _D22, _D23, _D33, _SZ = range(12)
-_S2_A = _rows(_M00, _M00, _M02, _M03, _M10, _M12, _M13, _D22, _D23, _D33)
-_S2_B = _rows(_M01, _M01, _SZ, _SZ, _M11, _SZ, _SZ, _SZ, _SZ, _SZ)
-_S2_C = _rows(_M02, _M02, _SZ, _SZ, _M12, _SZ, _SZ, _SZ, _SZ, _SZ)
-_S2 = np.concatenate([_S2_A, _S2_B, _S2_C])
-# --- the output variances (p00, p11 of var_at): stage 1's rows m00 m01 m02 m10 m11 m12, then stage 2's two
+# --- propagation, stage 1 (11 rows of S): Φ·P's rows h and v over the columns h, v, a, b, each
+# A·x + B·y + C·z (_phi_p's sums, and the baro-bias column of _propagate_cov):
+# [m00, m01, m02, m03, m10, m11, m12, m13]; then the diagonal block's first products
+# [p22·a22, p23·a22, p33·a33] (rows 2-3 of Φ are diagonal)
+_S1_A = _rows(P00, P01, P02, P03, P00, P01, P02, P03)
+_S1_B = _rows(P01, P11, P12, P13, P01, P11, P12, P13)
+_S1_C = _rows(P02, P12, P22, P23, P02, P12, P22, P23)
+_S1_D = _rows(P22, P23, P33)
+_S1 = np.concatenate([_S1_A, _S1_B, _S1_C, _S1_D])
+_M00, _M01, _M02, _M03, _M10, _M11, _M12, _M13, _D22, _D23, _D33 = range(11)
+# --- stage 2: the (h, v) block [p00, p01, p11] = ((A·x + B·y) + C·z) + q1 + q2 from M, and the other
+# seven [p02, p03, p12, p13, p22, p23, p33] = S·x + q (q = -0.0 where the entry has none: x + -0.0 is x)
+_HV_ROWS = _rows(P00, P01, P11)
+_S2_HV = _rows(_M00, _M00, _M10, _M01, _M01, _M11, _M02, _M02, _M12)
+_REST_ROWS = _rows(P02, P03, P12, P13, P22, P23, P33)
+_S2_REST = _rows(_M02, _M03, _M12, _M13, _D22, _D23, _D33)
+# --- the output variances (p00, p11 of var_at): stage 1's m00 m01 m02 m10 m11 m12, then stage 2's two
 _O1 = np.concatenate([_S1_A[[0, 1, 2, 4, 5, 6]], _S1_B[[0, 1, 2, 4, 5, 6]], _S1_C[[0, 1, 2, 4, 5, 6]]])
 _O2 = _rows(0, 3, 1, 4, 2, 5)
 
-# --- the Joseph form, over all 10 entries at once: P⁺ = (P - A·B) - C·D + (E·s)·F with, from the source
-# [K (4), c (4), 2K (4), 0, s]: off the diagonal (i, j) A·B = k_i c_j, C·D = c_i k_j, E·F = k_i k_j (the
-# entry's p - k_i c_j - c_i k_j + s k_i k_j); on it A·B = (2 k_i) c_i, C·D = 0·0 = +0.0 (x - 0.0 is x),
-# E·F = k_i k_i (p - 2 k_i c_i + s k_i k_i)
-_PAIRS = ((0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3))
-_JK, _JC, _J2K, _JZ, _JS = 0, 4, 8, 12, 13
+# --- the Joseph form. Off the diagonal, entry (i, j): p - k_i c_j - c_i k_j + (s k_i) k_j, gathered from
+# the source [K (4), c (4), s·K (4)] as A·B, C·D, E·D; on it p - (2 k_i) c_i + (s k_i) k_i on K, c, s·K
+_OFF_PAIRS = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))  # rows P01 P02 P03 P12 P13 P23
+_JK, _JC, _JKS = 0, 4, 8
 _J = np.concatenate([
-    _rows(*(_J2K + i if i == j else _JK + i for i, j in _PAIRS)),
-    _rows(*(_JC + j for i, j in _PAIRS)),
-    _rows(*(_JZ if i == j else _JC + i for i, j in _PAIRS)),
-    _rows(*(_JZ if i == j else _JK + j for i, j in _PAIRS)),
-    _rows(*(_JK + i for i, j in _PAIRS)),
-    _rows(*(_JK + j for i, j in _PAIRS)),
-    _rows(*(_JS for _ in _PAIRS)),
+    _rows(*(_JK + i for i, _ in _OFF_PAIRS)),
+    _rows(*(_JC + j for _, j in _OFF_PAIRS)),
+    _rows(*(_JC + i for i, _ in _OFF_PAIRS)),
+    _rows(*(_JK + j for _, j in _OFF_PAIRS)),
+    _rows(*(_JKS + i for i, _ in _OFF_PAIRS)),
 ])
 
-#: P·Hᵀ of the baro, H = [1, 0, 0, -1]: rows 0-3 minus these
+#: P·Hᵀ of the baro, H = [1, 0, 0, -1]: these rows minus BARO_C_MINUS
+BARO_C_PLUS = _rows(P00, P01, P02, P03)
 BARO_C_MINUS = _rows(P03, P13, P23, P33)
-#: the GPS velocity's P·Hᵀ, H = [0, 1, 0, 0]: rows p01, p11, p12, p13
+#: the GPS altitude's P·Hᵀ, H = [1, 0, 0, 0], and its velocity's, H = [0, 1, 0, 0]
+GPS_C = _rows(P00, P01, P02, P03)
 GPS_V_C = _rows(P01, P11, P12, P13)
 #: the three entries the adaptive law's spread adds to (p00, p01, p11)
 SPREAD_ROWS = _rows(P00, P01, P11)
@@ -78,8 +79,10 @@ class CovStep:
     scalar expressions of vertical.py's _phi_p, var_at and _propagate_cov in their order, so that every
     product below rounds as there."""
 
-    s1: np.ndarray  # (3, 11, N): stage 1's x, y, z
-    s2: np.ndarray  # (5, 10, N): stage 2's x, y, z, q1, q2
+    s1: np.ndarray  # (3, 8, N): M's x, y, z
+    s1d: np.ndarray  # (3, N): the diagonal block's first factor
+    hv: np.ndarray  # (5, 3, N): x, y, z, q1, q2 of [p00, p01, p11]
+    rest: np.ndarray  # (2, 7, N): x, q of the other seven
     o1: np.ndarray  # (3, 6, N)
     o2: np.ndarray  # (5, 2, N)
 
@@ -100,22 +103,21 @@ def cov_step(d: float, c0: float, qa: float, qab: float, beta_a: float, beta_b: 
     q01 = (0.5 * qa * d2, qab * d2 * d2 / 8.0)
     q11 = (qa * d, qab * d3 / 3.0)
     z = -0.0
-    s1 = [[a00] * 4 + [a10] * 4 + [a22, a22, a33],
-          [d] * 4 + [a00] * 4 + [-1.0] * 3,
-          [a02] * 4 + [a12] * 4 + [-1.0] * 3]
-    s2 = [[a00, a10, a22, a33, a10, a22, a33, a22, a33, a33],
-          [d, a00, -1.0, -1.0, a00, -1.0, -1.0, -1.0, -1.0, -1.0],
-          [a02, a12, -1.0, -1.0, a12, -1.0, -1.0, -1.0, -1.0, -1.0],
-          [q00[0], q01[0], qab * d3 / 6.0, z, q11[0], 0.5 * qab * d2, z, qab * d, z, sig_b2 * (1.0 - a33 * a33)],
-          [q00[1], q01[1], z, z, q11[1], z, z, z, z, z]]
-    o1 = [[a00] * 3 + [a10] * 3, [d] * 3 + [a00] * 3, [a02] * 3 + [a12] * 3]
-    o2 = [[a00, a10], [d, a00], [a02, a12], [q00[0], q11[0]], [q00[1], q11[1]]]
 
-    def full(v: list[list[Any]]) -> np.ndarray:
+    def full(*v: Any) -> np.ndarray:
         a = np.array(v, dtype=float)
         return np.ascontiguousarray(np.broadcast_to(a[..., None], (*a.shape, n)))
 
-    return CovStep(s1=full(s1), s2=full(s2), o1=full(o1), o2=full(o2))
+    return CovStep(
+        s1=full([a00] * 4 + [a10] * 4, [d] * 4 + [a00] * 4, [a02] * 4 + [a12] * 4),
+        s1d=full(a22, a22, a33),
+        hv=full([a00, a10, a10], [d, a00, a00], [a02, a12, a12], [q00[0], q01[0], q11[0]],
+                [q00[1], q01[1], q11[1]]),
+        rest=full([a22, a33, a22, a33, a22, a33, a33],
+                  [qab * d3 / 6.0, z, 0.5 * qab * d2, z, qab * d, z, sig_b2 * (1.0 - a33 * a33)]),
+        o1=full([a00] * 3 + [a10] * 3, [d] * 3 + [a00] * 3, [a02] * 3 + [a12] * 3),
+        o2=full([a00, a10], [d, a00], [a02, a12], [q00[0], q11[0]], [q00[1], q11[1]]),
+    )
 
 
 def _sum3(g: np.ndarray, k: int, x: np.ndarray, out: np.ndarray, t: np.ndarray) -> None:
@@ -128,31 +130,48 @@ def _sum3(g: np.ndarray, k: int, x: np.ndarray, out: np.ndarray, t: np.ndarray) 
 
 
 class CovKernels:
-    """The (11, N) storage of a batch's covariance (rows p00..p33, then ZERO) and the stacked kernels
-    on it, with their work arrays."""
+    """A batch's covariance in one (10, N) array (the rows above) and the stacked kernels on it, with
+    their work arrays."""
 
     def __init__(self, n: int) -> None:
-        self.pm = np.zeros((11, n))
-        self._s = np.zeros((12, n))  # stage 1's rows, then S_ZERO
-        self._t11 = np.empty((_N1, n))
-        self._t10 = np.empty((10, n))
-        self._o = np.empty((6, n))
+        self.pm = np.zeros((10, n))
+        self._s = np.empty((11, n))
+        self._t8 = np.empty((8, n))
         self._t6 = np.empty((6, n))
-        self._src = np.zeros((14, n))  # the Joseph form's source; its row _JZ stays 0.0
+        self._hv = np.empty((3, n))
+        self._src = np.empty((12, n))
+        self._u = np.empty((4, n))
+
+    def entries(self) -> list[np.ndarray]:
+        """Copies of the 10 entries in VerticalChannel.P's order."""
+        return list(self.pm[CANON])
+
+    def set_entries(self, value: Any) -> None:
+        """Set the 10 entries (VerticalChannel.P's order; a float is every element's) in place."""
+        if len(value) != 10:
+            raise ValueError(f"P takes the 10 unique covariance entries p00..p33, got {len(value)}")
+        for row, x in zip(CANON, value):
+            self.pm[row] = x
 
     def propagate(self, co: CovStep) -> None:
         """P ← Φ P Φᵀ + Q in place (VerticalChannel._propagate_cov's entries)."""
         pm, s = self.pm, self._s
-        _sum3(pm[_S1], _N1, co.s1, s[:_N1], self._t11)
-        p = pm[:10]
-        t = self._t10
-        _sum3(s[_S2], 10, co.s2, p, t)
-        p += co.s2[3]
-        p += co.s2[4]
+        g = pm[_S1]
+        _sum3(g, 8, co.s1, s[:8], self._t8)
+        np.multiply(g[24:], co.s1d, out=s[8:])
+        hv, t = self._hv, self._t8[:3]
+        _sum3(s[_S2_HV], 3, co.hv, hv, t)
+        hv += co.hv[3]
+        hv += co.hv[4]
+        rest = s[_S2_REST]
+        rest *= co.rest[0]
+        rest += co.rest[1]
+        pm[_HV_ROWS] = hv
+        pm[_REST_ROWS] = rest
 
     def output_var(self, co: CovStep) -> np.ndarray:
         """(2, N): the altitude and velocity variances of P propagated over the CovStep's d (var_at)."""
-        o = self._o
+        o = self._s[:6]
         _sum3(self.pm[_O1], 6, co.o1, o, self._t6)
         v = np.empty((2, o.shape[1]))
         _sum3(o[_O2], 2, co.o2, v, self._t6[:2])
@@ -165,18 +184,26 @@ class CovKernels:
         src = self._src
         src[_JK:_JK + 4] = k
         src[_JC:_JC + 4] = c
-        np.add(k, k, out=src[_J2K:_J2K + 4])  # 2·k, exact
-        src[_JS] = s
+        ks = src[_JKS:_JKS + 4]
+        np.multiply(k, s, out=ks)
         g = src[_J]
-        p = self.pm[:10]
-        t = self._t10
-        np.multiply(g[:10], g[10:20], out=t)
-        p -= t
-        np.multiply(g[20:30], g[30:40], out=t)
-        p -= t
-        np.multiply(g[40:50], g[60:70], out=t)
-        t *= g[50:60]
-        p += t
+        off = self.pm[4:]
+        t = self._t6
+        np.multiply(g[:6], g[6:12], out=t)
+        off -= t
+        d = g[18:24]
+        np.multiply(g[12:18], d, out=t)
+        off -= t
+        np.multiply(g[24:30], d, out=t)
+        off += t
+        on = self.pm[:4]
+        u = self._u
+        np.add(k, k, out=u)  # 2·k, exact
+        u *= c
+        on -= u
+        np.multiply(ks, k, out=u)
+        on += u
 
 
-__all__ = ["BARO_C_MINUS", "GPS_V_C", "SPREAD_ROWS", "CovKernels", "CovStep", "cov_step"]
+__all__ = ["BARO_C_MINUS", "BARO_C_PLUS", "CANON", "GPS_C", "GPS_V_C", "P00", "P11", "SPREAD_ROWS", "CovKernels",
+           "CovStep", "cov_step"]

@@ -776,7 +776,7 @@ class BatchChannel(VerticalChannel):
 
     def __init__(self, params: ChannelParams, alt0_m: Any, vz_up0_mps: Any, lat_deg: float) -> None:
         self._cov = ops.CovKernels(np.size(alt0_m))
-        self._pm = self._cov.pm  # rows p00..p33, then a row of zeros (batch_ops.ZERO)
+        self._pm = self._cov.pm  # its rows: batch_ops.P00 .. P23
         self._cov_steps: dict[tuple[float, float, float], ops.CovStep] = {}
         self._gain_cols: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._ins: dict[tuple[float, float, float, float], tuple[np.ndarray, ...]] = {}
@@ -793,18 +793,19 @@ class BatchChannel(VerticalChannel):
         self._was_reset = self._none_reset
         self._not_kalman = ~np.asarray(params.kalman, dtype=bool)
         self._kf_gains = np.array([params.c1kf, params.c2kf], dtype=float)  # (2, N)
+        self._baro_gps_valid = False
+        # per gate: its runs are all 0 (the fast path's test without an array reduction)
+        self._run_clear = {k: True for k in _GATES}
+        self._tols: dict[tuple[float, float], Any] = {}
 
     @property
     def P(self) -> list[Any]:
-        return list(self._pm[:10].copy())
+        return self._cov.entries()
 
     @P.setter
     def P(self, value: Sequence[Any]) -> None:
         # in place: the storage is never replaced, so a method's reference to it stays current
-        if len(value) != 10:
-            raise ValueError(f"P takes the 10 unique covariance entries p00..p33, got {len(value)}")
-        for i, x in enumerate(value):
-            self._pm[i] = x
+        self._cov.set_entries(value)
 
     @staticmethod
     def _zeros(like: Any) -> Any:
@@ -938,13 +939,13 @@ class BatchChannel(VerticalChannel):
         self._baro_fresh_s = pr.t_baro_max if max_interval_s is None else max_interval_s
         pm = self._pm
         r = pr.r_baro
-        c = pm[:4] - pm[ops.BARO_C_MINUS]  # P Hᵀ, H = [1, 0, 0, -1]
+        c = pm[ops.BARO_C_PLUS] - pm[ops.BARO_C_MINUS]  # P Hᵀ, H = [1, 0, 0, -1]
         s = self._innov_var(c[0] - c[3], r)
         self.baro_innov_m = nu
         anu = np.abs(nu)
         self.baro_ratio = anu / np.sqrt(s)
 
-        self._reset_bias = gps_valid & (self._run_n["gps"] == 0)
+        self._baro_gps_valid = gps_valid  # (the re-acquisition's bias test: _reset_to)
         use = self._gate("baro", anu <= pr.gate_baro, meas, r, pr.reacq_tol, resumed)
         if self._was_reset is not self._none_reset:
             nu = np.where(self._was_reset, 0.0, nu)
@@ -1024,14 +1025,14 @@ class BatchChannel(VerticalChannel):
         r = pr.r_gps_h if alt_sigma_m is None else np.maximum(alt_sigma_m * alt_sigma_m, pr.r_gps_h_floor)
         h = self.h if h_at_sample_m is None else h_at_sample_m
         nu = h - alt_m
-        s = self._innov_var(pm[0], r)
+        s = self._innov_var(pm[ops.P00], r)
         ratio = np.abs(nu) / np.sqrt(s)
         self.gps_ratio = ratio
-        tol = np.maximum(pr.reacq_tol, pr.gate_gps * np.sqrt(2.0 * r))
+        tol = self._gps_tol(r, pr.reacq_tol)
         use = self._gate("gps", ratio <= pr.gate_gps, alt_m, r, tol, resumed)
         if self._was_reset is not self._none_reset:
             nu = np.where(self._was_reset, 0.0, nu)
-        c = pm[:4].copy()
+        c = pm[ops.GPS_C]
         s = self._innov_var(c[0], r)
         g = 1.0 / s if use is self._all_used else np.where(use, 1.0 / s, 0.0)
         k = c * g
@@ -1049,10 +1050,10 @@ class BatchChannel(VerticalChannel):
             rv = np.where(vz_sigma_mps * vz_sigma_mps > rv, vz_sigma_mps * vz_sigma_mps, rv)
         v = self.v if v_at_sample_mps is None else v_at_sample_mps - k1_alt * nu
         nu_v = v - vz_up_mps
-        s = self._innov_var(pm[4], rv)
+        s = self._innov_var(pm[ops.P11], rv)
         ratio_v = np.abs(nu_v) / np.sqrt(s)
         self.gps_vel_ratio = ratio_v
-        tol_v = np.maximum(1.0, pr.gate_gps * np.sqrt(2.0 * rv))
+        tol_v = self._gps_tol(rv, 1.0)
         use_v = self._gate("gps_v", ratio_v <= pr.gate_gps, vz_up_mps, rv, tol_v, resumed, use)
         if self._was_reset is not self._none_reset:
             nu_v = np.where(self._was_reset, 0.0, nu_v)
@@ -1064,6 +1065,24 @@ class BatchChannel(VerticalChannel):
         self._joseph_k(k, c, s)
         self._correct_k(k, nu_v)
 
+    def _gps_tol(self, r: Any, least: float) -> Any:
+        """A GPS gate's re-acquisition tolerance: ``least``, or 6σ·√2 of the noise variance r (the
+        expression of VerticalChannel._gps_update, computed once per r when r is the batch's one)."""
+        if isinstance(r, np.ndarray):
+            return np.maximum(least, self.p.gate_gps * np.sqrt(2.0 * r))
+        key = (r, least)
+        tol = self._tols.get(key)
+        if tol is None:
+            tol = self._tols[key] = np.maximum(least, self.p.gate_gps * np.sqrt(2.0 * r))
+        return tol
+
+    def _reset_to(self, which: str, mask: Any, meas: Any, r: Any, slope: Any, span: Any) -> None:
+        if which == "baro":
+            # baro_update's bias test, made here: only a re-acquisition reads it, and the baro gate
+            # between the two does not change the GPS gate's run
+            self._reset_bias = self._baro_gps_valid & (self._run_n["gps"] == 0)
+        super()._reset_to(which, mask, meas, r, slope, span)
+
     def _gate(self, which: str, ok: Any, meas: Any, r: Any, tol: Any, resumed: Any = False,
               active: Any = None) -> Any:
         """:meth:`VerticalChannel._gate` elementwise: one run per filter; elements not ``active`` (their
@@ -1074,8 +1093,9 @@ class BatchChannel(VerticalChannel):
         if (active is None or active is self._all_used) and ok.all():
             # every element active and accepting (the common case): what the lines below give then,
             # without their forty array operations: no run, no reset, every measurement used
-            if n_old.any():
+            if not self._run_clear[which]:
                 self._run_n[which] = np.zeros(n_old.shape)
+                self._run_clear[which] = True
             self.counts[_UPDATES[which]] += 1
             self._was_reset = self._none_reset
             return self._all_used
@@ -1088,6 +1108,7 @@ class BatchChannel(VerticalChannel):
         n = np.where(ok & act, 0, np.where(fresh, 1, np.where(rej, n_old + 1, n_old)))
         reset = rej & (n >= pr.reacq_n) & ((t - t0) >= pr.gate_reset)
         self._run_n[which] = np.where(reset, 0, n)
+        self._run_clear[which] = False
         self._run_t0[which] = t0
         self._run_m0[which] = m0
         self._run_meas[which] = np.where(rej, meas, self._run_meas[which])

@@ -29,6 +29,7 @@ class _EntryByEntry(BatchChannel):
     _joseph = VerticalChannel._joseph
     baro_update = VerticalChannel.baro_update
     _gps_update = VerticalChannel._gps_update
+    _reset_to = VerticalChannel._reset_to
 
 
 def _pair(cfgs: list[NavConfig], alt0: np.ndarray, vz0: np.ndarray) -> tuple[BatchChannel, BatchChannel]:
