@@ -1,7 +1,8 @@
 """The vertical channel: INS mechanization, the third-order damping loop with adaptive coefficients,
-and the control-signal EKF (SPEC §2, §4, §5, §6). One implementation for one filter (floats, the
-service) and for a batch of N filters (numpy arrays of shape (N,), the Monte Carlo study): the
-equations below are written entry by entry, so the same lines run on either.
+and the control-signal EKF (SPEC §2, §4, §5, §6), for one filter (floats, the service) and for a batch
+of N filters (numpy arrays of shape (N,), the Monte Carlo study). The equations below are written entry
+by entry and run on either; the batch runs its covariance and gains on stacked arrays
+(:mod:`hilnav.nav.batch_ops`), the same operations in the same order, so bit for bit the same numbers.
 
 State (up-positive), kept in *reset form* (SPEC §6: resetting the INS by the estimate each step and
 zeroing the error state is equivalent to eq. 16 and keeps h bounded):
@@ -157,8 +158,8 @@ def consider_var(dt_gps_s: Any, cons_h2: Any, cons_tau_s: Any, cons_v2: Any) -> 
 class VerticalChannel:
     """One vertical-channel filter on floats (the service, replay); :class:`BatchChannel`, its subclass,
     runs N of them on numpy arrays (the Monte Carlo study). The equations are written once, entry by entry
-    on ``self.xp``'s operations; the two classes differ only in the operations, the gate's run bookkeeping,
-    the law's multiplier and the INS step's allocations."""
+    on ``self.xp``'s operations; the batch evaluates the same operations on stacked arrays (its
+    docstring), and keeps one gate run per element."""
 
     xp: Any = _ScalarOps
 
