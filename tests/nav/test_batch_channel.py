@@ -121,3 +121,23 @@ def test_covariance_storage_reads_as_copies_and_is_set_in_place() -> None:
     assert b.covariance().shape == (3, 4, 4) and np.all(b.covariance() == 1.0)
     with pytest.raises(ValueError, match="10 unique covariance entries"):
         b.P = [1.0] * 9
+
+
+def test_the_generic_entry_points_agree_too() -> None:
+    """The six-argument Joseph form and the coast over a gap: what the study does not call still runs the
+    same arithmetic."""
+    rng = np.random.default_rng(5)
+    cfgs = _configs()
+    n = len(cfgs)
+    fast, ref = _pair(cfgs, 100.0 + rng.normal(0, 1.0, n), np.zeros(n))
+    for c in (fast, ref):
+        c.propagate(np.full(n, GravityModel.at(45.0).g(100.0)), 0.1)
+        c.coast(0.7, 2.0)
+    _assert_same(fast, ref, "coast")
+    k = [rng.normal(0, 0.1, n), rng.normal(0, 0.01, n), 0.001, 0.0]
+    p = fast.P
+    c4 = (p[0], p[1], p[2], p[3])
+    s = p[0] + 1.0
+    fast._joseph(*k, c4, s)
+    ref._joseph(*k, c4, s)
+    _assert_same(fast, ref, "joseph")
