@@ -62,9 +62,8 @@ _J = np.concatenate([
     _rows(*(_JKS + i for i, _ in _OFF_PAIRS)),
 ])
 
-#: P·Hᵀ of the baro, H = [1, 0, 0, -1]: these rows minus BARO_C_MINUS
-BARO_C_PLUS = _rows(P00, P01, P02, P03)
-BARO_C_MINUS = _rows(P03, P13, P23, P33)
+#: P·Hᵀ of the baro, H = [1, 0, 0, -1]: the first four of these rows minus the last four
+BARO_C = _rows(P00, P01, P02, P03, P03, P13, P23, P33)
 #: the GPS altitude's P·Hᵀ, H = [1, 0, 0, 0], and its velocity's, H = [0, 1, 0, 0]
 GPS_C = _rows(P00, P01, P02, P03)
 GPS_V_C = _rows(P01, P11, P12, P13)
@@ -205,5 +204,5 @@ class CovKernels:
         on += u
 
 
-__all__ = ["BARO_C_MINUS", "BARO_C_PLUS", "CANON", "GPS_C", "GPS_V_C", "P00", "P11", "SPREAD_ROWS", "CovKernels",
+__all__ = ["BARO_C", "CANON", "GPS_C", "GPS_V_C", "P00", "P11", "SPREAD_ROWS", "CovKernels",
            "CovStep", "cov_step"]

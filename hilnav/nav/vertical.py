@@ -793,6 +793,8 @@ class BatchChannel(VerticalChannel):
         self._none_reset.flags.writeable = False
         self._was_reset = self._none_reset
         self._not_kalman = ~np.asarray(params.kalman, dtype=bool)
+        self._kalman4 = np.array([params.kalman] * 4, dtype=bool)  # (4, N): no broadcast in np.where
+        self._floored = False  # whether the last _innov_var floored an element
         self._kf_gains = np.array([params.c1kf, params.c2kf], dtype=float)  # (2, N)
         self._baro_gps_valid = False
         # per gate: its runs are all 0 (the fast path's test without an array reduction)
@@ -940,7 +942,8 @@ class BatchChannel(VerticalChannel):
         self._baro_fresh_s = pr.t_baro_max if max_interval_s is None else max_interval_s
         pm = self._pm
         r = pr.r_baro
-        c = pm[ops.BARO_C_PLUS] - pm[ops.BARO_C_MINUS]  # P Hᵀ, H = [1, 0, 0, -1]
+        g = pm[ops.BARO_C]
+        c = g[:4] - g[4:]  # P Hᵀ, H = [1, 0, 0, -1]
         s = self._innov_var(c[0] - c[3], r)
         self.baro_innov_m = nu
         anu = np.abs(nu)
@@ -968,7 +971,7 @@ class BatchChannel(VerticalChannel):
         same = lj is lk  # a linear loop: the Joseph form's gain is the correction's
         cs = c / s
         if use is self._all_used:
-            kal: Any = pr.kalman
+            kal: Any = self._kalman4
             loop = self._not_kalman
         else:
             kal = pr.kalman & use
@@ -1007,7 +1010,8 @@ class BatchChannel(VerticalChannel):
 
     def _innov_var(self, hph: Any, r: Any) -> Any:
         s = hph + r
-        if not hph.min() >= 0.0:  # (NaN too) the elementwise floor, only when an element needs it
+        self._floored = not hph.min() >= 0.0  # (NaN too) the elementwise floor, when an element needs it
+        if self._floored:
             bad = ~(hph >= 0.0)
             self.counts["innov_var_floored"] += bad
             s = np.where(bad, r, s)
@@ -1027,6 +1031,7 @@ class BatchChannel(VerticalChannel):
         h = self.h if h_at_sample_m is None else h_at_sample_m
         nu = h - alt_m
         s = self._innov_var(pm[ops.P00], r)
+        floored = self._floored
         ratio = np.abs(nu) / np.sqrt(s)
         self.gps_ratio = ratio
         tol = self._gps_tol(r, pr.reacq_tol)
@@ -1034,7 +1039,9 @@ class BatchChannel(VerticalChannel):
         if self._was_reset is not self._none_reset:
             nu = np.where(self._was_reset, 0.0, nu)
         c = pm[ops.GPS_C]
-        s = self._innov_var(c[0], r)
+        if floored or self._was_reset is not self._none_reset:
+            # (else P is as the gate's S saw it: the same S, nothing floored again)
+            s = self._innov_var(c[0], r)
         g = 1.0 / s if use is self._all_used else np.where(use, 1.0 / s, 0.0)
         k = c * g
         np.copyto(k[3], 0.0, where=self._not_kalman)
@@ -1052,6 +1059,7 @@ class BatchChannel(VerticalChannel):
         v = self.v if v_at_sample_mps is None else v_at_sample_mps - k1_alt * nu
         nu_v = v - vz_up_mps
         s = self._innov_var(pm[ops.P11], rv)
+        floored = self._floored
         ratio_v = np.abs(nu_v) / np.sqrt(s)
         self.gps_vel_ratio = ratio_v
         tol_v = self._gps_tol(rv, 1.0)
@@ -1059,7 +1067,8 @@ class BatchChannel(VerticalChannel):
         if self._was_reset is not self._none_reset:
             nu_v = np.where(self._was_reset, 0.0, nu_v)
         c = self._pm[ops.GPS_V_C]
-        s = self._innov_var(c[1], rv)
+        if floored or self._was_reset is not self._none_reset:
+            s = self._innov_var(c[1], rv)
         g = 1.0 / s if use_v is self._all_used else np.where(use_v, 1.0 / s, 0.0)
         k = c * g
         np.copyto(k[3], 0.0, where=self._not_kalman)
