@@ -20,10 +20,17 @@ from typing import Any
 
 import numpy as np
 
-# the storage's rows: the diagonal first, then the entries off it (the Joseph form's two groups are
-# slices); ``VerticalChannel.P``'s order p00 p01 p02 p03 p11 p12 p13 p22 p23 p33 is CANON
-P00, P11, P22, P33, P01, P02, P03, P12, P13, P23 = range(10)
+# the storage's rows, ordered so that every group of entries the kernels compute together is a slice:
+# the diagonal (rows 0-3, the Joseph form's p - 2 k c + s k k), the entries off it (rows 4-9), and the
+# (h, v) block p00 p11 p01 (rows 2-4, the propagation's three-term sums); ``VerticalChannel.P``'s order
+# p00 p01 p02 p03 p11 p12 p13 p22 p23 p33 is CANON
+P22, P33, P00, P11, P01, P02, P03, P12, P13, P23 = range(10)
 CANON = np.array([P00, P01, P02, P03, P11, P12, P13, P22, P23, P33], dtype=np.intp)
+_DIAG = slice(0, 4)  # i = 2, 3, 0, 1
+_DIAG_I = (2, 3, 0, 1)
+_OFF = slice(4, 10)
+_OFF_PAIRS = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))  # rows P01 P02 P03 P12 P13 P23
+_HV = slice(2, 5)  # p00, p11, p01
 
 
 def _rows(*names: int) -> np.ndarray:
@@ -40,19 +47,18 @@ _S1_C = _rows(P02, P12, P22, P23, P02, P12, P22, P23)
 _S1_D = _rows(P22, P23, P33)
 _S1 = np.concatenate([_S1_A, _S1_B, _S1_C, _S1_D])
 _M00, _M01, _M02, _M03, _M10, _M11, _M12, _M13, _D22, _D23, _D33 = range(11)
-# --- stage 2: the (h, v) block [p00, p01, p11] = ((A·x + B·y) + C·z) + q1 + q2 from M, and the other
-# seven [p02, p03, p12, p13, p22, p23, p33] = S·x + q (q = -0.0 where the entry has none: x + -0.0 is x)
-_HV_ROWS = _rows(P00, P01, P11)
-_S2_HV = _rows(_M00, _M00, _M10, _M01, _M01, _M11, _M02, _M02, _M12)
-_REST_ROWS = _rows(P02, P03, P12, P13, P22, P23, P33)
-_S2_REST = _rows(_M02, _M03, _M12, _M13, _D22, _D23, _D33)
+# --- stage 2: the (h, v) block [p00, p11, p01] = ((A·x + B·y) + C·z) + q1 + q2 from M, straight into
+# its rows; the other seven [p22, p33 | p02, p03, p12, p13, p23] = S·x + q (q = -0.0 where the entry has
+# none: x + -0.0 is x), then copied to rows 0-1 and 5-9
+_S2_HV = _rows(_M00, _M10, _M00, _M01, _M11, _M01, _M02, _M12, _M02)
+_S2_REST = _rows(_D22, _D33, _M02, _M03, _M12, _M13, _D23)
 # --- the output variances (p00, p11 of var_at): stage 1's m00 m01 m02 m10 m11 m12, then stage 2's two
 _O1 = np.concatenate([_S1_A[[0, 1, 2, 4, 5, 6]], _S1_B[[0, 1, 2, 4, 5, 6]], _S1_C[[0, 1, 2, 4, 5, 6]]])
 _O2 = _rows(0, 3, 1, 4, 2, 5)
 
-# --- the Joseph form. Off the diagonal, entry (i, j): p - k_i c_j - c_i k_j + (s k_i) k_j, gathered from
-# the source [K (4), c (4), s·K (4)] as A·B, C·D, E·D; on it p - (2 k_i) c_i + (s k_i) k_i on K, c, s·K
-_OFF_PAIRS = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))  # rows P01 P02 P03 P12 P13 P23
+# --- the Joseph form, gathered from the source [K (4), c (4), s·K (4)]. Off the diagonal, entry (i, j):
+# p - k_i c_j - c_i k_j + (s k_i) k_j as A·B, C·D, E·D; on it p - (2 k_i) c_i + (s k_i) k_i on the
+# diagonal's order of K, c, s·K (2 k_i as k_i + k_i, exact)
 _JK, _JC, _JKS = 0, 4, 8
 _J = np.concatenate([
     _rows(*(_JK + i for i, _ in _OFF_PAIRS)),
@@ -60,6 +66,9 @@ _J = np.concatenate([
     _rows(*(_JC + i for i, _ in _OFF_PAIRS)),
     _rows(*(_JK + j for _, j in _OFF_PAIRS)),
     _rows(*(_JKS + i for i, _ in _OFF_PAIRS)),
+    _rows(*(_JK + i for i in _DIAG_I)),
+    _rows(*(_JC + i for i in _DIAG_I)),
+    _rows(*(_JKS + i for i in _DIAG_I)),
 ])
 
 #: P·Hᵀ of the baro, H = [1, 0, 0, -1]: the first four of these rows minus the last four
@@ -67,8 +76,8 @@ BARO_C = _rows(P00, P01, P02, P03, P03, P13, P23, P33)
 #: the GPS altitude's P·Hᵀ, H = [1, 0, 0, 0], and its velocity's, H = [0, 1, 0, 0]
 GPS_C = _rows(P00, P01, P02, P03)
 GPS_V_C = _rows(P01, P11, P12, P13)
-#: the three entries the adaptive law's spread adds to (p00, p01, p11)
-SPREAD_ROWS = _rows(P00, P01, P11)
+#: the rows the adaptive law's spread adds to: p00, p11, p01
+SPREAD = _HV
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,7 +89,7 @@ class CovStep:
 
     s1: np.ndarray  # (3, 8, N): M's x, y, z
     s1d: np.ndarray  # (3, N): the diagonal block's first factor
-    hv: np.ndarray  # (5, 3, N): x, y, z, q1, q2 of [p00, p01, p11]
+    hv: np.ndarray  # (5, 3, N): x, y, z, q1, q2 of [p00, p11, p01]
     rest: np.ndarray  # (2, 7, N): x, q of the other seven
     o1: np.ndarray  # (3, 6, N)
     o2: np.ndarray  # (5, 2, N)
@@ -110,21 +119,25 @@ def cov_step(d: float, c0: float, qa: float, qab: float, beta_a: float, beta_b: 
     return CovStep(
         s1=full([a00] * 4 + [a10] * 4, [d] * 4 + [a00] * 4, [a02] * 4 + [a12] * 4),
         s1d=full(a22, a22, a33),
-        hv=full([a00, a10, a10], [d, a00, a00], [a02, a12, a12], [q00[0], q01[0], q11[0]],
-                [q00[1], q01[1], q11[1]]),
+        hv=full([a00, a10, a10], [d, a00, a00], [a02, a12, a12], [q00[0], q11[0], q01[0]],
+                [q00[1], q11[1], q01[1]]),
         rest=full([a22, a33, a22, a33, a22, a33, a33],
-                  [qab * d3 / 6.0, z, 0.5 * qab * d2, z, qab * d, z, sig_b2 * (1.0 - a33 * a33)]),
+                  [qab * d, sig_b2 * (1.0 - a33 * a33), qab * d3 / 6.0, z, 0.5 * qab * d2, z, z]),
         o1=full([a00] * 3 + [a10] * 3, [d] * 3 + [a00] * 3, [a02] * 3 + [a12] * 3),
         o2=full([a00, a10], [d, a00], [a02, a12], [q00[0], q11[0]], [q00[1], q11[1]]),
     )
 
 
+_mul = np.multiply
+
+
 def _sum3(g: np.ndarray, k: int, x: np.ndarray, out: np.ndarray, t: np.ndarray) -> None:
-    """out = (A·x0 + B·x1) + C·x2 for the stacked A, B, C (k rows each) of g."""
-    np.multiply(g[:k], x[0], out=out)
-    np.multiply(g[k:2 * k], x[1], out=t)
+    """out = (A·x0 + B·x1) + C·x2 for the stacked A, B, C (k rows each) of g. (``out`` positional and
+    ``take`` for gathers throughout: a fifth and two thirds off a call's cost.)"""
+    _mul(g[:k], x[0], out)
+    _mul(g[k:2 * k], x[1], t)
     out += t
-    np.multiply(g[2 * k:3 * k], x[2], out=t)
+    _mul(g[2 * k:3 * k], x[2], t)
     out += t
 
 
@@ -137,13 +150,12 @@ class CovKernels:
         self._s = np.empty((11, n))
         self._t8 = np.empty((8, n))
         self._t6 = np.empty((6, n))
-        self._hv = np.empty((3, n))
         self._src = np.empty((12, n))
         self._u = np.empty((4, n))
 
     def entries(self) -> list[np.ndarray]:
         """Copies of the 10 entries in VerticalChannel.P's order."""
-        return list(self.pm[CANON])
+        return list(self.pm.take(CANON, 0))
 
     def set_entries(self, value: Any) -> None:
         """Set the 10 entries (VerticalChannel.P's order; a float is every element's) in place."""
@@ -155,25 +167,25 @@ class CovKernels:
     def propagate(self, co: CovStep) -> None:
         """P ← Φ P Φᵀ + Q in place (VerticalChannel._propagate_cov's entries)."""
         pm, s = self.pm, self._s
-        g = pm[_S1]
+        g = pm.take(_S1, 0)
         _sum3(g, 8, co.s1, s[:8], self._t8)
-        np.multiply(g[24:], co.s1d, out=s[8:])
-        hv, t = self._hv, self._t8[:3]
-        _sum3(s[_S2_HV], 3, co.hv, hv, t)
+        _mul(g[24:], co.s1d, s[8:])
+        hv = pm[_HV]
+        _sum3(s.take(_S2_HV, 0), 3, co.hv, hv, self._t8[:3])
         hv += co.hv[3]
         hv += co.hv[4]
-        rest = s[_S2_REST]
+        rest = s.take(_S2_REST, 0)
         rest *= co.rest[0]
         rest += co.rest[1]
-        pm[_HV_ROWS] = hv
-        pm[_REST_ROWS] = rest
+        pm[:2] = rest[:2]
+        pm[5:] = rest[2:]
 
     def output_var(self, co: CovStep) -> np.ndarray:
         """(2, N): the altitude and velocity variances of P propagated over the CovStep's d (var_at)."""
         o = self._s[:6]
-        _sum3(self.pm[_O1], 6, co.o1, o, self._t6)
+        _sum3(self.pm.take(_O1, 0), 6, co.o1, o, self._t6)
         v = np.empty((2, o.shape[1]))
-        _sum3(o[_O2], 2, co.o2, v, self._t6[:2])
+        _sum3(o.take(_O2, 0), 2, co.o2, v, self._t6[:2])
         v += co.o2[3]
         v += co.o2[4]
         return v
@@ -183,26 +195,25 @@ class CovKernels:
         src = self._src
         src[_JK:_JK + 4] = k
         src[_JC:_JC + 4] = c
-        ks = src[_JKS:_JKS + 4]
-        np.multiply(k, s, out=ks)
-        g = src[_J]
-        off = self.pm[4:]
+        _mul(k, s, src[_JKS:_JKS + 4])
+        g = src.take(_J, 0)
+        off = self.pm[_OFF]
         t = self._t6
-        np.multiply(g[:6], g[6:12], out=t)
+        _mul(g[:6], g[6:12], t)
         off -= t
         d = g[18:24]
-        np.multiply(g[12:18], d, out=t)
+        _mul(g[12:18], d, t)
         off -= t
-        np.multiply(g[24:30], d, out=t)
+        _mul(g[24:30], d, t)
         off += t
-        on = self.pm[:4]
+        on = self.pm[_DIAG]
+        kd = g[30:34]
         u = self._u
-        np.add(k, k, out=u)  # 2·k, exact
-        u *= c
+        np.add(kd, kd, u)
+        u *= g[34:38]
         on -= u
-        np.multiply(ks, k, out=u)
+        _mul(g[38:42], kd, u)
         on += u
 
 
-__all__ = ["BARO_C", "CANON", "GPS_C", "GPS_V_C", "P00", "P11", "SPREAD_ROWS", "CovKernels",
-           "CovStep", "cov_step"]
+__all__ = ["BARO_C", "CANON", "GPS_C", "GPS_V_C", "P00", "P11", "SPREAD", "CovKernels", "CovStep", "cov_step"]

@@ -777,7 +777,7 @@ class BatchChannel(VerticalChannel):
 
     def __init__(self, params: ChannelParams, alt0_m: Any, vz_up0_mps: Any, lat_deg: float) -> None:
         self._cov = ops.CovKernels(np.size(alt0_m))
-        self._pm = self._cov.pm  # its rows: batch_ops.P00 .. P23
+        self._pm = self._cov.pm  # its rows: batch_ops.P22 .. P23
         self._cov_steps: dict[tuple[float, float, float], ops.CovStep] = {}
         self._gain_cols: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._ins: dict[tuple[float, float, float, float], tuple[np.ndarray, ...]] = {}
@@ -835,27 +835,27 @@ class BatchChannel(VerticalChannel):
         """:meth:`VerticalChannel.propagate`'s operations in the same order, in place on two work arrays
         (the study's hot path: a batch of hundreds, stepped 60 000 times, costs its numpy calls)."""
         k2, k1, one, g0, dt, half_dt = self._ins_consts(dt_s)
-        mul, sub, add = np.multiply, np.subtract, np.add
+        mul, sub, add = np.multiply, np.subtract, np.add  # (out positional: a fifth off a call)
         v = self.v
         h = self.h
         hh = self._work_hh
         acc = self._work_acc
-        mul(k2, h, out=hh)
-        mul(hh, h, out=hh)
-        mul(k1, h, out=acc)
-        sub(one, acc, out=acc)
-        add(acc, hh, out=acc)
-        mul(acc, g0, out=acc)
-        sub(a_up_mps2, acc, out=acc)
-        sub(acc, self.ab, out=acc)
+        mul(k2, h, hh)
+        hh *= h
+        mul(k1, h, acc)
+        sub(one, acc, acc)
+        acc += hh
+        acc *= g0
+        sub(a_up_mps2, acc, acc)
+        acc -= self.ab
         if self.transport_up_mps2 != 0.0:
             acc += self.transport_up_mps2
-        mul(acc, dt, out=acc)
+        acc *= dt
         v_new = add(v, acc)
-        add(v, v_new, out=hh)
+        add(v, v_new, hh)
         # 0.5·x·dt as x·(0.5·dt): a product by a power of two is exact, so both round the same product
         # once (outside the subnormal range |x| < 2⁻¹⁰²¹, where the halving itself would round)
-        mul(hh, half_dt, out=hh)
+        hh *= half_dt
         self.h = add(h, hh)
         self.v = v_new
         self.t_s += dt_s
@@ -912,7 +912,7 @@ class BatchChannel(VerticalChannel):
 
     def _loop_cols(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """For the loop's correction interval T: [C1, C2, C3, 0]·T (4, N), the adaptive spread's columns
-        [C1KF, C1KF, C2KF]·T and [C1KF, C2KF, C2KF]·T (3, N)."""
+        for p00, p11, p01 (batch_ops.SPREAD): [C1KF, C2KF, C1KF]·T and [C1KF, C2KF, C2KF]·T (3, N)."""
         cols = self._gain_cols.get(t)
         if cols is None:
             if len(self._gain_cols) > 64:
@@ -922,7 +922,7 @@ class BatchChannel(VerticalChannel):
             k = np.zeros((4, n))
             k[0], k[1], k[2] = pr.c1 * t, pr.c2 * t, pr.c3 * t
             a0, a1 = pr.c1kf * t, pr.c2kf * t
-            cols = self._gain_cols[t] = (k, np.array([a0, a0, a1]), np.array([a0, a1, a1]))
+            cols = self._gain_cols[t] = (k, np.array([a0, a1, a0]), np.array([a0, a1, a1]))
         return cols
 
     # ------------------------------------------------------------------ baro: the damping loop
@@ -942,7 +942,7 @@ class BatchChannel(VerticalChannel):
         self._baro_fresh_s = pr.t_baro_max if max_interval_s is None else max_interval_s
         pm = self._pm
         r = pr.r_baro
-        g = pm[ops.BARO_C]
+        g = pm.take(ops.BARO_C, 0)
         c = g[:4] - g[4:]  # P Hᵀ, H = [1, 0, 0, -1]
         s = self._innov_var(c[0] - c[3], r)
         self.baro_innov_m = nu
@@ -961,11 +961,11 @@ class BatchChannel(VerticalChannel):
         else:
             # C_KF · f(x)/x in outages for tanh/sinh, C3 linear; the covariance takes γ and the spread
             lk = loop_k.copy()
-            np.multiply(self._kf_gains, self._multiplier(pr.b * nu), out=lk[:2])
+            np.multiply(self._kf_gains, self._multiplier(pr.b * nu), lk[:2])
             lk[:2] *= T
             gamma, spread = self._law_moments(s)
             lj = loop_k.copy()
-            np.multiply(self._kf_gains, gamma, out=lj[:2])
+            np.multiply(self._kf_gains, gamma, lj[:2])
             lj[:2] *= T
         # the Kalman gain where the mode is kalman, the loop's elsewhere, none where the gate refused
         same = lj is lk  # a linear loop: the Joseph form's gain is the correction's
@@ -991,7 +991,7 @@ class BatchChannel(VerticalChannel):
             add = spread * spread_a
             add *= spread_b
             pm = self._pm
-            pm[ops.SPREAD_ROWS] += add
+            pm[ops.SPREAD] += add
         self._correct_k(k, nu)
 
     def _multiplier(self, x: Any) -> Any:
@@ -1038,7 +1038,7 @@ class BatchChannel(VerticalChannel):
         use = self._gate("gps", ratio <= pr.gate_gps, alt_m, r, tol, resumed)
         if self._was_reset is not self._none_reset:
             nu = np.where(self._was_reset, 0.0, nu)
-        c = pm[ops.GPS_C]
+        c = pm.take(ops.GPS_C, 0)
         if floored or self._was_reset is not self._none_reset:
             # (else P is as the gate's S saw it: the same S, nothing floored again)
             s = self._innov_var(c[0], r)
@@ -1066,7 +1066,7 @@ class BatchChannel(VerticalChannel):
         use_v = self._gate("gps_v", ratio_v <= pr.gate_gps, vz_up_mps, rv, tol_v, resumed, use)
         if self._was_reset is not self._none_reset:
             nu_v = np.where(self._was_reset, 0.0, nu_v)
-        c = self._pm[ops.GPS_V_C]
+        c = self._pm.take(ops.GPS_V_C, 0)
         if floored or self._was_reset is not self._none_reset:
             s = self._innov_var(c[1], rv)
         g = 1.0 / s if use_v is self._all_used else np.where(use_v, 1.0 / s, 0.0)
