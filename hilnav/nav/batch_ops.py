@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from hilnav.nav.channel_params import ChannelParams
+
 # the storage's rows, ordered so that every group of entries the kernels compute together is a slice:
 # the diagonal (rows 0-3, the Joseph form's p - 2 k c + s k k), the entries off it (rows 4-9), and the
 # (h, v) block p00 p11 p01 (rows 2-4, the propagation's three-term sums); ``VerticalChannel.P``'s order
@@ -216,4 +218,79 @@ class CovKernels:
         on += u
 
 
-__all__ = ["BARO_C", "CANON", "GPS_C", "GPS_V_C", "P00", "P11", "SPREAD", "CovKernels", "CovStep", "cov_step"]
+class StepConstants:
+    """What a batch's updates take from its parameters and an interval alone, built once per value and
+    kept (the study's Δt is constant, and t_s's rounding gives the covariance's interval a handful of
+    values): the covariance's :class:`CovStep`, the INS step's constants, the loop's gain columns and
+    the GPS gates' tolerances."""
+
+    def __init__(self, params: ChannelParams, n: int) -> None:
+        self._p = params
+        self._n = n
+        self._cache: dict[tuple[Any, ...], Any] = {}
+
+    def _get(self, key: tuple[Any, ...], build: Any) -> Any:
+        value = self._cache.get(key)
+        if value is None:
+            if len(self._cache) > 256:
+                self._cache.clear()
+            value = self._cache[key] = build()
+        return value
+
+    def cov(self, d: float, c0: float, qab: float) -> CovStep:
+        p = self._p
+        return self._get(("cov", d, c0, qab),
+                         lambda: cov_step(d, c0, p.qa, qab, p.beta_a, p.beta_b, p.sig_b2, self._n))
+
+    def ins(self, dt_s: float, g0: float, k1: float, k2: float) -> tuple[np.ndarray, ...]:
+        """The INS step's k2, k1, 1, g0, Δt, Δt/2 as arrays of the batch's shape (a ufunc runs faster
+        on arrays alone than with a Python float to convert at each call)."""
+        return self._get(("ins", dt_s, g0, k1, k2),
+                         lambda: tuple(np.full(self._n, x) for x in (k2, k1, 1.0, g0, dt_s, 0.5 * dt_s)))
+
+    def loop(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For the loop's correction interval T: [C1, C2, C3, 0]·T (4, N), the adaptive spread's columns
+        for p00, p11, p01 (:data:`SPREAD`): [C1KF, C2KF, C1KF]·T and [C1KF, C2KF, C2KF]·T (3, N)."""
+        def build() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            p = self._p
+            k = np.zeros((4, self._n))
+            k[0], k[1], k[2] = p.c1 * t, p.c2 * t, p.c3 * t
+            a0, a1 = p.c1kf * t, p.c2kf * t
+            return k, np.array([a0, a1, a0]), np.array([a0, a1, a1])
+        return self._get(("loop", t), build)
+
+    def gps_tol(self, r: Any, least: float) -> Any:
+        """A GPS gate's re-acquisition tolerance: ``least``, or 6σ·√2 of the noise variance r (the
+        expression of VerticalChannel._gps_update; kept when r is the batch's one float)."""
+        if isinstance(r, np.ndarray):
+            return np.maximum(least, self._p.gate_gps * np.sqrt(2.0 * r))
+        return self._get(("tol", r, least), lambda: np.maximum(least, self._p.gate_gps * np.sqrt(2.0 * r)))
+
+
+def ins_step(h: np.ndarray, v: np.ndarray, ab: np.ndarray, a_up_mps2: Any, transport_up_mps2: float,
+             consts: tuple[np.ndarray, ...], hh: np.ndarray, acc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`VerticalChannel.propagate`'s operations in the same order on the work arrays hh, acc:
+    the new (h, v), fresh arrays. ``out`` goes by position and the scalars as arrays (``consts``,
+    :meth:`StepConstants.ins`): each takes a fifth or more off a call, and this runs 60 000 times."""
+    k2, k1, one, g0, dt, half_dt = consts
+    _mul(k2, h, hh)
+    hh *= h
+    _mul(k1, h, acc)
+    np.subtract(one, acc, acc)
+    acc += hh
+    acc *= g0
+    np.subtract(a_up_mps2, acc, acc)
+    acc -= ab
+    if transport_up_mps2 != 0.0:
+        acc += transport_up_mps2
+    acc *= dt
+    v_new = np.add(v, acc)
+    np.add(v, v_new, hh)
+    # 0.5·x·dt as x·(0.5·dt): a product by a power of two is exact, so both round the same product
+    # once (outside the subnormal range |x| < 2⁻¹⁰²¹, where the halving itself would round)
+    hh *= half_dt
+    return np.add(h, hh), v_new
+
+
+__all__ = ["BARO_C", "CANON", "GPS_C", "GPS_V_C", "P00", "P11", "SPREAD", "CovKernels", "CovStep", "StepConstants",
+           "cov_step", "ins_step"]

@@ -765,22 +765,21 @@ class BatchChannel(VerticalChannel):
     elementwise operations; the gates keep one run per element. The online adaptations (one filter's
     innovation statistics) are refused at construction.
 
-    The study steps a batch of a few hundred elements 60 000 times, so its cost is the number of numpy
-    calls per step, not their size. The batch therefore keeps P as one (10, N) array and runs the
-    covariance on stacked rows (:mod:`hilnav.nav.batch_ops`), builds the gains as (4, N) stacks, caches
-    what depends only on the interval (Δt is constant in the study) and skips a masked branch whose mask
-    is all off. Every element sees the operations of :class:`VerticalChannel`'s equations in their order,
-    so a batch's numbers are bit for bit those of the entry-by-entry form on arrays (tested).
-    ``P`` reads as a list of copies of the rows and is set by assigning a whole list."""
+    The study steps a batch of a few hundred elements 60 000 times, so its cost is mostly the number of
+    numpy calls per step (about a microsecond each), not their size. The batch therefore keeps P as one
+    (10, N) array and runs the covariance on stacked rows (:class:`hilnav.nav.batch_ops.CovKernels`),
+    builds the gains as (4, N) stacks, caches what depends only on the interval (Δt is constant in the
+    study) and skips a masked branch whose mask is all off. Every element sees the operations of
+    :class:`VerticalChannel`'s equations in their order, so a batch's numbers are bit for bit those of
+    the entry-by-entry form on arrays (tests/nav/test_batch_channel.py). ``P`` reads as a list of copies
+    of the rows and is set by assigning a whole list."""
 
     xp: Any = _ArrayOps
 
     def __init__(self, params: ChannelParams, alt0_m: Any, vz_up0_mps: Any, lat_deg: float) -> None:
         self._cov = ops.CovKernels(np.size(alt0_m))
         self._pm = self._cov.pm  # its rows: batch_ops.P22 .. P23
-        self._cov_steps: dict[tuple[float, float, float], ops.CovStep] = {}
-        self._gain_cols: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        self._ins: dict[tuple[float, float, float, float], tuple[np.ndarray, ...]] = {}
+        self._consts = ops.StepConstants(params, np.size(alt0_m))
         self._work_hh = np.empty(self._pm.shape[1])
         self._work_acc = np.empty(self._pm.shape[1])
         super().__init__(params, alt0_m, vz_up0_mps, lat_deg)
@@ -799,7 +798,6 @@ class BatchChannel(VerticalChannel):
         self._baro_gps_valid = False
         # per gate: its runs are all 0 (the fast path's test without an array reduction)
         self._run_clear = {k: True for k in _GATES}
-        self._tols: dict[tuple[float, float], Any] = {}
 
     @property
     def P(self) -> list[Any]:
@@ -818,77 +816,32 @@ class BatchChannel(VerticalChannel):
     def _zeros_int(like: Any) -> Any:
         return np.zeros(np.shape(like), dtype=np.int64)
 
-    def _ins_consts(self, dt_s: float) -> tuple[np.ndarray, ...]:
-        """The INS step's scalars as arrays of the batch's shape (a ufunc runs faster on arrays alone
-        than with a Python float to convert each call): k2, k1, 1, g0, Δt, Δt/2."""
-        key = (dt_s, self._g0, self._k1, self._k2)
-        consts = self._ins.get(key)
-        if consts is None:
-            if len(self._ins) > 64:
-                self._ins.clear()
-            n = self._pm.shape[1]
-            consts = self._ins[key] = tuple(np.full(n, x) for x in (self._k2, self._k1, 1.0, self._g0, dt_s,
-                                                                        0.5 * dt_s))
-        return consts
-
     def propagate(self, a_up_mps2: Any, dt_s: float) -> None:
-        """:meth:`VerticalChannel.propagate`'s operations in the same order, in place on two work arrays
-        (the study's hot path: a batch of hundreds, stepped 60 000 times, costs its numpy calls)."""
-        k2, k1, one, g0, dt, half_dt = self._ins_consts(dt_s)
-        mul, sub, add = np.multiply, np.subtract, np.add  # (out positional: a fifth off a call)
-        v = self.v
-        h = self.h
-        hh = self._work_hh
-        acc = self._work_acc
-        mul(k2, h, hh)
-        hh *= h
-        mul(k1, h, acc)
-        sub(one, acc, acc)
-        acc += hh
-        acc *= g0
-        sub(a_up_mps2, acc, acc)
-        acc -= self.ab
-        if self.transport_up_mps2 != 0.0:
-            acc += self.transport_up_mps2
-        acc *= dt
-        v_new = add(v, acc)
-        add(v, v_new, hh)
-        # 0.5·x·dt as x·(0.5·dt): a product by a power of two is exact, so both round the same product
-        # once (outside the subnormal range |x| < 2⁻¹⁰²¹, where the halving itself would round)
-        hh *= half_dt
-        self.h = add(h, hh)
-        self.v = v_new
+        """:meth:`VerticalChannel.propagate` (:func:`hilnav.nav.batch_ops.ins_step`)."""
+        self.h, self.v = ops.ins_step(self.h, self.v, self.ab, a_up_mps2, self.transport_up_mps2,
+                                      self._consts.ins(dt_s, self._g0, self._k1, self._k2), self._work_hh,
+                                      self._work_acc)
         self.t_s += dt_s
 
     # ------------------------------------------------------------------ covariance (stacked rows)
-    def _cov_step(self, d: float) -> ops.CovStep:
-        key = (d, self.qab, self.c0)
-        co = self._cov_steps.get(key)
-        if co is None:
-            if len(self._cov_steps) > 64:  # the study's d takes a handful of values (t_s's rounding)
-                self._cov_steps.clear()
-            pr = self.p
-            co = self._cov_steps[key] = ops.cov_step(d, self.c0, pr.qa, self.qab, pr.beta_a, pr.beta_b, pr.sig_b2,
-                                                     self._pm.shape[1])
-        return co
-
     def _propagate_cov(self) -> None:
         d = self.t_s - self.t_cov_s
         if d <= 0.0:
             return
         self.t_cov_s = self.t_s
-        self._cov.propagate(self._cov_step(d))
+        self._cov.propagate(self._consts.cov(d, self.c0, self.qab))
 
     def output_var(self) -> tuple[Any, Any]:
         """:meth:`VerticalChannel.output_var` on the stacked rows (var_at, then consider_var's terms)."""
         pr = self.p
-        var = self._cov.output_var(self._cov_step(self.t_s - self.t_cov_s))
+        var = self._cov.output_var(self._consts.cov(self.t_s - self.t_cov_s, self.c0, self.qab))
         add_h, add_v = consider_var(self.t_s - self.t_gps_s, pr.cons_h2, pr.cons_tau, pr.cons_v2)
         var[0] += add_h
         var[1] += add_v
         return var[0], var[1]
 
     def _joseph(self, k0: Any, k1: Any, k2: Any, k3: Any, c: tuple[Any, Any, Any, Any], s: Any) -> None:
+        """:meth:`VerticalChannel._joseph`'s signature (gains and P·Hᵀ entry by entry) on the stacked form."""
         k = np.empty((4, self._pm.shape[1]))
         pht = np.empty_like(k)
         for i in range(4):
@@ -909,21 +862,6 @@ class BatchChannel(VerticalChannel):
         self.v = self.v - kn[1]
         self.ab = self.ab + kn[2]
         self.bb = self.bb + kn[3]
-
-    def _loop_cols(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """For the loop's correction interval T: [C1, C2, C3, 0]·T (4, N), the adaptive spread's columns
-        for p00, p11, p01 (batch_ops.SPREAD): [C1KF, C2KF, C1KF]·T and [C1KF, C2KF, C2KF]·T (3, N)."""
-        cols = self._gain_cols.get(t)
-        if cols is None:
-            if len(self._gain_cols) > 64:
-                self._gain_cols.clear()
-            pr = self.p
-            n = self._pm.shape[1]
-            k = np.zeros((4, n))
-            k[0], k[1], k[2] = pr.c1 * t, pr.c2 * t, pr.c3 * t
-            a0, a1 = pr.c1kf * t, pr.c2kf * t
-            cols = self._gain_cols[t] = (k, np.array([a0, a1, a0]), np.array([a0, a1, a1]))
-        return cols
 
     # ------------------------------------------------------------------ baro: the damping loop
     def baro_update(self, baro_alt_m: Any, dt_since_last_s: float, gps_valid: bool,
@@ -954,7 +892,7 @@ class BatchChannel(VerticalChannel):
         if self._was_reset is not self._none_reset:
             nu = np.where(self._was_reset, 0.0, nu)
 
-        loop_k, spread_a, spread_b = self._loop_cols(T)
+        loop_k, spread_a, spread_b = self._consts.loop(T)
         spread: Any = None
         if gps_valid:
             lk = lj = loop_k
@@ -1034,7 +972,7 @@ class BatchChannel(VerticalChannel):
         floored = self._floored
         ratio = np.abs(nu) / np.sqrt(s)
         self.gps_ratio = ratio
-        tol = self._gps_tol(r, pr.reacq_tol)
+        tol = self._consts.gps_tol(r, pr.reacq_tol)
         use = self._gate("gps", ratio <= pr.gate_gps, alt_m, r, tol, resumed)
         if self._was_reset is not self._none_reset:
             nu = np.where(self._was_reset, 0.0, nu)
@@ -1062,7 +1000,7 @@ class BatchChannel(VerticalChannel):
         floored = self._floored
         ratio_v = np.abs(nu_v) / np.sqrt(s)
         self.gps_vel_ratio = ratio_v
-        tol_v = self._gps_tol(rv, 1.0)
+        tol_v = self._consts.gps_tol(rv, 1.0)
         use_v = self._gate("gps_v", ratio_v <= pr.gate_gps, vz_up_mps, rv, tol_v, resumed, use)
         if self._was_reset is not self._none_reset:
             nu_v = np.where(self._was_reset, 0.0, nu_v)
@@ -1075,18 +1013,8 @@ class BatchChannel(VerticalChannel):
         self._joseph_k(k, c, s)
         self._correct_k(k, nu_v)
 
-    def _gps_tol(self, r: Any, least: float) -> Any:
-        """A GPS gate's re-acquisition tolerance: ``least``, or 6σ·√2 of the noise variance r (the
-        expression of VerticalChannel._gps_update, computed once per r when r is the batch's one)."""
-        if isinstance(r, np.ndarray):
-            return np.maximum(least, self.p.gate_gps * np.sqrt(2.0 * r))
-        key = (r, least)
-        tol = self._tols.get(key)
-        if tol is None:
-            tol = self._tols[key] = np.maximum(least, self.p.gate_gps * np.sqrt(2.0 * r))
-        return tol
-
     def _reset_to(self, which: str, mask: Any, meas: Any, r: Any, slope: Any, span: Any) -> None:
+        """:meth:`VerticalChannel._reset_to`, the baro's bias test made first."""
         if which == "baro":
             # baro_update's bias test, made here: only a re-acquisition reads it, and the baro gate
             # between the two does not change the GPS gate's run
