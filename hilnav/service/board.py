@@ -16,6 +16,7 @@ from typing import Any
 from drivers.bus import bus_path, open_bus
 from hilnav.config import DevicesConfig, HilnavConfig
 from hilnav.service.health import DEFAULT_GPS_RATE_HZ
+from hilnav.service.protocols import Runtime
 
 
 class RealClock:
@@ -37,7 +38,7 @@ class Board:
     """The devices of ``cfg.devices`` on this computer (see the module docstring)."""
 
     fast = False  # at real time the solution is taken at the newest sample (lowest latency)
-    world: Any = None
+    speed = 1.0
 
     def __init__(self, cfg: HilnavConfig) -> None:
         self.cfg = cfg
@@ -60,7 +61,7 @@ class Board:
     def injected() -> dict[str, int]:
         return {}
 
-    def attach(self, rt: Any) -> None:
+    def attach(self, rt: Runtime) -> None:
         pass  # a board's devices run by themselves
 
     def component_opened(self, component: Any) -> None:

@@ -1,11 +1,13 @@
-"""Building the service from its config: the sources, the MAVLink component, the HIL links and the
-recorder, opened on a :class:`~hilnav.service.sources.Platform` and wired to the fusion step; and the
+"""Building the service from its config, in the order the parts depend on each other: the platform
+(:class:`~hilnav.service.protocols.Platform`, passed in), the health monitor, the sources and their
+devices, the MAVLink component and the HIL links, the recorder, the sinks, and last the fusion step
+with all of them (:class:`~hilnav.service.fusion.Fusion`: nothing is set on it afterwards); and the
 :class:`Parts` they make up, attached to a runtime, finished and closed in one order.
 
 Why a module of its own: construction is the one place that knows every concrete class and the order
 devices are opened in, and it is the same for the board (:class:`hilnav.service.board.Board`) and the
-simulators (:class:`hilnav.service.simrig.SimRig`) — the platform gives the clock, the bus opener,
-the receiver's config and the worker's hooks, so nothing here asks whether it runs simulated.
+simulators (:class:`hilnav.service.simrig.SimRig`) — the platform gives the clock, the bus opener and
+the receiver's config, so nothing here asks whether it runs simulated.
 :func:`build` fills a :class:`Parts` passed in, one part at a time: a start-up that fails half way
 (:class:`~hilnav.service.devices.StartupError`) leaves what it had opened in it, for
 :meth:`Parts.close`; and a test can build and inspect the parts without running a service.
@@ -14,24 +16,24 @@ the receiver's config and the worker's hooks, so nothing here asks whether it ru
 from __future__ import annotations
 
 import logging
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 from hilnav.atmosphere import pressure_altitude_m
 from hilnav.config import HilnavConfig, MavlinkConfig
+from hilnav.nav import Estimator
 from hilnav.replay.record import Recorder
-from hilnav.service.board import RealClock
 from hilnav.service.devices import GpsSource, make_gps
-from hilnav.service.fusion import Fusion, restart
+from hilnav.service.fusion import EstimatorSlot, Fusion, FusionPolicy
 from hilnav.service.health import HealthMonitor, HealthTimeouts, Watchdog
 from hilnav.service.hil_source import HilInput
 from hilnav.service.i2c_worker import I2cSource
 from hilnav.service.noiselearn import AlignmentNoise
 from hilnav.service.params import fusion_params
-from hilnav.service.sinks import RecorderSink
-from hilnav.service.sources import Platform
+from hilnav.service.protocols import Platform, Runtime, Sink
+from hilnav.service.sinks import HilOutSink, MavlinkSink, RecorderSink
+from hilnav.service.sources import Source
 from hilnav.telemetry.component import MavlinkComponent
 from hilnav.telemetry.hil import HilOut
 from hilnav.telemetry.streams import POSITION_STREAMS, default_rates_hz, grid_hz
@@ -52,14 +54,25 @@ class Parts:
     platform: Platform | None = None
     i2c: I2cSource | None = None
     gps_source: GpsSource | None = None
-    hil: Any = None  # hilnav.service.hil_source.HilInput with --hil-in
+    hil: HilInput | None = None  # --hil-in
     component: MavlinkComponent | None = None
-    hil_out: Any = None  # hilnav.telemetry.hil.HilOut with --hil-out
+    hil_out: HilOut | None = None  # --hil-out
     recorder: RecorderSink | None = None
+    mavlink: MavlinkSink | None = None  # the component as the fusion step's sink
     hil_out_counters: dict[str, int] = field(default_factory=dict)
 
-    def sources(self) -> list[Any]:
+    def sources(self) -> list[Source]:
         return [s for s in (self.i2c, self.gps_source, self.hil) if s is not None]
+
+    def sinks(self) -> list[Sink]:
+        """The fusion step's sinks, in the order each sample reaches them: the recorder first (what
+        replay reads), HIL-out, the MAVLink component."""
+        out: list[Sink] = [self.recorder] if self.recorder is not None else []
+        if self.hil_out is not None:
+            out.append(HilOutSink(self.hil_out))
+        if self.mavlink is not None:
+            out.append(self.mavlink)
+        return out
 
     @property
     def gps(self) -> Any:
@@ -70,11 +83,13 @@ class Parts:
         """SYS_STATUS's error count of ``sensor``, over every source."""
         return sum(s.error_count(sensor) for s in self.sources())
 
-    def worker_progress(self) -> int:
-        """The I2C worker's pass count (the watchdog's proof that it runs)."""
+    def progress(self) -> int:
+        """The watchdog's proof that the input lives: the I2C worker's passes, or the HIL messages decoded."""
+        if self.hil is not None:
+            return self.hil.progress()
         return self.i2c.stats.i2c_loops if self.i2c is not None else 0
 
-    def attach(self, rt: Any, fusion: Fusion) -> None:
+    def attach(self, rt: Runtime, fusion: Fusion) -> None:
         """Start delivering to ``fusion`` on the runtime ``rt``, and the recorder's worker."""
         if self.platform is not None:
             self.platform.attach(rt)
@@ -102,47 +117,47 @@ class Parts:
                     log.exception("closing %s failed", type(closer).__name__)
 
 
-def build_core(cfg: HilnavConfig, parts: Parts, notifier: Any,
-               call_soon: Callable[[Callable[[], None]], None]) -> tuple[HealthMonitor, Watchdog, Fusion]:
-    """The event loop's parts, built before any device (on the board's clock until :func:`build` sets the
-    platform's): the health monitor (error counts from ``parts``), the watchdog (the I2C worker's passes
-    as its proof of life) and the fusion step, learning its noise at alignment with ``noise = "auto"``."""
-    health = HealthMonitor(HealthTimeouts.from_config(cfg.service, cfg.devices), parts.error_count)
-    watchdog = Watchdog(notifier, time.monotonic, parts.worker_progress)
-    fusion = Fusion(cfg.nav, RealClock(), health=health, watchdog=watchdog, component=None, recorder=None,
-                    out_period_s=1.0 / fastest_rate_hz(cfg.mavlink), at_instants=False, call_soon=call_soon)
-    if cfg.service.noise == "auto":
-        fusion.noise = AlignmentNoise(cfg.nav)
-    return health, watchdog, fusion
+def health_monitor(cfg: HilnavConfig, parts: Parts) -> HealthMonitor:
+    """The sensors' freshness on the platform's timing (a fast simulation's host jitter, the rate its GPS
+    promises), with the error counts of every source in ``parts``."""
+    platform = parts.platform
+    assert platform is not None
+    timeouts = HealthTimeouts.from_config(cfg.service, cfg.devices, speed=platform.speed,
+                                          source_gps_rate_hz=platform.gps_rate_hz)
+    return HealthMonitor(timeouts, parts.error_count)
 
 
-def build(parts: Parts, cfg: HilnavConfig, fusion: Fusion, health: HealthMonitor, watchdog: Watchdog, *,
-          hil_in: str | None = None, hil_out: str | None = None) -> None:
-    """Open everything ``cfg`` asks for on ``parts.platform`` into ``parts``; raises StartupError naming
-    the device or link that failed. With ``hil_in`` the sensors come from HIL messages on that link
-    (no I2C, no serial GPS)."""
+def build(parts: Parts, cfg: HilnavConfig, slot: EstimatorSlot, runtime: Runtime, notifier: Any, *,
+          monotonic: Callable[[], float], on_aligned: Callable[[Estimator], None] | None = None,
+          hil_in: str | None = None, hil_out: str | None = None) -> tuple[HealthMonitor, Watchdog, Fusion]:
+    """Open everything ``cfg`` asks for on ``parts.platform`` into ``parts``, then the fusion step with its
+    sinks; raises StartupError naming the device or link that failed. With ``hil_in`` the sensors come
+    from HIL messages on that link (no I2C, no serial GPS). ``monotonic``: the watchdog's clock (the
+    host's; a virtual run's own)."""
+    health = health_monitor(cfg, parts)
+    open_devices(parts, cfg, slot, health, hil_in=hil_in, hil_out=hil_out)
+    watchdog = Watchdog(notifier, monotonic, parts.progress)
+    return health, watchdog, build_fusion(parts, cfg, slot, runtime, health, watchdog, on_aligned=on_aligned)
+
+
+def open_devices(parts: Parts, cfg: HilnavConfig, slot: EstimatorSlot, health: HealthMonitor, *,
+                 hil_in: str | None = None, hil_out: str | None = None) -> None:
+    """The sources, the MAVLink component (its parameters are ``slot``'s), HIL-out and the recorder."""
     platform = parts.platform
     assert platform is not None
     clk = platform.clock
-    fusion.clock = clk
-    fusion.at_instants = platform.fast
-    speed = getattr(clk, "speed", 1.0)  # a virtual clock (tests) has no host to wait for
-    health.timeouts = HealthTimeouts.from_config(cfg.service, cfg.devices, speed=speed,
-                                                 source_gps_rate_hz=platform.gps_rate_hz)
     if hil_in is not None:
         # the component first: the HIL link shares its identity and signing state
-        comp = _open_component(parts, cfg, fusion)
-        parts.hil = HilInput(hil_in, comp.mav_factory(len(cfg.mavlink.outputs)), clk, pressure_altitude_m,
-                             lambda: restart(fusion))
+        comp = _open_component(parts, cfg, slot)
+        parts.hil = HilInput(hil_in, comp.mav_factory(len(cfg.mavlink.outputs)), clk, pressure_altitude_m)
         _open_source(parts.hil, health)
-        watchdog.progress = parts.hil.progress
         return
     devices = platform.devices(cfg.devices)
     parts.i2c = I2cSource(cfg, platform.open_bus, bus_name=platform.bus_name, clock=clk, **platform.worker_hooks())
     parts.gps_source = GpsSource(lambda: make_gps(devices, clock=clk.now, sleep=clk.sleep))
     for src in (parts.i2c, parts.gps_source):
         _open_source(src, health)
-    comp = _open_component(parts, cfg, fusion)
+    comp = _open_component(parts, cfg, slot)
     i2c_stats = parts.i2c.stats
     # a sensor error after the last valid ODOMETRY: the stream fails at once when no solution follows
     comp.schedule.sensor_errors = lambda: i2c_stats.i2c_errors
@@ -151,27 +166,41 @@ def build(parts: Parts, cfg: HilnavConfig, fusion: Fusion, health: HealthMonitor
         # a link id after the outputs': one signing state, a stream of its own at the receiver
         parts.hil_out = HilOut(hil_out, comp.mav_factory(len(cfg.mavlink.outputs)), parts.hil_out_counters)
         parts.hil_out.open(clk.now())
-        fusion.hil_out = parts.hil_out
     if cfg.record.dir:
         r = cfg.record
         rec = Recorder(r.dir, max_file_bytes=int(r.max_file_mb * 1e6), flush_interval_s=r.flush_interval_s,
                        fsync_interval_s=r.fsync_interval_s)
         parts.recorder = RecorderSink(rec.write, rec.close, interval_s=min(r.flush_interval_s, 1.0))
-        fusion.recorder = parts.recorder
-        fusion.sinks["recorder"] = parts.recorder
 
 
-def _open_source(src: Any, health: HealthMonitor) -> None:
+def build_fusion(parts: Parts, cfg: HilnavConfig, slot: EstimatorSlot, runtime: Runtime, health: HealthMonitor,
+                 watchdog: Watchdog, *, on_aligned: Callable[[Estimator], None] | None = None) -> Fusion:
+    """The fusion step on the platform's clock, feeding the sinks of ``parts``: the output grid the MAVLink
+    component's (it follows rate changes) or, without one, the configured fastest rate's; learning its
+    noise at alignment with ``noise = "auto"``."""
+    platform = parts.platform
+    assert platform is not None
+    mav = parts.mavlink
+    fixed_period_s = 1.0 / fastest_rate_hz(cfg.mavlink)
+    policy = FusionPolicy(out_period_s=mav.output_period_s if mav is not None else lambda: fixed_period_s,
+                          at_instants=platform.fast)
+    noise = AlignmentNoise(cfg.nav) if cfg.service.noise == "auto" else None
+    return Fusion(slot, platform.clock, parts.sinks(), policy, health=health, watchdog=watchdog, runtime=runtime,
+                  noise=noise, on_aligned=on_aligned)
+
+
+def _open_source(src: Source, health: HealthMonitor) -> None:
     src.open()  # StartupError naming the device
     for name in src.sensors:
         health.sensors[name].present = True
 
 
-def _open_component(parts: Parts, cfg: HilnavConfig, fusion: Fusion) -> MavlinkComponent:
-    comp = parts.component = MavlinkComponent(cfg.mavlink, fusion_params(fusion), fusion.clock.now)
+def _open_component(parts: Parts, cfg: HilnavConfig, slot: EstimatorSlot) -> MavlinkComponent:
+    assert parts.platform is not None
+    comp = parts.component = MavlinkComponent(cfg.mavlink, fusion_params(slot), parts.platform.clock.now)
     comp.open()
-    fusion.component = comp
+    parts.mavlink = MavlinkSink(comp)
     return comp
 
 
-__all__ = ["Parts", "build", "build_core", "fastest_rate_hz"]
+__all__ = ["Parts", "build", "build_fusion", "fastest_rate_hz", "health_monitor", "open_devices"]

@@ -4,7 +4,7 @@
 Decoding and the link are :mod:`hilnav.telemetry.hil` (pure, and checked like every link: signing, bounded
 reads). This adapter runs it on the event loop: a reader on the link's socket pushes what it decoded to
 the fusion step, in arrival order (a simulator sends in time order); a HIL_SENSOR with the reset bit
-splits the batch and restarts the estimator (``on_reset``) before the samples after it are fused.
+splits the batch and restarts the fusion step (``inlet.restart``) before the samples after it are fused.
 """
 
 from __future__ import annotations
@@ -14,7 +14,8 @@ from collections.abc import Callable
 from typing import Any
 
 from hilnav.service.devices import StartupError
-from hilnav.service.sources import Inlet, Scheduler, rewatch
+from hilnav.service.protocols import Clock
+from hilnav.service.sources import Inlet, Sample, Scheduler, rewatch
 from hilnav.telemetry.hil import HilReset, HilSource
 
 log = logging.getLogger("hilnav")
@@ -29,11 +30,10 @@ class HilInput:
     name = "hil"
     sensors = ("imu", "baro", "gps")
 
-    def __init__(self, url: str, mav_factory: Callable[[Any], Any], clock: Any,
-                 pressure_altitude_m: Callable[[float], float], on_reset: Callable[[], None]) -> None:
+    def __init__(self, url: str, mav_factory: Callable[[Any], Any], clock: Clock,
+                 pressure_altitude_m: Callable[[float], float]) -> None:
         self.url = url
         self.clock = clock
-        self.on_reset = on_reset
         self.hil_counters: dict[str, int] = {}
         self.source = HilSource(url, mav_factory, self.hil_counters, pressure_altitude_m)
         self._sched: Scheduler | None = None
@@ -56,14 +56,14 @@ class HilInput:
 
     def _on_readable(self) -> None:
         assert self._inlet is not None
-        batch: list[Any] = []
+        batch: list[Sample] = []
         for s in self.source.read(self.clock.now()):
             if isinstance(s, HilReset):
                 if batch:
                     self._inlet.push(batch)
                 batch = []
                 log.info("HIL reset at t = %.3f s: the estimator restarts (aligning again)", s.t_s)
-                self.on_reset()
+                self._inlet.restart()
                 continue
             batch.append(s)
         if batch:

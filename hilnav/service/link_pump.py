@@ -14,6 +14,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from hilnav.service.protocols import Clock
+from hilnav.service.sinks import MavlinkSink
 from hilnav.service.sources import Scheduler
 
 #: the longest the pump sleeps when nothing is due (a reopened link is looked at within this)
@@ -24,15 +26,15 @@ FUSION_TICKING_S = 0.2
 
 
 class LinkPump:
-    """``component`` is a :class:`~hilnav.telemetry.component.MavlinkComponent`; ``gps()`` the serial
-    receiver or None (its UTC time lifts the signing timestamp: the board has no RTC); ``fusion`` the
-    :class:`~hilnav.service.fusion.Fusion` whose ticks it leaves the due streams to."""
+    """``sink`` is the fusion step's :class:`~hilnav.service.sinks.MavlinkSink` (its component, and when a
+    solution last ticked it: the due streams are left to those ticks); ``gps()`` the serial receiver or
+    None (its UTC time lifts the signing timestamp: the board has no RTC)."""
 
-    def __init__(self, component: Any, clock: Any, gps: Callable[[], Any], fusion: Any = None) -> None:
-        self.component = component
+    def __init__(self, sink: MavlinkSink, clock: Clock, gps: Callable[[], Any]) -> None:
+        self.sink = sink
+        self.component = sink.component
         self.clock = clock
         self.gps = gps
-        self.fusion = fusion  # its component_ticked_s: when the fusion step last ticked the component
         self.fds: set[int] = set()
         self._sched: Scheduler | None = None
         self._wake: Callable[[], None] = lambda: None
@@ -57,7 +59,7 @@ class LinkPump:
         for fd in fds - self.fds:
             sched.watch(fd, self.on_readable)
         self.fds = fds
-        if self.fusion is not None and now - self.fusion.component_ticked_s < FUSION_TICKING_S:
+        if now - self.sink.ticked_s < FUSION_TICKING_S:
             # solutions are flowing: their ticks send the time-paced streams and queued PARAM_VALUEs;
             # this one wakes for a link to reopen (they do not), at a health report (wake()), when
             # an autopilot's ODOMETRY turns stale (the solutions stopped: it goes out failed at once),

@@ -5,16 +5,15 @@ echoes what is really held."""
 
 from __future__ import annotations
 
-from typing import Any
-
+from hilnav.service.fusion import EstimatorSlot
 from hilnav.telemetry.params import NAV_MODES as MODES
 from hilnav.telemetry.params import Param, nav_params
 
 
-def fusion_params(fusion: Any) -> list[Param]:
+def fusion_params(slot: EstimatorSlot) -> list[Param]:
     """The table for the fusion step's estimator (whichever one runs: a new one after a fault too);
-    a PARAM_SET goes through ``fusion.reconfigure``."""
-    return nav_params(lambda: fusion.estimator.cfg, fusion.reconfigure)
+    a PARAM_SET goes through ``slot.reconfigure``."""
+    return nav_params(lambda: slot.estimator.cfg, slot.reconfigure)
 
 
 __all__ = ["MODES", "fusion_params", "nav_params"]

@@ -19,8 +19,9 @@ from typing import Any
 from hilnav.config import HilnavConfig
 from hilnav.nav import Estimator
 from hilnav.service.builder import Parts
-from hilnav.service.fusion import LATENCY_SETTLE_S, Fusion
+from hilnav.service.fusion import LATENCY_SETTLE_S, Fusion, status_line
 from hilnav.service.health import HealthMonitor, Watchdog
+from hilnav.service.protocols import Runtime
 
 log = logging.getLogger("hilnav")
 
@@ -30,15 +31,14 @@ STATUS_PERIOD_S = 10.0
 
 @dataclass
 class Report:
-    """See the module docstring; ``runtime`` is set when the parts attach (its barrier counts faults)."""
+    """See the module docstring; ``runtime``'s barrier counts the faults of every callback."""
 
     cfg: HilnavConfig
     fusion: Fusion
     parts: Parts
     health: HealthMonitor
     watchdog: Watchdog
-    notifier: Any
-    runtime: Any = None
+    runtime: Runtime
     #: after each health report: the link pump's wake(), so that a change of state goes out in the same
     #: wake-up of the loop, not at the pump's next tick (which defers to the fusion step's)
     after_health: Callable[[], None] | None = None
@@ -46,7 +46,8 @@ class Report:
 
     def log_start(self, sim: bool, hil_in: str | None, config_source: str) -> None:
         mav, comp = self.cfg.mavlink, self.parts.component
-        sensors = (f"{self.fusion.clock.speed:g}× real time" if sim else
+        speed = self.parts.platform.speed if self.parts.platform is not None else 1.0
+        sensors = (f"{speed:g}× real time" if sim else
                    f"sensors from HIL messages on {hil_in}" if hil_in else "real sensors")
         log.info("hilnav %s: %s; MAVLink %s (sysid %d, compid %d, %s); config %s",
                  "simulation" if sim else "service", sensors,
@@ -61,20 +62,9 @@ class Report:
         if self.after_health is not None:
             self.after_health()
         if (now := self.fusion.clock.now()) >= self._next_status_s:
-            log.info("%s", self.fusion.status_line())
+            f = self.fusion
+            log.info("%s", status_line(f.estimator, f.last_health, f.gate.state.value))
             self._next_status_s = now + STATUS_PERIOD_S
-
-    def on_aligned(self, e: Estimator) -> None:
-        c = e.cfg
-        how = {"static": f"static alignment, {c.align_s:g} s still: tilt and gyro bias from the means",
-               "forced": f"no still {c.align_s:g} s in {c.align_timeout_s:g} s: tilt from the mean specific force, "
-                         "no gyro bias",
-               "in flight": f"in-flight alignment, the vehicle not still: tilt from {c.inflight_align_s:g} s of "
-                            f"specific force, 1σ ≥ {c.inflight_alt_sigma_m:g} m to start, no gyro bias",
-               "reinitialised": "re-initialised from the aiding"}.get(e.aligned_by, e.aligned_by)
-        log.info("aligned (%s): navigating in %s mode (baro datum %+.2f m%s); GPS %s", how, c.mode, e.datum_m,
-                 "" if e.datum_known else ", to be learnt at the first fix", "valid" if e.gps_valid else "invalid")
-        self.notifier.notify("READY=1", f"STATUS=navigating ({e.cfg.mode})")
 
     def counters(self) -> dict[str, Any]:
         """Everything counted, by source (logged at exit, and by ``hilnav soak``)."""
@@ -93,8 +83,7 @@ class Report:
             out["recorder"] = p.recorder.counters()
         if p.platform is not None and (plat := p.platform.counters()):
             out["platform"] = plat  # --sim-truth: the external truth's messages, refusals, losses
-        if self.runtime is not None:
-            out["barrier_faults"] = dict(self.runtime.barrier.faults)
+        out["barrier_faults"] = self.runtime.fault_counts()
         out["sensors_lost_events"] = self.health.lost_events()
         return out
 
@@ -112,10 +101,24 @@ class Report:
         log.info("counters: %s", self.counters())
 
 
+def announce_aligned(notifier: Any, e: Estimator) -> None:
+    """The log line that says how navigation started, and READY=1 to systemd (the fusion step's on_aligned)."""
+    c = e.cfg
+    how = {"static": f"static alignment, {c.align_s:g} s still: tilt and gyro bias from the means",
+           "forced": f"no still {c.align_s:g} s in {c.align_timeout_s:g} s: tilt from the mean specific force, "
+                     "no gyro bias",
+           "in flight": f"in-flight alignment, the vehicle not still: tilt from {c.inflight_align_s:g} s of "
+                        f"specific force, 1σ ≥ {c.inflight_alt_sigma_m:g} m to start, no gyro bias",
+           "reinitialised": "re-initialised from the aiding"}.get(e.aligned_by, e.aligned_by)
+    log.info("aligned (%s): navigating in %s mode (baro datum %+.2f m%s); GPS %s", how, c.mode, e.datum_m,
+             "" if e.datum_known else ", to be learnt at the first fix", "valid" if e.gps_valid else "invalid")
+    notifier.notify("READY=1", f"STATUS=navigating ({e.cfg.mode})")
+
+
 def setup_logging(level: str = "info") -> None:
     """Log lines to stderr; under systemd (JOURNAL_STREAM set) without our own timestamp (the journal adds one)."""
     fmt = "%(levelname)s %(message)s" if os.environ.get("JOURNAL_STREAM") else "%(asctime)s %(levelname)s %(message)s"
     logging.basicConfig(level=getattr(logging, level.upper()), format=fmt, stream=sys.stderr, force=True)
 
 
-__all__ = ["STATUS_PERIOD_S", "Report", "setup_logging"]
+__all__ = ["STATUS_PERIOD_S", "Report", "announce_aligned", "setup_logging"]

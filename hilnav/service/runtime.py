@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import concurrent.futures
 import contextlib
 import gc
 import logging
@@ -24,9 +25,12 @@ import signal
 import sys
 import threading
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeVar
 
+from hilnav.service.protocols import Clock, SteppedClock
 from hilnav.service.sources import worth_logging
+
+T = TypeVar("T")
 
 log = logging.getLogger("hilnav")
 
@@ -55,14 +59,27 @@ class Barrier:
         def guarded(*args: Any) -> Any:
             try:
                 return fn(*args)
-            except Exception:
-                self.faults[name] += 1
-                n = self.faults[name]
-                if worth_logging(n):
-                    log.exception("%s failed (%d times so far); the service goes on", name, n)
+            except Exception as exc:
+                self.fault(name, exc)
                 return default
 
         return guarded
+
+    def fault(self, name: str, exc: BaseException) -> None:
+        """Count ``exc`` of ``name``, and log it now and then."""
+        self.faults[name] += 1
+        n = self.faults[name]
+        if worth_logging(n):
+            log.error("%s failed (%d times so far); the service goes on", name, n, exc_info=exc)
+
+    def job(self, name: str, job: Callable[[], T], done: Callable[[T], None]) -> None:
+        """``job`` then ``done(result)``, here and now, behind the barrier (the virtual runtime's run_job)."""
+        try:
+            result = job()
+        except Exception as exc:
+            self.fault(name, exc)
+            return
+        self.wrap(name, done)(result)
 
 
 class _Worker:
@@ -78,10 +95,12 @@ class _Worker:
 class AsyncRuntime:
     """Workers are threads, readers ``loop.add_reader``, periodic callbacks asyncio tasks."""
 
-    def __init__(self, clock: Any) -> None:
+    def __init__(self, clock: Clock, speed: float = 1.0) -> None:
         self.clock = clock
+        self.speed = speed  # the clock's service seconds per real second (a scaled simulation's > 1)
         self.barrier = Barrier()
         self.loop: asyncio.AbstractEventLoop | None = None
+        self._executor: concurrent.futures.ThreadPoolExecutor | None = None
         self._stop = threading.Event()
         self._stopped = asyncio.Event()
         self._workers: list[_Worker] = []
@@ -123,6 +142,27 @@ class AsyncRuntime:
         assert self.loop is not None
         with contextlib.suppress(RuntimeError):  # a loop that is closing takes nothing more
             self.loop.call_soon_threadsafe(self.barrier.wrap(getattr(fn, "__qualname__", "callback"), fn))
+
+    def run_job(self, name: str, job: Callable[[], T], done: Callable[[T], None]) -> None:
+        """``job`` on the runtime's executor thread (one: jobs run in order), ``done`` on the loop after it."""
+        assert self.loop is not None
+        if self._executor is None:
+            self._executor = concurrent.futures.ThreadPoolExecutor(
+                max_workers=1, thread_name_prefix="hilnav-job", initializer=name_os_thread, initargs=("hilnav-job",))
+        fut = self.loop.run_in_executor(self._executor, job)
+
+        def finished(f: asyncio.Future[T]) -> None:  # on the loop
+            if f.cancelled():
+                return
+            if (exc := f.exception()) is not None:
+                self.barrier.fault(name, exc)
+                return
+            self.barrier.wrap(name, done)(f.result())
+
+        fut.add_done_callback(finished)
+
+    def fault_counts(self) -> dict[str, int]:
+        return dict(self.barrier.faults)
 
     def stop(self) -> None:
         self._stopped.set()
@@ -179,6 +219,9 @@ class AsyncRuntime:
                     log.error("worker %s did not stop within 2 s", w.name)
         for fd, cb in list(self._readers.items()):
             self.unwatch(fd, cb)
+        if self._executor is not None:  # a job still running is waited for (its result dropped): no thread outlives
+            self._executor.shutdown(wait=True, cancel_futures=True)
+            self._executor = None
         self.restore()
 
     def restore(self) -> None:
@@ -193,7 +236,7 @@ class AsyncRuntime:
     def _work(self, w: _Worker) -> None:
         name_os_thread(w.name)
         step = self.barrier.wrap(f"worker {w.name}", w.step, 0.01)
-        speed = self.clock.speed
+        speed = self.speed
         try:
             while not self._stop.is_set():
                 wait_s = step()
@@ -206,12 +249,12 @@ class AsyncRuntime:
     async def _timer(self, name: str, period_s: float, fn: Callable[[], None]) -> None:
         while True:
             fn()
-            await asyncio.sleep(period_s / self.clock.speed)
+            await asyncio.sleep(period_s / self.speed)
 
     async def _sched(self, name: str, fn: Callable[[], float], ev: asyncio.Event) -> None:
         loop = asyncio.get_running_loop()
         while True:
-            delay_s = max(fn(), 0.001) / self.clock.speed
+            delay_s = max(fn(), 0.001) / self.speed
             ev.clear()
             timer = loop.call_later(delay_s, ev.set)
             try:
@@ -223,7 +266,7 @@ class AsyncRuntime:
         t_end = self.clock.now() + duration_s
         while (left_s := t_end - self.clock.now()) > 0.0:
             # a scaled clock may pause through host stalls: sleep for what is left, then look again
-            await asyncio.sleep(max(0.001, left_s / self.clock.speed))
+            await asyncio.sleep(max(0.001, left_s / self.speed))
         log.info("--duration %g s reached", duration_s)
         self.stop()
 
@@ -234,7 +277,7 @@ class VirtualRuntime:
     loop, the readers whose descriptor is readable, the periodic callbacks that are due and the
     scheduled ones that are due (or woken), as :class:`AsyncRuntime` would."""
 
-    def __init__(self, clock: Any, period_s: float) -> None:
+    def __init__(self, clock: SteppedClock, period_s: float) -> None:
         self.clock = clock
         self.period_s = period_s
         self.barrier = Barrier()
@@ -273,6 +316,13 @@ class VirtualRuntime:
 
     def call_soon_threadsafe(self, fn: Callable[[], None]) -> None:
         self._soon.append(fn)
+
+    def run_job(self, name: str, job: Callable[[], T], done: Callable[[T], None]) -> None:
+        """Inline: the job and ``done`` now, on this one thread, so that a virtual run stays deterministic."""
+        self.barrier.job(name, job, done)
+
+    def fault_counts(self) -> dict[str, int]:
+        return dict(self.barrier.faults)
 
     def advance(self, duration_s: float) -> None:
         t_end = self.clock.now() + duration_s

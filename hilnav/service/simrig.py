@@ -72,7 +72,9 @@ class SimRig:
                  truth_link: Any = None) -> None:
         s = cfg.sim
         self.cfg = cfg
+        self.speed = 1.0  # a virtual clock (tests) has no host to wait for
         if clock is None:
+            self.speed = s.speed
             # a host stall longer than 30 ms, or than 0.1 s of simulated time, pauses the simulated world
             # (sim.clock.ScaledClock); at real time the FIFO (365 ms) rides such stalls out by itself,
             # and so does any hold-up of the I2C worker alone beyond SIM_MAX_LEAD_S (checkpoint)

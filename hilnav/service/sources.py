@@ -8,7 +8,7 @@ A source of :class:`~hilnav.samples.ImuSample`, :class:`~hilnav.samples.BaroSamp
 serial receiver, an event-loop reader); a HIL source (sensors from HIL_SENSOR / HIL_GPS messages) is
 one more: it hands what it decodes to ``inlet.push`` on the event loop, and names the sensors it
 stands in for in ``sensors`` so that the health report covers them. The devices come from a
-:class:`Platform`: the board, or the simulators of ``--sim``.
+:class:`~hilnav.service.protocols.Platform`: the board, or the simulators of ``--sim``.
 
 Threading contract: ``inlet.offer`` may be called from a source's own worker (any thread) and only
 queues; ``inlet.push`` must be called on the event loop (the fusion step runs inside it). Samples of
@@ -18,9 +18,8 @@ one sensor must arrive in time order.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol
+from typing import Protocol
 
-from hilnav.config import DevicesConfig
 from hilnav.samples import BaroSample, GpsFix, ImuSample
 
 Sample = ImuSample | BaroSample | GpsFix
@@ -39,6 +38,9 @@ class Inlet(Protocol):
     def next_output_s(self, after_s: float) -> float:
         """The first output instant after the sample time ``after_s``: a worker times its passes so that
         one reads the sample of each instant as soon as it is there."""
+
+    def restart(self) -> None:
+        """On the event loop: the sensors' world restarted (a HIL reset); what follows starts from scratch."""
 
 
 class Scheduler(Protocol):
@@ -64,9 +66,12 @@ class Scheduler(Protocol):
 class Source(Protocol):
     """A source of samples for the service."""
 
-    name: str
-    #: which of "imu", "baro", "gps" it delivers
-    sensors: tuple[str, ...]
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def sensors(self) -> tuple[str, ...]:
+        """Which of "imu", "baro", "gps" it delivers."""
 
     def open(self) -> None:
         """Bring the devices up; raises :class:`hilnav.service.devices.StartupError` naming what and where."""
@@ -82,45 +87,6 @@ class Source(Protocol):
 
     def close(self) -> None:
         """Release the devices (after the scheduler stopped the workers)."""
-
-
-class Platform(Protocol):
-    """Where the sources' devices are: the board (:class:`hilnav.service.board.Board`) or the simulators
-    (:class:`hilnav.service.simrig.SimRig`). The builder takes the same sources from either."""
-
-    #: the service clock (``now()``, ``sleep(dt)``, ``speed``)
-    clock: Any
-    bus_name: str
-    #: the fix rate the GPS source promises when ``devices.gps_rate_hz`` leaves the receiver alone
-    gps_rate_hz: float
-    #: solutions taken at the output instants themselves (a fast simulation reads long bursts)
-    fast: bool
-    #: the truth the simulators follow (None on a board)
-    world: Any
-
-    def open_bus(self) -> Any:
-        """A new handle on the I2C bus (called again for every bus reopen)."""
-
-    def devices(self, d: DevicesConfig) -> DevicesConfig:
-        """The devices config the GPS receiver is opened with."""
-
-    def worker_hooks(self) -> dict[str, Callable[[], None]]:
-        """Keyword hooks for :class:`hilnav.service.i2c_worker.I2cSource` (before_pass, idle, woke, on_exit)."""
-
-    def injected(self) -> dict[str, int]:
-        """Faults injected so far (empty on a board)."""
-
-    def attach(self, rt: Any) -> None:
-        """The runtime the service runs on, once it runs (the simulated receiver writes from its loop)."""
-
-    def component_opened(self, component: Any) -> None:
-        """The MAVLink component is open (``--sim-truth`` on one of its links reads through it)."""
-
-    def counters(self) -> dict[str, int]:
-        """The platform's own counts for the report (``--sim-truth``'s; empty on a board)."""
-
-    def close(self) -> None:
-        """Release what the platform holds (after the sources closed)."""
 
 
 def rewatch(sched: Scheduler, old_fd: int | None, new_fd: int | None, on_readable: Callable[[], None]) -> int | None:
@@ -140,4 +106,4 @@ def worth_logging(n: int) -> bool:
     return n in (1, 10, 100, 1000) or (n > 0 and n % 10000 == 0)
 
 
-__all__ = ["Inlet", "Platform", "Sample", "Scheduler", "Source", "rewatch", "worth_logging"]
+__all__ = ["Inlet", "Sample", "Scheduler", "Source", "rewatch", "worth_logging"]

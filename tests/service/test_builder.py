@@ -6,8 +6,11 @@ import pytest
 
 from hilnav import config as hconfig
 from hilnav.service.board import Board
-from hilnav.service.builder import Parts, build, build_core
+from hilnav.service.builder import Parts, build
 from hilnav.service.devices import StartupError
+from hilnav.service.fusion import EstimatorSlot
+from hilnav.service.runtime import VirtualRuntime
+from sim.clock import VirtualClock
 from tests.service.fakes import FakeSource
 
 
@@ -27,8 +30,8 @@ def test_parts_close_everything_even_when_one_fails(caplog: pytest.LogCaptureFix
 def test_a_board_without_its_bus_fails_naming_it_and_leaves_nothing_open() -> None:
     cfg = hconfig.from_dict({"devices": {"i2c_bus": 250}}, "test")
     parts = Parts(platform=Board(cfg))  # the board's constructor does no I/O
-    health, watchdog, fusion = build_core(cfg, parts, None, lambda fn: None)
+    clock = VirtualClock()
     with pytest.raises(StartupError, match="/dev/i2c-250"):
-        build(parts, cfg, fusion, health, watchdog)
+        build(parts, cfg, EstimatorSlot(cfg.nav), VirtualRuntime(clock, 0.01), None, monotonic=clock.now)
     assert parts.component is None  # the devices first: no link was opened for a service that cannot run
     parts.close()

@@ -10,6 +10,7 @@ import pytest
 
 from hilnav.service.link_pump import MAX_SLEEP_S, LinkPump
 from hilnav.service.runtime import VirtualRuntime
+from hilnav.service.sinks import MavlinkSink
 from sim.clock import VirtualClock
 
 PERIOD_S = 0.01
@@ -72,7 +73,7 @@ def pump_rig() -> Iterator[tuple[socket.socket, socket.socket, VirtualClock, Vir
 def test_the_link_pump_ticks_when_due_watches_the_links_and_polls_what_arrives(pump_rig: Any) -> None:
     a, b, clock, rt, comp = pump_rig
     gps: list[Any] = [None]
-    pump = LinkPump(comp, clock, lambda: gps[0])
+    pump = LinkPump(MavlinkSink(comp), clock, lambda: gps[0])  # type: ignore[arg-type]
     pump.attach(rt)
     rt.advance(PERIOD_S)
     assert len(comp.ticks) == 1 and not comp.unix_s  # no receiver: the signing time is left alone
@@ -99,12 +100,12 @@ def test_the_link_pump_leaves_due_streams_to_the_fusion_steps_ticks_while_they_c
     _, _, clock, rt, comp = pump_rig
     comp.due_in_s = 0.1
     comp.next_reopen_s = lambda: clock.now() + 0.3  # type: ignore[attr-defined]
-    fusion = type("FakeFusion", (), {"component_ticked_s": -float("inf")})()
-    pump = LinkPump(comp, clock, lambda: None, fusion)
+    sink = MavlinkSink(comp)  # type: ignore[arg-type]
+    pump = LinkPump(sink, clock, lambda: None)
     pump.attach(rt)
     rt.advance(PERIOD_S)
     assert pump.tick() == pytest.approx(0.1)  # nobody else ticks: its own schedule
-    fusion.component_ticked_s = clock.now()
+    sink.ticked_s = clock.now()  # a solution ticked the component
     assert pump.tick() == pytest.approx(0.3)  # solutions flowing: only a link to reopen wakes it
     comp.next_reopen_s = lambda: float("inf")  # type: ignore[attr-defined]
     assert pump.tick() == MAX_SLEEP_S  # ... or the backstop

@@ -19,7 +19,8 @@ def test_the_report_gathers_every_counter_by_source(caplog: pytest.LogCaptureFix
     assert c["service"]["i2c_loops"] == 7 and "i2c" not in c and c["mpu6050"] == {"samples": 3}
     assert c["service"]["estimator_faults"] == 0 and "estimator_backoffs" in c["service"]
     assert c["gate_entered"]["aligning"] == 0 and set(c["sensors_lost_events"]) == {"imu", "baro", "gps"}
-    assert "mavlink" not in c and "recorder" not in c and "barrier_faults" not in c  # what is not there
+    assert "mavlink" not in c and "recorder" not in c and "platform" not in c  # what is not there
+    assert c["barrier_faults"] == {}  # the runtime's: nothing failed
     report.fusion.stats.latency_ms.extend([1.0, 2.0, 3.0])
     caplog.set_level(logging.INFO, "hilnav")
     report.log_summary()

@@ -1,9 +1,10 @@
-"""The runtimes (asyncio and virtual): what they watch and stop watching."""
+"""The runtimes (asyncio and virtual): what they watch and stop watching, and the jobs they run off the loop."""
 
 from __future__ import annotations
 
 import asyncio
 import socket
+import threading
 
 from hilnav.service.runtime import AsyncRuntime, VirtualRuntime
 from sim.clock import VirtualClock
@@ -44,3 +45,43 @@ def test_both_runtimes_stop_watching_a_bound_method() -> None:
     finally:
         a.close()
         b.close()
+
+
+def test_a_job_runs_off_the_loop_and_its_result_is_taken_on_the_loop() -> None:
+    """AsyncRuntime: the job on the executor's thread, ``done`` on the loop's; a job that raises is counted
+    by the barrier and ``done`` is not called. VirtualRuntime: both inline, at once (deterministic)."""
+    ran_on: dict[str, int] = {}
+
+    def job() -> int:
+        ran_on["job"] = threading.get_ident()
+        return 42
+
+    def boom() -> int:
+        raise ValueError("singular matrix")
+
+    async def on_asyncio() -> list[int]:
+        art = AsyncRuntime(VirtualClock())
+        art.bind()
+        got: list[int] = []
+        finished = asyncio.Event()
+
+        def done(result: int) -> None:
+            ran_on["done"] = threading.get_ident()
+            got.append(result)
+            finished.set()
+
+        art.run_job("noise learning", boom, got.append)
+        art.run_job("noise learning", job, done)  # one executor thread: after boom
+        await asyncio.wait_for(finished.wait(), 5.0)
+        assert art.fault_counts() == {"noise learning": 1}
+        await art.shutdown()
+        return got
+
+    assert asyncio.run(on_asyncio()) == [42]
+    assert ran_on["job"] != threading.get_ident() and ran_on["done"] == threading.get_ident()
+    vrt = VirtualRuntime(VirtualClock(), PERIOD_S)
+    got: list[int] = []
+    vrt.run_job("noise learning", job, got.append)
+    assert got == [42] and ran_on["job"] == threading.get_ident()  # inline, before run_job returned
+    vrt.run_job("noise learning", boom, got.append)
+    assert got == [42] and vrt.fault_counts() == {"noise learning": 1}
