@@ -2,15 +2,14 @@
 :class:`hilnav.service.simrig.SimRig` stands in for with ``--sim``.
 
 Why a module of its own: the builder (:mod:`hilnav.service.builder`) takes its clock, bus opener,
-receiver config and worker hooks from a platform, so that it has no ``if sim``; the board's half is
-this — the monotonic clock, ``/dev/i2c-N`` through :mod:`drivers.bus`, the config's serial port as it
-is, no hooks — and nothing here does I/O until the builder opens the bus.
+receiver config from a platform, so that it has no ``if sim``; the board's half is this — the
+monotonic clock, ``/dev/i2c-N`` through :mod:`drivers.bus`, the config's serial port as it is — and
+nothing here does I/O until the builder opens the bus.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from typing import Any
 
 from drivers.bus import bus_path, open_bus
@@ -52,10 +51,6 @@ class Board:
     @staticmethod
     def devices(d: DevicesConfig) -> DevicesConfig:
         return d
-
-    @staticmethod
-    def worker_hooks() -> dict[str, Callable[[], None]]:
-        return {}
 
     @staticmethod
     def injected() -> dict[str, int]:

@@ -153,7 +153,7 @@ def open_devices(parts: Parts, cfg: HilnavConfig, slot: EstimatorSlot, health: H
         _open_source(parts.hil, health)
         return
     devices = platform.devices(cfg.devices)
-    parts.i2c = I2cSource(cfg, platform.open_bus, bus_name=platform.bus_name, clock=clk, **platform.worker_hooks())
+    parts.i2c = I2cSource(cfg, platform.open_bus, bus_name=platform.bus_name, clock=clk)
     parts.gps_source = GpsSource(lambda: make_gps(devices, clock=clk.now, sleep=clk.sleep))
     for src in (parts.i2c, parts.gps_source):
         _open_source(src, health)

@@ -21,7 +21,6 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 from drivers.i2c import DeviceError, SMBusLike
 from drivers.mpu6050 import MPU6050
@@ -30,6 +29,7 @@ from hilnav.atmosphere import G0_MPS2
 from hilnav.config import HilnavConfig
 from hilnav.samples import BaroSample, ImuSample
 from hilnav.service.devices import BusSupervisor, ChipSupervisor, StartupError, make_baro, make_imu
+from hilnav.service.protocols import Clock
 from hilnav.service.sources import Inlet, Scheduler, worth_logging
 
 log = logging.getLogger("hilnav")
@@ -62,23 +62,11 @@ class I2cSource:
     name = "i2c"
     sensors = ("imu", "baro")
 
-    def __init__(self, cfg: HilnavConfig, opener: Callable[[], SMBusLike], *, bus_name: str, clock: Any,
-                 before_pass: Callable[[], None] | None = None, idle: Callable[[], None] | None = None,
-                 woke: Callable[[], None] | None = None, on_exit: Callable[[], None] | None = None) -> None:
+    def __init__(self, cfg: HilnavConfig, opener: Callable[[], SMBusLike], *, bus_name: str, clock: Clock) -> None:
         self.cfg = cfg
         self.clock = clock
         self.bus = BusSupervisor(opener, bus_name, cfg.service.bus_error_storm)
         self.stats = I2cStats()
-        # hooks of the composition root: before each pass (with --sim: keep the simulated world in step
-        # with this thread); ``idle``, work that can wait a pass (with --sim: the truth computed ahead),
-        # run after a pass that did not wake the fusion step, so that it never holds the interpreter
-        # while the loop publishes (at most one pass late); ``woke``, right after a pass that did (with
-        # --sim: the simulated receiver's epochs, read in that same wake-up); when the worker ends
-        self._before_pass = before_pass
-        self._idle = idle
-        self._woke = woke
-        self._idle_deferred = False
-        self._on_exit = on_exit
         self.imu: ChipSupervisor | None = None
         self.baro: ChipSupervisor | None = None
         self._inlet: Inlet | None = None
@@ -115,7 +103,7 @@ class I2cSource:
         # empty the FIFO right before the reading loop (what piled up during the set-up is nobody's loss)
         self.imu.run(self.mpu.flush)
         self._imu_data_s = self.clock.now()
-        sched.start_worker("hilnav-i2c", self.step, self._on_exit)
+        sched.start_worker("hilnav-i2c", self.step)
 
     @property
     def mpu(self) -> MPU6050:
@@ -161,21 +149,10 @@ class I2cSource:
     def step(self) -> float:
         """One pass and the hand-off; the service seconds until the next. Never raises an Exception."""
         try:
-            if self._before_pass is not None:
-                self._before_pass()
             out = self.cycle()
-            woke = False
             if out and self._inlet is not None:
                 gap, self._gap = self._gap, False
-                woke = self._inlet.offer(out, gap)
-                if woke and self._woke is not None:
-                    self._woke()
-            if self._idle is not None:
-                if woke and not self._idle_deferred:
-                    self._idle_deferred = True
-                else:
-                    self._idle_deferred = False
-                    self._idle()
+                self._inlet.offer(out, gap)
             return self.next_wait_s()
         except Exception:  # the chips have their own barriers: this is a bug in the pass itself
             self.stats.worker_faults += 1

@@ -105,14 +105,12 @@ class Platform(Protocol):
     def devices(self, d: DevicesConfig) -> DevicesConfig:
         """The devices config the GPS receiver is opened with."""
 
-    def worker_hooks(self) -> dict[str, Callable[[], None]]:
-        """Keyword hooks for :class:`hilnav.service.i2c_worker.I2cSource` (before_pass, idle, woke, on_exit)."""
-
     def injected(self) -> dict[str, int]:
         """Faults injected so far (empty on a board)."""
 
     def attach(self, rt: Runtime) -> None:
-        """The runtime the service runs on, once it runs (the simulated receiver writes from its loop)."""
+        """The runtime the service runs on, once it runs (a simulator's own work runs on it: its receiver's
+        epochs, its worker)."""
 
     def component_opened(self, component: Any) -> None:
         """The MAVLink component is open (``--sim-truth`` on one of its links reads through it)."""

@@ -4,11 +4,20 @@ The rig builds the 3-D truth world, the simulated I2C bus carrying the register-
 MS5611 models, and the GPS model on a pseudo-terminal, all on one clock (a
 :class:`~sim.clock.ScaledClock` at ``[sim] speed``, or the virtual clock of a test). The builder
 (:mod:`hilnav.service.builder`) then builds the *same* sources as on a board from what the rig
-provides — it is a :class:`~hilnav.service.sources.Platform`, as :class:`hilnav.service.board.Board`
+provides — it is a :class:`~hilnav.service.protocols.Platform`, as :class:`hilnav.service.board.Board`
 is: a bus opener (each call a new handle on the same simulated wires, so that a bus reopen takes the
-board's path and a closed handle fails as smbus2's does), the port path, the devices config the
-receiver is opened with, hooks for the I2C worker's pass (keep the world in step with the worker;
-have the receiver write its due epochs), and ``attach``: those epochs are written from the event loop.
+board's path and a closed handle fails as smbus2's does), the port path and the devices config the
+receiver is opened with.
+
+The simulators advance themselves; nothing of the production path calls them (issue 26):
+
+* behind the bus (pull): the chip models compute what a read returns when it is read; in a fast
+  simulation every transfer is also the I2C worker's proof of progress, and the world never runs more
+  than SIM_MAX_LEAD_S ahead of the last one (:meth:`~sim.clock.ScaledClock.checkpoint`);
+* on the runtime, from ``attach``: the receiver writes its epochs from the event loop at their clock
+  times (a scheduled callback), and a worker of the rig's own (``hilnav-sim``) tabulates the IMU
+  truth ahead of the chip model, and lifts the world's lead limit while no transfer comes (both chips
+  failed and backing off: nothing to keep up with).
 """
 
 from __future__ import annotations
@@ -18,6 +27,8 @@ import logging
 import math
 import os
 import tempfile
+import threading
+import time
 from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
@@ -26,6 +37,7 @@ import numpy as np
 
 from hilnav.config import DevicesConfig, HilnavConfig, SimConfig
 from hilnav.service.devices import StartupError
+from hilnav.service.protocols import Runtime
 from hilnav.service.simtruth import TruthLink
 from sim.clock import ScaledClock
 from sim.faults import injected_summary
@@ -40,12 +52,15 @@ from sim.world import TruthWorld
 # a fast simulation's world runs at most this far (simulated seconds) ahead of the I2C worker: half the
 # MPU-6050 FIFO at 200 Hz (73 packets, 365 ms), so a worker held up by the host never sees it overflow
 SIM_MAX_LEAD_S = 0.18
-#: the simulated receiver is pumped from the I2C worker's idle work when no pass has woken the fusion
-#: step for this long (its 10 Hz epochs a tenth of a second late at most)
-GPS_PUMP_MAX_S = 0.1
-#: how far ahead of the clock the IMU truth is tabulated, from the worker's idle work (a chunk is 4 s;
-#: the simulated MPU-6050 computes its samples up to 1 s ahead, sim.mpu6050.AHEAD_SAMPLES)
+#: how far ahead of the clock the IMU truth is tabulated by the rig's worker (a chunk is 4 s; the
+#: simulated MPU-6050 computes its samples up to 1 s ahead, sim.mpu6050.AHEAD_SAMPLES)
 TRUTH_PREFETCH_S = 1.5
+#: the rig's worker looks this often (service seconds)
+SIM_WORKER_PERIOD_S = 0.25
+#: a fast simulation's lead limit is lifted after this long (real seconds) without a bus transfer: the
+#: I2C worker reads at least every 0.1 s of service time while a chip answers, so that long means both
+#: chips are failed and backing off (their retries are timed on the clock the limit would stop)
+SIM_IDLE_BUS_S = 0.5
 #: a built-in profile's motors start this long before its motion (armed on the ground)
 MOTORS_START_S = 5.0
 #: --sim-truth: how often the loop looks whether the external truth stopped (a tenth of its timeout)
@@ -83,6 +98,11 @@ class SimRig:
             clock = ScaledClock(s.speed, max_step_s=min(0.03, 0.1 / s.speed) if fast else None,
                                 max_lead_s=SIM_MAX_LEAD_S if fast else None, t0=start_s)
         self.clock = clock
+        # a fast simulation's pacing (checkpoint): from attach on, every transfer; the real time of the last
+        self._checkpoint: Callable[[bool], None] | None = getattr(clock, "checkpoint", None) \
+            if getattr(clock, "max_lead_s", None) is not None else None
+        self._pacing = False
+        self._transfer_real_s = 0.0
         self.world, seeds = make_sim_world(s, profile)
         d = cfg.devices
         self.bus = SimBus(clock, d.i2c_bus, rng=np.random.default_rng(seeds[1]))
@@ -98,7 +118,7 @@ class SimRig:
             imu_truth = world = self.imu_truth = self.live = self._open_live_truth(cfg, truth_link)
         else:
             # 4 s chunks: one world evaluation (~1000 instants, its cost mostly per call) every 4 s
-            imu_truth = self.imu_truth = TabulatedImuTruth(self.world, chunk_s=4.0)
+            imu_truth = self.imu_truth = _LockedTruth(TabulatedImuTruth(self.world, chunk_s=4.0))
             world = self.world
         self.mpu = SimMPU6050(imu_truth, clock, address=d.mpu_address,
                               rng=np.random.default_rng(seeds[2]), errors=s.errors.imu, faults=s.faults.mpu,
@@ -119,9 +139,6 @@ class SimRig:
                           protocol=s.gps_protocol, errors=s.errors.gps, faults=s.faults.gps,
                           baud=self._baud(d), link_path=f"{self._tmp.name}/ttyGPS")
         self.gps_rate_hz = s.gps_rate_hz
-        self._gps_pumped_s = -math.inf
-        # the runtime's call_soon_threadsafe once attached (Parts.attach does so before any worker starts)
-        self._call_soon: Callable[[Callable[[], None]], None] = lambda fn: fn()
         self.bus_name = f"/dev/i2c-{d.i2c_bus} (simulated)"
         # a fast simulation reads long bursts: its solutions are taken at the output instants themselves
         self.fast = s.speed > 1.0
@@ -153,7 +170,15 @@ class SimRig:
         return np.asarray(t_s) >= self.world.profile.static_s - MOTORS_START_S
 
     def _gated(self, device: Any) -> Any:
-        return _TruthGate(device, self) if self.live is not None else device
+        """The chip as the bus sees it: off the bus while a live truth is lost, and paced in a fast simulation."""
+        gated = _TruthGate(device, self) if self.live is not None else device
+        return _Paced(gated, self) if self._checkpoint is not None else gated
+
+    def transferred(self) -> None:
+        """A transfer to a chip (the I2C worker's): the world may run SIM_MAX_LEAD_S beyond now."""
+        if self._pacing:
+            self._transfer_real_s = time.monotonic()
+            self._checkpoint(True)  # type: ignore[misc]  # _pacing only with a checkpoint
 
     @property
     def truth_lost(self) -> bool:
@@ -205,21 +230,14 @@ class SimRig:
     def _baud(d: DevicesConfig) -> int:
         return 115200 if d.gps_baud == 9600 and not d.gps_mtk_setup else d.gps_baud
 
-    def worker_hooks(self) -> dict[str, Any]:
-        """The I2C worker's hooks (hilnav.service.i2c_worker.I2cSource): keep the world in step with it."""
-        return {"before_pass": self.before_pass, "idle": self.idle, "woke": self.woke,
-                "on_exit": self.worker_exit}
-
-    def before_pass(self) -> None:
-        """A fast simulation's world never runs more than SIM_MAX_LEAD_S ahead of the I2C worker."""
-        cp = getattr(self.clock, "checkpoint", None)
-        if cp is not None:
-            cp()
-
-    def attach(self, rt: Any) -> None:
-        """The service's runtime: the receiver's epochs are written from its event loop (:meth:`woke`);
-        with --sim-truth the truth is read on it and checked for loss every TRUTH_CHECK_S."""
-        self._call_soon = rt.call_soon_threadsafe
+    def attach(self, rt: Runtime) -> None:
+        """The service's runtime: the receiver's epochs written from its loop; the rig's worker; with
+        --sim-truth the truth read on the loop and checked for loss every TRUTH_CHECK_S."""
+        rt.schedule("sim-gps", self._pump)
+        rt.start_worker("hilnav-sim", self._sim_step)
+        if self._checkpoint is not None:
+            self._transfer_real_s = time.monotonic()
+            self._pacing = True
         if self.truth_link is not None:
             self._attached_s = self.clock.now()
             self.truth_link.attach(rt)
@@ -230,44 +248,32 @@ class SimRig:
         if self.truth_link is not None and component is not None:
             self.truth_link.share(component)
 
-    def woke(self) -> None:
-        """Right after a pass woke the fusion step: the simulated receiver puts its due epochs on its pty
-        from the event loop, queued behind the fusion step the pass woke, and the loop reads them in that
-        same wake-up (a thread of its own would add ten wake-ups a second). So its fixes arrive at most one
-        output period after their instant, always at the same phase of the output grid, as a receiver's
-        UART output does: with a jitter of a whole I2C period (written from the passes that do not wake
-        the loop) the simulated fixes cost the estimate more altitude error (0.144 m rms against 0.117 m
-        on seed 3, docs/service.md). Written from the I2C worker instead, right after its pass, the
-        receiver held the interpreter while the woken loop waited for it: twice the context switches
-        (docs/benchmarks.md)."""
-        self._call_soon(self._pump)
+    def _pump(self) -> float:
+        """On the loop, at the receiver's epochs: it puts them on its pty, as a receiver's UART does at its
+        own times; the service seconds until the next epoch or disconnect edge."""
+        if self._tmp is None:  # the rig closed: the receiver is gone
+            return 1.0
+        if not self._truth_lost:  # no vehicle, no signal: its epochs are skipped (_check_truth)
+            self.gps.pump()
+        return max(self.gps.next_event_s() - self.clock.now(), 0.0)
 
-    def _pump(self) -> None:
-        if self._tmp is None:  # queued on the loop before the rig closed: the receiver is gone
-            return
-        if self._truth_lost:  # no vehicle, no signal: its epochs are skipped (_check_truth)
-            return
-        self.gps.pump()
-        self._gps_pumped_s = self.clock.now()
-
-    def idle(self) -> None:
-        """The I2C worker's deferrable work: the IMU truth of the next chunk is computed before a pass
-        needs it; and while no pass wakes the fusion step (the IMU is lost) the receiver goes on."""
-        if isinstance(self.imu_truth, TabulatedImuTruth):
+    def _sim_step(self) -> float:
+        """The rig's worker: the IMU truth tabulated ahead of the chip model, so that a pass of the I2C
+        worker never computes a chunk; and a fast simulation's lead limit lifted while no transfer comes."""
+        if isinstance(self.imu_truth, _LockedTruth):
             self.imu_truth.prefetch(self.clock.now() + TRUTH_PREFETCH_S)
-        if self.clock.now() - self._gps_pumped_s > GPS_PUMP_MAX_S:
-            self.woke()
-
-    def worker_exit(self) -> None:
-        cp = getattr(self.clock, "checkpoint", None)
-        if cp is not None:
-            cp(False)  # nobody keeps up with the world any more: let it run
+        if self._pacing and time.monotonic() - self._transfer_real_s > SIM_IDLE_BUS_S:
+            self._checkpoint(False)  # type: ignore[misc]  # the next transfer sets it again
+        return SIM_WORKER_PERIOD_S
 
     def injected(self) -> dict[str, int]:
         """Every fault the simulators injected so far, flat (sim.faults.injected_summary)."""
         return injected_summary(bus=self.bus, mpu=self.mpu, baro=self.baro, gps=self.gps)
 
     def close(self) -> None:
+        if self._pacing:
+            self._pacing = False
+            self._checkpoint(False)  # type: ignore[misc]  # nobody keeps up with the world any more
         if self.truth_link is not None:
             with contextlib.suppress(Exception):
                 self.truth_link.close()
@@ -277,6 +283,49 @@ class SimRig:
             with contextlib.suppress(Exception):
                 self._tmp.cleanup()
             self._tmp = None
+
+
+class _LockedTruth:
+    """The tabulated IMU truth shared by the chip model (the I2C worker) and the rig's worker, which
+    computes its chunks ahead: one at a time (sim.truthcache keeps no lock of its own)."""
+
+    def __init__(self, truth: TabulatedImuTruth) -> None:
+        self._truth = truth
+        self._lock = threading.Lock()
+
+    def imu_truth(self, t_s: Any) -> tuple[np.ndarray, np.ndarray]:
+        with self._lock:
+            return self._truth.imu_truth(t_s)
+
+    def prefetch(self, t_s: float) -> None:
+        with self._lock:
+            self._truth.prefetch(t_s)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._truth, name)
+
+
+class _Paced:
+    """A chip whose every transfer moves a fast simulation's lead limit on (:meth:`SimRig.transferred`)."""
+
+    def __init__(self, device: Any, rig: SimRig) -> None:
+        self.device, self._rig = device, rig
+
+    def write(self, data: bytes) -> None:
+        self._rig.transferred()
+        self.device.write(data)
+
+    def read(self, n: int) -> bytes:
+        self._rig.transferred()
+        return bytes(self.device.read(n))
+
+    def write_read(self, data: bytes, n: int) -> bytes:
+        self._rig.transferred()
+        combined = getattr(self.device, "write_read", None)  # as sim.i2c does for a model without one
+        if combined is None:
+            self.device.write(data)
+            return bytes(self.device.read(n))
+        return bytes(combined(data, n))
 
 
 class _TruthGate:

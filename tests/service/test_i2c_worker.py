@@ -1,4 +1,4 @@
-"""The I2C worker: its passes timed to the output instants, and the hooks it runs after a pass."""
+"""The I2C worker: its passes timed to the output instants, the same on a board and in the simulator."""
 
 from __future__ import annotations
 
@@ -10,48 +10,14 @@ from hilnav import config as hconfig
 from sim.clock import VirtualClock
 
 
-def test_the_i2c_worker_runs_woke_right_after_a_pass_that_woke_the_loop_and_idle_otherwise() -> None:
+def test_the_i2c_source_takes_no_simulator_hooks() -> None:
+    """Point 5 of issue 26: the production worker is the same on a board and in the simulator; the
+    simulator advances itself behind its bus and on the runtime (tests/service/test_simrig.py)."""
+    import inspect
+
     from hilnav.service.i2c_worker import I2cSource
-    from hilnav.service.simrig import SimRig
 
-    cfg = hconfig.from_dict({}, "test")
-    rig = SimRig(cfg, clock=VirtualClock())
-    calls: list[str] = []
-
-    class EveryOtherWakes:
-        n = 0
-
-        def offer(self, samples: Any, gap: bool = False) -> bool:
-            self.n += 1
-            calls.append("offer")
-            return self.n % 2 == 1
-
-        def push(self, samples: Any) -> None:
-            pass
-
-        @staticmethod
-        def next_output_s(after_s: float) -> float:
-            return -float("inf")
-
-    class OneWorker:
-        step: Any = None
-
-        def start_worker(self, name: str, step: Any, on_exit: Any = None) -> None:
-            self.step = step
-
-    src = I2cSource(cfg, rig.open_bus, bus_name="sim", clock=rig.clock,
-                    idle=lambda: calls.append("idle"), woke=lambda: calls.append("woke"))
-    try:
-        src.open()
-        sched = OneWorker()
-        src.attach(sched, EveryOtherWakes())  # type: ignore[arg-type]
-        for _ in range(4):
-            rig.clock.advance(0.025)
-            sched.step()
-    finally:
-        src.close()
-        rig.close()
-    assert calls == ["offer", "woke", "offer", "idle"] * 2
+    assert list(inspect.signature(I2cSource).parameters) == ["cfg", "opener", "bus_name", "clock"]
 
 
 def test_the_i2c_passes_read_the_fifo_at_each_output_instant_and_the_baro_between() -> None:
