@@ -15,7 +15,7 @@ from typing import Any
 from drivers.bus import bus_path, open_bus
 from hilnav.config import DevicesConfig, HilnavConfig
 from hilnav.service.health import DEFAULT_GPS_RATE_HZ
-from hilnav.service.protocols import Runtime
+from hilnav.service.protocols import Runtime, Sink
 
 
 class RealClock:
@@ -55,6 +55,10 @@ class Board:
     @staticmethod
     def injected() -> dict[str, int]:
         return {}
+
+    @staticmethod
+    def sinks() -> list[Sink]:
+        return []  # a board's devices run by themselves
 
     def attach(self, rt: Runtime) -> None:
         pass  # a board's devices run by themselves

@@ -175,7 +175,8 @@ def open_devices(parts: Parts, cfg: HilnavConfig, slot: EstimatorSlot, health: H
 
 def build_fusion(parts: Parts, cfg: HilnavConfig, slot: EstimatorSlot, runtime: Runtime, health: HealthMonitor,
                  watchdog: Watchdog, *, on_aligned: Callable[[Estimator], None] | None = None) -> Fusion:
-    """The fusion step on the platform's clock, feeding the sinks of ``parts``: the output grid the MAVLink
+    """The fusion step on the platform's clock, feeding the sinks of ``parts`` and the platform's (after
+    them: a simulated receiver paced by the samples, hilnav.service.simrig): the output grid the MAVLink
     component's (it follows rate changes) or, without one, the configured fastest rate's; learning its
     noise at alignment with ``noise = "auto"``."""
     platform = parts.platform
@@ -185,7 +186,8 @@ def build_fusion(parts: Parts, cfg: HilnavConfig, slot: EstimatorSlot, runtime: 
     policy = FusionPolicy(out_period_s=mav.output_period_s if mav is not None else lambda: fixed_period_s,
                           at_instants=platform.fast)
     noise = AlignmentNoise(cfg.nav) if cfg.service.noise == "auto" else None
-    return Fusion(slot, platform.clock, parts.sinks(), policy, health=health, watchdog=watchdog, runtime=runtime,
+    return Fusion(slot, platform.clock, [*parts.sinks(), *platform.sinks()], policy, health=health,
+                  watchdog=watchdog, runtime=runtime,
                   noise=noise, on_aligned=on_aligned)
 
 

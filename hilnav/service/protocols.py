@@ -108,6 +108,9 @@ class Platform(Protocol):
     def injected(self) -> dict[str, int]:
         """Faults injected so far (empty on a board)."""
 
+    def sinks(self) -> list[Sink]:
+        """Sinks of the platform's own after the service's (a simulator paced by the samples; none on a board)."""
+
     def attach(self, rt: Runtime) -> None:
         """The runtime the service runs on, once it runs (a simulator's own work runs on it: its receiver's
         epochs, its worker)."""

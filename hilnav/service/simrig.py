@@ -14,10 +14,12 @@ The simulators advance themselves; nothing of the production path calls them (is
 * behind the bus (pull): the chip models compute what a read returns when it is read; in a fast
   simulation every transfer is also the I2C worker's proof of progress, and the world never runs more
   than SIM_MAX_LEAD_S ahead of the last one (:meth:`~sim.clock.ScaledClock.checkpoint`);
-* on the runtime, from ``attach``: the receiver writes its epochs from the event loop at their clock
-  times (a scheduled callback), and a worker of the rig's own (``hilnav-sim``) tabulates the IMU
-  truth ahead of the chip model, and lifts the world's lead limit while no transfer comes (both chips
-  failed and backing off: nothing to keep up with).
+* paced by the service's own samples: the receiver writes its due epochs from the event loop in the
+  wake-up that fuses the samples of their time (:class:`_ReceiverPace`, a sink the platform adds);
+* on the runtime, from ``attach``: a worker of the rig's own (``hilnav-sim``) tabulates the IMU truth
+  ahead of the chip model, pumps the receiver while no samples come (the bus lost), and lifts the
+  world's lead limit while no transfer comes (both chips failed and backing off: nothing to keep up
+  with).
 """
 
 from __future__ import annotations
@@ -36,9 +38,12 @@ from typing import Any
 import numpy as np
 
 from hilnav.config import DevicesConfig, HilnavConfig, SimConfig
+from hilnav.samples import NavSolution
 from hilnav.service.devices import StartupError
-from hilnav.service.protocols import Runtime
+from hilnav.service.protocols import Runtime, Sink
 from hilnav.service.simtruth import TruthLink
+from hilnav.service.sources import Sample
+from hilnav.telemetry.health import Health
 from sim.clock import ScaledClock
 from sim.faults import injected_summary
 from sim.gps import SimGps
@@ -57,6 +62,9 @@ SIM_MAX_LEAD_S = 0.18
 TRUTH_PREFETCH_S = 1.5
 #: the rig's worker looks this often (service seconds)
 SIM_WORKER_PERIOD_S = 0.25
+#: the rig's worker pumps the receiver itself when an epoch is this overdue (no sample reached the fusion
+#: step to pace it: the bus is lost); then at this pace until the samples come back
+GPS_PUMP_MAX_S = 0.1
 #: a fast simulation's lead limit is lifted after this long (real seconds) without a bus transfer: the
 #: I2C worker reads at least every 0.1 s of service time while a chip answers, so that long means both
 #: chips are failed and backing off (their retries are timed on the clock the limit would stop)
@@ -139,6 +147,9 @@ class SimRig:
                           protocol=s.gps_protocol, errors=s.errors.gps, faults=s.faults.gps,
                           baud=self._baud(d), link_path=f"{self._tmp.name}/ttyGPS")
         self.gps_rate_hz = s.gps_rate_hz
+        self._pace = _ReceiverPace(self)
+        # the runtime's call_soon_threadsafe once attached (Parts.attach does so before any worker starts)
+        self._call_soon: Callable[[Callable[[], None]], None] = lambda fn: fn()
         self.bus_name = f"/dev/i2c-{d.i2c_bus} (simulated)"
         # a fast simulation reads long bursts: its solutions are taken at the output instants themselves
         self.fast = s.speed > 1.0
@@ -231,9 +242,9 @@ class SimRig:
         return 115200 if d.gps_baud == 9600 and not d.gps_mtk_setup else d.gps_baud
 
     def attach(self, rt: Runtime) -> None:
-        """The service's runtime: the receiver's epochs written from its loop; the rig's worker; with
-        --sim-truth the truth read on the loop and checked for loss every TRUTH_CHECK_S."""
-        rt.schedule("sim-gps", self._pump)
+        """The service's runtime: the receiver's epochs written from its loop (:meth:`sinks`); the rig's
+        worker; with --sim-truth the truth read on the loop and checked for loss every TRUTH_CHECK_S."""
+        self._call_soon = rt.call_soon_threadsafe
         rt.start_worker("hilnav-sim", self._sim_step)
         if self._checkpoint is not None:
             self._transfer_real_s = time.monotonic()
@@ -243,27 +254,35 @@ class SimRig:
             self.truth_link.attach(rt)
             rt.every("sim-truth-check", TRUTH_CHECK_S, self._check_truth)
 
+    def sinks(self) -> list[Sink]:
+        """The receiver's pace: :class:`_ReceiverPace`, fed the fusion step's samples."""
+        return [self._pace]
+
     def component_opened(self, component: Any) -> None:
         """--sim-truth on one of the component's output links: read through it (service.simtruth)."""
         if self.truth_link is not None and component is not None:
             self.truth_link.share(component)
 
-    def _pump(self) -> float:
-        """On the loop, at the receiver's epochs: it puts them on its pty, as a receiver's UART does at its
-        own times; the service seconds until the next epoch or disconnect edge."""
-        if self._tmp is None:  # the rig closed: the receiver is gone
-            return 1.0
+    def _pump(self) -> None:
+        """On the loop: the receiver puts its due epochs on its pty."""
+        if self._tmp is None:  # queued on the loop before the rig closed: the receiver is gone
+            return
         if not self._truth_lost:  # no vehicle, no signal: its epochs are skipped (_check_truth)
             self.gps.pump()
-        return max(self.gps.next_event_s() - self.clock.now(), 0.0)
+        self._pace.next_s = self.gps.next_event_s()
 
     def _sim_step(self) -> float:
         """The rig's worker: the IMU truth tabulated ahead of the chip model, so that a pass of the I2C
-        worker never computes a chunk; and a fast simulation's lead limit lifted while no transfer comes."""
+        worker never computes a chunk; the receiver's epochs while no samples reach the fusion step (the
+        bus is lost: nothing paces it); a fast simulation's lead limit lifted while no transfer comes."""
+        now = self.clock.now()
         if isinstance(self.imu_truth, _LockedTruth):
-            self.imu_truth.prefetch(self.clock.now() + TRUTH_PREFETCH_S)
+            self.imu_truth.prefetch(now + TRUTH_PREFETCH_S)
         if self._pacing and time.monotonic() - self._transfer_real_s > SIM_IDLE_BUS_S:
             self._checkpoint(False)  # type: ignore[misc]  # the next transfer sets it again
+        if now > self._pace.next_s + GPS_PUMP_MAX_S:  # an epoch overdue: no sample came to pace it
+            self._call_soon(self._pump)
+            return GPS_PUMP_MAX_S  # at the receiver's pace until the samples come back
         return SIM_WORKER_PERIOD_S
 
     def injected(self) -> dict[str, int]:
@@ -283,6 +302,37 @@ class SimRig:
             with contextlib.suppress(Exception):
                 self._tmp.cleanup()
             self._tmp = None
+
+
+class _ReceiverPace:
+    """The simulated receiver's epochs, paced by the service's own sample stream: fed every sample the
+    fusion step takes (on the loop), it queues the receiver's pump behind the fusion step once an epoch is
+    due, so that the epoch goes out in the loop's wake-up for the fusion step and is read in that same
+    wake-up, after the solution was published (a timer of its own would wake the loop ten more times a
+    second; a pump before the solution would delay it). A sink of the platform's: the fusion step does
+    not know it is there."""
+
+    name = "sim-gps"
+
+    def __init__(self, rig: SimRig) -> None:
+        self._rig = rig
+        self.next_s = -math.inf  # the clock time of the receiver's next epoch (set by each pump)
+        self._queued_for_s = math.nan
+
+    def sample(self, s: Sample, now_s: float) -> None:
+        if now_s >= self.next_s and self._queued_for_s != self.next_s:
+            self._queued_for_s = self.next_s  # once per epoch (the pump moves next_s on)
+            self._rig._call_soon(self._rig._pump)
+
+    @staticmethod
+    def solution(sol: NavSolution, now_s: float) -> bool:
+        return False
+
+    def health(self, h: Health) -> None:
+        pass
+
+    def restarted(self) -> None:
+        pass
 
 
 class _LockedTruth:

@@ -5,6 +5,7 @@ nothing is written after the rig closed."""
 from __future__ import annotations
 
 import time
+from typing import Any
 
 from hilnav import config as hconfig
 from hilnav.service.runtime import VirtualRuntime
@@ -26,10 +27,28 @@ def test_the_rig_runs_its_receiver_and_truth_on_the_runtime_and_nothing_after_it
         n = truth.chunks_computed
         truth.prefetch(ahead_s)
         assert truth.chunks_computed == n  # the rig's worker had computed it
+        # paced by the samples: an epoch due queues the pump behind the fusion step, once per epoch
+        (pace,) = rig.sinks()
+        queued: list[Any] = []
+        rig._call_soon = queued.append
+        rig.clock.advance(pace.next_s - rig.clock.now() - 0.001)
+        pace.sample(None, rig.clock.now())
+        assert not queued  # not due yet
+        rig.clock.advance(0.002)
+        pace.sample(None, rig.clock.now())
+        pace.sample(None, rig.clock.now())
+        assert len(queued) == 1
+        n = rig.gps.stats["epochs"]
+        queued.pop()()  # on the loop, after the fusion step
+        assert rig.gps.stats["epochs"] == n + 1
     finally:
         rig.close()
     written = rig.gps.stats["bytes_written"]
-    rt.advance(1.0)  # the scheduled pump after close: no error, nothing written
+    queued[:] = []
+    rig.clock.advance(1.0)
+    rig._sim_step()  # overdue epochs after close: a pump queued, and it writes nothing
+    for fn in queued:
+        fn()
     assert rig.gps.stats["bytes_written"] == written
 
 
