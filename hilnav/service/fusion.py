@@ -71,7 +71,7 @@ class FusionStats:
     sink_errors: int = 0  # a sink raised (counted and logged, never fatal for the fusion step)
     latency_ms: collections.deque[float] = field(default_factory=lambda: collections.deque(maxlen=20000))
     # the same from LATENCY_SETTLE_S after the first solution went out: the steady state, without the
-    # start's one-off work on the loop (the noise learnt from the alignment, the first designs)
+    # start's one-off work (the first designs, the learnt noise taken by the estimator)
     latency_settled_ms: collections.deque[float] = field(default_factory=lambda: collections.deque(maxlen=20000))
     first_sent_s: float = math.nan
 

@@ -4,11 +4,12 @@
 Both implement :class:`~hilnav.service.sources.Scheduler`: workers, file-descriptor readers and
 periodic callbacks. Every callback they run is behind a :class:`Barrier` — an exception is counted
 by name and logged (the first, the 10th, the 100th...), never fatal: nothing escapes a thread, a reader
-or a timer. :class:`AsyncRuntime` also owns the process state it changes and restores it on exit:
-``sys.setswitchinterval`` (1 ms while the I2C worker runs: it must get the GIL promptly after its bus
-transfers, or the FIFO overflows while the loop holds the interpreter; 5 ms is CPython's default) and
-``gc.freeze`` (the objects built at start-up live as long as the service: a full collection, which
-stops every thread, then stays short).
+or a timer. No interpreter tricks: ``sys.setswitchinterval(0.001)`` and ``gc.freeze()`` at start were
+measured on the board's code path (the real :class:`AsyncRuntime` with the I2C worker thread:
+``hilnav bench --what service --service-seconds 30``, each variant run 2-3 times alternately on the
+2-core build guest): CPU 4.14 % of a core and p99 latency 7.1 ms without either, 4.39 % and 6.5 ms
+(5.9-7.4) with both, 4.22 % / 7.0 ms with the switch interval alone, 4.37 % / 7.2 ms with the freeze
+alone; no difference beyond the run-to-run spread, so CPython's defaults stand.
 """
 
 from __future__ import annotations
@@ -17,12 +18,10 @@ import asyncio
 import collections
 import concurrent.futures
 import contextlib
-import gc
 import logging
 import math
 import select
 import signal
-import sys
 import threading
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -34,7 +33,6 @@ T = TypeVar("T")
 
 log = logging.getLogger("hilnav")
 
-SWITCH_INTERVAL_S = 0.001
 #: a worker of a clock faster than real time sleeps at least this long (real seconds), so that the
 #: per-pass overhead does not grow with the speed (the FIFO simply holds more samples)
 MIN_WORKER_SLEEP_S = 0.002
@@ -108,8 +106,6 @@ class AsyncRuntime:
         self._scheduled: list[tuple[str, Callable[[], float], asyncio.Event]] = []
         self._readers: dict[int, Callable[[], None]] = {}
         self._tasks: list[asyncio.Task[Any]] = []
-        self._saved_switch: float | None = None
-        self._froze = False
 
     # --- Scheduler ----------------------------------------------------------------------------------
     def start_worker(self, name: str, step: Callable[[], float], on_exit: Callable[[], None] | None = None,
@@ -186,12 +182,7 @@ class AsyncRuntime:
 
     async def run(self, duration_s: float | None) -> None:
         """Start the workers and timers, wait for :meth:`stop` (or ``duration_s`` of service time), then
-        stop everything and restore the process state."""
-        self._saved_switch = sys.getswitchinterval()
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
-        gc.collect()
-        self._froze = gc.get_freeze_count() == 0  # unfreeze at exit only what this froze
-        gc.freeze()
+        stop everything."""
         try:
             for w in self._workers:
                 w.thread = threading.Thread(target=self._work, args=(w,), name=w.name, daemon=True)
@@ -222,16 +213,6 @@ class AsyncRuntime:
         if self._executor is not None:  # a job still running is waited for (its result dropped): no thread outlives
             self._executor.shutdown(wait=True, cancel_futures=True)
             self._executor = None
-        self.restore()
-
-    def restore(self) -> None:
-        """Undo setswitchinterval and gc.freeze (idempotent)."""
-        if self._saved_switch is not None:
-            sys.setswitchinterval(self._saved_switch)
-            self._saved_switch = None
-        if self._froze:
-            gc.unfreeze()
-            self._froze = False
 
     def _work(self, w: _Worker) -> None:
         name_os_thread(w.name)

@@ -40,7 +40,7 @@ import numpy as np
 from hilnav.config import DevicesConfig, HilnavConfig, SimConfig
 from hilnav.samples import NavSolution
 from hilnav.service.devices import StartupError
-from hilnav.service.protocols import Runtime, Sink
+from hilnav.service.protocols import Clock, Runtime, Sink
 from hilnav.service.simtruth import TruthLink
 from hilnav.service.sources import Sample
 from hilnav.telemetry.health import Health
@@ -90,7 +90,7 @@ def make_sim_world(s: SimConfig, profile: Any = None) -> tuple[TruthWorld, np.nd
 class SimRig:
     """The simulated devices of ``cfg.sim`` (see the module docstring)."""
 
-    def __init__(self, cfg: HilnavConfig, *, clock: Any = None, profile: Any = None,
+    def __init__(self, cfg: HilnavConfig, *, clock: Clock | None = None, profile: Any = None,
                  device_i2c_faults: dict[str, Any] | None = None, start_s: float = 0.0,
                  truth_link: Any = None) -> None:
         s = cfg.sim

@@ -27,7 +27,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from hilnav.service.sources import rewatch
+from hilnav.service.sources import Scheduler, rewatch
 from hilnav.telemetry.links import Link, Transport, open_transport
 from hilnav.telemetry.mav import mavlink
 from hilnav.telemetry.signing import SigningMAVLink
@@ -63,7 +63,7 @@ class TruthLink:
         self._last_truth_s = -1e9
         self._shared: tuple[Any, Any] | None = None  # (component, its link) once observing
         self.armed = False  # the autopilot's HEARTBEAT says armed: its motors run
-        self._sched: Any = None
+        self._sched: Scheduler | None = None
         self._fd: int | None = None
 
     def _mav_factory(self, link: Link) -> SigningMAVLink:
@@ -95,7 +95,7 @@ class TruthLink:
                 return True
         return False
 
-    def attach(self, sched: Any) -> None:
+    def attach(self, sched: Scheduler) -> None:
         """Read the own link on the loop when readable; ask for the stream while none arrives."""
         self._sched = sched
         self._register()

@@ -38,7 +38,6 @@ def test_both_runtimes_stop_watching_a_bound_method() -> None:
             art.watch(a.fileno(), reader.on_readable)
             art.unwatch(a.fileno(), reader.on_readable)
             removed = asyncio.get_running_loop().remove_reader(a.fileno())  # False: already removed
-            art.restore()
             return removed
 
         assert asyncio.run(on_asyncio()) is False

@@ -91,11 +91,12 @@ def test_sigterm_stops_the_asyncio_service_through_the_whole_path(tmp_path: Path
     assert "SIGTERM: stopping" in messages
     assert not any(m.startswith("--duration") for m in messages)  # it was the signal that stopped it
     _check_shut_down(svc, notes, tmp_path, messages)
-    # the worker threads are gone and the process is as it was: signal handler, switch interval
+    # the worker threads (the noise-learning executor's too) are gone, the process as it was: signal
+    # handler, switch interval (the runtime sets none: hilnav.service.runtime)
     assert not [t.name for t in threading.enumerate() if t.name.startswith("hilnav-")]
     assert signal.getsignal(signal.SIGTERM) == handler_before
     assert sys.getswitchinterval() == switch_before
-    assert svc.runtime.barrier.faults == {}
+    assert svc.runtime.fault_counts() == {}
 
 
 def test_close_virtual_takes_the_same_shutdown_path(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:

@@ -51,14 +51,14 @@ def test_recorder_writes_off_the_event_loop_and_the_runtime_restores_process_sta
         task = asyncio.create_task(produce())
         await rt.run(None)
         await task
-        assert sys.getswitchinterval() == pytest.approx(switch0)  # restored on exit
+        assert sys.getswitchinterval() == pytest.approx(switch0)  # untouched (no interpreter tricks)
         return loop_thread
 
     loop_thread = asyncio.run(main())
     assert items == list(range(200)) and closed.is_set()
     assert written_on and loop_thread not in written_on
     assert sink.counters()["dropped"] == 0 and sink.errors == 0
-    assert gc.get_freeze_count() == frozen0  # gc.freeze undone
+    assert gc.get_freeze_count() == frozen0  # nothing frozen
 
 
 def test_recorder_sink_counts_what_a_full_queue_drops_and_survives_write_errors() -> None:
