@@ -110,6 +110,7 @@ class SimRig:
         self._checkpoint: Callable[[bool], None] | None = getattr(clock, "checkpoint", None) \
             if getattr(clock, "max_lead_s", None) is not None else None
         self._pacing = False
+        self.real_time: Callable[[], float] = time.monotonic  # the host's seconds (a test's fake)
         self._transfer_real_s = 0.0
         self.world, seeds = make_sim_world(s, profile)
         d = cfg.devices
@@ -188,7 +189,7 @@ class SimRig:
     def transferred(self) -> None:
         """A transfer to a chip (the I2C worker's): the world may run SIM_MAX_LEAD_S beyond now."""
         if self._pacing:
-            self._transfer_real_s = time.monotonic()
+            self._transfer_real_s = self.real_time()
             self._checkpoint(True)  # type: ignore[misc]  # _pacing only with a checkpoint
 
     @property
@@ -247,7 +248,7 @@ class SimRig:
         self._call_soon = rt.call_soon_threadsafe
         rt.start_worker("hilnav-sim", self._sim_step)
         if self._checkpoint is not None:
-            self._transfer_real_s = time.monotonic()
+            self._transfer_real_s = self.real_time()
             self._pacing = True
         if self.truth_link is not None:
             self._attached_s = self.clock.now()
@@ -278,7 +279,7 @@ class SimRig:
         now = self.clock.now()
         if isinstance(self.imu_truth, _LockedTruth):
             self.imu_truth.prefetch(now + TRUTH_PREFETCH_S)
-        if self._pacing and time.monotonic() - self._transfer_real_s > SIM_IDLE_BUS_S:
+        if self._pacing and self.real_time() - self._transfer_real_s > SIM_IDLE_BUS_S:
             self._checkpoint(False)  # type: ignore[misc]  # the next transfer sets it again
         if now > self._pace.next_s + GPS_PUMP_MAX_S:  # an epoch overdue: no sample came to pace it
             self._call_soon(self._pump)

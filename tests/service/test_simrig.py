@@ -4,7 +4,6 @@ nothing is written after the rig closed."""
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 from hilnav import config as hconfig
@@ -58,11 +57,13 @@ def test_a_fast_simulation_is_paced_by_the_transfers_and_lets_go_when_none_come(
     clock = rig.clock
     assert isinstance(clock, ScaledClock)
     rt = VirtualRuntime(VirtualClock(), 0.01)  # only to take the rig's work; stepped by hand below
+    host_s = [100.0]
+    rig.real_time = lambda: host_s[0]
     try:
         rig.attach(rt)
         rig.transferred()  # the I2C worker read a chip: the world may run SIM_MAX_LEAD_S beyond now
         assert clock._lead_limit < float("inf")
-        time.sleep(SIM_IDLE_BUS_S + 0.05)  # no transfer for that long: both chips failed, backing off
+        host_s[0] += SIM_IDLE_BUS_S + 0.05  # no transfer for that long: both chips failed, backing off
         rig._sim_step()
         assert clock._lead_limit == float("inf")
         rig.transferred()
