@@ -17,9 +17,8 @@ from typing import Any
 from hilnav.config import HilnavConfig, apply_reload
 from hilnav.sdnotify import Notifier
 from hilnav.service.board import Board
-from hilnav.service.builder import Parts, build
+from hilnav.service.builder import Parts, build, estimator_slot
 from hilnav.service.devices import StartupError
-from hilnav.service.fusion import EstimatorSlot
 from hilnav.service.link_pump import LinkPump
 from hilnav.service.params import fusion_params
 from hilnav.service.protocols import Platform, Runtime, SteppedClock
@@ -45,7 +44,7 @@ class Service:
         self._sim_args = {"profile": sim_profile, "device_i2c_faults": device_i2c_faults, "start_s": sim_start_s}
         self.notifier = notifier if notifier is not None else Notifier()
         self.parts = Parts()
-        self.slot = EstimatorSlot(cfg.nav)  # the parameter table's estimator, before anything runs
+        self.slot = estimator_slot(cfg)  # the parameter table's estimator, before anything runs
         self.rig: SimRig | None = None  # with --sim
 
     def _platform(self, clock: SteppedClock | None) -> Platform:

@@ -144,7 +144,7 @@ SERVICE_IMPORTS: dict[str, set[str]] = {
     # the composition root: it picks the platform (the rig only for --sim) and the runtime; what it
     # builds, it builds through the builder
     "hilnav.daemon": {"hilnav.service.board", "hilnav.service.builder", "hilnav.service.devices",
-                      "hilnav.service.fusion", "hilnav.service.protocols",
+                      "hilnav.service.protocols",
                       "hilnav.service.link_pump", "hilnav.service.params", "hilnav.service.report",
                       "hilnav.service.runtime", "hilnav.service.simrig"},
 }

@@ -117,6 +117,12 @@ class Parts:
                     log.exception("closing %s failed", type(closer).__name__)
 
 
+def estimator_slot(cfg: HilnavConfig) -> EstimatorSlot:
+    """The estimator the service runs, before anything is opened: the component's parameter table is built
+    on it (and ``Service.params()`` reads it without a running service)."""
+    return EstimatorSlot(cfg.nav)
+
+
 def health_monitor(cfg: HilnavConfig, parts: Parts) -> HealthMonitor:
     """The sensors' freshness on the platform's timing (a fast simulation's host jitter, the rate its GPS
     promises), with the error counts of every source in ``parts``."""
@@ -205,4 +211,4 @@ def _open_component(parts: Parts, cfg: HilnavConfig, slot: EstimatorSlot) -> Mav
     return comp
 
 
-__all__ = ["Parts", "build", "build_fusion", "fastest_rate_hz", "health_monitor", "open_devices"]
+__all__ = ["Parts", "build", "build_fusion", "estimator_slot", "fastest_rate_hz", "health_monitor", "open_devices"]
