@@ -2,20 +2,20 @@
 :class:`hilnav.service.simrig.SimRig` stands in for with ``--sim``.
 
 Why a module of its own: the builder (:mod:`hilnav.service.builder`) takes its clock, bus opener,
-receiver config and worker hooks from a platform, so that it has no ``if sim``; the board's half is
-this — the monotonic clock, ``/dev/i2c-N`` through :mod:`drivers.bus`, the config's serial port as it
-is, no hooks — and nothing here does I/O until the builder opens the bus.
+receiver config from a platform, so that it has no ``if sim``; the board's half is this — the
+monotonic clock, ``/dev/i2c-N`` through :mod:`drivers.bus`, the config's serial port as it is — and
+nothing here does I/O until the builder opens the bus.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from typing import Any
 
 from drivers.bus import bus_path, open_bus
 from hilnav.config import DevicesConfig, HilnavConfig
 from hilnav.service.health import DEFAULT_GPS_RATE_HZ
+from hilnav.service.protocols import Runtime, Sink
 
 
 class RealClock:
@@ -37,7 +37,7 @@ class Board:
     """The devices of ``cfg.devices`` on this computer (see the module docstring)."""
 
     fast = False  # at real time the solution is taken at the newest sample (lowest latency)
-    world: Any = None
+    speed = 1.0
 
     def __init__(self, cfg: HilnavConfig) -> None:
         self.cfg = cfg
@@ -53,14 +53,14 @@ class Board:
         return d
 
     @staticmethod
-    def worker_hooks() -> dict[str, Callable[[], None]]:
-        return {}
-
-    @staticmethod
     def injected() -> dict[str, int]:
         return {}
 
-    def attach(self, rt: Any) -> None:
+    @staticmethod
+    def sinks() -> list[Sink]:
+        return []  # a board's devices run by themselves
+
+    def attach(self, rt: Runtime) -> None:
         pass  # a board's devices run by themselves
 
     def component_opened(self, component: Any) -> None:

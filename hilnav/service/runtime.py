@@ -4,33 +4,35 @@
 Both implement :class:`~hilnav.service.sources.Scheduler`: workers, file-descriptor readers and
 periodic callbacks. Every callback they run is behind a :class:`Barrier` — an exception is counted
 by name and logged (the first, the 10th, the 100th...), never fatal: nothing escapes a thread, a reader
-or a timer. :class:`AsyncRuntime` also owns the process state it changes and restores it on exit:
-``sys.setswitchinterval`` (1 ms while the I2C worker runs: it must get the GIL promptly after its bus
-transfers, or the FIFO overflows while the loop holds the interpreter; 5 ms is CPython's default) and
-``gc.freeze`` (the objects built at start-up live as long as the service: a full collection, which
-stops every thread, then stays short).
+or a timer. No interpreter tricks: ``sys.setswitchinterval(0.001)`` and ``gc.freeze()`` at start were
+measured on the board's code path (the real :class:`AsyncRuntime` with the I2C worker thread:
+``hilnav bench --what service --service-seconds 30``, each variant run 2-3 times alternately on the
+2-core build guest): CPU 4.14 % of a core and p99 latency 7.1 ms without either, 4.39 % and 6.5 ms
+(5.9-7.4) with both, 4.22 % / 7.0 ms with the switch interval alone, 4.37 % / 7.2 ms with the freeze
+alone; no difference beyond the run-to-run spread, so CPython's defaults stand.
 """
 
 from __future__ import annotations
 
 import asyncio
 import collections
+import concurrent.futures
 import contextlib
-import gc
 import logging
 import math
 import select
 import signal
-import sys
 import threading
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeVar
 
+from hilnav.service.protocols import Clock, SteppedClock
 from hilnav.service.sources import worth_logging
+
+T = TypeVar("T")
 
 log = logging.getLogger("hilnav")
 
-SWITCH_INTERVAL_S = 0.001
 #: a worker of a clock faster than real time sleeps at least this long (real seconds), so that the
 #: per-pass overhead does not grow with the speed (the FIFO simply holds more samples)
 MIN_WORKER_SLEEP_S = 0.002
@@ -55,14 +57,27 @@ class Barrier:
         def guarded(*args: Any) -> Any:
             try:
                 return fn(*args)
-            except Exception:
-                self.faults[name] += 1
-                n = self.faults[name]
-                if worth_logging(n):
-                    log.exception("%s failed (%d times so far); the service goes on", name, n)
+            except Exception as exc:
+                self.fault(name, exc)
                 return default
 
         return guarded
+
+    def fault(self, name: str, exc: BaseException) -> None:
+        """Count ``exc`` of ``name``, and log it now and then."""
+        self.faults[name] += 1
+        n = self.faults[name]
+        if worth_logging(n):
+            log.error("%s failed (%d times so far); the service goes on", name, n, exc_info=exc)
+
+    def job(self, name: str, job: Callable[[], T], done: Callable[[T], None]) -> None:
+        """``job`` then ``done(result)``, here and now, behind the barrier (the virtual runtime's run_job)."""
+        try:
+            result = job()
+        except Exception as exc:
+            self.fault(name, exc)
+            return
+        self.wrap(name, done)(result)
 
 
 class _Worker:
@@ -78,10 +93,12 @@ class _Worker:
 class AsyncRuntime:
     """Workers are threads, readers ``loop.add_reader``, periodic callbacks asyncio tasks."""
 
-    def __init__(self, clock: Any) -> None:
+    def __init__(self, clock: Clock, speed: float = 1.0) -> None:
         self.clock = clock
+        self.speed = speed  # the clock's service seconds per real second (a scaled simulation's > 1)
         self.barrier = Barrier()
         self.loop: asyncio.AbstractEventLoop | None = None
+        self._executor: concurrent.futures.ThreadPoolExecutor | None = None
         self._stop = threading.Event()
         self._stopped = asyncio.Event()
         self._workers: list[_Worker] = []
@@ -89,8 +106,6 @@ class AsyncRuntime:
         self._scheduled: list[tuple[str, Callable[[], float], asyncio.Event]] = []
         self._readers: dict[int, Callable[[], None]] = {}
         self._tasks: list[asyncio.Task[Any]] = []
-        self._saved_switch: float | None = None
-        self._froze = False
 
     # --- Scheduler ----------------------------------------------------------------------------------
     def start_worker(self, name: str, step: Callable[[], float], on_exit: Callable[[], None] | None = None,
@@ -124,6 +139,27 @@ class AsyncRuntime:
         with contextlib.suppress(RuntimeError):  # a loop that is closing takes nothing more
             self.loop.call_soon_threadsafe(self.barrier.wrap(getattr(fn, "__qualname__", "callback"), fn))
 
+    def run_job(self, name: str, job: Callable[[], T], done: Callable[[T], None]) -> None:
+        """``job`` on the runtime's executor thread (one: jobs run in order), ``done`` on the loop after it."""
+        assert self.loop is not None
+        if self._executor is None:
+            self._executor = concurrent.futures.ThreadPoolExecutor(
+                max_workers=1, thread_name_prefix="hilnav-job", initializer=name_os_thread, initargs=("hilnav-job",))
+        fut = self.loop.run_in_executor(self._executor, job)
+
+        def finished(f: asyncio.Future[T]) -> None:  # on the loop
+            if f.cancelled():
+                return
+            if (exc := f.exception()) is not None:
+                self.barrier.fault(name, exc)
+                return
+            self.barrier.wrap(name, done)(f.result())
+
+        fut.add_done_callback(finished)
+
+    def fault_counts(self) -> dict[str, int]:
+        return dict(self.barrier.faults)
+
     def stop(self) -> None:
         self._stopped.set()
 
@@ -146,12 +182,7 @@ class AsyncRuntime:
 
     async def run(self, duration_s: float | None) -> None:
         """Start the workers and timers, wait for :meth:`stop` (or ``duration_s`` of service time), then
-        stop everything and restore the process state."""
-        self._saved_switch = sys.getswitchinterval()
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
-        gc.collect()
-        self._froze = gc.get_freeze_count() == 0  # unfreeze at exit only what this froze
-        gc.freeze()
+        stop everything."""
         try:
             for w in self._workers:
                 w.thread = threading.Thread(target=self._work, args=(w,), name=w.name, daemon=True)
@@ -179,21 +210,14 @@ class AsyncRuntime:
                     log.error("worker %s did not stop within 2 s", w.name)
         for fd, cb in list(self._readers.items()):
             self.unwatch(fd, cb)
-        self.restore()
-
-    def restore(self) -> None:
-        """Undo setswitchinterval and gc.freeze (idempotent)."""
-        if self._saved_switch is not None:
-            sys.setswitchinterval(self._saved_switch)
-            self._saved_switch = None
-        if self._froze:
-            gc.unfreeze()
-            self._froze = False
+        if self._executor is not None:  # a job still running is waited for (its result dropped): no thread outlives
+            self._executor.shutdown(wait=True, cancel_futures=True)
+            self._executor = None
 
     def _work(self, w: _Worker) -> None:
         name_os_thread(w.name)
         step = self.barrier.wrap(f"worker {w.name}", w.step, 0.01)
-        speed = self.clock.speed
+        speed = self.speed
         try:
             while not self._stop.is_set():
                 wait_s = step()
@@ -206,12 +230,12 @@ class AsyncRuntime:
     async def _timer(self, name: str, period_s: float, fn: Callable[[], None]) -> None:
         while True:
             fn()
-            await asyncio.sleep(period_s / self.clock.speed)
+            await asyncio.sleep(period_s / self.speed)
 
     async def _sched(self, name: str, fn: Callable[[], float], ev: asyncio.Event) -> None:
         loop = asyncio.get_running_loop()
         while True:
-            delay_s = max(fn(), 0.001) / self.clock.speed
+            delay_s = max(fn(), 0.001) / self.speed
             ev.clear()
             timer = loop.call_later(delay_s, ev.set)
             try:
@@ -223,7 +247,7 @@ class AsyncRuntime:
         t_end = self.clock.now() + duration_s
         while (left_s := t_end - self.clock.now()) > 0.0:
             # a scaled clock may pause through host stalls: sleep for what is left, then look again
-            await asyncio.sleep(max(0.001, left_s / self.clock.speed))
+            await asyncio.sleep(max(0.001, left_s / self.speed))
         log.info("--duration %g s reached", duration_s)
         self.stop()
 
@@ -234,7 +258,7 @@ class VirtualRuntime:
     loop, the readers whose descriptor is readable, the periodic callbacks that are due and the
     scheduled ones that are due (or woken), as :class:`AsyncRuntime` would."""
 
-    def __init__(self, clock: Any, period_s: float) -> None:
+    def __init__(self, clock: SteppedClock, period_s: float) -> None:
         self.clock = clock
         self.period_s = period_s
         self.barrier = Barrier()
@@ -273,6 +297,13 @@ class VirtualRuntime:
 
     def call_soon_threadsafe(self, fn: Callable[[], None]) -> None:
         self._soon.append(fn)
+
+    def run_job(self, name: str, job: Callable[[], T], done: Callable[[T], None]) -> None:
+        """Inline: the job and ``done`` now, on this one thread, so that a virtual run stays deterministic."""
+        self.barrier.job(name, job, done)
+
+    def fault_counts(self) -> dict[str, int]:
+        return dict(self.barrier.faults)
 
     def advance(self, duration_s: float) -> None:
         t_end = self.clock.now() + duration_s
