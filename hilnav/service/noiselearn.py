@@ -13,6 +13,7 @@ the estimator on the loop. Once only: a re-alignment after a fault in flight kee
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -49,6 +50,21 @@ def learn(samples: Sequence[ImuSample | BaroSample | GpsFix], base: NavConfig) -
     return Learnt(base, nav, list(found.notes))
 
 
+def merged_with_changes(learnt: Learnt, current: NavConfig) -> NavConfig:
+    """The learnt config on ``current``, the estimator's config when the job is done: a field changed
+    while the job ran (a ground station's PARAM_SET) keeps the new value, every field the job changed
+    and nobody else did takes the learnt one. ValueError (from NavConfig) when the mix is refused."""
+    if current == learnt.base:
+        return learnt.nav
+    names = [f.name for f in dataclasses.fields(NavConfig)]
+    moved = {n for n in names if getattr(current, n) != getattr(learnt.base, n)}
+    found = {n: getattr(learnt.nav, n) for n in names if getattr(learnt.nav, n) != getattr(learnt.base, n)}
+    kept = sorted(moved & set(found))
+    if kept:
+        log.info("noise from the alignment: %s changed meanwhile, the new value kept", ", ".join(kept))
+    return dataclasses.replace(current, **{n: v for n, v in found.items() if n not in moved})
+
+
 class AlignmentNoise:
     def __init__(self, nav: NavConfig) -> None:
         self.nav = nav
@@ -81,17 +97,19 @@ class AlignmentNoise:
             log.info("noise from the alignment: nothing to learn (%s); the config's noise and gains kept",
                      "; ".join(learnt.notes) or "too few samples")
             return learnt.base
+        target = learnt.nav
         if isinstance(est, Estimator):
+            target = merged_with_changes(learnt, est.cfg)
             try:
-                est.reconfigure(learnt.nav)
+                est.reconfigure(target)
             except Exception as exc:
                 self.notes.append(f"learnt noise refused by the estimator ({exc}); config kept")
                 log.warning("%s", self.notes[-1])
                 return est.cfg
-        learnt_nav = self.nav = learnt.nav
+        learnt_nav = self.nav = target
         log.info("noise from the alignment: baro %.3g m, GPS alt %.3g m; gains C1 %.4g, C2 %.4g, C3 %.4g",
                  learnt_nav.baro_noise_m, learnt_nav.gps_alt_noise_m, learnt_nav.c1, learnt_nav.c2, learnt_nav.c3)
         return learnt_nav
 
 
-__all__ = ["MAX_SAMPLES", "AlignmentNoise", "Learnt", "learn"]
+__all__ = ["MAX_SAMPLES", "AlignmentNoise", "Learnt", "learn", "merged_with_changes"]

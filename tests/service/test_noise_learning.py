@@ -3,8 +3,10 @@ fault; `[service] noise = "config"` (and --preset) keeps the config's."""
 
 from __future__ import annotations
 
-from hilnav.nav import NavConfig
-from hilnav.service.noiselearn import AlignmentNoise
+import dataclasses
+
+from hilnav.nav import Estimator, NavConfig
+from hilnav.service.noiselearn import AlignmentNoise, Learnt
 from tests.faults.conftest import virtual_service
 
 
@@ -38,3 +40,17 @@ def test_noise_config_keeps_the_configured_model():
                                               "sim": {"errors": {"baro": {"noise_m": 0.44}}}})
     assert learner is None
     assert used.baro_noise_m == configured.baro_noise_m and used.c1 == configured.c1
+
+
+def test_a_parameter_set_while_the_noise_job_runs_is_kept():
+    base = NavConfig()
+    learnt = Learnt(base, dataclasses.replace(base, baro_noise_m=0.4, gps_alt_noise_m=1.1))
+    est = Estimator(base)
+    # PARAM_SET during the job: one field the job did not touch, one it did
+    est.reconfigure(dataclasses.replace(base, mode="tanh", gps_alt_noise_m=2.0))
+    used = AlignmentNoise(base).apply(est, learnt)
+    assert used is est.cfg
+    assert (used.mode, used.gps_alt_noise_m, used.baro_noise_m) == ("tanh", 2.0, 0.4)
+    # ...and with nothing changed meanwhile, the learnt config as it is
+    est2 = Estimator(base)
+    assert AlignmentNoise(base).apply(est2, learnt) is learnt.nav and est2.cfg is learnt.nav
