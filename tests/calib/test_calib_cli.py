@@ -18,6 +18,7 @@ from hilnav.nav.design import design_gains, designed_nav
 from hilnav.nav.noise import NoiseModel
 from hilnav.replay.record import Recorder
 from hilnav.study.runner import run_study
+from hilnav.study.stats import StudyStats
 from hilnav.study.scenario import Row, Scenario
 
 
@@ -95,7 +96,7 @@ def test_study_row_with_noise_designed_gains() -> None:
     rows = (Row("constant", nav), Row("constant-designed", designed_nav(nav, base.rates.baro_hz)),
             Row("kalman", base.nav.with_(mode="kalman")))
     res = run_study(Scenario(rows=rows, runs=50))  # stratified draws: 50 runs resolve these ratios
-    s = res.summary()
+    s = StudyStats.of(res).summary()
     rms = {n: s[n]["outage"]["altitude_m"]["rms"] for n in res.names}
     assert rms["constant-designed"] <= 1.12 * rms["optimum"], rms
     assert rms["kalman"] == pytest.approx(rms["optimum"], rel=0.01), rms
