@@ -18,8 +18,8 @@ from hilnav.nav.design import design_gains, designed_nav
 from hilnav.nav.noise import NoiseModel
 from hilnav.replay.record import Recorder
 from hilnav.study.runner import run_study
-from hilnav.study.stats import StudyStats
 from hilnav.study.scenario import Row, Scenario
+from hilnav.study.stats import StudyStats
 
 
 def test_calibrate_sim_writes_config_json_and_plot(tmp_path, capsys) -> None:
