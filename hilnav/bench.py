@@ -167,7 +167,9 @@ def run_nav(seconds: float = 600.0) -> dict[str, Any]:
     res["filterpy_us_per_imu_sample"] = None if fp is None else round(fp, 3)
     if fp is not None:  # like for like: the filter's work per sample, no output object on either side
         res["speedup_vs_filterpy"] = {m: round(fp / v["update_us_per_imu_sample"], 2) for m, v in res["modes"].items()}
-    res["targets"] = {"update_us_per_imu_sample": 5.0, "speedup_vs_filterpy": 1.2}
+    # issue 27: the service's case (a NavSolution at 50 Hz) within 1.5 µs per IMU sample in every mode, and the
+    # filter's own work at least 8 times quicker than FilterPy's in the same run
+    res["targets"] = {"update_plus_solution_at_50hz_us": 1.5, "speedup_vs_filterpy": 8.0}
     return res
 
 

@@ -241,16 +241,21 @@ def benchmarks(goldens: Mapping[str, Any]) -> str:
     rec, df, ul = rp["hilnav_recording"], rp["dataflash"], rp["ulog"]
     thr = ", ".join(f"{n} {t['cpu_percent']:.1f} % at {t['wakeups_per_s']:.0f}/s" for n, t in sv["threads"].items()
                     if t["wakeups_per_s"] > 0)
+    targets = nav["targets"]
+    # the target is on the update alone in a bench.json before issue 27, on the service's case (+ NavSolution
+    # at 50 Hz) since
+    upd_t, sol_t = targets.get("update_us_per_imu_sample"), targets.get("update_plus_solution_at_50hz_us")
     rows = [
         (f"estimator per IMU sample ({' / '.join(modes)}), median over blocks of {nav['block_imu_samples']}",
-         f"{per} µs", f"≤ {nav['targets']['update_us_per_imu_sample']:g} µs"),
-        ("the same plus a NavSolution at 50 Hz", f"{sol} µs", ""),
+         f"{per} µs", "" if upd_t is None else f"≤ {upd_t:g} µs"),
+        ("the same plus a NavSolution at 50 Hz", f"{sol} µs", "" if sol_t is None else f"≤ {sol_t:g} µs"),
         ("FilterPy's KalmanFilter on the same vertical filter, same run", f"{nav['filterpy_us_per_imu_sample']:.1f} µs "
          f"(hilnav {speedup} faster)", f"≥ {nav['targets']['speedup_vs_filterpy']:g}×"),
         (f"Monte Carlo: {st['what']}", f"{st['wall_s']:.1f} s", f"≤ {st['budget_s']:g} s"),
         ("replay of hilnav's own 200 Hz recording, reading included", f"{rec['replay_x']:.0f}× real time "
          f"(reading alone {rec['read_x']:.0f}×, all four modes {rec['replay_all_modes_x']:.0f}×)",
-         f"≥ {rec['target_x']:g}×"),
+         f"≥ {rec['target_x']:g}×" + (f" (all modes ≥ {rec['target_all_modes_x']:g}×)"
+                                      if "target_all_modes_x" in rec else "")),
         ("replay of log171.bin (DataFlash), parsing included", f"{df['replay_x']:.0f}×", f"≥ {df['target_x']:g}×"),
         ("replay of the PX4 ULog, parsing included", f"{ul['replay_x']:.0f}×", f"≥ {ul['target_x']:g}×"),
         (f"`hilnav --sim` at real time for {sv['seconds']:g} s, whole process with simulators",

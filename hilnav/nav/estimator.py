@@ -33,6 +33,7 @@ from __future__ import annotations
 import collections
 import math
 from collections.abc import Sequence
+from math import asin, atan2, sqrt  # module globals: one lookup less each in solution()
 
 import numpy as np
 
@@ -167,8 +168,9 @@ class Estimator:
             t = s.t_s
             ax, ay, az = s.ax_mps2, s.ay_mps2, s.az_mps2
             gx, gy, gz = s.gx_radps, s.gy_radps, s.gz_radps
+            a2 = ax * ax + ay * ay + az * az
             # within full scale; a NaN or an infinity fails the comparison too
-            if not (ax * ax + ay * ay + az * az <= A2_MAX and gx * gx + gy * gy + gz * gz <= W2_MAX):
+            if not (a2 <= A2_MAX and gx * gx + gy * gy + gz * gz <= W2_MAX):
                 self.counters["imu_bad"] += 1
                 return False
             if t_prev is None:
@@ -207,10 +209,48 @@ class Estimator:
                 bx, by, bz = self.gyro_bias
                 # (the state's own health is checked after every baro/GPS update and coast: from validated
                 # inputs and a bounded dt, this step cannot make it non-finite)
-                vc.propagate(-self.tilt.step(ax, ay, az, gx - bx, gy - by, gz - bz, dt, t >= self._tilt_hold_until), dt)
+                # Tilt.step, VerticalChannel.propagate and InsHistory.push written out, the same operations in
+                # the same order (test_the_written_out_hot_paths_are_their_references_bit_for_bit): their three
+                # calls were two fifths of the step. Tilt.step is the reference (its docstring says why)
+                wx, wy, wz = gx - bx, gy - by, gz - bz
+                tilt = self.tilt
+                dx, dy, dz = tilt.dx, tilt.dy, tilt.dz
+                ex = dx + (dy * wz - dz * wy) * dt
+                ey = dy + (dz * wx - dx * wz) * dt
+                ez = dz + (dx * wy - dy * wx) * dt
+                if (t >= self._tilt_hold_until and abs(a2 - tilt._g2) < tilt._gate_f2
+                        and wx * wx + wy * wy + wz * wz < tilt._turn2):
+                    k = tilt._k * dt
+                    inv = 1.0 / sqrt(a2)
+                    ex += k * (-ax * inv - ex)
+                    ey += k * (-ay * inv - ey)
+                    ez += k * (-az * inv - ez)
+                else:
+                    tilt.gated += 1
+                inv = 1.0 / sqrt(ex * ex + ey * ey + ez * ez)
+                ex *= inv
+                ey *= inv
+                ez *= inv
+                tilt.dx, tilt.dy, tilt.dz = ex, ey, ez
+                a_up = -(ex * ax + ey * ay + ez * az)
                 if t >= self._tilt_fast_until:
-                    self.tilt.set_tau(self.cfg.tilt_tau_s)
+                    tilt.set_tau(self.cfg.tilt_tau_s)
                     self._tilt_fast_until = math.inf
+                h = vc.h
+                v = vc.v
+                acc = a_up - vc._g0 * (1.0 - vc._k1 * h + vc._k2 * h * h) - vc.ab + vc.transport_up_mps2
+                v_new = v + acc * dt
+                vc.h = h = h + 0.5 * (v + v_new) * dt
+                vc.v = v_new
+                vc.t_s += dt
+                hist = self.history
+                i = hist.i
+                hist.t[i] = t
+                hist.h[i] = h - hist.off_h
+                hist.v[i] = v_new - hist.off_v
+                hist.i = i + 1 if i < hist.last else 0
+                hist.count += 1
+                return True
             self.history.push(t, vc.h, vc.v)
             return True
         except _NUMERIC_FAULTS:
@@ -246,55 +286,72 @@ class Estimator:
 
     def solution(self) -> NavSolution:
         vc = self.vc
-        if vc is None or self._t_imu is None:
+        t = self._t_imu
+        if vc is None or t is None:
             raise RuntimeError("no solution before the alignment has finished")
-        if not (-_H_LIMIT_M < vc.h < _H_LIMIT_M and -_V_LIMIT_MPS < vc.v < _V_LIMIT_MPS):
+        h, v = vc.h, vc.v
+        if not (-_H_LIMIT_M < h < _H_LIMIT_M and -_V_LIMIT_MPS < v < _V_LIMIT_MPS):
             self._check()  # a state broken from outside since the last update: re-initialised from the aiding
             vc = self.vc
             if vc is None:
                 raise RuntimeError("no solution: a broken state without aiding restarted the alignment")
-        tilt = self.tilt
-        gps_valid = self._t_imu <= self.clock.gps_valid_until
-        if vc.t_s == vc.t_cov_s:  # just updated: P is at the output instant
-            pr = vc.p
-            add_h, add_v = consider_var(vc.t_s - vc.t_gps_s, pr.cons_h2, pr.cons_tau, pr.cons_v2)
-            var_h, var_v = vc.P[0] + add_h, vc.P[4] + add_v
+            h, v = vc.h, vc.v
+        pr = vc.p
+        P = vc.P
+        t_vc = vc.t_s
+        d = t_vc - vc.t_cov_s
+        # the consider terms since the last GPS altitude: consider_var, written out (one call less per solution)
+        dg = t_vc - vc.t_gps_s
+        add_h = pr.cons_h2 * dg / (dg + pr.cons_tau)
+        add_v = pr.cons_v2 * dg
+        if d == 0.0:  # just updated: P is at the output instant
+            var_h, var_v = P[0] + add_h, P[4] + add_v
         else:
-            var_h, var_v = vc.output_var()
+            # var_at(P, d) of vertical.py written out, the same operations in the same order (bit for bit:
+            # tests/nav/test_estimator.py), without its two calls and tuples: the service builds a solution at
+            # every output instant and this was a quarter of its cost
+            p00, p01, p02, _, p11, p12, _, p22, _, _ = P
+            c0 = vc.c0
+            d2 = d * d
+            a00 = 1.0 + 0.5 * c0 * d2
+            a02 = 0.5 * d2
+            a10 = c0 * d
+            a12 = d - 0.5 * pr.beta_a * d2
+            m00 = a00 * p00 + d * p01 + a02 * p02
+            m01 = a00 * p01 + d * p11 + a02 * p12
+            m02 = a00 * p02 + d * p12 + a02 * p22
+            m10 = a10 * p00 + a00 * p01 + a12 * p02
+            m11 = a10 * p01 + a00 * p11 + a12 * p12
+            m12 = a10 * p02 + a00 * p12 + a12 * p22
+            d3 = d2 * d
+            qa = pr.qa
+            qab = vc.qab
+            var_h = m00 * a00 + m01 * d + m02 * a02 + qa * d3 / 3.0 + qab * d3 * d2 / 20.0 + add_h
+            var_v = m10 * a10 + m11 * a00 + m12 * a12 + qa * d + qab * d3 / 3.0 + add_v
         if not (var_h > 0.0 and var_v > 0.0):  # only a covariance broken from outside gets here: repair it
             self.counters["cov_repairs"] += 1
-            self._t_repair = self._t_imu
-            vc.P = repaired_cov(vc.P, vc.p.p0)
+            self._t_repair = t
+            vc.P = repaired_cov(vc.P, pr.p0)
             var_h, var_v = vc.output_var()
             if not (var_h > 0.0 and var_v > 0.0):
-                vc.P = repaired_cov([math.nan] * 10, vc.p.p0)
+                vc.P = repaired_cov([math.nan] * 10, pr.p0)
                 vc.t_cov_s = vc.t_s
                 var_h, var_v = vc.output_var()
+        tilt = self.tilt
+        # Tilt.roll_rad and pitch_rad written out: asin needs no clamp for a unit vector's component
+        dx = tilt.dx
+        pitch = asin(-dx) if -1.0 <= dx <= 1.0 else tilt.pitch_rad
+        gps_valid = t <= self.clock.gps_valid_until
         c = self.counters
-        vcc = vc.counts
+        cfg = self.cfg
+        # positional: the builder's call by keyword costs twice its stores
         return _new_solution(
-            t_s=self._t_imu,
-            alt_m=vc.h,
-            vz_down_mps=-vc.v,
-            alt_std_m=math.sqrt(var_h),
-            vz_std_mps=math.sqrt(var_v),
-            mode=self.cfg.mode,
-            phase=self.phase,
-            gps_valid=gps_valid,
-            accel_bias_mps2=vc.ab,
-            baro_bias_m=vc.bb,
-            baro_alt_m=self._baro_alt_m + self.datum_m,
-            lat_deg=self.lat_deg,
-            lon_deg=self.lon_deg,
-            roll_rad=tilt.roll_rad,
-            pitch_rad=tilt.pitch_rad,
-            alt_innov_ratio=vc.baro_ratio if not gps_valid else vc.gps_ratio,
-            c1=vc.c1_eff,
-            c2=vc.c2_eff,
-            c3=vc.c3_eff,
-            inputs_rejected=c["imu_bad"] + c["imu_dt_bad"] + c["baro_bad"] + c["gps_bad"],
-            repairs=c["state_repairs"] + c["cov_repairs"] + c["exceptions"] + vcc["innov_var_floored"],
-            degraded=self._t_imu - self._t_repair < self.cfg.degraded_hold_s,
+            t, h, -v, sqrt(var_h), sqrt(var_v), cfg.mode, self.phase, gps_valid, vc.ab, vc.bb,
+            self._baro_alt_m + self.datum_m, self.lat_deg, self.lon_deg, atan2(tilt.dy, tilt.dz), pitch,
+            vc.baro_ratio if not gps_valid else vc.gps_ratio, vc.c1_eff, vc.c2_eff, vc.c3_eff,
+            c["imu_bad"] + c["imu_dt_bad"] + c["baro_bad"] + c["gps_bad"],
+            c["state_repairs"] + c["cov_repairs"] + c["exceptions"] + vc.counts["innov_var_floored"],
+            t - self._t_repair < cfg.degraded_hold_s,
         )
 
     def raw_state(self) -> tuple[float, float, float, float, float, float, float]:
@@ -627,14 +684,16 @@ class Estimator:
         return False
 
     def _baro(self, s: BaroSample) -> None:
-        self.counters["baro"] += 1
+        c = self.counters
+        c["baro"] += 1
         alt = s.alt_m
         t_s = s.t_s
         clock = self.clock
+        t_imu = self._t_imu
         # not a pressure altitude, not on the IMU's clock, or not newer than the previous one
-        dt = clock.take_baro(t_s) if baro_ok(alt, t_s, self._t_imu) else None
+        dt = clock.take_baro(t_s) if baro_ok(alt, t_s, t_imu) else None
         if dt is None:
-            self.counters["baro_bad"] += 1
+            c["baro_bad"] += 1
             return
         self._baro_alt_m = alt
         self._t_baro_ok = t_s
@@ -642,15 +701,21 @@ class Estimator:
         if vc is None:
             self.align.add_baro(t_s, alt)
             return
-        if self._imu_stale(t_s):
+        # (the baro's rate makes this the aiding's hot path: _imu_stale's test, gps_valid and
+        # InsHistory.shift are written out)
+        if t_imu is not None and t_s - t_imu > self._max_gap_s:
+            self._imu_stale(t_s)  # counted there
             return
         if not dt > 0:
             dt = 0.0
-        h_at, _ = self.history.at(t_s)
+        hist = self.history
+        h_at, _ = hist.at(t_s)
         h_before, v_before = vc.h, vc.v
-        vc.baro_update(alt + self.datum_m, dt, self.gps_valid, h_at, clock.baro_cap_s,
-                       resumed=dt > clock.baro_cap_s)
-        self.history.shift(vc.h - h_before, vc.v - v_before)
+        cap = clock.baro_cap_s
+        vc.baro_update(alt + self.datum_m, dt, t_imu is not None and t_imu <= clock.gps_valid_until, h_at, cap,
+                       dt > cap)
+        hist.off_h += vc.h - h_before
+        hist.off_v += vc.v - v_before
         self._check()
 
     def _horizontal_accel_gate(self, f: GpsFix) -> None:

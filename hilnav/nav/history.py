@@ -25,7 +25,7 @@ def capacity_for(history_s: float) -> int:
 class InsHistory:
     """See the module docstring. ``n`` steps are held (0 after :meth:`clear`)."""
 
-    __slots__ = ("_count", "_last", "capacity", "h", "i", "off_h", "off_v", "t", "v")
+    __slots__ = ("capacity", "count", "h", "i", "last", "off_h", "off_v", "t", "v")
 
     def __init__(self, capacity: int) -> None:
         if capacity < 2:
@@ -35,8 +35,8 @@ class InsHistory:
         self.h = [0.0] * capacity
         self.v = [0.0] * capacity
         self.i = 0  # where the next step goes
-        self._last = capacity - 1
-        self._count = 0  # steps pushed since the last clear (unbounded: n caps it)
+        self.last = capacity - 1  # the index before the ring wraps
+        self.count = 0  # steps pushed since the last clear (unbounded: n caps it)
         self.off_h = 0.0
         self.off_v = 0.0
 
@@ -46,13 +46,13 @@ class InsHistory:
         self.t[i] = t_s
         self.h[i] = h_m - self.off_h
         self.v[i] = v_up_mps - self.off_v
-        self.i = i + 1 if i < self._last else 0
-        self._count += 1
+        self.i = i + 1 if i < self.last else 0
+        self.count += 1
 
     @property
     def n(self) -> int:
         """How many steps are held (at most ``capacity``)."""
-        return min(self._count, self.capacity)
+        return min(self.count, self.capacity)
 
     def shift(self, dh_m: float, dv_mps: float) -> None:
         """Move the whole history by a correction of the state (or a datum learnt late)."""
@@ -61,11 +61,11 @@ class InsHistory:
 
     def clear(self) -> None:
         """Forget every step (a time base that jumped, navigation stopped); the offsets stay."""
-        self._count = 0
+        self.count = 0
 
     def restart(self) -> None:
         """Forget every step and the offsets (a new channel: its state is the reference again)."""
-        self._count = 0
+        self.count = 0
         self.off_h = 0.0
         self.off_v = 0.0
 
@@ -73,7 +73,7 @@ class InsHistory:
         """Altitude and velocity at ``t_s``, interpolated between the two steps around it (moved by every
         correction since); the oldest step for a time before the history; (None, None) when empty or
         when ``t_s`` is not older than the newest step (the current state is the best there is)."""
-        n = self._count
+        n = self.count
         if n == 0:
             return None, None
         cap = self.capacity

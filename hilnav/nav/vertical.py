@@ -177,6 +177,7 @@ class VerticalChannel:
         self.P: list[Any] = [zero + p0[0], zero, zero, zero, zero + p0[1], zero, zero, zero + p0[2], zero,
                              zero + p0[3]]
         self.t_cov_s = 0.0
+        self._phi_cache: dict[float, tuple[Any, ...]] = {}  # _propagate_cov's coefficients per interval
         #: the time of the last accepted GPS altitude (the consider terms grow from it)
         self.t_gps_s: Any = zero * 1.0
         self.transport_up_mps2: Any = 0.0
@@ -294,36 +295,64 @@ class VerticalChannel:
         if d <= 0.0:
             return
         self.t_cov_s = self.t_s
-        pr = self.p
         c0 = self.c0
-        ba = pr.beta_a
-        bb = pr.beta_b
+        qab = self.qab
+        # Φ's entries and Q's terms depend on the interval alone (and c0, q_ab): a sensor at a fixed rate over a
+        # fixed IMU rate meets a handful of distinct intervals (8 over a 300 s flight), so they are kept per
+        # interval; by identity of c0 and q_ab, which are new objects whenever they change
+        co = self._phi_cache.get(d)
+        if co is None or co[0] is not c0 or co[1] is not qab:
+            co = self._phi_coefficients(d)
+        _, _, a00, a02, a10, a12, a22, a33, q00a, q00b, q01a, q01b, q02, q11a, q11b, q12, q22, q33 = co
         p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = self.P
-        a00, a02, a10, a12, m00, m01, m02, m10, m11, m12 = _phi_p(p00, p01, p02, p11, p12, p22, d, c0, ba)
-        d2 = d * d
-        a22 = 1.0 - ba * d + 0.5 * ba * ba * d2
-        a33 = self.xp.exp(-bb * d)
+        # Φ·P's rows 0-1 (_phi_p's products, the same operations: var_at's two entries come out equal, tested)
+        m00 = a00 * p00 + d * p01 + a02 * p02
+        m01 = a00 * p01 + d * p11 + a02 * p12
+        m02 = a00 * p02 + d * p12 + a02 * p22
+        m10 = a10 * p00 + a00 * p01 + a12 * p02
+        m11 = a10 * p01 + a00 * p11 + a12 * p12
+        m12 = a10 * p02 + a00 * p12 + a12 * p22
         # the baro-bias column of Φ·P (rows 2 and 3 of Φ are diagonal)
         m03 = a00 * p03 + d * p13 + a02 * p23
         m13 = a10 * p03 + a00 * p13 + a12 * p23
-        qa = pr.qa
-        qab = self.qab
-        d3 = d2 * d
-        # var_at's two entries from the same Φ·P (tested equal)
-        v00 = m00 * a00 + m01 * d + m02 * a02 + qa * d3 / 3.0 + qab * d3 * d2 / 20.0
-        v11 = m10 * a10 + m11 * a00 + m12 * a12 + qa * d + qab * d3 / 3.0
         self.P = [
-            v00,
-            m00 * a10 + m01 * a00 + m02 * a12 + 0.5 * qa * d2 + qab * d2 * d2 / 8.0,
-            m02 * a22 + qab * d3 / 6.0,
+            m00 * a00 + m01 * d + m02 * a02 + q00a + q00b,
+            m00 * a10 + m01 * a00 + m02 * a12 + q01a + q01b,
+            m02 * a22 + q02,
             m03 * a33,
-            v11,
-            m12 * a22 + 0.5 * qab * d2,
+            m10 * a10 + m11 * a00 + m12 * a12 + q11a + q11b,
+            m12 * a22 + q12,
             m13 * a33,
-            p22 * a22 * a22 + qab * d,
+            p22 * a22 * a22 + q22,
             p23 * a22 * a33,
-            p33 * a33 * a33 + pr.sig_b2 * (1.0 - a33 * a33),
+            p33 * a33 * a33 + q33,
         ]
+
+    def _phi_coefficients(self, d: float) -> tuple[Any, ...]:
+        """Φ's entries over ``d`` (:func:`_phi_p`'s, and the bias rows') and Q's terms (white acceleration
+        noise qa and the accelerometer error's random walk q_ab integrated exactly for F without c0, the
+        baro bias's Gauss-Markov process), for :meth:`_propagate_cov`; kept in ``_phi_cache``."""
+        pr = self.p
+        c0 = self.c0
+        qab = self.qab
+        qa = pr.qa
+        ba = pr.beta_a
+        d2 = d * d
+        d3 = d2 * d
+        a00 = 1.0 + 0.5 * c0 * d2
+        a02 = 0.5 * d2
+        a10 = c0 * d
+        a12 = d - 0.5 * ba * d2
+        a22 = 1.0 - ba * d + 0.5 * ba * ba * d2
+        a33 = self.xp.exp(-pr.beta_b * d)
+        co = (c0, qab, a00, a02, a10, a12, a22, a33,
+              qa * d3 / 3.0, qab * d3 * d2 / 20.0, 0.5 * qa * d2, qab * d2 * d2 / 8.0, qab * d3 / 6.0,
+              qa * d, qab * d3 / 3.0, 0.5 * qab * d2, qab * d, pr.sig_b2 * (1.0 - a33 * a33))
+        cache = self._phi_cache
+        if len(cache) >= 64:  # an irregular sensor: bounded
+            cache.clear()
+        cache[d] = co
+        return co
 
     def output_var(self) -> tuple[Any, Any]:
         """(altitude variance, velocity variance) at the state's time ``t_s``: P propagated in closed form

@@ -172,7 +172,8 @@ def run(duration_s: float = 300.0, data_dir: str | Path | None = None) -> dict[s
             "replay_x": duration_s / one_s,
             "replay_all_modes_x": duration_s / all_s,
             "replay_output_20hz_x": duration_s / dec_s,
-            "target_x": 1000.0,
+            "target_x": 2000.0,  # issue 27
+            "target_all_modes_x": 1000.0,
         }
     base = Path(data_dir) if data_dir is not None else SHARED_DATA
     for key, name, to_s in (("dataflash", "log171.bin", 215.0), ("ulog", "sample_px4_events.ulg", None)):
@@ -189,7 +190,7 @@ def run(duration_s: float = 300.0, data_dir: str | Path | None = None) -> dict[s
             "parse_x": res.duration_s / parse_s,
             "replay_s": total_s,
             "replay_x": res.duration_s / total_s,
-            "target_x": 50.0,
+            "target_x": 300.0,  # issue 27: parsing included
         }
     return out
 

@@ -199,3 +199,42 @@ def test_the_tilt_gate_stands_above_the_receivers_velocity_noise():
         t = 200.0 + 0.2 * k
         est._horizontal_accel_gate(GpsFix(t, 3, LAT, 10.0, 100.0, 5.0 + 1.0 * (t - 200.0), 0.0, 0.0))
     assert est.counters["tilt_held"] >= 90
+
+
+def test_the_written_out_hot_paths_are_their_references_bit_for_bit():
+    """Estimator.update writes VerticalChannel.propagate and InsHistory.push out, and solution() var_at,
+    consider_var and Tilt's angles (the per-sample hot paths): each step must be the reference's floats."""
+    import copy
+
+    est = Estimator(NavConfig(mode="sinh", align_s=5.0))
+    rng = np.random.default_rng(5)
+    steps = 0
+    for k in range(200 * 30):
+        t = k / 200.0
+        g = -normal_gravity_mps2(math.radians(LAT), 100.0)
+        imu = ImuSample(t, *rng.normal(0, 0.05, 2), g + 0.3 * math.sin(t) + rng.normal(0, 0.05),
+                        *rng.normal(0, 0.01, 3))
+        before = copy.deepcopy((est.vc, est.history, est.tilt)) if est.vc is not None else None
+        if est.update(imu) and before is not None and est._t_imu - t == 0.0 and est.counters["imu_gaps"] == 0:
+            vc, hist, tilt = before
+            bx, by, bz = est.gyro_bias
+            dt = t - hist.t[(hist.i - 1) % hist.capacity]
+            f_d = tilt.step(imu.ax_mps2, imu.ay_mps2, imu.az_mps2, imu.gx_radps - bx, imu.gy_radps - by,
+                            imu.gz_radps - bz, dt, t >= est._tilt_hold_until)
+            vc.propagate(-f_d, dt)
+            hist.push(t, vc.h, vc.v)
+            assert (vc.h, vc.v, vc.t_s) == (est.vc.h, est.vc.v, est.vc.t_s)
+            assert (hist.t, hist.h, hist.v, hist.i, hist.count) == (est.history.t, est.history.h, est.history.v,
+                                                                    est.history.i, est.history.count)
+            steps += 1
+        if k % 4 == 0:
+            est.update(BaroSample(t, 0.0, 20.0, 70.0 + rng.normal(0, 0.3)))
+        if k % 20 == 0 and not 15.0 <= t < 22.0:
+            est.update(GpsFix(t, 3, LAT, 10.0, 100.0 + rng.normal(0, 0.05), 0.0, 0.0, 0.0))
+        if est.vc is not None and k % 3 == 0:
+            sol = est.solution()
+            var_h, var_v = est.vc.output_var()
+            assert type(sol) is NavSolution
+            assert (sol.alt_std_m, sol.vz_std_mps) == (math.sqrt(var_h), math.sqrt(var_v))
+            assert (sol.roll_rad, sol.pitch_rad) == (est.tilt.roll_rad, est.tilt.pitch_rad)
+    assert steps > 4000
