@@ -132,6 +132,7 @@ class Estimator:
         # replay's covariance snapshots (raw_state): one per change of P, by identity
         self._snaps: list[tuple[float, ...]] = []
         self._snap_of: object = None
+        self._snap_k = -1.0  # the newest snapshot's index, as the float raw_state returns
         self._vc_counts: dict[str, int] | None = None
 
     # ------------------------------------------------------------------ public
@@ -368,7 +369,8 @@ class Estimator:
             self._snaps.append((vc.t_cov_s, vc.c0, p[0], p[1], p[2], p[4], p[5], p[7],  # type: ignore[union-attr]
                                 pr.qa, vc.qab, pr.beta_a, vc.t_gps_s,  # type: ignore[union-attr]
                                 pr.cons_h2, pr.cons_tau, pr.cons_v2))
-        return (self._t_imu, vc.h, vc.v, float(len(self._snaps) - 1),  # type: ignore[return-value,union-attr]
+            self._snap_k = float(len(self._snaps) - 1)
+        return (self._t_imu, vc.h, vc.v, self._snap_k,  # type: ignore[return-value,union-attr]
                 self.clock.gps_valid_until, self._baro_alt_m, self.datum_m)
 
     def state_columns(self, raw: Sequence[float]) -> tuple[np.ndarray, ...]:
@@ -716,7 +718,11 @@ class Estimator:
                        dt > cap)
         hist.off_h += vc.h - h_before
         hist.off_v += vc.v - v_before
-        self._check()
+        # _check's tests; it runs (again) only to repair
+        if not (-_H_LIMIT_M < vc.h < _H_LIMIT_M and -_V_LIMIT_MPS < vc.v < _V_LIMIT_MPS
+                and -_AB_LIMIT_MPS2 < vc.ab < _AB_LIMIT_MPS2 and -_BB_LIMIT_M < vc.bb < _BB_LIMIT_M
+                and cov_ok(vc.P)):
+            self._check()
 
     def _horizontal_accel_gate(self, f: GpsFix) -> None:
         """Hold off the accelerometer tilt correction while GPS velocity shows a horizontal acceleration

@@ -426,7 +426,14 @@ class VerticalChannel:
 
         # gate (SPEC §9) and re-acquisition after a persistent run of rejections
         self._reset_bias = gps_valid & (self._run_n["gps"] == 0)  # bools or bool arrays alike
-        use = self._gate("baro", abs(nu) <= pr.gate_baro, baro_alt_m - self.bb, r, pr.reacq_tol, resumed)
+        ok = abs(nu) <= pr.gate_baro
+        if ok is True:  # one filter that accepts (the common case): _gate's accepting branch, written out
+            self._run_n["baro"] = 0
+            self.counts["baro_updates"] += 1
+            self._was_reset = False
+            use = True
+        else:
+            use = self._gate("baro", ok, baro_alt_m - self.bb, r, pr.reacq_tol, resumed)
         if use is False:
             return
         if pr.adapt_n > 0:
@@ -479,7 +486,11 @@ class VerticalChannel:
             self.P[0] = self.P[0] + spread * a0 * a0
             self.P[1] = self.P[1] + spread * a0 * a1
             self.P[4] = self.P[4] + spread * a1 * a1
-        self._correct(k0, k1, k2, k3, nu)
+        # _correct written out (the baro's rate makes this the aiding's hot path)
+        self.h = self.h - k0 * nu
+        self.v = self.v - k1 * nu
+        self.ab = self.ab + k2 * nu
+        self.bb = self.bb + k3 * nu
 
     def _multiplier(self, x: Any) -> Any:
         """The adaptive law's gain multiplier f(x)/x with its floor (SPEC §5, §9) for this filter's law."""
@@ -497,8 +508,11 @@ class VerticalChannel:
         gain, ≥ 0 by Cauchy–Schwarz). Both moments by Gauss–Hermite quadrature over ν/√S; a linear
         law (m = 1) gives γ = 1 and no spread. Returned: γ and S·(E[g²]/S - γ²).
         """
-        sq = math.sqrt(s) * self.p.b
-        ms = [self._multiplier(sq * z) for z in _GH_NODES_LIST]
+        pr = self.p
+        sq = math.sqrt(s) * pr.b
+        law, xc, floor = pr.law, pr.xc, pr.min_ratio
+        # _multiplier's lines, one call less per node (16 per baro sample in an outage)
+        ms = [max(multiplier_scalar(law, sq * z, xc), floor) for z in _GH_NODES_LIST]
         gamma = sum(w * mi for w, mi in zip(_GH_Z2W_LIST, ms))
         second = sum(w * mi * mi for w, mi in zip(_GH_Z2W_LIST, ms))
         return gamma, s * (second - gamma * gamma if second > gamma * gamma else 0.0)
