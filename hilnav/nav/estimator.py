@@ -788,8 +788,10 @@ class Estimator:
             if math.isfinite(f.vz_std_mps):
                 vz_sig = f.vz_std_mps
         vz_up = -f.vz_down_mps if math.isfinite(f.vz_down_mps) else None
-        h_at, v_at = self.history.at(f.t_s)
+        hist = self.history
+        h_at, v_at = hist.at(f.t_s)
         h_before, v_before = vc.h, vc.v
-        vc.gps_update(f.alt_msl_m, vz_up, alt_sig, vz_sig, h_at, v_at, resumed=resumed)
-        self.history.shift(vc.h - h_before, vc.v - v_before)
+        vc.gps_update(f.alt_msl_m, vz_up, alt_sig, vz_sig, h_at, v_at, resumed)
+        hist.off_h += vc.h - h_before  # InsHistory.shift
+        hist.off_v += vc.v - v_before
         self._check()

@@ -656,8 +656,15 @@ class VerticalChannel:
         s = self._innov_var(p00, r)
         ratio = abs(nu) / xp.sqrt(s)
         self.gps_ratio = ratio
-        tol = xp.maximum(pr.reacq_tol, pr.gate_gps * xp.sqrt(2.0 * r))
-        use = self._gate("gps", ratio <= pr.gate_gps, alt_m, r, tol, resumed)
+        ok = ratio <= pr.gate_gps
+        if ok is True:  # one filter that accepts: _gate's accepting branch written out, as in baro_update
+            self._run_n["gps"] = 0
+            self.counts["gps_updates"] += 1
+            self._was_reset = False
+            use = True
+        else:
+            tol = xp.maximum(pr.reacq_tol, pr.gate_gps * xp.sqrt(2.0 * r))
+            use = self._gate("gps", ok, alt_m, r, tol, resumed)
         if use is not True and use is not False:
             nu = xp.where(self._was_reset, 0.0, nu)
         elif self._was_reset:
@@ -689,9 +696,15 @@ class VerticalChannel:
         ratio_v = abs(nu_v) / xp.sqrt(s)
         self.gps_vel_ratio = ratio_v
         ok_v = ratio_v <= pr.gate_gps
-        # consecutive fixes of a persisting velocity agree within 6σ·√2, or 1 m/s (a manoeuvre between fixes)
-        tol_v = xp.maximum(1.0, pr.gate_gps * xp.sqrt(2.0 * rv))
-        use_v = self._gate("gps_v", ok_v, vz_up_mps, rv, tol_v, resumed, None if use is True else use)
+        if ok_v is True and use is True:  # as for the altitude
+            self._run_n["gps_v"] = 0
+            self.counts["gps_vel_updates"] += 1
+            self._was_reset = False
+            use_v = True
+        else:
+            # consecutive fixes of a persisting velocity agree within 6σ·√2, or 1 m/s (a manoeuvre between fixes)
+            tol_v = xp.maximum(1.0, pr.gate_gps * xp.sqrt(2.0 * rv))
+            use_v = self._gate("gps_v", ok_v, vz_up_mps, rv, tol_v, resumed, None if use is True else use)
         if use_v is False:
             return
         if use_v is not True:
