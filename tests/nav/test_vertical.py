@@ -201,3 +201,38 @@ def test_nees_consistency_with_table1_noise():
         assert np.mean((nh > lo) & (nh < hi)) > 0.75, (mode, nh.mean())
         assert np.mean((nv > lo) & (nv < hi)) > 0.75, (mode, nv.mean())
         assert 0.8 < nh.mean() < 1.25 and 0.8 < nv.mean() < 1.25, (mode, nh.mean(), nv.mean())
+
+
+def test_the_covariance_propagation_keeps_its_coefficients_per_interval_and_follows_c0_and_qab():
+    """_propagate_cov keeps Φ's entries and Q's terms per interval: a kept set must give the floats a fresh
+    one gives, and a new q_ab (the bias walk's adaptation) or latitude (c0) must be taken at once."""
+    import copy
+
+    cfg = NavConfig()
+    kept = VerticalChannel.single(cfg, 100.0)
+
+    def step(vc: VerticalChannel) -> None:
+        vc.t_s = vc.t_cov_s + 0.25  # exact in binary: every interval is the same key
+        vc._propagate_cov()
+
+    def fresh_step(vc: VerticalChannel) -> None:
+        vc._phi_cache.clear()
+        step(vc)
+
+    for _ in range(20):
+        fresh = copy.deepcopy(kept)
+        step(kept)
+        fresh_step(fresh)
+        assert kept.P == fresh.P
+    assert list(kept._phi_cache) == [0.25]
+    for change in ("qab", "lat"):
+        stale = copy.deepcopy(kept)
+        if change == "qab":
+            kept.qab = kept.qab * 4.0
+        else:
+            kept.set_latitude(10.0)
+        fresh = copy.deepcopy(kept)
+        step(kept)
+        step(stale)
+        fresh_step(fresh)
+        assert kept.P == fresh.P and kept.P != stale.P, change
