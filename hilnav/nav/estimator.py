@@ -711,7 +711,9 @@ class Estimator:
         if not dt > 0:
             dt = 0.0
         hist = self.history
-        h_at, _ = hist.at(t_s)
+        # InsHistory.at's first test written out: a sample not older than the newest step (the common case)
+        # is fused against the current state
+        h_at = None if hist.count == 0 or t_s >= hist.t[hist.i - 1] else hist.at(t_s)[0]
         h_before, v_before = vc.h, vc.v
         cap = clock.baro_cap_s
         vc.baro_update(alt + self.datum_m, dt, t_imu is not None and t_imu <= clock.gps_valid_until, h_at, cap,
