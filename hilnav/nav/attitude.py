@@ -21,21 +21,22 @@ from hilnav.atmosphere import G0_MPS2
 
 
 class Tilt:
-    __slots__ = ("_g2", "_gate_f2", "_k", "_turn2", "dx", "dy", "dz", "gated")
+    # the constants are public: Estimator.update's IMU step writes step() out (its per-sample hot path)
+    __slots__ = ("dx", "dy", "dz", "g2_m2ps4", "gate_f2_m2ps4", "gated", "k_per_s", "turn2_rad2ps2")
 
     def __init__(self, tau_s: float, gate_mps2: float, g_mps2: float = G0_MPS2, turn_gate_radps: float = 0.05) -> None:
-        self._k = 1.0 / tau_s
-        self._turn2 = turn_gate_radps * turn_gate_radps
+        self.k_per_s = 1.0 / tau_s
+        self.turn2_rad2ps2 = turn_gate_radps * turn_gate_radps
         # the accelerometer gate | |f|² - g² | < 2 g gate, its two constants computed once
-        self._g2 = g_mps2 * g_mps2
-        self._gate_f2 = 2.0 * g_mps2 * gate_mps2
+        self.g2_m2ps4 = g_mps2 * g_mps2
+        self.gate_f2_m2ps4 = 2.0 * g_mps2 * gate_mps2
         self.dx, self.dy, self.dz = 0.0, 0.0, 1.0
         self.gated = 0  # samples without the accelerometer correction (Estimator.all_counters: tilt_gated)
 
     def set_tau(self, tau_s: float) -> None:
         """The accelerometer correction's time constant from now on (the estimator shortens it for a
         while after an IMU gap, whose rotation the gyros did not see)."""
-        self._k = 1.0 / tau_s
+        self.k_per_s = 1.0 / tau_s
 
     def level(self, fx: float, fy: float, fz: float) -> None:
         """Static alignment: d = -f/|f| from the mean specific force."""
@@ -57,9 +58,10 @@ class Tilt:
         ey = dy + (dz * wx - dx * wz) * dt
         ez = dz + (dx * wy - dy * wx) * dt
         fn2 = fx * fx + fy * fy + fz * fz
-        if aid and abs(fn2 - self._g2) < self._gate_f2 and wx * wx + wy * wy + wz * wz < self._turn2:
+        if (aid and abs(fn2 - self.g2_m2ps4) < self.gate_f2_m2ps4
+                and wx * wx + wy * wy + wz * wz < self.turn2_rad2ps2):
             # pull towards -f/|f| by k·dt (first order in the small angle)
-            a = self._k * dt
+            a = self.k_per_s * dt
             inv = 1.0 / sqrt(fn2)
             ex += a * (-fx * inv - ex)
             ey += a * (-fy * inv - ey)

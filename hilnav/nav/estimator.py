@@ -219,9 +219,9 @@ class Estimator:
                 ex = dx + (dy * wz - dz * wy) * dt
                 ey = dy + (dz * wx - dx * wz) * dt
                 ez = dz + (dx * wy - dy * wx) * dt
-                if (t >= self._tilt_hold_until and abs(a2 - tilt._g2) < tilt._gate_f2
-                        and wx * wx + wy * wy + wz * wz < tilt._turn2):
-                    k = tilt._k * dt
+                if (t >= self._tilt_hold_until and abs(a2 - tilt.g2_m2ps4) < tilt.gate_f2_m2ps4
+                        and wx * wx + wy * wy + wz * wz < tilt.turn2_rad2ps2):
+                    k = tilt.k_per_s * dt
                     inv = 1.0 / sqrt(a2)
                     ex += k * (-ax * inv - ex)
                     ey += k * (-ay * inv - ey)
@@ -239,7 +239,8 @@ class Estimator:
                     self._tilt_fast_until = math.inf
                 h = vc.h
                 v = vc.v
-                acc = a_up - vc._g0 * (1.0 - vc._k1 * h + vc._k2 * h * h) - vc.ab + vc.transport_up_mps2
+                acc = (a_up - vc.g0_mps2 * (1.0 - vc.k1_per_m * h + vc.k2_per_m2 * h * h) - vc.ab
+                       + vc.transport_up_mps2)
                 v_new = v + acc * dt
                 vc.h = h = h + 0.5 * (v + v_new) * dt
                 vc.v = v_new
