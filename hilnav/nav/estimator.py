@@ -239,7 +239,7 @@ class Estimator:
                     self._tilt_fast_until = math.inf
                 h = vc.h
                 v = vc.v
-                acc = (a_up - vc.g0_mps2 * (1.0 - vc.k1_per_m * h + vc.k2_per_m2 * h * h) - vc.ab
+                acc = (a_up - vc._g0 * (1.0 - vc._k1 * h + vc._k2 * h * h) - vc.ab
                        + vc.transport_up_mps2)
                 v_new = v + acc * dt
                 vc.h = h = h + 0.5 * (v + v_new) * dt

@@ -271,8 +271,7 @@ class VerticalChannel:
         v = self.v
         h = self.h
         # g(h) of GravityModel, inlined: this is the per-IMU-sample hot path
-        acc = (a_up_mps2 - self.g0_mps2 * (1.0 - self.k1_per_m * h + self.k2_per_m2 * h * h) - self.ab
-               + self.transport_up_mps2)
+        acc = a_up_mps2 - self._g0 * (1.0 - self._k1 * h + self._k2 * h * h) - self.ab + self.transport_up_mps2
         v_new = v + acc * dt_s
         self.h = h + 0.5 * (v + v_new) * dt_s
         self.v = v_new
@@ -287,7 +286,7 @@ class VerticalChannel:
         self.lat_deg = lat_deg
         self.grav = GravityModel.at(lat_deg)
         self.c0 = self.grav.c0_per_s2
-        self.g0_mps2, self.k1_per_m, self.k2_per_m2 = self.grav.g0_mps2, self.grav.k1_per_m, self.grav.k2_per_m2
+        self._g0, self._k1, self._k2 = self.grav.g0_mps2, self.grav.k1_per_m, self.grav.k2_per_m2
 
     # ------------------------------------------------------------------ covariance
     def _propagate_cov(self) -> None:
@@ -799,7 +798,7 @@ class VerticalChannel:
         velocity), and the covariance takes an unknown acceleration of ``accel_sigma_mps2`` held over the
         gap (velocity σ grows by σa·dt, altitude σ by σa·dt²/2), so that the first baro and GPS samples
         after it are weighed, not gated out as outliers."""
-        self.propagate(self.g0_mps2 * (1.0 - self.k1_per_m * self.h + self.k2_per_m2 * self.h * self.h) + self.ab
+        self.propagate(self._g0 * (1.0 - self._k1 * self.h + self._k2 * self.h * self.h) + self.ab
                        - self.transport_up_mps2, dt_s)
         self._propagate_cov()
         q = accel_sigma_mps2 * accel_sigma_mps2
@@ -835,12 +834,12 @@ class BatchChannel(VerticalChannel):
         study's hot path: a batch of hundreds, stepped 60 000 times, costs its allocations)."""
         v = self.v
         h = self.h
-        hh = self.k2_per_m2 * h
+        hh = self._k2 * h
         hh *= h
-        acc = self.k1_per_m * h
+        acc = self._k1 * h
         np.subtract(1.0, acc, out=acc)
         acc += hh
-        acc *= self.g0_mps2
+        acc *= self._g0
         np.subtract(a_up_mps2, acc, out=acc)
         acc -= self.ab
         if self.transport_up_mps2 != 0.0:
