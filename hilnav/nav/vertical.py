@@ -179,6 +179,7 @@ class VerticalChannel:
         self.P: list[Any] = [zero + p0[0], zero, zero, zero, zero + p0[1], zero, zero, zero + p0[2], zero,
                              zero + p0[3]]
         self.t_cov_s = 0.0
+        self._phi_cache: dict[float, tuple[Any, ...]] = {}  # _propagate_cov's coefficients per interval
         #: the time of the last accepted GPS altitude (the consider terms grow from it)
         self.t_gps_s: Any = zero * 1.0
         self.transport_up_mps2: Any = 0.0
@@ -296,36 +297,64 @@ class VerticalChannel:
         if d <= 0.0:
             return
         self.t_cov_s = self.t_s
-        pr = self.p
         c0 = self.c0
-        ba = pr.beta_a
-        bb = pr.beta_b
+        qab = self.qab
+        # Φ's entries and Q's terms depend on the interval alone (and c0, q_ab): a sensor at a fixed rate over a
+        # fixed IMU rate meets a handful of distinct intervals (8 over a 300 s flight), so they are kept per
+        # interval; by identity of c0 and q_ab, which are new objects whenever they change
+        co = self._phi_cache.get(d)
+        if co is None or co[0] is not c0 or co[1] is not qab:
+            co = self._phi_coefficients(d)
+        _, _, a00, a02, a10, a12, a22, a33, q00a, q00b, q01a, q01b, q02, q11a, q11b, q12, q22, q33 = co
         p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = self.P
-        a00, a02, a10, a12, m00, m01, m02, m10, m11, m12 = _phi_p(p00, p01, p02, p11, p12, p22, d, c0, ba)
-        d2 = d * d
-        a22 = 1.0 - ba * d + 0.5 * ba * ba * d2
-        a33 = self.xp.exp(-bb * d)
+        # Φ·P's rows 0-1 (_phi_p's products, the same operations: var_at's two entries come out equal, tested)
+        m00 = a00 * p00 + d * p01 + a02 * p02
+        m01 = a00 * p01 + d * p11 + a02 * p12
+        m02 = a00 * p02 + d * p12 + a02 * p22
+        m10 = a10 * p00 + a00 * p01 + a12 * p02
+        m11 = a10 * p01 + a00 * p11 + a12 * p12
+        m12 = a10 * p02 + a00 * p12 + a12 * p22
         # the baro-bias column of Φ·P (rows 2 and 3 of Φ are diagonal)
         m03 = a00 * p03 + d * p13 + a02 * p23
         m13 = a10 * p03 + a00 * p13 + a12 * p23
-        qa = pr.qa
-        qab = self.qab
-        d3 = d2 * d
-        # var_at's two entries from the same Φ·P (tested equal)
-        v00 = m00 * a00 + m01 * d + m02 * a02 + qa * d3 / 3.0 + qab * d3 * d2 / 20.0
-        v11 = m10 * a10 + m11 * a00 + m12 * a12 + qa * d + qab * d3 / 3.0
         self.P = [
-            v00,
-            m00 * a10 + m01 * a00 + m02 * a12 + 0.5 * qa * d2 + qab * d2 * d2 / 8.0,
-            m02 * a22 + qab * d3 / 6.0,
+            m00 * a00 + m01 * d + m02 * a02 + q00a + q00b,
+            m00 * a10 + m01 * a00 + m02 * a12 + q01a + q01b,
+            m02 * a22 + q02,
             m03 * a33,
-            v11,
-            m12 * a22 + 0.5 * qab * d2,
+            m10 * a10 + m11 * a00 + m12 * a12 + q11a + q11b,
+            m12 * a22 + q12,
             m13 * a33,
-            p22 * a22 * a22 + qab * d,
+            p22 * a22 * a22 + q22,
             p23 * a22 * a33,
-            p33 * a33 * a33 + pr.sig_b2 * (1.0 - a33 * a33),
+            p33 * a33 * a33 + q33,
         ]
+
+    def _phi_coefficients(self, d: float) -> tuple[Any, ...]:
+        """Φ's entries over ``d`` (:func:`_phi_p`'s, and the bias rows') and Q's terms (white acceleration
+        noise qa and the accelerometer error's random walk q_ab integrated exactly for F without c0, the
+        baro bias's Gauss-Markov process), for :meth:`_propagate_cov`; kept in ``_phi_cache``."""
+        pr = self.p
+        c0 = self.c0
+        qab = self.qab
+        qa = pr.qa
+        ba = pr.beta_a
+        d2 = d * d
+        d3 = d2 * d
+        a00 = 1.0 + 0.5 * c0 * d2
+        a02 = 0.5 * d2
+        a10 = c0 * d
+        a12 = d - 0.5 * ba * d2
+        a22 = 1.0 - ba * d + 0.5 * ba * ba * d2
+        a33 = self.xp.exp(-pr.beta_b * d)
+        co = (c0, qab, a00, a02, a10, a12, a22, a33,
+              qa * d3 / 3.0, qab * d3 * d2 / 20.0, 0.5 * qa * d2, qab * d2 * d2 / 8.0, qab * d3 / 6.0,
+              qa * d, qab * d3 / 3.0, 0.5 * qab * d2, qab * d, pr.sig_b2 * (1.0 - a33 * a33))
+        cache = self._phi_cache
+        if len(cache) >= 64:  # an irregular sensor: bounded
+            cache.clear()
+        cache[d] = co
+        return co
 
     def output_var(self) -> tuple[Any, Any]:
         """(altitude variance, velocity variance) at the state's time ``t_s``: P propagated in closed form
@@ -399,7 +428,14 @@ class VerticalChannel:
 
         # gate (SPEC §9) and re-acquisition after a persistent run of rejections
         self._reset_bias = gps_valid & (self._run_n["gps"] == 0)  # bools or bool arrays alike
-        use = self._gate("baro", abs(nu) <= pr.gate_baro, baro_alt_m - self.bb, r, pr.reacq_tol, resumed)
+        ok = abs(nu) <= pr.gate_baro
+        if ok is True:  # one filter that accepts (the common case): _gate's accepting branch, written out
+            self._run_n["baro"] = 0
+            self.counts["baro_updates"] += 1
+            self._was_reset = False
+            use = True
+        else:
+            use = self._gate("baro", ok, baro_alt_m - self.bb, r, pr.reacq_tol, resumed)
         if use is False:
             return
         if pr.adapt_n > 0:
@@ -452,7 +488,11 @@ class VerticalChannel:
             self.P[0] = self.P[0] + spread * a0 * a0
             self.P[1] = self.P[1] + spread * a0 * a1
             self.P[4] = self.P[4] + spread * a1 * a1
-        self._correct(k0, k1, k2, k3, nu)
+        # _correct written out (the baro's rate makes this the aiding's hot path)
+        self.h = self.h - k0 * nu
+        self.v = self.v - k1 * nu
+        self.ab = self.ab + k2 * nu
+        self.bb = self.bb + k3 * nu
 
     def _multiplier(self, x: Any) -> Any:
         """The adaptive law's gain multiplier f(x)/x with its floor (SPEC §5, §9) for this filter's law."""
@@ -470,8 +510,11 @@ class VerticalChannel:
         gain, ≥ 0 by Cauchy–Schwarz). Both moments by Gauss–Hermite quadrature over ν/√S; a linear
         law (m = 1) gives γ = 1 and no spread. Returned: γ and S·(E[g²]/S - γ²).
         """
-        sq = math.sqrt(s) * self.p.b
-        ms = [self._multiplier(sq * z) for z in _GH_NODES_LIST]
+        pr = self.p
+        sq = math.sqrt(s) * pr.b
+        law, xc, floor = pr.law, pr.xc, pr.min_ratio
+        # _multiplier's lines, one call less per node (16 per baro sample in an outage)
+        ms = [max(multiplier_scalar(law, sq * z, xc), floor) for z in _GH_NODES_LIST]
         gamma = sum(w * mi for w, mi in zip(_GH_Z2W_LIST, ms))
         second = sum(w * mi * mi for w, mi in zip(_GH_Z2W_LIST, ms))
         return gamma, s * (second - gamma * gamma if second > gamma * gamma else 0.0)
@@ -615,8 +658,15 @@ class VerticalChannel:
         s = self._innov_var(p00, r)
         ratio = abs(nu) / xp.sqrt(s)
         self.gps_ratio = ratio
-        tol = xp.maximum(pr.reacq_tol, pr.gate_gps * xp.sqrt(2.0 * r))
-        use = self._gate("gps", ratio <= pr.gate_gps, alt_m, r, tol, resumed)
+        ok = ratio <= pr.gate_gps
+        if ok is True:  # one filter that accepts: _gate's accepting branch written out, as in baro_update
+            self._run_n["gps"] = 0
+            self.counts["gps_updates"] += 1
+            self._was_reset = False
+            use = True
+        else:
+            tol = xp.maximum(pr.reacq_tol, pr.gate_gps * xp.sqrt(2.0 * r))
+            use = self._gate("gps", ok, alt_m, r, tol, resumed)
         if use is not True and use is not False:
             nu = xp.where(self._was_reset, 0.0, nu)
         elif self._was_reset:
@@ -648,9 +698,15 @@ class VerticalChannel:
         ratio_v = abs(nu_v) / xp.sqrt(s)
         self.gps_vel_ratio = ratio_v
         ok_v = ratio_v <= pr.gate_gps
-        # consecutive fixes of a persisting velocity agree within 6σ·√2, or 1 m/s (a manoeuvre between fixes)
-        tol_v = xp.maximum(1.0, pr.gate_gps * xp.sqrt(2.0 * rv))
-        use_v = self._gate("gps_v", ok_v, vz_up_mps, rv, tol_v, resumed, None if use is True else use)
+        if ok_v is True and use is True:  # as for the altitude
+            self._run_n["gps_v"] = 0
+            self.counts["gps_vel_updates"] += 1
+            self._was_reset = False
+            use_v = True
+        else:
+            # consecutive fixes of a persisting velocity agree within 6σ·√2, or 1 m/s (a manoeuvre between fixes)
+            tol_v = xp.maximum(1.0, pr.gate_gps * xp.sqrt(2.0 * rv))
+            use_v = self._gate("gps_v", ok_v, vz_up_mps, rv, tol_v, resumed, None if use is True else use)
         if use_v is False:
             return
         if use_v is not True:
