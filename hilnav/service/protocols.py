@@ -47,6 +47,10 @@ class Runtime(Scheduler, Protocol):
     def call_soon_threadsafe(self, fn: Callable[[], None]) -> None:
         """From any thread: run ``fn`` on the event loop soon (behind the runtime's barrier)."""
 
+    def call_soon(self, fn: Callable[[], None]) -> None:
+        """On the loop: run ``fn`` after the callbacks already due, in the same wake-up (the threadsafe
+        form wakes the loop once more through its self-pipe)."""
+
     def run_job(self, name: str, job: Callable[[], T], done: Callable[[T], None]) -> None:
         """Run ``job`` off the event loop (a thread of the runtime's executor) and then ``done(result)`` on
         the loop; the virtual runtime runs both at once, inline, so that a test stays deterministic. An

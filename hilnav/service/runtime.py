@@ -139,6 +139,10 @@ class AsyncRuntime:
         with contextlib.suppress(RuntimeError):  # a loop that is closing takes nothing more
             self.loop.call_soon_threadsafe(self.barrier.wrap(getattr(fn, "__qualname__", "callback"), fn))
 
+    def call_soon(self, fn: Callable[[], None]) -> None:
+        assert self.loop is not None
+        self.loop.call_soon(self.barrier.wrap(getattr(fn, "__qualname__", "callback"), fn))
+
     def run_job(self, name: str, job: Callable[[], T], done: Callable[[T], None]) -> None:
         """``job`` on the runtime's executor thread (one: jobs run in order), ``done`` on the loop after it."""
         assert self.loop is not None
@@ -296,6 +300,9 @@ class VirtualRuntime:
         return wake
 
     def call_soon_threadsafe(self, fn: Callable[[], None]) -> None:
+        self._soon.append(fn)
+
+    def call_soon(self, fn: Callable[[], None]) -> None:
         self._soon.append(fn)
 
     def run_job(self, name: str, job: Callable[[], T], done: Callable[[T], None]) -> None:

@@ -151,6 +151,7 @@ class SimRig:
         self._pace = _ReceiverPace(self)
         # the runtime's call_soon_threadsafe once attached (Parts.attach does so before any worker starts)
         self._call_soon: Callable[[Callable[[], None]], None] = lambda fn: fn()
+        self._call_soon_here: Callable[[Callable[[], None]], None] = lambda fn: fn()  # from the loop itself
         self.bus_name = f"/dev/i2c-{d.i2c_bus} (simulated)"
         # a fast simulation reads long bursts: its solutions are taken at the output instants themselves
         self.fast = s.speed > 1.0
@@ -246,6 +247,7 @@ class SimRig:
         """The service's runtime: the receiver's epochs written from its loop (:meth:`sinks`); the rig's
         worker; with --sim-truth the truth read on the loop and checked for loss every TRUTH_CHECK_S."""
         self._call_soon = rt.call_soon_threadsafe
+        self._call_soon_here = rt.call_soon
         rt.start_worker("hilnav-sim", self._sim_step)
         if self._checkpoint is not None:
             self._transfer_real_s = self.real_time()
@@ -323,7 +325,7 @@ class _ReceiverPace:
     def sample(self, s: Sample, now_s: float) -> None:
         if now_s >= self.next_s and self._queued_for_s != self.next_s:
             self._queued_for_s = self.next_s  # once per epoch (the pump moves next_s on)
-            self._rig._call_soon(self._rig._pump)
+            self._rig._call_soon_here(self._rig._pump)  # on the loop: no wake-up of its own
 
     @staticmethod
     def solution(sol: NavSolution, now_s: float) -> bool:
