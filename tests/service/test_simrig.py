@@ -29,7 +29,8 @@ def test_the_rig_runs_its_receiver_and_truth_on_the_runtime_and_nothing_after_it
         # paced by the samples: an epoch due queues the pump behind the fusion step, once per epoch
         (pace,) = rig.sinks()
         queued: list[Any] = []
-        rig._call_soon = queued.append
+        woke: list[Any] = []  # the threadsafe queue: a wake-up of the loop of its own
+        rig._call_soon, rig._call_soon_here = woke.append, queued.append
         rig.clock.advance(pace.next_s - rig.clock.now() - 0.001)
         pace.sample(None, rig.clock.now())
         assert not queued  # not due yet
@@ -37,17 +38,17 @@ def test_the_rig_runs_its_receiver_and_truth_on_the_runtime_and_nothing_after_it
         pace.sample(None, rig.clock.now())
         pace.sample(None, rig.clock.now())
         assert len(queued) == 1
+        assert not woke  # ...on the loop's own queue (call_soon), in the fusion step's wake-up
         n = rig.gps.stats["epochs"]
         queued.pop()()  # on the loop, after the fusion step
         assert rig.gps.stats["epochs"] == n + 1
     finally:
         rig.close()
     written = rig.gps.stats["bytes_written"]
-    queued[:] = []
     rig.clock.advance(1.0)
-    rig._sim_step()  # overdue epochs after close: a pump queued, and it writes nothing
-    for fn in queued:
-        fn()
+    rig._sim_step()  # overdue epochs after close: a pump queued (from the rig's worker), and it writes nothing
+    assert len(woke) == 1
+    woke.pop()()
     assert rig.gps.stats["bytes_written"] == written
 
 
