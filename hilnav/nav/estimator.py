@@ -299,37 +299,7 @@ class Estimator:
                 raise RuntimeError("no solution: a broken state without aiding restarted the alignment")
             h, v = vc.h, vc.v
         pr = vc.p
-        P = vc.P
-        t_vc = vc.t_s
-        d = t_vc - vc.t_cov_s
-        # the consider terms since the last GPS altitude: consider_var, written out (one call less per solution)
-        dg = t_vc - vc.t_gps_s
-        add_h = pr.cons_h2 * dg / (dg + pr.cons_tau)
-        add_v = pr.cons_v2 * dg
-        if d == 0.0:  # just updated: P is at the output instant
-            var_h, var_v = P[0] + add_h, P[4] + add_v
-        else:
-            # var_at(P, d) of vertical.py written out, the same operations in the same order (bit for bit:
-            # tests/nav/test_estimator.py), without its two calls and tuples: the service builds a solution at
-            # every output instant and this was a quarter of its cost
-            p00, p01, p02, _, p11, p12, _, p22, _, _ = P
-            c0 = vc.c0
-            d2 = d * d
-            a00 = 1.0 + 0.5 * c0 * d2
-            a02 = 0.5 * d2
-            a10 = c0 * d
-            a12 = d - 0.5 * pr.beta_a * d2
-            m00 = a00 * p00 + d * p01 + a02 * p02
-            m01 = a00 * p01 + d * p11 + a02 * p12
-            m02 = a00 * p02 + d * p12 + a02 * p22
-            m10 = a10 * p00 + a00 * p01 + a12 * p02
-            m11 = a10 * p01 + a00 * p11 + a12 * p12
-            m12 = a10 * p02 + a00 * p12 + a12 * p22
-            d3 = d2 * d
-            qa = pr.qa
-            qab = vc.qab
-            var_h = m00 * a00 + m01 * d + m02 * a02 + qa * d3 / 3.0 + qab * d3 * d2 / 20.0 + add_h
-            var_v = m10 * a10 + m11 * a00 + m12 * a12 + qa * d + qab * d3 / 3.0 + add_v
+        var_h, var_v = vc.output_var()  # at the output instant, consider terms included
         if not (var_h > 0.0 and var_v > 0.0):  # only a covariance broken from outside gets here: repair it
             self.counters["cov_repairs"] += 1
             self._t_repair = t

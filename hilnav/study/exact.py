@@ -49,18 +49,26 @@ from hilnav.nav.vertical import VerticalChannel
 from hilnav.study.errors import SensorErrors
 
 N_STATES = 6
-H_BARO = np.array([1.0, 0.0, 0.0, -1.0, 0.0, 0.0])
-H_GPS_ALT = np.array([1.0, 0.0, 0.0, 0.0, -1.0, 0.0])
-H_GPS_VEL = np.array([0.0, 1.0, 0.0, 0.0, 0.0, -1.0])
-#: each row of H as (the state it measures, the bias it carries): h·x = x[i] - x[j]
-H_TERMS: dict[int, tuple[int, int]] = {id(H_BARO): (0, 3), id(H_GPS_ALT): (0, 4), id(H_GPS_VEL): (1, 5)}
+#: each measurement as (the state it measures, the bias it carries): h·x = x[i] - x[j]
+BARO_TERMS = (0, 3)
+GPS_ALT_TERMS = (0, 4)
+GPS_VEL_TERMS = (1, 5)
 
 
-def _times_h(m: np.ndarray, h: np.ndarray) -> np.ndarray:
-    """``m @ h`` for one of the H rows above: the difference of two columns, the same float as the
-    product (the other terms are exact zeros, the ±1 ones exact), without a matrix product's call."""
-    i, j = H_TERMS[id(h)]
-    return m[..., i] - m[..., j]
+def h_row(terms: tuple[int, int]) -> np.ndarray:
+    """The measurement's row of H: +1 at the state, -1 at its bias."""
+    h = np.zeros(N_STATES)
+    h[terms[0]], h[terms[1]] = 1.0, -1.0
+    return h
+
+
+H_BARO = h_row(BARO_TERMS)
+
+
+def _times_h(m: np.ndarray, terms: tuple[int, int]) -> np.ndarray:
+    """``m @ h`` for the row of ``terms``: the difference of two columns, the same float as the product
+    (the other terms are exact zeros, the ±1 ones exact), without a matrix product's call."""
+    return m[..., terms[0]] - m[..., terms[1]]
 #: modes whose gains do not depend on the data (no adaptive law): their covariance recursion is exact
 LINEAR_MODES = ("constant", "kalman")
 
@@ -205,7 +213,7 @@ class OptimalFilter:
             self.P = self._prop(self.P, self._pending)
             self._pending = 0
 
-    def _update(self, h: np.ndarray, r: float, nu: np.ndarray) -> None:
+    def _update(self, h: tuple[int, int], r: float, nu: np.ndarray) -> None:
         self._sync()
         ph = _times_h(self.P, h)
         s = float(_times_h(ph, h)) + r
@@ -226,13 +234,13 @@ class OptimalFilter:
         if self._baro_started:
             self.P = _baro_bias_step(self.P, self._p_baro, self._q_baro)
         self._baro_started = True
-        self._update(H_BARO, self._r["baro"], self.eh - baro_err_m + self.bias_est[1])
+        self._update(BARO_TERMS, self._r["baro"], self.eh - baro_err_m + self.bias_est[1])
 
     def gps_update(self, alt_err_m: np.ndarray, vz_err_mps: np.ndarray | None) -> None:
         """A fix whose errors (measured minus true) are given; the velocity only when fed."""
-        self._update(H_GPS_ALT, self._r["alt"], self.eh - alt_err_m + self.bias_est[2])
+        self._update(GPS_ALT_TERMS, self._r["alt"], self.eh - alt_err_m + self.bias_est[2])
         if vz_err_mps is not None:
-            self._update(H_GPS_VEL, self._r["vel"], self.ev - vz_err_mps + self.bias_est[3])
+            self._update(GPS_VEL_TERMS, self._r["vel"], self.ev - vz_err_mps + self.bias_est[3])
 
     @property
     def alt_std_m(self) -> float:
@@ -320,7 +328,7 @@ def closed_loop_covariance(
     var_v: list[np.ndarray] = []
     it = iter(gains)
 
-    def apply(sig: np.ndarray, h_vec: np.ndarray, r: float) -> np.ndarray:
+    def apply(sig: np.ndarray, h_vec: tuple[int, int], r: float) -> np.ndarray:
         # vertical.py corrects h -= k0·nu, v -= k1·nu, ab += k2·nu, bb += k3·nu: on z = [eh, ev,
         # bias - ab, B - bb, ...] that is z -= K·nu with K = (k0, k1, k2, k3, 0, 0); Joseph form for
         # any gain: Σ - K cᵀ - c Kᵀ + (hᵀc + R) K Kᵀ with c = Σ h
@@ -339,11 +347,11 @@ def closed_loop_covariance(
             if baro_started:
                 sigma = _baro_bias_step(sigma, p_b, q_b)
             baro_started = True
-            sigma = apply(sigma, H_BARO, r_baro)
+            sigma = apply(sigma, BARO_TERMS, r_baro)
         if gps:
-            sigma = apply(sigma, H_GPS_ALT, r_alt)
+            sigma = apply(sigma, GPS_ALT_TERMS, r_alt)
             if schedule.gps_velocity:
-                sigma = apply(sigma, H_GPS_VEL, r_vel)
+                sigma = apply(sigma, GPS_VEL_TERMS, r_vel)
         if stat:
             var_h.append(sigma[:, 0, 0].copy())
             var_v.append(sigma[:, 1, 1].copy())

@@ -202,8 +202,8 @@ def test_the_tilt_gate_stands_above_the_receivers_velocity_noise():
 
 
 def test_the_written_out_hot_paths_are_their_references_bit_for_bit():
-    """Estimator.update writes VerticalChannel.propagate and InsHistory.push out, and solution() var_at,
-    consider_var and Tilt's angles (the per-sample hot paths): each step must be the reference's floats."""
+    """Estimator.update writes VerticalChannel.propagate and InsHistory.push out, and solution()
+    Tilt's angles (the per-sample hot paths): each step must be the reference's floats."""
     import copy
 
     est = Estimator(NavConfig(mode="sinh", align_s=5.0))
