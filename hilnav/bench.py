@@ -23,6 +23,8 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
+from math import sqrt
 from typing import Any
 
 import numpy as np
@@ -84,25 +86,55 @@ def _blocks(samples: list[Any], start: int) -> list[tuple[int, int, int]]:
     return blocks
 
 
-def bench_estimator(mode: str, samples: list[Any], build_solution: bool) -> float:
-    """Median µs per IMU sample over blocks, after the alignment."""
+def _estimator_after_alignment(mode: str, samples: list[Any]) -> tuple[Estimator, int]:
     est = Estimator(NavConfig(mode=mode))  # type: ignore[arg-type]
     i = 0
     while est.phase != "nav":
         est.update(samples[i])
         i += 1
-    fn = est.step if build_solution else est.update
-    per: list[float] = []
-    clock = time.perf_counter_ns
-    for a, b, n in _blocks(samples, i):
-        t0 = clock()
+    return est, i
+
+
+def _runner_update(est: Estimator, samples: list[Any]) -> Callable[[int, int], None]:
+    update = est.update
+
+    def run(a: int, b: int) -> None:
         for k in range(a, b):
-            fn(samples[k])
-        per.append((clock() - t0) / 1000.0 / n)
-    return statistics.median(per)
+            update(samples[k])
+    return run
 
 
-def bench_filterpy(samples: list[Any]) -> float | None:
+def _runner_solution_every(est: Estimator, samples: list[Any]) -> Callable[[int, int], None]:
+    step = est.step
+
+    def run(a: int, b: int) -> None:
+        for k in range(a, b):
+            step(samples[k])
+    return run
+
+
+def _runner_solution_50hz(est: Estimator, samples: list[Any]) -> Callable[[int, int], None]:
+    """The service's case: every sample fused, a NavSolution at every fourth IMU step (50 Hz of 200 Hz)."""
+    update, solution = est.update, est.solution
+    n = [0]
+
+    def run(a: int, b: int) -> None:
+        m = n[0]
+        for k in range(a, b):
+            if update(samples[k]):
+                m += 1
+                if m == 4:
+                    m = 0
+                    solution()
+        n[0] = m
+    return run
+
+
+def _imu_time_before(samples: list[Any], start: int) -> float:
+    return next((s.t_s for s in reversed(samples[:start]) if type(s) is ImuSample), samples[0].t_s)
+
+
+def _runner_filterpy(samples: list[Any], start: int) -> Callable[[int, int], None] | None:
     """The same 3-state vertical filter [h, v, accel bias] with FilterPy: predict with the measured
     up acceleration as control input each IMU sample, update with baro and GPS altitude."""
     try:
@@ -123,50 +155,158 @@ def bench_filterpy(samples: list[Any]) -> float | None:
     u = np.zeros((1, 1))
     r_baro = np.array([[0.25]])
     r_gps = np.array([[0.09]])
-    t_prev = samples[0].t_s
+    t_prev = [_imu_time_before(samples, start)]
 
-    def one(s: Any) -> None:
-        nonlocal t_prev
-        kind = type(s)
-        if kind is ImuSample:
-            d = s.t_s - t_prev
-            t_prev = s.t_s
-            f_d = tilt.step(s.ax_mps2, s.ay_mps2, s.az_mps2, s.gx_radps, s.gy_radps, s.gz_radps, d)
-            u[0, 0] = -f_d - g
-            kf.predict(u=u)
-        elif kind is BaroSample:
-            kf.update(np.array([[s.alt_m]]), R=r_baro)
-        elif s.valid:
-            kf.update(np.array([[s.alt_msl_m]]), R=r_gps)
-
-    per: list[float] = []
-    clock = time.perf_counter_ns
-    for a, b, n in _blocks(samples, 0):
-        t0 = clock()
+    def run(a: int, b: int) -> None:
         for k in range(a, b):
-            one(samples[k])
-        per.append((clock() - t0) / 1000.0 / n)
-    return statistics.median(per)
+            s = samples[k]
+            kind = type(s)
+            if kind is ImuSample:
+                d = s.t_s - t_prev[0]
+                t_prev[0] = s.t_s
+                f_d = tilt.step(s.ax_mps2, s.ay_mps2, s.az_mps2, s.gx_radps, s.gy_radps, s.gz_radps, d)
+                u[0, 0] = -f_d - g
+                kf.predict(u=u)
+            elif kind is BaroSample:
+                kf.update(np.array([[s.alt_m]]), R=r_baro)
+            elif s.valid:
+                kf.update(np.array([[s.alt_msl_m]]), R=r_gps)
+    return run
+
+
+def _runner_floor(samples: list[Any], start: int, st: list[float] | None = None) -> Callable[[int, int], None]:
+    """The arithmetic floor: the estimator's own float operations with every value a local and nothing
+    else. Per IMU sample the tilt's integration, accelerometer correction and normalisation and the
+    vertical propagation; per baro sample and per GPS fix the covariance propagation (Φ P Φᵀ + Q on the
+    10 entries of the 4-state P) and the scalar updates (P Hᵀ, S, K, the Joseph form's 10 entries, the
+    state's correction: baro H = [1, 0, 0, -1], GPS altitude and velocity). No checks, no gating, no
+    history, no objects: what CPython takes for the numbers alone, beside which a per-sample target
+    can be judged on any host. ``st``: a list that holds the state between blocks (tilt, h, v, â, b̂, the
+    previous IMU time, then P's 10 entries), for a caller that wants to look at it."""
+    g0 = normal_gravity_mps2(math.radians(45.0), 100.0)
+    d = 1.0 / 50.0
+    a00, a02, a10, a12, a22, a33 = 1.0 + 0.5e-6 * d * d, 0.5 * d * d, 1e-6 * d, d, 1.0, 0.9999
+    q00, q01, q11, q22, q33 = 1e-9, 1e-8, 1e-6, 1e-9, 1e-6
+    if st is None:
+        st = []
+    st[:] = [0.0, 0.0, 1.0, 100.0, 0.0, 0.0, 0.0, _imu_time_before(samples, start),
+             1.0, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 1e-6, 0.0, 1.0]
+
+    def propagate(p: list[float]) -> list[float]:
+        p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = p
+        m00 = a00 * p00 + d * p01 + a02 * p02
+        m01 = a00 * p01 + d * p11 + a02 * p12
+        m02 = a00 * p02 + d * p12 + a02 * p22
+        m10 = a10 * p00 + a00 * p01 + a12 * p02
+        m11 = a10 * p01 + a00 * p11 + a12 * p12
+        m12 = a10 * p02 + a00 * p12 + a12 * p22
+        m03 = a00 * p03 + d * p13 + a02 * p23
+        m13 = a10 * p03 + a00 * p13 + a12 * p23
+        return [m00 * a00 + m01 * d + m02 * a02 + q00, m00 * a10 + m01 * a00 + m02 * a12 + q01, m02 * a22,
+                m03 * a33, m10 * a10 + m11 * a00 + m12 * a12 + q11, m12 * a22, m13 * a33, p22 * a22 * a22 + q22,
+                p23 * a22 * a33, p33 * a33 * a33 + q33]
+
+    def joseph(p: list[float], c0: float, c1: float, c2: float, c3: float, s: float) -> list[float]:
+        k0, k1, k2, k3 = c0 / s, c1 / s, c2 / s, c3 / s
+        p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = p
+        return [p00 - 2.0 * k0 * c0 + s * k0 * k0, p01 - k0 * c1 - c0 * k1 + s * k0 * k1,
+                p02 - k0 * c2 - c0 * k2 + s * k0 * k2, p03 - k0 * c3 - c0 * k3 + s * k0 * k3,
+                p11 - 2.0 * k1 * c1 + s * k1 * k1, p12 - k1 * c2 - c1 * k2 + s * k1 * k2,
+                p13 - k1 * c3 - c1 * k3 + s * k1 * k3, p22 - 2.0 * k2 * c2 + s * k2 * k2,
+                p23 - k2 * c3 - c2 * k3 + s * k2 * k3, p33 - 2.0 * k3 * c3 + s * k3 * k3, k0, k1, k2, k3]
+
+    def run(a: int, b: int) -> None:
+        dx, dy, dz, h, v, ab, bb, t_prev = st[:8]
+        p = st[8:]
+        for i in range(a, b):
+            s = samples[i]
+            kind = type(s)
+            if kind is ImuSample:
+                t = s.t_s
+                dt = t - t_prev
+                t_prev = t
+                ax, ay, az = s.ax_mps2, s.ay_mps2, s.az_mps2
+                wx, wy, wz = s.gx_radps, s.gy_radps, s.gz_radps
+                ex = dx + (dy * wz - dz * wy) * dt
+                ey = dy + (dz * wx - dx * wz) * dt
+                ez = dz + (dx * wy - dy * wx) * dt
+                k = 0.1 * dt
+                inv = 1.0 / sqrt(ax * ax + ay * ay + az * az)
+                ex += k * (-ax * inv - ex)
+                ey += k * (-ay * inv - ey)
+                ez += k * (-az * inv - ez)
+                inv = 1.0 / sqrt(ex * ex + ey * ey + ez * ez)
+                dx, dy, dz = ex * inv, ey * inv, ez * inv
+                acc = -(dx * ax + dy * ay + dz * az) - g0 * (1.0 - 3.1e-7 * h + 7e-14 * h * h) - ab
+                v_new = v + acc * dt
+                h = h + 0.5 * (v + v_new) * dt
+                v = v_new
+            elif kind is BaroSample:
+                nu = h - (s.alt_m - bb)
+                p = propagate(p)
+                p00, p01, p02, p03, _, _, p13, _, p23, p33 = p
+                *p, k0, k1, k2, k3 = joseph(p, p00 - p03, p01 - p13, p02 - p23, p03 - p33, p00 - 2.0 * p03 + p33
+                                            + 0.25)
+                h, v, ab, bb = h - k0 * nu, v - k1 * nu, ab + k2 * nu, bb + k3 * nu
+            elif s.valid:
+                nu = h - s.alt_msl_m
+                p = propagate(p)
+                *p, k0, k1, k2, k3 = joseph(p, p[0], p[1], p[2], p[3], p[0] + 0.09)
+                h, v, ab, bb = h - k0 * nu, v - k1 * nu, ab + k2 * nu, bb + k3 * nu
+                nu = v + s.vz_down_mps
+                *p, k0, k1, k2, k3 = joseph(p, p[1], p[4], p[5], p[6], p[4] + 0.01)
+                h, v, ab, bb = h - k0 * nu, v - k1 * nu, ab + k2 * nu, bb + k3 * nu
+        st[:] = [dx, dy, dz, h, v, ab, bb, t_prev, *p]
+    return run
 
 
 def run_nav(seconds: float = 600.0) -> dict[str, Any]:
+    """Every contender over the same samples, block by block in turn: block j of FilterPy, of the floor and
+    of each mode's three cases, then block j + 1. This host's speed moves by half within minutes; taken
+    in turn, a slow spell slows every contender alike, and the ratios are the medians of per-block ratios."""
     samples = make_samples(seconds)
     n_imu = sum(1 for s in samples if type(s) is ImuSample)
-    res: dict[str, Any] = {"imu_samples": n_imu, "rates_hz": {"imu": 200, "baro": 50, "gps": 10},
-                           "block_imu_samples": BLOCK, "modes": {}}
+    runners: dict[tuple[str, str], Callable[[int, int], None]] = {}
+    start = 0
     for mode in MODES:
-        upd = bench_estimator(mode, samples, False)
-        step = bench_estimator(mode, samples, True)
+        for case, maker in (("update", _runner_update), ("at_50hz", _runner_solution_50hz),
+                            ("every", _runner_solution_every)):
+            est, start = _estimator_after_alignment(mode, samples)
+            runners[(mode, case)] = maker(est, samples)
+    fp = _runner_filterpy(samples, start)
+    if fp is not None:
+        runners[("filterpy", "")] = fp
+    runners[("floor", "")] = _runner_floor(samples, start)
+    blocks = _blocks(samples, start)
+    per: dict[tuple[str, str], list[float]] = {key: [] for key in runners}
+    clock = time.perf_counter_ns
+    for a, b, n in blocks:
+        for key, run in runners.items():
+            t0 = clock()
+            run(a, b)
+            per[key].append((clock() - t0) / 1000.0 / n)
+
+    def med(key: tuple[str, str]) -> float:
+        return round(statistics.median(per[key]), 3)
+
+    def ratio(num: tuple[str, str], den: tuple[str, str]) -> float:
+        return round(statistics.median(x / y for x, y in zip(per[num], per[den], strict=True)), 2)
+
+    res: dict[str, Any] = {"imu_samples": n_imu, "rates_hz": {"imu": 200, "baro": 50, "gps": 10},
+                           "block_imu_samples": BLOCK, "blocks": len(blocks), "interleaved": True, "modes": {}}
+    for mode in MODES:
         res["modes"][mode] = {
-            "update_us_per_imu_sample": round(upd, 3),
-            "step_with_solution_us_per_imu_sample": round(step, 3),
+            "update_us_per_imu_sample": med((mode, "update")),
+            "step_with_solution_us_per_imu_sample": med((mode, "every")),
             # the service builds a NavSolution at its output rate (≤ 50 Hz), not at every IMU sample
-            "update_plus_solution_at_50hz_us": round(upd + (step - upd) * 50.0 / 200.0, 3),
+            "update_plus_solution_at_50hz_us": med((mode, "at_50hz")),
+            "update_over_floor": ratio((mode, "update"), ("floor", "")),
         }
-    fp = bench_filterpy(samples)
-    res["filterpy_us_per_imu_sample"] = None if fp is None else round(fp, 3)
+    res["floor_us_per_imu_sample"] = med(("floor", ""))
+    res["filterpy_us_per_imu_sample"] = med(("filterpy", "")) if fp is not None else None
     if fp is not None:  # like for like: the filter's work per sample, no output object on either side
-        res["speedup_vs_filterpy"] = {m: round(fp / v["update_us_per_imu_sample"], 2) for m, v in res["modes"].items()}
+        res["speedup_vs_filterpy"] = {m: ratio(("filterpy", ""), (m, "update")) for m in MODES}
+        res["floor_speedup_vs_filterpy"] = ratio(("filterpy", ""), ("floor", ""))
     # issue 27: the service's case (a NavSolution at 50 Hz) within 1.5 µs per IMU sample in every mode, and the
     # filter's own work at least 8 times quicker than FilterPy's in the same run
     res["targets"] = {"update_plus_solution_at_50hz_us": 1.5, "speedup_vs_filterpy": 8.0}

@@ -251,6 +251,11 @@ def benchmarks(goldens: Mapping[str, Any]) -> str:
         ("the same plus a NavSolution at 50 Hz", f"{sol} µs", "" if sol_t is None else f"≤ {sol_t:g} µs"),
         ("FilterPy's KalmanFilter on the same vertical filter, same run", f"{nav['filterpy_us_per_imu_sample']:.1f} µs "
          f"(hilnav {speedup} faster)", f"≥ {nav['targets']['speedup_vs_filterpy']:g}×"),
+        ("the arithmetic floor: the estimator's float operations on locals and nothing else, same run",
+         "—" if nav.get("floor_us_per_imu_sample") is None else
+         f"{nav['floor_us_per_imu_sample']:.2f} µs ({nav.get('floor_speedup_vs_filterpy', math.nan):.1f}× FilterPy; "
+         "update ÷ floor " + " / ".join(f"{m.get('update_over_floor', math.nan):.2f}" for m in modes.values()) + ")",
+         ""),
         (f"Monte Carlo: {st['what']}", f"{st['wall_s']:.1f} s", f"≤ {st['budget_s']:g} s"),
         ("replay of hilnav's own 200 Hz recording, reading included", f"{rec['replay_x']:.0f}× real time "
          f"(reading alone {rec['read_x']:.0f}×, all four modes {rec['replay_all_modes_x']:.0f}×)",

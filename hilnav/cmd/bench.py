@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     if "nav" in what:
         out["nav"] = r = run_nav(args.seconds)
         print(f"estimator, {r['imu_samples']} IMU samples at 200 Hz (baro 50 Hz, GPS 10 Hz), "
-              f"median µs per IMU sample over blocks of {BLOCK}:")
+              f"median µs per IMU sample over {r['blocks']} blocks of {BLOCK}, every contender's block j in turn:")
         for mode, v in r["modes"].items():
             print(f"  {mode:9s} update {v['update_us_per_imu_sample']:6.2f}   "
                   f"+ NavSolution at 50 Hz {v['update_plus_solution_at_50hz_us']:6.2f}   "
@@ -64,6 +64,10 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(f"  FilterPy KalmanFilter yardstick {fp:6.2f}  → hilnav is "
                   + ", ".join(f"{m} {s}×" for m, s in r["speedup_vs_filterpy"].items()) + " faster")
+        print(f"  the arithmetic floor (the same float operations on locals, nothing else) "
+              f"{r['floor_us_per_imu_sample']:6.2f}"
+              + (f"  → {r['floor_speedup_vs_filterpy']}× FilterPy" if fp is not None else "")
+              + "; update ÷ floor " + ", ".join(f"{m} {v['update_over_floor']}" for m, v in r["modes"].items()))
     if "study" in what:
         from hilnav.study.bench import run as study_bench
 
