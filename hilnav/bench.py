@@ -95,21 +95,12 @@ def _estimator_after_alignment(mode: str, samples: list[Any]) -> tuple[Estimator
     return est, i
 
 
-def _runner_update(est: Estimator, samples: list[Any]) -> Callable[[int, int], None]:
-    update = est.update
-
+def _runner_calling(fn: Callable[[Any], Any], samples: list[Any]) -> Callable[[int, int], None]:
+    """Blocks of ``fn(sample)``: ``Estimator.update`` (the filter alone) or ``Estimator.step`` (a
+    NavSolution after every IMU step)."""
     def run(a: int, b: int) -> None:
         for k in range(a, b):
-            update(samples[k])
-    return run
-
-
-def _runner_solution_every(est: Estimator, samples: list[Any]) -> Callable[[int, int], None]:
-    step = est.step
-
-    def run(a: int, b: int) -> None:
-        for k in range(a, b):
-            step(samples[k])
+            fn(samples[k])
     return run
 
 
@@ -181,7 +172,8 @@ def _runner_floor(samples: list[Any], start: int, st: list[float] | None = None)
     10 entries of the 4-state P) and the scalar updates (P Hᵀ, S, K, the Joseph form's 10 entries, the
     state's correction: baro H = [1, 0, 0, -1], GPS altitude and velocity). No checks, no gating, no
     history, no objects: what CPython takes for the numbers alone, beside which a per-sample target
-    can be judged on any host. ``st``: a list that holds the state between blocks (tilt, h, v, â, b̂, the
+    can be judged on any host. (The propagation and the Joseph entries are VerticalChannel's, written again
+    on locals on purpose: calling them would measure the calls the floor leaves out.) ``st``: a list that holds the state between blocks (tilt, h, v, â, b̂, the
     previous IMU time, then P's 10 entries), for a caller that wants to look at it."""
     g0 = normal_gravity_mps2(math.radians(45.0), 100.0)
     d = 1.0 / 50.0
@@ -269,10 +261,10 @@ def run_nav(seconds: float = 600.0) -> dict[str, Any]:
     runners: dict[tuple[str, str], Callable[[int, int], None]] = {}
     start = 0
     for mode in MODES:
-        for case, maker in (("update", _runner_update), ("at_50hz", _runner_solution_50hz),
-                            ("every", _runner_solution_every)):
+        for case in ("update", "at_50hz", "every"):
             est, start = _estimator_after_alignment(mode, samples)
-            runners[(mode, case)] = maker(est, samples)
+            runners[(mode, case)] = (_runner_solution_50hz(est, samples) if case == "at_50hz" else
+                                     _runner_calling(est.update if case == "update" else est.step, samples))
     fp = _runner_filterpy(samples, start)
     if fp is not None:
         runners[("filterpy", "")] = fp
