@@ -173,8 +173,9 @@ def _runner_floor(samples: list[Any], start: int, st: list[float] | None = None)
     state's correction: baro H = [1, 0, 0, -1], GPS altitude and velocity). No checks, no gating, no
     history, no objects: what CPython takes for the numbers alone, beside which a per-sample target
     can be judged on any host. (The propagation and the Joseph entries are VerticalChannel's, written again
-    on locals on purpose: calling them would measure the calls the floor leaves out.) ``st``: a list that holds the state between blocks (tilt, h, v, â, b̂, the
-    previous IMU time, then P's 10 entries), for a caller that wants to look at it."""
+    on locals on purpose: calling them would measure the calls the floor leaves out.) ``st``: a list that
+    holds the state between blocks (tilt, h, v, â, b̂, the previous IMU time, then P's 10 entries), for a
+    caller that wants to look at it."""
     g0 = normal_gravity_mps2(math.radians(45.0), 100.0)
     d = 1.0 / 50.0
     a00, a02, a10, a12, a22, a33 = 1.0 + 0.5e-6 * d * d, 0.5 * d * d, 1e-6 * d, d, 1.0, 0.9999

@@ -80,6 +80,7 @@ COUNTER_NAMES = (
     "peers_refused_full",  # udpin senders of heartbeats only, not admitted: every place is a talking peer's
     "state_save_errors",  # the state file could not be written
     "commands_not_durable",  # state-changing commands refused: their timestamp could not be made durable
+    "px4_timesync_reasked",  # a PX4 that rebooted (or came back after a silence) asked again for fast TIMESYNC
 )
 
 

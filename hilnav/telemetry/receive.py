@@ -44,6 +44,10 @@ PX4_TIMESYNC_HZ = 50.0
 #: at most this many times (a PX4 that never answers is not asked forever)
 PX4_TIMESYNC_RETRY_S = 1.0
 PX4_TIMESYNC_TRIES = 30
+#: a rate set by SET_MESSAGE_INTERVAL lasts until PX4 reboots. A PX4 heard again after this long without a
+#: heartbeat (it beats at 1 Hz; a reboot takes longer), or whose TIMESYNC clock (ts1: its boot time in ns)
+#: went back, has rebooted or lost the link, and is asked again from the start
+PX4_REBOOT_SILENCE_S = 3.0
 #: TIMESYNC replies have a budget of their own per peer (twice the rate asked of PX4), outside the
 #: per-peer reply budget (REPLY_RATE_HZ would answer 20 of PX4's 50 requests a second); the link's
 #: budget still bounds them with every other reply
@@ -108,6 +112,7 @@ class Receiver:
         # (link url, PX4 sysid) -> when the TIMESYNC rate was last asked for (inf: acknowledged)
         self.timesync_asked: dict[tuple[str, int], float] = {}
         self.timesync_tries: dict[tuple[str, int], int] = {}
+        self._px4_ts1_ns: dict[tuple[str, int], int] = {}  # PX4's newest TIMESYNC request time, per key
 
     def _for_us(self, target_system: int, target_component: int) -> bool:
         c = self.comp
@@ -199,11 +204,24 @@ class Receiver:
                 comp.counters["malformed" if m is None else "input_dropped"] += 1
 
     def _on_heartbeat(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
+        heard_s = self.peers[src][1] if src in self.peers else None
         if src in self.peers or len(self.peers) < 64:
             self.peers[src] = (int(msg.type), now_s)
         if (self.comp.config.profile == "px4" and int(msg.autopilot) == mavlink.MAV_AUTOPILOT_PX4
                 and src[1] == mavlink.MAV_COMP_ID_AUTOPILOT1):
+            if heard_s is not None and now_s - heard_s > PX4_REBOOT_SILENCE_S:
+                self._px4_restarted(link, src[0], f"silent for {now_s - heard_s:.1f} s")
             self._ask_px4_timesync(link, src, now_s)
+
+    def _px4_restarted(self, link: Link, sysid: int, why: str) -> None:
+        """PX4 rebooted (or its link came back): the TIMESYNC rate it was asked for is gone with it, so the
+        asking starts again (tries included) at its next heartbeat."""
+        key = (link.url, sysid)
+        if key in self.timesync_asked:
+            log.info("PX4 (system %d) %s: asking again for TIMESYNC at %g Hz", sysid, why, PX4_TIMESYNC_HZ)
+            self.comp.counters["px4_timesync_reasked"] += 1
+        self.timesync_asked.pop(key, None)
+        self.timesync_tries.pop(key, None)
 
     def _ask_px4_timesync(self, link: Link, src: tuple[int, int], now_s: float) -> None:
         """Ask PX4 for TIMESYNC at PX4_TIMESYNC_HZ (its heartbeat comes at 1 Hz: one try a second until it
@@ -367,6 +385,13 @@ class Receiver:
 
     def _on_timesync(self, link: Link, msg: Any, now_s: float, src: tuple[int, int]) -> None:
         if int(msg.tc1) == 0:  # a request; tc1 != 0 is someone's answer
+            if self.comp.config.profile == "px4" and src[1] == mavlink.MAV_COMP_ID_AUTOPILOT1:
+                key = (link.url, src[0])
+                ts1 = int(msg.ts1)
+                if ts1 < self._px4_ts1_ns.get(key, -1):  # its clock went back: a reboot
+                    self._px4_restarted(link, src[0], "restarted its clock")
+                if key in self._px4_ts1_ns or len(self._px4_ts1_ns) < REPLY_PEERS:
+                    self._px4_ts1_ns[key] = ts1
             # tc1 is the clock the streams' time_usec is on (the sample clock), read now: PX4 takes the
             # offset as the mid-point of its round trip minus tc1, so a stale reading biases every
             # synchronised EV time by its age

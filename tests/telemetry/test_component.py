@@ -12,6 +12,7 @@ from hilnav.telemetry.config import MavlinkConfig, StreamRates
 from hilnav.telemetry.health import Health, SensorHealth
 from hilnav.telemetry.mav import mavlink
 from hilnav.telemetry.params import Param
+from hilnav.telemetry.receive import PX4_REBOOT_SILENCE_S
 
 SYS, COMP = 42, 191
 m = mavlink
@@ -426,6 +427,35 @@ def test_px4_is_asked_for_fast_timesync_until_it_acknowledges(rig: Any, pick: An
         o = rig(c, gcs=gcs_cls(1, 1))
         o.send(hb)
         assert pick(o.tick(), "COMMAND_LONG") == []
+
+
+def test_a_px4_that_rebooted_is_asked_again_for_fast_timesync(rig: Any, pick: Any, gcs_cls: Any) -> None:
+    """A rate set by SET_MESSAGE_INTERVAL dies with a PX4 reboot: after a heartbeat silence longer than a
+    reboot's, or a TIMESYNC request whose clock went back, the asking starts again, tries included."""
+    r = rig(cfg(profile="px4"), gcs=gcs_cls(1, 1))
+    r.send(px4_heartbeat())
+    assert len(pick(r.tick(), "COMMAND_LONG")) == 1
+    r.send(m.MAVLink_command_ack_message(m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAV_RESULT_ACCEPTED, 0, 0, SYS, COMP))
+    r.tick()
+    for _ in range(2):  # beating at 1 Hz, acknowledged: nothing more
+        r.send(px4_heartbeat())
+        assert pick(r.tick(1.0), "COMMAND_LONG") == []
+    r.tick(PX4_REBOOT_SILENCE_S + 0.5)  # the reboot: no heartbeat
+    r.send(px4_heartbeat())
+    (req,) = pick(r.tick(), "COMMAND_LONG")
+    assert (req.command, req.param1, req.param2) == (m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_TIMESYNC, 20_000)
+    r.send(m.MAVLink_command_ack_message(m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAV_RESULT_ACCEPTED, 0, 0, SYS, COMP))
+    r.tick()
+    # a reboot quicker than the silence shows in its TIMESYNC clock (ts1, ns since its boot) going back
+    r.send(m.MAVLink_timesync_message(0, 50_000_000_000))
+    r.tick(0.5)
+    r.send(px4_heartbeat())
+    assert pick(r.tick(0.5), "COMMAND_LONG") == []
+    r.send(m.MAVLink_timesync_message(0, 2_000_000_000))
+    r.tick(0.5)
+    r.send(px4_heartbeat())
+    assert len(pick(r.tick(0.5), "COMMAND_LONG")) == 1
+    assert r.comp.counters["px4_timesync_reasked"] == 2
 
 
 def test_timesync_reply_leaves_before_the_rest_of_the_poll(rig: Any, gcs_cls: Any) -> None:
