@@ -50,8 +50,10 @@ PARAMS_PER_TICK = 32
 #: that floods PARAM_SETs gets "temporarily rejected", the loop keeps its time
 DURABLE_SAVES_HZ = 10.0
 DURABLE_SAVES_BURST = 20.0
-#: what a board without a key says once at start when [mavlink] insecure = true (STATUSTEXT is 50 chars)
+#: what a board without a key says at start when [mavlink] insecure = true (STATUSTEXT is 50 chars), and
+#: again every INSECURE_REPEAT_S, so that a ground station that connects later hears it too
 INSECURE_TEXT = "hilnav: MAVLink UNSIGNED ([mavlink] insecure)"
+INSECURE_REPEAT_S = 60.0
 
 COUNTER_NAMES = (
     "sent",  # packets written to a link
@@ -123,8 +125,9 @@ class MavlinkComponent:
         )
         self._durable_ts = self.state.signing_timestamp  # the timestamp the state file holds (fsync'd)
         self._durable_limiter = ReplyLimiter(DURABLE_SAVES_HZ, DURABLE_SAVES_BURST)
-        self._insecure_told = key is not None or not config.insecure
-        if not self._insecure_told:
+        self._insecure = key is None and config.insecure
+        self._insecure_told_s = -math.inf  # when INSECURE_TEXT last went out
+        if self._insecure:
             log.warning("MAVLink signing is OFF ([mavlink] insecure = true): anyone on a link can change every "
                         "parameter and stream and take the udpin places; `hilnav keygen` makes a key")
         if self.signing is not None and self.signing.recovered:
@@ -276,8 +279,8 @@ class MavlinkComponent:
         descriptors polls when one is readable), send what is due, each link's messages in one write.
         Never blocks, never raises for a peer's input."""
         with self._batched():
-            if not self._insecure_told:
-                self._insecure_told = True
+            if self._insecure and now_s - self._insecure_told_s >= INSECURE_REPEAT_S:
+                self._insecure_told_s = now_s
                 self.broadcast([mavlink.MAVLink_statustext_message(
                     mavlink.MAV_SEVERITY_WARNING, INSECURE_TEXT.encode("ascii"))], now_s)
             if poll:

@@ -17,7 +17,7 @@ import pytest
 from drivers.gps import UtcTracker
 from drivers.nmea import decode, frame
 from hilnav.telemetry import streams
-from hilnav.telemetry.component import MavlinkComponent
+from hilnav.telemetry.component import INSECURE_REPEAT_S, MavlinkComponent
 from hilnav.telemetry.config import MIN_STREAM_HZ, MavlinkConfig
 from hilnav.telemetry.mav import mavlink as m
 from hilnav.telemetry.signing import signing_timestamp
@@ -347,14 +347,17 @@ def test_break6_heartbeat_sources_cannot_evict_a_ground_station_without_signing(
     assert comp.counters["peers_evicted"] + comp.counters["peers_refused_full"] > 0  # the sources came
 
 
-def test_break6_insecure_on_purpose_says_so_once(caplog: pytest.LogCaptureFixture) -> None:
+def test_break6_insecure_on_purpose_says_so_at_start_and_every_minute(caplog: pytest.LogCaptureFixture) -> None:
     comp, t, now = memory_component(MavlinkConfig(system_id=SYS, insecure=True))
     assert "signing is OFF" in caplog.text
-    texts = []
-    for k in range(3):
-        now[0] = 0.01 * (k + 1)
+    told_s = []
+    for k in range(1, int(2.5 * INSECURE_REPEAT_S / 0.5)):
+        now[0] = 0.5 * k
         comp.tick(now[0])
-        texts += [x for x in Gcs().parse(t.outbox) if x.get_type() == "STATUSTEXT"]
+        texts = [x for x in Gcs().parse(t.outbox) if x.get_type() == "STATUSTEXT"]
         t.outbox.clear()
-    assert len(texts) == 1 and "UNSIGNED" in texts[0].text and texts[0].severity == m.MAV_SEVERITY_WARNING
+        assert all("UNSIGNED" in x.text and x.severity == m.MAV_SEVERITY_WARNING for x in texts)
+        told_s += [now[0]] * len(texts)
+    # at the first tick, then once a minute: a ground station that connects later hears it too
+    assert told_s == [0.5, 0.5 + INSECURE_REPEAT_S, 0.5 + 2 * INSECURE_REPEAT_S]
     comp.close()
