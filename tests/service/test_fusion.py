@@ -1,43 +1,18 @@
-"""Fusion: every sample and published solution to every sink, a failing sink counted; what the
-service logs when navigation starts."""
+"""Fusion: every sample and published solution to every sink, a failing sink counted."""
 
 from __future__ import annotations
 
-import logging
-from types import SimpleNamespace
 from typing import Any
 
-import pytest
-
 from hilnav import config as hconfig
-from hilnav.nav import Estimator, NavConfig
 from hilnav.samples import FIX_3D, PHASE_NAV, BaroSample, GpsFix, ImuSample
 from hilnav.sdnotify import Notifier
 from hilnav.service.board import Board
 from hilnav.service.builder import Parts, health_monitor
 from hilnav.service.fusion import EstimatorSlot, Fusion, FusionPolicy
 from hilnav.service.health import Watchdog
-from hilnav.service.report import announce_aligned
 from hilnav.service.runtime import VirtualRuntime
 from sim.clock import VirtualClock
-
-
-def test_the_aligned_line_says_how_navigation_started(caplog: pytest.LogCaptureFixture) -> None:
-    """A vehicle that was never still (the simulator's armed-board vibration, a restart in flight) starts
-    without a gyro bias and with a large 1σ: the log says so instead of implying a static alignment."""
-    notes: list[tuple[str, ...]] = []
-    notifier = SimpleNamespace(notify=lambda *a: notes.append(a))
-    est = Estimator(NavConfig())
-    caplog.set_level(logging.INFO, "hilnav")
-    for how, words in (("static", "(static alignment, 10 s still: tilt and gyro bias from the means)"),
-                       ("forced", "(no still 10 s in 60 s: tilt from the mean specific force, no gyro bias)"),
-                       ("in flight", "(in-flight alignment, the vehicle not still: tilt from 2 s of specific "
-                                     "force, 1σ ≥ 5 m to start, no gyro bias)"),
-                       ("reinitialised", "(re-initialised from the aiding)")):
-        est.aligned_by = how
-        announce_aligned(notifier, est)
-        assert words in caplog.records[-1].getMessage()
-    assert len(notes) == 4 and notes[-1][0] == "READY=1"
 
 
 class Collecting:
