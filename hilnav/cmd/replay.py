@@ -75,6 +75,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--imu-instance", type=int, default=0, metavar="N", help="IMU instance in the log (0)")
     parser.add_argument("--baro-instance", type=int, default=0, metavar="N", help="baro instance in the log (0)")
     parser.add_argument("--gps-instance", type=int, default=0, metavar="N", help="GPS instance in the log (0)")
+    from hilnav.parallel import add_engine_arguments
+
+    add_engine_arguments(parser)  # the modes of --mode all (or several --mode) are the units
     parser.add_argument("--bench", action="store_true",
                         help="measure replay speed (own recording, shared logs) and print it as JSON")
 
@@ -130,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.log:
         print("hilnav replay: give a LOG to replay (or --bench)", file=sys.stderr)
         return 2
+    from hilnav.parallel import engine_from_args
     from hilnav.presets import nav_for
     from hilnav.replay.detect import load_log
     from hilnav.replay.output import report, write_csv, write_json, write_plot
@@ -168,9 +172,10 @@ def run(args: argparse.Namespace) -> int:
             t_from_s=args.t_from, t_to_s=args.t_to, output_hz=args.output_hz,
             loop_trace=paper_exp and bool(args.plot),
         )
-        res = replay(log, settings)
+        res = replay(log, settings, engine_from_args(args),
+                     (args.imu_instance, args.baro_instance, args.gps_instance))
         res.load_s = load_s
-    except (ValueError, ImportError, OSError) as exc:
+    except (ValueError, ImportError, OSError, RuntimeError) as exc:  # RuntimeError: --dask without distributed
         print(f"hilnav replay: {exc}", file=sys.stderr)
         return 2
     rep = report(res)

@@ -27,6 +27,7 @@ from __future__ import annotations
 import itertools
 import math
 import operator
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -40,6 +41,8 @@ from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
 from hilnav.nav.design import resolve_gains
 from hilnav.nav.estimator import fault_summary
+from hilnav.parallel import Engine, run_units
+from hilnav.replay.detect import load_log
 from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
 
 
@@ -223,9 +226,22 @@ def reproduction(recorded: Sequence[NavSolution], replayed: Sequence[NavSolution
     }
 
 
-def replay(log: LogData, settings: ReplaySettings) -> ReplayResult:
-    """Run every selected mode over the (cut) log with the outage windows removed; compute stats."""
-    start = time.perf_counter()
+@dataclass(frozen=True)
+class FedStream:
+    """What a replay feeds its estimators, from a log and the settings (the same in every process)."""
+
+    samples: list[Sample]  # the cut log
+    windows_s: list[tuple[float, float]]  # outage windows in absolute sample time
+    fed: list[Sample]  # the cut log without the fixes inside the windows
+    gps_fed: list[GpsFix]
+    gps_removed: list[GpsFix]
+    baro: list[BaroSample]
+    marks: list[float]  # the recorded solutions' times, when the stream is the recorded one unchanged
+
+
+def fed_stream(log: LogData, settings: ReplaySettings) -> FedStream:
+    """The cut log with the GPS outages taken out (ValueError naming the log for an empty cut or a
+    first-fix origin without a fix)."""
     t0 = log.t0_s
     samples = cut(log.samples, t0, settings.t_from_s, settings.t_to_s)
     if not samples:
@@ -255,17 +271,79 @@ def replay(log: LogData, settings: ReplaySettings) -> ReplayResult:
         elif kind is BaroSample:
             baro.append(s)  # type: ignore[arg-type]
         fed.append(s)
-    interval = 1.0 / settings.output_hz if settings.output_hz > 0 else 0.0
     # the recorded solutions can be reproduced only from the very same sample stream
     unchanged = len(fed) == len(log.samples)
     marks = [r.t_s for r in log.recorded] if unchanged else []
     if any(b < a for a, b in itertools.pairwise(marks)):
         marks = []  # not in time order (a directory with several runs): no claim either way
-    modes = {m: run_mode(fed, mode_config(settings.nav, m), interval, marks, settings.loop_trace)
-             for m in settings.mode_list}
+    return FedStream(samples, windows, fed, gps_fed, gps_removed, baro, marks)
+
+
+# The streams of the replays running now in this process, by token, for the mode units of their worker
+# processes: a forked worker inherits them (no copy: pickling 70 000 samples costs more than a mode's
+# run), any other worker (spawned, Dask) loads the log from its path and finds the same stream.
+_STREAMS: dict[str, FedStream] = {}
+# the stream a worker loaded last (a worker usually runs several modes of one log)
+_LOADED: dict[str, FedStream] = {}
+_tokens = itertools.count()
+
+
+@dataclass(frozen=True)
+class ModeUnit:
+    """One mode of one replay, as a unit of :func:`hilnav.parallel.run_units`."""
+
+    token: str
+    path: str  # the log as the replay was given it, for a worker that must load it
+    instances: tuple[int, int, int]  # IMU, baro, GPS
+    settings: ReplaySettings
+    cfg: NavConfig  # the mode's resolved config
+
+
+def run_mode_unit(unit: ModeUnit) -> ModeResult:
+    """A worker's run of one mode: the stream inherited from the replay's process, else loaded."""
+    stream = _STREAMS.get(unit.token) or _LOADED.get(unit.token)
+    if stream is None:
+        stream = fed_stream(load_log(unit.path, *unit.instances), unit.settings)
+        _LOADED.clear()
+        _LOADED[unit.token] = stream
+    s = unit.settings
+    interval = 1.0 / s.output_hz if s.output_hz > 0 else 0.0
+    return run_mode(stream.fed, unit.cfg, interval, stream.marks, s.loop_trace)
+
+
+def replay(log: LogData, settings: ReplaySettings, engine: Engine | None = None,
+           instances: tuple[int, int, int] = (0, 0, 0)) -> ReplayResult:
+    """Run every selected mode over the (cut) log with the outage windows removed; compute stats.
+
+    The modes are independent units: with ``engine`` (``Engine(jobs=N)``, a Dask cluster) they run
+    in its workers, in this process without it or with one mode; the result is the same, bit for
+    bit, and in the order of ``settings.mode_list``. A worker that is not forked from this process
+    loads ``log.path`` itself (with the sensor ``instances`` the log was loaded with): it must reach
+    that path or URL. A mode that fails in a worker raises ValueError naming it."""
+    start = time.perf_counter()
+    stream = fed_stream(log, settings)
+    interval = 1.0 / settings.output_hz if settings.output_hz > 0 else 0.0
+    # designed here, so that a refused gain set is the same error whatever runs the modes
+    cfgs = {m: mode_config(settings.nav, m) for m in settings.mode_list}
+    if engine is None or len(cfgs) == 1 or (engine.dask is None and engine.jobs == 1):
+        modes = {m: run_mode(stream.fed, cfg, interval, stream.marks, settings.loop_trace) for m, cfg in cfgs.items()}
+    else:
+        token = f"{os.getpid()}-{next(_tokens)}"
+        units = [ModeUnit(token, log.path, instances, settings, cfg) for cfg in cfgs.values()]
+        _STREAMS[token] = stream
+        try:
+            outcomes = run_units(run_mode_unit, units, engine, labels=list(cfgs))
+        finally:
+            del _STREAMS[token]
+        modes = {}
+        for m, out in zip(cfgs, outcomes, strict=True):
+            if not out.ok:
+                raise ValueError(f"{log.path}: mode {m} failed in a worker process: {out.error}")
+            modes[m] = out.value
+    samples = stream.samples
     result = ReplayResult(
-        log, settings, t0, windows, modes, gps_fed, gps_removed, baro, len(fed),
-        samples[-1].t_s - samples[0].t_s,
+        log, settings, log.t0_s, stream.windows_s, modes, stream.gps_fed, stream.gps_removed, stream.baro,
+        len(stream.fed), samples[-1].t_s - samples[0].t_s,
     )
     result.stats = statistics(result)
     result.wall_s = time.perf_counter() - start
@@ -351,6 +429,6 @@ def statistics(res: ReplayResult) -> dict[str, Any]:
 
 
 __all__ = [
-    "ModeResult", "ReplayResult", "ReplaySettings", "cut", "error_table", "mode_config", "replay", "reproduction",
-    "run_mode", "statistics",
+    "FedStream", "ModeResult", "ModeUnit", "ReplayResult", "ReplaySettings", "cut", "error_table", "fed_stream",
+    "mode_config", "replay", "reproduction", "run_mode", "run_mode_unit", "statistics",
 ]
