@@ -3,6 +3,8 @@ samples with their units and datums, damage read around and counted, the EKF ref
 
 from __future__ import annotations
 
+import dataclasses
+import re
 from pathlib import Path
 
 import numpy as np
@@ -125,3 +127,66 @@ def test_dataflash_text_new_schema_origin_and_cores(tmp_path: Path, with_origin:
     assert ref.alt_m[0] == pytest.approx(origin, abs=1e-3)
     assert ref.alt_m[-1] - ref.alt_m[0] == pytest.approx(0.02 * 295, abs=1e-3)  # climbing, up-positive
     assert any(("ORGN message" in n) for n in log.notes)
+
+
+FLIGHTS = DF.parent / "flights"
+
+
+def _as_text(log: LogData) -> str:
+    """Everything a LogData holds, as text (repr of a float is exact, and a NaN equals itself there)."""
+    ref = log.reference
+    parts = [log.path, log.format, [dataclasses.astuple(s) for s in log.samples], log.counters, log.rates_hz,
+             log.notes, None if ref is None else (ref.name, ref.t_s.tolist(), ref.alt_m.tolist(),
+                                                  ref.vz_down_mps.tolist(), ref.max_gap_s)]
+    return repr(parts)
+
+
+def _shared_dataflash() -> list[Path]:
+    return [DF, *sorted(FLIGHTS.glob("*.BIN"))] if FLIGHTS.exists() else [DF]
+
+
+@pytest.mark.parametrize("path", _shared_dataflash(), ids=lambda p: p.name)
+def test_column_reading_gives_what_the_message_reader_gives(path: Path) -> None:
+    need(path)
+    for instances in ((0, 0, 0), (1, 1, 0), (2, 0, 1)):
+        try:
+            ref = dataflash.read_dataflash(path, *instances, columns=False)
+        except ValueError as exc:  # no such IMU instance in this log: the same error either way
+            with pytest.raises(ValueError, match=re.escape(str(exc))):
+                dataflash.read_dataflash(path, *instances)
+            continue
+        assert _as_text(dataflash.read_dataflash(path, *instances)) == _as_text(ref), instances
+
+
+def test_column_reading_of_a_damaged_and_truncated_log(tmp_path: Path) -> None:
+    need(DF)
+    data = bytearray(DF.read_bytes()[:900_017])  # cut inside a message
+    rng = np.random.default_rng(11)
+    for off in (200_000, 500_000):
+        data[off : off + 200] = rng.integers(0, 256, 200, dtype=np.uint8).tobytes()
+    bad = tmp_path / "damaged.bin"
+    bad.write_bytes(bytes(data))
+    cols = dataflash.read_dataflash(bad)
+    assert cols.counters["dataflash_damaged_regions"] == 2
+    assert _as_text(cols) == _as_text(dataflash.read_dataflash(bad, columns=False))
+
+
+def test_a_format_defined_twice_is_read_message_by_message(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    need(DF)
+    data = DF.read_bytes()
+    reader = dataflash.open_reader(DF, clock=False)
+    fmt = reader.formats[reader.name_to_id["BARO"]]
+    first = next(o for o in reader.offsets[0x80] if data[o + 3] == fmt.type)
+    cut = min(o for offs in reader.offsets for o in offs if o >= 1_000_000)  # a message boundary
+    reader.close()
+    body = bytearray(data[first : first + 89])
+    body[3 + 1] = fmt.len  # the same type again, its columns renamed: the layout changes there
+    body[3 + 2 + 4 + 16 :] = b"TimeMS,Alt,Press,Temp,CRu".ljust(64, b"\0")
+    redefined = tmp_path / "redefined.bin"
+    redefined.write_bytes(data[:cut] + bytes(body) + data[cut:1_500_000])
+    calls: list[str] = []
+    real = dataflash._read_messages
+    monkeypatch.setattr(dataflash, "_read_messages", lambda *a: calls.append("messages") or real(*a))
+    log = dataflash.read_dataflash(redefined)
+    assert calls == ["messages"]
+    assert _as_text(log) == _as_text(dataflash.read_dataflash(redefined, columns=False))
