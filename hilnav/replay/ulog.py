@@ -20,6 +20,7 @@ Topics used (uORB field names; times are µs since boot):
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from hilnav.logdata import LogData, Reference, merge, tidy_streams
-from hilnav.samples import BaroSample, GpsFix, ImuSample
+from hilnav.samples import BaroSample, GpsFix, ImuSample, builder
 
 TOPICS = [
     "sensor_combined",
@@ -38,6 +39,10 @@ TOPICS = [
     "vehicle_global_position",
 ]
 RELATIVE_TIMESTAMP_INVALID = 2147483647  # uORB sensor_combined.msg
+# the samples from columns, one object per record: a builder stores each field directly (hilnav.samples)
+_IMU = builder(ImuSample)
+_BARO = builder(BaroSample)
+_GPS = builder(GpsFix)
 
 
 def _load_pyulog() -> Any:
@@ -115,10 +120,9 @@ def _imu(sc: dict[str, np.ndarray], instance: int) -> list[ImuSample]:
         rel = rel.astype(np.int64)
         t_us = np.where(rel != RELATIVE_TIMESTAMP_INVALID, t_us + rel, t_us)
     cols = [sc[f"accelerometer_m_s2[{i}]"] for i in range(3)] + [sc[f"gyro_rad[{i}]"] for i in range(3)]
-    arr = np.column_stack([t_us * 1e-6, *[c.astype(float) for c in cols]])
-    dev = f"imu{instance}"
-    nan = math.nan
-    return [ImuSample(r[0], r[1], r[2], r[3], r[4], r[5], r[6], nan, dev) for r in arr.tolist()]
+    n = t_us.size
+    return list(map(_IMU, (t_us * 1e-6).tolist(), *[c.astype(float).tolist() for c in cols],
+                    itertools.repeat(math.nan, n), itertools.repeat(f"imu{instance}", n)))
 
 
 def _baro(air: dict[str, np.ndarray], counters: dict[str, int], instance: int) -> list[BaroSample]:
@@ -127,8 +131,8 @@ def _baro(air: dict[str, np.ndarray], counters: dict[str, int], instance: int) -
     press = air.get("baro_pressure_pa", np.full(n, np.nan)).astype(float)
     temp = air.get("baro_temp_celcius", np.full(n, np.nan)).astype(float)
     alt = air["baro_alt_meter"].astype(float)
-    dev = f"baro{instance}"
-    return [BaroSample(a, b, c, d, dev) for a, b, c, d in zip(t.tolist(), press.tolist(), temp.tolist(), alt.tolist())]
+    return list(map(_BARO, t.tolist(), press.tolist(), temp.tolist(), alt.tolist(),
+                    itertools.repeat(f"baro{instance}", n)))
 
 
 def _gps(g: dict[str, np.ndarray], counters: dict[str, int], instance: int) -> list[GpsFix]:
@@ -151,17 +155,9 @@ def _gps(g: dict[str, np.ndarray], counters: dict[str, int], instance: int) -> l
     fix = g["fix_type"].astype(int) if "fix_type" in g else np.zeros(n, dtype=int)
     sats = g["satellites_used"].astype(int) if "satellites_used" in g else np.zeros(n, dtype=int)
     hdop, vdop, epv, sacc = col("hdop"), col("vdop"), col("epv"), col("s_variance_m_s")
-    dev = f"gps{instance}"
-    out = []
-    for i in range(n):
-        out.append(
-            GpsFix(
-                float(t[i]), int(fix[i]), float(lat[i]), float(lon[i]), float(alt[i]), float(vn[i]),
-                float(ve[i]), float(vz[i]) if fix[i] >= 3 else math.nan, int(sats[i]), float(hdop[i]),
-                float(vdop[i]), float(epv[i]), float(sacc[i]), dev,
-            )
-        )
-    return out
+    vz = np.where(fix >= 3, vz, np.nan)
+    cols = [t, fix, lat, lon, alt, vn, ve, vz, sats, hdop, vdop, epv, sacc]
+    return list(map(_GPS, *[c.tolist() for c in cols], itertools.repeat(f"gps{instance}", n)))
 
 
 def _reference(ulog: Any, counters: dict[str, int], notes: list[str]) -> Reference | None:

@@ -3,6 +3,7 @@ per session; a test that needs one skips when it is absent."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -42,3 +43,12 @@ def streams(log: LogData) -> tuple[list[ImuSample], list[BaroSample], list[GpsFi
     baro = [s for s in log.samples if type(s) is BaroSample]
     gps = [s for s in log.samples if type(s) is GpsFix]
     return imu, baro, gps  # type: ignore[return-value]
+
+
+def as_text(log: LogData) -> str:
+    """What a LogData holds but its path, as text: repr of a float is exact, and a NaN equals itself there."""
+    ref = log.reference
+    parts = [log.format, [dataclasses.astuple(s) for s in log.samples], log.counters, log.rates_hz, log.notes,
+             None if ref is None else (ref.name, ref.t_s.tolist(), ref.alt_m.tolist(), ref.vz_down_mps.tolist(),
+                                       ref.max_gap_s)]
+    return repr(parts)

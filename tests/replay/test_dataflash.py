@@ -3,7 +3,6 @@ samples with their units and datums, damage read around and counted, the EKF ref
 
 from __future__ import annotations
 
-import dataclasses
 import re
 from pathlib import Path
 
@@ -14,7 +13,7 @@ from hilnav.logdata import LogData
 from hilnav.replay import dataflash
 from hilnav.replay.detect import load_log
 from hilnav.replay.run import ReplaySettings, replay
-from tests.replay.conftest import DEFAULT_MODE, DF, DF_CUT_S, need, streams
+from tests.replay.conftest import DEFAULT_MODE, DF, DF_CUT_S, as_text, need, streams
 
 
 def test_dataflash_baro_is_relative_to_start_up_and_tracks_gps(df_log: LogData) -> None:
@@ -132,15 +131,6 @@ def test_dataflash_text_new_schema_origin_and_cores(tmp_path: Path, with_origin:
 FLIGHTS = DF.parent / "flights"
 
 
-def _as_text(log: LogData) -> str:
-    """Everything a LogData holds, as text (repr of a float is exact, and a NaN equals itself there)."""
-    ref = log.reference
-    parts = [log.path, log.format, [dataclasses.astuple(s) for s in log.samples], log.counters, log.rates_hz,
-             log.notes, None if ref is None else (ref.name, ref.t_s.tolist(), ref.alt_m.tolist(),
-                                                  ref.vz_down_mps.tolist(), ref.max_gap_s)]
-    return repr(parts)
-
-
 def _shared_dataflash() -> list[Path]:
     return [DF, *sorted(FLIGHTS.glob("*.BIN"))] if FLIGHTS.exists() else [DF]
 
@@ -155,7 +145,7 @@ def test_column_reading_gives_what_the_message_reader_gives(path: Path) -> None:
             with pytest.raises(ValueError, match=re.escape(str(exc))):
                 dataflash.read_dataflash(path, *instances)
             continue
-        assert _as_text(dataflash.read_dataflash(path, *instances)) == _as_text(ref), instances
+        assert as_text(dataflash.read_dataflash(path, *instances)) == as_text(ref), instances
 
 
 def test_column_reading_of_a_damaged_and_truncated_log(tmp_path: Path) -> None:
@@ -168,7 +158,7 @@ def test_column_reading_of_a_damaged_and_truncated_log(tmp_path: Path) -> None:
     bad.write_bytes(bytes(data))
     cols = dataflash.read_dataflash(bad)
     assert cols.counters["dataflash_damaged_regions"] == 2
-    assert _as_text(cols) == _as_text(dataflash.read_dataflash(bad, columns=False))
+    assert as_text(cols) == as_text(dataflash.read_dataflash(bad, columns=False))
 
 
 def test_a_format_defined_twice_is_read_message_by_message(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -189,4 +179,4 @@ def test_a_format_defined_twice_is_read_message_by_message(tmp_path: Path, monke
     monkeypatch.setattr(dataflash, "_read_messages", lambda *a: calls.append("messages") or real(*a))
     log = dataflash.read_dataflash(redefined)
     assert calls == ["messages"]
-    assert _as_text(log) == _as_text(dataflash.read_dataflash(redefined, columns=False))
+    assert as_text(log) == as_text(dataflash.read_dataflash(redefined, columns=False))

@@ -3,6 +3,7 @@ as it goes, the local-position reference and its fallback."""
 
 from __future__ import annotations
 
+import hashlib
 import math
 from pathlib import Path
 
@@ -12,7 +13,7 @@ import pytest
 from hilnav.logdata import LogData
 from hilnav.replay import ulog
 from hilnav.replay.detect import load_log
-from tests.replay.conftest import UL, need, streams
+from tests.replay.conftest import UL, as_text, need, streams
 
 
 def test_ulog_baro_is_standard_atmosphere_and_tracks_gps(ul_log: LogData) -> None:
@@ -88,3 +89,12 @@ def test_ulog_reference_local_position_and_global_fallback() -> None:
     ref = ulog._reference(_FakeULog(_Topic("vehicle_global_position", gp)), {}, notes)
     assert ref is not None and ref.name == "vehicle_global_position" and list(ref.alt_m) == [500.0, 501.0, 502.0]
     assert ulog._reference(_FakeULog(), {}, notes) is None and "no vehicle_local_position" in notes[-1]
+
+
+# sha256 of as_text(the LogData of sample_px4_events.ulg) from the importer before it built its samples
+# with hilnav.samples.builder (commit fdc8a1a): the same samples, datums, counters and notes
+SHARED_ULOG_SHA256 = "e32cd346dcca4edc53a8f8db72f6075c6bea821aec80ac929c6179dbf1bd22d8"
+
+
+def test_the_shared_ulog_reads_as_it_did(ul_log: LogData) -> None:
+    assert hashlib.sha256(as_text(ul_log).encode()).hexdigest() == SHARED_ULOG_SHA256
