@@ -93,8 +93,9 @@ class ModeResult:
     baro_alt_m: np.ndarray
     counters: dict[str, int]
     wall_s: float
-    # the solutions at the checkpoint times (hilnav recordings: the times of the service's own)
-    at_checkpoints: list[NavSolution | None] = field(default_factory=list)
+    # the solutions at the checkpoint times (hilnav recordings: the times of the service's own), their
+    # CHECKED_FIELDS; None where the replay had no solution at that time
+    at_checkpoints: list[Checkpoint | None] = field(default_factory=list)
     # (n, 5) at each fused baro sample: t_s, Dh m, C1, C2, C3 in force (ReplaySettings.loop_trace)
     loop: np.ndarray | None = None
 
@@ -151,6 +152,11 @@ def mode_config(nav: NavConfig, mode: str) -> NavConfig:
     return resolve_gains(nav.with_(mode=mode))
 
 
+# the numbers of a solution that a reproduction compares (each field with ==)
+CHECKED_FIELDS = ("t_s", "alt_m", "vz_down_mps", "alt_std_m", "vz_std_mps")
+Checkpoint = tuple[float, float, float, float, float]  # CHECKED_FIELDS of one solution
+
+
 def run_mode(
     samples: Sequence[Sample],
     cfg: NavConfig,
@@ -163,61 +169,91 @@ def run_mode(
     With ``output_interval_s`` > 0 a solution is built at the first IMU step at least that long
     after the previous one kept; the estimator itself still takes every sample. ``checkpoints_s``
     (ascending sample times) also take the solution right after the IMU step of each of those times,
-    as the service takes the solutions it records; a time with no such step gives None.
-    ``loop_trace`` keeps the damping loop's Dh and coefficients after every baro sample (Fig. 4).
+    as the service takes the solutions it records (its :data:`CHECKED_FIELDS`); a time with no such
+    step gives None. ``loop_trace`` keeps the damping loop's Dh and coefficients after every baro
+    sample (Fig. 4).
     """
     est = Estimator(cfg)
     loop: list[float] | None = [] if loop_trace else None
     # the raw state of each kept step, flat, turned into the solution's numbers at the end (by numpy)
     rows: list[float] = []
-    at: list[NavSolution | None] = []
+    # per checkpoint: its solution's numbers, or (every step kept) len(rows) after its step, or None
+    at: list[Checkpoint | int | None] = []
     update = est.update
-    solution = est.solution
     state = est.raw_state  # the solution's numbers without building a NavSolution every step
     keep = rows.extend
-    next_out = -math.inf
     marks = iter(checkpoints_s)
     mark = next(marks, math.inf)
     start = time.perf_counter()
-    for s in samples:
-        # only IMU steps make solutions (a GPS fix may carry a later time than the IMU samples
-        # that follow it in the stream: its time says nothing about the checkpoints)
-        if update(s):  # True only after an IMU sample
-            t_s = s.t_s
-            if t_s >= next_out:
-                keep(state())
-                if output_interval_s > 0:
-                    next_out = t_s + output_interval_s
-            if mark <= t_s:
-                while mark < t_s:  # the service had a solution the replay did not: a difference
+    if output_interval_s > 0 or loop is not None:
+        checked = operator.attrgetter(*CHECKED_FIELDS)
+        next_out = -math.inf
+        for s in samples:
+            # only IMU steps make solutions (a GPS fix may carry a later time than the IMU samples
+            # that follow it in the stream: its time says nothing about the checkpoints)
+            if update(s):  # True only after an IMU sample
+                t_s = s.t_s
+                if t_s >= next_out:
+                    keep(state())
+                    if output_interval_s > 0:
+                        next_out = t_s + output_interval_s
+                if mark <= t_s:
+                    while mark < t_s:  # the service had a solution the replay did not: a difference
+                        at.append(None)
+                        mark = next(marks, math.inf)
+                    while mark == t_s:
+                        at.append(checked(est.solution()))
+                        mark = next(marks, math.inf)
+            elif loop is not None and type(s) is BaroSample and est.vc is not None:
+                vc = est.vc
+                loop.extend((s.t_s, vc.baro_innov_m, vc.c1_eff, vc.c2_eff, vc.c3_eff))
+            elif mark <= s.t_s and type(s) is ImuSample:  # an IMU sample without a solution
+                while mark < s.t_s:
                     at.append(None)
                     mark = next(marks, math.inf)
-                while mark == t_s:
-                    at.append(solution())
+    else:
+        # every IMU step kept: the loop above without its per-step tests; a checkpoint's solution
+        # is its step's row of the columns (bit for bit the numbers of est.solution(), as
+        # Estimator.state_columns says), not a NavSolution built at the step
+        for s in samples:
+            if update(s):
+                keep(state())
+                if s.t_s >= mark:
+                    t_s = s.t_s
+                    while mark < t_s:
+                        at.append(None)
+                        mark = next(marks, math.inf)
+                    while mark == t_s:
+                        at.append(len(rows))
+                        mark = next(marks, math.inf)
+            elif s.t_s >= mark and type(s) is ImuSample:
+                t_s = s.t_s
+                while mark < t_s:
+                    at.append(None)
                     mark = next(marks, math.inf)
-        elif loop is not None and type(s) is BaroSample and est.vc is not None:
-            vc = est.vc
-            loop.extend((s.t_s, vc.baro_innov_m, vc.c1_eff, vc.c2_eff, vc.c3_eff))
-        elif mark <= s.t_s and type(s) is ImuSample:  # an IMU sample without a solution
-            while mark < s.t_s:
-                at.append(None)
-                mark = next(marks, math.inf)
     while mark < math.inf:
         at.append(None)
         mark = next(marks, math.inf)
     wall = time.perf_counter() - start
     t, h, v, hs, vs, ok, hb = est.state_columns(rows)
+    checkpoints: list[Checkpoint | None] = at  # type: ignore[assignment]
+    if t.size and any(type(x) is int for x in at):
+        width = len(rows) // t.size
+        pos = [x // width - 1 for x in at if type(x) is int]
+        found = zip(*(c[pos].tolist() for c in (t, h, v, hs, vs)), strict=True)
+        checkpoints = [next(found) if type(x) is int else x for x in at]  # type: ignore[misc]
     loop_arr = None if loop is None else np.array(loop, dtype=float).reshape(-1, 5)
-    return ModeResult(cfg.mode, t, h, v, hs, vs, ok, hb, est.all_counters(), wall, at, loop_arr)
+    return ModeResult(cfg.mode, t, h, v, hs, vs, ok, hb, est.all_counters(), wall, checkpoints, loop_arr)
 
 
-def reproduction(recorded: Sequence[NavSolution], replayed: Sequence[NavSolution | None]) -> dict[str, Any]:
-    """How exactly a replay reproduced the service's recorded solutions (same settings, same order)."""
+def reproduction(recorded: Sequence[NavSolution], replayed: Sequence[Checkpoint | None]) -> dict[str, Any]:
+    """How exactly a replay reproduced the service's recorded solutions (same settings, same order):
+    ``replayed`` holds :data:`CHECKED_FIELDS` of the replay's solution at each recorded one's time."""
     pairs = [(a, b) for a, b in zip(recorded, replayed) if b is not None]
-    key = operator.attrgetter("t_s", "alt_m", "vz_down_mps", "alt_std_m", "vz_std_mps")
+    key = operator.attrgetter(*CHECKED_FIELDS)
     # field by field with ==, so that a NaN is never identical (a tuple compare accepts the same object)
-    identical = sum(1 for a, b in pairs if all(map(operator.eq, key(a), key(b))))
-    diff = [abs(a.alt_m - b.alt_m) for a, b in pairs]
+    identical = sum(1 for a, b in pairs if all(map(operator.eq, key(a), b)))
+    diff = [abs(a.alt_m - b[1]) for a, b in pairs]
     return {
         "solutions": len(recorded),
         "compared": len(pairs),

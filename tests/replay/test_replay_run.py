@@ -18,7 +18,7 @@ from hilnav.presets import PAPER
 from hilnav.replay.bench import record_run, synthetic_samples
 from hilnav.replay.detect import LogFormatError, detect_format, load_log
 from hilnav.replay.record import read_recording
-from hilnav.replay.run import ReplaySettings, replay
+from hilnav.replay.run import ReplaySettings, mode_config, replay, run_mode
 from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
 
 DEFAULT_MODE = NavConfig().mode
@@ -226,3 +226,28 @@ def test_reproduction_when_fixes_are_stamped_after_the_imu_samples_that_follow(t
     n = record_run(tmp_path, out, NavConfig(), batch_s=0.05)
     rr = replay(load_log(tmp_path), ReplaySettings()).stats["modes"][DEFAULT_MODE]["reproduces_recording"]
     assert rr["solutions"] == n > 300 and rr["identical"] == n
+
+
+def test_checkpoints_are_the_solutions_whichever_loop_takes_them(recorded: Path) -> None:
+    """Every step kept, a checkpoint's numbers come from the state columns; with the loop trace on they
+    come from Estimator.solution() at the step: the same, refused IMU samples and odd times included."""
+    log = load_log(recorded)
+    samples = list(log.samples)
+    imu_at = [i for i, s in enumerate(samples) if type(s) is ImuSample]
+    dup = samples[imu_at[3000]]
+    bad = samples[imu_at[3500]]
+    samples[imu_at[4000]] = ImuSample(math.nan, 0.0, 0.0, -9.8, 0.0, 0.0, 0.0)  # no time at all
+    samples[imu_at[3500]] = ImuSample(bad.t_s, math.nan, 0.0, -9.8, 0.0, 0.0, 0.0)  # refused: not a number
+    samples.insert(imu_at[3000] + 1, dup)  # the same time again: refused (dt = 0)
+    times = sorted({r.t_s for r in log.recorded} | {dup.t_s, bad.t_s, dup.t_s + 1e-4, -1.0, 1e9})
+    cfg = mode_config(NavConfig(), DEFAULT_MODE)
+    quick = run_mode(samples, cfg, 0.0, times)
+    general = run_mode(samples, cfg, 0.0, times, loop_trace=True)
+    assert len(quick.at_checkpoints) == len(times)
+    assert quick.at_checkpoints == general.at_checkpoints
+    assert np.array_equal(quick.alt_m, general.alt_m) and quick.counters == general.counters
+    kept = dict(zip(times, quick.at_checkpoints, strict=True))
+    assert kept[-1.0] is None and kept[1e9] is None and kept[dup.t_s + 1e-4] is None
+    assert kept[dup.t_s] is not None and kept[dup.t_s][0] == dup.t_s  # its first, accepted, step
+    assert kept[bad.t_s] is None  # refused: the service had a solution there, the replay has none
+    assert quick.counters["inputs_rejected"] == 3 and sum(x is not None for x in quick.at_checkpoints) > 400
