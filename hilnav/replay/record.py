@@ -210,6 +210,66 @@ def _crcs_hold(data: bytes, offsets: np.ndarray, lengths: np.ndarray, end: int) 
     return zlib.crc32(memoryview(data)[start:end]) == zlib.crc32(zeros.data)
 
 
+def _walk(data: bytes, off: int) -> tuple[list[int], int]:
+    """The records' framing from ``off``: each record's offset, by its length field, up to the first
+    that does not fit in the file (torn, or a damaged length: the general path tells which); and
+    where that walk stopped."""
+    n = len(data)
+    offs: list[int] = []
+    add_off = offs.append
+    last = n - REC_OVERHEAD
+    while off <= last:
+        end = off + 4 + (data[off + 2] | data[off + 3] << 8)
+        if end + 4 > n:
+            break
+        add_off(off)
+        off = end + 4
+    return offs, off
+
+
+#: rounds of :func:`_chain` before it leaves a file to :func:`_walk` (random payload bytes that chain
+#: up as records for more than a few links are rare; a damaged file needs one round per record after
+#: the damage)
+_CHAIN_ROUNDS = 8
+
+
+def _chain(data: bytes, off: int) -> tuple[list[int], int] | None:
+    """What :func:`_walk` gives up to the first record without a sync byte, found by numpy instead of
+    a Python loop over the records; None when it cannot tell in a few rounds (damage), or the file
+    does not start with a record at ``off``.
+
+    Every sync byte that is followed by a length fitting in the file is a candidate record; a
+    candidate is kept while it is ``off`` or the end of a kept one. At the fixed point the kept
+    candidates are exactly the walk from ``off`` (the first kept one that is not on the walk would
+    be the end of an earlier kept one, which is on it), checked link by link before it is used.
+    Where the walk meets a byte that is not a sync byte the chain ends; the records from there on
+    are the general path's in either case (the first one is damaged)."""
+    n = len(data)
+    last = n - REC_OVERHEAD
+    if off > last:
+        return [], off
+    buf = np.frombuffer(data, dtype=np.uint8)
+    cand = np.flatnonzero(buf[off : last + 1] == SYNC) + off
+    nxt = cand + REC_OVERHEAD + (buf[cand + 2].astype(np.int64) | buf[cand + 3].astype(np.int64) << 8)
+    fits = nxt <= n
+    cand, nxt = cand[fits], nxt[fits]
+    ends = np.zeros(n + 1, dtype=bool)
+    for _ in range(_CHAIN_ROUNDS):
+        ends[nxt] = True
+        ends[off] = True
+        kept = ends[cand]
+        ends[nxt] = False
+        ends[off] = False
+        if kept.all():
+            break
+        cand, nxt = cand[kept], nxt[kept]
+    else:
+        return None
+    if not cand.size or cand[0] != off or not np.array_equal(cand[1:], nxt[:-1]):
+        return None
+    return cand.tolist(), int(nxt[-1])
+
+
 _DTYPES: dict[int, np.dtype] = {code: _record_dtype(lay) for code, lay in LAYOUTS.items()}
 # per record type code: the payload length of a sample type, _VARIABLE for the control records,
 # _UNKNOWN for anything else
@@ -637,16 +697,7 @@ class RecordingReader:
         """
         n = len(data)
         crc32 = zlib.crc32
-        offs: list[int] = []
-        add_off = offs.append
-        last = n - REC_OVERHEAD
-        while off <= last:
-            end = off + 4 + (data[off + 2] | data[off + 3] << 8)
-            if end + 4 > n:
-                break  # torn, or a damaged length: the general path tells which
-            add_off(off)
-            off = end + 4
-        walk_end = off
+        offs, walk_end = _chain(data, off) or _walk(data, off)
         if not offs:
             return [], walk_end, False
         buf = np.frombuffer(data, dtype=np.uint8)

@@ -481,3 +481,35 @@ def test_one_crc_over_a_run_of_records_holds_only_if_every_record_does(tmp_path:
         damaged = bytearray(data)
         damaged[victim] ^= 0x10  # a payload byte, a sync byte, a stored CRC byte, the last byte
         assert not record._crcs_hold(bytes(damaged), o, n, len(data))
+
+
+def test_the_chain_is_the_walk_up_to_the_first_record_without_a_sync_byte(tmp_path: Path) -> None:
+    """record._chain (numpy) against record._walk (the loop over the records' length fields)."""
+    with Recorder(tmp_path) as rec:
+        for it in _items(400):
+            rec.write(it)  # type: ignore[arg-type]
+    assert rec.path is not None
+    clean = rec.path.read_bytes()
+    assert record._chain(clean, HEADER_LEN) == record._walk(clean, HEADER_LEN)
+    offs, end = record._walk(clean, HEADER_LEN)
+    assert end == len(clean) and len(offs) > 400
+    rng = np.random.default_rng(3)
+    variants = [clean[:cut] for cut in (HEADER_LEN, HEADER_LEN + 5, offs[100] + 3, offs[200], len(clean) - 1)]
+    for _ in range(40):
+        data = bytearray(clean)
+        at = offs[int(rng.integers(1, len(offs)))] + int(rng.integers(0, 4))  # a sync, type or length byte
+        data[at] ^= int(rng.integers(1, 256))
+        variants.append(bytes(data))
+    found = 0
+    for data in variants:
+        walk = record._walk(data, HEADER_LEN)
+        chain = record._chain(data, HEADER_LEN)
+        if chain is None:
+            continue  # left to the walk
+        found += 1
+        assert chain[0] == walk[0][: len(chain[0])]
+        if len(chain[0]) < len(walk[0]):  # it stopped at a record the walk took: one without its sync byte
+            assert data[chain[1]] != record.SYNC and chain[1] == walk[0][len(chain[0])]
+        else:
+            assert chain[1] == walk[1]
+    assert found > 5  # the cut files at least (damage in the middle is mostly left to the walk)
