@@ -1,10 +1,13 @@
 """Replay speed: ``hilnav replay --bench`` and :func:`run` for ``hilnav bench``.
 
-Figures (times real time: log duration over the best of three runs' CPU time on this machine):
+Figures (times real time: log duration over the best of three runs' CPU time on this machine, but
+for the figure over worker processes, whose CPU time is theirs: wall time there):
 
 - ``hilnav_recording``: a 200 Hz IMU / 20 Hz baro / 10 Hz GPS run of ``duration_s`` with the
   service's solutions, recorded with :class:`Recorder`; ``read_x`` is reading it back, ``replay_x``
-  reading + the estimator in one mode (the service's), ``replay_all_modes_x`` all four modes,
+  reading + the estimator in one mode (the service's), ``replay_all_modes_x`` all four modes with
+  ``replay_all_modes_jobs`` worker processes (``hilnav replay --mode all``'s default, the cores
+  available; wall time), ``replay_all_modes_jobs1_x`` all four in this process (``--jobs 1``),
   ``replay_output_20hz_x`` one mode keeping solutions at 20 Hz (``--output-hz 20``).
 - ``dataflash`` / ``ulog``: the shared logs when present (``$HILNAV_DATA``, else ``../shared/data``),
   import (parsing) + one mode, and import alone.
@@ -27,6 +30,7 @@ from hilnav.atmosphere import isa_pressure_pa, normal_gravity_mps2
 from hilnav.logdata import Sample, merge
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
+from hilnav.parallel import Engine, default_jobs
 from hilnav.replay.detect import load_log
 from hilnav.replay.record import Recorder
 from hilnav.replay.run import ReplaySettings, replay
@@ -149,17 +153,31 @@ def _time(fn: Any, repeat: int = 3) -> tuple[float, Any]:
     return best, out
 
 
-def run(duration_s: float = 300.0, data_dir: str | Path | None = None) -> dict[str, Any]:
-    """The speed figures described in the module docstring, as a dict."""
+def _wall(fn: Any, repeat: int = 3) -> float:
+    """Best wall time over ``repeat`` calls (for work done in other processes)."""
+    best = math.inf
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def run(duration_s: float = 300.0, data_dir: str | Path | None = None, jobs: int | None = None) -> dict[str, Any]:
+    """The speed figures described in the module docstring, as a dict; ``jobs`` worker processes for
+    the modes of the all-modes figure (default: the cores available)."""
     out: dict[str, Any] = {}
     cfg = NavConfig()
+    jobs = jobs or default_jobs()
     samples = synthetic_samples(duration_s=duration_s)
+    every_mode = ReplaySettings(nav=cfg, modes=tuple(MODES))
     with tempfile.TemporaryDirectory(prefix="hilnav-bench-") as tmp:
         record_run(tmp, samples, cfg)
         size = sum(p.stat().st_size for p in Path(tmp).iterdir())
         read_s, log = _time(lambda: load_log(tmp))
         one_s, _ = _time(lambda: replay(load_log(tmp), ReplaySettings(nav=cfg)))
-        all_s, _ = _time(lambda: replay(load_log(tmp), ReplaySettings(nav=cfg, modes=tuple(MODES))))
+        all_s = _wall(lambda: replay(load_log(tmp), every_mode, Engine(jobs=jobs)))
+        all1_s, _ = _time(lambda: replay(load_log(tmp), every_mode, Engine(jobs=1)))
         dec_s, _ = _time(lambda: replay(load_log(tmp), ReplaySettings(nav=cfg, output_hz=20.0)))
         out["hilnav_recording"] = {
             "duration_s": duration_s,
@@ -171,6 +189,8 @@ def run(duration_s: float = 300.0, data_dir: str | Path | None = None) -> dict[s
             "replay_s": one_s,
             "replay_x": duration_s / one_s,
             "replay_all_modes_x": duration_s / all_s,
+            "replay_all_modes_jobs": jobs,
+            "replay_all_modes_jobs1_x": duration_s / all1_s,
             "replay_output_20hz_x": duration_s / dec_s,
             "target_x": 2000.0,  # issue 27
             "target_all_modes_x": 1000.0,

@@ -1,8 +1,9 @@
 """hilnav.replay.bench: the synthetic run the replay tests and benchmarks share (seeded, at the rates asked,
-the vertical profile it promises) and record_run, which records it as the service does."""
+the vertical profile it promises), record_run, which records it as the service does, and the bench itself."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,7 @@ import pytest
 
 from hilnav.nav import NavConfig
 from hilnav.replay.bench import record_run, synthetic_samples
+from hilnav.replay.bench import run as bench_run
 from hilnav.replay.record import read_recording
 from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
 
@@ -44,3 +46,14 @@ def test_record_run_records_a_solution_per_batch(tmp_path: Path) -> None:
     assert n == len(sols) and 95 <= n <= 100 and sols[0].t_s >= NavConfig().align_s
     assert [repr(x) for x in items if type(x) is not NavSolution] == [repr(s) for s in samples]
     assert np.all(np.diff([s.t_s for s in sols])[:-1] > 0.09)  # the last: the final one, at the end of the run
+
+
+def test_the_bench_reports_every_figure_with_the_jobs_it_used(tmp_path: Path) -> None:
+    """A short run: the keys that hilnav bench and the docs read, the all-modes figure over two workers
+    beside the one-process one (speed itself is measured, not tested); no shared logs here: None."""
+    out = bench_run(duration_s=20.0, data_dir=tmp_path, jobs=2)
+    rec = out["hilnav_recording"]
+    assert rec["replay_all_modes_jobs"] == 2 and rec["samples"] == 20 * 230
+    for key in ("read_x", "replay_x", "replay_all_modes_x", "replay_all_modes_jobs1_x", "replay_output_20hz_x"):
+        assert math.isfinite(rec[key]) and rec[key] > 0, key
+    assert out["dataflash"] is None and out["ulog"] is None
