@@ -89,11 +89,11 @@ class LogData:
 
 
 def _plausible_imu(s: ImuSample) -> bool:
-    acc = (s.ax_mps2, s.ay_mps2, s.az_mps2)
-    gyr = (s.gx_radps, s.gy_radps, s.gz_radps)
-    return all(math.isfinite(v) and abs(v) < ACCEL_LIMIT_MPS2 for v in acc) and all(
-        math.isfinite(v) and abs(v) < GYRO_LIMIT_RADPS for v in gyr
-    )
+    # written out (no generator: a third of the time tidy takes per IMU sample); a NaN or an infinity
+    # fails the comparison, so it needs no isfinite of its own
+    a, g = ACCEL_LIMIT_MPS2, GYRO_LIMIT_RADPS
+    return (abs(s.ax_mps2) < a and abs(s.ay_mps2) < a and abs(s.az_mps2) < a
+            and abs(s.gx_radps) < g and abs(s.gy_radps) < g and abs(s.gz_radps) < g)
 
 
 def _plausible_baro(s: BaroSample) -> bool:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from hilnav.cli import main
-from hilnav.logdata import tidy
+from hilnav.logdata import ACCEL_LIMIT_MPS2, GYRO_LIMIT_RADPS, tidy
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
 from hilnav.presets import PAPER
@@ -251,3 +251,14 @@ def test_checkpoints_are_the_solutions_whichever_loop_takes_them(recorded: Path)
     assert kept[dup.t_s] is not None and kept[dup.t_s][0] == dup.t_s  # its first, accepted, step
     assert kept[bad.t_s] is None  # refused: the service had a solution there, the replay has none
     assert quick.counters["inputs_rejected"] == 3 and sum(x is not None for x in quick.at_checkpoints) > 400
+
+
+def test_an_imu_record_is_implausible_past_full_scale_or_not_a_number() -> None:
+    ok = ImuSample(1.0, 0.1, -0.2, -9.8, 0.01, -0.02, 0.03)
+    counters: dict[str, int] = {}
+    bad_values = (math.nan, math.inf, -math.inf, 1e6, -1e6)
+    bad = [ImuSample(2.0 + 0.01 * i, *(v if k == axis else 0.0 for k in range(6)))
+           for i, (axis, v) in enumerate((axis, v) for axis in range(6) for v in bad_values)]
+    edge = [ImuSample(3.0, ACCEL_LIMIT_MPS2 * 0.999, 0.0, 0.0, 0.0, 0.0, -GYRO_LIMIT_RADPS * 0.999)]
+    kept = tidy("imu", [ok, *bad, *edge], counters)
+    assert kept == [ok, *edge] and counters["imu_implausible"] == len(bad) == 30
