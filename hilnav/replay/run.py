@@ -27,6 +27,7 @@ from __future__ import annotations
 import itertools
 import math
 import operator
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -40,6 +41,8 @@ from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
 from hilnav.nav.design import resolve_gains
 from hilnav.nav.estimator import fault_summary
+from hilnav.parallel import Engine, run_units
+from hilnav.replay.detect import load_log
 from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
 
 
@@ -90,8 +93,9 @@ class ModeResult:
     baro_alt_m: np.ndarray
     counters: dict[str, int]
     wall_s: float
-    # the solutions at the checkpoint times (hilnav recordings: the times of the service's own)
-    at_checkpoints: list[NavSolution | None] = field(default_factory=list)
+    # the solutions at the checkpoint times (hilnav recordings: the times of the service's own), their
+    # CHECKED_FIELDS; None where the replay had no solution at that time
+    at_checkpoints: list[Checkpoint | None] = field(default_factory=list)
     # (n, 5) at each fused baro sample: t_s, Dh m, C1, C2, C3 in force (ReplaySettings.loop_trace)
     loop: np.ndarray | None = None
 
@@ -148,6 +152,11 @@ def mode_config(nav: NavConfig, mode: str) -> NavConfig:
     return resolve_gains(nav.with_(mode=mode))
 
 
+# the numbers of a solution that a reproduction compares (each field with ==)
+CHECKED_FIELDS = ("t_s", "alt_m", "vz_down_mps", "alt_std_m", "vz_std_mps")
+Checkpoint = tuple[float, float, float, float, float]  # CHECKED_FIELDS of one solution
+
+
 def run_mode(
     samples: Sequence[Sample],
     cfg: NavConfig,
@@ -160,61 +169,91 @@ def run_mode(
     With ``output_interval_s`` > 0 a solution is built at the first IMU step at least that long
     after the previous one kept; the estimator itself still takes every sample. ``checkpoints_s``
     (ascending sample times) also take the solution right after the IMU step of each of those times,
-    as the service takes the solutions it records; a time with no such step gives None.
-    ``loop_trace`` keeps the damping loop's Dh and coefficients after every baro sample (Fig. 4).
+    as the service takes the solutions it records (its :data:`CHECKED_FIELDS`); a time with no such
+    step gives None. ``loop_trace`` keeps the damping loop's Dh and coefficients after every baro
+    sample (Fig. 4).
     """
     est = Estimator(cfg)
     loop: list[float] | None = [] if loop_trace else None
     # the raw state of each kept step, flat, turned into the solution's numbers at the end (by numpy)
     rows: list[float] = []
-    at: list[NavSolution | None] = []
+    # per checkpoint: its solution's numbers, or (every step kept) len(rows) after its step, or None
+    at: list[Checkpoint | int | None] = []
     update = est.update
-    solution = est.solution
     state = est.raw_state  # the solution's numbers without building a NavSolution every step
     keep = rows.extend
-    next_out = -math.inf
     marks = iter(checkpoints_s)
     mark = next(marks, math.inf)
     start = time.perf_counter()
-    for s in samples:
-        # only IMU steps make solutions (a GPS fix may carry a later time than the IMU samples
-        # that follow it in the stream: its time says nothing about the checkpoints)
-        if update(s):  # True only after an IMU sample
-            t_s = s.t_s
-            if t_s >= next_out:
-                keep(state())
-                if output_interval_s > 0:
-                    next_out = t_s + output_interval_s
-            if mark <= t_s:
-                while mark < t_s:  # the service had a solution the replay did not: a difference
+    if output_interval_s > 0 or loop is not None:
+        checked = operator.attrgetter(*CHECKED_FIELDS)
+        next_out = -math.inf
+        for s in samples:
+            # only IMU steps make solutions (a GPS fix may carry a later time than the IMU samples
+            # that follow it in the stream: its time says nothing about the checkpoints)
+            if update(s):  # True only after an IMU sample
+                t_s = s.t_s
+                if t_s >= next_out:
+                    keep(state())
+                    if output_interval_s > 0:
+                        next_out = t_s + output_interval_s
+                if mark <= t_s:
+                    while mark < t_s:  # the service had a solution the replay did not: a difference
+                        at.append(None)
+                        mark = next(marks, math.inf)
+                    while mark == t_s:
+                        at.append(checked(est.solution()))
+                        mark = next(marks, math.inf)
+            elif loop is not None and type(s) is BaroSample and est.vc is not None:
+                vc = est.vc
+                loop.extend((s.t_s, vc.baro_innov_m, vc.c1_eff, vc.c2_eff, vc.c3_eff))
+            elif mark <= s.t_s and type(s) is ImuSample:  # an IMU sample without a solution
+                while mark < s.t_s:
                     at.append(None)
                     mark = next(marks, math.inf)
-                while mark == t_s:
-                    at.append(solution())
+    else:
+        # every IMU step kept: the loop above without its per-step tests; a checkpoint's solution
+        # is its step's row of the columns (bit for bit the numbers of est.solution(), as
+        # Estimator.state_columns says), not a NavSolution built at the step
+        for s in samples:
+            if update(s):
+                keep(state())
+                if s.t_s >= mark:
+                    t_s = s.t_s
+                    while mark < t_s:
+                        at.append(None)
+                        mark = next(marks, math.inf)
+                    while mark == t_s:
+                        at.append(len(rows))
+                        mark = next(marks, math.inf)
+            elif s.t_s >= mark and type(s) is ImuSample:
+                t_s = s.t_s
+                while mark < t_s:
+                    at.append(None)
                     mark = next(marks, math.inf)
-        elif loop is not None and type(s) is BaroSample and est.vc is not None:
-            vc = est.vc
-            loop.extend((s.t_s, vc.baro_innov_m, vc.c1_eff, vc.c2_eff, vc.c3_eff))
-        elif mark <= s.t_s and type(s) is ImuSample:  # an IMU sample without a solution
-            while mark < s.t_s:
-                at.append(None)
-                mark = next(marks, math.inf)
     while mark < math.inf:
         at.append(None)
         mark = next(marks, math.inf)
     wall = time.perf_counter() - start
     t, h, v, hs, vs, ok, hb = est.state_columns(rows)
+    checkpoints: list[Checkpoint | None] = at  # type: ignore[assignment]
+    if t.size and any(type(x) is int for x in at):
+        width = len(rows) // t.size
+        pos = [x // width - 1 for x in at if type(x) is int]
+        found = zip(*(c[pos].tolist() for c in (t, h, v, hs, vs)), strict=True)
+        checkpoints = [next(found) if type(x) is int else x for x in at]  # type: ignore[misc]
     loop_arr = None if loop is None else np.array(loop, dtype=float).reshape(-1, 5)
-    return ModeResult(cfg.mode, t, h, v, hs, vs, ok, hb, est.all_counters(), wall, at, loop_arr)
+    return ModeResult(cfg.mode, t, h, v, hs, vs, ok, hb, est.all_counters(), wall, checkpoints, loop_arr)
 
 
-def reproduction(recorded: Sequence[NavSolution], replayed: Sequence[NavSolution | None]) -> dict[str, Any]:
-    """How exactly a replay reproduced the service's recorded solutions (same settings, same order)."""
+def reproduction(recorded: Sequence[NavSolution], replayed: Sequence[Checkpoint | None]) -> dict[str, Any]:
+    """How exactly a replay reproduced the service's recorded solutions (same settings, same order):
+    ``replayed`` holds :data:`CHECKED_FIELDS` of the replay's solution at each recorded one's time."""
     pairs = [(a, b) for a, b in zip(recorded, replayed) if b is not None]
-    key = operator.attrgetter("t_s", "alt_m", "vz_down_mps", "alt_std_m", "vz_std_mps")
+    key = operator.attrgetter(*CHECKED_FIELDS)
     # field by field with ==, so that a NaN is never identical (a tuple compare accepts the same object)
-    identical = sum(1 for a, b in pairs if all(map(operator.eq, key(a), key(b))))
-    diff = [abs(a.alt_m - b.alt_m) for a, b in pairs]
+    identical = sum(1 for a, b in pairs if all(map(operator.eq, key(a), b)))
+    diff = [abs(a.alt_m - b[1]) for a, b in pairs]
     return {
         "solutions": len(recorded),
         "compared": len(pairs),
@@ -223,9 +262,22 @@ def reproduction(recorded: Sequence[NavSolution], replayed: Sequence[NavSolution
     }
 
 
-def replay(log: LogData, settings: ReplaySettings) -> ReplayResult:
-    """Run every selected mode over the (cut) log with the outage windows removed; compute stats."""
-    start = time.perf_counter()
+@dataclass(frozen=True)
+class FedStream:
+    """What a replay feeds its estimators, from a log and the settings (the same in every process)."""
+
+    samples: list[Sample]  # the cut log
+    windows_s: list[tuple[float, float]]  # outage windows in absolute sample time
+    fed: list[Sample]  # the cut log without the fixes inside the windows
+    gps_fed: list[GpsFix]
+    gps_removed: list[GpsFix]
+    baro: list[BaroSample]
+    marks: list[float]  # the recorded solutions' times, when the stream is the recorded one unchanged
+
+
+def fed_stream(log: LogData, settings: ReplaySettings) -> FedStream:
+    """The cut log with the GPS outages taken out (ValueError naming the log for an empty cut or a
+    first-fix origin without a fix)."""
     t0 = log.t0_s
     samples = cut(log.samples, t0, settings.t_from_s, settings.t_to_s)
     if not samples:
@@ -255,17 +307,79 @@ def replay(log: LogData, settings: ReplaySettings) -> ReplayResult:
         elif kind is BaroSample:
             baro.append(s)  # type: ignore[arg-type]
         fed.append(s)
-    interval = 1.0 / settings.output_hz if settings.output_hz > 0 else 0.0
     # the recorded solutions can be reproduced only from the very same sample stream
     unchanged = len(fed) == len(log.samples)
     marks = [r.t_s for r in log.recorded] if unchanged else []
     if any(b < a for a, b in itertools.pairwise(marks)):
         marks = []  # not in time order (a directory with several runs): no claim either way
-    modes = {m: run_mode(fed, mode_config(settings.nav, m), interval, marks, settings.loop_trace)
-             for m in settings.mode_list}
+    return FedStream(samples, windows, fed, gps_fed, gps_removed, baro, marks)
+
+
+# The streams of the replays running now in this process, by token, for the mode units of their worker
+# processes: a forked worker inherits them (no copy: pickling 70 000 samples costs more than a mode's
+# run), any other worker (spawned, Dask) loads the log from its path and finds the same stream.
+_STREAMS: dict[str, FedStream] = {}
+# the stream a worker loaded last (a worker usually runs several modes of one log)
+_LOADED: dict[str, FedStream] = {}
+_tokens = itertools.count()
+
+
+@dataclass(frozen=True)
+class ModeUnit:
+    """One mode of one replay, as a unit of :func:`hilnav.parallel.run_units`."""
+
+    token: str
+    path: str  # the log as the replay was given it, for a worker that must load it
+    instances: tuple[int, int, int]  # IMU, baro, GPS
+    settings: ReplaySettings
+    cfg: NavConfig  # the mode's resolved config
+
+
+def run_mode_unit(unit: ModeUnit) -> ModeResult:
+    """A worker's run of one mode: the stream inherited from the replay's process, else loaded."""
+    stream = _STREAMS.get(unit.token) or _LOADED.get(unit.token)
+    if stream is None:
+        stream = fed_stream(load_log(unit.path, *unit.instances), unit.settings)
+        _LOADED.clear()
+        _LOADED[unit.token] = stream
+    s = unit.settings
+    interval = 1.0 / s.output_hz if s.output_hz > 0 else 0.0
+    return run_mode(stream.fed, unit.cfg, interval, stream.marks, s.loop_trace)
+
+
+def replay(log: LogData, settings: ReplaySettings, engine: Engine | None = None,
+           instances: tuple[int, int, int] = (0, 0, 0)) -> ReplayResult:
+    """Run every selected mode over the (cut) log with the outage windows removed; compute stats.
+
+    The modes are independent units: with ``engine`` (``Engine(jobs=N)``, a Dask cluster) they run
+    in its workers, in this process without it or with one mode; the result is the same, bit for
+    bit, and in the order of ``settings.mode_list``. A worker that is not forked from this process
+    loads ``log.path`` itself (with the sensor ``instances`` the log was loaded with): it must reach
+    that path or URL. A mode that fails in a worker raises ValueError naming it."""
+    start = time.perf_counter()
+    stream = fed_stream(log, settings)
+    interval = 1.0 / settings.output_hz if settings.output_hz > 0 else 0.0
+    # designed here, so that a refused gain set is the same error whatever runs the modes
+    cfgs = {m: mode_config(settings.nav, m) for m in settings.mode_list}
+    if engine is None or len(cfgs) == 1 or (engine.dask is None and engine.jobs == 1):
+        modes = {m: run_mode(stream.fed, cfg, interval, stream.marks, settings.loop_trace) for m, cfg in cfgs.items()}
+    else:
+        token = f"{os.getpid()}-{next(_tokens)}"
+        units = [ModeUnit(token, log.path, instances, settings, cfg) for cfg in cfgs.values()]
+        _STREAMS[token] = stream
+        try:
+            outcomes = run_units(run_mode_unit, units, engine, labels=list(cfgs))
+        finally:
+            del _STREAMS[token]
+        modes = {}
+        for m, out in zip(cfgs, outcomes, strict=True):
+            if not out.ok:
+                raise ValueError(f"{log.path}: mode {m} failed in a worker process: {out.error}")
+            modes[m] = out.value
+    samples = stream.samples
     result = ReplayResult(
-        log, settings, t0, windows, modes, gps_fed, gps_removed, baro, len(fed),
-        samples[-1].t_s - samples[0].t_s,
+        log, settings, log.t0_s, stream.windows_s, modes, stream.gps_fed, stream.gps_removed, stream.baro,
+        len(stream.fed), samples[-1].t_s - samples[0].t_s,
     )
     result.stats = statistics(result)
     result.wall_s = time.perf_counter() - start
@@ -351,6 +465,6 @@ def statistics(res: ReplayResult) -> dict[str, Any]:
 
 
 __all__ = [
-    "ModeResult", "ReplayResult", "ReplaySettings", "cut", "error_table", "mode_config", "replay", "reproduction",
-    "run_mode", "statistics",
+    "FedStream", "ModeResult", "ModeUnit", "ReplayResult", "ReplaySettings", "cut", "error_table", "fed_stream",
+    "mode_config", "replay", "reproduction", "run_mode", "run_mode_unit", "statistics",
 ]
