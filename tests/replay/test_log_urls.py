@@ -23,6 +23,7 @@ import pytest
 from hilnav.cli import main
 from hilnav.cmd.calibrate import capture_sim_static
 from hilnav.logdata import LogData
+from hilnav.replay import fetch
 from hilnav.replay.detect import LogFormatError, load_log
 from hilnav.replay.fetch import TIMEOUT_ENV, FetchError, cache_dir, configured_timeout_s, local_path
 from hilnav.replay.record import Recorder, recording_files
@@ -203,14 +204,24 @@ def test_a_truncated_download_is_refused_and_not_cached(server: Server) -> None:
     assert _cached() == []  # neither a half copy nor a .part left behind
 
 
-def test_a_half_downloaded_log_is_never_where_a_reader_looks(server: Server) -> None:
+def test_a_half_downloaded_log_is_never_where_a_reader_looks(server: Server, monkeypatch: pytest.MonkeyPatch) -> None:
     """While the body is on its way it is only in a .part file of that download; the copy appears whole."""
     path = _served_recording(server, "flight.hrec", 1)
     url = server.url("gated/flight.hrec")
+    # the server has sent half the body before the download thread has made its .part file: wait for both
+    part_made = threading.Event()
+    make_part = fetch._part_file
+
+    def noting_part(p: Path) -> tuple[Any, Path]:
+        made = make_part(p)
+        part_made.set()
+        return made
+
+    monkeypatch.setattr(fetch, "_part_file", noting_part)
     got: list[Any] = []
     reader = threading.Thread(target=lambda: got.append(local_path(url)))
     reader.start()
-    assert server.half_sent.wait(10)
+    assert server.half_sent.wait(10) and part_made.wait(10)
     names = _cached()
     assert names and all(n.endswith(".part") for n in names)
     server.release.set()
