@@ -103,3 +103,33 @@ def test_runs_are_independent():
 def test_bad_initial_sigma_is_refused():
     with pytest.raises(ValueError, match=r"errors\.init_alt_sigma_m must be a finite number >= 0"):
         SensorErrors(init_alt_sigma_m=-1.0)
+
+
+def test_the_runs_draws_are_each_runs_own_model_bit_for_bit():
+    """RunDraws steps all runs' error models at once: each run's values are those of its own
+    sim.errmodels model applied block by block (walk, scale, Gauss–Markov bias and white noise on)."""
+    from hilnav.study.draws import _STREAMS
+    from sim.errmodels import AxisErrorModel, BaroErrorModel, GpsErrorModel
+
+    errors = SensorErrors(imu=ImuErrors(accel_noise_mps2=0.05, accel_bias_mps2=0.02, accel_bias_walk_mps2_per_rts=0.01,
+                                        accel_scale_std=1e-3),
+                          baro=BaroErrors(noise_m=0.5, bias_m=0.3, bias_tau_s=20.0, scale_std=1e-3))
+    runs, seed = 5, 21
+    d = RunDraws(errors, seed=seed, runs=runs)
+    truth = np.linspace(9.0, 10.0, 30)
+    alt = np.linspace(100.0, 130.0, 7)
+    got = [(d.accel(truth[:13], 0.01), d.baro(alt[:3], 0.1), *d.gps(alt[:3], alt[:3] / 100, 0.1)),
+           (d.accel(truth[13:], 0.01), d.baro(alt[3:], 0.1), *d.gps(alt[3:], alt[3:] / 100, 0.1))]
+    for i in range(runs):
+        rng = [np.random.Generator(np.random.PCG64(s))
+               for s in np.random.SeedSequence(seed, spawn_key=(i,)).spawn(len(_STREAMS))]
+        imu = errors.imu
+        accel = AxisErrorModel(rng[1], noise_std=imu.accel_noise_mps2, bias_std=imu.accel_bias_mps2,
+                               bias_walk_per_rts=imu.accel_bias_walk_mps2_per_rts, scale_std=imu.accel_scale_std)
+        baro = BaroErrorModel(errors.baro, rng[2])
+        gps = GpsErrorModel(errors.gps, rng[3])
+        for block, (a, b) in zip(got, ((slice(0, 13), slice(0, 3)), (slice(13, 30), slice(3, 7))), strict=True):
+            want = (accel.apply(truth[a], 0.01), baro.apply(alt[b], 0.1), gps.alt.apply(alt[b], 0.1),
+                    gps.vz.apply(alt[b] / 100, 0.1))
+            for g, w in zip(block, want, strict=True):
+                assert g[i].tobytes() == w.tobytes()
