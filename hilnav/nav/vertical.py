@@ -879,6 +879,19 @@ class BatchChannel(VerticalChannel):
                                       self._work_acc)
         self.t_s += dt_s
 
+    def propagate_steps(self, a_up_mps2: np.ndarray, dt_s: float) -> None:
+        """:meth:`propagate` for each row of ``a_up_mps2`` (steps, N) in turn, at one interval ``dt_s``
+        (:func:`hilnav.nav.batch_ops.ins_steps`): the study's IMU steps between two aiding instants."""
+        if len(a_up_mps2) == 0:
+            return
+        self.h, self.v = ops.ins_steps(self.h, self.v, self.ab, a_up_mps2, self.transport_up_mps2,
+                                       self._consts.ins(dt_s, self._g0, self._k1, self._k2), self._work_hh,
+                                       self._work_acc)
+        t = self.t_s
+        for _ in range(len(a_up_mps2)):
+            t += dt_s  # step by step, as propagate's: the covariance's interval is read from t_s
+        self.t_s = t
+
     # ------------------------------------------------------------------ covariance (stacked rows)
     def _propagate_cov(self) -> None:
         d = self.t_s - self.t_cov_s

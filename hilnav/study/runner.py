@@ -158,6 +158,11 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
 
     rec = 0
     n_baro = 0
+    # per block, the channel's outputs at its statistics instants (rows), turned into the records
+    # (errors, 1σ) by one operation per block instead of a handful per instant: the same IEEE
+    # operations per element, so the same bits
+    n_stat_block = BLOCK_STEPS // stats_div + 1
+    raw = np.empty((4, n_stat_block, n_el))  # alt_m, vz_up_mps, their variances
     for k0 in range(0, n_steps, BLOCK_STEPS):
         ks = np.arange(k0 + 1, min(k0 + BLOCK_STEPS, n_steps) + 1)
         # (steps, rows·runs): row-major per step so that each step's slice is contiguous
@@ -168,7 +173,6 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
         kb = ks[ks % baro_div == 0]
         baro_alt = draws.baro(alt_true[kb], baro_dt_s)
         baro_err_run0[n_baro:n_baro + kb.size] = baro_alt[0] - alt_true[kb]
-        n_baro += kb.size
         baro = {int(k): j for j, k in enumerate(kb)}
         # every row's copy of each sample, (samples, rows·runs), tiled once per block (a row per update)
         baro_el = np.tile(baro_alt.T, (1, n_rows))
@@ -177,19 +181,24 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
         gps_alt_el = np.tile(gps_alt.T, (1, n_rows))
         gps_vz_el = np.tile(gps_vz.T, (1, n_rows)) if use_gps_vel else None
         gps = {int(k): j for j, k in enumerate(kg) if gps_ok[k]}
-        for j, k in enumerate(ks.tolist()):
-            vc.propagate(accel[j], dt_s)
+        # the steps with something to do after their propagation; the INS steps between them at once
+        events = ks[(ks % baro_div == 0) | (ks % stats_div == 0) | ((ks % gps_div == 0) & gps_ok[ks])] - (k0 + 1)
+        loop_refs = []  # per baro update: run 0's damping loop (arrays of the update, never written after)
+        n_stat = 0
+        j_done = 0
+        for j in events.tolist():
+            vc.propagate_steps(accel[j_done:j + 1], dt_s)
+            j_done = j + 1
+            k = k0 + 1 + j
             jb = baro.get(k)
             jg = gps.get(k)
             stat = k % stats_div == 0
-            if opt is not None and (jb is not None or jg is not None or stat):
+            if opt is not None:
                 opt.advance(accel_err[j_opt:j + 1])
                 j_opt = j + 1
             if jb is not None:
                 vc.baro_update(baro_el[jb], baro_dt_s, bool(gps_ok[k]))
-                i_b = n_baro - kb.size + jb
-                for q, arr in enumerate((vc.baro_innov_m, vc.c1_eff, vc.c2_eff, vc.c3_eff)):
-                    loop_run0[:, i_b, q] = np.asarray(arr)[run0]
+                loop_refs.append((vc.baro_innov_m, vc.c1_eff, vc.c2_eff, vc.c3_eff))
                 if opt is not None:
                     opt.baro_update(baro_alt[:, jb] - alt_true[k])
             if jg is not None:
@@ -200,19 +209,31 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
                 gains.extend(ex.gains_of(g, n_el, linear_el) for g in trace)
                 trace.clear()
             if stat:
-                err_alt[:n_rows, :, rec] = (vc.alt_m - alt_true[k]).reshape(n_rows, runs)
-                err_vz[:n_rows, :, rec] = (vc.vz_up_mps - vz_true[k]).reshape(n_rows, runs)
-                p_h, p_v = vc.output_var()  # alt_std_m and vz_std_mps, from one propagation
-                std_alt[:n_rows, :, rec] = np.sqrt(p_h).reshape(n_rows, runs)
-                std_vz[:n_rows, :, rec] = np.sqrt(p_v).reshape(n_rows, runs)
+                raw[0, n_stat] = vc.alt_m
+                raw[1, n_stat] = vc.vz_up_mps
+                raw[2, n_stat], raw[3, n_stat] = vc.output_var()  # alt and vz variances, one propagation
                 if opt is not None:
-                    err_alt[n_rows, :, rec] = opt.eh
-                    err_vz[n_rows, :, rec] = opt.ev
-                    std_alt[n_rows, :, rec] = opt.alt_std_m
-                    std_vz[n_rows, :, rec] = opt.vz_std_mps
-                rec += 1
+                    err_alt[n_rows, :, rec + n_stat] = opt.eh
+                    err_vz[n_rows, :, rec + n_stat] = opt.ev
+                    std_alt[n_rows, :, rec + n_stat] = opt.alt_std_m
+                    std_vz[n_rows, :, rec + n_stat] = opt.vz_std_mps
+                n_stat += 1
+        vc.propagate_steps(accel[j_done:], dt_s)
         if opt is not None:
             opt.advance(accel_err[j_opt:])
+        if loop_refs:
+            for q in range(4):
+                loop_run0[:, n_baro:n_baro + len(loop_refs), q] = np.stack(
+                    [np.asarray(r[q]) for r in loop_refs], axis=1)[run0]
+        n_baro += kb.size
+        if n_stat:
+            ksr = rec_steps[rec:rec + n_stat]
+            at = (slice(None, n_rows), slice(None), slice(rec, rec + n_stat))
+            err_alt[at] = (raw[0, :n_stat] - alt_true[ksr][:, None]).T.reshape(n_rows, runs, n_stat)
+            err_vz[at] = (raw[1, :n_stat] - vz_true[ksr][:, None]).T.reshape(n_rows, runs, n_stat)
+            std_alt[at] = np.sqrt(raw[2, :n_stat]).T.reshape(n_rows, runs, n_stat)
+            std_vz[at] = np.sqrt(raw[3, :n_stat]).T.reshape(n_rows, runs, n_stat)
+            rec += n_stat
         if progress is not None:
             progress(ks[-1] / n_steps)
 

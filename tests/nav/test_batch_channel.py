@@ -68,12 +68,15 @@ def test_stacked_batch_is_the_entry_by_entry_equations_bit_for_bit() -> None:
     trace_r: list[tuple[Any, Any, Any, Any]] = []
     fast.gain_trace, ref.gain_trace = trace_f, trace_r
     g = GravityModel.at(45.0).g(100.0)
+    pending: list[np.ndarray] = []
     for k in range(3000):
         a = g + rng.normal(0, 0.05, n)
-        fast.propagate(a, 0.01)
         ref.propagate(a, 0.01)
+        pending.append(a)  # the fast batch steps between aiding instants at once, as the study does
         if k % 10 != 9:
             continue
+        fast.propagate_steps(np.array(pending), 0.01)
+        pending.clear()
         gps = not 1200 < k < 1800
         hb = 100.0 + rng.normal(0, 1.0, n)
         if 400 < k < 700:
@@ -141,3 +144,25 @@ def test_the_generic_entry_points_agree_too() -> None:
     fast._joseph(*k, c4, s)
     ref._joseph(*k, c4, s)
     _assert_same(fast, ref, "joseph")
+
+
+def test_several_ins_steps_at_once_are_the_steps_one_by_one() -> None:
+    """propagate_steps (hilnav.nav.batch_ops.ins_steps) is propagate per row, bit for bit, with the
+    transport term on; the arrays it was given are not written, and no step is no change."""
+    rng = np.random.default_rng(9)
+    cfgs = _configs()
+    n = len(cfgs)
+    one = VerticalChannel.batch(cfgs, 100.0 + rng.normal(0, 1.0, n), rng.normal(0, 0.1, n))
+    many = VerticalChannel.batch(cfgs, one.h.copy(), one.v.copy())
+    for c in (one, many):
+        c.transport_up_mps2 = 1e-3
+    h0, v0 = many.h, many.v
+    h0_bytes = _bytes(h0)
+    rows = GravityModel.at(45.0).g(100.0) + rng.normal(0, 0.05, (7, n))
+    for a in rows:
+        one.propagate(a, 0.01)
+    many.propagate_steps(rows, 0.01)
+    many.propagate_steps(rows[:0], 0.01)
+    assert _bytes(many.h) == _bytes(one.h) and _bytes(many.v) == _bytes(one.v)
+    assert many.t_s == one.t_s
+    assert _bytes(h0) == h0_bytes and many.h is not h0 and many.v is not v0
