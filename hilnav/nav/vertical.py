@@ -42,7 +42,7 @@ from hilnav.nav import batch_ops as ops
 from hilnav.nav.channel_params import ChannelParams
 from hilnav.nav.config import NavConfig
 from hilnav.nav.gravity import GravityModel
-from hilnav.nav.laws import multiplier_array, multiplier_scalar
+from hilnav.nav.laws import Law, multiplier_array, multiplier_scalar
 
 
 class _ScalarOps:
@@ -851,6 +851,9 @@ class BatchChannel(VerticalChannel):
         self._kalman4 = np.array([params.kalman] * 4, dtype=bool)  # (4, N): no broadcast in np.where
         self._floored = False  # whether the last _innov_var floored an element
         self._kf_gains = np.array([params.c1kf, params.c2kf], dtype=float)  # (2, N)
+        # the elements of an adaptive law (None: all of them), for _multiplier
+        adaptive = np.flatnonzero(np.asarray(params.law) != Law.CONSTANT)
+        self._adaptive_el: np.ndarray | None = None if adaptive.size == n else adaptive
         self._baro_gps_valid = False
         # per gate: its runs are all 0 (the fast path's test without an array reduction)
         self._run_clear = {k: True for k in _GATES}
@@ -1002,10 +1005,20 @@ class BatchChannel(VerticalChannel):
         self._correct_k(k, nu)
 
     def _multiplier(self, x: Any) -> Any:
+        """f(x)/x of each element's law, floored (VerticalChannel's); the transcendental functions only
+        for the elements of an adaptive law (a constant law's multiplier is exactly 1.0 whatever x is),
+        each element's the same operations as on the whole batch."""
         pr = self.p
+        law, xc, floor = pr.law, pr.xc, pr.min_ratio
         if np.ndim(x) == 2:  # (N, nodes) of _law_moments: each row with its filter's law
-            return np.maximum(multiplier_array(pr.law[:, None], x, pr.xc[:, None]), pr.min_ratio[:, None])
-        return np.maximum(multiplier_array(pr.law, x, pr.xc), pr.min_ratio)
+            law, xc, floor = law[:, None], xc[:, None], floor[:, None]
+        sel = self._adaptive_el
+        if sel is None:
+            return np.maximum(multiplier_array(law, x, xc), floor)
+        m = np.ones(np.shape(x))
+        if sel.size:
+            m[sel] = multiplier_array(law[sel], x[sel], xc[sel])
+        return np.maximum(m, floor)
 
     def _law_moments(self, s: Any) -> tuple[Any, Any]:
         sq = np.sqrt(s) * self.p.b

@@ -63,6 +63,9 @@ def h_row(terms: tuple[int, int]) -> np.ndarray:
 
 
 H_BARO = h_row(BARO_TERMS)
+#: how the optimum's correction K·nu enters its state z: subtracted from the errors, added to the bias
+#: estimates (hilnav.study.exact.OptimalFilter._update)
+_CORRECTION_SIGN = np.array([-1.0, -1.0, 1.0, 1.0, 1.0, 1.0])
 
 
 def _times_h(m: np.ndarray, terms: tuple[int, int]) -> np.ndarray:
@@ -171,41 +174,69 @@ class OptimalFilter:
     def __init__(self, model: TruthModel, init_alt_err_m: np.ndarray, init_vz_err_mps: np.ndarray) -> None:
         self.model = model
         self._prop = _Propagator(model)
-        self.eh = np.asarray(init_alt_err_m, dtype=float).copy()
-        self.ev = np.asarray(init_vz_err_mps, dtype=float) + np.zeros_like(self.eh)
-        #: estimates of the accelerometer, baro, GPS altitude and GPS velocity biases, (4, N)
-        self.bias_est = np.zeros((4, self.eh.size))
+        eh = np.asarray(init_alt_err_m, dtype=float).copy()
+        #: the state of every run, (6, N): eh, ev, then the estimates of the accelerometer, baro, GPS
+        #: altitude and GPS velocity biases (the order of the error state z)
+        self._z = np.empty((N_STATES, eh.size))
+        self._z[0] = eh
+        self._z[1] = np.asarray(init_vz_err_mps, dtype=float) + np.zeros_like(eh)
+        self._z[2:] = 0.0
         self.P = model.initial()
         self._pending = 0  # IMU steps since P was last propagated
         self._baro_started = False
         self._p_baro, self._q_baro = model.baro_transition()
-        self._weights: dict[int, np.ndarray] = {}
+        #: per segment length n: the weights (2, n) of its accelerations, their sums (2, 1) and the
+        #: columns (2, 1) of Φⁿ's (eh, ev) block
+        self._segments: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         e = model.errors
         self._r = {"baro": e.baro.noise_m ** 2, "alt": e.gps.alt_noise_m ** 2, "vel": e.gps.vel_noise_mps ** 2}
 
+    @property
+    def eh(self) -> np.ndarray:
+        """The altitude errors (N,) (a view of the state: copy to keep)."""
+        return self._z[0]
+
+    @property
+    def ev(self) -> np.ndarray:
+        """The velocity errors (N,) (a view of the state)."""
+        return self._z[1]
+
+    @property
+    def bias_est(self) -> np.ndarray:
+        """The estimates (4, N) of the accelerometer, baro, GPS altitude and GPS velocity biases (a view)."""
+        return self._z[2:]
+
     def _w(self, n: int) -> np.ndarray:
         """(2, n): how the n accelerations of a segment enter (eh, ev) at its end."""
-        if n not in self._weights:
+        return self._segment(n)[0]
+
+    def _segment(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        seg = self._segments.get(n)
+        if seg is None:
             phi, _ = self._prop.over(1)
             a = phi[:2, :2]
             b = phi[:2, 2]  # the accelerometer error enters like ea
             cols = [b]
             for _ in range(n - 1):
                 cols.append(a @ cols[-1])
-            self._weights[n] = np.array(cols[::-1]).T
-        return self._weights[n]
+            w = np.array(cols[::-1]).T
+            phi_n, _ = self._prop.over(n)
+            seg = self._segments[n] = (w, w.sum(axis=1), phi_n[:2, 0:1].copy(), phi_n[:2, 1:2].copy())
+        return seg
 
     def advance(self, accel_err_mps2: np.ndarray) -> None:
         """The next n IMU steps; ``accel_err_mps2`` (n, N) is measured minus true specific force."""
         n = accel_err_mps2.shape[0]
         if n == 0:
             return
-        phi_n, _ = self._prop.over(n)
-        w = self._w(n)
-        drive = w @ accel_err_mps2 - np.outer(w.sum(axis=1), self.bias_est[0])  # the INS subtracts ab
-        eh = phi_n[0, 0] * self.eh + phi_n[0, 1] * self.ev + drive[0]
-        self.ev = phi_n[1, 0] * self.eh + phi_n[1, 1] * self.ev + drive[1]
-        self.eh = eh
+        w, w_sum, col_h, col_v = self._segment(n)
+        z = self._z
+        drive = w @ accel_err_mps2 - np.outer(w_sum, z[2])  # the INS subtracts ab
+        # eh' = Φ00·eh + Φ01·ev + drive0, ev' = Φ10·eh + Φ11·ev + drive1, both rows at once
+        e = col_h * z[0]
+        e += col_v * z[1]
+        e += drive
+        z[:2] = e
         self._pending += n
 
     def _sync(self) -> None:
@@ -221,12 +252,11 @@ class OptimalFilter:
             return
         k = ph / s
         # the Kalman gain's own update, P - S·k·kᵀ (equal to the Joseph form for this gain), kept symmetric
-        p = self.P - s * (k[:, None] * k[None, :])
+        p = self.P - s * np.multiply.outer(k, k)
         self.P = 0.5 * (p + p.T)
-        # z -= K·nu: the errors directly, the bias estimates by the opposite sign (z = truth - estimate)
-        self.eh = self.eh - k[0] * nu
-        self.ev = self.ev - k[1] * nu
-        self.bias_est += k[2:, None] * nu
+        # z -= K·nu: the errors directly, the bias estimates by the opposite sign (z = truth - estimate);
+        # as z + (∓k)·nu, which is exactly z ∓ k·nu (a negation is exact)
+        self._z += (k * _CORRECTION_SIGN)[:, None] * nu
 
     def baro_update(self, baro_err_m: np.ndarray) -> None:
         """A baro sample whose error (measured minus true altitude) is ``baro_err_m``: Dh = h - (h_B - bb)."""
@@ -234,13 +264,13 @@ class OptimalFilter:
         if self._baro_started:
             self.P = _baro_bias_step(self.P, self._p_baro, self._q_baro)
         self._baro_started = True
-        self._update(BARO_TERMS, self._r["baro"], self.eh - baro_err_m + self.bias_est[1])
+        self._update(BARO_TERMS, self._r["baro"], self._z[0] - baro_err_m + self._z[3])
 
     def gps_update(self, alt_err_m: np.ndarray, vz_err_mps: np.ndarray | None) -> None:
         """A fix whose errors (measured minus true) are given; the velocity only when fed."""
-        self._update(GPS_ALT_TERMS, self._r["alt"], self.eh - alt_err_m + self.bias_est[2])
+        self._update(GPS_ALT_TERMS, self._r["alt"], self._z[0] - alt_err_m + self._z[4])
         if vz_err_mps is not None:
-            self._update(GPS_VEL_TERMS, self._r["vel"], self.ev - vz_err_mps + self.bias_est[3])
+            self._update(GPS_VEL_TERMS, self._r["vel"], self._z[1] - vz_err_mps + self._z[5])
 
     @property
     def alt_std_m(self) -> float:
@@ -326,19 +356,23 @@ def closed_loop_covariance(
     baro_started = False
     var_h: list[np.ndarray] = []
     var_v: list[np.ndarray] = []
-    it = iter(gains)
+    # every update's K = (k0, k1, k2, k3, 0, 0) per row, padded once, as columns and as rows
+    k_all = np.zeros((len(gains), n_rows, N_STATES))
+    k_all[:, :, :4] = np.asarray(gains)
+    k_cols, k_rows = k_all[:, :, :, None], k_all[:, :, None, :]
+    it = iter(range(len(gains)))
 
     def apply(sig: np.ndarray, h_vec: tuple[int, int], r: float) -> np.ndarray:
         # vertical.py corrects h -= k0·nu, v -= k1·nu, ab += k2·nu, bb += k3·nu: on z = [eh, ev,
         # bias - ab, B - bb, ...] that is z -= K·nu with K = (k0, k1, k2, k3, 0, 0); Joseph form for
         # any gain: Σ - K cᵀ - c Kᵀ + (hᵀc + R) K Kᵀ with c = Σ h
-        k = np.zeros((n_rows, N_STATES))
-        k[:, :4] = next(it)
+        u = next(it)
+        k_col = k_cols[u]
         c = _times_h(sig, h_vec)
         s = _times_h(c, h_vec) + r
-        kc = k[:, :, None] * c[:, None, :]
-        out = sig - kc - np.swapaxes(kc, 1, 2) + s[:, None, None] * k[:, :, None] * k[:, None, :]
-        return 0.5 * (out + np.swapaxes(out, 1, 2))
+        kc = k_col * c[:, None, :]
+        out = sig - kc - kc.transpose(0, 2, 1) + s[:, None, None] * k_col * k_rows[u]
+        return 0.5 * (out + out.transpose(0, 2, 1))
 
     for _, pending, baro, gps, stat in schedule.events():
         phi_n, q_n = prop.over(pending)

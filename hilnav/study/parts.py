@@ -32,11 +32,16 @@ import math
 from collections.abc import Callable, Sequence
 
 from hilnav.parallel import Engine, Outcome, run_units
+from hilnav.study.exact import not_linear_gaussian
 from hilnav.study.runner import run_study, study_design
 from hilnav.study.scenario import Scenario
 from hilnav.study.stats import RUN_BLOCK, StudyStats, merge_rows, merge_runs, run_blocks
 from hilnav.study.strata import Design
 
+#: the optimum row's share of a unit's work, in rows of the channel batch: its exact filter costs about
+#: as much as two rows of 100 runs (run_study's process time, 100 runs: ~0.45 s against ~0.2 s a row),
+#: so the rows are cut with it counted (:func:`balanced`), not in equal numbers
+OPTIMUM_ROWS = 2.0
 #: one unit: the scenario, its runs (lo, hi), its rows (lo, hi), the study's design
 Unit = tuple[Scenario, tuple[int, int], tuple[int, int], Design | None]
 
@@ -46,6 +51,38 @@ def even(n: int, parts: int) -> list[tuple[int, int]]:
     parts = max(1, min(parts, n))
     edges = [round(k * n / parts) for k in range(parts + 1)]
     return list(itertools.pairwise(edges))
+
+
+def balanced(weights: Sequence[float], parts: int) -> list[tuple[int, int]]:
+    """0 .. n-1 (n = len(weights)) in ``parts`` contiguous (lo, hi) ranges (fewer when n is smaller) whose
+    heaviest range (the sum of its weights) is as light as can be: the min-max partition, by dynamic
+    programming over the cut points (n is the number of a scenario's rows)."""
+    n = len(weights)
+    parts = max(1, min(parts, n))
+    sums = [0.0, *itertools.accumulate(weights)]
+    # best[g][i]: the heaviest range of the best cut of 0 .. i-1 into g ranges; cut[g][i]: its last cut
+    best = [[math.inf] * (n + 1) for _ in range(parts + 1)]
+    cut = [[0] * (n + 1) for _ in range(parts + 1)]
+    best[0][0] = 0.0
+    for g in range(1, parts + 1):
+        for i in range(g, n + 1):
+            for j in range(g - 1, i):
+                w = max(best[g - 1][j], sums[i] - sums[j])
+                if w < best[g][i]:
+                    best[g][i], cut[g][i] = w, j
+    edges = [n]
+    for g in range(parts, 0, -1):
+        edges.append(cut[g][edges[-1]])
+    return list(itertools.pairwise(edges[::-1]))
+
+
+def row_weights(scen: Scenario) -> list[float]:
+    """Each row's share of a unit's work (one per row of the channel batch), the optimum row's
+    (:data:`OPTIMUM_ROWS`) counted with the last row, whose group runs it."""
+    weights = [1.0] * len(scen.rows)
+    if scen.optimum_row and not not_linear_gaussian(scen.errors):
+        weights[-1] += OPTIMUM_ROWS
+    return weights
 
 
 def row_groups(scen: Scenario, blocks: int, studies: int, engine: Engine) -> int:
@@ -63,7 +100,7 @@ def plan(scens: Sequence[Scenario], engine: Engine, block_runs: int = RUN_BLOCK)
     for scen in scens:
         design = study_design(scen)  # here, once: the same for every unit wherever it runs
         blocks = run_blocks(scen.runs, block_runs)
-        groups = even(len(scen.rows), row_groups(scen, len(blocks), len(scens), engine))
+        groups = balanced(row_weights(scen), row_groups(scen, len(blocks), len(scens), engine))
         out.append([[(scen, b, g, design) for g in groups] for b in blocks])
     return out
 
@@ -111,4 +148,5 @@ def run_studies(scens: Sequence[Scenario], engine: Engine, progress: Callable[[f
     return out
 
 
-__all__ = ["Unit", "UnitRunner", "even", "plan", "row_groups", "run_studies"]
+__all__ = ["OPTIMUM_ROWS", "Unit", "UnitRunner", "balanced", "even", "plan", "row_groups", "row_weights",
+           "run_studies"]

@@ -163,6 +163,8 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
     # operations per element, so the same bits
     n_stat_block = BLOCK_STEPS // stats_div + 1
     raw = np.empty((4, n_stat_block, n_el))  # alt_m, vz_up_mps, their variances
+    raw_opt = np.empty((2, n_stat_block, runs))  # the optimum's eh, ev
+    std_opt = np.empty((2, n_stat_block))  # and its 1σ (the same for every run)
     for k0 in range(0, n_steps, BLOCK_STEPS):
         ks = np.arange(k0 + 1, min(k0 + BLOCK_STEPS, n_steps) + 1)
         # (steps, rows·runs): row-major per step so that each step's slice is contiguous
@@ -206,17 +208,18 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
                 if opt is not None:
                     opt.gps_update(gps_alt[:, jg] - alt_true[k], gps_vz[:, jg] - vz_true[k] if use_gps_vel else None)
             if trace:
-                gains.extend(ex.gains_of(g, n_el, linear_el) for g in trace)
+                # a batch's gains are (N,) arrays: run 0's of the linear rows, (4, rows) per update
+                gains.extend(np.array(g)[:, linear_el] for g in trace)
                 trace.clear()
             if stat:
                 raw[0, n_stat] = vc.alt_m
                 raw[1, n_stat] = vc.vz_up_mps
                 raw[2, n_stat], raw[3, n_stat] = vc.output_var()  # alt and vz variances, one propagation
                 if opt is not None:
-                    err_alt[n_rows, :, rec + n_stat] = opt.eh
-                    err_vz[n_rows, :, rec + n_stat] = opt.ev
-                    std_alt[n_rows, :, rec + n_stat] = opt.alt_std_m
-                    std_vz[n_rows, :, rec + n_stat] = opt.vz_std_mps
+                    raw_opt[0, n_stat] = opt.eh
+                    raw_opt[1, n_stat] = opt.ev
+                    std_opt[0, n_stat] = opt.alt_std_m
+                    std_opt[1, n_stat] = opt.vz_std_mps
                 n_stat += 1
         vc.propagate_steps(accel[j_done:], dt_s)
         if opt is not None:
@@ -233,6 +236,11 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
             err_vz[at] = (raw[1, :n_stat] - vz_true[ksr][:, None]).T.reshape(n_rows, runs, n_stat)
             std_alt[at] = np.sqrt(raw[2, :n_stat]).T.reshape(n_rows, runs, n_stat)
             std_vz[at] = np.sqrt(raw[3, :n_stat]).T.reshape(n_rows, runs, n_stat)
+            if opt is not None:
+                err_alt[n_rows, :, rec:rec + n_stat] = raw_opt[0, :n_stat].T
+                err_vz[n_rows, :, rec:rec + n_stat] = raw_opt[1, :n_stat].T
+                std_alt[n_rows, :, rec:rec + n_stat] = std_opt[0, :n_stat]
+                std_vz[n_rows, :, rec:rec + n_stat] = std_opt[1, :n_stat]
             rec += n_stat
         if progress is not None:
             progress(ks[-1] / n_steps)
@@ -249,7 +257,7 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
         exact_var[OPTIMUM_ROW] = (std_alt[n_rows, 0] ** 2, std_vz[n_rows, 0] ** 2)
     if gains and model is not None:
         schedule = ex.Schedule(n_steps, baro_div, gps_div, stats_div, gps_ok, use_gps_vel)
-        var_h, var_v = ex.closed_loop_covariance(gains, model, schedule)
+        var_h, var_v = ex.closed_loop_covariance(list(np.asarray(gains).transpose(0, 2, 1)), model, schedule)
         for i, r in enumerate(linear):
             exact_var[my_rows[r].name] = (var_h[i], var_v[i])
     return StudyResult(

@@ -12,7 +12,7 @@ import pytest
 
 from hilnav.cli import main
 from hilnav.parallel import Engine
-from hilnav.study.parts import even, plan, row_groups, run_studies
+from hilnav.study.parts import OPTIMUM_ROWS, balanced, even, plan, row_groups, row_weights, run_studies
 from hilnav.study.runner import run_study, study_design
 from hilnav.study.scenario import Profile, Scenario
 from hilnav.study.stats import MIN_BLOCK_RUNS, RUN_BLOCK, STAT_WINDOWS, StudyStats, merge_rows, merge_runs, run_blocks
@@ -116,7 +116,9 @@ def test_a_failing_unit_fails_its_study_only(monkeypatch: pytest.MonkeyPatch) ->
 
     monkeypatch.setattr(parts, "run_study", failing)  # inherited by the forked workers
     bad, good = run_studies([small(runs=4), small(seed=5, runs=4)], Engine(jobs=4), block_runs=BLOCK)
-    assert not bad.ok and "runs 0..3, rows kalman..sinh-paper-kf" in bad.error and "row group down" in bad.error
+    # the rows are cut with the optimum's work counted with the last group (parts.row_weights)
+    assert not bad.ok and "runs 0..3, rows constant-designed..sinh-paper-kf" in bad.error
+    assert "row group down" in bad.error
     assert good.ok and good.value.names[-1] == "optimum"
 
 
@@ -129,3 +131,25 @@ def test_montecarlo_json_does_not_depend_on_the_jobs(what: list[str], tmp_path) 
     assert main([*SMALL, *what, "--jobs", "1", "--json", str(a)]) == 0
     assert main([*SMALL, *what, "--jobs", "2", "--json", str(b)]) == 0
     assert a.read_bytes() == b.read_bytes()
+
+
+def test_the_rows_are_cut_with_the_optimum_counted() -> None:
+    """The optimum row runs with the last group of rows: the cut balances the work, not the number of rows."""
+    scen = Scenario(runs=100)  # six rows and the optimum
+    assert row_weights(scen) == [1.0] * 5 + [1.0 + OPTIMUM_ROWS]
+    assert row_weights(dataclasses.replace(scen, optimum_row=False)) == [1.0] * 6
+    assert balanced(row_weights(scen), 2) == [(0, 4), (4, 6)]
+    assert balanced([1.0] * 6, 2) == even(6, 2) and balanced([1.0] * 6, 3) == even(6, 3)
+    assert balanced([1.0] * 2, 5) == [(0, 1), (1, 2)] and balanced([5.0], 3) == [(0, 1)]
+    assert max(sum([1.0, 9.0, 1.0, 1.0][a:b]) for a, b in balanced([1.0, 9.0, 1.0, 1.0], 2)) == 10.0
+    for weights in ([1.0] * 7, [3.0, 1.0, 1.0, 1.0, 2.0], [1.0, 1.0, 1.0, 1.0, 1.0, 3.0]):
+        for parts in range(1, 5):
+            cut = balanced(weights, parts)
+            heaviest = max(sum(weights[a:b]) for a, b in cut)
+            assert cut[0][0] == 0 and cut[-1][1] == len(weights) and len(cut) == min(parts, len(weights))
+            # no other cut into as many contiguous ranges is lighter
+            for edges in itertools.combinations(range(1, len(weights)), len(cut) - 1):
+                ranges = list(itertools.pairwise((0, *edges, len(weights))))
+                assert max(sum(weights[a:b]) for a, b in ranges) >= heaviest
+    (grid,) = plan([scen], Engine(jobs=2))
+    assert [u[2] for u in grid[0]] == [(0, 4), (4, 6)]
