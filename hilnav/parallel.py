@@ -24,7 +24,7 @@ import argparse
 import multiprocessing
 import os
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -124,21 +124,34 @@ def run_units(fn: Callable[[Any], Any], items: Sequence[Any], engine: Engine,
     ``fn`` and the items must pickle for anything but ``Engine(jobs=1)`` (a module-level function,
     or a functools.partial of one). ``progress(label)`` after each unit, ``labels`` one per item
     (default: the item's index)."""
+    results: list[Outcome] = [Outcome(error="not run")] * len(items)
+    for i, outcome in iter_units(fn, items, engine, progress, labels):
+        results[i] = outcome
+    return results
+
+
+def iter_units(fn: Callable[[Any], Any], items: Sequence[Any], engine: Engine,
+               progress: Callable[[str], None] | None = None,
+               labels: Sequence[str] | None = None) -> Iterator[tuple[int, Outcome]]:
+    """:func:`run_units` as the units finish: ``(index, outcome)`` once per item, in completion order,
+    so that a caller can reduce and drop each result instead of holding them all (the items are
+    handed out in their order, so they finish in about that order). Nothing here keeps an outcome
+    after yielding it."""
     names = list(labels) if labels is not None else [str(i) for i in range(len(items))]
     if len(names) != len(items):
         raise ValueError(f"{len(names)} labels for {len(items)} units")
     if not items:
-        return []
+        return
     if engine.dask is not None:
-        return _run_dask(fn, items, engine, progress, names)
-    if engine.jobs == 1 or len(items) == 1:
-        out = []
-        for item, name in zip(items, names, strict=True):
-            out.append(_outcome(_call(fn, item)))
+        yield from _run_dask(fn, items, engine, progress, names)
+    elif engine.jobs == 1 or len(items) == 1:
+        for i, (item, name) in enumerate(zip(items, names, strict=True)):
+            outcome = _outcome(_call(fn, item))
             if progress is not None:
                 progress(name)
-        return out
-    return _run_pool(fn, items, engine.jobs, progress, names)
+            yield i, outcome
+    else:
+        yield from _run_pool(fn, items, engine.jobs, progress, names)
 
 
 def _context() -> Any:
@@ -146,8 +159,7 @@ def _context() -> Any:
 
 
 def _run_pool(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
-              progress: Callable[[str], None] | None, names: list[str]) -> list[Outcome]:
-    results: list[Outcome | None] = [None] * len(items)
+              progress: Callable[[str], None] | None, names: list[str]) -> Iterator[tuple[int, Outcome]]:
     broken: list[int] = []
     with ProcessPoolExecutor(max_workers=min(jobs, len(items)), mp_context=_context()) as pool:
         index: dict[Future[tuple[bool, Any]], int] = {pool.submit(_call, fn, item): i for i, item in enumerate(items)}
@@ -155,33 +167,35 @@ def _run_pool(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
-                i = index[fut]
+                i = index.pop(fut)  # the future (and its result) is not kept past this unit
                 try:
-                    results[i] = _outcome(fut.result())
+                    outcome = _outcome(fut.result())
                 except BrokenProcessPool:  # a worker died (killed, out of memory): the pool is lost
                     broken.append(i)
                     continue
                 except Exception as exc:  # the result did not pickle back
-                    results[i] = Outcome(error=f"{type(exc).__name__}: {exc}")
+                    outcome = Outcome(error=f"{type(exc).__name__}: {exc}")
                 if progress is not None:
                     progress(names[i])
+                yield i, outcome
+            del done
     # a dead worker takes the pool's unfinished units with it: each runs again in a worker of its own,
     # so that only the unit that kills its worker fails
     for i in sorted(broken):
         with ProcessPoolExecutor(max_workers=1, mp_context=_context()) as alone:
             try:
-                results[i] = _outcome(alone.submit(_call, fn, items[i]).result())
+                outcome = _outcome(alone.submit(_call, fn, items[i]).result())
             except BrokenProcessPool as exc:
-                results[i] = Outcome(error=f"the worker process died: {exc}")
+                outcome = Outcome(error=f"the worker process died: {exc}")
             except Exception as exc:
-                results[i] = Outcome(error=f"{type(exc).__name__}: {exc}")
+                outcome = Outcome(error=f"{type(exc).__name__}: {exc}")
         if progress is not None:
             progress(names[i])
-    return [r if r is not None else Outcome(error="not run") for r in results]
+        yield i, outcome
 
 
 def _run_dask(fn: Callable[[Any], Any], items: Sequence[Any], engine: Engine,
-              progress: Callable[[str], None] | None, names: list[str]) -> list[Outcome]:
+              progress: Callable[[str], None] | None, names: list[str]) -> Iterator[tuple[int, Outcome]]:
     try:
         from distributed import Client, LocalCluster, as_completed
     except ImportError:
@@ -194,20 +208,25 @@ def _run_dask(fn: Callable[[Any], Any], items: Sequence[Any], engine: Engine,
         with Client(cluster if cluster is not None else engine.dask) as client:
             futures = [client.submit(_call, fn, item, pure=False) for item in items]
             index = {fut.key: i for i, fut in enumerate(futures)}
-            results: list[Outcome | None] = [None] * len(items)
+            seen: set[int] = set()
             for fut in as_completed(futures):
                 i = index[fut.key]
+                futures[i] = None  # the cluster may drop the result once it is collected
                 try:
-                    results[i] = _outcome(fut.result())
+                    outcome = _outcome(fut.result())
                 except Exception as exc:  # the worker died more often than the scheduler retries
-                    results[i] = Outcome(error=f"{type(exc).__name__}: {exc}")
+                    outcome = Outcome(error=f"{type(exc).__name__}: {exc}")
+                seen.add(i)
                 if progress is not None:
                     progress(names[i])
+                yield i, outcome
+            for i in range(len(items)):
+                if i not in seen:
+                    yield i, Outcome(error="not run")
     finally:
         if cluster is not None:
             cluster.close()
-    return [r if r is not None else Outcome(error="not run") for r in results]
 
 
 __all__ = ["DASK_MISSING", "Engine", "Outcome", "add_engine_arguments", "default_jobs", "engine_from_args",
-           "run_units"]
+           "iter_units", "run_units"]

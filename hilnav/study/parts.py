@@ -29,9 +29,9 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
-from hilnav.parallel import Engine, Outcome, run_units
+from hilnav.parallel import Engine, Outcome, iter_units
 from hilnav.study.exact import not_linear_gaussian
 from hilnav.study.runner import run_study, study_design
 from hilnav.study.scenario import Scenario
@@ -124,11 +124,33 @@ def run_studies(scens: Sequence[Scenario], engine: Engine, progress: Callable[[f
     value the :class:`StudyStats` (``curves``: with the per-instant sums of the rms figures). A unit
     that fails fails its scenario (a study with runs or rows missing would be another study): the
     outcome's error names the unit and why; the others go on."""
+    out: list[Outcome] = [Outcome(error="not run")] * len(scens)
+    for s, outcome in iter_studies(scens, engine, progress, block_runs, curves):
+        out[s] = outcome
+    return out
+
+
+def iter_studies(scens: Sequence[Scenario], engine: Engine, progress: Callable[[float], None] | None = None,
+                 block_runs: int = RUN_BLOCK, curves: bool = True) -> Iterator[tuple[int, Outcome]]:
+    """:func:`run_studies` streamed: ``(scenario index, outcome)`` for each scenario as soon as all its
+    units are in, put together in the fixed order (blocks in run order, groups in row order) whatever
+    order they finished in, so the same bits as gathered; a scenario's units are dropped once merged.
+    A caller that reduces each study as it comes (a sweep's summary per point) holds about one
+    point's reductions at a time instead of every point's until the last unit (hilnav.study.report)."""
     grid = plan(scens, engine, block_runs)
-    items = [u for per_scen in grid for block in per_scen for u in block]
-    labels = [f"study {s + 1}/{len(scens)}: runs {lo}..{hi - 1}, rows {scen.rows[a].name}..{scen.rows[b - 1].name}"
-              for s, per_scen in enumerate(grid) for block in per_scen
-              for scen, (lo, hi), (a, b), _ in block]
+    items: list[Unit] = []
+    where: list[tuple[int, int, int]] = []  # per unit: its scenario, block and group
+    labels = []
+    for s, per_scen in enumerate(grid):
+        for b, block in enumerate(per_scen):
+            for g, unit in enumerate(block):
+                scen, (lo, hi), (r_a, r_b), _ = unit
+                items.append(unit)
+                where.append((s, b, g))
+                labels.append(f"study {s + 1}/{len(scens)}: runs {lo}..{hi - 1}, "
+                              f"rows {scen.rows[r_a].name}..{scen.rows[r_b - 1].name}")
+    missing = [sum(len(block) for block in per_scen) for per_scen in grid]
+    got: list[dict[tuple[int, int], tuple[str, Outcome]]] = [{} for _ in scens]
     done = [0]
 
     def step(_: str) -> None:
@@ -136,17 +158,20 @@ def run_studies(scens: Sequence[Scenario], engine: Engine, progress: Callable[[f
         if progress is not None:
             progress(done[0] / len(items))
 
-    outcomes = iter(zip(labels, run_units(UnitRunner(block_runs, curves), items, engine, step, labels), strict=True))
-    out = []
-    for scen, per_scen in zip(scens, grid, strict=True):
-        mine = [[next(outcomes) for _ in block] for block in per_scen]
+    for i, outcome in iter_units(UnitRunner(block_runs, curves), items, engine, step, labels):
+        s, b, g = where[i]
+        got[s][b, g] = (labels[i], outcome)
+        missing[s] -= 1
+        if missing[s]:
+            continue
+        mine = [[got[s][b, g] for g in range(len(block))] for b, block in enumerate(grid[s])]
+        got[s] = {}
         bad = [f"{label}: {o.error}" for block in mine for label, o in block if not o.ok]
         if bad:
-            out.append(Outcome(error="; ".join(bad)))
+            yield s, Outcome(error="; ".join(bad))
             continue
-        out.append(Outcome(merge_runs(scen, [merge_rows([o.value for _, o in block]) for block in mine])))
-    return out
+        yield s, Outcome(merge_runs(scens[s], [merge_rows([o.value for _, o in block]) for block in mine]))
 
 
-__all__ = ["OPTIMUM_ROWS", "Unit", "UnitRunner", "balanced", "even", "plan", "row_groups", "row_weights",
-           "run_studies"]
+__all__ = ["OPTIMUM_ROWS", "Unit", "UnitRunner", "balanced", "even", "iter_studies", "plan", "row_groups",
+           "row_weights", "run_studies"]

@@ -14,7 +14,7 @@ from typing import Any
 
 from hilnav.parallel import Engine
 from hilnav.replay.output import clean_json
-from hilnav.study.parts import run_studies
+from hilnav.study.parts import iter_studies
 from hilnav.study.scenario import OPTIMUM_ROW, Scenario, scenario_to_mapping, with_outage_length
 from hilnav.study.stats import StudyStats
 from hilnav.study.table import QUANTITIES, excess_over
@@ -107,17 +107,20 @@ def run_sweep(
     points as well as across rows. The points (and their runs, in parts) run on ``engine``
     (hilnav.study.parts; default this process); a point that fails has ``error`` and no ``modes``.
     """
-    # a sweep tabulates the Monte Carlo rms only: the exact covariances are not computed per point
-    studies = run_studies([dataclasses.replace(sc, exact=False) for _, sc in points], engine or Engine(), progress,
-                          curves=False)
-    out = []
-    for (value, sc), res in zip(points, studies, strict=True):
+    # a sweep tabulates the Monte Carlo rms only: the exact covariances are not computed per point.
+    # Each point is summarised as soon as its units are in and its reductions dropped: the caller
+    # holds about one point's (192 bytes per run and row) at a time, not the whole sweep's
+    scens = [dataclasses.replace(sc, exact=False) for _, sc in points]
+    out: list[dict[str, Any]] = [{} for _ in points]
+    for i, res in iter_studies(scens, engine or Engine(), progress, curves=False):
+        value, sc = points[i]
         entry: dict[str, Any] = {"value": value, "outages": [list(w) for w in sc.outages],
                                  "modes": res.value.summary() if res.ok else {},
                                  "refused": {name: why for name, why in sc.refused}}
         if not res.ok:
             entry["error"] = res.error
-        out.append(entry)
+        out[i] = entry
+        del res
     return out
 
 

@@ -10,6 +10,7 @@ mean with a Student-t interval over runs, mean ± t·sd/sqrt(N). Positive = the 
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -43,8 +44,11 @@ def _t_abs_cdf(t: float, dof: int) -> float:
     return s * total
 
 
+@functools.lru_cache(maxsize=64)
 def t_quantile(p: float, dof: int) -> float:
-    """The ``p`` quantile (0.5 < p < 1) of Student's t with integer ``dof`` >= 1, by bisection of the CDF."""
+    """The ``p`` quantile (0.5 < p < 1) of Student's t with integer ``dof`` >= 1, by bisection of the CDF;
+    kept per (p, dof): a CDF costs ``dof`` terms, and a table asks for the same quantile once per row,
+    window and quantity (at 10⁵ runs, seconds each)."""
     if not 0.5 < p < 1.0:
         raise ValueError(f"t_quantile needs 0.5 < p < 1, got {p}")
     if dof < 1:

@@ -6,13 +6,15 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 
 import numpy as np
 import pytest
 
 from hilnav.cli import main
 from hilnav.parallel import Engine
-from hilnav.study.parts import OPTIMUM_ROWS, balanced, even, plan, row_groups, row_weights, run_studies
+from hilnav.study import report
+from hilnav.study.parts import OPTIMUM_ROWS, balanced, even, iter_studies, plan, row_groups, row_weights, run_studies
 from hilnav.study.runner import run_study, study_design
 from hilnav.study.scenario import Profile, Scenario
 from hilnav.study.stats import MIN_BLOCK_RUNS, RUN_BLOCK, STAT_WINDOWS, StudyStats, merge_rows, merge_runs, run_blocks
@@ -153,3 +155,27 @@ def test_the_rows_are_cut_with_the_optimum_counted() -> None:
                 assert max(sum(weights[a:b]) for a, b in ranges) >= heaviest
     (grid,) = plan([scen], Engine(jobs=2))
     assert [u[2] for u in grid[0]] == [(0, 4), (4, 6)]
+
+
+def test_studies_are_streamed_as_they_finish_bit_for_bit_the_gathered() -> None:
+    """iter_studies hands each study over once its units are in, before the later units run; merged in
+    the fixed order, each is the gathered study bit for bit (one worker and two), and a sweep's
+    summaries, reduced point by point as they come, are those of the gathered studies."""
+    scens = [small(), small(seed=4, runs=5), small(seed=5)]
+    gathered = run_studies(scens, Engine(jobs=1), block_runs=BLOCK)
+    ticks: list[float] = []
+    at_yield = []
+    for i, got in iter_studies(scens, Engine(jobs=1), ticks.append, block_runs=BLOCK):
+        at_yield.append((i, ticks[-1]))
+        _same(got.value, gathered[i].value)
+    assert [i for i, _ in at_yield] == [0, 1, 2] and at_yield[0][1] < 1.0  # streamed, not gathered at the end
+    streamed = dict(iter_studies(scens, Engine(jobs=2), block_runs=BLOCK))
+    assert sorted(streamed) == [0, 1, 2]
+    for i, got in streamed.items():
+        _same(got.value, gathered[i].value)
+    points = [(float(k), sc) for k, sc in enumerate(scens)]
+    sweep = report.run_sweep(points, engine=Engine(jobs=2))
+    whole = run_studies([dataclasses.replace(sc, exact=False) for sc in scens], Engine(jobs=1), curves=False)
+    assert [json.dumps(p["modes"], sort_keys=True) for p in sweep] == [
+        json.dumps(w.value.summary(), sort_keys=True) for w in whole]
+    assert [p["value"] for p in sweep] == [0.0, 1.0, 2.0]
