@@ -95,6 +95,9 @@ class CovStep:
     rest: np.ndarray  # (2, 7, N): x, q of the other seven
     o1: np.ndarray  # (3, 6, N)
     o2: np.ndarray  # (5, 2, N)
+    #: the rows above as views made once (CovKernels multiplies by them at every update): s1's x, y, z,
+    #: hv's x, y, z, q1, q2, rest's x, q, o1's x, y, z, o2's x, y, z, q1, q2
+    rows: tuple[np.ndarray, ...] = ()
 
 
 def cov_step(d: float, c0: float, qa: float, qab: float, beta_a: float, beta_b: float, sig_b2: float,
@@ -118,29 +121,29 @@ def cov_step(d: float, c0: float, qa: float, qab: float, beta_a: float, beta_b: 
         a = np.array(v, dtype=float)
         return np.ascontiguousarray(np.broadcast_to(a[..., None], (*a.shape, n)))
 
-    return CovStep(
-        s1=full([a00] * 4 + [a10] * 4, [d] * 4 + [a00] * 4, [a02] * 4 + [a12] * 4),
-        s1d=full(a22, a22, a33),
-        hv=full([a00, a10, a10], [d, a00, a00], [a02, a12, a12], [q00[0], q11[0], q01[0]],
-                [q00[1], q11[1], q01[1]]),
-        rest=full([a22, a33, a22, a33, a22, a33, a33],
-                  [qab * d, sig_b2 * (1.0 - a33 * a33), qab * d3 / 6.0, z, 0.5 * qab * d2, z, z]),
-        o1=full([a00] * 3 + [a10] * 3, [d] * 3 + [a00] * 3, [a02] * 3 + [a12] * 3),
-        o2=full([a00, a10], [d, a00], [a02, a12], [q00[0], q11[0]], [q00[1], q11[1]]),
-    )
+    s1 = full([a00] * 4 + [a10] * 4, [d] * 4 + [a00] * 4, [a02] * 4 + [a12] * 4)
+    hv = full([a00, a10, a10], [d, a00, a00], [a02, a12, a12], [q00[0], q11[0], q01[0]], [q00[1], q11[1], q01[1]])
+    rest = full([a22, a33, a22, a33, a22, a33, a33],
+                [qab * d, sig_b2 * (1.0 - a33 * a33), qab * d3 / 6.0, z, 0.5 * qab * d2, z, z])
+    o1 = full([a00] * 3 + [a10] * 3, [d] * 3 + [a00] * 3, [a02] * 3 + [a12] * 3)
+    o2 = full([a00, a10], [d, a00], [a02, a12], [q00[0], q11[0]], [q00[1], q11[1]])
+    return CovStep(s1=s1, s1d=full(a22, a22, a33), hv=hv, rest=rest, o1=o1, o2=o2,
+                   rows=(*s1, *hv, *rest, *o1, *o2))
 
 
 _mul = np.multiply
 
 
-def _sum3(g: np.ndarray, k: int, x: np.ndarray, out: np.ndarray, t: np.ndarray) -> None:
-    """out = (A·x0 + B·x1) + C·x2 for the stacked A, B, C (k rows each) of g. (``out`` positional and
-    ``take`` for gathers throughout: a fifth and two thirds off a call's cost.)"""
-    _mul(g[:k], x[0], out)
-    _mul(g[k:2 * k], x[1], t)
-    out += t
-    _mul(g[2 * k:3 * k], x[2], t)
-    out += t
+def _sum3v(a: np.ndarray, b: np.ndarray, c: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
+           out: np.ndarray, t: np.ndarray) -> None:
+    """out = (a·x + b·y) + c·z for stacked rows a, b, c (slices of a gather buffer) and the CovStep's rows
+    x, y, z. (``out`` positional and ``take`` into buffers for gathers throughout: a fifth and two
+    thirds off a call's cost.)"""
+    _mul(a, x, out)
+    _mul(b, y, t)
+    np.add(out, t, out)
+    _mul(c, z, t)
+    np.add(out, t, out)
 
 
 class CovKernels:
@@ -154,6 +157,23 @@ class CovKernels:
         self._t6 = np.empty((6, n))
         self._src = np.empty((12, n))
         self._u = np.empty((4, n))
+        # the Joseph form's gathered operands and the views it works on, made once (a view costs as
+        # much as a small ufunc, and the study makes 15 600 updates)
+        self._jg = np.empty((_J.size, n))
+        g = self._jg
+        self._j_views = (g[:6], g[6:12], g[12:18], g[18:24], g[24:30], g[30:34], g[34:38], g[38:42])
+        self._src_views = (self._src[_JK:_JK + 4], self._src[_JC:_JC + 4], self._src[_JKS:_JKS + 4])
+        self._off, self._on = self.pm[_OFF], self.pm[_DIAG]
+        # the same for the propagation and the output variances: gather buffers and their slices
+        self._g1 = np.empty((_S1.size, n))
+        self._g2 = np.empty((_S2_HV.size, n))
+        self._rest = np.empty((_S2_REST.size, n))
+        self._go1 = np.empty((_O1.size, n))
+        self._go2 = np.empty((_O2.size, n))
+        g1, g2, go1, go2, sv = self._g1, self._g2, self._go1, self._go2, self._s
+        self._p_views = (g1[:8], g1[8:16], g1[16:24], g1[24:], g2[:3], g2[3:6], g2[6:], sv[:8], sv[8:],
+                         self.pm[_HV], self._t8[:3], self.pm[:2], self.pm[5:], self._rest[:2], self._rest[2:])
+        self._o_views = (go1[:6], go1[6:12], go1[12:], go2[:2], go2[2:4], go2[4:], sv[:6], self._t6[:2])
 
     def entries(self) -> list[np.ndarray]:
         """Copies of the 10 entries in VerticalChannel.P's order."""
@@ -168,54 +188,56 @@ class CovKernels:
 
     def propagate(self, co: CovStep) -> None:
         """P ← Φ P Φᵀ + Q in place (VerticalChannel._propagate_cov's entries)."""
-        pm, s = self.pm, self._s
-        g = pm.take(_S1, 0)
-        _sum3(g, 8, co.s1, s[:8], self._t8)
-        _mul(g[24:], co.s1d, s[8:])
-        hv = pm[_HV]
-        _sum3(s.take(_S2_HV, 0), 3, co.hv, hv, self._t8[:3])
-        hv += co.hv[3]
-        hv += co.hv[4]
-        rest = s.take(_S2_REST, 0)
-        rest *= co.rest[0]
-        rest += co.rest[1]
-        pm[:2] = rest[:2]
-        pm[5:] = rest[2:]
+        pm, t8 = self.pm, self._t8
+        ga, gb, gc, gd, ha, hb, hc, s8, sd, hv, t3, p01, p_rest, rest01, rest_rest = self._p_views
+        x1, y1, z1, xh, yh, zh, q1, q2, xr, qr = co.rows[:10]
+        pm.take(_S1, 0, self._g1, "clip")  # (the indices are in range: "clip" is not buffered)
+        _sum3v(ga, gb, gc, x1, y1, z1, s8, t8)
+        _mul(gd, co.s1d, sd)
+        self._s.take(_S2_HV, 0, self._g2, "clip")
+        _sum3v(ha, hb, hc, xh, yh, zh, hv, t3)
+        np.add(hv, q1, hv)
+        np.add(hv, q2, hv)
+        rest = self._rest
+        self._s.take(_S2_REST, 0, rest, "clip")
+        _mul(rest, xr, rest)
+        np.add(rest, qr, rest)
+        np.copyto(p01, rest01)
+        np.copyto(p_rest, rest_rest)
 
     def output_var(self, co: CovStep) -> np.ndarray:
         """(2, N): the altitude and velocity variances of P propagated over the CovStep's d (var_at)."""
-        o = self._s[:6]
-        _sum3(self.pm.take(_O1, 0), 6, co.o1, o, self._t6)
+        oa, ob, oc, va, vb, vc, o, t2 = self._o_views
+        x1, y1, z1, x2, y2, z2, q1, q2 = co.rows[10:]
+        self.pm.take(_O1, 0, self._go1, "clip")
+        _sum3v(oa, ob, oc, x1, y1, z1, o, self._t6)
+        o.take(_O2, 0, self._go2, "clip")
         v = np.empty((2, o.shape[1]))
-        _sum3(o.take(_O2, 0), 2, co.o2, v, self._t6[:2])
-        v += co.o2[3]
-        v += co.o2[4]
+        _sum3v(va, vb, vc, x2, y2, z2, v, t2)
+        np.add(v, q1, v)
+        np.add(v, q2, v)
         return v
 
     def joseph(self, k: np.ndarray, c: np.ndarray, s: np.ndarray) -> None:
         """P ← P - K cᵀ - c Kᵀ + s K Kᵀ in place (VerticalChannel._joseph), K and c of shape (4, N)."""
-        src = self._src
-        src[_JK:_JK + 4] = k
-        src[_JC:_JC + 4] = c
-        _mul(k, s, src[_JKS:_JKS + 4])
-        g = src.take(_J, 0)
-        off = self.pm[_OFF]
-        t = self._t6
-        _mul(g[:6], g[6:12], t)
-        off -= t
-        d = g[18:24]
-        _mul(g[12:18], d, t)
-        off -= t
-        _mul(g[24:30], d, t)
-        off += t
-        on = self.pm[_DIAG]
-        kd = g[30:34]
-        u = self._u
+        src_k, src_c, src_ks = self._src_views
+        np.copyto(src_k, k)
+        np.copyto(src_c, c)
+        _mul(k, s, src_ks)
+        self._src.take(_J, 0, self._jg, "clip")  # (the indices are in range: "clip" is not buffered)
+        a, b, ci, d, ks, kd, cd, ksd = self._j_views
+        off, on, t, u = self._off, self._on, self._t6, self._u
+        _mul(a, b, t)
+        np.subtract(off, t, off)
+        _mul(ci, d, t)
+        np.subtract(off, t, off)
+        _mul(ks, d, t)
+        np.add(off, t, off)
         np.add(kd, kd, u)
-        u *= g[34:38]
-        on -= u
-        _mul(g[38:42], kd, u)
-        on += u
+        _mul(u, cd, u)
+        np.subtract(on, u, on)
+        _mul(ksd, kd, u)
+        np.add(on, u, on)
 
 
 class StepConstants:
