@@ -226,8 +226,9 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
             opt.advance(accel_err[j_opt:])
         if loop_refs:
             for q in range(4):
+                # (updates, rows·runs) stacked contiguously, then run 0's columns
                 loop_run0[:, n_baro:n_baro + len(loop_refs), q] = np.stack(
-                    [np.asarray(r[q]) for r in loop_refs], axis=1)[run0]
+                    [np.asarray(r[q]) for r in loop_refs]).take(run0, 1).T
         n_baro += kb.size
         if n_stat:
             ksr = rec_steps[rec:rec + n_stat]
