@@ -16,9 +16,14 @@ How the work is cut: the runs into the study's blocks of :data:`~hilnav.study.st
 load), then, while workers would be idle, each block's rows into groups. Rows first, not runs: a unit's
 cost is mostly fixed (the profile's 60 000 steps of Python, whatever the batch holds), and a group of
 rows runs without the optimum filter or the exact recursion of the other group, which is what the
-second core takes over (100 runs, two groups of three rows: ~3.4 s of one core each against 5.8 s for
-the whole, on a loaded host; ``hilnav bench --what study``). The number of units changes nothing in
-the result.
+second core takes over. The groups are cut by work, not by number (:func:`balanced` of
+:func:`row_weights`: the optimum, which runs with the last group, counts as :data:`OPTIMUM_ROWS` rows
+more): 100 runs of the default table on two workers are rows constant..kalman and
+constant-designed..sinh-paper-kf + optimum, ~2.2–2.5 s of one core each. The number of units changes
+nothing in the result.
+
+A caller that reduces each study as it comes takes them from :func:`iter_studies`, which merges a
+study as soon as its units are in (in the fixed order) and drops them.
 
 The stratified design (its eigenvectors) is computed here, once per scenario, and handed to the
 units: LAPACK's result depends in the last bit on the BLAS threads of the process (a Dask worker runs
