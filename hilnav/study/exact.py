@@ -295,16 +295,16 @@ class Schedule:
         self.gps_velocity = gps_velocity
 
     def events(self) -> Any:
-        """(k, steps since the previous event, baro now, GPS now, record now) at every event step."""
-        pending = 0
-        for k in range(1, self.n_steps + 1):
-            pending += 1
-            baro = k % self.baro_div == 0
-            gps = k % self.gps_div == 0 and bool(self.gps_ok[k])
-            stat = k % self.stats_div == 0
-            if baro or gps or stat:
-                yield k, pending, baro, gps, stat
-                pending = 0
+        """(k, steps since the previous event, baro now, GPS now, record now) at every event step (found
+        with array operations: the schedule has 60 000 steps and a tenth of them are events)."""
+        k = np.arange(1, self.n_steps + 1)
+        baro = k % self.baro_div == 0
+        gps = (k % self.gps_div == 0) & np.asarray(self.gps_ok[1:self.n_steps + 1], dtype=bool)
+        stat = k % self.stats_div == 0
+        at = np.flatnonzero(baro | gps | stat)
+        ks = k[at]
+        pending = np.diff(ks, prepend=0)
+        yield from zip(ks.tolist(), pending.tolist(), baro[at].tolist(), gps[at].tolist(), stat[at].tolist())
 
 
 def oracle_gains(navs: Sequence[NavConfig], schedule: Schedule, dt_s: float, lat_deg: float) -> list[np.ndarray]:

@@ -156,3 +156,20 @@ def test_a_sweep_crossing_into_instability_reports_it(capsys):
     out = capsys.readouterr().out
     assert "refused at nav.dmax_m = 3: sinh:" in out
     assert out.count("refused") >= 3  # one cell per quantity block and the reason
+
+
+def test_the_schedules_events_are_its_steps_one_by_one() -> None:
+    """Schedule.events (array operations) gives, at every step with an event, what the step-by-step
+    reading of the runner's schedule gives: (k, steps since the last event, baro, GPS, record)."""
+    rng = np.random.default_rng(3)
+    for n, baro_div, gps_div, stats_div in ((600, 10, 10, 10), (997, 3, 7, 11), (50, 1, 2, 5)):
+        ok = rng.random(n + 1) > 0.3
+        want, pending = [], 0
+        for k in range(1, n + 1):
+            pending += 1
+            baro, gps, stat = k % baro_div == 0, k % gps_div == 0 and bool(ok[k]), k % stats_div == 0
+            if baro or gps or stat:
+                want.append((k, pending, baro, gps, stat))
+                pending = 0
+        got = list(ex.Schedule(n, baro_div, gps_div, stats_div, ok, True).events())
+        assert got == want and all(type(x) is bool for e in got for x in e[2:])
