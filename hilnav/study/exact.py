@@ -68,10 +68,9 @@ H_BARO = h_row(BARO_TERMS)
 _CORRECTION_SIGN = np.array([-1.0, -1.0, 1.0, 1.0, 1.0, 1.0])
 
 
-def _times_h(m: np.ndarray, terms: tuple[int, int]) -> np.ndarray:
-    """``m @ h`` for the row of ``terms``: the difference of two columns, the same float as the product
-    (the other terms are exact zeros, the ±1 ones exact), without a matrix product's call."""
-    return m[..., terms[0]] - m[..., terms[1]]
+# ``m @ h`` for the row h of (i, j) is the difference of columns i and j of m: the same float as the
+# product (the other terms are exact zeros, the ±1 ones exact), without a matrix product's call; the
+# updates below write it out (m[:, i] - m[:, j]), as they run 15 600 times a study
 #: modes whose gains do not depend on the data (no adaptive law): their covariance recursion is exact
 LINEAR_MODES = ("constant", "kalman")
 
@@ -246,8 +245,9 @@ class OptimalFilter:
 
     def _update(self, h: tuple[int, int], r: float, nu: np.ndarray) -> None:
         self._sync()
-        ph = _times_h(self.P, h)
-        s = float(_times_h(ph, h)) + r
+        i, j = h
+        ph = self.P[:, i] - self.P[:, j]  # P hᵀ
+        s = float(ph[i] - ph[j]) + r
         if s <= 0.0:  # a noiseless measurement of a state already known exactly: nothing to learn
             return
         k = ph / s
@@ -368,8 +368,9 @@ def closed_loop_covariance(
         # any gain: Σ - K cᵀ - c Kᵀ + (hᵀc + R) K Kᵀ with c = Σ h
         u = next(it)
         k_col = k_cols[u]
-        c = _times_h(sig, h_vec)
-        s = _times_h(c, h_vec) + r
+        i, j = h_vec
+        c = sig[:, :, i] - sig[:, :, j]  # Σ hᵀ per row
+        s = (c[:, i] - c[:, j]) + r
         kc = k_col * c[:, None, :]
         out = sig - kc - kc.transpose(0, 2, 1) + s[:, None, None] * k_col * k_rows[u]
         return 0.5 * (out + out.transpose(0, 2, 1))
