@@ -79,15 +79,24 @@ class WindowStats:
         """From (rows, runs, times) errors and 1σ of the two quantities, over the times in ``mask``."""
         per: dict[str, list[np.ndarray]] = {k: [] for k in ("ms", "finite_sq", "finite_n", "nees", "hi", "lo")}
         for err, std in zip(errs, stds, strict=True):
+            # (a boolean index puts the time axis outermost in memory, so the sums over it below run
+            # in time order: a view of the same instants would sum pairwise, other bits)
             e = err[:, :, mask]
             sq = e * e
             ok = np.isfinite(e)
             per["ms"].append(np.mean(sq, axis=2))
-            per["finite_sq"].append(np.sum(np.where(ok, sq, 0.0), axis=2))
-            per["finite_n"].append(np.asarray(np.sum(ok, axis=2, dtype=np.int64)))
+            if ok.all():  # (the common case) the masks below would keep every value: the same sums,
+                # over an array of the same values and layout
+                per["finite_sq"].append(np.sum(sq, axis=2))
+                per["finite_n"].append(np.full(e.shape[:2], e.shape[2], dtype=np.int64))
+                per["hi"].append(np.max(e, axis=(1, 2)))
+                per["lo"].append(np.min(e, axis=(1, 2)))
+            else:
+                per["finite_sq"].append(np.sum(np.where(ok, sq, 0.0), axis=2))
+                per["finite_n"].append(np.asarray(np.sum(ok, axis=2, dtype=np.int64)))
+                per["hi"].append(np.max(np.where(ok, e, -np.inf), axis=(1, 2)))
+                per["lo"].append(np.min(np.where(ok, e, np.inf), axis=(1, 2)))
             per["nees"].append(np.mean((e / std[:, :, mask]) ** 2, axis=2))
-            per["hi"].append(np.max(np.where(ok, e, -np.inf), axis=(1, 2)))
-            per["lo"].append(np.min(np.where(ok, e, np.inf), axis=(1, 2)))
         hi, lo = np.stack(per.pop("hi"), axis=-1), np.stack(per.pop("lo"), axis=-1)
         return cls(**{k: np.stack(v, axis=-1) for k, v in per.items()},
                    hi=np.where(np.isfinite(hi), hi, np.nan), lo=np.where(np.isfinite(lo), lo, np.nan))
