@@ -16,9 +16,14 @@ How the work is cut: the runs into the study's blocks of :data:`~hilnav.study.st
 load), then, while workers would be idle, each block's rows into groups. Rows first, not runs: a unit's
 cost is mostly fixed (the profile's 60 000 steps of Python, whatever the batch holds), and a group of
 rows runs without the optimum filter or the exact recursion of the other group, which is what the
-second core takes over (100 runs, two groups of three rows: ~3.4 s of one core each against 5.8 s for
-the whole, on a loaded host; ``hilnav bench --what study``). The number of units changes nothing in
-the result.
+second core takes over. The groups are cut by work, not by number (:func:`balanced` of
+:func:`row_weights`: the optimum, which runs with the last group, counts as :data:`OPTIMUM_ROWS` rows
+more): 100 runs of the default table on two workers are rows constant..kalman and
+constant-designed..sinh-paper-kf + optimum, ~2.2–2.5 s of one core each. The number of units changes
+nothing in the result.
+
+A caller that reduces each study as it comes takes them from :func:`iter_studies`, which merges a
+study as soon as its units are in (in the fixed order) and drops them.
 
 The stratified design (its eigenvectors) is computed here, once per scenario, and handed to the
 units: LAPACK's result depends in the last bit on the BLAS threads of the process (a Dask worker runs
@@ -29,14 +34,19 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
-from hilnav.parallel import Engine, Outcome, run_units
+from hilnav.parallel import Engine, Outcome, iter_units
+from hilnav.study.exact import not_linear_gaussian
 from hilnav.study.runner import run_study, study_design
 from hilnav.study.scenario import Scenario
 from hilnav.study.stats import RUN_BLOCK, StudyStats, merge_rows, merge_runs, run_blocks
 from hilnav.study.strata import Design
 
+#: the optimum row's share of a unit's work, in rows of the channel batch: its exact filter costs about
+#: as much as two rows of 100 runs (run_study's process time, 100 runs: ~0.45 s against ~0.2 s a row),
+#: so the rows are cut with it counted (:func:`balanced`), not in equal numbers
+OPTIMUM_ROWS = 2.0
 #: one unit: the scenario, its runs (lo, hi), its rows (lo, hi), the study's design
 Unit = tuple[Scenario, tuple[int, int], tuple[int, int], Design | None]
 
@@ -46,6 +56,38 @@ def even(n: int, parts: int) -> list[tuple[int, int]]:
     parts = max(1, min(parts, n))
     edges = [round(k * n / parts) for k in range(parts + 1)]
     return list(itertools.pairwise(edges))
+
+
+def balanced(weights: Sequence[float], parts: int) -> list[tuple[int, int]]:
+    """0 .. n-1 (n = len(weights)) in ``parts`` contiguous (lo, hi) ranges (fewer when n is smaller) whose
+    heaviest range (the sum of its weights) is as light as can be: the min-max partition, by dynamic
+    programming over the cut points (n is the number of a scenario's rows)."""
+    n = len(weights)
+    parts = max(1, min(parts, n))
+    sums = [0.0, *itertools.accumulate(weights)]
+    # best[g][i]: the heaviest range of the best cut of 0 .. i-1 into g ranges; cut[g][i]: its last cut
+    best = [[math.inf] * (n + 1) for _ in range(parts + 1)]
+    cut = [[0] * (n + 1) for _ in range(parts + 1)]
+    best[0][0] = 0.0
+    for g in range(1, parts + 1):
+        for i in range(g, n + 1):
+            for j in range(g - 1, i):
+                w = max(best[g - 1][j], sums[i] - sums[j])
+                if w < best[g][i]:
+                    best[g][i], cut[g][i] = w, j
+    edges = [n]
+    for g in range(parts, 0, -1):
+        edges.append(cut[g][edges[-1]])
+    return list(itertools.pairwise(edges[::-1]))
+
+
+def row_weights(scen: Scenario) -> list[float]:
+    """Each row's share of a unit's work (one per row of the channel batch), the optimum row's
+    (:data:`OPTIMUM_ROWS`) counted with the last row, whose group runs it."""
+    weights = [1.0] * len(scen.rows)
+    if scen.optimum_row and not not_linear_gaussian(scen.errors):
+        weights[-1] += OPTIMUM_ROWS
+    return weights
 
 
 def row_groups(scen: Scenario, blocks: int, studies: int, engine: Engine) -> int:
@@ -63,7 +105,7 @@ def plan(scens: Sequence[Scenario], engine: Engine, block_runs: int = RUN_BLOCK)
     for scen in scens:
         design = study_design(scen)  # here, once: the same for every unit wherever it runs
         blocks = run_blocks(scen.runs, block_runs)
-        groups = even(len(scen.rows), row_groups(scen, len(blocks), len(scens), engine))
+        groups = balanced(row_weights(scen), row_groups(scen, len(blocks), len(scens), engine))
         out.append([[(scen, b, g, design) for g in groups] for b in blocks])
     return out
 
@@ -87,11 +129,33 @@ def run_studies(scens: Sequence[Scenario], engine: Engine, progress: Callable[[f
     value the :class:`StudyStats` (``curves``: with the per-instant sums of the rms figures). A unit
     that fails fails its scenario (a study with runs or rows missing would be another study): the
     outcome's error names the unit and why; the others go on."""
+    out: list[Outcome] = [Outcome(error="not run")] * len(scens)
+    for s, outcome in iter_studies(scens, engine, progress, block_runs, curves):
+        out[s] = outcome
+    return out
+
+
+def iter_studies(scens: Sequence[Scenario], engine: Engine, progress: Callable[[float], None] | None = None,
+                 block_runs: int = RUN_BLOCK, curves: bool = True) -> Iterator[tuple[int, Outcome]]:
+    """:func:`run_studies` streamed: ``(scenario index, outcome)`` for each scenario as soon as all its
+    units are in, put together in the fixed order (blocks in run order, groups in row order) whatever
+    order they finished in, so the same bits as gathered; a scenario's units are dropped once merged.
+    A caller that reduces each study as it comes (a sweep's summary per point) holds about one
+    point's reductions at a time instead of every point's until the last unit (hilnav.study.report)."""
     grid = plan(scens, engine, block_runs)
-    items = [u for per_scen in grid for block in per_scen for u in block]
-    labels = [f"study {s + 1}/{len(scens)}: runs {lo}..{hi - 1}, rows {scen.rows[a].name}..{scen.rows[b - 1].name}"
-              for s, per_scen in enumerate(grid) for block in per_scen
-              for scen, (lo, hi), (a, b), _ in block]
+    items: list[Unit] = []
+    where: list[tuple[int, int, int]] = []  # per unit: its scenario, block and group
+    labels = []
+    for s, per_scen in enumerate(grid):
+        for b, block in enumerate(per_scen):
+            for g, unit in enumerate(block):
+                scen, (lo, hi), (r_a, r_b), _ = unit
+                items.append(unit)
+                where.append((s, b, g))
+                labels.append(f"study {s + 1}/{len(scens)}: runs {lo}..{hi - 1}, "
+                              f"rows {scen.rows[r_a].name}..{scen.rows[r_b - 1].name}")
+    missing = [sum(len(block) for block in per_scen) for per_scen in grid]
+    got: list[dict[tuple[int, int], tuple[str, Outcome]]] = [{} for _ in scens]
     done = [0]
 
     def step(_: str) -> None:
@@ -99,16 +163,20 @@ def run_studies(scens: Sequence[Scenario], engine: Engine, progress: Callable[[f
         if progress is not None:
             progress(done[0] / len(items))
 
-    outcomes = iter(zip(labels, run_units(UnitRunner(block_runs, curves), items, engine, step, labels), strict=True))
-    out = []
-    for scen, per_scen in zip(scens, grid, strict=True):
-        mine = [[next(outcomes) for _ in block] for block in per_scen]
+    for i, outcome in iter_units(UnitRunner(block_runs, curves), items, engine, step, labels):
+        s, b, g = where[i]
+        got[s][b, g] = (labels[i], outcome)
+        missing[s] -= 1
+        if missing[s]:
+            continue
+        mine = [[got[s][b, g] for g in range(len(block))] for b, block in enumerate(grid[s])]
+        got[s] = {}
         bad = [f"{label}: {o.error}" for block in mine for label, o in block if not o.ok]
         if bad:
-            out.append(Outcome(error="; ".join(bad)))
+            yield s, Outcome(error="; ".join(bad))
             continue
-        out.append(Outcome(merge_runs(scen, [merge_rows([o.value for _, o in block]) for block in mine])))
-    return out
+        yield s, Outcome(merge_runs(scens[s], [merge_rows([o.value for _, o in block]) for block in mine]))
 
 
-__all__ = ["Unit", "UnitRunner", "even", "plan", "row_groups", "run_studies"]
+__all__ = ["OPTIMUM_ROWS", "Unit", "UnitRunner", "balanced", "even", "iter_studies", "plan", "row_groups",
+           "row_weights", "run_studies"]
