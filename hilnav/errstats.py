@@ -1,10 +1,12 @@
 """Error statistics as the paper reports them (Table 2 / Table 3): max, min and rms.
 
-One helper for the Monte Carlo study, replay and calibration, so the three report the same thing.
+One helper for the Monte Carlo study, replay and calibration, so the three report the same thing; and
+:func:`clean_json`, which their JSON reports go through.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -21,3 +23,16 @@ def error_stats(err: Any) -> dict[str, float]:
         nan = float("nan")
         return {"max": nan, "min": nan, "rms": nan}
     return {"max": float(e.max()), "min": float(e.min()), "rms": float(np.sqrt(np.mean(e * e)))}
+
+
+def clean_json(obj: Any) -> Any:
+    """JSON has no NaN: missing statistics become null."""
+    if isinstance(obj, dict):
+        return {k: clean_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [clean_json(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, np.generic):
+        return clean_json(obj.item())
+    return obj

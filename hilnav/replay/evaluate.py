@@ -43,10 +43,10 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from hilnav.configload import to_mapping
+from hilnav.errstats import clean_json
 from hilnav.logdata import LogData, Sample, median_rate_hz
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
-from hilnav.replay.output import clean_json
 from hilnav.replay.run import error_table, mode_config
 from hilnav.samples import BaroSample, GpsFix
 

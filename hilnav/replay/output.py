@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from hilnav.configload import to_mapping
+from hilnav.errstats import clean_json
 from hilnav.replay.run import ReplayResult
 
 
@@ -82,19 +83,6 @@ def write_csv(res: ReplayResult, path: str | Path) -> None:
         w.writerow(names)
         for row in table.tolist():
             w.writerow(["" if not math.isfinite(v) else repr(v) for v in row])
-
-
-def clean_json(obj: Any) -> Any:
-    """JSON has no NaN: missing statistics become null."""
-    if isinstance(obj, dict):
-        return {k: clean_json(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [clean_json(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, np.generic):
-        return clean_json(obj.item())
-    return obj
 
 
 def report(res: ReplayResult) -> dict[str, Any]:

@@ -12,8 +12,8 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from hilnav.errstats import clean_json
 from hilnav.parallel import Engine
-from hilnav.replay.output import clean_json
 from hilnav.study.parts import iter_studies
 from hilnav.study.scenario import OPTIMUM_ROW, Scenario, scenario_to_mapping, with_outage_length
 from hilnav.study.stats import StudyStats

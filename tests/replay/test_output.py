@@ -11,10 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hilnav.errstats import clean_json
 from hilnav.nav import NavConfig
 from hilnav.replay.bench import record_run, synthetic_samples
 from hilnav.replay.detect import load_log
-from hilnav.replay.output import clean_json, report, write_csv, write_json
+from hilnav.replay.output import report, write_csv, write_json
 from hilnav.replay.run import ReplayResult, ReplaySettings, replay
 
 
