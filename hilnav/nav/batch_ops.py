@@ -100,21 +100,30 @@ class CovStep:
     rows: tuple[np.ndarray, ...] = ()
 
 
+def transition_terms(d: float, c0: float, qa: float, qab: float, beta_a: float, beta_b: float, sig_b2: float,
+                     exp: Any) -> tuple[float, ...]:
+    """Φ's entries over ``d`` (Φ = I + FΔ + F²Δ²/2, eq. 9, and the bias rows) and Q's terms (white
+    acceleration noise qa and the accelerometer error's random walk q_ab integrated exactly for F without
+    c0, the baro bias's Gauss-Markov process), for the scalar channel and the batch alike: (a00, a02, a10,
+    a12, a22, a33, q00a, q00b, q01a, q01b, q02, q11a, q11b, q12, q22, q33). ``exp``: math.exp for the
+    scalar channel, np.exp for the batch (the two may differ in the last bit)."""
+    d2 = d * d
+    d3 = d2 * d
+    a33 = exp(-beta_b * d)
+    return (1.0 + 0.5 * c0 * d2, 0.5 * d2, c0 * d, d - 0.5 * beta_a * d2,
+            1.0 - beta_a * d + 0.5 * beta_a * beta_a * d2, a33,
+            qa * d3 / 3.0, qab * d3 * d2 / 20.0, 0.5 * qa * d2, qab * d2 * d2 / 8.0, qab * d3 / 6.0,
+            qa * d, qab * d3 / 3.0, 0.5 * qab * d2, qab * d, sig_b2 * (1.0 - a33 * a33))
+
+
 def cov_step(d: float, c0: float, qa: float, qab: float, beta_a: float, beta_b: float, sig_b2: float,
              n: int) -> CovStep:
-    """:class:`CovStep` over ``d`` for a batch of ``n`` (VerticalChannel._propagate_cov's and var_at's
-    scalar terms)."""
-    d2 = d * d
-    a00 = 1.0 + 0.5 * c0 * d2
-    a02 = 0.5 * d2
-    a10 = c0 * d
-    a12 = d - 0.5 * beta_a * d2
-    a22 = 1.0 - beta_a * d + 0.5 * beta_a * beta_a * d2
-    a33 = np.exp(-beta_b * d)  # np.exp of a float, as _ArrayOps.exp there
-    d3 = d2 * d
-    q00 = (qa * d3 / 3.0, qab * d3 * d2 / 20.0)
-    q01 = (0.5 * qa * d2, qab * d2 * d2 / 8.0)
-    q11 = (qa * d, qab * d3 / 3.0)
+    """:class:`CovStep` over ``d`` for a batch of ``n`` (the terms of :func:`transition_terms`)."""
+    (a00, a02, a10, a12, a22, a33, q00a, q00b, q01a, q01b, q02, q11a, q11b, q12, q22,
+     q33) = transition_terms(d, c0, qa, qab, beta_a, beta_b, sig_b2, np.exp)
+    q00 = (q00a, q00b)
+    q01 = (q01a, q01b)
+    q11 = (q11a, q11b)
     z = -0.0
 
     def full(*v: Any) -> np.ndarray:
@@ -123,8 +132,7 @@ def cov_step(d: float, c0: float, qa: float, qab: float, beta_a: float, beta_b: 
 
     s1 = full([a00] * 4 + [a10] * 4, [d] * 4 + [a00] * 4, [a02] * 4 + [a12] * 4)
     hv = full([a00, a10, a10], [d, a00, a00], [a02, a12, a12], [q00[0], q11[0], q01[0]], [q00[1], q11[1], q01[1]])
-    rest = full([a22, a33, a22, a33, a22, a33, a33],
-                [qab * d, sig_b2 * (1.0 - a33 * a33), qab * d3 / 6.0, z, 0.5 * qab * d2, z, z])
+    rest = full([a22, a33, a22, a33, a22, a33, a33], [q22, q33, q02, z, q12, z, z])
     o1 = full([a00] * 3 + [a10] * 3, [d] * 3 + [a00] * 3, [a02] * 3 + [a12] * 3)
     o2 = full([a00, a10], [d, a00], [a02, a12], [q00[0], q11[0]], [q00[1], q11[1]])
     return CovStep(s1=s1, s1d=full(a22, a22, a33), hv=hv, rest=rest, o1=o1, o2=o2,
@@ -350,5 +358,4 @@ def ins_steps(h: np.ndarray, v: np.ndarray, ab: np.ndarray, a_rows: np.ndarray, 
 
 
 __all__ = ["BARO_C", "CANON", "GPS_C", "GPS_V_C", "P00", "P11", "SPREAD", "CovKernels", "CovStep", "StepConstants",
-           "cov_step", "ins_step",
-           "ins_steps"]
+           "cov_step", "ins_step", "ins_steps", "transition_terms"]

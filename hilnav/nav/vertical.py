@@ -331,25 +331,12 @@ class VerticalChannel:
         ]
 
     def _phi_coefficients(self, d: float) -> tuple[Any, ...]:
-        """Φ's entries over ``d`` (:func:`_phi_p`'s, and the bias rows') and Q's terms (white acceleration
-        noise qa and the accelerometer error's random walk q_ab integrated exactly for F without c0, the
-        baro bias's Gauss-Markov process), for :meth:`_propagate_cov`; kept in ``_phi_cache``."""
+        """(c0, q_ab, then :func:`~hilnav.nav.batch_ops.transition_terms` over ``d``) for
+        :meth:`_propagate_cov`; kept in ``_phi_cache``."""
         pr = self.p
         c0 = self.c0
         qab = self.qab
-        qa = pr.qa
-        ba = pr.beta_a
-        d2 = d * d
-        d3 = d2 * d
-        a00 = 1.0 + 0.5 * c0 * d2
-        a02 = 0.5 * d2
-        a10 = c0 * d
-        a12 = d - 0.5 * ba * d2
-        a22 = 1.0 - ba * d + 0.5 * ba * ba * d2
-        a33 = self.xp.exp(-pr.beta_b * d)
-        co = (c0, qab, a00, a02, a10, a12, a22, a33,
-              qa * d3 / 3.0, qab * d3 * d2 / 20.0, 0.5 * qa * d2, qab * d2 * d2 / 8.0, qab * d3 / 6.0,
-              qa * d, qab * d3 / 3.0, 0.5 * qab * d2, qab * d, pr.sig_b2 * (1.0 - a33 * a33))
+        co = (c0, qab, *ops.transition_terms(d, c0, pr.qa, qab, pr.beta_a, pr.beta_b, pr.sig_b2, self.xp.exp))
         cache = self._phi_cache
         if len(cache) >= 64:  # an irregular sensor: bounded
             cache.clear()
