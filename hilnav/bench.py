@@ -165,7 +165,7 @@ def _runner_filterpy(samples: list[Any], start: int) -> Callable[[int, int], Non
     return run
 
 
-def _runner_floor(samples: list[Any], start: int, st: list[float] | None = None) -> Callable[[int, int], None]:
+def runner_floor(samples: list[Any], start: int, st: list[float] | None = None) -> Callable[[int, int], None]:
     """The arithmetic floor: the estimator's own float operations with every value a local and nothing
     else. Per IMU sample the tilt's integration, accelerometer correction and normalisation and the
     vertical propagation; per baro sample and per GPS fix the covariance propagation (Φ P Φᵀ + Q on the
@@ -269,7 +269,7 @@ def run_nav(seconds: float = 600.0) -> dict[str, Any]:
     fp = _runner_filterpy(samples, start)
     if fp is not None:
         runners[("filterpy", "")] = fp
-    runners[("floor", "")] = _runner_floor(samples, start)
+    runners[("floor", "")] = runner_floor(samples, start)
     blocks = _blocks(samples, start)
     per: dict[tuple[str, str], list[float]] = {key: [] for key in runners}
     clock = time.perf_counter_ns

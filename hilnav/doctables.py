@@ -261,6 +261,11 @@ def benchmarks(goldens: Mapping[str, Any]) -> str:
          f"(reading alone {rec['read_x']:.0f}×, all four modes {rec['replay_all_modes_x']:.0f}×)",
          f"≥ {rec['target_x']:g}×" + (f" (all modes ≥ {rec['target_all_modes_x']:g}×)"
                                       if "target_all_modes_x" in rec else "")),
+        ("the same with the arithmetic floor in place of the estimator (reading included), same run",
+         "—" if rec.get("replay_floor_x") is None else f"{rec['replay_floor_x']:.0f}× (all four modes over "
+         f"{rec['replay_all_modes_jobs']} processes "
+         + ("—" if rec.get("replay_all_modes_floor_x") is None else f"{rec['replay_all_modes_floor_x']:.0f}×") + ")",
+         ""),
         ("replay of log171.bin (DataFlash), parsing included", f"{df['replay_x']:.0f}×", f"≥ {df['target_x']:g}×"),
         ("replay of the PX4 ULog, parsing included", f"{ul['replay_x']:.0f}×", f"≥ {ul['target_x']:g}×"),
         (f"`hilnav --sim` at real time for {sv['seconds']:g} s, whole process with simulators",

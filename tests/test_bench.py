@@ -30,7 +30,7 @@ def test_the_floor_is_a_working_filter_not_an_empty_loop() -> None:
     truth the samples were made from (a loop that skipped the work would not)."""
     samples = bench.make_samples(60.0)
     st: list[float] = []
-    bench._runner_floor(samples, 0, st)(0, len(samples))
+    bench.runner_floor(samples, 0, st)(0, len(samples))
     last_gps = [s for s in samples if type(s) is not ImuSample and hasattr(s, "alt_msl_m")][-1]
     assert st[3] == pytest.approx(last_gps.alt_msl_m, abs=2.0)  # h within the fixes' noise of the truth
     assert abs(st[0] ** 2 + st[1] ** 2 + st[2] ** 2 - 1.0) < 1e-9  # the tilt stays a unit vector

@@ -20,7 +20,7 @@ import argparse
 import json
 from typing import Any
 
-from hilnav.bench import BLOCK, run_nav, run_service
+from hilnav.bench import BLOCK, run_nav, run_service, runner_floor
 
 HELP = "measure the estimator's cost per IMU sample, the Monte Carlo study's and replay's speed"
 
@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     if "replay" in what:
         from hilnav.replay.bench import run as replay_bench
 
-        out["replay"] = replay_bench()
+        out["replay"] = replay_bench(floor=runner_floor)
         print("replay:", json.dumps(out["replay"]))
     if "parallel" in what:
         from hilnav.parallel import engine_from_args

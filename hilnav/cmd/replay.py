@@ -126,9 +126,10 @@ def _fmt(stats: dict[str, Any]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     if args.bench:
+        from hilnav.bench import runner_floor
         from hilnav.replay.bench import run as bench_run
 
-        print(json.dumps(bench_run(jobs=args.jobs), indent=2))
+        print(json.dumps(bench_run(jobs=args.jobs, floor=runner_floor), indent=2))
         return 0
     if not args.log:
         print("hilnav replay: give a LOG to replay (or --bench)", file=sys.stderr)

@@ -8,7 +8,13 @@ for the figure over worker processes, whose CPU time is theirs: wall time there)
   reading + the estimator in one mode (the service's), ``replay_all_modes_x`` all four modes with
   ``replay_all_modes_jobs`` worker processes (``hilnav replay --mode all``'s default, the cores
   available; wall time), ``replay_all_modes_jobs1_x`` all four in this process (``--jobs 1``),
-  ``replay_output_20hz_x`` one mode keeping solutions at 20 Hz (``--output-hz 20``).
+  ``replay_output_20hz_x`` one mode keeping solutions at 20 Hz (``--output-hz 20``). Given the
+  arithmetic floor (``floor``: :func:`hilnav.bench.runner_floor`, the estimator's float operations on
+  locals and nothing else), the same run also gives what these figures would be if the estimator cost
+  only that: ``replay_floor_x`` (reading + the floor over the recording's samples, best CPU of three)
+  and ``replay_all_modes_floor_x`` (reading + four floors over the same worker processes, wall time,
+  pool start included): the ceilings a per-sample Python estimator can reach on this host, to judge
+  ``target_x`` and ``target_all_modes_x`` by.
 - ``dataflash`` / ``ulog``: the shared logs when present (``$HILNAV_DATA``, else ``../shared/data``),
   import (parsing) + one mode, and import alone.
 
@@ -21,6 +27,7 @@ import math
 import os
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +37,7 @@ from hilnav.atmosphere import isa_pressure_pa, normal_gravity_mps2
 from hilnav.logdata import Sample, merge
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
-from hilnav.parallel import Engine, default_jobs
+from hilnav.parallel import Engine, default_jobs, run_units
 from hilnav.replay.detect import load_log
 from hilnav.replay.record import Recorder
 from hilnav.replay.run import ReplaySettings, replay
@@ -163,9 +170,53 @@ def _wall(fn: Any, repeat: int = 3) -> float:
     return best
 
 
-def run(duration_s: float = 300.0, data_dir: str | Path | None = None, jobs: int | None = None) -> dict[str, Any]:
+#: ``runner(samples, start)`` → ``run(a, b)``: :func:`hilnav.bench.runner_floor`'s signature
+FloorRunner = Callable[[list[Any], int], Callable[[int, int], None]]
+# the floor and the samples of the floor units running now: a forked worker inherits them (pickling
+# 70 000 samples would cost more than the unit); a spawned worker finds none and its unit fails
+_FLOOR: list[Any] = []
+
+
+def _floor_unit(_: int) -> float:
+    """One mode's worth of the arithmetic floor over the inherited samples: its CPU seconds."""
+    if not _FLOOR:
+        raise RuntimeError("the floor's samples are not in this worker (it was not forked from the bench)")
+    floor, samples = _FLOOR
+    start = time.process_time()
+    floor(samples, 0)(0, len(samples))
+    return time.process_time() - start
+
+
+def floor_figures(floor: FloorRunner, samples: list[Any], duration_s: float, read_s: float, jobs: int,
+                  modes: int) -> dict[str, Any]:
+    """The replay figures' ceilings on this host: reading + the floor for one mode (best CPU of three),
+    and reading + ``modes`` floors run as ``modes`` units over ``jobs`` processes (best wall of three,
+    the pool's start included, as ``replay --mode all`` pays it). None for the latter where the workers
+    are not forked (they would not have the samples)."""
+    one_s, _ = _time(lambda: floor(samples, 0)(0, len(samples)))
+    out: dict[str, Any] = {"floor_s": one_s, "replay_floor_x": duration_s / (read_s + one_s),
+                           "all_modes_floor_s": None, "replay_all_modes_floor_x": None}
+    _FLOOR[:] = [floor, samples]
+    try:
+        outcomes: list[Any] = []
+
+        def every_mode() -> None:
+            outcomes[:] = run_units(_floor_unit, list(range(modes)), Engine(jobs=jobs))
+
+        all_s = _wall(every_mode)
+    finally:
+        _FLOOR.clear()
+    if all(o.ok for o in outcomes):
+        out["all_modes_floor_s"] = all_s
+        out["replay_all_modes_floor_x"] = duration_s / (read_s + all_s)
+    return out
+
+
+def run(duration_s: float = 300.0, data_dir: str | Path | None = None, jobs: int | None = None,
+        floor: FloorRunner | None = None) -> dict[str, Any]:
     """The speed figures described in the module docstring, as a dict; ``jobs`` worker processes for
-    the modes of the all-modes figure (default: the cores available)."""
+    the modes of the all-modes figure (default: the cores available); ``floor``: the arithmetic floor,
+    for the ceilings beside the figures (none without it)."""
     out: dict[str, Any] = {}
     cfg = NavConfig()
     jobs = jobs or default_jobs()
@@ -195,6 +246,9 @@ def run(duration_s: float = 300.0, data_dir: str | Path | None = None, jobs: int
             "target_x": 2000.0,  # issue 27
             "target_all_modes_x": 1000.0,
         }
+        if floor is not None:
+            out["hilnav_recording"].update(
+                floor_figures(floor, list(log.samples), duration_s, read_s, jobs, len(MODES)))
     base = Path(data_dir) if data_dir is not None else SHARED_DATA
     for key, name, to_s in (("dataflash", "log171.bin", 215.0), ("ulog", "sample_px4_events.ulg", None)):
         path = base / name

@@ -57,3 +57,40 @@ def test_the_bench_reports_every_figure_with_the_jobs_it_used(tmp_path: Path) ->
     for key in ("read_x", "replay_x", "replay_all_modes_x", "replay_all_modes_jobs1_x", "replay_output_20hz_x"):
         assert math.isfinite(rec[key]) and rec[key] > 0, key
     assert out["dataflash"] is None and out["ulog"] is None
+    assert "replay_floor_x" not in rec  # no floor given: no ceiling claimed
+
+
+def test_the_floor_ceilings_run_the_floor_over_the_recording_in_every_worker(tmp_path: Path) -> None:
+    """With the arithmetic floor given, the ceilings come from the floor run over the recording's own
+    samples: once here, and once per mode in the worker processes (a unit that did not run the floor, or
+    failed, leaves the all-modes ceiling None rather than a figure)."""
+    from hilnav.bench import runner_floor
+
+    calls: list[int] = []
+
+    def counting_floor(samples: list[object], start: int):  # type: ignore[no-untyped-def]
+        run = runner_floor(samples, start)  # type: ignore[arg-type]
+
+        def counted(a: int, b: int) -> None:
+            calls.append(b - a)
+            run(a, b)
+        return counted
+
+    out = bench_run(duration_s=20.0, data_dir=tmp_path, jobs=1, floor=counting_floor)
+    rec = out["hilnav_recording"]
+    # best of three in this process, then three rounds of four modes (jobs=1 runs them here too)
+    assert calls == [rec["samples"]] * (3 + 3 * 4)
+    assert rec["replay_floor_x"] > 0 and rec["replay_all_modes_floor_x"] > 0
+    assert rec["floor_s"] > 0 and rec["all_modes_floor_s"] > 0
+
+    made: list[int] = []
+
+    def floor_failing_in_units(samples: list[object], start: int):  # type: ignore[no-untyped-def]
+        made.append(1)
+        if len(made) > 3:  # the three in-process runs work, every mode unit's fails
+            raise RuntimeError("no floor here")
+        return runner_floor(samples, start)  # type: ignore[arg-type]
+
+    rec = bench_run(duration_s=20.0, data_dir=tmp_path, jobs=1, floor=floor_failing_in_units)["hilnav_recording"]
+    assert rec["replay_floor_x"] > 0
+    assert rec["all_modes_floor_s"] is None and rec["replay_all_modes_floor_x"] is None
