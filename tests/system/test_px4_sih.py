@@ -71,6 +71,32 @@ def _match_observations(ev: dict[str, Any], vo: dict[str, Any]) -> np.ndarray:
     return out
 
 
+def _unmatched_report(ev: dict[str, Any], vo: dict[str, Any], fl: dict[str, Any], miss: np.ndarray,
+                      log_text: str) -> str:
+    """Why EKF2's EV-height observations stopped being the z hilnav sent, for the failure message: when
+    they start, how far each is from the nearest sent z (a slowly moving offset is EKF2's EV height bias
+    estimate, i.e. EV no longer its height reference), EKF2's height sources meanwhile, and PX4's own
+    words about time jumps and height resets."""
+    t0 = vo["timestamp"][0]
+    ts, z = vo["timestamp_sample"].astype(np.int64), vo["position[2]"]
+    k = np.nonzero(miss)[0]
+    if not k.size:
+        return f"{int(miss.sum())} unmatched"
+    near = []
+    for i in k[:: max(1, k.size // 12)]:
+        t = int(ev["timestamp_sample"][i])
+        lo, hi = np.searchsorted(ts, [t - 500_000, t + 500_000])
+        near.append((round(float(ev["timestamp"][i] - t0) / 1e6, 1),
+                     round(float(np.min(np.abs(z[lo:hi] - ev["observation"][i]))), 4) if hi > lo else None))
+    first = ev["timestamp"][k[0]]
+    after = fl["timestamp"] >= first
+    flags = {f: bool(fl[f][after].all()) for f in ("cs_ev_hgt", "cs_baro_hgt", "cs_gps_hgt") if f in fl}
+    words = [ln for ln in log_text.splitlines() if any(w in ln.lower() for w in ("jump", "hgt", "height", "reset"))]
+    return (f"{k.size} level fusions unmatched from {(first - t0) / 1e6:.1f} s after the "
+            f"first EV sample; (s, |observation - nearest sent z| m): {near}; height flags all-true from "
+            f"then: {flags}; PX4 said: {words[-12:]}")
+
+
 def test_px4_ekf2_fuses_hilnav_height_at_its_variance_and_follows_it(tmp_path: Path) -> None:
     capture_port = free_udp_port()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -109,7 +135,7 @@ def test_px4_ekf2_fuses_hilnav_height_at_its_variance_and_follows_it(tmp_path: P
     level = ev["timestamp"] >= t0 + LEVEL_AFTER_S * 1e6
     j = _match_observations(ev, vo)
     matched = level & (j >= 0)
-    assert matched.sum() > 0.9 * level.sum() > 0, (matched.sum(), level.sum())
+    assert matched.sum() > 0.9 * level.sum() > 0, _unmatched_report(ev, vo, fl, level & (j < 0), px4.log_text())
     ratio = ev["observation_variance"][matched] / vo["position_variance[2]"][j[matched]]
     fused = ev["fused"][level].astype(bool)
     sigma2 = vo["position_variance[2]"][j[matched]]
