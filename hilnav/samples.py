@@ -156,3 +156,8 @@ def builder(cls: type) -> Callable[..., Any]:
     # generated source, as dataclasses generate __init__: one plain store per field, no loop
     exec(f"def __init__(self, {args}):\n{body}    self.__class__ = _cls\n", namespace)
     return type(f"_{cls.__name__}Builder", (), {"__slots__": slots, "__init__": namespace["__init__"]})
+
+
+#: one builder per sample type, made once for every path that builds them by the thousand (the log
+#: importers, the recording reader, the estimator's solutions)
+BUILDERS: dict[type, Callable[..., Any]] = {cls: builder(cls) for cls in (ImuSample, BaroSample, GpsFix, NavSolution)}

@@ -45,9 +45,9 @@ from hilnav.nav.history import InsHistory, capacity_for
 from hilnav.nav.repair import cov_ok, repaired_cov
 from hilnav.nav.status import AidSourceStatus, EstimatorStatus
 from hilnav.nav.vertical import VerticalChannel, consider_var, var_at
-from hilnav.samples import PHASE_ALIGN, PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution, builder
+from hilnav.samples import BUILDERS, PHASE_ALIGN, PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
 
-_new_solution = builder(NavSolution)  # NavSolution(...) without the frozen __init__'s cost
+_new_solution = BUILDERS[NavSolution]  # NavSolution(...) without the frozen __init__'s cost
 
 # a state this far off is a runaway, not an estimate (repaired: re-initialised from the aiding)
 #: after a coasted IMU gap: the tilt's accelerometer correction runs with this time constant (s) for this

@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from hilnav.logdata import LogData, Reference, merge, tidy_streams
-from hilnav.samples import BaroSample, GpsFix, ImuSample, builder
+from hilnav.samples import BUILDERS, BaroSample, GpsFix, ImuSample
 
 EKF_TYPES = ("XKF1", "NKF1", "EKF1")
 _ORIGIN_FIXES = 10
@@ -136,9 +136,7 @@ def _binary_reader_class() -> type:
     return IndexReader
 
 
-_IMU = builder(ImuSample)
-_BARO = builder(BaroSample)
-_GPS = builder(GpsFix)
+_IMU, _BARO, _GPS = BUILDERS[ImuSample], BUILDERS[BaroSample], BUILDERS[GpsFix]
 
 
 def read_dataflash(

@@ -98,7 +98,7 @@ from typing import Any
 import numpy as np
 
 from hilnav.replay.gcpause import gc_paused
-from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution, builder
+from hilnav.samples import BUILDERS, BaroSample, GpsFix, ImuSample, NavSolution
 
 log = logging.getLogger(__name__)
 
@@ -281,7 +281,7 @@ for _code, _lay in LAYOUTS.items():
     _PAYLOAD_LEN[_code] = _lay.st.size
 
 # one builder per record type (the general path keeps the class itself: the reference)
-_BUILDERS: dict[int, Callable[..., Any]] = {code: builder(lay.cls) for code, lay in LAYOUTS.items()}
+_BUILDERS: dict[int, Callable[..., Any]] = {code: BUILDERS[lay.cls] for code, lay in LAYOUTS.items()}
 
 
 def _frame(rtype: int, payload: bytes) -> bytes:

@@ -342,9 +342,13 @@ def run_mode_unit(unit: ModeUnit) -> ModeResult:
         stream = fed_stream(load_log(unit.path, *unit.instances), unit.settings)
         _LOADED.clear()
         _LOADED[unit.token] = stream
-    s = unit.settings
-    interval = 1.0 / s.output_hz if s.output_hz > 0 else 0.0
-    return run_mode(stream.fed, unit.cfg, interval, stream.marks, s.loop_trace)
+    return _run_fed(stream, unit.settings, unit.cfg)
+
+
+def _run_fed(stream: FedStream, settings: ReplaySettings, cfg: NavConfig) -> ModeResult:
+    """One mode over the fed stream at the settings' output rate (in the replay's process or a worker)."""
+    interval = 1.0 / settings.output_hz if settings.output_hz > 0 else 0.0
+    return run_mode(stream.fed, cfg, interval, stream.marks, settings.loop_trace)
 
 
 def replay(log: LogData, settings: ReplaySettings, engine: Engine | None = None,
@@ -358,11 +362,10 @@ def replay(log: LogData, settings: ReplaySettings, engine: Engine | None = None,
     that path or URL. A mode that fails in a worker raises ValueError naming it."""
     start = time.perf_counter()
     stream = fed_stream(log, settings)
-    interval = 1.0 / settings.output_hz if settings.output_hz > 0 else 0.0
     # designed here, so that a refused gain set is the same error whatever runs the modes
     cfgs = {m: mode_config(settings.nav, m) for m in settings.mode_list}
     if engine is None or len(cfgs) == 1 or (engine.dask is None and engine.jobs == 1):
-        modes = {m: run_mode(stream.fed, cfg, interval, stream.marks, settings.loop_trace) for m, cfg in cfgs.items()}
+        modes = {m: _run_fed(stream, settings, cfg) for m, cfg in cfgs.items()}
     else:
         token = f"{os.getpid()}-{next(_tokens)}"
         units = [ModeUnit(token, log.path, instances, settings, cfg) for cfg in cfgs.values()]

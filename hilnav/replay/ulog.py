@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from hilnav.logdata import LogData, Reference, merge, tidy_streams
-from hilnav.samples import BaroSample, GpsFix, ImuSample, builder
+from hilnav.samples import BUILDERS, BaroSample, GpsFix, ImuSample
 
 TOPICS = [
     "sensor_combined",
@@ -40,9 +40,7 @@ TOPICS = [
 ]
 RELATIVE_TIMESTAMP_INVALID = 2147483647  # uORB sensor_combined.msg
 # the samples from columns, one object per record: a builder stores each field directly (hilnav.samples)
-_IMU = builder(ImuSample)
-_BARO = builder(BaroSample)
-_GPS = builder(GpsFix)
+_IMU, _BARO, _GPS = BUILDERS[ImuSample], BUILDERS[BaroSample], BUILDERS[GpsFix]
 
 
 def _load_pyulog() -> Any:
