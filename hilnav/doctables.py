@@ -257,6 +257,8 @@ def benchmarks(goldens: Mapping[str, Any]) -> str:
          "update ÷ floor " + " / ".join(f"{m.get('update_over_floor', math.nan):.2f}" for m in modes.values()) + ")",
          ""),
         (f"Monte Carlo: {st['what']}", f"{st['wall_s']:.1f} s", f"≤ {st['budget_s']:g} s"),
+        (f"the same study at {st.get('floor_runs', 2)} runs on the same cores: its fixed cost, this batch "
+         "design's floor, same run", "—" if st.get("floor_wall_s") is None else f"{st['floor_wall_s']:.1f} s", ""),
         ("replay of hilnav's own 200 Hz recording, reading included", f"{rec['replay_x']:.0f}× real time "
          f"(reading alone {rec['read_x']:.0f}×, all four modes {rec['replay_all_modes_x']:.0f}×)",
          f"≥ {rec['target_x']:g}×" + (f" (all modes ≥ {rec['target_all_modes_x']:g}×)"
@@ -267,7 +269,9 @@ def benchmarks(goldens: Mapping[str, Any]) -> str:
          + ("—" if rec.get("replay_all_modes_floor_x") is None else f"{rec['replay_all_modes_floor_x']:.0f}×") + ")",
          ""),
         ("replay of log171.bin (DataFlash), parsing included", f"{df['replay_x']:.0f}×", f"≥ {df['target_x']:g}×"),
-        ("replay of the PX4 ULog, parsing included", f"{ul['replay_x']:.0f}×", f"≥ {ul['target_x']:g}×"),
+        ("replay of the PX4 ULog, parsing included", f"{ul['replay_x']:.0f}×"
+         + ("" if ul.get("library_parse_x") is None else f" (pyulog's parse alone {ul['library_parse_x']:.0f}×, "
+            "same run)"), f"≥ {ul['target_x']:g}×"),
         (f"`hilnav --sim` at real time for {sv['seconds']:g} s, whole process with simulators",
          f"{sv['cpu_percent_of_one_core']:.1f} % of one core ({thr})",
          f"≤ {sv['targets']['cpu_percent_of_one_core']:g} %"),

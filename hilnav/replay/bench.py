@@ -16,7 +16,9 @@ for the figure over worker processes, whose CPU time is theirs: wall time there)
   pool start included): the ceilings a per-sample Python estimator can reach on this host, to judge
   ``target_x`` and ``target_all_modes_x`` by.
 - ``dataflash`` / ``ulog``: the shared logs when present (``$HILNAV_DATA``, else ``../shared/data``),
-  import (parsing) + one mode, and import alone.
+  import (parsing) + one mode, and import alone; for the ULog also pyulog's parse of the topics alone
+  (``library_parse_x``), the part of the import no code of hilnav's can shorten: the ceiling of its
+  ``replay_x`` on this host.
 
 :func:`synthetic_samples` is the short simulated run of the round-trip test as well.
 """
@@ -41,6 +43,7 @@ from hilnav.parallel import Engine, default_jobs, run_units
 from hilnav.replay.detect import load_log
 from hilnav.replay.record import Recorder
 from hilnav.replay.run import ReplaySettings, replay
+from hilnav.replay.ulog import parse_ulog
 from hilnav.samples import FIX_3D, BaroSample, GpsFix, ImuSample, NavSolution
 
 # the shared flight logs: $HILNAV_DATA, else ../shared/data beside a source checkout
@@ -266,6 +269,10 @@ def run(duration_s: float = 300.0, data_dir: str | Path | None = None, jobs: int
             "replay_x": res.duration_s / total_s,
             "target_x": 300.0,  # issue 27: parsing included
         }
+        if key == "ulog":
+            # pyulog's own parse of the topics alone: the ceiling of replay_x whatever hilnav's code does
+            lib_s, _ = _time(lambda p=path: parse_ulog(p))
+            out[key].update(library_parse_s=lib_s, library_parse_x=res.duration_s / lib_s)
     return out
 
 

@@ -73,15 +73,22 @@ def _sample_time_us(data: dict[str, np.ndarray], counters: dict[str, int], name:
     return np.where(ok, tss.astype(np.int64), ts)
 
 
-def read_ulog(path: str | Path, imu_instance: int = 0, baro_instance: int = 0, gps_instance: int = 0) -> LogData:
-    """Import a PX4 ULog (see the module docstring for topics, units and frames)."""
+def parse_ulog(path: str | Path) -> Any:
+    """pyulog's parse of the :data:`TOPICS` (its ``ULog``): most of an import's time, and the part no code
+    of hilnav's can shorten (``hilnav bench`` times it alone, the floor of the ULog replay figure).
+    ValueError naming the file when pyulog cannot read it."""
     pyulog = _load_pyulog()
-    counters: dict[str, int] = {}
-    notes: list[str] = []
     try:
-        ulog = pyulog.ULog(str(path), message_name_filter_list=TOPICS, disable_str_exceptions=True)
+        return pyulog.ULog(str(path), message_name_filter_list=TOPICS, disable_str_exceptions=True)
     except Exception as exc:  # pyulog raises bare Exceptions for damaged files
         raise ValueError(f"{path}: pyulog cannot read this ULog: {exc}") from None
+
+
+def read_ulog(path: str | Path, imu_instance: int = 0, baro_instance: int = 0, gps_instance: int = 0) -> LogData:
+    """Import a PX4 ULog (see the module docstring for topics, units and frames)."""
+    counters: dict[str, int] = {}
+    notes: list[str] = []
+    ulog = parse_ulog(path)
     dropouts = getattr(ulog, "dropouts", [])
     if dropouts:
         counters["ulog_dropouts"] = len(dropouts)
@@ -184,4 +191,4 @@ def _reference(ulog: Any, counters: dict[str, int], notes: list[str]) -> Referen
     return None
 
 
-__all__ = ["TOPICS", "read_ulog"]
+__all__ = ["TOPICS", "parse_ulog", "read_ulog"]

@@ -4,6 +4,12 @@ as ``hilnav montecarlo`` runs it: on every local core (hilnav.study.parts), and 
 The target (issue 27): 100 runs of the 600 s scenario for the default rows (VerticalChannel batches of
 6 × 100 elements stepped 60 000 times, plus the exact optimum row and the exact covariances of the
 linear rows, hilnav.study.exact) in at most 2.5 s of wall time on a 2-core x86 machine using both cores.
+
+Beside it, the same study at :data:`FLOOR_RUNS` runs (the fewest a study takes), cut and run the same way
+on the same cores (``floor_wall_s``): the study's fixed cost, the event schedule's numpy calls and the
+Python around them on batches of a few elements. Every unit steps the whole profile whatever its batch
+holds, so no number of runs takes less: this batch design's floor on this host, measured in the same
+run as the figure it bounds (a target under it needs fewer calls per event, not less work per run).
 """
 
 from __future__ import annotations
@@ -17,26 +23,37 @@ from hilnav.study.parts import run_studies
 from hilnav.study.scenario import Scenario
 
 BUDGET_S = 2.5
+#: the runs of the fixed-cost measurement: Scenario's least (a confidence interval needs two)
+FLOOR_RUNS = 2
 
 
-def run(runs: int = 100, duration_s: float | None = None) -> dict[str, Any]:
-    """Time one study; returns the figures of the benchmark (wall time, batch size, steps per second)."""
+def _scenario(runs: int, duration_s: float | None) -> Scenario:
     scen = Scenario(runs=runs)
-    if duration_s is not None:
-        profile = dataclasses.replace(scen.profile, duration_s=duration_s)
-        outages = tuple(w for w in scen.outages if w[1] <= duration_s)
-        scen = dataclasses.replace(scen, profile=profile, outages=outages, settle_s=min(scen.settle_s,
-                                                                                          duration_s / 2))
-    jobs = default_jobs()
-    started = time.perf_counter()
-    (one,) = run_studies([scen], Engine(jobs=1))
-    one_s = time.perf_counter() - started
+    if duration_s is None:
+        return scen
+    profile = dataclasses.replace(scen.profile, duration_s=duration_s)
+    outages = tuple(w for w in scen.outages if w[1] <= duration_s)
+    return dataclasses.replace(scen, profile=profile, outages=outages, settle_s=min(scen.settle_s, duration_s / 2))
+
+
+def _timed(scen: Scenario, jobs: int) -> tuple[Any, float]:
+    """The study's StudyStats on ``jobs`` local processes (pool start included) and its wall time."""
     started = time.perf_counter()
     (out,) = run_studies([scen], Engine(jobs=jobs))
     wall_s = time.perf_counter() - started
-    if not (one.ok and out.ok):
-        raise RuntimeError(f"the study failed: {one.error or out.error}")
-    res = out.value
+    if not out.ok:
+        raise RuntimeError(f"the study of {scen.runs} runs failed on {jobs} processes: {out.error}")
+    return out.value, wall_s
+
+
+def run(runs: int = 100, duration_s: float | None = None) -> dict[str, Any]:
+    """Time one study; returns the figures of the benchmark (wall time, batch size, steps per second,
+    the fixed cost's floor)."""
+    scen = _scenario(runs, duration_s)
+    jobs = default_jobs()
+    one, one_s = _timed(scen, 1)
+    res, wall_s = _timed(scen, jobs)
+    _, floor_s = _timed(_scenario(FLOOR_RUNS, duration_s), jobs)
     steps = round(scen.profile.duration_s * scen.rates.imu_hz)
     batch = len(scen.rows) * scen.runs
     budget_s = BUDGET_S * (runs / 100) * (scen.profile.duration_s / 600.0)
@@ -51,10 +68,12 @@ def run(runs: int = 100, duration_s: float | None = None) -> dict[str, Any]:
         "jobs": jobs,
         "wall_s": wall_s,
         "one_process_s": one_s,
-        "bit_identical": one.value.summary() == res.summary(),
+        "bit_identical": one.summary() == res.summary(),
         "element_steps_per_s": batch * steps / wall_s,
         "budget_s": budget_s,
         "within_budget": wall_s <= budget_s,
+        "floor_runs": FLOOR_RUNS,
+        "floor_wall_s": floor_s,
         "outage_alt_rms_m": {n: m["outage"]["altitude_m"]["rms"] if m["outage"] else None
                              for n, m in res.summary().items()},
     }

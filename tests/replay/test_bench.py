@@ -14,6 +14,7 @@ from hilnav.replay.bench import record_run, synthetic_samples
 from hilnav.replay.bench import run as bench_run
 from hilnav.replay.record import read_recording
 from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
+from tests.replay.conftest import UL, need
 
 
 def test_the_synthetic_run_is_seeded_time_ordered_and_at_its_rates() -> None:
@@ -58,6 +59,18 @@ def test_the_bench_reports_every_figure_with_the_jobs_it_used(tmp_path: Path) ->
         assert math.isfinite(rec[key]) and rec[key] > 0, key
     assert out["dataflash"] is None and out["ulog"] is None
     assert "replay_floor_x" not in rec  # no floor given: no ceiling claimed
+
+
+def test_the_ulog_figure_comes_with_pyulogs_parse_alone_as_its_ceiling(tmp_path: Path) -> None:
+    """The shared ULog (linked, not copied): its replay figure, and beside it pyulog's parse of the same
+    topics alone in the same run (the timings themselves are measured, not tested)."""
+    need(UL)
+    (tmp_path / UL.name).symlink_to(UL)
+    out = bench_run(duration_s=20.0, data_dir=tmp_path, jobs=1)
+    ul = out["ulog"]
+    assert out["dataflash"] is None and ul["file"] == str(tmp_path / UL.name)
+    assert ul["duration_s"] > 30.0 and ul["library_parse_s"] > 0
+    assert ul["library_parse_x"] == pytest.approx(ul["duration_s"] / ul["library_parse_s"])
 
 
 def test_the_floor_ceilings_run_the_floor_over_the_recording_in_every_worker(tmp_path: Path) -> None:

@@ -152,5 +152,7 @@ def test_bench_reports_its_figures():
     fig = bench.run(runs=2, duration_s=20.0)
     assert fig["batch_elements"] == 12 and fig["imu_steps"] == 2000  # 6 default rows x 2 runs
     assert fig["wall_s"] > 0 and fig["element_steps_per_s"] > 0
+    # the fixed cost's floor: the same study at the fewest runs a study takes, on the same cores
+    assert fig["floor_runs"] == 2 and fig["floor_wall_s"] > 0
     assert set(fig["outage_alt_rms_m"]) == {"constant", "tanh", "sinh", "kalman", "constant-designed",
                                             "sinh-paper-kf", "optimum"}
