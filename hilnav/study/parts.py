@@ -16,11 +16,14 @@ How the work is cut: the runs into the study's blocks of :data:`~hilnav.study.st
 load), then, while workers would be idle, each block's rows into groups. Rows first, not runs: a unit's
 cost is mostly fixed (the profile's 60 000 steps of Python, whatever the batch holds), and a group of
 rows runs without the optimum filter or the exact recursion of the other group, which is what the
-second core takes over. The groups are cut by work, not by number (:func:`balanced` of
-:func:`row_weights`: the optimum, which runs with the last group, counts as :data:`OPTIMUM_ROWS` rows
-more): 100 runs of the default table on two workers are rows constant..kalman and
-constant-designed..sinh-paper-kf + optimum, ~2.2–2.5 s of one core each. The number of units changes
-nothing in the result.
+second core takes over. The exact recursion of every row with data-independent gains runs in the first
+group (its fixed cost paid once, not by each group holding such a row): that group steps run 0 of each
+such row it does not hold as one more batch element, for the gains (run_study's ``exact_rows``). The
+groups are cut by work, not by number (:func:`balanced` of :func:`row_weights`: the exact recursion,
+which runs with the first group, counts as :data:`EXACT_ROWS` rows more, and the optimum, which runs
+with the last, as :data:`OPTIMUM_ROWS`): 100 runs of the default table on two workers are rows
+constant..sinh + the exact recursion and kalman..sinh-paper-kf + optimum. The number of units
+changes nothing in the result.
 
 A caller that reduces each study as it comes takes them from :func:`iter_studies`, which merges a
 study as soon as its units are in (in the fixed order) and drops them.
@@ -37,7 +40,7 @@ import math
 from collections.abc import Callable, Iterator, Sequence
 
 from hilnav.parallel import Engine, Outcome, iter_units
-from hilnav.study.exact import not_linear_gaussian
+from hilnav.study.exact import LINEAR_MODES, not_linear_gaussian
 from hilnav.study.runner import run_study, study_design
 from hilnav.study.scenario import Scenario
 from hilnav.study.stats import RUN_BLOCK, StudyStats, merge_rows, merge_runs, run_blocks
@@ -47,8 +50,12 @@ from hilnav.study.strata import Design
 #: as much as two rows of 100 runs (run_study's process time, 100 runs: ~0.45 s against ~0.2 s a row),
 #: so the rows are cut with it counted (:func:`balanced`), not in equal numbers
 OPTIMUM_ROWS = 2.0
-#: one unit: the scenario, its runs (lo, hi), its rows (lo, hi), the study's design
-Unit = tuple[Scenario, tuple[int, int], tuple[int, int], Design | None]
+#: the exact covariance recursion's share (hilnav.study.exact.closed_loop_covariance, all the linear rows
+#: at once), in the same rows: a fixed cost of about two rows' work, whatever the number of runs
+EXACT_ROWS = 2.0
+#: one unit: the scenario, its runs (lo, hi), its rows (lo, hi), the study's design, the rows whose exact
+#: variances it computes (run_study's ``exact_rows``)
+Unit = tuple[Scenario, tuple[int, int], tuple[int, int], Design | None, tuple[int, ...]]
 
 
 def even(n: int, parts: int) -> list[tuple[int, int]]:
@@ -81,10 +88,20 @@ def balanced(weights: Sequence[float], parts: int) -> list[tuple[int, int]]:
     return list(itertools.pairwise(edges[::-1]))
 
 
+def exact_rows(scen: Scenario) -> tuple[int, ...]:
+    """The rows whose exact variances the study computes (data-independent gains: hilnav.study.exact)."""
+    if not scen.exact or not_linear_gaussian(scen.errors):
+        return ()
+    return tuple(r for r, row in enumerate(scen.rows) if row.nav.mode in LINEAR_MODES)
+
+
 def row_weights(scen: Scenario) -> list[float]:
-    """Each row's share of a unit's work (one per row of the channel batch), the optimum row's
-    (:data:`OPTIMUM_ROWS`) counted with the last row, whose group runs it."""
+    """Each row's share of a unit's work (one per row of the channel batch), the exact recursion's
+    (:data:`EXACT_ROWS`) counted with the first row and the optimum row's (:data:`OPTIMUM_ROWS`) with the
+    last, whose groups run them."""
     weights = [1.0] * len(scen.rows)
+    if exact_rows(scen):
+        weights[0] += EXACT_ROWS
     if scen.optimum_row and not not_linear_gaussian(scen.errors):
         weights[-1] += OPTIMUM_ROWS
     return weights
@@ -106,7 +123,9 @@ def plan(scens: Sequence[Scenario], engine: Engine, block_runs: int = RUN_BLOCK)
         design = study_design(scen)  # here, once: the same for every unit wherever it runs
         blocks = run_blocks(scen.runs, block_runs)
         groups = balanced(row_weights(scen), row_groups(scen, len(blocks), len(scens), engine))
-        out.append([[(scen, b, g, design) for g in groups] for b in blocks])
+        exact = exact_rows(scen)
+        # the exact recursion with the first group of the first block (the one holding run 0 of row 0)
+        out.append([[(scen, b, g, design, exact if b[0] == 0 and g[0] == 0 else ()) for g in groups] for b in blocks])
     return out
 
 
@@ -118,8 +137,9 @@ class UnitRunner:
         self.curves = curves
 
     def __call__(self, item: Unit) -> StudyStats:
-        scen, runs, rows, design = item
-        return StudyStats.of(run_study(scen, part=runs, design=design, rows=rows), first_run=runs[0],
+        scen, runs, rows, design, exact = item
+        return StudyStats.of(run_study(scen, part=runs, design=design, rows=rows, exact_rows=exact),
+                             first_run=runs[0],
                              block_runs=self.block_runs, curves=self.curves)
 
 
@@ -149,7 +169,7 @@ def iter_studies(scens: Sequence[Scenario], engine: Engine, progress: Callable[[
     for s, per_scen in enumerate(grid):
         for b, block in enumerate(per_scen):
             for g, unit in enumerate(block):
-                scen, (lo, hi), (r_a, r_b), _ = unit
+                scen, (lo, hi), (r_a, r_b), _, _ = unit
                 items.append(unit)
                 where.append((s, b, g))
                 labels.append(f"study {s + 1}/{len(scens)}: runs {lo}..{hi - 1}, "
@@ -178,5 +198,5 @@ def iter_studies(scens: Sequence[Scenario], engine: Engine, progress: Callable[[
         yield s, Outcome(merge_runs(scens[s], [merge_rows([o.value for _, o in block]) for block in mine]))
 
 
-__all__ = ["OPTIMUM_ROWS", "Unit", "UnitRunner", "balanced", "even", "iter_studies", "plan", "row_groups",
-           "row_weights", "run_studies"]
+__all__ = ["EXACT_ROWS", "OPTIMUM_ROWS", "Unit", "UnitRunner", "balanced", "even", "exact_rows", "iter_studies",
+           "plan", "row_groups", "row_weights", "run_studies"]

@@ -78,9 +78,19 @@ def study_design(scen: Scenario) -> strata.Design | None:
                          round(scen.profile.duration_s * rates.imu_hz), scen.outages, scen.row(scen.reference_row).nav)
 
 
+def _elements(x: np.ndarray, n_rows: int, n_extra: int) -> np.ndarray:
+    """Per batch element, from the runs along the last axis (..., runs): every row's copy of the runs,
+    then run 0's once more for each of ``n_extra`` elements (an exact row's gains, run_study's
+    ``exact_rows``)."""
+    tiled = np.tile(x, (1,) * (x.ndim - 1) + (n_rows,))
+    if not n_extra:
+        return tiled
+    return np.concatenate([tiled, np.repeat(x[..., :1], n_extra, axis=-1)], axis=-1)
+
+
 def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
               part: tuple[int, int] | None = None, design: Any = COMPUTE,
-              rows: tuple[int, int] | None = None) -> StudyResult:
+              rows: tuple[int, int] | None = None, exact_rows: tuple[int, ...] | None = None) -> StudyResult:
     """Run every row of ``scen`` over ``scen.runs`` runs in one batch; ``progress(fraction)`` per block.
 
     ``part`` (lo, hi): only runs lo .. hi-1 of the study, drawn as in the whole batch (each batch
@@ -91,7 +101,11 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
     the last bit on the BLAS threads of the process that computes them). ``rows`` (lo, hi): only the
     rows lo .. hi-1 of ``scen.rows`` (the optimum row with the group that ends at the last row): a row's
     batch elements are its own, so groups of rows run apart and put one above the other are the whole
-    study too; each group still steps the whole profile, which is the fixed part of a study's cost."""
+    study too; each group still steps the whole profile, which is the fixed part of a study's cost.
+    ``exact_rows``: the rows (indices of ``scen.rows``) whose exact variances this call computes, of those
+    with data-independent gains (default: its own): a group computes them for rows it does not hold by
+    stepping run 0 of each as one more batch element, for its gains (an element's arithmetic is its
+    own, so the same gains), and the exact recursion's fixed cost is paid by one group, not by each."""
     started = time.perf_counter()
     rates = scen.rates
     dt_s = 1.0 / rates.imu_hz
@@ -125,23 +139,29 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
     if model is not None and scen.optimum_row and r_hi == len(scen.rows):
         opt = ex.OptimalFilter(model, draws.init_alt_err_m, draws.init_vz_err_mps)
     n_out = n_rows + (opt is not None)
-    # the rows with data-independent gains: run 0's filter of each records its gains for the exact
-    # covariance recursion (hilnav.study.exact.closed_loop_covariance)
-    linear = [r for r, row in enumerate(my_rows) if row.nav.mode in ex.LINEAR_MODES] if (
+    # the rows with data-independent gains (indices of scen.rows): run 0's filter of each records its
+    # gains for the exact covariance recursion (hilnav.study.exact.closed_loop_covariance); those
+    # outside this group's rows are extra batch elements after the rows × runs, run 0's samples
+    wanted = range(r_lo, r_hi) if exact_rows is None else exact_rows
+    linear = sorted(r for r in set(wanted) if scen.rows[r].nav.mode in ex.LINEAR_MODES) if (
         model is not None and scen.exact and lo == 0) else []
-    linear_el = np.array(linear, dtype=np.int64) * runs
+    extra = [r for r in linear if not r_lo <= r < r_hi]
+    n_main = n_rows * runs
+    n_extra = len(extra)
+    linear_el = np.array([(r - r_lo) * runs if r_lo <= r < r_hi else n_main + extra.index(r) for r in linear],
+                         dtype=np.int64)
     gains: list[np.ndarray] = []
-    configs = [row.nav for row in my_rows for _ in range(runs)]
+    configs = [row.nav for row in my_rows for _ in range(runs)] + [scen.rows[r].nav for r in extra]
     vc = VerticalChannel.batch(
         configs,
-        np.tile(alt_true[0] + draws.init_alt_err_m, n_rows),
-        np.tile(vz_true[0] + draws.init_vz_err_mps, n_rows),
+        _elements(alt_true[0] + draws.init_alt_err_m, n_rows, n_extra),
+        _elements(vz_true[0] + draws.init_vz_err_mps, n_rows, n_extra),
         lat_deg=scen.profile.lat_deg,
     )
     trace: list[tuple[Any, Any, Any, Any]] = []
     if linear:
         vc.gain_trace = trace
-    n_el = n_rows * runs
+    n_el = n_main + n_extra
 
     rec_steps = np.arange(stats_div, n_steps + 1, stats_div)
     n_rec = rec_steps.size
@@ -169,7 +189,7 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
         ks = np.arange(k0 + 1, min(k0 + BLOCK_STEPS, n_steps) + 1)
         # (steps, rows·runs): row-major per step so that each step's slice is contiguous
         accel_runs = draws.accel(f_up_true[ks], dt_s).T
-        accel = np.tile(accel_runs, (1, n_rows))
+        accel = _elements(accel_runs, n_rows, n_extra)
         accel_err = accel_runs - f_up_true[ks][:, None]  # the optimum's input (error-state form)
         j_opt = 0  # first step of this block not yet given to the optimum
         kb = ks[ks % baro_div == 0]
@@ -177,11 +197,11 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
         baro_err_run0[n_baro:n_baro + kb.size] = baro_alt[0] - alt_true[kb]
         baro = {int(k): j for j, k in enumerate(kb)}
         # every row's copy of each sample, (samples, rows·runs), tiled once per block (a row per update)
-        baro_el = np.tile(baro_alt.T, (1, n_rows))
+        baro_el = _elements(baro_alt.T, n_rows, n_extra)
         kg = ks[ks % gps_div == 0]
         gps_alt, gps_vz = draws.gps(alt_true[kg], vz_true[kg], gps_dt_s)
-        gps_alt_el = np.tile(gps_alt.T, (1, n_rows))
-        gps_vz_el = np.tile(gps_vz.T, (1, n_rows)) if use_gps_vel else None
+        gps_alt_el = _elements(gps_alt.T, n_rows, n_extra)
+        gps_vz_el = _elements(gps_vz.T, n_rows, n_extra) if use_gps_vel else None
         gps = {int(k): j for j, k in enumerate(kg) if gps_ok[k]}
         # the steps with something to do after their propagation; the INS steps between them at once
         events = ks[(ks % baro_div == 0) | (ks % stats_div == 0) | ((ks % gps_div == 0) & gps_ok[ks])] - (k0 + 1)
@@ -233,10 +253,10 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
         if n_stat:
             ksr = rec_steps[rec:rec + n_stat]
             at = (slice(None, n_rows), slice(None), slice(rec, rec + n_stat))
-            err_alt[at] = (raw[0, :n_stat] - alt_true[ksr][:, None]).T.reshape(n_rows, runs, n_stat)
-            err_vz[at] = (raw[1, :n_stat] - vz_true[ksr][:, None]).T.reshape(n_rows, runs, n_stat)
-            std_alt[at] = np.sqrt(raw[2, :n_stat]).T.reshape(n_rows, runs, n_stat)
-            std_vz[at] = np.sqrt(raw[3, :n_stat]).T.reshape(n_rows, runs, n_stat)
+            err_alt[at] = (raw[0, :n_stat, :n_main] - alt_true[ksr][:, None]).T.reshape(n_rows, runs, n_stat)
+            err_vz[at] = (raw[1, :n_stat, :n_main] - vz_true[ksr][:, None]).T.reshape(n_rows, runs, n_stat)
+            std_alt[at] = np.sqrt(raw[2, :n_stat, :n_main]).T.reshape(n_rows, runs, n_stat)
+            std_vz[at] = np.sqrt(raw[3, :n_stat, :n_main]).T.reshape(n_rows, runs, n_stat)
             if opt is not None:
                 err_alt[n_rows, :, rec:rec + n_stat] = raw_opt[0, :n_stat].T
                 err_vz[n_rows, :, rec:rec + n_stat] = raw_opt[1, :n_stat].T
@@ -260,7 +280,7 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
         schedule = ex.Schedule(n_steps, baro_div, gps_div, stats_div, gps_ok, use_gps_vel)
         var_h, var_v = ex.closed_loop_covariance(list(np.asarray(gains).transpose(0, 2, 1)), model, schedule)
         for i, r in enumerate(linear):
-            exact_var[my_rows[r].name] = (var_h[i], var_v[i])
+            exact_var[scen.rows[r].name] = (var_h[i], var_v[i])
     return StudyResult(
         scenario=scen,
         names=names,

@@ -14,7 +14,18 @@ import pytest
 from hilnav.cli import main
 from hilnav.parallel import Engine
 from hilnav.study import report
-from hilnav.study.parts import OPTIMUM_ROWS, balanced, even, iter_studies, plan, row_groups, row_weights, run_studies
+from hilnav.study.parts import (
+    EXACT_ROWS,
+    OPTIMUM_ROWS,
+    balanced,
+    even,
+    exact_rows,
+    iter_studies,
+    plan,
+    row_groups,
+    row_weights,
+    run_studies,
+)
 from hilnav.study.runner import run_study, study_design
 from hilnav.study.scenario import Profile, Scenario
 from hilnav.study.stats import MIN_BLOCK_RUNS, RUN_BLOCK, STAT_WINDOWS, StudyStats, merge_rows, merge_runs, run_blocks
@@ -111,15 +122,16 @@ def test_a_failing_unit_fails_its_study_only(monkeypatch: pytest.MonkeyPatch) ->
 
     real = parts.run_study
 
-    def failing(scen, part, design, rows):  # type: ignore[no-untyped-def]
+    def failing(scen, part, design, rows, exact_rows):  # type: ignore[no-untyped-def]
         if scen.seed == 3 and rows[0] > 0:
             raise RuntimeError("row group down")
-        return real(scen, part=part, design=design, rows=rows)
+        return real(scen, part=part, design=design, rows=rows, exact_rows=exact_rows)
 
     monkeypatch.setattr(parts, "run_study", failing)  # inherited by the forked workers
     bad, good = run_studies([small(runs=4), small(seed=5, runs=4)], Engine(jobs=4), block_runs=BLOCK)
-    # the rows are cut with the optimum's work counted with the last group (parts.row_weights)
-    assert not bad.ok and "runs 0..3, rows constant-designed..sinh-paper-kf" in bad.error
+    # the rows are cut with the exact recursion's work counted with the first group and the optimum's
+    # with the last (parts.row_weights)
+    assert not bad.ok and "runs 0..3, rows kalman..sinh-paper-kf" in bad.error
     assert "row group down" in bad.error
     assert good.ok and good.value.names[-1] == "optimum"
 
@@ -135,12 +147,15 @@ def test_montecarlo_json_does_not_depend_on_the_jobs(what: list[str], tmp_path) 
     assert a.read_bytes() == b.read_bytes()
 
 
-def test_the_rows_are_cut_with_the_optimum_counted() -> None:
-    """The optimum row runs with the last group of rows: the cut balances the work, not the number of rows."""
-    scen = Scenario(runs=100)  # six rows and the optimum
-    assert row_weights(scen) == [1.0] * 5 + [1.0 + OPTIMUM_ROWS]
-    assert row_weights(dataclasses.replace(scen, optimum_row=False)) == [1.0] * 6
-    assert balanced(row_weights(scen), 2) == [(0, 4), (4, 6)]
+def test_the_rows_are_cut_with_the_exact_recursion_and_the_optimum_counted() -> None:
+    """The exact recursion runs with the first group of rows and the optimum row with the last: the cut
+    balances the work, not the number of rows."""
+    scen = Scenario(runs=100)  # six rows, three of them linear, and the optimum
+    assert exact_rows(scen) == (0, 3, 4)
+    assert row_weights(scen) == [1.0 + EXACT_ROWS] + [1.0] * 4 + [1.0 + OPTIMUM_ROWS]
+    assert row_weights(dataclasses.replace(scen, optimum_row=False, exact=False)) == [1.0] * 6
+    assert exact_rows(dataclasses.replace(scen, exact=False)) == ()
+    assert balanced(row_weights(scen), 2) == [(0, 3), (3, 6)]
     assert balanced([1.0] * 6, 2) == even(6, 2) and balanced([1.0] * 6, 3) == even(6, 3)
     assert balanced([1.0] * 2, 5) == [(0, 1), (1, 2)] and balanced([5.0], 3) == [(0, 1)]
     assert max(sum([1.0, 9.0, 1.0, 1.0][a:b]) for a, b in balanced([1.0, 9.0, 1.0, 1.0], 2)) == 10.0
@@ -154,7 +169,31 @@ def test_the_rows_are_cut_with_the_optimum_counted() -> None:
                 ranges = list(itertools.pairwise((0, *edges, len(weights))))
                 assert max(sum(weights[a:b]) for a, b in ranges) >= heaviest
     (grid,) = plan([scen], Engine(jobs=2))
-    assert [u[2] for u in grid[0]] == [(0, 4), (4, 6)]
+    assert [u[2] for u in grid[0]] == [(0, 3), (3, 6)]
+    assert [u[4] for u in grid[0]] == [(0, 3, 4), ()]  # the first group computes every exact variance
+    (grid,) = plan([dataclasses.replace(scen, runs=1200)], Engine(jobs=2))
+    assert [[u[4] for u in block] for block in grid] == [[(0, 3, 4)], [()], [()]]
+
+
+def test_a_group_computes_the_exact_variances_of_rows_it_does_not_hold() -> None:
+    """A linear row outside the group is stepped as run 0's extra batch element, for its gains: its exact
+    variances are bit for bit those its own group computes, and the group's own rows are untouched."""
+    scen = small()
+    design = study_design(scen)
+    lin = exact_rows(scen)
+    assert lin == (0, 3, 4)
+    first = run_study(scen, design=design, rows=(0, 2), exact_rows=lin)
+    own = run_study(scen, design=design, rows=(0, 2))
+    rest = run_study(scen, design=design, rows=(2, 6))
+    assert set(first.exact_var) == {"constant", "kalman", "constant-designed"} and set(own.exact_var) == {"constant"}
+    for name, got in first.exact_var.items():
+        want = (own if name == "constant" else rest).exact_var[name]
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1]), name
+    for name in ("err_alt_m", "err_vz_mps", "alt_std_m", "loop_run0"):
+        assert np.array_equal(getattr(first, name), getattr(own, name)), name
+    assert first.counters == own.counters and first.names == own.names == ("constant", "tanh")
+    # and a group told to compute none has the optimum's own alone
+    assert set(run_study(scen, design=design, rows=(2, 6), exact_rows=()).exact_var) == {"optimum"}
 
 
 def test_studies_are_streamed_as_they_finish_bit_for_bit_the_gathered() -> None:
