@@ -841,6 +841,11 @@ class BatchChannel(VerticalChannel):
         # the elements of an adaptive law (None: all of them), for _multiplier
         adaptive = np.flatnonzero(np.asarray(params.law) != Law.CONSTANT)
         self._adaptive_el: np.ndarray | None = None if adaptive.size == n else adaptive
+        # where an element's law, clamp or floor differs from its neighbour's before it (_law_moments)
+        law_key = np.array([np.broadcast_to(np.asarray(x, dtype=float), (n,))
+                            for x in (params.law, params.xc, params.min_ratio)])
+        self._law_change = np.ones(n, dtype=bool)
+        self._law_change[1:] = (law_key[:, 1:] != law_key[:, :-1]).any(axis=0)
         self._baro_gps_valid = False
         # per gate: its runs are all 0 (the fast path's test without an array reduction)
         self._run_clear = {k: True for k in _GATES}
@@ -991,15 +996,21 @@ class BatchChannel(VerticalChannel):
             pm[ops.SPREAD] += add
         self._correct_k(k, nu)
 
-    def _multiplier(self, x: Any) -> Any:
+    def _multiplier(self, x: Any, at: np.ndarray | None = None) -> Any:
         """f(x)/x of each element's law, floored (VerticalChannel's); the transcendental functions only
         for the elements of an adaptive law (a constant law's multiplier is exactly 1.0 whatever x is),
-        each element's the same operations as on the whole batch."""
+        each element's the same operations as on the whole batch. ``at``: x holds only these elements
+        (their indices), in that order."""
         pr = self.p
         law, xc, floor = pr.law, pr.xc, pr.min_ratio
+        sel = self._adaptive_el
+        if at is not None:
+            law, xc, floor = law[at], xc[at], floor[at]
+            sel = np.flatnonzero(law != Law.CONSTANT)
+            if sel.size == at.size:
+                sel = None
         if np.ndim(x) == 2:  # (N, nodes) of _law_moments: each row with its filter's law
             law, xc, floor = law[:, None], xc[:, None], floor[:, None]
-        sel = self._adaptive_el
         if sel is None:
             return np.maximum(multiplier_array(law, x, xc), floor)
         m = np.ones(np.shape(x))
@@ -1008,12 +1019,28 @@ class BatchChannel(VerticalChannel):
         return np.maximum(m, floor)
 
     def _law_moments(self, s: Any) -> tuple[Any, Any]:
+        """VerticalChannel's quadrature, once per run of neighbouring elements with the same law, clamp,
+        floor and √S·b: the filters of a row share their covariance (its gains do not depend on the
+        data until a gate refuses), so the study's few hundred elements are a handful of distinct
+        quadratures. Each is the same operations on its own numbers, so the same bits as on every
+        element; where most elements differ, all are computed."""
         sq = np.sqrt(s) * self.p.b
-        m = self._multiplier(np.multiply.outer(sq, _GH_NODES))  # (N, nodes)
-        z2m = _GH_Z2W * m
-        gamma = z2m.sum(axis=-1)
-        second = (z2m * m).sum(axis=-1)
+        start = self._law_change.copy()
+        start[1:] |= sq[1:] != sq[:-1]  # (a NaN differs from everything: never shared)
+        at = np.flatnonzero(start)
+        if 2 * at.size > start.size:
+            gamma, second = self._gh_moments(sq, None)
+        else:
+            gamma, second = self._gh_moments(sq[at], at)
+            run = np.cumsum(start) - 1  # each element's run
+            gamma, second = gamma[run], second[run]
         return gamma, s * np.where(second > gamma * gamma, second - gamma * gamma, 0.0)
+
+    def _gh_moments(self, sq: np.ndarray, at: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """E[z²·m] and E[z²·m²] over the Gauss–Hermite nodes of the elements ``at`` (None: all)."""
+        m = self._multiplier(np.multiply.outer(sq, _GH_NODES), at)  # (elements, nodes)
+        z2m = _GH_Z2W * m
+        return z2m.sum(axis=-1), (z2m * m).sum(axis=-1)
 
     def _innov_var(self, hph: Any, r: Any) -> Any:
         s = hph + r

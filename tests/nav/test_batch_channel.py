@@ -166,3 +166,37 @@ def test_several_ins_steps_at_once_are_the_steps_one_by_one() -> None:
     assert _bytes(many.h) == _bytes(one.h) and _bytes(many.v) == _bytes(one.v)
     assert many.t_s == one.t_s
     assert _bytes(h0) == h0_bytes and many.h is not h0 and many.v is not v0
+
+
+def test_the_law_moments_are_computed_once_per_run_of_equal_neighbours_bit_for_bit() -> None:
+    """A row's filters share S in an outage: the quadrature runs once per run of neighbours with the same
+    law, clamp, floor and S, and gives every element the bits of computing each one apart (the same
+    batch with every element marked different), across law boundaries, a lone value and a NaN."""
+    base = NavConfig()
+    cfgs = [base.with_(mode=m) for m in ("tanh", "sinh", "constant", "kalman") for _ in range(6)]
+    cfgs += [base.with_(mode="sinh", sinh_clamp_x=2.0)] * 3  # the same law, another clamp: its own run
+    n = len(cfgs)
+    shared, apart = (VerticalChannel.batch(cfgs, np.full(n, 100.0), np.zeros(n)) for _ in range(2))
+    assert isinstance(shared, BatchChannel) and isinstance(apart, BatchChannel)
+    apart._law_change[:] = True  # every element its own run: the quadrature on each
+    s = np.repeat([0.8, 0.8, 2.5, 2.5, 0.3], [6, 6, 6, 6, 3]).astype(float)  # equal S across a law change too
+    s[3] = 4.0  # a lone value inside a row's run
+    s[20] = np.nan
+    calls: list[int] = []
+    real = BatchChannel._gh_moments
+
+    def counted(self, sq, at):  # type: ignore[no-untyped-def]
+        calls.append(len(sq))
+        return real(self, sq, at)
+
+    BatchChannel._gh_moments = counted  # type: ignore[method-assign]
+    try:
+        got, want = shared._law_moments(s), apart._law_moments(s)
+    finally:
+        BatchChannel._gh_moments = real  # type: ignore[method-assign]
+    for a, b in zip(got, want, strict=True):
+        assert _bytes(a) == _bytes(b)
+    # tanh split by the lone value (3 runs), sinh (1), constant and kalman, whose law is the same constant
+    # one, split by the NaN (3), the other clamp (1)
+    assert calls == [8, n]
+    assert np.isnan(got[1][20]) and np.isfinite(np.delete(got[1], 20)).all() and np.isfinite(got[0]).all()
