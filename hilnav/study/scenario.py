@@ -113,11 +113,21 @@ class Profile:
         w = self.smooth_s
         out = np.zeros_like(t_s, dtype=float)
         fact = math.factorial(power)
+        # on times in order (the study's grid of 60 000 steps), a corner's term only from the first time
+        # after it: before, it is ±0.0, and out + ±0.0 is out (out is never -0.0: it starts at +0.0, and
+        # a sum that cancels exactly rounds to +0.0), so the same bits for half the work
+        flat = out.reshape(-1)
+        t = np.asarray(t_s, dtype=float).reshape(-1)
+        ordered = flat.size > 1 and bool(np.all(t[1:] >= t[:-1]))
         for start_s, length_s, accel in self.pulses:
             end_s = start_s + length_s
             for corner, sign in ((start_s - w / 2, 1.0), (start_s + w / 2, -1.0),
                                  (end_s - w / 2, -1.0), (end_s + w / 2, 1.0)):
-                out += sign * accel / w * np.maximum(t_s - corner, 0.0) ** power / fact
+                if ordered:
+                    i = int(np.searchsorted(t, corner, side="right"))
+                    flat[i:] += sign * accel / w * (t[i:] - corner) ** power / fact
+                else:
+                    out += sign * accel / w * np.maximum(t_s - corner, 0.0) ** power / fact
         return out
 
     def truth(self, t_s: np.ndarray | Sequence[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
