@@ -40,8 +40,8 @@ import math
 from collections.abc import Callable, Iterator, Sequence
 
 from hilnav.parallel import Engine, Outcome, iter_units
-from hilnav.study.exact import LINEAR_MODES, not_linear_gaussian
-from hilnav.study.runner import run_study, study_design
+from hilnav.study.exact import not_linear_gaussian
+from hilnav.study.runner import linear_rows, run_study, study_design
 from hilnav.study.scenario import Scenario
 from hilnav.study.stats import RUN_BLOCK, StudyStats, merge_rows, merge_runs, run_blocks
 from hilnav.study.strata import Design
@@ -88,19 +88,12 @@ def balanced(weights: Sequence[float], parts: int) -> list[tuple[int, int]]:
     return list(itertools.pairwise(edges[::-1]))
 
 
-def exact_rows(scen: Scenario) -> tuple[int, ...]:
-    """The rows whose exact variances the study computes (data-independent gains: hilnav.study.exact)."""
-    if not scen.exact or not_linear_gaussian(scen.errors):
-        return ()
-    return tuple(r for r, row in enumerate(scen.rows) if row.nav.mode in LINEAR_MODES)
-
-
 def row_weights(scen: Scenario) -> list[float]:
     """Each row's share of a unit's work (one per row of the channel batch), the exact recursion's
     (:data:`EXACT_ROWS`) counted with the first row and the optimum row's (:data:`OPTIMUM_ROWS`) with the
     last, whose groups run them."""
     weights = [1.0] * len(scen.rows)
-    if exact_rows(scen):
+    if linear_rows(scen):
         weights[0] += EXACT_ROWS
     if scen.optimum_row and not not_linear_gaussian(scen.errors):
         weights[-1] += OPTIMUM_ROWS
@@ -123,7 +116,7 @@ def plan(scens: Sequence[Scenario], engine: Engine, block_runs: int = RUN_BLOCK)
         design = study_design(scen)  # here, once: the same for every unit wherever it runs
         blocks = run_blocks(scen.runs, block_runs)
         groups = balanced(row_weights(scen), row_groups(scen, len(blocks), len(scens), engine))
-        exact = exact_rows(scen)
+        exact = linear_rows(scen)
         # the exact recursion with the first group of the first block (the one holding run 0 of row 0)
         out.append([[(scen, b, g, design, exact if b[0] == 0 and g[0] == 0 else ()) for g in groups] for b in blocks])
     return out
@@ -198,5 +191,5 @@ def iter_studies(scens: Sequence[Scenario], engine: Engine, progress: Callable[[
         yield s, Outcome(merge_runs(scens[s], [merge_rows([o.value for _, o in block]) for block in mine]))
 
 
-__all__ = ["EXACT_ROWS", "OPTIMUM_ROWS", "Unit", "UnitRunner", "balanced", "even", "exact_rows", "iter_studies",
-           "plan", "row_groups", "row_weights", "run_studies"]
+__all__ = ["EXACT_ROWS", "OPTIMUM_ROWS", "Unit", "UnitRunner", "balanced", "even", "iter_studies", "plan", "row_groups",
+           "row_weights", "run_studies"]

@@ -78,6 +78,14 @@ def study_design(scen: Scenario) -> strata.Design | None:
                          round(scen.profile.duration_s * rates.imu_hz), scen.outages, scen.row(scen.reference_row).nav)
 
 
+def linear_rows(scen: Scenario) -> tuple[int, ...]:
+    """The rows whose exact variances the study computes: those with data-independent gains
+    (hilnav.study.exact.LINEAR_MODES), when the scenario asks for them and its truth is linear-Gaussian."""
+    if not scen.exact or ex.not_linear_gaussian(scen.errors):
+        return ()
+    return tuple(r for r, row in enumerate(scen.rows) if row.nav.mode in ex.LINEAR_MODES)
+
+
 def _elements(x: np.ndarray, n_rows: int, n_extra: int) -> np.ndarray:
     """Per batch element, from the runs along the last axis (..., runs): every row's copy of the runs,
     then run 0's once more for each of ``n_extra`` elements (an exact row's gains, run_study's
@@ -142,9 +150,8 @@ def run_study(scen: Scenario, progress: Callable[[float], None] | None = None,
     # the rows with data-independent gains (indices of scen.rows): run 0's filter of each records its
     # gains for the exact covariance recursion (hilnav.study.exact.closed_loop_covariance); those
     # outside this group's rows are extra batch elements after the rows × runs, run 0's samples
-    wanted = range(r_lo, r_hi) if exact_rows is None else exact_rows
-    linear = sorted(r for r in set(wanted) if scen.rows[r].nav.mode in ex.LINEAR_MODES) if (
-        model is not None and scen.exact and lo == 0) else []
+    wanted = set(range(r_lo, r_hi) if exact_rows is None else exact_rows)
+    linear = [r for r in linear_rows(scen) if r in wanted] if lo == 0 else []
     extra = [r for r in linear if not r_lo <= r < r_hi]
     n_main = n_rows * runs
     n_extra = len(extra)

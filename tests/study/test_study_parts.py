@@ -19,14 +19,13 @@ from hilnav.study.parts import (
     OPTIMUM_ROWS,
     balanced,
     even,
-    exact_rows,
     iter_studies,
     plan,
     row_groups,
     row_weights,
     run_studies,
 )
-from hilnav.study.runner import run_study, study_design
+from hilnav.study.runner import linear_rows, run_study, study_design
 from hilnav.study.scenario import Profile, Scenario
 from hilnav.study.stats import MIN_BLOCK_RUNS, RUN_BLOCK, STAT_WINDOWS, StudyStats, merge_rows, merge_runs, run_blocks
 
@@ -151,10 +150,10 @@ def test_the_rows_are_cut_with_the_exact_recursion_and_the_optimum_counted() -> 
     """The exact recursion runs with the first group of rows and the optimum row with the last: the cut
     balances the work, not the number of rows."""
     scen = Scenario(runs=100)  # six rows, three of them linear, and the optimum
-    assert exact_rows(scen) == (0, 3, 4)
+    assert linear_rows(scen) == (0, 3, 4)
     assert row_weights(scen) == [1.0 + EXACT_ROWS] + [1.0] * 4 + [1.0 + OPTIMUM_ROWS]
     assert row_weights(dataclasses.replace(scen, optimum_row=False, exact=False)) == [1.0] * 6
-    assert exact_rows(dataclasses.replace(scen, exact=False)) == ()
+    assert linear_rows(dataclasses.replace(scen, exact=False)) == ()
     assert balanced(row_weights(scen), 2) == [(0, 3), (3, 6)]
     assert balanced([1.0] * 6, 2) == even(6, 2) and balanced([1.0] * 6, 3) == even(6, 3)
     assert balanced([1.0] * 2, 5) == [(0, 1), (1, 2)] and balanced([5.0], 3) == [(0, 1)]
@@ -180,7 +179,7 @@ def test_a_group_computes_the_exact_variances_of_rows_it_does_not_hold() -> None
     variances are bit for bit those its own group computes, and the group's own rows are untouched."""
     scen = small()
     design = study_design(scen)
-    lin = exact_rows(scen)
+    lin = linear_rows(scen)
     assert lin == (0, 3, 4)
     first = run_study(scen, design=design, rows=(0, 2), exact_rows=lin)
     own = run_study(scen, design=design, rows=(0, 2))
