@@ -255,8 +255,9 @@ def runner_floor(samples: list[Any], start: int, st: list[float] | None = None) 
 
 def run_nav(seconds: float = 600.0) -> dict[str, Any]:
     """Every contender over the same samples, block by block in turn: block j of FilterPy, of the floor and
-    of each mode's three cases, then block j + 1. This host's speed moves by half within minutes; taken
-    in turn, a slow spell slows every contender alike, and the ratios are the medians of per-block ratios."""
+    of each mode's three cases, then block j + 1, each block's order rotated by one place. This host's speed
+    moves by half within minutes; taken in turn, a slow spell slows every contender alike, and the ratios
+    are the medians of per-block ratios."""
     samples = make_samples(seconds)
     n_imu = sum(1 for s in samples if type(s) is ImuSample)
     runners: dict[tuple[str, str], Callable[[int, int], None]] = {}
@@ -273,8 +274,13 @@ def run_nav(seconds: float = 600.0) -> dict[str, Any]:
     blocks = _blocks(samples, start)
     per: dict[tuple[str, str], list[float]] = {key: [] for key in runners}
     clock = time.perf_counter_ns
-    for a, b, n in blocks:
-        for key, run in runners.items():
+    order = list(runners.items())
+    for j, (a, b, n) in enumerate(blocks):
+        # block j starts at contender j (mod their number): the first to run after another's block finds the
+        # caches and the branch predictor the other left (0.1-0.2 µs per sample here, in the same order every
+        # block it fell on the first mode alone); rotated, every contender takes every place equally often
+        r = j % len(order)
+        for key, run in order[r:] + order[:r]:
             t0 = clock()
             run(a, b)
             per[key].append((clock() - t0) / 1000.0 / n)

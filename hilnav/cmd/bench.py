@@ -53,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
     if "nav" in what:
         out["nav"] = r = run_nav(args.seconds)
         print(f"estimator, {r['imu_samples']} IMU samples at 200 Hz (baro 50 Hz, GPS 10 Hz), "
-              f"median µs per IMU sample over {r['blocks']} blocks of {BLOCK}, every contender's block j in turn:")
+              f"median µs per IMU sample over {r['blocks']} blocks of {BLOCK}, every contender's block j in turn "
+              "(each block's order rotated):")
         for mode, v in r["modes"].items():
             print(f"  {mode:9s} update {v['update_us_per_imu_sample']:6.2f}   "
                   f"+ NavSolution at 50 Hz {v['update_plus_solution_at_50hz_us']:6.2f}   "
