@@ -43,13 +43,19 @@ BLOCK = 1000
 
 def make_samples(seconds: float, imu_hz: float = 200.0, baro_hz: float = 50.0, gps_hz: float = 10.0,
                  seed: int = 1) -> list[ImuSample | BaroSample | GpsFix]:
-    """A still-then-manoeuvring flight as a time-ordered sample list (built before timing starts)."""
+    """A still-then-manoeuvring flight as a time-ordered sample list (built before timing starts): 15 s
+    still at 100 m, then climbs and descents between 100 and 221 m (1.5 m/s² peak, a 40 s period, 9.5 m/s
+    peak), always inside every sensor's range, so that the baro and GPS updates are fused all along (a GPS
+    outage from 200 to 260 s) and the cost per sample is that of the aided filter."""
     rng = np.random.default_rng(seed)
     n = int(seconds * imu_hz)
     t = np.arange(n) / imu_hz
-    a_up = 1.5 * np.sin(2 * np.pi * t / 40.0) * (t > 15)
-    v = np.cumsum(a_up) / imu_hz
-    h = 100.0 + np.cumsum(v) / imu_hz
+    w = 2 * np.pi / 40.0
+    moving = t > 15
+    # the acceleration's integrals in closed form: a zero-mean velocity, a bounded height
+    a_up = 1.5 * np.cos(w * (t - 15)) * moving
+    v = 1.5 / w * np.sin(w * (t - 15)) * moving
+    h = 100.0 + 1.5 / w**2 * (1.0 - np.cos(w * (t - 15))) * moving
     g = normal_gravity_mps2(math.radians(45.0), 100.0)
     roll = np.radians(15.0) * np.sin(2 * np.pi * t / 25.0) * (t > 15)
     roll_rate = np.gradient(roll, t)

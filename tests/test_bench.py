@@ -7,8 +7,8 @@ import math
 import pytest
 
 from hilnav import bench
-from hilnav.nav import MODES
-from hilnav.samples import ImuSample
+from hilnav.nav import MODES, Estimator, NavConfig
+from hilnav.samples import BaroSample, GpsFix, ImuSample
 
 
 def test_the_nav_bench_reports_every_key_issue_27_names() -> None:
@@ -39,3 +39,24 @@ def test_the_floor_is_a_working_filter_not_an_empty_loop() -> None:
     roll_rad = math.radians(15.0) * math.sin(2 * math.pi * t_end / 25.0)
     assert abs(roll_rad) > math.radians(5.0)
     assert math.atan2(st[1], st[2]) == pytest.approx(roll_rad, abs=math.radians(1.0))
+
+
+def test_the_bench_flight_keeps_every_sensor_in_range_so_every_update_is_fused() -> None:
+    """The per-sample figures are those of the aided filter: over the bench's whole flight (10 min) every
+    mode fuses every baro sample and, outside the GPS outage (200-260 s), every fix. (The flight once
+    dived below the baro's -1500 m at 255 s: the estimator then refused every update and the median per
+    IMU sample was that of the INS alone, 2.3 µs where the aided filter takes 5-6.)"""
+    samples = bench.make_samples(600.0)
+    alts = [s.alt_m for s in samples if type(s) is BaroSample]
+    assert min(alts) > 90.0 and max(alts) < 240.0
+    n_baro = len(alts)
+    n_fix = sum(1 for s in samples if type(s) is GpsFix)
+    for mode in MODES:
+        est = Estimator(NavConfig(mode=mode))  # type: ignore[arg-type]
+        for s in samples:
+            est.update(s)
+        c = est.all_counters()
+        assert c["baro_bad"] == 0 and c["gps_bad"] == 0 and c["inputs_rejected"] == 0, (mode, c)
+        assert c["baro_rejected"] == 0 and c["gps_rejected"] == 0, (mode, c)
+        # every sample from the end of the alignment on is an update
+        assert c["baro_updates"] > 0.95 * n_baro and c["gps_updates"] > 0.9 * n_fix, (mode, c)
