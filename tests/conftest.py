@@ -5,7 +5,7 @@
 - The ArduCopter SITL flight (real time, about 3.5 min, a third of one core) starts in a process of its own
   as soon as collection has selected one of its tests, and flies while the suite runs the others
   (tests/system/ardupilot_flight.py). From then on the test process and what it starts run at a lower
-  priority (nice +4): on 2 cores the flight's SITL and hilnav, which must keep real time, go first, and the
+  priority (nice +10): on 2 cores the flight's SITL and hilnav, which must keep real time, go first, and the
   CPU-bound tests take what is left. (The priority only matters while both cores are busy.)
 - A test leaves the logging configuration as it found it: a handler that a test installed on the root
   logger (``setup_logging``, as ``hilnav soak`` calls it) would hold that test's captured stderr, closed
@@ -27,7 +27,7 @@ settings.register_profile("hilnav", derandomize=True, database=None, print_blob=
 settings.load_profile("hilnav")
 
 #: the suite's share of the CPU while the background flight runs (0 to leave it alone)
-SUITE_NICE = 4
+SUITE_NICE = 10
 
 
 def pytest_collection_finish(session: pytest.Session) -> None:
