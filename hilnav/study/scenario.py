@@ -111,23 +111,18 @@ class Profile:
         n times replaces r by max(x, 0)^(n+1)/(n+1)!, which gives velocity and altitude in closed form.
         """
         w = self.smooth_s
-        out = np.zeros_like(t_s, dtype=float)
+        t = np.asarray(t_s, dtype=float)
+        out = np.zeros_like(t)
         fact = math.factorial(power)
-        # on times in order (the study's grid of 60 000 steps), a corner's term only from the first time
-        # after it: before, it is ±0.0, and out + ±0.0 is out (out is never -0.0: it starts at +0.0, and
-        # a sum that cancels exactly rounds to +0.0), so the same bits for half the work
-        flat = out.reshape(-1)
-        t = np.asarray(t_s, dtype=float).reshape(-1)
-        ordered = flat.size > 1 and bool(np.all(t[1:] >= t[:-1]))
         for start_s, length_s, accel in self.pulses:
             end_s = start_s + length_s
             for corner, sign in ((start_s - w / 2, 1.0), (start_s + w / 2, -1.0),
                                  (end_s - w / 2, -1.0), (end_s + w / 2, 1.0)):
-                if ordered:
-                    i = int(np.searchsorted(t, corner, side="right"))
-                    flat[i:] += sign * accel / w * (t[i:] - corner) ** power / fact
-                else:
-                    out += sign * accel / w * np.maximum(t_s - corner, 0.0) ** power / fact
+                # a corner's term only at the times after it: before, it is ±0.0, and out + ±0.0 is out
+                # (out is never -0.0: it starts at +0.0, and a sum that cancels exactly rounds to +0.0), so
+                # the same bits as max(t - corner, 0) on every time, for a fraction of the work
+                after = t > corner
+                out[after] += sign * accel / w * (t[after] - corner) ** power / fact
         return out
 
     def truth(self, t_s: np.ndarray | Sequence[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
