@@ -38,8 +38,7 @@ def pytest_collection_finish(session: pytest.Session) -> None:
         return
     factory = getattr(session.config, "_tmp_path_factory", None)
     workdir = Path(factory.mktemp("sitl-bg") if factory is not None else tempfile.mkdtemp(prefix="hilnav-sitl-"))
-    ardupilot_flight.start_background(workdir)
-    if ardupilot_flight.started() and SUITE_NICE:
+    if ardupilot_flight.start_background(workdir) and SUITE_NICE:
         os.nice(SUITE_NICE)
 
 
@@ -55,10 +54,5 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
     root = logging.getLogger()
     handlers, level = root.handlers[:], root.level
     yield
-    for h in root.handlers[:]:
-        if h not in handlers:
-            root.removeHandler(h)
-    for h in handlers:
-        if h not in root.handlers:
-            root.addHandler(h)
+    root.handlers[:] = handlers
     root.setLevel(level)

@@ -182,15 +182,11 @@ class Background:
 _background: Background | None = None
 
 
-def start_background(workdir: Path) -> None:
-    """Start the flight now (once per session), for :func:`collect` to pick up."""
+def start_background(workdir: Path) -> bool:
+    """Start the flight now (once per session), for :func:`collect` to pick up; False without SITL."""
     global _background
     if _background is None and ARDUCOPTER.exists():
         _background = Background(workdir)
-
-
-def started() -> bool:
-    """A background flight is flying (or has landed) and not yet collected."""
     return _background is not None
 
 
