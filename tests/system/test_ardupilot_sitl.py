@@ -7,27 +7,137 @@ SERIAL1 → EKF3 → ArduCopter's altitude controller. A ground station on SERIA
 on), climb to 20 m and hold; hilnav's own config removes its GPS for 25 s in that hover, then its I2C
 devices for 12 s; land. The checks read SITL's DataFlash log (``SIM.Alt`` the truth, ``XKF1.PD`` the EKF,
 ``VISP`` each external-nav message received, ``XKF4.SH`` the height test ratio) and hilnav's ODOMETRY as sent
-(a udpout copy). Skipped without ``../shared/sitl/arducopter``. About 3.5 min of wall time, flown in the
-background while the suite runs its other tests (tests/system/ardupilot_flight.py).
+(a udpout copy). Skipped without ``../shared/sitl/arducopter``. About 3.5 min of wall time.
 """
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+import time
 from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
-from .ardupilot_flight import CLIMB_M, GPS_OUT, I2C_OUT, MODE, SETTLE_S, TAKEOFF_M, Result, collect
-from .ardupilot_sitl import ARDUCOPTER
+from .ardupilot_sitl import ARDUCOPTER, LAND, Flight, read_dataflash
 
 pytestmark = pytest.mark.skipif(not ARDUCOPTER.exists(), reason="../shared/sitl/arducopter is absent")
+
+# --- the flight, on hilnav's clock (its --sim clock starts with the service) -------------------------
+#: armed by then at the latest (SITL's EKF waits ~40 s for its GPS checks)
+ARM_BY_S = 60.0
+TAKEOFF_M, CLIMB_M = 10.0, 20.0
+#: at each target: hold this long after the command (the brief's 20 s hold, plus the evaluate window)
+HOLD_10_S = 38.0
+#: GPS removed (sim.faults.gps.silent_windows), then the I2C devices absent (sim.faults.i2c.absent_windows),
+#: both in the 20 m hover; placed after the latest arm plus the climbs
+GPS_OUT = (ARM_BY_S + HOLD_10_S + 22.0, 25.0)
+I2C_OUT = (GPS_OUT[0] + GPS_OUT[1] + 8.0, 12.0)
+#: hover on after the I2C devices are back, to see hilnav's height used again
+AFTER_I2C_S = 15.0
+#: a target height is judged from this long after its command (the brief: within 1 m after 10 s)
+SETTLE_S = 10.0
+#: hilnav's mode (its default), the one evaluate predicts for
+MODE = "sinh"
+
+
+@dataclass
+class Result:
+    flight: Flight
+    df: dict[str, dict[str, np.ndarray]]
+    #: hilnav clock -> SITL log clock (s): VISP's CTimeMS (the arrival, on SITL's clock) minus RTimeUS
+    #: (ODOMETRY.time_usec, hilnav's clock)
+    offset_s: float
+    events: dict[str, float]  # hilnav clock: armed, takeoff, climb, land
+    odometry: np.ndarray  # rows: arrival (wall clock, kernel stamp, s), time_usec (hilnav s), quality, z
+    wall_s: float
+    evaluate: dict[str, Any]
+    eval_windows: list[tuple[float, float]]
+    origin_alt_m: float
+
+    def sitl_t(self, t_hilnav_s: float) -> float:
+        return t_hilnav_s + self.offset_s
+
+    def ekf_alt_error(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(SITL time, EKF altitude AMSL minus SIM.Alt, truth height above the ground) of the primary core."""
+        x, s = self.df["XKF1"], self.df["SIM"]
+        m = x["C"] == 0
+        t = x["t"][m]
+        truth = np.interp(t, s["t"], s["Alt"])
+        return t, (self.origin_alt_m - x["PD"][m]) - truth, truth - s["Alt"][0]
+
+    def airborne(self, t: np.ndarray) -> np.ndarray:
+        _, _, h = self.ekf_alt_error()
+        return h > 0.5
+
+    def in_window(self, t: np.ndarray, window: tuple[float, float], after_s: float = 0.0) -> np.ndarray:
+        a = self.sitl_t(window[0])
+        return (t >= a) & (t < a + window[1] + after_s)
+
+
+def _fly(workdir: Path) -> Result:
+    lines: list[str] = []
+    t_wall = time.monotonic()
+    rec = workdir / "rec"
+    f = Flight(workdir, hilnav_set=(
+        f"sim.faults.gps.silent_windows=[[{GPS_OUT[0]}, {GPS_OUT[1]}]]",
+        f"sim.faults.i2c.absent_windows=[[{I2C_OUT[0]}, {I2C_OUT[1]}]]",
+        f"record.dir='{rec}'"), log=lines.append)
+    wall: dict[str, float] = {}  # the commands, wall-clock s (hilnav's clock below)
+    try:
+        f.request_streams()
+        f.arm_when_ready(ARM_BY_S)
+        wall["armed"] = time.time()
+        wall["takeoff"] = time.time()
+        f.takeoff(TAKEOFF_M)
+        f.wait_until(f.t_now() + HOLD_10_S)
+        wall["climb"] = time.time()
+        f.goto_alt(CLIMB_M)
+        f.wait_until(I2C_OUT[0] + I2C_OUT[1] + AFTER_I2C_S)
+        wall["land"] = time.time()
+        f.set_mode(LAND)
+        if not f.wait_disarmed(60.0):
+            raise AssertionError(f"not landed and disarmed within 60 s: {lines[-20:]}")
+        f.pump(1.0)
+    finally:
+        f.close()
+    df = read_dataflash(f.dataflash(), ("SIM", "XKF1", "XKF4", "VISP", "ORGN", "XKFS", "BARO"))
+    v = df["VISP"]
+    offset_s = float(np.median(v["CTimeMS"] / 1e3 - v["RTimeUS"] / 1e6))
+    # ArduPilot's clock-jitter correction (CTimeMS) lags the arrival by its own delay: the offset is hilnav's
+    # clock onto the log's within a few ms, enough for windows of seconds
+    odo = f.tap.odometry()
+    valid = odo[:, 2] > 0
+    # wall clock -> hilnav's: the lower envelope of arrival minus time_usec (the sample-to-socket delay
+    # is a few ms); the commands are placed on hilnav's clock with it
+    wall_minus_hilnav = float(np.percentile(odo[valid, 0] - odo[valid, 1], 2))
+    events = {k: v - wall_minus_hilnav for k, v in wall.items()}
+    assert events["armed"] <= ARM_BY_S, lines[-20:]
+    # the prediction: hilnav evaluate on hilnav's own recording (its clock), the GPS removed for 25 s in
+    # each of the flight's airborne stretches with GPS before the outage: the 10 m hold, the climb, and
+    # the 20 m hover that the outage then interrupts
+    to, climb = events["takeoff"] + SETTLE_S, events["climb"]
+    windows = [(to, to + GPS_OUT[1]), (climb - 5.0, climb - 5.0 + GPS_OUT[1]), (GPS_OUT[0] - GPS_OUT[1], GPS_OUT[0])]
+    ev_json = workdir / "evaluate.json"
+    spec = ",".join(f"{a:.1f}:{b:.1f}" for a, b in windows)
+    r = subprocess.run([sys.executable, "-m", "hilnav", "evaluate", str(rec), "--windows", spec, "--mode", MODE,
+                        "--json", str(ev_json), "--no-progress"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    org = df["ORGN"]
+    origin = float(org["Alt"][org["Type"] == 0][0])
+    return Result(f, df, offset_s, events, odo, time.monotonic() - t_wall, json.loads(ev_json.read_text()),
+                  windows, origin)
 
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Result]:
-    res = collect(tmp_path_factory.mktemp("sitl"))
-    print(f"\nArduCopter SITL flight: {res.wall_s:.0f} s wall, events {res.events}, log {res.dataflash}")
+    res = _fly(tmp_path_factory.mktemp("sitl"))
+    print(f"\nArduCopter SITL flight: {res.wall_s:.0f} s wall, events {res.events}, log {res.flight.dataflash()}")
     yield res
 
 
