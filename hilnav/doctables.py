@@ -259,6 +259,11 @@ def benchmarks(goldens: Mapping[str, Any]) -> str:
         (f"Monte Carlo: {st['what']}", f"{st['wall_s']:.1f} s", f"≤ {st['budget_s']:g} s"),
         (f"the same study at {st.get('floor_runs', 2)} runs on the same cores: its fixed cost, this batch "
          "design's floor, same run", "—" if st.get("floor_wall_s") is None else f"{st['floor_wall_s']:.1f} s", ""),
+        (f"what the host's {st['jobs']} cores give at once (a pure-Python loop alone and on every core, before "
+         "and after the study): the study's one-process time over it, the least wall time of any cut, same run",
+         "—" if st.get("parallel_floor_s") is None else
+         f"{st['parallel_floor_s']:.1f} s (one process {st['one_process_s']:.1f} s; the cores give "
+         + " and ".join(f"{c['speedup']:.2f}×" for c in st["cores_before_after"]) + ")", ""),
         ("replay of hilnav's own 200 Hz recording, reading included", f"{rec['replay_x']:.0f}× real time "
          f"(reading alone {rec['read_x']:.0f}×, all four modes {rec['replay_all_modes_x']:.0f}×)",
          f"≥ {rec['target_x']:g}×" + (f" (all modes ≥ {rec['target_all_modes_x']:g}×)"

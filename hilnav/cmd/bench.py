@@ -70,9 +70,10 @@ def run(args: argparse.Namespace) -> int:
               + (f"  → {r['floor_speedup_vs_filterpy']}× FilterPy" if fp is not None else "")
               + "; update ÷ floor " + ", ".join(f"{m} {v['update_over_floor']}" for m, v in r["modes"].items()))
     if "study" in what:
+        from hilnav.parallelbench import core_speedup
         from hilnav.study.bench import run as study_bench
 
-        out["study"] = study_bench()
+        out["study"] = study_bench(cores=core_speedup)
         print("Monte Carlo study:", json.dumps(out["study"]))
     if "replay" in what:
         from hilnav.replay.bench import run as replay_bench

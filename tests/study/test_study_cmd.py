@@ -154,5 +154,23 @@ def test_bench_reports_its_figures():
     assert fig["wall_s"] > 0 and fig["element_steps_per_s"] > 0
     # the fixed cost's floor: the same study at the fewest runs a study takes, on the same cores
     assert fig["floor_runs"] == 2 and fig["floor_wall_s"] > 0
+    assert "parallel_floor_s" not in fig  # no cores yardstick given: no floor claimed
     assert set(fig["outage_alt_rms_m"]) == {"constant", "tanh", "sinh", "kalman", "constant-designed",
                                             "sinh-paper-kf", "optimum"}
+
+
+def test_bench_judges_the_budget_against_the_cores_floor_it_measured():
+    """With a cores yardstick, the figures carry what it measured before and after the timed studies and
+    the wall time no cut of the one-process work goes under on those cores."""
+    calls = []
+
+    def cores(jobs: int) -> dict:
+        calls.append(jobs)
+        return {"jobs": jobs, "speedup": 1.2 if len(calls) == 1 else 1.6}
+
+    fig = bench.run(runs=2, duration_s=20.0, cores=cores)
+    assert calls == [fig["jobs"], fig["jobs"]]
+    assert [c["speedup"] for c in fig["cores_before_after"]] == [1.2, 1.6]
+    assert fig["core_speedup"] == pytest.approx(1.4)
+    assert fig["parallel_floor_s"] == pytest.approx(fig["one_process_s"] / 1.4)
+    assert fig["budget_under_parallel_floor"] is (fig["budget_s"] < fig["parallel_floor_s"])
