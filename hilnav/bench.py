@@ -9,7 +9,8 @@
   :func:`run_service`.
 
 The study's, replay's and the flood benchmarks are their packages' own (hilnav.study.bench,
-hilnav.replay.bench, hilnav.telemetry.floodbench).
+hilnav.replay.bench, hilnav.telemetry.floodbench). :func:`verdicts` judges every target of the figures
+against the floor or ceiling the same run measured beside it.
 """
 
 from __future__ import annotations
@@ -425,3 +426,76 @@ def run_service(seconds: float = 60.0, warmup_s: float = 15.0, config: str | Non
         "host_sleep_15ms_late_max_ms": round(max(late_ms, default=math.nan), 2),
         "targets": {"cpu_percent_of_one_core": 5.0, "latency_p99_ms": 5.0},
     }
+
+
+#: a target's standing in one run: reached; not reached, with the floor measured beside it on the right side
+#: of the target (work left); not reached, and the floor itself on the wrong side (out of reach of this
+#: design on this host, whatever the code around the floor's work does)
+MET, OPEN, BEYOND_FLOOR = "met", "open", "beyond the floor"
+
+
+def _verdict(what: str, measured: Any, target: float, floor: Any, lower_is_better: bool,
+             floor_is: str) -> dict[str, Any] | None:
+    if measured is None:
+        return None
+    if lower_is_better:
+        met = measured <= target
+        beyond = floor is not None and floor > target
+    else:
+        met = measured >= target
+        beyond = floor is not None and floor < target
+    return {"what": what, "measured": measured, "target": target, "floor": floor, "floor_is": floor_is,
+            "lower_is_better": lower_is_better, "status": MET if met else BEYOND_FLOOR if beyond else OPEN}
+
+
+def verdicts(out: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every target of ``hilnav bench``'s figures (the sections present), each with the floor (a cost)
+    or ceiling (a speed) the same run measured beside it and its status: :data:`MET`, :data:`OPEN`
+    (the floor leaves room) or :data:`BEYOND_FLOOR` (the floor itself misses the target). The worst mode
+    stands for the estimator; a floor is None where the run has none."""
+    v: list[dict[str, Any] | None] = []
+    nav = out.get("nav")
+    if nav:
+        t = nav["targets"]
+        modes = nav["modes"].values()
+        v.append(_verdict("nav: µs per IMU sample with a NavSolution at 50 Hz, worst mode",
+                          max(m["update_plus_solution_at_50hz_us"] for m in modes),
+                          t["update_plus_solution_at_50hz_us"], nav.get("floor_us_per_imu_sample"), True,
+                          "the arithmetic floor, no NavSolution"))
+        if nav.get("speedup_vs_filterpy"):
+            v.append(_verdict("nav: times faster than FilterPy, worst mode", min(nav["speedup_vs_filterpy"].values()),
+                              t["speedup_vs_filterpy"], nav.get("floor_speedup_vs_filterpy"), False,
+                              "the arithmetic floor against FilterPy"))
+    st = out.get("study")
+    if st:
+        floors = [x for x in (st.get("floor_wall_s"), st.get("parallel_floor_s")) if x is not None]
+        v.append(_verdict("study: wall s of montecarlo --runs 100 on every core", st["wall_s"], st["budget_s"],
+                          max(floors) if floors else None, True,
+                          "the larger of the study at 2 runs and its one-process time over the cores' speedup"))
+    rp = out.get("replay")
+    if rp:
+        rec = rp.get("hilnav_recording")
+        if rec:
+            v.append(_verdict("replay: own recording, × real time", rec["replay_x"], rec["target_x"],
+                              rec.get("replay_floor_x"), False, "the arithmetic floor over the same samples"))
+            if "target_all_modes_x" in rec:
+                v.append(_verdict("replay: own recording, all four modes, × real time", rec["replay_all_modes_x"],
+                                  rec["target_all_modes_x"], rec.get("replay_all_modes_floor_x"), False,
+                                  "four floors over the same worker processes"))
+        for key, label, ceiling, floor_is in (("dataflash", "the DataFlash log", None, "none measured"),
+                                              ("ulog", "the PX4 ULog", "library_parse_x", "pyulog's parse alone")):
+            r = rp.get(key)
+            if r:
+                v.append(_verdict(f"replay: {label}, parsing included, × real time", r["replay_x"],
+                                  r["target_x"], r.get(ceiling) if ceiling else None, False, floor_is))
+    sv = out.get("service")
+    if sv:
+        t = sv["targets"]
+        floor_cpu = (None if sv.get("virtual_clock_cpu_percent") is None else
+                     sv["virtual_clock_cpu_percent"] + sv.get("host_sleep_15ms_loop_cpu_percent", 0.0))
+        v.append(_verdict("service: % of one core at real time, simulators included",
+                          sv["cpu_percent_of_one_core"], t["cpu_percent_of_one_core"], floor_cpu, True,
+                          "the same work on a virtual clock plus a bare sleep loop's wake-ups"))
+        v.append(_verdict("service: p99 latency sample to datagram, ms", sv["latency_p99_ms"], t["latency_p99_ms"],
+                          sv.get("host_sleep_15ms_late_p99_ms"), True, "how late a bare sleep wakes, p99"))
+    return [x for x in v if x is not None]

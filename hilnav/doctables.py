@@ -292,6 +292,18 @@ def benchmarks(goldens: Mapping[str, Any]) -> str:
          f"{sv['host_sleep_15ms_loop_cpu_percent']:.2f} % of a core", ""),
     ]
     lines = ["| what | measured | target |", "|---|---|---|"] + [f"| {a} | {m} | {t} |" for a, m, t in rows]
+    found = b.get("verdicts")
+    if found:
+        lines += ["", "Each target against the floor (a cost) or ceiling (a speed) measured in the same run "
+                  "(`verdicts` in the JSON: *beyond the floor* where the floor itself misses the target):", "",
+                  "| target | measured | floor or ceiling, same run | in this run |", "|---|---|---|---|"]
+        def num(x: float) -> str:
+            return f"{x:.0f}" if abs(x) >= 100 else f"{x:.3g}"
+
+        for v in found:
+            sign = "≤" if v["lower_is_better"] else "≥"
+            floor = "—" if v["floor"] is None else f"{num(v['floor'])} ({v['floor_is']})"
+            lines.append(f"| {v['what']} {sign} {v['target']:g} | {num(v['measured'])} | {floor} | {v['status']} |")
     return "\n".join(lines)
 
 

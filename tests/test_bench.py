@@ -60,3 +60,36 @@ def test_the_bench_flight_keeps_every_sensor_in_range_so_every_update_is_fused()
         assert c["baro_rejected"] == 0 and c["gps_rejected"] == 0, (mode, c)
         # every sample from the end of the alignment on is an update
         assert c["baro_updates"] > 0.95 * n_baro and c["gps_updates"] > 0.9 * n_fix, (mode, c)
+
+
+def _figures(update_50hz_us: float, floor_us: float, speedup: float, floor_speedup: float) -> dict:
+    return {"nav": {"targets": {"update_plus_solution_at_50hz_us": 1.5, "speedup_vs_filterpy": 8.0},
+                    "modes": {"constant": {"update_plus_solution_at_50hz_us": update_50hz_us},
+                              "tanh": {"update_plus_solution_at_50hz_us": update_50hz_us / 2}},
+                    "floor_us_per_imu_sample": floor_us,
+                    "speedup_vs_filterpy": {"constant": speedup, "tanh": speedup * 2},
+                    "floor_speedup_vs_filterpy": floor_speedup}}
+
+
+def test_a_target_is_met_open_or_beyond_the_floor_measured_beside_it() -> None:
+    # the worst mode stands for the estimator: 3.0 µs (constant) against 1.5, its floor under the target
+    cost, speed = bench.verdicts(_figures(3.0, 1.0, 4.0, 9.0))
+    assert (cost["measured"], cost["floor"], cost["status"]) == (3.0, 1.0, bench.OPEN)
+    assert (speed["measured"], speed["floor"], speed["status"]) == (4.0, 9.0, bench.OPEN)
+    cost, speed = bench.verdicts(_figures(3.0, 2.0, 4.0, 7.0))  # the floors themselves miss the targets
+    assert cost["status"] == speed["status"] == bench.BEYOND_FLOOR
+    cost, speed = bench.verdicts(_figures(1.5, 2.0, 8.0, 7.0))  # on the line is met, whatever the floor says
+    assert cost["status"] == speed["status"] == bench.MET
+
+
+def test_verdicts_cover_the_sections_present_and_say_where_no_floor_was_measured() -> None:
+    assert bench.verdicts({}) == []
+    out = {"replay": {"dataflash": {"replay_x": 250.0, "target_x": 300.0},
+                      "ulog": {"replay_x": 310.0, "target_x": 300.0, "library_parse_x": 700.0}},
+           "study": {"wall_s": 4.0, "budget_s": 2.5, "floor_wall_s": 2.0, "parallel_floor_s": 3.0}}
+    got = {v["what"]: v for v in bench.verdicts(out)}
+    df = got["replay: the DataFlash log, parsing included, × real time"]
+    assert df["floor"] is None and df["status"] == bench.OPEN
+    assert got["replay: the PX4 ULog, parsing included, × real time"]["status"] == bench.MET
+    study = got["study: wall s of montecarlo --runs 100 on every core"]
+    assert study["floor"] == 3.0 and study["status"] == bench.BEYOND_FLOOR  # the larger of the two floors

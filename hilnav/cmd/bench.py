@@ -20,7 +20,7 @@ import argparse
 import json
 from typing import Any
 
-from hilnav.bench import BLOCK, run_nav, run_service, runner_floor
+from hilnav.bench import BLOCK, run_nav, run_service, runner_floor, verdicts
 
 HELP = "measure the estimator's cost per IMU sample, the Monte Carlo study's and replay's speed"
 
@@ -119,6 +119,13 @@ def run(args: argparse.Namespace) -> int:
                 print(f"  {setup:15s} {kind:12s} ALTITUDE {f['altitude_percent_of_rate']:5.1f} % of its rate, "
                       f"longest gap {f['altitude_max_gap_ms']:6.1f} ms, {f['requests_answered']}/{f['requests']} "
                       "ground-station requests answered")
+    out["verdicts"] = found = verdicts(out)
+    if found:
+        print("targets, each against the floor (a cost) or ceiling (a speed) measured in this run:")
+        for v in found:
+            floor = "none" if v["floor"] is None else f"{v['floor']:.3g}"
+            print(f"  {v['status']:16s} {v['what']}: {v['measured']:.3g} (target {v['target']:g}; "
+                  f"{v['floor_is']}: {floor})")
     if args.json:
         from hilnav.cli import write_json_output
 
