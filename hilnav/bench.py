@@ -128,6 +128,20 @@ def _runner_solution_50hz(est: Estimator, samples: list[Any]) -> Callable[[int, 
     return run
 
 
+def _runner_imu_alone(est: Estimator, samples: list[Any],
+                      blocks: list[tuple[int, int, int]]) -> Callable[[int, int], None]:
+    """The estimator fed each block's IMU samples alone (its baro samples and fixes left out): the IMU
+    step's own cost, the per-sample work that no aiding rate changes (Tilt, the INS, the history, the
+    input checks). Without aiding the channel coasts; the bench flight is too short for it to run away."""
+    update = est.update
+    imu = {(a, b): [s for s in samples[a:b] if type(s) is ImuSample] for a, b, _ in blocks}
+
+    def run(a: int, b: int) -> None:
+        for s in imu[(a, b)]:
+            update(s)
+    return run
+
+
 def _imu_time_before(samples: list[Any], start: int) -> float:
     return next((s.t_s for s in reversed(samples[:start]) if type(s) is ImuSample), samples[0].t_s)
 
@@ -279,6 +293,8 @@ def run_nav(seconds: float = 600.0) -> dict[str, Any]:
         runners[("filterpy", "")] = fp
     runners[("floor", "")] = runner_floor(samples, start)
     blocks = _blocks(samples, start)
+    est_imu, _ = _estimator_after_alignment(NavConfig().mode, samples)
+    runners[("imu_step", "")] = _runner_imu_alone(est_imu, samples, blocks)
     per: dict[tuple[str, str], list[float]] = {key: [] for key in runners}
     clock = time.perf_counter_ns
     order = list(runners.items())
@@ -309,6 +325,10 @@ def run_nav(seconds: float = 600.0) -> dict[str, Any]:
             "update_over_floor": ratio((mode, "update"), ("floor", "")),
         }
     res["floor_us_per_imu_sample"] = med(("floor", ""))
+    # what the aiding leaves to the rest: the IMU step alone against the floor's whole per-sample work
+    res["imu_step_alone_us_per_imu_sample"] = med(("imu_step", ""))
+    res["imu_step_alone_over_floor"] = ratio(("imu_step", ""), ("floor", ""))
+    res["imu_step_alone_repairs"] = sum(est_imu.counters[k] for k in ("state_repairs", "cov_repairs", "exceptions"))
     res["filterpy_us_per_imu_sample"] = med(("filterpy", "")) if fp is not None else None
     if fp is not None:  # like for like: the filter's work per sample, no output object on either side
         res["speedup_vs_filterpy"] = {m: ratio(("filterpy", ""), (m, "update")) for m in MODES}

@@ -256,6 +256,10 @@ def benchmarks(goldens: Mapping[str, Any]) -> str:
          f"{nav['floor_us_per_imu_sample']:.2f} µs ({nav.get('floor_speedup_vs_filterpy', math.nan):.1f}× FilterPy; "
          "update ÷ floor " + " / ".join(f"{m.get('update_over_floor', math.nan):.2f}" for m in modes.values()) + ")",
          ""),
+        ("the estimator's IMU step alone (the same blocks' IMU samples, no baro, no GPS), same run",
+         "—" if nav.get("imu_step_alone_us_per_imu_sample") is None else
+         f"{nav['imu_step_alone_us_per_imu_sample']:.2f} µs ({nav['imu_step_alone_over_floor']:.2f}× the floor's "
+         "whole per-sample work)", ""),
         (f"Monte Carlo: {st['what']}", f"{st['wall_s']:.1f} s", f"≤ {st['budget_s']:g} s"),
         (f"the same study at {st.get('floor_runs', 2)} runs on the same cores: its fixed cost, this batch "
          "design's floor, same run", "—" if st.get("floor_wall_s") is None else f"{st['floor_wall_s']:.1f} s", ""),

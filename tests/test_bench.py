@@ -20,6 +20,9 @@ def test_the_nav_bench_reports_every_key_issue_27_names() -> None:
                     "step_with_solution_us_per_imu_sample", "update_over_floor"):
             assert m[key] > 0.0, (mode, key)
     assert r["floor_us_per_imu_sample"] > 0.0
+    # the IMU step alone, fed the same blocks' IMU samples: it coasts without a repair over the flight
+    assert r["imu_step_alone_us_per_imu_sample"] > 0.0 and r["imu_step_alone_over_floor"] > 0.0
+    assert r["imu_step_alone_repairs"] == 0
     assert set(r["targets"]) == {"update_plus_solution_at_50hz_us", "speedup_vs_filterpy"}
     if r["filterpy_us_per_imu_sample"] is not None:
         assert set(r["speedup_vs_filterpy"]) == set(MODES) and r["floor_speedup_vs_filterpy"] > 0.0
