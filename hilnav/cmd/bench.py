@@ -91,7 +91,9 @@ def run(args: argparse.Namespace) -> int:
               f"{mc['engine_s']:.1f} s ({mc['runs_per_s']:.1f} runs/s; one process {mc['one_process_s']:.1f} s, "
               f"{mc['speedup']:.2f}x, bit-identical {mc['bit_identical']})"
               + (f"; evaluate {r['evaluate']['logs']} logs {r['evaluate']['engine_s']:.1f} s "
-                 f"({r['evaluate']['logs_per_s']:.2f} logs/s)" if "evaluate" in r else ""))
+                 f"({r['evaluate']['logs_per_s']:.2f} logs/s)" if "evaluate" in r else "")
+              + (f"; the cores give {r['cores']['speedup']:.2f}× at once (a pure-Python loop alone and on "
+                 f"{r['cores']['jobs']})" if "cores" in r and r["cores"]["jobs"] > 1 else ""))
     if "service" in what:
         out["service"] = r = run_service(args.service_seconds, config=args.service_config)
         print(f"service (hilnav --sim, real time, {r['seconds']:g} s): {r['cpu_percent_of_one_core']} % of one core "
