@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # The test command of the README: makes (or reuses) the project's virtual environment in .venv,
 # installs hilnav with its test extra (and MAVProxy without its GUI dependencies, for the
-# ground-station test), then runs lint (ruff), type checking (mypy) and the test suite (pytest).
-# Extra arguments go to pytest, e.g. `bash tests/run.sh -k nav -x`.
+# ground-station test), then runs lint (ruff), type checking (mypy) and the test suite (pytest):
+# every test outside tests/system on all cores (pytest-xdist), then the real-time flights of
+# tests/system alone, since their timing checks do not hold beside CPU-bound tests.
+# Extra arguments go to one pytest run in this process instead, e.g. `bash tests/run.sh -k nav -x`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
@@ -19,4 +21,11 @@ echo "== ruff"
 echo "== mypy"
 "$VPY" -m mypy
 echo "== pytest"
-exec "$VPY" -m pytest -q "$@"
+if [ "$#" -gt 0 ]; then
+    exec "$VPY" -m pytest -q "$@"
+fi
+rc=0
+"$VPY" -m pytest -q -n auto --ignore=tests/system || rc=$?
+echo "== pytest tests/system (real time, alone)"
+"$VPY" -m pytest -q tests/system || rc=$?
+exit "$rc"

@@ -62,7 +62,9 @@ def test_objects_the_process_froze_stay_frozen() -> None:
         assert frozen > 0
         with gc_paused():
             made = _Thing(1)
-        assert gc.get_freeze_count() == frozen
+        # not unfrozen (the count would be 0) and nothing frozen more (it would grow by the objects made
+        # since); it may shrink, as another thread's last reference to a frozen object goes
+        assert 0 < gc.get_freeze_count() <= frozen
         assert gc.is_tracked(made)
     finally:
         if ours:
