@@ -125,9 +125,8 @@ def run(args: argparse.Namespace) -> int:
     if found:
         print("targets, each against the floor (a cost) or ceiling (a speed) measured in this run:")
         for v in found:
-            floor = "none" if v["floor"] is None else f"{v['floor']:.3g}"
-            print(f"  {v['status']:16s} {v['what']}: {v['measured']:.3g} (target {v['target']:g}; "
-                  f"{v['floor_is']}: {floor})")
+            floor = "no floor measured" if v["floor"] is None else f"{v['floor_is']}: {v['floor']:.4g}"
+            print(f"  {v['status']:16s} {v['what']}: {v['measured']:.4g} (target {v['target']:g}; {floor})")
     if args.json:
         from hilnav.cli import write_json_output
 

@@ -14,8 +14,8 @@ run as the figure it bounds (a target under it needs fewer calls per event, not 
 And beside both, what this host's cores give at once (``cores``, measured by the caller's yardstick,
 hilnav.parallelbench.core_speedup, just before and after the timed studies): no cut of the study into
 units takes less wall time than its work in one process over that speedup (``parallel_floor_s``). Two
-virtual cores that share one physical core give about 1.2, not 2, and this host's give 1.2 to 2.0 within
-minutes: the budget is judged against the floor measured in the same run.
+virtual cores that share one physical core give about 1.2, not 2, and this host's give 1.06 to 2.0
+within minutes: the budget is judged against the floor measured in the same run.
 """
 
 from __future__ import annotations
