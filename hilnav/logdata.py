@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import operator
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
@@ -24,6 +25,7 @@ Sample = ImuSample | BaroSample | GpsFix
 
 # at equal sample times the IMU step comes first, so a measurement meets an INS already at its time
 _RANK = {ImuSample: 0, BaroSample: 1, GpsFix: 2}
+_T = operator.attrgetter("t_s")
 
 # plausibility limits (beyond any sensor's range: a record past them is corrupt, not a manoeuvre)
 ACCEL_LIMIT_MPS2 = 16 * G0_MPS2 * 1.1  # MPU-6050 / ICM full scale ±16 g (RM 4.17) plus margin
@@ -119,6 +121,10 @@ def _bump(counters: dict[str, int], key: str, n: int = 1) -> None:
         counters[key] = counters.get(key, 0) + n
 
 
+def _times(samples: Sequence[Sample]) -> np.ndarray:
+    return np.fromiter(map(_T, samples), dtype=float, count=len(samples))
+
+
 def median_rate_hz(times: Sequence[float]) -> float:
     """The median sample rate of a time series (NaN with fewer than two samples)."""
     if len(times) < 2:
@@ -156,28 +162,31 @@ def tidy(name: str, samples: Iterable[Sample], counters: dict[str, int]) -> list
             _bump(counters, f"{name}_implausible")
             continue
         kept.append(s)
-    times = [s.t_s for s in kept]
-    _bump(counters, f"{name}_out_of_order", sum(1 for a, b in itertools.pairwise(times) if b < a))
-    kept.sort(key=lambda s: s.t_s)  # stable: equal times keep their log order
-    out: list[Sample] = []
-    last = -math.inf
-    for s in kept:
-        if s.t_s == last:
-            _bump(counters, f"{name}_duplicates")
-            continue
-        out.append(s)
-        last = s.t_s
-    if len(out) > 2:
-        dt = np.diff(np.array([s.t_s for s in out]))
+    _bump(counters, f"{name}_out_of_order", int(np.count_nonzero(np.diff(_times(kept)) < 0)))
+    kept.sort(key=_T)  # stable: equal times keep their log order
+    t = _times(kept)
+    dup = np.flatnonzero(np.diff(t) == 0) + 1  # each a repeat of the time before it
+    if dup.size:
+        _bump(counters, f"{name}_duplicates", dup.size)
+        keep = np.ones(t.size, dtype=bool)
+        keep[dup] = False
+        kept = list(itertools.compress(kept, keep.tolist()))
+        t = t[keep]
+    if t.size > 2:
+        dt = np.diff(t)
         _bump(counters, f"{name}_gaps", int(np.sum(dt > GAP_FACTOR * np.median(dt))))
-    counters[f"{name}_samples"] = len(out)
-    return out
+    counters[f"{name}_samples"] = len(kept)
+    return kept
 
 
 def merge(*streams: Sequence[Sample]) -> list[Sample]:
-    """Interleave time-ordered streams by sample time (IMU before baro before GPS at equal times)."""
-    allsamples = [s for st in streams for s in st]
-    allsamples.sort(key=lambda s: (s.t_s, _RANK[type(s)]))
+    """Interleave time-ordered streams, each of one kind of sample, by sample time (IMU before baro
+    before GPS at equal times)."""
+    # laid end to end in rank order, a stable sort by time alone puts equal times in rank order, and
+    # timsort merges the ordered runs in linear time (a (time, rank) key costs a tuple per sample)
+    ordered = sorted((st for st in streams if st), key=lambda st: _RANK[type(st[0])])
+    allsamples = [s for st in ordered for s in st]
+    allsamples.sort(key=_T)
     return allsamples
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 from pathlib import Path
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 
 from hilnav.cli import main
-from hilnav.logdata import ACCEL_LIMIT_MPS2, GYRO_LIMIT_RADPS, tidy
+from hilnav.logdata import ACCEL_LIMIT_MPS2, GYRO_LIMIT_RADPS, merge, tidy
 from hilnav.nav import Estimator, NavConfig
 from hilnav.nav.config import MODES
 from hilnav.presets import PAPER
@@ -203,6 +204,25 @@ def test_tidy_orders_and_counts_irregular_streams() -> None:
     assert len(tidy("baro", baro, c2)) == 1 and c2["baro_implausible"] == 1
     # an invalid fix is kept (it tells the estimator there is none); an absurd "valid" one is not
     assert [g.fix_type for g in tidy("gps", gps, c2)] == [1] and c2["gps_implausible"] == 1
+
+
+def test_merge_puts_equal_times_imu_then_baro_then_gps_whatever_the_argument_order() -> None:
+    rng = np.random.default_rng(7)
+    # times on a coarse grid, so that many coincide within and across the streams
+    def times(n: int) -> list[float]:
+        return (np.sort(rng.integers(0, 40, n)) * 0.01).tolist()
+
+    imu = [ImuSample(t, 0.0, 0.0, -9.8, 0.0, 0.0, float(i)) for i, t in enumerate(times(60))]
+    baro = [BaroSample(t, 95000.0, 20.0, float(i)) for i, t in enumerate(times(20))]
+    gps = [GpsFix(t, 3, alt_msl_m=float(i)) for i, t in enumerate(times(10))]
+    rank = {ImuSample: 0, BaroSample: 1, GpsFix: 2}
+    # what the merge promises, written as the sort it stands for (a stable sort on time, then kind)
+    want = sorted([*imu, *baro, *gps], key=lambda x: (x.t_s, rank[type(x)]))
+    for order in itertools.permutations((imu, baro, gps)):
+        got = merge(*order)
+        assert [id(x) for x in got] == [id(x) for x in want]
+    assert merge(imu, [], gps) == sorted([*imu, *gps], key=lambda x: (x.t_s, rank[type(x)]))
+    assert merge() == [] and merge([], []) == []
 
 
 def test_the_engine_runs_the_service_estimator_unchanged(recorded: Path) -> None:
