@@ -125,7 +125,7 @@ def _times(samples: Sequence[Sample]) -> np.ndarray:
     return np.fromiter(map(_T, samples), dtype=float, count=len(samples))
 
 
-def median_rate_hz(times: Sequence[float]) -> float:
+def median_rate_hz(times: Sequence[float] | np.ndarray) -> float:
     """The median sample rate of a time series (NaN with fewer than two samples)."""
     if len(times) < 2:
         return math.nan
@@ -153,18 +153,29 @@ def tidy(name: str, samples: Iterable[Sample], counters: dict[str, int]) -> list
     backwards in the log), ``<name>_duplicates`` (a time equal to the previous one: dropped, the
     estimator cannot use dt = 0) and ``<name>_gaps``.
     """
-    kept: list[Sample] = []
-    for s in samples:
-        if not math.isfinite(s.t_s):
-            _bump(counters, f"{name}_nonfinite")
-            continue
-        if not _PLAUSIBLE[type(s)](s):
-            _bump(counters, f"{name}_implausible")
-            continue
-        kept.append(s)
-    _bump(counters, f"{name}_out_of_order", int(np.count_nonzero(np.diff(_times(kept)) < 0)))
-    kept.sort(key=_T)  # stable: equal times keep their log order
+    return _tidy(name, samples, counters)[0]
+
+
+def _tidy(name: str, samples: Iterable[Sample], counters: dict[str, int]) -> tuple[list[Sample], np.ndarray]:
+    """:func:`tidy`, and the kept samples' times (for their rate)."""
+    given = list(samples)
+    isfinite = math.isfinite
+    kinds = set(map(type, given))
+    if len(kinds) == 1:  # one kind, as an importer's stream is: its test without a lookup per sample
+        plausible = _PLAUSIBLE[kinds.pop()]
+        kept = [s for s in given if isfinite(s.t_s) and plausible(s)]
+    else:
+        kept = [s for s in given if isfinite(s.t_s) and _PLAUSIBLE[type(s)](s)]
+    if len(kept) < len(given):  # the rare case: what was dropped, by reason
+        nonfinite = sum(1 for s in given if not isfinite(s.t_s))
+        _bump(counters, f"{name}_nonfinite", nonfinite)
+        _bump(counters, f"{name}_implausible", len(given) - len(kept) - nonfinite)
     t = _times(kept)
+    out_of_order = int(np.count_nonzero(np.diff(t) < 0))
+    if out_of_order:
+        _bump(counters, f"{name}_out_of_order", out_of_order)
+        kept.sort(key=_T)  # stable: equal times keep their log order
+        t = _times(kept)
     dup = np.flatnonzero(np.diff(t) == 0) + 1  # each a repeat of the time before it
     if dup.size:
         _bump(counters, f"{name}_duplicates", dup.size)
@@ -176,7 +187,7 @@ def tidy(name: str, samples: Iterable[Sample], counters: dict[str, int]) -> list
         dt = np.diff(t)
         _bump(counters, f"{name}_gaps", int(np.sum(dt > GAP_FACTOR * np.median(dt))))
     counters[f"{name}_samples"] = len(kept)
-    return kept
+    return kept, t
 
 
 def merge(*streams: Sequence[Sample]) -> list[Sample]:
@@ -204,7 +215,7 @@ __all__ = [
 def tidy_streams(imu: Iterable[Sample], baro: Iterable[Sample], gps: Iterable[Sample],
                  counters: dict[str, int]) -> tuple[list[Sample], list[Sample], list[Sample], dict[str, float]]:
     """:func:`tidy` of the three streams of an importer, and their median rates (Hz)."""
-    out = [tidy(name, stream, counters) for name, stream in (("imu", imu), ("baro", baro), ("gps", gps))]
-    rates = {name: median_rate_hz([s.t_s for s in stream]) for name, stream in zip(("imu", "baro", "gps"), out)}
-    return out[0], out[1], out[2], rates
+    out = {name: _tidy(name, stream, counters) for name, stream in (("imu", imu), ("baro", baro), ("gps", gps))}
+    rates = {name: median_rate_hz(t) for name, (_, t) in out.items()}
+    return out["imu"][0], out["baro"][0], out["gps"][0], rates
 

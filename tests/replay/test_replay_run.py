@@ -206,6 +206,27 @@ def test_tidy_orders_and_counts_irregular_streams() -> None:
     assert [g.fix_type for g in tidy("gps", gps, c2)] == [1] and c2["gps_implausible"] == 1
 
 
+def test_tidy_tests_each_kind_by_its_own_limits_in_a_mixed_stream_and_takes_a_generator() -> None:
+    nan = math.nan
+    given = [
+        ImuSample(0.0, 0.0, 0.0, -9.8, 0.0, 0.0, 0.0),
+        BaroSample(0.01, 95000.0, 20.0, 500.0),
+        BaroSample(0.02, 5.0, 20.0, 500.0),  # pressure below the MS5611's range: implausible
+        GpsFix(0.03, 3, alt_msl_m=1e7),  # a "valid" fix far above any vehicle: implausible
+        GpsFix(0.04, 1, alt_msl_m=1e7),  # no fix: kept, whatever its altitude
+        ImuSample(nan, 0.0, 0.0, 1e6, 0.0, 0.0, 0.0),  # no time and past full scale: counted once, as no time
+        ImuSample(0.05, 0.0, 0.0, 1e6, 0.0, 0.0, 0.0),
+    ]
+    counters: dict[str, int] = {}
+    kept = tidy("mixed", (s for s in given), counters)
+    assert kept == [given[0], given[1], given[4]]
+    assert counters == {"mixed_nonfinite": 1, "mixed_implausible": 3, "mixed_samples": 3}
+    # an ordered clean stream: kept whole, in its order, nothing counted but its size
+    clean = [ImuSample(0.005 * i, 0.0, 0.0, -9.8, 0.0, 0.0, 0.0) for i in range(50)]
+    c2: dict[str, int] = {}
+    assert tidy("imu", clean, c2) == clean and c2 == {"imu_samples": 50}
+
+
 def test_merge_puts_equal_times_imu_then_baro_then_gps_whatever_the_argument_order() -> None:
     rng = np.random.default_rng(7)
     # times on a coarse grid, so that many coincide within and across the streams
