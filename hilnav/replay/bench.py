@@ -18,7 +18,8 @@ for the figure over worker processes, whose CPU time is theirs: wall time there)
 - ``dataflash`` / ``ulog``: the shared logs when present (``$HILNAV_DATA``, else ``../shared/data``),
   import (parsing) + one mode, and import alone; for the ULog also pyulog's parse of the topics alone
   (``library_parse_x``), the part of the import no code of hilnav's can shorten: the ceiling of its
-  ``replay_x`` on this host.
+  ``replay_x`` on this host. These take the best CPU time of five rounds, each round one call of each
+  in turn, so that a figure and its ceiling come from the same spells of the host.
 
 :func:`synthetic_samples` is the short simulated run of the round-trip test as well.
 """
@@ -29,7 +30,8 @@ import math
 import os
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -163,6 +165,24 @@ def _time(fn: Any, repeat: int = 3) -> tuple[float, Any]:
     return best, out
 
 
+def _time_in_turn(fns: Sequence[Callable[[], Any]], rounds: int = 5) -> list[tuple[float, Any]]:
+    """:func:`_time` of each of ``fns``, one call of each per round in turn: each one's best CPU time over
+    the rounds and its last result, every figure taken in the same spells of the host as the others."""
+    best = [math.inf] * len(fns)
+    outs: list[Any] = [None] * len(fns)
+    for _ in range(rounds):
+        for i, fn in enumerate(fns):
+            start = time.process_time()
+            outs[i] = fn()
+            best[i] = min(best[i], time.process_time() - start)
+    return list(zip(best, outs, strict=True))
+
+
+def _import_and_replay(path: Path, cfg: NavConfig, t_to_s: float | None) -> Any:
+    """A log's import and its replay in one mode up to ``t_to_s``: what ``hilnav replay LOG`` does."""
+    return replay(load_log(path), ReplaySettings(nav=cfg, t_to_s=t_to_s))
+
+
 def _wall(fn: Any, repeat: int = 3) -> float:
     """Best wall time over ``repeat`` calls (for work done in other processes)."""
     best = math.inf
@@ -258,8 +278,12 @@ def run(duration_s: float = 300.0, data_dir: str | Path | None = None, jobs: int
         if not path.exists():
             out[key] = None
             continue
-        parse_s, log = _time(lambda p=path: load_log(p))
-        total_s, res = _time(lambda p=path, t=to_s: replay(load_log(p), ReplaySettings(nav=cfg, t_to_s=t)))
+        # the import, the replay and (ULog) pyulog's parse alone in turn, round by round: this host's speed
+        # moves by half within seconds, and figures taken one after the other would compare unlike spells
+        timed: list[Callable[[], Any]] = [partial(load_log, path), partial(_import_and_replay, path, cfg, to_s)]
+        if key == "ulog":
+            timed.append(partial(parse_ulog, path))
+        (parse_s, _), (total_s, res), *lib = _time_in_turn(timed)
         out[key] = {
             "file": str(path),
             "duration_s": res.duration_s,
@@ -269,9 +293,9 @@ def run(duration_s: float = 300.0, data_dir: str | Path | None = None, jobs: int
             "replay_x": res.duration_s / total_s,
             "target_x": 300.0,  # issue 27: parsing included
         }
-        if key == "ulog":
+        if lib:
             # pyulog's own parse of the topics alone: the ceiling of replay_x whatever hilnav's code does
-            lib_s, _ = _time(lambda p=path: parse_ulog(p))
+            lib_s = lib[0][0]
             out[key].update(library_parse_s=lib_s, library_parse_x=res.duration_s / lib_s)
     return out
 

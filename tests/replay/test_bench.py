@@ -4,6 +4,7 @@ the vertical profile it promises), record_run, which records it as the service d
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +60,24 @@ def test_the_bench_reports_every_figure_with_the_jobs_it_used(tmp_path: Path) ->
         assert math.isfinite(rec[key]) and rec[key] > 0, key
     assert out["dataflash"] is None and out["ulog"] is None
     assert "replay_floor_x" not in rec  # no floor given: no ceiling claimed
+
+
+def test_the_log_figures_are_timed_one_call_of_each_per_round_in_turn() -> None:
+    """A figure and its ceiling in the same spells of the host: every round calls each once, in order."""
+    from hilnav.replay.bench import _time_in_turn
+
+    calls: list[str] = []
+
+    def fn(name: str) -> Callable[[], str]:
+        def call() -> str:
+            calls.append(name)
+            return f"{name}{len(calls)}"
+        return call
+
+    out = _time_in_turn([fn("a"), fn("b"), fn("c")], rounds=3)
+    assert calls == ["a", "b", "c"] * 3
+    assert [res for _, res in out] == ["a7", "b8", "c9"]  # each one's last result
+    assert all(0.0 <= best < math.inf for best, _ in out)
 
 
 def test_the_ulog_figure_comes_with_pyulogs_parse_alone_as_its_ceiling(tmp_path: Path) -> None:
