@@ -134,7 +134,7 @@ def median_rate_hz(times: Sequence[float] | np.ndarray) -> float:
     return float(1.0 / np.median(dt)) if dt.size else math.nan
 
 
-def count_irregularities(name: str, times: Sequence[float], counters: dict[str, int]) -> None:
+def count_irregularities(name: str, times: Sequence[float] | np.ndarray, counters: dict[str, int]) -> None:
     """Count out-of-order and duplicate times and gaps of one stream as it stands (no change)."""
     if len(times) < 2:
         return

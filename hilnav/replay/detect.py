@@ -12,6 +12,7 @@ results do not depend on where the cache is.
 
 from __future__ import annotations
 
+import operator
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,8 @@ from hilnav.replay.ulog import read_ulog
 from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
+_KIND = {ImuSample: 0, BaroSample: 1, GpsFix: 2, NavSolution: 3}  # a recording's item types
+_T = operator.attrgetter("t_s")
 DATAFLASH_MAGIC = bytes((0xA3, 0x95))
 _EXPECTED_SUFFIX = {"dataflash": (".bin", ".log"), "ulog": (".ulg",), "hilnav": (FILE_SUFFIX, "")}
 
@@ -67,13 +70,20 @@ def read_hilnav(path: str | Path) -> LogData:
     with the same settings must reproduce its output exactly. Irregularities are counted only.
     """
     reader = read_recording(path)
-    samples: list[ImuSample | BaroSample | GpsFix] = []
-    recorded: list[NavSolution] = []
-    for item in reader:
-        if type(item) is NavSolution:
-            recorded.append(item)
-        else:
-            samples.append(item)  # type: ignore[arg-type]
+    items = list(reader)
+    # each item's kind and each sample's time by C-level maps, the streams picked out by numpy masks: a
+    # recording holds hundreds of thousands of items, and a Python test per item and per stream was over a
+    # quarter of reading them
+    kind = np.fromiter(map(_KIND.__getitem__, map(type, items)), dtype=np.int8, count=len(items))
+    solution = kind == _KIND[NavSolution]
+    samples: list[ImuSample | BaroSample | GpsFix]
+    if solution.any():
+        every = np.fromiter(items, dtype=object, count=len(items))
+        recorded: list[NavSolution] = every[solution].tolist()
+        samples = every[~solution].tolist()
+        kind = kind[~solution]
+    else:
+        recorded, samples = [], items  # type: ignore[assignment]
     nav = [s for s in recorded if s.phase == PHASE_NAV]
     nav_t = np.array([s.t_s for s in nav], dtype=float)
     nav_h = np.array([s.alt_m for s in nav], dtype=float)
@@ -83,10 +93,11 @@ def read_hilnav(path: str | Path) -> LogData:
     if reader.counters["sessions"] > 1:
         notes.append(f"{reader.counters['sessions']} service runs in one directory: replayed one after the other")
     rates: dict[str, float] = {}
+    t = np.fromiter(map(_T, samples), dtype=float, count=len(samples))
     for name, cls in (("imu", ImuSample), ("baro", BaroSample), ("gps", GpsFix)):
-        times = [s.t_s for s in samples if type(s) is cls]
+        times = t[kind == _KIND[cls]]
         count_irregularities(name, times, counters)
-        counters[f"{name}_samples"] = len(times)
+        counters[f"{name}_samples"] = times.size
         rates[name] = median_rate_hz(times)
     reference = None
     if nav_t.size:

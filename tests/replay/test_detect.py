@@ -65,6 +65,25 @@ def test_a_recording_reads_in_recorded_order_with_its_solutions_as_reference(tmp
     assert len(log.recorded) == 40 and any("recording meta" in n for n in log.notes)
 
 
+def test_a_recording_without_solutions_keeps_its_order_and_counts_each_streams_irregularities(
+        tmp_path: Path) -> None:
+    imu = [ImuSample(t, 0.0, 0.0, -9.81, 0.0, 0.0, 0.0) for t in (0.0, 0.005, 0.005, 0.01, 0.015)]
+    baro = [BaroSample(t, 95000.0, 25.0, 540.0) for t in (0.001, 0.021, 0.011, 0.031)]
+    gps = [GpsFix(0.002, 3, alt_msl_m=541.0), GpsFix(0.102, 3, alt_msl_m=541.0)]
+    items = [imu[0], baro[0], gps[0], imu[1], imu[2], baro[1], imu[3], baro[2], imu[4], baro[3], gps[1]]
+    with Recorder(tmp_path / "rec") as rec:
+        for it in items:
+            rec.write(it)
+    log = read_hilnav(tmp_path / "rec")
+    assert [repr(s) for s in log.samples] == [repr(s) for s in items]  # as recorded: not sorted, nothing dropped
+    assert log.recorded == [] and log.reference is None
+    c = log.counters
+    assert (c["imu_samples"], c["baro_samples"], c["gps_samples"]) == (5, 4, 2)
+    assert c["imu_duplicates"] == 1 and "imu_out_of_order" not in c
+    assert c["baro_out_of_order"] == 1 and "baro_duplicates" not in c
+    assert log.rates_hz["imu"] == pytest.approx(200.0) and log.rates_hz["gps"] == pytest.approx(10.0)
+
+
 def test_load_log_notes_an_extension_that_disagrees(tmp_path: Path) -> None:
     record(tmp_path / "rec")
     assert not any("whatever the extension" in n for n in load_log(tmp_path / "rec").notes)
