@@ -151,23 +151,17 @@ def record_run(
 
 
 def _time(fn: Any, repeat: int = 3) -> tuple[float, Any]:
-    """Best CPU time of this process over ``repeat`` calls.
+    """Best CPU time of this process over ``repeat`` calls, and the last call's result.
 
     CPU rather than wall time: on a shared machine the wall clock also counts the other processes'
     turns; a replay is single-threaded and never waits for I/O beyond reading one file.
     """
-    best = math.inf
-    out = None
-    for _ in range(repeat):
-        start = time.process_time()
-        out = fn()
-        best = min(best, time.process_time() - start)
-    return best, out
+    return _time_in_turn([fn], rounds=repeat)[0]
 
 
 def _time_in_turn(fns: Sequence[Callable[[], Any]], rounds: int = 5) -> list[tuple[float, Any]]:
-    """:func:`_time` of each of ``fns``, one call of each per round in turn: each one's best CPU time over
-    the rounds and its last result, every figure taken in the same spells of the host as the others."""
+    """Each of ``fns`` called once per round, in turn: each one's best CPU time over the rounds (CPU time:
+    :func:`_time` says why) and its last result, every figure taken in the same spells of the host."""
     best = [math.inf] * len(fns)
     outs: list[Any] = [None] * len(fns)
     for _ in range(rounds):
