@@ -59,11 +59,12 @@ class LinkPump:
         for fd in fds - self.fds:
             sched.watch(fd, self.on_readable)
         self.fds = fds
-        if now - self.sink.ticked_s < FUSION_TICKING_S:
+        if now - self.sink.ticked_s < FUSION_TICKING_S and not comp.odometry_stale():
             # solutions are flowing: their ticks send the time-paced streams and queued PARAM_VALUEs;
             # this one wakes for a link to reopen (they do not), at a health report (wake()), when
             # an autopilot's ODOMETRY turns stale (the solutions stopped: it goes out failed at once),
-            # or within MAX_SLEEP_S of the solutions stopping
+            # or within MAX_SLEEP_S of the solutions stopping. Once it is stale no solution ticks the
+            # component any more: its own schedule paces the failed ODOMETRY (and everything else)
             return min(comp.next_reopen_s() - now, comp.next_stale_s() - now, MAX_SLEEP_S)
         return min(comp.next_due_s(now) - now, MAX_SLEEP_S)
 

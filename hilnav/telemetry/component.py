@@ -330,6 +330,11 @@ class MavlinkComponent:
         sends it failed; inf when nothing can turn stale)."""
         return self.schedule.next_stale_s()
 
+    def odometry_stale(self) -> bool:
+        """Whether an autopilot profile's ODOMETRY has turned stale (the solutions stopped): its failed
+        messages are then paced by the clock, since no solution comes to tick the component."""
+        return self.schedule.stale
+
     def next_reopen_s(self) -> float:
         """When a link that is down is next tried (inf: all are up); a tick with ``poll`` reopens it."""
         return min((link.retry_at_s for link in self.links if not link.up), default=math.inf)

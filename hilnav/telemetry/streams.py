@@ -96,6 +96,10 @@ MIN_GRID_HZ = 20.0
 #: went silent) it waits SILENT_STALE_S: a late solution is not a failed one
 STALE_ODOMETRY_PERIODS = 2.5
 SILENT_STALE_S = 0.25
+#: past those 2.5 periods with no solution and no sensor error yet, how often to look again: the error
+#: that makes it stale comes at the I2C worker's next pass, which a loaded host may delay; a period's
+#: wait (33 ms) would add up to that to the stream's gap, and the looks happen only while solutions are late
+STALE_LOOK_S = 0.01
 
 
 def next_output_instant_s(t_s: float, period_s: float) -> float:
@@ -264,15 +268,22 @@ class StreamSchedule:
             self.stale_events += stale
             self._next_due_s["odometry"] = self._quiet_until_s["odometry"] = -math.inf  # at once, new pace
 
+    @property
+    def stale(self) -> bool:
+        """ODOMETRY turned stale at the last look: no solution followed the last valid one in time, so it
+        goes out failed, paced by the clock, until one does."""
+        return self._stale
+
     def next_stale_s(self) -> float:
         """When to look whether ODOMETRY turned stale (inf: gcs profile, already failed, none yet): its
-        stale time, or while that is a silent one, every period (a sensor error may come first)."""
+        stale time, or while that is a silent one, from STALE_ODOMETRY_PERIODS on every STALE_LOOK_S (a
+        sensor error may come first)."""
         if self.profile == "gcs" or self._sol is None or self._stale or self.withheld:
             return math.inf
         t = self._stale_at_s()
         hz = self.rate_hz["odometry"]
         if self.sensor_errors is not None and hz > 0.0:
-            t = min(t, max(self._looked_s + 1.0 / hz, self._odo_sent_s + STALE_ODOMETRY_PERIODS / hz))
+            t = min(t, max(self._looked_s + STALE_LOOK_S, self._odo_sent_s + STALE_ODOMETRY_PERIODS / hz))
         return t
 
     def due(self, now_s: float, build: Callable[[str, bool], list[Any]]) -> list[tuple[str, list[Any]]]:

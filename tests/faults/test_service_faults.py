@@ -7,7 +7,9 @@ the default profile), injects one kind of fault and checks what the service did 
 
 from __future__ import annotations
 
+import itertools
 import math
+from typing import Any
 
 import pytest
 
@@ -149,6 +151,36 @@ def test_imu_lost_in_flight_no_wrong_solution_is_published_afterwards() -> None:
         assert svc.fusion.stats.withheld_after_imu_loss > 0
         # ... and it does publish again: the 3 s lost, one withheld and the rest judged (27 s)
         assert published_s >= 25
+
+
+def test_an_autopilots_odometry_goes_out_failed_at_its_rate_through_an_i2c_loss() -> None:
+    """The chips stop answering: an autopilot profile's ODOMETRY turns failed once 2.5 of its periods pass
+    without a solution, then keeps going at its rate, paced by the clock: no solution comes to tick the
+    component, and the link pump must not sleep as if one would (it once did, for up to its 1 s
+    backstop: 800 ms without a message here, where ArduPilot times the source out after 500 ms)."""
+    loss = (40.0, 3.0)
+    sent: list[tuple[float, int]] = []
+    with virtual_service({"mavlink": {"profile": "ardupilot"}}, mpu_bus=I2cFaults(absent_windows=(loss,)),
+                         baro_bus=I2cFaults(absent_windows=(loss,))) as svc:
+        comp = svc.component
+        broadcast = comp.broadcast
+
+        def spy(msgs: Any, now_s: float) -> None:
+            msgs = list(msgs)
+            sent.extend((now_s, m.quality) for m in msgs if m.get_type() == "ODOMETRY")
+            broadcast(msgs, now_s)
+
+        comp.broadcast = spy  # type: ignore[method-assign]
+        svc.advance_virtual(loss[0] + 2.0)
+    around = [(t, q) for t, q in sent if t >= loss[0] - 1.0]
+    last_valid = max(t for t, q in around if q > 0)
+    failed = [t for t, q in around if q < 0]
+    assert last_valid < loss[0] and failed and min(failed) > last_valid
+    # the first failed one at the first 25 ms tick of the virtual runtime after the 83 ms at 30 Hz
+    assert min(failed) - last_valid <= 0.1 + 1e-9
+    gaps = [b - a for (a, _), (b, _) in itertools.pairwise(around)]
+    assert max(gaps) <= 0.1 + 1e-9, max(gaps)
+    assert len(failed) >= 35  # 1.9 s of them at 30 Hz (on the runtime's 25 ms ticks: 20-40 Hz)
 
 
 # (was xfail with the paper's gains: the tilt off by ~12 deg after the gap biased f_D for tens of seconds;

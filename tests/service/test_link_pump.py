@@ -26,6 +26,7 @@ class FakeComponent:
         self.polls: list[float] = []
         self.unix_s: list[float] = []
         self.due_in_s = 5.0
+        self.stale = False  # an autopilot's ODOMETRY that turned stale (the solutions stopped)
 
     def note_unix_time(self, unix_s: float) -> None:
         self.unix_s.append(unix_s)
@@ -42,6 +43,9 @@ class FakeComponent:
     @staticmethod
     def next_stale_s() -> float:
         return float("inf")  # no autopilot profile: nothing turns stale
+
+    def odometry_stale(self) -> bool:
+        return self.stale
 
     def poll(self, now: float) -> None:
         self.polls.append(now)
@@ -115,3 +119,19 @@ def test_the_link_pump_leaves_due_streams_to_the_fusion_steps_ticks_while_they_c
     pump.wake()  # the health report's cue
     rt.advance(PERIOD_S)
     assert len(comp.ticks) == n + 1
+
+
+def test_the_link_pump_paces_a_stale_odometry_itself_though_solutions_ticked_just_before(pump_rig: Any) -> None:
+    """The solutions stopped and ODOMETRY went out failed: nothing ticks the component but this pump, so
+    its own schedule (the failed stream's next message) sets the next tick, not the solutions' shortcut."""
+    _, _, clock, rt, comp = pump_rig
+    comp.due_in_s = 1.0 / 30.0
+    comp.next_reopen_s = lambda: float("inf")  # type: ignore[attr-defined]
+    sink = MavlinkSink(comp)  # type: ignore[arg-type]
+    pump = LinkPump(sink, clock, lambda: None)
+    pump.attach(rt)
+    rt.advance(PERIOD_S)
+    sink.ticked_s = clock.now()  # the last solution, just now
+    assert pump.tick() == MAX_SLEEP_S  # solutions flowing: their ticks send the streams
+    comp.stale = True  # none followed in time: ODOMETRY is failed, paced by the clock
+    assert pump.tick() == pytest.approx(1.0 / 30.0)

@@ -11,8 +11,10 @@ from __future__ import annotations
 import itertools
 from typing import Any
 
+import pytest
+
 from hilnav.telemetry.config import MavlinkConfig
-from hilnav.telemetry.streams import SILENT_STALE_S, STALE_ODOMETRY_PERIODS
+from hilnav.telemetry.streams import SILENT_STALE_S, STALE_LOOK_S, STALE_ODOMETRY_PERIODS
 
 
 def _timed(r: Any, sol: Any, seconds: float, t_sol_s: float | None, solution_every_s: float = 0.005,
@@ -67,6 +69,22 @@ def test_stopped_solutions_turn_ardupilots_odometry_failed_within_100_ms_without
     assert again and all(m.quality > 0 for _, m in again)
     assert again[0][0] - sent[-1][0] <= 0.1
     assert r.comp.schedule.stale_events == 1
+
+
+def test_past_its_periods_without_a_solution_the_stream_is_looked_at_every_stale_look_s(rig: Any, sol: Any) -> None:
+    """The solutions stopped but the error that says why comes late (the I2C worker's pass held up): from
+    2.5 periods on, the next look is STALE_LOOK_S away, not a period, so that error fails the stream at once."""
+    r = rig(MavlinkConfig(profile="ardupilot"))
+    errors = Errors()
+    r.comp.schedule.sensor_errors = errors
+    _timed(r, sol, 1.0, t_sol_s=0.0)
+    assert r.comp.next_stale_s() - r.now_s == pytest.approx(STALE_ODOMETRY_PERIODS / 30.0, abs=0.011)
+    _timed(r, sol, 0.1, t_sol_s=None)  # past the 83 ms, no error yet: late, not failed
+    assert not r.comp.odometry_stale()
+    assert r.comp.next_stale_s() - r.now_s == pytest.approx(STALE_LOOK_S)
+    errors.n += 1
+    sent = _timed(r, sol, STALE_LOOK_S, t_sol_s=None)
+    assert r.comp.odometry_stale() and [m.quality for _, m in sent] == [-1]
 
 
 def test_late_solutions_without_sensor_errors_do_not_fail_the_stream(rig: Any, sol: Any) -> None:
