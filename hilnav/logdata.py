@@ -24,7 +24,7 @@ from hilnav.samples import BaroSample, GpsFix, ImuSample, NavSolution
 Sample = ImuSample | BaroSample | GpsFix
 
 # at equal sample times the IMU step comes first, so a measurement meets an INS already at its time
-_RANK = {ImuSample: 0, BaroSample: 1, GpsFix: 2}
+SAMPLE_RANK = {ImuSample: 0, BaroSample: 1, GpsFix: 2}
 _T = operator.attrgetter("t_s")
 
 # plausibility limits (beyond any sensor's range: a record past them is corrupt, not a manoeuvre)
@@ -121,7 +121,8 @@ def _bump(counters: dict[str, int], key: str, n: int = 1) -> None:
         counters[key] = counters.get(key, 0) + n
 
 
-def _times(samples: Sequence[Sample]) -> np.ndarray:
+def sample_times(samples: Sequence[Sample]) -> np.ndarray:
+    """The samples' times as an array (one C-level pass: no Python step per sample)."""
     return np.fromiter(map(_T, samples), dtype=float, count=len(samples))
 
 
@@ -170,12 +171,12 @@ def _tidy(name: str, samples: Iterable[Sample], counters: dict[str, int]) -> tup
         nonfinite = sum(1 for s in given if not isfinite(s.t_s))
         _bump(counters, f"{name}_nonfinite", nonfinite)
         _bump(counters, f"{name}_implausible", len(given) - len(kept) - nonfinite)
-    t = _times(kept)
+    t = sample_times(kept)
     out_of_order = int(np.count_nonzero(np.diff(t) < 0))
     if out_of_order:
         _bump(counters, f"{name}_out_of_order", out_of_order)
         kept.sort(key=_T)  # stable: equal times keep their log order
-        t = _times(kept)
+        t = sample_times(kept)
     dup = np.flatnonzero(np.diff(t) == 0) + 1  # each a repeat of the time before it
     if dup.size:
         _bump(counters, f"{name}_duplicates", dup.size)
@@ -195,19 +196,21 @@ def merge(*streams: Sequence[Sample]) -> list[Sample]:
     before GPS at equal times)."""
     # laid end to end in rank order, a stable sort by time alone puts equal times in rank order, and
     # timsort merges the ordered runs in linear time (a (time, rank) key costs a tuple per sample)
-    ordered = sorted((st for st in streams if st), key=lambda st: _RANK[type(st[0])])
+    ordered = sorted((st for st in streams if st), key=lambda st: SAMPLE_RANK[type(st[0])])
     allsamples = [s for st in ordered for s in st]
     allsamples.sort(key=_T)
     return allsamples
 
 
 __all__ = [
+    "SAMPLE_RANK",
     "LogData",
     "Reference",
     "Sample",
     "count_irregularities",
     "median_rate_hz",
     "merge",
+    "sample_times",
     "tidy",
 ]
 

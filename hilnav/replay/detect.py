@@ -12,12 +12,11 @@ results do not depend on where the cache is.
 
 from __future__ import annotations
 
-import operator
 from pathlib import Path
 
 import numpy as np
 
-from hilnav.logdata import LogData, Reference, count_irregularities, median_rate_hz
+from hilnav.logdata import SAMPLE_RANK, LogData, Reference, count_irregularities, median_rate_hz, sample_times
 from hilnav.replay.dataflash import read_dataflash
 from hilnav.replay.fetch import is_url, local_path, url_suffix
 from hilnav.replay.record import FILE_SUFFIX, MAGIC, read_recording, recording_files
@@ -25,8 +24,7 @@ from hilnav.replay.ulog import read_ulog
 from hilnav.samples import PHASE_NAV, BaroSample, GpsFix, ImuSample, NavSolution
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
-_KIND = {ImuSample: 0, BaroSample: 1, GpsFix: 2, NavSolution: 3}  # a recording's item types
-_T = operator.attrgetter("t_s")
+_KIND = {**SAMPLE_RANK, NavSolution: len(SAMPLE_RANK)}  # a recording's item types
 DATAFLASH_MAGIC = bytes((0xA3, 0x95))
 _EXPECTED_SUFFIX = {"dataflash": (".bin", ".log"), "ulog": (".ulg",), "hilnav": (FILE_SUFFIX, "")}
 
@@ -93,7 +91,7 @@ def read_hilnav(path: str | Path) -> LogData:
     if reader.counters["sessions"] > 1:
         notes.append(f"{reader.counters['sessions']} service runs in one directory: replayed one after the other")
     rates: dict[str, float] = {}
-    t = np.fromiter(map(_T, samples), dtype=float, count=len(samples))
+    t = sample_times(samples)
     for name, cls in (("imu", ImuSample), ("baro", BaroSample), ("gps", GpsFix)):
         times = t[kind == _KIND[cls]]
         count_irregularities(name, times, counters)
