@@ -19,9 +19,11 @@ import signal
 import socket
 import subprocess
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 PX4SITL = Path(__file__).resolve().parents[2] / ".." / "shared" / "px4sitl"
 
@@ -171,6 +173,56 @@ def px4_sih(root: Path, params: dict[str, str] | None = None) -> Iterator[Px4Sih
         px4.stop()
 
 
+#: how PX4's timesync (src/lib/timesync/Timesync.cpp) says it reset: 5 samples in a row over 100 ms off its
+#: estimate of the offset to hilnav's clock; it then stamps at arrival until it has converged again
+TIMESYNC_RESET_TEXT = "time jump detected"
+
+
+def timesync_resets(vo: dict[str, Any], t_from_us: float, t_to_us: float) -> list[tuple[float, float]]:
+    """PX4's timesync resets between two PX4 times, from its vehicle_visual_odometry: where an EV sample
+    stamped with hilnav's time (stamp != arrival) is followed by one stamped at arrival. Each as (s after
+    the first EV sample, the previous sample's arrival - stamp in ms): how far the stamps stepped back
+    then, which EKF2 takes as EV samples out of order and drops until its time has caught up."""
+    t = vo["timestamp"].astype(np.int64)
+    lag_ms = (t - vo["timestamp_sample"].astype(np.int64)) / 1e3
+    synced = lag_ms != 0.0
+    k = np.nonzero(synced[:-1] & ~synced[1:])[0] + 1
+    k = k[(t[k] >= t_from_us) & (t[k] <= t_to_us)]
+    return [(round(float(t[i] - t[0]) / 1e6, 1), round(float(lag_ms[i - 1]), 1)) for i in k]
+
+
+def clock_slip(ts: dict[str, Any]) -> tuple[float, float] | None:
+    """How much slower than hilnav's clock (the host's monotonic one: its TIMESYNC tc1) SIH paced PX4's,
+    from timesync_status (1 Hz): (median, worst second) in %; None without two samples."""
+    t = ts["timestamp"].astype(float)
+    rem = ts["remote_timestamp"].astype(float)
+    ok = (np.diff(t) > 0) & (np.diff(rem) > 0)
+    slow = (np.diff(rem)[ok] / np.diff(t)[ok] - 1.0) * 100.0
+    return (float(np.median(slow)), float(slow.max())) if slow.size else None
+
+
+def cpu_wait_s() -> float | None:
+    """Seconds for which some task of the host has waited for a CPU since boot (Linux's pressure stall
+    information, /proc/pressure/cpu "some"), None where there is none: over a flight, the share of its
+    time the host kept runnable work off the CPUs (on a virtual machine, the hypervisor's steal among it)."""
+    try:
+        with open("/proc/pressure/cpu") as fh:
+            line = fh.readline()
+    except OSError:
+        return None
+    return int(line.rsplit("total=", 1)[1]) / 1e6 if "total=" in line else None
+
+
+def clock_report(ts: dict[str, Any], log_text: str) -> str:
+    """PX4's clock against hilnav's (:func:`clock_slip`) and the timesync resets PX4 logged."""
+    slip = clock_slip(ts)
+    resets = log_text.lower().count(TIMESYNC_RESET_TEXT)
+    if slip is None:
+        return f"no timesync_status; {resets} timesync resets in PX4's log"
+    return (f"PX4's clock ran {slip[0]:.1f} % slower than hilnav's (worst second {slip[1]:.1f} %); "
+            f"{resets} timesync resets in PX4's log")
+
+
 def read_ulog(path: Path, topics: list[str]) -> dict[str, dict[str, Any]]:
     """The first instance of each topic as {field: numpy array}."""
     from pyulog import ULog
@@ -181,3 +233,43 @@ def read_ulog(path: Path, topics: list[str]) -> dict[str, dict[str, Any]]:
         if d.multi_id == 0:
             out[d.name] = d.data
     return out
+
+
+#: flights of one test at most: a flight that fails is flown again only when PX4 did not keep time in the
+#: part judged (docs/px4-sitl.md "Limits"); the last one is judged whatever its clock did
+FLIGHTS = 3
+#: PX4 not keeping real time: a second of hilnav's clock in which SIH paced PX4's this much slower. Over
+#: a flight the worst second here is 2-12 % slower (the median 1-2 %); on a host whose hypervisor
+#: stole the CPU, 85-100 % (PX4's control loops then ran at half speed)
+SLIP_FAULT_PCT = 25.0
+
+
+def judge_flights(fly: Callable[[Path], dict[str, Any]], judge: Callable[[dict[str, Any]], None],
+                  judged_from_s: float, root: Path) -> None:
+    """Fly (``fly(root / "flightK")``: the ULog's topics, timesync_status and vehicle_visual_odometry among
+    them, and PX4's log as ``"log"``) and judge; a flight that fails is flown again when PX4's own clock
+    failed it: its timesync reset from ``judged_from_s`` after the first EV sample on (the stamps then
+    step back by PX4's error, up to a second: EKF2 drops the EV samples as out of order until its time
+    has caught up, and its EV height times out), or SIH paced it :data:`SLIP_FAULT_PCT` slower than real
+    time in some second. Neither is hilnav's, and neither happens to an autopilot on its own crystal.
+    Every failure says what PX4's clock did."""
+    for k in range(1, FLIGHTS + 1):
+        w0, p0 = time.monotonic(), cpu_wait_s()
+        f = fly(root / f"flight{k}")
+        waited = (f"; the host's tasks waited for a CPU {100.0 * (cpu_wait_s() - p0) / (time.monotonic() - w0):.0f} % "
+                  "of the flight" if p0 is not None else "")
+        vo = f["vehicle_visual_odometry"]
+        resets = timesync_resets(vo, vo["timestamp"][0] + judged_from_s * 1e6, vo["timestamp"][-1])
+        slip = clock_slip(f["timesync_status"])
+        clock = (f"{clock_report(f['timesync_status'], f['log'])}; resets from {judged_from_s:.0f} s "
+                 f"(s, arrival - stamp ms before): {resets}{waited}")
+        try:
+            judge(f)
+        except AssertionError as e:
+            if not (resets or (slip is not None and slip[1] > SLIP_FAULT_PCT)) or k == FLIGHTS:
+                raise AssertionError(f"flight {k}: {e}\n{clock}") from e
+            print(f"\nflight {k} not judged, flying again: it failed where PX4 did not keep time ({clock}): "
+                  f"{str(e).splitlines()[0][:300]}")
+            continue
+        print(f"flight {k}: {clock}")
+        return

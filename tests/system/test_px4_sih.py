@@ -98,6 +98,10 @@ def _unmatched_report(ev: dict[str, Any], vo: dict[str, Any], fl: dict[str, Any]
 
 
 def test_px4_ekf2_fuses_hilnav_height_at_its_variance_and_follows_it(tmp_path: Path) -> None:
+    px4sih.judge_flights(_fly_on_the_ground, _judge_on_the_ground, LEVEL_AFTER_S, tmp_path)
+
+
+def _fly_on_the_ground(tmp_path: Path) -> dict[str, Any]:
     capture_port = free_udp_port()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", capture_port))
@@ -117,11 +121,17 @@ def test_px4_ekf2_fuses_hilnav_height_at_its_variance_and_follows_it(tmp_path: P
         time.sleep(1.0)  # the last EV samples into the log (PX4 closes it at shutdown)
     sock.close()
     assert len(px4.ulogs()) == 1, "PX4 wrote no ULog (or several)"
-    d = px4sih.read_ulog(px4.ulogs()[0], ["vehicle_visual_odometry", "estimator_aid_src_ev_hgt",
-                                          "vehicle_local_position", "estimator_status_flags"])
+    d: dict[str, Any] = px4sih.read_ulog(px4.ulogs()[0], ["vehicle_visual_odometry", "estimator_aid_src_ev_hgt",
+                                                           "vehicle_local_position", "estimator_status_flags",
+                                                           "timesync_status"])
+    d.update(sent=sent, counters=_counters(out)["mavlink"], log=px4.log_text())
+    return d
+
+
+def _judge_on_the_ground(d: dict[str, Any]) -> None:
     vo, ev, lp, fl = (d[k] for k in ("vehicle_visual_odometry", "estimator_aid_src_ev_hgt",
                                      "vehicle_local_position", "estimator_status_flags"))
-    counters = _counters(out)["mavlink"]
+    sent, counters = d["sent"], d["counters"]
 
     # 1. every EV sample PX4 logged is one hilnav sent, its variance the σz² hilnav sent
     sent_pairs = {(np.float32(m.z), np.float32(m.pose_covariance[11])) for m in sent}
@@ -135,7 +145,7 @@ def test_px4_ekf2_fuses_hilnav_height_at_its_variance_and_follows_it(tmp_path: P
     level = ev["timestamp"] >= t0 + LEVEL_AFTER_S * 1e6
     j = _match_observations(ev, vo)
     matched = level & (j >= 0)
-    assert matched.sum() > 0.9 * level.sum() > 0, _unmatched_report(ev, vo, fl, level & (j < 0), px4.log_text())
+    assert matched.sum() > 0.9 * level.sum() > 0, _unmatched_report(ev, vo, fl, level & (j < 0), d["log"])
     ratio = ev["observation_variance"][matched] / vo["position_variance[2]"][j[matched]]
     fused = ev["fused"][level].astype(bool)
     sigma2 = vo["position_variance[2]"][j[matched]]
@@ -165,7 +175,7 @@ def test_px4_ekf2_fuses_hilnav_height_at_its_variance_and_follows_it(tmp_path: P
     lag_ms = (vo["timestamp"].astype(np.int64) - vo["timestamp_sample"].astype(np.int64)) / 1e3
     late = vo["timestamp"] >= t0 + LEVEL_AFTER_S * 1e6
     synced = lag_ms[late] != 0.0
-    resets = px4.log_text().count("Time jump detected")
+    resets = d["log"].lower().count(px4sih.TIMESYNC_RESET_TEXT)
     print(f"PX4 timesync: {synced.mean():.0%} of the EV samples stamped with hilnav's time after "
           f"{LEVEL_AFTER_S:.0f} s; arrival - stamp median {np.median(lag_ms[late][synced]):.1f} ms "
           f"(5..95 % {np.percentile(lag_ms[late][synced], 5):.1f}..{np.percentile(lag_ms[late][synced], 95):.1f})"
@@ -209,6 +219,10 @@ def test_px4_sih_takes_off_holds_and_lands_on_hilnav_height(tmp_path: Path) -> N
     vehicle_local_position_groundtruth.z while airborne (the ArduPilot test's targets: rms <= 0.5 m,
     max <= 1.5 m), the hold within 1 m of the take-off altitude, EKF2's EV-height observation variance
     against hilnav's σz²."""
+    px4sih.judge_flights(_fly_take_off_and_land, _judge_take_off_and_land, 5.0, tmp_path)
+
+
+def _fly_take_off_and_land(tmp_path: Path) -> dict[str, Any]:
     params = dict(px4sih.EV_HEIGHT_PARAMS, MIS_TAKEOFF_ALT=str(TAKEOFF_M))
     with px4sih.px4_sih(tmp_path / "px4", params) as px4:
         # PX4 latches onto the first sender on its onboard link: hilnav listens where PX4 sends from boot,
@@ -233,10 +247,17 @@ def test_px4_sih_takes_off_holds_and_lands_on_hilnav_height(tmp_path: Path) -> N
         assert landed, "PX4 did not land within 30 s"
         time.sleep(1.0)
     assert "Traceback" not in out, out[-3000:]
-    topics = ["vehicle_local_position", "vehicle_local_position_groundtruth", "estimator_aid_src_ev_hgt",
-              "vehicle_visual_odometry", "estimator_status_flags", "vehicle_land_detected"]
-    d = px4sih.read_ulog(px4.ulogs()[0], topics)
-    lp, gt, ev, vo, fl, ld = (d[k] for k in topics)
+    d: dict[str, Any] = px4sih.read_ulog(px4.ulogs()[0], [*FLIGHT_TOPICS, "timesync_status"])
+    d["log"] = px4.log_text()
+    return d
+
+
+FLIGHT_TOPICS = ("vehicle_local_position", "vehicle_local_position_groundtruth", "estimator_aid_src_ev_hgt",
+                 "vehicle_visual_odometry", "estimator_status_flags", "vehicle_land_detected")
+
+
+def _judge_take_off_and_land(d: dict[str, Any]) -> None:
+    lp, gt, ev, vo, fl, ld = (d[k] for k in FLIGHT_TOPICS)
     t0, t1 = vo["timestamp"][0], vo["timestamp"][-1]
 
     # airborne: vehicle_land_detected.landed false, while hilnav sent
