@@ -15,6 +15,18 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 
 
+def cpu_wait_s() -> float | None:
+    """Seconds for which some task of the host has waited for a CPU since boot (Linux's pressure stall
+    information, /proc/pressure/cpu "some"), None where there is none: over a flight, the share of its
+    time the host kept runnable work off the CPUs (on a virtual machine, the hypervisor's steal among it)."""
+    try:
+        with open("/proc/pressure/cpu") as fh:
+            line = fh.readline()
+    except OSError:
+        return None
+    return int(line.rsplit("total=", 1)[1]) / 1e6 if "total=" in line else None
+
+
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))

@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from .conftest import cpu_wait_s
+
 PX4SITL = Path(__file__).resolve().parents[2] / ".." / "shared" / "px4sitl"
 
 #: EKF2 on the external-vision height alone (docs/service.md "PX4"): EV vertical position, EV as the
@@ -199,18 +201,6 @@ def clock_slip(ts: dict[str, Any]) -> tuple[float, float] | None:
     ok = (np.diff(t) > 0) & (np.diff(rem) > 0)
     slow = (np.diff(rem)[ok] / np.diff(t)[ok] - 1.0) * 100.0
     return (float(np.median(slow)), float(slow.max())) if slow.size else None
-
-
-def cpu_wait_s() -> float | None:
-    """Seconds for which some task of the host has waited for a CPU since boot (Linux's pressure stall
-    information, /proc/pressure/cpu "some"), None where there is none: over a flight, the share of its
-    time the host kept runnable work off the CPUs (on a virtual machine, the hypervisor's steal among it)."""
-    try:
-        with open("/proc/pressure/cpu") as fh:
-            line = fh.readline()
-    except OSError:
-        return None
-    return int(line.rsplit("total=", 1)[1]) / 1e6 if "total=" in line else None
 
 
 def clock_report(ts: dict[str, Any], log_text: str) -> str:

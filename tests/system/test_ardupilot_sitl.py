@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from .ardupilot_sitl import ARDUCOPTER, LAND, Flight, read_dataflash
+from .conftest import cpu_wait_s
 
 pytestmark = pytest.mark.skipif(not ARDUCOPTER.exists(), reason="../shared/sitl/arducopter is absent")
 
@@ -59,6 +60,8 @@ class Result:
     events: dict[str, float]  # hilnav clock: armed, takeoff, climb, land
     odometry: np.ndarray  # rows: arrival (wall clock, kernel stamp, s), time_usec (hilnav s), quality, z
     wall_s: float
+    #: the share of the flight's wall time for which the host's tasks waited for a CPU (conftest.cpu_wait_s), %
+    cpu_wait_pct: float | None
     evaluate: dict[str, Any]
     eval_windows: list[tuple[float, float]]
     origin_alt_m: float
@@ -85,7 +88,7 @@ class Result:
 
 def _fly(workdir: Path) -> Result:
     lines: list[str] = []
-    t_wall = time.monotonic()
+    t_wall, wait0 = time.monotonic(), cpu_wait_s()
     rec = workdir / "rec"
     f = Flight(workdir, hilnav_set=(
         f"sim.faults.gps.silent_windows=[[{GPS_OUT[0]}, {GPS_OUT[1]}]]",
@@ -133,14 +136,19 @@ def _fly(workdir: Path) -> Result:
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     org = df["ORGN"]
     origin = float(org["Alt"][org["Type"] == 0][0])
-    return Result(f, df, offset_s, events, odo, time.monotonic() - t_wall, json.loads(ev_json.read_text()),
+    wall_s = time.monotonic() - t_wall
+    wait1 = cpu_wait_s()
+    cpu_wait_pct = None if wait0 is None or wait1 is None else 100.0 * (wait1 - wait0) / wall_s
+    return Result(f, df, offset_s, events, odo, wall_s, cpu_wait_pct, json.loads(ev_json.read_text()),
                   windows, origin)
 
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Result]:
     res = _fly(tmp_path_factory.mktemp("sitl"))
-    print(f"\nArduCopter SITL flight: {res.wall_s:.0f} s wall, events {res.events}, log {res.flight.dataflash()}")
+    wait = "" if res.cpu_wait_pct is None else f" (the host's tasks waited for a CPU {res.cpu_wait_pct:.0f} % of it)"
+    print(f"\nArduCopter SITL flight: {res.wall_s:.0f} s wall{wait}, events {res.events}, "
+          f"log {res.flight.dataflash()}")
     yield res
 
 
@@ -226,7 +234,8 @@ def test_i2c_loss_fails_odometry_at_once_without_a_gap(flight: Result) -> None:
     print(f"I2C loss at hilnav {I2C_OUT[0]:g} s: last good solution {t_usec[first - 1]:.3f} s, first quality -1 "
           f"ODOMETRY {1e3 * lag_s:.0f} ms after the last good one")
     assert q[first - 1] > 0
-    assert lag_s <= LOSS_GAP_MAX_S
+    assert lag_s <= LOSS_GAP_MAX_S, (f"{1e3 * lag_s:.0f} ms; the host's tasks waited for a CPU "
+                                     f"{flight.cpu_wait_pct} % of the flight")
     # no gap over that while the link is up, from before the loss until hilnav navigates again (the
     # restart after it does one-off work on the loop: held up by a loaded host, once 156 ms; that, as the
     # rest of the flight, is under the looser bound below)
