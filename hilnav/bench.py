@@ -25,7 +25,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from math import sqrt
+from math import asin, atan2, sqrt
 from typing import Any
 
 import numpy as np
@@ -36,7 +36,7 @@ from hilnav.configload import read_toml
 from hilnav.daemon import Service
 from hilnav.nav import MODES, Estimator, NavConfig
 from hilnav.nav.attitude import Tilt
-from hilnav.samples import BaroSample, GpsFix, ImuSample
+from hilnav.samples import BUILDERS, BaroSample, GpsFix, ImuSample, NavSolution
 from sim.clock import VirtualClock
 
 BLOCK = 1000
@@ -274,6 +274,24 @@ def runner_floor(samples: list[Any], start: int, st: list[float] | None = None) 
     return run
 
 
+def runner_solutions(st: list[float], blocks: list[tuple[int, int, int]]) -> Callable[[int, int], None]:
+    """What a NavSolution at every fourth IMU sample (the service's 50 Hz) adds to the floor at the least:
+    per solution its two 1σ (square roots), roll and pitch (atan2, asin) and the object with its 22
+    fields, built as :meth:`Estimator.solution` builds it, from the floor's state ``st`` (see
+    :func:`runner_floor`). The floor with its solutions, block by block, is the floor of the service's
+    case; timed apart from the floor, which stays the numbers alone."""
+    new = BUILDERS[NavSolution]
+    per_block = {(a, b): n // 4 for a, b, n in blocks}
+
+    def run(a: int, b: int) -> None:
+        dx, dy, dz, h, v, ab, bb, t = st[:8]
+        p00, p11 = st[8], st[12]
+        for _ in range(per_block[(a, b)]):
+            new(t, h, -v, sqrt(p00), sqrt(p11), "tanh", "nav", True, ab, bb, h - bb, 45.0, 10.0, atan2(dy, dz),
+                asin(-dx), 0.0, 0.0, 0.0, 0.0, 0, 0, False)
+    return run
+
+
 def run_nav(seconds: float = 600.0) -> dict[str, Any]:
     """Every contender over the same samples, block by block in turn: block j of FilterPy, of the floor and
     of each mode's three cases, then block j + 1, each block's order rotated by one place. This host's speed
@@ -291,8 +309,10 @@ def run_nav(seconds: float = 600.0) -> dict[str, Any]:
     fp = _runner_filterpy(samples, start)
     if fp is not None:
         runners[("filterpy", "")] = fp
-    runners[("floor", "")] = runner_floor(samples, start)
+    floor_state: list[float] = []
+    runners[("floor", "")] = runner_floor(samples, start, floor_state)
     blocks = _blocks(samples, start)
+    runners[("solutions", "")] = runner_solutions(floor_state, blocks)
     est_imu, _ = _estimator_after_alignment(NavConfig().mode, samples)
     runners[("imu_step", "")] = _runner_imu_alone(est_imu, samples, blocks)
     per: dict[tuple[str, str], list[float]] = {key: [] for key in runners}
@@ -325,6 +345,9 @@ def run_nav(seconds: float = 600.0) -> dict[str, Any]:
             "update_over_floor": ratio((mode, "update"), ("floor", "")),
         }
     res["floor_us_per_imu_sample"] = med(("floor", ""))
+    # the floor of the service's case: the floor's block and its block of 50 Hz solutions, summed block by block
+    res["floor_with_solution_at_50hz_us"] = round(statistics.median(
+        x + y for x, y in zip(per[("floor", "")], per[("solutions", "")], strict=True)), 3)
     # what the aiding leaves to the rest: the IMU step alone against the floor's whole per-sample work
     res["imu_step_alone_us_per_imu_sample"] = med(("imu_step", ""))
     res["imu_step_alone_over_floor"] = ratio(("imu_step", ""), ("floor", ""))
@@ -480,8 +503,10 @@ def verdicts(out: dict[str, Any]) -> list[dict[str, Any]]:
         modes = nav["modes"].values()
         v.append(_verdict("nav: µs per IMU sample with a NavSolution at 50 Hz, worst mode",
                           max(m["update_plus_solution_at_50hz_us"] for m in modes),
-                          t["update_plus_solution_at_50hz_us"], nav.get("floor_us_per_imu_sample"), True,
-                          "the arithmetic floor, no NavSolution"))
+                          t["update_plus_solution_at_50hz_us"],
+                          nav.get("floor_with_solution_at_50hz_us", nav.get("floor_us_per_imu_sample")), True,
+                          "the arithmetic floor with a NavSolution at 50 Hz" if "floor_with_solution_at_50hz_us" in nav
+                          else "the arithmetic floor, no NavSolution"))
         if nav.get("speedup_vs_filterpy"):
             v.append(_verdict("nav: times faster than FilterPy, worst mode", min(nav["speedup_vs_filterpy"].values()),
                               t["speedup_vs_filterpy"], nav.get("floor_speedup_vs_filterpy"), False,

@@ -256,6 +256,9 @@ def benchmarks(goldens: Mapping[str, Any]) -> str:
          f"{nav['floor_us_per_imu_sample']:.2f} µs ({nav.get('floor_speedup_vs_filterpy', math.nan):.1f}× FilterPy; "
          "update ÷ floor " + " / ".join(f"{m.get('update_over_floor', math.nan):.2f}" for m in modes.values()) + ")",
          ""),
+        ("the floor with a NavSolution at 50 Hz built from its state (the service's case at the least), same run",
+         "—" if nav.get("floor_with_solution_at_50hz_us") is None else
+         f"{nav['floor_with_solution_at_50hz_us']:.2f} µs", ""),
         ("the estimator's IMU step alone (the same blocks' IMU samples, no baro, no GPS), same run",
          "—" if nav.get("imu_step_alone_us_per_imu_sample") is None else
          f"{nav['imu_step_alone_us_per_imu_sample']:.2f} µs ({nav['imu_step_alone_over_floor']:.2f}× the floor's "

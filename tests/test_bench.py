@@ -20,6 +20,8 @@ def test_the_nav_bench_reports_every_key_issue_27_names() -> None:
                     "step_with_solution_us_per_imu_sample", "update_over_floor"):
             assert m[key] > 0.0, (mode, key)
     assert r["floor_us_per_imu_sample"] > 0.0
+    # the service case's floor: the floor plus its 50 Hz solutions, so above the floor alone
+    assert r["floor_with_solution_at_50hz_us"] > r["floor_us_per_imu_sample"]
     # the IMU step alone, fed the same blocks' IMU samples: it coasts without a repair over the flight
     assert r["imu_step_alone_us_per_imu_sample"] > 0.0 and r["imu_step_alone_over_floor"] > 0.0
     assert r["imu_step_alone_repairs"] == 0
@@ -83,6 +85,37 @@ def test_a_target_is_met_open_or_beyond_the_floor_measured_beside_it() -> None:
     assert cost["status"] == speed["status"] == bench.BEYOND_FLOOR
     cost, speed = bench.verdicts(_figures(1.5, 2.0, 8.0, 7.0))  # on the line is met, whatever the floor says
     assert cost["status"] == speed["status"] == bench.MET
+
+
+def test_the_solution_floor_builds_the_services_solutions_from_the_floors_state() -> None:
+    """A NavSolution per fourth IMU sample of the block, its numbers the floor's state (h, v, the two 1σ,
+    the tilt's roll): the floor of the service's case does the output's work, not an empty loop."""
+    samples = bench.make_samples(30.0)
+    blocks = bench._blocks(samples, 0)
+    st: list[float] = []
+    bench.runner_floor(samples, 0, st)(0, len(samples))
+    built: list = []
+    real = bench.BUILDERS[bench.NavSolution]
+    bench.BUILDERS[bench.NavSolution] = lambda *a: built.append(real(*a))  # type: ignore[assignment]
+    try:
+        run = bench.runner_solutions(st, blocks)
+    finally:
+        bench.BUILDERS[bench.NavSolution] = real
+    a, b, n = blocks[0]
+    run(a, b)
+    assert len(built) == n // 4 == 250
+    sol = built[-1]
+    assert isinstance(sol, bench.NavSolution)
+    assert (sol.alt_m, sol.vz_down_mps, sol.alt_std_m) == (st[3], -st[4], math.sqrt(st[8]))
+    assert sol.roll_rad == math.atan2(st[1], st[2])
+
+
+def test_the_cost_target_is_judged_against_the_floor_with_its_solutions() -> None:
+    fig = _figures(3.0, 1.0, 4.0, 9.0)
+    fig["nav"]["floor_with_solution_at_50hz_us"] = 1.6
+    cost = bench.verdicts(fig)[0]
+    assert (cost["floor"], cost["status"]) == (1.6, bench.BEYOND_FLOOR)
+    assert cost["floor_is"] == "the arithmetic floor with a NavSolution at 50 Hz"
 
 
 def test_verdicts_cover_the_sections_present_and_say_where_no_floor_was_measured() -> None:

@@ -69,6 +69,8 @@ def run(args: argparse.Namespace) -> int:
               f"{r['floor_us_per_imu_sample']:6.2f}"
               + (f"  → {r['floor_speedup_vs_filterpy']}× FilterPy" if fp is not None else "")
               + "; update ÷ floor " + ", ".join(f"{m} {v['update_over_floor']}" for m, v in r["modes"].items()))
+        print(f"  the floor with a NavSolution at 50 Hz (the service's case at the least) "
+              f"{r['floor_with_solution_at_50hz_us']:6.2f}")
     if "study" in what:
         from hilnav.parallelbench import core_speedup
         from hilnav.study.bench import run as study_bench
