@@ -19,6 +19,7 @@ import signal
 import socket
 import subprocess
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -225,6 +226,10 @@ def read_ulog(path: Path, topics: list[str]) -> dict[str, dict[str, Any]]:
     return out
 
 
+class HarnessClockWarning(UserWarning):
+    """A PX4 SIH flight flown again because PX4's clock, not hilnav, failed it (:func:`judge_flights`)."""
+
+
 #: flights of one test at most: a flight that fails is flown again only when PX4 did not keep time in the
 #: part judged (docs/px4-sitl.md "Limits"); the last one is judged whatever its clock did
 FLIGHTS = 3
@@ -258,8 +263,9 @@ def judge_flights(fly: Callable[[Path], dict[str, Any]], judge: Callable[[dict[s
         except AssertionError as e:
             if not (resets or (slip is not None and slip[1] > SLIP_FAULT_PCT)) or k == FLIGHTS:
                 raise AssertionError(f"flight {k}: {e}\n{clock}") from e
-            print(f"\nflight {k} not judged, flying again: it failed where PX4 did not keep time ({clock}): "
-                  f"{str(e).splitlines()[0][:300]}")
+            # a warning, so that the suite's summary says so even when the next flight passes
+            warnings.warn(f"PX4 SIH flight {k} not judged, flying again: it failed where PX4 did not keep time "
+                          f"({clock}): {str(e).splitlines()[0][:300]}", HarnessClockWarning, stacklevel=2)
             continue
         print(f"flight {k}: {clock}")
         return

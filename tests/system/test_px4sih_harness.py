@@ -3,6 +3,7 @@ which failed flights are flown again."""
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -52,7 +53,15 @@ def _run(flights: list[dict[str, Any]], fails: list[bool], tmp_path: Path) -> li
     def judge(f: dict[str, Any]) -> None:
         assert not fails[len(flown) - 1], "PX4 z off the truth"
 
-    px4sih.judge_flights(fly, judge, 0.0, tmp_path)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            px4sih.judge_flights(fly, judge, 0.0, tmp_path)
+        finally:
+            # every flight but the last flown was flown again, and says so in a warning naming it
+            warned = [str(w.message).split(" not judged")[0] for w in caught
+                      if w.category is px4sih.HarnessClockWarning]
+            assert warned == [f"PX4 SIH flight {k}" for k in range(1, len(flown))]
     return flown
 
 
