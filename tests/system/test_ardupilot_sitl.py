@@ -234,8 +234,8 @@ def test_i2c_loss_fails_odometry_at_once_without_a_gap(flight: Result) -> None:
     print(f"I2C loss at hilnav {I2C_OUT[0]:g} s: last good solution {t_usec[first - 1]:.3f} s, first quality -1 "
           f"ODOMETRY {1e3 * lag_s:.0f} ms after the last good one")
     assert q[first - 1] > 0
-    assert lag_s <= LOSS_GAP_MAX_S, (f"{1e3 * lag_s:.0f} ms; the host's tasks waited for a CPU "
-                                     f"{flight.cpu_wait_pct} % of the flight")
+    host = f"the host's tasks waited for a CPU {flight.cpu_wait_pct} % of the flight"
+    assert lag_s <= LOSS_GAP_MAX_S, f"{1e3 * lag_s:.0f} ms; {host}"
     # no gap over that while the link is up, from before the loss until hilnav navigates again (the
     # restart after it does one-off work on the loop: held up by a loaded host, once 156 ms; that, as the
     # rest of the flight, is under the looser bound below)
@@ -244,11 +244,11 @@ def test_i2c_loss_fails_odometry_at_once_without_a_gap(flight: Result) -> None:
     loss_gap_s = float(np.max(np.diff(arrival[loss])))
     print(f"I2C loss: largest ODOMETRY gap from 1 s before the loss to hilnav's first valid one after it "
           f"{1e3 * loss_gap_s:.0f} ms")
-    assert loss_gap_s <= LOSS_GAP_MAX_S
+    assert loss_gap_s <= LOSS_GAP_MAX_S, f"{1e3 * loss_gap_s:.0f} ms; {host}"
     # over the whole flight a loaded host (2 cores, SITL, hilnav and the tests) can hold hilnav up for a few
     # tens of ms once in a while: never near ArduPilot's 500 ms timeout
-    assert float(np.mean(gaps <= 0.1)) >= 0.999
-    assert float(gaps.max()) <= 0.25
+    assert float(np.mean(gaps <= 0.1)) >= 0.999, f"{int(np.sum(gaps > 0.1))} gaps over 100 ms; {host}"
+    assert float(gaps.max()) <= 0.25, f"{1e3 * float(gaps.max()):.0f} ms; {host}"
 
 
 def test_i2c_loss_copter_flies_on_its_baro_and_uses_hilnav_again(flight: Result) -> None:
