@@ -501,12 +501,13 @@ def verdicts(out: dict[str, Any]) -> list[dict[str, Any]]:
     if nav:
         t = nav["targets"]
         modes = nav["modes"].values()
+        # a bench.json before the floor with its solutions has only the floor alone
+        cost_floor = ((nav["floor_with_solution_at_50hz_us"], "the arithmetic floor with a NavSolution at 50 Hz")
+                      if "floor_with_solution_at_50hz_us" in nav else
+                      (nav.get("floor_us_per_imu_sample"), "the arithmetic floor, no NavSolution"))
         v.append(_verdict("nav: µs per IMU sample with a NavSolution at 50 Hz, worst mode",
                           max(m["update_plus_solution_at_50hz_us"] for m in modes),
-                          t["update_plus_solution_at_50hz_us"],
-                          nav.get("floor_with_solution_at_50hz_us", nav.get("floor_us_per_imu_sample")), True,
-                          "the arithmetic floor with a NavSolution at 50 Hz" if "floor_with_solution_at_50hz_us" in nav
-                          else "the arithmetic floor, no NavSolution"))
+                          t["update_plus_solution_at_50hz_us"], cost_floor[0], True, cost_floor[1]))
         if nav.get("speedup_vs_filterpy"):
             v.append(_verdict("nav: times faster than FilterPy, worst mode", min(nav["speedup_vs_filterpy"].values()),
                               t["speedup_vs_filterpy"], nav.get("floor_speedup_vs_filterpy"), False,

@@ -27,6 +27,19 @@ def cpu_wait_s() -> float | None:
     return int(line.rsplit("total=", 1)[1]) / 1e6 if "total=" in line else None
 
 
+def cpu_wait_mark() -> tuple[float, float | None]:
+    """Now on the monotonic clock and :func:`cpu_wait_s`, for :func:`cpu_wait_pct` at the end of a span."""
+    return time.monotonic(), cpu_wait_s()
+
+
+def cpu_wait_pct(mark: tuple[float, float | None]) -> float | None:
+    """The share of the wall time since ``mark`` (:func:`cpu_wait_mark`) for which the host's tasks waited
+    for a CPU, in %; None where the host does not say."""
+    t0, w0 = mark
+    w1 = cpu_wait_s()
+    return None if w0 is None or w1 is None else 100.0 * (w1 - w0) / (time.monotonic() - t0)
+
+
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from .conftest import cpu_wait_s
+from .conftest import cpu_wait_mark, cpu_wait_pct
 
 PX4SITL = Path(__file__).resolve().parents[2] / ".." / "shared" / "px4sitl"
 
@@ -204,10 +204,15 @@ def clock_slip(ts: dict[str, Any]) -> tuple[float, float] | None:
     return (float(np.median(slow)), float(slow.max())) if slow.size else None
 
 
+def timesync_reset_count(log_text: str) -> int:
+    """The timesync resets PX4 logged (its log: :data:`TIMESYNC_RESET_TEXT`, in whatever case)."""
+    return log_text.lower().count(TIMESYNC_RESET_TEXT)
+
+
 def clock_report(ts: dict[str, Any], log_text: str) -> str:
     """PX4's clock against hilnav's (:func:`clock_slip`) and the timesync resets PX4 logged."""
     slip = clock_slip(ts)
-    resets = log_text.lower().count(TIMESYNC_RESET_TEXT)
+    resets = timesync_reset_count(log_text)
     if slip is None:
         return f"no timesync_status; {resets} timesync resets in PX4's log"
     return (f"PX4's clock ran {slip[0]:.1f} % slower than hilnav's (worst second {slip[1]:.1f} %); "
@@ -234,8 +239,8 @@ class HarnessClockWarning(UserWarning):
 #: part judged (docs/px4-sitl.md "Limits"); the last one is judged whatever its clock did
 FLIGHTS = 3
 #: PX4 not keeping real time: a second of hilnav's clock in which SIH paced PX4's this much slower. Over
-#: a flight the worst second here is 2-12 % slower (the median 1-2 %); on a host whose hypervisor
-#: stole the CPU, 85-100 % (PX4's control loops then ran at half speed)
+#: a flight the worst second here is 2-14 % slower (the median 1-2 %); in the host's slow spells, when its
+#: tasks waited for a CPU with most of it idle (the hypervisor), 61-157 %
 SLIP_FAULT_PCT = 25.0
 
 
@@ -249,10 +254,10 @@ def judge_flights(fly: Callable[[Path], dict[str, Any]], judge: Callable[[dict[s
     time in some second. Neither is hilnav's, and neither happens to an autopilot on its own crystal.
     Every failure says what PX4's clock did."""
     for k in range(1, FLIGHTS + 1):
-        w0, p0 = time.monotonic(), cpu_wait_s()
+        mark = cpu_wait_mark()
         f = fly(root / f"flight{k}")
-        waited = (f"; the host's tasks waited for a CPU {100.0 * (cpu_wait_s() - p0) / (time.monotonic() - w0):.0f} % "
-                  "of the flight" if p0 is not None else "")
+        wait = cpu_wait_pct(mark)
+        waited = "" if wait is None else f"; the host's tasks waited for a CPU {wait:.0f} % of the flight"
         vo = f["vehicle_visual_odometry"]
         resets = timesync_resets(vo, vo["timestamp"][0] + judged_from_s * 1e6, vo["timestamp"][-1])
         slip = clock_slip(f["timesync_status"])

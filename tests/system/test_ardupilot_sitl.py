@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from .ardupilot_sitl import ARDUCOPTER, LAND, Flight, read_dataflash
-from .conftest import cpu_wait_s
+from .conftest import cpu_wait_mark, cpu_wait_pct
 
 pytestmark = pytest.mark.skipif(not ARDUCOPTER.exists(), reason="../shared/sitl/arducopter is absent")
 
@@ -60,7 +60,7 @@ class Result:
     events: dict[str, float]  # hilnav clock: armed, takeoff, climb, land
     odometry: np.ndarray  # rows: arrival (wall clock, kernel stamp, s), time_usec (hilnav s), quality, z
     wall_s: float
-    #: the share of the flight's wall time for which the host's tasks waited for a CPU (conftest.cpu_wait_s), %
+    #: the share of the flight's wall time for which the host's tasks waited for a CPU (conftest.cpu_wait_pct), %
     cpu_wait_pct: float | None
     evaluate: dict[str, Any]
     eval_windows: list[tuple[float, float]]
@@ -88,7 +88,7 @@ class Result:
 
 def _fly(workdir: Path) -> Result:
     lines: list[str] = []
-    t_wall, wait0 = time.monotonic(), cpu_wait_s()
+    t_wall, wait_mark = time.monotonic(), cpu_wait_mark()
     rec = workdir / "rec"
     f = Flight(workdir, hilnav_set=(
         f"sim.faults.gps.silent_windows=[[{GPS_OUT[0]}, {GPS_OUT[1]}]]",
@@ -136,11 +136,8 @@ def _fly(workdir: Path) -> Result:
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     org = df["ORGN"]
     origin = float(org["Alt"][org["Type"] == 0][0])
-    wall_s = time.monotonic() - t_wall
-    wait1 = cpu_wait_s()
-    cpu_wait_pct = None if wait0 is None or wait1 is None else 100.0 * (wait1 - wait0) / wall_s
-    return Result(f, df, offset_s, events, odo, wall_s, cpu_wait_pct, json.loads(ev_json.read_text()),
-                  windows, origin)
+    return Result(f, df, offset_s, events, odo, time.monotonic() - t_wall, cpu_wait_pct(wait_mark),
+                  json.loads(ev_json.read_text()), windows, origin)
 
 
 @pytest.fixture(scope="module")

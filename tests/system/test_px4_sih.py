@@ -175,7 +175,7 @@ def _judge_on_the_ground(d: dict[str, Any]) -> None:
     lag_ms = (vo["timestamp"].astype(np.int64) - vo["timestamp_sample"].astype(np.int64)) / 1e3
     late = vo["timestamp"] >= t0 + LEVEL_AFTER_S * 1e6
     synced = lag_ms[late] != 0.0
-    resets = d["log"].lower().count(px4sih.TIMESYNC_RESET_TEXT)
+    resets = px4sih.timesync_reset_count(d["log"])
     print(f"PX4 timesync: {synced.mean():.0%} of the EV samples stamped with hilnav's time after "
           f"{LEVEL_AFTER_S:.0f} s; arrival - stamp median {np.median(lag_ms[late][synced]):.1f} ms "
           f"(5..95 % {np.percentile(lag_ms[late][synced], 5):.1f}..{np.percentile(lag_ms[late][synced], 95):.1f})"

@@ -28,7 +28,7 @@ def _flight(lag_ms: list[float], log: str = "", stall: bool = False) -> dict[str
 
 
 def test_a_reset_is_where_stamps_on_hilnavs_time_step_back_to_arrival() -> None:
-    # unsynchronised at first (not a reset), synchronised from 0.3 s, reset at 0.6 s 80 ms ahead, again at 0.9 s
+    # unsynchronised at first (not a reset), synchronised from 0.3 s, reset at 0.6 s 80 ms ahead, again at 1.0 s
     f = _flight([0, 0, 0, 5, -40, -80, 0, 0, 3, 2, 0])
     vo = f["vehicle_visual_odometry"]
     assert px4sih.timesync_resets(vo, 0, 1e12) == [(0.6, -80.0), (1.0, 2.0)]
@@ -80,3 +80,13 @@ def test_a_failed_flight_is_flown_again_only_after_a_timesync_reset(tmp_path: Pa
     # the last flight is judged whatever its clock did
     with pytest.raises(AssertionError, match=r"(?s)flight 3: PX4 z off the truth.*\(0\.3, 4\.0\)"):
         _run([reset, stalled, reset, steady], [True, True, True, False], tmp_path)
+
+
+def test_the_cpu_wait_is_a_share_of_the_span_or_none_where_the_host_does_not_say() -> None:
+    from .conftest import cpu_wait_mark, cpu_wait_pct, cpu_wait_s
+
+    assert cpu_wait_pct((0.0, None)) is None
+    if cpu_wait_s() is None:
+        pytest.skip("this kernel gives no /proc/pressure/cpu")
+    pct = cpu_wait_pct(cpu_wait_mark())
+    assert pct is not None and pct >= 0.0
